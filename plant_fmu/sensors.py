@@ -1,0 +1,51 @@
+"""Sensor model: the true state plus white Gaussian noise (the paper's Eq. 25)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import SENSOR_NOISE_STD
+
+__all__ = ["NoisySensors"]
+
+
+class NoisySensors:
+    """Measure the state with independent Gaussian noise on each channel.
+
+    Parameters
+    ----------
+    std : array_like, shape (4,)
+        Noise standard deviations [m, m/s, Pa, Pa]; defaults to the square
+        roots of the paper's R_e (Eq. 25).
+    rng : numpy.random.Generator
+        Source of the noise; pass a seeded generator for reproducible runs.
+    enabled : bool
+        If False, :meth:`measure` returns the true state and draws nothing.
+    """
+
+    def __init__(self, std=SENSOR_NOISE_STD, rng=None, enabled=True):
+        std = np.array(std, dtype=float).reshape(-1)
+        if std.shape != (4,) or not np.all(np.isfinite(std)) or np.any(std < 0):
+            raise ValueError(f"sensor noise std must be 4 finite numbers >= 0, got {std!r}")
+        if enabled and rng is None:
+            raise ValueError("noisy sensors need a numpy.random.Generator (rng)")
+        self.std = std
+        self.rng = rng
+        self.enabled = bool(enabled)
+
+    def measure(self, x):
+        """One measurement of state ``x`` (draws 4 normals when enabled).
+
+        Parameters
+        ----------
+        x : array_like, shape (4,)
+            True state [m, m/s, Pa, Pa].
+
+        Returns
+        -------
+        ndarray, shape (4,)
+        """
+        x = np.asarray(x, dtype=float)
+        if not self.enabled:
+            return x.copy()
+        return x + self.std * self.rng.standard_normal(4)

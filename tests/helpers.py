@@ -1,0 +1,54 @@
+"""Small drivers used by several test modules."""
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+
+from cosim.fmi import ExtractedFmu, FmuInstance
+from plant_fmu import PlantSimulator
+
+STATE = ("z", "dz", "p_a", "p_b")
+
+
+def step_times(step_sizes, t0=0.0):
+    """Communication points for a list of step sizes, as exact as floats allow."""
+    return t0 + np.concatenate([[0.0], np.cumsum(step_sizes)])
+
+
+def run_core(steps, u_of_t, **kwargs):
+    """Drive the plain-Python plant over ``steps`` with ``u`` from ``u_of_t(t_start)``.
+
+    Returns the times and the states at every communication point.
+    """
+    sim = PlantSimulator(**kwargs)
+    times = step_times(steps, sim.t)
+    xs = [sim.x.copy()]
+    for t, t_next in zip(times[:-1], times[1:]):
+        xs.append(sim.advance(t_next, u_of_t(t)))
+    return times, np.array(xs)
+
+
+def run_fmu(path, steps, inputs, parameters=None, outputs=STATE, start_time=0.0):
+    """Drive an FMU through fmpy: ``inputs(t) -> {name: value}`` set before each step."""
+    fmu = ExtractedFmu(path)
+    inst = FmuInstance(fmu, "dut")
+    try:
+        inst.instantiate(start_time=start_time, parameters=parameters)
+        times = step_times(steps, start_time)
+        rows = [inst.get(outputs)]
+        for t, h in zip(times[:-1], steps):
+            inst.set(inputs(t))
+            inst.do_step(t, h)
+            rows.append(inst.get(outputs))
+        return times, np.array(rows)
+    finally:
+        inst.free()
+        fmu.cleanup()
+
+
+def run_python(code, timeout=120):
+    """Run ``code`` in a fresh interpreter; return the CompletedProcess."""
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
+                          text=True, timeout=timeout)
