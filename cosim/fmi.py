@@ -1,0 +1,224 @@
+"""Thin, name-based wrapper around fmpy's FMI 2.0 co-simulation API.
+
+One :class:`FmuInstance` per FMU instance: value references are looked up by
+variable name from modelDescription.xml, log messages are collected, and any
+status worse than warning raises :class:`FmuCallError` naming the FMU
+instance, the FMI call, the simulation time and the FMU's log.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from pathlib import Path
+
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+__all__ = ["FmuCallError", "ExtractedFmu", "FmuInstance"]
+
+_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+class FmuCallError(RuntimeError):
+    """An FMI call returned a status worse than warning.
+
+    Attributes
+    ----------
+    instance : str
+        Instance name of the FMU.
+    call : str
+        FMI function that failed.
+    time : float or None
+        Simulation time of the call [s].
+    status : int
+        FMI status code.
+    log : list of str
+        Log messages of the instance up to the failure.
+    """
+
+    def __init__(self, instance, call, time, status, log):
+        self.instance, self.call, self.time, self.status, self.log = instance, call, time, status, log
+        where = "" if time is None else f" at t = {time:.6g} s"
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        detail = "; ".join(log[-3:]) if log else "the FMU logged nothing"
+        super().__init__(f"{instance}: {call}{where} returned {label}: {detail}")
+
+
+class ExtractedFmu:
+    """An FMU unpacked once, from which any number of instances are made.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.fmu`` file.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"no FMU at {self.path}")
+        self.model_description = read_model_description(str(self.path))
+        if self.model_description.coSimulation is None:
+            raise ValueError(f"{self.path.name} is not a co-simulation FMU")
+        self._tmp = tempfile.mkdtemp(prefix=f"{self.path.stem}_")
+        self.unzipdir = extract(str(self.path), unzipdir=self._tmp)
+        self.variables = {v.name: v for v in self.model_description.modelVariables}
+
+    @property
+    def model_identifier(self):
+        return self.model_description.coSimulation.modelIdentifier
+
+    def cleanup(self):
+        """Remove the extracted files (after every instance is freed)."""
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.cleanup()
+
+
+class FmuInstance:
+    """One instance of an FMI 2.0 co-simulation FMU, addressed by variable names.
+
+    Parameters
+    ----------
+    fmu : ExtractedFmu
+        The unpacked FMU.
+    name : str
+        Instance name, used in every error message.
+    """
+
+    def __init__(self, fmu, name):
+        self.fmu = fmu
+        self.name = name
+        self.log = []
+        self.time = None
+        self._alive = False
+        md = fmu.model_description
+        self._slave = FMU2Slave(guid=md.guid, unzipDirectory=fmu.unzipdir,
+                                modelIdentifier=fmu.model_identifier, instanceName=name)
+        # fmpy's default logger only prints; keep the messages for error reports.
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy   # formats printf-style messages
+            addLoggerProxy(ctypes.byref(self._callbacks))
+        except Exception:  # pragma: no cover - proxy missing on exotic platforms
+            pass
+
+    def _on_log(self, env, instance, status, category, message):
+        text = message.decode("utf-8", "replace") if message else ""
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        self.log.append(f"[{label}] {text}")
+
+    def _call(self, call, fn, *args):
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            if exc.status >= 4:
+                # After fmi2Fatal the FMI standard allows no further call.
+                self._alive = False
+            raise FmuCallError(self.name, call, self.time, exc.status, list(self.log)) from None
+
+    # -- life cycle -----------------------------------------------------------------
+    def instantiate(self, start_time=0.0, stop_time=None, parameters=None, logging_on=True):
+        """Instantiate, set parameters, and initialize.
+
+        Parameters
+        ----------
+        start_time, stop_time : float
+            Experiment interval [s]; ``stop_time`` None leaves it open.
+        parameters : dict, optional
+            ``{name: value}`` set before initialization.
+        logging_on : bool
+            pythonfmu forwards log messages only with logging on.
+        """
+        self.time = float(start_time)
+        try:
+            self._slave.instantiate(loggingOn=logging_on, callbacks=self._callbacks)
+        except Exception:
+            raise FmuCallError(self.name, "fmi2Instantiate", self.time, 4, list(self.log)) from None
+        self._alive = True
+        self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
+        if parameters:
+            self.set(parameters)
+        self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
+        self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+
+    def free(self):
+        """Terminate and free the instance; safe to call more than once."""
+        if self._alive:
+            self._alive = False
+            try:
+                self._slave.terminate()
+            except FMICallException:
+                pass  # the instance is freed anyway
+            self._slave.freeInstance()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.free()
+
+    # -- values ------------------------------------------------------------------------
+    def _lookup(self, name):
+        try:
+            return self.fmu.variables[name]
+        except KeyError:
+            known = ", ".join(sorted(self.fmu.variables))
+            raise KeyError(f"{self.name} has no variable {name!r}; it has: {known}") from None
+
+    def value_references(self, names):
+        """Value references of the named variables, in order."""
+        return [self._lookup(n).valueReference for n in names]
+
+    def set(self, values):
+        """Set variables from a ``{name: value}`` dict (any FMI type)."""
+        groups = {}
+        for name, value in values.items():
+            var = self._lookup(name)
+            groups.setdefault(var.type, ([], []))
+            groups[var.type][0].append(var.valueReference)
+            groups[var.type][1].append(value)
+        setters = {"Real": self._slave.setReal, "Integer": self._slave.setInteger,
+                   "Boolean": self._slave.setBoolean, "String": self._slave.setString}
+        for type_name, (vrs, vals) in groups.items():
+            if type_name == "Integer":
+                vals = [int(v) for v in vals]
+            elif type_name == "Boolean":
+                vals = [bool(v) for v in vals]
+            self._call(f"fmi2Set{type_name}", setters[type_name], vrs, vals)
+
+    def set_real(self, vrs, values):
+        """Set Reals by value reference (the fast path of a master loop)."""
+        self._call("fmi2SetReal", self._slave.setReal, vrs, values)
+
+    def get_real(self, vrs):
+        """Get Reals by value reference (the fast path of a master loop)."""
+        return self._call("fmi2GetReal", self._slave.getReal, vrs)
+
+    def get(self, names):
+        """Values of the named variables, as a list in order."""
+        out = []
+        getters = {"Real": self._slave.getReal, "Integer": self._slave.getInteger,
+                   "Boolean": self._slave.getBoolean, "String": self._slave.getString}
+        for name in names:
+            var = self._lookup(name)
+            out.extend(self._call(f"fmi2Get{var.type}", getters[var.type], [var.valueReference]))
+        return out
+
+    def do_step(self, current_time, step_size):
+        """One communication step from ``current_time`` [s] by ``step_size`` [s]."""
+        self.time = current_time
+        self._call("fmi2DoStep", self._slave.doStep, current_time, step_size)
+        self.time = current_time + step_size
+

@@ -1,0 +1,326 @@
+"""FMI 2.0 co-simulation state machine and error handling, shared by the FMUs.
+
+The FMU classes derive from :class:`GuardedSlave` and only provide their
+variable table and three hooks (``setup``, ``step``, and optionally the saved
+state); everything about the FMI call sequence lives here once.
+
+What pythonfmu's C layer does with a Python exception (pythonfmu 0.7.0,
+``PySlaveInstance::handle_py_exception``): it logs the exception, returns
+``fmi2Fatal`` and *drops one reference* to the slave instance, its class and
+its log queue, although it keeps using them and drops them again in
+``fmi2FreeInstance``. The next call after an exception then runs on a freed
+object and crashes the host (seen: a segmentation fault in fmpy). So every
+method the C layer calls goes through :func:`_fmi_call`, which
+
+- turns ``do_step`` refusals into ``False`` (``fmi2Discard``, the instance
+  stays at the last good communication point), and
+- for any other refused call logs the reason, gives the C layer the
+  references it is about to drop, and re-raises: the caller sees
+  ``fmi2Fatal`` with a message naming what was wrong, and the instance stays
+  alive and unchanged, so the host does not crash whatever it calls next.
+
+Only the pythonfmu binary drops those references, so the compensation is only
+made when the C layer created the instance (it passes a ``logger`` argument).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import math
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Status
+
+from .model_description import model_description_element
+
+__all__ = ["GuardedSlave", "FmuUsageError", "StepRefused", "fmi_call", "time_tolerance"]
+
+
+class FmuUsageError(ValueError):
+    """An FMI call that is not allowed in the current state or with these values."""
+
+
+class StepRefused(ValueError):
+    """``do_step`` cannot advance; the instance stays at the current time."""
+
+
+def time_tolerance(t):
+    """Tolerance [s] for comparing communication points near time ``t`` [s]."""
+    return 1e-9 * max(1.0, abs(t))
+
+
+def _keep_alive_for_host(slave):
+    # pythonfmu's handle_py_exception decrefs these three objects once more
+    # than it increfed them; give it the references it will drop.
+    for obj in (type(slave), slave, slave.log_queue):
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
+
+def fmi_call(method):
+    """Decorate a method that pythonfmu's C layer calls (see module docs)."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args):
+        try:
+            return method(self, *args)
+        except StepRefused as exc:
+            if method.__name__ != "do_step":
+                raise AssertionError("StepRefused outside do_step") from exc
+            self.log(f"doStep refused: {exc}", Fmi2Status.error)
+            return False
+        except Exception as exc:  # every exception: the host must not crash
+            text = str(exc) if isinstance(exc, (FmuUsageError, ValueError)) else repr(exc)
+            self.log(f"{method.__name__}: {text}", Fmi2Status.error)
+            if self._hosted:
+                _keep_alive_for_host(self)
+            # pythonfmu logs the exception text as a printf format, too.
+            raise FmuUsageError(f"{method.__name__}: {text}".replace("%", "%%")) from None
+
+    return wrapper
+
+
+# FMI 2.0 co-simulation states (FMI 2.0.4 spec, Sec. 4.2.4), as used here.
+INSTANTIATED = "instantiated"
+INITIALIZATION = "initialization mode"
+STEP = "step mode"
+TERMINATED = "terminated"
+
+
+class GuardedSlave(Fmi2Slave):
+    """Base of the project's FMUs: variables, FMI state machine, error policy.
+
+    Subclasses set the class attributes and implement :meth:`setup` and
+    :meth:`step`.
+
+    Class attributes
+    ----------------
+    VARIABLES : tuple of fmu_support.variables.Variable
+        All variables; the value reference is the index in this tuple.
+    MODEL_DESCRIPTION : str
+    MODEL_VERSION : str
+    DEFAULT_EXPERIMENT : dict
+        ``startTime``, ``stopTime``, ``stepSize`` [s].
+    CAN_GET_AND_SET_STATE : bool
+    """
+
+    VARIABLES = ()
+    MODEL_DESCRIPTION = ""
+    MODEL_VERSION = "0.1.0"
+    DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 1.0, "stepSize": 0.001}
+    CAN_GET_AND_SET_STATE = False
+
+    log_categories = {
+        "logStatusWarning": "Warnings: the call succeeded, but something needs attention.",
+        "logStatusDiscard": "A step that was refused.",
+        "logStatusError": "Errors: the call was refused; the message says why.",
+        "logStatusFatal": "Fatal errors.",
+        "logAll": "Everything.",
+    }
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._hosted = "logger" in kwargs
+        self.values = {v.name: v.start for v in self.VARIABLES if v.settable}
+        self.outputs = {v.name: (0.0 if v.type == "Real" else 0) for v in self.VARIABLES
+                        if not v.settable}
+        self.fmi_state = INSTANTIATED
+        self.start_time = 0.0
+        self.stop_time = None
+        self.time = 0.0
+
+    def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
+        """Queue a log message; '%' is doubled, FMI log messages are printf formats."""
+        super().log(str(msg).replace("%", "%%"), status, category)
+
+    # -- model description ----------------------------------------------------
+    @classmethod
+    def variable_index(cls):
+        """``{name: value reference}`` of all variables."""
+        return {v.name: vr for vr, v in enumerate(cls.VARIABLES)}
+
+    def to_xml(self, model_options=None):
+        """modelDescription.xml (called by pythonfmu's builder)."""
+        from pythonfmu import __version__ as pythonfmu_version
+        return model_description_element(
+            model_name=type(self).__name__,
+            description=self.MODEL_DESCRIPTION,
+            variables=self.VARIABLES,
+            version=self.MODEL_VERSION,
+            generation_tool=f"multirate-mpc-fmu build_fmus.py with PythonFMU {pythonfmu_version}",
+            default_experiment=self.DEFAULT_EXPERIMENT,
+            log_categories=self.log_categories,
+            can_get_and_set_state=self.CAN_GET_AND_SET_STATE,
+        )
+
+    # -- hooks for subclasses ----------------------------------------------------
+    def setup(self):
+        """Check the parameters and build the numerical core.
+
+        Called once when initialization mode is left. Raise ``ValueError``
+        naming the parameter that is wrong. Must set the initial outputs.
+        """
+        raise NotImplementedError
+
+    def step(self, current_time, step_size):
+        """Advance from ``current_time`` by ``step_size`` [s] and set the outputs.
+
+        Raise :class:`StepRefused` to refuse the step without changing anything.
+        """
+        raise NotImplementedError
+
+    # -- FMI calls -----------------------------------------------------------------
+    def _require_state(self, call, *allowed):
+        if self.fmi_state not in allowed:
+            raise FmuUsageError(f"{call} is not allowed in {self.fmi_state} "
+                                f"(allowed in: {', '.join(allowed)})")
+
+    @fmi_call
+    def setup_experiment(self, start_time, stop_time, tolerance):
+        self._require_state("fmi2SetupExperiment", INSTANTIATED)
+        if not math.isfinite(start_time):
+            raise FmuUsageError(f"startTime = {start_time!r} s is not finite")
+        if stop_time is not None and not stop_time >= start_time:
+            raise FmuUsageError(f"stopTime = {stop_time!r} s is before startTime = {start_time!r} s")
+        self.start_time = float(start_time)
+        self.stop_time = None if stop_time is None else float(stop_time)
+        self.time = self.start_time
+
+    @fmi_call
+    def enter_initialization_mode(self):
+        self._require_state("fmi2EnterInitializationMode", INSTANTIATED)
+        self.fmi_state = INITIALIZATION
+
+    @fmi_call
+    def exit_initialization_mode(self):
+        self._require_state("fmi2ExitInitializationMode", INITIALIZATION)
+        self.time = self.start_time
+        self.setup()
+        self.fmi_state = STEP
+
+    @fmi_call
+    def do_step(self, current_time, step_size):
+        self._require_state("fmi2DoStep", STEP)
+        if not (math.isfinite(step_size) and step_size > 0):
+            raise StepRefused(f"communicationStepSize = {step_size!r} s must be > 0")
+        if not math.isfinite(current_time) or abs(current_time - self.time) > time_tolerance(self.time):
+            raise StepRefused(f"currentCommunicationPoint = {current_time!r} s, expected "
+                              f"{self.time!r} s (the end of the last step)")
+        end = current_time + step_size
+        if self.stop_time is not None and end > self.stop_time + time_tolerance(self.stop_time):
+            raise StepRefused(f"step to {end!r} s goes past stopTime = {self.stop_time!r} s")
+        self.step(current_time, step_size)
+        self.time = end
+        return True
+
+    @fmi_call
+    def terminate(self):
+        self._require_state("fmi2Terminate", INITIALIZATION, STEP)
+        self.fmi_state = TERMINATED
+
+    # -- getters and setters --------------------------------------------------------
+    def _variable(self, vr, type_name, call):
+        try:
+            var = self.VARIABLES[vr]
+        except (IndexError, TypeError):
+            raise FmuUsageError(f"{call}: no variable with valueReference {vr!r}") from None
+        if vr < 0 or var.type != type_name:
+            raise FmuUsageError(f"{call}: valueReference {vr} is {var.name}, of type {var.type}, "
+                                f"not {type_name}")
+        return var
+
+    def _get(self, vrs, type_name, call):
+        values = []
+        for vr in vrs:
+            var = self._variable(vr, type_name, call)
+            source = self.values if var.settable else self.outputs
+            values.append(source[var.name])
+        return values
+
+    def _set(self, vrs, values, type_name, call):
+        self._require_state(call, INSTANTIATED, INITIALIZATION, STEP)
+        checked = []
+        for vr, value in zip(vrs, values):
+            var = self._variable(vr, type_name, call)
+            if not var.settable:
+                raise FmuUsageError(f"{call}: {var.name} is an {var.causality} and cannot be set")
+            if self.fmi_state == STEP and var.causality == "parameter" and var.variability != "tunable":
+                raise FmuUsageError(f"{call}: {var.name} is a fixed parameter; set it before "
+                                    f"fmi2ExitInitializationMode")
+            try:
+                checked.append((var.name, var.coerce(value)))
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise FmuUsageError(f"{call}: {exc}") from None
+        # All values are checked before any is stored: a refused call changes nothing.
+        for name, value in checked:
+            self.values[name] = value
+        self.on_set([name for name, _ in checked])
+
+    def on_set(self, names):
+        """Called after variables were set (tunable parameters may react)."""
+
+    @fmi_call
+    def get_real(self, vrs):
+        return [float(v) for v in self._get(vrs, "Real", "fmi2GetReal")]
+
+    @fmi_call
+    def get_integer(self, vrs):
+        return [int(v) for v in self._get(vrs, "Integer", "fmi2GetInteger")]
+
+    @fmi_call
+    def get_boolean(self, vrs):
+        return [bool(v) for v in self._get(vrs, "Boolean", "fmi2GetBoolean")]
+
+    @fmi_call
+    def get_string(self, vrs):
+        if len(vrs):
+            raise FmuUsageError(f"fmi2GetString: this model has no String variables (vr {vrs[0]})")
+        return []
+
+    @fmi_call
+    def set_real(self, vrs, values):
+        self._set(vrs, values, "Real", "fmi2SetReal")
+
+    @fmi_call
+    def set_integer(self, vrs, values):
+        self._set(vrs, values, "Integer", "fmi2SetInteger")
+
+    @fmi_call
+    def set_boolean(self, vrs, values):
+        self._set(vrs, values, "Boolean", "fmi2SetBoolean")
+
+    @fmi_call
+    def set_string(self, vrs, values):
+        if len(vrs):
+            raise FmuUsageError(f"fmi2SetString: this model has no String variables (vr {vrs[0]})")
+
+    # -- saved state: not supported unless a subclass says so --------------------------
+    @fmi_call
+    def _get_fmu_state(self):
+        raise FmuUsageError("fmi2GetFMUstate is not supported by this FMU")
+
+    @fmi_call
+    def _set_fmu_state(self, state):
+        raise FmuUsageError("fmi2SetFMUstate is not supported by this FMU")
+
+    # -- convenience for Python users and tests -------------------------------------------
+    def set_by_name(self, **values):
+        """Set variables by name, as an importing tool would (checked like FMI sets)."""
+        index = self.variable_index()
+        for name, value in values.items():
+            if name not in index:
+                raise KeyError(f"{type(self).__name__} has no variable {name!r}")
+            var = self.VARIABLES[index[name]]
+            setter = {"Real": self.set_real, "Integer": self.set_integer,
+                      "Boolean": self.set_boolean}[var.type]
+            setter([index[name]], [value])
+
+    def get_by_name(self, *names):
+        """Values of the named variables, as a list."""
+        index = self.variable_index()
+        result = []
+        for name in names:
+            var = self.VARIABLES[index[name]]
+            source = self.values if var.settable else self.outputs
+            result.append(source[name])
+        return result

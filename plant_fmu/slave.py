@@ -1,0 +1,121 @@
+"""FMI glue of the PneumaticIsolationTable FMU: variables and calls into the core.
+
+All numerics live in :mod:`plant_fmu.simulator` and :mod:`plant_fmu.sensors`;
+this class only maps FMI variables onto them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fmu_support.slave import GuardedSlave, StepRefused
+from fmu_support.variables import (Variable, check_nonnegative, check_positive, real_input,
+                                   real_output, real_parameter)
+
+from .model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, SENSOR_NOISE_STD,
+                    TRANSPORT_DELAY, PlantCoefficients)
+from .sensors import NoisySensors
+from .simulator import PlantSimulator
+
+__all__ = ["PneumaticIsolationTable"]
+
+_C = DEFAULT_COEFFICIENTS
+_STATE = (("z", "m", "table displacement, positive up"),
+          ("dz", "m/s", "table velocity"),
+          ("p_a", "Pa", "air-spring pressure deviation from equilibrium"),
+          ("p_b", "Pa", "buffer-tank pressure deviation from equilibrium"))
+_SIGMA = dict(zip(("z", "dz", "p_a", "p_b"), SENSOR_NOISE_STD))
+_IMPULSE_DEPS = ("impulse_time", "impulse", "m")
+
+
+def _state_deps(name):
+    return (f"{name}0",) + (_IMPULSE_DEPS if name == "dz" else ())
+
+
+def _check_seed(value):
+    return None if 0 <= value <= 2**31 - 1 else "must be in 0 ... 2147483647"
+
+
+VARIABLES = (
+    real_input("u", "kg/s", "Air mass flow commanded into the air spring, held over the step; "
+               "acts after the transport delay L"),
+    real_input("f_d", "N", "External force on the table, positive up, held over the step "
+               "(not delayed)"),
+    *(real_output(name, unit, f"True {text}", _state_deps(name)) for name, unit, text in _STATE),
+    *(real_output(f"{name}_meas", unit, f"Measured {text}: true value plus Gaussian noise of "
+                  f"std sigma_{name} when sensor_noise is on",
+                  _state_deps(name) + ("sensor_noise", "seed", f"sigma_{name}"))
+      for name, unit, text in _STATE),
+    real_output("u_act", "kg/s", "Delayed flow acting on the spring now, u(t - L)"),
+    real_parameter("L", TRANSPORT_DELAY, "s", "Transport delay of the air flow (need not be a "
+                   "multiple of the step size)", check=check_nonnegative),
+    real_parameter("k_m", _C.k_m, "1/s2", "Stiffness over mass", check=check_nonnegative),
+    real_parameter("c_m", _C.c_m, "1/s", "Damping over mass", check=check_nonnegative),
+    real_parameter("Ae_m", _C.Ae_m, "m2/kg", "Effective spring area over mass",
+                   check=check_nonnegative),
+    real_parameter("k_pz", _C.k_pz, "Pa/m", "Spring pressure change per displacement",
+                   check=check_nonnegative),
+    real_parameter("g_a", _C.g_a, "1/s", "Spring-to-tank flow conductance, spring side",
+                   check=check_nonnegative),
+    real_parameter("g_b", _C.g_b, "1/s", "Spring-to-tank flow conductance, tank side",
+                   check=check_nonnegative),
+    real_parameter("b_u", _C.b_u, "Pa/kg", "Spring pressure rise per kilogram of air",
+                   check=check_nonnegative),
+    real_parameter("m", _C.m, "kg", "Equivalent table mass (converts force and impulse to "
+                   "acceleration)", check=check_positive),
+    *(real_parameter(f"{name}0", 0.0, unit, f"Initial {text}") for name, unit, text in _STATE),
+    Variable("sensor_noise", "Boolean", "parameter", "fixed",
+             "Add Gaussian noise to the *_meas outputs", start=False),
+    Variable("seed", "Integer", "parameter", "fixed",
+             "Seed of the sensor-noise generator (numpy PCG64)", start=0, check=_check_seed),
+    *(real_parameter(f"sigma_{name}", _SIGMA[name], unit,
+                     f"Noise standard deviation of {name}_meas (paper Eq. 25)",
+                     check=check_nonnegative) for name, unit, _ in _STATE),
+    real_parameter("impulse_time", 1.0, "s", "Time of the impulse disturbance"),
+    real_parameter("impulse", BALL_DROP_IMPULSE, "N.s",
+                   "Impulse of the dropped ball on the table, acting downward (-z); 0 disables. "
+                   "Default: 0.138 kg ball from 0.6 m, restitution 0.6"),
+)
+
+
+class PneumaticIsolationTable(GuardedSlave):
+    """Vertical motion of a table on air springs with a delayed flow input (Eq. 1)."""
+
+    VARIABLES = VARIABLES
+    MODEL_DESCRIPTION = (
+        "Pneumatic isolation table on air springs with a buffer tank: state z, dz, p_a, p_b; "
+        "air mass flow u acts after the transport delay L (paper Eq. 1). Integrated exactly "
+        "for any communication step size; impulse disturbance and noisy sensors.")
+    DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.005}
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = self.MODEL_DESCRIPTION
+        self.simulator = None
+        self.sensors = None
+
+    def setup(self):
+        v = self.values
+        coeffs = PlantCoefficients(**{name: v[name] for name in PlantCoefficients.__dataclass_fields__})
+        self.simulator = PlantSimulator(
+            coeffs, L=v["L"], impulse_time=v["impulse_time"], impulse=v["impulse"],
+            x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]], t0=self.start_time)
+        self.sensors = NoisySensors(
+            std=[v["sigma_z"], v["sigma_dz"], v["sigma_p_a"], v["sigma_p_b"]],
+            rng=np.random.default_rng(v["seed"]), enabled=v["sensor_noise"])
+        self._publish()
+
+    def step(self, current_time, step_size):
+        try:
+            self.simulator.advance(current_time + step_size, self.values["u"], self.values["f_d"])
+        except ValueError as exc:
+            raise StepRefused(str(exc)) from None
+        self._publish()
+
+    def _publish(self):
+        x = self.simulator.x
+        y = self.sensors.measure(x)
+        out = self.outputs
+        out["z"], out["dz"], out["p_a"], out["p_b"] = (float(s) for s in x)
+        out["z_meas"], out["dz_meas"], out["p_a_meas"], out["p_b_meas"] = (float(s) for s in y)
+        out["u_act"] = self.simulator.u_act
