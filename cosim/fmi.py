@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import shutil
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 from fmpy import calloc, extract, free, read_model_description
@@ -99,6 +100,7 @@ class FmuInstance:
         self.name = name
         self.log = []
         self.time = None
+        self.step_sizes = Counter()     # {communicationStepSize: number of doStep calls}
         self._alive = False
         md = fmu.model_description
         self._slave = FMU2Slave(guid=md.guid, unzipDirectory=fmu.unzipdir,
@@ -220,5 +222,6 @@ class FmuInstance:
         """One communication step from ``current_time`` [s] by ``step_size`` [s]."""
         self.time = current_time
         self._call("fmi2DoStep", self._slave.doStep, current_time, step_size)
+        self.step_sizes[step_size] += 1
         self.time = current_time + step_size
 

@@ -119,6 +119,9 @@ class FmuSpec:
         Path of the FMU's readme, relative to the repository.
     requires : tuple of (str, str)
         Host packages and minimum versions the FMU needs at run time.
+    options_module : str or None
+        Module (path relative to the repository) holding build-time options,
+        rewritten in the FMU's copy when options are given.
     """
 
     model: str
@@ -126,6 +129,7 @@ class FmuSpec:
     packages: tuple
     readme: str
     requires: tuple = field(default=(("numpy", "1.26"), ("scipy", "1.11")))
+    options_module: str | None = None
 
 
 FMUS = {
@@ -134,6 +138,14 @@ FMUS = {
         module="plant_fmu.slave",
         packages=("fmu_support", "plant_fmu"),
         readme="plant_fmu/README.md",
+    ),
+    "MultirateMPCController": FmuSpec(
+        model="MultirateMPCController",
+        module="controller_fmu.slave",
+        packages=("fmu_support", "plant_fmu", "controller_fmu"),
+        readme="controller_fmu/README.md",
+        requires=(("numpy", "1.26"), ("scipy", "1.11"), ("control", "0.10.1")),
+        options_module="controller_fmu/build_options.py",
     ),
 }
 
@@ -150,7 +162,23 @@ def _documentation(spec, folder):
         f"<body><pre>\n{escaped}</pre></body></html>\n", encoding="utf-8")
 
 
-def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True):
+def _write_options(spec, stage, options):
+    if spec.options_module is None:
+        raise ValueError(f"{spec.model} has no build options")
+    path = stage / spec.options_module
+    known = {}
+    exec(compile(path.read_text(encoding="utf-8"), str(path), "exec"), known)
+    text = path.read_text(encoding="utf-8")
+    for name, value in options.items():
+        if name not in known or not name.isupper():
+            raise ValueError(f"{spec.model} has no build option {name!r}")
+        if type(value) is not type(known[name]):
+            raise ValueError(f"build option {name} must be a {type(known[name]).__name__}")
+        text += f"{name} = {value!r}  # set by the build\n"
+    path.write_text(text, encoding="utf-8")
+
+
+def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True, options=None):
     """Build one FMU into ``dest`` and return its path.
 
     Parameters
@@ -160,6 +188,8 @@ def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True):
         Output folder; created if missing.
     validate : bool
         Run ``fmpy.validation.validate_fmu`` and raise if it finds problems.
+    options : dict, optional
+        Build-time options, e.g. ``{"N_BUILT": 6}`` for the controller.
 
     Returns
     -------
@@ -175,6 +205,8 @@ def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True):
         stage.mkdir()
         for package in spec.packages:
             shutil.copytree(REPO / package, stage / package, ignore=_IGNORE)
+        if options:
+            _write_options(spec, stage, options)
         script = stage / f"{spec.model}.py"
         script.write_text(ENTRY_TEMPLATE.format(
             model=spec.model, module=spec.module, packages=tuple(spec.packages),
@@ -196,10 +228,14 @@ def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True):
     return Path(fmu)
 
 
-def build_all(dest=DEFAULT_OUTPUT, names=None):
-    """Build the named FMUs (default: all) into ``dest``; return ``{name: path}``."""
+def build_all(dest=DEFAULT_OUTPUT, names=None, options=None):
+    """Build the named FMUs (default: all) into ``dest``; return ``{name: path}``.
+
+    ``options`` maps a model name to its build options.
+    """
     names = list(FMUS) if names is None else list(names)
     unknown = [n for n in names if n not in FMUS]
     if unknown:
         raise KeyError(f"unknown FMU {unknown[0]!r}; known: {', '.join(FMUS)}")
-    return {name: build_fmu(FMUS[name], dest) for name in names}
+    options = options or {}
+    return {name: build_fmu(FMUS[name], dest, options=options.get(name)) for name in names}

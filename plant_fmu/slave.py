@@ -6,25 +6,19 @@ this class only maps FMI variables onto them.
 
 from __future__ import annotations
 
-import numpy as np
-
 from fmu_support.slave import GuardedSlave, StepRefused
 from fmu_support.variables import (Variable, check_nonnegative, check_positive, real_input,
                                    real_output, real_parameter)
 
-from .model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, SENSOR_NOISE_STD,
-                    TRANSPORT_DELAY, PlantCoefficients)
-from .sensors import NoisySensors
-from .simulator import PlantSimulator
+from .parameters import DEFAULT_PARAMETERS, build_plant
 
 __all__ = ["PneumaticIsolationTable"]
 
-_C = DEFAULT_COEFFICIENTS
+_P = DEFAULT_PARAMETERS
 _STATE = (("z", "m", "table displacement, positive up"),
           ("dz", "m/s", "table velocity"),
           ("p_a", "Pa", "air-spring pressure deviation from equilibrium"),
           ("p_b", "Pa", "buffer-tank pressure deviation from equilibrium"))
-_SIGMA = dict(zip(("z", "dz", "p_a", "p_b"), SENSOR_NOISE_STD))
 _IMPULSE_DEPS = ("impulse_time", "impulse", "m")
 
 
@@ -47,32 +41,32 @@ VARIABLES = (
                   _state_deps(name) + ("sensor_noise", "seed", f"sigma_{name}"))
       for name, unit, text in _STATE),
     real_output("u_act", "kg/s", "Delayed flow acting on the spring now, u(t - L)"),
-    real_parameter("L", TRANSPORT_DELAY, "s", "Transport delay of the air flow (need not be a "
+    real_parameter("L", _P["L"], "s", "Transport delay of the air flow (need not be a "
                    "multiple of the step size)", check=check_nonnegative),
-    real_parameter("k_m", _C.k_m, "1/s2", "Stiffness over mass", check=check_nonnegative),
-    real_parameter("c_m", _C.c_m, "1/s", "Damping over mass", check=check_nonnegative),
-    real_parameter("Ae_m", _C.Ae_m, "m2/kg", "Effective spring area over mass",
+    real_parameter("k_m", _P["k_m"], "1/s2", "Stiffness over mass", check=check_nonnegative),
+    real_parameter("c_m", _P["c_m"], "1/s", "Damping over mass", check=check_nonnegative),
+    real_parameter("Ae_m", _P["Ae_m"], "m2/kg", "Effective spring area over mass",
                    check=check_nonnegative),
-    real_parameter("k_pz", _C.k_pz, "Pa/m", "Spring pressure change per displacement",
+    real_parameter("k_pz", _P["k_pz"], "Pa/m", "Spring pressure change per displacement",
                    check=check_nonnegative),
-    real_parameter("g_a", _C.g_a, "1/s", "Spring-to-tank flow conductance, spring side",
+    real_parameter("g_a", _P["g_a"], "1/s", "Spring-to-tank flow conductance, spring side",
                    check=check_nonnegative),
-    real_parameter("g_b", _C.g_b, "1/s", "Spring-to-tank flow conductance, tank side",
+    real_parameter("g_b", _P["g_b"], "1/s", "Spring-to-tank flow conductance, tank side",
                    check=check_nonnegative),
-    real_parameter("b_u", _C.b_u, "Pa/kg", "Spring pressure rise per kilogram of air",
+    real_parameter("b_u", _P["b_u"], "Pa/kg", "Spring pressure rise per kilogram of air",
                    check=check_nonnegative),
-    real_parameter("m", _C.m, "kg", "Equivalent table mass (converts force and impulse to "
+    real_parameter("m", _P["m"], "kg", "Equivalent table mass (converts force and impulse to "
                    "acceleration)", check=check_positive),
-    *(real_parameter(f"{name}0", 0.0, unit, f"Initial {text}") for name, unit, text in _STATE),
+    *(real_parameter(f"{name}0", _P[f"{name}0"], unit, f"Initial {text}") for name, unit, text in _STATE),
     Variable("sensor_noise", "Boolean", "parameter", "fixed",
-             "Add Gaussian noise to the *_meas outputs", start=False),
+             "Add Gaussian noise to the *_meas outputs", start=_P["sensor_noise"]),
     Variable("seed", "Integer", "parameter", "fixed",
-             "Seed of the sensor-noise generator (numpy PCG64)", start=0, check=_check_seed),
-    *(real_parameter(f"sigma_{name}", _SIGMA[name], unit,
+             "Seed of the sensor-noise generator (numpy PCG64)", start=_P["seed"], check=_check_seed),
+    *(real_parameter(f"sigma_{name}", _P[f"sigma_{name}"], unit,
                      f"Noise standard deviation of {name}_meas (paper Eq. 25)",
                      check=check_nonnegative) for name, unit, _ in _STATE),
-    real_parameter("impulse_time", 1.0, "s", "Time of the impulse disturbance"),
-    real_parameter("impulse", BALL_DROP_IMPULSE, "N.s",
+    real_parameter("impulse_time", _P["impulse_time"], "s", "Time of the impulse disturbance"),
+    real_parameter("impulse", _P["impulse"], "N.s",
                    "Impulse of the dropped ball on the table, acting downward (-z); 0 disables. "
                    "Default: 0.138 kg ball from 0.6 m, restitution 0.6"),
 )
@@ -95,14 +89,8 @@ class PneumaticIsolationTable(GuardedSlave):
         self.sensors = None
 
     def setup(self):
-        v = self.values
-        coeffs = PlantCoefficients(**{name: v[name] for name in PlantCoefficients.__dataclass_fields__})
-        self.simulator = PlantSimulator(
-            coeffs, L=v["L"], impulse_time=v["impulse_time"], impulse=v["impulse"],
-            x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]], t0=self.start_time)
-        self.sensors = NoisySensors(
-            std=[v["sigma_z"], v["sigma_dz"], v["sigma_p_a"], v["sigma_p_b"]],
-            rng=np.random.default_rng(v["seed"]), enabled=v["sensor_noise"])
+        params = {name: self.values[name] for name in DEFAULT_PARAMETERS}
+        self.simulator, self.sensors = build_plant(params, t0=self.start_time)
         self._publish()
 
     def step(self, current_time, step_size):

@@ -1,6 +1,6 @@
 """Build the project's FMUs into build/fmus/ (or --out DIR) and validate them.
 
-Usage: python scripts/build_fmus.py [--out DIR] [NAME ...]
+Usage: python scripts/build_fmus.py [--out DIR] [--controller-n N] [NAME ...]
 """
 
 import argparse
@@ -14,10 +14,18 @@ def main(argv=None):
     parser.add_argument("names", nargs="*", metavar="NAME",
                         help=f"FMUs to build (default: all of {', '.join(FMUS)})")
     parser.add_argument("--out", default=str(DEFAULT_OUTPUT), help="output folder (default: %(default)s)")
+    parser.add_argument("--controller-n", type=int, default=None, metavar="N",
+                        help="outputs U[1]..U[N] of the controller, the largest T_y / T_u it "
+                             "supports (default 4)")
     args = parser.parse_args(argv)
+    options = {}
+    if args.controller_n is not None:
+        if args.controller_n < 1:
+            parser.error("--controller-n must be >= 1")
+        options["MultirateMPCController"] = {"N_BUILT": args.controller_n}
     try:
-        built = build_all(args.out, args.names or None)
-    except (KeyError, RuntimeError) as exc:
+        built = build_all(args.out, args.names or None, options)
+    except (KeyError, ValueError, RuntimeError) as exc:
         print(f"build_fmus: {exc}", file=sys.stderr)
         return 1
     for name, path in built.items():

@@ -14,3 +14,16 @@ def fmus(tmp_path_factory):
 @pytest.fixture(scope="session")
 def plant_fmu_path(fmus):
     return fmus["PneumaticIsolationTable"]
+
+
+from hypothesis import settings  # noqa: E402
+
+# Reproducible property tests: the same examples on every run and machine.
+settings.register_profile("project", derandomize=True, database=None, deadline=None,
+                          max_examples=150)
+settings.load_profile("project")
+
+
+@pytest.fixture(scope="session")
+def controller_fmu_path(fmus):
+    return fmus["MultirateMPCController"]

@@ -1,0 +1,126 @@
+"""Kalman filter of Sec. 6.2 (Eq. 22-26) for a multirate loop.
+
+The filter's model is the plant at the input period ``T_u`` (``A_2`` at 5 ms
+for the proposed method, ``A_1`` at 20 ms for the conventional one), with
+process noise covariance ``R_v`` per model step. Measurements arrive every
+``n`` model steps (``T_y = n T_u``): between them the filter predicts through
+the ``n`` known, delayed inputs, and it corrects once per measurement.
+
+The steady-state gain therefore comes from the Riccati equation (Eq. 24) of
+the measurement-period system: ``A_n = A^n`` and the process noise summed over
+the ``n`` steps, ``Q_n = sum_j A^j R_v A^j'``. For ``n = 1`` this is Eq. 24
+itself. ``K = P C' (C P C' + R_e)^-1`` (Eq. 23) with ``C = I`` and P the
+prior (predicted) covariance, so that Eq. 22 gives the filtered estimate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from .design import RESIDUAL_TOLERANCE, scaled_residual
+
+__all__ = ["kalman_gain", "KalmanFilter", "R_V_PAPER"]
+
+#: The paper's process noise covariance per model step (Eq. 26).
+R_V_PAPER = (1e-13, 1e-7, 0.5, 1.0)
+
+
+def kalman_gain(A, R_v, R_e, n=1):
+    """Steady-state gain of a filter that corrects every ``n`` steps of ``A``.
+
+    Parameters
+    ----------
+    A : array_like, shape (4, 4)
+        Model at the input period.
+    R_v : array_like, shape (4, 4)
+        Process noise covariance per step of ``A``.
+    R_e : array_like, shape (4, 4)
+        Measurement noise covariance (C = I).
+    n : int
+        Model steps per measurement.
+
+    Returns
+    -------
+    K : ndarray, shape (4, 4)
+        Gain of the correction ``x+ = x- + K (y - x-)``.
+    P : ndarray, shape (4, 4)
+        Steady-state prior covariance.
+    residual : float
+        Scaled residual of the Riccati equation.
+    """
+    A = np.asarray(A, dtype=float)
+    R_v = np.asarray(R_v, dtype=float)
+    R_e = np.asarray(R_e, dtype=float)
+    An = np.eye(A.shape[0])
+    Qn = np.zeros_like(A)
+    for _ in range(int(n)):
+        Qn = Qn + An @ R_v @ An.T
+        An = A @ An
+    # Work in units of the measurement noise: x = S xs with S = sqrt(diag(R_e)).
+    s = np.sqrt(np.diag(R_e))
+    if not np.all(s > 0):
+        raise ValueError("the measurement noise covariance R_e must be positive definite")
+    As = An / s[:, None] * s
+    Qs = Qn / np.outer(s, s)
+    Rs = R_e / np.outer(s, s)
+    Ps = solve_discrete_are(As.T, np.eye(len(s)), Qs, Rs)    # dual (filter) Riccati equation
+    P = Ps * np.outer(s, s)
+    P = 0.5 * (P + P.T)
+    K = P @ np.linalg.inv(P + R_e)
+    post = P - K @ P
+    residual = scaled_residual(An @ post @ An.T + Qn - P, P)
+    if not residual < RESIDUAL_TOLERANCE:
+        raise ValueError(f"the Kalman Riccati solution is inaccurate (scaled residual {residual:.3g})")
+    return K, P, residual
+
+
+class KalmanFilter:
+    """Predict through known delayed inputs, correct once per measurement.
+
+    Parameters
+    ----------
+    A, B : ndarray
+        Model at the input period (4 x 4, 4 x 1).
+    K : ndarray, shape (4, 4)
+        Gain from :func:`kalman_gain`.
+    x0 : array_like, shape (4,)
+        Prior estimate before the first measurement; the plant is assumed to
+        start at rest, so the default is 0.
+    """
+
+    def __init__(self, A, B, K, x0=(0.0, 0.0, 0.0, 0.0)):
+        self.A = np.asarray(A, dtype=float)
+        self.B = np.asarray(B, dtype=float).reshape(-1)
+        self.K = np.asarray(K, dtype=float)
+        self.x = np.array(x0, dtype=float)     # estimate at the last measurement instant
+
+    def predict(self, u_acting):
+        """Prior estimate after the model steps with the given acting inputs [kg/s]."""
+        x = self.x
+        for u in u_acting:
+            x = self.A @ x + self.B * u
+        return x
+
+    def update(self, u_acting, y):
+        """Advance to the next measurement instant and correct with ``y``.
+
+        Parameters
+        ----------
+        u_acting : sequence of float
+            Flow acting on the plant in each model step since the last
+            measurement (the commands, delayed).
+        y : array_like, shape (4,) or None
+            Measurement; None (or non-finite) predicts without correcting.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            The new estimate.
+        """
+        prior = self.predict(u_acting)
+        if y is None or not np.all(np.isfinite(y)):
+            self.x = prior
+        else:
+            self.x = prior + self.K @ (np.asarray(y, dtype=float) - prior)
+        return self.x.copy()

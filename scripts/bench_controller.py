@@ -1,0 +1,60 @@
+"""Time per controller decision of each method, next to the 20 ms real-time budget.
+
+Usage: python scripts/bench_controller.py [--decisions N]
+
+The states are taken from a closed-loop impulse response (so the searches see
+realistic inputs); each decision is timed alone and the median is reported.
+"""
+
+import argparse
+import time
+
+import numpy as np
+
+from controller_fmu.controller import ControllerSettings, MultirateController
+from controller_fmu.design import paper_weights
+from cosim.inprocess import run_inprocess
+from cosim.schedule import Schedule
+
+BUDGET = 0.020   # s: one measurement period
+
+
+def states(n_samples):
+    run = run_inprocess(Schedule(stop_time=3.0), {"sensor_noise": True, "seed": 0}, {"method": 3})
+    x = np.column_stack([run[k] for k in ("z_meas", "dz_meas", "p_a_meas", "p_b_meas")])
+    rng = np.random.default_rng(0)
+    return x[rng.integers(0, len(x), n_samples)]
+
+
+def median_decision_time(settings, ys):
+    c = MultirateController(settings)
+    times = []
+    for y in ys:
+        t0 = time.perf_counter()
+        c.decide(y)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--decisions", type=int, default=2000, help="decisions timed per case")
+    args = parser.parse_args(argv)
+    ys = states(args.decisions)
+    q17 = paper_weights(17, 16)
+    cases = [
+        ("conventional (20 ms, n = 1)", ControllerSettings(method=1, T_y=0.02, T_u=0.02, q=q17)),
+        ("gradient MPC, n = 4", ControllerSettings(method=2)),
+        ("exact MPC, n = 4 (81 candidates)", ControllerSettings(method=3)),
+        ("gradient MPC, n = 4, Kalman", ControllerSettings(method=2, kalman=True)),
+        ("exact MPC, n = 6 (729 candidates)", ControllerSettings(method=3, T_y=0.030)),
+        ("exact MPC, n = 8 (6561 candidates)", ControllerSettings(method=3, T_y=0.040)),
+    ]
+    print(f"{'method':<38} {'median per decision':>20} {'share of 20 ms':>15}")
+    for name, settings in cases:
+        t = median_decision_time(settings, ys)
+        print(f"{name:<38} {t * 1e6:>17.1f} us {t / BUDGET:>14.2%}")
+
+
+if __name__ == "__main__":
+    main()
