@@ -33,8 +33,8 @@ global one: :func:`exact_search` is the yardstick.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from itertools import product
+from typing import NamedTuple
 
 import numpy as np
 
@@ -77,6 +77,7 @@ class MpcProblem:
 
     def __init__(self, X, Y, W, G_plus, G_minus):
         self.X, self.Y, self.W = X, Y, W
+        self.X_rows = X.tolist()
         self.n = X.shape[0]
         self.levels = np.array([G_minus, 0.0, G_plus])
         self._candidates = None
@@ -105,8 +106,7 @@ class MpcProblem:
         return self._candidates
 
 
-@dataclass(frozen=True)
-class Decision:
+class Decision(NamedTuple):
     """One decision of a control law.
 
     Attributes
@@ -136,7 +136,7 @@ class Decision:
     iterations: int = 0
 
 
-def gradient_search(problem, x, max_iterations=None):
+def gradient_search(problem, x, max_iterations=None, lin=None):
     """The paper's Steps 1-4 (see the module docstring for the update rule).
 
     Parameters
@@ -147,6 +147,8 @@ def gradient_search(problem, x, max_iterations=None):
     max_iterations : int, optional
         Bound on Step 2's iterations; default ``3^n`` (the grid size), which a
         deterministic walk on the grid cannot exceed without repeating.
+    lin : ndarray, optional
+        ``2 Y' x`` if already computed.
 
     Returns
     -------
@@ -154,58 +156,73 @@ def gradient_search(problem, x, max_iterations=None):
     iterations : int
         Step 2 iterations done.
     """
-    lin = problem.linear_term(x)
-    X, levels, n = problem.X, problem.levels, problem.n
-    idx = np.zeros(n, dtype=int)           # Step 1: U^0 = 0 (level index -1, 0, +1)
-    seen = {idx.tobytes(): 0}
+    # Plain Python on short lists: for n <= 8 this is several times faster than
+    # numpy, whose per-call overhead dominates on 4-element vectors.
+    lin = (problem.linear_term(x) if lin is None else lin).tolist()
+    X = problem.X_rows                    # symmetric: row j is also column j
+    levels = problem.levels.tolist()      # [G-, 0, G+]: level index i -> levels[i + 1]
+    n = problem.n
+
+    def gradient(idx):                    # Eq. 13: lin + 2 X U, skipping the zeros of U
+        g = list(lin)
+        for j, i in enumerate(idx):
+            if i:
+                u2 = 2.0 * levels[i + 1]
+                g = [gr + u2 * xr for gr, xr in zip(g, X[j])]
+        return g
+
+    def cost(idx):                        # Eq. 12
+        U = [levels[i + 1] for i in idx]
+        return sum(u * (lin[r] + sum(xr * v for xr, v in zip(X[r], U)))
+                   for r, u in enumerate(U) if u)
+
+    idx = (0,) * n                        # Step 1: U^0 = 0 (level indices -1, 0, +1)
+    seen = {idx: 0}
     path = [idx]
     limit = 3 ** n if max_iterations is None else max_iterations
     iterations = 0
     candidates = [idx]
-    while iterations < limit:              # Step 2
-        U = levels[idx + 1]
-        g = lin + 2.0 * (X @ U)
-        nxt = np.clip(idx - np.sign(g).astype(int), -1, 1)
+    g = list(lin)
+    while iterations < limit:             # Step 2
+        nxt = tuple(i + (gj < 0) - (gj > 0) if -1 <= i + (gj < 0) - (gj > 0) <= 1 else i
+                    for i, gj in zip(idx, g))
         iterations += 1
-        if np.array_equal(nxt, idx):       # nothing can move
-            candidates = [idx]
+        if nxt == idx:                    # nothing can move
             break
-        if len(path) >= 2 and np.array_equal(nxt, path[-2]):
-            candidates = [path[-1], nxt]   # the paper's oscillation U^{l+1} = U^{l-1}
+        if len(path) >= 2 and nxt == path[-2]:
+            candidates = [path[-1], nxt]  # the paper's oscillation U^{l+1} = U^{l-1}
             break
-        key = nxt.tobytes()
-        if key in seen:                    # a longer cycle
-            candidates = path[seen[key]:]
+        if nxt in seen:                   # a longer cycle
+            candidates = path[seen[nxt]:]
             break
-        seen[key] = len(path)
+        seen[nxt] = len(path)
         path.append(nxt)
         idx = nxt
         candidates = [idx]
+        g = gradient(idx)
     # Step 3: the better candidate.
-    costs = [problem.cost(levels[c + 1], lin) for c in candidates]
-    idx = candidates[int(np.argmin(costs))].copy()
-    best = min(costs)
+    idx = list(min(candidates, key=cost) if len(candidates) > 1 else candidates[0])
     # Step 4: shift single elements in their descent direction while J decreases.
+    # Shifting element j by delta changes J by exactly delta * (g_j + X_jj delta).
+    g = gradient(idx)
     while True:
-        U = levels[idx + 1]
-        g = lin + 2.0 * (X @ U)
-        trial_best, trial_idx = best, None
+        best, best_j, best_delta = 0.0, -1, 0.0
         for j in range(n):
-            step = -int(np.sign(g[j]))
-            if step == 0 or not -1 <= idx[j] + step <= 1:
+            target = idx[j] + (g[j] < 0) - (g[j] > 0)
+            if target == idx[j] or not -1 <= target <= 1:
                 continue
-            trial = idx.copy()
-            trial[j] += step
-            c = problem.cost(levels[trial + 1], lin)
-            if c < trial_best:
-                trial_best, trial_idx = c, trial
-        if trial_idx is None:
+            delta = levels[target + 1] - levels[idx[j] + 1]
+            change = delta * (g[j] + X[j][j] * delta)
+            if change < best:
+                best, best_j, best_delta = change, j, delta
+        if best_j < 0:
             break
-        idx, best = trial_idx, trial_best
-    return levels[idx + 1], iterations
+        idx[best_j] += (best_delta > 0) - (best_delta < 0)
+        g = [gr + 2.0 * best_delta * xr for gr, xr in zip(g, X[best_j])]
+    return np.array([levels[i + 1] for i in idx]), iterations
 
 
-def exact_search(problem, x):
+def exact_search(problem, x, lin=None):
     """Global minimiser of J over all ``3^n`` sequences (vectorized).
 
     Returns
@@ -214,13 +231,15 @@ def exact_search(problem, x):
         The first minimiser in :attr:`MpcProblem.candidates` order (zero first).
     """
     C = problem.candidates
-    costs = C @ problem.linear_term(x) + problem._quadratic
+    lin = problem.linear_term(x) if lin is None else lin
+    costs = C @ lin + problem._quadratic
     return C[int(np.argmin(costs))].copy()
 
 
-def continuous_search(problem, x):
+def continuous_search(problem, x, lin=None):
     """Unconstrained minimiser ``-X^-1 Y' x`` (the "continuous actuator")."""
-    return np.linalg.solve(problem.X, -0.5 * problem.linear_term(x))
+    lin = problem.linear_term(x) if lin is None else lin
+    return np.linalg.solve(problem.X, -0.5 * lin)
 
 
 def mpc_decision(problem, x, P, method, dV_threshold=0.0):
@@ -243,15 +262,15 @@ def mpc_decision(problem, x, P, method, dV_threshold=0.0):
     Decision
     """
     iterations = 0
+    lin = problem.linear_term(x)
     if method == "gradient":
-        U_opt, iterations = gradient_search(problem, x)
+        U_opt, iterations = gradient_search(problem, x, lin=lin)
     elif method == "exact":
-        U_opt = exact_search(problem, x)
+        U_opt = exact_search(problem, x, lin=lin)
     elif method == "continuous":
-        U_opt = continuous_search(problem, x)
+        U_opt = continuous_search(problem, x, lin=lin)
     else:
         raise ValueError(f"unknown MPC search {method!r}")
-    lin = problem.linear_term(x)
     J = problem.cost(U_opt, lin)
     dV = problem.delta_v(U_opt, x, lin)
     branch = J <= 0.0 and dV < dV_threshold

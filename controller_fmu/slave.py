@@ -120,7 +120,8 @@ class MultirateMPCController(GuardedSlave):
         self.controller = None
 
     def setup(self):
-        settings = settings_from_parameters({name: self.values[name] for name in _P}, N_BUILT)
+        params = self.parameters()
+        settings = settings_from_parameters({name: params[name] for name in _P}, N_BUILT)
         d_total = round((settings.L + settings.extra_delay) / settings.T_u) if settings.T_u > 0 else 0
         if 4 + d_total > N_Q:
             raise ValueError(f"(L + extra_delay) / T_u = {d_total} delay states, but q has "
@@ -129,11 +130,12 @@ class MultirateMPCController(GuardedSlave):
         self._publish()
 
     def step(self, current_time, step_size):
-        T_y = self.values["T_y"]
+        T_y = self.controller.settings.T_y
         if abs(step_size - T_y) > time_tolerance(T_y):
             raise StepRefused(f"communicationStepSize = {step_size!r} s must equal T_y = {T_y!r} s "
                               f"(this controller measures once per step)")
-        y = np.array([self.values[f"{name}_meas"] for name, _, _ in _MEAS])
+        v = self._v
+        y = np.array([v[vr] for vr in _VR_MEAS])
         self.controller.decide(y)
         if not self.controller.measurement_ok:
             bad = [f"{name}_meas = {float(y[i])!r}" for i, (name, _, _) in enumerate(_MEAS)
@@ -143,15 +145,20 @@ class MultirateMPCController(GuardedSlave):
         self._publish()
 
     def _publish(self):
-        c, out = self.controller, self.outputs
-        decision = c.last
+        c, v = self.controller, self._v
+        d = c.last
         # U[j] samples the command on a grid of T_y / N_BUILT (n divides N_BUILT).
         repeat = N_BUILT // c.n
-        for j in range(N_BUILT):
-            out[f"U[{j + 1}]"] = float(decision.U[j // repeat])
-        out["J"], out["V"], out["dV"] = decision.J, decision.V, decision.dV
-        out["branch"] = decision.branch
-        out["iterations"] = decision.iterations
-        out["measurement_ok"] = c.measurement_ok
-        for i, (name, _, _) in enumerate(_MEAS):
-            out[f"{name}_hat"] = float(c.estimate[i])
+        U = d.U.tolist()
+        values = ([U[j // repeat] for j in range(N_BUILT)]
+                  + [d.J, d.V, d.dV, d.branch, d.iterations, c.measurement_ok]
+                  + c.estimate.tolist())
+        for vr, value in zip(_VR_OUT, values):
+            v[vr] = value
+
+
+_VR = MultirateMPCController.VR
+_VR_MEAS = [_VR[f"{name}_meas"] for name, _, _ in _MEAS]
+_VR_OUT = ([_VR[f"U[{j}]"] for j in range(1, N_BUILT + 1)]
+           + [_VR[n] for n in ("J", "V", "dV", "branch", "iterations", "measurement_ok")]
+           + [_VR[f"{name}_hat"] for name, _, _ in _MEAS])

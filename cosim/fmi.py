@@ -16,8 +16,9 @@ from pathlib import Path
 
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE,
+                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2Integer, fmi2Real, fmi2True, fmi2ValueReference)
 
 __all__ = ["FmuCallError", "ExtractedFmu", "FmuInstance"]
 
@@ -68,13 +69,30 @@ class ExtractedFmu:
         self._tmp = tempfile.mkdtemp(prefix=f"{self.path.stem}_")
         self.unzipdir = extract(str(self.path), unzipdir=self._tmp)
         self.variables = {v.name: v for v in self.model_description.modelVariables}
+        # Loaded libraries of freed instances, reused by the next instance: fmpy
+        # loads a library and inspects all its functions per instance (milliseconds).
+        self._idle = []
 
     @property
     def model_identifier(self):
         return self.model_description.coSimulation.modelIdentifier
 
+    def _take_library(self, instance_name):
+        if self._idle:
+            slave = self._idle.pop()
+            slave.instanceName = instance_name
+            return slave
+        md = self.model_description
+        return FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
+                         modelIdentifier=self.model_identifier, instanceName=instance_name)
+
+    def _return_library(self, slave):
+        self._idle.append(slave)
+
     def cleanup(self):
-        """Remove the extracted files (after every instance is freed)."""
+        """Unload the libraries and remove the extracted files (after every instance is freed)."""
+        while self._idle:
+            self._idle.pop().freeLibrary()
         shutil.rmtree(self._tmp, ignore_errors=True)
 
     def __enter__(self):
@@ -102,9 +120,8 @@ class FmuInstance:
         self.time = None
         self.step_sizes = Counter()     # {communicationStepSize: number of doStep calls}
         self._alive = False
-        md = fmu.model_description
-        self._slave = FMU2Slave(guid=md.guid, unzipDirectory=fmu.unzipdir,
-                                modelIdentifier=fmu.model_identifier, instanceName=name)
+        self._fresh = True
+        self._slave = fmu._take_library(name)
         # fmpy's default logger only prints; keep the messages for error reports.
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
@@ -147,7 +164,9 @@ class FmuInstance:
         try:
             self._slave.instantiate(loggingOn=logging_on, callbacks=self._callbacks)
         except Exception:
+            self._fresh = False
             raise FmuCallError(self.name, "fmi2Instantiate", self.time, 4, list(self.log)) from None
+        self._fresh = False
         self._alive = True
         self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
         if parameters:
@@ -157,13 +176,18 @@ class FmuInstance:
 
     def free(self):
         """Terminate and free the instance; safe to call more than once."""
+        if self._fresh:                     # never instantiated: the library is reusable
+            self._fresh = False
+            self.fmu._return_library(self._slave)
         if self._alive:
             self._alive = False
             try:
                 self._slave.terminate()
             except FMICallException:
                 pass  # the instance is freed anyway
-            self._slave.freeInstance()
+            self._slave.fmi2FreeInstance(self._slave.component)
+            self._slave.component = None
+            self.fmu._return_library(self._slave)
 
     def __enter__(self):
         return self
@@ -200,12 +224,8 @@ class FmuInstance:
                 vals = [bool(v) for v in vals]
             self._call(f"fmi2Set{type_name}", setters[type_name], vrs, vals)
 
-    def set_real(self, vrs, values):
-        """Set Reals by value reference (the fast path of a master loop)."""
-        self._call("fmi2SetReal", self._slave.setReal, vrs, values)
-
     def get_real(self, vrs):
-        """Get Reals by value reference (the fast path of a master loop)."""
+        """Get Reals by value reference."""
         return self._call("fmi2GetReal", self._slave.getReal, vrs)
 
     def get(self, names):
@@ -219,9 +239,67 @@ class FmuInstance:
         return out
 
     def do_step(self, current_time, step_size):
-        """One communication step from ``current_time`` [s] by ``step_size`` [s]."""
+        """One communication step from ``current_time`` [s] by ``step_size`` [s].
+
+        Any status other than OK stops the run (raises :class:`FmuCallError`).
+        """
         self.time = current_time
-        self._call("fmi2DoStep", self._slave.doStep, current_time, step_size)
+        status = self._raw["fmi2DoStep"](self._slave.component, current_time, step_size, fmi2True)
+        if status:
+            self._failed("fmi2DoStep", status)
         self.step_sizes[step_size] += 1
         self.time = current_time + step_size
+
+    # -- the master loop's fast path: fixed variable lists, preallocated buffers ---------------
+    @property
+    def _raw(self):
+        return self._slave._functions      # fmpy's ctypes functions, argument types set
+
+    def _failed(self, call, status):
+        if status >= 4:
+            self._alive = False
+        raise FmuCallError(self.name, call, self.time, status, list(self.log))
+
+    def getter(self, names):
+        """A function returning the current values of the named variables, as floats.
+
+        Variables may be of any numeric type; each type is read with one call.
+        """
+        ctypes_of = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+        groups = []
+        for type_name, c_type in ctypes_of.items():
+            pos = [i for i, n in enumerate(names) if self._lookup(n).type == type_name]
+            if pos:
+                vr = (fmi2ValueReference * len(pos))(*self.value_references([names[i] for i in pos]))
+                groups.append((self._raw[f"fmi2Get{type_name}"], f"fmi2Get{type_name}", vr,
+                               len(pos), (c_type * len(pos))(), pos))
+        component = self._slave.component
+        single = len(groups) == 1 and groups[0][5] == list(range(len(names)))
+        out = [0.0] * len(names)
+
+        def get():
+            for fn, call, vr, n, buf, pos in groups:
+                status = fn(component, vr, n, buf)
+                if status:
+                    self._failed(call, status)
+                if single:
+                    return [float(v) for v in buf]
+                for i, v in zip(pos, buf):
+                    out[i] = float(v)
+            return list(out)
+        return get
+
+    def real_setter(self, names):
+        """A function setting the named Reals from a sequence of values."""
+        n = len(names)
+        vr = (fmi2ValueReference * n)(*self.value_references(names))
+        buf = (fmi2Real * n)()
+        fn, component = self._raw["fmi2SetReal"], self._slave.component
+
+        def set_(values):
+            buf[:] = values
+            status = fn(component, vr, n, buf)
+            if status:
+                self._failed("fmi2SetReal", status)
+        return set_
 

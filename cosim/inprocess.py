@@ -19,9 +19,10 @@ from plant_fmu.parameters import build_plant
 
 from .schedule import Schedule
 
-__all__ = ["run_inprocess", "PLANT_OUTPUTS", "CONTROLLER_DIAGNOSTICS"]
+__all__ = ["run_inprocess", "PLANT_OUTPUTS", "MEASUREMENTS", "CONTROLLER_DIAGNOSTICS"]
 
 PLANT_OUTPUTS = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")
+MEASUREMENTS = ("z_meas", "dz_meas", "p_a_meas", "p_b_meas")
 CONTROLLER_DIAGNOSTICS = ("J", "V", "dV", "branch", "iterations", "measurement_ok",
                           "z_hat", "dz_hat", "p_a_hat", "p_b_hat")
 

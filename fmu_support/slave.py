@@ -28,6 +28,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import math
+import numbers
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
@@ -118,16 +119,35 @@ class GuardedSlave(Fmi2Slave):
         "logAll": "Everything.",
     }
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        # Per-class lookup tables, so that the hot path (get/set/doStep) is a few
+        # set and list operations.
+        cls.VR = {v.name: vr for vr, v in enumerate(cls.VARIABLES)}
+        cls._OF_TYPE = {t: frozenset(vr for vr, v in enumerate(cls.VARIABLES) if v.type == t)
+                        for t in ("Real", "Integer", "Boolean")}
+        cls._PLAIN_INPUTS = frozenset(
+            vr for vr, v in enumerate(cls.VARIABLES)
+            if v.type == "Real" and v.causality == "input" and v.check is None)
+        cls._NONFINITE_OK = frozenset(vr for vr, v in enumerate(cls.VARIABLES)
+                                      if v.type == "Real" and v.causality == "input"
+                                      and v.allow_nonfinite)
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._hosted = "logger" in kwargs
-        self.values = {v.name: v.start for v in self.VARIABLES if v.settable}
-        self.outputs = {v.name: (0.0 if v.type == "Real" else 0) for v in self.VARIABLES
-                        if not v.settable}
+        # Current value of every variable, indexed by value reference.
+        self._v = [v.start if v.settable else (0.0 if v.type == "Real" else
+                                                False if v.type == "Boolean" else 0)
+                   for v in self.VARIABLES]
         self.fmi_state = INSTANTIATED
         self.start_time = 0.0
         self.stop_time = None
         self.time = 0.0
+
+    def parameters(self):
+        """``{name: value}`` of every parameter and input, as set now."""
+        return {v.name: self._v[vr] for vr, v in enumerate(self.VARIABLES) if v.settable}
 
     def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
         """Queue a log message; '%' is doubled, FMI log messages are printf formats."""
@@ -137,7 +157,7 @@ class GuardedSlave(Fmi2Slave):
     @classmethod
     def variable_index(cls):
         """``{name: value reference}`` of all variables."""
-        return {v.name: vr for vr, v in enumerate(cls.VARIABLES)}
+        return dict(cls.VR)
 
     def to_xml(self, model_options=None):
         """modelDescription.xml (called by pythonfmu's builder)."""
@@ -200,15 +220,18 @@ class GuardedSlave(Fmi2Slave):
 
     @fmi_call
     def do_step(self, current_time, step_size):
-        self._require_state("fmi2DoStep", STEP)
-        if not (math.isfinite(step_size) and step_size > 0):
+        if self.fmi_state != STEP:
+            raise StepRefused(f"fmi2DoStep is not allowed in {self.fmi_state} (only in {STEP})")
+        if not (step_size > 0 and step_size - step_size == 0):
             raise StepRefused(f"communicationStepSize = {step_size!r} s must be > 0")
-        if not math.isfinite(current_time) or abs(current_time - self.time) > time_tolerance(self.time):
+        now = self.time
+        if not abs(current_time - now) <= 1e-9 * max(1.0, abs(now)):   # time_tolerance(now)
             raise StepRefused(f"currentCommunicationPoint = {current_time!r} s, expected "
-                              f"{self.time!r} s (the end of the last step)")
+                              f"{now!r} s (the end of the last step)")
         end = current_time + step_size
-        if self.stop_time is not None and end > self.stop_time + time_tolerance(self.stop_time):
-            raise StepRefused(f"step to {end!r} s goes past stopTime = {self.stop_time!r} s")
+        stop = self.stop_time
+        if stop is not None and end > stop + 1e-9 * max(1.0, abs(stop)):
+            raise StepRefused(f"step to {end!r} s goes past stopTime = {stop!r} s")
         self.step(current_time, step_size)
         self.time = end
         return True
@@ -220,24 +243,31 @@ class GuardedSlave(Fmi2Slave):
 
     # -- getters and setters --------------------------------------------------------
     def _variable(self, vr, type_name, call):
-        try:
-            var = self.VARIABLES[vr]
-        except (IndexError, TypeError):
-            raise FmuUsageError(f"{call}: no variable with valueReference {vr!r}") from None
-        if vr < 0 or var.type != type_name:
+        if not isinstance(vr, numbers.Integral) or not 0 <= vr < len(self.VARIABLES):
+            raise FmuUsageError(f"{call}: no variable with valueReference {vr!r}")
+        var = self.VARIABLES[vr]
+        if var.type != type_name:
             raise FmuUsageError(f"{call}: valueReference {vr} is {var.name}, of type {var.type}, "
                                 f"not {type_name}")
         return var
 
     def _get(self, vrs, type_name, call):
-        values = []
-        for vr in vrs:
-            var = self._variable(vr, type_name, call)
-            source = self.values if var.settable else self.outputs
-            values.append(source[var.name])
-        return values
+        if not self._OF_TYPE[type_name].issuperset(vrs):
+            for vr in vrs:
+                self._variable(vr, type_name, call)   # raises, naming the culprit
+        v = self._v
+        return [v[vr] for vr in vrs]
 
     def _set(self, vrs, values, type_name, call):
+        if len(vrs) != len(values):
+            raise FmuUsageError(f"{call}: {len(vrs)} value references but {len(values)} values")
+        if self.fmi_state == STEP and self._PLAIN_INPUTS.issuperset(vrs):
+            # The master's per-step inputs: only the finiteness check applies.
+            checked = [float(x) for x in values]
+            if all(x - x == 0.0 for x in checked) or self._NONFINITE_OK.issuperset(vrs):
+                for vr, x in zip(vrs, checked):
+                    self._v[vr] = x
+                return
         self._require_state(call, INSTANTIATED, INITIALIZATION, STEP)
         checked = []
         for vr, value in zip(vrs, values):
@@ -248,30 +278,29 @@ class GuardedSlave(Fmi2Slave):
                 raise FmuUsageError(f"{call}: {var.name} is a fixed parameter; set it before "
                                     f"fmi2ExitInitializationMode")
             try:
-                checked.append((var.name, var.coerce(value)))
+                checked.append((vr, var.coerce(value)))
             except (TypeError, ValueError, OverflowError) as exc:
                 raise FmuUsageError(f"{call}: {exc}") from None
         # All values are checked before any is stored: a refused call changes nothing.
-        for name, value in checked:
-            self.values[name] = value
-        self.on_set([name for name, _ in checked])
+        for vr, value in checked:
+            self._v[vr] = value
+        self.on_set([self.VARIABLES[vr].name for vr, _ in checked])
 
     def on_set(self, names):
         """Called after variables were set (tunable parameters may react)."""
 
     @fmi_call
     def get_real(self, vrs):
-        return [float(v) for v in self._get(vrs, "Real", "fmi2GetReal")]
+        return self._get(vrs, "Real", "fmi2GetReal")
 
     @fmi_call
     def get_integer(self, vrs):
-        return [int(v) for v in self._get(vrs, "Integer", "fmi2GetInteger")]
+        return self._get(vrs, "Integer", "fmi2GetInteger")
 
     @fmi_call
     def get_boolean(self, vrs):
-        return [bool(v) for v in self._get(vrs, "Boolean", "fmi2GetBoolean")]
+        return self._get(vrs, "Boolean", "fmi2GetBoolean")
 
-    @fmi_call
     def get_string(self, vrs):
         if len(vrs):
             raise FmuUsageError(f"fmi2GetString: this model has no String variables (vr {vrs[0]})")
@@ -306,21 +335,13 @@ class GuardedSlave(Fmi2Slave):
     # -- convenience for Python users and tests -------------------------------------------
     def set_by_name(self, **values):
         """Set variables by name, as an importing tool would (checked like FMI sets)."""
-        index = self.variable_index()
         for name, value in values.items():
-            if name not in index:
+            if name not in self.VR:
                 raise KeyError(f"{type(self).__name__} has no variable {name!r}")
-            var = self.VARIABLES[index[name]]
             setter = {"Real": self.set_real, "Integer": self.set_integer,
-                      "Boolean": self.set_boolean}[var.type]
-            setter([index[name]], [value])
+                      "Boolean": self.set_boolean}[self.VARIABLES[self.VR[name]].type]
+            setter([self.VR[name]], [value])
 
     def get_by_name(self, *names):
         """Values of the named variables, as a list."""
-        index = self.variable_index()
-        result = []
-        for name in names:
-            var = self.VARIABLES[index[name]]
-            source = self.values if var.settable else self.outputs
-            result.append(source[name])
-        return result
+        return [self._v[self.VR[name]] for name in names]

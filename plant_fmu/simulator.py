@@ -103,11 +103,14 @@ class DelayLine:
 
 
 class _TransitionCache:
-    """Exact ZOH transitions ``(Phi, Gamma)`` of ``dx/dt = A x + G w``, keyed by length."""
+    """Exact ZOH transitions of ``dx/dt = A x + B u + E f``, keyed by the step length.
 
-    def __init__(self, A, G, max_entries=512):
+    Returns ``(Phi, Gamma_u, Gamma_f)`` with ``x(tau) = Phi x + Gamma_u u + Gamma_f f``.
+    """
+
+    def __init__(self, A, B, E, max_entries=512):
         self.A = A
-        self.G = G
+        self.G = np.hstack([B, E])
         self.max_entries = max_entries
         self._cache = {}
 
@@ -116,7 +119,8 @@ class _TransitionCache:
         if hit is None:
             if len(self._cache) >= self.max_entries:
                 self._cache.clear()  # bounded memory; exact lengths recur quickly
-            hit = c2d_zoh(self.A, self.G, tau)
+            Phi, Gamma = c2d_zoh(self.A, self.G, tau)
+            hit = (Phi, Gamma[:, 0].copy(), Gamma[:, 1].copy())
             self._cache[tau] = hit
         return hit
 
@@ -158,7 +162,7 @@ class PlantSimulator:
                 raise ValueError(f"{name} must be finite, got {value!r}")
         self.coeffs = coeffs
         A, B, E = continuous_matrices(coeffs)
-        self._transition = _TransitionCache(A, np.hstack([B, E]))
+        self._transition = _TransitionCache(A, B, E)
         self.delay_line = DelayLine(L)
         self.impulse_time = float(impulse_time)
         self.impulse = float(impulse)
@@ -203,30 +207,32 @@ class PlantSimulator:
         Returns
         -------
         ndarray, shape (4,)
-            State at ``t_end`` [m, m/s, Pa, Pa].
+            State at ``t_end`` [m, m/s, Pa, Pa]; a new array each step (do not
+            modify it in place).
         """
         if not (math.isfinite(u) and math.isfinite(f_d)):
             raise ValueError(f"inputs must be finite, got u = {u!r} kg/s, f_d = {f_d!r} N")
         if not (math.isfinite(t_end) and t_end > self.t):
             raise ValueError(f"t_end = {t_end!r} s must be after the current time {self.t!r} s")
         t_start = self.t
-        self.delay_line.hold(t_start, u)
-
-        events = set(self.delay_line.delayed_changes(t_start, t_end))
+        line = self.delay_line
+        line.hold(t_start, u)
+        events = line.delayed_changes(t_start, t_end)
         impulse_here = (not self.impulse_applied
                         and self.impulse_time <= t_end + TIME_TOLERANCE)
         if impulse_here and self.impulse_time < t_end - TIME_TOLERANCE:
-            events.add(max(self.impulse_time, t_start))
-        points = sorted(events) + [t_end]
+            events.append(max(self.impulse_time, t_start))
+        points = sorted(events) + [t_end] if events else [t_end]
 
         x = self.x
         seg_start = t_start
         for seg_end in points:
             tau = seg_end - seg_start
             if tau > 0.0:
-                Phi, Gamma = self._transition(tau)
-                w = (self.delay_line.delayed_value(seg_start), f_d)
-                x = Phi @ x + Gamma @ w
+                Phi, Gu, Gf = self._transition(tau)
+                x = Phi @ x + Gu * line.delayed_value(seg_start)
+                if f_d:
+                    x = x + Gf * f_d
             seg_start = seg_end
             if impulse_here and not self.impulse_applied and seg_end >= self.impulse_time - TIME_TOLERANCE:
                 self.x = x
@@ -235,4 +241,4 @@ class PlantSimulator:
         self.x = x
         self.t = float(t_end)
         self.delay_line.forget_before(self.t)
-        return self.x.copy()
+        return self.x

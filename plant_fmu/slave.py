@@ -89,21 +89,28 @@ class PneumaticIsolationTable(GuardedSlave):
         self.sensors = None
 
     def setup(self):
-        params = {name: self.values[name] for name in DEFAULT_PARAMETERS}
-        self.simulator, self.sensors = build_plant(params, t0=self.start_time)
+        params = self.parameters()
+        self.simulator, self.sensors = build_plant({n: params[n] for n in DEFAULT_PARAMETERS},
+                                                   t0=self.start_time)
         self._publish()
 
     def step(self, current_time, step_size):
+        v = self._v
         try:
-            self.simulator.advance(current_time + step_size, self.values["u"], self.values["f_d"])
+            self.simulator.advance(current_time + step_size, v[_VR_U], v[_VR_F])
         except ValueError as exc:
             raise StepRefused(str(exc)) from None
         self._publish()
 
     def _publish(self):
         x = self.simulator.x
-        y = self.sensors.measure(x)
-        out = self.outputs
-        out["z"], out["dz"], out["p_a"], out["p_b"] = (float(s) for s in x)
-        out["z_meas"], out["dz_meas"], out["p_a_meas"], out["p_b_meas"] = (float(s) for s in y)
-        out["u_act"] = self.simulator.u_act
+        values = x.tolist() + self.sensors.measure(x).tolist() + [self.simulator.u_act]
+        v = self._v
+        for vr, value in zip(_VR_OUT, values):
+            v[vr] = value
+
+
+_VR_U = PneumaticIsolationTable.VR["u"]
+_VR_F = PneumaticIsolationTable.VR["f_d"]
+_VR_OUT = [PneumaticIsolationTable.VR[n] for n in
+           ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")]
