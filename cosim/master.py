@@ -14,7 +14,7 @@ from collections import deque
 import numpy as np
 
 from .fmi import FmuInstance
-from .inprocess import CONTROLLER_DIAGNOSTICS, PLANT_OUTPUTS
+from .inprocess import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS
 
 __all__ = ["run_cosim", "controller_outputs"]
 
@@ -75,36 +75,33 @@ def run_cosim(schedule, plant_fmu, controller_fmu=None, plant_params=None, contr
             params = {"T_y": schedule.T_y, **(controller_params or {})}
             controller.instantiate(schedule.start_time, schedule.stop_time, params)
             n_out = controller_outputs(controller_fmu)
-        vr_u = plant.value_references(["u"])
-        vr_plant = plant.value_references(PLANT_OUTPUTS)
-        vr_meas = plant.value_references(("z_meas", "dz_meas", "p_a_meas", "p_b_meas"))
+        set_u = plant.real_setter(["u"])
+        get_plant = plant.getter(PLANT_OUTPUTS)
+        meas_at = [PLANT_OUTPUTS.index(n) for n in MEASUREMENTS]
         if controller is not None:
-            vr_inputs = controller.value_references(("z_meas", "dz_meas", "p_a_meas", "p_b_meas"))
-            vr_U = controller.value_references([f"U[{j}]" for j in range(1, n_out + 1)])
-            real_diag = ("J", "V", "dV", "z_hat", "dz_hat", "p_a_hat", "p_b_hat")
-            vr_diag = controller.value_references(real_diag)
-            other_diag = [n for n in CONTROLLER_DIAGNOSTICS if n not in real_diag]
+            set_meas = controller.real_setter(MEASUREMENTS)
+            get_U = controller.getter([f"U[{j}]" for j in range(1, n_out + 1)])
+            get_diag = controller.getter(CONTROLLER_DIAGNOSTICS)
         pending = deque([0.0] * schedule.master_delay_ticks)
         U, diag = [0.0] * n_out, [0.0] * len(CONTROLLER_DIAGNOSTICS)
         rows = []
-        y = plant.get_real(vr_plant)
+        ratio, T_plant, T_y = schedule.ratio, schedule.T_plant, schedule.T_y
+        sub_output = [schedule.output_index(j, n_out) for j in range(ratio)] if n_out else []
+        y = get_plant()
         for k in range(schedule.n_ticks):
             t = schedule.time(k)
-            if controller is not None and k % schedule.ratio == 0:
-                meas = plant.get_real(vr_meas)
-                controller.set_real(vr_inputs, meas)
-                controller.do_step(t, schedule.T_y)
-                U = controller.get_real(vr_U)
-                values = dict(zip(real_diag, controller.get_real(vr_diag)))
-                values.update(zip(other_diag, (float(v) for v in controller.get(other_diag))))
-                diag = [values[n] for n in CONTROLLER_DIAGNOSTICS]
-            command = U[schedule.output_index(k, n_out)] if controller else float(open_loop_u(t))
-            pending.append(command)
+            j = k % ratio
+            if controller is not None and j == 0:
+                set_meas([y[i] for i in meas_at])
+                controller.do_step(t, T_y)
+                U = get_U()
+                diag = get_diag()
+            pending.append(U[sub_output[j]] if controller else float(open_loop_u(t)))
             u = pending.popleft()
-            rows.append([t, u, *y, *U, *(diag if controller else ())])
-            plant.set_real(vr_u, [u])
-            plant.do_step(t, schedule.T_plant)
-            y = plant.get_real(vr_plant)
+            rows.append([t, u, *y, *U, *diag] if controller else [t, u, *y])
+            set_u([u])
+            plant.do_step(t, T_plant)
+            y = get_plant()
         rows.append([schedule.time(schedule.n_ticks), np.nan, *y, *U, *(diag if controller else ())])
     finally:
         for inst in (controller, plant):

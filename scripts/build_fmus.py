@@ -26,7 +26,7 @@ def main(argv=None):
     try:
         built = build_all(args.out, args.names or None, options)
     except (KeyError, ValueError, RuntimeError) as exc:
-        print(f"build_fmus: {exc}", file=sys.stderr)
+        print(f"build_fmus: {exc.args[0] if exc.args else exc}", file=sys.stderr)
         return 1
     for name, path in built.items():
         print(f"built {path} (passes fmpy validation)")

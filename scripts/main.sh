@@ -1,4 +1,7 @@
 #!/usr/bin/env bash
-# The main job: set up .venv, build the FMUs into build/fmus/.
+# The main job: set up .venv, build the FMUs into build/fmus/, run every scenario of the
+# paper through them into out/ (CSV, figures, out/report.md), and refresh the README's
+# copy of the report table.
 source "$(dirname "$0")/_env.sh"
 python scripts/build_fmus.py
+python -m cosim run all --out out --readme README.md

@@ -1,0 +1,117 @@
+"""Co-simulation speed, measured side by side in one run.
+
+Usage: python scripts/bench_cosim.py [--repeat N] [--plant-seconds S]
+
+Times, interleaved and repeated (median of N):
+
+- the 5 s `impulse` closed loop (proposed method) through the two FMUs with
+  fmpy, instantiation and termination included;
+- the same loop on the in-process Python cores;
+- the plant FMU in open loop, and a bare pythonfmu FMU with the same
+  interface that does nothing per step, driven by the same master code.
+
+and prints the real-time factor through the FMUs (target >= 100), the ratio
+of the FMU loop to the in-process loop, and the plant FMU's cost per tick
+relative to the bare FMU's (target <= 2).
+"""
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from cosim.fmi import ExtractedFmu
+from cosim.inprocess import PLANT_OUTPUTS, run_inprocess
+from cosim.master import run_cosim
+from cosim.scenarios import SCENARIOS, Pulse
+from cosim.schedule import Schedule
+from fmu_support.build import build_all
+
+BARE_SLAVE = '''\
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class BareTable(Fmi2Slave):
+    """The plant's interface (input u, its nine outputs) and nothing else."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u = 0.0
+        self.register_variable(Real("u", causality=Fmi2Causality.input,
+                                    variability=Fmi2Variability.continuous))
+        for name in {outputs!r}:
+            setattr(self, name, 0.0)
+            self.register_variable(Real(name, causality=Fmi2Causality.output,
+                                        variability=Fmi2Variability.continuous))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def build_bare(folder):
+    from pythonfmu.builder import FmuBuilder
+    script = Path(folder) / "BareTable.py"
+    script.write_text(BARE_SLAVE.format(outputs=PLANT_OUTPUTS))
+    return FmuBuilder.build_FMU(script, dest=folder)
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7, help="repetitions (median reported)")
+    parser.add_argument("--plant-seconds", type=float, default=20.0,
+                        help="simulated time of the open-loop plant runs [s]")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        fmus = build_all(Path(tmp) / "fmus")
+        bare_path = build_bare(tmp)
+        plant = ExtractedFmu(fmus["PneumaticIsolationTable"])
+        controller = ExtractedFmu(fmus["MultirateMPCController"])
+        bare = ExtractedFmu(bare_path)
+        case = next(c for c in SCENARIOS["impulse"].cases if c.key == "proposed")
+        horizon = case.schedule.stop_time - case.schedule.start_time
+        open_loop = Schedule(stop_time=args.plant_seconds)
+        pulses = Pulse(0.1, 0.005)
+        ticks = open_loop.n_ticks
+        jobs = {
+            "closed loop, FMUs": lambda: run_cosim(case.schedule, plant, controller, case.plant,
+                                                   case.controller),
+            "closed loop, in-process": lambda: run_inprocess(case.schedule, case.plant,
+                                                             case.controller),
+            "plant FMU, open loop": lambda: run_cosim(open_loop, plant, open_loop_u=pulses),
+            "bare FMU, open loop": lambda: run_cosim(open_loop, bare, open_loop_u=pulses),
+        }
+        for job in jobs.values():          # warm up: imports, caches
+            job()
+        samples = {name: [] for name in jobs}
+        for _ in range(args.repeat):       # interleaved, so drifts in machine load hit all alike
+            for name, job in jobs.items():
+                samples[name].append(timed(job))
+        t = {name: statistics.median(v) for name, v in samples.items()}
+        for f in (plant, controller, bare):
+            f.cleanup()
+    per_tick = {k: t[k] / ticks * 1e6 for k in ("plant FMU, open loop", "bare FMU, open loop")}
+    print(f"median of {args.repeat} interleaved runs")
+    print(f"{'run':<28} {'wall time':>12}")
+    for name, value in t.items():
+        print(f"{name:<28} {value * 1e3:>9.1f} ms")
+    rtf = horizon / t["closed loop, FMUs"]
+    print()
+    print(f"| measure | value | target |")
+    print(f"|---|---|---|")
+    print(f"| real-time factor of the {horizon:g} s impulse loop through the FMUs | {rtf:.0f} | >= 100 |")
+    print(f"| FMU loop / in-process loop | {t['closed loop, FMUs'] / t['closed loop, in-process']:.2f} | - |")
+    print(f"| plant FMU per tick / bare FMU per tick | "
+          f"{per_tick['plant FMU, open loop']:.1f} us / {per_tick['bare FMU, open loop']:.1f} us = "
+          f"{per_tick['plant FMU, open loop'] / per_tick['bare FMU, open loop']:.2f} | <= 2 |")
+
+
+if __name__ == "__main__":
+    main()
