@@ -18,6 +18,7 @@ from fmu_support.variables import (Variable, check_finite, check_nonnegative, ch
 
 from .build_options import N_BUILT
 from .controller import METHODS, MultirateController
+from .laws import Decision
 from .parameters import COEFFICIENT_NAMES, DEFAULT_PARAMETERS, N_Q, settings_from_parameters
 
 __all__ = ["MultirateMPCController", "N_BUILT"]
@@ -49,6 +50,8 @@ VARIABLES = (
     *(_discrete(f"U[{j}]", "kg/s", f"Valve flow command over the {j}-th of {N_BUILT} equal parts "
                 f"of the controller period that starts at the last doStep")
       for j in range(1, N_BUILT + 1)),
+    _discrete("u", "kg/s", "The command for the input period that starts at the last doStep "
+              "(U[1] when stepped every T_y; the current element when step_at_T_u)"),
     _discrete("J", "1", "Cost J(U_opt) of the search result (Eq. 12), before the branch"),
     _discrete("V", "1", "Lyapunov function V = x~' P x~ at the last measurement (Eq. 9)"),
     _discrete("dV", "1", "Delta V of the search result (Eq. 16; Eq. 20 for method 1)"),
@@ -85,9 +88,14 @@ VARIABLES = (
     real_parameter("G_minus", _P["G_minus"], "kg/s", "Valve flow when opened to exhaust "
                    "(G1-, negative)", check=lambda v: None if v < 0 else "must be < 0"),
     real_parameter("dV_threshold", _P["dV_threshold"], "1", "Branch threshold: act only if Delta V is below it "
-                   "(0 in Eq. 15, -1.5e5 in the experiments of Sec. 6.3)", check=check_finite),
+                   "(0 in Eq. 15, -1.5e5 in the experiments of Sec. 6.3); tunable: takes effect "
+                   "at the next measurement", check=check_finite, variability="tunable"),
     Variable("kalman", "Boolean", "parameter", "fixed",
              "Estimate the state with the Kalman filter (Eq. 22-26)", start=_P["kalman"]),
+    Variable("step_at_T_u", "Boolean", "parameter", "fixed",
+             "Step this FMU every T_u instead of every T_y: it measures on every n-th step and "
+             "outputs the current command as u (for masters that step all FMUs alike)",
+             start=_P["step_at_T_u"]),
     Variable("continuous_actuator", "Boolean", "parameter", "fixed",
              "Do not quantize: phi(sigma) = sigma (the paper's continuous-actuator curves)",
              start=_P["continuous_actuator"]),
@@ -114,10 +122,13 @@ class MultirateMPCController(GuardedSlave):
         "law; optional Kalman filter. Outputs after doStep(t, T_y) are for [t, t + T_y).")
     DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.02}
 
+    CAN_GET_AND_SET_STATE = True
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.description = self.MODEL_DESCRIPTION
         self.controller = None
+        self.substep = 0          # input periods since the start (step_at_T_u)
 
     def setup(self):
         params = self.parameters()
@@ -127,22 +138,58 @@ class MultirateMPCController(GuardedSlave):
             raise ValueError(f"(L + extra_delay) / T_u = {d_total} delay states, but q has "
                              f"entries for at most {N_Q - 4}")
         self.controller = MultirateController(settings)
+        self.fast = bool(params["step_at_T_u"])
+        self.step_size = settings.T_u if self.fast else settings.T_y
+        self.substep = 0
         self._publish()
 
+    def on_set(self, names):
+        if "dV_threshold" in names and self.controller is not None:
+            self.controller.settings = self.controller.settings.with_values(
+                dV_threshold=self._v[_VR["dV_threshold"]])
+
     def step(self, current_time, step_size):
-        T_y = self.controller.settings.T_y
-        if abs(step_size - T_y) > time_tolerance(T_y):
-            raise StepRefused(f"communicationStepSize = {step_size!r} s must equal T_y = {T_y!r} s "
-                              f"(this controller measures once per step)")
-        v = self._v
-        y = np.array([v[vr] for vr in _VR_MEAS])
-        self.controller.decide(y)
-        if not self.controller.measurement_ok:
-            bad = [f"{name}_meas = {float(y[i])!r}" for i, (name, _, _) in enumerate(_MEAS)
-                   if not math.isfinite(y[i])]
-            self.log(f"t = {current_time:.6g} s: {', '.join(bad)}; valves closed until the next "
-                     f"measurement, the estimator predicts without correcting", Fmi2Status.warning)
+        h = self.step_size
+        if abs(step_size - h) > time_tolerance(h):
+            name, why = (("T_u", "step_at_T_u is on") if self.fast else
+                         ("T_y", "this controller measures once per step"))
+            raise StepRefused(f"communicationStepSize = {step_size!r} s must equal {name} = "
+                              f"{h!r} s ({why})")
+        c = self.controller
+        if self.substep % c.n == 0 or not self.fast:
+            v = self._v
+            y = np.array([v[vr] for vr in _VR_MEAS])
+            c.decide(y)
+            if not c.measurement_ok:
+                bad = [f"{name}_meas = {float(y[i])!r}" for i, (name, _, _) in enumerate(_MEAS)
+                       if not math.isfinite(y[i])]
+                self.log(f"t = {current_time:.6g} s: {', '.join(bad)}; valves closed until the "
+                         f"next measurement, the estimator predicts without correcting",
+                         Fmi2Status.warning)
         self._publish()
+        self.substep += 1 if self.fast else c.n
+
+    def core_state(self):
+        c = self.controller
+        d = c.last
+        return {"commands": list(c.commands), "estimate": c.estimate.tolist(),
+                "filter": None if c.filter is None else c.filter.x.tolist(),
+                "decision": {"U": d.U.tolist(), "U_opt": d.U_opt.tolist(), "J": d.J, "V": d.V,
+                             "dV": d.dV, "branch": d.branch, "iterations": d.iterations},
+                "measurement_ok": c.measurement_ok, "substep": self.substep}
+
+    def restore_core_state(self, state):
+        c = self.controller
+        c.commands.clear()
+        c.commands.extend(float(u) for u in state["commands"])
+        c.estimate = np.array(state["estimate"], dtype=float)
+        if c.filter is not None:
+            c.filter.x = np.array(state["filter"], dtype=float)
+        d = state["decision"]
+        c.last = Decision(U=np.array(d["U"]), U_opt=np.array(d["U_opt"]), J=d["J"], V=d["V"],
+                          dV=d["dV"], branch=d["branch"], iterations=d["iterations"])
+        c.measurement_ok = bool(state["measurement_ok"])
+        self.substep = int(state["substep"])
 
     def _publish(self):
         c, v = self.controller, self._v
@@ -150,8 +197,9 @@ class MultirateMPCController(GuardedSlave):
         # U[j] samples the command on a grid of T_y / N_BUILT (n divides N_BUILT).
         repeat = N_BUILT // c.n
         U = d.U.tolist()
+        current = U[self.substep % c.n] if self.fast else U[0]
         values = ([U[j // repeat] for j in range(N_BUILT)]
-                  + [d.J, d.V, d.dV, d.branch, d.iterations, c.measurement_ok]
+                  + [current, d.J, d.V, d.dV, d.branch, d.iterations, c.measurement_ok]
                   + c.estimate.tolist())
         for vr, value in zip(_VR_OUT, values):
             v[vr] = value
@@ -160,5 +208,5 @@ class MultirateMPCController(GuardedSlave):
 _VR = MultirateMPCController.VR
 _VR_MEAS = [_VR[f"{name}_meas"] for name, _, _ in _MEAS]
 _VR_OUT = ([_VR[f"U[{j}]"] for j in range(1, N_BUILT + 1)]
-           + [_VR[n] for n in ("J", "V", "dV", "branch", "iterations", "measurement_ok")]
+           + [_VR[n] for n in ("u", "J", "V", "dV", "branch", "iterations", "measurement_ok")]
            + [_VR[f"{name}_hat"] for name, _, _ in _MEAS])

@@ -9,8 +9,10 @@ instance, the FMI call, the simulation time and the FMU's log.
 from __future__ import annotations
 
 import ctypes
+import itertools
 import shutil
 import tempfile
+import weakref
 from collections import Counter
 from pathlib import Path
 
@@ -23,6 +25,21 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE,
 __all__ = ["FmuCallError", "ExtractedFmu", "FmuInstance"]
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+# fmpy's native logger proxy (which formats the printf-style messages) keeps a
+# single Python logger for all FMUs, so every instance gets the same logger and
+# a componentEnvironment token that routes the message to its own log.
+_LOG_TARGETS = weakref.WeakValueDictionary()
+_TOKENS = itertools.count(1)
+
+
+def _route_log(env, instance, status, category, message):
+    target = _LOG_TARGETS.get(env)
+    if target is not None:
+        target._on_log(status, message)
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_route_log)
 
 
 class FmuCallError(RuntimeError):
@@ -123,8 +140,11 @@ class FmuInstance:
         self._fresh = True
         self._slave = fmu._take_library(name)
         # fmpy's default logger only prints; keep the messages for error reports.
+        token = next(_TOKENS)
+        _LOG_TARGETS[token] = self
         self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks.logger = _LOGGER
+        self._callbacks.componentEnvironment = token
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:
@@ -133,7 +153,7 @@ class FmuInstance:
         except Exception:  # pragma: no cover - proxy missing on exotic platforms
             pass
 
-    def _on_log(self, env, instance, status, category, message):
+    def _on_log(self, status, message):
         text = message.decode("utf-8", "replace") if message else ""
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
         self.log.append(f"[{label}] {text}")
@@ -168,11 +188,7 @@ class FmuInstance:
             raise FmuCallError(self.name, "fmi2Instantiate", self.time, 4, list(self.log)) from None
         self._fresh = False
         self._alive = True
-        self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
-        if parameters:
-            self.set(parameters)
-        self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
-        self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+        self.setup(start_time, stop_time, parameters)
 
     def free(self):
         """Terminate and free the instance; safe to call more than once."""
@@ -249,6 +265,40 @@ class FmuInstance:
             self._failed("fmi2DoStep", status)
         self.step_sizes[step_size] += 1
         self.time = current_time + step_size
+
+    # -- saved states and reset ------------------------------------------------------------
+    def get_state(self):
+        """fmi2GetFMUstate: an opaque snapshot (free it with :meth:`free_state`)."""
+        return self._call("fmi2GetFMUstate", self._slave.getFMUstate)
+
+    def set_state(self, state):
+        """fmi2SetFMUstate: go back to a snapshot."""
+        self._call("fmi2SetFMUstate", self._slave.setFMUstate, state)
+
+    def free_state(self, state):
+        """fmi2FreeFMUstate."""
+        self._call("fmi2FreeFMUstate", self._slave.freeFMUstate, state)
+
+    def serialize_state(self, state):
+        """fmi2SerializeFMUstate: the snapshot as bytes."""
+        return bytes(self._call("fmi2SerializeFMUstate", self._slave.serializeFMUstate, state))
+
+    def deserialize_state(self, data):
+        """fmi2DeSerializeFMUstate: a snapshot from bytes (of this FMU)."""
+        return self._call("fmi2DeSerializeFMUstate", self._slave.deSerializeFMUstate, data)
+
+    def reset(self):
+        """fmi2Reset: back to the state right after instantiation."""
+        self._call("fmi2Reset", self._slave.reset)
+
+    def setup(self, start_time=0.0, stop_time=None, parameters=None):
+        """After :meth:`reset`: setupExperiment, parameters, initialization."""
+        self.time = float(start_time)
+        self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
+        if parameters:
+            self.set(parameters)
+        self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
+        self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
 
     # -- the master loop's fast path: fixed variable lists, preallocated buffers ---------------
     @property

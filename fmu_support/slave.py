@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import json
 import math
 import numbers
 
@@ -81,6 +82,9 @@ def fmi_call(method):
     return wrapper
 
 
+#: Tag of the saved-state format; a state with another tag is refused.
+STATE_FORMAT = "multirate-mpc-fmu/state/1"
+
 # FMI 2.0 co-simulation states (FMI 2.0.4 spec, Sec. 4.2.4), as used here.
 INSTANTIATED = "instantiated"
 INITIALIZATION = "initialization mode"
@@ -103,6 +107,8 @@ class GuardedSlave(Fmi2Slave):
     DEFAULT_EXPERIMENT : dict
         ``startTime``, ``stopTime``, ``stepSize`` [s].
     CAN_GET_AND_SET_STATE : bool
+        Whether the subclass implements :meth:`core_state` and
+        :meth:`restore_core_state` (fmi2Get/SetFMUstate and serialization).
     """
 
     VARIABLES = ()
@@ -323,14 +329,72 @@ class GuardedSlave(Fmi2Slave):
         if len(vrs):
             raise FmuUsageError(f"fmi2SetString: this model has no String variables (vr {vrs[0]})")
 
-    # -- saved state: not supported unless a subclass says so --------------------------
+    # -- saved states (fmi2Get/SetFMUstate, fmi2(De)SerializeFMUstate) --------------------
+    def core_state(self):
+        """The numerical core's dynamic state as JSON-compatible data (subclasses)."""
+        raise NotImplementedError
+
+    def restore_core_state(self, state):
+        """Restore :meth:`core_state` data into a core freshly built by :meth:`setup`."""
+        raise NotImplementedError
+
+    @property
+    def core_ready(self):
+        """Whether :meth:`setup` has built the numerical core."""
+        return self.fmi_state in (STEP, TERMINATED)
+
     @fmi_call
     def _get_fmu_state(self):
-        raise FmuUsageError("fmi2GetFMUstate is not supported by this FMU")
+        if not self.CAN_GET_AND_SET_STATE:
+            raise FmuUsageError("fmi2GetFMUstate is not supported by this FMU")
+        # A snapshot: plain data, copied, so the instance can go on without changing it.
+        return {"format": STATE_FORMAT, "model": type(self).__name__,
+                "fmi_state": self.fmi_state, "start_time": self.start_time,
+                "stop_time": self.stop_time, "time": self.time, "values": list(self._v),
+                "core": self.core_state() if self.core_ready else None}
 
     @fmi_call
     def _set_fmu_state(self, state):
-        raise FmuUsageError("fmi2SetFMUstate is not supported by this FMU")
+        if not self.CAN_GET_AND_SET_STATE:
+            raise FmuUsageError("fmi2SetFMUstate is not supported by this FMU")
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            reason = state.get("invalid") if isinstance(state, dict) else None
+            raise FmuUsageError("fmi2SetFMUstate: " + (reason or "not a state of this FMU"))
+        if state.get("model") != type(self).__name__:
+            raise FmuUsageError(f"fmi2SetFMUstate: a state of {state.get('model')!r}, "
+                                f"not of {type(self).__name__}")
+        if len(state["values"]) != len(self.VARIABLES) or state["fmi_state"] not in (
+                INSTANTIATED, INITIALIZATION, STEP, TERMINATED):
+            raise FmuUsageError("fmi2SetFMUstate: the state does not match this FMU's variables")
+        saved = self.__dict__.copy()     # attributes are replaced below, never mutated
+        try:
+            self._v = list(state["values"])
+            self.start_time, self.stop_time = state["start_time"], state["stop_time"]
+            self.fmi_state, self.time = state["fmi_state"], state["time"]
+            if state["core"] is not None:
+                self.setup()                         # the core, from the restored parameters
+                self.restore_core_state(state["core"])
+                self._v = list(state["values"])      # setup() published fresh outputs
+        except Exception:
+            self.__dict__.update(saved)              # a failed restore changes nothing
+            raise
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        # Called on the class by pythonfmu: it must not raise (no instance to protect).
+        try:
+            return json.dumps(state, allow_nan=True).encode("utf-8")
+        except Exception:
+            return b"{}"
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        # Must not raise either; a bad buffer becomes a state that fmi2SetFMUstate refuses.
+        try:
+            state = json.loads(bytes(data).decode("utf-8"))
+            return state if isinstance(state, dict) else {"invalid": "not a state of this FMU"}
+        except Exception as exc:
+            return {"invalid": f"the bytes are not a serialized state of this FMU ({exc})"}
 
     # -- convenience for Python users and tests -------------------------------------------
     def set_by_name(self, **values):

@@ -6,6 +6,8 @@ this class only maps FMI variables onto them.
 
 from __future__ import annotations
 
+import numpy as np
+
 from fmu_support.slave import GuardedSlave, StepRefused
 from fmu_support.variables import (Variable, check_nonnegative, check_positive, real_input,
                                    real_output, real_parameter)
@@ -58,13 +60,14 @@ VARIABLES = (
     real_parameter("m", _P["m"], "kg", "Equivalent table mass (converts force and impulse to "
                    "acceleration)", check=check_positive),
     *(real_parameter(f"{name}0", _P[f"{name}0"], unit, f"Initial {text}") for name, unit, text in _STATE),
-    Variable("sensor_noise", "Boolean", "parameter", "fixed",
-             "Add Gaussian noise to the *_meas outputs", start=_P["sensor_noise"]),
+    Variable("sensor_noise", "Boolean", "parameter", "tunable",
+             "Add Gaussian noise to the *_meas outputs (tunable: from the next step on)",
+             start=_P["sensor_noise"]),
     Variable("seed", "Integer", "parameter", "fixed",
              "Seed of the sensor-noise generator (numpy PCG64)", start=_P["seed"], check=_check_seed),
     *(real_parameter(f"sigma_{name}", _P[f"sigma_{name}"], unit,
-                     f"Noise standard deviation of {name}_meas (paper Eq. 25)",
-                     check=check_nonnegative) for name, unit, _ in _STATE),
+                     f"Noise standard deviation of {name}_meas (paper Eq. 25); tunable",
+                     check=check_nonnegative, variability="tunable") for name, unit, _ in _STATE),
     real_parameter("impulse_time", _P["impulse_time"], "s", "Time of the impulse disturbance"),
     real_parameter("impulse", _P["impulse"], "N.s",
                    "Impulse of the dropped ball on the table, acting downward (-z); 0 disables. "
@@ -81,6 +84,7 @@ class PneumaticIsolationTable(GuardedSlave):
         "air mass flow u acts after the transport delay L (paper Eq. 1). Integrated exactly "
         "for any communication step size; impulse disturbance and noisy sensors.")
     DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.005}
+    CAN_GET_AND_SET_STATE = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -101,6 +105,29 @@ class PneumaticIsolationTable(GuardedSlave):
         except ValueError as exc:
             raise StepRefused(str(exc)) from None
         self._publish()
+
+    def on_set(self, names):
+        # The tunable noise parameters take effect at the next communication point.
+        if self.sensors is not None and any(n == "sensor_noise" or n.startswith("sigma_")
+                                            for n in names):
+            v, vr = self._v, self.VR
+            self.sensors.enabled = bool(v[vr["sensor_noise"]])
+            self.sensors.std = np.array([v[vr[f"sigma_{n}"]] for n, _, _ in _STATE])
+
+    def core_state(self):
+        sim = self.simulator
+        times, values = sim.delay_line.state()
+        return {"t": sim.t, "x": sim.x.tolist(), "impulse_applied": sim.impulse_applied,
+                "delay_times": times, "delay_values": values,
+                "rng": self.sensors.rng.bit_generator.state}
+
+    def restore_core_state(self, state):
+        sim = self.simulator
+        sim.t = float(state["t"])
+        sim.x = np.array(state["x"], dtype=float)
+        sim.impulse_applied = bool(state["impulse_applied"])
+        sim.delay_line.set_state(state["delay_times"], state["delay_values"])
+        self.sensors.rng.bit_generator.state = state["rng"]
 
     def _publish(self):
         x = self.simulator.x

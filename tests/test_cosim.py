@@ -143,9 +143,14 @@ def cli(*args, cwd=None):
     """)
 
 
-def test_cli_errors_are_one_line():
+def test_cli_errors_are_one_line(fmus):
+    paths = ("--plant-fmu", str(fmus["PneumaticIsolationTable"]),
+             "--controller-fmu", str(fmus["MultirateMPCController"]))
     for args, words in [(("run", "nope"), "unknown scenario 'nope'"),
-                        (("run", "impulse", "--set", "foo=1"), "no parameter 'foo'"),
+                        (("run", "impulse", "--set", "foo=1", *paths), "no parameter 'foo'"),
+                        (("run", "impulse", "--set", "L=1", *paths), "both FMUs"),
+                        (("run", "impulse", "--set", "kalman=2", "--engine", "inprocess"),
+                         "true or false"),
                         (("run", "impulse", "--plant-fmu", "/no/such.fmu"), "no plant FMU at")]:
         proc = cli(*args)
         assert proc.returncode != 0
