@@ -34,7 +34,7 @@ DEFAULT_PARAMETERS = {
     "G_minus": _S.G_minus,
     "dV_threshold": _S.dV_threshold,
     "kalman": _S.kalman,
-    "step_at_T_u": False,
+    "T_step": 0.0,
     "continuous_actuator": _S.continuous_actuator,
     **{name: getattr(DEFAULT_COEFFICIENTS, name) for name in COEFFICIENT_NAMES},
     **{f"R_e[{j}]": _S.R_e[j - 1] for j in range(1, 5)},

@@ -15,6 +15,7 @@ from pythonfmu.enums import Fmi2Status
 from fmu_support.slave import GuardedSlave, StepRefused, time_tolerance
 from fmu_support.variables import (Variable, check_finite, check_nonnegative, check_positive,
                                    real_input, real_output, real_parameter)
+from plant_fmu.discretization import delay_steps
 
 from .build_options import N_BUILT
 from .controller import METHODS, MultirateController
@@ -50,8 +51,8 @@ VARIABLES = (
     *(_discrete(f"U[{j}]", "kg/s", f"Valve flow command over the {j}-th of {N_BUILT} equal parts "
                 f"of the controller period that starts at the last doStep")
       for j in range(1, N_BUILT + 1)),
-    _discrete("u", "kg/s", "The command for the input period that starts at the last doStep "
-              "(U[1] when stepped every T_y; the current element when step_at_T_u)"),
+    _discrete("u", "kg/s", "The command over the communication step that starts at the last "
+              "doStep: U[1] when stepped every T_y, the current command when T_step is set"),
     _discrete("J", "1", "Cost J(U_opt) of the search result (Eq. 12), before the branch"),
     _discrete("V", "1", "Lyapunov function V = x~' P x~ at the last measurement (Eq. 9)"),
     _discrete("dV", "1", "Delta V of the search result (Eq. 16; Eq. 20 for method 1)"),
@@ -92,10 +93,11 @@ VARIABLES = (
                    "at the next measurement", check=check_finite, variability="tunable"),
     Variable("kalman", "Boolean", "parameter", "fixed",
              "Estimate the state with the Kalman filter (Eq. 22-26)", start=_P["kalman"]),
-    Variable("step_at_T_u", "Boolean", "parameter", "fixed",
-             "Step this FMU every T_u instead of every T_y: it measures on every n-th step and "
-             "outputs the current command as u (for masters that step all FMUs alike)",
-             start=_P["step_at_T_u"]),
+    real_parameter("T_step", _P["T_step"], "s", "Communication step size the master uses for "
+                   "this FMU: 0 means T_y (one measurement and decision per step); a divisor of "
+                   "T_u (e.g. 0.005 s) makes it measure on every (T_y / T_step)-th step and "
+                   "output the current command as u, for masters that step all FMUs alike",
+                   check=check_nonnegative),
     Variable("continuous_actuator", "Boolean", "parameter", "fixed",
              "Do not quantize: phi(sigma) = sigma (the paper's continuous-actuator curves)",
              start=_P["continuous_actuator"]),
@@ -128,7 +130,7 @@ class MultirateMPCController(GuardedSlave):
         super().__init__(**kwargs)
         self.description = self.MODEL_DESCRIPTION
         self.controller = None
-        self.substep = 0          # input periods since the start (step_at_T_u)
+        self.substep = 0          # communication steps since the start
 
     def setup(self):
         params = self.parameters()
@@ -137,9 +139,16 @@ class MultirateMPCController(GuardedSlave):
         if 4 + d_total > N_Q:
             raise ValueError(f"(L + extra_delay) / T_u = {d_total} delay states, but q has "
                              f"entries for at most {N_Q - 4}")
+        T_step = params["T_step"] or settings.T_y
+        try:
+            per_period = delay_steps(settings.T_y, T_step)
+            if params["T_step"]:
+                delay_steps(settings.T_u, T_step)
+        except ValueError:
+            raise ValueError(f"T_step = {params['T_step']!r} s must divide T_u = {settings.T_u!r} s "
+                             f"(and so T_y), or be 0 to step every T_y") from None
         self.controller = MultirateController(settings)
-        self.fast = bool(params["step_at_T_u"])
-        self.step_size = settings.T_u if self.fast else settings.T_y
+        self.step_size, self.steps_per_period = T_step, per_period
         self.substep = 0
         self._publish()
 
@@ -151,12 +160,12 @@ class MultirateMPCController(GuardedSlave):
     def step(self, current_time, step_size):
         h = self.step_size
         if abs(step_size - h) > time_tolerance(h):
-            name, why = (("T_u", "step_at_T_u is on") if self.fast else
+            name, why = (("T_step", "T_step is set") if self.steps_per_period > 1 else
                          ("T_y", "this controller measures once per step"))
             raise StepRefused(f"communicationStepSize = {step_size!r} s must equal {name} = "
                               f"{h!r} s ({why})")
         c = self.controller
-        if self.substep % c.n == 0 or not self.fast:
+        if self.substep % self.steps_per_period == 0:
             v = self._v
             y = np.array([v[vr] for vr in _VR_MEAS])
             c.decide(y)
@@ -167,7 +176,7 @@ class MultirateMPCController(GuardedSlave):
                          f"next measurement, the estimator predicts without correcting",
                          Fmi2Status.warning)
         self._publish()
-        self.substep += 1 if self.fast else c.n
+        self.substep += 1
 
     def core_state(self):
         c = self.controller
@@ -197,7 +206,9 @@ class MultirateMPCController(GuardedSlave):
         # U[j] samples the command on a grid of T_y / N_BUILT (n divides N_BUILT).
         repeat = N_BUILT // c.n
         U = d.U.tolist()
-        current = U[self.substep % c.n] if self.fast else U[0]
+        # The command over the step that starts now: U sampled at T_step resolution.
+        phase = self.substep % self.steps_per_period
+        current = U[phase * c.n // self.steps_per_period]
         values = ([U[j // repeat] for j in range(N_BUILT)]
                   + [current, d.J, d.V, d.dV, d.branch, d.iterations, c.measurement_ok]
                   + c.estimate.tolist())

@@ -111,6 +111,16 @@ def _parser():
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.add_parser("list", help="list the scenarios")
+    export = sub.add_parser(
+        "export", help="write the closed loop as an SSP file and OSP system structures",
+        description="Write PneumaticIsolationTableMPC.ssp (SSP 1.0: both FMUs, their "
+                    "connections, a parameter set per closed-loop case; step everything every "
+                    "5 ms) and osp/ (OspSystemStructure.xml files for libcosim: plant and rate "
+                    "transition at 5 ms, controller at T_y). The controller's extra_delay in "
+                    "each file is the delay that kind of master adds.")
+    export.add_argument("--out", default="build/system", help="output folder (default: %(default)s)")
+    export.add_argument("--fmus", default=str(DEFAULT_PLANT_FMU.parent),
+                        help="folder with the three built FMUs (default: %(default)s)")
     run = sub.add_parser("run", help="run a scenario, or all of them",
                          epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scenario", metavar="SCENARIO|all",
@@ -172,6 +182,18 @@ def _run(args):
         print(f"updated the report table in {args.readme}")
 
 
+def _export(args):
+    from .systems import export_systems
+    names = ("PneumaticIsolationTable", "MultirateMPCController", "RateTransition")
+    fmus = {n: Path(args.fmus) / f"{n}.fmu" for n in names}
+    for name, path in fmus.items():
+        if not path.is_file():
+            raise FileNotFoundError(f"no {name} FMU at {path}; build the FMUs with "
+                                    f"python scripts/build_fmus.py")
+    ssp, osp = export_systems(args.out, fmus)
+    print(f"wrote {ssp} and {osp}/ (OspSystemStructure.xml per case)")
+
+
 def main(argv=None):
     """Entry point; returns the exit status."""
     parser = _parser()
@@ -179,6 +201,8 @@ def main(argv=None):
     try:
         if args.command == "list":
             _list()
+        elif args.command == "export":
+            _export(args)
         elif args.command == "run":
             _run(args)
         else:

@@ -147,6 +147,14 @@ FMUS = {
         requires=(("numpy", "1.26"), ("scipy", "1.11"), ("control", "0.10.1")),
         options_module="controller_fmu/build_options.py",
     ),
+    "RateTransition": FmuSpec(
+        model="RateTransition",
+        module="rate_transition_fmu.slave",
+        packages=("fmu_support", "rate_transition_fmu"),
+        readme="rate_transition_fmu/README.md",
+        requires=(),
+        options_module="rate_transition_fmu/build_options.py",
+    ),
 }
 
 _IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "tests", "*.egg-info")

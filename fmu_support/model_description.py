@@ -114,14 +114,12 @@ def model_description_element(*, model_name, description, variables, version,
     index = {v.name: i + 1 for i, v in enumerate(variables)}
     model_variables = SubElement(root, "ModelVariables")
     for vr, var in enumerate(variables):
-        sv = SubElement(model_variables, "ScalarVariable", {
-            "name": var.name,
-            "valueReference": str(vr),
-            "description": var.description,
-            "causality": var.causality,
-            "variability": var.variability,
-            "initial": var.initial,
-        })
+        attrib = {"name": var.name, "valueReference": str(vr), "description": var.description,
+                  "causality": var.causality, "variability": var.variability}
+        if var.causality != "input":
+            # FMI 2.0 (Table in Sec. 2.2.7) allows no initial attribute on inputs.
+            attrib["initial"] = var.initial
+        sv = SubElement(model_variables, "ScalarVariable", attrib)
         type_attrib = {}
         if var.unit is not None:
             type_attrib["unit"] = var.unit

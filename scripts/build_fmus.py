@@ -23,6 +23,7 @@ def main(argv=None):
         if args.controller_n < 1:
             parser.error("--controller-n must be >= 1")
         options["MultirateMPCController"] = {"N_BUILT": args.controller_n}
+        options["RateTransition"] = {"N_INPUTS": args.controller_n}
     try:
         built = build_all(args.out, args.names or None, options)
     except (KeyError, ValueError, RuntimeError) as exc:
