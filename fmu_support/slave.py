@@ -147,6 +147,7 @@ class GuardedSlave(Fmi2Slave):
                                                 False if v.type == "Boolean" else 0)
                    for v in self.VARIABLES]
         self.fmi_state = INSTANTIATED
+        self.core_ready = False           # whether setup() has built the numerical core
         self.start_time = 0.0
         self.stop_time = None
         self.time = 0.0
@@ -222,6 +223,7 @@ class GuardedSlave(Fmi2Slave):
         self._require_state("fmi2ExitInitializationMode", INITIALIZATION)
         self.time = self.start_time
         self.setup()
+        self.core_ready = True
         self.fmi_state = STEP
 
     @fmi_call
@@ -338,11 +340,6 @@ class GuardedSlave(Fmi2Slave):
         """Restore :meth:`core_state` data into a core freshly built by :meth:`setup`."""
         raise NotImplementedError
 
-    @property
-    def core_ready(self):
-        """Whether :meth:`setup` has built the numerical core."""
-        return self.fmi_state in (STEP, TERMINATED)
-
     @fmi_call
     def _get_fmu_state(self):
         if not self.CAN_GET_AND_SET_STATE:
@@ -371,7 +368,8 @@ class GuardedSlave(Fmi2Slave):
             self._v = list(state["values"])
             self.start_time, self.stop_time = state["start_time"], state["stop_time"]
             self.fmi_state, self.time = state["fmi_state"], state["time"]
-            if state["core"] is not None:
+            self.core_ready = state["core"] is not None
+            if self.core_ready:
                 self.setup()                         # the core, from the restored parameters
                 self.restore_core_state(state["core"])
                 self._v = list(state["values"])      # setup() published fresh outputs

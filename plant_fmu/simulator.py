@@ -19,11 +19,18 @@ from .discretization import c2d_zoh
 from .model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY,
                     continuous_matrices)
 
-__all__ = ["DelayLine", "PlantSimulator", "TIME_TOLERANCE"]
+__all__ = ["DelayLine", "PlantSimulator", "TIME_TOLERANCE", "MAX_PIECE", "MAX_STEP"]
 
 #: Event times closer than this [s] to a communication point are taken to be
 #: at that point, so float round-off in tick times never creates slivers.
 TIME_TOLERANCE = 1e-9
+
+#: Longest piece integrated with one matrix exponential [s]; longer pieces are
+#: split into equal parts (expm of the stiff, badly scaled matrix loses accuracy
+#: over hundreds of seconds and overflows over millions).
+MAX_PIECE = 10.0
+#: Longest step accepted [s] (1000 pieces).
+MAX_STEP = 1000 * MAX_PIECE
 
 
 class DelayLine:
@@ -186,9 +193,14 @@ class PlantSimulator:
         """
         return self.delay_line.delayed_value(self.t)
 
+    def _kicked(self, x):
+        """The state just after the impulse: the velocity jumps by -impulse / m."""
+        x = x.copy()
+        x[1] -= self.impulse / self.coeffs.m
+        return x
+
     def _apply_impulse(self):
-        self.x = self.x.copy()
-        self.x[1] -= self.impulse / self.coeffs.m
+        self.x = self._kicked(self.x)
         self.impulse_applied = True
 
     def advance(self, t_end, u=0.0, f_d=0.0):
@@ -214,6 +226,9 @@ class PlantSimulator:
             raise ValueError(f"inputs must be finite, got u = {u!r} kg/s, f_d = {f_d!r} N")
         if not (math.isfinite(t_end) and t_end > self.t):
             raise ValueError(f"t_end = {t_end!r} s must be after the current time {self.t!r} s")
+        if t_end - self.t > MAX_STEP:
+            raise ValueError(f"a step of {t_end - self.t!r} s is longer than the {MAX_STEP:g} s "
+                             f"the plant integrates exactly in one step; take shorter steps")
         t_start = self.t
         line = self.delay_line
         line.hold(t_start, u)
@@ -225,20 +240,27 @@ class PlantSimulator:
         points = sorted(events) + [t_end] if events else [t_end]
 
         x = self.x
+        applied = self.impulse_applied
         seg_start = t_start
         for seg_end in points:
             tau = seg_end - seg_start
             if tau > 0.0:
-                Phi, Gu, Gf = self._transition(tau)
-                x = Phi @ x + Gu * line.delayed_value(seg_start)
-                if f_d:
-                    x = x + Gf * f_d
+                pieces = 1 if tau <= MAX_PIECE else math.ceil(tau / MAX_PIECE)
+                Phi, Gu, Gf = self._transition(tau / pieces)
+                u_seg = line.delayed_value(seg_start)
+                for _ in range(pieces):
+                    x = Phi @ x + Gu * u_seg
+                    if f_d:
+                        x = x + Gf * f_d
             seg_start = seg_end
-            if impulse_here and not self.impulse_applied and seg_end >= self.impulse_time - TIME_TOLERANCE:
-                self.x = x
-                self._apply_impulse()
-                x = self.x
-        self.x = x
+            if impulse_here and not applied and seg_end >= self.impulse_time - TIME_TOLERANCE:
+                x = self._kicked(x)
+                applied = True
+        if not np.all(np.isfinite(x)):
+            # Only extreme coefficients get here; keep the last good state.
+            raise ValueError(f"the state would become non-finite at t = {t_end!r} s "
+                             f"(x = {x.tolist()}); check the model coefficients")
+        self.x, self.impulse_applied = x, applied
         self.t = float(t_end)
         self.delay_line.forget_before(self.t)
         return self.x

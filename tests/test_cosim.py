@@ -13,6 +13,7 @@ from cosim.inprocess import run_inprocess
 from cosim.master import run_cosim
 from cosim.runner import FmuPair, run_scenario
 from cosim.scenarios import SCENARIOS
+from cosim.schedule import Schedule
 from helpers import run_python
 
 
@@ -182,3 +183,13 @@ def test_cli_runs_a_scenario_with_swapped_fmus(fmus, tmp_path):
     ref = run_inprocess(case.schedule, {**case.plant, "seed": 1, "impulse": 0.5}, case.controller)
     assert np.allclose(data["z"], ref["z"], rtol=0, atol=1e-9 * np.abs(ref["z"]).max())
     assert ref["z"].min() > -0.0025                       # smaller than the 0.757 N s ball
+
+
+@pytest.mark.parametrize("master_delay", [0.0, 0.005, 0.025])
+def test_the_documented_delay_probe(pair, master_delay):
+    # docs/importing.md: start displaced; the first nonzero u_act is at L + the master's delay.
+    r = run_cosim(Schedule(stop_time=0.1, master_delay=master_delay), pair.plant, pair.controller,
+                  {"z0": 1e-3, "impulse": 0.0}, {"extra_delay": master_delay})
+    assert r["U[1]"][0] != 0                              # the first decision already acts
+    first = r["time"][np.nonzero(r["u_act"])[0][0]]
+    assert first == pytest.approx(0.020 + master_delay, abs=1e-12)

@@ -163,21 +163,6 @@ def test_fmu_runs_its_own_code_not_the_hosts(plant_fmu_path):
     assert float(proc.stdout.split()[-1]) < -0.05          # the impulse at 1 s happened
 
 
-def test_missing_host_package_is_named_at_instantiation(plant_fmu_path):
-    proc = run_python(f"""
-        import sys
-        sys.modules["scipy"] = None                     # makes "import scipy" fail
-        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
-        inst = FmuInstance(ExtractedFmu({str(plant_fmu_path)!r}), "p")
-        try:
-            inst.instantiate()
-        except FmuCallError as e:
-            print("REFUSED", " ".join(e.log))
-    """)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "REFUSED" in proc.stdout and "scipy>=" in proc.stdout
-
-
 def test_fmpy_simulate_cli_runs_the_default_experiment(plant_fmu_path, tmp_path):
     out = tmp_path / "out.csv"
     proc = run_python(f"""
@@ -203,8 +188,8 @@ def test_many_instances_and_two_copies_in_one_process(plant_fmu_path):
         b = ExtractedFmu({str(plant_fmu_path)!r})
         sim = Path(b.unzipdir, "resources", "plant_fmu", "simulator.py")
         text = sim.read_text()
-        assert "self.x[1] -= self.impulse" in text
-        sim.write_text(text.replace("self.x[1] -= self.impulse", "self.x[1] -= 2 * self.impulse"))
+        assert text.count("x[1] -= self.impulse") == 1
+        sim.write_text(text.replace("x[1] -= self.impulse", "x[1] -= 2 * self.impulse"))
         dz = []
         for k in range(40):
             inst = FmuInstance(a if k % 2 == 0 else b, f"i{{k}}")

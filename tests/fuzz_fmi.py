@@ -1,0 +1,150 @@
+"""Drive one FMU through a long random sequence of legal and illegal FMI calls.
+
+Usage: python tests/fuzz_fmi.py FMU SEED CALLS
+
+Run as a child process by test_robustness.py, so that a crash or a hang shows
+up as a failed test. Prints one JSON line with what it saw. The oracle of what
+is illegal is independent of the FMU's code: the FMI state machine, value
+references, causality (from modelDescription.xml) and non-finite values.
+"""
+
+import ctypes
+import json
+import math
+import random
+import sys
+
+from fmpy import read_model_description
+from fmpy.fmi2 import fmi2FMUstate, fmi2True
+
+from cosim.fmi import ExtractedFmu, FmuInstance
+
+OK = 0
+INSTANTIATED, INIT, STEP, TERMINATED = "instantiated", "init", "step", "terminated"
+
+FLOATS = [0.0, 1.0, -1.0, 1e-3, 2.7e-4, -2.57e-4, 0.02, 0.005, 1e300, -1e300, 5e-324,
+          float("nan"), float("inf"), float("-inf")]
+
+
+def main(path, seed, calls):
+    rng = random.Random(seed)
+    md = read_model_description(path)
+    variables = md.modelVariables
+    fmu = ExtractedFmu(path)
+    inst = FmuInstance(fmu, "fuzz")
+    inst.instantiate(logging_on=True)          # then drive it by the raw C functions
+    raw, comp = inst._slave._functions, inst._slave.component
+    state = STEP
+    time = 0.0
+    saved = []
+    seen = {"calls": 0, "illegal": 0, "refused": 0, "silent_refusals": 0,
+            "illegal_accepted": [], "legal_refused": []}
+
+    def call(name, legal, fn):
+        before = len(inst.log)
+        status = fn()
+        seen["calls"] += 1
+        if status != OK:
+            seen["refused"] += 1
+            if len(inst.log) == before:
+                seen["silent_refusals"] += 1
+        if legal is False:
+            seen["illegal"] += 1
+            if status == OK:
+                seen["illegal_accepted"].append(name)
+        elif legal is True and status != OK:
+            seen["legal_refused"].append(f"{name}: {inst.log[-1] if inst.log else ''}")
+        return status
+
+    def set_one(var, value):
+        vr = (ctypes.c_uint * 1)(var.valueReference)
+        if var.type == "Real":
+            buf = (ctypes.c_double * 1)(value)
+        else:
+            buf = (ctypes.c_int * 1)(int(value) if math.isfinite(value) else 0)
+        return raw[f"fmi2Set{var.type}"](comp, vr, 1, buf)
+
+    def get_vr(type_name, vr):
+        v = (ctypes.c_uint * 1)(vr)
+        buf = (ctypes.c_double * 1)() if type_name == "Real" else (ctypes.c_int * 1)()
+        return raw[f"fmi2Get{type_name}"](comp, v, 1, buf)
+
+    for _ in range(calls):
+        op = rng.choice(["set", "set", "set", "get", "get", "step", "step", "step", "state",
+                         "serialize", "lifecycle"])
+        if op == "set":
+            var = rng.choice(variables)
+            value = rng.choice(FLOATS) if var.type == "Real" else rng.choice([0, 1, -5, 7, 2**30])
+            settable = var.causality in ("parameter", "input")
+            if state == STEP:
+                settable = var.causality == "input" or var.variability == "tunable"
+            if state == TERMINATED:
+                settable = False
+            finite_ok = isinstance(value, int) or math.isfinite(value) or var.causality == "input"
+            legal = False if not settable or (var.type == "Real" and not finite_ok
+                                              and "meas" not in var.name) else None
+            call(f"set {var.name}={value!r} in {state}", legal, lambda: set_one(var, value))
+        elif op == "get":
+            if rng.random() < 0.2:
+                vr = rng.choice([len(variables), 10**6])
+                call(f"get vr {vr}", False, lambda: get_vr("Real", vr))
+            else:
+                var = rng.choice([v for v in variables if v.type in ("Real", "Integer", "Boolean")])
+                call(f"get {var.name}", True, lambda: get_vr(var.type, var.valueReference))
+        elif op == "step":
+            h = rng.choice([0.005, 0.005, 0.02, 0.02, 0.001, 0.0, -0.005, float("nan"), 30.0, 1e9])
+            t = time if rng.random() < 0.8 else rng.choice([time + 0.5, -1.0, float("nan")])
+            bad = not (h > 0 and math.isfinite(h) and t == time) or state != STEP
+            status = call(f"doStep({t}, {h}) in {state}", False if bad else None,
+                          lambda: raw["fmi2DoStep"](comp, t, h, fmi2True))
+            if status == OK:
+                time = t + h
+        elif op == "state":
+            if saved and rng.random() < 0.5:
+                s, s_time, s_state = rng.choice(saved)
+                if call("setFMUstate", True, lambda: raw["fmi2SetFMUstate"](comp, s)) == OK:
+                    time, state = s_time, s_state
+            else:
+                s = fmi2FMUstate()
+                if call("getFMUstate", True, lambda: raw["fmi2GetFMUstate"](comp, ctypes.byref(s))) == OK:
+                    saved.append((s, time, state))
+        elif op == "serialize":
+            data = ctypes.create_string_buffer(rng.choice([b"garbage", b"{}", b"[1, 2]", b""]) or b"x")
+            s = fmi2FMUstate()
+            call("deserialize", None, lambda: raw["fmi2DeSerializeFMUstate"](
+                comp, data, len(data), ctypes.byref(s)))
+            if s:
+                call("set deserialized garbage", False, lambda: raw["fmi2SetFMUstate"](comp, s))
+        else:
+            action = rng.choice(["reset", "setup", "enter", "exit", "terminate"])
+            if action == "reset":
+                if call("reset", True, lambda: raw["fmi2Reset"](comp)) == OK:
+                    state, time = INSTANTIATED, 0.0
+            elif action == "setup":
+                status = call(f"setupExperiment in {state}", False if state != INSTANTIATED else True,
+                              lambda: raw["fmi2SetupExperiment"](comp, 0, 0.0, 0.0, 0, 0.0))
+                if status == OK:
+                    time = 0.0
+            elif action == "enter":
+                if call(f"enterInit in {state}", state == INSTANTIATED or False,
+                        lambda: raw["fmi2EnterInitializationMode"](comp)) == OK:
+                    state = INIT
+            elif action == "exit":
+                # Legal in init mode unless a random parameter made the design impossible.
+                if call(f"exitInit in {state}", None if state == INIT else False,
+                        lambda: raw["fmi2ExitInitializationMode"](comp)) == OK:
+                    state = STEP
+            else:
+                if call(f"terminate in {state}", None if state in (INIT, STEP) else False,
+                        lambda: raw["fmi2Terminate"](comp)) == OK:
+                    state = TERMINATED
+    # Whatever happened, the instance still answers and can be freed.
+    final = get_vr("Real", next(v.valueReference for v in variables if v.type == "Real"))
+    inst.free()
+    fmu.cleanup()
+    seen["final_get_status"] = final
+    print(json.dumps(seen))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))
