@@ -200,7 +200,7 @@ class MultirateController:
         Decision
         """
         y = np.asarray(y, dtype=float)
-        self.measurement_ok = bool(np.all(np.isfinite(y)))
+        self.measurement_ok = all(map(math.isfinite, y.tolist()))
         if self.filter is not None:
             # The history runs from u[k'-d-n] to u[k'-1]; over the last period the
             # plant felt u[k-d] for k = k'-n .. k'-1, the oldest n commands.

@@ -1,9 +1,11 @@
 """Thin, name-based wrapper around fmpy's FMI 2.0 co-simulation API.
 
 One :class:`FmuInstance` per FMU instance: value references are looked up by
-variable name from modelDescription.xml, log messages are collected, and any
-status worse than warning raises :class:`FmuCallError` naming the FMU
-instance, the FMI call, the simulation time and the FMU's log.
+variable name from modelDescription.xml, log messages are collected, and a
+failed call raises :class:`FmuCallError` naming the FMU instance, the FMI
+call, the simulation time and the FMU's log. In the master loop's fast path
+(``do_step``, :meth:`FmuInstance.getter`, :meth:`FmuInstance.real_setter`)
+any status other than OK fails; elsewhere, as in fmpy, worse than warning.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ _LOGGER = fmi2CallbackLoggerTYPE(_route_log)
 
 
 class FmuCallError(RuntimeError):
-    """An FMI call returned a status worse than warning.
+    """An FMI call failed (see the module docs for which statuses count).
 
     Attributes
     ----------

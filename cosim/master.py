@@ -59,8 +59,9 @@ def run_cosim(schedule, plant_fmu, controller_fmu=None, plant_params=None, contr
     Raises
     ------
     FmuCallError
-        On any FMI status worse than warning, naming FMU, call and time;
-        both instances are terminated and freed first.
+        On any FMI status other than OK in the loop (worse than warning while
+        setting up), naming FMU, call and time; both instances are
+        terminated and freed first.
     """
     if (controller_fmu is None) == (open_loop_u is None):
         raise ValueError("give either a controller FMU or an open-loop input u(t)")

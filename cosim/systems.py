@@ -102,18 +102,22 @@ def _pretty(element):
         indent="  ", encoding="UTF-8")
 
 
+def _typed_value(parent, value, prefix=""):
+    """``<Real value=...>`` (or Integer, Boolean) under ``parent``, by the Python type."""
+    if isinstance(value, bool):
+        SubElement(parent, prefix + "Boolean", {"value": "true" if value else "false"})
+    elif isinstance(value, int):
+        SubElement(parent, prefix + "Integer", {"value": str(value)})
+    else:
+        SubElement(parent, prefix + "Real", {"value": format_real(value)})
+
+
 def _ssv(name, values):
     root = Element("ssv:ParameterSet", {"xmlns:ssv": _NS["ssv"], "xmlns:ssc": _NS["ssc"],
                                         "version": "1.0", "name": name})
     params = SubElement(root, "ssv:Parameters")
     for full_name, value in values.items():
-        p = SubElement(params, "ssv:Parameter", {"name": full_name})
-        if isinstance(value, bool):
-            SubElement(p, "ssv:Boolean", {"value": "true" if value else "false"})
-        elif isinstance(value, int):
-            SubElement(p, "ssv:Integer", {"value": str(value)})
-        else:
-            SubElement(p, "ssv:Real", {"value": format_real(value)})
+        _typed_value(SubElement(params, "ssv:Parameter", {"name": full_name}), value, "ssv:")
     return _pretty(root)
 
 
@@ -212,16 +216,10 @@ def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
     return [f"resources/{name}.ssv" for name, _, _ in sets]
 
 
-def _osp_initial_values(parent, values, units):
+def _osp_initial_values(parent, values):
     iv = SubElement(parent, "InitialValues")
     for name, value in values.items():
-        v = SubElement(iv, "InitialValue", {"variable": name})
-        if isinstance(value, bool):
-            SubElement(v, "Boolean", {"value": "true" if value else "false"})
-        elif isinstance(value, int):
-            SubElement(v, "Integer", {"value": str(value)})
-        else:
-            SubElement(v, "Real", {"value": format_real(value)})
+        _typed_value(SubElement(iv, "InitialValue", {"variable": name}), value)
 
 
 def _osp_xml(case, seed, fmu_refs, n_outputs):
@@ -238,7 +236,7 @@ def _osp_xml(case, seed, fmu_refs, n_outputs):
                                      {"T_y": T_y})):
         s = SubElement(sims, "Simulator", {"name": name, "source": ref,
                                            "stepSize": format_real(step)})
-        _osp_initial_values(s, values, None)
+        _osp_initial_values(s, values)
     conns = SubElement(root, "Connections")
 
     def connect(a, an, b, bn):

@@ -10,14 +10,14 @@ What pythonfmu's C layer does with a Python exception (pythonfmu 0.7.0,
 its log queue, although it keeps using them and drops them again in
 ``fmi2FreeInstance``. The next call after an exception then runs on a freed
 object and crashes the host (seen: a segmentation fault in fmpy). So every
-method the C layer calls goes through :func:`_fmi_call`, which
+method the C layer calls goes through :func:`fmi_call`, which
 
 - turns ``do_step`` refusals into ``False`` (``fmi2Discard``, the instance
   stays at the last good communication point), and
-- for any other refused call logs the reason, gives the C layer the
-  references it is about to drop, and re-raises: the caller sees
-  ``fmi2Fatal`` with a message naming what was wrong, and the instance stays
-  alive and unchanged, so the host does not crash whatever it calls next.
+- for any other refused call gives the C layer the references it is about
+  to drop and raises an exception whose text names what was wrong: the caller
+  sees ``fmi2Fatal`` with that text in the log, and the instance stays alive
+  and unchanged, so the host does not crash whatever it calls next.
 
 Only the pythonfmu binary drops those references, so the compensation is only
 made when the C layer created the instance (it passes a ``logger`` argument).
@@ -66,18 +66,23 @@ def fmi_call(method):
     def wrapper(self, *args):
         try:
             return method(self, *args)
-        except StepRefused as exc:
-            if method.__name__ != "do_step":
-                raise AssertionError("StepRefused outside do_step") from exc
-            self.log(f"doStep refused: {exc}", Fmi2Status.error)
-            return False
         except Exception as exc:  # every exception: the host must not crash
-            text = str(exc) if isinstance(exc, (FmuUsageError, ValueError)) else repr(exc)
-            self.log(f"{method.__name__}: {text}", Fmi2Status.error)
-            if self._hosted:
-                _keep_alive_for_host(self)
-            # pythonfmu logs the exception text as a printf format, too.
-            raise FmuUsageError(f"{method.__name__}: {text}".replace("%", "%%")) from None
+            if isinstance(exc, StepRefused) and method.__name__ == "do_step":
+                self.log(f"doStep refused: {exc}", Fmi2Status.error)
+                return False
+            text = f"{method.__name__}: " + (str(exc) if isinstance(exc, ValueError) else repr(exc))
+            if not self._hosted:
+                self.log(text, Fmi2Status.error)
+                raise FmuUsageError(text) from None
+            # pythonfmu flushes the log queue into the host's logger callback while the
+            # exception is still pending, which runs Python code with an exception set
+            # (it loses the exception, and can corrupt memory). So the queue is emptied
+            # here and its messages travel in the exception, which pythonfmu logs as
+            # fmi2Fatal; the text is a printf format there, hence the doubled '%'.
+            queued = [m.msg for m in self.log_queue]
+            self.log_queue.clear()
+            _keep_alive_for_host(self)
+            raise FmuUsageError(" | ".join(queued + [text.replace("%", "%%")])) from None
 
     return wrapper
 

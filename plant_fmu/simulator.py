@@ -249,14 +249,16 @@ class PlantSimulator:
                 Phi, Gu, Gf = self._transition(tau / pieces)
                 u_seg = line.delayed_value(seg_start)
                 for _ in range(pieces):
-                    x = Phi @ x + Gu * u_seg
+                    x = Phi @ x
+                    if u_seg:                  # valves closed most of the time: skip
+                        x = x + Gu * u_seg
                     if f_d:
                         x = x + Gf * f_d
             seg_start = seg_end
             if impulse_here and not applied and seg_end >= self.impulse_time - TIME_TOLERANCE:
                 x = self._kicked(x)
                 applied = True
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x @ x):
             # Only extreme coefficients get here; keep the last good state.
             raise ValueError(f"the state would become non-finite at t = {t_end!r} s "
                              f"(x = {x.tolist()}); check the model coefficients")

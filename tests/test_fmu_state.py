@@ -116,9 +116,9 @@ def test_bad_states_are_refused_and_the_instance_goes_on(fmus):
             try:
                 fn(); out.append(what + ": accepted")
             except FmuCallError as e:
-                out.append(what + ": " + str(e.status) + " " + e.log[-2])
+                out.append(what + ": " + str(e.status) + " " + e.log[-1])
         p.do_step(0.0, 0.005); c.do_step(0.0, 0.02)
-        print(repr(out)); print("still working", p.time, c.time)
+        print(chr(10).join(out)); print("still working", p.time, c.time)
         p.free(); c.free()
     """)
     assert proc.returncode == 0, proc.stderr[-2000:]

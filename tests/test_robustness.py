@@ -73,40 +73,37 @@ def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus):
     assert growth < 4096, f"resident memory grew by {growth} KiB over 50 simulated minutes"
 
 
+def instantiate_in_child(path, sabotage):
+    """Instantiate an FMU in a fresh interpreter after ``sabotage`` (Python code) ran."""
+    proc = run_python(f"""
+        import sys
+        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
+        inst = FmuInstance(ExtractedFmu({str(path)!r}), "x")
+        {sabotage}
+        try:
+            inst.instantiate()
+            print("INSTANTIATED")
+        except FmuCallError as e:
+            print("REFUSED", " ".join(e.log))
+    """)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout
+
+
 @pytest.mark.parametrize("model, blocked, words", [
     ("PneumaticIsolationTable", "scipy", "scipy>=1.11"),
     ("MultirateMPCController", "control", "control>=0.10.1"),
 ])
 def test_missing_package_is_named_at_instantiation(fmus, model, blocked, words):
-    proc = run_python(f"""
-        import sys
-        sys.modules[{blocked!r}] = None                  # makes "import {blocked}" fail
-        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
-        inst = FmuInstance(ExtractedFmu({str(fmus[model])!r}), "x")
-        try:
-            inst.instantiate()
-            print("INSTANTIATED")
-        except FmuCallError as e:
-            print("REFUSED", " ".join(e.log))
-    """)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "REFUSED" in proc.stdout and words in proc.stdout and "pip install" in proc.stdout
+    # sys.modules[name] = None makes "import name" fail, as if it were not installed.
+    out = instantiate_in_child(fmus[model], f"sys.modules[{blocked!r}] = None")
+    assert "REFUSED" in out and words in out and "pip install" in out
 
 
 def test_wrong_python_is_named_at_instantiation(fmus):
-    proc = run_python(f"""
-        import sys
-        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
-        inst = FmuInstance(ExtractedFmu({str(fmus["RateTransition"])!r}), "x")
-        sys.version_info = (3, 8, 10, "final", 0)      # what an old host would report
-        try:
-            inst.instantiate()
-            print("INSTANTIATED")
-        except FmuCallError as e:
-            print("REFUSED", " ".join(e.log))
-    """)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "REFUSED" in proc.stdout and "needs Python >= 3.10" in proc.stdout
+    out = instantiate_in_child(fmus["RateTransition"],
+                               'sys.version_info = (3, 8, 10, "final", 0)')  # an old host
+    assert "REFUSED" in out and "needs Python >= 3.10" in out
 
 
 @pytest.mark.parametrize("model, stop", [("PneumaticIsolationTable", 5.0),
