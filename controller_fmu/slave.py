@@ -1,8 +1,9 @@
 """FMI glue of the MultirateMPCController FMU: variables and calls into the core.
 
 The numerics live in :mod:`controller_fmu.controller` and below; this class
-maps FMI variables onto :class:`ControllerSettings`, steps the controller once
-per ``T_y`` and publishes the decision and its diagnostics.
+maps FMI variables onto :class:`ControllerSettings`, decides once per ``T_y``
+(stepped every ``T_y``, or every ``T_step``) and publishes the decision and its
+diagnostics.
 """
 
 from __future__ import annotations
@@ -150,6 +151,13 @@ class MultirateMPCController(GuardedSlave):
         self.controller = MultirateController(settings)
         self.step_size, self.steps_per_period = T_step, per_period
         self.substep = 0
+        D = self.controller.design
+        radius = float(np.abs(np.linalg.eigvals(D.At - D.Bt @ D.F)).max())
+        self.log(f"design: {METHODS[settings.method]}; n = {self.controller.n}, d = {D.d}; "
+                 f"F = {np.array2string(D.F[0], precision=3, max_line_width=10**4)}; "
+                 f"closed-loop spectral radius {radius:.6f}; scaled residuals: "
+                 f"Riccati {D.riccati_residual:.1e}, Lyapunov {D.lyapunov_residual:.1e}",
+                 Fmi2Status.ok)
         self._publish()
 
     def on_set(self, names):

@@ -93,6 +93,23 @@ def test_nan_measurement_closes_valves_with_a_warning(controller_fmu_path):
     assert any("[Warning]" in line and "z_meas = nan" in line for line in log)
 
 
+def test_design_and_its_residuals_are_logged(controller_fmu_path):
+    import re
+    fmu = ExtractedFmu(controller_fmu_path)
+    inst = FmuInstance(fmu, "ctrl")
+    try:
+        inst.instantiate()
+        line = next(m for m in inst.log if "design:" in m)
+    finally:
+        inst.free()
+        fmu.cleanup()
+    radius = float(re.search(r"spectral radius ([0-9.]+)", line).group(1))
+    riccati = float(re.search(r"Riccati ([0-9.e+-]+)", line).group(1))
+    lyapunov = float(re.search(r"Lyapunov ([0-9.e+-]+)", line).group(1))
+    assert 0 < radius < 1 and riccati < 1e-8 and lyapunov < 1e-8
+    assert "-1.53" in line                        # F2's first entry
+
+
 def test_outputs_are_always_valve_levels(controller_fmu_path):
     rng = np.random.default_rng(8)
     meas = [tuple(rng.normal(0, [5e-4, 2e-2, 300, 100])) for _ in range(40)]
