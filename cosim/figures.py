@@ -51,9 +51,10 @@ def _pulse(result, folder):
         fig, (ax, axu) = plt.subplots(2, 1, figsize=(7, 5), sharex=True,
                                       gridspec_kw={"height_ratios": [3, 1]})
         ax.plot(d["time"], d["z"] * _MM, label=f"z, {run.case.label}")
-        ax.set_ylim(-top, top)
+        ax.set_ylim(-0.15 * top, top)          # same scale in Fig. 6 and 7, for comparison
         ax.set_title(f"Fig. {int(fig_no)}: response to one G1+ pulse ({run.case.label})")
         _z_axes(ax)
+        ax.set_xlabel("")
         ax.legend(loc="upper right")
         axu.step(d["time"], np.nan_to_num(d["u"]) * _FLOW, where="post", label="u (command)")
         axu.step(d["time"], d["u_act"] * _FLOW, where="post", label="u_act (after L)")
