@@ -24,12 +24,27 @@ from .estimator import R_V_PAPER, KalmanFilter, kalman_gain
 from .laws import Decision, MpcProblem, conventional_decision, mpc_decision
 
 __all__ = ["ControllerSettings", "MultirateController", "METHODS", "CONVENTIONAL", "GRADIENT",
-           "EXACT"]
+           "EXACT", "on_output_grid"]
 
 CONVENTIONAL, GRADIENT, EXACT = 1, 2, 3
 METHODS = {CONVENTIONAL: "conventional switching law (Eq. 19-20)",
            GRADIENT: "multirate MPC, the paper's gradient search (Steps 1-5)",
            EXACT: "multirate MPC, exact search over all 3^n sequences"}
+
+
+def on_output_grid(U, n_outputs):
+    """The decision sampled on ``n_outputs`` equal parts of the period.
+
+    ``U`` has ``n = T_y / T_u`` entries and ``n`` divides ``n_outputs``; each
+    command is repeated over the parts it covers (the FMU's ``U[1..n_outputs]``).
+
+    Returns
+    -------
+    list of float
+    """
+    U = list(U)
+    repeat = n_outputs // len(U)
+    return [float(U[j // repeat]) for j in range(n_outputs)]
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from fmu_support.variables import (Variable, check_finite, check_nonnegative, ch
 from plant_fmu.discretization import delay_steps
 
 from .build_options import N_BUILT
-from .controller import METHODS, MultirateController
+from .controller import METHODS, MultirateController, on_output_grid
 from .laws import Decision
 from .parameters import COEFFICIENT_NAMES, DEFAULT_PARAMETERS, N_Q, settings_from_parameters
 
@@ -211,13 +211,11 @@ class MultirateMPCController(GuardedSlave):
     def _publish(self):
         c, v = self.controller, self._v
         d = c.last
-        # U[j] samples the command on a grid of T_y / N_BUILT (n divides N_BUILT).
-        repeat = N_BUILT // c.n
         U = d.U.tolist()
         # The command over the step that starts now: U sampled at T_step resolution.
         phase = self.substep % self.steps_per_period
         current = U[phase * c.n // self.steps_per_period]
-        values = ([U[j // repeat] for j in range(N_BUILT)]
+        values = (on_output_grid(U, N_BUILT)
                   + [current, d.J, d.V, d.dV, d.branch, d.iterations, c.measurement_ok]
                   + c.estimate.tolist())
         for vr, value in zip(_VR_OUT, values):

@@ -13,7 +13,7 @@ from collections import deque
 
 import numpy as np
 
-from controller_fmu.controller import MultirateController
+from controller_fmu.controller import MultirateController, on_output_grid
 from controller_fmu.parameters import settings_from_parameters
 from plant_fmu.parameters import build_plant
 
@@ -61,26 +61,27 @@ def run_inprocess(schedule, plant_params=None, controller_params=None, n_outputs
     U_out = np.zeros(n_outputs)
     diag = (0.0,) * len(CONTROLLER_DIAGNOSTICS)
     meas = sensors.measure(sim.x)
-    for k in range(schedule.n_ticks):
+    ratio, n_ticks = schedule.ratio, schedule.n_ticks     # validated once, not per tick
+    sub_output = [schedule.output_index(j, n_outputs) for j in range(ratio)]
+    for k in range(n_ticks):
         t = schedule.time(k)
-        if controller is not None and k % schedule.ratio == 0:
+        if controller is not None and k % ratio == 0:
             decision = controller.decide(meas)
-            repeat = n_outputs // controller.n
-            U_out = np.array([decision.U[j // repeat] for j in range(n_outputs)])
+            U_out = on_output_grid(decision.U, n_outputs)
             diag = (decision.J, decision.V, decision.dV, float(decision.branch),
                     float(decision.iterations), float(controller.measurement_ok),
                     *controller.estimate)
         if controller is None:
             command = float(open_loop_u(t))
         else:
-            command = U_out[schedule.output_index(k, n_outputs)]
+            command = U_out[sub_output[k % ratio]]
         pending.append(command)
         u = pending.popleft()
         rows.append((t, u, *sim.x, *meas, sim.u_act, *(U_out if controller else ()),
                      *(diag if controller else ())))
         sim.advance(schedule.time(k + 1), u)
         meas = sensors.measure(sim.x)
-    rows.append((schedule.time(schedule.n_ticks), np.nan, *sim.x, *meas, sim.u_act,
+    rows.append((schedule.time(n_ticks), np.nan, *sim.x, *meas, sim.u_act,
                  *(U_out if controller else ()), *(diag if controller else ())))
     data = np.array(rows)
     return {name: data[:, i] for i, name in enumerate(names)}
