@@ -43,7 +43,6 @@ def _route_log(env, instance, status, category, message):
 
 _LOGGER = fmi2CallbackLoggerTYPE(_route_log)
 
-
 class FmuCallError(RuntimeError):
     """An FMI call failed (see the module docs for which statuses count).
 
@@ -91,6 +90,8 @@ class ExtractedFmu:
         # Loaded libraries of freed instances, reused by the next instance: fmpy
         # loads a library and inspects all its functions per instance (milliseconds).
         self._idle = []
+        self._loaded = []           # every library loaded for this FMU, to unload at cleanup
+        self._instances = weakref.WeakSet()
 
     @property
     def model_identifier(self):
@@ -102,16 +103,25 @@ class ExtractedFmu:
             slave.instanceName = instance_name
             return slave
         md = self.model_description
-        return FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
-                         modelIdentifier=self.model_identifier, instanceName=instance_name)
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
+                          modelIdentifier=self.model_identifier, instanceName=instance_name)
+        self._loaded.append(slave)
+        return slave
 
     def _return_library(self, slave):
         self._idle.append(slave)
 
     def cleanup(self):
-        """Unload the libraries and remove the extracted files (after every instance is freed)."""
-        while self._idle:
-            self._idle.pop().freeLibrary()
+        """Free any instance still alive, unload the libraries, remove the extracted files.
+
+        Safe to call more than once. Instances that returned fmi2Fatal are not
+        called again (the FMI rule); only their library is unloaded.
+        """
+        for inst in list(self._instances):
+            inst.free()
+        self._idle.clear()
+        while self._loaded:
+            self._loaded.pop().freeLibrary()
         shutil.rmtree(self._tmp, ignore_errors=True)
 
     def __enter__(self):
@@ -141,6 +151,7 @@ class FmuInstance:
         self._alive = False
         self._fresh = True
         self._slave = fmu._take_library(name)
+        fmu._instances.add(self)
         # fmpy's default logger only prints; keep the messages for error reports.
         token = next(_TOKENS)
         _LOG_TARGETS[token] = self

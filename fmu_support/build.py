@@ -36,6 +36,7 @@ The bundled packages {packages} are imported from this FMU's resources folder
 under private module names (see fmu_support/build.py), then the slave class
 is exposed here for pythonfmu.
 """
+import atexit
 import ctypes
 import hashlib
 import importlib
@@ -77,6 +78,29 @@ def _resources(model, this_file):
     return os.path.dirname(os.path.abspath(this_file))
 
 
+def _release_at_exit(model, here):
+    # pythonfmu 0.7.0 on Linux: at process exit, exit() runs the C++ destructor of
+    # the binary's static interpreter state, then the binary's destructor function
+    # assigns to the destroyed object (a use-after-free; seen as "corrupted
+    # double-linked list" in a few percent of runs of any Python host). Calling the
+    # exported finalizePythonInterpreter from Python's atexit, which runs first,
+    # empties that state so both later steps do nothing.
+    if not sys.platform.startswith("linux"):
+        return
+    binary = os.path.join(os.path.dirname(here), "binaries", "linux64", model + ".so")
+    done = globals().setdefault("_RELEASE_REGISTERED", set())
+    if binary in done or not os.path.isfile(binary):
+        return
+    done.add(binary)
+
+    def release():
+        try:
+            ctypes.CDLL(binary).finalizePythonInterpreter()
+        except Exception:
+            pass
+    atexit.register(release)
+
+
 def _import_private(model, roots, module, here):
     private = "_fmu_{{}}_{{}}".format(model, hashlib.sha1(here.encode()).hexdigest()[:12])
     if private + "." + module in sys.modules:
@@ -95,6 +119,7 @@ def _import_private(model, roots, module, here):
 
 
 _check_host("{model}", {min_python!r}, {requires!r})
+_release_at_exit("{model}", _resources("{model}", __file__))
 {model} = _import_private("{model}", {packages!r}, "{module}",
                           _resources("{model}", __file__)).{model}
 # pythonfmu takes the class from the module's globals, which are not this run's

@@ -196,6 +196,11 @@ def test_many_instances_and_two_copies_in_one_process(plant_fmu_path):
             inst.instantiate(parameters={{"impulse_time": 0.0}})
             dz.append(inst.get(["dz"])[0])
             inst.free()
+        # Unloading one copy does not disturb the next one loaded.
+        a.cleanup()
+        again = FmuInstance(ExtractedFmu({str(plant_fmu_path)!r}), "again")
+        again.instantiate(parameters={{"impulse_time": 0.0}})
+        assert again.get(["dz"])[0] == dz[0]
         print(dz[0], dz[1], len(set(dz[0::2])), len(set(dz[1::2])))
     """)
     assert proc.returncode == 0, proc.stderr[-2000:]
