@@ -7,31 +7,79 @@ import math
 import numpy as np
 
 __all__ = ["rmse", "convergence_time", "peak", "final_value", "estimation_variance_ratio",
-           "CONVERGENCE_BAND", "RMSE_WINDOW"]
+           "last_switch", "CONVERGENCE_BAND", "RMSE_WINDOW"]
 
 #: |z| below this for good counts as converged [m] (Sec. 6.3).
 CONVERGENCE_BAND = 1e-4
 #: RMSE window of the paper [s] (Sec. 6.3).
 RMSE_WINDOW = (2.0, 4.0)
+_TIME_TOLERANCE = 1e-9          # sample times are k * T_plant, off by rounding only
+
+
+def _signal(time, values, name):
+    time, values = np.asarray(time, dtype=float), np.asarray(values, dtype=float)
+    if time.ndim != 1 or time.shape != values.shape:
+        raise ValueError(f"time and {name} must be 1-d and of equal length, got shapes "
+                         f"{time.shape} and {values.shape}")
+    if len(time) == 0:
+        raise ValueError(f"time and {name} are empty")
+    return time, values
 
 
 def rmse(time, z, window=RMSE_WINDOW):
-    """Root mean square of ``z`` over the samples with ``window[0] <= t <= window[1]`` [m]."""
-    time, z = np.asarray(time), np.asarray(z)
-    m = (time >= window[0] - 1e-9) & (time <= window[1] + 1e-9)
+    """Root mean square of ``z`` over the samples in a time window.
+
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s].
+    z : array_like
+        Displacement [m], one value per sample.
+    window : (float, float)
+        ``(start, end)`` [s]; samples with ``start <= t <= end`` count (both ends included).
+
+    Returns
+    -------
+    float
+        RMS of ``z`` [m].
+    """
+    time, z = _signal(time, z, "z")
+    m = (time >= window[0] - _TIME_TOLERANCE) & (time <= window[1] + _TIME_TOLERANCE)
     if not m.any():
-        raise ValueError(f"no samples in the RMSE window {window} s")
+        raise ValueError(f"no samples in the RMSE window {window} s (the run covers "
+                         f"{time[0]:g} to {time[-1]:g} s)")
     return float(np.sqrt(np.mean(z[m] ** 2)))
 
 
 def convergence_time(time, z, after, band=CONVERGENCE_BAND):
     """Time from ``after`` until ``|z| < band`` for good [s], or NaN ("none").
 
-    "For good" means up to the end of the run: if ``|z| >= band`` at the last
-    sample, the run did not converge.
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s], increasing.
+    z : array_like
+        Displacement [m].
+    after : float
+        Start of the count [s] (the impulse); samples before it are ignored.
+    band : float
+        Half width of the band [m]; ``|z| == band`` is outside.
+
+    Returns
+    -------
+    float
+        ``t_k - after`` for the first sample ``t_k`` from which ``|z| < band`` holds
+        up to the end of the run; 0 if it holds from ``after`` on; NaN if ``|z| >= band``
+        at the last sample (the run never settles).
     """
-    time, z = np.asarray(time), np.asarray(z)
-    outside = np.nonzero((np.abs(z) >= band) & (time >= after - 1e-9))[0]
+    time, z = _signal(time, z, "z")
+    if not band > 0:
+        raise ValueError(f"band = {band!r} m must be > 0")
+    if not time[0] - _TIME_TOLERANCE <= after <= time[-1] + _TIME_TOLERANCE:
+        raise ValueError(f"after = {after!r} s is outside the run ({time[0]:g} to "
+                         f"{time[-1]:g} s)")
+    counted = time >= after - _TIME_TOLERANCE
+    outside = np.nonzero((np.abs(z) >= band) & counted)[0]
     if len(outside) == 0:
         return 0.0
     last = outside[-1]
@@ -41,17 +89,56 @@ def convergence_time(time, z, after, band=CONVERGENCE_BAND):
 
 
 def peak(z):
-    """Largest ``|z|`` [m]."""
+    """Largest ``|z|`` (same unit as ``z``)."""
+    z = np.asarray(z, dtype=float)
+    if z.size == 0:
+        raise ValueError("peak of an empty signal")
     return float(np.max(np.abs(z)))
 
 
 def final_value(z):
-    """Last sample of ``z``."""
-    return float(np.asarray(z)[-1])
+    """Last sample of ``z`` (same unit as ``z``)."""
+    z = np.asarray(z, dtype=float)
+    if z.size == 0:
+        raise ValueError("final value of an empty signal")
+    return float(z[-1])
 
 
 def estimation_variance_ratio(truth, estimate, measurement):
-    """``var(estimate - truth) / var(measurement - truth)``: below 1, the filter helps."""
-    e = np.asarray(estimate) - np.asarray(truth)
-    m = np.asarray(measurement) - np.asarray(truth)
-    return float(np.var(e) / np.var(m))
+    """``var(estimate - truth) / var(measurement - truth)``: below 1, the filter helps.
+
+    Parameters
+    ----------
+    truth, estimate, measurement : array_like
+        The same state at the same instants (any unit, the same for all three).
+
+    Returns
+    -------
+    float
+        Dimensionless ratio of the error variances.
+    """
+    truth, estimate, measurement = (np.asarray(a, dtype=float)
+                                    for a in (truth, estimate, measurement))
+    if not truth.shape == estimate.shape == measurement.shape:
+        raise ValueError(f"truth, estimate and measurement must have one shape, got "
+                         f"{truth.shape}, {estimate.shape}, {measurement.shape}")
+    noise = np.var(measurement - truth)
+    if not noise > 0:
+        raise ValueError("the measurement equals the truth up to a constant (zero error "
+                         "variance): the ratio is undefined")
+    return float(np.var(estimate - truth) / noise)
+
+
+def last_switch(time, u):
+    """Time [s] of the sample where ``u`` last changes value, or None if it never does.
+
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s].
+    u : array_like
+        A piecewise-constant command (the valve's flow [kg/s]), one value per sample.
+    """
+    time, u = _signal(time, u, "u")
+    changes = np.nonzero(np.diff(u))[0]
+    return float(time[changes[-1] + 1]) if len(changes) else None
