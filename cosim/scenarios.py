@@ -1,4 +1,4 @@
-"""The paper's scenarios, declared as data (brief section 6).
+"""The paper's scenarios (its figures and tables), declared as data.
 
 A :class:`Scenario` is a list of :class:`Case` objects (one curve each: rates,
 parameters of both FMUs, or an open-loop input) and a number of repeated

@@ -1,11 +1,14 @@
 """The closed loop as standard system descriptions, from the scenario definitions.
 
 - An SSP 1.0 file (``.ssp``): the plant and controller FMUs, their connections,
-  and one parameter set (``.ssv``) per closed-loop case of the paper's
-  scenarios. Meant for masters that step every FMU with one step size
-  (fmpy's SSP runner, OMSimulator, Simulink): every FMU is stepped every
-  ``T_u`` (the controller with ``T_step = T_u``) and the controller hands the
-  plant its scalar ``u``.
+  and per closed-loop case of the paper's scenarios a variant ``<case>.ssd``
+  whose parameters are bound both on the system (one ``.ssv`` with
+  hierarchical names, ``plant.seed``) and on each component (one ``.ssv`` per
+  component with its variable names), since importers differ in which level
+  they read; ``SystemStructure.ssd`` is the default case. Meant for masters
+  that step every FMU with one step size (fmpy's SSP runner, OMSimulator,
+  Simulink): every FMU is stepped every ``T_u`` (the controller with
+  ``T_step = T_u``) and the controller hands the plant its scalar ``u``.
 - Open Simulation Platform ``OspSystemStructure.xml`` files for libcosim:
   plant at 5 ms, rate transition at the controller's ``T_u``, controller at
   its own ``T_y``.
@@ -30,10 +33,11 @@ from fmu_support.model_description import format_real
 from .inprocess import MEASUREMENTS
 from .scenarios import SCENARIOS
 
-__all__ = ["closed_loop_cases", "jacobi_delay", "system_parameters", "write_ssp", "write_osp",
-           "export_systems", "SSP_NAME", "OSP_DEFAULT_CASE"]
+__all__ = ["closed_loop_cases", "jacobi_delay", "system_parameters", "bound_parameters",
+           "write_ssp", "write_osp", "export_systems", "SSP_NAME", "OSP_DEFAULT_CASE"]
 
 SSP_NAME = "PneumaticIsolationTableMPC.ssp"
+_SSD_NAME = "PneumaticIsolationTableMPC"
 #: The case an OSP folder's top-level OspSystemStructure.xml runs.
 OSP_DEFAULT_CASE = ("impulse", "proposed")
 
@@ -97,36 +101,67 @@ def _set_name(scenario, case, run):
     return f"{scenario.name}_{case.key}" + (f"_run{run:02d}" if scenario.runs > 1 else "")
 
 
+def bound_parameters(master="single-rate"):
+    """Names of the parameters the system files bind on each component.
+
+    Every parameter that some closed-loop case sets, so that each case's set
+    fully determines them: applying one case's set over another's leaves
+    nothing of the first behind.
+
+    Parameters
+    ----------
+    master : {"single-rate", "osp"}
+        Kind of master (see :func:`jacobi_delay`).
+
+    Returns
+    -------
+    dict
+        ``{"plant": [names], "controller": [names]}``, in the order the cases
+        first set them.
+    """
+    names = {"plant": {}, "controller": {}}
+    for _, case, _, seed in closed_loop_cases():
+        plant, controller = system_parameters(case, seed, master)
+        names["plant"].update(dict.fromkeys(plant))
+        names["controller"].update(dict.fromkeys(controller))
+    return {k: list(v) for k, v in names.items()}
+
+
 def _pretty(element):
     return minidom.parseString(tostring(element, encoding="unicode")).toprettyxml(
         indent="  ", encoding="UTF-8")
 
 
-def _typed_value(parent, value, prefix=""):
-    """``<Real value=...>`` (or Integer, Boolean) under ``parent``, by the Python type."""
-    if isinstance(value, bool):
+_XML_TYPES = {"Real", "Integer", "Boolean"}
+
+
+def _typed_value(parent, value, prefix="", kind=None):
+    """``<Real value=...>`` (or Integer, Boolean) under ``parent``.
+
+    ``kind`` is the FMI type of the variable; by default it follows the Python type.
+    """
+    if kind is None:
+        kind = ("Boolean" if isinstance(value, bool) else
+                "Integer" if isinstance(value, int) else "Real")
+    if kind == "Boolean":
         SubElement(parent, prefix + "Boolean", {"value": "true" if value else "false"})
-    elif isinstance(value, int):
-        SubElement(parent, prefix + "Integer", {"value": str(value)})
+    elif kind == "Integer":
+        SubElement(parent, prefix + "Integer", {"value": str(int(value))})
+    elif kind == "Real":
+        SubElement(parent, prefix + "Real", {"value": format_real(float(value))})
     else:
-        SubElement(parent, prefix + "Real", {"value": format_real(value)})
+        raise ValueError(f"parameter type {kind!r} is not one of {sorted(_XML_TYPES)}")
 
 
-def _ssv(name, values):
+def _ssv(name, values, kinds):
+    """A parameter-set file; ``values`` and ``kinds`` by parameter name."""
     root = Element("ssv:ParameterSet", {"xmlns:ssv": _NS["ssv"], "xmlns:ssc": _NS["ssc"],
                                         "version": "1.0", "name": name})
     params = SubElement(root, "ssv:Parameters")
     for full_name, value in values.items():
-        _typed_value(SubElement(params, "ssv:Parameter", {"name": full_name}), value, "ssv:")
+        _typed_value(SubElement(params, "ssv:Parameter", {"name": full_name}), value, "ssv:",
+                     kinds[full_name])
     return _pretty(root)
-
-
-def _ssv_values(plant, controller):
-    values = {f"plant.{k}": v for k, v in plant.items()}
-    values.update({f"controller.{k}": v for k, v in controller.items()})
-    # fmpy's SSP runner turns every Boolean text into True, "false" included; the
-    # Booleans default to false, so only the true ones are written.
-    return {k: v for k, v in values.items() if v is not False}
 
 
 def _connector(parent, name, kind, unit=None):
@@ -134,49 +169,86 @@ def _connector(parent, name, kind, unit=None):
     SubElement(c, "ssc:Real", {"unit": unit} if unit else {})
 
 
-def _units_of(fmu_path):
-    from fmpy import read_model_description
-    md = read_model_description(str(fmu_path))
-    return {v.name: v.unit for v in md.modelVariables}
+class _FmuVariables:
+    """Units, FMI types and start values of an FMU's variables, by name."""
+
+    def __init__(self, fmu_path):
+        from fmpy import read_model_description
+        md = read_model_description(str(fmu_path))
+        self.path = Path(fmu_path)
+        self.unit = {v.name: v.unit for v in md.modelVariables}
+        self.kind = {v.name: v.type for v in md.modelVariables}
+        self.start = {}
+        for v in md.modelVariables:
+            if v.causality == "parameter" and v.start is not None:
+                text = str(v.start)
+                self.start[v.name] = (text == "true" if v.type == "Boolean" else
+                                      int(text) if v.type == "Integer" else float(text))
+
+    def component_values(self, component, names, values):
+        """``{name: value}`` for ``names``: ``values`` where given, else the FMU's start."""
+        out = {}
+        for name in names:
+            if name not in self.kind:
+                raise ValueError(f"{component} parameter {name!r} is not a variable of "
+                                 f"{self.path.name}")
+            if self.kind[name] not in _XML_TYPES:
+                raise ValueError(f"{component} parameter {name!r} has type {self.kind[name]}, "
+                                 f"expected one of {sorted(_XML_TYPES)}")
+            if name in values:
+                out[name] = values[name]
+            elif name in self.start:
+                out[name] = self.start[name]
+            else:
+                raise ValueError(f"{component} parameter {name!r} has no start value in "
+                                 f"{self.path.name} and the case sets none")
+        return out
 
 
-def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
-    """Write the SSP file with a parameter set per closed-loop case.
+def _parameter_sets(name, plant, controller, variables):
+    """``{archive entry: ssv bytes}`` of one case.
 
-    Parameters
-    ----------
-    path : path-like
-        The ``.ssp`` file to write.
-    plant_fmu, controller_fmu : path-like
-        The FMUs to pack.
-    default : (str, str)
-        Scenario and case whose parameter set the system binds by default.
-
-    Returns
-    -------
-    list of str
-        The parameter-set files in the archive.
+    ``resources/<name>/plant.ssv`` and ``resources/<name>/controller.ssv`` carry
+    bare variable names and are bound on the components; ``resources/<name>.ssv``
+    has the same values with hierarchical names (``plant.seed``), bound on the
+    system, and is the set fmpy's SSP runner takes as ``parameter_set``.
     """
-    path = Path(path)
-    plant_units, ctrl_units = _units_of(plant_fmu), _units_of(controller_fmu)
+    names = bound_parameters()
+    per_component = {c: variables[c].component_values(c, names[c], values)
+                     for c, values in (("plant", plant), ("controller", controller))}
+    files, system_values, system_kinds = {}, {}, {}
+    for component, values in per_component.items():
+        kinds = variables[component].kind
+        files[f"resources/{name}/{component}.ssv"] = _ssv(f"{name}.{component}", values, kinds)
+        for k, v in values.items():
+            # fmpy's SSP runner turns every Boolean text into True, "false" included; the
+            # Booleans default to false, so the system-level set has only the true ones.
+            if v is not False:
+                system_values[f"{component}.{k}"] = v
+                system_kinds[f"{component}.{k}"] = kinds[k]
+    files[f"resources/{name}.ssv"] = _ssv(name, system_values, system_kinds)
+    return files
+
+
+def _binding(parent, source):
+    SubElement(SubElement(parent, "ssd:ParameterBindings"), "ssd:ParameterBinding",
+               {"source": source})
+
+
+def _ssd(ssd_name, set_name, plant_fmu, controller_fmu, variables):
+    """The system structure with the parameter set ``set_name`` bound on every level."""
     root = Element("ssd:SystemStructureDescription", {
         "xmlns:ssd": _NS["ssd"], "xmlns:ssc": _NS["ssc"], "xmlns:ssv": _NS["ssv"],
-        "version": "1.0", "name": "PneumaticIsolationTableMPC"})
+        "version": "1.0", "name": ssd_name})
     system = SubElement(root, "ssd:System", {
         "name": "closed_loop",
-        "description": "Pneumatic isolation table and multirate MPC controller. Step every "
-                       "component with the step size controller.T_step of the parameter set "
-                       "(0.005 s; 0.02 s for the conventional law at 20 ms); its "
-                       "controller.extra_delay is the one step this adds"})
-    sets = []
-    for scenario, case, run, seed in closed_loop_cases():
-        name = _set_name(scenario, case, run)
-        sets.append((name, _ssv_values(*system_parameters(case, seed, "single-rate")),
-                     (scenario.name, case.key) == default and run == 1))
-    bindings = SubElement(system, "ssd:ParameterBindings")
-    default_set = next(n for n, _, is_default in sets if is_default)
-    SubElement(bindings, "ssd:ParameterBinding", {"source": f"resources/{default_set}.ssv"})
+        "description": f"Pneumatic isolation table and multirate MPC controller, parameter set "
+                       f"{set_name}. Step every component with the step size controller.T_step "
+                       "of the parameter set (0.005 s; 0.02 s for the conventional law at "
+                       "20 ms); its controller.extra_delay is the one step this adds"})
+    _binding(system, f"resources/{set_name}.ssv")
     elements = SubElement(system, "ssd:Elements")
+    plant_units, ctrl_units = variables["plant"].unit, variables["controller"].unit
     plant = SubElement(elements, "ssd:Component", {
         "name": "plant", "type": "application/x-fmu-sharedlibrary",
         "source": f"resources/{Path(plant_fmu).name}"})
@@ -184,6 +256,9 @@ def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
     _connector(pc, "u", "input", plant_units["u"])
     for n in MEASUREMENTS + PLANT_RECORDED:
         _connector(pc, n, "output", plant_units[n])
+    # Importers that read only component-level bindings find the same values here. No
+    # parameter connectors are needed: a component's binding matches FMU variable names.
+    _binding(plant, f"resources/{set_name}/plant.ssv")
     ctrl = SubElement(elements, "ssd:Component", {
         "name": "controller", "type": "application/x-fmu-sharedlibrary",
         "source": f"resources/{Path(controller_fmu).name}"})
@@ -192,6 +267,7 @@ def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
         _connector(cc, n, "input", ctrl_units[n])
     for n in ("u",) + CONTROLLER_RECORDED:
         _connector(cc, n, "output", ctrl_units[n])
+    _binding(ctrl, f"resources/{set_name}/controller.ssv")
     connections = SubElement(system, "ssd:Connections")
     for n in MEASUREMENTS:
         SubElement(connections, "ssd:Connection", {"startElement": "plant", "startConnector": n,
@@ -205,15 +281,61 @@ def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
         u = SubElement(units, "ssc:Unit", {"name": unit})
         SubElement(u, "ssc:BaseUnit", exps)
     SubElement(root, "ssd:DefaultExperiment", {"startTime": "0.0", "stopTime": "5.0"})
+    return _pretty(root)
+
+
+def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
+    """Write the SSP file with a parameter set and a variant per closed-loop case.
+
+    The archive holds, for every case ``<set>`` (``impulse_proposed``,
+    ``experiment_conventional_run03``, ...):
+
+    - ``<set>.ssd``: a variant of the system (SSP 1.0 allows several SSDs at
+      the root) binding that case's parameters on the system and on each
+      component;
+    - ``resources/<set>/plant.ssv``, ``resources/<set>/controller.ssv``: the
+      component-level sets (bare variable names);
+    - ``resources/<set>.ssv``: the system-level set (``plant.seed``, ...).
+
+    ``SystemStructure.ssd``, the default variant, binds the ``default`` case.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.ssp`` file to write.
+    plant_fmu, controller_fmu : path-like
+        The FMUs to pack.
+    default : (str, str)
+        Scenario and case (its first run) that ``SystemStructure.ssd`` binds.
+
+    Returns
+    -------
+    list of str
+        The system-level parameter-set files in the archive.
+    """
+    path = Path(path)
+    variables = {"plant": _FmuVariables(plant_fmu), "controller": _FmuVariables(controller_fmu)}
+    sets = [(_set_name(scenario, case, run), case, seed,
+             (scenario.name, case.key) == tuple(default) and run == 1)
+            for scenario, case, run, seed in closed_loop_cases()]
+    defaults = [name for name, _, _, is_default in sets if is_default]
+    if not defaults:
+        raise ValueError(f"default {default!r} is not a closed-loop (scenario, case); choose one "
+                         f"of {sorted({n for n, _, _, _ in sets})}")
     part = path.with_name(path.name + ".part")
     with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", _pretty(root))
+        z.writestr("SystemStructure.ssd", _ssd(_SSD_NAME, defaults[0], plant_fmu,
+                                               controller_fmu, variables))
         z.write(plant_fmu, f"resources/{Path(plant_fmu).name}")
         z.write(controller_fmu, f"resources/{Path(controller_fmu).name}")
-        for name, values, _ in sets:
-            z.writestr(f"resources/{name}.ssv", _ssv(name, values))
+        for name, case, seed, _ in sets:
+            z.writestr(f"{name}.ssd", _ssd(f"{_SSD_NAME}_{name}", name, plant_fmu,
+                                           controller_fmu, variables))
+            plant, controller = system_parameters(case, seed, "single-rate")
+            for entry, data in _parameter_sets(name, plant, controller, variables).items():
+                z.writestr(entry, data)
     os.replace(part, path)
-    return [f"resources/{name}.ssv" for name, _, _ in sets]
+    return [f"resources/{name}.ssv" for name, _, _, _ in sets]
 
 
 def _osp_initial_values(parent, values):

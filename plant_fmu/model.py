@@ -23,7 +23,8 @@ and an external force ``f`` [N] on the table::
 
 The paper gives the LQ gains but not the model; the coefficients were fitted so
 that ``dlqr`` on the discretized, delay-augmented model reproduces both
-published gains (see ``../shared/BRIEF.md`` section 2).
+published gains: ``docs/model.md`` has the derivation and
+``scripts/fit_model.py`` reproduces the fit.
 """
 
 from __future__ import annotations
@@ -100,7 +101,7 @@ BALL_DROP_IMPULSE = ball_drop_impulse()
 
 @dataclass(frozen=True)
 class PlantCoefficients:
-    """Coefficients of Eq. 1, each named as in the brief's table.
+    """Coefficients of Eq. 1 (derivation and physical meaning: ``docs/model.md``).
 
     Attributes
     ----------

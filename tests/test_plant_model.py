@@ -11,7 +11,7 @@ from plant_fmu.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, PlantCoeff
                              steady_state_per_air_mass)
 
 
-def test_eigenvalues_match_the_brief():
+def test_eigenvalues_integrator_5_4_hz_pair_and_fast_pole():
     A, _, _ = continuous_matrices()
     lam = np.linalg.eigvals(A)
     integrator = lam[np.argmin(abs(lam))]

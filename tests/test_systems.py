@@ -1,23 +1,141 @@
 """SSP and OSP system descriptions, run by fmpy's SSP runner and by libcosim."""
 
+import posixpath
+import shutil
 import zipfile
 from xml.etree import ElementTree
 
 import numpy as np
 import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 from fmpy.ssp.simulation import simulate_ssp
-from fmpy.ssp.ssd import read_ssd, read_ssv
+from fmpy.ssp.ssd import read_ssd, read_ssv, validate_tree
 
 from cosim.fmi import ExtractedFmu
 from cosim.master import run_cosim
 from cosim.metrics import convergence_time, rmse
 from cosim.scenarios import SCENARIOS
 from cosim.schedule import Schedule
-from cosim.systems import closed_loop_cases, export_systems, jacobi_delay, system_parameters
+from cosim.systems import (closed_loop_cases, export_systems, jacobi_delay, system_parameters,
+                           write_ssp)
 from helpers import run_python
 
 IMPULSE = {c.key: c for c in SCENARIOS["impulse"].cases}
 OSP_NS = {"o": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
+SSP_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+COMPONENT_FMUS = {"plant": "PneumaticIsolationTable", "controller": "MultirateMPCController"}
+
+
+# An independent minimal SSP importer, like the hosts that read only what is bound to each
+# component: zipfile + ElementTree, no project code, no fmpy.ssp. The SSD's system-level
+# ParameterBindings are deliberately ignored.
+
+def _ssv_value(typed):
+    kind, value = typed.tag.rsplit("}", 1)[1], typed.get("value")
+    if kind == "Real":
+        return float(value)
+    if kind == "Integer":
+        return int(value)
+    if kind == "Boolean":
+        if value not in ("true", "false", "1", "0"):
+            raise ValueError(f"bad xs:boolean {value!r}")
+        return value in ("true", "1")
+    raise ValueError(f"unsupported parameter type {kind}")
+
+
+def component_level_read(ssp, ssd="SystemStructure.ssd"):
+    """``({component: {parameter: value}}, {component: FMU entry}, [(from, to)])``.
+
+    Values come from each component's own ssd:ParameterBindings only (sources in the
+    archive, resolved against the SSD at the archive root, names prefixed by the
+    binding's ``prefix``; later bindings win, as the standard says).
+    """
+    with zipfile.ZipFile(ssp) as z:
+        root = ElementTree.fromstring(z.read(ssd))
+        system = root.find("ssd:System", SSP_NS)
+        values, sources = {}, {}
+        for comp in system.iterfind("ssd:Elements/ssd:Component", SSP_NS):
+            name = comp.get("name")
+            sources[name] = comp.get("source")
+            values[name] = {}
+            for b in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", SSP_NS):
+                assert b.get("sourceBase", "SSD") == "SSD"
+                if b.get("source") is not None:
+                    pset = ElementTree.fromstring(z.read(posixpath.normpath(b.get("source"))))
+                else:
+                    pset = b.find("ssd:ParameterValues/ssv:ParameterSet", SSP_NS)
+                for p in pset.iterfind("ssv:Parameters/ssv:Parameter", SSP_NS):
+                    (typed,) = list(p)
+                    values[name][b.get("prefix", "") + p.get("name")] = _ssv_value(typed)
+        wires = [((c.get("startElement"), c.get("startConnector")),
+                  (c.get("endElement"), c.get("endConnector")))
+                 for c in system.iterfind("ssd:Connections/ssd:Connection", SSP_NS)]
+    return values, sources, wires
+
+
+def _lxml(data):
+    from lxml import etree
+    return etree.fromstring(data)
+
+
+def run_component_level(ssp, tmp_path, stop_time, control=True):
+    """Run the SSD like such an importer: fmpy FMU instances, only the component-level
+    values applied, every FMU stepped every controller ``T_step``, values exchanged after
+    all have stepped (Jacobi). ``control=False`` holds the plant's ``u`` at 0.
+
+    Returns ``{"time": ..., "<component>.<output>": ...}``, sampled after each step.
+    """
+    values, sources, wires = component_level_read(ssp)
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(tmp_path)
+    fmus, md = {}, {}
+    for name, source in sources.items():
+        path = str(tmp_path / source)
+        md[name] = read_model_description(path)
+        fmus[name] = FMU2Slave(guid=md[name].guid, unzipDirectory=extract(path),
+                               modelIdentifier=md[name].coSimulation.modelIdentifier,
+                               instanceName=name)
+    vr = {name: {v.name: v for v in m.modelVariables} for name, m in md.items()}
+    setter = {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean"}
+    getter = {"Real": "getReal", "Integer": "getInteger", "Boolean": "getBoolean"}
+    for name, fmu in fmus.items():
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        for pname, value in values[name].items():
+            v = vr[name][pname]
+            getattr(fmu, setter[v.type])([v.valueReference], [value])
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+    # The step the system's description names; 5 ms (the plant's) if nothing is bound.
+    step = values["controller"].get("T_step", 0.005)
+    signal = {end: 0.0 for _, end in wires}
+    recorded = [(c, v.name) for c in fmus for v in md[c].modelVariables if v.causality == "output"]
+    rows = []
+    try:
+        for k in range(int(round(stop_time / step))):
+            t = k * step
+            for name, fmu in fmus.items():
+                for (comp, conn), value in signal.items():
+                    if comp == name:
+                        v = vr[comp][conn]
+                        getattr(fmu, setter[v.type])([v.valueReference], [value])
+                fmu.doStep(currentCommunicationPoint=t, communicationStepSize=step)
+            out = {(c, n): getattr(fmus[c], getter[vr[c][n].type])([vr[c][n].valueReference])[0]
+                   for c, n in recorded}
+            for start, end in wires:
+                signal[end] = out[start] if control or end != ("plant", "u") else 0.0
+            rows.append([t + step] + [out[r] for r in recorded])
+    finally:
+        for fmu in fmus.values():
+            fmu.terminate()
+            fmu.freeInstance()
+            shutil.rmtree(fmu.unzipDirectory, ignore_errors=True)
+    data = np.array(rows, dtype=float)
+    result = {"time": data[:, 0]}
+    result.update({f"{c}.{n}": data[:, j + 1] for j, (c, n) in enumerate(recorded)})
+    return result
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +175,93 @@ def test_ssp_is_valid_and_has_a_parameter_set_per_case(systems):
         assert float(params["controller.T_step"]) == T_u
         assert float(params["controller.extra_delay"]) == T_u
     assert {"resources/PneumaticIsolationTable.fmu", "resources/MultirateMPCController.fmu"} <= names
+
+
+def test_a_component_level_reader_finds_every_parameter_of_the_default_case(systems, fmus):
+    ssp, _ = systems
+    values, sources, _ = component_level_read(ssp)
+    assert sources == {c: f"resources/{m}.fmu" for c, m in COMPONENT_FMUS.items()}
+    plant, controller = system_parameters(IMPULSE["proposed"], 1, "single-rate")
+    # Every parameter any case of the file sets is bound, so one set fully replaces another.
+    every = {"plant": set(), "controller": set()}
+    for _, case, run, seed in closed_loop_cases():
+        p, c = system_parameters(case, seed, "single-rate")
+        every["plant"] |= set(p)
+        every["controller"] |= set(c)
+    assert {"seed", "sensor_noise"} <= every["plant"]
+    assert {"T_y", "T_u", "T_step", "extra_delay", "method", "q[1]", "q[20]", "dV_threshold",
+            "kalman", "continuous_actuator"} <= every["controller"]
+    for component, expected in (("plant", plant), ("controller", controller)):
+        got = values[component]
+        assert set(got) == every[component], component
+        start = {v.name: v for v in read_model_description(str(fmus[COMPONENT_FMUS[component]]))
+                 .modelVariables}
+        for name, value in got.items():
+            assert start[name].causality == "parameter", name
+            want = expected.get(name)
+            if want is None:                             # not set by this case: the FMU's default
+                want = {"Real": float, "Integer": int}.get(start[name].type, str)(start[name].start)
+                want = {"true": True, "false": False}.get(want, want)
+            assert value == want and type(value) is type(want), (component, name, value, want)
+    assert values["controller"]["T_step"] == 0.005 and values["controller"]["extra_delay"] == 0.005
+    assert values["controller"]["T_y"] == 0.02 and values["plant"]["seed"] == 1
+
+
+def test_every_case_has_a_variant_that_binds_it_on_the_components(systems):
+    ssp, _ = systems
+    names = set()
+    with zipfile.ZipFile(ssp) as z:
+        for scenario, case, run, seed in closed_loop_cases():
+            suffix = f"_run{run:02d}" if scenario.runs > 1 else ""
+            set_name = f"{scenario.name}_{case.key}{suffix}"
+            root = ElementTree.fromstring(z.read(f"{set_name}.ssd"))
+            validate_tree(_lxml(z.read(f"{set_name}.ssd")), "SystemStructureDescription.xsd")
+            names.add(root.get("name"))
+            values, _, _ = component_level_read(ssp, f"{set_name}.ssd")
+            plant, controller = system_parameters(case, seed, "single-rate")
+            assert plant.items() <= values["plant"].items(), set_name
+            assert controller.items() <= values["controller"].items(), set_name
+            # The system-level set of the same variant says the same, with hierarchical names.
+            system_set = {p.name: p.value for p in read_ssv(str(ssp), f"resources/{set_name}.ssv")
+                          .parameters}
+            # (fmpy's runner reads every Boolean as true: the false ones are left to the default.)
+            expected = {f"{c}.{n}": v for c, vals in values.items() for n, v in vals.items()
+                        if v is not False}
+            assert set(system_set) == set(expected), set_name
+            for name, value in expected.items():
+                if value is True:
+                    assert system_set[name] == "true", (set_name, name)
+                else:
+                    assert float(system_set[name]) == value, (set_name, name)
+        default = ElementTree.fromstring(z.read("SystemStructure.ssd"))
+    assert len(names) == len(closed_loop_cases()) and default.get("name") not in names
+    assert component_level_read(ssp) == component_level_read(ssp, "impulse_proposed.ssd")
+
+
+def test_an_unknown_default_case_is_named(fmus, tmp_path):
+    with pytest.raises(ValueError, match=r"'impulse', 'nope'.*impulse_proposed"):
+        write_ssp(tmp_path / "x.ssp", fmus["PneumaticIsolationTable"],
+                  fmus["MultirateMPCController"], default=("impulse", "nope"))
+    assert not (tmp_path / "x.ssp").exists()
+
+
+def test_the_component_level_values_run_the_closed_loop_like_fmpys_ssp_runner(systems, tmp_path):
+    ssp, _ = systems
+    mine = run_component_level(ssp, tmp_path / "on", 5.0)
+    assert np.abs(mine["controller.u"]).max() > 0        # the controller commands air
+    fmpy_run = simulate_ssp(str(ssp), stop_time=5.0, step_size=0.005,
+                            parameter_set=read_ssv(str(ssp), "resources/impulse_proposed.ssv"))
+    n = len(mine["time"])
+    assert n == 1000 and np.allclose(fmpy_run["time"][:n] + 0.005, mine["time"], atol=1e-9)
+    for name in ("plant.z", "plant.p_a", "plant.u_act", "controller.u"):
+        scale = max(np.abs(fmpy_run[name][:n]).max(), 1e-300)
+        assert np.abs(mine[name] - fmpy_run[name][:n]).max() <= 1e-9 * scale, name
+    # It really controls: the impulse at 1 s settles much faster than with the loop open.
+    free = run_component_level(ssp, tmp_path / "off", 5.0, control=False)
+    assert np.all(free["plant.u_act"] == 0)
+    t_on = convergence_time(mine["time"], mine["plant.z"], 1.0)
+    t_off = convergence_time(free["time"], free["plant.z"], 1.0)
+    assert t_on < 0.5 * t_off, (t_on, t_off)
 
 
 def test_fmpys_ssp_runner_adds_exactly_one_step_of_delay(systems, pair):
