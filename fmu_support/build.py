@@ -12,7 +12,10 @@ private module names unique to the FMU's location, so that
 
 The same script checks the importing host's Python and packages first and
 fails instantiation with a message naming what is missing (pythonfmu FMUs run
-on the host's Python interpreter).
+on the host's Python interpreter), and takes back the ``sys.path`` entry
+pythonfmu's C layer adds on every instantiation (``PySlaveInstance``'s
+constructor inserts the resources folder at ``sys.path[0]`` and never removes
+it: 600 instances made ``sys.path`` 600 entries longer).
 """
 
 from __future__ import annotations
@@ -118,6 +121,14 @@ def _import_private(model, roots, module, here):
     return sys.modules[private + "." + module]
 
 
+def _drop_resources_path(here):
+    # pythonfmu 0.7.0 inserts the resources folder at sys.path[0] on every
+    # instantiation, just before findClass runs this file, and never removes it.
+    # It is only needed to import this file by name, which has happened by now.
+    if sys.path and os.path.abspath(sys.path[0]) == here:
+        del sys.path[0]
+
+
 _check_host("{model}", {min_python!r}, {requires!r})
 _release_at_exit("{model}", _resources("{model}", __file__))
 {model} = _import_private("{model}", {packages!r}, "{module}",
@@ -125,6 +136,10 @@ _release_at_exit("{model}", _resources("{model}", __file__))
 # pythonfmu takes the class from the module's globals, which are not this run's
 # locals when it re-executes the file: publish this copy's class there too.
 globals()["{model}"] = {model}
+if locals() is not globals():
+    # findClass's second run of this file, once per instantiation (the first run,
+    # the import, happens only for the first instance of the process).
+    _drop_resources_path(_resources("{model}", __file__))
 '''
 
 
@@ -211,6 +226,20 @@ def _write_options(spec, stage, options):
     path.write_text(text, encoding="utf-8")
 
 
+#: File in an FMU's resources holding the GUID its build wrote into modelDescription.xml.
+GUID_FILE = "model_guid.txt"
+
+
+def _record_guid(fmu):
+    # pythonfmu passes fmi2Instantiate's fmuGUID to nobody; the slave compares this
+    # copy with the modelDescription.xml next to its resources instead.
+    import zipfile
+    from xml.etree.ElementTree import fromstring
+    with zipfile.ZipFile(fmu, "a") as archive:
+        guid = fromstring(archive.read("modelDescription.xml")).get("guid")
+        archive.writestr(f"resources/{GUID_FILE}", guid)
+
+
 def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True, options=None):
     """Build one FMU into ``dest`` and return its path.
 
@@ -253,6 +282,7 @@ def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True, options=None):
         sys.modules.pop(spec.model, None)
         while str(stage) in sys.path:
             sys.path.remove(str(stage))
+    _record_guid(Path(fmu))
     if validate:
         from fmpy.validation import validate_fmu
         problems = validate_fmu(str(fmu))

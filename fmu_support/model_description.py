@@ -9,6 +9,11 @@ this writer produces what importing tools need instead:
   directly on an input at the same communication point (no algebraic loop);
 - ``ModelStructure/InitialUnknowns`` listing every output with the parameters
   its initial value depends on;
+- ``min``/``max`` from each Real's physical bound;
+- ``needsExecutionTool="true"``: a pythonfmu FMU runs on the importing host's
+  Python interpreter with that host's numpy and scipy (FMI 2.0 Sec. 4.3.1:
+  "false" would mean the FMU is completely contained inside itself);
+- ``canHandleVariableCommunicationStepSize`` as the slave declares it;
 - a GUID derived from the rest of the description, so an unchanged model gives
   an unchanged GUID and any change gives a new one.
 """
@@ -38,9 +43,18 @@ def _format_start(var):
     return str(int(var.start))
 
 
+def _accepts(var, value):
+    try:
+        var.coerce(value)
+        return True
+    except ValueError:
+        return False
+
+
 def model_description_element(*, model_name, description, variables, version,
                               generation_tool, default_experiment, log_categories,
-                              can_get_and_set_state=False, author=None):
+                              can_get_and_set_state=False, author=None,
+                              variable_step_size=True):
     """Build the ``fmiModelDescription`` element of an FMI 2.0 CS FMU.
 
     Parameters
@@ -62,6 +76,9 @@ def model_description_element(*, model_name, description, variables, version,
     can_get_and_set_state : bool
         Whether the slave supports fmi2Get/SetFMUstate and serialization.
     author : str, optional
+    variable_step_size : bool
+        ``canHandleVariableCommunicationStepSize``: whether any step size is
+        accepted, or only the fixed one the slave documents.
 
     Returns
     -------
@@ -84,8 +101,8 @@ def model_description_element(*, model_name, description, variables, version,
     state = "true" if can_get_and_set_state else "false"
     SubElement(root, "CoSimulation", {
         "modelIdentifier": model_name,
-        "needsExecutionTool": "false",
-        "canHandleVariableCommunicationStepSize": "true",
+        "needsExecutionTool": "true",
+        "canHandleVariableCommunicationStepSize": "true" if variable_step_size else "false",
         "canInterpolateInputs": "false",
         "maxOutputDerivativeOrder": "0",
         "canRunAsynchronuously": "false",
@@ -123,6 +140,10 @@ def model_description_element(*, model_name, description, variables, version,
         type_attrib = {}
         if var.unit is not None:
             type_attrib["unit"] = var.unit
+        if var.bound is not None and not var.allow_nonfinite:
+            # Parameters that must be >= 0 (or > 0) get min = 0.
+            type_attrib["min"] = format_real(-var.bound if _accepts(var, -var.bound) else 0.0)
+            type_attrib["max"] = format_real(var.bound)
         if var.initial in ("exact", "approx"):
             type_attrib["start"] = _format_start(var)
         SubElement(sv, var.type, type_attrib)

@@ -21,6 +21,26 @@ method the C layer calls goes through :func:`fmi_call`, which
 
 Only the pythonfmu binary drops those references, so the compensation is only
 made when the C layer created the instance (it passes a ``logger`` argument).
+
+Besides, following the allowed-state masks of FMI 2.0 (as the Modelica
+Association's Reference-FMUs implement them):
+
+- getters are refused before ``fmi2EnterInitializationMode``; in
+  Initialization Mode they return the initial outputs computed from the
+  parameters set so far (recomputed lazily after a set, as the
+  InitialUnknowns declare), the same values ``fmi2ExitInitializationMode``
+  then publishes;
+- ``fmi2Terminate`` is allowed only in step mode and after a failed step;
+- a step whose result is not finite (from finite inputs) puts the instance in
+  the "step failed" state: doStep returns fmi2Discard with a message naming the
+  output, and only getters, terminate, reset and the saved-state calls are
+  allowed from then on;
+- a saved state is checked completely (every field, its type and range)
+  before any of it is taken;
+- every log message carries one of the declared log categories, chosen from
+  what the host selected with ``fmi2SetDebugLogging`` (read from the C layer,
+  :mod:`fmu_support.host_logger`): ``logAll`` delivers everything, an unknown
+  category is reported as an error naming it.
 """
 
 from __future__ import annotations
@@ -30,13 +50,17 @@ import functools
 import json
 import math
 import numbers
+import sys
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
+from .host_logger import HostLogger
 from .model_description import model_description_element
+from .threads import limit_blas_threads
 
-__all__ = ["GuardedSlave", "FmuUsageError", "StepRefused", "fmi_call", "time_tolerance"]
+__all__ = ["GuardedSlave", "FmuUsageError", "StepRefused", "ResultNotFinite", "fmi_call",
+           "time_tolerance", "check_state_value", "STATE_ERROR"]
 
 
 class FmuUsageError(ValueError):
@@ -47,9 +71,48 @@ class StepRefused(ValueError):
     """``do_step`` cannot advance; the instance stays at the current time."""
 
 
+class ResultNotFinite(ValueError):
+    """A step gave a non-finite output from finite inputs; the instance is unusable."""
+
+
 def time_tolerance(t):
     """Tolerance [s] for comparing communication points near time ``t`` [s]."""
     return 1e-9 * max(1.0, abs(t))
+
+
+def guid_problem(resources):
+    """Text naming a GUID mismatch between this FMU's build and its modelDescription.xml.
+
+    pythonfmu 0.7.0 does not pass ``fmi2Instantiate``'s ``fmuGUID`` to Python,
+    so the host's GUID cannot be checked. What can be checked: the build wrote
+    the GUID of its modelDescription.xml into ``resources/model_guid.txt``; the
+    modelDescription.xml the host unpacked next to ``resources`` must carry
+    the same one, else the description and the code are from different builds.
+
+    Parameters
+    ----------
+    resources : str
+        The resources folder pythonfmu passes to the slave.
+
+    Returns
+    -------
+    str or None
+        None if they agree, or if either file is missing (nothing to compare).
+    """
+    import os
+    from xml.etree.ElementTree import parse
+    try:
+        with open(os.path.join(resources, "model_guid.txt"), encoding="utf-8") as f:
+            built = f.read().strip()
+        described = parse(os.path.join(os.path.dirname(os.path.abspath(resources)),
+                                       "modelDescription.xml")).getroot().get("guid")
+    except (OSError, ValueError, SyntaxError):
+        return None
+    if described == built:
+        return None
+    return (f"fmi2Instantiate: GUID mismatch: modelDescription.xml next to this FMU's resources "
+            f"has guid {described!r}, but this FMU was built with guid {built!r} (the model "
+            f"description and the code are from different builds; use the FMU as built)")
 
 
 def _keep_alive_for_host(slave):
@@ -67,8 +130,14 @@ def fmi_call(method):
         try:
             return method(self, *args)
         except Exception as exc:  # every exception: the host must not crash
-            if isinstance(exc, StepRefused) and method.__name__ == "do_step":
-                self.log(f"doStep refused: {exc}", Fmi2Status.error)
+            if method.__name__ == "do_step" and isinstance(exc, (StepRefused, ResultNotFinite)):
+                if isinstance(exc, ResultNotFinite):
+                    self.fmi_state = STEP_FAILED
+                    self.log(f"doStep failed: {exc}; the instance is now in the error state "
+                             f"(allowed: getters, fmi2Terminate, fmi2Reset, fmi2SetFMUstate, "
+                             f"fmi2FreeInstance)", Fmi2Status.error)
+                else:
+                    self.log(f"doStep refused: {exc}", Fmi2Status.discard)
                 return False
             text = f"{method.__name__}: " + (str(exc) if isinstance(exc, ValueError) else repr(exc))
             if not self._hosted:
@@ -78,11 +147,17 @@ def fmi_call(method):
             # exception is still pending, which runs Python code with an exception set
             # (it loses the exception, and can corrupt memory). So the queue is emptied
             # here and its messages travel in the exception, which pythonfmu logs as
-            # fmi2Fatal; the text is a printf format there, hence the doubled '%'.
-            queued = [m.msg for m in self.log_queue]
+            # fmi2Fatal with no category; the text is a printf format there, hence the
+            # doubled '%'. When the host selected categories, the C layer drops a
+            # message without one, so then the messages go to the host directly, each
+            # with its category, and the exception text is what the C layer drops.
+            queued = list(self.log_queue)
             self.log_queue.clear()
             _keep_alive_for_host(self)
-            raise FmuUsageError(" | ".join(queued + [text.replace("%", "%%")])) from None
+            if self._deliver_directly(queued, text.replace("%", "%%")):
+                raise FmuUsageError(text.replace("%", "%%")) from None
+            raise FmuUsageError(" | ".join([m.msg for m in queued]
+                                           + [text.replace("%", "%%")])) from None
 
     return wrapper
 
@@ -94,7 +169,58 @@ STATE_FORMAT = "multirate-mpc-fmu/state/1"
 INSTANTIATED = "instantiated"
 INITIALIZATION = "initialization mode"
 STEP = "step mode"
+STEP_FAILED = STATE_ERROR = "step failed"
 TERMINATED = "terminated"
+_STATES = {s: s for s in (INSTANTIATED, INITIALIZATION, STEP, STEP_FAILED, TERMINATED)}
+_GET_STATES = (INITIALIZATION, STEP, STEP_FAILED, TERMINATED)
+
+#: The category of a message of each status (the FMI 2.0 standard categories, and
+#: logEvents for the FMU's own notes: the design summary, warnings at setup).
+_STATUS_CATEGORY = {0: "logEvents", 1: "logStatusWarning", 2: "logStatusDiscard",
+                    3: "logStatusError", 4: "logStatusFatal"}
+
+
+def check_state_value(value, kind, name, length=None):
+    """Check one field of a saved state; return it converted, or raise naming it.
+
+    Parameters
+    ----------
+    value : object
+        The field as read from the state.
+    kind : {"real", "finite", "int", "bool", "reals", "finites"}
+        ``real``: a float or int (NaN and infinity allowed); ``finite``: a finite
+        one; ``int``: an int >= 0; ``bool``; ``reals``/``finites``: a list of them.
+    name : str
+        Field name for the message.
+    length : int, optional
+        Required length of a list.
+
+    Raises
+    ------
+    FmuUsageError
+    """
+    def number(x, finite):
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {x!r} is not a number")
+        x = float(x)
+        if finite and not math.isfinite(x):
+            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {x!r} is not finite")
+        return x
+
+    if kind in ("real", "finite"):
+        return number(value, kind == "finite")
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {value!r} is not an integer >= 0")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {value!r} is not a boolean")
+        return value
+    if not isinstance(value, list) or (length is not None and len(value) != length):
+        want = "a list" if length is None else f"a list of {length}"
+        raise FmuUsageError(f"fmi2SetFMUstate: {name} is not {want} numbers")
+    return [number(x, kind == "finites") for x in value]
 
 
 class GuardedSlave(Fmi2Slave):
@@ -114,6 +240,9 @@ class GuardedSlave(Fmi2Slave):
     CAN_GET_AND_SET_STATE : bool
         Whether the subclass implements :meth:`core_state` and
         :meth:`restore_core_state` (fmi2Get/SetFMUstate and serialization).
+    VARIABLE_STEP_SIZE : bool
+        ``canHandleVariableCommunicationStepSize``: False if the slave accepts
+        only a step size fixed by its parameters.
     """
 
     VARIABLES = ()
@@ -121,13 +250,15 @@ class GuardedSlave(Fmi2Slave):
     MODEL_VERSION = "0.1.0"
     DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 1.0, "stepSize": 0.001}
     CAN_GET_AND_SET_STATE = False
+    VARIABLE_STEP_SIZE = True
 
     log_categories = {
+        "logEvents": "Notes of the FMU: the design summary, the setup it chose.",
         "logStatusWarning": "Warnings: the call succeeded, but something needs attention.",
-        "logStatusDiscard": "A step that was refused.",
+        "logStatusDiscard": "A step that was refused (fmi2Discard); the message says why.",
         "logStatusError": "Errors: the call was refused; the message says why.",
         "logStatusFatal": "Fatal errors.",
-        "logAll": "Everything.",
+        "logAll": "Every message (selecting it delivers all categories).",
     }
 
     def __init_subclass__(cls, **kwargs):
@@ -143,10 +274,22 @@ class GuardedSlave(Fmi2Slave):
         cls._NONFINITE_OK = frozenset(vr for vr, v in enumerate(cls.VARIABLES)
                                       if v.type == "Real" and v.causality == "input"
                                       and v.allow_nonfinite)
+        cls._REAL_OUTPUTS = tuple(vr for vr, v in enumerate(cls.VARIABLES)
+                                  if v.type == "Real" and v.causality == "output")
+        # |value| <= _LIMIT[vr] (the largest float if unbounded): also false for NaN, inf.
+        cls._LIMIT = [v.limit if v.type == "Real" else 0.0 for v in cls.VARIABLES]
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._hosted = "logger" in kwargs
+        if self._hosted:
+            # Raised here, the C layer's fmi2Instantiate returns NULL with this text.
+            problem = guid_problem(str(kwargs.get("resources", "")))
+            if problem:
+                raise FmuUsageError(problem)
+        self._host_logger = HostLogger(kwargs.get("logger"), str(kwargs.get("instance_name", "")))
+        self._reported_categories = ()
+        self._dirty = True                # parameters changed since setup() last ran
         # Current value of every variable, indexed by value reference.
         self._v = [v.start if v.settable else (0.0 if v.type == "Real" else
                                                 False if v.type == "Boolean" else 0)
@@ -162,8 +305,58 @@ class GuardedSlave(Fmi2Slave):
         return {v.name: self._v[vr] for vr, v in enumerate(self.VARIABLES) if v.settable}
 
     def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
-        """Queue a log message; '%' is doubled, FMI log messages are printf formats."""
+        """Queue a log message with its category; '%' is doubled (FMI messages are printf formats).
+
+        Parameters
+        ----------
+        msg : str
+        status : pythonfmu.enums.Fmi2Status
+        category : str, optional
+            One of :attr:`log_categories`; by default the one of ``status``
+            (``logEvents`` for OK). Sent as ``logAll`` when the host selected it,
+            so that selecting ``logAll`` delivers every message.
+        """
+        if category is None:
+            category = _STATUS_CATEGORY.get(int(status), "logAll")
+        elif category not in self.log_categories:
+            raise ValueError(f"log category {category!r} is not declared")
+        self._check_log_selection()
+        if "logAll" in self._host_logger.selection()[1]:
+            category = "logAll"
         super().log(str(msg).replace("%", "%%"), status, category)
+
+    def _check_log_selection(self):
+        # fmi2SetDebugLogging never reaches Python (and returns OK for any category):
+        # report a category this FMU does not have, once per selection.
+        if not self._host_logger.known:
+            return
+        on, selected = self._host_logger.selection()
+        unknown = tuple(c for c in selected if c not in self.log_categories)
+        if not unknown or unknown == self._reported_categories:
+            return
+        self._reported_categories = unknown
+        text = (f"fmi2SetDebugLogging: unknown log categor{'ies' if len(unknown) > 1 else 'y'} "
+                f"{', '.join(repr(c) for c in unknown)} (this FMU has: "
+                f"{', '.join(self.log_categories)}); pythonfmu returned fmi2OK and ignores "
+                f"{'them' if len(unknown) > 1 else 'it'}")
+        if on:
+            self._host_logger.deliver(Fmi2Status.error, "logStatusError", text.replace("%", "%%"))
+
+    def _deliver_directly(self, messages, refusal):
+        # See fmi_call: with categories selected, send the refusal and the messages
+        # queued before it to the host with their categories. False: not possible.
+        host = self._host_logger
+        on, selected = host.selection()
+        if not (on and selected and host.known):
+            return False
+        for m in messages:
+            cat = "logAll" if "logAll" in selected else m.category
+            if cat in selected:
+                host.deliver(m.status, cat, m.msg)
+        cat = "logAll" if "logAll" in selected else "logStatusFatal"
+        if cat in selected:
+            host.deliver(Fmi2Status.fatal, cat, refusal)
+        return True
 
     # -- model description ----------------------------------------------------
     @classmethod
@@ -183,13 +376,16 @@ class GuardedSlave(Fmi2Slave):
             default_experiment=self.DEFAULT_EXPERIMENT,
             log_categories=self.log_categories,
             can_get_and_set_state=self.CAN_GET_AND_SET_STATE,
+            variable_step_size=self.VARIABLE_STEP_SIZE,
         )
 
     # -- hooks for subclasses ----------------------------------------------------
     def setup(self):
         """Check the parameters and build the numerical core.
 
-        Called once when initialization mode is left. Raise ``ValueError``
+        Called when a getter needs the initial outputs in initialization mode
+        and when initialization mode is left, each time with the parameters
+        as set then (and not again if none changed). Raise ``ValueError``
         naming the parameter that is wrong. Must set the initial outputs.
         """
         raise NotImplementedError
@@ -207,8 +403,28 @@ class GuardedSlave(Fmi2Slave):
             raise FmuUsageError(f"{call} is not allowed in {self.fmi_state} "
                                 f"(allowed in: {', '.join(allowed)})")
 
+    def _build_core(self):
+        # The core from the parameters as set now; a refused setup leaves no core.
+        try:
+            self.setup()
+        except Exception:
+            self.core_ready = False
+            raise
+        self.core_ready = True
+        self._dirty = False
+        self._check_initial_outputs()
+
+    def _check_initial_outputs(self):
+        for vr in self._REAL_OUTPUTS:
+            x = self._v[vr]
+            if not math.isfinite(x):
+                self.core_ready, self._dirty = False, True
+                raise FmuUsageError(f"the initial value of {self.VARIABLES[vr].name} is {x!r}: "
+                                    f"the parameters are too large for a finite result")
+
     @fmi_call
     def setup_experiment(self, start_time, stop_time, tolerance):
+        self._check_log_selection()
         self._require_state("fmi2SetupExperiment", INSTANTIATED)
         if not math.isfinite(start_time):
             raise FmuUsageError(f"startTime = {start_time!r} s is not finite")
@@ -217,19 +433,27 @@ class GuardedSlave(Fmi2Slave):
         self.start_time = float(start_time)
         self.stop_time = None if stop_time is None else float(stop_time)
         self.time = self.start_time
+        self._dirty = True
 
     @fmi_call
     def enter_initialization_mode(self):
+        self._check_log_selection()
         self._require_state("fmi2EnterInitializationMode", INSTANTIATED)
         self.fmi_state = INITIALIZATION
 
     @fmi_call
     def exit_initialization_mode(self):
+        self._check_log_selection()
         self._require_state("fmi2ExitInitializationMode", INITIALIZATION)
         self.time = self.start_time
-        self.setup()
-        self.core_ready = True
+        if self._dirty or not self.core_ready:
+            self._build_core()       # else: the core a getter built, from the same values
+        limit_blas_threads()        # tiny matrices: BLAS worker threads only compete (threads.py)
         self.fmi_state = STEP
+        self.check_experiment()
+
+    def check_experiment(self):
+        """Called when initialization mode is left (log a warning about the setup)."""
 
     @fmi_call
     def do_step(self, current_time, step_size):
@@ -251,7 +475,8 @@ class GuardedSlave(Fmi2Slave):
 
     @fmi_call
     def terminate(self):
-        self._require_state("fmi2Terminate", INITIALIZATION, STEP)
+        self._check_log_selection()
+        self._require_state("fmi2Terminate", STEP, STEP_FAILED)
         self.fmi_state = TERMINATED
 
     # -- getters and setters --------------------------------------------------------
@@ -265,19 +490,29 @@ class GuardedSlave(Fmi2Slave):
         return var
 
     def _get(self, vrs, type_name, call):
+        if self.fmi_state != STEP:
+            self._prepare_get(call)
         if not self._OF_TYPE[type_name].issuperset(vrs):
             for vr in vrs:
                 self._variable(vr, type_name, call)   # raises, naming the culprit
         v = self._v
         return [v[vr] for vr in vrs]
 
+    def _prepare_get(self, call):
+        self._require_state(call, *_GET_STATES)
+        if self.fmi_state == INITIALIZATION and (self._dirty or not self.core_ready):
+            # The InitialUnknowns: outputs from the parameters set so far.
+            self._build_core()
+
     def _set(self, vrs, values, type_name, call):
         if len(vrs) != len(values):
             raise FmuUsageError(f"{call}: {len(vrs)} value references but {len(values)} values")
-        if self.fmi_state == STEP and self._PLAIN_INPUTS.issuperset(vrs):
-            # The master's per-step inputs: only the finiteness check applies.
+        if type_name == "Real" and self.fmi_state == STEP and self._PLAIN_INPUTS.issuperset(vrs):
+            # The master's per-step inputs: only the bound (and finiteness) check applies.
             checked = [float(x) for x in values]
-            if all(x - x == 0.0 for x in checked) or self._NONFINITE_OK.issuperset(vrs):
+            limit = self._LIMIT
+            if (all(-limit[vr] <= x <= limit[vr] for vr, x in zip(vrs, checked))
+                    or self._NONFINITE_OK.issuperset(vrs)):
                 for vr, x in zip(vrs, checked):
                     self._v[vr] = x
                 return
@@ -297,6 +532,8 @@ class GuardedSlave(Fmi2Slave):
         # All values are checked before any is stored: a refused call changes nothing.
         for vr, value in checked:
             self._v[vr] = value
+        if self.fmi_state != STEP:
+            self._dirty = True
         self.on_set([self.VARIABLES[vr].name for vr, _ in checked])
 
     def on_set(self, names):
@@ -314,9 +551,13 @@ class GuardedSlave(Fmi2Slave):
     def get_boolean(self, vrs):
         return self._get(vrs, "Boolean", "fmi2GetBoolean")
 
+    @fmi_call
     def get_string(self, vrs):
+        # Guarded like every call: an exception here used to free the instance.
+        self._require_state("fmi2GetString", *_GET_STATES)
         if len(vrs):
-            raise FmuUsageError(f"fmi2GetString: this model has no String variables (vr {vrs[0]})")
+            raise FmuUsageError(f"fmi2GetString: this model has no String variables "
+                                f"(valueReference {vrs[0]!r})")
         return []
 
     @fmi_call
@@ -333,6 +574,7 @@ class GuardedSlave(Fmi2Slave):
 
     @fmi_call
     def set_string(self, vrs, values):
+        self._require_state("fmi2SetString", INSTANTIATED, INITIALIZATION, STEP)
         if len(vrs):
             raise FmuUsageError(f"fmi2SetString: this model has no String variables (vr {vrs[0]})")
 
@@ -342,11 +584,23 @@ class GuardedSlave(Fmi2Slave):
         raise NotImplementedError
 
     def restore_core_state(self, state):
-        """Restore :meth:`core_state` data into a core freshly built by :meth:`setup`."""
+        """Restore :meth:`core_state` data into a core freshly built by :meth:`setup`.
+
+        ``state`` has passed :meth:`check_core_state`.
+        """
+        raise NotImplementedError
+
+    def check_core_state(self, state):
+        """Check every field of :meth:`core_state` data before anything is restored.
+
+        Raise :class:`FmuUsageError` naming the field (see :func:`check_state_value`).
+        Called with the core built from the state's parameters.
+        """
         raise NotImplementedError
 
     @fmi_call
     def _get_fmu_state(self):
+        self._check_log_selection()
         if not self.CAN_GET_AND_SET_STATE:
             raise FmuUsageError("fmi2GetFMUstate is not supported by this FMU")
         # A snapshot: plain data, copied, so the instance can go on without changing it.
@@ -355,29 +609,81 @@ class GuardedSlave(Fmi2Slave):
                 "stop_time": self.stop_time, "time": self.time, "values": list(self._v),
                 "core": self.core_state() if self.core_ready else None}
 
-    @fmi_call
-    def _set_fmu_state(self, state):
-        if not self.CAN_GET_AND_SET_STATE:
-            raise FmuUsageError("fmi2SetFMUstate is not supported by this FMU")
+    def _checked_header(self, state):
+        # Every field but the core, converted; raises naming the first bad one.
         if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
             reason = state.get("invalid") if isinstance(state, dict) else None
-            raise FmuUsageError("fmi2SetFMUstate: " + (reason or "not a state of this FMU"))
+            raise FmuUsageError("fmi2SetFMUstate: " + (reason if isinstance(reason, str)
+                                                      else "not a state of this FMU"))
         if state.get("model") != type(self).__name__:
             raise FmuUsageError(f"fmi2SetFMUstate: a state of {state.get('model')!r}, "
                                 f"not of {type(self).__name__}")
-        if len(state["values"]) != len(self.VARIABLES) or state["fmi_state"] not in (
-                INSTANTIATED, INITIALIZATION, STEP, TERMINATED):
-            raise FmuUsageError("fmi2SetFMUstate: the state does not match this FMU's variables")
+        missing = [k for k in ("fmi_state", "start_time", "stop_time", "time", "values", "core")
+                   if k not in state]
+        if missing:
+            raise FmuUsageError(f"fmi2SetFMUstate: the state lacks {', '.join(missing)}")
+        fmi_state = _STATES.get(state["fmi_state"]) if isinstance(state["fmi_state"], str) else None
+        if fmi_state is None:
+            raise FmuUsageError(f"fmi2SetFMUstate: fmi_state = {state['fmi_state']!r} is not one "
+                                f"of {', '.join(_STATES)}")
+        start = check_state_value(state["start_time"], "finite", "start_time")
+        stop = state["stop_time"]
+        if stop is not None:
+            stop = check_state_value(stop, "finite", "stop_time")
+            if stop < start:
+                raise FmuUsageError(f"fmi2SetFMUstate: stop_time = {stop!r} s is before "
+                                    f"start_time = {start!r} s")
+        time = check_state_value(state["time"], "finite", "time")
+        if time < start - time_tolerance(start) or (
+                stop is not None and time > stop + time_tolerance(stop)):
+            raise FmuUsageError(f"fmi2SetFMUstate: time = {time!r} s is outside "
+                                f"[{start!r}, {stop!r}] s")
+        values = state["values"]
+        if not isinstance(values, list) or len(values) != len(self.VARIABLES):
+            raise FmuUsageError(f"fmi2SetFMUstate: values is not a list of "
+                                f"{len(self.VARIABLES)} values (one per variable)")
+        checked = []
+        for var, value in zip(self.VARIABLES, values):
+            kind = {"Integer": int, "Boolean": bool}.get(var.type, float)
+            if isinstance(value, bool) != (kind is bool) or not isinstance(value, (int, float)) \
+                    or (kind is int and not isinstance(value, int)):
+                raise FmuUsageError(f"fmi2SetFMUstate: {var.name} = {value!r} is not "
+                                    f"{'an' if var.type == 'Integer' else 'a'} {var.type}")
+            if var.settable:
+                try:
+                    value = var.coerce(value)
+                except (TypeError, ValueError, OverflowError) as exc:
+                    raise FmuUsageError(f"fmi2SetFMUstate: {exc}") from None
+            elif kind is float:        # outputs: finite, unless the saved step had failed
+                value = check_state_value(value, "real" if fmi_state == STEP_FAILED
+                                          else "finite", var.name)
+            checked.append(value)
+        core = state["core"]
+        needs_core = fmi_state in (STEP, STEP_FAILED, TERMINATED)
+        if core is None and needs_core:
+            raise FmuUsageError(f"fmi2SetFMUstate: a state in {fmi_state} needs its core")
+        if core is not None and not isinstance(core, dict):
+            raise FmuUsageError(f"fmi2SetFMUstate: core = {core!r} is not a dict")
+        return fmi_state, start, stop, time, checked, core
+
+    @fmi_call
+    def _set_fmu_state(self, state):
+        self._check_log_selection()
+        if not self.CAN_GET_AND_SET_STATE:
+            raise FmuUsageError("fmi2SetFMUstate is not supported by this FMU")
+        fmi_state, start, stop, time, values, core = self._checked_header(state)
         saved = self.__dict__.copy()     # attributes are replaced below, never mutated
         try:
-            self._v = list(state["values"])
-            self.start_time, self.stop_time = state["start_time"], state["stop_time"]
-            self.fmi_state, self.time = state["fmi_state"], state["time"]
-            self.core_ready = state["core"] is not None
+            self._v = list(values)
+            self.start_time, self.stop_time = start, stop
+            self.fmi_state, self.time = fmi_state, time
+            self.core_ready = core is not None
+            self._dirty = not self.core_ready
             if self.core_ready:
                 self.setup()                         # the core, from the restored parameters
-                self.restore_core_state(state["core"])
-                self._v = list(state["values"])      # setup() published fresh outputs
+                self.check_core_state(core)
+                self.restore_core_state(core)
+                self._v = list(values)               # setup() published fresh outputs
         except Exception:
             self.__dict__.update(saved)              # a failed restore changes nothing
             raise
@@ -396,6 +702,7 @@ class GuardedSlave(Fmi2Slave):
         try:
             state = json.loads(bytes(data).decode("utf-8"))
             return state if isinstance(state, dict) else {"invalid": "not a state of this FMU"}
+
         except Exception as exc:
             return {"invalid": f"the bytes are not a serialized state of this FMU ({exc})"}
 

@@ -8,6 +8,7 @@ are all derived from that table.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -39,6 +40,8 @@ UNIT_DEFINITIONS = {
 }
 
 Check = Callable[[object], Optional[str]]
+
+_FLOAT_MAX = sys.float_info.max
 
 
 def check_finite(value):
@@ -90,6 +93,12 @@ class Variable:
     initial_dependencies : tuple of str
         For outputs: the parameters whose values determine the output's value
         at the end of initialization (``ModelStructure/InitialUnknowns``).
+    bound : float or None
+        For Reals: the physical bound, ``|value| <= bound`` in ``unit``. A value
+        beyond it is refused by name (it would overflow the outputs), and it is
+        written as ``min``/``max`` into modelDescription.xml. For a Real input
+        with ``allow_nonfinite`` the value is accepted and the slave treats it
+        like a non-finite one (and no min/max is declared). None: finite only.
     """
 
     name: str
@@ -102,6 +111,7 @@ class Variable:
     check: Optional[Check] = None
     allow_nonfinite: bool = False
     initial_dependencies: tuple = field(default=())
+    bound: Optional[float] = None
 
     def __post_init__(self):
         if self.type not in ("Real", "Integer", "Boolean"):
@@ -114,6 +124,15 @@ class Variable:
             raise ValueError(f"variable {self.name}: parameters and inputs need a start value")
         if not self.description:
             raise ValueError(f"variable {self.name}: a description is required")
+        if self.bound is not None and not (self.type == "Real" and 0 < self.bound < math.inf):
+            raise ValueError(f"variable {self.name}: a bound must be a finite number > 0 on a Real")
+        if self.bound is not None and self.settable and abs(self.start) > self.bound:
+            raise ValueError(f"variable {self.name}: start {self.start!r} is beyond the bound")
+
+    @property
+    def limit(self):
+        """``bound``, or the largest finite float if there is none."""
+        return self.bound if self.bound is not None else _FLOAT_MAX
 
     @property
     def settable(self):
@@ -140,6 +159,10 @@ class Variable:
             if not self.allow_nonfinite or self.causality != "input":
                 if not math.isfinite(value):
                     raise ValueError(f"{self.name} = {value!r} is not finite")
+                if self.bound is not None and abs(value) > self.bound:
+                    unit = f" {self.unit}" if self.unit != "1" else ""
+                    raise ValueError(f"{self.name} = {value!r}{unit} is beyond its physical bound "
+                                     f"|{self.name}| <= {self.bound:g}{unit}")
         elif self.type == "Integer":
             value = int(value)
         else:
@@ -152,16 +175,20 @@ class Variable:
         return value
 
 
-def real_parameter(name, start, unit, description, check=check_finite, variability="fixed"):
-    """A Real parameter (``initial="exact"``)."""
+def real_parameter(name, start, unit, description, check=check_finite, variability="fixed",
+                   bound=None):
+    """A Real parameter (``initial="exact"``); ``bound``: ``|value| <= bound`` [unit]."""
     return Variable(name, "Real", "parameter", variability, description, unit=unit,
-                    start=float(start), check=check)
+                    start=float(start), check=check, bound=bound)
 
 
-def real_input(name, unit, description, start=0.0, allow_nonfinite=False):
-    """A continuous Real input, held constant over each communication step."""
+def real_input(name, unit, description, start=0.0, allow_nonfinite=False, bound=None):
+    """A continuous Real input, held constant over each communication step.
+
+    ``bound``: ``|value| <= bound`` [unit]; see :class:`Variable`.
+    """
     return Variable(name, "Real", "input", "continuous", description, unit=unit,
-                    start=float(start), allow_nonfinite=allow_nonfinite)
+                    start=float(start), allow_nonfinite=allow_nonfinite, bound=bound)
 
 
 def real_output(name, unit, description, initial_dependencies=(), variability="continuous"):

@@ -2,15 +2,23 @@
 
 All numerics live in :mod:`plant_fmu.simulator` and :mod:`plant_fmu.sensors`;
 this class only maps FMI variables onto them.
+
+Every Real has a physical bound (:data:`BOUNDS`, the README's limits): far
+beyond anything a table on air springs can reach, small enough that no output
+can overflow from values inside them; a value beyond its bound is refused by
+name, and a step that still gives a non-finite output fails by name.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from fmu_support.slave import GuardedSlave, StepRefused
-from fmu_support.variables import (Variable, check_nonnegative, check_positive, real_input,
-                                   real_output, real_parameter)
+from fmu_support.slave import (FmuUsageError, GuardedSlave, ResultNotFinite, StepRefused,
+                               check_state_value, time_tolerance)
+from fmu_support.variables import (Variable, check_nonnegative, real_input, real_output,
+                                   real_parameter)
 
 from .parameters import DEFAULT_PARAMETERS, build_plant
 
@@ -23,9 +31,21 @@ _STATE = (("z", "m", "table displacement, positive up"),
           ("p_b", "Pa", "buffer-tank pressure deviation from equilibrium"))
 _IMPULSE_DEPS = ("impulse_time", "impulse", "m")
 
+#: Physical bound |value| <= bound of the Reals, per unit of the state and by name.
+_STATE_BOUND = {"z": 1.0, "dz": 100.0, "p_a": 1e7, "p_b": 1e7}     # m, m/s, Pa, Pa
+BOUNDS = {"u": 1.0, "f_d": 1e6, "L": 10.0, "m": 1e6, "impulse_time": 1e9, "impulse": 1e3,
+          **{name: 1e12 for name in ("k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u")},
+          **{f"{name}0": b for name, b in _STATE_BOUND.items()},
+          **{f"sigma_{name}": b for name, b in _STATE_BOUND.items()}}
+
 
 def _state_deps(name):
     return (f"{name}0",) + (_IMPULSE_DEPS if name == "dz" else ())
+
+
+def _check_mass(value):
+    # A lighter table turns the largest impulse into more than the velocity bound.
+    return None if value >= 1e-3 else "must be >= 0.001 kg"
 
 
 def _check_seed(value):
@@ -34,9 +54,9 @@ def _check_seed(value):
 
 VARIABLES = (
     real_input("u", "kg/s", "Air mass flow commanded into the air spring, held over the step; "
-               "acts after the transport delay L"),
+               "acts after the transport delay L", bound=BOUNDS["u"]),
     real_input("f_d", "N", "External force on the table, positive up, held over the step "
-               "(not delayed)"),
+               "(not delayed)", bound=BOUNDS["f_d"]),
     *(real_output(name, unit, f"True {text}", _state_deps(name)) for name, unit, text in _STATE),
     *(real_output(f"{name}_meas", unit, f"Measured {text}: true value plus Gaussian noise of "
                   f"std sigma_{name} when sensor_noise is on",
@@ -44,22 +64,25 @@ VARIABLES = (
       for name, unit, text in _STATE),
     real_output("u_act", "kg/s", "Delayed flow acting on the spring now, u(t - L)"),
     real_parameter("L", _P["L"], "s", "Transport delay of the air flow (need not be a "
-                   "multiple of the step size)", check=check_nonnegative),
-    real_parameter("k_m", _P["k_m"], "1/s2", "Stiffness over mass", check=check_nonnegative),
-    real_parameter("c_m", _P["c_m"], "1/s", "Damping over mass", check=check_nonnegative),
+                   "multiple of the step size)", check=check_nonnegative, bound=BOUNDS["L"]),
+    real_parameter("k_m", _P["k_m"], "1/s2", "Stiffness over mass", check=check_nonnegative,
+                   bound=BOUNDS["k_m"]),
+    real_parameter("c_m", _P["c_m"], "1/s", "Damping over mass", check=check_nonnegative,
+                   bound=BOUNDS["c_m"]),
     real_parameter("Ae_m", _P["Ae_m"], "m2/kg", "Effective spring area over mass",
-                   check=check_nonnegative),
+                   check=check_nonnegative, bound=BOUNDS["Ae_m"]),
     real_parameter("k_pz", _P["k_pz"], "Pa/m", "Spring pressure change per displacement",
-                   check=check_nonnegative),
+                   check=check_nonnegative, bound=BOUNDS["k_pz"]),
     real_parameter("g_a", _P["g_a"], "1/s", "Spring-to-tank flow conductance, spring side",
-                   check=check_nonnegative),
+                   check=check_nonnegative, bound=BOUNDS["g_a"]),
     real_parameter("g_b", _P["g_b"], "1/s", "Spring-to-tank flow conductance, tank side",
-                   check=check_nonnegative),
+                   check=check_nonnegative, bound=BOUNDS["g_b"]),
     real_parameter("b_u", _P["b_u"], "Pa/kg", "Spring pressure rise per kilogram of air",
-                   check=check_nonnegative),
+                   check=check_nonnegative, bound=BOUNDS["b_u"]),
     real_parameter("m", _P["m"], "kg", "Equivalent table mass (converts force and impulse to "
-                   "acceleration)", check=check_positive),
-    *(real_parameter(f"{name}0", _P[f"{name}0"], unit, f"Initial {text}") for name, unit, text in _STATE),
+                   "acceleration)", check=_check_mass, bound=BOUNDS["m"]),
+    *(real_parameter(f"{name}0", _P[f"{name}0"], unit, f"Initial {text}",
+                     bound=BOUNDS[f"{name}0"]) for name, unit, text in _STATE),
     Variable("sensor_noise", "Boolean", "parameter", "tunable",
              "Add Gaussian noise to the *_meas outputs (tunable: from the next step on)",
              start=_P["sensor_noise"]),
@@ -67,11 +90,13 @@ VARIABLES = (
              "Seed of the sensor-noise generator (numpy PCG64)", start=_P["seed"], check=_check_seed),
     *(real_parameter(f"sigma_{name}", _P[f"sigma_{name}"], unit,
                      f"Noise standard deviation of {name}_meas (paper Eq. 25); tunable",
-                     check=check_nonnegative, variability="tunable") for name, unit, _ in _STATE),
-    real_parameter("impulse_time", _P["impulse_time"], "s", "Time of the impulse disturbance"),
+                     check=check_nonnegative, variability="tunable", bound=BOUNDS[f"sigma_{name}"])
+      for name, unit, _ in _STATE),
+    real_parameter("impulse_time", _P["impulse_time"], "s", "Time of the impulse disturbance",
+                   bound=BOUNDS["impulse_time"]),
     real_parameter("impulse", _P["impulse"], "N.s",
                    "Impulse of the dropped ball on the table, acting downward (-z); 0 disables. "
-                   "Default: 0.138 kg ball from 0.6 m, restitution 0.6"),
+                   "Default: 0.138 kg ball from 0.6 m, restitution 0.6", bound=BOUNDS["impulse"]),
 )
 
 
@@ -104,7 +129,12 @@ class PneumaticIsolationTable(GuardedSlave):
             self.simulator.advance(current_time + step_size, v[_VR_U], v[_VR_F])
         except ValueError as exc:
             raise StepRefused(str(exc)) from None
-        self._publish()
+        total = self._publish()
+        if total - total != 0.0:         # some output is not finite (one sum: O(1) check)
+            for vr in _VR_OUT:
+                if not math.isfinite(v[vr]):
+                    raise ResultNotFinite(f"{self.VARIABLES[vr].name} = {v[vr]!r} after the step "
+                                          f"to t = {current_time + step_size!r} s")
 
     def on_set(self, names):
         # The tunable noise parameters take effect at the next communication point.
@@ -121,6 +151,32 @@ class PneumaticIsolationTable(GuardedSlave):
                 "delay_times": times, "delay_values": values,
                 "rng": self.sensors.rng.bit_generator.state}
 
+    def check_core_state(self, state):
+        for key in ("t", "x", "impulse_applied", "delay_times", "delay_values", "rng"):
+            if key not in state:
+                raise FmuUsageError(f"fmi2SetFMUstate: the plant state lacks {key}")
+        t = check_state_value(state["t"], "finite", "core.t")
+        if abs(t - self.time) > time_tolerance(self.time):
+            raise FmuUsageError(f"fmi2SetFMUstate: core.t = {t!r} s is not the state's time "
+                                f"{self.time!r} s")
+        check_state_value(state["x"], "finites", "core.x", 4)
+        check_state_value(state["impulse_applied"], "bool", "core.impulse_applied")
+        # The history starts at -inf (the flow before the start); NaN or +inf is no time.
+        times = check_state_value(state["delay_times"], "reals", "core.delay_times")
+        if any(t != t or t == math.inf for t in times):
+            raise FmuUsageError("fmi2SetFMUstate: core.delay_times holds NaN or +inf")
+        check_state_value(state["delay_values"], "finites", "core.delay_values", len(times))
+        if not times or any(b < a for a, b in zip(times, times[1:])):
+            raise FmuUsageError("fmi2SetFMUstate: core.delay_times is not a non-empty, "
+                                "non-decreasing list")
+        for value in state["delay_values"]:
+            if abs(value) > BOUNDS["u"]:
+                raise FmuUsageError(f"fmi2SetFMUstate: core.delay_values: {value!r} kg/s is "
+                                    f"beyond the bound of u, {BOUNDS['u']:g} kg/s")
+        rng = state["rng"]
+        if not isinstance(rng, dict) or rng.get("bit_generator") != "PCG64":
+            raise FmuUsageError("fmi2SetFMUstate: core.rng is not a PCG64 generator state")
+
     def restore_core_state(self, state):
         sim = self.simulator
         sim.t = float(state["t"])
@@ -135,6 +191,7 @@ class PneumaticIsolationTable(GuardedSlave):
         v = self._v
         for vr, value in zip(_VR_OUT, values):
             v[vr] = value
+        return sum(values)
 
 
 _VR_U = PneumaticIsolationTable.VR["u"]

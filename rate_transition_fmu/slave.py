@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from fmu_support.slave import GuardedSlave, StepRefused, time_tolerance
+from fmu_support.slave import (FmuUsageError, GuardedSlave, StepRefused, check_state_value,
+                               time_tolerance)
 from fmu_support.variables import check_positive, real_input, real_output, real_parameter
 
 from .build_options import N_INPUTS
@@ -11,12 +12,12 @@ __all__ = ["RateTransition"]
 
 VARIABLES = (
     *(real_input(f"U[{j}]", "kg/s", f"The controller's command for the {j}-th of {N_INPUTS} equal "
-                 f"parts of its period (connect to the controller's U[{j}])")
+                 f"parts of its period (connect to the controller's U[{j}])", bound=1.0)
       for j in range(1, N_INPUTS + 1)),
     real_output("u", "kg/s", "The command for the step that starts at the last doStep (connect "
                 "to the plant's u)", variability="discrete"),
     real_parameter("T_y", 0.02, "s", "Period of the controller (its communication step size); "
-                   "this FMU's own step size must divide it", check=check_positive),
+                   "this FMU's own step size must divide it", check=check_positive, bound=10.0),
 )
 
 
@@ -30,6 +31,7 @@ class RateTransition(GuardedSlave):
         "step as u. Under a Jacobi master it adds one of its steps of delay (see README).")
     DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.005}
     CAN_GET_AND_SET_STATE = True
+    VARIABLE_STEP_SIZE = False       # the first step's size, a divisor of T_y, throughout
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -64,6 +66,23 @@ class RateTransition(GuardedSlave):
 
     def core_state(self):
         return {"latched": list(self.latched), "steps": self.steps, "step_size": self.step_size}
+
+    def check_core_state(self, state):
+        for key in ("latched", "steps", "step_size"):
+            if key not in state:
+                raise FmuUsageError(f"fmi2SetFMUstate: the rate-transition state lacks {key}")
+        for u in check_state_value(state["latched"], "finites", "core.latched", N_INPUTS):
+            if abs(u) > 1.0:
+                raise FmuUsageError(f"fmi2SetFMUstate: core.latched: {u!r} kg/s is beyond the "
+                                    f"bound of U, 1 kg/s")
+        check_state_value(state["steps"], "int", "core.steps")
+        if state["step_size"] is not None:
+            h = check_state_value(state["step_size"], "finite", "core.step_size")
+            T_y = self._v[_VR_T_Y]
+            per = T_y / h if h > 0 else 0.0
+            if not (h > 0 and round(per) >= 1 and abs(per - round(per)) <= 1e-9 * per):
+                raise FmuUsageError(f"fmi2SetFMUstate: core.step_size = {h!r} s does not divide "
+                                    f"T_y = {T_y!r} s")
 
     def restore_core_state(self, state):
         self.latched = [float(v) for v in state["latched"]]

@@ -4,10 +4,15 @@ Usage: python tests/fuzz_fmi.py FMU SEED CALLS
 
 Run as a child process by test_robustness.py, so that a crash or a hang shows
 up as a failed test. Prints one JSON line with what it saw. The oracle of what
-is illegal is independent of the FMU's code: the FMI state machine, value
-references, causality (from modelDescription.xml) and non-finite values.
+is illegal is independent of the FMU's code: the FMI 2.0 state machine (the
+allowed-state masks of the standard), value references, types and causality
+(from modelDescription.xml) and non-finite values. Besides numeric calls it
+makes fmi2GetString/fmi2SetString calls (the models have no String variable)
+and feeds fmi2SetFMUstate corrupted serialized states: random bytes,
+truncated serializations, and valid JSON whose fields have the wrong type.
 """
 
+import copy
 import ctypes
 import json
 import math
@@ -38,7 +43,8 @@ def main(path, seed, calls):
     time = 0.0
     saved = []
     seen = {"calls": 0, "illegal": 0, "refused": 0, "silent_refusals": 0,
-            "illegal_accepted": [], "legal_refused": []}
+            "illegal_accepted": [], "legal_refused": [], "corrupt_refused": 0,
+            "corrupt_accepted": 0}
 
     def call(name, legal, fn):
         before = len(inst.log)
@@ -69,9 +75,41 @@ def main(path, seed, calls):
         buf = (ctypes.c_double * 1)() if type_name == "Real" else (ctypes.c_int * 1)()
         return raw[f"fmi2Get{type_name}"](comp, v, 1, buf)
 
+    def serialized(s):
+        size = ctypes.c_size_t()
+        if raw["fmi2SerializedFMUstateSize"](comp, s, ctypes.byref(size)) != OK:
+            return None
+        buf = ctypes.create_string_buffer(size.value)
+        if raw["fmi2SerializeFMUstate"](comp, s, buf, size) != OK:
+            return None
+        return buf.raw
+
+    # Wrong values for the fields of a saved state (the header's and the core's).
+    WRONG = ["x", None, [], {}, True, -1, 1e308, float("nan"), [1, "a"], {"a": 1}, "0.1"]
+
+    def corrupted(data):
+        kind = rng.choice(["random", "truncated", "field", "core", "value", "list"])
+        if kind == "random":
+            return kind, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+        if kind == "truncated":
+            return kind, data[:rng.randrange(1, len(data))]
+        if kind == "list":
+            return kind, b"[1, 2, 3]"
+        bad = copy.deepcopy(json.loads(data))
+        if kind == "field":
+            key = rng.choice(sorted(k for k in bad if k not in ("format", "model")))
+            bad[key] = rng.choice([w for w in WRONG if w != bad[key]])
+        elif kind == "core" and isinstance(bad.get("core"), dict) and bad["core"]:
+            key = "core." + rng.choice(sorted(bad["core"]))
+            bad["core"][key[5:]] = rng.choice([w for w in WRONG if w != bad["core"][key[5:]]])
+        else:
+            kind, key = "value", rng.randrange(len(bad["values"]))
+            bad["values"][key] = rng.choice(["x", None, [1.0], {"v": 1}])
+        return f"{kind} {key}", json.dumps(bad, allow_nan=True).encode()
+
     for _ in range(calls):
         op = rng.choice(["set", "set", "set", "get", "get", "step", "step", "step", "state",
-                         "serialize", "lifecycle"])
+                         "serialize", "corrupt", "string", "lifecycle"])
         if op == "set":
             var = rng.choice(variables)
             value = rng.choice(FLOATS) if var.type == "Real" else rng.choice([0, 1, -5, 7, 2**30])
@@ -83,6 +121,13 @@ def main(path, seed, calls):
             finite_ok = isinstance(value, int) or math.isfinite(value) or var.causality == "input"
             legal = False if not settable or (var.type == "Real" and not finite_ok
                                               and "meas" not in var.name) else None
+            if var.type == "Real" and rng.random() < 0.1:
+                # An Integer or Boolean set on a Real is illegal in any state.
+                t = rng.choice(["Integer", "Boolean"])
+                vr = (ctypes.c_uint * 1)(var.valueReference)
+                call(f"set{t} {var.name} in {state}", False,
+                     lambda: raw[f"fmi2Set{t}"](comp, vr, 1, (ctypes.c_int * 1)(1)))
+                continue
             call(f"set {var.name}={value!r} in {state}", legal, lambda: set_one(var, value))
         elif op == "get":
             if rng.random() < 0.2:
@@ -90,7 +135,11 @@ def main(path, seed, calls):
                 call(f"get vr {vr}", False, lambda: get_vr("Real", vr))
             else:
                 var = rng.choice([v for v in variables if v.type in ("Real", "Integer", "Boolean")])
-                call(f"get {var.name}", True, lambda: get_vr(var.type, var.valueReference))
+                # Not before initialization; in it the outputs are computed from the
+                # parameters, which a random set may have made impossible.
+                legal = False if state == INSTANTIATED else None if state == INIT else True
+                call(f"get {var.name} in {state}", legal,
+                     lambda: get_vr(var.type, var.valueReference))
         elif op == "step":
             h = rng.choice([0.005, 0.005, 0.02, 0.02, 0.001, 0.0, -0.005, float("nan"), 30.0, 1e9])
             t = time if rng.random() < 0.8 else rng.choice([time + 0.5, -1.0, float("nan")])
@@ -115,6 +164,40 @@ def main(path, seed, calls):
                 comp, data, len(data), ctypes.byref(s)))
             if s:
                 call("set deserialized garbage", False, lambda: raw["fmi2SetFMUstate"](comp, s))
+        elif op == "corrupt":
+            good = fmi2FMUstate()
+            if raw["fmi2GetFMUstate"](comp, ctypes.byref(good)) != OK:
+                continue
+            data = serialized(good)
+            raw["fmi2FreeFMUstate"](comp, ctypes.byref(good))
+            if data is None:
+                continue
+            kind, bad = corrupted(data)
+            buf = ctypes.create_string_buffer(bad, len(bad))
+            s = fmi2FMUstate()
+            call("deserialize corrupted", None, lambda: raw["fmi2DeSerializeFMUstate"](
+                comp, buf, len(bad), ctypes.byref(s)))
+            if s:
+                # A wrong value of a variable is always illegal; some replaced fields
+                # can still be valid (stop_time None, core None before initialization).
+                legal = None if kind.startswith(("field", "core")) else False
+                if call(f"set corrupted state: {kind}", legal,
+                        lambda: raw["fmi2SetFMUstate"](comp, s)) == OK and legal is None:
+                    seen["corrupt_accepted"] += 1
+                else:
+                    seen["corrupt_refused"] += 1
+        elif op == "string":
+            n = rng.choice([0, 1, 2])
+            vr = (ctypes.c_uint * 2)(*[rng.choice([0, 1, 10**6]) for _ in range(2)])
+            allowed_get = state != INSTANTIATED
+            if rng.random() < 0.5:
+                out = (ctypes.c_char_p * 2)()
+                call(f"getString({n}) in {state}", n == 0 and allowed_get,
+                     lambda: raw["fmi2GetString"](comp, vr, n, out))
+            else:
+                vals = (ctypes.c_char_p * 2)(b"a", b"%s%n")
+                call(f"setString({n}) in {state}", n == 0 and state != TERMINATED,
+                     lambda: raw["fmi2SetString"](comp, vr, n, vals))
         else:
             action = rng.choice(["reset", "setup", "enter", "exit", "terminate"])
             if action == "reset":
@@ -135,11 +218,16 @@ def main(path, seed, calls):
                         lambda: raw["fmi2ExitInitializationMode"](comp)) == OK:
                     state = STEP
             else:
-                if call(f"terminate in {state}", None if state in (INIT, STEP) else False,
+                # FMI 2.0: fmi2Terminate only after initialization (step mode).
+                if call(f"terminate in {state}", state == STEP,
                         lambda: raw["fmi2Terminate"](comp)) == OK:
                     state = TERMINATED
-    # Whatever happened, the instance still answers and can be freed.
-    final = get_vr("Real", next(v.valueReference for v in variables if v.type == "Real"))
+    # Whatever happened, the instance still answers, can start again, and can be freed.
+    final = max(raw["fmi2Reset"](comp),
+                raw["fmi2SetupExperiment"](comp, 0, 0.0, 0.0, 0, 0.0),
+                raw["fmi2EnterInitializationMode"](comp),
+                raw["fmi2ExitInitializationMode"](comp),
+                get_vr("Real", next(v.valueReference for v in variables if v.type == "Real")))
     inst.free()
     fmu.cleanup()
     seen["final_get_status"] = final

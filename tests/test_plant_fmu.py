@@ -35,7 +35,8 @@ def test_model_description_is_complete(plant_fmu_path):
     # No direct feedthrough, and every output is an initial unknown.
     assert all(u.dependencies == [] for u in md.outputs)
     assert {u.variable.name for u in md.initialUnknowns} == set(STATE + MEAS + ("u_act",))
-    assert md.coSimulation.needsExecutionTool is False
+    # A pythonfmu FMU runs in the host's Python (numpy, scipy): not self-contained.
+    assert md.coSimulation.needsExecutionTool is True
     assert md.coSimulation.canHandleVariableCommunicationStepSize is True
     ex = md.defaultExperiment
     assert (float(ex.startTime), float(ex.stopTime), float(ex.stepSize)) == (0.0, 5.0, 0.005)

@@ -1,4 +1,5 @@
-"""Random legal and illegal FMI calls, a one-hour run, and the host checks at instantiation."""
+"""Random legal and illegal FMI calls (string calls and corrupted states included), a one-hour
+run, and the host checks at instantiation."""
 
 import json
 import sys
@@ -24,7 +25,8 @@ def test_random_fmi_calls_never_crash_and_every_refusal_says_why(fmus, model, se
     assert seen["illegal_accepted"] == []                     # every illegal call refused
     assert seen["silent_refusals"] == 0                       # ... with a log message
     assert seen["legal_refused"] == []                        # and legal calls still work
-    assert seen["final_get_status"] == 0
+    assert seen["corrupt_refused"] > 100                      # corrupted, wrongly typed states
+    assert seen["final_get_status"] == 0                      # reset, initialize, get: all OK
 
 
 def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus):

@@ -1,0 +1,582 @@
+"""FMI 2.0 conformance of the three FMUs, through the real binaries loaded by fmpy.
+
+Each test runs its FMU in a fresh interpreter (tests/helpers.run_python) and
+asserts on its exit code first: a call that crashed the host shows up as a
+failed test, not as a dead test run. The expectations come from the FMI 2.0
+standard (allowed-state masks as the Reference-FMUs implement them, flags,
+InitialUnknowns), from the values the test itself sets, and from the
+modelDescription.xml, not from the FMUs' code.
+"""
+
+import json
+import textwrap
+import zipfile
+from xml.etree.ElementTree import fromstring
+
+import pytest
+from fmpy import read_model_description
+
+from helpers import run_python
+
+PLANT, CONTROLLER, RATE = "PneumaticIsolationTable", "MultirateMPCController", "RateTransition"
+MODELS = [PLANT, CONTROLLER, RATE]
+
+# A driver around fmpy's raw FMI functions with a logger that keeps status and category.
+DRIVER = '''
+import ctypes, json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2FMUstate,
+                       fmi2True, fmi2False)
+from fmpy import calloc, free
+
+LOG = []
+
+def _logger(env, name, status, category, message):
+    LOG.append((status, category.decode() if category else None,
+                message.decode("utf-8", "replace") if message else ""))
+
+_CB = fmi2CallbackLoggerTYPE(_logger)
+
+
+class Dut:
+    """One FMU instance driven by raw FMI calls; every call returns its status."""
+
+    def __init__(self, path, name="dut", guid=None):
+        self.md = read_model_description(path)
+        self.dir = extract(path)
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.slave = FMU2Slave(guid=guid or self.md.guid, unzipDirectory=self.dir,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier,
+                               instanceName=name)
+        self.cb = fmi2CallbackFunctions()
+        self.cb.logger = _CB
+        self.cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.slave.instantiate(loggingOn=True, callbacks=self.cb)
+        self.f, self.c = self.slave._functions, self.slave.component
+
+    def call(self, name, *args):
+        return self.f[name](self.c, *args)
+
+    def setup(self, start=0.0, stop=None):
+        return self.call("fmi2SetupExperiment", fmi2False, 0.0, start,
+                         fmi2False if stop is None else fmi2True, stop or 0.0)
+
+    def init(self, stop=None, **params):
+        assert self.setup(stop=stop) == 0
+        assert self.call("fmi2EnterInitializationMode") == 0
+        for name, value in params.items():
+            assert self.set(name, value) == 0, LOG[-3:]
+        assert self.call("fmi2ExitInitializationMode") == 0, LOG[-3:]
+
+    def _buf(self, type_name, values=None, n=1):
+        c = ctypes.c_double if type_name == "Real" else ctypes.c_int
+        return (c * n)(*values) if values is not None else (c * n)()
+
+    def set(self, name, value, as_type=None):
+        var = self.vars[name]
+        t = as_type or var.type
+        vr = (ctypes.c_uint * 1)(var.valueReference)
+        return self.call(f"fmi2Set{t}", vr, 1, self._buf(t, [value]))
+
+    def get(self, name, as_type=None):
+        var = self.vars[name]
+        t = as_type or var.type
+        vr = (ctypes.c_uint * 1)(var.valueReference)
+        buf = self._buf(t)
+        status = self.call(f"fmi2Get{t}", vr, 1, buf)
+        return status, buf[0]
+
+    def step(self, t, h):
+        return self.call("fmi2DoStep", t, h, fmi2True)
+
+    def get_state(self):
+        s = fmi2FMUstate()
+        assert self.call("fmi2GetFMUstate", ctypes.byref(s)) == 0
+        return s
+
+    def serialize(self, s):
+        size = ctypes.c_size_t()
+        assert self.call("fmi2SerializedFMUstateSize", s, ctypes.byref(size)) == 0
+        buf = ctypes.create_string_buffer(size.value)
+        assert self.call("fmi2SerializeFMUstate", s, buf, size) == 0
+        return buf.raw
+
+    def deserialize(self, data):
+        s = fmi2FMUstate()
+        buf = ctypes.create_string_buffer(data, len(data))
+        assert self.call("fmi2DeSerializeFMUstate", buf, len(data), ctypes.byref(s)) == 0
+        return s
+
+    def logging(self, on, categories):
+        arr = (ctypes.c_char_p * max(1, len(categories)))(*[c.encode() for c in categories])
+        return self.call("fmi2SetDebugLogging", fmi2True if on else fmi2False,
+                         len(categories), arr)
+
+    def free(self):
+        self.slave.freeInstance()
+
+
+def since(k):
+    return LOG[k:]
+
+
+def report(**values):
+    print("RESULT " + json.dumps(values))
+'''
+
+
+def drive(code, timeout=300):
+    """Run ``code`` after the driver in a fresh interpreter; return its RESULT dict."""
+    proc = run_python(DRIVER + textwrap.dedent(code), timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-3000:]           # no crash
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert lines, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return json.loads(lines[-1][len("RESULT "):])
+
+
+# -- fmi2GetString / fmi2SetString -------------------------------------------------------------
+@pytest.mark.parametrize("model", MODELS)
+def test_get_string_is_refused_and_the_host_goes_on(fmus, model):
+    r = drive(f"""
+        d = Dut({str(fmus[model])!r})
+        d.init()
+        vr = (ctypes.c_uint * 2)(0, 1)
+        out = (ctypes.c_char_p * 2)()
+        k = len(LOG)
+        first = d.call("fmi2GetString", vr, 2, out)
+        msg = since(k)
+        second = d.call("fmi2GetString", vr, 1, out)          # crashed the host before
+        none = d.call("fmi2GetString", vr, 0, out)
+        vals = (ctypes.c_char_p * 1)(b"x")
+        set_status = d.call("fmi2SetString", vr, 1, vals)
+        h = float(d.md.defaultExperiment.stepSize)
+        step = d.step(0.0, h)
+        real = d.get(next(v.name for v in d.md.modelVariables if v.causality == "output"
+                          and v.type == "Real"))
+        d.free()
+        report(first=first, second=second, none=none, set_status=set_status, step=step,
+               real_status=real[0], msg=[m[2] for m in msg])
+    """)
+    assert r["first"] != 0 and r["second"] != 0 and r["set_status"] != 0
+    assert r["none"] == 0                                # no references: nothing to refuse
+    assert any("no String variables" in m for m in r["msg"])
+    assert r["step"] == 0 and r["real_status"] == 0    # the instance still works
+
+
+# -- saved states ----------------------------------------------------------------------------
+CORRUPTIONS = {
+    "time is a string": ("time", "x"),
+    "start_time is null": ("start_time", None),
+    "values too short": ("values", [0.0]),
+    "a value of the wrong type": ("values", "WRONG_VALUE"),
+    "unknown FMI state": ("fmi_state", "running"),
+    "core is a list": ("core", [1, 2]),
+    "core field of the wrong type": ("core", "WRONG_CORE"),
+    "core lacks a field": ("core", "MISSING_CORE"),
+    "time outside the experiment": ("time", -5.0),
+}
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_wrongly_typed_states_are_refused_by_name_and_change_nothing(fmus, model):
+    r = drive(f"""
+        d = Dut({str(fmus[model])!r})
+        d.init()
+        h = float(d.md.defaultExperiment.stepSize)
+        for k in range(3):
+            assert d.step(k * h, h) == 0
+        good = json.loads(d.serialize(d.get_state()))
+        outputs = [v.name for v in d.md.modelVariables if v.causality == "output"]
+        before = [d.get(n)[1] for n in outputs]
+        results = {{}}
+        for label, (field, value) in {CORRUPTIONS!r}.items():
+            bad = json.loads(json.dumps(good))
+            if value == "WRONG_VALUE":
+                bad["values"][0] = "0.1"
+            elif value == "WRONG_CORE":
+                key = sorted(bad["core"])[0]
+                bad["core"][key] = "nonsense"
+            elif value == "MISSING_CORE":
+                del bad["core"][sorted(bad["core"])[0]]
+            else:
+                bad[field] = value
+            k = len(LOG)
+            status = d.call("fmi2SetFMUstate", d.deserialize(json.dumps(bad).encode()))
+            results[label] = (status, [m[2] for m in since(k)])
+        # A Python dict that is not a state at all (valid JSON, wrong shape).
+        for label, text in (("a list", b"[1, 2]"), ("truncated", json.dumps(good).encode()[:40]),
+                            ("random bytes", bytes(range(256)))):
+            k = len(LOG)
+            status = d.call("fmi2SetFMUstate", d.deserialize(text))
+            results[label] = (status, [m[2] for m in since(k)])
+        after = [d.get(n)[1] for n in outputs]
+        step = d.step(3 * h, h)
+        d.free()
+        report(results=results, same=before == after, step=step)
+    """)
+    for label, (status, messages) in r["results"].items():
+        assert status != 0, f"{label}: accepted"
+        assert messages and "fmi2SetFMUstate" in " ".join(messages), label
+    joined = {label: " ".join(m) for label, (_, m) in r["results"].items()}
+    assert "time = 'x' is not a number" in joined["time is a string"]
+    assert "start_time = None is not a number" in joined["start_time is null"]
+    assert "values is not a list of" in joined["values too short"]
+    assert "'0.1' is not a" in joined["a value of the wrong type"]
+    assert "fmi_state = 'running'" in joined["unknown FMI state"]
+    assert "core = [1, 2] is not a dict" in joined["core is a list"]
+    assert "core." in joined["core field of the wrong type"]
+    assert "lacks" in joined["core lacks a field"]
+    assert "outside" in joined["time outside the experiment"]
+    assert r["same"] and r["step"] == 0      # nothing was taken, the run goes on
+
+
+# -- flags in modelDescription.xml -------------------------------------------------------------
+@pytest.mark.parametrize("model, variable_steps", [(PLANT, True), (CONTROLLER, False),
+                                                   (RATE, False)])
+def test_cosimulation_flags_say_what_the_fmu_needs_and_accepts(fmus, model, variable_steps):
+    cs = read_model_description(str(fmus[model])).coSimulation
+    assert cs.needsExecutionTool is True               # it runs on the host's Python
+    assert cs.canHandleVariableCommunicationStepSize is variable_steps
+
+
+def test_controller_warns_at_initialization_when_the_stop_time_is_off_its_grid(fmus):
+    r = drive(f"""
+        d = Dut({str(fmus[CONTROLLER])!r})
+        k = len(LOG)
+        d.init(stop=4.994)
+        warned = [m for m in since(k) if m[0] == 1]
+        steps = [d.step(j * 0.02, 0.02) for j in range(249)]      # to 4.98 s
+        last = d.step(4.98, 0.014)                                 # to the stop time
+        d.free()
+        good = Dut({str(fmus[CONTROLLER])!r}, name="on grid")
+        k = len(LOG)
+        good.init(stop=5.0)
+        quiet = [m for m in since(k) if m[0] == 1]
+        good.free()
+        report(warned=warned, steps=steps, last=last, quiet=quiet)
+    """)
+    assert len(r["warned"]) == 1
+    status, category, text = r["warned"][0]
+    assert category == "logStatusWarning" and "4.994" in text and "4.98" in text
+    assert set(r["steps"]) == {0} and r["last"] == 2          # the short step: fmi2Discard
+    assert r["quiet"] == []
+
+
+# -- Initialization Mode ----------------------------------------------------------------------------
+def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus):
+    r = drive(f"""
+        d = Dut({str(fmus[PLANT])!r})
+        d.setup()
+        d.call("fmi2EnterInitializationMode")
+        start = [d.get(n)[1] for n in ("z", "z_meas", "dz", "p_a")]
+        d.set("z0", 0.003); d.set("p_a0", 120.0)
+        first = [d.get(n)[1] for n in ("z", "z_meas", "p_a", "p_a_meas")]
+        d.set("k_m", 2000.0)                         # not an initial dependency of z
+        unrelated = d.get("z")[1]
+        d.set("sensor_noise", True); d.set("seed", 7)
+        noisy = [d.get(n)[1] for n in ("z", "z_meas", "p_a_meas")]
+        assert d.call("fmi2ExitInitializationMode") == 0
+        after = [d.get(n)[1] for n in ("z", "z_meas", "p_a_meas")]
+        d.free()
+        report(start=start, first=first, unrelated=unrelated, noisy=noisy, after=after)
+    """)
+    assert r["start"] == [0.0, 0.0, 0.0, 0.0]
+    assert r["first"] == [0.003, 0.003, 120.0, 120.0]       # the values just set
+    assert r["unrelated"] == 0.003
+    z, z_meas, p_meas = r["noisy"]
+    assert z == 0.003 and z_meas != z and p_meas != 120.0     # noise from the seed, now
+    assert r["after"] == r["noisy"]                            # what exit publishes
+
+
+def test_initial_unknowns_depend_only_on_their_declared_parameters(fmus):
+    md = read_model_description(str(fmus[PLANT]))
+    deps = {u.variable.name: {v.name for v in u.dependencies} for u in md.initialUnknowns}
+    params = {v.name: v for v in md.modelVariables if v.causality == "parameter" and v.type == "Real"}
+    r = drive(f"""
+        d = Dut({str(fmus[PLANT])!r})
+        d.setup(); d.call("fmi2EnterInitializationMode")
+        d.set("sensor_noise", True)
+        outputs = {sorted(deps)!r}
+        base = {{n: d.get(n)[1] for n in outputs}}
+        changed = {{}}
+        for p, start in {[(n, float(v.start)) for n, v in params.items()]!r}:
+            assert d.set(p, start * 0.5 + 0.001) == 0, p
+            now = {{n: d.get(n) for n in outputs}}
+            assert all(s == 0 for s, _ in now.values()), p
+            changed[p] = [n for n in outputs if now[n][1] != base[n]]
+            d.set(p, start)
+        d.free()
+        report(changed=changed)
+    """)
+    for param, outputs in r["changed"].items():
+        for out in outputs:
+            assert param in deps[out], f"{out} changed with {param}, not a declared dependency"
+    assert {"z", "z_meas"} <= set(r["changed"]["z0"]) and "p_a" in r["changed"]["p_a0"]
+    assert r["changed"]["sigma_z"] == ["z_meas"]
+
+
+@pytest.mark.parametrize("model, params", [
+    (CONTROLLER, {"method": 3, "kalman": True}), (RATE, {"T_y": 0.04})])
+def test_outputs_in_initialization_mode_are_what_exit_publishes(fmus, model, params):
+    r = drive(f"""
+        d = Dut({str(fmus[model])!r})
+        d.setup(); d.call("fmi2EnterInitializationMode")
+        for n, v in {params!r}.items():
+            assert d.set(n, v) == 0
+        outputs = [v.name for v in d.md.modelVariables if v.causality == "output"]
+        during = [d.get(n) for n in outputs]
+        assert d.call("fmi2ExitInitializationMode") == 0
+        after = [d.get(n)[1] for n in outputs]
+        d.free()
+        report(during=during, after=after, outputs=outputs)
+    """)
+    assert all(status == 0 for status, _ in r["during"])
+    assert [v for _, v in r["during"]] == r["after"]
+    # Before the first measurement the controller commands nothing: every U and u is 0.
+    for name, value in zip(r["outputs"], r["after"]):
+        if name == "u" or name.startswith("U["):
+            assert value == 0.0
+
+
+# -- state masks -----------------------------------------------------------------------------
+@pytest.mark.parametrize("model", MODELS)
+def test_calls_outside_their_fmi_states_are_refused(fmus, model):
+    r = drive(f"""
+        d = Dut({str(fmus[model])!r})
+        out = next(v.name for v in d.md.modelVariables if v.causality == "output" and v.type == "Real")
+        k = len(LOG)
+        get_instantiated = d.get(out)[0]
+        msg_get = [m[2] for m in since(k)]
+        d.setup(); d.call("fmi2EnterInitializationMode")
+        k = len(LOG)
+        terminate_init = d.call("fmi2Terminate")
+        msg_term = [m[2] for m in since(k)]
+        get_init = d.get(out)[0]
+        d.call("fmi2ExitInitializationMode")
+        terminate_step = d.call("fmi2Terminate")
+        get_terminated = d.get(out)[0]
+        terminate_again = d.call("fmi2Terminate")
+        d.free()
+        report(get_instantiated=get_instantiated, msg_get=msg_get, terminate_init=terminate_init,
+               msg_term=msg_term, get_init=get_init, terminate_step=terminate_step,
+               get_terminated=get_terminated, terminate_again=terminate_again)
+    """)
+    assert r["get_instantiated"] != 0 and "not allowed in instantiated" in " ".join(r["msg_get"])
+    assert r["terminate_init"] != 0 and "fmi2Terminate" in " ".join(r["msg_term"])
+    assert r["get_init"] == 0 and r["terminate_step"] == 0 and r["get_terminated"] == 0
+    assert r["terminate_again"] != 0
+
+
+@pytest.mark.parametrize("model, real_input", [(PLANT, "u"), (CONTROLLER, "z_meas"),
+                                               (RATE, "U[1]")])
+def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(fmus, model, real_input):
+    r = drive(f"""
+        d = Dut({str(fmus[model])!r})
+        d.init()
+        assert d.set({real_input!r}, 1e-4) == 0
+        out = {{}}
+        for t in ("Integer", "Boolean"):
+            k = len(LOG)
+            out[t] = (d.set({real_input!r}, 1, as_type=t), [m[2] for m in since(k)])
+        value = d.get({real_input!r})[1]
+        d.free()
+        report(out=out, value=value)
+    """)
+    for type_name, (status, messages) in r["out"].items():
+        assert status != 0
+        text = " ".join(messages)
+        assert real_input in text and "of type Real" in text and f"not {type_name}" in text
+    assert r["value"] == 1e-4                  # not 1.0
+
+
+# -- GUID ------------------------------------------------------------------------------------
+def test_a_model_description_from_another_build_is_refused_at_instantiation(fmus, tmp_path):
+    # pythonfmu does not pass fmi2Instantiate's GUID to Python; the FMU compares the
+    # modelDescription.xml next to its resources with the GUID its build recorded.
+    source = fmus[RATE]
+    swapped = tmp_path / "RateTransition.fmu"
+    other = "{12345678-0000-0000-0000-000000000000}"
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(swapped, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                guid = fromstring(data).get("guid")
+                data = data.replace(guid.encode(), other.encode())
+            zout.writestr(item, data)
+    r = drive(f"""
+        results = {{}}
+        for label, path in (("swapped", {str(swapped)!r}), ("as built", {str(source)!r})):
+            k = len(LOG)
+            try:
+                d = Dut(path, name=label)
+                results[label] = ("instantiated", [])
+                d.free()
+            except Exception as exc:
+                results[label] = ("refused", [m[2] for m in since(k)])
+        report(results=results)
+    """)
+    assert r["results"]["as built"][0] == "instantiated"
+    state, messages = r["results"]["swapped"]
+    assert state == "refused"
+    text = " ".join(messages)
+    assert "GUID mismatch" in text and other in text and guid in text
+
+
+# -- log categories ----------------------------------------------------------------------------
+def _declared_categories(path):
+    with zipfile.ZipFile(path) as z:
+        root = fromstring(z.read("modelDescription.xml"))
+    return [c.get("name") for c in root.iter("Category")]
+
+
+def _nan_measurement_and_a_refusal(fmus, categories):
+    return drive(f"""
+        d = Dut({str(fmus[CONTROLLER])!r})
+        d.init()
+        if {categories!r} is not None:
+            assert d.logging(True, {categories!r}) == 0
+        k = len(LOG)
+        d.set("z_meas", float("nan"))
+        step = d.step(0.0, 0.02)
+        refused = d.set("T_y", 0.04)                 # a fixed parameter in step mode
+        got = since(k)
+        d.free()
+        report(got=got, step=step, refused=refused)
+    """)
+
+
+def test_every_message_has_a_declared_category(fmus):
+    declared = _declared_categories(fmus[CONTROLLER])
+    assert {"logEvents", "logStatusWarning", "logStatusError", "logAll"} <= set(declared)
+    r = _nan_measurement_and_a_refusal(fmus, None)
+    assert (1, "logStatusWarning") in {(s, c) for s, c, _ in r["got"]}
+    for status, category, text in r["got"]:
+        if category is None:
+            # Only the C layer's own fmi2Fatal report of a refusal comes without one
+            # (pythonfmu 0.7.0 logs it with no category; a documented limit).
+            assert status == 4 and text.startswith("Fatal py exception encountered"), text
+        else:
+            assert category in declared, text
+    assert any("fixed parameter" in t for _, _, t in r["got"])
+
+
+def test_log_all_delivers_every_message(fmus):
+    r = _nan_measurement_and_a_refusal(fmus, ["logAll"])
+    texts = [t for _, _, t in r["got"]]
+    assert any("valves closed" in t for t in texts)            # the warning
+    assert any("fixed parameter" in t for t in texts)          # the refusal
+    assert {c for _, c, _ in r["got"]} == {"logAll"}
+
+
+def test_a_selected_category_delivers_only_its_messages(fmus):
+    r = _nan_measurement_and_a_refusal(fmus, ["logStatusWarning"])
+    assert r["got"] and {c for _, c, _ in r["got"]} == {"logStatusWarning"}
+    assert all(s == 1 for s, _, _ in r["got"])
+    assert r["refused"] != 0                                   # refused, but not shown
+
+
+def test_an_unknown_category_is_reported_by_name(fmus):
+    r = drive(f"""
+        d = Dut({str(fmus[PLANT])!r})
+        d.init()
+        status = d.logging(True, ["logEvents", "noSuchCategory"])
+        k = len(LOG)
+        d.call("fmi2Terminate")
+        got = since(k)
+        d.free()
+        report(status=status, got=got)
+    """)
+    errors = [(c, t) for s, c, t in r["got"] if s == 3]
+    assert len(errors) == 1
+    category, text = errors[0]
+    assert category == "logStatusError" and "'noSuchCategory'" in text and "logEvents" in text
+
+
+def test_the_controller_step_with_a_bad_measurement_logs_a_warning(fmus):
+    # pythonfmu's doStep can return only fmi2OK or fmi2Discard: the warning is in the
+    # log (status fmi2Warning) and in measurement_ok, the status stays OK (a documented limit).
+    r = drive(f"""
+        d = Dut({str(fmus[CONTROLLER])!r})
+        d.init()
+        d.set("z_meas", 2e-4); d.step(0.0, 0.02)
+        acting = [d.get(f"U[{{j}}]")[1] for j in range(1, 5)]
+        k = len(LOG)
+        d.set("z_meas", float("nan")); status = d.step(0.02, 0.02)
+        warned = [m for m in since(k) if m[0] == 1]
+        closed = [d.get(f"U[{{j}}]")[1] for j in range(1, 5)] + [d.get("measurement_ok")[1]]
+        d.free()
+        report(acting=acting, status=status, warned=warned, closed=closed)
+    """)
+    assert any(r["acting"])                      # 0.2 mm up: the valves act
+    assert r["status"] == 0 and len(r["warned"]) == 1 and "z_meas = nan" in r["warned"][0][2]
+    assert r["closed"] == [0.0, 0.0, 0.0, 0.0, 0]
+
+
+# -- absurd finite values ------------------------------------------------------------------------
+def test_absurd_finite_values_are_refused_or_treated_as_bad_measurements(fmus):
+    md = {m: read_model_description(str(fmus[m])) for m in (PLANT, CONTROLLER)}
+    bound = {v.name: float(v.max) for v in md[PLANT].modelVariables if v.max is not None}
+    r = drive(f"""
+        p = Dut({str(fmus[PLANT])!r})
+        p.setup(); p.call("fmi2EnterInitializationMode")
+        k = len(LOG)
+        sigma = p.set("sigma_z", 1e308)
+        msg_sigma = [m[2] for m in since(k)]
+        p.call("fmi2ExitInitializationMode")
+        k = len(LOG)
+        u = p.set("u", 1e300)                               # the step-mode fast path
+        msg_u = [m[2] for m in since(k)]
+        p.set("u", 2e-4); p.set("sensor_noise", True); p.set("sigma_z", 1.0)
+        step = p.step(0.0, 0.005)
+        z_meas = p.get("z_meas")[1]
+        p.free()
+        c = Dut({str(fmus[CONTROLLER])!r})
+        c.init()
+        c.set("z_meas", 1e308)
+        k = len(LOG)
+        status = c.step(0.0, 0.02)
+        warned = [m[2] for m in since(k) if m[0] == 1]
+        outs = [c.get(n)[1] for n in ("U[1]", "u", "J", "V", "dV", "z_hat")]
+        ok = c.get("measurement_ok")[1]
+        c.free()
+        report(sigma=sigma, msg_sigma=msg_sigma, u=u, msg_u=msg_u, step=step, z_meas=z_meas,
+               status=status, warned=warned, outs=outs, ok=ok)
+    """)
+    assert r["sigma"] != 0 and "sigma_z" in " ".join(r["msg_sigma"])
+    assert f"{bound['sigma_z']:g}" in " ".join(r["msg_sigma"])         # names the bound
+    assert r["u"] != 0 and "|u| <= " in " ".join(r["msg_u"])
+    assert r["step"] == 0 and abs(r["z_meas"]) < 10                     # sigma at its bound: finite
+    assert r["status"] == 0 and r["ok"] == 0
+    assert r["warned"] and "1e+308" in r["warned"][0] and "beyond" in r["warned"][0]
+    import math
+    assert all(math.isfinite(x) for x in r["outs"]) and r["outs"][:2] == [0.0, 0.0]
+
+
+def test_every_bound_is_declared_as_min_and_max(fmus):
+    for model in MODELS:
+        for v in read_model_description(str(fmus[model])).modelVariables:
+            if v.type == "Real" and v.causality in ("parameter", "input") and "meas" not in v.name \
+                    and v.name != "dV_threshold":
+                assert v.max is not None and v.min is not None, f"{model}.{v.name}"
+                assert float(v.min) <= float(v.start) <= float(v.max)
+
+
+# -- sys.path ------------------------------------------------------------------------------------
+def test_sys_path_stays_flat_over_600_instantiations(fmus):
+    r = drive(f"""
+        base = len(sys.path)
+        lengths = []
+        for k in range(600):
+            d = Dut({str(fmus[RATE])!r}, name=f"i{{k}}") if k == 0 else d
+            if k:
+                d.slave.instantiate(loggingOn=True, callbacks=d.cb)
+                d.c = d.slave.component
+            d.free()
+            lengths.append(len(sys.path))
+        report(base=base, first=lengths[0], last=lengths[-1], most=max(lengths),
+               resources=[p for p in sys.path if p.endswith("resources")])
+    """, timeout=600)
+    assert r["base"] == r["first"] == r["last"] == r["most"]
+    assert r["resources"] == []
