@@ -21,6 +21,8 @@ from plant_fmu.model import (DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, TRANSP
 
 from .design import design, paper_weights
 from .estimator import R_V_PAPER, KalmanFilter, kalman_gain
+from .interpretations import (GAIN_EQ24, GAIN_LIFTED, INIT_MEASUREMENT, INIT_ZERO,
+                              INTERPRETATIONS, STEP4_ALL, interpretation_error)
 from .laws import Decision, MpcProblem, conventional_decision, mpc_decision
 
 __all__ = ["ControllerSettings", "MultirateController", "METHODS", "CONVENTIONAL", "GRADIENT",
@@ -88,6 +90,15 @@ class ControllerSettings:
         Process noise variances per ``T_u`` step (Eq. 26).
     n_max : int or None
         Largest ``T_y / T_u`` the caller can output (the FMU's built n).
+    step4_range : int
+        Elements of U that Step 4 may shift: 1 all of them (default), 2 only
+        ``u[k'+1] .. u[k'+n-1]`` (the paper's ``j = 1..n-1`` literally).
+    kalman_gain : int
+        1 the gain of the measurement-period (lifted) Riccati equation
+        (default), 2 Eq. 24 solved with the ``T_u`` model as the paper writes it.
+    kalman_init : int
+        1 the filter starts from the prior ``x = 0`` (default), 2 from the first
+        finite measurement. See :mod:`controller_fmu.interpretations`.
     """
 
     method: int = GRADIENT
@@ -106,6 +117,9 @@ class ControllerSettings:
     R_e: tuple = SENSOR_NOISE_VARIANCE
     R_v: tuple = R_V_PAPER
     n_max: int | None = None
+    step4_range: int = STEP4_ALL
+    kalman_gain: int = GAIN_LIFTED
+    kalman_init: int = INIT_ZERO
 
     def with_values(self, **changes):
         """A copy with some fields changed."""
@@ -121,6 +135,10 @@ class ControllerSettings:
         if self.method not in METHODS:
             raise ValueError(f"method = {self.method!r} must be one of "
                              + ", ".join(f"{k} ({v})" for k, v in METHODS.items()))
+        for name in INTERPRETATIONS:
+            error = interpretation_error(name, getattr(self, name))
+            if error:
+                raise ValueError(f"{name} = {getattr(self, name)!r} {error}")
         for name in ("T_y", "T_u"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -185,8 +203,11 @@ class MultirateController:
         self.kalman_gain = None
         self.filter = None
         if s.kalman:
-            self.kalman_gain, _, _ = kalman_gain(D.A, np.diag(s.R_v), np.diag(s.R_e), self.n)
-            self.filter = KalmanFilter(D.A, D.B, self.kalman_gain)
+            # Eq. 24 as written corrects as if every T_u step were measured (n = 1).
+            steps = 1 if s.kalman_gain == GAIN_EQ24 else self.n
+            self.kalman_gain, _, _ = kalman_gain(D.A, np.diag(s.R_v), np.diag(s.R_e), steps)
+            self.filter = KalmanFilter(D.A, D.B, self.kalman_gain,
+                                       None if s.kalman_init == INIT_MEASUREMENT else np.zeros(4))
         # Commands on the T_u grid, newest last: the d delay states plus the n
         # inputs that acted in the last period (for the filter's prediction).
         self.commands = deque([0.0] * (D.d + self.n), maxlen=D.d + self.n)
@@ -220,7 +241,9 @@ class MultirateController:
             # The history runs from u[k'-d-n] to u[k'-1]; over the last period the
             # plant felt u[k-d] for k = k'-n .. k'-1, the oldest n commands.
             acting = list(self.commands)[:self.n]
-            self.estimate = self.filter.update(acting, y if self.measurement_ok else None)
+            estimate = self.filter.update(acting, y if self.measurement_ok else None)
+            if self.filter.has_prior:           # else: nothing measured yet, keep x = 0
+                self.estimate = estimate
         elif self.measurement_ok:
             self.estimate = y.copy()
         if not self.measurement_ok:
@@ -240,4 +263,4 @@ class MultirateController:
                                          s.dV_threshold, s.continuous_actuator)
         search = "continuous" if s.continuous_actuator else ("exact" if s.method == EXACT
                                                              else "gradient")
-        return mpc_decision(self.problem, x_tilde, D.P, search, s.dV_threshold)
+        return mpc_decision(self.problem, x_tilde, D.P, search, s.dV_threshold, s.step4_range)

@@ -11,6 +11,13 @@ the measurement-period system: ``A_n = A^n`` and the process noise summed over
 the ``n`` steps, ``Q_n = sum_j A^j R_v A^j'``. For ``n = 1`` this is Eq. 24
 itself. ``K = P C' (C P C' + R_e)^-1`` (Eq. 23) with ``C = I`` and P the
 prior (predicted) covariance, so that Eq. 22 gives the filtered estimate.
+
+Two readings of the paper are selectable (see ``docs/interpretations.md``):
+the gain of Eq. 24 taken literally, with ``A = A_2`` and ``R_v`` once,
+although the correction happens only every ``n`` steps, is ``kalman_gain(A,
+R_v, R_e, n=1)``; and the filter may start without a prior
+(``KalmanFilter(..., x0=None)``), taking the first finite measurement as its
+estimate instead of predicting from the equilibrium.
 """
 
 from __future__ import annotations
@@ -84,16 +91,29 @@ class KalmanFilter:
         Model at the input period (4 x 4, 4 x 1).
     K : ndarray, shape (4, 4)
         Gain from :func:`kalman_gain`.
-    x0 : array_like, shape (4,)
+    x0 : array_like, shape (4,), or None
         Prior estimate before the first measurement; the plant is assumed to
-        start at rest, so the default is 0.
+        start at rest, so the default is 0. None: no prior, the first finite
+        measurement becomes the estimate.
+
+    Attributes
+    ----------
+    x : ndarray, shape (4,)
+        Estimate at the last measurement instant; all NaN while the filter
+        has no prior yet (``x0 = None`` and no finite measurement so far), so
+        that this state survives saving and restoring as a plain vector.
     """
 
     def __init__(self, A, B, K, x0=(0.0, 0.0, 0.0, 0.0)):
         self.A = np.asarray(A, dtype=float)
         self.B = np.asarray(B, dtype=float).reshape(-1)
         self.K = np.asarray(K, dtype=float)
-        self.x = np.array(x0, dtype=float)     # estimate at the last measurement instant
+        self.x = np.full(self.A.shape[0], np.nan) if x0 is None else np.array(x0, dtype=float)
+
+    @property
+    def has_prior(self):
+        """Whether the filter has an estimate to predict from."""
+        return bool(np.all(np.isfinite(self.x)))
 
     def predict(self, u_acting):
         """Prior estimate after the model steps with the given acting inputs [kg/s]."""
@@ -116,10 +136,17 @@ class KalmanFilter:
         Returns
         -------
         ndarray, shape (4,)
-            The new estimate.
+            The new estimate (all NaN while there is no prior and no finite
+            measurement yet).
         """
+        measured = y is not None and bool(np.all(np.isfinite(y)))
+        if not self.has_prior:
+            # No prior: the first finite measurement is the estimate.
+            if measured:
+                self.x = np.array(y, dtype=float)
+            return self.x.copy()
         prior = self.predict(u_acting)
-        if y is None or not np.all(np.isfinite(y)):
+        if not measured:
             self.x = prior
         else:
             self.x = prior + self.K @ (np.asarray(y, dtype=float) - prior)

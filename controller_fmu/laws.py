@@ -23,9 +23,12 @@ and a longer cycle stops with its best member.
 Step 4 then refines one element at a time: each element is shifted one level
 in its descent direction (the only direction in which a one-level shift of a
 convex quadratic can decrease J), the best of these shifts is taken while it
-lowers J. The paper writes ``j in {1, ..., n-1}`` for the shifted element; we
+lowers J. The paper writes ``j in {1, ..., n-1}`` for the shifted element
+``u[k'+j]`` of ``U = [u[k'], ..., u[k'+n-1]]`` (Eq. 7): literally, the first
+command ``u[k']`` never shifts in Step 4. By default (``step4_range = 1``) we
 let every element of U shift, reading the index range as a typo (element
-``u[k']`` is as free as the others).
+``u[k']`` is as free as the others); ``step4_range = 2`` is the literal reading
+(elements 2..n of U; for n = 1 Step 4 then does nothing).
 
 The result is a local minimum under single-element shifts, not always the
 global one: :func:`exact_search` is the yardstick.
@@ -37,6 +40,8 @@ from itertools import product
 from typing import NamedTuple
 
 import numpy as np
+
+from .interpretations import STEP4_ALL, STEP4_PAPER
 
 __all__ = ["quantize", "MpcProblem", "Decision", "gradient_search", "exact_search",
            "continuous_search", "mpc_decision", "conventional_decision"]
@@ -136,7 +141,7 @@ class Decision(NamedTuple):
     iterations: int = 0
 
 
-def gradient_search(problem, x, max_iterations=None, lin=None):
+def gradient_search(problem, x, max_iterations=None, lin=None, step4_range=STEP4_ALL):
     """The paper's Steps 1-4 (see the module docstring for the update rule).
 
     Parameters
@@ -149,6 +154,9 @@ def gradient_search(problem, x, max_iterations=None, lin=None):
         deterministic walk on the grid cannot exceed without repeating.
     lin : ndarray, optional
         ``2 Y' x`` if already computed.
+    step4_range : {1, 2}
+        Elements Step 4 may shift: 1 every element of U, 2 only
+        ``u[k'+1] .. u[k'+n-1]`` (the paper's ``j = 1..n-1`` literally).
 
     Returns
     -------
@@ -156,6 +164,9 @@ def gradient_search(problem, x, max_iterations=None, lin=None):
     iterations : int
         Step 2 iterations done.
     """
+    if step4_range not in (STEP4_ALL, STEP4_PAPER):
+        raise ValueError(f"step4_range = {step4_range!r} must be {STEP4_ALL} (every element) "
+                         f"or {STEP4_PAPER} (j = 1..n-1)")
     # Plain Python on short lists: for n <= 8 this is several times faster than
     # numpy, whose per-call overhead dominates on 4-element vectors.
     lin = (problem.linear_term(x) if lin is None else lin).tolist()
@@ -205,9 +216,10 @@ def gradient_search(problem, x, max_iterations=None, lin=None):
     # Step 4: shift single elements in their descent direction while J decreases.
     # Shifting element j by delta changes J by exactly delta * (g_j + X_jj delta).
     g = gradient(idx)
+    shiftable = range(0 if step4_range == STEP4_ALL else 1, n)
     while True:
         best, best_j, best_delta = 0.0, -1, 0.0
-        for j in range(n):
+        for j in shiftable:
             target = idx[j] + (g[j] < 0) - (g[j] > 0)
             if target == idx[j] or not -1 <= target <= 1:
                 continue
@@ -242,7 +254,7 @@ def continuous_search(problem, x, lin=None):
     return np.linalg.solve(problem.X, -0.5 * lin)
 
 
-def mpc_decision(problem, x, P, method, dV_threshold=0.0):
+def mpc_decision(problem, x, P, method, dV_threshold=0.0, step4_range=STEP4_ALL):
     """Search, then the branch condition of Eq. 15.
 
     Parameters
@@ -256,6 +268,8 @@ def mpc_decision(problem, x, P, method, dV_threshold=0.0):
     dV_threshold : float
         Branch threshold: ``U_opt`` is applied if ``J(U_opt) <= 0`` and
         ``Delta V < dV_threshold`` (0 in Eq. 15, -1.5e5 in Sec. 6.3).
+    step4_range : {1, 2}
+        Step 4's index range for the gradient search (see :func:`gradient_search`).
 
     Returns
     -------
@@ -264,7 +278,7 @@ def mpc_decision(problem, x, P, method, dV_threshold=0.0):
     iterations = 0
     lin = problem.linear_term(x)
     if method == "gradient":
-        U_opt, iterations = gradient_search(problem, x, lin=lin)
+        U_opt, iterations = gradient_search(problem, x, lin=lin, step4_range=step4_range)
     elif method == "exact":
         U_opt = exact_search(problem, x, lin=lin)
     elif method == "continuous":

@@ -10,6 +10,7 @@ from plant_fmu.model import DEFAULT_COEFFICIENTS, PlantCoefficients
 from plant_fmu.parameters import check_names
 
 from .controller import ControllerSettings
+from .interpretations import INTERPRETATIONS
 
 __all__ = ["DEFAULT_PARAMETERS", "N_Q", "COEFFICIENT_NAMES", "settings_from_parameters"]
 
@@ -39,7 +40,16 @@ DEFAULT_PARAMETERS = {
     **{name: getattr(DEFAULT_COEFFICIENTS, name) for name in COEFFICIENT_NAMES},
     **{f"R_e[{j}]": _S.R_e[j - 1] for j in range(1, 5)},
     **{f"R_v[{j}]": _S.R_v[j - 1] for j in range(1, 5)},
+    **{name: getattr(_S, name) for name in INTERPRETATIONS},   # step4_range, kalman_gain, ...
 }
+
+
+def _integer(value):
+    """An integral value as int; anything else (2.5, True, "x") is left for validation to name."""
+    try:
+        return int(value) if float(value).is_integer() and not isinstance(value, bool) else value
+    except (TypeError, ValueError, OverflowError):
+        return value
 
 
 def settings_from_parameters(params=None, n_max=None):
@@ -70,4 +80,5 @@ def settings_from_parameters(params=None, n_max=None):
         dV_threshold=float(v["dV_threshold"]), kalman=bool(v["kalman"]),
         continuous_actuator=bool(v["continuous_actuator"]), coeffs=coeffs,
         R_e=tuple(float(v[f"R_e[{j}]"]) for j in range(1, 5)),
-        R_v=tuple(float(v[f"R_v[{j}]"]) for j in range(1, 5)), n_max=n_max)
+        R_v=tuple(float(v[f"R_v[{j}]"]) for j in range(1, 5)), n_max=n_max,
+        **{name: _integer(v[name]) for name in INTERPRETATIONS})

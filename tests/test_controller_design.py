@@ -67,9 +67,14 @@ def test_extra_delay_adds_delay_states():
 
 
 @pytest.mark.parametrize("changes, name", [
-    (dict(T_y=0.03), "T_y"),                      # not a multiple of T_u
-    (dict(T_y=0.04), "exceeds"),                  # n_eff = 8 > built n = 4
-    (dict(T_y=0.015), "T_y"),                     # n_eff = 3 does not divide 4
+    (dict(T_y=0.0225), r"T_y = 0.0225 s must be a positive integer multiple of T_u"),  # 4.5 T_u
+    (dict(T_y=0.03), r"T_y / T_u = 6 exceeds the n = 4"),     # a multiple, but too many outputs
+    (dict(T_y=0.04), r"T_y / T_u = 8 exceeds the n = 4"),
+    (dict(T_y=0.015), r"T_y / T_u = 3 must divide the built n = 4"),
+    (dict(T_y=0.0025), r"T_y = 0.0025 s must be a positive integer multiple"),  # T_u / 2
+    (dict(step4_range=3), r"step4_range = 3 must be 1 \("),
+    (dict(kalman_gain=0), r"kalman_gain = 0 must be 1 \("),
+    (dict(kalman_init=2.5), r"kalman_init = 2.5 must be 1 \("),
     (dict(L=0.0213), "L"),
     (dict(extra_delay=0.007), "extra_delay"),
     (dict(q=(1e9, -1.0) + (1e7,) * 18), r"q\[2\]"),

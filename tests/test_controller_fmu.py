@@ -1,5 +1,6 @@
 """The built MultirateMPCController.fmu, alone and in closed loop with the plant FMU."""
 
+import itertools
 import json
 
 import numpy as np
@@ -8,6 +9,8 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 import controller_fmu.controller as controller_module
+from controller_fmu.controller import MultirateController
+from controller_fmu.parameters import settings_from_parameters
 from controller_fmu.slave import MultirateMPCController
 from cosim.fmi import ExtractedFmu, FmuInstance
 from cosim.inprocess import run_inprocess
@@ -20,7 +23,8 @@ CONTRACT = {
     "input": {"z_meas", "dz_meas", "p_a_meas", "p_b_meas"},
     "output": {"U[1]", "U[2]", "U[3]", "U[4]"},
     "parameter": {"method", "T_y", "T_u", "L", "q[1]", "q[8]", "R", "G_plus", "G_minus",
-                  "dV_threshold", "kalman", "k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u"},
+                  "dV_threshold", "kalman", "k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u",
+                  "step4_range", "kalman_gain", "kalman_init"},
 }
 
 
@@ -41,7 +45,7 @@ def test_model_description_is_complete(controller_fmu_path):
     assert {"J", "V", "dV", "branch", "z_hat", "p_b_hat"} <= by_causality["output"]
     assert all(u.dependencies == [] for u in md.outputs)       # no direct feedthrough
     assert len(md.initialUnknowns) == len(by_causality["output"])
-    assert md.coSimulation.needsExecutionTool is False
+    assert md.coSimulation.needsExecutionTool is True          # runs in the host's Python
     assert float(md.defaultExperiment.stepSize) == 0.02
 
 
@@ -192,13 +196,79 @@ def test_design_is_computed_once_at_initialization(monkeypatch):
     assert len(calls) == 1
 
 
-def test_controller_built_with_six_outputs(tmp_path):
-    path = build_fmu(FMUS["MultirateMPCController"], tmp_path, options={"N_BUILT": 6})
-    md = read_model_description(str(path))
+@pytest.fixture(scope="module")
+def six_output_fmu(tmp_path_factory):
+    return build_fmu(FMUS["MultirateMPCController"], tmp_path_factory.mktemp("six"),
+                     options={"N_BUILT": 6})
+
+
+def brute_force_decisions(params, ys):
+    """The exact MPC by brute force: every sequence in {G-, 0, G+}^n stepped through the
+    augmented model one T_u step at a time, the one with the smallest V[i+1] applied if
+    Delta V < 0 (Eq. 15, threshold 0). The command history (the delay states) is kept here.
+
+    Returns one list of n commands per measurement.
+    """
+    c = MultirateController(settings_from_parameters(params))   # the design model only
+    D, n = c.design, c.n
+    levels = (0.0, -2.57e-4, 2.70e-4)
+    C = np.array(list(itertools.product(levels, repeat=n)))
+    history, decisions = [0.0] * D.d, []
+    for y in ys:
+        x = np.concatenate([y, history[-D.d:]])
+        xs = np.tile(x, (len(C), 1))
+        for j in range(n):
+            xs = xs @ D.At.T + np.outer(C[:, j], D.Bt[:, 0])
+        V_next = np.einsum("ij,jk,ik->i", xs, D.P, xs)
+        best = int(np.argmin(V_next))
+        U = list(C[best]) if V_next[best] - x @ D.P @ x < 0 else [0.0] * n
+        decisions.append(U)
+        history += U
+    return decisions
+
+
+def drive_outputs(path, params, ys, n_outputs):
+    fmu = ExtractedFmu(path)
+    inst = FmuInstance(fmu, "ctrl")
+    try:
+        inst.instantiate(parameters=params)
+        out = []
+        for k, y in enumerate(ys):
+            inst.set(dict(zip(("z_meas", "dz_meas", "p_a_meas", "p_b_meas"), y)))
+            inst.do_step(k * params["T_y"], params["T_y"])
+            out.append(inst.get([f"U[{j}]" for j in range(1, n_outputs + 1)]))
+        return out
+    finally:
+        inst.free()
+        fmu.cleanup()
+
+
+def check_against_brute_force(path, params, n_outputs):
+    rng = np.random.default_rng(int(params["T_y"] * 1e4))
+    ys = rng.normal(0, [3e-4, 2e-2, 300, 100], (12, 4))
+    expected = brute_force_decisions(params, ys)
+    out = drive_outputs(path, params, ys, n_outputs)
+    n = len(expected[0])
+    for k, (U_fmu, U) in enumerate(zip(out, expected)):
+        # each command repeated over the n_outputs / n parts of the period it covers
+        assert U_fmu == [U[j * n // n_outputs] for j in range(n_outputs)], k
+    assert sum(any(U) for U in expected) >= 6                 # it did act, and varied
+    assert len({tuple(U) for U in expected}) >= 4
+
+
+def test_controller_built_with_six_outputs(six_output_fmu, tmp_path):
+    md = read_model_description(str(six_output_fmu))
     names = {v.name for v in md.modelVariables}
     assert {"U[5]", "U[6]"} <= names and "U[7]" not in names
-    out, _ = drive_controller(path, [(3e-4, 0, 0, 0)] * 3,
-                              {"T_y": 0.03, "method": 3}, step_size=0.03)
-    assert any(out[0][:4])
     with pytest.raises(ValueError, match="no build option"):
         build_fmu(FMUS["MultirateMPCController"], tmp_path, options={"N": 6})
+
+
+@pytest.mark.parametrize("T_y", [0.030, 0.015, 0.010], ids=["n=6", "n=3", "n=2"])
+def test_six_output_fmu_by_value(six_output_fmu, T_y):
+    # n = 6 reads U[5], U[6] as commands of their own; n = 3, 2 repeat each command.
+    check_against_brute_force(six_output_fmu, {"T_y": T_y, "method": 3}, 6)
+
+
+def test_n_2_on_the_four_output_fmu_by_value(controller_fmu_path):
+    check_against_brute_force(controller_fmu_path, {"T_y": 0.010, "method": 3}, 4)

@@ -58,13 +58,53 @@ def test_exact_search_equals_brute_force(mpc, x):
     assert np.array_equal(U, U_bf) or xn @ D.P @ xn == pytest.approx(V_bf, rel=1e-12)
 
 
+def cost(controller, x, U):
+    """J of Eq. 12 from V[i+1] - (x' A_m' P A_m x), stepping the augmented model (no X, Y)."""
+    D = controller.design
+    free, forced = x.copy(), x.copy()
+    for u in U:
+        free = D.At @ free
+        forced = D.At @ forced + D.Bt[:, 0] * u
+    return forced @ D.P @ forced - free @ D.P @ free
+
+
 @given(states())
 def test_gradient_search_never_beats_the_exact_one(mpc, x):
     lin = mpc.problem.linear_term(x)
     Ug, _ = gradient_search(mpc.problem, x)
     Ue = exact_search(mpc.problem, x)
     assert set(Ug) <= set(LEVELS)
-    assert mpc.problem.cost(Ug, lin) >= mpc.problem.cost(Ue, lin) - 1e-12 * abs(mpc.problem.cost(Ue, lin))
+    J = lambda U: mpc.problem.cost(np.asarray(U, dtype=float), lin)
+    assert J(Ug) >= J(Ue) - 1e-12 * abs(J(Ue))
+    # Step 4 ends in a local minimum: no single element moved by one level lowers J
+    # (a search that returns zeros, or stops before Step 4, fails here).
+    index = [LEVELS.index(u) for u in Ug]
+    for j in range(len(Ug)):
+        for step in (-1, 1):
+            if 0 <= index[j] + step <= 2:
+                shifted = list(Ug)
+                shifted[j] = LEVELS[index[j] + step]
+                assert J(shifted) >= J(Ug) - 1e-12 * abs(J(Ue)), (j, step)
+
+
+def test_gradient_search_finds_a_known_optimum(mpc):
+    """States whose unconstrained minimiser -X^-1 Y' x is a grid point U*: the discrete optimum
+    is U* itself (J is convex), and the paper's search must return it."""
+    D = mpc.design
+    X, Y = D.X, D.Y
+    scale = np.array([5e-4, 5e-2, 800, 300, 3e-4, 3e-4, 3e-4, 3e-4])
+    M = Y.T * scale                                   # Y' x = M x_s with x = scale * x_s
+    null = np.linalg.svd(M)[2][M.shape[0]:].T         # directions that leave Y' x unchanged
+    rng = np.random.default_rng(9)
+    for U_star in product(LEVELS, repeat=4):
+        U_star = np.array(U_star)
+        for _ in range(5):
+            xs = np.linalg.lstsq(M, -X @ U_star, rcond=None)[0] + null @ rng.normal(0, 1, 4)
+            x = scale * xs
+            # U* is the optimum: brute force over the grid, by the stepped cost
+            costs = {U: cost(mpc, x, U) for U in product(LEVELS, repeat=4)}
+            assert min(costs, key=costs.get) == tuple(U_star)
+            assert np.array_equal(gradient_search(mpc.problem, x)[0], U_star), (U_star, x)
 
 
 def test_gradient_search_shortfall_distribution(mpc, record_property):

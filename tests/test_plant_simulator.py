@@ -50,7 +50,25 @@ def test_fig6_fig7_twenty_ms_is_about_four_times_larger(pulse_responses):
     peak_ratio = x20[:, 0].max() / x5[:, 0].max()
     # A longer pulse spreads the same air over time: slightly under 4.
     assert 3.8 < peak_ratio < 4.0
-    assert x5[:, 0].max() == pytest.approx(6.88e-5, rel=0.01)         # Fig. 6 peak, about 69 um
+
+
+@pytest.mark.parametrize("Tu", [0.005, 0.020])
+def test_fig6_fig7_peak_matches_an_ode_solver(pulse_responses, Tu):
+    # The peak of the pulse response, from an adaptive ODE solve of Eq. 1 (no discretization):
+    # 6.88e-5 m for 5 ms, 2.72e-4 m for 20 ms, on the 5 ms grid.
+    t, x = pulse_responses[Tu]
+    first = t <= 1.0 + 1e-12                          # the peak comes in the first period
+    pieces = reference_by_ode(0.020, 1.0, [(0.0, G1P), (Tu, 0.0)], 0.0, 0.0)   # L = 20 ms
+    def z_ode(s):
+        (a, b), f = next((ab, f) for ab, f in pieces.items() if ab[0] <= s <= ab[1] + 1e-12)
+        return f(min(s, b))[0]
+    z_grid = np.array([z_ode(s) for s in t[first]])
+    assert np.abs(x[first, 0] - z_grid).max() <= 1e-9 * z_grid.max()
+    assert np.argmax(x[first, 0]) == np.argmax(z_grid)
+    # Between the 5 ms samples the continuous peak is at most a little higher.
+    fine = np.linspace(0.0, 1.0, 20001)
+    peak = max(z_ode(s) for s in fine)
+    assert z_grid.max() <= peak <= 1.01 * z_grid.max()
 
 
 def test_response_starts_exactly_L_after_the_pulse():
