@@ -1,35 +1,53 @@
-"""Command line: ``python -m cosim list`` and ``python -m cosim run SCENARIO|all``."""
+"""Command line: ``cosim list``, ``cosim run SCENARIO|all``, ``cosim export``.
+
+The same as ``python -m cosim``; the ``cosim`` command is installed into
+``.venv/bin`` with the project.
+"""
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import re
+import shlex
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
 
-from .fmi import FmuCallError
-from .report import update_readme, write_report
-from .runner import (DEFAULT_CONTROLLER_FMU, DEFAULT_PLANT_FMU, ENGINES, FmuPair, run_scenario,
-                     text_progress)
+from .fmi import FmuCallError, FmuFileError
+from .report import ReportError, update_readme, write_report
+from .runner import (DEFAULT_CONTROLLER_FMU, DEFAULT_PLANT_FMU, ENGINES, FmuPair,
+                     check_output_folder, not_applicable, run_scenario, text_progress)
 from .scenarios import SCENARIOS
 
-__all__ = ["main", "parse_settings"]
+__all__ = ["main", "parse_settings", "variant_folder", "UsageError", "DEFAULT_OUT"]
+
+#: Output folder of runs with the default settings (the main job's).
+DEFAULT_OUT = "out"
 
 EPILOG = """\
 examples:
-  python -m cosim list
-  python -m cosim run all                       # every scenario, report in out/report.md
-  python -m cosim run impulse --out results
-  python -m cosim run experiment --seed 100     # other noise seeds (runs use seed+1..seed+10)
-  python -m cosim run impulse --set controller.dV_threshold=-1e5 --set impulse=0.5
-  python -m cosim run impulse --engine inprocess  # the plain-Python cores, no FMI
+  cosim list
+  cosim run all                                 # every scenario, report in out/report.md
+  cosim run impulse --out results
+  cosim run experiment --seed 100               # other noise seeds, into out/seed100/
+  cosim run impulse --set controller.dV_threshold=-1e5 --set impulse=0.5
+  cosim run impulse --engine inprocess          # the plain-Python cores, no FMI
 
 --set NAME=VALUE sets an FMU parameter in every case of the scenario, after the
 scenario's own settings. NAME is plant.NAME or controller.NAME, or just NAME if
 only one of the two FMUs has it (L is in both: write plant.L or controller.L).
 Values: numbers, or true/false for Booleans.
+
+Without --out, runs with the default settings go to out/; runs with another
+--seed, any --set, other FMUs or --engine inprocess go to a folder of their
+own under out/ named after those settings (e.g. out/seed100/), so they never
+change the default report. Every metrics.json and report.md records the
+settings, the FMUs (path and GUID) and the package versions that produced it.
 """
 
 
@@ -88,23 +106,9 @@ def parse_settings(items, plant_names=PLANT_DEFAULTS, controller_names=CONTROLLE
     return out
 
 
-def _fmu_parameters(extracted):
-    """``{name: start value}`` of an FMU's parameters, typed by their FMI type."""
-    return {v.name: _start(v) for v in extracted.model_description.modelVariables
-            if v.causality == "parameter"}
-
-
-def _start(v):
-    if v.type == "Boolean":
-        return str(v.start).lower() == "true"
-    if v.type == "Integer":
-        return int(v.start)
-    return float(v.start)
-
-
 def _parser():
     parser = argparse.ArgumentParser(
-        prog="python -m cosim",
+        prog="cosim",
         description="Co-simulate the pneumatic isolation table and its multirate MPC controller "
                     "(two FMI 2.0 FMUs) and reproduce the paper's scenarios: figures, metrics "
                     "and a report of every claim.",
@@ -125,19 +129,22 @@ def _parser():
                          epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scenario", metavar="SCENARIO|all",
                      help=f"one of: {', '.join(SCENARIOS)}, or all")
-    run.add_argument("--out", default="out", help="output folder (default: %(default)s)")
+    run.add_argument("--out", default=None,
+                     help=f"output folder (default: {DEFAULT_OUT}/, or {DEFAULT_OUT}/VARIANT/ for "
+                          f"non-default settings)")
     run.add_argument("--seed", type=int, default=0,
                      help="base noise seed; run k uses seed + k (default: %(default)s)")
     run.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                      help="set an FMU parameter in every case (repeatable)")
     run.add_argument("--engine", choices=ENGINES, default="fmu",
                      help="fmu: the FMUs through fmpy (default); inprocess: the Python cores")
-    run.add_argument("--plant-fmu", default=str(DEFAULT_PLANT_FMU),
-                     help="plant FMU to use (default: %(default)s)")
-    run.add_argument("--controller-fmu", default=str(DEFAULT_CONTROLLER_FMU),
-                     help="controller FMU to use (default: %(default)s)")
+    run.add_argument("--plant-fmu", default=None,
+                     help=f"plant FMU to use (default: {_shown(DEFAULT_PLANT_FMU)})")
+    run.add_argument("--controller-fmu", default=None,
+                     help=f"controller FMU to use (default: {_shown(DEFAULT_CONTROLLER_FMU)})")
     run.add_argument("--readme", default=None, metavar="PATH",
-                     help="also copy the claims table into this README (between its markers)")
+                     help="with 'run all': also copy the claims table into this README "
+                          "(between its markers)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     return parser
 
@@ -149,37 +156,126 @@ def _list():
         print(f"{name:<{width}}  {s.paper:<22} {s.summary}{runs}")
 
 
-def _run(args):
+def _shown(path):
+    try:
+        return str(Path(path).relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def _safe(text):
+    return re.sub(r"[^A-Za-z0-9._=+-]", "-", text)
+
+
+def variant_folder(seed=0, settings=(), engine="fmu", fmus=None):
+    """Folder name (under ``out/``) of a run with non-default settings, or None for the defaults.
+
+    Parameters
+    ----------
+    seed : int
+        Base noise seed (default 0).
+    settings : sequence of str
+        The ``--set`` texts as given.
+    engine : str
+    fmus : tuple of str, optional
+        Identity of FMUs other than the built ones (e.g. their GUIDs and paths).
+
+    Returns
+    -------
+    str or None
+        E.g. ``"seed100"``, ``"set-impulse=0.5"``, ``"inprocess_seed3"``.
+    """
+    parts = []
+    if engine != "fmu":
+        parts.append(engine)
+    if seed:
+        parts.append(f"seed{seed}")
+    if settings:
+        text = "+".join(sorted(_safe(item.replace(" ", "")) for item in settings))
+        if len(text) > 60:
+            text = hashlib.sha1(text.encode()).hexdigest()[:10]
+        parts.append(f"set-{text}")
+    if fmus:
+        parts.append("fmus-" + hashlib.sha1("|".join(fmus).encode()).hexdigest()[:10])
+    return "_".join(parts) or None
+
+
+def _run(args, argv):
     if args.scenario != "all" and args.scenario not in SCENARIOS:
         raise UsageError(f"unknown scenario {args.scenario!r}; scenarios: "
                          f"{', '.join(SCENARIOS)}, or all")
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
+    chosen = [flag for flag, value in (("--plant-fmu", args.plant_fmu),
+                                       ("--controller-fmu", args.controller_fmu)) if value]
+    if args.engine == "inprocess" and chosen:
+        raise UsageError(f"{' and '.join(chosen)} choose FMUs, but --engine inprocess runs the "
+                         f"Python cores without any FMU: drop one or the other")
+    if args.readme and args.scenario != "all":
+        raise UsageError(f"--readme refreshes the README's table from every scenario: use it "
+                         f"with 'run all', not with a single scenario ({args.scenario})")
     fmus = None
-    if args.engine == "fmu":
-        fmus = FmuPair(args.plant_fmu, args.controller_fmu)
     try:
-        if fmus is not None:
-            overrides = parse_settings(args.set, _fmu_parameters(fmus.plant),
-                                       _fmu_parameters(fmus.controller))
+        if args.engine == "fmu":
+            fmus = FmuPair(args.plant_fmu or DEFAULT_PLANT_FMU,
+                           args.controller_fmu or DEFAULT_CONTROLLER_FMU)
+            overrides = parse_settings(args.set, fmus.parameters("plant"),
+                                       fmus.parameters("controller"))
         else:
             overrides = parse_settings(args.set)
+        _check_applicable(names, overrides)
+        variant = _variant(args, fmus)
+        if args.readme and variant is not None:
+            raise UsageError(f"--readme copies the main job's table, made with the default "
+                             f"settings; this run is {variant!r}: drop --readme (its report "
+                             f"is report.md in the output folder)")
+        out = (Path(args.out) if args.out is not None else
+               Path(DEFAULT_OUT) if variant is None else Path(DEFAULT_OUT) / variant)
+        for name in names:
+            check_output_folder(out, name)
+        command = shlex.join(["cosim", *argv])
         for name in names:
             scenario = SCENARIOS[name]
             total = len(scenario.cases) * scenario.runs
-            progress = text_progress() if total > 2 else None
-            result = run_scenario(scenario, args.out, args.engine, fmus, args.seed, overrides,
-                                  progress, figures=not args.no_figures)
+            # A progress bar on a terminal only: piped, stderr carries nothing but errors.
+            progress = text_progress() if total > 2 and sys.stderr.isatty() else None
+            result = run_scenario(scenario, out, args.engine, fmus, args.seed, overrides,
+                                  progress, figures=not args.no_figures, command=command)
             verdicts = [c["holds"] for c in result.metrics["claims"]]
             print(f"{name}: {len(result.runs)} runs -> {result.folder}; claims hold: "
                   f"{sum(v is True for v in verdicts)}/{sum(v is not None for v in verdicts)}")
     finally:
         if fmus is not None:
             fmus.close()
-    report = write_report(args.out)
+    report = write_report(out)
     print(f"report: {report}")
     if args.readme:
-        update_readme(args.readme, args.out)
+        update_readme(args.readme, out)
         print(f"updated the report table in {args.readme}")
+
+
+def _check_applicable(names, overrides):
+    unused = {name: not_applicable(SCENARIOS[name], overrides) for name in names}
+    for item in sorted({i for items in unused.values() for i in items}):
+        without = [n for n in names if item in unused[n]]
+        if len(without) == len(names):
+            which = (f"scenario {names[0]!r} is open loop" if len(names) == 1
+                     else "these scenarios are open loop")
+            raise UsageError(f"--set {item}: {which} (no controller), so the setting would "
+                             f"be ignored")
+        print(f"cosim: note: --set {item} does not apply to {', '.join(without)} (open loop, "
+              f"no controller); its metrics.json records that", file=sys.stderr)
+
+
+def _variant(args, fmus):
+    """The settings' folder name, or None for the default settings (see variant_folder)."""
+    given = None
+    built = (Path(args.plant_fmu or DEFAULT_PLANT_FMU).resolve() == DEFAULT_PLANT_FMU.resolve()
+             and Path(args.controller_fmu or DEFAULT_CONTROLLER_FMU).resolve()
+             == DEFAULT_CONTROLLER_FMU.resolve())
+    if fmus is not None and not built:
+        given = tuple(f"{d['guid']}:{d['sha256']}" for d in
+                      (fmus.describe("plant"), fmus.describe("controller")))
+    return variant_folder(args.seed, args.set, args.engine, given)
 
 
 def _export(args):
@@ -194,28 +290,54 @@ def _export(args):
     print(f"wrote {ssp} and {osp}/ (OspSystemStructure.xml per case)")
 
 
+def _interrupt(signum, frame):
+    # One Ctrl-C is enough: a second one must not cut the clean-up short.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
 def main(argv=None):
-    """Entry point; returns the exit status."""
+    """Entry point; returns the exit status.
+
+    0 on success, 1 when a run fails (an FMU's refusal, a bad file), 2 for a
+    command-line mistake, 130 after Ctrl-C. Every failure is one line on
+    stderr, ``cosim: ...``; an interrupted run keeps the previous results.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser()
     args = parser.parse_args(argv)
+    own_handler = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, _interrupt) if own_handler else None
     try:
         if args.command == "list":
             _list()
         elif args.command == "export":
             _export(args)
         elif args.command == "run":
-            _run(args)
+            _run(args, argv)
         else:
             parser.print_help()
             return 2
+    except KeyboardInterrupt:
+        own_handler = False         # SIGINT stays ignored: the process is on its way out
+        print("cosim: interrupted", file=sys.stderr)
+        return 130
     except UsageError as exc:
         print(f"cosim: {exc}", file=sys.stderr)
         return 2
-    except (FmuCallError, FileNotFoundError, ValueError, KeyError, OSError) as exc:
-        text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"cosim: {type(exc).__name__}: {text}".replace("\n", " "), file=sys.stderr)
+    except (FmuCallError, FmuFileError, ReportError, FileNotFoundError, NotADirectoryError,
+            PermissionError) as exc:
+        print(f"cosim: {_one_line(exc)}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("cosim: interrupted", file=sys.stderr)
-        return 130
+    except (ValueError, KeyError, OSError) as exc:
+        print(f"cosim: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    finally:
+        if own_handler:
+            signal.signal(signal.SIGINT, previous)
     return 0
+
+
+def _one_line(exc):
+    text = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
+    return " ".join(str(text).split())

@@ -6,15 +6,27 @@ failed call raises :class:`FmuCallError` naming the FMU instance, the FMI
 call, the simulation time and the FMU's log. In the master loop's fast path
 (``do_step``, :meth:`FmuInstance.getter`, :meth:`FmuInstance.real_setter`)
 any status other than OK fails; elsewhere, as in fmpy, worse than warning.
+The error's text is one line with the FMU's own message (pythonfmu's
+wrapping of the FMU's Python exception removed); a Ctrl-C that surfaced
+inside an FMU is raised as KeyboardInterrupt, never as an FMU failure.
+A file that is not an FMU raises :class:`FmuFileError` naming it, and the
+extracted files are removed even if :meth:`ExtractedFmu.cleanup` is never
+called.
 """
 
 from __future__ import annotations
 
+import ast
+import contextlib
 import ctypes
 import itertools
+import re
 import shutil
+import signal
 import tempfile
+import threading
 import weakref
+import zipfile
 from collections import Counter
 from pathlib import Path
 
@@ -24,7 +36,8 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE,
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
                        fmi2Integer, fmi2Real, fmi2True, fmi2ValueReference)
 
-__all__ = ["FmuCallError", "ExtractedFmu", "FmuInstance"]
+__all__ = ["FmuCallError", "FmuFileError", "ExtractedFmu", "FmuInstance", "fmu_message",
+           "interrupts_deferred"]
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
@@ -43,8 +56,55 @@ def _route_log(env, instance, status, category, message):
 
 _LOGGER = fmi2CallbackLoggerTYPE(_route_log)
 
+# pythonfmu 0.7.0 logs a Python exception raised in an FMI call as
+# "Fatal py exception encountered: [setReal] PyObject_CallMethod FmuUsageError('...')";
+# the FMU's own message is the exception's argument.
+_PY_EXCEPTION = re.compile(r"Fatal py exception encountered:\s*\[(?P<call>\w+)\]\s*"
+                           r"(?:PyObject_CallMethod\s*)?(?P<type>\w+)\((?P<args>.*)\)\s*$", re.S)
+
+
+def fmu_message(line):
+    """The FMU's own words in one log line, without the status tag and pythonfmu's wrapping.
+
+    Parameters
+    ----------
+    line : str
+        A log line as collected by :class:`FmuInstance` (``"[Fatal] ..."``).
+
+    Returns
+    -------
+    str
+        E.g. ``"T_u = -1.0 s must be finite and > 0"`` for pythonfmu's
+        ``"[Fatal] Fatal py exception encountered: [setReal] PyObject_CallMethod
+        FmuUsageError('set_real: fmi2SetReal: T_u = -1.0 s must be finite and > 0')"``.
+    """
+    text = re.sub(r"^\[\w+\]\s*", "", line.strip())
+    match = _PY_EXCEPTION.search(text)
+    if match:
+        try:
+            args = ast.literal_eval(f"({match['args']},)") if match["args"] else ()
+        except (ValueError, SyntaxError):
+            args = (match["args"],)
+        inner = str(args[0]) if len(args) == 1 else ", ".join(map(str, args)) or match["type"]
+        if match["type"] not in ("FmuUsageError", "StepRefused", "ValueError"):
+            inner = f"{match['type']}: {inner}"
+        # The project's FMUs send the queued log messages along, joined by " | ", and
+        # prefix the Python method and the FMI call: keep the FMU's own words.
+        pieces = []
+        for piece in (text[:match.start()] + inner).split(" | "):
+            piece = re.sub(r"^[a-z_]+: (?=fmi2)", "", piece.strip())
+            piece = re.sub(r"^(?:[a-z]+_[a-z_]+|fmi2\w+): ", "", piece)
+            if piece and piece not in pieces:
+                pieces.append(piece)
+        text = "; ".join(pieces)
+    return " ".join(text.replace("%%", "%").split())
+
+
 class FmuCallError(RuntimeError):
     """An FMI call failed (see the module docs for which statuses count).
+
+    The text is one line: ``"<instance>: <call> at t = <time> s failed (<status>): <the
+    FMU's own message>"``.
 
     Attributes
     ----------
@@ -57,15 +117,81 @@ class FmuCallError(RuntimeError):
     status : int
         FMI status code.
     log : list of str
-        Log messages of the instance up to the failure.
+        Log messages of the instance up to the failure, as the FMU sent them.
+    message : str
+        The FMU's own explanation (its last error messages, unwrapped).
     """
 
     def __init__(self, instance, call, time, status, log):
         self.instance, self.call, self.time, self.status, self.log = instance, call, time, status, log
         where = "" if time is None else f" at t = {time:.6g} s"
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-        detail = "; ".join(log[-3:]) if log else "the FMU logged nothing"
-        super().__init__(f"{instance}: {call}{where} returned {label}: {detail}")
+        problems = [m for m in log if not m.startswith(("[OK]", "[Warning]"))] or log
+        parts = []
+        for line in problems[-3:]:
+            piece = fmu_message(line)
+            if piece and piece not in parts:
+                parts.append(piece)
+        self.message = "; ".join(parts) if parts else "the FMU logged nothing"
+        super().__init__(f"{instance}: {call}{where} failed ({label}): {self.message}")
+
+
+def _interrupted(log):
+    # A Ctrl-C that surfaced inside the FMU's Python code: pythonfmu turns it
+    # into fmi2Fatal with the exception's repr in the log.
+    return any("KeyboardInterrupt" in m for m in log[-3:])
+
+
+class FmuFileError(ValueError):
+    """A file that is not a usable FMU; the text names the file and what is wrong."""
+
+
+@contextlib.contextmanager
+def interrupts_deferred():
+    """Hold Ctrl-C (SIGINT) back while FMU code runs; raise it at safe points.
+
+    A pythonfmu FMU runs Python code inside the FMI calls and fmpy's logger
+    callback. A KeyboardInterrupt raised there becomes ``fmi2Fatal`` (and
+    pythonfmu then releases objects it goes on using) or is swallowed by
+    ctypes with a traceback. Inside this block SIGINT only sets a flag; the
+    yielded ``check()`` raises the interrupt from the master's own code, and
+    leaving the block raises it if it is still pending. Outside the main
+    thread (where no signal handler can be set) it does nothing.
+
+    Yields
+    ------
+    callable
+        ``check()``: raise the pending interrupt, if any (cheap: one list test).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: None
+        return
+    pending = []
+    previous = signal.getsignal(signal.SIGINT)
+
+    def hold(signum, frame):
+        pending.append(signum)
+
+    def deliver():
+        signal.signal(signal.SIGINT, previous)
+        if callable(previous):
+            previous(signal.SIGINT, None)       # the default handler raises KeyboardInterrupt
+        elif previous != signal.SIG_IGN:
+            raise KeyboardInterrupt
+
+    def check():
+        if pending:
+            pending.clear()
+            deliver()
+
+    signal.signal(signal.SIGINT, hold)
+    try:
+        yield check
+    finally:
+        if signal.getsignal(signal.SIGINT) is hold:
+            signal.signal(signal.SIGINT, previous)
+    if pending:
+        deliver()
 
 
 class ExtractedFmu:
@@ -81,16 +207,31 @@ class ExtractedFmu:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"no FMU at {self.path}")
-        self.model_description = read_model_description(str(self.path))
+        self.model_description = _read_description(self.path)
         if self.model_description.coSimulation is None:
-            raise ValueError(f"{self.path.name} is not a co-simulation FMU")
-        self._tmp = tempfile.mkdtemp(prefix=f"{self.path.stem}_")
-        self.unzipdir = extract(str(self.path), unzipdir=self._tmp)
+            raise FmuFileError(f"{self.path} is not a co-simulation FMU (it has no "
+                               f"<CoSimulation> element)")
+        self._loaded = []           # every library loaded for this FMU, to unload at cleanup
+        self._remove = lambda: None
+        try:
+            # A Ctrl-C between creating the folder and registering its removal, or inside
+            # tempfile's probe of the temp folder, would leave files behind: hold it back.
+            with interrupts_deferred():
+                self._tmp = tempfile.mkdtemp(prefix=f"{self.path.stem}_")
+                # Removes the extracted files even if cleanup() is never called (at garbage
+                # collection or interpreter exit), and at once if extracting fails.
+                self._remove = weakref.finalize(self, shutil.rmtree, self._tmp,
+                                                ignore_errors=True)
+                self.unzipdir = extract(str(self.path), unzipdir=self._tmp)
+        except BaseException as exc:
+            self._remove()
+            if isinstance(exc, (zipfile.BadZipFile, OSError, EOFError)):
+                raise FmuFileError(f"{self.path}: cannot extract the FMU: {exc}") from None
+            raise
         self.variables = {v.name: v for v in self.model_description.modelVariables}
         # Loaded libraries of freed instances, reused by the next instance: fmpy
         # loads a library and inspects all its functions per instance (milliseconds).
         self._idle = []
-        self._loaded = []           # every library loaded for this FMU, to unload at cleanup
         self._instances = weakref.WeakSet()
 
     @property
@@ -117,18 +258,33 @@ class ExtractedFmu:
         Safe to call more than once. Instances that returned fmi2Fatal are not
         called again (the FMI rule); only their library is unloaded.
         """
-        for inst in list(self._instances):
-            inst.free()
-        self._idle.clear()
-        while self._loaded:
-            self._loaded.pop().freeLibrary()
-        shutil.rmtree(self._tmp, ignore_errors=True)
+        with interrupts_deferred():      # freeing runs the FMU's code; finish it first
+            for inst in list(self._instances):
+                inst.free()
+            self._idle.clear()
+            while self._loaded:
+                self._loaded.pop().freeLibrary()
+            self._remove()
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.cleanup()
+
+
+def _read_description(path):
+    try:
+        return read_model_description(str(path))
+    except zipfile.BadZipFile:
+        raise FmuFileError(f"{path} is not an FMU: not a zip archive (corrupt or "
+                           f"truncated file?)") from None
+    except KeyError:
+        raise FmuFileError(f"{path} is not an FMU: the archive has no "
+                           f"modelDescription.xml") from None
+    except Exception as exc:  # fmpy raises plain Exceptions and lxml errors for bad XML
+        text = " ".join(str(exc).split())
+        raise FmuFileError(f"{path} has an unreadable modelDescription.xml: {text}") from None
 
 
 class FmuInstance:
@@ -178,6 +334,8 @@ class FmuInstance:
             if exc.status >= 4:
                 # After fmi2Fatal the FMI standard allows no further call.
                 self._alive = False
+            if _interrupted(self.log):
+                raise KeyboardInterrupt from None
             raise FmuCallError(self.name, call, self.time, exc.status, list(self.log)) from None
 
     # -- life cycle -----------------------------------------------------------------
@@ -198,6 +356,8 @@ class FmuInstance:
             self._slave.instantiate(loggingOn=logging_on, callbacks=self._callbacks)
         except Exception:
             self._fresh = False
+            if _interrupted(self.log):
+                raise KeyboardInterrupt from None
             raise FmuCallError(self.name, "fmi2Instantiate", self.time, 4, list(self.log)) from None
         self._fresh = False
         self._alive = True
@@ -321,6 +481,8 @@ class FmuInstance:
     def _failed(self, call, status):
         if status >= 4:
             self._alive = False
+        if _interrupted(self.log):
+            raise KeyboardInterrupt
         raise FmuCallError(self.name, call, self.time, status, list(self.log))
 
     def getter(self, names):

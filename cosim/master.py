@@ -5,6 +5,11 @@ read the plant's outputs, set them as the controller's inputs, step the
 controller over ``[t_i, t_i + T_y)``, read ``U[1..n]``, then step the plant
 ``T_y / T_plant`` times, feeding the j-th part of the decision to ``u``. The
 loop delay is then exactly the plant's ``L``, as in the paper.
+
+A Ctrl-C during a run is held back while FMU code runs and raised as
+KeyboardInterrupt from the loop (at the next measurement instant), after
+both instances are freed; the process's BLAS is limited to one thread
+(:mod:`fmu_support.threads`).
 """
 
 from __future__ import annotations
@@ -13,10 +18,12 @@ from collections import deque
 
 import numpy as np
 
-from .fmi import FmuInstance
+from fmu_support.threads import limit_blas_threads
+
+from .fmi import FmuInstance, interrupts_deferred
 from .inprocess import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS
 
-__all__ = ["run_cosim", "controller_outputs"]
+__all__ = ["run_cosim", "controller_outputs", "interrupts_deferred"]
 
 
 def controller_outputs(fmu):
@@ -62,14 +69,26 @@ def run_cosim(schedule, plant_fmu, controller_fmu=None, plant_params=None, contr
         On any FMI status other than OK in the loop (worse than warning while
         setting up), naming FMU, call and time; both instances are
         terminated and freed first.
+    KeyboardInterrupt
+        On Ctrl-C (SIGINT), never inside an FMU call; the instances are freed
+        first and the FMUs stay usable.
     """
     if (controller_fmu is None) == (open_loop_u is None):
         raise ValueError("give either a controller FMU or an open-loop input u(t)")
+    limit_blas_threads()
+    with interrupts_deferred() as check:
+        return _run(schedule, plant_fmu, controller_fmu, plant_params, controller_params,
+                    open_loop_u, instances, check)
+
+
+def _run(schedule, plant_fmu, controller_fmu, plant_params, controller_params, open_loop_u,
+         instances, check):
     plant = FmuInstance(plant_fmu, "plant")
     controller = FmuInstance(controller_fmu, "controller") if controller_fmu else None
     if instances is not None:
         instances.extend([i for i in (plant, controller) if i is not None])
     try:
+        check()
         plant.instantiate(schedule.start_time, schedule.stop_time, plant_params)
         n_out = 0
         if controller is not None:
@@ -92,6 +111,8 @@ def run_cosim(schedule, plant_fmu, controller_fmu=None, plant_params=None, contr
         for k in range(schedule.n_ticks):
             t = schedule.time(k)
             j = k % ratio
+            if j == 0:
+                check()
             if controller is not None and j == 0:
                 set_meas([y[i] for i in meas_at])
                 controller.do_step(t, T_y)

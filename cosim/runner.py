@@ -1,30 +1,44 @@
 """Run scenarios: every case and repetition, CSV files, figures, metrics.
 
 A scenario's outputs are written into a hidden ``.<name>.partial`` folder and
-moved to ``<out>/<name>/`` only when everything succeeded, so a failed run
-never leaves files that look like a complete result.
+moved to ``<out>/<name>/`` only when everything succeeded, so a failed or
+interrupted run never leaves files that look like a complete result, nor
+touches the previous result. Every ``metrics.json`` holds the scenario's
+provenance: seeds, engine, overrides, FMUs (path, GUID, SHA-256), every
+parameter of every case, package versions and the git commit.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
+import platform
 import shutil
+import subprocess
 import sys
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
-from fmu_support.build import DEFAULT_OUTPUT
+from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
+from fmu_support.build import DEFAULT_OUTPUT, REPO
+from fmu_support.threads import limit_blas_threads
+from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
 
 from .fmi import ExtractedFmu
-from .inprocess import run_inprocess
-from .master import run_cosim
+from .inprocess import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, run_inprocess
+from .master import interrupts_deferred, run_cosim
 
 __all__ = ["RunRecord", "ScenarioResult", "FmuPair", "run_scenario", "write_csv",
-           "DEFAULT_PLANT_FMU", "DEFAULT_CONTROLLER_FMU", "ENGINES"]
+           "provenance", "not_applicable", "check_output_folder", "package_versions",
+           "DEFAULT_PLANT_FMU", "DEFAULT_CONTROLLER_FMU", "ENGINES", "PACKAGES"]
+
+#: Packages whose versions every result records.
+PACKAGES = ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib", "multirate-mpc-fmu")
 
 DEFAULT_PLANT_FMU = DEFAULT_OUTPUT / "PneumaticIsolationTable.fmu"
 DEFAULT_CONTROLLER_FMU = DEFAULT_OUTPUT / "MultirateMPCController.fmu"
@@ -63,7 +77,17 @@ class FmuPair:
     Parameters
     ----------
     plant, controller : path-like
-        Any FMU pair with the interfaces of the brief.
+        Any FMU pair with the plant's and the controller's interface (the
+        variables the master connects).
+
+    Raises
+    ------
+    FileNotFoundError
+        A file does not exist.
+    cosim.fmi.FmuFileError
+        A file is not a readable FMU.
+    ValueError
+        An FMU lacks the variables of its role (e.g. the two are swapped).
     """
 
     def __init__(self, plant=DEFAULT_PLANT_FMU, controller=DEFAULT_CONTROLLER_FMU):
@@ -71,18 +95,169 @@ class FmuPair:
             if not Path(path).is_file():
                 raise FileNotFoundError(f"no {role} FMU at {path}; build the FMUs with "
                                         f"python scripts/build_fmus.py")
-        self.plant = ExtractedFmu(plant)
-        self.controller = ExtractedFmu(controller)
+        self.plant = self.controller = None
+        try:
+            self.plant = ExtractedFmu(plant)
+            self.controller = ExtractedFmu(controller)
+            _check_role("plant", self.plant, self.controller)
+            _check_role("controller", self.controller, self.plant)
+        except BaseException:
+            self.close()
+            raise
 
     def close(self):
-        self.plant.cleanup()
-        self.controller.cleanup()
+        """Unload both FMUs and remove their extracted files; safe to call more than once."""
+        for fmu in (self.plant, self.controller):
+            if fmu is not None:
+                fmu.cleanup()
+
+    def parameters(self, role):
+        """``{name: start value}`` of the parameters of the ``"plant"`` or ``"controller"`` FMU."""
+        fmu = getattr(self, role)
+        return {v.name: _start(v) for v in fmu.model_description.modelVariables
+                if v.causality == "parameter"}
+
+    def describe(self, role):
+        """Path, model name, GUID, SHA-256 and generation tool of one FMU (provenance).
+
+        The path is relative to the repository for an FMU inside it (the built
+        ones), absolute otherwise.
+        """
+        fmu = getattr(self, role)
+        md = fmu.model_description
+        digest = hashlib.sha256(fmu.path.read_bytes()).hexdigest()
+        path = fmu.path.resolve()
+        try:
+            shown = str(path.relative_to(REPO))
+        except ValueError:
+            shown = str(path)
+        return {"path": shown, "model_name": md.modelName, "guid": md.guid,
+                "sha256": digest, "generation_tool": md.generationTool}
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+
+# The variables the master connects, per role: an FMU without them cannot play it.
+_INTERFACE = {"plant": (("input", ("u",)), ("output", PLANT_OUTPUTS)),
+              "controller": (("input", MEASUREMENTS), ("output", ("U[1]",) + CONTROLLER_DIAGNOSTICS))}
+
+
+def _missing(fmu, role):
+    return [name for causality, names in _INTERFACE[role] for name in names
+            if name not in fmu.variables or fmu.variables[name].causality != causality]
+
+
+def _check_role(role, fmu, other):
+    missing = _missing(fmu, role)
+    if not missing:
+        return
+    other_role = "controller" if role == "plant" else "plant"
+    md = fmu.model_description
+    swapped = not _missing(fmu, other_role) and bool(_missing(other, other_role))
+    hint = (f"; it has the {other_role}'s interface: are --plant-fmu and --controller-fmu "
+            f"swapped?" if swapped else "")
+    raise ValueError(f"{fmu.path} (model {md.modelName}) cannot be the {role} FMU: it lacks "
+                     f"{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}{hint}")
+
+
+def _start(v):
+    if v.type == "Boolean":
+        return str(v.start).lower() in ("true", "1")
+    if v.type == "Integer":
+        return int(v.start)
+    return float(v.start)
+
+
+def package_versions():
+    """``{package: version}`` of Python and the packages of :data:`PACKAGES` (None if absent)."""
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def _git():
+    try:
+        def git(*args):
+            return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True,
+                                  text=True, timeout=10, check=True).stdout.strip()
+        commit = git("rev-parse", "HEAD")
+        dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": commit, "dirty": dirty}
+
+
+def not_applicable(scenario, overrides):
+    """Overrides the scenario cannot use: controller parameters when it has no controller.
+
+    Returns
+    -------
+    list of str
+        ``["controller.NAME", ...]``.
+    """
+    if any(case.controller is not None for case in scenario.cases):
+        return []
+    return [f"controller.{name}" for name in (overrides or {}).get("controller", {})]
+
+
+def provenance(scenario, engine, fmus, seed, overrides, command=None):
+    """What produces a scenario's results, as recorded in its ``metrics.json``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    engine : {"fmu", "inprocess"}
+    fmus : FmuPair or None
+    seed : int
+        Base noise seed.
+    overrides : dict
+        ``{"plant": {...}, "controller": {...}}`` as given.
+    command : str, optional
+        The command line.
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``engine``, ``seed``, ``run_seeds``, ``overrides``,
+        ``not_applicable``, ``fmus`` (per role: path, model name, GUID, SHA-256;
+        or ``"inprocess"``), ``cases`` (every parameter each FMU was given, and
+        the rates), ``versions``, ``git`` and ``command``.
+    """
+    overrides = {"plant": dict((overrides or {}).get("plant", {})),
+                 "controller": dict((overrides or {}).get("controller", {}))}
+    closed = any(case.controller is not None for case in scenario.cases)
+    roles = ("plant", "controller") if closed else ("plant",)
+    if engine == "fmu":
+        described = {role: fmus.describe(role) for role in roles}
+        defaults = {role: fmus.parameters(role) for role in roles}
+    else:
+        described = "inprocess"
+        defaults = {"plant": dict(PLANT_DEFAULTS), "controller": dict(CONTROLLER_DEFAULTS)}
+    cases = {}
+    for case in scenario.cases:
+        plant = {**defaults["plant"], **case.plant, **overrides["plant"]}
+        plant.pop("seed", None)                     # per run: see run_seeds
+        controller = None
+        if case.controller is not None:
+            controller = {**defaults["controller"], "T_y": case.schedule.T_y, **case.controller,
+                          **overrides["controller"]}
+        cases[case.key] = {"T_plant": case.schedule.T_plant, "T_y": case.schedule.T_y,
+                           "stop_time": case.schedule.stop_time,
+                           "open_loop": None if case.open_loop is None else repr(case.open_loop),
+                           "plant": plant, "controller": controller}
+    return {"scenario": scenario.name, "paper": scenario.paper, "engine": engine, "seed": seed,
+            "run_seeds": [seed + k for k in range(1, scenario.runs + 1)],
+            "overrides": overrides, "not_applicable": not_applicable(scenario, overrides),
+            "fmus": described, "cases": cases, "versions": package_versions(), "git": _git(),
+            "command": command}
 
 
 def write_csv(path, data):
@@ -99,8 +274,24 @@ def _merge(base, extra):
     return {**(base or {}), **(extra or {})}
 
 
+def check_output_folder(out, name):
+    """Raise OSError now if ``out/name`` cannot receive a scenario's results.
+
+    Checked before a run (minutes of work) rather than at the final move.
+    """
+    out = Path(out)
+    for path in (out, out / name):
+        if path.exists() and not path.is_dir():
+            raise NotADirectoryError(f"cannot write the results to {out / name}: {path} is a "
+                                     f"file, not a folder")
+    for path in (out / name, out):
+        if path.is_dir() and not os.access(path, os.W_OK | os.X_OK):
+            raise PermissionError(f"cannot write the results to {out / name}: {path} is not "
+                                  f"writable")
+
+
 def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
-                 progress=None, figures=True):
+                 progress=None, figures=True, command=None):
     """Run every case and repetition of a scenario and write its outputs.
 
     Parameters
@@ -120,10 +311,19 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
         ``progress(done, total, label)`` after every run.
     figures : bool
         Draw the scenario's figures.
+    command : str, optional
+        The command line, recorded in the provenance.
 
     Returns
     -------
     ScenarioResult
+        Its ``metrics["provenance"]`` says what produced it (:func:`provenance`).
+
+    Raises
+    ------
+    OSError
+        ``out / scenario.name`` cannot be written; nothing is left behind and
+        the previous results there are kept.
     """
     from .claims import evaluate          # claims and figures import this module
     from .figures import draw
@@ -134,11 +334,15 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
         raise ValueError("engine 'fmu' needs the FMUs (an FmuPair)")
     overrides = overrides or {}
     out = Path(out)
+    check_output_folder(out, scenario.name)
+    limit_blas_threads()
+    origin = provenance(scenario, engine, fmus, seed, overrides, command)
     out.mkdir(parents=True, exist_ok=True)
     partial = out / f".{scenario.name}.partial"
     shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir()
+    final = out / scenario.name
     try:
+        partial.mkdir()
         runs = []
         total = len(scenario.cases) * scenario.runs
         for case in scenario.cases:
@@ -157,24 +361,39 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
                 name = case.key if scenario.runs == 1 else f"{case.key}_run{k:02d}"
                 csv = partial / f"{name}.csv"
                 write_csv(csv, data)
-                runs.append(RunRecord(case, k, run_seed, data, out / scenario.name / csv.name))
+                runs.append(RunRecord(case, k, run_seed, data, final / csv.name))
                 if progress is not None:
                     progress(len(runs), total, f"{case.key} run {k}")
-        result = ScenarioResult(scenario, runs, {}, [], out / scenario.name)
+        result = ScenarioResult(scenario, runs, {}, [], final)
         result.metrics = evaluate(result)
         result.metrics["engine"] = engine
         result.metrics["seed"] = seed
+        result.metrics["provenance"] = origin
         (partial / "metrics.json").write_text(json.dumps(_jsonable(result.metrics), indent=2),
                                               encoding="utf-8")
         if figures:
-            result.figures = [out / scenario.name / p.name for p in draw(result, partial)]
+            result.figures = [final / p.name for p in draw(result, partial)]
+        with interrupts_deferred():        # a Ctrl-C here would leave half a swap
+            _replace_folder(partial, final)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
-    final = out / scenario.name
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(partial, final)
     return result
+
+
+def _replace_folder(new, final):
+    """Put ``new`` in place of ``final``; on failure ``final`` is as it was."""
+    old = final.with_name(f".{final.name}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    if final.exists():
+        os.replace(final, old)
+    try:
+        os.replace(new, final)
+    except BaseException:
+        if old.exists() and not final.exists():
+            os.replace(old, final)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _jsonable(value):

@@ -8,18 +8,28 @@ Times, interleaved and repeated (median of N):
   fmpy, instantiation and termination included;
 - the same loop on the in-process Python cores;
 - the plant FMU in open loop, and a bare pythonfmu FMU with the same
-  interface that does nothing per step, driven by the same master code.
+  interface that does nothing per step, driven by the same master code;
+- then the closed loop again on a busy machine: the benchmark starts
+  ``--busy`` processes that each keep a core busy with a numpy loop, times
+  the loop with the BLAS library pinned to one thread (as the FMUs and the
+  master do, fmu_support/threads.py) and, interleaved, with BLAS back at its
+  default thread count (what it was before the pinning), and stops them.
 
-and prints the real-time factor through the FMUs (target >= 100), the ratio
-of the FMU loop to the in-process loop, and the plant FMU's cost per tick
-relative to the bare FMU's (target <= 2).
+and prints the real-time factor through the FMUs, idle and busy side by side
+(target >= 100 idle), the ratio of the FMU loop to the in-process loop, and
+the plant FMU's cost per tick relative to the bare FMU's (target <= 2).
 """
 
 import argparse
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+from threadpoolctl import threadpool_limits
 
 from cosim.fmi import ExtractedFmu
 from cosim.inprocess import PLANT_OUTPUTS, run_inprocess
@@ -27,6 +37,15 @@ from cosim.master import run_cosim
 from cosim.scenarios import SCENARIOS, Pulse
 from cosim.schedule import Schedule
 from fmu_support.build import build_all
+from fmu_support.threads import blas_threads
+
+# One busy core per process: numpy work on one BLAS thread, never ending.
+BUSY_LOOP = """
+import numpy as np
+a = np.random.default_rng(0).random((64, 64))
+while True:
+    a = np.tanh(a @ a)
+"""
 
 BARE_SLAVE = '''\
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -63,12 +82,30 @@ def timed(fn):
     return time.perf_counter() - t0
 
 
+def busy_machine(n):
+    """Start ``n`` processes that each keep one core busy; returns them (stop with ``idle``)."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    procs = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP], env=env) for _ in range(n)]
+    time.sleep(1.0)                   # let them start and load numpy
+    return procs
+
+
+def idle(procs):
+    for p in procs:
+        p.kill()
+    for p in procs:
+        p.wait()
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7, help="repetitions (median reported)")
     parser.add_argument("--plant-seconds", type=float, default=20.0,
                         help="simulated time of the open-loop plant runs [s]")
+    parser.add_argument("--busy", type=int, default=2,
+                        help="busy processes for the busy-machine rows (default: %(default)s)")
     args = parser.parse_args(argv)
+    default_threads = max(blas_threads().values(), default=1)   # before anything pins them
     with tempfile.TemporaryDirectory() as tmp:
         fmus = build_all(Path(tmp) / "fmus")
         bare_path = build_bare(tmp)
@@ -80,9 +117,9 @@ def main(argv=None):
         open_loop = Schedule(stop_time=args.plant_seconds)
         pulses = Pulse(0.1, 0.005)
         ticks = open_loop.n_ticks
+        closed = lambda: run_cosim(case.schedule, plant, controller, case.plant, case.controller)
         jobs = {
-            "closed loop, FMUs": lambda: run_cosim(case.schedule, plant, controller, case.plant,
-                                                   case.controller),
+            "closed loop, FMUs": closed,
             "closed loop, in-process": lambda: run_inprocess(case.schedule, case.plant,
                                                              case.controller),
             "plant FMU, open loop": lambda: run_cosim(open_loop, plant, open_loop_u=pulses),
@@ -90,23 +127,41 @@ def main(argv=None):
         }
         for job in jobs.values():          # warm up: imports, caches
             job()
+        pinned = max(blas_threads().values(), default=1)
         samples = {name: [] for name in jobs}
         for _ in range(args.repeat):       # interleaved, so drifts in machine load hit all alike
             for name, job in jobs.items():
                 samples[name].append(timed(job))
+        busy = {"pinned": [], "default": []}
+        procs = busy_machine(args.busy)
+        try:
+            for _ in range(args.repeat):
+                busy["pinned"].append(timed(closed))
+                # The FMUs and the master pin once per process: undo it for this run only.
+                with threadpool_limits(default_threads, user_api="blas"):
+                    busy["default"].append(timed(closed))
+        finally:
+            idle(procs)
         t = {name: statistics.median(v) for name, v in samples.items()}
+        tb = {name: statistics.median(v) for name, v in busy.items()}
         for f in (plant, controller, bare):
             f.cleanup()
     per_tick = {k: t[k] / ticks * 1e6 for k in ("plant FMU, open loop", "bare FMU, open loop")}
-    print(f"median of {args.repeat} interleaved runs")
-    print(f"{'run':<28} {'wall time':>12}")
+    print(f"median of {args.repeat} interleaved runs; BLAS threads: {pinned} (pinned), "
+          f"{default_threads} (default)")
+    print(f"{'run':<44} {'wall time':>12}")
     for name, value in t.items():
-        print(f"{name:<28} {value * 1e3:>9.1f} ms")
+        print(f"{name:<44} {value * 1e3:>9.1f} ms")
+    print(f"{f'closed loop, FMUs, {args.busy} busy processes':<44} {tb['pinned'] * 1e3:>9.1f} ms")
+    print(f"{'  ... BLAS at its default thread count':<44} {tb['default'] * 1e3:>9.1f} ms")
     rtf = horizon / t["closed loop, FMUs"]
     print()
-    print(f"| measure | value | target |")
-    print(f"|---|---|---|")
-    print(f"| real-time factor of the {horizon:g} s impulse loop through the FMUs | {rtf:.0f} | >= 100 |")
+    print("| measure | value | target |")
+    print("|---|---|---|")
+    print(f"| real-time factor of the {horizon:g} s impulse loop through the FMUs, idle machine "
+          f"/ {args.busy} busy processes | {rtf:.0f} / {horizon / tb['pinned']:.0f} | >= 100 idle |")
+    print(f"| ... busy, with BLAS at its default {default_threads} threads (no pinning) | "
+          f"{horizon / tb['default']:.0f} | - |")
     print(f"| FMU loop / in-process loop | {t['closed loop, FMUs'] / t['closed loop, in-process']:.2f} | - |")
     print(f"| plant FMU per tick / bare FMU per tick | "
           f"{per_tick['plant FMU, open loop']:.1f} us / {per_tick['bare FMU, open loop']:.1f} us = "

@@ -2,7 +2,11 @@
 
 import json
 import math
+import os
 import shutil
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
@@ -193,3 +197,82 @@ def test_the_documented_delay_probe(pair, master_delay):
     assert r["U[1]"][0] != 0                              # the first decision already acts
     first = r["time"][np.nonzero(r["u_act"])[0][0]]
     assert first == pytest.approx(0.020 + master_delay, abs=1e-12)
+
+
+@pytest.mark.parametrize("threadpoolctl", [True, False])
+def test_the_fmus_pin_blas_to_one_thread(fmus, threadpoolctl):
+    # The plant FMU's own copy of fmu_support pins the process's BLAS when it initializes,
+    # through threadpoolctl or, on a host without it, through OpenBLAS's own function.
+    proc = run_python(f"""
+        import ctypes, sys
+        if not {threadpoolctl}:
+            sys.modules["threadpoolctl"] = None          # a host without threadpoolctl
+        import numpy, scipy.linalg
+        from fmu_support.threads import _SETTERS, _openblas_files, _symbol, blas_threads
+        for path in _openblas_files():
+            setter = _symbol(path, _SETTERS)
+            setter.argtypes = [ctypes.c_int]
+            setter(2)
+        before = blas_threads()
+        from cosim.fmi import ExtractedFmu, FmuInstance
+        fmu = ExtractedFmu({str(fmus["PneumaticIsolationTable"])!r})
+        inst = FmuInstance(fmu, "plant")
+        inst.instantiate()
+        import json
+        print(json.dumps([list(before.values()), list(blas_threads().values())]))
+        inst.free()
+        fmu.cleanup()
+    """)
+    assert proc.returncode == 0, proc.stderr
+    before, after = json.loads(proc.stdout)
+    assert len(before) >= 1 and set(before) == {2}       # numpy's (and scipy's) OpenBLAS
+    assert len(after) == len(before) and set(after) == {1}
+
+
+def test_extraction_folders_are_removed_even_without_cleanup(fmus, tmp_path):
+    tmp = tmp_path / "tmpdir"
+    tmp.mkdir()
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(f"""
+        from cosim.fmi import ExtractedFmu
+        import os
+        fmu = ExtractedFmu({str(fmus["PneumaticIsolationTable"])!r})
+        print(len(os.listdir({str(tmp)!r})))
+    """)], capture_output=True, text=True, env={**os.environ, "TMPDIR": str(tmp)}, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "1"                    # it was extracted there
+    assert list(tmp.iterdir()) == []                     # and removed at exit
+
+
+def test_ctrl_c_during_a_cosimulation_is_a_keyboard_interrupt_and_the_fmus_survive(fmus):
+    # SIGINT at several moments of repeated runs (instantiation, loop, freeing): always a
+    # KeyboardInterrupt from the master, never an FMU failure, and the next run is unchanged.
+    proc = run_python(f"""
+        import os, signal, threading
+        import numpy as np
+        from cosim.fmi import FmuCallError
+        from cosim.master import run_cosim
+        from cosim.runner import FmuPair
+        from cosim.scenarios import SCENARIOS
+        case = SCENARIOS["impulse"].cases[0]
+        with FmuPair({str(fmus["PneumaticIsolationTable"])!r},
+                     {str(fmus["MultirateMPCController"])!r}) as pair:
+            run = lambda: run_cosim(case.schedule, pair.plant, pair.controller, case.plant,
+                                    case.controller)
+            reference = run()
+            for delay in (0.001, 0.013, 0.05, 0.11, 0.23, 0.31):
+                try:
+                    threading.Timer(delay, os.kill, (os.getpid(), signal.SIGINT)).start()
+                    for _ in range(100):
+                        run()
+                    print("not interrupted")
+                except KeyboardInterrupt:
+                    print("interrupted")
+                except FmuCallError as exc:
+                    print("FmuCallError", exc)
+            again = run()
+            print("same" if all(np.array_equal(again[k], reference[k], equal_nan=True)
+                                for k in reference) else "different")
+    """, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines() == ["interrupted"] * 6 + ["same"], proc.stdout
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr

@@ -1,0 +1,301 @@
+"""The command line as a user meets it: installed commands, Ctrl-C, one-line errors, clean-up.
+
+Every test runs the real command (``.venv/bin/cosim`` or ``python -m cosim``)
+in a subprocess, on FMUs built for the test session, with ``TMPDIR`` set to a
+fresh folder so that the FMUs' extraction folders can be counted.
+"""
+
+import hashlib
+import json
+import os
+import re
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cosim.cli import variant_folder
+from cosim.scenarios import SCENARIOS
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent          # the virtualenv the tests run in
+TRACEBACK = "Traceback"
+
+
+@pytest.fixture()
+def env(tmp_path):
+    """Environment of a user who has not activated the virtualenv, with a private TMPDIR."""
+    tmp = tmp_path / "tmpdir"
+    tmp.mkdir()
+    base = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH")}
+    base["PATH"] = os.pathsep.join(p for p in os.environ.get("PATH", "").split(os.pathsep)
+                                   if Path(p).resolve() != BIN.resolve()) or "/usr/bin:/bin"
+    base["TMPDIR"] = str(tmp)
+    return base
+
+
+def fmu_args(fmus):
+    return ["--plant-fmu", str(fmus["PneumaticIsolationTable"]),
+            "--controller-fmu", str(fmus["MultirateMPCController"])]
+
+
+def cosim(args, env, cwd, timeout=300):
+    return subprocess.run([str(BIN / "cosim"), *args], capture_output=True, text=True,
+                          env=env, cwd=cwd, timeout=timeout)
+
+
+def snapshot(folder):
+    """``{relative path: sha256}`` of every file under ``folder``."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+
+
+def leftovers(folder):
+    """Half-written results (``.NAME.partial``, ``.NAME.old``) anywhere under ``folder``."""
+    return [str(p) for p in Path(folder).rglob(".*") if p.name.endswith((".partial", ".old"))]
+
+
+def assert_one_line_error(proc, *words):
+    assert proc.returncode not in (0, 130), (proc.returncode, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("cosim: ") and TRACEBACK not in proc.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+    return lines[0]
+
+
+# -- the installed commands --------------------------------------------------------------------
+
+def _using_it_commands():
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Using it", 1)[1].split("\n## ", 1)[0]
+    return [line.strip().split("  #")[0].strip() for line in section.splitlines()
+            if line.startswith("    ") and line.strip()]
+
+
+def test_readme_says_how_to_reach_the_commands():
+    commands = _using_it_commands()
+    assert "source .venv/bin/activate" in commands
+    programs = {shlex.split(c)[0] for c in commands if c != "source .venv/bin/activate"}
+    assert programs == {"cosim", "fmpy"}
+    for program in programs:                 # installed by ./scripts/main.sh into .venv/bin
+        assert (BIN / program).is_file() and os.access(BIN / program, os.X_OK), program
+
+
+def test_every_command_of_using_it_works_as_written(fmus, env, tmp_path):
+    # The README's commands, run in a fresh folder with the virtualenv's bin first on PATH
+    # (what `source .venv/bin/activate` does); build/fmus/ is this session's build.
+    work = tmp_path / "clone"
+    (work / "build").mkdir(parents=True)
+    shutil.copytree(Path(fmus["PneumaticIsolationTable"]).parent, work / "build" / "fmus")
+    (work / "other").mkdir()
+    shutil.copy(fmus["PneumaticIsolationTable"], work / "other" / "Plant.fmu")
+    shutil.copy(fmus["MultirateMPCController"], work / "other" / "Ctrl.fmu")
+    active = {**env, "PATH": f"{BIN}{os.pathsep}{env['PATH']}"}
+    built = ["--plant-fmu", "build/fmus/PneumaticIsolationTable.fmu",
+             "--controller-fmu", "build/fmus/MultirateMPCController.fmu"]
+    ran = 0
+    for command in _using_it_commands():
+        if command.startswith("source "):
+            continue
+        args = shlex.split(command)
+        if args[:2] == ["cosim", "run"]:
+            # The default FMUs are the repository's build/fmus/: name this clone's copy.
+            if "--engine" not in args and "--plant-fmu" not in args:
+                args += built
+            args.append("--no-figures")
+        proc = subprocess.run(args, capture_output=True, text=True, env=active, cwd=work,
+                              timeout=300)
+        assert proc.returncode == 0, (command, proc.stderr)
+        assert TRACEBACK not in proc.stderr, command
+        ran += 1
+    assert ran >= 8
+    assert (work / "table.csv").stat().st_size > 1000          # fmpy simulate wrote it
+    assert (work / "results" / "impulse" / "metrics.json").is_file()
+    # Its own folder, not out/ (seed100_fmus-...: this clone's FMUs are not the repository's).
+    seeded = list((work / "out").glob("seed100*/experiment/metrics.json"))
+    assert len(seeded) == 1 and seeded[0].parts[-3].startswith("seed100_fmus-")
+    assert json.loads(seeded[0].read_text())["provenance"]["run_seeds"] == list(range(101, 111))
+    assert not (work / "out" / "experiment").exists()
+
+
+def test_console_scripts_run_without_activating_the_virtualenv(fmus, env, tmp_path):
+    proc = cosim(["list"], env, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert all(name in proc.stdout for name in SCENARIOS)
+    proc = subprocess.run([str(BIN / "fmpy"), "info", str(fmus["MultirateMPCController"])],
+                          capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "MultirateMPCController" in proc.stdout
+    # python -m cosim keeps working with the virtualenv's interpreter.
+    proc = subprocess.run([sys.executable, "-m", "cosim", "list"], capture_output=True,
+                          text=True, env=env, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 0 and "experiment" in proc.stdout, proc.stderr
+
+
+# -- Ctrl-C -------------------------------------------------------------------------------------
+
+def _interrupt_when(args, env, cwd, ready, timeout=120):
+    """Start ``cosim ARGS``, send SIGINT once ``ready()`` is true; return (proc, stderr)."""
+    proc = subprocess.Popen([str(BIN / "cosim"), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
+    t0 = time.monotonic()
+    while not ready() and proc.poll() is None and time.monotonic() - t0 < timeout:
+        time.sleep(0.002)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=timeout)
+    return proc, err
+
+
+def test_ctrl_c_at_any_moment_is_interrupted_130_and_keeps_the_old_results(fmus, env, tmp_path):
+    out = tmp_path / "out"
+    args = ["run", "experiment", "--out", str(out), "--no-figures", *fmu_args(fmus)]
+    first = cosim(args, env, tmp_path)
+    assert first.returncode == 0, first.stderr
+    before = snapshot(out)
+    assert "experiment/metrics.json" in before and "report.md" in before
+    tmp = Path(env["TMPDIR"])
+    partial = out / ".experiment.partial"
+    start = time.monotonic()
+    moments = {
+        "while Python and the packages load": lambda: time.monotonic() - start > 0.15,
+        "while the FMUs are extracted": lambda: any(tmp.iterdir()),
+        "when the runs start": partial.is_dir,
+        "in the middle of the runs": lambda: len(list(partial.glob("*.csv"))) >= 5,
+        "in the last runs": lambda: len(list(partial.glob("*.csv"))) >= 18,
+    }
+    for moment, ready in moments.items():
+        start = time.monotonic()
+        proc, err = _interrupt_when(args, env, tmp_path, ready)
+        assert proc.returncode == 130, (moment, proc.returncode, err)
+        assert err == "cosim: interrupted\n", (moment, err)
+        assert snapshot(out) == before, moment
+        assert leftovers(tmp_path) == [], moment
+        assert list(tmp.iterdir()) == [], (moment, list(tmp.iterdir()))
+
+
+# -- one-line errors ----------------------------------------------------------------------------
+
+def test_an_fmus_refusal_is_its_own_message_in_one_line(fmus, env, tmp_path):
+    proc = cosim(["run", "impulse", "--out", str(tmp_path / "o"), *fmu_args(fmus),
+                  "--set", "controller.T_u=-1"], env, tmp_path)
+    line = assert_one_line_error(proc, "controller", "fmi2SetReal", "T_u = -1.0 s must be")
+    # pythonfmu's wrapping of the exception is gone.
+    for internal in ("Fatal py exception", "PyObject_CallMethod", "FmuUsageError", "set_real"):
+        assert internal not in line
+    assert not (tmp_path / "o" / "impulse").exists()
+    assert list(Path(env["TMPDIR"]).iterdir()) == []
+
+
+def test_a_corrupt_fmu_is_one_line(fmus, env, tmp_path):
+    good = Path(fmus["PneumaticIsolationTable"]).read_bytes()
+    cases = {"garbage.fmu": b"this is not a zip archive\n",
+             "truncated.fmu": good[: len(good) // 2]}
+    for name, data in cases.items():
+        bad = tmp_path / name
+        bad.write_bytes(data)
+        proc = cosim(["run", "impulse", "--out", str(tmp_path / "o"), "--plant-fmu", str(bad),
+                      "--controller-fmu", str(fmus["MultirateMPCController"])], env, tmp_path)
+        line = assert_one_line_error(proc, str(bad))
+        assert "BadZipFile" not in line and "zipfile" not in line
+        assert list(Path(env["TMPDIR"]).iterdir()) == [], name
+
+
+def test_swapped_fmus_are_named_in_one_line(fmus, env, tmp_path):
+    proc = cosim(["run", "impulse", "--out", str(tmp_path / "o"),
+                  "--plant-fmu", str(fmus["MultirateMPCController"]),
+                  "--controller-fmu", str(fmus["PneumaticIsolationTable"])], env, tmp_path)
+    assert_one_line_error(proc, "MultirateMPCController", "cannot be the plant FMU", "swapped")
+    assert "KeyError" not in proc.stderr
+    assert list(Path(env["TMPDIR"]).iterdir()) == []
+
+
+@pytest.mark.parametrize("args, words", [
+    (["run", "pulse", "--engine", "inprocess", "--set", "controller.kalman=true"],
+     ["controller.kalman", "'pulse' is open loop", "ignored"]),
+    (["run", "impulse", "--engine", "inprocess", "--plant-fmu", "x.fmu"],
+     ["--plant-fmu", "--engine inprocess"]),
+    (["run", "impulse", "--engine", "inprocess", "--controller-fmu", "x.fmu"],
+     ["--controller-fmu", "--engine inprocess"]),
+    (["run", "impulse", "--engine", "inprocess", "--readme", "README.md"],
+     ["--readme", "run all", "single scenario"]),
+    (["run", "all", "--engine", "inprocess", "--seed", "100", "--readme", "README.md"],
+     ["--readme", "default settings", "'inprocess_seed100'"]),
+])
+def test_settings_that_would_be_ignored_are_refused(env, tmp_path, args, words):
+    proc = cosim([*args, "--out", str(tmp_path / "o")], env, tmp_path)
+    assert proc.returncode == 2
+    assert_one_line_error(proc, *words)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_controller_setting_for_all_scenarios_notes_the_open_loop_one(env, tmp_path):
+    # Not refused (the closed-loop scenarios use it); pulse's provenance says it did not apply.
+    from cosim.cli import _check_applicable, parse_settings
+    overrides = parse_settings(["controller.kalman=true"])
+    _check_applicable(list(SCENARIOS), overrides)
+    from cosim.runner import not_applicable
+    assert not_applicable(SCENARIOS["pulse"], overrides) == ["controller.kalman"]
+    assert not_applicable(SCENARIOS["impulse"], overrides) == []
+
+
+def test_a_blocked_output_path_is_one_line_and_leaves_nothing(fmus, env, tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "impulse").write_text("a file where the results go")
+    proc = cosim(["run", "impulse", "--out", str(out), *fmu_args(fmus)], env, tmp_path)
+    assert_one_line_error(proc, str(out / "impulse"), "is a file")
+    assert sorted(p.name for p in out.iterdir()) == ["impulse"]
+    assert (out / "impulse").read_text() == "a file where the results go"
+    blocked = tmp_path / "blocked"
+    blocked.write_text("x")
+    proc = cosim(["run", "pulse", "--out", str(blocked), *fmu_args(fmus)], env, tmp_path)
+    assert_one_line_error(proc, str(blocked), "is a file")
+    assert leftovers(tmp_path) == []
+    assert list(Path(env["TMPDIR"]).iterdir()) == []
+
+
+def test_a_successful_run_leaves_no_extraction_folder(fmus, env, tmp_path):
+    proc = cosim(["run", "pulse", "--out", str(tmp_path / "o"), "--no-figures", *fmu_args(fmus)],
+                 env, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""                        # no progress bar when stderr is not a terminal
+    assert list(Path(env["TMPDIR"]).iterdir()) == []
+    assert leftovers(tmp_path) == []
+
+
+# -- where non-default runs go ------------------------------------------------------------------
+
+def test_variant_folder_names():
+    assert variant_folder() is None
+    assert variant_folder(seed=100) == "seed100"
+    assert variant_folder(engine="inprocess", seed=3) == "inprocess_seed3"
+    assert variant_folder(settings=["impulse=0.5", "controller.kalman=true"]) == \
+        "set-controller.kalman=true+impulse=0.5"
+    assert variant_folder(settings=["q[3]=1"]) == "set-q-3-=1"
+    a = variant_folder(fmus=("{guid-a}", "{guid-b}"))
+    assert re.fullmatch(r"fmus-[0-9a-f]{10}", a) and a != variant_folder(fmus=("{guid-a}",))
+    long = variant_folder(settings=[f"controller.q[{j}]=1e-3" for j in range(1, 9)])
+    assert re.fullmatch(r"set-[0-9a-f]{10}", long)
+
+
+def test_a_non_default_run_never_touches_the_default_report(env, tmp_path):
+    first = cosim(["run", "pulse", "--engine", "inprocess", "--no-figures"], env, tmp_path)
+    assert first.returncode == 0, first.stderr
+    default = tmp_path / "out" / "inprocess"
+    assert "-> out/inprocess/pulse" in first.stdout
+    before = snapshot(default)
+    for extra, folder in ((["--seed", "100"], "inprocess_seed100"),
+                          (["--set", "impulse=0.5"], "inprocess_set-impulse=0.5")):
+        proc = cosim(["run", "pulse", "--engine", "inprocess", "--no-figures", *extra], env,
+                     tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        assert f"-> out/{folder}/pulse" in proc.stdout
+        assert (tmp_path / "out" / folder / "report.md").is_file()
+        assert snapshot(default) == before
