@@ -6,10 +6,9 @@ parameter dict means the same thing to both.
 
 from __future__ import annotations
 
-import numpy as np
-
 from .model import BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, SENSOR_NOISE_STD, TRANSPORT_DELAY
 from .model import PlantCoefficients
+from .noise import NoiseGenerator
 from .sensors import NoisySensors
 from .simulator import PlantSimulator
 
@@ -59,6 +58,6 @@ def build_plant(params=None, t0=0.0):
                                impulse=v["impulse"], x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]],
                                t0=t0)
     sensors = NoisySensors(std=[v["sigma_z"], v["sigma_dz"], v["sigma_p_a"], v["sigma_p_b"]],
-                           rng=np.random.default_rng(int(v["seed"])),
+                           rng=NoiseGenerator(int(v["seed"])),
                            enabled=bool(v["sensor_noise"]))
     return simulator, sensors

@@ -17,8 +17,10 @@ class NoisySensors:
     std : array_like, shape (4,)
         Noise standard deviations [m, m/s, Pa, Pa]; defaults to the square
         roots of the paper's R_e (Eq. 25).
-    rng : numpy.random.Generator
-        Source of the noise; pass a seeded generator for reproducible runs.
+    rng : plant_fmu.noise.NoiseGenerator
+        Source of the noise: the project's generator (the same numbers in
+        the Python and the native C build), or anything with a
+        ``standard_normal(n)`` method (e.g. a numpy Generator).
     enabled : bool
         If False, :meth:`measure` returns the true state and draws nothing.
     """
@@ -28,13 +30,17 @@ class NoisySensors:
         if std.shape != (4,) or not np.all(np.isfinite(std)) or np.any(std < 0):
             raise ValueError(f"sensor noise std must be 4 finite numbers >= 0, got {std!r}")
         if enabled and rng is None:
-            raise ValueError("noisy sensors need a numpy.random.Generator (rng)")
+            raise ValueError("noisy sensors need a noise generator (rng), e.g. "
+                             "plant_fmu.noise.NoiseGenerator(seed)")
         self.std = std
         self.rng = rng
         self.enabled = bool(enabled)
 
     def measure(self, x):
         """One measurement of state ``x`` (draws 4 normals when enabled).
+
+        The normals come in pairs: ``(z, dz)`` then ``(p_a, p_b)`` (see
+        :mod:`plant_fmu.noise`).
 
         Parameters
         ----------

@@ -20,6 +20,7 @@ from fmu_support.slave import (FmuUsageError, GuardedSlave, ResultNotFinite, Ste
 from fmu_support.variables import (Variable, check_nonnegative, real_input, real_output,
                                    real_parameter)
 
+from .noise import NoiseGenerator
 from .parameters import DEFAULT_PARAMETERS, build_plant
 
 __all__ = ["PneumaticIsolationTable"]
@@ -87,7 +88,8 @@ VARIABLES = (
              "Add Gaussian noise to the *_meas outputs (tunable: from the next step on)",
              start=_P["sensor_noise"]),
     Variable("seed", "Integer", "parameter", "fixed",
-             "Seed of the sensor-noise generator (numpy PCG64)", start=_P["seed"], check=_check_seed),
+             "Seed of the sensor-noise generator (xoshiro256** seeded by splitmix64; the same "
+             "noise in the Python and the native build)", start=_P["seed"], check=_check_seed),
     *(real_parameter(f"sigma_{name}", _P[f"sigma_{name}"], unit,
                      f"Noise standard deviation of {name}_meas (paper Eq. 25); tunable",
                      check=check_nonnegative, variability="tunable", bound=BOUNDS[f"sigma_{name}"])
@@ -149,7 +151,7 @@ class PneumaticIsolationTable(GuardedSlave):
         times, values = sim.delay_line.state()
         return {"t": sim.t, "x": sim.x.tolist(), "impulse_applied": sim.impulse_applied,
                 "delay_times": times, "delay_values": values,
-                "rng": self.sensors.rng.bit_generator.state}
+                "rng": self.sensors.rng.state}
 
     def check_core_state(self, state):
         for key in ("t", "x", "impulse_applied", "delay_times", "delay_values", "rng"):
@@ -173,9 +175,9 @@ class PneumaticIsolationTable(GuardedSlave):
             if abs(value) > BOUNDS["u"]:
                 raise FmuUsageError(f"fmi2SetFMUstate: core.delay_values: {value!r} kg/s is "
                                     f"beyond the bound of u, {BOUNDS['u']:g} kg/s")
-        rng = state["rng"]
-        if not isinstance(rng, dict) or rng.get("bit_generator") != "PCG64":
-            raise FmuUsageError("fmi2SetFMUstate: core.rng is not a PCG64 generator state")
+        problem = NoiseGenerator.state_problem(state["rng"])
+        if problem:
+            raise FmuUsageError(f"fmi2SetFMUstate: core.rng: {problem}")
 
     def restore_core_state(self, state):
         sim = self.simulator
@@ -183,7 +185,7 @@ class PneumaticIsolationTable(GuardedSlave):
         sim.x = np.array(state["x"], dtype=float)
         sim.impulse_applied = bool(state["impulse_applied"])
         sim.delay_line.set_state(state["delay_times"], state["delay_values"])
-        self.sensors.rng.bit_generator.state = state["rng"]
+        self.sensors.rng.state = state["rng"]
 
     def _publish(self):
         x = self.simulator.x

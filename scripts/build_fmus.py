@@ -1,12 +1,18 @@
 """Build the project's FMUs into build/fmus/ (or --out DIR) and validate them.
 
-Usage: python scripts/build_fmus.py [--out DIR] [--controller-n N] [NAME ...]
+Also builds the native (C) FMUs that have C sources into build/fmus/native/
+(or DIR/native); --no-native skips them.
+
+Usage: python scripts/build_fmus.py [--out DIR] [--controller-n N] [--no-native] [NAME ...]
 """
 
 import argparse
 import sys
 
+from pathlib import Path
+
 from fmu_support.build import DEFAULT_OUTPUT, FMUS, build_all
+from fmu_support.native_build import available, build_native_all
 
 
 def main(argv=None):
@@ -17,6 +23,8 @@ def main(argv=None):
     parser.add_argument("--controller-n", type=int, default=None, metavar="N",
                         help="outputs U[1]..U[N] of the controller, the largest T_y / T_u it "
                              "supports (default 4)")
+    parser.add_argument("--no-native", action="store_true",
+                        help="build only the pythonfmu FMUs, not the native ones in OUT/native")
     args = parser.parse_args(argv)
     options = {}
     if args.controller_n is not None:
@@ -26,6 +34,10 @@ def main(argv=None):
         options["RateTransition"] = {"N_INPUTS": args.controller_n}
     try:
         built = build_all(args.out, args.names or None, options)
+        if not args.no_native:
+            names = [n for n in (args.names or FMUS) if n in available()]
+            native = build_native_all(Path(args.out) / "native", names, options)
+            built.update({f"{name} (native)": path for name, path in native.items()})
     except (KeyError, ValueError, RuntimeError) as exc:
         print(f"build_fmus: {exc.args[0] if exc.args else exc}", file=sys.stderr)
         return 1

@@ -12,6 +12,13 @@ def fmus(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def native_fmus(tmp_path_factory):
+    """``{model name: path}`` of freshly built native (C) FMUs, those with C sources."""
+    from fmu_support.native_build import build_native_all
+    return build_native_all(tmp_path_factory.mktemp("native_fmus"))
+
+
+@pytest.fixture(scope="session")
 def plant_fmu_path(fmus):
     return fmus["PneumaticIsolationTable"]
 

@@ -44,12 +44,13 @@ def main(path, seed, calls):
     saved = []
     seen = {"calls": 0, "illegal": 0, "refused": 0, "silent_refusals": 0,
             "illegal_accepted": [], "legal_refused": [], "corrupt_refused": 0,
-            "corrupt_accepted": 0}
+            "corrupt_accepted": 0, "fatal": 0}
 
     def call(name, legal, fn):
         before = len(inst.log)
         status = fn()
         seen["calls"] += 1
+        seen["fatal"] += status == 4              # fmi2Fatal: a native FMU never returns it
         if status != OK:
             seen["refused"] += 1
             if len(inst.log) == before:
@@ -88,6 +89,16 @@ def main(path, seed, calls):
     WRONG = ["x", None, [], {}, True, -1, 1e308, float("nan"), [1, "a"], {"a": 1}, "0.1"]
 
     def corrupted(data):
+        if not data.startswith(b"{"):
+            # A native FMU's binary state (header, checksum, payload): corrupt its bytes.
+            kind = rng.choice(["random", "truncated", "flip"])
+            if kind == "flip":
+                flipped = bytearray(data)
+                flipped[rng.randrange(len(flipped))] ^= 1 << rng.randrange(8)
+                return kind, bytes(flipped)
+            if kind == "truncated":
+                return kind, data[:rng.randrange(1, len(data))]
+            return kind, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
         kind = rng.choice(["random", "truncated", "field", "core", "value", "list"])
         if kind == "random":
             return kind, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
@@ -175,8 +186,9 @@ def main(path, seed, calls):
             kind, bad = corrupted(data)
             buf = ctypes.create_string_buffer(bad, len(bad))
             s = fmi2FMUstate()
-            call("deserialize corrupted", None, lambda: raw["fmi2DeSerializeFMUstate"](
-                comp, buf, len(bad), ctypes.byref(s)))
+            if call("deserialize corrupted", None, lambda: raw["fmi2DeSerializeFMUstate"](
+                    comp, buf, len(bad), ctypes.byref(s))) != OK:
+                seen["corrupt_refused"] += 1      # refused already (native: size, checksum)
             if s:
                 # A wrong value of a variable is always illegal; some replaced fields
                 # can still be valid (stop_time None, core None before initialization).

@@ -10,6 +10,7 @@ from fmpy.validation import validate_fmu
 
 from helpers import STATE, run_fmu, run_python, step_times
 from plant_fmu import BALL_DROP_IMPULSE, VALVE_FLOW_PLUS, NoisySensors, PlantSimulator
+from plant_fmu.noise import NoiseGenerator
 
 MEAS = tuple(f"{n}_meas" for n in STATE)
 CONTRACT_PARAMETERS = ("L", "k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u", "m", "sensor_noise",
@@ -58,7 +59,7 @@ def test_fmu_matches_the_python_core(plant_fmu_path):
     times, fmu_out = run_fmu(plant_fmu_path, steps, scenario_inputs, params,
                              outputs=STATE + MEAS + ("u_act",))
     sim = PlantSimulator(impulse_time=0.2013, L=0.0173)
-    sensors = NoisySensors(rng=np.random.default_rng(11))
+    sensors = NoisySensors(rng=NoiseGenerator(11))    # the FMU's generator, seeded by seed
     rows = [np.concatenate([sim.x, sensors.measure(sim.x), [sim.u_act]])]
     for t, t_next in zip(times[:-1], times[1:]):
         inp = scenario_inputs(t)

@@ -29,6 +29,23 @@ def test_random_fmi_calls_never_crash_and_every_refusal_says_why(fmus, model, se
     assert seen["final_get_status"] == 0                      # reset, initialize, get: all OK
 
 
+@pytest.mark.parametrize("model", ["PneumaticIsolationTable", "RateTransition"])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fmus, model, seed):
+    import subprocess
+    proc = subprocess.run([sys.executable, str(FUZZ), str(native_fmus[model]), str(seed), "2500"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]          # no crash, no hang
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert seen["calls"] >= 2500 and seen["illegal"] > 500
+    assert seen["illegal_accepted"] == []
+    assert seen["silent_refusals"] == 0
+    assert seen["legal_refused"] == []
+    assert seen["fatal"] == 0                                 # fmi2Error / fmi2Discard only
+    assert seen["corrupt_refused"] > 100                      # corrupted serialized states
+    assert seen["final_get_status"] == 0
+
+
 def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus):
     proc = run_python(f"""
         import math, json

@@ -1,0 +1,325 @@
+/*
+ * A minimal FMI 2.0 co-simulation host in C, with no Python in its process.
+ *
+ *   host run PLANT_DIR [CONTROLLER_DIR]
+ *       Loads the unzipped native FMU(s) with dlopen and runs 5 s at 5 ms:
+ *       with a controller (20 ms) the closed loop (measurements to the
+ *       controller, U[k mod 4] to the plant), else the plant alone with one
+ *       5 ms pulse of 2.7e-4 kg/s at 0.1 s. Sensor noise on (seed 3). Prints
+ *       CSV: time,u,z,dz,p_a,p_b,z_meas,dz_meas,p_a_meas,p_b_meas,u_act.
+ *   host abuse FMU_DIR
+ *       A fixed sequence of legal and illegal calls on several instances;
+ *       checks every status and that every allocation is freed.
+ *
+ * Exit status: 0 OK, 1 usage or load error, 2 an unexpected status, 3 libpython
+ * is mapped into the process, 4 a leak (allocations not freed).
+ */
+#include <dlfcn.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+typedef struct {
+    void *lib;
+    char guid[128];
+    char dir[4096];
+    char xml[1 << 17];
+    fmi2InstantiateTYPE *instantiate;
+    fmi2FreeInstanceTYPE *free_instance;
+    fmi2SetupExperimentTYPE *setup;
+    fmi2EnterInitializationModeTYPE *enter;
+    fmi2ExitInitializationModeTYPE *exit_init;
+    fmi2TerminateTYPE *terminate;
+    fmi2ResetTYPE *reset;
+    fmi2GetRealTYPE *get_real;
+    fmi2SetRealTYPE *set_real;
+    fmi2GetIntegerTYPE *get_integer;
+    fmi2SetIntegerTYPE *set_integer;
+    fmi2SetBooleanTYPE *set_boolean;
+    fmi2GetBooleanTYPE *get_boolean;
+    fmi2DoStepTYPE *do_step;
+    fmi2SetDebugLoggingTYPE *set_debug_logging;
+    fmi2GetFMUstateTYPE *get_state;
+    fmi2SetFMUstateTYPE *set_state;
+    fmi2FreeFMUstateTYPE *free_state;
+    fmi2SerializedFMUstateSizeTYPE *serialized_size;
+    fmi2SerializeFMUstateTYPE *serialize;
+    fmi2DeSerializeFMUstateTYPE *deserialize;
+    fmi2GetStringTYPE *get_string;
+} Fmu;
+
+static long live_allocations;     /* the host's own bookkeeping (a test program) */
+static long messages;
+
+static void *allocate(size_t n, size_t size) {
+    void *p = calloc(n, size);
+    if (p) live_allocations++;
+    return p;
+}
+
+static void release(void *p) {
+    if (p) live_allocations--;
+    free(p);
+}
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                   fmi2String category, fmi2String message, ...) {
+    (void)env;
+    messages++;
+    if (getenv("HOST_VERBOSE"))
+        fprintf(stderr, "[%s|%d|%s] %s\n", name, (int)status, category, message);
+}
+
+static const fmi2CallbackFunctions CALLBACKS = {logger, allocate, release, NULL, NULL};
+
+static int load(Fmu *f, const char *dir) {
+    char path[8192], *p, *name, id[256];
+    FILE *fp;
+    size_t n;
+    snprintf(f->dir, sizeof f->dir, "%s", dir);
+    snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
+    fp = fopen(path, "rb");
+    if (!fp) { fprintf(stderr, "cannot open %s\n", path); return 1; }
+    n = fread(f->xml, 1, sizeof f->xml - 1, fp);
+    fclose(fp);
+    f->xml[n] = '\0';
+    p = strstr(f->xml, " guid=\"");
+    name = strstr(f->xml, "modelIdentifier=\"");
+    if (!p || !name) { fprintf(stderr, "no guid or modelIdentifier in %s\n", path); return 1; }
+    sscanf(p + 7, "%127[^\"]", f->guid);
+    sscanf(name + 17, "%255[^\"]", id);
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
+    f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!f->lib) { fprintf(stderr, "dlopen: %s\n", dlerror()); return 1; }
+#define SYM(field, fname) \
+    *(void **)(&f->field) = dlsym(f->lib, fname); \
+    if (!f->field) { fprintf(stderr, "missing %s\n", fname); return 1; }
+    SYM(instantiate, "fmi2Instantiate") SYM(free_instance, "fmi2FreeInstance")
+    SYM(setup, "fmi2SetupExperiment") SYM(enter, "fmi2EnterInitializationMode")
+    SYM(exit_init, "fmi2ExitInitializationMode") SYM(terminate, "fmi2Terminate")
+    SYM(reset, "fmi2Reset") SYM(get_real, "fmi2GetReal") SYM(set_real, "fmi2SetReal")
+    SYM(get_integer, "fmi2GetInteger") SYM(set_integer, "fmi2SetInteger")
+    SYM(set_boolean, "fmi2SetBoolean") SYM(get_boolean, "fmi2GetBoolean")
+    SYM(do_step, "fmi2DoStep") SYM(set_debug_logging, "fmi2SetDebugLogging")
+    SYM(get_state, "fmi2GetFMUstate") SYM(set_state, "fmi2SetFMUstate")
+    SYM(free_state, "fmi2FreeFMUstate") SYM(serialized_size, "fmi2SerializedFMUstateSize")
+    SYM(serialize, "fmi2SerializeFMUstate") SYM(deserialize, "fmi2DeSerializeFMUstate")
+    SYM(get_string, "fmi2GetString")
+#undef SYM
+    return 0;
+}
+
+/* The value reference of a variable, from modelDescription.xml. */
+static fmi2ValueReference vr_of(const Fmu *f, const char *name) {
+    char key[256];
+    const char *p;
+    snprintf(key, sizeof key, "name=\"%s\"", name);
+    p = strstr(f->xml, key);
+    if (!p) { fprintf(stderr, "no variable %s\n", name); exit(1); }
+    p = strstr(p, "valueReference=\"");
+    return (fmi2ValueReference)strtoul(p + 16, NULL, 10);
+}
+
+static int python_is_mapped(void) {
+    char line[4096];
+    int found = 0;
+    FILE *fp = fopen("/proc/self/maps", "r");
+    if (!fp) return 0;
+    while (fgets(line, sizeof line, fp))
+        if (strstr(line, "libpython")) found = 1;
+    fclose(fp);
+    return found;
+}
+
+#define EXPECT(call, want) \
+    do { \
+        int got_ = (int)(call); \
+        if (got_ != (int)(want)) { \
+            fprintf(stderr, "line %d: %s returned %d, expected %d\n", __LINE__, #call, got_, \
+                    (int)(want)); \
+            return 2; \
+        } \
+    } while (0)
+
+static const char *OUT_NAMES[] = {"z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas",
+                                  "p_b_meas", "u_act"};
+
+static int start(Fmu *f, fmi2Component c, double stop) {
+    EXPECT(f->setup(c, fmi2False, 0.0, 0.0, fmi2True, stop), fmi2OK);
+    EXPECT(f->enter(c), fmi2OK);
+    return 0;
+}
+
+static int run(Fmu *plant, Fmu *ctrl) {
+    const double h = 0.005, stop = 5.0;
+    fmi2ValueReference out[9], vr_u = vr_of(plant, "u"), vr_noise = vr_of(plant, "sensor_noise");
+    fmi2ValueReference vr_seed = vr_of(plant, "seed"), meas_in[4], U[4];
+    fmi2Component p, c = NULL;
+    fmi2Boolean on = fmi2True;
+    fmi2Integer seed = 3;
+    double y[9], Uv[4] = {0, 0, 0, 0};
+    for (int i = 0; i < 9; i++) out[i] = vr_of(plant, OUT_NAMES[i]);
+    p = plant->instantiate("plant", fmi2CoSimulation, plant->guid, "file:///", &CALLBACKS,
+                           fmi2False, fmi2False);
+    if (!p) return 2;
+    if (start(plant, p, stop)) return 2;
+    EXPECT(plant->set_boolean(p, &vr_noise, 1, &on), fmi2OK);
+    EXPECT(plant->set_integer(p, &vr_seed, 1, &seed), fmi2OK);
+    EXPECT(plant->exit_init(p), fmi2OK);
+    if (ctrl) {
+        for (int i = 0; i < 4; i++) {
+            char name[16];
+            meas_in[i] = vr_of(ctrl, OUT_NAMES[4 + i]);
+            snprintf(name, sizeof name, "U[%d]", i + 1);
+            U[i] = vr_of(ctrl, name);
+        }
+        c = ctrl->instantiate("controller", fmi2CoSimulation, ctrl->guid, "file:///", &CALLBACKS,
+                              fmi2False, fmi2False);
+        if (!c) return 2;
+        if (start(ctrl, c, stop)) return 2;
+        EXPECT(ctrl->exit_init(c), fmi2OK);
+    }
+    EXPECT(plant->get_real(p, out, 9, y), fmi2OK);
+    printf("time,u,z,dz,p_a,p_b,z_meas,dz_meas,p_a_meas,p_b_meas,u_act\n");
+    for (long k = 0; k < (long)llround(stop / h); k++) {
+        double t = k * h, u;
+        if (ctrl) {
+            if (k % 4 == 0) {
+                double meas[4] = {y[4], y[5], y[6], y[7]};
+                EXPECT(ctrl->set_real(c, meas_in, 4, meas), fmi2OK);
+                EXPECT(ctrl->do_step(c, t, 4 * h, fmi2True), fmi2OK);
+                EXPECT(ctrl->get_real(c, U, 4, Uv), fmi2OK);
+            }
+            u = Uv[k % 4];
+        } else {
+            u = (t >= 0.1 - 1e-12 && t < 0.105 - 1e-12) ? 2.7e-4 : 0.0;
+        }
+        printf("%.17g,%.17g", t, u);
+        for (int i = 0; i < 9; i++) printf(",%.17g", y[i]);
+        printf("\n");
+        EXPECT(plant->set_real(p, &vr_u, 1, &u), fmi2OK);
+        EXPECT(plant->do_step(p, t, h, fmi2True), fmi2OK);
+        EXPECT(plant->get_real(p, out, 9, y), fmi2OK);
+    }
+    printf("%.17g,%.17g", 5.0, 0.0);
+    for (int i = 0; i < 9; i++) printf(",%.17g", y[i]);
+    printf("\n");
+    EXPECT(plant->terminate(p), fmi2OK);
+    plant->free_instance(p);
+    if (ctrl) {
+        EXPECT(ctrl->terminate(c), fmi2OK);
+        ctrl->free_instance(c);
+    }
+    return 0;
+}
+
+/* Legal and illegal calls; every status as FMI 2.0 and the project's policy say. */
+static int abuse(Fmu *f) {
+    fmi2CallbackFunctions no_logger = CALLBACKS;
+    fmi2Component c[3];
+    fmi2FMUstate s = NULL, s2 = NULL;
+    fmi2ValueReference vr0 = 0, bad_vr = 1000000;
+    double x = 0.0, nan = NAN;
+    size_t size = 0;
+    fmi2Byte *buf;
+    const char *cats[2] = {"logEvents", "noSuchCategory"};
+    no_logger.logger = NULL;
+    /* Refused instantiations */
+    if (f->instantiate("x", fmi2CoSimulation, f->guid, NULL, NULL, 0, 0)) return 2;
+    if (f->instantiate("x", fmi2CoSimulation, f->guid, NULL, &no_logger, 0, 0)) return 2;
+    if (f->instantiate("x", fmi2CoSimulation, "{wrong}", NULL, &CALLBACKS, 0, 0)) return 2;
+    if (f->instantiate("x", fmi2CoSimulation, NULL, NULL, &CALLBACKS, 0, 0)) return 2;
+    if (f->instantiate("x", fmi2ModelExchange, f->guid, NULL, &CALLBACKS, 0, 0)) return 2;
+    if (f->instantiate(NULL, fmi2CoSimulation, f->guid, NULL, &CALLBACKS, 0, 0)) return 2;
+    for (int i = 0; i < 3; i++) {
+        c[i] = f->instantiate("abuse", fmi2CoSimulation, f->guid, NULL, &CALLBACKS, 0, 1);
+        if (!c[i]) return 2;
+    }
+    /* NULL component and NULL arguments */
+    EXPECT(f->setup(NULL, 0, 0, 0, 0, 0), fmi2Error);
+    EXPECT(f->get_real(c[0], &vr0, 1, &x), fmi2Error);          /* before initialization */
+    EXPECT(f->do_step(c[0], 0.0, 0.005, fmi2True), fmi2Error);  /* wrong state */
+    EXPECT(f->set_debug_logging(c[0], fmi2True, 2, cats), fmi2Error);
+    EXPECT(f->set_debug_logging(c[0], fmi2True, 1, NULL), fmi2Error);
+    EXPECT(f->set_debug_logging(c[0], fmi2True, 1, cats), fmi2OK);
+    EXPECT(f->set_real(c[0], NULL, 1, &x), fmi2Error);
+    EXPECT(f->set_real(c[0], &vr0, 1, NULL), fmi2Error);
+    EXPECT(f->set_real(c[0], &bad_vr, 1, &x), fmi2Error);
+    EXPECT(f->set_real(c[0], &vr0, 1, &nan), fmi2Error);
+    EXPECT(f->get_state(c[0], NULL), fmi2Error);
+    EXPECT(f->free_state(c[0], NULL), fmi2Error);
+    EXPECT(f->set_state(c[0], NULL), fmi2Error);
+    EXPECT(f->get_string(c[0], &vr0, 1, NULL), fmi2Error);
+    for (int i = 0; i < 3; i++) {
+        if (start(f, c[i], 10.0)) return 2;
+        EXPECT(f->get_real(c[i], &vr0, 1, &x), fmi2OK);          /* valid in init mode */
+        EXPECT(f->get_real(c[i], &vr0, 1, NULL), fmi2Error);
+        EXPECT(f->get_real(c[i], &bad_vr, 1, &x), fmi2Error);
+        EXPECT(f->exit_init(c[i]), fmi2OK);
+        EXPECT(f->exit_init(c[i]), fmi2Error);
+    }
+    EXPECT(f->do_step(c[0], 0.0, -1.0, fmi2True), fmi2Discard);
+    EXPECT(f->do_step(c[0], 0.0, nan, fmi2True), fmi2Discard);
+    EXPECT(f->do_step(c[0], 3.0, 0.005, fmi2True), fmi2Discard);   /* not the expected point */
+    EXPECT(f->do_step(c[0], 0.0, 20.0, fmi2True), fmi2Error);      /* past the stop time */
+    EXPECT(f->do_step(c[0], 0.0, 0.005, fmi2True), fmi2OK);
+    /* Saved states: reuse, free, serialization with wrong sizes and corrupt bytes */
+    EXPECT(f->get_state(c[0], &s), fmi2OK);
+    EXPECT(f->get_state(c[0], &s), fmi2OK);                        /* reuses s */
+    EXPECT(f->serialized_size(c[0], s, NULL), fmi2Error);
+    EXPECT(f->serialized_size(c[0], s, &size), fmi2OK);
+    buf = (fmi2Byte *)malloc(size);
+    EXPECT(f->serialize(c[0], s, buf, size - 1), fmi2Error);
+    EXPECT(f->serialize(c[0], s, buf, size), fmi2OK);
+    EXPECT(f->deserialize(c[1], buf, size - 1, &s2), fmi2Error);
+    buf[size / 2] ^= 0x5a;
+    EXPECT(f->deserialize(c[1], buf, size, &s2), fmi2Error);
+    buf[size / 2] ^= 0x5a;
+    EXPECT(f->deserialize(c[1], buf, size, &s2), fmi2OK);
+    EXPECT(f->set_state(c[1], s2), fmi2OK);
+    EXPECT(f->do_step(c[1], 0.005, 0.005, fmi2True), fmi2OK);
+    EXPECT(f->free_state(c[1], &s2), fmi2OK);
+    if (s2 != NULL) return 2;                                       /* set to NULL */
+    EXPECT(f->free_state(c[1], &s2), fmi2OK);                       /* NULL: nothing to do */
+    free(buf);
+    EXPECT(f->terminate(c[0]), fmi2OK);
+    EXPECT(f->do_step(c[0], 0.005, 0.005, fmi2True), fmi2Error);
+    EXPECT(f->set_state(c[0], s), fmi2OK);                          /* back to step mode */
+    EXPECT(f->do_step(c[0], 0.005, 0.005, fmi2True), fmi2OK);
+    EXPECT(f->free_state(c[0], &s), fmi2OK);
+    EXPECT(f->reset(c[2]), fmi2OK);
+    EXPECT(f->get_real(c[2], &vr0, 1, &x), fmi2Error);              /* instantiated again */
+    for (int i = 0; i < 3; i++) f->free_instance(c[i]);
+    f->free_instance(NULL);
+    return 0;
+}
+
+int main(int argc, char **argv) {
+    static Fmu plant, ctrl;
+    int rc;
+    if (argc < 3) {
+        fprintf(stderr, "usage: host run PLANT_DIR [CONTROLLER_DIR] | host abuse FMU_DIR\n");
+        return 1;
+    }
+    if (load(&plant, argv[2])) return 1;
+    if (argc > 3 && load(&ctrl, argv[3])) return 1;
+    if (python_is_mapped()) {
+        fprintf(stderr, "libpython is mapped into the host process\n");
+        return 3;
+    }
+    if (strcmp(argv[1], "run") == 0) rc = run(&plant, argc > 3 ? &ctrl : NULL);
+    else if (strcmp(argv[1], "abuse") == 0) rc = abuse(&plant);
+    else return 1;
+    if (rc) return rc;
+    if (live_allocations != 0) {
+        fprintf(stderr, "%ld allocations were not freed\n", live_allocations);
+        return 4;
+    }
+    dlclose(plant.lib);
+    if (argc > 3) dlclose(ctrl.lib);
+    fprintf(stderr, "OK, %ld log messages\n", messages);
+    return 0;
+}

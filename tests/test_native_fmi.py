@@ -1,0 +1,345 @@
+"""The native FMUs' FMI behaviour: status policy, instantiation checks, saved states, logging,
+many instances, a C host with no Python in its process, valgrind."""
+
+import ctypes
+import math
+import os
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackAllocateMemoryTYPE,
+                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE, fmi2FMUstate,
+                       fmi2ModelExchange, fmi2CoSimulation)
+from fmpy import calloc, free
+
+HOST = Path(__file__).with_name("c_host") / "host.c"
+NATIVE_INCLUDE = Path(__file__).resolve().parents[1] / "fmu_support" / "native"
+OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
+
+
+class Native:
+    """One instance of a native FMU through fmpy, with its log captured."""
+
+    def __init__(self, path, tmp, name="n", logging_on=True):
+        self.dir = Path(tmp) / f"{Path(path).stem}-{name}"
+        if not self.dir.exists():
+            with zipfile.ZipFile(path) as z:
+                z.extractall(self.dir)
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.log = []
+
+        def logger(env, instance, status, category, message):
+            self.log.append((status, category.decode(), message.decode()))
+
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(self.dir),
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=logging_on)
+        self.raw = self.fmu.dll
+
+    def status(self, fn, *args):
+        """Call a raw FMI function; return its status."""
+        return getattr(self.raw, fn)(self.fmu.component, *args)
+
+    def start(self, params=None, stop=None, start=0.0):
+        self.fmu.setupExperiment(startTime=start, stopTime=stop)
+        self.fmu.enterInitializationMode()
+        for name, value in (params or {}).items():
+            self.set(name, value)
+        self.fmu.exitInitializationMode()
+
+    def set(self, name, value):
+        var = next(v for v in self.md.modelVariables if v.name == name)
+        fn = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
+              "Boolean": self.fmu.setBoolean}[var.type]
+        fn([var.valueReference], [value])
+
+    def set_status(self, name, value, type_name=None):
+        var = next(v for v in self.md.modelVariables if v.name == name)
+        type_name = type_name or var.type
+        vr = (ctypes.c_uint * 1)(var.valueReference)
+        buf = (ctypes.c_double * 1)(value) if type_name == "Real" else (ctypes.c_int * 1)(int(value))
+        return self.status(f"fmi2Set{type_name}", vr, 1, buf)
+
+    def get(self, *names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def free(self):
+        self.raw.fmi2FreeInstance(self.fmu.component)
+        self.fmu.freeLibrary()
+
+
+def messages(inst):
+    return " | ".join(m for _, _, m in inst.log)
+
+
+@pytest.fixture
+def plant(native_fmus, tmp_path):
+    inst = Native(native_fmus["PneumaticIsolationTable"], tmp_path)
+    yield inst
+    inst.free()
+
+
+def test_bad_values_unknown_references_wrong_types_and_states_are_errors_naming_them(plant):
+    plant.fmu.setupExperiment(startTime=0.0, stopTime=2.0)
+    assert plant.set_status("L", -0.01) == ERROR and "L = -0.01" in messages(plant)
+    assert "must be finite and >= 0" in messages(plant)
+    assert plant.set_status("u", math.nan) == ERROR and "u = nan is not finite" in messages(plant)
+    assert plant.set_status("u", 2.0) == ERROR and "beyond its physical bound |u| <= 1" in messages(plant)
+    assert plant.set_status("m", 1e-4) == ERROR and "m = 0.0001 kg must be >= 0.001 kg" in messages(plant)
+    assert plant.set_status("seed", -3) == ERROR and "seed = -3 must be in 0 ... 2147483647" in messages(plant)
+    assert plant.set_status("z", 1.0) == ERROR and "z is an output and cannot be set" in messages(plant)
+    assert plant.set_status("L", 1, "Integer") == ERROR and "of type Real, not Integer" in messages(plant)
+    vr = (ctypes.c_uint * 1)(10 ** 6)
+    assert plant.status("fmi2SetReal", vr, 1, (ctypes.c_double * 1)(0.0)) == ERROR
+    assert "no variable with valueReference 1000000" in messages(plant)
+    out = (ctypes.c_double * 1)()
+    assert plant.status("fmi2GetReal", (ctypes.c_uint * 1)(plant.vr["z"]), 1, out) == ERROR
+    assert "fmi2GetReal is not allowed in instantiated" in messages(plant)
+    # NULL pointers are refused, not dereferenced
+    assert plant.status("fmi2SetReal", None, 1, out) == ERROR
+    assert plant.status("fmi2GetFMUstate", None) == ERROR
+    plant.fmu.enterInitializationMode()
+    plant.fmu.exitInitializationMode()
+    assert plant.set_status("L", 0.01) == ERROR and "L is a fixed parameter" in messages(plant)
+    assert plant.set_status("sigma_z", 1e-5) == OK           # tunable
+    assert all(s != FATAL for s, _, _ in plant.log)
+    assert all(c == "logStatusError" for s, c, _ in plant.log if s == ERROR)
+
+
+def test_refused_steps_discard_or_error_and_leave_the_state_unchanged(plant):
+    plant.start(stop=1.0)
+    assert plant.status("fmi2DoStep", 0.0, 0.005, 1) == OK
+    z = plant.get("z", "u_act")
+    assert plant.status("fmi2DoStep", 0.0, 0.005, 1) == DISCARD          # not the expected point
+    assert "expected 0.005" in messages(plant)
+    assert plant.status("fmi2DoStep", 0.005, 0.0, 1) == DISCARD
+    assert plant.status("fmi2DoStep", 0.005, -1.0, 1) == DISCARD
+    assert plant.status("fmi2DoStep", 0.005, 2.0, 1) == ERROR            # past the stop time
+    assert "goes past stopTime = 1" in messages(plant)
+    assert plant.get("z", "u_act") == z
+    assert plant.status("fmi2DoStep", 0.005, 0.005, 1) == OK             # still usable
+    assert any(c == "logStatusDiscard" for _, c, _ in plant.log)
+
+
+def test_instantiate_refuses_wrong_guid_type_and_missing_callbacks(native_fmus, tmp_path):
+    inst = Native(native_fmus["PneumaticIsolationTable"], tmp_path)
+    try:
+        f = inst.raw.fmi2Instantiate
+        f.restype = ctypes.c_void_p
+        guid = inst.md.guid.encode()
+        cb = ctypes.byref(inst.callbacks)
+        before = len(inst.log)
+        assert f(b"x", fmi2CoSimulation, b"{not-the-guid}", None, cb, 0, 0) is None
+        assert "GUID mismatch" in inst.log[-1][2] and "{not-the-guid}" in inst.log[-1][2]
+        assert f(b"x", fmi2ModelExchange, guid, None, cb, 0, 0) is None
+        assert "co-simulation FMU only" in inst.log[-1][2]
+        assert f(b"x", fmi2CoSimulation, None, None, cb, 0, 0) is None
+        assert f(b"x", fmi2CoSimulation, guid, None, None, 0, 0) is None
+        no_logger = fmi2CallbackFunctions()
+        no_logger.allocateMemory = inst.callbacks.allocateMemory
+        no_logger.freeMemory = inst.callbacks.freeMemory
+        assert f(b"x", fmi2CoSimulation, guid, None, ctypes.byref(no_logger), 0, 0) is None
+        assert len(inst.log) == before + 3          # each refusal that could be logged was
+        # The plant needs no resources: a NULL resource location is accepted.
+        c = f(b"x", fmi2CoSimulation, guid, None, cb, 0, 0)
+        assert c is not None
+        inst.raw.fmi2FreeInstance(ctypes.c_void_p(c))
+    finally:
+        inst.free()
+
+
+def test_saved_states_reuse_free_and_serialization_sizes(plant):
+    plant.start({"sensor_noise": True, "seed": 5}, stop=5.0)
+    s = fmi2FMUstate()
+    assert plant.status("fmi2GetFMUstate", ctypes.byref(s)) == OK
+    first = s.value
+    for k in range(10):
+        plant.fmu.doStep(k * 0.005, 0.005)
+    assert plant.status("fmi2GetFMUstate", ctypes.byref(s)) == OK
+    assert s.value == first                                  # the given state was reused
+    size = ctypes.c_size_t()
+    assert plant.status("fmi2SerializedFMUstateSize", s, ctypes.byref(size)) == OK
+    buf = ctypes.create_string_buffer(size.value)
+    assert plant.status("fmi2SerializeFMUstate", s, buf, size.value - 1) == ERROR
+    assert "too small" in messages(plant)
+    assert plant.status("fmi2SerializeFMUstate", s, buf, size.value) == OK
+    s2 = fmi2FMUstate()
+    assert plant.status("fmi2DeSerializeFMUstate", buf, size.value + 1, ctypes.byref(s2)) == ERROR
+    assert plant.status("fmi2DeSerializeFMUstate", buf, size.value, ctypes.byref(s2)) == OK
+    assert plant.status("fmi2FreeFMUstate", ctypes.byref(s)) == OK and not s
+    assert plant.status("fmi2FreeFMUstate", ctypes.byref(s)) == OK      # NULL: nothing to do
+    assert plant.status("fmi2SetFMUstate", s2) == OK
+    assert plant.status("fmi2FreeFMUstate", ctypes.byref(s2)) == OK and not s2
+
+
+def test_debug_logging_selects_categories_and_refuses_unknown_ones(plant):
+    arr = (ctypes.c_char_p * 1)(b"noSuchCategory")
+    assert plant.status("fmi2SetDebugLogging", 1, 1, arr) == ERROR
+    assert "unknown log category 'noSuchCategory'" in plant.log[-1][2]
+    arr = (ctypes.c_char_p * 1)(b"logAll")
+    assert plant.status("fmi2SetDebugLogging", 1, 1, arr) == OK
+    plant.fmu.setupExperiment(startTime=0.0)
+    plant.set_status("L", -1.0)
+    assert plant.log[-1][1] == "logAll"                     # logAll: every message as logAll
+    arr = (ctypes.c_char_p * 1)(b"logStatusError")
+    assert plant.status("fmi2SetDebugLogging", 1, 1, arr) == OK
+    plant.fmu.enterInitializationMode()
+    plant.fmu.exitInitializationMode()
+    n = len(plant.log)
+    assert plant.status("fmi2DoStep", 0.0, -1.0, 1) == DISCARD   # logStatusDiscard: not selected
+    assert len(plant.log) == n
+    assert plant.set_status("L", 1.0) == ERROR and plant.log[-1][1] == "logStatusError"
+
+
+def test_outputs_valid_in_initialization_mode_and_reset(plant):
+    plant.fmu.setupExperiment(startTime=0.0)
+    plant.fmu.enterInitializationMode()
+    plant.set("z0", 0.001)
+    assert plant.get("z", "z_meas") == [0.001, 0.001]        # from the parameters set so far
+    plant.set("z0", 0.002)
+    assert plant.get("z")[0] == 0.002
+    plant.fmu.exitInitializationMode()
+    plant.fmu.doStep(0.0, 0.01)
+    plant.fmu.reset()
+    assert plant.status("fmi2GetReal", (ctypes.c_uint * 1)(plant.vr["z"]), 1,
+                        (ctypes.c_double * 1)()) == ERROR     # instantiated again
+    plant.start()
+    assert plant.get("z")[0] == 0.0                           # z0 back at its start value
+
+
+def test_variable_step_size_flag_is_true_only_where_any_step_is_accepted(native_fmus, tmp_path):
+    plant = read_model_description(str(native_fmus["PneumaticIsolationTable"]))
+    rt = read_model_description(str(native_fmus["RateTransition"]))
+    assert plant.coSimulation.canHandleVariableCommunicationStepSize is True
+    assert rt.coSimulation.canHandleVariableCommunicationStepSize is False
+    inst = Native(native_fmus["RateTransition"], tmp_path)
+    try:
+        inst.start()
+        assert inst.status("fmi2DoStep", 0.0, 0.003, 1) == DISCARD      # does not divide T_y
+        assert "must divide T_y" in messages(inst)
+        assert inst.status("fmi2DoStep", 0.0, 0.005, 1) == OK
+        assert inst.status("fmi2DoStep", 0.005, 0.01, 1) == DISCARD     # must stay 5 ms
+    finally:
+        inst.free()
+
+
+def _run_plant(inst, steps, u_of_t):
+    t, out = 0.0, []
+    for h in steps:
+        inst.fmu.setReal([inst.vr["u"]], [u_of_t(t)])
+        inst.fmu.doStep(t, h)
+        t += h
+        out.append(inst.get("z", "dz", "p_a", "z_meas", "u_act"))
+    return np.array(out)
+
+
+def test_many_instances_in_one_process_are_independent(native_fmus, tmp_path):
+    pulse = lambda t: 2.7e-4 if 0.1 <= t < 0.105 - 1e-12 else 0.0  # noqa: E731
+    insts = [Native(native_fmus["PneumaticIsolationTable"], tmp_path, name=f"i{k}")
+             for k in range(12)]
+    try:
+        for k, inst in enumerate(insts):
+            inst.start({"sensor_noise": True, "seed": k % 3})
+        steps = [0.005] * 100
+        # Interleaved: one step of each instance in turn.
+        results = [[] for _ in insts]
+        t = 0.0
+        for h in steps:
+            for k, inst in enumerate(insts):
+                inst.fmu.setReal([inst.vr["u"]], [pulse(t)])
+                inst.fmu.doStep(t, h)
+                results[k].append(inst.get("z_meas", "p_a_meas"))
+            t += h
+        alone = Native(native_fmus["PneumaticIsolationTable"], tmp_path, name="alone")
+        alone.start({"sensor_noise": True, "seed": 1})
+        ref = _run_plant(alone, steps, pulse)[:, [3]]
+        alone.free()
+        for k in range(len(insts)):
+            assert np.array_equal(np.array(results[k])[:, :1], ref) == (k % 3 == 1)
+    finally:
+        for inst in insts:
+            inst.free()
+
+
+# -- the C host: no Python in the process ---------------------------------------------------
+
+@pytest.fixture(scope="module")
+def c_host(tmp_path_factory, native_fmus):
+    folder = tmp_path_factory.mktemp("c_host")
+    exe = folder / "host"
+    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
+                    "-D_POSIX_C_SOURCE=200809L", "-I", str(NATIVE_INCLUDE), "-o", str(exe),
+                    str(HOST), "-ldl", "-lm"], check=True)
+    dirs = {}
+    for name, path in native_fmus.items():
+        dirs[name] = folder / name
+        with zipfile.ZipFile(path) as z:
+            z.extractall(dirs[name])
+    return exe, dirs
+
+
+def _fmpy_open_loop(path, tmp):
+    inst = Native(path, tmp, name="ref", logging_on=False)
+    try:
+        inst.start({"sensor_noise": True, "seed": 3}, stop=5.0)
+        names = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")
+        rows = [inst.get(*names)]
+        for k in range(1000):
+            t = k * 0.005
+            inst.fmu.setReal([inst.vr["u"]], [2.7e-4 if 0.1 - 1e-12 <= t < 0.105 - 1e-12 else 0.0])
+            inst.fmu.doStep(t, 0.005)
+            rows.append(inst.get(*names))
+        return np.array(rows)
+    finally:
+        inst.free()
+
+
+def test_c_host_runs_the_plant_without_python_and_matches_fmpy(c_host, native_fmus, tmp_path):
+    exe, dirs = c_host
+    proc = subprocess.run(["env", "-i", str(exe), "run", str(dirs["PneumaticIsolationTable"])],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr              # 3 would mean libpython is mapped
+    data = np.genfromtxt(proc.stdout.splitlines(), delimiter=",", names=True)
+    ref = _fmpy_open_loop(native_fmus["PneumaticIsolationTable"], tmp_path)
+    got = np.column_stack([data[n] for n in data.dtype.names[2:]])
+    assert got.shape == ref.shape == (1001, 9)
+    assert np.array_equal(got, ref)                       # the same binary: the same bits
+    # and the physics: a 5 ms pulse of 2.7e-4 kg/s leaves 31.6 um
+    assert data["z"][-1] == pytest.approx(3.162e-5, rel=1e-3)
+
+
+def test_c_host_100_runs_never_crash(c_host):
+    exe, dirs = c_host
+    outputs = set()
+    for _ in range(100):
+        proc = subprocess.run(["env", "-i", str(exe), "run", str(dirs["PneumaticIsolationTable"])],
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 0, proc.stderr
+        outputs.add(proc.stdout)
+    assert len(outputs) == 1                              # and give the same result every time
+
+
+@pytest.mark.parametrize("model", ["PneumaticIsolationTable", "RateTransition"])
+def test_legal_and_illegal_calls_under_valgrind_no_invalid_access_no_leak(c_host, model):
+    exe, dirs = c_host
+    if shutil.which("valgrind") is None:
+        pytest.fail("valgrind is needed (apt-get install -y valgrind)")
+    proc = subprocess.run(["valgrind", "-q", "--error-exitcode=9", "--leak-check=full",
+                           "--errors-for-leak-kinds=definite,indirect", str(exe), "abuse",
+                           str(dirs[model])], capture_output=True, text=True, timeout=600,
+                          env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")})
+    # 9: valgrind found an invalid access or a leak; 2: a wrong status; 4: the host's
+    # allocation count did not return to zero after every instance was freed.
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "OK" in proc.stderr
