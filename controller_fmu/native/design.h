@@ -1,0 +1,72 @@
+/*
+ * design.h: the controller's design at initialization (Eq. 3-12, 22-26), the C
+ * twin of controller_fmu/design.py and estimator.kalman_gain.
+ *
+ * Every solve is done in a basis balanced by the diagonal scaling of LAPACK
+ * dgebal (powers of two, hence exact, the same scaling scipy.linalg.matrix_balance
+ * gives), and each result is checked by its residual scaled by the diagonal of
+ * the solution, as the Python design does.
+ */
+#ifndef CTL_DESIGN_H
+#define CTL_DESIGN_H
+
+#include <stddef.h>
+
+#include "linalg.h"
+
+/* Largest n = T_y / T_u any build supports (N_BUILT is 4, 6 or 8). */
+#define CTL_NMAX 8
+/* Largest number of delay states: q has 20 entries, 4 of them physical. */
+#define CTL_DMAX (LA_MAX - 4)
+
+/* The design model (Eq. 1): the seven coefficients the controller has as parameters. */
+typedef struct {
+    double k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u;
+} CtlCoefficients;
+
+/* What the design is computed from. */
+typedef struct {
+    CtlCoefficients coeffs;
+    double T_u;              /* input period [s] */
+    int n;                   /* T_y / T_u, 1 .. CTL_NMAX */
+    int d;                   /* delay states (L + extra_delay) / T_u, 1 .. CTL_DMAX */
+    double q[LA_MAX];        /* diagonal of Q, the first 4 + d entries are used */
+    double R;                /* input weight */
+    int kalman;              /* compute the Kalman gain */
+    int kalman_steps;        /* model steps per correction: n (lifted) or 1 (Eq. 24) */
+    double R_e[4], R_v[4];   /* noise variances (Eq. 25, 26) */
+} CtlDesignInput;
+
+/* Everything the laws and the filter need; plain data (copied with a saved state). */
+typedef struct {
+    int n, d, N;                        /* N = 4 + d */
+    double A[4][4], B[4];               /* ZOH model at T_u */
+    la_mat At;                          /* delay-augmented model (Eq. 3-4) */
+    double Bt[LA_MAX];
+    double F[LA_MAX];                   /* u = -F x~ */
+    la_mat P;                           /* Lyapunov matrix (Eq. 10) */
+    la_mat Am;                          /* A~^n (Eq. 8) */
+    double Bm[LA_MAX][CTL_NMAX];        /* [A~^(n-1) B~ ... B~] */
+    double X[CTL_NMAX][CTL_NMAX];       /* Bm' P Bm */
+    double Y[LA_MAX][CTL_NMAX];         /* Am' P Bm */
+    la_mat W;                           /* Am' P Am - P */
+    double riccati_residual, lyapunov_residual, radius;
+    int has_kalman;
+    double K[4][4];                     /* Kalman gain, x+ = x- + K (y - x-) */
+    double kalman_P[4][4];              /* steady-state prior covariance */
+    double kalman_residual;
+} CtlDesign;
+
+/* Largest acceptable scaled residual of a Riccati or Lyapunov solution. */
+#define CTL_RESIDUAL_TOLERANCE 1e-8
+
+/* Compute the design. Returns 0, or nonzero with `why` saying what is wrong. */
+CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_size);
+
+/* x' M x over the first n entries. */
+CTL_API double ctl_quadratic(int n, const la_mat *M, const double *x);
+
+/* Python's repr() of a float (shortest round-trip digits), for messages. */
+CTL_API void ctl_repr(double x, char *buf, size_t size);
+
+#endif /* CTL_DESIGN_H */

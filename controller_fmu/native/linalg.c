@@ -1,0 +1,653 @@
+/*
+ * linalg.c: the dense linear algebra of the controller's design (see linalg.h).
+ */
+#include <float.h>
+#include <math.h>
+#include <string.h>
+
+#include "linalg.h"
+
+CTL_API void la_zero(la_mat *A) { memset(A, 0, sizeof *A); }
+
+CTL_API void la_eye(int n, la_mat *A)
+{
+    la_zero(A);
+    for (int i = 0; i < n; i++) A->a[i][i] = 1.0;
+}
+
+CTL_API void la_mul(int r, int k, int c, const la_mat *A, const la_mat *B, la_mat *C)
+{
+    for (int i = 0; i < r; i++)
+        for (int j = 0; j < c; j++) {
+            double s = 0.0;
+            for (int l = 0; l < k; l++) s += A->a[i][l] * B->a[l][j];
+            C->a[i][j] = s;
+        }
+}
+
+CTL_API void la_mul_tn(int r, int k, int c, const la_mat *A, const la_mat *B, la_mat *C)
+{
+    for (int i = 0; i < r; i++)
+        for (int j = 0; j < c; j++) {
+            double s = 0.0;
+            for (int l = 0; l < k; l++) s += A->a[l][i] * B->a[l][j];
+            C->a[i][j] = s;
+        }
+}
+
+CTL_API void la_mul_nt(int r, int k, int c, const la_mat *A, const la_mat *B, la_mat *C)
+{
+    for (int i = 0; i < r; i++)
+        for (int j = 0; j < c; j++) {
+            double s = 0.0;
+            for (int l = 0; l < k; l++) s += A->a[i][l] * B->a[j][l];
+            C->a[i][j] = s;
+        }
+}
+
+CTL_API void la_transpose(int r, int c, const la_mat *A, la_mat *T)
+{
+    for (int i = 0; i < r; i++)
+        for (int j = 0; j < c; j++) T->a[j][i] = A->a[i][j];
+}
+
+CTL_API double la_norm_inf(int r, int c, const la_mat *A)
+{
+    double norm = 0.0;
+    for (int i = 0; i < r; i++) {
+        double s = 0.0;
+        for (int j = 0; j < c; j++) s += fabs(A->a[i][j]);
+        if (s > norm) norm = s;
+    }
+    return norm;
+}
+
+CTL_API int la_lu(int n, la_mat *A, int *piv)
+{
+    int singular = 0;
+    for (int k = 0; k < n; k++) {
+        int p = k;
+        double best = fabs(A->a[k][k]);
+        for (int i = k + 1; i < n; i++)
+            if (fabs(A->a[i][k]) > best) { best = fabs(A->a[i][k]); p = i; }
+        piv[k] = p;
+        if (p != k)
+            for (int j = 0; j < n; j++) {
+                double t = A->a[k][j]; A->a[k][j] = A->a[p][j]; A->a[p][j] = t;
+            }
+        if (A->a[k][k] == 0.0) { singular = 1; continue; }
+        for (int i = k + 1; i < n; i++) {
+            double f = A->a[i][k] / A->a[k][k];
+            A->a[i][k] = f;
+            for (int j = k + 1; j < n; j++) A->a[i][j] -= f * A->a[k][j];
+        }
+    }
+    return singular;
+}
+
+CTL_API void la_lu_solve(int n, const la_mat *LU, const int *piv, int c, la_mat *B)
+{
+    for (int k = 0; k < n; k++)
+        if (piv[k] != k)
+            for (int j = 0; j < c; j++) {
+                double t = B->a[k][j]; B->a[k][j] = B->a[piv[k]][j]; B->a[piv[k]][j] = t;
+            }
+    for (int j = 0; j < c; j++) {
+        for (int i = 1; i < n; i++) {
+            double s = B->a[i][j];
+            for (int l = 0; l < i; l++) s -= LU->a[i][l] * B->a[l][j];
+            B->a[i][j] = s;
+        }
+        for (int i = n - 1; i >= 0; i--) {
+            double s = B->a[i][j];
+            for (int l = i + 1; l < n; l++) s -= LU->a[i][l] * B->a[l][j];
+            B->a[i][j] = s / LU->a[i][i];
+        }
+    }
+}
+
+CTL_API int la_cholesky_ok(int n, const la_mat *A)
+{
+    la_mat L = {{{0}}};
+    la_zero(&L);
+    for (int j = 0; j < n; j++) {
+        double s = A->a[j][j];
+        for (int k = 0; k < j; k++) s -= L.a[j][k] * L.a[j][k];
+        if (!(s > 0.0)) return 0;
+        L.a[j][j] = sqrt(s);
+        for (int i = j + 1; i < n; i++) {
+            double t = A->a[i][j];
+            for (int k = 0; k < j; k++) t -= L.a[i][k] * L.a[j][k];
+            L.a[i][j] = t / L.a[j][j];
+        }
+    }
+    return 1;
+}
+
+/* ---- matrix exponential ----------------------------------------------------------- */
+
+/* w_out = |A| w_in, the power iteration scipy uses to bound ||A^(2m+1)|| (row-major:
+ * the infinity norm; scipy's column-major view of a C array is the transpose). */
+static void abs_spin(int n, const la_mat *absA, const double *in, double *out)
+{
+    for (int i = 0; i < n; i++) {
+        double s = 0.0;
+        for (int j = 0; j < n; j++) s += absA->a[i][j] * in[j];
+        out[i] = s;
+    }
+}
+
+static double vmax(int n, const double *w)
+{
+    double m = 0.0;
+    for (int i = 0; i < n; i++) if (w[i] > m) m = w[i];
+    return m;
+}
+
+static void spin_twice(int n, const la_mat *absA, double *w0, double *w1, int times)
+{
+    for (int t = 0; t < times; t++) {
+        abs_spin(n, absA, w1, w0);
+        abs_spin(n, absA, w0, w1);
+    }
+}
+
+static int ell(double temp, double normA, double coeff, double div)
+{
+    int lm = (int)ceil(log2(temp / normA / coeff) / div);
+    return lm < 0 ? 0 : lm;
+}
+
+/* U, V of the Pade approximant of order m from the powers; R = (V - U)^-1 (V + U). */
+static void pade(int n, int m, const la_mat *A, const la_mat *A2, const la_mat *A4,
+                 const la_mat *A6, const la_mat *A8, la_mat *R)
+{
+    static const double b3[] = {120.0, 60.0, 12.0, 1.0};
+    static const double b5[] = {30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0};
+    static const double b7[] = {17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0,
+                                56.0, 1.0};
+    static const double b9[] = {17643225600.0, 8821612800.0, 2075673600.0, 302702400.0,
+                                30270240.0, 2162160.0, 110880.0, 3960.0, 90.0, 1.0};
+    static const double b13[] = {64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+                                 1187353796428800.0, 129060195264000.0, 10559470521600.0,
+                                 670442572800.0, 33522128640.0, 1323241920.0, 40840800.0,
+                                 960960.0, 16380.0, 182.0, 1.0};
+    la_mat inner = {{{0}}}, U = {{{0}}}, V = {{{0}}}, T = {{{0}}}, M = {{{0}}};
+    la_zero(&inner);
+    la_zero(&V);
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            double e = (i == j) ? 1.0 : 0.0;
+            double a2 = A2->a[i][j], a4 = A4->a[i][j], a6 = A6->a[i][j];
+            switch (m) {
+            case 3:
+                inner.a[i][j] = a2 + b3[1] * e;
+                V.a[i][j] = b3[2] * a2 + b3[0] * e;
+                break;
+            case 5:
+                inner.a[i][j] = a4 + b5[3] * a2 + b5[1] * e;
+                V.a[i][j] = b5[4] * a4 + b5[2] * a2 + b5[0] * e;
+                break;
+            case 7:
+                inner.a[i][j] = a6 + b7[5] * a4 + b7[3] * a2 + b7[1] * e;
+                V.a[i][j] = b7[6] * a6 + b7[4] * a4 + b7[2] * a2 + b7[0] * e;
+                break;
+            case 9: {
+                double a8 = A8->a[i][j];
+                inner.a[i][j] = a8 + b9[7] * a6 + b9[5] * a4 + b9[3] * a2 + b9[1] * e;
+                V.a[i][j] = b9[8] * a8 + b9[6] * a6 + b9[4] * a4 + b9[2] * a2 + b9[0] * e;
+                break;
+            }
+            default:
+                /* inner = N, T = M (for A6 (..)), V = R part, later + A6 (P part) */
+                inner.a[i][j] = b13[7] * a6 + b13[5] * a4 + b13[3] * a2 + b13[1] * e;
+                V.a[i][j] = b13[6] * a6 + b13[4] * a4 + b13[2] * a2 + b13[0] * e;
+                break;
+            }
+        }
+    if (m == 13) {
+        la_mat Pq = {{{0}}}, Mw = {{{0}}}, prod = {{{0}}};
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) {
+                double a2 = A2->a[i][j], a4 = A4->a[i][j], a6 = A6->a[i][j];
+                Pq.a[i][j] = b13[12] * a6 + b13[10] * a4 + b13[8] * a2;
+                Mw.a[i][j] = a6 + b13[11] * a4 + b13[9] * a2;
+            }
+        la_mul(n, n, n, A6, &Pq, &prod);
+        for (int i = 0; i < n; i++) for (int j = 0; j < n; j++) V.a[i][j] += prod.a[i][j];
+        la_mul(n, n, n, A6, &Mw, &prod);
+        for (int i = 0; i < n; i++) for (int j = 0; j < n; j++) inner.a[i][j] += prod.a[i][j];
+    }
+    la_mul(n, n, n, A, &inner, &U);
+    /* R = I + 2 (V - U)^-1 U */
+    int piv[LA_MAX];
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) M.a[i][j] = V.a[i][j] - U.a[i][j];
+    T = U;
+    la_lu(n, &M, piv);
+    la_lu_solve(n, &M, piv, n, &T);
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) R->a[i][j] = 2.0 * T.a[i][j] + (i == j ? 1.0 : 0.0);
+}
+
+CTL_API void la_expm(int n, const la_mat *A, la_mat *E)
+{
+    static const double theta[5] = {1.495585217958292e-002, 2.539398330063230e-001,
+                                    9.504178996162932e-001, 2.097847961257068e+000,
+                                    4.250000000000000e+000};
+    static const double coeff[5] = {1.1191048088221578e-11, 1.1167770708198077e-06,
+                                    4.9826124310493469e-01, 6.5662862500000000e+05,
+                                    1.2573361865339437e+19};
+    int diagonal = 1;
+    for (int i = 0; i < n && diagonal; i++)
+        for (int j = 0; j < n; j++)
+            if (i != j && A->a[i][j] != 0.0) { diagonal = 0; break; }
+    la_zero(E);
+    if (diagonal) {
+        for (int i = 0; i < n; i++) E->a[i][i] = exp(A->a[i][i]);
+        return;
+    }
+    la_mat A1 = *A, A2 = {{{0}}}, A4 = {{{0}}}, A6 = {{{0}}}, A8 = {{{0}}}, A10 = {{{0}}}, absA = {{{0}}};
+    double w0[LA_MAX], w1[LA_MAX], ones[LA_MAX];
+    int m = 0, s = 0;
+    for (int i = 0; i < n; i++) {
+        ones[i] = 1.0;
+        for (int j = 0; j < n; j++) absA.a[i][j] = fabs(A->a[i][j]);
+    }
+    abs_spin(n, &absA, ones, w1);
+    double normA = vmax(n, w1);
+    la_mul(n, n, n, &A1, &A1, &A2);
+    la_mul(n, n, n, &A2, &A2, &A4);
+    la_mul(n, n, n, &A4, &A2, &A6);
+    la_zero(&A8);
+    double d4 = pow(la_norm_inf(n, n, &A4), 0.25);
+    double d6 = pow(la_norm_inf(n, n, &A6), 1.0 / 6.0);
+    double eta0 = fmax(d4, d6);
+    spin_twice(n, &absA, w0, w1, 3);                             /* |A|^7 */
+    if (eta0 < theta[0] && ell(vmax(n, w1), normA, coeff[0], 6.0) == 0) m = 3;
+    if (!m) {
+        spin_twice(n, &absA, w0, w1, 2);                         /* |A|^11 */
+        if (eta0 < theta[1] && ell(vmax(n, w1), normA, coeff[1], 10.0) == 0) m = 5;
+    }
+    double d8 = 0.0, eta2 = 0.0;
+    if (!m) {
+        la_mul(n, n, n, &A4, &A4, &A8);
+        d8 = pow(la_norm_inf(n, n, &A8), 0.125);
+        eta2 = fmax(d6, d8);
+        spin_twice(n, &absA, w0, w1, 2);                         /* |A|^15 */
+        if (eta2 < theta[2] && ell(vmax(n, w1), normA, coeff[2], 14.0) == 0) m = 7;
+    }
+    if (!m) {
+        spin_twice(n, &absA, w0, w1, 2);                         /* |A|^19 */
+        if (eta2 < theta[3] && ell(vmax(n, w1), normA, coeff[3], 18.0) == 0) m = 9;
+    }
+    if (!m) {
+        la_mul(n, n, n, &A6, &A4, &A10);
+        double d10 = pow(la_norm_inf(n, n, &A10), 0.1);
+        double eta4 = fmin(eta2, fmax(d8, d10));
+        s = (int)ceil(log2(eta4 / theta[4]));
+        s = s < 0 ? 0 : s;
+        if (s != 0) {
+            double f = pow(2.0, -s);
+            for (int i = 0; i < n; i++)
+                for (int j = 0; j < n; j++) absA.a[i][j] *= f;
+            double g = pow(2.0, -19.0 * s);
+            for (int i = 0; i < n; i++) w1[i] *= g;
+            normA *= f;
+        }
+        spin_twice(n, &absA, w0, w1, 4);                         /* |A|^27 */
+        s += ell(vmax(n, w1), normA, coeff[4], 26.0);
+        m = 13;
+        if (s != 0) {
+            double s0 = pow(2.0, -s), s1 = pow(4.0, -s), s2 = pow(16.0, -s), s3 = pow(64.0, -s);
+            for (int i = 0; i < n; i++)
+                for (int j = 0; j < n; j++) {
+                    A1.a[i][j] *= s0; A2.a[i][j] *= s1; A4.a[i][j] *= s2; A6.a[i][j] *= s3;
+                }
+        }
+    }
+    pade(n, m, &A1, &A2, &A4, &A6, &A8, E);
+    for (int k = 0; k < s; k++) {
+        la_mat T = *E;
+        la_mul(n, n, n, &T, &T, E);
+    }
+}
+
+/* ---- balancing --------------------------------------------------------------------- */
+
+CTL_API void la_balance(int n, const la_mat *A0, double *scale)
+{
+    /* LAPACK 3.12 dgebal, job = 'S', ilo = 1, ihi = n. */
+    const double sclfac = 2.0, factor = 0.95;
+    const double sfmin1 = DBL_MIN / (DBL_EPSILON), sfmax1 = 1.0 / sfmin1;
+    const double sfmin2 = sfmin1 * sclfac, sfmax2 = 1.0 / sfmin2;
+    la_mat A = *A0;
+    for (int i = 0; i < n; i++) scale[i] = 1.0;
+    int noconv = 1, sweeps = 0;
+    while (noconv && sweeps++ < 1000) {
+        noconv = 0;
+        for (int i = 0; i < n; i++) {
+            double c = 0.0, r = 0.0, ca = 0.0, ra = 0.0;
+            for (int k = 0; k < n; k++) {
+                c = hypot(c, A.a[k][i]);
+                r = hypot(r, A.a[i][k]);
+                if (fabs(A.a[k][i]) > ca) ca = fabs(A.a[k][i]);
+                if (fabs(A.a[i][k]) > ra) ra = fabs(A.a[i][k]);
+            }
+            if (c == 0.0 || r == 0.0) continue;
+            if (isnan(c + ca + r + ra)) return;
+            double g = r / sclfac, f = 1.0, s = c + r;
+            while (c < g && fmax(f, fmax(c, ca)) < sfmax2 && fmin(r, fmin(g, ra)) > sfmin2) {
+                f *= sclfac; c *= sclfac; ca *= sclfac;
+                r /= sclfac; g /= sclfac; ra /= sclfac;
+            }
+            g = c / sclfac;
+            while (g >= r && fmax(r, ra) < sfmax2 && fmin(fmin(f, c), fmin(g, ca)) > sfmin2) {
+                f /= sclfac; c /= sclfac; g /= sclfac; ca /= sclfac;
+                r *= sclfac; ra *= sclfac;
+            }
+            if (c + r >= factor * s) continue;
+            if (f < 1.0 && scale[i] < 1.0 && f * scale[i] <= sfmin1) continue;
+            if (f > 1.0 && scale[i] > 1.0 && scale[i] >= sfmax1 / f) continue;
+            g = 1.0 / f;
+            scale[i] *= f;
+            noconv = 1;
+            for (int k = 0; k < n; k++) A.a[i][k] *= g;
+            for (int k = 0; k < n; k++) A.a[k][i] *= f;
+        }
+    }
+}
+
+/* ---- Riccati and Stein equations --------------------------------------------------- */
+
+static double rel_change(int n, const la_mat *X, const la_mat *Y)
+{
+    /* max |X - Y|_ij / sqrt(|Y_ii Y_jj|): unit-free, like the design's scaled residual */
+    double worst = 0.0;
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            double d = sqrt(fabs(Y->a[i][i] * Y->a[j][j]));
+            if (d == 0.0) d = 1.0;
+            double e = fabs(X->a[i][j] - Y->a[i][j]) / d;
+            if (!(e <= worst)) worst = e;
+        }
+    return worst;
+}
+
+CTL_API int la_dare_sda(int n, const la_mat *A, const la_mat *G, const la_mat *Q, la_mat *X)
+{
+    la_mat Ak = *A, Gk = *G, Hk = *Q;
+    for (int it = 0; it < 100; it++) {
+        la_mat W = {{{0}}}, T = {{{0}}}, T2 = {{{0}}}, AW = {{{0}}}, Hn = {{{0}}};
+        int piv[LA_MAX];
+        /* W = I + G H;  W^-1 A and W^-1 G through one LU */
+        la_mul(n, n, n, &Gk, &Hk, &W);
+        for (int i = 0; i < n; i++) W.a[i][i] += 1.0;
+        if (la_lu(n, &W, piv)) return 1;
+        T = Ak;                                   /* W^-1 A */
+        la_lu_solve(n, &W, piv, n, &T);
+        T2 = Gk;                                  /* W^-1 G */
+        la_lu_solve(n, &W, piv, n, &T2);
+        /* A+ = A W^-1 A ; G+ = G + A W^-1 G A' ; H+ = H + A' H W^-1 A */
+        la_mat An = {{{0}}}, Gn = {{{0}}}, tmp = {{{0}}};
+        la_mul(n, n, n, &Ak, &T, &An);
+        la_mul(n, n, n, &Ak, &T2, &AW);
+        la_mul_nt(n, n, n, &AW, &Ak, &tmp);
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) Gn.a[i][j] = Gk.a[i][j] + 0.5 * (tmp.a[i][j] + tmp.a[j][i]);
+        la_mul(n, n, n, &Hk, &T, &AW);           /* H W^-1 A */
+        la_mul_tn(n, n, n, &Ak, &AW, &tmp);       /* A' H W^-1 A */
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) Hn.a[i][j] = Hk.a[i][j] + 0.5 * (tmp.a[i][j] + tmp.a[j][i]);
+        double change = rel_change(n, &Hn, &Hk);
+        Ak = An; Gk = Gn; Hk = Hn;
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                if (!isfinite(Hk.a[i][j])) return 1;
+        if (change <= 1e-15) { *X = Hk; return 0; }
+    }
+    *X = Hk;
+    return 1;
+}
+
+static int stein_doubling(int n, const la_mat *A, const la_mat *Q, la_mat *X)
+{
+    la_mat Ak = *A, Xk = *Q;
+    for (int it = 0; it < 100; it++) {
+        la_mat T = {{{0}}}, add = {{{0}}}, A2 = {{{0}}};
+        la_mul(n, n, n, &Xk, &Ak, &T);
+        la_mul_tn(n, n, n, &Ak, &T, &add);          /* A' X A */
+        double worst = 0.0;
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) {
+                double d = sqrt(fabs(Xk.a[i][i] * Xk.a[j][j]));
+                if (d == 0.0) d = 1.0;
+                double e = fabs(add.a[i][j]) / d;
+                if (!(e <= worst)) worst = e;
+            }
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) Xk.a[i][j] += 0.5 * (add.a[i][j] + add.a[j][i]);
+        la_mul(n, n, n, &Ak, &Ak, &A2);
+        Ak = A2;
+        if (!isfinite(worst)) return 1;
+        if (worst <= 1e-17) { *X = Xk; return 0; }
+    }
+    *X = Xk;
+    return 1;
+}
+
+CTL_API int la_stein(int n, const la_mat *A, const la_mat *Q, la_mat *X)
+{
+    if (stein_doubling(n, A, Q, X)) return 1;
+    /* One refinement: X + E with A' E A - E + Res = 0, Res the residual of X. */
+    la_mat T = {{{0}}}, R = {{{0}}}, E = {{{0}}};
+    la_mul(n, n, n, X, A, &T);
+    la_mul_tn(n, n, n, A, &T, &R);
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) R.a[i][j] += Q->a[i][j] - X->a[i][j];
+    for (int i = 0; i < n; i++)
+        for (int j = i; j < n; j++) R.a[i][j] = R.a[j][i] = 0.5 * (R.a[i][j] + R.a[j][i]);
+    if (stein_doubling(n, A, &R, &E)) return 0;     /* the unrefined X stands */
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) X->a[i][j] += E.a[i][j];
+    return 0;
+}
+
+/* ---- eigenvalues ------------------------------------------------------------------- */
+
+CTL_API int la_eigenvalues(int n, const la_mat *A0, double *wr, double *wi)
+{
+    /* 1-based copy: elimination to Hessenberg form, then the shifted QR iteration. */
+    /* Balanced first (as LAPACK dgeev does): the delay chain makes the
+     * unbalanced matrix's small eigenvalues very sensitive. */
+    double a[LA_MAX + 1][LA_MAX + 1], d[LA_MAX];
+    la_balance(n, A0, d);
+    for (int i = 1; i <= n; i++)
+        for (int j = 1; j <= n; j++) a[i][j] = A0->a[i - 1][j - 1] / d[i - 1] * d[j - 1];
+    for (int m = 2; m < n; m++) {
+        double x = 0.0;
+        int i = m;
+        for (int j = m; j <= n; j++)
+            if (fabs(a[j][m - 1]) > fabs(x)) { x = a[j][m - 1]; i = j; }
+        if (i != m) {
+            for (int j = m - 1; j <= n; j++) { double t = a[i][j]; a[i][j] = a[m][j]; a[m][j] = t; }
+            for (int j = 1; j <= n; j++) { double t = a[j][i]; a[j][i] = a[j][m]; a[j][m] = t; }
+        }
+        if (x != 0.0)
+            for (i = m + 1; i <= n; i++) {
+                double y = a[i][m - 1];
+                if (y != 0.0) {
+                    y /= x;
+                    a[i][m - 1] = y;
+                    for (int j = m; j <= n; j++) a[i][j] -= y * a[m][j];
+                    for (int j = 1; j <= n; j++) a[j][m] += y * a[j][i];
+                }
+            }
+    }
+    for (int i = 1; i <= n; i++)
+        for (int j = 1; j < i - 1; j++) a[i][j] = 0.0;
+    double anorm = 0.0;
+    for (int i = 1; i <= n; i++)
+        for (int j = (i > 1 ? i - 1 : 1); j <= n; j++) anorm += fabs(a[i][j]);
+    int nn = n, l = 1;
+    double t = 0.0, x, y, z, w, v, u, s, r = 0.0, q = 0.0, p = 0.0;
+    while (nn >= 1) {
+        int its = 0;
+        do {
+            for (l = nn; l >= 2; l--) {
+                s = fabs(a[l - 1][l - 1]) + fabs(a[l][l]);
+                if (s == 0.0) s = anorm;
+                if (fabs(a[l][l - 1]) <= DBL_EPSILON * 0.5 * s) { a[l][l - 1] = 0.0; break; }
+            }
+            x = a[nn][nn];
+            if (l == nn) {
+                wr[nn - 1] = x + t;
+                wi[nn - 1] = 0.0;
+                nn--;
+            } else {
+                y = a[nn - 1][nn - 1];
+                w = a[nn][nn - 1] * a[nn - 1][nn];
+                if (l == nn - 1) {
+                    p = 0.5 * (y - x);
+                    q = p * p + w;
+                    z = sqrt(fabs(q));
+                    x += t;
+                    if (q >= 0.0) {
+                        z = p + (p >= 0.0 ? fabs(z) : -fabs(z));
+                        wr[nn - 2] = wr[nn - 1] = x + z;
+                        if (z != 0.0) wr[nn - 1] = x - w / z;
+                        wi[nn - 2] = wi[nn - 1] = 0.0;
+                    } else {
+                        wr[nn - 2] = wr[nn - 1] = x + p;
+                        wi[nn - 2] = -z;
+                        wi[nn - 1] = z;
+                    }
+                    nn -= 2;
+                } else {
+                    int m;
+                    if (its == 60) return 1;
+                    if (its == 10 || its == 20 || its == 40) {
+                        t += x;
+                        for (int i = 1; i <= nn; i++) a[i][i] -= x;
+                        s = fabs(a[nn][nn - 1]) + fabs(a[nn - 1][nn - 2]);
+                        y = x = 0.75 * s;
+                        w = -0.4375 * s * s;
+                    }
+                    ++its;
+                    for (m = nn - 2; m >= l; m--) {
+                        z = a[m][m];
+                        r = x - z;
+                        s = y - z;
+                        p = (r * s - w) / a[m + 1][m] + a[m][m + 1];
+                        q = a[m + 1][m + 1] - z - r - s;
+                        r = a[m + 2][m + 1];
+                        s = fabs(p) + fabs(q) + fabs(r);
+                        p /= s; q /= s; r /= s;
+                        if (m == l) break;
+                        u = fabs(a[m][m - 1]) * (fabs(q) + fabs(r));
+                        v = fabs(p) * (fabs(a[m - 1][m - 1]) + fabs(z) + fabs(a[m + 1][m + 1]));
+                        if (u <= DBL_EPSILON * 0.5 * v) break;
+                    }
+                    for (int i = m + 2; i <= nn; i++) {
+                        a[i][i - 2] = 0.0;
+                        if (i != m + 2) a[i][i - 3] = 0.0;
+                    }
+                    for (int k = m; k <= nn - 1; k++) {
+                        if (k != m) {
+                            p = a[k][k - 1];
+                            q = a[k + 1][k - 1];
+                            r = 0.0;
+                            if (k != nn - 1) r = a[k + 2][k - 1];
+                            if ((x = fabs(p) + fabs(q) + fabs(r)) != 0.0) { p /= x; q /= x; r /= x; }
+                        }
+                        double sq = sqrt(p * p + q * q + r * r);
+                        s = p >= 0.0 ? sq : -sq;
+                        if (s != 0.0) {
+                            if (k == m) {
+                                if (l != m) a[k][k - 1] = -a[k][k - 1];
+                            } else {
+                                a[k][k - 1] = -s * x;
+                            }
+                            p += s;
+                            x = p / s; y = q / s; z = r / s;
+                            q /= p; r /= p;
+                            for (int j = k; j <= nn; j++) {
+                                p = a[k][j] + q * a[k + 1][j];
+                                if (k != nn - 1) { p += r * a[k + 2][j]; a[k + 2][j] -= p * z; }
+                                a[k + 1][j] -= p * y;
+                                a[k][j] -= p * x;
+                            }
+                            int mmin = nn < k + 3 ? nn : k + 3;
+                            for (int i = l; i <= mmin; i++) {
+                                p = x * a[i][k] + y * a[i][k + 1];
+                                if (k != nn - 1) { p += z * a[i][k + 2]; a[i][k + 2] -= p * r; }
+                                a[i][k + 1] -= p * q;
+                                a[i][k] -= p;
+                            }
+                        }
+                    }
+                }
+            }
+        } while (nn >= 1 && l < nn - 1);
+    }
+    return 0;
+}
+
+/* ---- PBH test ---------------------------------------------------------------------- */
+
+CTL_API void la_pbh_sigma(int n, const la_mat *A, const double *b, double lre, double lim,
+                          double *sigma_min, double *sigma_max)
+{
+    /* M = [A - lambda I, b] (n x (n+1), complex). Its real embedding
+     * [[Re, -Im], [Im, Re]] has each singular value of M twice. One-sided Jacobi
+     * orthogonalizes the 2n columns of the embedding of M^H (length 2n + 2); the
+     * column norms are then the singular values. */
+    enum { ROWS = 2 * LA_MAX + 2, COLS = 2 * LA_MAX };
+    double g[COLS][ROWS];                   /* g[col][row] */
+    int m = n + 1, rows = 2 * m, cols = 2 * n;
+    memset(g, 0, sizeof g);
+    /* M^H (m x n): (M^H)_kj = conj(M_jk). Embedding of C = Cr + i Ci:
+     * [[Cr, -Ci], [Ci, Cr]]; here Cr_kj = Re M_jk, Ci_kj = -Im M_jk. */
+    for (int j = 0; j < n; j++)
+        for (int k = 0; k < m; k++) {
+            double re = k < n ? A->a[j][k] - (j == k ? lre : 0.0) : b[j];
+            double im = (k < n && j == k) ? -lim : 0.0;
+            double cr = re, ci = -im;
+            g[j][k] = cr;          g[n + j][k] = -ci;
+            g[j][m + k] = ci;      g[n + j][m + k] = cr;
+        }
+    for (int sweep = 0; sweep < 60; sweep++) {
+        double off = 0.0;
+        for (int p = 0; p < cols - 1; p++)
+            for (int q = p + 1; q < cols; q++) {
+                double alpha = 0.0, beta = 0.0, gamma = 0.0;
+                for (int i = 0; i < rows; i++) {
+                    alpha += g[p][i] * g[p][i];
+                    beta += g[q][i] * g[q][i];
+                    gamma += g[p][i] * g[q][i];
+                }
+                if (gamma == 0.0 || fabs(gamma) <= 1e-300) continue;
+                double c = fabs(gamma) / sqrt(alpha * beta);
+                if (c > off) off = c;
+                if (c < 1e-15) continue;
+                double zeta = (beta - alpha) / (2.0 * gamma);
+                double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                double cs = 1.0 / sqrt(1.0 + t * t), sn = cs * t;
+                for (int i = 0; i < rows; i++) {
+                    double x = g[p][i], y = g[q][i];
+                    g[p][i] = cs * x - sn * y;
+                    g[q][i] = sn * x + cs * y;
+                }
+            }
+        if (off < 1e-15) break;
+    }
+    double lo = INFINITY, hi = 0.0;
+    for (int p = 0; p < cols; p++) {
+        double s = 0.0;
+        for (int i = 0; i < rows; i++) s = hypot(s, g[p][i]);
+        if (s < lo) lo = s;
+        if (s > hi) hi = s;
+    }
+    *sigma_min = lo;
+    *sigma_max = hi;
+}

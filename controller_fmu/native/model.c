@@ -1,0 +1,457 @@
+/*
+ * model.c: the MultirateMPCController model for the shared native FMI layer
+ * (fmu_model.h), the C twin of controller_fmu/slave.py and controller.py.
+ *
+ * The design (linalg.c, design.c) is computed once in model_setup from the
+ * parameters; each measurement then costs one decision (laws.c) and one filter
+ * update (estimator.c), microseconds. All data is plain and fixed-size inside
+ * ModelData, so a saved FMU state is a byte copy.
+ *
+ * The numerics are compiled into this translation unit (their functions static),
+ * so that the FMU's sources stay two files for any host: fmi2Functions.c and
+ * this one.
+ */
+#if defined(__GNUC__)
+#define CTL_API static __attribute__((unused))
+#else
+#define CTL_API static
+#endif
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "fmu_model.h"
+
+#include "linalg.c"
+#include "design.c"
+#include "laws.c"
+#include "estimator.c"
+
+#ifndef FMU_OPTION_N_BUILT
+#error "config.h must define FMU_OPTION_N_BUILT (controller_fmu/build_options.py)"
+#endif
+#define N_BUILT FMU_OPTION_N_BUILT
+#if N_BUILT < 1 || N_BUILT > CTL_NMAX
+#error "N_BUILT must be in 1 .. CTL_NMAX"
+#endif
+
+#define N_Q 20
+#define CONVENTIONAL 1
+#define GRADIENT 2
+#define EXACT 3
+#define HIST_MAX (CTL_DMAX + CTL_NMAX)
+
+static const char *const METHOD_TEXT[4] = {
+    "", "conventional switching law (Eq. 19-20)",
+    "multirate MPC, the paper's gradient search (Steps 1-5)",
+    "multirate MPC, exact search over all 3^n sequences"};
+
+static const char *const STEP4_TEXT =
+    "must be 1 (every element u[k'] .. u[k'+n-1] of U (the paper's j = 1..n-1 read as a typo)) "
+    "or 2 (only u[k'+1] .. u[k'+n-1], the paper's j = 1..n-1 literally: the first command "
+    "u[k'] keeps the value Steps 2-3 gave it)";
+static const char *const GAIN_TEXT =
+    "must be 1 (the measurement-period (T_y-periodic, lifted) equation: A_2^n and the process "
+    "noise summed over the n input periods between corrections) or 2 (Eq. 24 as written, with "
+    "A = A_2 (the T_u model) and R_v once, although the filter corrects only every "
+    "n = T_y / T_u model steps)";
+static const char *const INIT_TEXT =
+    "must be 1 (the equilibrium x = 0 as prior before the first measurement (the table is "
+    "assumed at rest)) or 2 (no prior: the first finite measurement is taken as the estimate; "
+    "the filter runs from there)";
+
+static const char *const MEAS_NAME[4] = {"z", "dz", "p_a", "p_b"};
+static const char *const MEAS_UNIT[4] = {"m", "m/s", "Pa", "Pa"};
+static const double MEAS_BOUND[4] = {1.0, 100.0, 1e7, 1e7};
+
+struct ModelData {
+    int ready;                      /* model_setup succeeded */
+    /* settings fixed at setup */
+    int method, n, d, kalman, continuous, step4_range, kalman_init;
+    double G_plus, G_minus;
+    double step_size;               /* T_step, or T_y */
+    int steps_per_period;           /* T_y / step_size */
+    CtlDesign D;
+    /* dynamic state */
+    double commands[HIST_MAX];      /* u[k'-d-n] .. u[k'-1], oldest first (d + n entries) */
+    double estimate[4];
+    double filter_x[4];             /* all NaN: no prior yet (kalman_init = 2) */
+    CtlDecision last;
+    int measurement_ok;
+    int phase;                      /* substep % steps_per_period of the last step */
+    long long substep;              /* communication steps since the start */
+};
+
+size_t model_data_size(void) { return sizeof(ModelData); }
+
+void model_set_start_values(ModelData *m)
+{
+    memset(m, 0, sizeof *m);
+    m->measurement_ok = 1;
+}
+
+const char *model_check_value(unsigned int vr, double value)
+{
+    switch (vr) {
+    case VR_method:
+        return (value == 1.0 || value == 2.0 || value == 3.0) ? NULL : "must be one of [1, 2, 3]";
+    case VR_G_minus:
+        return value < 0.0 ? NULL : "must be < 0";
+    case VR_step4_range:
+        return (value == 1.0 || value == 2.0) ? NULL : STEP4_TEXT;
+    case VR_kalman_gain:
+        return (value == 1.0 || value == 2.0) ? NULL : GAIN_TEXT;
+    case VR_kalman_init:
+        return (value == 1.0 || value == 2.0) ? NULL : INIT_TEXT;
+    default:
+        return NULL;
+    }
+}
+
+/* plant_fmu.discretization.delay_steps: d with L = d dt, or -1. */
+static long delay_steps(double L, double dt)
+{
+    if (!(isfinite(dt) && dt > 0.0) || !(isfinite(L) && L >= 0.0)) return -1;
+    double ratio = L / dt, d = nearbyint(ratio);
+    if (fabs(ratio - d) > 1e-9 * fmax(1.0, ratio) || d > 1e6) return -1;
+    return (long)d;
+}
+
+static void delay_text(char *why, size_t size, const char *prefix, double L, double dt)
+{
+    char a[40], b[40];
+    ctl_repr(L, a, sizeof a);
+    ctl_repr(dt, b, sizeof b);
+    snprintf(why, size, "%sdelay L = %s s is not an integer multiple of the period %s s "
+             "(L / period = %.6g)", prefix, a, b, L / dt);
+}
+
+/* The checks of the Python build (slave.setup, ControllerSettings.validate, design)
+ * and the design itself. fmu may be NULL (no log). */
+static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, size_t size)
+{
+    char a[40], b[40];
+    const double T_y = v[VR_T_y], T_u = v[VR_T_u], L = v[VR_L], extra = v[VR_extra_delay];
+    const double T_step = v[VR_T_step];
+    const int method = (int)v[VR_method];
+    model_set_start_values(m);
+    long d_total = T_u > 0.0 ? (long)nearbyint((L + extra) / T_u) : 0;
+    if (4 + d_total > N_Q) {
+        snprintf(why, size, "(L + extra_delay) / T_u = %ld delay states, but q has entries for "
+                 "at most %d", d_total, N_Q - 4);
+        return 1;
+    }
+    double h = T_step != 0.0 ? T_step : T_y;
+    long per_period = delay_steps(T_y, h);
+    if (per_period < 0 || (T_step != 0.0 && delay_steps(T_u, T_step) < 0)) {
+        ctl_repr(T_step, a, sizeof a);
+        ctl_repr(T_u, b, sizeof b);
+        snprintf(why, size, "T_step = %s s must divide T_u = %s s (and so T_y), or be 0 to "
+                 "step every T_y", a, b);
+        return 1;
+    }
+    /* ControllerSettings.validate */
+    if (model_check_value(VR_method, v[VR_method])) {
+        snprintf(why, size, "method = %d must be one of 1 (%s), 2 (%s), 3 (%s)", method,
+                 METHOD_TEXT[1], METHOD_TEXT[2], METHOD_TEXT[3]);
+        return 1;
+    }
+    static const unsigned int interp_vr[3] = {VR_step4_range, VR_kalman_gain, VR_kalman_init};
+    static const char *const interp_name[3] = {"step4_range", "kalman_gain", "kalman_init"};
+    for (int k = 0; k < 3; k++) {
+        const char *problem = model_check_value(interp_vr[k], v[interp_vr[k]]);
+        if (problem) {
+            snprintf(why, size, "%s = %d %s", interp_name[k], (int)v[interp_vr[k]], problem);
+            return 1;
+        }
+    }
+    long n = delay_steps(T_y, T_u);
+    ctl_repr(T_y, a, sizeof a);
+    ctl_repr(T_u, b, sizeof b);
+    if (n < 0) {
+        snprintf(why, size, "T_y = %s s must be a positive integer multiple of T_u = %s s", a, b);
+        return 1;
+    }
+    if (n < 1) {
+        snprintf(why, size, "T_y = %s s must be >= T_u = %s s", a, b);
+        return 1;
+    }
+    if (n > N_BUILT) {
+        snprintf(why, size, "T_y / T_u = %ld exceeds the n = %d this FMU was built for (it has "
+                 "outputs U[1]..U[%d])", n, N_BUILT, N_BUILT);
+        return 1;
+    }
+    if (N_BUILT % n) {
+        snprintf(why, size, "T_y / T_u = %ld must divide the built n = %d", n, N_BUILT);
+        return 1;
+    }
+    if (method == CONVENTIONAL && n != 1) {
+        snprintf(why, size, "the conventional law (method 1) is single rate: T_u = %s s must "
+                 "equal T_y = %s s", b, a);
+        return 1;
+    }
+    long d_plant = delay_steps(L, T_u);
+    if (d_plant < 0) {
+        delay_text(why, size, "L: ", L, T_u);
+        size_t k = strlen(why);
+        snprintf(why + k, size - k, " (T_u)");
+        return 1;
+    }
+    if (!(v[VR_G_plus] > 0.0)) {
+        ctl_repr(v[VR_G_plus], a, sizeof a);
+        snprintf(why, size, "G_plus = %s kg/s must be > 0", a);
+        return 1;
+    }
+    if (!(v[VR_G_minus] < 0.0)) {
+        ctl_repr(v[VR_G_minus], a, sizeof a);
+        snprintf(why, size, "G_minus = %s kg/s must be < 0", a);
+        return 1;
+    }
+    for (int j = 0; j < 4; j++) {
+        double re = v[VR_R_e_1_ + j], rv = v[VR_R_v_1_ + j];
+        if (!(isfinite(re) && re > 0.0)) {
+            ctl_repr(re, a, sizeof a);
+            snprintf(why, size, "R_e[%d] = %s must be finite and > 0", j + 1, a);
+            return 1;
+        }
+        if (!(isfinite(rv) && rv >= 0.0)) {
+            ctl_repr(rv, a, sizeof a);
+            snprintf(why, size, "R_v[%d] = %s must be finite and >= 0", j + 1, a);
+            return 1;
+        }
+    }
+    /* design() */
+    long d_extra = delay_steps(extra, T_u);
+    if (d_extra < 0) {
+        delay_text(why, size, "extra_delay: ", extra, T_u);
+        return 1;
+    }
+    if (d_plant + d_extra < 1) {
+        ctl_repr(L + extra, a, sizeof a);
+        snprintf(why, size, "the augmented model needs a delay of at least one input period "
+                 "(L + extra_delay = %s s, T_u = %s s)", a, b);
+        return 1;
+    }
+    CtlDesignInput in;
+    memset(&in, 0, sizeof in);
+    in.coeffs.k_m = v[VR_k_m]; in.coeffs.c_m = v[VR_c_m]; in.coeffs.Ae_m = v[VR_Ae_m];
+    in.coeffs.k_pz = v[VR_k_pz]; in.coeffs.g_a = v[VR_g_a]; in.coeffs.g_b = v[VR_g_b];
+    in.coeffs.b_u = v[VR_b_u];
+    in.T_u = T_u;
+    in.n = (int)n;
+    in.d = (int)(d_plant + d_extra);
+    for (int j = 0; j < N_Q; j++) in.q[j] = v[VR_q_1_ + j];
+    in.R = v[VR_R];
+    in.kalman = v[VR_kalman] != 0.0;
+    in.kalman_steps = v[VR_kalman_gain] == 2.0 ? 1 : (int)n;
+    for (int j = 0; j < 4; j++) { in.R_e[j] = v[VR_R_e_1_ + j]; in.R_v[j] = v[VR_R_v_1_ + j]; }
+    if (ctl_design(&in, &m->D, why, size)) return 1;
+    m->method = method;
+    m->n = (int)n;
+    m->d = in.d;
+    m->kalman = in.kalman;
+    m->continuous = v[VR_continuous_actuator] != 0.0;
+    m->step4_range = (int)v[VR_step4_range];
+    m->kalman_init = (int)v[VR_kalman_init];
+    m->G_plus = v[VR_G_plus];
+    m->G_minus = v[VR_G_minus];
+    m->step_size = h;
+    m->steps_per_period = (int)per_period;
+    for (int i = 0; i < 4; i++)
+        m->filter_x[i] = (m->kalman && m->kalman_init == 2) ? NAN : 0.0;
+    m->ready = 1;
+    if (fmu) {
+        char F[LA_MAX * 16 + 8];
+        size_t k = 0;
+        F[k++] = '[';
+        for (int j = 0; j < m->D.N; j++)
+            k += (size_t)snprintf(F + k, sizeof F - k, "%s%.3e", j ? " " : "", m->D.F[j]);
+        snprintf(F + k, sizeof F - k, "]");
+        fmu_log(fmu, FMU_LOG_EVENTS, "design: %s; n = %d, d = %d; F = %s; closed-loop spectral "
+                "radius %.6f; scaled residuals: Riccati %.1e, Lyapunov %.1e", METHOD_TEXT[method],
+                m->n, m->d, F, m->D.radius, m->D.riccati_residual, m->D.lyapunov_residual);
+    }
+    return 0;
+}
+
+int model_setup(FmuInstance *fmu, ModelData *m, const double *v, double start_time, char *why,
+                size_t why_size)
+{
+    (void)start_time;
+    return setup(fmu, m, v, why, why_size);
+}
+
+void model_calculate_outputs(FmuInstance *fmu, ModelData *m, double *v)
+{
+    (void)fmu;
+    int n = m->n > 0 ? m->n : 1;
+    int repeat = N_BUILT / n;
+    for (int j = 0; j < N_BUILT; j++) v[VR_U_1_ + j] = m->last.U[j / repeat];
+    int spp = m->steps_per_period > 0 ? m->steps_per_period : 1;
+    v[VR_u] = m->last.U[m->phase * n / spp];
+    v[VR_J] = m->last.J;
+    v[VR_V] = m->last.V;
+    v[VR_dV] = m->last.dV;
+    v[VR_branch] = m->last.branch ? 1.0 : 0.0;
+    v[VR_iterations] = (double)m->last.iterations;
+    v[VR_measurement_ok] = m->measurement_ok ? 1.0 : 0.0;
+    v[VR_z_hat] = m->estimate[0];
+    v[VR_dz_hat] = m->estimate[1];
+    v[VR_p_a_hat] = m->estimate[2];
+    v[VR_p_b_hat] = m->estimate[3];
+}
+
+/* MultirateController.decide */
+static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
+{
+    int n = m->n, d = m->d, hist = d + n;
+    CtlDecision dec;
+    if (m->kalman) {
+        /* over the last period the plant felt the oldest n commands of the history */
+        ctl_filter_update(&m->D, m->filter_x, m->commands, n, y, ok);
+        if (ctl_filter_has_prior(m->filter_x)) memcpy(m->estimate, m->filter_x, sizeof m->estimate);
+    } else if (ok) {
+        memcpy(m->estimate, y, sizeof m->estimate);
+    }
+    double x[LA_MAX];
+    memcpy(x, m->estimate, 4 * sizeof *x);
+    for (int i = 0; i < d; i++) x[4 + i] = m->commands[hist - d + i];
+    if (!ok) {
+        memset(&dec, 0, sizeof dec);
+        dec.V = ctl_quadratic(m->D.N, &m->D.P, x);
+    } else if (m->method == CONVENTIONAL) {
+        ctl_conventional_decision(&m->D, x, m->G_plus, m->G_minus, dV_threshold, m->continuous,
+                                  &dec);
+    } else {
+        int search = m->continuous ? CTL_SEARCH_CONTINUOUS
+                     : (m->method == EXACT ? CTL_SEARCH_EXACT : CTL_SEARCH_GRADIENT);
+        ctl_mpc_decision(&m->D, x, search, m->G_plus, m->G_minus, dV_threshold, m->step4_range,
+                         &dec);
+    }
+    memmove(m->commands, m->commands + n, (size_t)d * sizeof *m->commands);
+    memcpy(m->commands + d, dec.U, (size_t)n * sizeof *m->commands);
+    m->last = dec;
+    m->measurement_ok = ok;
+}
+
+FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, double t, double h,
+                            char *why, size_t why_size)
+{
+    double H = m->step_size;
+    if (fabs(h - H) > 1e-9 * fmax(1.0, fabs(H))) {
+        char a[40], b[40];
+        ctl_repr(h, a, sizeof a);
+        ctl_repr(H, b, sizeof b);
+        if (m->steps_per_period > 1)
+            snprintf(why, why_size, "communicationStepSize = %s s must equal T_step = %s s "
+                     "(T_step is set)", a, b);
+        else
+            snprintf(why, why_size, "communicationStepSize = %s s must equal T_y = %s s (this "
+                     "controller measures once per step)", a, b);
+        return FMU_STEP_DISCARD;
+    }
+    int phase = (int)(m->substep % m->steps_per_period);
+    if (phase == 0) {
+        double y[4];
+        int ok = 1;
+        for (int i = 0; i < 4; i++) {
+            double raw = v[VR_z_meas + i];
+            y[i] = (raw >= -MEAS_BOUND[i] && raw <= MEAS_BOUND[i]) ? raw : NAN;
+            if (!isfinite(y[i])) ok = 0;
+        }
+        decide(m, y, ok, v[VR_dV_threshold]);
+        if (!ok) {
+            char bad[512], r[40];
+            size_t k = 0;
+            bad[0] = '\0';
+            for (int i = 0; i < 4; i++) {
+                if (isfinite(y[i])) continue;
+                double raw = v[VR_z_meas + i];
+                ctl_repr(raw, r, sizeof r);
+                k += (size_t)snprintf(bad + k, sizeof bad - k, "%s%s_meas = %s", k ? ", " : "",
+                                      MEAS_NAME[i], r);
+                if (isfinite(raw) && k < sizeof bad)
+                    k += (size_t)snprintf(bad + k, sizeof bad - k, " (beyond |%s_meas| <= %g %s)",
+                                          MEAS_NAME[i], MEAS_BOUND[i], MEAS_UNIT[i]);
+                if (k >= sizeof bad) k = sizeof bad - 1;
+            }
+            fmu_log(fmu, FMU_LOG_WARNING, "t = %.6g s: %s; valves closed until the next "
+                    "measurement, the estimator predicts without correcting", t, bad);
+        }
+    }
+    m->phase = phase;
+    m->substep++;
+    return FMU_STEP_OK;
+}
+
+void model_parameter_changed(ModelData *m, const double *v, unsigned int vr)
+{
+    /* dV_threshold (the one tunable parameter) is read from v at each decision. */
+    (void)m; (void)v; (void)vr;
+}
+
+static int all_finite(const double *x, int n)
+{
+    for (int i = 0; i < n; i++)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+static int check_fail(char *why, size_t size, const char *field)
+{
+    snprintf(why, size, "the controller state's %s is not one this model can produce", field);
+    return 1;
+}
+
+int model_check_data(ModelData *m, const double *v, int core_ready, char *why, size_t why_size)
+{
+    if (!core_ready) {                    /* nothing computed yet: the start values */
+        model_set_start_values(m);
+        return 0;
+    }
+    /* Rebuild the design from the saved values (it is a cache of them), then check the
+     * dynamic part against it. */
+    ModelData fresh;
+    if (setup(NULL, &fresh, v, why, why_size)) return 1;
+    if (m->ready != 1) return check_fail(why, why_size, "ready flag");
+    int n = fresh.n, hist = fresh.d + fresh.n;
+    if (!all_finite(m->commands, hist)) return check_fail(why, why_size, "commands");
+    for (int i = hist; i < HIST_MAX; i++)
+        if (m->commands[i] != 0.0) return check_fail(why, why_size, "commands");
+    if (!all_finite(m->estimate, 4)) return check_fail(why, why_size, "estimate");
+    if (fresh.kalman) {
+        int nan = 1;
+        for (int i = 0; i < 4; i++) nan = nan && isnan(m->filter_x[i]);
+        if (!(all_finite(m->filter_x, 4) || (fresh.kalman_init == 2 && nan)))
+            return check_fail(why, why_size, "filter estimate");
+    } else if (memcmp(m->filter_x, fresh.filter_x, sizeof m->filter_x) != 0) {
+        return check_fail(why, why_size, "filter estimate");
+    }
+    const CtlDecision *dec = &m->last;
+    if (!all_finite(dec->U, n) || !all_finite(dec->U_opt, n))
+        return check_fail(why, why_size, "decision U");
+    for (int i = n; i < CTL_NMAX; i++)
+        if (dec->U[i] != 0.0 || dec->U_opt[i] != 0.0) return check_fail(why, why_size, "decision U");
+    if (!isfinite(dec->J) || !isfinite(dec->V) || !isfinite(dec->dV))
+        return check_fail(why, why_size, "decision J, V or dV");
+    if (dec->branch != 0 && dec->branch != 1) return check_fail(why, why_size, "decision branch");
+    int grid = 1;
+    for (int j = 0; j < n; j++) grid *= 3;
+    if (dec->iterations < 0 || dec->iterations > grid)
+        return check_fail(why, why_size, "decision iterations");
+    if (m->measurement_ok != 0 && m->measurement_ok != 1)
+        return check_fail(why, why_size, "measurement_ok");
+    if (m->substep < 0 || m->phase < 0 || m->phase >= fresh.steps_per_period)
+        return check_fail(why, why_size, "step counter");
+    /* take the recomputed design and settings, keep the dynamic state */
+    memcpy(fresh.commands, m->commands, sizeof fresh.commands);
+    memcpy(fresh.estimate, m->estimate, sizeof fresh.estimate);
+    memcpy(fresh.filter_x, m->filter_x, sizeof fresh.filter_x);
+    fresh.last = m->last;
+    fresh.measurement_ok = m->measurement_ok;
+    fresh.phase = m->phase;
+    fresh.substep = m->substep;
+    *m = fresh;
+    return 0;
+}

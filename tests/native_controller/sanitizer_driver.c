@@ -1,0 +1,137 @@
+/*
+ * sanitizer_driver.c: a C host that drives the native controller (compiled with it,
+ * under AddressSanitizer and UBSan, by tests/test_native_controller.py) through a
+ * sequence of legal and illegal FMI calls. Usage: driver GUID. Exit status 0 if every
+ * call returned what the standard asks.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "config.h"
+#include "fmi2Functions.h"
+
+static int failures = 0;
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                   fmi2String category, fmi2String message, ...)
+{
+    (void)env;
+    printf("[%s %d %s] %s\n", name ? name : "?", (int)status, category ? category : "?",
+           message ? message : "");
+}
+
+static void *alloc(size_t n, size_t size) { return calloc(n, size); }
+
+static void expect(const char *what, fmi2Status got, fmi2Status want)
+{
+    if (got != want) {
+        printf("FAIL %s: status %d, expected %d\n", what, (int)got, (int)want);
+        failures++;
+    } else if (want != fmi2OK) {
+        printf("%s: refused as expected (%d)\n", what, (int)got);
+    }
+}
+
+static const fmi2CallbackFunctions callbacks = {logger, alloc, free, NULL, NULL};
+
+static void run(fmi2Component c, double t0, int steps, double h)
+{
+    fmi2ValueReference in[4] = {VR_z_meas, VR_dz_meas, VR_p_a_meas, VR_p_b_meas};
+    fmi2ValueReference out[6] = {VR_U_1_, VR_u, VR_J, VR_V, VR_dV, VR_z_hat};
+    double y[4], o[6];
+    for (int k = 0; k < steps; k++) {
+        double t = t0 + k * h;
+        y[0] = 1e-4 * sin(9 * t); y[1] = 1e-3 * cos(9 * t); y[2] = 200 * sin(4 * t);
+        y[3] = 100 * cos(3 * t);
+        if (k % 17 == 5) y[k % 4] = NAN;
+        if (k % 23 == 7) y[2] = INFINITY;
+        expect("set measurements", fmi2SetReal(c, in, 4, y), fmi2OK);
+        expect("doStep", fmi2DoStep(c, t, h, fmi2True), fmi2OK);
+        expect("get outputs", fmi2GetReal(c, out, 6, o), fmi2OK);
+    }
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 2) return 2;
+    const char *guid = argv[1];
+    /* refused at instantiation */
+    if (fmi2Instantiate("bad", fmi2CoSimulation, "{wrong}", "file:///tmp", &callbacks, fmi2False,
+                        fmi2True) != NULL) { printf("FAIL wrong GUID accepted\n"); failures++; }
+    if (fmi2Instantiate("bad", fmi2CoSimulation, guid, "file:///tmp", NULL, fmi2False,
+                        fmi2True) != NULL) { printf("FAIL NULL callbacks accepted\n"); failures++; }
+
+    fmi2Component c = fmi2Instantiate("ctrl", fmi2CoSimulation, guid, "file:///tmp", &callbacks,
+                                      fmi2False, fmi2True);
+    fmi2Component c2 = fmi2Instantiate("ctrl2", fmi2CoSimulation, guid, "file:///tmp", &callbacks,
+                                       fmi2False, fmi2True);
+    if (!c || !c2) { printf("FAIL instantiate\n"); return 1; }
+    fmi2ValueReference vr;
+    double x;
+    int i;
+    expect("doStep before init", fmi2DoStep(c, 0.0, 0.02, fmi2True), fmi2Error);
+    expect("setupExperiment", fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2True, 3.0), fmi2OK);
+    vr = VR_T_y; x = NAN;
+    expect("T_y = NaN", fmi2SetReal(c, &vr, 1, &x), fmi2Error);
+    vr = VR_method; i = 7;
+    expect("method = 7", fmi2SetInteger(c, &vr, 1, &i), fmi2Error);
+    vr = VR_step4_range; i = 3;
+    expect("step4_range = 3", fmi2SetInteger(c, &vr, 1, &i), fmi2Error);
+    vr = 100000;
+    expect("unknown vr", fmi2SetReal(c, &vr, 1, &x), fmi2Error);
+    vr = VR_kalman; i = fmi2True;
+    expect("kalman", fmi2SetBoolean(c, &vr, 1, &i), fmi2OK);
+    vr = VR_T_step; x = 0.005;
+    expect("T_step", fmi2SetReal(c, &vr, 1, &x), fmi2OK);
+    expect("enter init", fmi2EnterInitializationMode(c), fmi2OK);
+    expect("exit init", fmi2ExitInitializationMode(c), fmi2OK);
+    vr = VR_T_y; x = 0.04;
+    expect("fixed parameter in step mode", fmi2SetReal(c, &vr, 1, &x), fmi2Error);
+    vr = VR_dV_threshold; x = -1.5e5;
+    expect("tunable dV_threshold", fmi2SetReal(c, &vr, 1, &x), fmi2OK);
+    run(c, 0.0, 200, 0.005);
+    expect("wrong step size", fmi2DoStep(c, 1.0, 0.02, fmi2True), fmi2Discard);
+    expect("wrong communication point", fmi2DoStep(c, 0.5, 0.005, fmi2True), fmi2Discard);
+    fmi2FMUstate s = NULL, s2 = NULL;
+    expect("get state", fmi2GetFMUstate(c, &s), fmi2OK);
+    expect("get state again (reuse)", fmi2GetFMUstate(c, &s), fmi2OK);
+    size_t size = 0;
+    expect("serialized size", fmi2SerializedFMUstateSize(c, s, &size), fmi2OK);
+    fmi2Byte *buf = malloc(size);
+    expect("serialize", fmi2SerializeFMUstate(c, s, buf, size), fmi2OK);
+    expect("serialize, short buffer", fmi2SerializeFMUstate(c, s, buf, size / 2), fmi2Error);
+    run(c, 1.0, 50, 0.005);
+    expect("set state", fmi2SetFMUstate(c, s), fmi2OK);
+    expect("deserialize", fmi2DeSerializeFMUstate(c, buf, size, &s2), fmi2OK);
+    buf[size / 2] ^= 0x5A;
+    fmi2FMUstate s3 = NULL;
+    expect("deserialize garbage", fmi2DeSerializeFMUstate(c, buf, size, &s3), fmi2Error);
+    expect("deserialize short", fmi2DeSerializeFMUstate(c, buf, 7, &s3), fmi2Error);
+    run(c, 1.0, 20, 0.005);
+    expect("free state", fmi2FreeFMUstate(c, &s), fmi2OK);
+    expect("free state 2", fmi2FreeFMUstate(c, &s2), fmi2OK);
+    free(buf);
+    expect("reset", fmi2Reset(c), fmi2OK);
+    vr = VR_b_u; x = 0.0;
+    expect("b_u = 0", fmi2SetReal(c, &vr, 1, &x), fmi2OK);
+    expect("enter init", fmi2EnterInitializationMode(c), fmi2OK);
+    expect("exit init, not stabilizable", fmi2ExitInitializationMode(c), fmi2Error);
+    expect("reset", fmi2Reset(c), fmi2OK);
+    vr = VR_method; i = 3;
+    expect("method 3", fmi2SetInteger(c, &vr, 1, &i), fmi2OK);
+    expect("enter init", fmi2EnterInitializationMode(c), fmi2OK);
+    expect("exit init", fmi2ExitInitializationMode(c), fmi2OK);
+    run(c, 0.0, 100, 0.02);
+    expect("terminate", fmi2Terminate(c), fmi2OK);
+
+    expect("enter init 2", fmi2EnterInitializationMode(c2), fmi2OK);
+    expect("exit init 2", fmi2ExitInitializationMode(c2), fmi2OK);
+    run(c2, 0.0, 100, 0.02);
+    fmi2FreeInstance(c);
+    fmi2FreeInstance(c2);
+    printf("driver done, %d failures\n", failures);
+    return failures ? 1 : 0;
+}
