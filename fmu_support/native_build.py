@@ -47,6 +47,8 @@ NATIVE_DIR = REPO / "fmu_support" / "native"
 #: The layer's files copied into every FMU's sources/ (FMI headers: BSD, Modelica Association).
 HEADERS = ("fmu_model.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 LAYER_SOURCES = ("fmi2Functions.c",)
+#: The shared numerics (balancing, matrix exponential, ZOH) that a model's model.c compiles in.
+DENSE_SOURCES = ("dense.h", "dense.c")
 C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared")
 GENERATION_TOOL = "multirate-mpc-fmu native_build.py (C99, system C compiler)"
 
@@ -71,6 +73,9 @@ class NativeSpec:
         The FMU's readme, relative to the repository.
     options_module : str or None
         Build-options module, as for the pythonfmu build.
+    shared_sources : tuple of str
+        Files of ``fmu_support/native/`` the model compiles in besides the layer
+        (the shared numerics ``dense.c``/``dense.h``), shipped in ``sources/``.
     """
 
     model: str
@@ -80,19 +85,20 @@ class NativeSpec:
     packages: tuple
     readme: str
     options_module: str | None = None
+    shared_sources: tuple = ()
 
 
 NATIVE_FMUS = {
     "PneumaticIsolationTable": NativeSpec(
         "PneumaticIsolationTable", "plant_fmu.slave", "plant_fmu/native", ("model.c",),
-        ("fmu_support", "plant_fmu"), "plant_fmu/README.md"),
+        ("fmu_support", "plant_fmu"), "plant_fmu/README.md", shared_sources=DENSE_SOURCES),
     "MultirateMPCController": NativeSpec(
         "MultirateMPCController", "controller_fmu.slave", "controller_fmu/native",
         # model.c compiles the numerics in (one translation unit); the rest ships as sources
         ("model.c", "linalg.h", "linalg.c", "design.h", "design.c", "laws.h", "laws.c",
          "estimator.h", "estimator.c"),
         ("fmu_support", "plant_fmu", "controller_fmu"), "controller_fmu/README.md",
-        "controller_fmu/build_options.py"),
+        "controller_fmu/build_options.py", shared_sources=DENSE_SOURCES),
     "RateTransition": NativeSpec(
         "RateTransition", "rate_transition_fmu.slave", "rate_transition_fmu/native", ("model.c",),
         ("fmu_support", "rate_transition_fmu"), "rate_transition_fmu/README.md",
@@ -103,7 +109,8 @@ NATIVE_FMUS = {
 def available():
     """Names of the models whose C sources exist (the default set to build)."""
     return [name for name, spec in NATIVE_FMUS.items()
-            if all((REPO / spec.c_dir / f).is_file() for f in spec.c_sources)]
+            if all((REPO / spec.c_dir / f).is_file() for f in spec.c_sources)
+            and all((NATIVE_DIR / f).is_file() for f in spec.shared_sources)]
 
 
 # -- the variable table, read from the Python slave ----------------------------------------
@@ -270,7 +277,7 @@ def stage_sources(spec, data, folder):
     """Write the FMU's sources/ (layer, model, headers, config.h) into ``folder``."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    for name in HEADERS + LAYER_SOURCES:
+    for name in HEADERS + LAYER_SOURCES + tuple(spec.shared_sources):
         shutil.copyfile(NATIVE_DIR / name, folder / name)
     for name in spec.c_sources:
         shutil.copyfile(REPO / spec.c_dir / name, folder / name)
@@ -300,9 +307,11 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
     """
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    missing = [f for f in spec.c_sources if not (REPO / spec.c_dir / f).is_file()]
+    missing = [f"{spec.c_dir}/{f}" for f in spec.c_sources if not (REPO / spec.c_dir / f).is_file()]
+    missing += [f"fmu_support/native/{f}" for f in spec.shared_sources
+                if not (NATIVE_DIR / f).is_file()]
     if missing:
-        raise ValueError(f"{spec.model} has no native sources yet ({spec.c_dir}/{missing[0]})")
+        raise ValueError(f"{spec.model} has no native sources yet ({missing[0]})")
     fmu = dest / f"{spec.model}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"native_{spec.model}_") as tmp:
         tmp = Path(tmp)

@@ -1,20 +1,60 @@
-"""Exact zero-order-hold discretization and the delay augmentation (Eq. 2-4)."""
+"""Exact zero-order-hold discretization and the delay augmentation (Eq. 2-4).
+
+The table's matrices are badly scaled (entries from 1e-4 to 3e9: metres next
+to pascals), and a matrix exponential of such a matrix loses accuracy in its
+small entries: without balancing, scipy's ``expm`` of the 10 s transition is
+off by 1e-9 relative in its largest entries, and a C implementation of the
+same algorithm already by 1e-8 at 1 ms. The exponential is therefore computed
+in the basis balanced by LAPACK ``dgebal`` (scaling only): ``D`` is a diagonal
+of powers of two, so ``D^-1 M D`` and the way back are exact, and the balanced
+matrix has entries of comparable size, whose exponential is accurate entry by
+entry. The native builds (``fmu_support/native/dense.c``) compute the same
+balanced exponential, so both builds agree to round-off.
+"""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from scipy.linalg import expm
+from scipy.linalg import expm, matrix_balance
 
-__all__ = ["c2d_zoh", "delay_steps", "augment_delay"]
+__all__ = ["c2d_zoh", "expm_balanced", "delay_steps", "augment_delay"]
+
+
+def expm_balanced(M):
+    """Matrix exponential in the balanced basis, ``D expm(D^-1 M D) D^-1``.
+
+    ``D = diag(scale)`` is the diagonal scaling of LAPACK ``dgebal`` without
+    permutation (powers of two, so the change of basis adds no round-off).
+
+    Parameters
+    ----------
+    M : array_like, shape (k, k)
+        A finite square matrix (dimensionless: a system matrix times a time).
+
+    Returns
+    -------
+    ndarray, shape (k, k)
+        ``expm(M)``.
+    """
+    M = np.asarray(M, dtype=float)
+    if M.ndim != 2 or M.shape[0] != M.shape[1]:
+        raise ValueError(f"M must be a square matrix, got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise ValueError("M must be finite, got a NaN or infinite entry")
+    _, (scale, _) = matrix_balance(M, permute=False, separate=True)
+    balanced = M / scale[:, None] * scale
+    return scale[:, None] * expm(balanced) / scale
 
 
 def c2d_zoh(A, B, dt):
     """Discretize ``dx/dt = A x + B u`` with a zero-order hold.
 
     Uses the matrix exponential of the augmented matrix ``[[A, B], [0, 0]] dt``,
-    which is exact for piecewise-constant inputs.
+    which is exact for piecewise-constant inputs, computed in the balanced
+    basis (:func:`expm_balanced`) so that every entry is accurate to round-off
+    even when the entries of ``A`` and ``B`` span many orders of magnitude.
 
     Parameters
     ----------
@@ -43,11 +83,18 @@ def c2d_zoh(A, B, dt):
         raise ValueError(f"B must have {n} rows like A, got shape {B.shape}")
     if not (math.isfinite(dt) and dt >= 0):
         raise ValueError(f"dt must be a finite period >= 0 s, got {dt!r}")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise ValueError("A and B must be finite, got a NaN or infinite entry")
     m = B.shape[1]
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A
     M[:n, n:] = B
-    E = expm(M * dt)
+    with np.errstate(over="ignore"):
+        M = M * dt
+    if not np.all(np.isfinite(M)):
+        raise ValueError(f"[[A, B], [0, 0]] dt overflows for dt = {dt!r} s "
+                         f"(largest |A|, |B| entry {max(abs(A).max(), abs(B).max()):g})")
+    E = expm_balanced(M)
     return E[:n, :n], E[:n, n:]
 
 

@@ -30,6 +30,7 @@ from plant_fmu.model import DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, PlantCo
 
 REPO = Path(__file__).resolve().parents[1]
 NATIVE = REPO / "controller_fmu" / "native"
+SHARED = REPO / "fmu_support" / "native"
 HERE = Path(__file__).resolve().parent / "native_controller"
 LA_MAX, NMAX = 20, 8
 LAYOUT = (("A", (4, 4)), ("B", (4,)), ("At", (LA_MAX, LA_MAX)), ("Bt", (LA_MAX,)),
@@ -47,8 +48,9 @@ MISMATCH = PlantCoefficients(b_u=DEFAULT_COEFFICIENTS.b_u * 0.8, c_m=DEFAULT_COE
 def harness(tmp_path_factory):
     lib = tmp_path_factory.mktemp("native_controller") / "harness.so"
     subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
-                    "-I", str(NATIVE), "-o", str(lib), str(NATIVE / "linalg.c"),
-                    str(NATIVE / "design.c"), str(HERE / "harness.c"), "-lm"], check=True)
+                    "-I", str(NATIVE), "-I", str(SHARED), "-o", str(lib), str(SHARED / "dense.c"),
+                    str(NATIVE / "linalg.c"), str(NATIVE / "design.c"), str(HERE / "harness.c"),
+                    "-lm"], check=True)
     return ctypes.CDLL(str(lib))
 
 
@@ -123,7 +125,9 @@ def test_design_equals_the_python_design(harness, T_u, n, L, extra, eq, coeffs, 
     rc, why, C = c_design(harness, coeffs, T_u, n, d, q, kalman_steps=steps)
     assert rc == 0, why
     N = 4 + d
-    assert relative(C["A"], D.A) < 1e-12 and relative(C["B"], D.B[:, 0]) < 1e-12
+    # the ZOH model: the one balanced exponential of both builds, accurate to round-off
+    assert relative(C["A"], D.A) < 1e-14 and relative(C["B"], D.B[:, 0]) < 1e-14
+    assert entrywise(C["A"], D.A) < 1e-13 and entrywise(C["B"], D.B[:, 0]) < 1e-13
     assert np.array_equal(C["At"][:N, :N][4:], D.At[4:]) and np.array_equal(C["Bt"][:N], D.Bt[:, 0])
     F_c, P_c = C["F"][:N], C["P"][:N, :N]
     assert relative(F_c, D.F[0]) < 1e-9 and entrywise(F_c, D.F[0]) < 1e-9
@@ -168,7 +172,8 @@ def test_interface_equals_the_pythonfmu_build(native_controller, controller_fmu_
     with zipfile.ZipFile(native_controller) as z:
         names = z.namelist()
     assert "binaries/linux64/MultirateMPCController.so" in names
-    assert {"sources/model.c", "sources/design.c", "sources/linalg.c"} <= set(names)
+    assert {"sources/model.c", "sources/design.c", "sources/linalg.c", "sources/dense.c",
+            "sources/dense.h"} <= set(names)
 
 
 def closed_loop(plant, controller, plant_params, controller_params, stop_time=2.0):
@@ -313,6 +318,65 @@ def test_a_wrong_step_size_is_discarded_with_a_message(native_controller):
         inst.free()
     finally:
         fmu.cleanup()
+
+
+def test_a_step_that_logs_a_warning_returns_fmi2Warning(native_controller):
+    """A NaN measurement: valves closed, a warning logged, and doStep says fmi2Warning."""
+    fmu = ExtractedFmu(native_controller)
+    try:
+        inst = FmuInstance(fmu, "c")
+        inst.instantiate()
+        step = inst._raw["fmi2DoStep"]
+        good = {"z_meas": 1e-4, "dz_meas": 0.0, "p_a_meas": 0.0, "p_b_meas": 0.0}
+        statuses = []
+        for k, y in enumerate([good, {**good, "p_a_meas": math.nan}, good]):
+            inst.set(y)
+            before = len(inst.log)
+            statuses.append(step(inst._slave.component, 0.02 * k, 0.02, True))
+            if k == 1:
+                warned = [m for m in inst.log[before:] if m.startswith("[Warning]")]
+                assert len(warned) == 1 and "p_a_meas = nan" in warned[0]
+                assert inst.get(["U[1]", "U[2]", "U[3]", "U[4]"]) == [0.0] * 4
+        assert statuses == [0, 1, 0]                   # fmi2OK, fmi2Warning, fmi2OK
+        inst.free()
+    finally:
+        fmu.cleanup()
+
+
+# -- the stop time off the step grid --------------------------------------------------------
+
+def warnings_at_initialization(path, start, stop, params):
+    fmu = ExtractedFmu(path)
+    inst = FmuInstance(fmu, "c")
+    try:
+        inst.instantiate(start_time=start, stop_time=stop, parameters=params)
+        return [line for line in inst.log if line.startswith("[Warning]")]
+    finally:
+        inst.free()
+        fmu.cleanup()
+
+
+GRID_CASES = [  # startTime, stopTime, parameters, the last reachable time (None: no warning)
+    (0.0, 0.05, {}, 0.04),                          # T_y = 0.02 s: 2.5 steps
+    (0.0, 0.1, {}, None),                           # on the grid
+    (0.01, 0.0625, {"T_step": 0.005}, 0.06),        # 10.5 steps of T_step from 0.01 s
+    (0.0, 0.07, {"T_y": 0.01}, None),               # n = 2: 7 steps
+    (0.0, None, {}, None),                          # no stop time
+]
+
+
+@pytest.mark.parametrize("start, stop, params, last", GRID_CASES,
+                         ids=[f"{c[0]}-{c[1]}-{','.join(c[2]) or 'default'}" for c in GRID_CASES])
+def test_a_stop_time_off_the_step_grid_is_warned_alike_by_both_builds(
+        controller_fmu_path, native_controller, start, stop, params, last):
+    ref = warnings_at_initialization(controller_fmu_path, start, stop, params)
+    nat = warnings_at_initialization(native_controller, start, stop, params)
+    assert nat == ref
+    if last is None:
+        assert ref == []
+    else:
+        assert len(ref) == 1 and f"stopTime = {stop!r} s is not startTime + a multiple" in ref[0]
+        assert f"the last step that can be made ends at {last:g} s" in ref[0]
 
 
 # -- saved states and reset ----------------------------------------------------------------

@@ -1,14 +1,23 @@
 """The native plant equals the pythonfmu plant; its saved states, reset and analytic checks;
-the shared noise generator against published reference values."""
+the shared ZOH numerics against a high-precision reference; the shared noise generator
+against published reference values."""
 
+import ctypes
 import math
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from plant_fmu.model import DEFAULT_COEFFICIENTS, conserved_air_weights, steady_state_per_air_mass
+from plant_fmu.discretization import c2d_zoh
+from plant_fmu.model import (DEFAULT_COEFFICIENTS, conserved_air_weights, continuous_matrices,
+                             steady_state_per_air_mass)
 from plant_fmu.noise import MASK64, NoiseGenerator, splitmix64
+from test_discretization import assert_accurate_zoh, reference_zoh
 from test_native_fmi import Native
+
+SHARED = Path(__file__).resolve().parents[1] / "fmu_support" / "native"
 
 OUT = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")
 PULSE = 2.7e-4
@@ -66,10 +75,56 @@ def test_native_plant_equals_pythonfmu_plant_with_noise(fmus, native_fmus, tmp_p
     _, nat = run(native_fmus["PneumaticIsolationTable"], tmp_path, "nat", **kw)
     scale = np.max(np.abs(py), axis=0)
     rel = np.max(np.abs(nat - py), axis=0) / np.where(scale > 0, scale, 1.0)
-    assert np.all(rel <= 1e-9), dict(zip(OUT, rel))
+    # Both builds take the balanced exponential, each accurate to round-off, so they
+    # agree to about 1e-14 (an unbalanced one differed by 4e-9 at 1 ms).
+    assert np.all(rel <= 1e-12), dict(zip(OUT, rel))
     noise_py, noise_nat = py[:, 4:8] - py[:, :4], nat[:, 4:8] - nat[:, :4]
     assert np.std(noise_py[:, 2]) > 100            # noise is on (sigma_p_a = 233 Pa)
-    assert np.allclose(noise_nat, noise_py, rtol=1e-9, atol=1e-9 * scale[4:8])
+    assert np.allclose(noise_nat, noise_py, rtol=1e-12, atol=1e-12 * scale[4:8])
+
+
+# -- the shared ZOH numerics (fmu_support/native/dense.c) -----------------------------------
+
+@pytest.fixture(scope="module")
+def dense(tmp_path_factory):
+    lib = tmp_path_factory.mktemp("dense") / "dense.so"
+    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
+                    "-I", str(SHARED), "-o", str(lib), str(SHARED / "dense.c"), "-lm"],
+                   check=True)
+    return ctypes.CDLL(str(lib))
+
+
+def c_zoh(lib, A, B, dt):
+    """la_zoh of dense.c: ``(status, Ad, Bd)``."""
+    n, m = B.shape
+    a, b, ad, bd = (np.zeros((20, 20)) for _ in range(4))
+    a[:n, :n], b[:n, :m] = A, B
+    ptr = [x.ctypes.data_as(ctypes.c_void_p) for x in (a, b, ad, bd)]
+    rc = lib.la_zoh(n, m, ptr[0], ptr[1], ctypes.c_double(dt), ptr[2], ptr[3])
+    return rc, ad[:n, :n], bd[:n, :m]
+
+
+@pytest.mark.parametrize("dt", [0.001, 0.005, 0.02, 10.0])
+def test_c_zoh_is_accurate_against_a_70_digit_reference_and_equals_python(dense, dt):
+    M, ref = reference_zoh(dt)
+    A, B, E = continuous_matrices()
+    G = np.hstack([B, E])
+    rc, Ad, Gd = c_zoh(dense, A, G, dt)
+    assert rc == 0
+    assert_accurate_zoh(np.hstack([Ad, Gd]), ref, M, dt)
+    if dt <= 0.02:                                # every entry resolved: equal to Python's
+        Ad_py, Gd_py = c2d_zoh(A, G, dt)
+        assert np.allclose(Ad, Ad_py, rtol=1e-13, atol=0)
+        assert np.allclose(Gd, Gd_py, rtol=1e-13, atol=0)
+
+
+def test_c_zoh_refuses_what_it_cannot_compute(dense):
+    A, B, _ = continuous_matrices()
+    assert c_zoh(dense, A, B, math.nan)[0] == 1
+    assert c_zoh(dense, A * 1e300, B, 1e10)[0] == 1         # A dt overflows
+    assert c_zoh(dense, np.full((4, 4), 1e12), B, 1e12)[0] == 1   # the exponential overflows
+    rc, Ad, Bd = c_zoh(dense, np.zeros((4, 4)), B, 0.5)     # nilpotent: exact Ad = I, Bd = B dt
+    assert rc == 0 and np.array_equal(Ad, np.eye(4)) and np.allclose(Bd, B * 0.5, rtol=1e-15)
 
 
 def test_saved_state_serialization_and_reset_are_bit_identical(native_fmus, tmp_path):

@@ -96,22 +96,25 @@ static double quad(int n, const la_mat *M, const double *x)
     return s;
 }
 
-/* The exact ZOH model at T_u: the exponential of [[A_c, B_c], [0, 0]] T_u. */
-static void c2d(const CtlCoefficients *c, double T_u, CtlDesign *D)
+/* The exact ZOH model at T_u: the balanced exponential of [[A_c, B_c], [0, 0]] T_u
+ * (la_zoh, the one the plant uses; c2d_zoh in Python). Returns 0, or 1 if it is not
+ * finite. */
+static int c2d(const CtlCoefficients *c, double T_u, CtlDesign *D)
 {
-    la_mat M = {{{0}}}, E = {{{0}}};
-    double Ac[4][4] = {{0.0, 1.0, 0.0, 0.0},
-                       {-c->k_m, -c->c_m, c->Ae_m, 0.0},
-                       {0.0, -c->k_pz, -c->g_a, c->g_a},
-                       {0.0, 0.0, c->g_b, -c->g_b}};
+    la_mat Ac = {{{0}}}, Bc = {{{0}}}, Ad = {{{0}}}, Bd = {{{0}}};
+    const double rows[4][4] = {{0.0, 1.0, 0.0, 0.0},
+                               {-c->k_m, -c->c_m, c->Ae_m, 0.0},
+                               {0.0, -c->k_pz, -c->g_a, c->g_a},
+                               {0.0, 0.0, c->g_b, -c->g_b}};
     for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) M.a[i][j] = Ac[i][j] * T_u;
-    M.a[2][4] = c->b_u * T_u;
-    la_expm(5, &M, &E);
+        for (int j = 0; j < 4; j++) Ac.a[i][j] = rows[i][j];
+    Bc.a[2][0] = c->b_u;
+    if (la_zoh(4, 1, &Ac, &Bc, T_u, &Ad, &Bd)) return 1;
     for (int i = 0; i < 4; i++) {
-        for (int j = 0; j < 4; j++) D->A[i][j] = E.a[i][j];
-        D->B[i] = E.a[i][4];
+        for (int j = 0; j < 4; j++) D->A[i][j] = Ad.a[i][j];
+        D->B[i] = Bd.a[i][0];
     }
+    return 0;
 }
 
 static void augment(CtlDesign *D)
@@ -421,7 +424,13 @@ CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t
     D->n = in->n;
     D->d = in->d;
     D->N = 4 + in->d;
-    c2d(&in->coeffs, in->T_u, D);
+    if (c2d(&in->coeffs, in->T_u, D)) {
+        char a[32];
+        ctl_repr(in->T_u, a, sizeof a);
+        snprintf(why, why_size, "the ZOH model of the design coefficients over T_u = %s s is "
+                 "not finite; check k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u", a);
+        return 1;
+    }
     augment(D);
     if (lq_gain(in, D, why, why_size)) return 1;
     if (lyapunov_matrix(D, why, why_size)) return 1;

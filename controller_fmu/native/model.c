@@ -2,9 +2,9 @@
  * model.c: the MultirateMPCController model for the shared native FMI layer
  * (fmu_model.h), the C twin of controller_fmu/slave.py and controller.py.
  *
- * The design (linalg.c, design.c) is computed once in model_setup from the
- * parameters; each measurement then costs one decision (laws.c) and one filter
- * update (estimator.c), microseconds. All data is plain and fixed-size inside
+ * The design (fmu_support/native/dense.c, linalg.c, design.c) is computed once in
+ * model_setup from the parameters; each measurement then costs one decision (laws.c)
+ * and one filter update (estimator.c), microseconds. All data is plain and fixed-size inside
  * ModelData, so a saved FMU state is a byte copy.
  *
  * The numerics are compiled into this translation unit (their functions static),
@@ -13,8 +13,10 @@
  */
 #if defined(__GNUC__)
 #define CTL_API static __attribute__((unused))
+#define LA_API static __attribute__((unused))
 #else
 #define CTL_API static
+#define LA_API static
 #endif
 
 #include <math.h>
@@ -23,6 +25,7 @@
 
 #include "fmu_model.h"
 
+#include "dense.c"
 #include "linalg.c"
 #include "design.c"
 #include "laws.c"
@@ -275,11 +278,35 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
     return 0;
 }
 
+/* A stop time off the step grid cannot be reached: say so at initialization, not at
+ * the end (controller_fmu/slave.py check_experiment, the same text). */
+static void check_experiment(FmuInstance *fmu, const ModelData *m)
+{
+    int defined = 0;
+    double start_time = fmu_start_time(fmu), stop = fmu_stop_time(fmu, &defined);
+    double h = m->step_size;
+    if (!defined) return;
+    double steps = (stop - start_time) / h;
+    if (fabs(steps - round(steps)) > 1e-9 * fmax(1.0, steps)) {
+        char a[40], b[40];
+        ctl_repr(stop, a, sizeof a);
+        ctl_repr(h, b, sizeof b);
+        fmu_log(fmu, FMU_LOG_WARNING, "stopTime = %s s is not startTime + a multiple of the "
+                "step size %s s (this FMU accepts no other step size): the last step that can "
+                "be made ends at %.6g s, a step to stopTime will be refused", a, b,
+                start_time + floor(steps) * h);
+    }
+}
+
 int model_setup(FmuInstance *fmu, ModelData *m, const double *v, double start_time, char *why,
                 size_t why_size)
 {
-    (void)start_time;
-    return setup(fmu, m, v, why, why_size);
+    /* The layer calls this in Initialization Mode (at its exit, or for a getter before
+     * it), after fmi2SetupExperiment: the experiment's times are final. */
+    (void)start_time;                   /* = fmu_start_time(fmu) */
+    if (setup(fmu, m, v, why, why_size)) return 1;
+    check_experiment(fmu, m);
+    return 0;
 }
 
 void model_calculate_outputs(FmuInstance *fmu, ModelData *m, double *v)

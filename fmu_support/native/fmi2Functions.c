@@ -87,6 +87,7 @@ struct FmuInstance {
     ModelData *m;
     ModelData *scratch;         /* checks a saved state before it is taken */
     char why[WHY_SIZE];         /* scratch for refusal texts (no state) */
+    int warned;                 /* a warning was logged during the current call */
 };
 
 typedef struct {
@@ -108,6 +109,16 @@ typedef struct {
 
 const FmuVariable *fmu_variable(unsigned int vr) {
     return vr < N_VARIABLES ? &VARIABLES[vr] : NULL;
+}
+
+double fmu_start_time(const FmuInstance *fmu) {
+    return fmu ? fmu->p.start_time : 0.0;
+}
+
+double fmu_stop_time(const FmuInstance *fmu, int *defined) {
+    int known = fmu != NULL && fmu->p.stop_defined;
+    if (defined) *defined = known;
+    return known ? fmu->p.stop_time : 0.0;
 }
 
 /* ---- Logging ------------------------------------------------------------------ */
@@ -138,6 +149,7 @@ void fmu_log(FmuInstance *c, FmuLogCategory category, const char *format, ...) {
     char text[MESSAGE_SIZE];
     va_list args;
     if (!c || !format) return;
+    if (category == FMU_LOG_WARNING) c->warned = 1;   /* doStep then returns fmi2Warning */
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
@@ -904,6 +916,7 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
         return fmi2Error;
     }
     c->why[0] = '\0';
+    c->warned = 0;
     if (model_do_step(c, c->m, c->p.v, t, h, c->why, WHY_SIZE) != FMU_STEP_OK) {
         fmu_log(c, FMU_LOG_DISCARD, "doStep refused: %s", c->why[0] ? c->why : "(no reason)");
         return fmi2Discard;
@@ -919,7 +932,8 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
                 c->p.v[bad], end);
         return fmi2Error;
     }
-    return fmi2OK;
+    /* A step that logged a warning (e.g. a NaN measurement: valves closed) says so. */
+    return c->warned ? fmi2Warning : fmi2OK;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component component) {

@@ -157,6 +157,15 @@ void fmu_log(FmuInstance *fmu, FmuLogCategory category, const char *format, ...)
 /* The variable table, by value reference (NULL for an unknown one). */
 const FmuVariable *fmu_variable(unsigned int vr);
 
+/* The experiment's times, read-only, as fmi2SetupExperiment gave them (before it:
+ * start 0, no stop time; fmi2Reset forgets them). fmi2SetupExperiment is allowed
+ * only before Initialization Mode, so from model_setup on they are final; the
+ * start time is also model_setup's start_time. A NULL fmu reads as no experiment. */
+double fmu_start_time(const FmuInstance *fmu);                 /* startTime [s] */
+/* stopTime [s] with *defined = 1 if the host gave one (stopTimeDefined), else 0.0
+ * with *defined = 0 (defined may be NULL). */
+double fmu_stop_time(const FmuInstance *fmu, int *defined);
+
 /* ---- What a model file provides ------------------------------------------ */
 
 typedef struct ModelData ModelData;   /* defined in model.c: plain fixed-size data */

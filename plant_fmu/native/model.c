@@ -6,11 +6,19 @@
  *
  * A step is split wherever the delayed flow u(t - L) changes or the impulse
  * acts; each piece uses the exact ZOH transition of its length,
- * expm([[A, B, E], [0, 0, 0]] tau), cached by length. The matrix exponential
- * is the scaling-and-squaring Pade algorithm of Al-Mohy and Higham (2009), the
- * one scipy.linalg.expm implements, so both builds take the same path.
+ * expm([[A, B, E], [0, 0, 0]] tau), cached by length. The exponential is the
+ * balanced one of fmu_support/native/dense.c (shared with the controller), the
+ * same algorithm as plant_fmu/discretization.py, so both builds agree to
+ * round-off. dense.c is compiled into this file (its functions static), so the
+ * FMU's sources stay fmi2Functions.c and model.c.
  * Sensor noise: the generator specified in plant_fmu/noise.py.
  */
+#if defined(__GNUC__)
+#define LA_API static __attribute__((unused))
+#else
+#define LA_API static
+#endif
+
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -18,8 +26,9 @@
 
 #include "fmu_model.h"
 
+#include "dense.c"
+
 #define NX 4
-#define NM 6                        /* the augmented ZOH matrix: x, u, f */
 #define TIME_TOLERANCE 1e-9         /* s: event times this close are one */
 #define MAX_PIECE 10.0              /* s: longest piece per matrix exponential */
 #define MAX_STEP (1000 * MAX_PIECE) /* s: longest step accepted */
@@ -114,204 +123,22 @@ static void normal_pair(uint64_t s[4], double *n1, double *n2) {
     }
 }
 
-/* ---- Matrix exponential (Al-Mohy and Higham 2009, as scipy.linalg.expm) ------- */
-
-typedef double Mat[NM][NM];
-
-static void mat_mul(Mat r, Mat a, Mat b) {
-    Mat t;
-    for (int i = 0; i < NM; i++)
-        for (int j = 0; j < NM; j++) {
-            double sum = 0.0;
-            for (int k = 0; k < NM; k++) sum += a[i][k] * b[k][j];
-            t[i][j] = sum;
-        }
-    memcpy(r, t, sizeof t);
-}
-
-static double norm1(Mat a) {
-    double best = 0.0;
-    for (int j = 0; j < NM; j++) {
-        double sum = 0.0;
-        for (int i = 0; i < NM; i++) sum += fabs(a[i][j]);
-        if (sum > best) best = sum;
-    }
-    return best;
-}
-
-/* ell(A, m) of Al-Mohy and Higham: extra squarings that keep the Pade error at
- * unit round-off, from the 1-norm of |A|^(2m+1). */
-static int ell(Mat a, int m, double scale) {
-    double row[NM], next[NM], anorm = 0.0, abs_norm = 0.0, alpha, c;
-    int p = 2 * m + 1;
-    /* 1 / |c_{2m+1}| = (2m)! (2m + 1)! / (m!)^2 (Al-Mohy and Higham 2009, Eq. 2.6) */
-    c = m == 3 ? 100800. : m == 5 ? 10059033600. : m == 7 ? 4487938430976000.
-        : m == 9 ? 5914384781877411840000. : 113250775606021113483283660800000000.;
-    /* 1^T |A|^p by p row-vector products: its largest entry is ||A|^p||_1 */
-    for (int j = 0; j < NM; j++) row[j] = 1.0;
-    for (int step = 0; step < p; step++) {
-        for (int j = 0; j < NM; j++) {
-            double sum = 0.0;
-            for (int i = 0; i < NM; i++) sum += row[i] * fabs(a[i][j] * scale);
-            next[j] = sum;
-        }
-        memcpy(row, next, sizeof row);
-    }
-    for (int j = 0; j < NM; j++) if (row[j] > abs_norm) abs_norm = row[j];
-    for (int j = 0; j < NM; j++) {
-        double sum = 0.0;
-        for (int i = 0; i < NM; i++) sum += fabs(a[i][j] * scale);
-        if (sum > anorm) anorm = sum;
-    }
-    if (abs_norm == 0.0 || anorm == 0.0) return 0;
-    alpha = abs_norm / (anorm * c);
-    {
-        double value = ceil(log2(alpha / 0x1.0p-53) / (2.0 * m));
-        return value > 0 ? (int)value : 0;
-    }
-}
-
-/* Solve (V - U) X = (V + U) by Gaussian elimination with partial pivoting. */
-static int solve(Mat P, Mat Q, Mat X) {
-    for (int k = 0; k < NM; k++) {
-        int piv = k;
-        for (int i = k + 1; i < NM; i++)
-            if (fabs(P[i][k]) > fabs(P[piv][k])) piv = i;
-        if (P[piv][k] == 0.0) return 1;
-        if (piv != k) {
-            for (int j = 0; j < NM; j++) {
-                double t = P[k][j]; P[k][j] = P[piv][j]; P[piv][j] = t;
-                t = Q[k][j]; Q[k][j] = Q[piv][j]; Q[piv][j] = t;
-            }
-        }
-        for (int i = k + 1; i < NM; i++) {
-            double f = P[i][k] / P[k][k];
-            P[i][k] = 0.0;
-            for (int j = k + 1; j < NM; j++) P[i][j] -= f * P[k][j];
-            for (int j = 0; j < NM; j++) Q[i][j] -= f * Q[k][j];
-        }
-    }
-    for (int j = 0; j < NM; j++)
-        for (int i = NM - 1; i >= 0; i--) {
-            double sum = Q[i][j];
-            for (int k = i + 1; k < NM; k++) sum -= P[i][k] * X[k][j];
-            X[i][j] = sum / P[i][i];
-        }
-    return 0;
-}
-
-static int expm(Mat a, Mat out) {
-    static const double theta[5] = {1.495585217958292e-2, 2.539398330063230e-1,
-                                    9.504178996162932e-1, 2.097847961257068e0,
-                                    5.371920351148152e0};
-    static const double b3[4] = {120., 60., 12., 1.};
-    static const double b5[6] = {30240., 15120., 3360., 420., 30., 1.};
-    static const double b7[8] = {17297280., 8648640., 1995840., 277200., 25200., 1512., 56., 1.};
-    static const double b9[10] = {17643225600., 8821612800., 2075673600., 302702400.,
-                                  30270240., 2162160., 110880., 3960., 90., 1.};
-    static const double b13[14] = {64764752532480000., 32382376266240000., 7771770303897600.,
-                                   1187353796428800., 129060195264000., 10559470521600.,
-                                   670442572800., 33522128640., 1323241920., 40840800.,
-                                   960960., 16380., 182., 1.};
-    Mat A2, A4, A6, A8, U, V, W, P, Q;
-    double d4, d6, d8, d10, eta1, eta3, eta4, eta5;
-    int m = 13, s = 0;
-
-    mat_mul(A2, a, a);
-    mat_mul(A4, A2, A2);
-    mat_mul(A6, A4, A2);
-    d4 = pow(norm1(A4), 0.25);
-    d6 = pow(norm1(A6), 1.0 / 6.0);
-    eta1 = fmax(d4, d6);
-    if (eta1 <= theta[0] && ell(a, 3, 1.0) == 0) m = 3;
-    else if (eta1 <= theta[1] && ell(a, 5, 1.0) == 0) m = 5;
-    else {
-        mat_mul(A8, A4, A4);
-        d8 = pow(norm1(A8), 0.125);
-        eta3 = fmax(d6, d8);
-        if (eta3 <= theta[2] && ell(a, 7, 1.0) == 0) m = 7;
-        else if (eta3 <= theta[3] && ell(a, 9, 1.0) == 0) m = 9;
-        else {
-            Mat A10;
-            double sc;
-            mat_mul(A10, A4, A6);
-            d10 = pow(norm1(A10), 0.1);
-            eta4 = fmax(d8, d10);
-            eta5 = fmin(eta3, eta4);
-            if (eta5 > 0) {
-                double r = ceil(log2(eta5 / theta[4]));
-                s = r > 0 ? (int)r : 0;
-            }
-            s += ell(a, 13, ldexp(1.0, -s));
-            if (s > 1000) return 1;
-            sc = ldexp(1.0, -s);
-            for (int i = 0; i < NM; i++)
-                for (int j = 0; j < NM; j++) {
-                    a[i][j] *= sc;           /* exact: powers of two */
-                    A2[i][j] *= sc * sc;
-                    A4[i][j] *= (sc * sc) * (sc * sc);
-                    A6[i][j] *= (sc * sc) * (sc * sc) * (sc * sc);
-                }
-        }
-    }
-    if (m == 3 || m == 5 || m == 7 || m == 9) {
-        const double *b = m == 3 ? b3 : m == 5 ? b5 : m == 7 ? b7 : b9;
-        Mat *pw[5];
-        pw[0] = NULL; pw[1] = &A2; pw[2] = &A4; pw[3] = &A6; pw[4] = &A8;
-        for (int i = 0; i < NM; i++)
-            for (int j = 0; j < NM; j++) {
-                double u = i == j ? b[1] : 0.0, v = i == j ? b[0] : 0.0;
-                for (int k = 1; k <= (m - 1) / 2; k++) {
-                    u += b[2 * k + 1] * (*pw[k])[i][j];
-                    v += b[2 * k] * (*pw[k])[i][j];
-                }
-                W[i][j] = u;
-                V[i][j] = v;
-            }
-        mat_mul(U, a, W);
-    } else {
-        Mat T;
-        for (int i = 0; i < NM; i++)
-            for (int j = 0; j < NM; j++)
-                T[i][j] = b13[13] * A6[i][j] + b13[11] * A4[i][j] + b13[9] * A2[i][j];
-        mat_mul(T, A6, T);
-        for (int i = 0; i < NM; i++)
-            for (int j = 0; j < NM; j++)
-                W[i][j] = T[i][j] + b13[7] * A6[i][j] + b13[5] * A4[i][j] + b13[3] * A2[i][j]
-                          + (i == j ? b13[1] : 0.0);
-        mat_mul(U, a, W);
-        for (int i = 0; i < NM; i++)
-            for (int j = 0; j < NM; j++)
-                T[i][j] = b13[12] * A6[i][j] + b13[10] * A4[i][j] + b13[8] * A2[i][j];
-        mat_mul(T, A6, T);
-        for (int i = 0; i < NM; i++)
-            for (int j = 0; j < NM; j++)
-                V[i][j] = T[i][j] + b13[6] * A6[i][j] + b13[4] * A4[i][j] + b13[2] * A2[i][j]
-                          + (i == j ? b13[0] : 0.0);
-    }
-    for (int i = 0; i < NM; i++)
-        for (int j = 0; j < NM; j++) {
-            P[i][j] = V[i][j] - U[i][j];
-            Q[i][j] = V[i][j] + U[i][j];
-        }
-    if (solve(P, Q, out)) return 1;
-    for (int k = 0; k < s; k++) mat_mul(out, out, out);
-    return 0;
-}
+/* ---- Transitions ----------------------------------------------------------------- */
 
 /* The exact ZOH transition over tau [s], from the cache or computed (and cached). */
 static const Transition *transition(ModelData *m, double tau, int *failed) {
-    Mat M, E;
+    la_mat A, G, Phi, Gamma;
     Transition *slot;
     for (int i = 0; i < CACHE_SIZE; i++)
         if (m->cache[i].tau == tau) return &m->cache[i];
-    memset(M, 0, sizeof M);
+    la_zero(&A);
+    la_zero(&G);
     for (int i = 0; i < NX; i++) {
-        for (int j = 0; j < NX; j++) M[i][j] = m->A[i][j] * tau;
-        M[i][4] = m->Bu[i] * tau;
-        M[i][5] = m->Ef[i] * tau;
+        for (int j = 0; j < NX; j++) A.a[i][j] = m->A[i][j];
+        G.a[i][0] = m->Bu[i];
+        G.a[i][1] = m->Ef[i];
     }
-    if (expm(M, E)) {
+    if (la_zoh(NX, 2, &A, &G, tau, &Phi, &Gamma)) {
         *failed = 1;
         return NULL;
     }
@@ -319,9 +146,9 @@ static const Transition *transition(ModelData *m, double tau, int *failed) {
     m->cache_next = (m->cache_next + 1) % CACHE_SIZE;
     slot->tau = tau;
     for (int i = 0; i < NX; i++) {
-        for (int j = 0; j < NX; j++) slot->Phi[i][j] = E[i][j];
-        slot->Gu[i] = E[i][4];
-        slot->Gf[i] = E[i][5];
+        for (int j = 0; j < NX; j++) slot->Phi[i][j] = Phi.a[i][j];
+        slot->Gu[i] = Gamma.a[i][0];
+        slot->Gf[i] = Gamma.a[i][1];
     }
     return slot;
 }

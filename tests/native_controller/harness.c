@@ -1,7 +1,7 @@
 /*
  * harness.c: a test-only entry point into the native controller's design and laws,
- * compiled with controller_fmu/native/{linalg,design,laws}.c into a shared library
- * that tests/test_native_controller.py loads with ctypes.
+ * compiled with fmu_support/native/dense.c and controller_fmu/native/{linalg,design}.c
+ * into a shared library that tests/test_native_controller.py loads with ctypes.
  *
  * ctl_test_design(p, out, why, why_size): p and out are flat arrays, laid out as
  * DESIGN_INPUT and DESIGN_OUTPUT in the test (every matrix LA_MAX x LA_MAX or
