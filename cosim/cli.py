@@ -20,14 +20,18 @@ from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
 
 from .fmi import FmuCallError, FmuFileError
 from .report import ReportError, update_readme, write_report
-from .runner import (DEFAULT_CONTROLLER_FMU, DEFAULT_PLANT_FMU, ENGINES, FmuPair,
-                     check_output_folder, not_applicable, run_scenario, text_progress)
+from .runner import (BUILDS, ENGINES, FmuPair, build_folder, check_output_folder,
+                     not_applicable, run_scenario, text_progress)
 from .scenarios import SCENARIOS
 
 __all__ = ["main", "parse_settings", "variant_folder", "UsageError", "DEFAULT_OUT"]
 
 #: Output folder of runs with the default settings (the main job's).
 DEFAULT_OUT = "out"
+#: Output folder of ``cosim export`` with the pythonfmu FMUs.
+DEFAULT_SYSTEM = "build/system"
+PLANT, CONTROLLER, RATE_TRANSITION = ("PneumaticIsolationTable", "MultirateMPCController",
+                                      "RateTransition")
 
 EPILOG = """\
 examples:
@@ -37,6 +41,7 @@ examples:
   cosim run experiment --seed 100               # other noise seeds, into out/seed100/
   cosim run impulse --set controller.dV_threshold=-1e5 --set impulse=0.5
   cosim run impulse --engine inprocess          # the plain-Python cores, no FMI
+  cosim run impulse --fmus native               # the native C FMUs, into out/native/
 
 --set NAME=VALUE sets an FMU parameter in every case of the scenario, after the
 scenario's own settings. NAME is plant.NAME or controller.NAME, or just NAME if
@@ -45,8 +50,8 @@ Values: numbers, or true/false for Booleans.
 
 Without --out, runs with the default settings go to out/; runs with another
 --seed, any --set, other FMUs or --engine inprocess go to a folder of their
-own under out/ named after those settings (e.g. out/seed100/), so they never
-change the default report. Every metrics.json and report.md records the
+own under out/ named after those settings (e.g. out/seed100/, out/native/ for
+--fmus native), so they never change the default report. Every metrics.json and report.md records the
 settings, the FMUs (path and GUID) and the package versions that produced it.
 """
 
@@ -121,10 +126,19 @@ def _parser():
                     "connections, a parameter set per closed-loop case; step everything every "
                     "5 ms) and osp/ (OspSystemStructure.xml files for libcosim: plant and rate "
                     "transition at 5 ms, controller at T_y). The controller's extra_delay in "
-                    "each file is the delay that kind of master adds.")
-    export.add_argument("--out", default="build/system", help="output folder (default: %(default)s)")
-    export.add_argument("--fmus", default=str(DEFAULT_PLANT_FMU.parent),
-                        help="folder with the three built FMUs (default: %(default)s)")
+                    "each file is the delay that kind of master adds. With --fmus native the "
+                    "files carry the native C FMUs, which need no Python in the importing tool "
+                    "(the OSP system then runs with no Python at all).")
+    export.add_argument("--out", default=None,
+                        help=f"output folder (default: {DEFAULT_SYSTEM}/, or "
+                             f"{DEFAULT_SYSTEM}/native/ with --fmus native)")
+    export.add_argument("--fmus", choices=BUILDS, default="python",
+                        help="which build of the three FMUs to pack: python (pythonfmu, "
+                             f"{_shown(build_folder('python'))}/) or native (C, "
+                             f"{_shown(build_folder('native'))}/; no Python needed by the "
+                             "importing tool) (default: %(default)s)")
+    export.add_argument("--fmu-dir", default=None, metavar="DIR",
+                        help="pack the three FMUs of this folder instead of a built set")
     run = sub.add_parser("run", help="run a scenario, or all of them",
                          epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scenario", metavar="SCENARIO|all",
@@ -138,10 +152,16 @@ def _parser():
                      help="set an FMU parameter in every case (repeatable)")
     run.add_argument("--engine", choices=ENGINES, default="fmu",
                      help="fmu: the FMUs through fmpy (default); inprocess: the Python cores")
+    run.add_argument("--fmus", choices=BUILDS, default="python",
+                     help="which build of the FMUs to run: python (pythonfmu, "
+                          f"{_shown(build_folder('python'))}/) or native (C, "
+                          f"{_shown(build_folder('native'))}/); same results (default: "
+                          "%(default)s)")
     run.add_argument("--plant-fmu", default=None,
-                     help=f"plant FMU to use (default: {_shown(DEFAULT_PLANT_FMU)})")
+                     help=f"plant FMU to use (default: {PLANT}.fmu of the --fmus build)")
     run.add_argument("--controller-fmu", default=None,
-                     help=f"controller FMU to use (default: {_shown(DEFAULT_CONTROLLER_FMU)})")
+                     help=f"controller FMU to use (default: {CONTROLLER}.fmu of the --fmus "
+                          f"build)")
     run.add_argument("--readme", default=None, metavar="PATH",
                      help="with 'run all': also copy the claims table into this README "
                           "(between its markers)")
@@ -167,7 +187,7 @@ def _safe(text):
     return re.sub(r"[^A-Za-z0-9._=+-]", "-", text)
 
 
-def variant_folder(seed=0, settings=(), engine="fmu", fmus=None):
+def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python"):
     """Folder name (under ``out/``) of a run with non-default settings, or None for the defaults.
 
     Parameters
@@ -179,15 +199,20 @@ def variant_folder(seed=0, settings=(), engine="fmu", fmus=None):
     engine : str
     fmus : tuple of str, optional
         Identity of FMUs other than the built ones (e.g. their GUIDs and paths).
+    build : {"python", "native"}
+        Which build's FMUs (``--fmus``); the pythonfmu build is the default.
 
     Returns
     -------
     str or None
-        E.g. ``"seed100"``, ``"set-impulse=0.5"``, ``"inprocess_seed3"``.
+        E.g. ``"seed100"``, ``"set-impulse=0.5"``, ``"inprocess_seed3"``,
+        ``"native_seed100"``.
     """
     parts = []
     if engine != "fmu":
         parts.append(engine)
+    if build != "python":
+        parts.append(build)
     if seed:
         parts.append(f"seed{seed}")
     if settings:
@@ -207,6 +232,8 @@ def _run(args, argv):
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
     chosen = [flag for flag, value in (("--plant-fmu", args.plant_fmu),
                                        ("--controller-fmu", args.controller_fmu)) if value]
+    if args.engine == "inprocess" and args.fmus != "python":
+        chosen.insert(0, f"--fmus {args.fmus}")
     if args.engine == "inprocess" and chosen:
         raise UsageError(f"{' and '.join(chosen)} choose FMUs, but --engine inprocess runs the "
                          f"Python cores without any FMU: drop one or the other")
@@ -216,8 +243,8 @@ def _run(args, argv):
     fmus = None
     try:
         if args.engine == "fmu":
-            fmus = FmuPair(args.plant_fmu or DEFAULT_PLANT_FMU,
-                           args.controller_fmu or DEFAULT_CONTROLLER_FMU)
+            plant, controller = _fmu_paths(args)
+            fmus = FmuPair(plant, controller)
             overrides = parse_settings(args.set, fmus.parameters("plant"),
                                        fmus.parameters("controller"))
         else:
@@ -266,27 +293,43 @@ def _check_applicable(names, overrides):
               f"no controller); its metrics.json records that", file=sys.stderr)
 
 
+def _built(build):
+    folder = build_folder(build)
+    return folder / f"{PLANT}.fmu", folder / f"{CONTROLLER}.fmu"
+
+
+def _fmu_paths(args):
+    """The plant and controller FMU paths: the ``--fmus`` build's unless named."""
+    plant, controller = _built(args.fmus)
+    return Path(args.plant_fmu or plant), Path(args.controller_fmu or controller)
+
+
 def _variant(args, fmus):
     """The settings' folder name, or None for the default settings (see variant_folder)."""
     given = None
-    built = (Path(args.plant_fmu or DEFAULT_PLANT_FMU).resolve() == DEFAULT_PLANT_FMU.resolve()
-             and Path(args.controller_fmu or DEFAULT_CONTROLLER_FMU).resolve()
-             == DEFAULT_CONTROLLER_FMU.resolve())
-    if fmus is not None and not built:
-        given = tuple(f"{d['guid']}:{d['sha256']}" for d in
-                      (fmus.describe("plant"), fmus.describe("controller")))
-    return variant_folder(args.seed, args.set, args.engine, given)
+    if fmus is not None:
+        chosen = _fmu_paths(args)
+        built = all(a.resolve() == b.resolve() for a, b in zip(chosen, _built(args.fmus)))
+        if not built:
+            given = tuple(f"{d['guid']}:{d['sha256']}" for d in
+                          (fmus.describe("plant"), fmus.describe("controller")))
+    return variant_folder(args.seed, args.set, args.engine, given,
+                          args.fmus if args.engine == "fmu" else "python")
 
 
 def _export(args):
     from .systems import export_systems
-    names = ("PneumaticIsolationTable", "MultirateMPCController", "RateTransition")
-    fmus = {n: Path(args.fmus) / f"{n}.fmu" for n in names}
+    folder = Path(args.fmu_dir) if args.fmu_dir else build_folder(args.fmus)
+    fmus = {n: folder / f"{n}.fmu" for n in (PLANT, CONTROLLER, RATE_TRANSITION)}
     for name, path in fmus.items():
         if not path.is_file():
-            raise FileNotFoundError(f"no {name} FMU at {path}; build the FMUs with "
-                                    f"python scripts/build_fmus.py")
-    ssp, osp = export_systems(args.out, fmus)
+            hint = ("" if args.fmu_dir else
+                    "; build the FMUs with python scripts/build_fmus.py")
+            raise FileNotFoundError(f"no {name} FMU at {path}{hint}")
+    out = (Path(args.out) if args.out is not None else
+           Path(DEFAULT_SYSTEM) if args.fmus == "python" or args.fmu_dir else
+           Path(DEFAULT_SYSTEM) / args.fmus)
+    ssp, osp = export_systems(out, fmus)
     print(f"wrote {ssp} and {osp}/ (OspSystemStructure.xml per case)")
 
 

@@ -4,7 +4,9 @@ One :class:`FmuInstance` per FMU instance: value references are looked up by
 variable name from modelDescription.xml, log messages are collected, and a
 failed call raises :class:`FmuCallError` naming the FMU instance, the FMI
 call, the simulation time and the FMU's log. In the master loop's fast path
-(``do_step``, :meth:`FmuInstance.getter`, :meth:`FmuInstance.real_setter`)
+(``do_step``, :meth:`FmuInstance.stepper`, :meth:`FmuInstance.getter`,
+:meth:`FmuInstance.real_setter`, :meth:`FmuInstance.scalar_setter`: fmpy's raw
+ctypes functions with prebuilt argument arrays)
 any status other than OK fails; elsewhere, as in fmpy, worse than warning.
 The error's text is one line with the FMU's own message (pythonfmu's
 wrapping of the FMU's Python exception removed); a Ctrl-C that surfaced
@@ -303,7 +305,7 @@ class FmuInstance:
         self.name = name
         self.log = []
         self.time = None
-        self.step_sizes = Counter()     # {communicationStepSize: number of doStep calls}
+        self._step_counts = {}          # {communicationStepSize: [number of doStep calls]}
         self._alive = False
         self._fresh = True
         self._slave = fmu._take_library(name)
@@ -321,6 +323,11 @@ class FmuInstance:
             addLoggerProxy(ctypes.byref(self._callbacks))
         except Exception:  # pragma: no cover - proxy missing on exotic platforms
             pass
+
+    @property
+    def step_sizes(self):
+        """``Counter({communicationStepSize [s]: number of accepted doStep calls})``."""
+        return Counter({h: n[0] for h, n in self._step_counts.items() if n[0]})
 
     def _on_log(self, status, message):
         text = message.decode("utf-8", "replace") if message else ""
@@ -430,14 +437,32 @@ class FmuInstance:
     def do_step(self, current_time, step_size):
         """One communication step from ``current_time`` [s] by ``step_size`` [s].
 
-        Any status other than OK stops the run (raises :class:`FmuCallError`).
+        A status worse than fmi2Warning stops the run (raises :class:`FmuCallError`).
         """
         self.time = current_time
         status = self._raw["fmi2DoStep"](self._slave.component, current_time, step_size, fmi2True)
-        if status:
+        if status > 1:      # fmi2Warning: the step was taken; its message is in the log
             self._failed("fmi2DoStep", status)
-        self.step_sizes[step_size] += 1
+        self._step_counts.setdefault(step_size, [0])[0] += 1
         self.time = current_time + step_size
+
+    def stepper(self, step_size):
+        """A function ``step(current_time)``: :meth:`do_step` by a fixed ``step_size`` [s].
+
+        The master's fast path: the ctypes function, the component and the
+        step are bound once.
+        """
+        fn, component = self._raw["fmi2DoStep"], self._slave.component
+        count = self._step_counts.setdefault(step_size, [0])
+
+        def step(current_time):
+            self.time = current_time
+            status = fn(component, current_time, step_size, fmi2True)
+            if status > 1:  # fmi2Warning: the step was taken; its message is in the log
+                self._failed("fmi2DoStep", status)
+            count[0] += 1
+            self.time = current_time + step_size
+        return step
 
     # -- saved states and reset ------------------------------------------------------------
     def get_state(self):
@@ -499,17 +524,24 @@ class FmuInstance:
                 groups.append((self._raw[f"fmi2Get{type_name}"], f"fmi2Get{type_name}", vr,
                                len(pos), (c_type * len(pos))(), pos))
         component = self._slave.component
-        single = len(groups) == 1 and groups[0][5] == list(range(len(names)))
         out = [0.0] * len(names)
+        if len(groups) == 1 and groups[0][0] is self._raw["fmi2GetReal"] \
+                and groups[0][5] == list(range(len(names))):
+            fn, call, vr, n, buf, _ = groups[0]
+
+            def get_reals():
+                status = fn(component, vr, n, buf)
+                if status:
+                    self._failed(call, status)
+                return buf[:]            # a c_double array slices to a list of floats
+            return get_reals
 
         def get():
             for fn, call, vr, n, buf, pos in groups:
                 status = fn(component, vr, n, buf)
                 if status:
                     self._failed(call, status)
-                if single:
-                    return [float(v) for v in buf]
-                for i, v in zip(pos, buf):
+                for i, v in zip(pos, buf[:]):     # slicing: one conversion of the array
                     out[i] = float(v)
             return list(out)
         return get
@@ -524,6 +556,19 @@ class FmuInstance:
         def set_(values):
             buf[:] = values
             status = fn(component, vr, n, buf)
+            if status:
+                self._failed("fmi2SetReal", status)
+        return set_
+
+    def scalar_setter(self, name):
+        """A function ``set_(value)`` setting the one Real ``name``."""
+        vr = (fmi2ValueReference * 1)(*self.value_references([name]))
+        buf = (fmi2Real * 1)()
+        fn, component = self._raw["fmi2SetReal"], self._slave.component
+
+        def set_(value):
+            buf[0] = value
+            status = fn(component, vr, 1, buf)
             if status:
                 self._failed("fmi2SetReal", status)
         return set_

@@ -95,42 +95,66 @@ def _run(schedule, plant_fmu, controller_fmu, plant_params, controller_params, o
             params = {"T_y": schedule.T_y, **(controller_params or {})}
             controller.instantiate(schedule.start_time, schedule.stop_time, params)
             n_out = controller_outputs(controller_fmu)
-        set_u = plant.real_setter(["u"])
+        # The hot path (the FMUs' own cost is microseconds per call): fmpy's raw ctypes
+        # functions with prebuilt arrays, and the samples kept as references, stacked once.
+        set_u = plant.scalar_setter("u")
+        step_plant = plant.stepper(schedule.T_plant)
         get_plant = plant.getter(PLANT_OUTPUTS)
         meas_at = [PLANT_OUTPUTS.index(n) for n in MEASUREMENTS]
         if controller is not None:
             set_meas = controller.real_setter(MEASUREMENTS)
+            step_controller = controller.stepper(schedule.T_y)
             get_U = controller.getter([f"U[{j}]" for j in range(1, n_out + 1)])
             get_diag = controller.getter(CONTROLLER_DIAGNOSTICS)
-        pending = deque([0.0] * schedule.master_delay_ticks)
+        delay = schedule.master_delay_ticks
+        pending = deque([0.0] * delay)
         U, diag = [0.0] * n_out, [0.0] * len(CONTROLLER_DIAGNOSTICS)
-        rows = []
-        ratio, T_plant, T_y = schedule.ratio, schedule.T_plant, schedule.T_y
+        ratio, start, T_plant = schedule.ratio, schedule.start_time, schedule.T_plant
+        n_ticks = schedule.n_ticks
         sub_output = [schedule.output_index(j, n_out) for j in range(ratio)] if n_out else []
+        times = [start + k * T_plant for k in range(n_ticks + 1)]   # = schedule.time(k)
+        inputs, ys, Us, diags = [], [], [], []
         y = get_plant()
-        for k in range(schedule.n_ticks):
-            t = schedule.time(k)
+        for k in range(n_ticks):
+            t = times[k]
             j = k % ratio
-            if j == 0:
-                check()
-            if controller is not None and j == 0:
-                set_meas([y[i] for i in meas_at])
-                controller.do_step(t, T_y)
-                U = get_U()
-                diag = get_diag()
-            pending.append(U[sub_output[j]] if controller else float(open_loop_u(t)))
-            u = pending.popleft()
-            rows.append([t, u, *y, *U, *diag] if controller else [t, u, *y])
-            set_u([u])
-            plant.do_step(t, T_plant)
+            if controller is not None:
+                if j == 0:
+                    check()
+                    set_meas([y[i] for i in meas_at])
+                    step_controller(t)
+                    U = get_U()
+                    diag = get_diag()
+                u = U[sub_output[j]]
+            else:
+                if j == 0:
+                    check()
+                u = float(open_loop_u(t))
+            if delay:
+                pending.append(u)
+                u = pending.popleft()
+            inputs.append(u)
+            ys.append(y)
+            Us.append(U)
+            diags.append(diag)
+            set_u(u)
+            step_plant(t)
             y = get_plant()
-        rows.append([schedule.time(schedule.n_ticks), np.nan, *y, *U, *(diag if controller else ())])
+        inputs.append(np.nan)
+        ys.append(y)
+        Us.append(U)
+        diags.append(diag)
     finally:
         for inst in (controller, plant):
             if inst is not None:
                 inst.free()
+    columns = [np.array(times, dtype=float)[:, None], np.array(inputs, dtype=float)[:, None],
+               np.array(ys, dtype=float).reshape(len(ys), len(PLANT_OUTPUTS))]
+    if controller is not None:
+        columns += [np.array(Us, dtype=float).reshape(len(Us), n_out),
+                    np.array(diags, dtype=float).reshape(len(diags), len(CONTROLLER_DIAGNOSTICS))]
+    data = np.hstack(columns)
     names = ("time", "u") + PLANT_OUTPUTS
     if controller is not None:
         names += tuple(f"U[{j}]" for j in range(1, n_out + 1)) + CONTROLLER_DIAGNOSTICS
-    data = np.array(rows, dtype=float)
     return {name: data[:, i] for i, name in enumerate(names)}

@@ -107,7 +107,9 @@ def _short_settings(m):
     if _overrides_text(s["overrides"]) != "none":
         parts.append("set " + _overrides_text(s["overrides"]))
     if isinstance(s["fmus"], dict):
-        parts.append("FMUs " + "/".join(g.strip("{}")[:8] for g in s["fmus"].values()))
+        build = (m.get("provenance") or {}).get("build")
+        parts.append(("native " if build == "native" else "") + "FMUs "
+                     + "/".join(g.strip("{}")[:8] for g in s["fmus"].values()))
     return ", ".join(parts)
 
 
@@ -238,7 +240,9 @@ def _provenance_lines(m):
         lines.append("- FMUs: none, the in-process Python cores")
     else:
         for role, d in p["fmus"].items():
-            lines.append(f"- {role} FMU: `{d['path']}`, model {d['model_name']}, GUID "
+            build = {"native": ", native C build", "python": ", pythonfmu build"}.get(
+                d.get("build"), "")
+            lines.append(f"- {role} FMU: `{d['path']}`, model {d['model_name']}{build}, GUID "
                          f"`{d['guid']}`, SHA-256 `{d['sha256'][:16]}...`")
     versions = ", ".join(f"{k} {v}" for k, v in p["versions"].items() if v is not None)
     lines.append(f"- versions: {versions}")

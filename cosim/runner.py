@@ -35,7 +35,8 @@ from .master import interrupts_deferred, run_cosim
 
 __all__ = ["RunRecord", "ScenarioResult", "FmuPair", "run_scenario", "write_csv",
            "provenance", "not_applicable", "check_output_folder", "package_versions",
-           "DEFAULT_PLANT_FMU", "DEFAULT_CONTROLLER_FMU", "ENGINES", "PACKAGES"]
+           "DEFAULT_PLANT_FMU", "DEFAULT_CONTROLLER_FMU", "ENGINES", "PACKAGES", "BUILDS",
+           "build_folder", "fmu_build"]
 
 #: Packages whose versions every result records.
 PACKAGES = ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib", "multirate-mpc-fmu")
@@ -43,6 +44,37 @@ PACKAGES = ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib", "mul
 DEFAULT_PLANT_FMU = DEFAULT_OUTPUT / "PneumaticIsolationTable.fmu"
 DEFAULT_CONTROLLER_FMU = DEFAULT_OUTPUT / "MultirateMPCController.fmu"
 ENGINES = ("fmu", "inprocess")
+#: The two builds of every FMU: pythonfmu (the default) and native C
+#: (``scripts/build_fmus.py`` writes them into ``build/fmus/native/``).
+BUILDS = ("python", "native")
+
+
+def build_folder(build="python"):
+    """Folder of the built FMUs of one build.
+
+    Parameters
+    ----------
+    build : {"python", "native"}
+        ``python``: the pythonfmu FMUs in ``build/fmus/``; ``native``: the C
+        FMUs in ``build/fmus/native/``.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    if build not in BUILDS:
+        raise ValueError(f"build {build!r} is not one of {', '.join(BUILDS)}")
+    return DEFAULT_OUTPUT if build == "python" else DEFAULT_OUTPUT / "native"
+
+
+def fmu_build(model_description):
+    """``"native"`` or ``"python"``: which build an FMU is, from its modelDescription.xml.
+
+    A pythonfmu FMU needs the host's Python (``needsExecutionTool="true"``);
+    a native FMU needs nothing but its binary.
+    """
+    cs = model_description.coSimulation
+    return "python" if cs is not None and cs.needsExecutionTool else "native"
 
 
 @dataclass
@@ -118,7 +150,7 @@ class FmuPair:
                 if v.causality == "parameter"}
 
     def describe(self, role):
-        """Path, model name, GUID, SHA-256 and generation tool of one FMU (provenance).
+        """Path, model name, build, GUID, SHA-256 and generation tool of one FMU (provenance).
 
         The path is relative to the repository for an FMU inside it (the built
         ones), absolute otherwise.
@@ -131,8 +163,8 @@ class FmuPair:
             shown = str(path.relative_to(REPO))
         except ValueError:
             shown = str(path)
-        return {"path": shown, "model_name": md.modelName, "guid": md.guid,
-                "sha256": digest, "generation_tool": md.generationTool}
+        return {"path": shown, "model_name": md.modelName, "build": fmu_build(md),
+                "guid": md.guid, "sha256": digest, "generation_tool": md.generationTool}
 
     def __enter__(self):
         return self
@@ -227,9 +259,10 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None):
     -------
     dict
         ``scenario``, ``engine``, ``seed``, ``run_seeds``, ``overrides``,
-        ``not_applicable``, ``fmus`` (per role: path, model name, GUID, SHA-256;
-        or ``"inprocess"``), ``cases`` (every parameter each FMU was given, and
-        the rates), ``versions``, ``git`` and ``command``.
+        ``not_applicable``, ``fmus`` (per role: path, model name, build, GUID,
+        SHA-256; or ``"inprocess"``), ``build`` (``"python"``, ``"native"``,
+        ``"mixed"``, or None in process), ``cases`` (every parameter each FMU
+        was given, and the rates), ``versions``, ``git`` and ``command``.
     """
     overrides = {"plant": dict((overrides or {}).get("plant", {})),
                  "controller": dict((overrides or {}).get("controller", {}))}
@@ -253,7 +286,12 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None):
                            "stop_time": case.schedule.stop_time,
                            "open_loop": None if case.open_loop is None else repr(case.open_loop),
                            "plant": plant, "controller": controller}
-    return {"scenario": scenario.name, "paper": scenario.paper, "engine": engine, "seed": seed,
+    build = None
+    if engine == "fmu":
+        builds = {d["build"] for d in described.values()}
+        build = builds.pop() if len(builds) == 1 else "mixed"
+    return {"scenario": scenario.name, "paper": scenario.paper, "engine": engine, "build": build,
+            "seed": seed,
             "run_seeds": [seed + k for k in range(1, scenario.runs + 1)],
             "overrides": overrides, "not_applicable": not_applicable(scenario, overrides),
             "fmus": described, "cases": cases, "versions": package_versions(), "git": _git(),

@@ -416,7 +416,8 @@ def export_systems(out, fmus):
     out : path-like
     fmus : dict
         Paths of ``PneumaticIsolationTable``, ``MultirateMPCController`` and
-        ``RateTransition``.
+        ``RateTransition``, of either build (pythonfmu, or native C: the files
+        are the same, they pack the FMUs given).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

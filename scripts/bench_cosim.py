@@ -5,10 +5,13 @@ Usage: python scripts/bench_cosim.py [--repeat N] [--plant-seconds S]
 Times, interleaved and repeated (median of N):
 
 - the 5 s `impulse` closed loop (proposed method) through the two FMUs with
-  fmpy, instantiation and termination included;
+  fmpy, instantiation and termination included, once with the pythonfmu
+  builds and once with the native (C) builds;
 - the same loop on the in-process Python cores;
-- the plant FMU in open loop, and a bare pythonfmu FMU with the same
-  interface that does nothing per step, driven by the same master code;
+- the plant FMU in open loop, and a bare FMU with the same interface that
+  does nothing per step, driven by the same master code: for the pythonfmu
+  build a bare pythonfmu FMU, for the native build a bare C FMU built with
+  the same native FMI layer (scripts/bench_support/model.c);
 - then the closed loop again on a busy machine: the benchmark starts
   ``--busy`` processes that each keep a core busy with a numpy loop, times
   the loop with the BLAS library pinned to one thread (as the FMUs and the
@@ -16,8 +19,10 @@ Times, interleaved and repeated (median of N):
   default thread count (what it was before the pinning), and stops them.
 
 and prints the real-time factor through the FMUs, idle and busy side by side
-(target >= 100 idle), the ratio of the FMU loop to the in-process loop, and
-the plant FMU's cost per tick relative to the bare FMU's (target <= 2).
+(target >= 100 idle), the native builds' real-time factor next to it (target
+>= 500), the ratio of the FMU loop to the in-process loop, and each plant
+FMU's cost per tick relative to its bare FMU's (pythonfmu: target <= 2;
+native: <= 1.5).
 """
 
 import argparse
@@ -37,7 +42,16 @@ from cosim.master import run_cosim
 from cosim.scenarios import SCENARIOS, Pulse
 from cosim.schedule import Schedule
 from fmu_support.build import build_all
+from fmu_support.native_build import NativeSpec, build_native_all, build_native_fmu
 from fmu_support.threads import blas_threads
+
+BENCH_SUPPORT = Path(__file__).resolve().parent / "bench_support"
+REPO = BENCH_SUPPORT.parents[1]
+# The bare C FMU: the plant's variable table (plant_fmu.slave), a model.c that does nothing.
+BARE_NATIVE = NativeSpec("PneumaticIsolationTable", "plant_fmu.slave",
+                         str(BENCH_SUPPORT.relative_to(REPO)), ("model.c",),
+                         ("fmu_support", "plant_fmu"),
+                         str((BENCH_SUPPORT / "README.md").relative_to(REPO)))
 
 # One busy core per process: numpy work on one BLAS thread, never ending.
 BUSY_LOOP = """
@@ -108,10 +122,16 @@ def main(argv=None):
     default_threads = max(blas_threads().values(), default=1)   # before anything pins them
     with tempfile.TemporaryDirectory() as tmp:
         fmus = build_all(Path(tmp) / "fmus")
+        native = build_native_all(Path(tmp) / "native", ["PneumaticIsolationTable",
+                                                         "MultirateMPCController"])
         bare_path = build_bare(tmp)
+        bare_native_path = build_native_fmu(BARE_NATIVE, Path(tmp) / "bare_native")
         plant = ExtractedFmu(fmus["PneumaticIsolationTable"])
         controller = ExtractedFmu(fmus["MultirateMPCController"])
         bare = ExtractedFmu(bare_path)
+        native_plant = ExtractedFmu(native["PneumaticIsolationTable"])
+        native_controller = ExtractedFmu(native["MultirateMPCController"])
+        bare_native = ExtractedFmu(bare_native_path)
         case = next(c for c in SCENARIOS["impulse"].cases if c.key == "proposed")
         horizon = case.schedule.stop_time - case.schedule.start_time
         open_loop = Schedule(stop_time=args.plant_seconds)
@@ -120,10 +140,17 @@ def main(argv=None):
         closed = lambda: run_cosim(case.schedule, plant, controller, case.plant, case.controller)
         jobs = {
             "closed loop, FMUs": closed,
+            "closed loop, native FMUs": lambda: run_cosim(case.schedule, native_plant,
+                                                          native_controller, case.plant,
+                                                          case.controller),
             "closed loop, in-process": lambda: run_inprocess(case.schedule, case.plant,
                                                              case.controller),
             "plant FMU, open loop": lambda: run_cosim(open_loop, plant, open_loop_u=pulses),
             "bare FMU, open loop": lambda: run_cosim(open_loop, bare, open_loop_u=pulses),
+            "native plant FMU, open loop": lambda: run_cosim(open_loop, native_plant,
+                                                             open_loop_u=pulses),
+            "bare C FMU, open loop": lambda: run_cosim(open_loop, bare_native,
+                                                       open_loop_u=pulses),
         }
         for job in jobs.values():          # warm up: imports, caches
             job()
@@ -144,9 +171,9 @@ def main(argv=None):
             idle(procs)
         t = {name: statistics.median(v) for name, v in samples.items()}
         tb = {name: statistics.median(v) for name, v in busy.items()}
-        for f in (plant, controller, bare):
+        for f in (plant, controller, bare, native_plant, native_controller, bare_native):
             f.cleanup()
-    per_tick = {k: t[k] / ticks * 1e6 for k in ("plant FMU, open loop", "bare FMU, open loop")}
+    per_tick = {k: t[k] / ticks * 1e6 for k in t if "open loop" in k}
     print(f"median of {args.repeat} interleaved runs; BLAS threads: {pinned} (pinned), "
           f"{default_threads} (default)")
     print(f"{'run':<44} {'wall time':>12}")
@@ -162,10 +189,19 @@ def main(argv=None):
           f"/ {args.busy} busy processes | {rtf:.0f} / {horizon / tb['pinned']:.0f} | >= 100 idle |")
     print(f"| ... busy, with BLAS at its default {default_threads} threads (no pinning) | "
           f"{horizon / tb['default']:.0f} | - |")
-    print(f"| FMU loop / in-process loop | {t['closed loop, FMUs'] / t['closed loop, in-process']:.2f} | - |")
-    print(f"| plant FMU per tick / bare FMU per tick | "
+    print(f"| real-time factor of the same loop through the native (C) FMUs, idle machine | "
+          f"{horizon / t['closed loop, native FMUs']:.0f} | >= 500 |")
+    print(f"| FMU loop / in-process loop (pythonfmu / native) | "
+          f"{t['closed loop, FMUs'] / t['closed loop, in-process']:.2f} / "
+          f"{t['closed loop, native FMUs'] / t['closed loop, in-process']:.2f} | - |")
+    print(f"| plant FMU per tick / bare pythonfmu FMU per tick | "
           f"{per_tick['plant FMU, open loop']:.1f} us / {per_tick['bare FMU, open loop']:.1f} us = "
           f"{per_tick['plant FMU, open loop'] / per_tick['bare FMU, open loop']:.2f} | <= 2 |")
+    print(f"| native plant FMU per tick / bare C FMU per tick | "
+          f"{per_tick['native plant FMU, open loop']:.2f} us / "
+          f"{per_tick['bare C FMU, open loop']:.2f} us = "
+          f"{per_tick['native plant FMU, open loop'] / per_tick['bare C FMU, open loop']:.2f} | "
+          f"<= 1.5 |")
 
 
 if __name__ == "__main__":

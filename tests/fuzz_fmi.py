@@ -44,13 +44,14 @@ def main(path, seed, calls):
     saved = []
     seen = {"calls": 0, "illegal": 0, "refused": 0, "silent_refusals": 0,
             "illegal_accepted": [], "legal_refused": [], "corrupt_refused": 0,
-            "corrupt_accepted": 0, "fatal": 0}
+            "corrupt_accepted": 0, "fatal": 0, "statuses": {}, "steps_ok": 0}
 
     def call(name, legal, fn):
         before = len(inst.log)
         status = fn()
         seen["calls"] += 1
         seen["fatal"] += status == 4              # fmi2Fatal: a native FMU never returns it
+        seen["statuses"][str(status)] = seen["statuses"].get(str(status), 0) + 1
         if status != OK:
             seen["refused"] += 1
             if len(inst.log) == before:
@@ -159,6 +160,7 @@ def main(path, seed, calls):
                           lambda: raw["fmi2DoStep"](comp, t, h, fmi2True))
             if status == OK:
                 time = t + h
+                seen["steps_ok"] += 1
         elif op == "state":
             if saved and rng.random() < 0.5:
                 s, s_time, s_state = rng.choice(saved)

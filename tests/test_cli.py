@@ -88,12 +88,14 @@ def test_readme_says_how_to_reach_the_commands():
         assert (BIN / program).is_file() and os.access(BIN / program, os.X_OK), program
 
 
-def test_every_command_of_using_it_works_as_written(fmus, env, tmp_path):
+def test_every_command_of_using_it_works_as_written(fmus, native_fmus, env, tmp_path):
     # The README's commands, run in a fresh folder with the virtualenv's bin first on PATH
     # (what `source .venv/bin/activate` does); build/fmus/ is this session's build.
     work = tmp_path / "clone"
     (work / "build").mkdir(parents=True)
     shutil.copytree(Path(fmus["PneumaticIsolationTable"]).parent, work / "build" / "fmus")
+    shutil.copytree(Path(native_fmus["PneumaticIsolationTable"]).parent,
+                    work / "build" / "fmus" / "native")
     (work / "other").mkdir()
     shutil.copy(fmus["PneumaticIsolationTable"], work / "other" / "Plant.fmu")
     shutil.copy(fmus["MultirateMPCController"], work / "other" / "Ctrl.fmu")
@@ -108,7 +110,8 @@ def test_every_command_of_using_it_works_as_written(fmus, env, tmp_path):
         if args[:2] == ["cosim", "run"]:
             # The default FMUs are the repository's build/fmus/: name this clone's copy.
             if "--engine" not in args and "--plant-fmu" not in args:
-                args += built
+                args += ([a.replace("fmus/", "fmus/native/") for a in built]
+                         if "native" in args else built)
             args.append("--no-figures")
         proc = subprocess.run(args, capture_output=True, text=True, env=active, cwd=work,
                               timeout=300)
@@ -123,6 +126,10 @@ def test_every_command_of_using_it_works_as_written(fmus, env, tmp_path):
     assert len(seeded) == 1 and seeded[0].parts[-3].startswith("seed100_fmus-")
     assert json.loads(seeded[0].read_text())["provenance"]["run_seeds"] == list(range(101, 111))
     assert not (work / "out" / "experiment").exists()
+    # --fmus native: its own folder too, and its provenance names the native build.
+    native = list((work / "out").glob("native*/impulse/metrics.json"))
+    assert len(native) == 1 and native[0].parts[-3].startswith("native_fmus-")
+    assert json.loads(native[0].read_text())["provenance"]["build"] == "native"
 
 
 def test_console_scripts_run_without_activating_the_virtualenv(fmus, env, tmp_path):
@@ -276,6 +283,9 @@ def test_variant_folder_names():
     assert variant_folder() is None
     assert variant_folder(seed=100) == "seed100"
     assert variant_folder(engine="inprocess", seed=3) == "inprocess_seed3"
+    assert variant_folder(build="native") == "native"
+    assert variant_folder(build="native", seed=100) == "native_seed100"
+    assert variant_folder(build="python") is None
     assert variant_folder(settings=["impulse=0.5", "controller.kalman=true"]) == \
         "set-controller.kalman=true+impulse=0.5"
     assert variant_folder(settings=["q[3]=1"]) == "set-q-3-=1"
@@ -283,6 +293,60 @@ def test_variant_folder_names():
     assert re.fullmatch(r"fmus-[0-9a-f]{10}", a) and a != variant_folder(fmus=("{guid-a}",))
     long = variant_folder(settings=[f"controller.q[{j}]=1e-3" for j in range(1, 9)])
     assert re.fullmatch(r"set-[0-9a-f]{10}", long)
+
+
+def with_built_fmus(folder, args):
+    """``python -c`` code that runs ``cosim args`` with ``folder`` as the repository's
+    build/fmus/ (so that the default FMUs of each build are this session's)."""
+    return [sys.executable, "-c",
+            "import sys, cosim.runner as r, pathlib; "
+            f"r.DEFAULT_OUTPUT = pathlib.Path({str(folder)!r}); "
+            f"from cosim.cli import main; sys.exit(main({list(args)!r}))"]
+
+
+@pytest.fixture()
+def built(fmus, native_fmus, tmp_path):
+    """A build/fmus/ folder with both builds, as scripts/build_fmus.py writes it."""
+    folder = tmp_path / "build" / "fmus"
+    shutil.copytree(Path(fmus["PneumaticIsolationTable"]).parent, folder)
+    shutil.copytree(Path(native_fmus["PneumaticIsolationTable"]).parent, folder / "native")
+    return folder
+
+
+def test_fmus_native_runs_the_native_build_into_its_own_folder(built, env, tmp_path):
+    work = tmp_path / "work"
+    work.mkdir()
+    runs = {}
+    for build, args, folder in (("python", [], "out"), ("native", ["--fmus", "native"],
+                                                        "out/native"),
+                                ("native", ["--fmus", "native", "--seed", "4"],
+                                 "out/native_seed4")):
+        proc = subprocess.run(with_built_fmus(built, ["run", "pulse", "--no-figures", *args]),
+                              capture_output=True, text=True, env=env, cwd=work, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        assert f"-> {folder}/pulse" in proc.stdout
+        p = json.loads((work / folder / "pulse" / "metrics.json").read_text())["provenance"]
+        assert p["build"] == build and p["fmus"]["plant"]["build"] == build
+        sub = "native/" if build == "native" else ""
+        assert p["fmus"]["plant"]["path"] == str(built / f"{sub}PneumaticIsolationTable.fmu")
+        assert "native C build" in (work / folder / "report.md").read_text() or build == "python"
+        runs[folder] = p
+    # Two builds, the same plant: the same seeds, different FMUs (GUIDs).
+    assert runs["out"]["fmus"]["plant"]["guid"] != runs["out/native"]["fmus"]["plant"]["guid"]
+    proc = subprocess.run(with_built_fmus(built, ["export", "--fmus", "native"]),
+                          capture_output=True, text=True, env=env, cwd=work, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert (work / "build" / "system" / "native" / "PneumaticIsolationTableMPC.ssp").is_file()
+    with open(built / "native" / "RateTransition.fmu", "rb") as f:
+        assert (work / "build" / "system" / "native" / "osp" / "RateTransition.fmu"
+                ).read_bytes() == f.read()
+
+
+def test_fmus_native_with_the_inprocess_engine_is_refused(env, tmp_path):
+    proc = cosim(["run", "pulse", "--engine", "inprocess", "--fmus", "native"], env, tmp_path)
+    assert proc.returncode == 2
+    assert_one_line_error(proc, "--fmus native", "--engine inprocess")
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_non_default_run_never_touches_the_default_report(env, tmp_path):

@@ -45,6 +45,7 @@ def test_metrics_json_records_what_produced_it(fmus, tmp_path):
     p = json.loads((tmp_path / "impulse" / "metrics.json").read_text())["provenance"]
     assert p["scenario"] == "impulse" and p["engine"] == "fmu" and p["seed"] == 7
     assert p["run_seeds"] == [8]                          # run k uses seed + k, one run
+    assert p["build"] == "python"
     assert p["overrides"] == overrides and p["not_applicable"] == []
     assert p["command"] == "cosim run impulse --seed 7"
     for role, model in (("plant", "PneumaticIsolationTable"),
@@ -52,6 +53,7 @@ def test_metrics_json_records_what_produced_it(fmus, tmp_path):
         path = Path(fmus[model])
         assert p["fmus"][role]["guid"] == guid_in_zip(path)
         assert p["fmus"][role]["model_name"] == model
+        assert p["fmus"][role]["build"] == "python"          # needsExecutionTool="true"
         assert p["fmus"][role]["path"] == str(path.resolve())
         assert p["fmus"][role]["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
     assert p["versions"]["python"] == platform.python_version()
@@ -72,7 +74,7 @@ def test_metrics_json_records_what_produced_it(fmus, tmp_path):
     for text in ("Provenance:", "base seed 7", "plant.impulse=0.5",
                  "controller.dV_threshold=-100000.0", guid_in_zip(fmus["MultirateMPCController"]),
                  str(Path(fmus["PneumaticIsolationTable"]).resolve()),
-                 f"numpy {np.__version__}", "`cosim run impulse --seed 7`"):
+                 f"numpy {np.__version__}", "`cosim run impulse --seed 7`", "pythonfmu build"):
         assert text in section, text
 
 

@@ -29,7 +29,7 @@ def test_random_fmi_calls_never_crash_and_every_refusal_says_why(fmus, model, se
     assert seen["final_get_status"] == 0                      # reset, initialize, get: all OK
 
 
-@pytest.mark.parametrize("model", ["PneumaticIsolationTable", "RateTransition"])
+@pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("seed", [1, 2])
 def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fmus, model, seed):
     import subprocess
@@ -42,6 +42,12 @@ def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fm
     assert seen["silent_refusals"] == 0
     assert seen["legal_refused"] == []
     assert seen["fatal"] == 0                                 # fmi2Error / fmi2Discard only
+    # OK, Warning (e.g. the controller's non-finite measurement: valves closed, logged),
+    # Discard, Error: never Fatal or Pending.
+    assert set(seen["statuses"]) <= {"0", "1", "2", "3"}, seen["statuses"]
+    assert seen["statuses"].get("3", 0) > 500                 # refusals: fmi2Error ...
+    assert seen["statuses"].get("2", 0) > 10                  # ... and refused steps: fmi2Discard
+    assert seen["steps_ok"] > 0                               # and it did step
     assert seen["corrupt_refused"] > 100                      # corrupted serialized states
     assert seen["final_get_status"] == 0
 

@@ -329,3 +329,86 @@ def test_proposed_still_beats_conventional_under_libcosim(libcosim_runs):
     p, c = libcosim_runs["proposed"], libcosim_runs["conventional"]
     assert rmse(p["time"], p["z"]) < rmse(c["time"], c["z"])
     assert convergence_time(p["time"], p["z"], 1.0) < convergence_time(c["time"], c["z"], 1.0)
+
+
+# -- the same files with the native (C) FMUs --------------------------------------------------
+
+@pytest.fixture(scope="module")
+def native_systems(native_fmus, tmp_path_factory):
+    return export_systems(tmp_path_factory.mktemp("native_system"), native_fmus)
+
+
+@pytest.fixture(scope="module")
+def native_pair(native_fmus):
+    plant = ExtractedFmu(native_fmus["PneumaticIsolationTable"])
+    controller = ExtractedFmu(native_fmus["MultirateMPCController"])
+    yield plant, controller
+    plant.cleanup()
+    controller.cleanup()
+
+
+def _needs_python(fmu_bytes_or_path):
+    with zipfile.ZipFile(fmu_bytes_or_path) as z:
+        cs = ElementTree.fromstring(z.read("modelDescription.xml")).find("CoSimulation")
+    return cs.get("needsExecutionTool")
+
+
+def test_native_export_packs_the_native_fmus(native_systems, tmp_path):
+    ssp, osp = native_systems
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(tmp_path)
+    for name in COMPONENT_FMUS.values():
+        assert _needs_python(tmp_path / "resources" / f"{name}.fmu") == "false", name
+    for name in ("PneumaticIsolationTable", "MultirateMPCController", "RateTransition"):
+        assert _needs_python(osp / f"{name}.fmu") == "false", name
+
+
+def test_native_ssp_under_fmpys_runner_equals_our_master_with_one_step_of_delay(
+        native_systems, native_pair):
+    ssp, _ = native_systems
+    ps = read_ssv(str(ssp), "resources/impulse_proposed.ssv")
+    z = simulate_ssp(str(ssp), stop_time=5.0, step_size=0.005, parameter_set=ps)["plant.z"][:1000]
+    case = IMPULSE["proposed"]
+    _, controller = system_parameters(case, 1, "single-rate")
+    right = emulated(native_pair, case, jacobi_delay("single-rate", 0.02, 0.005), controller)
+    scale = np.abs(right["z"]).max()
+    assert np.abs(z - right["z"][1:1001]).max() <= 1e-9 * scale
+
+
+@pytest.fixture(scope="module")
+def native_libcosim_runs(native_systems, tmp_path_factory):
+    # libcosim with the native FMUs: no FMU runs Python code (libcosimpy is only the driver).
+    _, osp = native_systems
+    out = tmp_path_factory.mktemp("native_libcosim")
+    proc = run_python(f"""
+        import numpy as np
+        from cosim.libcosim import run_libcosim
+        for key in ("proposed", "conventional"):
+            r = run_libcosim({str(osp / "impulse")!r} + "/" + key, 5.0)
+            np.savez({str(out)!r} + "/" + key + ".npz", **r)
+    """, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return {key: dict(np.load(out / f"{key}.npz")) for key in ("proposed", "conventional")}
+
+
+@pytest.mark.parametrize("key", ["proposed", "conventional"])
+def test_native_osp_under_libcosim_equals_our_master_with_the_same_total_delay(
+        native_libcosim_runs, native_pair, key):
+    case = IMPULSE[key]
+    _, controller = system_parameters(case, 1, "osp")
+    delay = jacobi_delay("osp", case.controller["T_y"], case.controller["T_u"])
+    ref = emulated(native_pair, case, delay, controller)
+    got = native_libcosim_runs[key]
+    assert len(got["z"]) == 1000 and np.abs(ref["u_act"]).max() > 0
+    for name in ("z", "p_a", "u_act"):
+        scale = max(np.abs(ref[name]).max(), 1e-300)
+        assert np.abs(got[name] - ref[name][1:]).max() <= 1e-9 * scale, name
+    # ... and the loop delay is the one the file declares: without it the runs differ.
+    wrong = emulated(native_pair, case, 0.0, controller)
+    assert np.abs(got["z"] - wrong["z"][1:]).max() > 1e-3 * np.abs(ref["z"]).max()
+
+
+def test_proposed_still_beats_conventional_under_libcosim_with_native_fmus(native_libcosim_runs):
+    p, c = native_libcosim_runs["proposed"], native_libcosim_runs["conventional"]
+    assert rmse(p["time"], p["z"]) < rmse(c["time"], c["z"])
+    assert convergence_time(p["time"], p["z"], 1.0) < convergence_time(c["time"], c["z"], 1.0)

@@ -3,8 +3,9 @@
  *
  *   host run PLANT_DIR [CONTROLLER_DIR]
  *       Loads the unzipped native FMU(s) with dlopen and runs 5 s at 5 ms:
- *       with a controller (20 ms) the closed loop (measurements to the
- *       controller, U[k mod 4] to the plant), else the plant alone with one
+ *       with a controller (20 ms, its default parameters: the proposed method)
+ *       the closed loop, controller first (measurements to the controller,
+ *       U[k mod 4 + 1] to the plant: no added delay), else the plant alone with one
  *       5 ms pulse of 2.7e-4 kg/s at 0.1 s. Sensor noise on (seed 3). Prints
  *       CSV: time,u,z,dz,p_a,p_b,z_meas,dz_meas,p_a_meas,p_b_meas,u_act.
  *   host abuse FMU_DIR
@@ -12,7 +13,8 @@
  *       checks every status and that every allocation is freed.
  *
  * Exit status: 0 OK, 1 usage or load error, 2 an unexpected status, 3 libpython
- * is mapped into the process, 4 a leak (allocations not freed).
+ * is mapped into the process (checked after loading and again after the run),
+ * 4 a leak (allocations not freed).
  */
 #include <dlfcn.h>
 #include <math.h>
@@ -314,6 +316,10 @@ int main(int argc, char **argv) {
     else if (strcmp(argv[1], "abuse") == 0) rc = abuse(&plant);
     else return 1;
     if (rc) return rc;
+    if (python_is_mapped()) {       /* and nothing the FMUs did brought it in */
+        fprintf(stderr, "libpython was mapped into the host process while it ran\n");
+        return 3;
+    }
     if (live_allocations != 0) {
         fprintf(stderr, "%ld allocations were not freed\n", live_allocations);
         return 4;

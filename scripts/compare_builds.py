@@ -1,0 +1,85 @@
+"""Run every scenario with the pythonfmu and the native FMUs and print the largest difference.
+
+Usage: python scripts/compare_builds.py [--python DIR] [--native DIR] [--runs N]
+
+Every case and run of every scenario of ``python -m cosim run`` (sensor noise on
+where the scenario has it, all 10 runs of the experiment unless ``--runs``), once
+through each build with our fmpy master; every recorded signal (the plant's
+states, measurements and actuation, the controller's decisions and diagnostics)
+is compared per channel: max |native - pythonfmu| / max |pythonfmu|. Prints the
+largest per scenario with its channel, and overall; exits 1 if any exceeds
+1e-9.
+"""
+
+import argparse
+import sys
+
+import numpy as np
+
+from cosim.master import run_cosim
+from cosim.runner import FmuPair, build_folder
+from cosim.scenarios import SCENARIOS
+
+PLANT, CONTROLLER = "PneumaticIsolationTable", "MultirateMPCController"
+TOLERANCE = 1e-9
+
+
+def channel_differences(a, b):
+    """``{channel: max |a - b| / max |b|}`` (absolute where ``b`` is 0 throughout).
+
+    NaN samples (the input after the last step) must be NaN in both.
+    """
+    out = {}
+    for name in b:
+        x, y = np.asarray(a[name], float), np.asarray(b[name], float)
+        if not np.array_equal(np.isnan(x), np.isnan(y)):
+            out[name] = np.inf
+            continue
+        keep = ~np.isnan(y)
+        x, y = x[keep], y[keep]
+        scale = np.abs(y).max() if y.size else 0.0
+        diff = np.abs(x - y).max() if y.size else 0.0
+        out[name] = diff / scale if scale > 0 else diff
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--python", default=str(build_folder("python")),
+                        help="folder of the pythonfmu FMUs (default: %(default)s)")
+    parser.add_argument("--native", default=str(build_folder("native")),
+                        help="folder of the native FMUs (default: %(default)s)")
+    parser.add_argument("--runs", type=int, default=None,
+                        help="runs per case of repeated scenarios (default: all)")
+    args = parser.parse_args(argv)
+    pairs = {build: FmuPair(f"{folder}/{PLANT}.fmu", f"{folder}/{CONTROLLER}.fmu")
+             for build, folder in (("python", args.python), ("native", args.native))}
+    overall = (0.0, "", "")
+    try:
+        for scenario in SCENARIOS.values():
+            runs = scenario.runs if args.runs is None else min(args.runs, scenario.runs)
+            worst = (0.0, "")
+            for case in scenario.cases:
+                for k in range(1, runs + 1):
+                    plant = {**case.plant, "seed": k}     # as cosim run with base seed 0
+                    data = {build: run_cosim(case.schedule, pair.plant,
+                                             pair.controller if case.controller else None,
+                                             plant, case.controller, open_loop_u=case.open_loop)
+                            for build, pair in pairs.items()}
+                    diffs = channel_differences(data["native"], data["python"])
+                    name = max(diffs, key=diffs.get)
+                    where = f"{case.key} run {k}, {name}"
+                    worst = max(worst, (diffs[name], where))
+            print(f"{scenario.name:<12} {len(scenario.cases) * runs:>3} runs: largest relative "
+                  f"difference {worst[0]:.3g} ({worst[1]})")
+            overall = max(overall, (worst[0], scenario.name, worst[1]))
+    finally:
+        for pair in pairs.values():
+            pair.close()
+    print(f"largest relative difference native vs pythonfmu, every scenario: {overall[0]:.3g} "
+          f"({overall[1]}: {overall[2]}); limit {TOLERANCE:g}")
+    return 0 if overall[0] <= TOLERANCE else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
