@@ -38,6 +38,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree.ElementTree import SubElement, fromstring, tostring
 
+from .build import GUID_FILE
+
 __all__ = ["NativeSpec", "NATIVE_FMUS", "DEFAULT_NATIVE_OUTPUT", "build_native_fmu",
            "build_native_all", "available", "C_FLAGS", "HEADERS"]
 
@@ -321,6 +323,10 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
         binary = tmp / "fmu" / "binaries" / "linux64" / f"{spec.model}.so"
         binary.parent.mkdir(parents=True)
         compile_binary(sources, binary, extra_flags)
+        # fmi2Instantiate checks that the host's resource location is this FMU's folder.
+        resources = tmp / "fmu" / "resources"
+        resources.mkdir()
+        (resources / GUID_FILE).write_text(data["guid"] + "\n", encoding="utf-8")
         docs = tmp / "fmu" / "documentation"
         docs.mkdir()
         readme = (REPO / spec.readme).read_text(encoding="utf-8")

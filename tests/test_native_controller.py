@@ -439,7 +439,9 @@ def test_sanitizer_build_survives_legal_and_illegal_calls(native_controller, tmp
                    check=True)
     env = {"PATH": os.environ.get("PATH", ""), "ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0",
            "UBSAN_OPTIONS": "print_stacktrace=1"}
-    proc = subprocess.run([str(exe), guid], capture_output=True, text=True, env=env, timeout=300)
+    resources = (tmp_path / "fmu" / "resources").as_uri()
+    proc = subprocess.run([str(exe), guid, resources], capture_output=True, text=True, env=env,
+                          timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "AddressSanitizer" not in proc.stderr and "runtime error" not in proc.stderr
     assert "driver done" in proc.stdout

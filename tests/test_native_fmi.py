@@ -151,10 +151,43 @@ def test_instantiate_refuses_wrong_guid_type_and_missing_callbacks(native_fmus, 
         no_logger.freeMemory = inst.callbacks.freeMemory
         assert f(b"x", fmi2CoSimulation, guid, None, ctypes.byref(no_logger), 0, 0) is None
         assert len(inst.log) == before + 3          # each refusal that could be logged was
-        # The plant needs no resources: a NULL resource location is accepted.
-        c = f(b"x", fmi2CoSimulation, guid, None, cb, 0, 0)
-        assert c is not None
+        resources = inst.dir / "resources"
+        c = f(b"x", fmi2CoSimulation, guid, resources.as_uri().encode(), cb, 0, 0)
+        assert c is not None                        # its own resources folder: accepted
         inst.raw.fmi2FreeInstance(ctypes.c_void_p(c))
+    finally:
+        inst.free()
+
+
+def test_instantiate_refuses_a_missing_or_wrong_resource_location(native_fmus, tmp_path):
+    inst = Native(native_fmus["PneumaticIsolationTable"], tmp_path)
+    try:
+        f = inst.raw.fmi2Instantiate
+        f.restype = ctypes.c_void_p
+        guid = inst.md.guid.encode()
+        cb = ctypes.byref(inst.callbacks)
+        other = tmp_path / "other_resources"
+        other.mkdir()
+        (other / "model_guid.txt").write_text("{another-build}\n")
+        cases = [(None, "fmuResourceLocation is NULL"),
+                 (b"", "fmuResourceLocation is empty"),
+                 (b"http://example.invalid/resources", "is not a file: URI"),
+                 ((tmp_path / "missing").as_uri().encode(), "is not this FMU's resources folder"),
+                 (other.as_uri().encode(), "holds the resources of GUID {another-build}")]
+        for location, words in cases:
+            before = len(inst.log)
+            assert f(b"x", fmi2CoSimulation, guid, location, cb, 0, 0) is None, location
+            assert len(inst.log) == before + 1 and words in inst.log[-1][2], inst.log[-1]
+            assert inst.log[-1][1] == "logStatusError"
+        # Percent-encoded and file://localhost/ URIs of the right folder are accepted.
+        spaced = tmp_path / "with space" / "resources"
+        spaced.mkdir(parents=True)
+        (spaced / "model_guid.txt").write_text(inst.md.guid + "\n")
+        for uri in (spaced.as_uri(), "file://localhost" + str(spaced)):
+            assert "%20" in uri or "localhost" in uri
+            c = f(b"x", fmi2CoSimulation, guid, uri.encode(), cb, 0, 0)
+            assert c is not None, (uri, inst.log[-1])
+            inst.raw.fmi2FreeInstance(ctypes.c_void_p(c))
     finally:
         inst.free()
 

@@ -375,6 +375,60 @@ static void refuse_instantiation(const fmi2CallbackFunctions *f, fmi2String name
     f->logger(f->componentEnvironment, name ? name : "", fmi2Error, "logStatusError", text);
 }
 
+/* Whether fmuResourceLocation is this FMU's resources folder: a file: URI of a
+ * folder holding model_guid.txt with MODEL_GUID (written by the build). The
+ * models read no resources, but a missing or wrong location means the host
+ * unpacked or pointed at something else, and is refused like a wrong GUID.
+ * Returns 0, or 1 with the reason in why. */
+static int resource_problem(const char *uri, char *why, size_t size) {
+    char path[4096], text[64];
+    size_t j = 0, n;
+    const char *s;
+    FILE *file;
+    if (!uri || !uri[0]) {
+        snprintf(why, size, "fmuResourceLocation is %s: pass the URI of this FMU's resources "
+                 "folder (file:///.../resources)", uri ? "empty" : "NULL");
+        return 1;
+    }
+    if (strncmp(uri, "file:", 5) != 0) {
+        snprintf(why, size, "fmuResourceLocation = '%.200s' is not a file: URI", uri);
+        return 1;
+    }
+    s = uri + 5;
+    if (s[0] == '/' && s[1] == '/') {              /* file://authority/path */
+        s += 2;
+        while (*s && *s != '/') s++;
+    }
+    if (s[0] == '/' && s[1] && s[2] == ':') s++;   /* file:///C:/... on Windows */
+    for (; *s && j + 1 < sizeof path - sizeof "/model_guid.txt"; s++) {
+        int hi, lo;
+        if (*s == '%' && s[1] && s[2] && sscanf(s + 1, "%1x%1x", &hi, &lo) == 2) {
+            path[j++] = (char)(16 * hi + lo);
+            s += 2;
+        } else {
+            path[j++] = *s;
+        }
+    }
+    while (j > 1 && path[j - 1] == '/') j--;
+    memcpy(path + j, "/model_guid.txt", sizeof "/model_guid.txt");
+    file = fopen(path, "rb");
+    if (!file) {
+        snprintf(why, size, "fmuResourceLocation = '%.200s' is not this FMU's resources folder "
+                 "(no readable %.200s)", uri, path);
+        return 1;
+    }
+    n = fread(text, 1, sizeof text - 1, file);
+    fclose(file);
+    while (n > 0 && (text[n - 1] == '\n' || text[n - 1] == '\r' || text[n - 1] == ' ')) n--;
+    text[n] = '\0';
+    if (strcmp(text, MODEL_GUID) != 0) {
+        snprintf(why, size, "fmuResourceLocation = '%.200s' holds the resources of GUID %.60s, "
+                 "not of this binary's " MODEL_GUID, uri, text);
+        return 1;
+    }
+    return 0;
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
@@ -382,7 +436,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     FmuInstance *c;
     size_t n;
     (void)visible;
-    (void)fmuResourceLocation;          /* the native models need no resources */
+    char why[WHY_SIZE];
     if (!functions || !functions->logger) return NULL;   /* nobody to tell */
     if (!functions->allocateMemory || !functions->freeMemory) {
         refuse_instantiation(functions, instanceName, "fmi2Instantiate: %s",
@@ -405,6 +459,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                              "passed %s, this binary of " MODEL_IDENTIFIER " has " MODEL_GUID
                              " (modelDescription.xml and binary are from different builds)",
                              fmuGUID);
+        return NULL;
+    }
+    if (resource_problem(fmuResourceLocation, why, sizeof why)) {
+        refuse_instantiation(functions, instanceName, "fmi2Instantiate: %s", why);
         return NULL;
     }
     c = (FmuInstance *)functions->allocateMemory(1, sizeof(FmuInstance));

@@ -28,6 +28,7 @@ typedef struct {
     void *lib;
     char guid[128];
     char dir[4096];
+    char resources[4200];         /* file: URI of the FMU's resources folder */
     char xml[1 << 17];
     fmi2InstantiateTYPE *instantiate;
     fmi2FreeInstanceTYPE *free_instance;
@@ -81,7 +82,9 @@ static int load(Fmu *f, const char *dir) {
     char path[8192], *p, *name, id[256];
     FILE *fp;
     size_t n;
+    if (dir[0] != '/') { fprintf(stderr, "%s: give the FMU folder as an absolute path\n", dir); return 1; }
     snprintf(f->dir, sizeof f->dir, "%s", dir);
+    snprintf(f->resources, sizeof f->resources, "file://%s/resources", dir);
     snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
     fp = fopen(path, "rb");
     if (!fp) { fprintf(stderr, "cannot open %s\n", path); return 1; }
@@ -164,7 +167,7 @@ static int run(Fmu *plant, Fmu *ctrl) {
     fmi2Integer seed = 3;
     double y[9], Uv[4] = {0, 0, 0, 0};
     for (int i = 0; i < 9; i++) out[i] = vr_of(plant, OUT_NAMES[i]);
-    p = plant->instantiate("plant", fmi2CoSimulation, plant->guid, "file:///", &CALLBACKS,
+    p = plant->instantiate("plant", fmi2CoSimulation, plant->guid, plant->resources, &CALLBACKS,
                            fmi2False, fmi2False);
     if (!p) return 2;
     if (start(plant, p, stop)) return 2;
@@ -178,7 +181,7 @@ static int run(Fmu *plant, Fmu *ctrl) {
             snprintf(name, sizeof name, "U[%d]", i + 1);
             U[i] = vr_of(ctrl, name);
         }
-        c = ctrl->instantiate("controller", fmi2CoSimulation, ctrl->guid, "file:///", &CALLBACKS,
+        c = ctrl->instantiate("controller", fmi2CoSimulation, ctrl->guid, ctrl->resources, &CALLBACKS,
                               fmi2False, fmi2False);
         if (!c) return 2;
         if (start(ctrl, c, stop)) return 2;
@@ -235,9 +238,12 @@ static int abuse(Fmu *f) {
     if (f->instantiate("x", fmi2CoSimulation, "{wrong}", NULL, &CALLBACKS, 0, 0)) return 2;
     if (f->instantiate("x", fmi2CoSimulation, NULL, NULL, &CALLBACKS, 0, 0)) return 2;
     if (f->instantiate("x", fmi2ModelExchange, f->guid, NULL, &CALLBACKS, 0, 0)) return 2;
-    if (f->instantiate(NULL, fmi2CoSimulation, f->guid, NULL, &CALLBACKS, 0, 0)) return 2;
+    if (f->instantiate(NULL, fmi2CoSimulation, f->guid, f->resources, &CALLBACKS, 0, 0)) return 2;
+    if (f->instantiate("x", fmi2CoSimulation, f->guid, NULL, &CALLBACKS, 0, 0)) return 2;
+    if (f->instantiate("x", fmi2CoSimulation, f->guid, "file:///nonexistent", &CALLBACKS, 0, 0))
+        return 2;                                             /* not this FMU's resources */
     for (int i = 0; i < 3; i++) {
-        c[i] = f->instantiate("abuse", fmi2CoSimulation, f->guid, NULL, &CALLBACKS, 0, 1);
+        c[i] = f->instantiate("abuse", fmi2CoSimulation, f->guid, f->resources, &CALLBACKS, 0, 1);
         if (!c[i]) return 2;
     }
     /* NULL component and NULL arguments */

@@ -1,8 +1,8 @@
 /*
  * sanitizer_driver.c: a C host that drives the native controller (compiled with it,
  * under AddressSanitizer and UBSan, by tests/test_native_controller.py) through a
- * sequence of legal and illegal FMI calls. Usage: driver GUID. Exit status 0 if every
- * call returned what the standard asks.
+ * sequence of legal and illegal FMI calls. Usage: driver GUID RESOURCE_URI. Exit
+ * status 0 if every call returned what the standard asks.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -14,11 +14,14 @@
 #include "fmi2Functions.h"
 
 static int failures = 0;
+static int warnings = 0;          /* fmi2Warning messages the logger received */
+static int warned_steps = 0;      /* doStep calls that returned fmi2Warning */
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...)
 {
     (void)env;
+    if (status == fmi2Warning) warnings++;
     printf("[%s %d %s] %s\n", name ? name : "?", (int)status, category ? category : "?",
            message ? message : "");
 }
@@ -49,24 +52,32 @@ static void run(fmi2Component c, double t0, int steps, double h)
         if (k % 17 == 5) y[k % 4] = NAN;
         if (k % 23 == 7) y[2] = INFINITY;
         expect("set measurements", fmi2SetReal(c, in, 4, y), fmi2OK);
-        expect("doStep", fmi2DoStep(c, t, h, fmi2True), fmi2OK);
+        int before = warnings;
+        fmi2Status status = fmi2DoStep(c, t, h, fmi2True);
+        /* A step that logged a warning (a bad measurement: valves closed) says so. */
+        expect("doStep", status, warnings > before ? fmi2Warning : fmi2OK);
+        warned_steps += status == fmi2Warning;
         expect("get outputs", fmi2GetReal(c, out, 6, o), fmi2OK);
     }
 }
 
 int main(int argc, char **argv)
 {
-    if (argc < 2) return 2;
-    const char *guid = argv[1];
+    if (argc < 3) return 2;
+    const char *guid = argv[1], *resources = argv[2];
     /* refused at instantiation */
-    if (fmi2Instantiate("bad", fmi2CoSimulation, "{wrong}", "file:///tmp", &callbacks, fmi2False,
+    if (fmi2Instantiate("bad", fmi2CoSimulation, "{wrong}", resources, &callbacks, fmi2False,
                         fmi2True) != NULL) { printf("FAIL wrong GUID accepted\n"); failures++; }
-    if (fmi2Instantiate("bad", fmi2CoSimulation, guid, "file:///tmp", NULL, fmi2False,
+    if (fmi2Instantiate("bad", fmi2CoSimulation, guid, resources, NULL, fmi2False,
                         fmi2True) != NULL) { printf("FAIL NULL callbacks accepted\n"); failures++; }
+    if (fmi2Instantiate("bad", fmi2CoSimulation, guid, "file:///tmp", &callbacks, fmi2False,
+                        fmi2True) != NULL) { printf("FAIL wrong resources accepted\n"); failures++; }
+    if (fmi2Instantiate("bad", fmi2CoSimulation, guid, NULL, &callbacks, fmi2False,
+                        fmi2True) != NULL) { printf("FAIL NULL resources accepted\n"); failures++; }
 
-    fmi2Component c = fmi2Instantiate("ctrl", fmi2CoSimulation, guid, "file:///tmp", &callbacks,
+    fmi2Component c = fmi2Instantiate("ctrl", fmi2CoSimulation, guid, resources, &callbacks,
                                       fmi2False, fmi2True);
-    fmi2Component c2 = fmi2Instantiate("ctrl2", fmi2CoSimulation, guid, "file:///tmp", &callbacks,
+    fmi2Component c2 = fmi2Instantiate("ctrl2", fmi2CoSimulation, guid, resources, &callbacks,
                                        fmi2False, fmi2True);
     if (!c || !c2) { printf("FAIL instantiate\n"); return 1; }
     fmi2ValueReference vr;
@@ -132,6 +143,7 @@ int main(int argc, char **argv)
     run(c2, 0.0, 100, 0.02);
     fmi2FreeInstance(c);
     fmi2FreeInstance(c2);
-    printf("driver done, %d failures\n", failures);
+    if (warned_steps == 0) { printf("FAIL no step returned fmi2Warning\n"); failures++; }
+    printf("driver done, %d failures, %d steps warned\n", failures, warned_steps);
     return failures ? 1 : 0;
 }
