@@ -23,7 +23,7 @@ from .build_options import N_BUILT
 from .controller import METHODS, MultirateController, on_output_grid
 from .interpretations import INTERPRETATIONS, check_interpretation
 from .laws import Decision
-from .parameters import COEFFICIENT_NAMES, DEFAULT_PARAMETERS, N_Q, settings_from_parameters
+from .parameters import DEFAULT_PARAMETERS, N_Q, settings_from_parameters
 
 __all__ = ["MultirateMPCController", "N_BUILT"]
 

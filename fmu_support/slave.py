@@ -50,7 +50,6 @@ import functools
 import json
 import math
 import numbers
-import sys
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status

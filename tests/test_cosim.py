@@ -1,7 +1,6 @@
 """The fmpy master, the scenarios, their claims, the CLI."""
 
 import json
-import math
 import os
 import shutil
 import subprocess
@@ -11,7 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from cosim.cli import main, parse_settings, UsageError
+from cosim.cli import parse_settings, UsageError
 from cosim.fmi import FmuCallError
 from cosim.inprocess import run_inprocess
 from cosim.master import run_cosim

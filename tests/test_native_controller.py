@@ -20,12 +20,11 @@ import pytest
 from fmpy import read_model_description
 from scipy.linalg import matrix_balance, solve_discrete_lyapunov
 
-from controller_fmu.design import design, lyapunov_matrix, paper_weights
+from controller_fmu.design import design, paper_weights
 from controller_fmu.estimator import R_V_PAPER, kalman_gain
 from cosim.fmi import ExtractedFmu, FmuCallError, FmuInstance
 from cosim.master import run_cosim
 from cosim.schedule import Schedule
-from fmu_support.native_build import NATIVE_FMUS, build_native_fmu
 from plant_fmu.model import DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, PlantCoefficients
 
 REPO = Path(__file__).resolve().parents[1]

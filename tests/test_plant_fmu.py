@@ -8,7 +8,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from helpers import STATE, run_fmu, run_python, step_times
+from helpers import STATE, run_fmu, run_python
 from plant_fmu import BALL_DROP_IMPULSE, VALVE_FLOW_PLUS, NoisySensors, PlantSimulator
 from plant_fmu.noise import NoiseGenerator
 
