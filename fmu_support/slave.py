@@ -508,6 +508,11 @@ class GuardedSlave(Fmi2Slave):
             raise FmuUsageError(f"{call}: {len(vrs)} value references but {len(values)} values")
         if type_name == "Real" and self.fmi_state == STEP and self._PLAIN_INPUTS.issuperset(vrs):
             # The master's per-step inputs: only the bound (and finiteness) check applies.
+            if len(vrs) == 1:               # the common case, without the generic loops
+                vr, x = vrs[0], float(values[0])
+                if -self._LIMIT[vr] <= x <= self._LIMIT[vr] or vr in self._NONFINITE_OK:
+                    self._v[vr] = x
+                    return
             checked = [float(x) for x in values]
             limit = self._LIMIT
             if (all(-limit[vr] <= x <= limit[vr] for vr, x in zip(vrs, checked))

@@ -189,7 +189,10 @@ class PneumaticIsolationTable(GuardedSlave):
 
     def _publish(self):
         x = self.simulator.x
-        values = x.tolist() + self.sensors.measure(x).tolist() + [self.simulator.u_act]
+        true = x.tolist()
+        # Without noise the measurements are the true state: skip the array round trip.
+        measured = self.sensors.measure(x).tolist() if self.sensors.enabled else true
+        values = true + measured + [self.simulator.u_act]
         v = self._v
         for vr, value in zip(_VR_OUT, values):
             v[vr] = value
