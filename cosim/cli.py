@@ -1,4 +1,4 @@
-"""Command line: ``cosim list``, ``cosim run SCENARIO|all``, ``cosim export``.
+"""Command line: ``cosim list``, ``cosim run SCENARIO|all``, ``cosim sweep``, ``cosim export``.
 
 The same as ``python -m cosim``; the ``cosim`` command is installed into
 ``.venv/bin`` with the project.
@@ -23,11 +23,15 @@ from .report import ReportError, update_readme, write_report
 from .runner import (BUILDS, ENGINES, FmuPair, build_folder, check_output_folder,
                      not_applicable, run_scenario, text_progress)
 from .scenarios import SCENARIOS
+from .study import StudyError
+from .sweep import SweepError
 
 __all__ = ["main", "parse_settings", "variant_folder", "UsageError", "DEFAULT_OUT"]
 
 #: Output folder of runs with the default settings (the main job's).
 DEFAULT_OUT = "out"
+#: Folder of the studies' results: ``out/studies/NAME/``.
+DEFAULT_STUDIES = "out/studies"
 #: Output folder of ``cosim export`` with the pythonfmu FMUs.
 DEFAULT_SYSTEM = "build/system"
 PLANT, CONTROLLER, RATE_TRANSITION = ("PneumaticIsolationTable", "MultirateMPCController",
@@ -166,7 +170,65 @@ def _parser():
                      help="with 'run all': also copy the claims table into this README "
                           "(between its markers)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _sweep_parser(sub)
     return parser
+
+
+SWEEP_EPILOG = f"""\
+examples:
+  cosim sweep studies/robustness_reduced.toml --fmus native
+  cosim sweep --scenario experiment --methods proposed,conventional \\
+      --param controller.dV_threshold=-1e6,-1.5e5,0 --seeds 100 --name threshold
+  cosim sweep studies/robustness.toml --scheduler tcp://10.0.0.5:8786
+
+Without --scheduler the command starts a local Dask cluster, one worker process
+per core. Results go to {DEFAULT_STUDIES}/NAME/results.sqlite (one row per run)
+with a summary; running the same study again computes only the runs the store
+lacks (after Ctrl-C, a lost worker, a grown grid or more seeds).
+The study file format: docs/studies.md.
+"""
+
+
+def _sweep_parser(sub):
+    sweep = sub.add_parser(
+        "sweep", help="run a study (a grid of parameters x methods x seeds) on Dask",
+        description="Run a study on a Dask cluster: every method of a base scenario in every "
+                    "cell of a parameter grid, with many noise seeds; one row per run in a "
+                    "SQLite store, then the summary (means and confidence intervals).",
+        epilog=SWEEP_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sweep.add_argument("study", nargs="?", metavar="STUDY.toml",
+                       help="the study file (or give the short form: --scenario and --param)")
+    short = sweep.add_argument_group("short form (a one-sub-grid study without a file)")
+    short.add_argument("--scenario", help=f"base scenario: {', '.join(SCENARIOS)}")
+    short.add_argument("--methods", default=None,
+                       help="comma-separated case keys (default: every closed-loop case)")
+    short.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
+                       help="a grid axis, e.g. controller.dV_threshold=-1e6,-1.5e5,0 "
+                            "(repeatable: their product)")
+    short.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                       help="a parameter fixed in every cell (repeatable)")
+    short.add_argument("--metrics", default=None, help="comma-separated (default: all)")
+    short.add_argument("--name", default=None, help="the study's name (its results folder)")
+    sweep.add_argument("--seeds", type=int, default=None,
+                       help="number of noise seeds per cell and method (short form default: "
+                            "10; replaces the file's)")
+    sweep.add_argument("--first-seed", type=int, default=None,
+                       help="first seed (default 1: seeds 1..N, as cosim run's runs)")
+    sweep.add_argument("--engine", choices=ENGINES, default=None,
+                       help="fmu: the FMUs through fmpy (default); inprocess: the Python cores")
+    sweep.add_argument("--fmus", choices=BUILDS, default=None,
+                       help="which build of the FMUs (default: the study's, else python)")
+    sweep.add_argument("--plant-fmu", default=None, help="plant FMU to use")
+    sweep.add_argument("--controller-fmu", default=None, help="controller FMU to use")
+    sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="use this running Dask scheduler (e.g. tcp://host:8786) instead "
+                            "of a local cluster")
+    sweep.add_argument("--workers", type=int, default=None,
+                       help="worker processes of the local cluster (default: one per core)")
+    sweep.add_argument("--chunk", type=int, default=None, help="runs per Dask task "
+                       "(default: up to 25)")
+    sweep.add_argument("--out", default=None, metavar="FOLDER",
+                       help=f"the study's folder (default: {DEFAULT_STUDIES}/NAME)")
 
 
 def _list():
@@ -317,6 +379,99 @@ def _variant(args, fmus):
                           args.fmus if args.engine == "fmu" else "python")
 
 
+def _sweep_study(args):
+    """The study of a ``cosim sweep`` command line: the file's, or the short form's."""
+    from dataclasses import replace
+
+    from .study import load_study, short_form
+    given = [flag for flag, value in (("--scenario", args.scenario), ("--param", args.param),
+                                      ("--methods", args.methods), ("--set", args.set),
+                                      ("--metrics", args.metrics)) if value]
+    if args.study is not None and given:
+        raise UsageError(f"give either a study file or the short form, not both: "
+                         f"{args.study} and {given[0]}")
+    if args.study is None and not (args.scenario and args.param):
+        raise UsageError("give a study file (cosim sweep STUDY.toml) or the short form "
+                         "(--scenario NAME --param NAME=V1,V2,...)")
+    for flag, value, least in (("--seeds", args.seeds, 1), ("--first-seed", args.first_seed, 0),
+                               ("--workers", args.workers, 1), ("--chunk", args.chunk, 1)):
+        if value is not None and value < least:
+            raise UsageError(f"{flag} {value}: expected an integer >= {least}")
+    if args.study is not None:
+        study = load_study(args.study)
+        if args.seeds is not None or args.first_seed is not None:
+            first = args.first_seed if args.first_seed is not None else study.seeds[0]
+            count = args.seeds if args.seeds is not None else len(study.seeds)
+            study = replace(study, seeds=tuple(range(first, first + count)))
+        if args.name is not None:
+            raise UsageError("--name names a short-form study; a study file has its own name")
+    else:
+        scenario = SCENARIOS.get(args.scenario)
+        cases = scenario.cases if scenario else ()
+        # Every closed-loop case; an open-loop scenario's cases, for the error to name.
+        methods = args.methods or ",".join(
+            [c.key for c in cases if c.controller is not None] or [c.key for c in cases])
+        name = args.name or "-".join([args.scenario] + [p.split("=", 1)[0].split(".")[-1]
+                                                        for p in args.param])
+        study = short_form(name, args.scenario, methods, args.param,
+                           seeds=10 if args.seeds is None else args.seeds,
+                           first_seed=1 if args.first_seed is None else args.first_seed,
+                           metrics=args.metrics, settings=args.set)
+    engine = args.engine or study.engine
+    chosen = [flag for flag, value in (("--fmus", args.fmus), ("--plant-fmu", args.plant_fmu),
+                                       ("--controller-fmu", args.controller_fmu)) if value]
+    if engine == "inprocess" and chosen:
+        raise UsageError(f"{chosen[0]} chooses FMUs, but the engine inprocess runs the Python "
+                         f"cores without any FMU: drop one or the other")
+    build = None if engine == "inprocess" else (args.fmus or study.build or "python")
+    return replace(study, engine=engine, build=build)
+
+
+def _sweep(args, argv):
+    import importlib.util
+
+    from .runner import _git, package_versions
+    from .sweep import fmu_blobs, run_study
+    study = _sweep_study(args)
+    blobs = None
+    if study.engine == "fmu":
+        plant, controller = _built(study.build)
+        plant, controller = Path(args.plant_fmu or plant), Path(args.controller_fmu or controller)
+        blobs = fmu_blobs(plant, controller)
+        from dataclasses import replace
+        study = replace(study, build=blobs[0].build)
+    folder = Path(args.out) if args.out is not None else Path(DEFAULT_STUDIES) / study.name
+    if folder.exists() and not folder.is_dir():
+        raise NotADirectoryError(f"cannot write the study to {folder}: it is a file")
+    store = folder / "results.sqlite"
+    provenance = {"command": shlex.join(["cosim", *argv]), "versions": package_versions(),
+                  "git": _git(), "scheduler": args.scheduler or "local",
+                  "fmus": None if blobs is None else
+                  {role: {"name": b.name, "guid": b.guid, "sha256": b.sha256, "build": b.build}
+                   for role, b in zip(("plant", "controller"), blobs)}}
+    print(f"sweep {study.name}: {study.n_runs} runs ({_count(study.cells, 'cell')} x "
+          f"{_count(study.methods, 'method')} x {_count(study.seeds, 'seed')}), engine "
+          f"{study.engine}"
+          f"{'' if study.build is None else ', ' + study.build + ' FMUs'}", flush=True)
+    result = run_study(study, store, blobs, scheduler=args.scheduler, workers=args.workers,
+                       chunk=args.chunk, provenance=provenance)
+    rate = (f", {60 * result.computed / result.seconds:.0f} runs/min on {result.workers} "
+            f"workers" if result.seconds > 0 and result.computed else "")
+    print(f"sweep {study.name}: {result.computed} runs computed in {result.seconds:.1f} s"
+          f"{rate}; {result.stored_before} were stored already; {result.failed} failed "
+          f"-> {store}")
+    if importlib.util.find_spec("cosim.study_summary") is None:
+        print("cosim: note: no summary (cosim.study_summary is not installed)", file=sys.stderr)
+        return
+    from .study_summary import write_summary
+    summary = write_summary(study, result.rows, folder)
+    print(f"summary: {summary}")
+
+
+def _count(items, word):
+    return f"{len(items)} {word}{'' if len(items) == 1 else 's'}"
+
+
 def _export(args):
     from .systems import export_systems
     folder = Path(args.fmu_dir) if args.fmu_dir else build_folder(args.fmus)
@@ -358,6 +513,8 @@ def main(argv=None):
             _export(args)
         elif args.command == "run":
             _run(args, argv)
+        elif args.command == "sweep":
+            _sweep(args, argv)
         else:
             parser.print_help()
             return 2
@@ -365,9 +522,12 @@ def main(argv=None):
         own_handler = False         # SIGINT stays ignored: the process is on its way out
         print("cosim: interrupted", file=sys.stderr)
         return 130
-    except UsageError as exc:
-        print(f"cosim: {exc}", file=sys.stderr)
+    except (UsageError, StudyError) as exc:
+        print(f"cosim: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except SweepError as exc:
+        print(f"cosim: {_one_line(exc)}", file=sys.stderr)
+        return 1
     except (FmuCallError, FmuFileError, ReportError, FileNotFoundError, NotADirectoryError,
             PermissionError) as exc:
         print(f"cosim: {_one_line(exc)}", file=sys.stderr)

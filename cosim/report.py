@@ -7,6 +7,9 @@ overrides, engine, FMUs and their GUIDs, package versions). Scenarios run
 with different settings are never combined silently: the report then opens
 with a warning, the claims table names each row's settings, and claims that
 combine two scenarios are only evaluated when both share their settings.
+A "Robustness" section renders every study's ``studies/NAME/summary.json``
+(written by ``cosim sweep``): per grid cell, whether the paper's conclusions
+of Tab. 1 and 2 hold or flip, with the paired intervals.
 """
 
 from __future__ import annotations
@@ -18,10 +21,11 @@ from pathlib import Path
 
 from .claims import PAPER, claim
 from .scenarios import SCENARIOS
+from .study_stats import conclusions
 
 __all__ = ["claims_table", "write_report", "update_readme", "settings_of", "mixed_settings",
-           "describe_settings", "interpretations_table", "ReportError", "README_START",
-           "README_END"]
+           "describe_settings", "interpretations_table", "robustness_section", "ReportError",
+           "README_START", "README_END"]
 
 
 class ReportError(ValueError):
@@ -281,6 +285,113 @@ def _experiment_tables(m):
     return "\n".join(lines)
 
 
+_CONCLUSION = {"holds": "holds", "flips": "**flips**", "not resolved": "not resolved",
+               "no difference": "no difference", "no interval": "no interval (n < 2)",
+               "no data": "no data"}
+
+
+def _interval_text(d, scale=1.0, digits=3):
+    if d is None or d.get("mean") is None:
+        return "no data"
+    mean = f"{d['mean'] * scale:+.{digits}g}"
+    if d.get("ci_low") is None:
+        return f"{mean} (n = {d['n']}, no interval)"
+    return f"{mean} [{d['ci_low'] * scale:.{digits}g}, {d['ci_high'] * scale:.{digits}g}]"
+
+
+def _share_text(s):
+    if s is None or not s.get("n"):
+        return "no runs"
+    return f"{s['mean']:.2f} [{s['ci_low']:.2f}, {s['ci_high']:.2f}]"
+
+
+def _study_lines(folder, summary):
+    """One study's part of the Robustness section, from its ``summary.json``."""
+    s = summary["study"]
+    cells = summary["cells"]
+    pct = f"{s['confidence']:.0%}"
+    seeds = s["seeds"]["count"]
+    build = f", {s['build']} build" if s.get("build") else ""
+    lines = [f"### Study `{s['name']}`", "",
+             f"Base scenario `{s['scenario']}`; {len(cells)} grid cells over "
+             f"{', '.join(f'`{p}`' for p in s['parameters']) or 'no parameter'}; {seeds} seeds "
+             f"per cell and method; engine {s['engine']}{build}; {summary['runs']['total']} runs, "
+             f"{summary['runs']['failed']} failed. Every cell's intervals: "
+             f"[`studies/{folder}/summary.md`](studies/{folder}/summary.md).", ""]
+    if not cells or cells[0].get("difference") is None:
+        return lines + ["No comparison: the study does not run both the proposed and the "
+                        "conventional method.", ""]
+    verdicts = [conclusions(c) for c in cells]
+    for key, what in (("rmse", "Tab. 1 (the proposed method has the smaller RMSE)"),
+                      ("settles", "Tab. 2 (fewer of its runs never settle)")):
+        counts = {v: sum(c[key] == v for c in verdicts) for v in _CONCLUSION}
+        flips = [c for c, v in zip(cells, verdicts) if v[key] == "flips"]
+        where = "; ".join(_params_short(c["params"]) for c in flips)
+        lines.append(f"- {what}: holds in {counts['holds']} of {len(cells)} cells, flips in "
+                     f"{counts['flips']}" + (f" ({where})" if where else "")
+                     + f", not resolved in {counts['not resolved']}"
+                     + "".join(f", {name} in {counts[name]}" for name in
+                               ("no difference", "no interval", "no data") if counts[name])
+                     + ".")
+    lines += ["", f"| cell | parameters | RMSE proposed - conventional [um], {pct} | Tab. 1 | "
+              f"settle share proposed / conventional, {pct} | difference | Tab. 2 | failed |",
+              "|---|---|---|---|---|---|---|---|"]
+    for c, v in zip(cells, verdicts):
+        d = c["difference"]
+        share = " / ".join(_share_text(c["methods"][m]["metrics"].get("settles"))
+                           for m in ("proposed", "conventional"))
+        row = [str(c["cell"]), _params_short(c["params"]), _interval_text(d["rmse"], 1e6),
+               _CONCLUSION[v["rmse"]], share, _interval_text(d["settles"], 1.0, 2),
+               _CONCLUSION[v["settles"]], str(c["failed"])]
+        lines.append("| " + " | ".join(x.replace("|", "\\|") for x in row) + " |")
+    return lines + [""]
+
+
+def _params_short(params):
+    return ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+                     for k, v in params.items()) or "(base scenario)"
+
+
+def robustness_section(out):
+    """The report's "Robustness" section from every ``out/studies/*/summary.json``.
+
+    Parameters
+    ----------
+    out : path-like
+        The report's folder; studies are read from ``out/studies/NAME/summary.json``.
+
+    Returns
+    -------
+    str
+        Markdown: per study, where the paper's conclusions (Tab. 1: the proposed
+        method has the smaller RMSE; Tab. 2: fewer of its runs never settle)
+        hold and where they flip, per grid cell with the paired intervals; ""
+        if there is no study.
+    """
+    paths = sorted(Path(out).glob("studies/*/summary.json"))
+    if not paths:
+        return ""
+    parts = ["## Robustness", "",
+             "The studies of `cosim sweep` run both methods over grids of plant, controller "
+             "and interpretation parameters, with the same noise seeds for both. Per grid "
+             "cell, each of the paper's conclusions is judged on the paired confidence "
+             "interval of proposed - conventional over the same seeds (RMSE: Student t on "
+             "the per-seed differences; settle share: Newcombe's score interval for paired "
+             "shares): it **holds** where the interval excludes 0 on the paper's side, it "
+             "**flips** where it excludes 0 on the other side, and it is not resolved where "
+             "the interval holds 0. Each settle share carries its Wilson interval.", ""]
+    for path in paths:
+        folder = path.parent.name
+        try:
+            summary = json.loads(path.read_text(encoding="utf-8"))
+            parts += _study_lines(folder, summary)
+        except (ValueError, KeyError, TypeError) as exc:
+            parts += [f"### Study `{folder}`", "",
+                      f"`studies/{folder}/summary.json` cannot be read ({type(exc).__name__}: "
+                      f"{exc}); run the study again.", ""]
+    return "\n".join(parts)
+
+
 def write_report(out):
     """Write ``out/report.md`` from the scenarios present; return its path."""
     out = Path(out)
@@ -305,6 +416,9 @@ def write_report(out):
                   "Where the paper's text allows more than one reading, the controller has a "
                   "parameter for each; the value the runs above used, and what it means:", "",
                   interpretations, ""]
+    robustness = robustness_section(out)
+    if robustness:
+        parts += [robustness, ""]
     for name, scenario in SCENARIOS.items():
         if name not in metrics:
             continue

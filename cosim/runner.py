@@ -449,16 +449,23 @@ def _jsonable(value):
 
 
 def text_progress(stream=sys.stderr):
-    """A progress bar on ``stream`` (one line per run if it is not a terminal)."""
-    tty = stream.isatty()
+    """A tqdm progress bar on ``stream`` (runs done, runs per second, ETA).
+
+    Returns
+    -------
+    callable
+        ``show(done, total, label)``, to call after every run; the bar is
+        made at the first call and closed when ``done == total``.
+    """
+    from tqdm import tqdm
+    bars = []
 
     def show(done, total, label):
-        width = 30
-        filled = int(width * done / total)
-        line = f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {label}"
-        if tty:
-            stream.write("\r" + line.ljust(70) + ("\n" if done == total else ""))
-        else:
-            stream.write(line + "\n")
-        stream.flush()
+        if not bars:
+            bars.append(tqdm(total=total, file=stream, unit="run", dynamic_ncols=True))
+        bar = bars[0]
+        bar.set_postfix_str(label, refresh=False)
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
     return show

@@ -1,0 +1,511 @@
+"""Run a study on dask.distributed: chunks of runs on worker processes, rows into the store.
+
+- The cluster: by default a LocalCluster that the command starts itself, one
+  worker process per core with one thread each; or an existing scheduler
+  (``--scheduler ADDRESS``), reached within a short connect timeout.
+- The FMUs go to the workers as bytes (scattered once to every worker, with
+  their GUID and SHA-256); a worker extracts them into its own temp folder
+  once per process and keeps them, so workers never read the client's files
+  or depend on its working directory. Loaded FMU libraries are reused from
+  run to run (:class:`cosim.fmi.ExtractedFmu` keeps them), so a run costs one
+  ``fmi2Instantiate`` per FMU, not a library load.
+- A task is a chunk of runs and a pure function of its arguments: its rows
+  depend on nothing else (a retried task gives the same metrics). Dask
+  retries a task whose worker died; the store ignores a run it already has,
+  so every run is stored exactly once.
+- The client commits each chunk's rows as they arrive, in one transaction:
+  Ctrl-C keeps every finished run and leaves the store consistent, and a
+  rerun computes only the runs the store lacks.
+- A run an FMU (or the in-process core) refuses is a row with status
+  ``failed`` and the refusal's text; the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .claims import _switches
+from .fmi import ExtractedFmu, FmuCallError, interrupts_deferred
+from .inprocess import run_inprocess
+from .master import run_cosim
+from .metrics import convergence_time, peak, rmse
+from .study_store import ResultsStore
+
+__all__ = ["RunSpec", "FmuBlob", "SweepError", "SweepResult", "plan_runs", "run_chunk",
+           "run_metrics", "run_study", "connect", "fmu_blobs", "CONNECT_TIMEOUT",
+           "MAX_CHUNK", "RETRIES"]
+
+#: Seconds to wait for an existing scheduler before giving up.
+CONNECT_TIMEOUT = 3.0
+#: Largest number of runs per task: small enough that a lost worker or a Ctrl-C
+#: loses little, large enough that the scheduler's cost per task (about a
+#: millisecond) is noise next to the runs' (7 ms native, 60 ms pythonfmu each).
+MAX_CHUNK = 25
+#: Times Dask retries a task that raised (a lost worker is rescheduled anyway).
+RETRIES = 2
+#: Seconds to wait for an existing cluster to have at least one worker.
+WORKER_WAIT = 30.0
+
+
+class SweepError(RuntimeError):
+    """A sweep that cannot start or finish (no scheduler, failed tasks); one line."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run needs, resolved on the client (see :func:`plan_runs`)."""
+
+    run_id: str
+    study: str
+    cell: int
+    params: dict
+    method: str
+    seed: int
+    schedule: object
+    plant: dict
+    controller: dict
+    impulse_time: float
+    engine: str
+    build: str | None
+    plant_guid: str | None
+    controller_guid: str | None
+
+
+@dataclass(frozen=True)
+class FmuBlob:
+    """An FMU file's bytes with its identity, as shipped to the workers."""
+
+    name: str
+    guid: str
+    sha256: str
+    build: str
+    data: bytes = field(repr=False)
+
+    @classmethod
+    def read(cls, path):
+        """The blob of the FMU file ``path`` (its GUID from modelDescription.xml)."""
+        from fmpy import read_model_description
+
+        from .runner import fmu_build
+        path = Path(path)
+        data = path.read_bytes()
+        md = read_model_description(str(path))
+        return cls(path.stem, md.guid, hashlib.sha256(data).hexdigest(), fmu_build(md), data)
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did.
+
+    Attributes
+    ----------
+    total : int
+        Runs of the study.
+    stored_before : int
+        Of them, already in the store when the sweep started.
+    computed : int
+        Runs computed and stored by this sweep.
+    failed : int
+        Runs of the study stored as failed (all of them, not only this sweep's).
+    rows : list of dict
+        Every stored row of the study's current definition.
+    seconds : float
+        Wall time of the computation [s] (0 if nothing was missing).
+    workers : int
+        Worker processes used (0 if nothing was missing).
+    """
+
+    total: int
+    stored_before: int
+    computed: int
+    failed: int
+    rows: list
+    seconds: float = 0.0
+    workers: int = 0
+
+
+def fmu_blobs(plant_path, controller_path):
+    """Check a plant/controller FMU pair and read both files for shipping.
+
+    Returns
+    -------
+    (FmuBlob, FmuBlob)
+
+    Raises
+    ------
+    FileNotFoundError, cosim.fmi.FmuFileError, ValueError
+        As :class:`cosim.runner.FmuPair` (missing file, not an FMU, wrong role).
+    """
+    from .runner import FmuPair
+    FmuPair(plant_path, controller_path).close()      # the checks, before any run
+    return FmuBlob.read(plant_path), FmuBlob.read(controller_path)
+
+
+def plan_runs(study, blobs=None):
+    """Every run of a study, in order (cell, method, seed).
+
+    Parameters
+    ----------
+    study : cosim.study.Study
+    blobs : (FmuBlob, FmuBlob), optional
+        The plant and controller FMUs; needed for ``study.engine == "fmu"``.
+
+    Returns
+    -------
+    list of RunSpec
+        ``run_id`` is a hash of the study name, the method, the seed, the
+        engine, the build, both FMUs' GUIDs and SHA-256, the schedule and every
+        parameter of the run: the same run gets the same id in every sweep (an
+        edited study finds its stored runs again), and rebuilt FMUs make new
+        runs.
+    """
+    fmu = study.engine == "fmu"
+    if fmu and blobs is None:
+        raise ValueError("a study with engine 'fmu' needs the FMUs (blobs)")
+    plant_blob, controller_blob = blobs if fmu else (None, None)
+    build = plant_blob.build if fmu else None
+    specs = []
+    for cell_index, cell in enumerate(study.cells):
+        for method in study.methods:
+            schedule = study.case(method).schedule
+            for seed in study.seeds:
+                plant, controller = study.run_parameters(cell_index, method, seed)
+                identity = {"study": study.name, "method": method, "seed": seed,
+                            "engine": study.engine, "build": build,
+                            "fmus": [(b.guid, b.sha256) for b in (plant_blob, controller_blob)
+                                     if b is not None],
+                            "schedule": [schedule.T_plant, schedule.T_y, schedule.stop_time,
+                                         schedule.start_time, schedule.master_delay],
+                            "plant": plant, "controller": controller}
+                run_id = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()
+                                        ).hexdigest()[:32]
+                specs.append(RunSpec(
+                    run_id, study.name, cell_index, dict(cell), method, int(seed), schedule,
+                    plant, controller, float(plant.get("impulse_time", 1.0)), study.engine,
+                    build, plant_blob.guid if fmu else None,
+                    controller_blob.guid if fmu else None))
+    return specs
+
+
+# -- on the worker -----------------------------------------------------------------------------
+
+_CACHE = {}                     # (guid, sha256) -> ExtractedFmu, per worker process
+_CACHE_LOCK = threading.Lock()
+
+
+def _extracted(blob):
+    """The worker's extraction of ``blob``: made at the first task, then reused.
+
+    The bytes are written to a file of the worker's temp folder only for the
+    extraction, and removed right after it; the extracted files go when the
+    process ends (:class:`cosim.fmi.ExtractedFmu`).
+    """
+    key = (blob.guid, blob.sha256)
+    with _CACHE_LOCK:
+        fmu = _CACHE.get(key)
+        if fmu is None:
+            folder = Path(tempfile.mkdtemp(prefix="cosim-sweep-"))
+            try:
+                path = folder / f"{blob.name}.fmu"
+                path.write_bytes(blob.data)
+                fmu = _CACHE[key] = ExtractedFmu(path)
+            finally:
+                shutil.rmtree(folder, ignore_errors=True)
+        return fmu
+
+
+def _worker_name():
+    try:
+        from distributed import get_worker
+        return get_worker().address
+    except (ImportError, ValueError):
+        return f"local:{os.getpid()}"
+
+
+def run_metrics(data, impulse_time):
+    """The study metrics of one closed-loop run.
+
+    Parameters
+    ----------
+    data : dict of ndarray
+        A run's samples (``time``, ``z``, ``u``, ...), as the masters return them.
+    impulse_time : float
+        When the impulse hits [s]: the convergence time counts from there.
+
+    Returns
+    -------
+    dict
+        ``rmse`` [m] (z over 2-4 s), ``convergence_time`` [s] (None: never
+        settles inside the band), ``settles`` (bool), ``switches`` (valve
+        switchings), ``peak`` [m] (largest ``|z|``).
+    """
+    settle = convergence_time(data["time"], data["z"], impulse_time)
+    settles = not math.isnan(settle)
+    return {"rmse": rmse(data["time"], data["z"]),
+            "convergence_time": settle if settles else None, "settles": settles,
+            "switches": _switches(data), "peak": peak(data["z"])}
+
+
+def _failed_metrics():
+    return {"rmse": None, "convergence_time": None, "settles": None, "switches": None,
+            "peak": None}
+
+
+def _run_one(spec, plant_fmu, controller_fmu, worker):
+    start = time.perf_counter()
+    try:
+        if spec.engine == "fmu":
+            data = run_cosim(spec.schedule, plant_fmu, controller_fmu, spec.plant,
+                             spec.controller)
+        else:
+            data = run_inprocess(spec.schedule, spec.plant, spec.controller)
+        metrics, status, message = run_metrics(data, spec.impulse_time), "ok", ""
+    except FmuCallError as exc:         # the FMU refused: its own message
+        metrics, status, message = _failed_metrics(), "failed", str(exc)
+    except ValueError as exc:           # the in-process core refused (same checks)
+        metrics, status, message = _failed_metrics(), "failed", " ".join(str(exc).split())
+    return {"run_id": spec.run_id, "study": spec.study, "cell": spec.cell,
+            "params": spec.params, "method": spec.method, "seed": spec.seed,
+            "engine": spec.engine, "build": spec.build, "plant_guid": spec.plant_guid,
+            "controller_guid": spec.controller_guid, "status": status, "message": message,
+            **metrics, "wall_s": time.perf_counter() - start, "worker": worker}
+
+
+def run_chunk(specs, plant_blob=None, controller_blob=None):
+    """Run a chunk of runs and return their rows (the task of a sweep).
+
+    A pure function of its arguments: the metrics of the rows depend on the
+    specs and the FMUs only (``wall_s`` and ``worker`` say who ran it, and
+    how long it took).
+
+    Parameters
+    ----------
+    specs : list of RunSpec
+    plant_blob, controller_blob : FmuBlob, optional
+        The FMUs, for runs with engine ``"fmu"``.
+
+    Returns
+    -------
+    list of dict
+        One row per spec (see :mod:`cosim.study_store`).
+    """
+    needs_fmus = any(s.engine == "fmu" for s in specs)
+    plant = _extracted(plant_blob) if needs_fmus else None
+    controller = _extracted(controller_blob) if needs_fmus else None
+    worker = _worker_name()
+    return [_run_one(spec, plant, controller, worker) for spec in specs]
+
+
+def dask_setup(worker):
+    """Preload hook of the local cluster's workers: ignore Ctrl-C (the client handles it)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# -- on the client -----------------------------------------------------------------------------
+
+def _quiet_dask():
+    import dask
+    # The cluster's own log lines (a restarted worker, a closing comm) are not the
+    # user's business: the sweep reports what matters in one line.
+    dask.config.set({"distributed.logging.distributed": "error",
+                     "distributed.admin.tick.limit": "1h"})
+    for name in ("distributed", "distributed.nanny", "distributed.scheduler",
+                 "distributed.worker", "distributed.core", "distributed.comm"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+def connect(scheduler=None, workers=None, timeout=CONNECT_TIMEOUT):
+    """A Dask client: of an existing scheduler, or of a LocalCluster started here.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running scheduler (``tcp://host:8786``); None starts a
+        LocalCluster of ``workers`` processes with one thread each.
+    workers : int, optional
+        Worker processes of the local cluster (default: one per core).
+    timeout : float
+        Seconds to reach an existing scheduler [s].
+
+    Returns
+    -------
+    client : distributed.Client
+    cluster : distributed.LocalCluster or None
+        The cluster started here (close it after the client), None for an
+        existing one.
+
+    Raises
+    ------
+    SweepError
+        The scheduler cannot be reached in ``timeout`` s, or has no worker.
+    """
+    from distributed import Client, LocalCluster
+    _quiet_dask()
+    if scheduler is not None:
+        import dask
+        with dask.config.set({"distributed.comm.timeouts.connect": f"{timeout}s"}):
+            try:
+                client = Client(scheduler, timeout=timeout)
+            except (OSError, TimeoutError, ValueError) as exc:
+                text = " ".join(str(exc).split())
+                raise SweepError(f"cannot reach the Dask scheduler at {scheduler} within "
+                                 f"{timeout:g} s ({text})") from None
+        try:
+            client.wait_for_workers(1, timeout=WORKER_WAIT)
+        except (TimeoutError, OSError):
+            client.close()
+            raise SweepError(f"the Dask scheduler at {scheduler} has no worker after "
+                             f"{WORKER_WAIT:g} s; start one with: dask worker "
+                             f"{scheduler}") from None
+        return client, None
+    n = workers or os.cpu_count() or 1
+    # A Ctrl-C on the terminal reaches the whole process group: the client stops the
+    # sweep; the workers must not die with a traceback each. A process started with
+    # SIGINT ignored keeps ignoring it; a worker the nanny restarts later ignores it
+    # through dask_setup (this module is its preload).
+    ignore = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignore else None
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.CRITICAL,
+                               preload=[__name__])
+    finally:
+        if ignore:
+            signal.signal(signal.SIGINT, previous)
+    try:
+        client = Client(cluster)
+    except BaseException:
+        cluster.close()
+        raise
+    return client, cluster
+
+
+def _chunks(specs, size):
+    return [specs[i:i + size] for i in range(0, len(specs), size)]
+
+
+def _one_line(exc):
+    return f"{type(exc).__name__}: " + " ".join(str(exc).split())
+
+
+def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk=None,
+              progress=None, provenance=None):
+    """Run every run of ``study`` that the store lacks, and return all of its rows.
+
+    Parameters
+    ----------
+    study : cosim.study.Study
+    store_path : path-like
+        The SQLite file (created if missing).
+    blobs : (FmuBlob, FmuBlob), optional
+        The plant and controller FMUs (engine ``"fmu"``), from :func:`fmu_blobs`.
+    scheduler : str, optional
+        An existing scheduler's address; None starts a LocalCluster.
+    workers : int, optional
+        Worker processes of the LocalCluster (default one per core).
+    chunk : int, optional
+        Runs per task (default: up to :data:`MAX_CHUNK`, at least four tasks
+        per worker).
+    progress : bool, optional
+        Show a tqdm bar (runs, runs/s, ETA); default: when stderr is a terminal.
+    provenance : dict, optional
+        Recorded with the study in the store (the command line, FMUs, versions).
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    SweepError
+        No scheduler, or tasks that failed after their retries (their runs
+        are missing; a rerun tries them again). The stored rows are kept.
+    KeyboardInterrupt
+        Ctrl-C: the chunks finished so far are stored; the rest is cancelled.
+    """
+    from tqdm import tqdm
+    specs = plan_runs(study, blobs)
+    wanted = {s.run_id for s in specs}
+    present = set()
+    if Path(store_path).exists():
+        with ResultsStore(store_path) as store:
+            present = store.run_ids(study.name) & wanted
+    todo = [s for s in specs if s.run_id not in present]
+    client = cluster = None
+    # The cluster first: an unreachable scheduler leaves no store behind.
+    if todo:
+        client, cluster = connect(scheduler, workers)
+    store = None
+    try:
+        store = ResultsStore(store_path)
+        store.record_study(study.name, study.definition(), provenance or {})
+        store.relabel({s.run_id: (s.cell, s.params) for s in specs if s.run_id in present})
+        computed, seconds, n_workers = 0, 0.0, 0
+        if todo:
+            n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
+            size = chunk or max(1, min(MAX_CHUNK, math.ceil(len(todo) / (4 * n_workers))))
+            computed, seconds = _execute(client, todo, size, blobs, store, tqdm, progress,
+                                         study.name)
+        rows = store.rows(study.name, wanted)
+        failed = sum(r["status"] == "failed" for r in rows)
+        return SweepResult(len(specs), len(present), computed, failed, rows, seconds, n_workers)
+    finally:
+        try:
+            if client is not None:
+                client.close(timeout=10)
+            if cluster is not None:
+                cluster.close(timeout=10)
+        finally:
+            if store is not None:
+                store.close()
+
+
+def _execute(client, todo, size, blobs, store, tqdm, progress, name):
+    from distributed import as_completed
+    shipped = ((client.scatter(blobs[0], broadcast=True, hash=True),
+                client.scatter(blobs[1], broadcast=True, hash=True))
+               if todo[0].engine == "fmu" else (None, None))
+    futures = []
+    for part in _chunks(todo, size):
+        key = "cosim-runs-" + hashlib.sha256("".join(s.run_id for s in part).encode()
+                                             ).hexdigest()[:24]
+        futures.append(client.submit(run_chunk, part, *shipped, key=key, retries=RETRIES,
+                                     pure=False))
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = tqdm(total=len(todo), unit="run", desc=name, disable=not show, dynamic_ncols=True,
+               smoothing=0.05, file=sys.stderr)
+    computed, errors, start = 0, [], time.perf_counter()
+    try:
+        for future, result in as_completed(futures, with_results=True, raise_errors=False):
+            if isinstance(result, BaseException):
+                errors.append(result)
+                continue
+            with interrupts_deferred():      # a commit is never cut in half by Ctrl-C
+                new = store.insert(result)
+            computed += new
+            bar.update(new)
+    finally:
+        bar.close()
+        for future in futures:
+            if not future.done():
+                future.cancel()
+    seconds = time.perf_counter() - start
+    if errors:
+        lost = len(todo) - computed
+        raise SweepError(f"{len(errors)} of {len(futures)} tasks failed after {RETRIES} "
+                         f"retries, {lost} runs are not stored (a rerun tries them again): "
+                         f"{_one_line(errors[0])}")
+    return computed, seconds

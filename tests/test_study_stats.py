@@ -1,0 +1,327 @@
+"""The study statistics against independent computations (scipy.stats, by-hand formulas)."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from cosim.study_stats import (StudyStatsError, conclusions, mean_interval, paired_difference,
+                               paired_share_interval, share_interval, summarize,
+                               summarize_cell, verdict, wilson_interval)
+
+
+def row(cell, method, seed, rmse=1e-5, convergence_time=0.5, switches=10, peak=1e-3,
+        status="ok", message="", params=None):
+    """One result row as the store gives it; a failed run has None for every metric."""
+    failed = status == "failed"
+    return {"run_id": f"{cell}-{method}-{seed}", "study": "t", "cell": cell,
+            "params": params or {"plant.b_u": 1.0}, "method": method, "seed": seed,
+            "engine": "inprocess", "build": None, "status": status, "message": message,
+            "rmse": None if failed else rmse,
+            "convergence_time": None if failed else convergence_time,
+            "settles": None if failed else convergence_time is not None,
+            "switches": None if failed else switches, "peak": None if failed else peak,
+            "wall_s": 0.1, "worker": "w"}
+
+
+def scipy_t(values, confidence=0.95):
+    x = np.asarray(values, dtype=float)
+    return stats.t.interval(confidence, len(x) - 1, loc=x.mean(), scale=stats.sem(x))
+
+
+def wilson_by_hand(k, n, confidence=0.95):
+    z = stats.norm.ppf(1 - (1 - confidence) / 2)
+    p = k / n
+    denom = 1 + z ** 2 / n
+    centre = (p + z ** 2 / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z ** 2 / (4 * n ** 2)) / denom
+    return centre - half, centre + half
+
+
+@pytest.mark.parametrize("confidence", [0.95, 0.9, 0.99])
+def test_mean_interval_is_scipys_t_interval(confidence):
+    x = np.random.default_rng(3).normal(4e-5, 1e-5, size=37)
+    s = mean_interval(x, confidence)
+    low, high = scipy_t(x, confidence)
+    assert s["n"] == 37 and s["interval"] == "student t"
+    assert s["mean"] == pytest.approx(float(np.mean(x)), rel=1e-14)
+    assert s["sd"] == pytest.approx(float(np.std(x, ddof=1)), rel=1e-12)
+    assert (s["ci_low"], s["ci_high"]) == pytest.approx((low, high), rel=1e-12)
+
+
+@pytest.mark.parametrize("k, n", [(0, 10), (3, 10), (10, 10), (57, 100), (1, 1)])
+def test_wilson_interval_is_the_score_interval(k, n):
+    low, high = wilson_interval(k, n)
+    assert (low, high) == pytest.approx(wilson_by_hand(k, n), abs=1e-12)
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    assert (low, high) == pytest.approx((ci.low, ci.high), abs=1e-12)
+    assert 0.0 <= low <= k / n <= high <= 1.0
+
+
+def test_constructed_rows_give_their_known_means_and_scipys_intervals():
+    # proposed: rmse 10, 11, ..., 29 um (mean 19.5 um); conventional: 40 + 2 * seed um
+    # (mean 59 um); every fourth proposed run and every second conventional run never settles.
+    rows = []
+    for seed in range(20):
+        rows.append(row(0, "proposed", seed, rmse=(10 + seed) * 1e-6,
+                        convergence_time=None if seed % 4 == 0 else 0.3 + 0.01 * seed,
+                        switches=seed, peak=1e-3))
+        rows.append(row(0, "conventional", seed, rmse=(40 + 2 * seed) * 1e-6,
+                        convergence_time=None if seed % 2 == 0 else 0.6,
+                        switches=2 * seed, peak=2e-3 + seed * 1e-5))
+    (cell,) = summarize(rows, ["proposed", "conventional"])
+    p, c = cell["methods"]["proposed"]["metrics"], cell["methods"]["conventional"]["metrics"]
+    assert p["rmse"]["mean"] == pytest.approx(19.5e-6, rel=1e-12)
+    assert c["rmse"]["mean"] == pytest.approx(59e-6, rel=1e-12)
+    assert p["switches"]["mean"] == pytest.approx(9.5) and c["switches"]["mean"] == 19.0
+    raw = [r["rmse"] for r in rows if r["method"] == "proposed"]
+    assert (p["rmse"]["ci_low"], p["rmse"]["ci_high"]) == pytest.approx(scipy_t(raw), rel=1e-12)
+    # Convergence time: over the 15 of 20 runs that settle only.
+    settled = [0.3 + 0.01 * s for s in range(20) if s % 4]
+    ct = p["convergence_time"]
+    assert ct["n"] == 15 and ct["of"] == 20 and "15 of 20 runs that settle" in ct["note"]
+    assert ct["mean"] == pytest.approx(np.mean(settled), rel=1e-12)
+    assert (ct["ci_low"], ct["ci_high"]) == pytest.approx(scipy_t(settled), rel=1e-12)
+    # The conventional runs that settle all take 0.6 s: a zero-width interval, said so.
+    assert c["convergence_time"]["mean"] == 0.6
+    assert c["convergence_time"]["ci_low"] == c["convergence_time"]["ci_high"] == 0.6
+    assert "all values equal" in c["convergence_time"]["note"]
+    # Settle shares with Wilson intervals.
+    assert (p["settles"]["count"], p["settles"]["n"]) == (15, 20)
+    assert p["settles"]["mean"] == 0.75
+    assert (p["settles"]["ci_low"], p["settles"]["ci_high"]) == pytest.approx(
+        wilson_by_hand(15, 20), abs=1e-12)
+    assert c["settles"]["mean"] == 0.5
+    # Paired RMSE difference: (10 + s) - (40 + 2 s) = -30 - s um, mean -39.5 um.
+    d = cell["difference"]["rmse"]
+    assert d["n"] == 20 and d["mean"] == pytest.approx(-39.5e-6, rel=1e-12)
+    assert (d["ci_low"], d["ci_high"]) == pytest.approx(
+        scipy_t([(-30 - s) * 1e-6 for s in range(20)]), rel=1e-10)
+    assert cell["verdict"] == "better"
+    # Paired convergence time: only the seeds where both settle (odd seeds not divisible by 4).
+    both = [s for s in range(20) if s % 2 == 1]
+    dc = cell["difference"]["convergence_time"]
+    assert dc["n"] == len(both)
+    assert dc["mean"] == pytest.approx(np.mean([0.3 + 0.01 * s - 0.6 for s in both]))
+
+
+def test_paired_interval_excludes_zero_where_the_unpaired_one_does_not():
+    # A large seed-to-seed spread shared by both methods (same noise), a small consistent gain.
+    rng = np.random.default_rng(7)
+    seeds = range(30)
+    base = rng.normal(50e-6, 15e-6, size=30)
+    gain = rng.normal(2e-6, 0.5e-6, size=30)
+    conv = {s: float(base[s]) for s in seeds}
+    prop = {s: float(base[s] - gain[s]) for s in seeds}
+    rows = [row(0, "conventional", s, rmse=conv[s]) for s in seeds] + \
+        [row(0, "proposed", s, rmse=prop[s]) for s in seeds]
+    (cell,) = summarize(rows, ["proposed", "conventional"])
+    d = cell["difference"]["rmse"]
+    a, b = np.array([prop[s] for s in seeds]), np.array([conv[s] for s in seeds])
+    paired = stats.ttest_rel(a, b)
+    ci = paired.confidence_interval(0.95)
+    assert (d["ci_low"], d["ci_high"]) == pytest.approx((ci.low, ci.high), rel=1e-9)
+    assert d["p_value"] == pytest.approx(paired.pvalue, rel=1e-9)
+    assert d["ci_high"] < 0 and cell["verdict"] == "better"
+    welch = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    assert welch.low < 0 < welch.high              # unpaired, the gain is lost in the spread
+
+
+def test_pairing_is_by_seed_not_by_position():
+    # The same values in another row order: the seeds pair them, so the result is the same.
+    rows = [row(0, "proposed", s, rmse=(20 + s) * 1e-6) for s in range(6)] + \
+        [row(0, "conventional", s, rmse=(21 + s) * 1e-6) for s in reversed(range(6))]
+    (cell,) = summarize(rows, ["proposed", "conventional"])
+    d = cell["difference"]["rmse"]
+    assert d["mean"] == pytest.approx(-1e-6, rel=1e-9) and d["sd"] < 1e-18
+
+
+@pytest.mark.parametrize("diffs, expected", [
+    ([-3.0, -2.0, -2.5, -3.5], "better"),
+    ([3.0, 2.0, 2.5, 3.5], "worse"),
+    ([-3.0, 2.0, -2.5, 3.5], "neither"),
+    ([-1.0, -1.0, -1.0], "better"),             # zero width below 0: known exactly
+    ([0.0, 0.0, 0.0], "neither"),               # zero width at 0
+])
+def test_verdict_from_the_paired_interval(diffs, expected):
+    d = paired_difference(dict(enumerate(diffs)), dict.fromkeys(range(len(diffs)), 0.0))
+    low, high = (d["ci_low"], d["ci_high"])
+    # The rule, on an interval computed independently where it has a width.
+    if np.std(diffs) > 0:
+        assert (low, high) == pytest.approx(scipy_t(diffs), rel=1e-12)
+    assert verdict(d)[0] == expected
+    assert (high < 0) == (expected == "better") and (low > 0) == (expected == "worse")
+
+
+def test_verdict_without_an_interval():
+    one = paired_difference({1: -5.0}, {1: 0.0})
+    assert one["n"] == 1 and one["mean"] == -5.0 and one["ci_low"] is None
+    assert verdict(one) == ("neither", "n = 1: no interval, no verdict")
+    none = paired_difference({1: -5.0}, {2: 0.0})
+    assert none["n"] == 0 and none["unpaired"] == 2
+    assert verdict(none)[0] == "neither" and verdict(None)[0] == "neither"
+
+
+def test_failed_rows_are_counted_and_left_out():
+    rows = []
+    for s in range(10):
+        rows.append(row(0, "proposed", s, rmse=(10 + s) * 1e-6))
+        if s in (2, 5, 7):
+            rows.append(row(0, "conventional", s, status="failed",
+                            message="b_u = -1 is out of range" if s != 7 else "diverged"))
+        else:
+            rows.append(row(0, "conventional", s, rmse=(30 + s) * 1e-6))
+    (cell,) = summarize(rows, ["proposed", "conventional"])
+    conv = cell["methods"]["conventional"]
+    assert (conv["runs"], conv["ok"], conv["failed"]) == (10, 7, 3)
+    assert conv["failure_messages"] == {"b_u = -1 is out of range": 2, "diverged": 1}
+    assert cell["methods"]["proposed"]["failed"] == 0 and cell["failed"] == 3
+    ok = [(30 + s) * 1e-6 for s in range(10) if s not in (2, 5, 7)]
+    assert conv["metrics"]["rmse"]["n"] == 7
+    assert conv["metrics"]["rmse"]["mean"] == pytest.approx(np.mean(ok), rel=1e-12)
+    assert conv["metrics"]["settles"]["n"] == 7
+    d = cell["difference"]["rmse"]
+    assert d["n"] == 7 and d["unpaired"] == 3               # failed seeds are not paired
+    assert d["mean"] == pytest.approx(-20e-6, rel=1e-9)
+
+
+def test_a_cell_with_one_seed_has_means_but_no_interval():
+    rows = [row(0, "proposed", 1, rmse=2e-5), row(0, "conventional", 1, rmse=3e-5,
+                                                   convergence_time=None)]
+    (cell,) = summarize(rows, ["proposed", "conventional"])
+    p = cell["methods"]["proposed"]["metrics"]
+    assert p["rmse"]["n"] == 1 and p["rmse"]["mean"] == 2e-5
+    assert p["rmse"]["ci_low"] is None and p["rmse"]["ci_high"] is None
+    assert "n = 1: no interval" in p["rmse"]["note"]
+    conv_ct = cell["methods"]["conventional"]["metrics"]["convergence_time"]
+    assert conv_ct["n"] == 0 and conv_ct["mean"] is None and conv_ct["of"] == 1
+    # Wilson still gives an interval for one run.
+    s = cell["methods"]["conventional"]["metrics"]["settles"]
+    assert s["mean"] == 0.0 and (s["ci_low"], s["ci_high"]) == pytest.approx(
+        wilson_by_hand(0, 1))
+    assert cell["verdict"] == "neither" and "no interval" in cell["verdict_note"]
+    # The paired settle shares (1 vs 0 on the one seed) have a score interval, holding 0.
+    d = cell["difference"]["settles"]
+    assert (d["ci_low"], d["ci_high"]) == pytest.approx(newcombe_by_hand(0, 1, 0, 0))
+    assert conclusions(cell) == {"rmse": "no interval", "settles": "not resolved"}
+
+
+def newcombe_by_hand(e, f, g, h, confidence=0.95):
+    """Newcombe's method 10 for paired shares, from the Wilson intervals by hand."""
+    n = e + f + g + h
+    p1, p2 = (e + f) / n, (e + g) / n
+    l1, u1 = wilson_by_hand(e + f, n, confidence)
+    l2, u2 = wilson_by_hand(e + g, n, confidence)
+    den = (e + f) * (g + h) * (e + g) * (f + h)
+    cross = e * h - f * g
+    cross = cross - n / 2 if cross > n / 2 else 0 if cross >= 0 else cross
+    phi = cross / math.sqrt(den) if den else 0.0
+    delta = math.sqrt((p1 - l1) ** 2 - 2 * phi * (p1 - l1) * (u2 - p2) + (u2 - p2) ** 2)
+    eps = math.sqrt((u1 - p1) ** 2 - 2 * phi * (u1 - p1) * (p2 - l2) + (p2 - l2) ** 2)
+    return p1 - p2 - delta, p1 - p2 + eps
+
+
+def test_paired_share_interval_matches_a_published_example():
+    # Fagerland, Lydersen & Laake, Statistical Analysis of Contingency Tables (2017),
+    # Ch. 8: complete response before and after consolidation therapy (Cavo et al.,
+    # 2012), 59 / 6 / 16 / 80 pairs: estimate -0.0621, Newcombe 95 % CI -0.1186 to -0.0046.
+    low, high = paired_share_interval(59, 6, 16, 80)
+    assert (round(low, 4), round(high, 4)) == (-0.1186, -0.0046)
+    assert (low, high) == pytest.approx(newcombe_by_hand(59, 6, 16, 80), abs=1e-12)
+
+
+def test_settle_difference_newcombe_and_mcnemar():
+    # Seeds 0-9: proposed settles in 0-8, conventional in 0, 1 and 9.
+    rows = [row(0, "proposed", s, convergence_time=None if s == 9 else 0.4) for s in range(10)]
+    rows += [row(0, "conventional", s, convergence_time=0.6 if s in (0, 1, 9) else None)
+             for s in range(10)]
+    (cell,) = summarize(rows, ["proposed", "conventional"])
+    d = cell["difference"]["settles"]
+    assert d["n"] == 10 and d["mean"] == pytest.approx(0.9 - 0.3)
+    assert d["interval"] == "paired newcombe score"
+    # both settle: seeds 0, 1; only proposed: 2-8; only conventional: 9; neither: none.
+    assert (d["ci_low"], d["ci_high"]) == pytest.approx(newcombe_by_hand(2, 7, 1, 0), abs=1e-12)
+    assert d["discordant"] == [7, 1]
+    assert d["p_value"] == pytest.approx(stats.binomtest(7, 8, 0.5).pvalue)
+    assert 0 < d["ci_low"] < 0.6 < d["ci_high"] <= 1
+    assert conclusions(cell)["settles"] == "holds"
+    # The other way round the conclusion flips, with the mirrored interval.
+    swapped = [dict(r, method={"proposed": "conventional", "conventional": "proposed"}[
+        r["method"]]) for r in rows]
+    (cell2,) = summarize(swapped, ["proposed", "conventional"])
+    d2 = cell2["difference"]["settles"]
+    assert (d2["ci_low"], d2["ci_high"]) == pytest.approx((-d["ci_high"], -d["ci_low"]))
+    assert conclusions(cell2)["settles"] == "flips"
+    # Both always settle: the same on every seed, not "not resolved"; still an interval.
+    same = [row(0, m, s) for m in ("proposed", "conventional") for s in range(5)]
+    (cell3,) = summarize(same)
+    assert conclusions(cell3)["settles"] == "no difference"
+    d3 = cell3["difference"]["settles"]
+    assert d3["ci_low"] < 0 < d3["ci_high"] and d3["p_value"] is None
+
+
+def test_settle_difference_interval_stays_in_range_where_a_t_interval_does_not():
+    # 5 of 6 seeds: only the proposed run settles; 1: both. The t interval on the 0/1
+    # differences passes 1, the score interval cannot.
+    a = dict.fromkeys(range(6), 1.0)
+    b = {0: 1.0, **dict.fromkeys(range(1, 6), 0.0)}
+    d = paired_difference(a, b, binary=True)
+    assert scipy_t([a[s] - b[s] for s in range(6)])[1] > 1
+    assert (d["ci_low"], d["ci_high"]) == pytest.approx(newcombe_by_hand(1, 5, 0, 0), abs=1e-12)
+    assert -1 <= d["ci_low"] < d["mean"] < d["ci_high"] <= 1
+
+
+def test_settle_difference_interval_covers_the_true_difference():
+    # Monte Carlo: correlated pairs with P(a) = 0.8, P(b) = 0.5; 95 % intervals from 40 pairs
+    # should hold the true 0.3 in about 95 % of 3000 studies (binomial sd 0.4 %).
+    rng = np.random.default_rng(5)
+    probs = np.array([0.45, 0.35, 0.05, 0.15])       # both, only a, only b, neither
+    hits = 0
+    for counts in rng.multinomial(40, probs, size=3000):
+        e, f, g, h = (int(k) for k in counts)
+        a = {s: float(s < e + f) for s in range(40)}
+        b = {s: float(s < e or e + f <= s < e + f + g) for s in range(40)}
+        d = paired_difference(a, b, binary=True)
+        hits += d["ci_low"] <= 0.3 <= d["ci_high"]
+    assert 0.935 <= hits / 3000 <= 0.965
+
+
+def test_every_cell_of_the_grid_even_without_rows():
+    cells = [{"plant.b_u": 0.8}, {"plant.b_u": 1.0}]
+    rows = [row(1, m, s, params=cells[1]) for m in ("proposed", "conventional")
+            for s in range(3)]
+    out = summarize(rows, ["proposed", "conventional"], cells=cells)
+    assert [c["cell"] for c in out] == [0, 1] and out[0]["params"] == {"plant.b_u": 0.8}
+    assert out[0]["methods"]["proposed"]["metrics"]["rmse"]["n"] == 0
+    assert out[0]["methods"]["proposed"]["metrics"]["rmse"]["mean"] is None
+    assert out[0]["verdict"] == "neither"
+    with pytest.raises(StudyStatsError, match=r"cell\(s\) \[1\].*1 cells"):
+        summarize(rows, cells=cells[:1])
+
+
+def test_methods_without_the_pair_give_no_verdict():
+    cell = summarize_cell([row(0, "exact", 0), row(0, "exact", 1)], ["exact"])
+    assert cell["difference"] is None and cell["verdict"] is None
+    assert "'proposed'" in cell["verdict_note"]
+
+
+def test_bad_input_is_named():
+    good = row(0, "proposed", 1)
+    with pytest.raises(StudyStatsError, match="0-proposed-1.*seed 1 appears twice"):
+        summarize([good, dict(good)])
+    with pytest.raises(StudyStatsError, match="status = 'done'"):
+        summarize([dict(good, status="done")])
+    with pytest.raises(StudyStatsError, match="status 'ok' but rmse = None"):
+        summarize([dict(good, rmse=None)])
+    with pytest.raises(StudyStatsError, match="peak = nan"):
+        summarize([dict(good, peak=float("nan"))])
+    with pytest.raises(StudyStatsError, match="missing seed"):
+        summarize([{k: v for k, v in good.items() if k != "seed"}])
+    with pytest.raises(StudyStatsError, match="confidence = 1.5"):
+        summarize([good], confidence=1.5)
+    with pytest.raises(StudyStatsError, match="unknown metric.*'energy'"):
+        summarize([good], metrics=("rmse", "energy"))
+    with pytest.raises(StudyStatsError, match="successes = 4, n = 3"):
+        wilson_interval(4, 3)
+    assert share_interval([])["n"] == 0 and share_interval([])["mean"] is None

@@ -1,0 +1,328 @@
+"""summary.md, summary.json, the study figures and the report's Robustness section.
+
+Checked on constructed result rows of a real :class:`cosim.study.Study` (and a
+small study-like dataclass for grids without declared sub-grids); every
+expected interval and verdict is computed here with scipy.stats from the rows.
+"""
+
+import json
+from dataclasses import dataclass
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.collections import PolyCollection
+from scipy import stats
+
+from cosim import study_figures
+from cosim.report import robustness_section, write_report
+from cosim.study import study_from_dict
+from cosim.study_stats import summarize
+from cosim.study_summary import subgrids, write_summary
+
+METHODS = ("proposed", "conventional")
+#: Effect of the proposed method on the RMSE per cell [um] (negative: it is better).
+EFFECT = {(-1e6, 0.02, 1.0): +5.0, (-1.5e5, 0.02, 1.0): -5.0, (0.0, 0.02, 1.0): 0.0,
+          (-1.5e5, 0.015, 0.5): -5.0, (-1.5e5, 0.015, 2.0): +5.0, (-1.5e5, 0.025, 0.5): 0.0,
+          (-1.5e5, 0.025, 2.0): -5.0}
+FAILED = {(1, "conventional", 4): "plant: L = 0.02 refused"}
+
+
+def make_study(seeds=12):
+    return study_from_dict({
+        "name": "robust", "scenario": "experiment", "methods": list(METHODS), "seeds": seeds,
+        "engine": "inprocess",
+        "grid": [{"controller.dV_threshold": [-1e6, -1.5e5, 0.0]},
+                 {"plant.L": [0.015, 0.025], "plant.noise_scale": [0.5, 2.0]}]})
+
+
+def key(params):
+    return (params["controller.dV_threshold"], params["plant.L"], params["plant.noise_scale"])
+
+
+def make_rows(study):
+    """Rows with a large seed-to-seed spread shared by both methods and a per-cell effect."""
+    rng = np.random.default_rng(11)
+    common = {s: rng.normal() for s in study.seeds}
+    rows = []
+    for c, params in enumerate(study.cells):
+        for seed in study.seeds:
+            conv = (40 + 15 * common[seed]) * 1e-6
+            prop = conv + (EFFECT[key(params)] + rng.normal()) * 1e-6
+            for method, rmse, p_settle in (("proposed", prop, 0.9), ("conventional", conv, 0.3)):
+                message = FAILED.get((c, method, seed))
+                settles = rng.random() < p_settle
+                ok = message is None
+                rows.append({
+                    "run_id": f"{c}-{method}-{seed}", "study": study.name, "cell": c,
+                    "params": dict(params), "method": method, "seed": seed,
+                    "engine": "inprocess", "build": None, "plant_guid": None,
+                    "controller_guid": None, "status": "ok" if ok else "failed",
+                    "message": message or "", "rmse": rmse if ok else None,
+                    "convergence_time": (0.4 + 0.1 * rng.random() if settles else None)
+                    if ok else None, "settles": settles if ok else None,
+                    "switches": int(rng.integers(5, 40)) if ok else None,
+                    "peak": float(1e-3 + 1e-4 * rng.random()) if ok else None,
+                    "wall_s": 0.1, "worker": "w"})
+    return rows
+
+
+def values(rows, cell, method, metric):
+    return {r["seed"]: r[metric] for r in rows if r["cell"] == cell and r["method"] == method
+            and r["status"] == "ok"}
+
+
+def expected_rmse_difference(rows, cell):
+    """scipy's paired t interval of proposed - conventional RMSE over the shared seeds."""
+    p, c = values(rows, cell, "proposed", "rmse"), values(rows, cell, "conventional", "rmse")
+    seeds = sorted(p.keys() & c.keys())
+    a, b = np.array([p[s] for s in seeds]), np.array([c[s] for s in seeds])
+    ci = stats.ttest_rel(a, b).confidence_interval(0.95)
+    return float(np.mean(a - b)), ci.low, ci.high
+
+
+def expected_verdict(rows, cell):
+    _, low, high = expected_rmse_difference(rows, cell)
+    return "better" if high < 0 else "worse" if low > 0 else "neither"
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    """The figures write_summary saves, by file name (kept open until the test ends)."""
+    figs = {}
+    real_save = study_figures.save
+
+    def save(fig, folder, name):
+        figs[name] = fig
+        path = real_save(fig, folder, name)
+        return path
+    monkeypatch.setattr(study_figures, "save", save)
+    yield figs
+    for fig in figs.values():
+        plt.close(fig)
+
+
+@pytest.fixture
+def written(tmp_path, captured):
+    study = make_study()
+    rows = make_rows(study)
+    folder = tmp_path / "studies" / study.name
+    path = write_summary(study, rows, folder)
+    return study, rows, folder, path, captured
+
+
+def test_files_are_written_and_summary_json_is_study_stats(written):
+    study, rows, folder, path, _ = written
+    assert path == folder / "summary.md"
+    data = json.loads((folder / "summary.json").read_text())
+    names = sorted(p.name for p in folder.iterdir())
+    assert names == sorted(["summary.md", "summary.json", *data["figures"]])   # no .part left
+    assert len(data["figures"]) == 2                 # one line figure, one verdict map
+    for name in data["figures"]:
+        assert (folder / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    expected = summarize(rows, list(study.methods), study.metrics, study.confidence,
+                         cells=[dict(c) for c in study.cells])
+    got = [{k: v for k, v in c.items() if k != "conclusions"} for c in data["cells"]]
+    assert got == json.loads(json.dumps(expected))
+    assert data["study"]["seeds"] == {"count": 12, "first": 1, "last": 12}
+    assert data["runs"] == {"total": len(rows), "ok": len(rows) - 1, "failed": 1}
+    # Independently of study_stats: scipy on the raw rows.
+    for cell in data["cells"]:
+        mean, low, high = expected_rmse_difference(rows, cell["cell"])
+        d = cell["difference"]["rmse"]
+        assert (d["mean"], d["ci_low"], d["ci_high"]) == pytest.approx((mean, low, high),
+                                                                       rel=1e-9)
+        assert cell["verdict"] == expected_verdict(rows, cell["cell"])
+        k = sum(bool(v) for v in values(rows, cell["cell"], "proposed", "settles").values())
+        n = len(values(rows, cell["cell"], "proposed", "settles"))
+        ci = stats.binomtest(k, n).proportion_ci(0.95, method="wilson")
+        share = cell["methods"]["proposed"]["metrics"]["settles"]
+        assert (share["mean"], share["ci_low"], share["ci_high"]) == pytest.approx(
+            (k / n, ci.low, ci.high), abs=1e-12)
+    assert data["cells"][1]["methods"]["conventional"]["failed"] == 1
+    assert data["cells"][1]["methods"]["conventional"]["failure_messages"] == {
+        "plant: L = 0.02 refused": 1}
+    assert data["cells"][1]["difference"]["rmse"]["n"] == 11
+    # The study's sub-grids, the base cell (cell 1) in the first one.
+    subs = [(s["parameters"], s["cells"]) for s in data["subgrids"]]
+    assert subs == [(["controller.dV_threshold"], [0, 1, 2]),
+                    (["plant.L", "plant.noise_scale"], [3, 4, 5, 6])]
+
+
+def test_line_figure_shows_means_bands_and_the_paired_difference(written):
+    study, rows, folder, _, figs = written
+    fig = figs["subgrid01_controller.dV_threshold.png"]
+    axes = {ax.get_label(): ax for ax in fig.axes}
+    assert set(axes) == {*study.metrics, "difference rmse"}
+    ax = axes["rmse"]
+    assert ax.get_xlabel() == "controller.dV_threshold [-]"
+    assert "[um]" in ax.get_ylabel()
+    cells = [0, 1, 2]                                  # thresholds -1e6, -1.5e5, 0
+    for method, line in zip(METHODS, ax.get_lines()):
+        assert line.get_label() == method
+        assert list(line.get_xdata()) == [-1e6, -1.5e5, 0.0]
+        means = [np.mean(list(values(rows, c, method, "rmse").values())) * 1e6 for c in cells]
+        assert line.get_ydata() == pytest.approx(means, rel=1e-12)
+    bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    assert len(bands) == 2
+    # Each method's band spans scipy's t interval at every threshold.
+    for method, band in zip(METHODS, bands):
+        verts = band.get_paths()[0].vertices
+        for c, threshold in zip(cells, (-1e6, -1.5e5, 0.0)):
+            x = list(values(rows, c, method, "rmse").values())
+            low, high = stats.t.interval(0.95, len(x) - 1, loc=np.mean(x), scale=stats.sem(x))
+            at = verts[np.isclose(verts[:, 0], threshold)][:, 1]
+            for bound in (low * 1e6, high * 1e6):
+                assert np.isclose(at, bound, rtol=1e-9).any()
+    # The difference panel: the zero line and the paired means, in um.
+    diff = axes["difference rmse"]
+    zero = [ln for ln in diff.get_lines() if ln.get_label() == "no difference"]
+    assert len(zero) == 1 and list(zero[0].get_ydata()) == [0, 0]
+    (mean_line,) = [ln for ln in diff.get_lines() if ln.get_label() != "no difference"]
+    assert mean_line.get_ydata() == pytest.approx(
+        [expected_rmse_difference(rows, c)[0] * 1e6 for c in cells], rel=1e-9)
+    assert axes["settles"].get_ylabel() == "share of runs that settle [-]"
+    assert axes["peak"].get_ylabel() == "peak |z| [mm]"
+
+
+def test_verdict_map_colours_each_cell_by_its_verdict(written):
+    _, rows, _, _, figs = written
+    fig = figs["subgrid02_plant.L_plant.noise_scale.png"]
+    (ax,) = [a for a in fig.axes if a.get_label() == "verdict map"]
+    assert ax.get_xlabel() == "plant.L [s]" and ax.get_ylabel() == "plant.noise_scale [-]"
+    (image,) = ax.get_images()
+    grid = np.asarray(image.get_array())
+    assert grid.shape == (2, 2)                        # rows: noise 0.5, 2; columns: L
+    at = {(0.015, 0.5): 3, (0.015, 2.0): 4, (0.025, 0.5): 5, (0.025, 2.0): 6}
+    for (L, scale), cell in at.items():
+        i, j = (0.015, 0.025).index(L), (0.5, 2.0).index(scale)
+        code = study_figures.VERDICT_CODES[expected_verdict(rows, cell)]
+        assert grid[j, i] == code
+    assert {expected_verdict(rows, c) for c in at.values()} >= {"better", "worse"}
+    texts = {t.get_text() for t in ax.texts}
+    assert f"{expected_rmse_difference(rows, 4)[0] * 1e6:+.2g}" in texts
+
+
+def test_summary_md_has_a_table_per_subgrid_and_says_where_it_wins(written):
+    _, rows, _, path, _ = written
+    text = path.read_text()
+    assert text.count("## Sub-grid ") == 2
+    assert "| cell | `controller.dV_threshold` | method |" in text
+    assert "| cell | `plant.L` | `plant.noise_scale` | method |" in text
+    verdicts = {c: expected_verdict(rows, c) for c in range(7)}
+    for cell, word in verdicts.items():
+        line = next(ln for ln in text.splitlines()
+                    if ln.startswith(f"| {cell} |") and "paired" in ln)
+        assert f"**{word}**" in line
+    # The paired interval of the worse threshold, as scipy gives it, in um.
+    mean, low, high = expected_rmse_difference(rows, 0)
+    assert f"{mean * 1e6:+.3g} [{low * 1e6:.3g}, {high * 1e6:.3g}]" in text
+    words = text.split("## Intervals")[0]
+    better = [c for c, v in verdicts.items() if v == "better"]
+    worse = [c for c, v in verdicts.items() if v == "worse"]
+    assert f"conventional one, beyond the 95% paired interval, in {len(better)}; a larger " \
+           f"one in {len(worse)}" in words
+    assert "along `controller.dV_threshold`" in words
+    assert "smaller RMSE at -150000" in words and "larger RMSE at -1e+06" in words
+    # The failed run: counted in its cell's rows.
+    base = [ln for ln in text.splitlines() if ln.startswith("| 1 | -150000 | conventional")]
+    assert base[0].endswith("| 1 |") and "| 11 |" in base[0]
+
+
+def test_a_study_with_one_seed_says_there_is_no_interval(tmp_path, captured):
+    study = make_study(seeds=1)
+    rows = make_rows(study)
+    rows = [r for r in rows if (r["cell"], r["method"], r["seed"]) not in FAILED]
+    path = write_summary(study, rows, tmp_path)
+    data = json.loads((tmp_path / "summary.json").read_text())
+    for cell in data["cells"]:
+        assert cell["verdict"] == "neither"
+        assert cell["methods"]["proposed"]["metrics"]["rmse"]["ci_low"] is None
+    assert "(no interval)" in path.read_text()
+    assert "have too few runs for an interval" in path.read_text()
+    fig = captured["subgrid01_controller.dV_threshold.png"]
+    rmse = next(a for a in fig.axes if a.get_label() == "rmse")
+    assert not [c for c in rmse.collections if isinstance(c, PolyCollection)]   # no bands
+
+
+@dataclass(frozen=True)
+class LooseStudy:
+    """A study-like object without declared sub-grids: write_summary infers them."""
+    name: str
+    scenario: str
+    methods: tuple
+    parameters: tuple
+    cells: tuple
+    seeds: tuple
+    metrics: tuple = ("rmse", "settles")
+    engine: str = "inprocess"
+    build: object = None
+    confidence: float = 0.9
+
+
+def test_subgrids_are_inferred_from_the_cells():
+    # Each one-parameter line names only its own parameter.
+    own = [{"plant.L": 0.015}, {"plant.L": 0.025}, {"plant.b_u": 1.0}, {"plant.b_u": 2.0}]
+    assert [(s["parameters"], s["cells"]) for s in subgrids(own)] == [
+        (["plant.L"], [0, 1]), (["plant.b_u"], [2, 3])]
+    # One-at-a-time lines through a baseline, every cell naming every parameter.
+    full = [{"a": 1, "b": 10}, {"a": 2, "b": 10}, {"a": 0, "b": 10}, {"a": 1, "b": 20},
+            {"a": 1, "b": 30}]
+    subs = subgrids(full, ("a", "b"))
+    assert [(s["parameters"], s["cells"], s["fixed"]) for s in subs] == [
+        (["a"], [2, 0, 1], {"b": 10}), (["b"], [0, 3, 4], {"a": 1})]
+    # A full product is one two-parameter grid.
+    product = [{"a": a, "b": b} for a in (1, 2) for b in (5, 6, 7)]
+    (sub,) = subgrids(product, ("a", "b"))
+    assert sub["parameters"] == ["a", "b"] and sub["product"] and len(sub["cells"]) == 6
+
+
+def test_write_summary_with_a_study_like_object(tmp_path, captured):
+    cells = ({"plant.L": 0.015}, {"plant.L": 0.02}, {"plant.L": 0.025})
+    study = LooseStudy("loose", "experiment", METHODS, ("plant.L",), cells, tuple(range(8)))
+    rows = []
+    for c, params in enumerate(cells):
+        for s in study.seeds:
+            for m, shift in (("proposed", -3 + 3 * c), ("conventional", 0)):
+                rows.append({"run_id": f"{c}{m}{s}", "cell": c, "params": params, "method": m,
+                             "seed": s, "status": "ok", "message": "",
+                             "rmse": (30 + s + shift + 0.1 * (s % 3)) * 1e-6,
+                             "convergence_time": 0.5, "settles": True, "switches": 3,
+                             "peak": 1e-3})
+    write_summary(study, rows, tmp_path)
+    data = json.loads((tmp_path / "summary.json").read_text())
+    assert [c["verdict"] for c in data["cells"]] == ["better", "neither", "worse"]
+    assert data["study"]["confidence"] == 0.9
+    d = data["cells"][0]["difference"]["rmse"]
+    diffs = [(-3 + 0.0) * 1e-6] * 8                   # the same shift on every seed
+    assert d["mean"] == pytest.approx(np.mean(diffs), rel=1e-6)
+    fig = captured["subgrid01_plant.L.png"]
+    assert {a.get_label() for a in fig.axes} >= {"rmse", "settles", "difference rmse"}
+    assert next(a for a in fig.axes if a.get_label() == "rmse").get_xlabel() == "plant.L [s]"
+
+
+def test_report_robustness_section_says_where_the_conclusions_hold_and_flip(written, tmp_path):
+    _, rows, folder, _, _ = written
+    out = folder.parent.parent
+    section = robustness_section(out)
+    assert section.startswith("## Robustness")
+    verdicts = {c: expected_verdict(rows, c) for c in range(7)}
+    holds = sum(v == "better" for v in verdicts.values())
+    flips = [c for c, v in verdicts.items() if v == "worse"]
+    assert f"holds in {holds} of 7 cells, flips in {len(flips)} (" in section
+    assert "controller.dV_threshold = -1e+06" in section.split("Tab. 2")[0]
+    for cell, v in verdicts.items():
+        line = next(ln for ln in section.splitlines() if ln.startswith(f"| {cell} |"))
+        mean, low, high = expected_rmse_difference(rows, cell)
+        assert f"{mean * 1e6:+.3g} [{low * 1e6:.3g}, {high * 1e6:.3g}]" in line
+        assert {"better": "| holds |", "worse": "| **flips** |",
+                "neither": "| not resolved |"}[v] in line
+    assert "studies/robust/summary.md" in section
+    report = write_report(out).read_text()
+    assert "## Robustness" in report and "### Study `robust`" in report
+    # A broken summary is named, not fatal; no studies, no section.
+    bad = out / "studies" / "broken"
+    bad.mkdir()
+    (bad / "summary.json").write_text("{not json")
+    assert "`studies/broken/summary.json` cannot be read" in robustness_section(out)
+    assert robustness_section(tmp_path / "empty") == ""
