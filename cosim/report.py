@@ -322,11 +322,12 @@ def _study_lines(folder, summary):
         return lines + ["No comparison: the study does not run both the proposed and the "
                         "conventional method.", ""]
     verdicts = [conclusions(c) for c in cells]
+    label = _cell_labels(summary)
     for key, what in (("rmse", "Tab. 1 (the proposed method has the smaller RMSE)"),
                       ("settles", "Tab. 2 (fewer of its runs never settle)")):
         counts = {v: sum(c[key] == v for c in verdicts) for v in _CONCLUSION}
         flips = [c for c, v in zip(cells, verdicts) if v[key] == "flips"]
-        where = "; ".join(_params_short(c["params"]) for c in flips)
+        where = "; ".join(label(c) for c in flips)
         lines.append(f"- {what}: holds in {counts['holds']} of {len(cells)} cells, flips in "
                      f"{counts['flips']}" + (f" ({where})" if where else "")
                      + f", not resolved in {counts['not resolved']}"
@@ -340,11 +341,30 @@ def _study_lines(folder, summary):
         d = c["difference"]
         share = " / ".join(_share_text(c["methods"][m]["metrics"].get("settles"))
                            for m in ("proposed", "conventional"))
-        row = [str(c["cell"]), _params_short(c["params"]), _interval_text(d["rmse"], 1e6),
+        row = [str(c["cell"]), label(c), _interval_text(d["rmse"], 1e6),
                _CONCLUSION[v["rmse"]], share, _interval_text(d["settles"], 1.0, 2),
                _CONCLUSION[v["settles"]], str(c["failed"])]
         lines.append("| " + " | ".join(x.replace("|", "\\|") for x in row) + " |")
     return lines + [""]
+
+
+def _cell_labels(summary):
+    """``label(cell) -> str``: only where a cell departs from the base settings.
+
+    The base value of a parameter is the one the sub-grids that do not vary it
+    fix it at; a cell at the base values of every parameter is "the base settings".
+    """
+    base = {}
+    for grid in summary.get("subgrids") or []:
+        for name, value in (grid.get("fixed") or {}).items():
+            base.setdefault(name, value)
+
+    def label(cell):
+        if not base:
+            return _params_short(cell["params"])
+        moved = {k: v for k, v in cell["params"].items() if k not in base or base[k] != v}
+        return _params_short(moved) if moved else "the base settings"
+    return label
 
 
 def _params_short(params):
@@ -415,7 +435,10 @@ def write_report(out):
         parts += ["## Interpretations the paper leaves open", "",
                   "Where the paper's text allows more than one reading, the controller has a "
                   "parameter for each; the value the runs above used, and what it means:", "",
-                  interpretations, ""]
+                  interpretations, "",
+                  "They move the results by 10-30 %: `docs/interpretations.md` in the "
+                  "repository gives the paper's text, both readings and their measured effect "
+                  "(30 seeds each), and the Robustness section below varies them.", ""]
     robustness = robustness_section(out)
     if robustness:
         parts += [robustness, ""]

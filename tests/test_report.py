@@ -171,3 +171,20 @@ def test_interpretations_section_names_the_values_the_runs_used(tmp_path):
     step4_rows = [line for line in table.splitlines() if line.startswith("| `step4_range`")]
     assert len(step4_rows) == 2
     assert "2 (b/proposed, b/conventional, b/exact)" in table
+
+
+def test_robustness_cells_are_named_by_what_they_vary_from_the_base():
+    from cosim.report import _cell_labels
+    summary = {"subgrids": [
+        {"parameters": ["controller.dV_threshold"], "cells": [0, 1],
+         "fixed": {"plant.L": 0.02, "controller.kalman": True}},
+        {"parameters": ["plant.L"], "cells": [1, 2],
+         "fixed": {"controller.dV_threshold": -1.5e5, "controller.kalman": True}}]}
+    label = _cell_labels(summary)
+    base = {"controller.dV_threshold": -1.5e5, "plant.L": 0.02, "controller.kalman": True}
+    assert label({"cell": 1, "params": base}) == "the base settings"
+    assert label({"cell": 0, "params": {**base, "controller.dV_threshold": -1e6}}) == \
+        "controller.dV_threshold = -1e+06"
+    assert label({"cell": 2, "params": {**base, "plant.L": 0.03}}) == "plant.L = 0.03"
+    # Without sub-grids every parameter is named.
+    assert _cell_labels({})({"cell": 0, "params": {"plant.L": 0.03}}) == "plant.L = 0.03"
