@@ -179,6 +179,12 @@ FMUS = {
         packages=("fmu_support", "plant_fmu"),
         readme="plant_fmu/README.md",
     ),
+    "PneumaticIsolationTableNonlinear": FmuSpec(
+        model="PneumaticIsolationTableNonlinear",
+        module="plant_fmu.nonlinear_slave",
+        packages=("fmu_support", "plant_fmu"),
+        readme="plant_fmu/README_nonlinear.md",
+    ),
     "MultirateMPCController": FmuSpec(
         model="MultirateMPCController",
         module="controller_fmu.slave",

@@ -37,6 +37,13 @@ UNIT_DEFINITIONS = {
     "Pa2": {"kg": 2, "m": -2, "s": -4},
     "s/kg": {"kg": -1, "s": 1},
     "s2/kg2": {"kg": -2, "s": 2},
+    # the nonlinear plant's physical parameters
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "m3": {"m": 3},
+    "K": {"K": 1},
+    "J/(kg.K)": {"m": 2, "s": -2, "K": -1},
+    "m3/(s.Pa)": {"kg": -1, "m": 4, "s": 1},
 }
 
 Check = Callable[[object], Optional[str]]

@@ -1,0 +1,583 @@
+"""Nonlinear physical model of the table: air spring, buffer tank, ISO 6358 valves.
+
+The physics and the derivation of every parameter from the identified
+coefficients of :mod:`plant_fmu.model` are in ``docs/nonlinear_model.md``.
+
+State ``X = [z, dz, M_a, M_b, v_sup, v_exh]``:
+
+=====  ======  ===================================================
+z      m       table displacement from the equilibrium, positive up
+dz     m/s     table velocity
+M_a    kg      air mass in the spring
+M_b    kg      air mass in the buffer tank
+v_sup  -       supply valve opening in [0, 1]
+v_exh  -       exhaust valve opening in [0, 1]
+=====  ======  ===================================================
+
+Pressures follow from the masses by the polytropic relation through the
+equilibrium state, ``P = P0 (M / (rho0 V))^n`` with ``rho0 = P0 / (R T)``;
+the linearization at the equilibrium is exactly the identified ``A_c``,
+``B_c`` (``tests/test_nonlinear_plant.py`` checks it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
+                    VALVE_FLOW_PLUS)
+from .simulator import MAX_STEP, TIME_TOLERANCE, DelayLine
+
+__all__ = [
+    "NonlinearParameters", "derive_parameters", "DEFAULT_NONLINEAR_PARAMETERS",
+    "orifice_flow", "valve_command", "pressures", "rhs", "equilibrium",
+    "state_from_deviations", "NonlinearPlantSimulator", "DomainError",
+    "RHO_ANR", "T_ANR",
+]
+
+#: ISO 6358 / ISO 8778 reference (ANR) density [kg/m^3] and temperature [K].
+RHO_ANR = 1.185
+T_ANR = 293.15
+
+
+class DomainError(ValueError):
+    """A step would take the state out of the physical domain (refused, state kept)."""
+
+
+@dataclass(frozen=True)
+class NonlinearParameters:
+    """Physical parameters of the table (derivation: ``docs/nonlinear_model.md``).
+
+    Attributes
+    ----------
+    m : float
+        Table mass [kg].
+    k : float
+        Mechanical stiffness [N/m].
+    c : float
+        Mechanical damping [N s/m].
+    A_e : float
+        Effective area of the air spring [m^2].
+    V_a0 : float
+        Spring volume at the equilibrium (z = 0) [m^3].
+    V_b : float
+        Buffer tank volume [m^3].
+    n_poly : float
+        Polytropic exponent [-], in [1, 1.67].
+    T : float
+        Air temperature [K].
+    R : float
+        Specific gas constant [J/(kg K)].
+    P_atm : float
+        Atmospheric pressure [Pa].
+    g : float
+        Gravitational acceleration [m/s^2].
+    P_s : float
+        Supply pressure, absolute [Pa]; must exceed the equilibrium pressure.
+    C_sup, C_exh, C_ab : float
+        ISO 6358 sonic conductances of the supply valve, the exhaust valve
+        and the spring-tank orifice [m^3/(s Pa)].
+    b : float
+        Critical pressure ratio of all three orifices [-], in (0, 1).
+    r_lam : float
+        Pressure ratio above which an orifice is laminar (flow linear in the
+        pressure difference) [-], in (b, 1).
+    G_plus : float
+        Command that opens the supply valve fully [kg/s] (> 0).
+    G_minus : float
+        Command that opens the exhaust valve fully [kg/s] (< 0).
+    tau_v : float
+        Valve opening/closing time constant [s]; 0 makes the valves follow
+        the command instantly.
+    """
+
+    m: float
+    k: float
+    c: float
+    A_e: float
+    V_a0: float
+    V_b: float
+    n_poly: float
+    T: float
+    R: float
+    P_atm: float
+    g: float
+    P_s: float
+    C_sup: float
+    C_exh: float
+    C_ab: float
+    b: float
+    r_lam: float
+    G_plus: float
+    G_minus: float
+    tau_v: float
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"nonlinear plant parameter {f.name} must be a finite number, "
+                                 f"got {value!r}")
+        positive = {"m": "kg", "A_e": "m^2", "V_a0": "m^3", "V_b": "m^3", "T": "K",
+                    "R": "J/(kg K)", "P_atm": "Pa", "P_s": "Pa", "C_sup": "m^3/(s Pa)",
+                    "C_exh": "m^3/(s Pa)", "C_ab": "m^3/(s Pa)", "G_plus": "kg/s"}
+        for name, unit in positive.items():
+            if getattr(self, name) <= 0:
+                raise ValueError(f"nonlinear plant parameter {name} must be > 0 {unit}, "
+                                 f"got {getattr(self, name)!r}")
+        for name, unit in (("k", "N/m"), ("c", "N s/m"), ("g", "m/s^2"), ("tau_v", "s")):
+            if getattr(self, name) < 0:
+                raise ValueError(f"nonlinear plant parameter {name} must be >= 0 {unit}, "
+                                 f"got {getattr(self, name)!r}")
+        if self.G_minus >= 0:
+            raise ValueError(f"nonlinear plant parameter G_minus must be < 0 kg/s, "
+                             f"got {self.G_minus!r}")
+        if not 1.0 <= self.n_poly <= 1.67:
+            raise ValueError(f"nonlinear plant parameter n_poly must be in [1, 1.67], "
+                             f"got {self.n_poly!r}")
+        if not 0.0 < self.b < 1.0:
+            raise ValueError(f"nonlinear plant parameter b must be in (0, 1), got {self.b!r}")
+        if not self.b < self.r_lam < 1.0:
+            raise ValueError(f"nonlinear plant parameter r_lam must be in (b = {self.b!r}, 1), "
+                             f"got {self.r_lam!r}")
+        if self.P_s <= self.P0:
+            raise ValueError(f"nonlinear plant parameter P_s = {self.P_s!r} Pa must exceed the "
+                             f"equilibrium pressure P0 = {self.P0!r} Pa, or the supply valve "
+                             f"cannot fill the spring")
+
+    @property
+    def P0(self):
+        """Equilibrium absolute pressure of spring and tank, ``P_atm + m g / A_e`` [Pa]."""
+        return self.P_atm + self.m * self.g / self.A_e
+
+    @property
+    def rho0(self):
+        """Air density at the equilibrium, ``P0 / (R T)`` [kg/m^3]."""
+        return self.P0 / (self.R * self.T)
+
+    def as_dict(self):
+        """The parameters as a ``{name: value}`` dict."""
+        return asdict(self)
+
+
+def _phi(r, b):
+    """ISO 6358 flow function of the pressure ratio (1 when choked)."""
+    s = np.clip((r - b) / (1.0 - b), 0.0, 1.0)
+    return np.sqrt(1.0 - s * s)
+
+
+def laminar_conductance(C, b, r_lam, T):
+    """Linear mass-flow conductance of an orifice in its laminar region [kg/(s Pa)].
+
+    ``K = C rho_ANR sqrt(T_ANR / T) phi(r_lam) / (1 - r_lam)``: the ISO 6358
+    flow at ``r = r_lam`` divided by the pressure difference there, which does
+    not depend on the upstream pressure, so the flow is continuous at the
+    boundary of the laminar region.
+    """
+    return C * RHO_ANR * math.sqrt(T_ANR / T) * float(_phi(r_lam, b)) / (1.0 - r_lam)
+
+
+def orifice_flow(p1, p2, C, b, r_lam, T):
+    """Mass flow through an ISO 6358 orifice from side 1 to side 2 [kg/s].
+
+    Choked (``r <= b``): ``C rho_ANR sqrt(T_ANR/T) P_up``; subsonic:
+    times ``sqrt(1 - ((r - b) / (1 - b))^2)``; laminar (``r > r_lam``):
+    linear in the pressure difference with :func:`laminar_conductance`,
+    which removes ISO 6358's infinite slope at zero pressure difference.
+
+    Parameters
+    ----------
+    p1, p2 : float or ndarray
+        Absolute pressures on both sides [Pa], > 0.
+    C : float
+        Sonic conductance [m^3/(s Pa)].
+    b : float
+        Critical pressure ratio [-].
+    r_lam : float
+        Laminar pressure ratio [-], ``b < r_lam < 1``.
+    T : float
+        Upstream temperature [K].
+
+    Returns
+    -------
+    float or ndarray
+        Mass flow [kg/s], positive from 1 to 2.
+    """
+    p1 = np.asarray(p1, dtype=float)
+    p2 = np.asarray(p2, dtype=float)
+    p_up = np.maximum(np.maximum(p1, p2), 1e-300)
+    p_dn = np.minimum(p1, p2)
+    r = p_dn / p_up
+    k = C * RHO_ANR * math.sqrt(T_ANR / T)
+    turbulent = k * p_up * _phi(r, b)
+    laminar = laminar_conductance(C, b, r_lam, T) * (p_up - p_dn)
+    q = np.where(r > r_lam, laminar, turbulent)
+    return np.where(p1 >= p2, q, -q)
+
+
+def valve_command(u, params):
+    """Valve openings commanded by the flow ``u`` [kg/s].
+
+    ``u > 0`` opens the supply valve to ``u / G_plus``, ``u < 0`` the exhaust
+    valve to ``u / G_minus``, each clipped to [0, 1]; so ``G_plus`` and
+    ``G_minus`` open one valve fully, and give those flows at the equilibrium.
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        ``[v_sup, v_exh]`` [-].
+    """
+    if u > 0:
+        return np.array([min(u / params.G_plus, 1.0), 0.0])
+    if u < 0:
+        return np.array([0.0, min(u / params.G_minus, 1.0)])
+    return np.zeros(2)
+
+
+def pressures(X, params):
+    """Absolute spring and tank pressures and the spring volume of state ``X``.
+
+    Returns
+    -------
+    P_a, P_b : float or ndarray
+        Absolute pressures [Pa] (0 for a mass <= 0).
+    V_a : float or ndarray
+        Spring volume [m^3].
+    """
+    p = params
+    V_a = p.V_a0 + p.A_e * X[0]
+    rho_a = np.maximum(X[2], 0.0) / np.where(V_a > 0, V_a, np.inf)
+    rho_b = np.maximum(X[3], 0.0) / p.V_b
+    P_a = p.P0 * (rho_a / p.rho0) ** p.n_poly
+    P_b = p.P0 * (rho_b / p.rho0) ** p.n_poly
+    return P_a, P_b, V_a
+
+
+def rhs(X, v_cmd, f_d, params):
+    """Time derivative of the state.
+
+    Parameters
+    ----------
+    X : ndarray, shape (6,) or (6, k)
+        State ``[z, dz, M_a, M_b, v_sup, v_exh]`` [m, m/s, kg, kg, -, -].
+    v_cmd : array_like, shape (2,)
+        Commanded openings ``[v_sup, v_exh]`` [-] (:func:`valve_command`).
+    f_d : float
+        External force on the table [N], positive up.
+    params : NonlinearParameters
+
+    Returns
+    -------
+    ndarray, same shape as X
+        ``dX/dt`` [m/s, m/s^2, kg/s, kg/s, 1/s, 1/s].
+    """
+    p = params
+    X = np.asarray(X, dtype=float)
+    P_a, P_b, _ = pressures(X, p)
+    v_sup = np.clip(X[4], 0.0, 1.0)
+    v_exh = np.clip(X[5], 0.0, 1.0)
+    q_sup = v_sup * orifice_flow(p.P_s, P_a, p.C_sup, p.b, p.r_lam, p.T)
+    q_exh = v_exh * orifice_flow(P_a, p.P_atm, p.C_exh, p.b, p.r_lam, p.T)
+    q_ab = orifice_flow(P_a, P_b, p.C_ab, p.b, p.r_lam, p.T)
+    ddz = (-p.k * X[0] - p.c * X[1] + p.A_e * (P_a - p.P_atm) - p.m * p.g + f_d) / p.m
+    if p.tau_v > 0:
+        dv_sup = (v_cmd[0] - X[4]) / p.tau_v
+        dv_exh = (v_cmd[1] - X[5]) / p.tau_v
+    else:
+        dv_sup = dv_exh = 0.0 * X[4]
+    return np.array([X[1] + 0.0 * X[0], ddz, q_sup - q_exh - q_ab, q_ab,
+                     dv_sup + 0.0 * X[0], dv_exh + 0.0 * X[0]])
+
+
+def equilibrium(params):
+    """The equilibrium state: table at z = 0, both chambers at P0, valves closed.
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        ``[0, 0, rho0 V_a0, rho0 V_b, 0, 0]`` [m, m/s, kg, kg, -, -].
+    """
+    return np.array([0.0, 0.0, params.rho0 * params.V_a0, params.rho0 * params.V_b, 0.0, 0.0])
+
+
+def state_from_deviations(x, params, valves=(0.0, 0.0)):
+    """Physical state from the linear model's state ``[z, dz, p_a, p_b]``.
+
+    ``M = rho0 V ((P0 + p) / P0)^(1/n)``, the inverse of :func:`pressures`.
+
+    Raises
+    ------
+    DomainError
+        If a pressure ``P0 + p`` or the spring volume is <= 0.
+    """
+    p = params
+    z, dz, p_a, p_b = (float(v) for v in x)
+    V_a = p.V_a0 + p.A_e * z
+    for name, value in (("spring pressure P0 + p_a", p.P0 + p_a),
+                        ("tank pressure P0 + p_b", p.P0 + p_b), ("spring volume V_a", V_a)):
+        if not value > 0:
+            raise DomainError(f"{name} must be > 0, got {value!r} (state x = {list(x)})")
+    M_a = p.rho0 * V_a * ((p.P0 + p_a) / p.P0) ** (1.0 / p.n_poly)
+    M_b = p.rho0 * p.V_b * ((p.P0 + p_b) / p.P0) ** (1.0 / p.n_poly)
+    return np.array([z, dz, M_a, M_b, float(valves[0]), float(valves[1])])
+
+
+def derive_parameters(coeffs=DEFAULT_COEFFICIENTS, n_poly=1.4, P_s=6.0e5, b=0.5, r_lam=0.99,
+                      tau_v=0.002, G_plus=VALVE_FLOW_PLUS, G_minus=VALVE_FLOW_MINUS,
+                      P_atm=101325.0, g=9.80665, R=287.05):
+    """Physical parameters whose linearization is the identified model.
+
+    Parameters
+    ----------
+    coeffs : PlantCoefficients
+        Identified coefficients (``m`` is the table mass).
+    n_poly : float
+        Polytropic exponent [-].
+    P_s : float
+        Supply pressure, absolute [Pa].
+    b, r_lam : float
+        Critical and laminar pressure ratios of the orifices [-].
+    tau_v : float
+        Valve time constant [s].
+    G_plus, G_minus : float
+        Valve flows at the equilibrium [kg/s].
+    P_atm, g, R : float
+        Atmospheric pressure [Pa], gravity [m/s^2], gas constant [J/(kg K)].
+
+    Returns
+    -------
+    NonlinearParameters
+        With ``A_e = Ae_m m``, ``P0 = P_atm + m g / A_e``,
+        ``V_a0 = n P0 A_e / k_pz``, ``T = b_u V_a0 / (n R)``,
+        ``V_b = V_a0 g_a / g_b``, the spring-tank laminar conductance
+        ``K = g_a / b_u`` and valve conductances that give ``G_plus`` and
+        ``|G_minus|`` at ``P0`` (``docs/nonlinear_model.md``).
+    """
+    c = coeffs
+    if c.k_pz <= 0 or c.b_u <= 0 or c.g_a <= 0 or c.g_b <= 0 or c.Ae_m <= 0:
+        raise ValueError(f"the coefficients k_pz, b_u, g_a, g_b, Ae_m must be > 0 for a physical "
+                         f"reading, got {c.k_pz!r}, {c.b_u!r}, {c.g_a!r}, {c.g_b!r}, {c.Ae_m!r}")
+    if not 1.0 <= n_poly <= 1.67:
+        raise ValueError(f"nonlinear plant parameter n_poly must be in [1, 1.67], got {n_poly!r}")
+    if not (0.0 < b < 1.0 and b < r_lam < 1.0):
+        raise ValueError(f"need 0 < b < r_lam < 1, got b = {b!r}, r_lam = {r_lam!r}")
+    m = c.m
+    A_e = c.Ae_m * m
+    P0 = P_atm + m * g / A_e
+    V_a0 = n_poly * P0 * A_e / c.k_pz
+    T = c.b_u * V_a0 / (n_poly * R)
+    V_b = V_a0 * c.g_a / c.g_b
+    K = c.g_a / c.b_u
+    kr = RHO_ANR * math.sqrt(T_ANR / T)
+    C_ab = K * (1.0 - r_lam) / (kr * float(_phi(r_lam, b)))
+    C_sup = G_plus / (kr * P_s * float(_phi(P0 / P_s, b))) if P_s > P0 else 1.0
+    C_exh = -G_minus / (kr * P0 * float(_phi(P_atm / P0, b)))
+    return NonlinearParameters(m=m, k=c.k_m * m, c=c.c_m * m, A_e=A_e, V_a0=V_a0, V_b=V_b,
+                               n_poly=n_poly, T=T, R=R, P_atm=P_atm, g=g, P_s=P_s, C_sup=C_sup,
+                               C_exh=C_exh, C_ab=C_ab, b=b, r_lam=r_lam, G_plus=G_plus,
+                               G_minus=G_minus, tau_v=tau_v)
+
+
+DEFAULT_NONLINEAR_PARAMETERS = derive_parameters()
+
+
+class NonlinearPlantSimulator:
+    """The nonlinear table, integrated adaptively from communication point to point.
+
+    The interface is :class:`plant_fmu.simulator.PlantSimulator`'s: the state
+    reported in :attr:`x` is ``[z, dz, p_a, p_b]`` with the pressures as
+    deviations from the equilibrium pressure P0.
+
+    Parameters
+    ----------
+    params : NonlinearParameters
+    L : float
+        Transport delay of the command [s], ``L >= 0``.
+    impulse_time : float
+        Time [s] of the impulse.
+    impulse : float
+        Downward impulse on the table [N s]; 0 disables it.
+    x0 : array_like, shape (4,)
+        Initial ``[z, dz, p_a, p_b]`` [m, m/s, Pa, Pa], valves closed.
+    t0 : float
+        Start time [s].
+    tolerance : float
+        Relative tolerance of the integrator; the absolute tolerances are
+        ``tolerance`` times 1e-4 m, 1e-2 m/s, 1e-6 kg, 1e-6 kg, 1, 1.
+    method : str
+        ``"Radau"`` or ``"LSODA"`` (:func:`scipy.integrate.solve_ivp`).
+
+    Notes
+    -----
+    Every step is split at the delayed command's edges (the valves' command
+    steps there; the valve openings stay continuous through ``tau_v``) and at
+    the impulse, and each piece is one :func:`solve_ivp` call, so the result
+    does not depend on the master's step size beyond the tolerance.
+    """
+
+    def __init__(self, params=DEFAULT_NONLINEAR_PARAMETERS, L=TRANSPORT_DELAY, impulse_time=1.0,
+                 impulse=BALL_DROP_IMPULSE, x0=(0.0, 0.0, 0.0, 0.0), t0=0.0, tolerance=1e-6,
+                 method="Radau"):
+        x0 = np.array(x0, dtype=float).reshape(-1)
+        if x0.shape != (4,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 must be 4 finite numbers [m, m/s, Pa, Pa], got {x0!r}")
+        for name, value in (("impulse_time", impulse_time), ("impulse", impulse), ("t0", t0)):
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        if not (math.isfinite(tolerance) and 0 < tolerance <= 1e-2):
+            raise ValueError(f"tolerance must be in (0, 1e-2], got {tolerance!r}")
+        if method not in ("Radau", "LSODA"):
+            raise ValueError(f"method must be 'Radau' or 'LSODA', got {method!r}")
+        self.params = params
+        self.tolerance = float(tolerance)
+        self.method = method
+        self.delay_line = DelayLine(L)
+        self.impulse_time = float(impulse_time)
+        self.impulse = float(impulse)
+        self.t = float(t0)
+        self._X_eq = equilibrium(params)
+        # Deviations from the equilibrium are integrated: the tolerances then
+        # act on the small changes, not on the large absolute masses.
+        self._y = state_from_deviations(x0, params) - self._X_eq
+        self._atol = self.tolerance * np.array([1e-4, 1e-2, 1e-6, 1e-6, 1.0, 1.0])
+        self.impulse_applied = self.impulse == 0.0 or self.impulse_time < t0 - TIME_TOLERANCE
+        if not self.impulse_applied and abs(self.impulse_time - t0) <= TIME_TOLERANCE:
+            self._y = self._kicked(self._y)
+            self.impulse_applied = True
+        self.x = self._deviations(self._y)
+
+    @property
+    def L(self):
+        """Transport delay [s]."""
+        return self.delay_line.delay
+
+    @property
+    def u_act(self):
+        """Command acting on the valves now, ``u(t - L)`` [kg/s]."""
+        return self.delay_line.delayed_value(self.t)
+
+    @property
+    def X(self):
+        """Physical state ``[z, dz, M_a, M_b, v_sup, v_exh]``."""
+        return self._X_eq + self._y
+
+    @property
+    def air_mass(self):
+        """Air mass in spring plus tank [kg]."""
+        X = self.X
+        return X[2] + X[3]
+
+    def _deviations(self, y):
+        X = self._X_eq + y
+        P_a, P_b, _ = pressures(X, self.params)
+        return np.array([X[0], X[1], P_a - self.params.P0, P_b - self.params.P0])
+
+    def _kicked(self, y):
+        y = y.copy()
+        y[1] -= self.impulse / self.params.m
+        return y
+
+    def _events(self):
+        p, X_eq = self.params, self._X_eq
+
+        def volume(t, y, *a):
+            return p.V_a0 + p.A_e * y[0]
+
+        def mass_a(t, y, *a):
+            return X_eq[2] + y[2]
+
+        def mass_b(t, y, *a):
+            return X_eq[3] + y[3]
+
+        for ev in (volume, mass_a, mass_b):
+            ev.terminal = True
+            ev.direction = -1
+        return [volume, mass_a, mass_b]
+
+    def _integrate(self, y, t_a, t_b, u, f_d):
+        p, X_eq = self.params, self._X_eq
+        v_cmd = valve_command(u, p)
+        if p.tau_v == 0:
+            y = y.copy()
+            y[4:] = v_cmd
+
+        def f(t, yy):
+            X = X_eq[:, None] + yy if yy.ndim == 2 else X_eq + yy
+            return rhs(X, v_cmd, f_d, p)
+
+        sol = solve_ivp(f, (t_a, t_b), y, method=self.method, rtol=self.tolerance,
+                        atol=self._atol, events=self._events(), vectorized=True)
+        if sol.status == 1:
+            raise DomainError(f"the step to t = {t_b!r} s is refused: the state would leave the "
+                              f"physical domain (spring volume or an air mass <= 0) at "
+                              f"t = {float(sol.t[-1])!r} s; the state at t = {self.t!r} s is kept")
+        if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
+            raise DomainError(f"the step to t = {t_b!r} s is refused: the integrator failed "
+                              f"({sol.message}) near t = {float(sol.t[-1])!r} s, the state leaving the "
+                              f"physical domain; the state at t = {self.t!r} s is kept")
+        return sol.y[:, -1]
+
+    def advance(self, t_end, u=0.0, f_d=0.0):
+        """Integrate from the current time to ``t_end``.
+
+        Parameters
+        ----------
+        t_end : float
+            End of the step [s], ``t_end > t``.
+        u : float
+            Command over ``[t, t_end)`` [kg/s]; it reaches the valves ``L``
+            later (:func:`valve_command`).
+        f_d : float
+            External force on the table over ``[t, t_end)`` [N], undelayed.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            ``[z, dz, p_a, p_b]`` at ``t_end`` [m, m/s, Pa, Pa].
+
+        Raises
+        ------
+        DomainError
+            If the state would leave the physical domain; the plant keeps
+            its time, state and command history.
+        """
+        if not (math.isfinite(u) and math.isfinite(f_d)):
+            raise ValueError(f"inputs must be finite, got u = {u!r} kg/s, f_d = {f_d!r} N")
+        if not (math.isfinite(t_end) and t_end > self.t):
+            raise ValueError(f"t_end = {t_end!r} s must be after the current time {self.t!r} s")
+        if t_end - self.t > MAX_STEP:
+            raise ValueError(f"a step of {t_end - self.t!r} s is longer than {MAX_STEP:g} s")
+        t_start = self.t
+        line = self.delay_line
+        saved_line = line.state()
+        line.hold(t_start, u)
+        events = line.delayed_changes(t_start, t_end)
+        impulse_here = (not self.impulse_applied
+                        and self.impulse_time <= t_end + TIME_TOLERANCE)
+        if impulse_here and self.impulse_time < t_end - TIME_TOLERANCE:
+            events.append(max(self.impulse_time, t_start))
+        points = sorted(set(events)) + [t_end]
+
+        y = self._y
+        applied = self.impulse_applied
+        seg_start = t_start
+        try:
+            for seg_end in points:
+                if seg_end - seg_start > 0.0:
+                    y = self._integrate(y, seg_start, seg_end, line.delayed_value(seg_start), f_d)
+                seg_start = seg_end
+                if impulse_here and not applied and seg_end >= self.impulse_time - TIME_TOLERANCE:
+                    y = self._kicked(y)
+                    applied = True
+        except DomainError:
+            line.set_state(*saved_line)
+            raise
+        self._y, self.impulse_applied = y, applied
+        self.t = float(t_end)
+        self.x = self._deviations(y)
+        line.forget_before(self.t)
+        return self.x

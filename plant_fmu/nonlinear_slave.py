@@ -1,0 +1,218 @@
+"""FMI glue of the PneumaticIsolationTableNonlinear FMU: variables and calls into the core.
+
+All numerics live in :mod:`plant_fmu.nonlinear` and :mod:`plant_fmu.sensors`;
+this class only maps FMI variables onto them. The interface is the linear
+plant's (same inputs, outputs, noise, impulse, delay), with the physical
+parameters of ``docs/nonlinear_model.md`` in place of the identified
+coefficients, and the integrator's tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fmu_support.slave import (FmuUsageError, GuardedSlave, ResultNotFinite, StepRefused,
+                               check_state_value, time_tolerance)
+from fmu_support.variables import (Variable, check_nonnegative, real_input, real_output,
+                                   real_parameter)
+
+from .model import BALL_DROP_IMPULSE, SENSOR_NOISE_STD, TRANSPORT_DELAY
+from .noise import NoiseGenerator
+from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS, NonlinearParameters, NonlinearPlantSimulator
+from .sensors import NoisySensors
+
+__all__ = ["PneumaticIsolationTableNonlinear"]
+
+_N = DEFAULT_NONLINEAR_PARAMETERS
+
+_STATE = (("z", "m", "table displacement, positive up"),
+          ("dz", "m/s", "table velocity"),
+          ("p_a", "Pa", "air-spring pressure deviation from the equilibrium pressure P0"),
+          ("p_b", "Pa", "buffer-tank pressure deviation from the equilibrium pressure P0"))
+_STATE_BOUND = {"z": 1.0, "dz": 100.0, "p_a": 1e7, "p_b": 1e7}     # m, m/s, Pa, Pa
+
+#: The physical parameters: (name, unit, description); checked by NonlinearParameters.
+_PHYSICAL = (
+    ("m", "kg", "Table mass"),
+    ("k", "N/m", "Mechanical stiffness"),
+    ("c", "N.s/m", "Mechanical damping"),
+    ("A_e", "m2", "Effective area of the air spring"),
+    ("V_a0", "m3", "Air-spring volume at the equilibrium (z = 0)"),
+    ("V_b", "m3", "Buffer-tank volume"),
+    ("n_poly", "1", "Polytropic exponent of the air, in [1, 1.67]"),
+    ("T", "K", "Air temperature"),
+    ("R", "J/(kg.K)", "Specific gas constant of air"),
+    ("P_atm", "Pa", "Atmospheric pressure"),
+    ("g", "m/s2", "Gravitational acceleration"),
+    ("P_s", "Pa", "Supply pressure, absolute; above the equilibrium pressure"),
+    ("C_sup", "m3/(s.Pa)", "ISO 6358 sonic conductance of the supply valve"),
+    ("C_exh", "m3/(s.Pa)", "ISO 6358 sonic conductance of the exhaust valve"),
+    ("C_ab", "m3/(s.Pa)", "ISO 6358 sonic conductance of the spring-tank orifice"),
+    ("b", "1", "Critical pressure ratio of the orifices, in (0, 1)"),
+    ("r_lam", "1", "Pressure ratio above which an orifice is laminar, in (b, 1)"),
+    ("G_plus", "kg/s", "Command that opens the supply valve fully (its flow at P0)"),
+    ("G_minus", "kg/s", "Command that opens the exhaust valve fully (its flow at P0), < 0"),
+    ("tau_v", "s", "Valve opening/closing time constant (0: instantaneous)"),
+)
+_IMPULSE_DEPS = ("impulse_time", "impulse", "m")
+_ALL_PHYSICAL = tuple(name for name, _, _ in _PHYSICAL)
+
+BOUNDS = {"u": 1.0, "f_d": 1e6, "L": 10.0, "impulse_time": 1e9, "impulse": 1e3,
+          **{f"{name}0": b for name, b in _STATE_BOUND.items()},
+          **{f"sigma_{name}": b for name, b in _STATE_BOUND.items()}}
+
+
+def _state_deps(name):
+    return (f"{name}0", "L", "tolerance") + _ALL_PHYSICAL + (
+        _IMPULSE_DEPS if name == "dz" else ())
+
+
+def _check_seed(value):
+    return None if 0 <= value <= 2**31 - 1 else "must be in 0 ... 2147483647"
+
+
+def _check_tolerance(value):
+    return None if 0 < value <= 1e-2 else "must be in (0, 0.01]"
+
+
+VARIABLES = (
+    real_input("u", "kg/s", "Commanded air mass flow, held over the step: its sign chooses the "
+               "valve, u / G_plus or u / G_minus its opening (clipped to [0, 1]); acts after "
+               "the transport delay L", bound=BOUNDS["u"]),
+    real_input("f_d", "N", "External force on the table, positive up, held over the step "
+               "(not delayed)", bound=BOUNDS["f_d"]),
+    *(real_output(name, unit, f"True {text}", _state_deps(name)) for name, unit, text in _STATE),
+    *(real_output(f"{name}_meas", unit, f"Measured {text}: true value plus Gaussian noise of "
+                  f"std sigma_{name} when sensor_noise is on",
+                  _state_deps(name) + ("sensor_noise", "seed", f"sigma_{name}"))
+      for name, unit, text in _STATE),
+    real_output("u_act", "kg/s", "Delayed command acting on the valves now, u(t - L)"),
+    real_parameter("L", TRANSPORT_DELAY, "s", "Transport delay of the command",
+                   check=check_nonnegative, bound=BOUNDS["L"]),
+    *(real_parameter(name, getattr(_N, name), unit, f"{text} (default derived from the "
+                     f"identified linear model)") for name, unit, text in _PHYSICAL),
+    real_parameter("tolerance", 1e-6, "1", "Relative tolerance of the adaptive integrator "
+                   "(Radau)", check=_check_tolerance),
+    *(real_parameter(f"{name}0", 0.0, unit, f"Initial {text}", bound=BOUNDS[f"{name}0"])
+      for name, unit, text in _STATE),
+    Variable("sensor_noise", "Boolean", "parameter", "tunable",
+             "Add Gaussian noise to the *_meas outputs (tunable: from the next step on)",
+             start=False),
+    Variable("seed", "Integer", "parameter", "fixed",
+             "Seed of the sensor-noise generator (the linear plant's generator)", start=0,
+             check=_check_seed),
+    *(real_parameter(f"sigma_{name}", std, unit,
+                     f"Noise standard deviation of {name}_meas (paper Eq. 25); tunable",
+                     check=check_nonnegative, variability="tunable", bound=BOUNDS[f"sigma_{name}"])
+      for (name, unit, _), std in zip(_STATE, SENSOR_NOISE_STD)),
+    real_parameter("impulse_time", 1.0, "s", "Time of the impulse disturbance",
+                   bound=BOUNDS["impulse_time"]),
+    real_parameter("impulse", BALL_DROP_IMPULSE, "N.s",
+                   "Impulse of the dropped ball on the table, acting downward (-z); 0 disables",
+                   check=check_nonnegative, bound=BOUNDS["impulse"]),
+)
+
+
+class PneumaticIsolationTableNonlinear(GuardedSlave):
+    """The table's physics: air spring, tank, ISO 6358 valves (``docs/nonlinear_model.md``)."""
+
+    VARIABLES = VARIABLES
+    MODEL_DESCRIPTION = (
+        "Nonlinear pneumatic isolation table: table mass on an air spring whose volume changes "
+        "with z, a buffer tank behind an orifice, polytropic air, ISO 6358 supply and exhaust "
+        "valves with a time constant, command delay L. Linearized at the equilibrium it is the "
+        "identified linear plant. Adaptive stiff integration (Radau) with a tolerance.")
+    DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.005}
+    CAN_GET_AND_SET_STATE = True
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = self.MODEL_DESCRIPTION
+        self.simulator = None
+        self.sensors = None
+
+    def setup(self):
+        v = self.parameters()
+        params = NonlinearParameters(**{name: float(v[name]) for name in _ALL_PHYSICAL})
+        self.simulator = NonlinearPlantSimulator(
+            params, L=v["L"], impulse_time=v["impulse_time"], impulse=v["impulse"],
+            x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]], t0=self.start_time,
+            tolerance=v["tolerance"])
+        self.sensors = NoisySensors(std=[v[f"sigma_{n}"] for n, _, _ in _STATE],
+                                    rng=NoiseGenerator(int(v["seed"])),
+                                    enabled=bool(v["sensor_noise"]))
+        self._publish()
+
+    def step(self, current_time, step_size):
+        v = self._v
+        try:
+            self.simulator.advance(current_time + step_size, v[_VR_U], v[_VR_F])
+        except ValueError as exc:
+            raise StepRefused(str(exc)) from None
+        total = self._publish()
+        if total - total != 0.0:
+            for vr in _VR_OUT:
+                if not math.isfinite(v[vr]):
+                    raise ResultNotFinite(f"{self.VARIABLES[vr].name} = {v[vr]!r} after the step "
+                                          f"to t = {current_time + step_size!r} s")
+
+    def on_set(self, names):
+        if self.sensors is not None and any(n == "sensor_noise" or n.startswith("sigma_")
+                                            for n in names):
+            v, vr = self._v, self.VR
+            self.sensors.enabled = bool(v[vr["sensor_noise"]])
+            self.sensors.std = np.array([v[vr[f"sigma_{n}"]] for n, _, _ in _STATE])
+
+    def core_state(self):
+        sim = self.simulator
+        times, values = sim.delay_line.state()
+        return {"t": sim.t, "y": sim._y.tolist(), "impulse_applied": sim.impulse_applied,
+                "delay_times": times, "delay_values": values, "rng": self.sensors.rng.state}
+
+    def check_core_state(self, state):
+        for key in ("t", "y", "impulse_applied", "delay_times", "delay_values", "rng"):
+            if key not in state:
+                raise FmuUsageError(f"fmi2SetFMUstate: the plant state lacks {key}")
+        t = check_state_value(state["t"], "finite", "core.t")
+        if abs(t - self.time) > time_tolerance(self.time):
+            raise FmuUsageError(f"fmi2SetFMUstate: core.t = {t!r} s is not the state's time "
+                                f"{self.time!r} s")
+        check_state_value(state["y"], "finites", "core.y", 6)
+        check_state_value(state["impulse_applied"], "bool", "core.impulse_applied")
+        times = check_state_value(state["delay_times"], "reals", "core.delay_times")
+        if any(t != t or t == math.inf for t in times):
+            raise FmuUsageError("fmi2SetFMUstate: core.delay_times holds NaN or +inf")
+        check_state_value(state["delay_values"], "finites", "core.delay_values", len(times))
+        if not times or any(b < a for a, b in zip(times, times[1:])):
+            raise FmuUsageError("fmi2SetFMUstate: core.delay_times is not a non-empty, "
+                                "non-decreasing list")
+        problem = NoiseGenerator.state_problem(state["rng"])
+        if problem:
+            raise FmuUsageError(f"fmi2SetFMUstate: core.rng: {problem}")
+
+    def restore_core_state(self, state):
+        sim = self.simulator
+        sim.t = float(state["t"])
+        sim._y = np.array(state["y"], dtype=float)
+        sim.x = sim._deviations(sim._y)
+        sim.impulse_applied = bool(state["impulse_applied"])
+        sim.delay_line.set_state(state["delay_times"], state["delay_values"])
+        self.sensors.rng.state = state["rng"]
+
+    def _publish(self):
+        x = self.simulator.x
+        true = x.tolist()
+        measured = self.sensors.measure(x).tolist() if self.sensors.enabled else true
+        values = true + measured + [self.simulator.u_act]
+        v = self._v
+        for vr, value in zip(_VR_OUT, values):
+            v[vr] = value
+        return sum(values)
+
+
+_VR_U = PneumaticIsolationTableNonlinear.VR["u"]
+_VR_F = PneumaticIsolationTableNonlinear.VR["f_d"]
+_VR_OUT = [PneumaticIsolationTableNonlinear.VR[n] for n in
+           ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")]
