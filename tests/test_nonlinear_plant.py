@@ -113,9 +113,11 @@ def test_equilibrium_is_a_fixed_point():
     sim = NonlinearPlantSimulator(impulse=0.0)
     for k in range(60):
         x = sim.advance(k + 1.0, 0.0)
-    # Round-off only: against the 7e-5 m, 3.7e3 Pa a single 5 ms pulse causes.
+    # Round-off only: against the 7e-5 m, 3.7e3 Pa a single 5 ms pulse causes. The pressure
+    # deviations are differences of absolute pressures near P0 = 1.38e5 Pa, so their
+    # round-off scales with P0 (and with the BLAS summation order: a few 1e-11 of P0 seen).
     assert abs(x[0]) <= 1e-10 and abs(x[1]) <= 1e-9
-    assert np.abs(x[2:]).max() <= 1e-6
+    assert np.abs(x[2:]).max() <= 1e-9 * DEFAULT_NONLINEAR_PARAMETERS.P0
 
 
 def pulse(duration, level=G1P):
