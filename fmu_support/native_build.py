@@ -342,7 +342,13 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             for path in sorted((tmp / "fmu").rglob("*")):
                 if path.is_file():
-                    archive.write(path, path.relative_to(tmp / "fmu").as_posix())
+                    # A fixed date and mode: the same sources give the same bytes (and the
+                    # same SHA-256, which the sweep's store keys its runs on).
+                    info = zipfile.ZipInfo(path.relative_to(tmp / "fmu").as_posix(),
+                                           date_time=(1980, 1, 1, 0, 0, 0))
+                    info.compress_type = zipfile.ZIP_DEFLATED
+                    info.external_attr = (0o755 if path.suffix == ".so" else 0o644) << 16
+                    archive.writestr(info, path.read_bytes())
         os.replace(partial, fmu)
     if validate:
         from fmpy.validation import validate_fmu
