@@ -9,12 +9,8 @@ coefficients, and the integrator's tolerance.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from fmu_support.slave import (FmuUsageError, GuardedSlave, ResultNotFinite, StepRefused,
-                               check_state_value, time_tolerance)
 from fmu_support.variables import (Variable, check_nonnegative, real_input, real_output,
                                    real_parameter)
 
@@ -22,6 +18,7 @@ from .model import BALL_DROP_IMPULSE, SENSOR_NOISE_STD, TRANSPORT_DELAY
 from .noise import NoiseGenerator
 from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS, NonlinearParameters, NonlinearPlantSimulator
 from .sensors import NoisySensors
+from .slave import PlantSlave
 
 __all__ = ["PneumaticIsolationTableNonlinear"]
 
@@ -115,7 +112,7 @@ VARIABLES = (
 )
 
 
-class PneumaticIsolationTableNonlinear(GuardedSlave):
+class PneumaticIsolationTableNonlinear(PlantSlave):
     """The table's physics: air spring, tank, ISO 6358 valves (``docs/nonlinear_model.md``)."""
 
     VARIABLES = VARIABLES
@@ -125,13 +122,9 @@ class PneumaticIsolationTableNonlinear(GuardedSlave):
         "valves with a time constant, command delay L. Linearized at the equilibrium it is the "
         "identified linear plant. Adaptive stiff integration (Radau) with a tolerance.")
     DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.005}
-    CAN_GET_AND_SET_STATE = True
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.description = self.MODEL_DESCRIPTION
-        self.simulator = None
-        self.sensors = None
+    #: The simulator integrates absolute states (see plant_fmu.nonlinear).
+    CORE_STATE = ("y", 6)
+    U_BOUND = BOUNDS["u"]
 
     def setup(self):
         v = self.parameters()
@@ -145,74 +138,10 @@ class PneumaticIsolationTableNonlinear(GuardedSlave):
                                     enabled=bool(v["sensor_noise"]))
         self._publish()
 
-    def step(self, current_time, step_size):
-        v = self._v
-        try:
-            self.simulator.advance(current_time + step_size, v[_VR_U], v[_VR_F])
-        except ValueError as exc:
-            raise StepRefused(str(exc)) from None
-        total = self._publish()
-        if total - total != 0.0:
-            for vr in _VR_OUT:
-                if not math.isfinite(v[vr]):
-                    raise ResultNotFinite(f"{self.VARIABLES[vr].name} = {v[vr]!r} after the step "
-                                          f"to t = {current_time + step_size!r} s")
+    def integrated_state(self):
+        return self.simulator._y.tolist()
 
-    def on_set(self, names):
-        if self.sensors is not None and any(n == "sensor_noise" or n.startswith("sigma_")
-                                            for n in names):
-            v, vr = self._v, self.VR
-            self.sensors.enabled = bool(v[vr["sensor_noise"]])
-            self.sensors.std = np.array([v[vr[f"sigma_{n}"]] for n, _, _ in _STATE])
-
-    def core_state(self):
+    def restore_integrated_state(self, values):
         sim = self.simulator
-        times, values = sim.delay_line.state()
-        return {"t": sim.t, "y": sim._y.tolist(), "impulse_applied": sim.impulse_applied,
-                "delay_times": times, "delay_values": values, "rng": self.sensors.rng.state}
-
-    def check_core_state(self, state):
-        for key in ("t", "y", "impulse_applied", "delay_times", "delay_values", "rng"):
-            if key not in state:
-                raise FmuUsageError(f"fmi2SetFMUstate: the plant state lacks {key}")
-        t = check_state_value(state["t"], "finite", "core.t")
-        if abs(t - self.time) > time_tolerance(self.time):
-            raise FmuUsageError(f"fmi2SetFMUstate: core.t = {t!r} s is not the state's time "
-                                f"{self.time!r} s")
-        check_state_value(state["y"], "finites", "core.y", 6)
-        check_state_value(state["impulse_applied"], "bool", "core.impulse_applied")
-        times = check_state_value(state["delay_times"], "reals", "core.delay_times")
-        if any(t != t or t == math.inf for t in times):
-            raise FmuUsageError("fmi2SetFMUstate: core.delay_times holds NaN or +inf")
-        check_state_value(state["delay_values"], "finites", "core.delay_values", len(times))
-        if not times or any(b < a for a, b in zip(times, times[1:])):
-            raise FmuUsageError("fmi2SetFMUstate: core.delay_times is not a non-empty, "
-                                "non-decreasing list")
-        problem = NoiseGenerator.state_problem(state["rng"])
-        if problem:
-            raise FmuUsageError(f"fmi2SetFMUstate: core.rng: {problem}")
-
-    def restore_core_state(self, state):
-        sim = self.simulator
-        sim.t = float(state["t"])
-        sim._y = np.array(state["y"], dtype=float)
+        sim._y = np.array(values, dtype=float)
         sim.x = sim._deviations(sim._y)
-        sim.impulse_applied = bool(state["impulse_applied"])
-        sim.delay_line.set_state(state["delay_times"], state["delay_values"])
-        self.sensors.rng.state = state["rng"]
-
-    def _publish(self):
-        x = self.simulator.x
-        true = x.tolist()
-        measured = self.sensors.measure(x).tolist() if self.sensors.enabled else true
-        values = true + measured + [self.simulator.u_act]
-        v = self._v
-        for vr, value in zip(_VR_OUT, values):
-            v[vr] = value
-        return sum(values)
-
-
-_VR_U = PneumaticIsolationTableNonlinear.VR["u"]
-_VR_F = PneumaticIsolationTableNonlinear.VR["f_d"]
-_VR_OUT = [PneumaticIsolationTableNonlinear.VR[n] for n in
-           ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")]

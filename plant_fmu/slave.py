@@ -23,9 +23,11 @@ from fmu_support.variables import (Variable, check_nonnegative, real_input, real
 from .noise import NoiseGenerator
 from .parameters import DEFAULT_PARAMETERS, build_plant
 
-__all__ = ["PneumaticIsolationTable"]
+__all__ = ["PneumaticIsolationTable", "PlantSlave"]
 
 _P = DEFAULT_PARAMETERS
+_OUTPUT_NAMES = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas",
+                 "u_act")
 _STATE = (("z", "m", "table displacement, positive up"),
           ("dz", "m/s", "table velocity"),
           ("p_a", "Pa", "air-spring pressure deviation from equilibrium"),
@@ -102,16 +104,29 @@ VARIABLES = (
 )
 
 
-class PneumaticIsolationTable(GuardedSlave):
-    """Vertical motion of a table on air springs with a delayed flow input (Eq. 1)."""
+class PlantSlave(GuardedSlave):
+    """FMI glue shared by the plant FMUs: a simulator with ``advance(t_end, u, f_d)``.
 
-    VARIABLES = VARIABLES
-    MODEL_DESCRIPTION = (
-        "Pneumatic isolation table on air springs with a buffer tank: state z, dz, p_a, p_b; "
-        "air mass flow u acts after the transport delay L (paper Eq. 1). Integrated exactly "
-        "for any communication step size; impulse disturbance and noisy sensors.")
-    DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.005}
+    A subclass sets the variable table (with inputs ``u``, ``f_d`` and the outputs
+    of the linear plant), builds ``self.simulator`` and ``self.sensors`` in
+    :meth:`setup`, and names the simulator's integrated state for the saved state:
+    :attr:`CORE_STATE` (key and length) with :meth:`integrated_state` and
+    :meth:`restore_integrated_state`. Stepping, the tunable noise settings, the
+    saved state's delay line and noise generator, and the published outputs are
+    the same for every plant.
+    """
+
     CAN_GET_AND_SET_STATE = True
+    #: Key and length of the simulator's integrated state in the saved state.
+    CORE_STATE = ("x", 4)
+    #: |u| bound [kg/s]: the delay line of a saved state holds values of u.
+    U_BOUND = 1.0
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if cls.VARIABLES:
+            cls._VR_U, cls._VR_F = cls.VR["u"], cls.VR["f_d"]
+            cls._VR_OUT = [cls.VR[n] for n in _OUTPUT_NAMES]
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -119,21 +134,15 @@ class PneumaticIsolationTable(GuardedSlave):
         self.simulator = None
         self.sensors = None
 
-    def setup(self):
-        params = self.parameters()
-        self.simulator, self.sensors = build_plant({n: params[n] for n in DEFAULT_PARAMETERS},
-                                                   t0=self.start_time)
-        self._publish()
-
     def step(self, current_time, step_size):
         v = self._v
         try:
-            self.simulator.advance(current_time + step_size, v[_VR_U], v[_VR_F])
+            self.simulator.advance(current_time + step_size, v[self._VR_U], v[self._VR_F])
         except ValueError as exc:
             raise StepRefused(str(exc)) from None
         total = self._publish()
         if total - total != 0.0:         # some output is not finite (one sum: O(1) check)
-            for vr in _VR_OUT:
+            for vr in self._VR_OUT:
                 if not math.isfinite(v[vr]):
                     raise ResultNotFinite(f"{self.VARIABLES[vr].name} = {v[vr]!r} after the step "
                                           f"to t = {current_time + step_size!r} s")
@@ -146,22 +155,32 @@ class PneumaticIsolationTable(GuardedSlave):
             self.sensors.enabled = bool(v[vr["sensor_noise"]])
             self.sensors.std = np.array([v[vr[f"sigma_{n}"]] for n, _, _ in _STATE])
 
+    def integrated_state(self):
+        """The simulator's integrated state, as a list of floats."""
+        return self.simulator.x.tolist()
+
+    def restore_integrated_state(self, values):
+        """Put :meth:`integrated_state` values back into the simulator."""
+        self.simulator.x = np.array(values, dtype=float)
+
     def core_state(self):
         sim = self.simulator
         times, values = sim.delay_line.state()
-        return {"t": sim.t, "x": sim.x.tolist(), "impulse_applied": sim.impulse_applied,
+        return {"t": sim.t, self.CORE_STATE[0]: self.integrated_state(),
+                "impulse_applied": sim.impulse_applied,
                 "delay_times": times, "delay_values": values,
                 "rng": self.sensors.rng.state}
 
     def check_core_state(self, state):
-        for key in ("t", "x", "impulse_applied", "delay_times", "delay_values", "rng"):
-            if key not in state:
-                raise FmuUsageError(f"fmi2SetFMUstate: the plant state lacks {key}")
+        key, length = self.CORE_STATE
+        for name in ("t", key, "impulse_applied", "delay_times", "delay_values", "rng"):
+            if name not in state:
+                raise FmuUsageError(f"fmi2SetFMUstate: the plant state lacks {name}")
         t = check_state_value(state["t"], "finite", "core.t")
         if abs(t - self.time) > time_tolerance(self.time):
             raise FmuUsageError(f"fmi2SetFMUstate: core.t = {t!r} s is not the state's time "
                                 f"{self.time!r} s")
-        check_state_value(state["x"], "finites", "core.x", 4)
+        check_state_value(state[key], "finites", f"core.{key}", length)
         check_state_value(state["impulse_applied"], "bool", "core.impulse_applied")
         # The history starts at -inf (the flow before the start); NaN or +inf is no time.
         times = check_state_value(state["delay_times"], "reals", "core.delay_times")
@@ -172,9 +191,9 @@ class PneumaticIsolationTable(GuardedSlave):
             raise FmuUsageError("fmi2SetFMUstate: core.delay_times is not a non-empty, "
                                 "non-decreasing list")
         for value in state["delay_values"]:
-            if abs(value) > BOUNDS["u"]:
+            if abs(value) > self.U_BOUND:
                 raise FmuUsageError(f"fmi2SetFMUstate: core.delay_values: {value!r} kg/s is "
-                                    f"beyond the bound of u, {BOUNDS['u']:g} kg/s")
+                                    f"beyond the bound of u, {self.U_BOUND:g} kg/s")
         problem = NoiseGenerator.state_problem(state["rng"])
         if problem:
             raise FmuUsageError(f"fmi2SetFMUstate: core.rng: {problem}")
@@ -182,7 +201,7 @@ class PneumaticIsolationTable(GuardedSlave):
     def restore_core_state(self, state):
         sim = self.simulator
         sim.t = float(state["t"])
-        sim.x = np.array(state["x"], dtype=float)
+        self.restore_integrated_state(state[self.CORE_STATE[0]])
         sim.impulse_applied = bool(state["impulse_applied"])
         sim.delay_line.set_state(state["delay_times"], state["delay_values"])
         self.sensors.rng.state = state["rng"]
@@ -194,12 +213,26 @@ class PneumaticIsolationTable(GuardedSlave):
         measured = self.sensors.measure(x).tolist() if self.sensors.enabled else true
         values = true + measured + [self.simulator.u_act]
         v = self._v
-        for vr, value in zip(_VR_OUT, values):
+        for vr, value in zip(self._VR_OUT, values):
             v[vr] = value
         return sum(values)
 
 
-_VR_U = PneumaticIsolationTable.VR["u"]
-_VR_F = PneumaticIsolationTable.VR["f_d"]
-_VR_OUT = [PneumaticIsolationTable.VR[n] for n in
-           ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")]
+class PneumaticIsolationTable(PlantSlave):
+    """Vertical motion of a table on air springs with a delayed flow input (Eq. 1)."""
+
+    VARIABLES = VARIABLES
+    MODEL_DESCRIPTION = (
+        "Pneumatic isolation table on air springs with a buffer tank: state z, dz, p_a, p_b; "
+        "air mass flow u acts after the transport delay L (paper Eq. 1). Integrated exactly "
+        "for any communication step size; impulse disturbance and noisy sensors.")
+    DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.005}
+    U_BOUND = BOUNDS["u"]
+
+    def setup(self):
+        params = self.parameters()
+        self.simulator, self.sensors = build_plant({n: params[n] for n in DEFAULT_PARAMETERS},
+                                                   t0=self.start_time)
+        self._publish()
+
+
