@@ -30,7 +30,7 @@ from scipy.integrate import solve_ivp
 
 from .model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
                     VALVE_FLOW_PLUS)
-from .simulator import MAX_STEP, TIME_TOLERANCE, DelayLine
+from .simulator import MAX_STEP, TIME_TOLERANCE, DelayLine, step_events
 
 __all__ = [
     "NonlinearParameters", "derive_parameters", "DEFAULT_NONLINEAR_PARAMETERS",
@@ -554,13 +554,7 @@ class NonlinearPlantSimulator:
         t_start = self.t
         line = self.delay_line
         saved_line = line.state()
-        line.hold(t_start, u)
-        events = line.delayed_changes(t_start, t_end)
-        impulse_here = (not self.impulse_applied
-                        and self.impulse_time <= t_end + TIME_TOLERANCE)
-        if impulse_here and self.impulse_time < t_end - TIME_TOLERANCE:
-            events.append(max(self.impulse_time, t_start))
-        points = sorted(set(events)) + [t_end]
+        points, impulse_here = step_events(self, t_end, u)
 
         y = self._y
         applied = self.impulse_applied

@@ -19,7 +19,7 @@ from .discretization import c2d_zoh
 from .model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY,
                     continuous_matrices)
 
-__all__ = ["DelayLine", "PlantSimulator", "TIME_TOLERANCE", "MAX_PIECE", "MAX_STEP"]
+__all__ = ["DelayLine", "PlantSimulator", "step_events", "TIME_TOLERANCE", "MAX_PIECE", "MAX_STEP"]
 
 #: Event times closer than this [s] to a communication point are taken to be
 #: at that point, so float round-off in tick times never creates slivers.
@@ -31,6 +31,38 @@ TIME_TOLERANCE = 1e-9
 MAX_PIECE = 10.0
 #: Longest step accepted [s] (1000 pieces).
 MAX_STEP = 1000 * MAX_PIECE
+
+
+def step_events(sim, t_end, u):
+    """Hold ``u`` from ``sim.t`` and list where the step to ``t_end`` must be cut.
+
+    The cuts are the delayed input's edges and the impulse, if it falls inside
+    the step; a plant integrates piece by piece between them.
+
+    Parameters
+    ----------
+    sim : object
+        A plant simulator with ``t``, ``delay_line`` (:class:`DelayLine`),
+        ``impulse_time`` and ``impulse_applied``.
+    t_end : float
+        End of the step [s].
+    u : float
+        Command held from ``sim.t`` [kg/s].
+
+    Returns
+    -------
+    points : list of float
+        Ends of the pieces [s], increasing, the last one ``t_end``.
+    impulse_here : bool
+        Whether the impulse acts within the step (at its end, at the latest).
+    """
+    sim.delay_line.hold(sim.t, u)
+    events = sim.delay_line.delayed_changes(sim.t, t_end)
+    impulse_here = (not sim.impulse_applied
+                    and sim.impulse_time <= t_end + TIME_TOLERANCE)
+    if impulse_here and sim.impulse_time < t_end - TIME_TOLERANCE:
+        events.append(max(sim.impulse_time, sim.t))
+    return sorted(set(events)) + [t_end], impulse_here
 
 
 class DelayLine:
@@ -231,13 +263,7 @@ class PlantSimulator:
                              f"the plant integrates exactly in one step; take shorter steps")
         t_start = self.t
         line = self.delay_line
-        line.hold(t_start, u)
-        events = line.delayed_changes(t_start, t_end)
-        impulse_here = (not self.impulse_applied
-                        and self.impulse_time <= t_end + TIME_TOLERANCE)
-        if impulse_here and self.impulse_time < t_end - TIME_TOLERANCE:
-            events.append(max(self.impulse_time, t_start))
-        points = sorted(events) + [t_end] if events else [t_end]
+        points, impulse_here = step_events(self, t_end, u)
 
         x = self.x
         applied = self.impulse_applied
