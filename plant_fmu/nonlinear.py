@@ -30,11 +30,12 @@ from scipy.integrate import solve_ivp
 
 from .model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
                     VALVE_FLOW_PLUS)
+from .exponential import OutsideDomain, StepSizeTooSmall, integrate
 from .simulator import MAX_STEP, TIME_TOLERANCE, DelayLine, step_events
 
 __all__ = [
     "NonlinearParameters", "derive_parameters", "DEFAULT_NONLINEAR_PARAMETERS",
-    "orifice_flow", "valve_command", "pressures", "rhs", "equilibrium",
+    "orifice_flow", "valve_command", "pressures", "rhs", "jacobian", "equilibrium",
     "state_from_deviations", "NonlinearPlantSimulator", "DomainError",
     "RHO_ANR", "T_ANR",
 ]
@@ -166,8 +167,8 @@ class NonlinearParameters:
 
 def _phi(r, b):
     """ISO 6358 flow function of the pressure ratio (1 when choked)."""
-    s = np.clip((r - b) / (1.0 - b), 0.0, 1.0)
-    return np.sqrt(1.0 - s * s)
+    s = min(max((r - b) / (1.0 - b), 0.0), 1.0)
+    return math.sqrt(1.0 - s * s)
 
 
 def laminar_conductance(C, b, r_lam, T):
@@ -178,7 +179,37 @@ def laminar_conductance(C, b, r_lam, T):
     not depend on the upstream pressure, so the flow is continuous at the
     boundary of the laminar region.
     """
-    return C * RHO_ANR * math.sqrt(T_ANR / T) * float(_phi(r_lam, b)) / (1.0 - r_lam)
+    return C * RHO_ANR * math.sqrt(T_ANR / T) * _phi(r_lam, b) / (1.0 - r_lam)
+
+
+class _Orifice:
+    """One ISO 6358 orifice: its flow and the flow's partial derivatives."""
+
+    __slots__ = ("k", "K", "b", "r_lam")
+
+    def __init__(self, C, b, r_lam, T):
+        self.k = C * RHO_ANR * math.sqrt(T_ANR / T)      # choked flow per upstream Pa
+        self.K = laminar_conductance(C, b, r_lam, T)
+        self.b, self.r_lam = b, r_lam
+
+    def flow(self, p1, p2):
+        """``(q, dq/dp1, dq/dp2)``: mass flow from side 1 to 2 [kg/s] and its slopes."""
+        if p1 < p2:
+            q, d_up, d_dn = self.flow(p2, p1)
+            return -q, -d_dn, -d_up
+        if p1 <= 0.0:
+            return 0.0, 0.0, 0.0
+        r = p2 / p1
+        if r > self.r_lam:
+            return self.K * (p1 - p2), self.K, -self.K
+        if r <= self.b:
+            return self.k * p1, self.k, 0.0
+        one_b = 1.0 - self.b
+        s = (r - self.b) / one_b
+        ph = math.sqrt(1.0 - s * s)
+        dph_dr = -s / (ph * one_b)
+        # q = k p1 phi(p2 / p1)
+        return self.k * p1 * ph, self.k * (ph - r * dph_dr), self.k * dph_dr
 
 
 def orifice_flow(p1, p2, C, b, r_lam, T):
@@ -191,8 +222,8 @@ def orifice_flow(p1, p2, C, b, r_lam, T):
 
     Parameters
     ----------
-    p1, p2 : float or ndarray
-        Absolute pressures on both sides [Pa], > 0.
+    p1, p2 : float or array_like
+        Absolute pressures on both sides [Pa], >= 0.
     C : float
         Sonic conductance [m^3/(s Pa)].
     b : float
@@ -207,16 +238,10 @@ def orifice_flow(p1, p2, C, b, r_lam, T):
     float or ndarray
         Mass flow [kg/s], positive from 1 to 2.
     """
-    p1 = np.asarray(p1, dtype=float)
-    p2 = np.asarray(p2, dtype=float)
-    p_up = np.maximum(np.maximum(p1, p2), 1e-300)
-    p_dn = np.minimum(p1, p2)
-    r = p_dn / p_up
-    k = C * RHO_ANR * math.sqrt(T_ANR / T)
-    turbulent = k * p_up * _phi(r, b)
-    laminar = laminar_conductance(C, b, r_lam, T) * (p_up - p_dn)
-    q = np.where(r > r_lam, laminar, turbulent)
-    return np.where(p1 >= p2, q, -q)
+    orifice = _Orifice(C, b, r_lam, T)
+    flow = np.vectorize(lambda a, c: orifice.flow(float(a), float(c))[0], otypes=[float])
+    q = flow(p1, p2)
+    return float(q) if q.ndim == 0 else q
 
 
 def valve_command(u, params):
@@ -238,23 +263,118 @@ def valve_command(u, params):
     return np.zeros(2)
 
 
+class _Physics:
+    """The right-hand side and its Jacobian on deviations from the equilibrium.
+
+    The state ``y = X - equilibrium(params)``: small signals are computed
+    without the round-off of the large absolute masses and pressures
+    (``log1p``/``expm1`` on the polytrope).
+    """
+
+    def __init__(self, params):
+        p = self.params = params
+        self.M_a0, self.M_b0 = p.rho0 * p.V_a0, p.rho0 * p.V_b
+        self.supply = _Orifice(p.C_sup, p.b, p.r_lam, p.T)
+        self.exhaust = _Orifice(p.C_exh, p.b, p.r_lam, p.T)
+        self.link = _Orifice(p.C_ab, p.b, p.r_lam, p.T)
+
+    def pressure_deviations(self, y):
+        """``(P_a - P0, P_b - P0, V_a)`` [Pa, Pa, m^3] of the deviation state ``y``.
+
+        Raises
+        ------
+        OutsideDomain
+            If an air mass or the spring volume is <= 0.
+        """
+        p = self.params
+        ra, va, rb = y[2] / self.M_a0, p.A_e * y[0] / p.V_a0, y[3] / self.M_b0
+        if not (ra > -1.0 and va > -1.0 and rb > -1.0):
+            raise OutsideDomain(f"spring volume or an air mass <= 0 (state deviation {list(y)})")
+        dP_a = p.P0 * math.expm1(p.n_poly * (math.log1p(ra) - math.log1p(va)))
+        dP_b = p.P0 * math.expm1(p.n_poly * math.log1p(rb))
+        return dP_a, dP_b, p.V_a0 * (1.0 + va)
+
+    def evaluate(self, y, v_cmd, f_d, jacobian=False):
+        """``dy/dt`` and, with ``jacobian``, ``d(dy/dt)/dy`` (6 x 6).
+
+        Parameters
+        ----------
+        y : sequence of 6 floats
+            Deviation state [m, m/s, kg, kg, -, -].
+        v_cmd : sequence of 2 floats
+            Commanded openings [-].
+        f_d : float
+            External force [N].
+
+        Raises
+        ------
+        OutsideDomain
+            If an air mass or the spring volume is <= 0.
+        """
+        p = self.params
+        y = y.tolist() if isinstance(y, np.ndarray) else [float(v) for v in y]
+        z, dz, dM_a, dM_b, v_sup, v_exh = y
+        dP_a, dP_b, V_a = self.pressure_deviations(y)
+        P_a, P_b = p.P0 + dP_a, p.P0 + dP_b
+        v_sup = min(max(v_sup, 0.0), 1.0)
+        v_exh = min(max(v_exh, 0.0), 1.0)
+        q_s, _, dqs_dPa = self.supply.flow(p.P_s, P_a)
+        q_e, dqe_dPa, _ = self.exhaust.flow(P_a, p.P_atm)
+        q_l, dql_dPa, dql_dPb = self.link.flow(P_a, P_b)
+        # A_e (P_a - P_atm) - m g = A_e (P_a - P0): the equilibrium balances gravity.
+        ddz = (-p.k * z - p.c * dz + p.A_e * dP_a + f_d) / p.m
+        if p.tau_v > 0:
+            dv_sup, dv_exh = (v_cmd[0] - y[4]) / p.tau_v, (v_cmd[1] - y[5]) / p.tau_v
+        else:
+            dv_sup = dv_exh = 0.0
+        F = np.array([dz, ddz, v_sup * q_s - v_exh * q_e - q_l, q_l, dv_sup, dv_exh])
+        if not jacobian:
+            return F
+        n = p.n_poly
+        dPa_dz, dPa_dM = -n * P_a * p.A_e / V_a, n * P_a / (self.M_a0 + dM_a)
+        dPb_dM = n * P_b / (self.M_b0 + dM_b)
+        dqa_dPa = v_sup * dqs_dPa - v_exh * dqe_dPa - dql_dPa
+        J = np.zeros((6, 6))
+        J[0, 1] = 1.0
+        J[1, 0] = (-p.k + p.A_e * dPa_dz) / p.m
+        J[1, 1] = -p.c / p.m
+        J[1, 2] = p.A_e * dPa_dM / p.m
+        J[2, 0], J[2, 2], J[2, 3] = dqa_dPa * dPa_dz, dqa_dPa * dPa_dM, -dql_dPb * dPb_dM
+        J[3, 0], J[3, 2], J[3, 3] = dql_dPa * dPa_dz, dql_dPa * dPa_dM, dql_dPb * dPb_dM
+        # The clip of the openings has slope 0 outside [0, 1].
+        J[2, 4] = q_s if 0.0 <= y[4] <= 1.0 else 0.0
+        J[2, 5] = -q_e if 0.0 <= y[5] <= 1.0 else 0.0
+        if p.tau_v > 0:
+            J[4, 4] = J[5, 5] = -1.0 / p.tau_v
+        return F, J
+
+
 def pressures(X, params):
     """Absolute spring and tank pressures and the spring volume of state ``X``.
 
+    Parameters
+    ----------
+    X : array_like, shape (6,)
+        Physical state ``[z, dz, M_a, M_b, v_sup, v_exh]``.
+
     Returns
     -------
-    P_a, P_b : float or ndarray
-        Absolute pressures [Pa] (0 for a mass <= 0).
-    V_a : float or ndarray
+    P_a, P_b : float
+        Absolute pressures [Pa].
+    V_a : float
         Spring volume [m^3].
+
+    Raises
+    ------
+    DomainError
+        If an air mass or the spring volume is <= 0.
     """
-    p = params
-    V_a = p.V_a0 + p.A_e * X[0]
-    rho_a = np.maximum(X[2], 0.0) / np.where(V_a > 0, V_a, np.inf)
-    rho_b = np.maximum(X[3], 0.0) / p.V_b
-    P_a = p.P0 * (rho_a / p.rho0) ** p.n_poly
-    P_b = p.P0 * (rho_b / p.rho0) ** p.n_poly
-    return P_a, P_b, V_a
+    physics = _Physics(params)
+    try:
+        dP_a, dP_b, V_a = physics.pressure_deviations(np.asarray(X, float) - equilibrium(params))
+    except OutsideDomain as exc:
+        raise DomainError(str(exc)) from None
+    return params.P0 + dP_a, params.P0 + dP_b, V_a
 
 
 def rhs(X, v_cmd, f_d, params):
@@ -262,7 +382,7 @@ def rhs(X, v_cmd, f_d, params):
 
     Parameters
     ----------
-    X : ndarray, shape (6,) or (6, k)
+    X : array_like, shape (6,)
         State ``[z, dz, M_a, M_b, v_sup, v_exh]`` [m, m/s, kg, kg, -, -].
     v_cmd : array_like, shape (2,)
         Commanded openings ``[v_sup, v_exh]`` [-] (:func:`valve_command`).
@@ -272,25 +392,35 @@ def rhs(X, v_cmd, f_d, params):
 
     Returns
     -------
-    ndarray, same shape as X
+    ndarray, shape (6,)
         ``dX/dt`` [m/s, m/s^2, kg/s, kg/s, 1/s, 1/s].
+
+    Raises
+    ------
+    DomainError
+        If an air mass or the spring volume is <= 0.
     """
-    p = params
-    X = np.asarray(X, dtype=float)
-    P_a, P_b, _ = pressures(X, p)
-    v_sup = np.clip(X[4], 0.0, 1.0)
-    v_exh = np.clip(X[5], 0.0, 1.0)
-    q_sup = v_sup * orifice_flow(p.P_s, P_a, p.C_sup, p.b, p.r_lam, p.T)
-    q_exh = v_exh * orifice_flow(P_a, p.P_atm, p.C_exh, p.b, p.r_lam, p.T)
-    q_ab = orifice_flow(P_a, P_b, p.C_ab, p.b, p.r_lam, p.T)
-    ddz = (-p.k * X[0] - p.c * X[1] + p.A_e * (P_a - p.P_atm) - p.m * p.g + f_d) / p.m
-    if p.tau_v > 0:
-        dv_sup = (v_cmd[0] - X[4]) / p.tau_v
-        dv_exh = (v_cmd[1] - X[5]) / p.tau_v
-    else:
-        dv_sup = dv_exh = 0.0 * X[4]
-    return np.array([X[1] + 0.0 * X[0], ddz, q_sup - q_exh - q_ab, q_ab,
-                     dv_sup + 0.0 * X[0], dv_exh + 0.0 * X[0]])
+    try:
+        return _Physics(params).evaluate(np.asarray(X, float) - equilibrium(params), v_cmd, f_d)
+    except OutsideDomain as exc:
+        raise DomainError(str(exc)) from None
+
+
+def jacobian(X, v_cmd, f_d, params):
+    """Jacobian ``d(dX/dt)/dX`` of :func:`rhs`, analytic (the integrators use it).
+
+    Parameters and errors as :func:`rhs`.
+
+    Returns
+    -------
+    ndarray, shape (6, 6)
+        In the units of :func:`rhs` per unit of ``X``.
+    """
+    try:
+        return _Physics(params).evaluate(np.asarray(X, float) - equilibrium(params), v_cmd, f_d,
+                                         jacobian=True)[1]
+    except OutsideDomain as exc:
+        raise DomainError(str(exc)) from None
 
 
 def equilibrium(params):
@@ -409,19 +539,24 @@ class NonlinearPlantSimulator:
         Relative tolerance of the integrator; the absolute tolerances are
         ``tolerance`` times 1e-4 m, 1e-2 m/s, 1e-6 kg, 1e-6 kg, 1, 1.
     method : str
-        ``"Radau"`` or ``"LSODA"`` (:func:`scipy.integrate.solve_ivp`).
+        ``"exprb32"`` (default: :mod:`plant_fmu.exponential`, exact on the
+        linear part, so small signals cost one step per piece), or
+        ``"Radau"``/``"LSODA"`` of :func:`scipy.integrate.solve_ivp` with the
+        same analytic Jacobian (a second, independent integrator).
 
     Notes
     -----
     Every step is split at the delayed command's edges (the valves' command
     steps there; the valve openings stay continuous through ``tau_v``) and at
-    the impulse, and each piece is one :func:`solve_ivp` call, so the result
-    does not depend on the master's step size beyond the tolerance.
+    the impulse, and each piece is integrated adaptively on its own, so the
+    result does not depend on the master's step size beyond the tolerance.
     """
+
+    METHODS = ("exprb32", "Radau", "LSODA")
 
     def __init__(self, params=DEFAULT_NONLINEAR_PARAMETERS, L=TRANSPORT_DELAY, impulse_time=1.0,
                  impulse=BALL_DROP_IMPULSE, x0=(0.0, 0.0, 0.0, 0.0), t0=0.0, tolerance=1e-6,
-                 method="Radau"):
+                 method="exprb32"):
         x0 = np.array(x0, dtype=float).reshape(-1)
         if x0.shape != (4,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"x0 must be 4 finite numbers [m, m/s, Pa, Pa], got {x0!r}")
@@ -430,8 +565,8 @@ class NonlinearPlantSimulator:
                 raise ValueError(f"{name} must be finite, got {value!r}")
         if not (math.isfinite(tolerance) and 0 < tolerance <= 1e-2):
             raise ValueError(f"tolerance must be in (0, 1e-2], got {tolerance!r}")
-        if method not in ("Radau", "LSODA"):
-            raise ValueError(f"method must be 'Radau' or 'LSODA', got {method!r}")
+        if method not in self.METHODS:
+            raise ValueError(f"method must be one of {', '.join(self.METHODS)}, got {method!r}")
         self.params = params
         self.tolerance = float(tolerance)
         self.method = method
@@ -440,10 +575,14 @@ class NonlinearPlantSimulator:
         self.impulse = float(impulse)
         self.t = float(t0)
         self._X_eq = equilibrium(params)
+        self._physics = _Physics(params)
         # Deviations from the equilibrium are integrated: the tolerances then
         # act on the small changes, not on the large absolute masses.
         self._y = state_from_deviations(x0, params) - self._X_eq
         self._atol = self.tolerance * np.array([1e-4, 1e-2, 1e-6, 1e-6, 1.0, 1.0])
+        self._h = MAX_STEP                       # the step the integrator proposes next
+        #: Accepted integrator steps so far (a cost measure).
+        self.steps = 0
         self.impulse_applied = self.impulse == 0.0 or self.impulse_time < t0 - TIME_TOLERANCE
         if not self.impulse_applied and abs(self.impulse_time - t0) <= TIME_TOLERANCE:
             self._y = self._kicked(self._y)
@@ -472,54 +611,62 @@ class NonlinearPlantSimulator:
         return X[2] + X[3]
 
     def _deviations(self, y):
-        X = self._X_eq + y
-        P_a, P_b, _ = pressures(X, self.params)
-        return np.array([X[0], X[1], P_a - self.params.P0, P_b - self.params.P0])
+        dP_a, dP_b, _ = self._physics.pressure_deviations(y)
+        return np.array([y[0], y[1], dP_a, dP_b])
 
     def _kicked(self, y):
         y = y.copy()
         y[1] -= self.impulse / self.params.m
         return y
 
-    def _events(self):
-        p, X_eq = self.params, self._X_eq
-
-        def volume(t, y, *a):
-            return p.V_a0 + p.A_e * y[0]
-
-        def mass_a(t, y, *a):
-            return X_eq[2] + y[2]
-
-        def mass_b(t, y, *a):
-            return X_eq[3] + y[3]
-
-        for ev in (volume, mass_a, mass_b):
-            ev.terminal = True
-            ev.direction = -1
-        return [volume, mass_a, mass_b]
-
     def _integrate(self, y, t_a, t_b, u, f_d):
-        p, X_eq = self.params, self._X_eq
-        v_cmd = valve_command(u, p)
-        if p.tau_v == 0:
+        v_cmd = valve_command(u, self.params)
+        if self.params.tau_v == 0:
             y = y.copy()
             y[4:] = v_cmd
+        physics = self._physics
 
-        def f(t, yy):
-            X = X_eq[:, None] + yy if yy.ndim == 2 else X_eq + yy
-            return rhs(X, v_cmd, f_d, p)
+        def f(yy):
+            return physics.evaluate(yy, v_cmd, f_d)
 
-        sol = solve_ivp(f, (t_a, t_b), y, method=self.method, rtol=self.tolerance,
-                        atol=self._atol, events=self._events(), vectorized=True)
-        if sol.status == 1:
+        def f_and_jacobian(yy):
+            return physics.evaluate(yy, v_cmd, f_d, jacobian=True)
+
+        try:
+            if self.method == "exprb32":
+                y_end, self._h, steps = integrate(f, f_and_jacobian, y, (t_a, t_b),
+                                                  self.tolerance, self._atol, self._h)
+                self.steps += steps
+                return y_end
+            return self._solve_ivp(f, f_and_jacobian, y, t_a, t_b)
+        except (OutsideDomain, StepSizeTooSmall) as exc:
+            t_fail = getattr(exc, "t", t_a)
             raise DomainError(f"the step to t = {t_b!r} s is refused: the state would leave the "
-                              f"physical domain (spring volume or an air mass <= 0) at "
-                              f"t = {float(sol.t[-1])!r} s; the state at t = {self.t!r} s is kept")
+                              f"physical domain (spring volume or an air mass <= 0) near "
+                              f"t = {t_fail!r} s ({exc}); the state at t = {self.t!r} s is "
+                              f"kept") from None
+
+    def _solve_ivp(self, f, f_and_jacobian, y, t_a, t_b):
+        def fun(t, yy):
+            try:
+                return f(yy)
+            except OutsideDomain:
+                return np.full(6, np.nan)
+
+        def jac(t, yy):
+            try:
+                return f_and_jacobian(yy)[1]
+            except OutsideDomain:
+                return np.full((6, 6), np.nan)
+
+        sol = solve_ivp(fun, (t_a, t_b), y, method=self.method, rtol=self.tolerance,
+                        atol=self._atol, jac=jac)
         if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
-            raise DomainError(f"the step to t = {t_b!r} s is refused: the integrator failed "
-                              f"({sol.message}) near t = {float(sol.t[-1])!r} s, the state leaving the "
-                              f"physical domain; the state at t = {self.t!r} s is kept")
-        return sol.y[:, -1]
+            raise StepSizeTooSmall(f"solve_ivp: {sol.message}", float(sol.t[-1]))
+        y_end = sol.y[:, -1]
+        self._physics.pressure_deviations(y_end)          # raises outside the domain
+        self.steps += sol.t.size - 1
+        return y_end
 
     def advance(self, t_end, u=0.0, f_d=0.0):
         """Integrate from the current time to ``t_end``.

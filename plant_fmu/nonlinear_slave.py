@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from fmu_support.slave import FmuUsageError
 from fmu_support.variables import (Variable, check_nonnegative, real_input, real_output,
                                    real_parameter)
 
 from .model import BALL_DROP_IMPULSE, SENSOR_NOISE_STD, TRANSPORT_DELAY
+from .exponential import OutsideDomain
 from .noise import NoiseGenerator
 from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS, NonlinearParameters, NonlinearPlantSimulator
 from .sensors import NoisySensors
+from .simulator import MAX_STEP
 from .slave import PlantSlave
 
 __all__ = ["PneumaticIsolationTableNonlinear"]
@@ -91,7 +94,7 @@ VARIABLES = (
     *(real_parameter(name, getattr(_N, name), unit, f"{text} (default derived from the "
                      f"identified linear model)") for name, unit, text in _PHYSICAL),
     real_parameter("tolerance", 1e-6, "1", "Relative tolerance of the adaptive integrator "
-                   "(Radau)", check=_check_tolerance),
+                   "(exponential Rosenbrock exprb32)", check=_check_tolerance),
     *(real_parameter(f"{name}0", 0.0, unit, f"Initial {text}", bound=BOUNDS[f"{name}0"])
       for name, unit, text in _STATE),
     Variable("sensor_noise", "Boolean", "parameter", "tunable",
@@ -120,10 +123,12 @@ class PneumaticIsolationTableNonlinear(PlantSlave):
         "Nonlinear pneumatic isolation table: table mass on an air spring whose volume changes "
         "with z, a buffer tank behind an orifice, polytropic air, ISO 6358 supply and exhaust "
         "valves with a time constant, command delay L. Linearized at the equilibrium it is the "
-        "identified linear plant. Adaptive stiff integration (Radau) with a tolerance.")
+        "identified linear plant. Adaptive exponential Rosenbrock integration (exprb32, exact on "
+        "the linear part) with a tolerance.")
     DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.005}
-    #: The simulator integrates absolute states (see plant_fmu.nonlinear).
-    CORE_STATE = ("y", 6)
+    #: The integrated deviations from the equilibrium (see plant_fmu.nonlinear) and the
+    #: integrator's proposed next step: a restored state repeats the run bit for bit.
+    CORE_STATE = ("y", 7)
     U_BOUND = BOUNDS["u"]
 
     def setup(self):
@@ -139,9 +144,22 @@ class PneumaticIsolationTableNonlinear(PlantSlave):
         self._publish()
 
     def integrated_state(self):
-        return self.simulator._y.tolist()
+        return self.simulator._y.tolist() + [self.simulator._h]
+
+    def check_core_state(self, state):
+        super().check_core_state(state)
+        h = state["y"][6]
+        if not 0.0 < h <= MAX_STEP:
+            raise FmuUsageError(f"fmi2SetFMUstate: core.y[6], the integrator's next step, must "
+                                f"be in (0, {MAX_STEP:g}] s, got {h!r}")
+        try:
+            self.simulator._physics.pressure_deviations(state["y"][:6])
+        except OutsideDomain as exc:
+            raise FmuUsageError(f"fmi2SetFMUstate: core.y is outside the physical domain: "
+                                f"{exc}") from None
 
     def restore_integrated_state(self, values):
         sim = self.simulator
-        sim._y = np.array(values, dtype=float)
+        sim._y = np.array(values[:6], dtype=float)
+        sim._h = float(values[6])
         sim.x = sim._deviations(sim._y)

@@ -8,8 +8,8 @@ import pytest
 from plant_fmu import DEFAULT_COEFFICIENTS, VALVE_FLOW_MINUS, VALVE_FLOW_PLUS, PlantSimulator
 from plant_fmu import continuous_matrices
 from plant_fmu.nonlinear import (DEFAULT_NONLINEAR_PARAMETERS, DomainError, NonlinearParameters,
-                                 NonlinearPlantSimulator, derive_parameters, orifice_flow, rhs,
-                                 valve_command)
+                                 NonlinearPlantSimulator, derive_parameters, jacobian,
+                                 orifice_flow, rhs, valve_command)
 
 G1P = VALVE_FLOW_PLUS
 
@@ -61,6 +61,29 @@ def test_linearization_is_the_identified_model(n_poly):
              - linear_coordinates_rate(np.zeros(4), p)) / 1e-4 * dv_du
         assert B[2] == pytest.approx(B_c[2, 0], rel=1e-6)
         assert np.abs(B[[0, 1, 3]]).max() <= 1e-12 * B_c[2, 0]
+
+
+@pytest.mark.parametrize("dp_a, dp_b, valves", [
+    # Openings inside (0, 1): the clip to [0, 1] has a kink at its ends.
+    (50.0, -30.0, (0.01, 0.02)),          # spring-tank orifice laminar
+    (4e3, -2e3, (0.3, 0.01)),             # turbulent link, supply valve partly open
+    (-6e3, 1e3, (0.01, 0.7)),             # reverse link flow, exhaust valve open
+    (9e4, 0.0, (0.01, 0.99)),             # exhaust choked: P_atm / P_a < b
+    (2e5, 0.0, (0.99, 0.01)),             # supply subsonic: P_a / P_s > b
+])
+def test_analytic_jacobian_equals_finite_differences(dp_a, dp_b, valves):
+    p = DEFAULT_NONLINEAR_PARAMETERS
+    X = physical_state([3e-4, -2e-3, dp_a, dp_b], p, valves)
+    v_cmd = np.array([0.5, 0.2])
+    J = jacobian(X, v_cmd, 1.5, p)
+    scale = np.array([1e-7, 1e-6, 1e-11, 1e-11, 1e-7, 1e-7]) # steps: small, no regime change
+    for j in range(6):
+        e = np.zeros(6)
+        e[j] = scale[j]
+        fd = (rhs(X + e, v_cmd, 1.5, p) - rhs(X - e, v_cmd, 1.5, p)) / (2 * scale[j])
+        # Per row: relative to the row's largest entry (rows mix units).
+        row_scale = np.abs(J).max(axis=1)
+        assert np.all(np.abs(J[:, j] - fd) <= 1e-5 * np.abs(fd) + 1e-7 * row_scale), j
 
 
 def test_valve_levels_at_the_equilibrium():
@@ -184,6 +207,23 @@ def test_results_do_not_depend_on_the_master_step():
     scale = np.array([1e-3, 1e-1, 1e4, 1e4])         # the response's size [m, m/s, Pa, Pa]
     for f in finals[1:]:
         assert np.all(np.abs(f - finals[0]) <= 100 * tol * scale)
+
+
+def test_exponential_integrator_agrees_with_radau():
+    # A controller-like command (G+, 0 or G- held for 20 ms), the ball impulse on top:
+    # two independent integrators, each at its own tolerance, against a tight Radau run.
+    rng = np.random.default_rng(7)
+    levels = rng.choice([VALVE_FLOW_PLUS, 0.0, VALVE_FLOW_MINUS], size=40)
+    u = lambda t: levels[int(t / 0.02 + 1e-9)]
+    steps = np.full(160, 0.005)
+    ref = run(NonlinearPlantSimulator(impulse_time=0.4, method="Radau", tolerance=1e-10),
+              steps, u)
+    scale = np.abs(ref).max(axis=0)
+    for tol in (1e-5, 1e-7):
+        sim = NonlinearPlantSimulator(impulse_time=0.4, tolerance=tol)
+        x = run(sim, steps, u)
+        assert np.all(np.abs(x - ref) <= 20 * tol * scale), tol
+    assert sim.steps >= 160
 
 
 @pytest.mark.parametrize("name, value, bound", [
