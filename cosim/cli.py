@@ -17,11 +17,12 @@ from pathlib import Path
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
+from plant_fmu.parameters import PLANT_MODELS, plant_defaults
 
 from .fmi import FmuCallError, FmuFileError
 from .report import ReportError, update_readme, write_report
-from .runner import (BUILDS, ENGINES, FmuPair, build_folder, check_output_folder,
-                     not_applicable, run_scenario, text_progress)
+from .runner import (BUILDS, ENGINES, NATIVE_PLANTS, PLANT_FMUS, FmuPair, build_folder,
+                     check_output_folder, not_applicable, run_scenario, text_progress)
 from .scenarios import SCENARIOS
 from .study import StudyError
 from .sweep import SweepError
@@ -46,18 +47,25 @@ examples:
   cosim run impulse --set controller.dV_threshold=-1e5 --set impulse=0.5
   cosim run impulse --engine inprocess          # the plain-Python cores, no FMI
   cosim run impulse --fmus native               # the native C FMUs, into out/native/
+  cosim run all --plant nonlinear               # the physical plant, into out/nonlinear/
 
 --set NAME=VALUE sets an FMU parameter in every case of the scenario, after the
 scenario's own settings. NAME is plant.NAME or controller.NAME, or just NAME if
 only one of the two FMUs has it (L is in both: write plant.L or controller.L).
-Values: numbers, or true/false for Booleans.
+Values: numbers, or true/false for Booleans. The nonlinear plant (--plant
+nonlinear) has physical parameters (V_a0, P_s, tau_v, ...) in place of the
+identified coefficients; `fmpy info` on its FMU lists them.
 
 Without --out, runs with the default settings go to out/; runs with another
---seed, any --set, other FMUs or --engine inprocess go to a folder of their
-own under out/ named after those settings (e.g. out/seed100/, out/native/ for
---fmus native), so they never change the default report. Every metrics.json and report.md records the
+--seed, any --set, other FMUs, --plant nonlinear or --engine inprocess go to a
+folder of their own under out/ named after those settings (e.g. out/seed100/,
+out/native/ for --fmus native), so they never change the default report. Every metrics.json and report.md records the
 settings, the FMUs (path and GUID) and the package versions that produced it.
 """
+
+
+PLANT_HELP = ("the plant model: linear (the identified model, Eq. 1) or nonlinear (the physical "
+              "table: air spring, tank, ISO 6358 valves; pythonfmu build only)")
 
 
 class UsageError(Exception):
@@ -143,6 +151,9 @@ def _parser():
                              "importing tool) (default: %(default)s)")
     export.add_argument("--fmu-dir", default=None, metavar="DIR",
                         help="pack the three FMUs of this folder instead of a built set")
+    export.add_argument("--plant", choices=tuple(PLANT_MODELS), default="linear",
+                        help=PLANT_HELP + " (default: %(default)s; the files go to "
+                             f"{DEFAULT_SYSTEM}/nonlinear/)")
     run = sub.add_parser("run", help="run a scenario, or all of them",
                          epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scenario", metavar="SCENARIO|all",
@@ -161,8 +172,11 @@ def _parser():
                           f"{_shown(build_folder('python'))}/) or native (C, "
                           f"{_shown(build_folder('native'))}/); same results (default: "
                           "%(default)s)")
+    run.add_argument("--plant", choices=tuple(PLANT_MODELS), default="linear",
+                     help=PLANT_HELP + " (default: %(default)s)")
     run.add_argument("--plant-fmu", default=None,
-                     help=f"plant FMU to use (default: {PLANT}.fmu of the --fmus build)")
+                     help=f"plant FMU to use (default: the --plant model's FMU of the --fmus "
+                          f"build, {PLANT}.fmu for the linear plant)")
     run.add_argument("--controller-fmu", default=None,
                      help=f"controller FMU to use (default: {CONTROLLER}.fmu of the --fmus "
                           f"build)")
@@ -249,7 +263,8 @@ def _safe(text):
     return re.sub(r"[^A-Za-z0-9._=+-]", "-", text)
 
 
-def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python"):
+def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
+                   plant="linear"):
     """Folder name (under ``out/``) of a run with non-default settings, or None for the defaults.
 
     Parameters
@@ -263,14 +278,16 @@ def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python")
         Identity of FMUs other than the built ones (e.g. their GUIDs and paths).
     build : {"python", "native"}
         Which build's FMUs (``--fmus``); the pythonfmu build is the default.
+    plant : {"linear", "nonlinear"}
+        The plant model (``--plant``); the linear plant is the default.
 
     Returns
     -------
     str or None
         E.g. ``"seed100"``, ``"set-impulse=0.5"``, ``"inprocess_seed3"``,
-        ``"native_seed100"``.
+        ``"native_seed100"``, ``"nonlinear"``.
     """
-    parts = []
+    parts = [plant] if plant != "linear" else []
     if engine != "fmu":
         parts.append(engine)
     if build != "python":
@@ -292,6 +309,9 @@ def _run(args, argv):
         raise UsageError(f"unknown scenario {args.scenario!r}; scenarios: "
                          f"{', '.join(SCENARIOS)}, or all")
     names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
+    if args.plant_fmu and args.plant != "linear":
+        raise UsageError(f"--plant {args.plant} chooses the built {args.plant} plant FMU and "
+                         f"--plant-fmu names one: drop one or the other")
     chosen = [flag for flag, value in (("--plant-fmu", args.plant_fmu),
                                        ("--controller-fmu", args.controller_fmu)) if value]
     if args.engine == "inprocess" and args.fmus != "python":
@@ -310,7 +330,7 @@ def _run(args, argv):
             overrides = parse_settings(args.set, fmus.parameters("plant"),
                                        fmus.parameters("controller"))
         else:
-            overrides = parse_settings(args.set)
+            overrides = parse_settings(args.set, plant_defaults(args.plant))
         _check_applicable(names, overrides)
         variant = _variant(args, fmus)
         if args.readme and variant is not None:
@@ -328,7 +348,8 @@ def _run(args, argv):
             # A progress bar on a terminal only: piped, stderr carries nothing but errors.
             progress = text_progress() if total > 2 and sys.stderr.isatty() else None
             result = run_scenario(scenario, out, args.engine, fmus, args.seed, overrides,
-                                  progress, figures=not args.no_figures, command=command)
+                                  progress, figures=not args.no_figures, command=command,
+                                  plant_model=args.plant)
             verdicts = [c["holds"] for c in result.metrics["claims"]]
             print(f"{name}: {len(result.runs)} runs -> {result.folder}; claims hold: "
                   f"{sum(v is True for v in verdicts)}/{sum(v is not None for v in verdicts)}")
@@ -355,15 +376,21 @@ def _check_applicable(names, overrides):
               f"no controller); its metrics.json records that", file=sys.stderr)
 
 
-def _built(build):
+def _built(build, plant="linear"):
+    """The built plant (of model ``plant``) and controller FMUs of one build."""
+    if build == "native" and plant not in NATIVE_PLANTS:
+        raise UsageError(f"the {plant} plant has no native build (its FMU is pythonfmu only): "
+                         f"use --fmus python, or --plant-fmu to give another plant FMU")
     folder = build_folder(build)
-    return folder / f"{PLANT}.fmu", folder / f"{CONTROLLER}.fmu"
+    return folder / f"{PLANT_FMUS[plant]}.fmu", folder / f"{CONTROLLER}.fmu"
 
 
 def _fmu_paths(args):
     """The plant and controller FMU paths: the ``--fmus`` build's unless named."""
-    plant, controller = _built(args.fmus)
-    return Path(args.plant_fmu or plant), Path(args.controller_fmu or controller)
+    if args.plant_fmu:
+        return Path(args.plant_fmu), Path(args.controller_fmu or _built(args.fmus)[1])
+    plant, controller = _built(args.fmus, args.plant)
+    return plant, Path(args.controller_fmu or controller)
 
 
 def _variant(args, fmus):
@@ -371,12 +398,13 @@ def _variant(args, fmus):
     given = None
     if fmus is not None:
         chosen = _fmu_paths(args)
-        built = all(a.resolve() == b.resolve() for a, b in zip(chosen, _built(args.fmus)))
+        built = all(a.resolve() == b.resolve()
+                    for a, b in zip(chosen, _built(args.fmus, args.plant)))
         if not built:
             given = tuple(f"{d['guid']}:{d['sha256']}" for d in
                           (fmus.describe("plant"), fmus.describe("controller")))
     return variant_folder(args.seed, args.set, args.engine, given,
-                          args.fmus if args.engine == "fmu" else "python")
+                          args.fmus if args.engine == "fmu" else "python", args.plant)
 
 
 def _sweep_study(args):
@@ -474,16 +502,25 @@ def _count(items, word):
 
 def _export(args):
     from .systems import export_systems
+    if args.fmu_dir and args.plant != "linear":
+        raise UsageError(f"--fmu-dir packs the FMUs of a folder and --plant {args.plant} a "
+                         f"built set: drop one or the other")
     folder = Path(args.fmu_dir) if args.fmu_dir else build_folder(args.fmus)
-    fmus = {n: folder / f"{n}.fmu" for n in (PLANT, CONTROLLER, RATE_TRANSITION)}
+    plant = _built(args.fmus, args.plant)[0].name if not args.fmu_dir else f"{PLANT}.fmu"
+    fmus = {PLANT: folder / plant, CONTROLLER: folder / f"{CONTROLLER}.fmu",
+            RATE_TRANSITION: folder / f"{RATE_TRANSITION}.fmu"}
     for name, path in fmus.items():
         if not path.is_file():
             hint = ("" if args.fmu_dir else
                     "; build the FMUs with python scripts/build_fmus.py")
             raise FileNotFoundError(f"no {name} FMU at {path}{hint}")
-    out = (Path(args.out) if args.out is not None else
-           Path(DEFAULT_SYSTEM) if args.fmus == "python" or args.fmu_dir else
-           Path(DEFAULT_SYSTEM) / args.fmus)
+    if args.out is not None:
+        out = Path(args.out)
+    else:
+        parts = [p for p in (args.plant if args.plant != "linear" else None,
+                             args.fmus if args.fmus != "python" and not args.fmu_dir else None)
+                 if p]
+        out = Path(DEFAULT_SYSTEM).joinpath(*parts)
     ssp, osp = export_systems(out, fmus)
     print(f"wrote {ssp} and {osp}/ (OspSystemStructure.xml per case)")
 

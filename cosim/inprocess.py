@@ -15,7 +15,7 @@ import numpy as np
 
 from controller_fmu.controller import MultirateController, on_output_grid
 from controller_fmu.parameters import settings_from_parameters
-from plant_fmu.parameters import build_plant
+from plant_fmu.parameters import build_nonlinear_plant, build_plant
 
 from .schedule import Schedule
 
@@ -27,8 +27,11 @@ CONTROLLER_DIAGNOSTICS = ("J", "V", "dV", "branch", "iterations", "measurement_o
                           "z_hat", "dz_hat", "p_a_hat", "p_b_hat")
 
 
+_BUILDERS = {"linear": build_plant, "nonlinear": build_nonlinear_plant}
+
+
 def run_inprocess(schedule, plant_params=None, controller_params=None, n_outputs=4,
-                  open_loop_u=None):
+                  open_loop_u=None, plant_model="linear"):
     """Run the closed loop (or an open-loop input) on the cores.
 
     Parameters
@@ -41,6 +44,9 @@ def run_inprocess(schedule, plant_params=None, controller_params=None, n_outputs
         Number of controller outputs ``U[1..n]`` (the FMU's built n).
     open_loop_u : callable, optional
         ``u(t)`` [kg/s] for an open-loop run without controller.
+    plant_model : {"linear", "nonlinear"}
+        The identified plant (Eq. 1) or the physical one
+        (:mod:`plant_fmu.nonlinear`); ``plant_params`` are that model's.
 
     Returns
     -------
@@ -48,7 +54,9 @@ def run_inprocess(schedule, plant_params=None, controller_params=None, n_outputs
         One entry per recorded variable, one value per plant communication
         point (``time`` first); ``u`` is the plant input held from that point.
     """
-    sim, sensors = build_plant(plant_params, t0=schedule.start_time)
+    if plant_model not in _BUILDERS:
+        raise ValueError(f"plant model {plant_model!r} is not one of {', '.join(_BUILDERS)}")
+    sim, sensors = _BUILDERS[plant_model](plant_params, t0=schedule.start_time)
     controller = None
     if open_loop_u is None:
         settings = settings_from_parameters(controller_params, n_outputs)

@@ -57,20 +57,22 @@ def settings_of(m):
     Returns
     -------
     dict or None
-        ``engine``, ``seed``, ``overrides`` (as given) and ``fmus`` (``{role:
-        GUID}`` or ``"inprocess"``); None for results that record no provenance.
+        ``engine``, ``seed``, ``overrides`` (as given), ``fmus`` (``{role:
+        GUID}`` or ``"inprocess"``) and ``plant_model``; None for results that
+        record no provenance.
     """
     p = m.get("provenance")
     if not p:
         return None
     fmus = p["fmus"] if p["fmus"] == "inprocess" else {r: d["guid"] for r, d in p["fmus"].items()}
-    return {"engine": p["engine"], "seed": p["seed"], "overrides": p["overrides"], "fmus": fmus}
+    return {"engine": p["engine"], "seed": p["seed"], "overrides": p["overrides"], "fmus": fmus,
+            "plant_model": p.get("plant_model", "linear")}
 
 
 def _compatible(a, b):
     if a is None or b is None:
         return False
-    if any(a[k] != b[k] for k in ("engine", "seed", "overrides")):
+    if any(a[k] != b[k] for k in ("engine", "seed", "overrides", "plant_model")):
         return False
     if isinstance(a["fmus"], dict) and isinstance(b["fmus"], dict):
         # An open-loop scenario uses no controller: compare the roles both use.

@@ -27,7 +27,7 @@ import numpy as np
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from fmu_support.build import DEFAULT_OUTPUT, REPO
 from fmu_support.threads import limit_blas_threads
-from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
+from plant_fmu.parameters import PLANT_MODELS, plant_defaults
 
 from .fmi import ExtractedFmu
 from .inprocess import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, run_inprocess
@@ -36,7 +36,7 @@ from .master import interrupts_deferred, run_cosim
 __all__ = ["RunRecord", "ScenarioResult", "FmuPair", "run_scenario", "write_csv",
            "provenance", "not_applicable", "check_output_folder", "package_versions",
            "DEFAULT_PLANT_FMU", "DEFAULT_CONTROLLER_FMU", "ENGINES", "PACKAGES", "BUILDS",
-           "build_folder", "fmu_build"]
+           "build_folder", "fmu_build", "PLANT_FMUS", "NATIVE_PLANTS", "plant_model_of"]
 
 #: Packages whose versions every result records.
 PACKAGES = ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib", "multirate-mpc-fmu")
@@ -47,6 +47,19 @@ ENGINES = ("fmu", "inprocess")
 #: The two builds of every FMU: pythonfmu (the default) and native C
 #: (``scripts/build_fmus.py`` writes them into ``build/fmus/native/``).
 BUILDS = ("python", "native")
+
+
+#: The plant models (``--plant``) and the model names of their FMUs.
+PLANT_FMUS = {"linear": "PneumaticIsolationTable",
+              "nonlinear": "PneumaticIsolationTableNonlinear"}
+#: The plant models that have a native (C) build.
+NATIVE_PLANTS = ("linear",)
+assert set(PLANT_FMUS) == set(PLANT_MODELS)
+
+
+def plant_model_of(model_name):
+    """``"linear"`` or ``"nonlinear"`` for a plant FMU's model name, None for another FMU."""
+    return next((k for k, v in PLANT_FMUS.items() if v == model_name), None)
 
 
 def build_folder(build="python"):
@@ -240,7 +253,7 @@ def not_applicable(scenario, overrides):
     return [f"controller.{name}" for name in (overrides or {}).get("controller", {})]
 
 
-def provenance(scenario, engine, fmus, seed, overrides, command=None):
+def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_model="linear"):
     """What produces a scenario's results, as recorded in its ``metrics.json``.
 
     Parameters
@@ -254,11 +267,13 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None):
         ``{"plant": {...}, "controller": {...}}`` as given.
     command : str, optional
         The command line.
+    plant_model : {"linear", "nonlinear"}
+        The plant model in process; with FMUs, the plant FMU's model says it.
 
     Returns
     -------
     dict
-        ``scenario``, ``engine``, ``seed``, ``run_seeds``, ``overrides``,
+        ``scenario``, ``engine``, ``plant_model``, ``seed``, ``run_seeds``, ``overrides``,
         ``not_applicable``, ``fmus`` (per role: path, model name, build, GUID,
         SHA-256; or ``"inprocess"``), ``build`` (``"python"``, ``"native"``,
         ``"mixed"``, or None in process), ``cases`` (every parameter each FMU
@@ -273,7 +288,8 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None):
         defaults = {role: fmus.parameters(role) for role in roles}
     else:
         described = "inprocess"
-        defaults = {"plant": dict(PLANT_DEFAULTS), "controller": dict(CONTROLLER_DEFAULTS)}
+        defaults = {"plant": plant_defaults(plant_model),
+                    "controller": dict(CONTROLLER_DEFAULTS)}
     cases = {}
     for case in scenario.cases:
         plant = {**defaults["plant"], **case.plant, **overrides["plant"]}
@@ -290,7 +306,10 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None):
     if engine == "fmu":
         builds = {d["build"] for d in described.values()}
         build = builds.pop() if len(builds) == 1 else "mixed"
-    return {"scenario": scenario.name, "paper": scenario.paper, "engine": engine, "build": build,
+        # Any FMU with the plant's interface may be given: None when it is neither model.
+        plant_model = plant_model_of(described["plant"]["model_name"])
+    return {"scenario": scenario.name, "paper": scenario.paper, "engine": engine,
+            "plant_model": plant_model, "build": build,
             "seed": seed,
             "run_seeds": [seed + k for k in range(1, scenario.runs + 1)],
             "overrides": overrides, "not_applicable": not_applicable(scenario, overrides),
@@ -329,7 +348,7 @@ def check_output_folder(out, name):
 
 
 def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
-                 progress=None, figures=True, command=None):
+                 progress=None, figures=True, command=None, plant_model="linear"):
     """Run every case and repetition of a scenario and write its outputs.
 
     Parameters
@@ -351,6 +370,8 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
         Draw the scenario's figures.
     command : str, optional
         The command line, recorded in the provenance.
+    plant_model : {"linear", "nonlinear"}
+        The plant of ``engine="inprocess"`` (with FMUs, the plant FMU is the plant).
 
     Returns
     -------
@@ -374,7 +395,7 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
     out = Path(out)
     check_output_folder(out, scenario.name)
     limit_blas_threads()
-    origin = provenance(scenario, engine, fmus, seed, overrides, command)
+    origin = provenance(scenario, engine, fmus, seed, overrides, command, plant_model)
     out.mkdir(parents=True, exist_ok=True)
     partial = out / f".{scenario.name}.partial"
     shutil.rmtree(partial, ignore_errors=True)
@@ -395,7 +416,7 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
                                      plant, controller, open_loop_u=case.open_loop)
                 else:
                     data = run_inprocess(case.schedule, plant, controller,
-                                         open_loop_u=case.open_loop)
+                                         open_loop_u=case.open_loop, plant_model=plant_model)
                 name = case.key if scenario.runs == 1 else f"{case.key}_run{k:02d}"
                 csv = partial / f"{name}.csv"
                 write_csv(csv, data)

@@ -17,9 +17,8 @@ from fmu_support.variables import (Variable, check_nonnegative, real_input, real
 
 from .model import BALL_DROP_IMPULSE, SENSOR_NOISE_STD, TRANSPORT_DELAY
 from .exponential import OutsideDomain
-from .noise import NoiseGenerator
-from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS, NonlinearParameters, NonlinearPlantSimulator
-from .sensors import NoisySensors
+from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS
+from .parameters import NONLINEAR_DEFAULT_PARAMETERS, build_nonlinear_plant
 from .simulator import MAX_STEP
 from .slave import PlantSlave
 
@@ -133,14 +132,8 @@ class PneumaticIsolationTableNonlinear(PlantSlave):
 
     def setup(self):
         v = self.parameters()
-        params = NonlinearParameters(**{name: float(v[name]) for name in _ALL_PHYSICAL})
-        self.simulator = NonlinearPlantSimulator(
-            params, L=v["L"], impulse_time=v["impulse_time"], impulse=v["impulse"],
-            x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]], t0=self.start_time,
-            tolerance=v["tolerance"])
-        self.sensors = NoisySensors(std=[v[f"sigma_{n}"] for n, _, _ in _STATE],
-                                    rng=NoiseGenerator(int(v["seed"])),
-                                    enabled=bool(v["sensor_noise"]))
+        self.simulator, self.sensors = build_nonlinear_plant(
+            {name: v[name] for name in NONLINEAR_DEFAULT_PARAMETERS}, t0=self.start_time)
         self._publish()
 
     def integrated_state(self):

@@ -1,7 +1,9 @@
-"""The plant's parameters by their FMU names, and the plant built from them.
+"""The plants' parameters by their FMU names, and the plants built from them.
 
-The FMU and the in-process co-simulation both build the plant here, so a
-parameter dict means the same thing to both.
+The FMUs and the in-process co-simulation both build the plant here, so a
+parameter dict means the same thing to both. Two plant models share one
+interface: ``"linear"`` (the identified model, Eq. 1) and ``"nonlinear"``
+(the physical table of :mod:`plant_fmu.nonlinear`).
 """
 
 from __future__ import annotations
@@ -9,10 +11,12 @@ from __future__ import annotations
 from .model import BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, SENSOR_NOISE_STD, TRANSPORT_DELAY
 from .model import PlantCoefficients
 from .noise import NoiseGenerator
+from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS, NonlinearParameters, NonlinearPlantSimulator
 from .sensors import NoisySensors
 from .simulator import PlantSimulator
 
-__all__ = ["DEFAULT_PARAMETERS", "build_plant", "check_names"]
+__all__ = ["DEFAULT_PARAMETERS", "NONLINEAR_DEFAULT_PARAMETERS", "PLANT_MODELS", "build_plant",
+           "build_nonlinear_plant", "check_names", "plant_defaults"]
 
 #: Every parameter of the plant with its default (units in the FMU's README).
 DEFAULT_PARAMETERS = {
@@ -25,6 +29,33 @@ DEFAULT_PARAMETERS = {
     "impulse_time": 1.0,
     "impulse": BALL_DROP_IMPULSE,
 }
+
+
+#: Every parameter of the nonlinear plant with its default: the physical parameters derived
+#: from the identified model, the integrator's tolerance, and the linear plant's interface.
+NONLINEAR_DEFAULT_PARAMETERS = {
+    "L": TRANSPORT_DELAY,
+    **DEFAULT_NONLINEAR_PARAMETERS.as_dict(),
+    "tolerance": 1e-6,
+    **{name: DEFAULT_PARAMETERS[name] for name in (
+        "z0", "dz0", "p_a0", "p_b0", "sensor_noise", "seed", "sigma_z", "sigma_dz",
+        "sigma_p_a", "sigma_p_b", "impulse_time", "impulse")},
+}
+
+#: The plant models by name: their parameters' defaults.
+PLANT_MODELS = {"linear": DEFAULT_PARAMETERS, "nonlinear": NONLINEAR_DEFAULT_PARAMETERS}
+
+
+def plant_defaults(model="linear"):
+    """``{name: default}`` of the parameters of a plant model (``"linear"``/``"nonlinear"``)."""
+    if model not in PLANT_MODELS:
+        raise ValueError(f"plant model {model!r} is not one of {', '.join(PLANT_MODELS)}")
+    return dict(PLANT_MODELS[model])
+
+
+def _sensors(v):
+    return NoisySensors(std=[v["sigma_z"], v["sigma_dz"], v["sigma_p_a"], v["sigma_p_b"]],
+                        rng=NoiseGenerator(int(v["seed"])), enabled=bool(v["sensor_noise"]))
 
 
 def check_names(params, defaults, what):
@@ -57,7 +88,36 @@ def build_plant(params=None, t0=0.0):
     simulator = PlantSimulator(coeffs, L=v["L"], impulse_time=v["impulse_time"],
                                impulse=v["impulse"], x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]],
                                t0=t0)
-    sensors = NoisySensors(std=[v["sigma_z"], v["sigma_dz"], v["sigma_p_a"], v["sigma_p_b"]],
-                           rng=NoiseGenerator(int(v["seed"])),
-                           enabled=bool(v["sensor_noise"]))
-    return simulator, sensors
+    return simulator, _sensors(v)
+
+
+def build_nonlinear_plant(params=None, t0=0.0):
+    """Nonlinear simulator and sensors from FMU-style parameters.
+
+    Parameters
+    ----------
+    params : dict, optional
+        Any subset of :data:`NONLINEAR_DEFAULT_PARAMETERS`.
+    t0 : float
+        Start time [s].
+
+    Returns
+    -------
+    simulator : NonlinearPlantSimulator
+    sensors : NoisySensors
+        With a generator seeded by ``seed`` (the linear plant's noise).
+
+    Raises
+    ------
+    ValueError
+        A non-physical parameter (named, with its bound).
+    """
+    params = dict(params or {})
+    check_names(params, NONLINEAR_DEFAULT_PARAMETERS, "the nonlinear plant")
+    v = {**NONLINEAR_DEFAULT_PARAMETERS, **params}
+    physical = NonlinearParameters(**{name: float(v[name])
+                                      for name in NonlinearParameters.__dataclass_fields__})
+    simulator = NonlinearPlantSimulator(
+        physical, L=v["L"], impulse_time=v["impulse_time"], impulse=v["impulse"],
+        x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]], t0=t0, tolerance=v["tolerance"])
+    return simulator, _sensors(v)
