@@ -26,7 +26,6 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
                     VALVE_FLOW_PLUS)
@@ -43,6 +42,11 @@ __all__ = [
 #: ISO 6358 / ISO 8778 reference (ANR) density [kg/m^3] and temperature [K].
 RHO_ANR = 1.185
 T_ANR = 293.15
+
+
+#: Integrator steps (accepted or not) one piece of a communication step may take before it
+#: is refused: about 2 s of work; a regular 5 ms step takes 1 to 100 (tolerance 1e-4 to 1e-10).
+MAX_TRIES = 20_000
 
 
 class DomainError(ValueError):
@@ -635,7 +639,8 @@ class NonlinearPlantSimulator:
         try:
             if self.method == "exprb32":
                 y_end, self._h, steps = integrate(f, f_and_jacobian, y, (t_a, t_b),
-                                                  self.tolerance, self._atol, self._h)
+                                                  self.tolerance, self._atol, self._h,
+                                                  max_steps=MAX_TRIES)
                 self.steps += steps
                 return y_end
             return self._solve_ivp(f, f_and_jacobian, y, t_a, t_b)
@@ -647,6 +652,9 @@ class NonlinearPlantSimulator:
                               f"kept") from None
 
     def _solve_ivp(self, f, f_and_jacobian, y, t_a, t_b):
+        # Imported here: the FMUs' default integrator does not need it, and it is slow to load.
+        from scipy.integrate import solve_ivp
+
         def fun(t, yy):
             try:
                 return f(yy)
