@@ -188,3 +188,195 @@ def test_robustness_cells_are_named_by_what_they_vary_from_the_base():
     assert label({"cell": 2, "params": {**base, "plant.L": 0.03}}) == "plant.L = 0.03"
     # Without sub-grids every parameter is named.
     assert _cell_labels({})({"cell": 0, "params": {"plant.L": 0.03}}) == "plant.L = 0.03"
+
+
+# --- the nonlinear plant's section ----------------------------------------------------------
+
+def _claim(ref, text, measured, holds):
+    return {"ref": ref, "claim": text, "paper": "-", "measured": measured, "holds": holds}
+
+
+def _provenance(plant_model, seed=0):
+    return {"engine": "inprocess", "seed": seed, "overrides": {}, "fmus": "inprocess",
+            "plant_model": plant_model, "run_seeds": [seed + 1], "versions": {}, "git": None}
+
+
+def _write_metrics(folder, plant_model, impulse_claims, seed=0):
+    """Synthetic ``metrics.json`` of the impulse (closed loop) and pulse (open loop) scenarios."""
+    pulse = {"claims": [_claim("Sec. 6.3", "open-loop pulse claim", "3.2e-05 m", True)],
+             "provenance": _provenance(plant_model, seed)}
+    for key in ("pulse_5ms", "pulse_20ms"):
+        pulse[key] = {"peak": 7e-5, "final": 3.2e-5, "analytic_steady_state": 3.2e-5}
+    for name, m in (("impulse", {"claims": impulse_claims,
+                                 "provenance": _provenance(plant_model, seed)}),
+                    ("pulse", pulse)):
+        (folder / name).mkdir(parents=True, exist_ok=True)
+        (folder / name / "metrics.json").write_text(json.dumps(m))
+
+
+SURVIVES = "the proposed method converges faster"
+FLIPS = "proposed method better than conventional: smaller RMSE"
+
+
+def _two_plants(out, nonlinear_model="nonlinear", nonlinear_seed=0):
+    _write_metrics(out, "linear", [_claim("Fig. 13", FLIPS, "1.4e-05 vs 4.3e-05 m", True),
+                                   _claim("Fig. 13", SURVIVES, "0.36 vs 0.54 s", True)])
+    _write_metrics(out / "nonlinear", nonlinear_model,
+                   [_claim("Fig. 13", FLIPS, "6.1e-05 vs 5.2e-05 m", False),
+                    _claim("Fig. 13", SURVIVES, "0.35 vs 0.73 s", True)], seed=nonlinear_seed)
+
+
+def _section(report):
+    return report.split("## Nonlinear plant", 1)[1].split("\n## ", 1)[0]
+
+
+def test_nonlinear_section_sets_both_plants_side_by_side(tmp_path):
+    out = tmp_path / "out"
+    _two_plants(out)
+    section = _section(write_report(out).read_text())
+    lost = section.split("**Where the paper's conclusions do not survive the nonlinear "
+                         "plant:**", 1)[1].split("###", 1)[0]
+    assert f"Fig. 13 (impulse): {FLIPS}: linear plant 1.4e-05 vs 4.3e-05 m (holds), nonlinear " \
+           f"plant 6.1e-05 vs 5.2e-05 m (does not hold)." in lost
+    assert SURVIVES not in lost
+    rows = {line.split(" | ")[2]: line.split(" | ") for line in section.splitlines()
+            if line.startswith("| impulse |")}
+    assert set(rows) == {FLIPS, SURVIVES}                 # the open-loop pulse is not a row
+    assert rows[FLIPS][3:] == ["1.4e-05 vs 4.3e-05 m", "holds", "6.1e-05 vs 5.2e-05 m",
+                               "does not hold", "**does not survive** |"]
+    assert rows[SURVIVES][-1] == "same verdict |"
+    assert "open-loop pulse claim" not in section
+    # The missing pieces: a line each saying how to make them.
+    assert f"python scripts/compare_plants.py --out {out / 'nonlinear' / 'large_signals'}" \
+        in section
+    assert "No study of both plants yet: `cosim sweep` with a `plant` axis" in section
+    assert "was run with other settings" not in section
+    # The nonlinear folder's own report has no section about a sub-folder of its own.
+    assert "## Nonlinear plant" not in write_report(out / "nonlinear").read_text()
+
+
+def test_nonlinear_section_only_with_nonlinear_results(tmp_path):
+    out = tmp_path / "out"
+    _write_metrics(out, "linear", [_claim("Fig. 13", FLIPS, "1.4e-05 vs 4.3e-05 m", True)])
+    assert "## Nonlinear plant" not in write_report(out).read_text()
+    # A nonlinear folder with the large-signal comparison only: still no scenario results.
+    (out / "nonlinear" / "large_signals").mkdir(parents=True)
+    (out / "nonlinear" / "large_signals" / "departure.json").write_text("{}")
+    assert "## Nonlinear plant" not in write_report(out).read_text()
+
+
+def test_nonlinear_section_says_when_every_claim_survives_and_flags_settings(tmp_path):
+    out = tmp_path / "out"
+    _write_metrics(out, "linear", [_claim("Fig. 13", SURVIVES, "0.36 vs 0.54 s", True)])
+    _write_metrics(out / "nonlinear", "linear",
+                   [_claim("Fig. 13", SURVIVES, "0.35 vs 0.73 s", True)], seed=5)
+    section = _section(write_report(out).read_text())
+    assert "Every closed-loop claim that holds on the linear plant also holds on the " \
+           "nonlinear plant." in section
+    assert "do not survive" not in section
+    assert "`nonlinear/impulse` was not run on the nonlinear plant (its provenance records " \
+           "linear)" in section
+    assert "`impulse` was run with other settings on the two plants" in section
+    assert "base seed 5" in section
+
+
+DEPARTURE = {"format": 1,
+             "settings": {"T_plant": 0.005, "stop_time": 3.0, "P0": 138454.0, "tau_v": 0.002},
+             "cases": {
+                 "pulse_5ms": {"label": "G+ for 5 ms", "peak_linear": 6.878e-5,
+                               "peak_nonlinear": 6.857e-5, "departure": 0.042,
+                               "final_linear": 3.163e-5, "final_nonlinear": 3.1633e-5,
+                               "final_relative_difference": 8.8e-5,
+                               "pressure_peak_linear": 0.0071, "pressure_peak_nonlinear": 0.0057,
+                               "air": {"linear": 1.35e-6, "nonlinear": 1.35e-6},
+                               "against_lagged": {"L": 0.022, "departure": 0.0048}},
+                 "ball_impulse": {"label": "ball impulse", "peak_linear": 2.79e-3,
+                                  "peak_nonlinear": 2.789e-3, "departure": 6.9e-4,
+                                  "final_linear": -7.9e-7, "final_nonlinear": -7.9e-7,
+                                  "final_relative_difference": None,
+                                  "pressure_peak_linear": 0.0097,
+                                  "pressure_peak_nonlinear": 0.0098}}}
+
+
+def _paired(mean, low, high, n=20):
+    return {"n": n, "mean": mean, "ci_low": low, "ci_high": high, "sd": 1.0,
+            "interval": "paired student t", "note": ""}
+
+
+def _study_cell(index, plant, noise, rmse):
+    share = {"n": 20, "mean": 1.0, "ci_low": 0.84, "ci_high": 1.0, "count": 20}
+    return {"cell": index, "params": {"plant": plant, "plant.sensor_noise": noise},
+            "failed": 0,
+            "methods": {m: {"metrics": {"settles": share}} for m in ("proposed", "conventional")},
+            "difference": {"rmse": _paired(*rmse),
+                           "settles": {"n": 20, "mean": 0.0, "ci_low": -0.16, "ci_high": 0.16,
+                                       "sd": 0.0}}}
+
+
+def test_nonlinear_section_renders_large_signals_and_the_plant_study(tmp_path):
+    out = tmp_path / "out"
+    _two_plants(out)
+    folder = out / "nonlinear" / "large_signals"
+    folder.mkdir(parents=True)
+    (folder / "departure.json").write_text(json.dumps(DEPARTURE))
+    (folder / "large_signals.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    cells = [_study_cell(0, "linear", False, (-30e-6, -35e-6, -25e-6)),
+             _study_cell(1, "linear", True, (-20e-6, -25e-6, -15e-6)),
+             _study_cell(2, "nonlinear", False, (-2e-6, -5e-6, 1e-6)),
+             _study_cell(3, "nonlinear", True, (9e-6, 5e-6, 13e-6))]
+    summary = {"format": 1, "cells": cells, "runs": {"total": 320, "ok": 320, "failed": 0},
+               "subgrids": [{"parameters": ["plant", "plant.sensor_noise"], "fixed": {},
+                             "cells": [0, 1, 2, 3], "product": True, "figure": None}],
+               "study": {"name": "nonlinear", "scenario": "experiment",
+                         "parameters": ["plant", "plant.sensor_noise"],
+                         "seeds": {"count": 20, "first": 1, "last": 20}, "engine": "fmu",
+                         "confidence": 0.95}}
+    (out / "studies" / "nonlinear").mkdir(parents=True)
+    (out / "studies" / "nonlinear" / "summary.json").write_text(json.dumps(summary))
+    section = _section(write_report(out).read_text())
+
+    table = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in
+             section.split("### Large signals", 1)[1].splitlines() if line.startswith("| G+")
+             or line.startswith("| ball")}
+    assert table["G+ for 5 ms"][1:5] == ["0.06878 / 0.06857", "4.2 %", "0.48 %",
+                                        "0.03163 / 0.03163"]
+    assert table["G+ for 5 ms"][5] == "+0.0088 %"
+    assert table["ball impulse"][3] == "(no valve)"
+    assert table["ball impulse"][5] == "both back at rest"
+    assert "P0 = 138454 Pa" in section and "tau_v = 2 ms" in section
+    assert "![large signals](nonlinear/large_signals/large_signals.png)" in section
+
+    sentences = [line for line in section.split("### Study `nonlinear`", 1)[1].splitlines()
+                 if line.startswith("- ")]
+    assert sentences == [
+        "- Linear plant, sensor noise off: the proposed method beats the conventional one "
+        "(Tab. 1 holds); RMSE proposed - conventional -30 [-35, -25] um (95% interval, 20 "
+        "paired seeds); Tab. 2 (settle share): no difference.",
+        "- Linear plant, sensor noise on: the proposed method beats the conventional one "
+        "(Tab. 1 holds); RMSE proposed - conventional -20 [-25, -15] um (95% interval, 20 "
+        "paired seeds); Tab. 2 (settle share): no difference.",
+        "- Nonlinear plant, sensor noise off: the proposed method does not beat the "
+        "conventional one beyond chance (the interval holds 0); RMSE proposed - conventional "
+        "-2 [-5, 1] um (95% interval, 20 paired seeds); Tab. 2 (settle share): no difference.",
+        "- Nonlinear plant, sensor noise on: the proposed method **loses to the conventional "
+        "one (Tab. 1 flips)**; RMSE proposed - conventional +9 [5, 13] um (95% interval, 20 "
+        "paired seeds); Tab. 2 (settle share): no difference."]
+    lost = section.split("do not survive the nonlinear plant:**", 1)[1].split("###", 1)[0]
+    assert "Tab. 1 (smaller RMSE) in the study `nonlinear`, sensor noise on: holds on the " \
+           "linear plant, **flips** on the nonlinear plant." in lost
+    assert "Tab. 1 (smaller RMSE) in the study `nonlinear`, sensor noise off: holds on the " \
+           "linear plant, not resolved on the nonlinear plant." in lost
+
+
+def test_nonlinear_section_survives_unreadable_pieces(tmp_path):
+    out = tmp_path / "out"
+    _two_plants(out)
+    folder = out / "nonlinear" / "large_signals"
+    folder.mkdir(parents=True)
+    (folder / "departure.json").write_text("{not json")
+    (out / "studies" / "nonlinear").mkdir(parents=True)
+    (out / "studies" / "nonlinear" / "summary.json").write_text(json.dumps({"cells": []}))
+    section = _section(write_report(out).read_text())
+    assert "`nonlinear/large_signals/departure.json` cannot be read (JSONDecodeError" in section
+    assert "`studies/nonlinear/summary.json` cannot be read (KeyError" in section
+    assert "**does not survive**" in section                # the claims are still compared
