@@ -194,11 +194,16 @@ examples:
   cosim sweep --scenario experiment --methods proposed,conventional \\
       --param controller.dV_threshold=-1e6,-1.5e5,0 --seeds 100 --name threshold
   cosim sweep studies/robustness.toml --scheduler tcp://10.0.0.5:8786
+  cosim sweep studies/nonlinear.toml              # linear and nonlinear plant cells
 
 Without --scheduler the command starts a local Dask cluster, one worker process
 per core. Results go to {DEFAULT_STUDIES}/NAME/results.sqlite (one row per run)
 with a summary; running the same study again computes only the runs the store
 lacks (after Ctrl-C, a lost worker, a grown grid or more seeds).
+The plant model is the study's plant key or a grid axis (plant = ["linear",
+"nonlinear"]); --plant replaces the study's. The nonlinear plant has a
+pythonfmu build only: with --fmus native its cells run the pythonfmu nonlinear
+plant with the native controller.
 The study file format: docs/studies.md.
 """
 
@@ -232,7 +237,12 @@ def _sweep_parser(sub):
                        help="fmu: the FMUs through fmpy (default); inprocess: the Python cores")
     sweep.add_argument("--fmus", choices=BUILDS, default=None,
                        help="which build of the FMUs (default: the study's, else python)")
-    sweep.add_argument("--plant-fmu", default=None, help="plant FMU to use")
+    sweep.add_argument("--plant", choices=tuple(PLANT_MODELS), default=None,
+                       help=PLANT_HELP + " (default: the study's plant; not with a plant "
+                            "axis in the grid)")
+    sweep.add_argument("--plant-fmu", default=None,
+                       help="plant FMU to use for the study's plant model (not with a plant "
+                            "axis in the grid)")
     sweep.add_argument("--controller-fmu", default=None, help="controller FMU to use")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="use this running Dask scheduler (e.g. tcp://host:8786) instead "
@@ -451,8 +461,21 @@ def _sweep_study(args):
     if engine == "inprocess" and chosen:
         raise UsageError(f"{chosen[0]} chooses FMUs, but the engine inprocess runs the Python "
                          f"cores without any FMU: drop one or the other")
+    study = _sweep_plant(study, args)
     build = None if engine == "inprocess" else (args.fmus or study.build or "python")
     return replace(study, engine=engine, build=build)
+
+
+def _sweep_plant(study, args):
+    """The study with ``--plant``'s plant model; UsageError where a plant axis decides."""
+    from .study import PLANT_AXIS
+    axis = PLANT_AXIS in study.parameters
+    for flag, value in (("--plant", args.plant), ("--plant-fmu", args.plant_fmu)):
+        if value is not None and axis:
+            raise UsageError(f"{flag} {value} replaces the plant of every cell, but study "
+                             f"{study.name!r} has a plant axis in its grid (each cell has its "
+                             f"own plant model): drop {flag}")
+    return study if args.plant is None else study.with_plant(args.plant)
 
 
 def _sweep(args, argv):
@@ -463,24 +486,22 @@ def _sweep(args, argv):
     study = _sweep_study(args)
     blobs = None
     if study.engine == "fmu":
-        plant, controller = _built(study.build)
-        plant, controller = Path(args.plant_fmu or plant), Path(args.controller_fmu or controller)
-        blobs = fmu_blobs(plant, controller)
+        blobs = fmu_blobs(*_sweep_fmus(study, args))
         from dataclasses import replace
-        study = replace(study, build=blobs[0].build)
+        # The build of the FMUs the --fmus build chose: the linear plant's, else the
+        # controller's (the nonlinear plant is pythonfmu in every build).
+        shown = blobs[0].get("linear", blobs[1])
+        study = replace(study, build=shown.build)
     folder = Path(args.out) if args.out is not None else Path(DEFAULT_STUDIES) / study.name
     if folder.exists() and not folder.is_dir():
         raise NotADirectoryError(f"cannot write the study to {folder}: it is a file")
     store = folder / "results.sqlite"
     provenance = {"command": shlex.join(["cosim", *argv]), "versions": package_versions(),
                   "git": _git(), "scheduler": args.scheduler or "local",
-                  "fmus": None if blobs is None else
-                  {role: {"name": b.name, "guid": b.guid, "sha256": b.sha256, "build": b.build}
-                   for role, b in zip(("plant", "controller"), blobs)}}
+                  "fmus": None if blobs is None else _described(study, blobs)}
     print(f"sweep {study.name}: {study.n_runs} runs ({_count(study.cells, 'cell')} x "
           f"{_count(study.methods, 'method')} x {_count(study.seeds, 'seed')}), engine "
-          f"{study.engine}"
-          f"{'' if study.build is None else ', ' + study.build + ' FMUs'}", flush=True)
+          f"{study.engine}{_fmus_text(study, blobs)}; {_plants_text(study)}", flush=True)
     result = run_study(study, store, blobs, scheduler=args.scheduler, workers=args.workers,
                        chunk=args.chunk, provenance=provenance)
     rate = (f", {60 * result.computed / result.seconds:.0f} runs/min on {result.workers} "
@@ -494,6 +515,54 @@ def _sweep(args, argv):
     from .study_summary import write_summary
     summary = write_summary(study, result.rows, folder)
     print(f"summary: {summary}")
+
+
+def _sweep_fmus(study, args):
+    """``({plant model: path}, controller path)`` of a sweep: one plant FMU per plant model.
+
+    The linear plant and the controller are the study's build's (``--fmus``);
+    the nonlinear plant has no native build, so it is the pythonfmu FMU in
+    every build. ``--plant-fmu`` replaces the study-level plant model's FMU.
+    """
+    folder = build_folder(study.build)
+    plants = {model: (folder if model in NATIVE_PLANTS else build_folder("python"))
+              / f"{PLANT_FMUS[model]}.fmu" for model in study.plant_models}
+    if args.plant_fmu:
+        plants[study.plant] = Path(args.plant_fmu)
+    return plants, Path(args.controller_fmu or folder / f"{CONTROLLER}.fmu")
+
+
+def _described(study, blobs):
+    """The FMUs of a sweep for its provenance: ``plants`` by model, ``controller``, ``plant``."""
+    def text(b):
+        return {"name": b.name, "guid": b.guid, "sha256": b.sha256, "build": b.build}
+    plants, controller = blobs
+    out = {"plants": {m: text(b) for m, b in plants.items()}, "controller": text(controller)}
+    if study.plant in plants:            # as before plant models: the study-level plant's
+        out["plant"] = out["plants"][study.plant]
+    return out
+
+
+def _fmus_text(study, blobs):
+    """``, native FMUs`` for the start line, or each FMU's build where they differ."""
+    if blobs is None:
+        return ""
+    plants, controller = blobs
+    if len({b.build for b in plants.values()} | {controller.build}) == 1:
+        return f", {controller.build} FMUs"
+    # E.g. a native study's nonlinear cells: the pythonfmu plant, with the native controller.
+    parts = [f"{m} plant {b.build}" + ("" if m in NATIVE_PLANTS else " (no native build)")
+             for m, b in plants.items()]
+    return ", FMUs: " + ", ".join(parts + [f"controller {controller.build}"])
+
+
+def _plants_text(study):
+    """``plant linear`` or ``plant models linear, nonlinear (grid axis)`` for the start line."""
+    from .study import PLANT_AXIS
+    models = study.plant_models
+    if PLANT_AXIS in study.parameters:
+        return f"plant model{'s' if len(models) > 1 else ''} {', '.join(models)} (grid axis)"
+    return f"{study.plant} plant"
 
 
 def _count(items, word):

@@ -7,6 +7,7 @@ every key. In short::
     scenario = "experiment"              # a scenario of ``cosim list``
     methods = ["proposed", "conventional"]   # case keys of that scenario
     seeds = 100                          # seeds first_seed .. first_seed + 99 (or a list)
+    plant = "linear"                     # the plant model: linear (default) or nonlinear
     metrics = ["rmse", "settles"]        # default: all of METRICS
 
     [set]                                # fixed in every cell
@@ -17,6 +18,10 @@ every key. In short::
 
     [[grid]]                             # another one, around the same base settings
     "plant.b_u" = { scale = [0.8, 1.0, 1.2] }   # factors of the base value
+
+    [[grid]]                             # the plant model as an axis
+    plant = ["linear", "nonlinear"]
+    "plant.noise_scale" = [0.0, 1.0]
 
 The cells are the union of the sub-grids' points (a point that two sub-grids
 share, e.g. the base settings, is one cell). Every cell's ``params`` holds
@@ -31,6 +36,16 @@ the plant and the controller's design model is a plant coefficient varied on
 its own: ``plant.b_u`` changes the plant while the controller keeps its
 design value ``controller.b_u`` (vary ``controller.b_u`` for the opposite).
 
+The plant model: the study-level ``plant`` (``"linear"``, the identified
+model, or ``"nonlinear"``, the physical table) is every cell's, unless the
+grid has a ``plant`` axis, whose base value it is; a cell then records its
+``"plant"`` like any varied parameter. ``plant.NAME`` is a parameter of
+either model (``plant.b_u`` of the linear plant, ``plant.tau_v`` of the
+nonlinear one). A cell whose plant model lacks one of its parameters drops
+it when it is at its base value (a run of the nonlinear plant gets no
+``b_u``); any other value is an error at load time, naming the parameter,
+the value, the plant model and the sub-grid.
+
 Every mistake is a :class:`StudyError` of one line that names the key, the
 value and what was expected, raised before any run starts. Ranges are the
 FMUs' business: a value an FMU refuses becomes a failed run with the FMU's
@@ -44,16 +59,16 @@ import json
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
-from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
+from plant_fmu.parameters import PLANT_MODELS
 
 from .scenarios import SCENARIOS
 
 __all__ = ["Study", "SubGrid", "StudyError", "METRICS", "DERIVED", "ENGINES", "BUILDS",
-           "load_study", "study_from_dict", "short_form", "parse_value", "SIGMAS"]
+           "PLANT_AXIS", "load_study", "study_from_dict", "short_form", "parse_value", "SIGMAS"]
 
 #: The metrics a study can report (those of the report), in this order.
 METRICS = ("rmse", "convergence_time", "settles", "switches", "peak")
@@ -63,13 +78,19 @@ DERIVED = {"plant.noise_scale": 1.0}
 SIGMAS = ("sigma_z", "sigma_dz", "sigma_p_a", "sigma_p_b")
 ENGINES = ("fmu", "inprocess")
 BUILDS = ("python", "native")
-_DEFAULTS = {"plant": PLANT_DEFAULTS, "controller": CONTROLLER_DEFAULTS}
+#: The grid axis (and study key) that chooses the plant model, a key of PLANT_MODELS.
+PLANT_AXIS = "plant"
+# Every plant parameter of either model, with its default (the linear plant's where both
+# have a name: those shared names have the same default); it types the values.
+_PLANT_NAMES = {name: value for model in reversed(PLANT_MODELS)
+                for name, value in PLANT_MODELS[model].items()}
+_DEFAULTS = {"plant": _PLANT_NAMES, "controller": CONTROLLER_DEFAULTS}
 # Chosen by the study itself, not by a grid: the seeds axis, the methods, the schedule.
 _OWNED = {"plant.seed": "the noise seed is the study's seeds axis (key seeds)",
           "controller.method": "the law is chosen by the study's methods",
           "controller.T_y": "the measurement period is the scenario's schedule"}
 _KEYS = ("name", "description", "scenario", "methods", "seeds", "first_seed", "metrics",
-         "engine", "build", "confidence", "set", "grid", "extends")
+         "engine", "build", "plant", "confidence", "set", "grid", "extends")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
@@ -116,7 +137,11 @@ class Study:
         A subset of :data:`METRICS`.
     engine : {"fmu", "inprocess"}
     build : {"python", "native"} or None
-        The FMUs' build (None in process).
+        The FMUs' build (None in process). The nonlinear plant has a
+        pythonfmu build only: a native study runs it with the native controller.
+    plant : {"linear", "nonlinear"}
+        The study-level plant model: every cell's, or the base value of a
+        ``plant`` grid axis (see :meth:`plant_model`).
     confidence : float
         Level of the summaries' confidence intervals (default 0.95).
     settings : dict
@@ -138,6 +163,7 @@ class Study:
     metrics: tuple = METRICS
     engine: str = "fmu"
     build: str | None = "python"
+    plant: str = "linear"
     confidence: float = 0.95
     settings: dict = field(default_factory=dict)
     subgrids: tuple = ()
@@ -152,6 +178,55 @@ class Study:
     def case(self, method):
         """The base scenario's :class:`~cosim.scenarios.Case` of ``method``."""
         return _cases(SCENARIOS[self.scenario])[method]
+
+    def plant_model(self, cell):
+        """The plant model of cell ``cell``: its ``plant`` axis value, else :attr:`plant`.
+
+        Parameters
+        ----------
+        cell : int
+            Index into :attr:`cells`.
+
+        Returns
+        -------
+        str
+            A key of :data:`plant_fmu.parameters.PLANT_MODELS`.
+        """
+        return self.cells[cell].get(PLANT_AXIS) or self.plant
+
+    @property
+    def plant_models(self):
+        """The plant models the cells use, in the order of ``PLANT_MODELS``."""
+        used = {self.plant_model(i) for i in range(len(self.cells))}
+        return tuple(m for m in PLANT_MODELS if m in used)
+
+    def with_plant(self, model, where=None):
+        """This study with another study-level plant model (``cosim sweep --plant``).
+
+        Parameters
+        ----------
+        model : str
+            A key of :data:`plant_fmu.parameters.PLANT_MODELS`.
+        where : str, optional
+            What to name in an error (default ``"--plant MODEL"``).
+
+        Returns
+        -------
+        Study
+
+        Raises
+        ------
+        StudyError
+            An unknown model, a study whose grid has a ``plant`` axis, or a
+            cell parameter off its base value that ``model`` lacks.
+        """
+        where = where or f"--plant {model}"
+        if PLANT_AXIS in self.parameters:
+            raise StudyError(f"{where}: the study's grid has a plant axis, which chooses each "
+                             f"cell's plant model")
+        study = replace(self, plant=_plant_key(model, where))
+        _check_plants(study, where)
+        return study
 
     def run_parameters(self, cell, method, seed):
         """The plant's and the controller's parameters of one run.
@@ -169,31 +244,38 @@ class Study:
         -------
         plant, controller : dict
             FMU parameters by name: the case's, then :attr:`settings`, then the
-            cell's values (derived ones turned into the FMU's own).
+            cell's values (derived ones turned into the FMU's own); the plant's
+            are those of the cell's plant model (:meth:`plant_model`).
         """
         case = self.case(method)
+        model = self.plant_model(cell)
         params = {"plant": dict(case.plant), "controller": dict(case.controller)}
-        _apply(params, self.settings)
-        _apply(params, self.cells[cell])
-        params["plant"]["seed"] = int(seed)
-        return params["plant"], params["controller"]
+        _apply(params, self.settings, model)
+        _apply(params, self.cells[cell], model)
+        # The other model's parameters, at their base values (load time checked that):
+        # this plant has no such parameter, so they mean nothing to it.
+        known = PLANT_MODELS[model]
+        plant = {name: value for name, value in params["plant"].items() if name in known}
+        plant["seed"] = int(seed)
+        return plant, params["controller"]
 
     def definition(self):
         """The study as plain JSON-able data (recorded in the store)."""
         return {"name": self.name, "scenario": self.scenario, "methods": list(self.methods),
                 "parameters": list(self.parameters), "cells": [dict(c) for c in self.cells],
                 "seeds": list(self.seeds), "metrics": list(self.metrics),
-                "engine": self.engine, "build": self.build, "confidence": self.confidence,
+                "engine": self.engine, "build": self.build, "plant": self.plant,
+                "confidence": self.confidence,
                 "settings": dict(self.settings), "description": self.description,
                 "subgrids": [{"parameters": list(g.parameters), "cells": list(g.cells)}
                              for g in self.subgrids]}
 
 
-def _apply(params, values):
+def _apply(params, values, model="linear"):
     scale = None
     for name, value in values.items():
-        if value is None:
-            continue                    # the method keeps its own base value
+        if value is None or name == PLANT_AXIS:
+            continue                    # the method keeps its own base value; not a parameter
         if name == "plant.noise_scale":
             scale = value
             continue
@@ -202,11 +284,65 @@ def _apply(params, values):
     if scale is not None:
         plant = params["plant"]
         for sigma in SIGMAS:
-            plant[sigma] = plant.get(sigma, PLANT_DEFAULTS[sigma]) * scale
+            plant[sigma] = plant.get(sigma, PLANT_MODELS[model][sigma]) * scale
 
 
 def _cases(scenario):
     return {case.key: case for case in scenario.cases}
+
+
+# -- the plant model ---------------------------------------------------------------------------
+
+def _plant_key(model, where):
+    """The study-level ``plant``: a plant model's name, or StudyError naming the allowed ones."""
+    if not isinstance(model, str) or model not in PLANT_MODELS:
+        raise StudyError(f"{where}: plant = {model!r}: expected a plant model, one of "
+                         f"{', '.join(PLANT_MODELS)}")
+    return model
+
+
+def _lacks(name, model):
+    """Why ``name`` cannot be set on the ``model`` plant, or "" when it can."""
+    role, _, bare = name.partition(".")
+    if role != "plant" or not bare or name in DERIVED or bare in PLANT_MODELS[model]:
+        return ""
+    owners = [m for m in PLANT_MODELS if bare in PLANT_MODELS[m]]
+    return (f"is a parameter of the {' and '.join(owners)} plant only; the {model} plant has "
+            f"no {bare}")
+
+
+def _check_plants(study, where):
+    """Every plant parameter a run would get belongs to its cell's plant model.
+
+    A cell's parameter that its plant model lacks is fine at its base value
+    (:meth:`Study.run_parameters` drops it); a value of ``[set]`` or of the
+    scenario's cases is every cell's, so a model that lacks it cannot run.
+    """
+    used = study.plant_models
+    for method in study.methods:
+        for bare, value in study.case(method).plant.items():
+            for model in used:
+                why = _lacks(f"plant.{bare}", model)
+                if why:
+                    raise StudyError(f"{where}: scenario {study.scenario!r}, method {method!r} "
+                                     f"sets plant.{bare} = {value!r}, which {why}")
+    for name, value in study.settings.items():
+        for model in used:
+            why = _lacks(name, model)
+            if why:
+                raise StudyError(f"{where}: set: {name} = {value!r} {why} (vary it in a "
+                                 f"sub-grid of that plant instead)")
+    grids = study.subgrids
+    for i, grid in enumerate(grids):
+        at = f"{where}: grid[{i}]" if len(grids) > 1 else f"{where}: grid"
+        for index in grid.cells:
+            model = study.plant_model(index)
+            for name, value in study.cells[index].items():
+                if value is None or value == study.base.get(name):
+                    continue            # the base value: dropped for a plant that lacks it
+                why = _lacks(name, model)
+                if why:
+                    raise StudyError(f"{at}: {name} = {value!r} {why}")
 
 
 # -- parameters and values ---------------------------------------------------------------------
@@ -215,6 +351,8 @@ def _default(name, where):
     """The default of a study parameter (its type decides what values it takes)."""
     if name in DERIVED:
         return DERIVED[name]
+    if name == PLANT_AXIS:
+        return "linear"
     if name in _OWNED:
         raise StudyError(f"{where}: {name} cannot be varied: {_OWNED[name]}")
     role, dot, bare = name.partition(".")
@@ -235,6 +373,8 @@ def _default(name, where):
 
 
 def _kind(default):
+    if isinstance(default, str):
+        return f"a plant model, one of {', '.join(PLANT_MODELS)}"
     if isinstance(default, bool):
         return "true or false"
     if isinstance(default, int):
@@ -244,6 +384,10 @@ def _kind(default):
 
 def _typed(name, value, default, where):
     """``value`` as the parameter's type, or StudyError naming what was expected."""
+    if isinstance(default, str):        # the plant axis: a model's name
+        if not isinstance(value, str) or value not in PLANT_MODELS:
+            raise StudyError(f"{where}: {name} = {value!r}: expected {_kind(default)}")
+        return value
     ok = (isinstance(value, bool) if isinstance(default, bool) else
           isinstance(value, int) and not isinstance(value, bool) if isinstance(default, int)
           else isinstance(value, (int, float)) and not isinstance(value, bool))
@@ -262,18 +406,21 @@ def parse_value(name, text, where="--param"):
     Parameters
     ----------
     name : str
-        ``plant.NAME``, ``controller.NAME`` or a derived name.
+        ``plant.NAME``, ``controller.NAME``, a derived name or ``plant`` (the
+        plant model).
     text : str
-        E.g. ``"-1.5e5"``, ``"true"``, ``"2"``.
+        E.g. ``"-1.5e5"``, ``"true"``, ``"2"``, ``"nonlinear"``.
     where : str
         What to name in an error (the option).
 
     Returns
     -------
-    bool, int or float
+    bool, int, float or str
     """
     default = _default(name, where)
     low = text.strip().lower()
+    if isinstance(default, str):
+        return _typed(name, text.strip(), default, where)
     if isinstance(default, bool):
         if low in ("true", "1", "yes", "on"):
             return True
@@ -312,8 +459,14 @@ def _scenario_methods(scenario, methods, where):
     return tuple(methods)
 
 
-def _base_values(scenario, methods, settings, name):
-    """The value ``name`` has in each method's runs without a grid, or None if they differ."""
+def _base_values(scenario, methods, settings, name, plant="linear"):
+    """The value ``name`` has in each method's runs without a grid, or None if they differ.
+
+    ``plant`` is the study-level plant model: the base value of the ``plant``
+    axis, and the model whose default a plant parameter has first.
+    """
+    if name == PLANT_AXIS:
+        return plant
     cases = _cases(SCENARIOS[scenario])
     values = set()
     for method in methods:
@@ -322,7 +475,9 @@ def _base_values(scenario, methods, settings, name):
             values.add(settings.get(name, DERIVED[name]))
             continue
         role, bare = name.split(".", 1)
-        values.add(settings.get(name, params[role].get(bare, _DEFAULTS[role][bare])))
+        default = (PLANT_MODELS[plant].get(bare, _PLANT_NAMES[bare]) if role == "plant"
+                   else _DEFAULTS[role][bare])
+        values.add(settings.get(name, params[role].get(bare, default)))
     return values.pop() if len(values) == 1 else None
 
 
@@ -400,6 +555,7 @@ def study_from_dict(data, where="study"):
     build = data.get("build", "python")
     if build not in BUILDS:
         raise StudyError(f"{where}: build = {build!r}: expected one of {', '.join(BUILDS)}")
+    plant = _plant_key(data.get("plant", "linear"), where)
     confidence = data.get("confidence", 0.95)
     if (isinstance(confidence, bool) or not isinstance(confidence, (int, float))
             or not 0 < confidence < 1):
@@ -411,6 +567,9 @@ def study_from_dict(data, where="study"):
     settings = data.get("set", {})
     if not isinstance(settings, dict):
         raise StudyError(f"{where}: set must be a table of parameter = value")
+    if PLANT_AXIS in settings:
+        raise StudyError(f"{where}: set: plant is the plant model: give it as the study's key "
+                         f"plant = {settings[PLANT_AXIS]!r} (or a grid axis), not in [set]")
     settings = {n: _typed(n, v, _default(n, f"{where}: set"), f"{where}: set")
                 for n, v in settings.items()}
     grids = data.get("grid")
@@ -429,18 +588,18 @@ def study_from_dict(data, where="study"):
             _default(pname, at)                          # the name first, then the values
             if pname in settings:
                 raise StudyError(f"{at}: {pname} is also fixed by [set]; keep one of the two")
-            base = _base_values(scenario, methods, settings, pname)
+            base = _base_values(scenario, methods, settings, pname, plant)
             axes[-1][pname] = _axis(pname, spec, base, at)
     return _assemble(name, scenario, methods, seeds, tuple(metrics), engine, build,
-                     float(confidence), settings, axes, description)
+                     float(confidence), settings, axes, description, plant, where)
 
 
 def _assemble(name, scenario, methods, seeds, metrics, engine, build, confidence, settings,
-              axes, description=""):
+              axes, description="", plant="linear", where="study"):
     parameters = []
     for axis in axes:
         parameters += [p for p in axis if p not in parameters]
-    base = {p: _base_values(scenario, methods, settings, p) for p in parameters}
+    base = {p: _base_values(scenario, methods, settings, p, plant) for p in parameters}
     cells, index, subgrids = [], {}, []
     for axis in axes:
         members = []
@@ -452,11 +611,13 @@ def _assemble(name, scenario, methods, seeds, metrics, engine, build, confidence
                 cells.append(cell)
             members.append(index[key])
         subgrids.append(SubGrid(tuple(axis), tuple(members)))
-    return Study(name=name, scenario=scenario, methods=methods, parameters=tuple(parameters),
-                 cells=tuple(cells), seeds=seeds, metrics=metrics, engine=engine,
-                 build=None if engine == "inprocess" else build, confidence=confidence,
-                 settings=settings, subgrids=tuple(subgrids), base=base,
-                 description=description)
+    study = Study(name=name, scenario=scenario, methods=methods, parameters=tuple(parameters),
+                  cells=tuple(cells), seeds=seeds, metrics=metrics, engine=engine,
+                  build=None if engine == "inprocess" else build, plant=plant,
+                  confidence=confidence, settings=settings, subgrids=tuple(subgrids),
+                  base=base, description=description)
+    _check_plants(study, where)
+    return study
 
 
 def _seeds(seeds, first, where):
@@ -523,7 +684,7 @@ def _read_toml(path, where):
 
 
 def short_form(name, scenario, methods, params, seeds=10, first_seed=1, metrics=None,
-               settings=(), engine="fmu", build="python"):
+               settings=(), engine="fmu", build="python", plant="linear"):
     """A study from the command line's short form (``cosim sweep --scenario ... --param ...``).
 
     Parameters
@@ -534,13 +695,16 @@ def short_form(name, scenario, methods, params, seeds=10, first_seed=1, metrics=
     methods : str
         Comma-separated case keys, e.g. ``"proposed,conventional"``.
     params : list of str
-        ``["NAME=V1,V2,...", ...]``: one sub-grid, the product of these axes.
+        ``["NAME=V1,V2,...", ...]``: one sub-grid, the product of these axes
+        (``plant=linear,nonlinear`` makes the plant model an axis).
     seeds, first_seed : int
     metrics : str, optional
         Comma-separated metric names (default: all).
     settings : list of str
         ``["NAME=VALUE", ...]`` fixed in every cell.
     engine, build : str
+    plant : {"linear", "nonlinear"}
+        The study-level plant model.
 
     Returns
     -------
@@ -567,7 +731,7 @@ def short_form(name, scenario, methods, params, seeds=10, first_seed=1, metrics=
     data = {"name": name, "scenario": scenario,
             "methods": [m.strip() for m in methods.split(",") if m.strip()],
             "seeds": seeds, "first_seed": first_seed, "engine": engine, "build": build,
-            "set": fixed, "grid": [grid] if grid else []}
+            "plant": plant, "set": fixed, "grid": [grid] if grid else []}
     if metrics:
         data["metrics"] = [m.strip() for m in metrics.split(",") if m.strip()]
     return study_from_dict(data, "command line")

@@ -14,8 +14,11 @@ rmse"``, ``"verdict map"``) that the tests use to find them.
   the proposed method is significantly better, worse or neither (from the
   paired RMSE interval), with the mean difference written in.
 
-Parameters with non-numeric values (or a mix) are placed at equal spacing and
-labelled with their values.
+Parameters with non-numeric values (or a mix), such as the plant model axis
+``plant`` (``"linear"``, ``"nonlinear"``) or a Boolean, are placed at equal
+spacing and labelled with their values; there each method's means are points
+with their interval as a vertical bar (a line between two plant models would
+suggest values in between), the methods side by side around each category.
 """
 
 from __future__ import annotations
@@ -49,6 +52,8 @@ VERDICT_CODES = {"better": 0, "neither": 1, "worse": 2}
 VERDICT_COLORS = ("tab:green", "0.85", "tab:red")
 #: Units of the derived study parameters (not FMU variables).
 _DERIVED_UNITS = {"plant.noise_scale": "1"}
+#: Axis labels of the study parameters that are not numbers with a unit.
+_LABELS = {"plant": "plant model"}
 
 
 def parameter_label(name):
@@ -57,15 +62,19 @@ def parameter_label(name):
     Parameters
     ----------
     name : str
-        ``"plant.NAME"`` or ``"controller.NAME"`` (an FMU parameter) or a derived
-        study parameter such as ``"plant.noise_scale"``.
+        ``"plant.NAME"`` or ``"controller.NAME"`` (an FMU parameter, of either
+        plant model), a derived study parameter such as ``"plant.noise_scale"``,
+        or ``"plant"`` (the plant model axis).
 
     Returns
     -------
     str
         The name with the unit from the FMU's variable table in brackets
-        (``[-]`` for dimensionless, none if the unit is unknown).
+        (``[-]`` for dimensionless, none if the unit is unknown);
+        ``"plant model"`` for the plant axis.
     """
+    if name in _LABELS:
+        return _LABELS[name]
     unit = _DERIVED_UNITS.get(name)
     if unit is None:
         role, _, var = name.partition(".")
@@ -77,15 +86,17 @@ def parameter_label(name):
 
 def _fmu_units(role):
     try:
-        if role == "plant":
-            from plant_fmu.slave import VARIABLES
+        if role == "plant":         # both plant models' variables (the shared ones agree)
+            from plant_fmu.nonlinear_slave import VARIABLES as NONLINEAR
+            from plant_fmu.slave import VARIABLES as LINEAR
+            variables = NONLINEAR + LINEAR
         elif role == "controller":
-            from controller_fmu.slave import VARIABLES
+            from controller_fmu.slave import VARIABLES as variables
         else:
             return {}
     except ImportError:             # the FMU glue needs pythonfmu; labels then go without
         return {}
-    return {v.name: v.unit for v in VARIABLES}
+    return {v.name: v.unit for v in variables}
 
 
 def _positions(values):
@@ -111,6 +122,20 @@ def _band(ax, x, mean, low, high, label, style):
     if ok.any():
         ax.fill_between(x, np.where(ok, low, np.nan), np.where(ok, high, np.nan), color=color,
                         alpha=0.2, lw=0)
+
+
+#: Horizontal offset between the methods' points at a categorical value [category widths].
+_DODGE = 0.12
+
+
+def _points(ax, x, mean, low, high, label, style):
+    """Means as points and intervals as vertical bars: the band of a categorical axis."""
+    color = style.get("color", "black")
+    ax.plot(x, mean, marker="o", ms=5, linestyle="none", label=label, color=color)
+    ok = ~np.isnan(low)
+    if ok.any():
+        ax.vlines(x[ok], low[ok], high[ok], color=color, lw=2, alpha=0.6,
+                  label=f"_{label} interval")
 
 
 def _tick(value):
@@ -151,6 +176,7 @@ def line_figure(cells, parameter, methods, metrics, confidence=0.95, title=None,
     """
     values = [c["params"][parameter] for c in cells]
     x, ticks = _positions(values)
+    draw = _band if ticks is None else _points
     with_diff = PROPOSED in methods and CONVENTIONAL in methods
     panels = list(metrics) + (["difference rmse"] if with_diff else [])
     ncols = 2 if len(panels) > 1 else 1
@@ -165,22 +191,25 @@ def line_figure(cells, parameter, methods, metrics, confidence=0.95, title=None,
             mean, low, high = _stat_arrays([(c["difference"] or {}).get("rmse") for c in cells],
                                            1e6)
             ax.axhline(0, color="black", lw=0.8, label="no difference")
-            _band(ax, x, mean, low, high, f"proposed - conventional, {pct} paired interval",
-                  {"color": "tab:purple"})
+            draw(ax, x, mean, low, high, f"proposed - conventional, {pct} paired interval",
+                 {"color": "tab:purple"})
             ax.set_ylabel("RMSE difference, proposed - conventional [um]", fontsize=8)
             ax.set_title("below 0: the proposed method has the smaller RMSE", fontsize=9)
         else:
             label, scale = METRIC_AXES[panel]
-            for m in methods:
+            for j, m in enumerate(methods):
                 stats_list = [c["methods"][m]["metrics"].get(panel) for c in cells]
                 mean, low, high = _stat_arrays(stats_list, scale)
-                _band(ax, x, mean, low, high, m, _STYLES.get(m, {"color": _COLORS.get(m)}))
+                # Side by side at a category, so that equal intervals do not hide each other.
+                at = x if ticks is None else x + _DODGE * (j - (len(methods) - 1) / 2)
+                draw(ax, at, mean, low, high, m, _STYLES.get(m, {"color": _COLORS.get(m)}))
             ax.set_ylabel(label, fontsize=8)
             kind = "Wilson" if panel == "settles" else "Student t"
             ax.set_title(f"mean and {pct} interval ({kind})", fontsize=9)
         ax.set_xlabel(parameter_label(parameter))
         if ticks is not None:
             ax.set_xticks(x, ticks)
+            ax.set_xlim(x[0] - 0.5, x[-1] + 0.5)
         elif all(isinstance(v, numbers.Integral) for v in values):
             # Integer parameters are choices (an interpretation, a horizon): tick each one.
             ax.set_xticks(x, [str(v) for v in values])

@@ -31,7 +31,9 @@ belongs to every line).
     {"format": 1,
      "study": {"name", "scenario", "methods": [...], "parameters": [...],
                "metrics": [...],          # summarised: the study's, plus rmse and settles
-               "seeds": {"count", "first", "last"}, "engine", "build", "confidence"},
+               "seeds": {"count", "first", "last"}, "engine", "build", "confidence",
+               "plant",                   # the study-level plant model (or null)
+               "plant_models": [...]},    # the plant models of the cells
      "intervals": {"mean", "share", "convergence_time", "paired", "verdict"},  # in words
      "runs": {"total", "ok", "failed"},
      "cells": [                           # one per grid cell, by index
@@ -57,6 +59,11 @@ belongs to every line).
 
 The statistics are those of :mod:`cosim.study_stats` (see there for the
 methods); ``conclusions`` is :func:`cosim.study_stats.conclusions`.
+
+A categorical parameter, such as the plant model axis ``plant`` (``"linear"``,
+``"nonlinear"``) or a Boolean, is a column of the tables like any other; its
+cells keep the grid's order, and the figures place its values at equal
+spacing.
 """
 
 from __future__ import annotations
@@ -68,6 +75,8 @@ import os
 import re
 from collections import Counter
 from pathlib import Path
+
+from plant_fmu.parameters import PLANT_MODELS
 
 from . import study_figures
 from .study_stats import (CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize)
@@ -176,6 +185,13 @@ def _attr(study, name, default):
     return default if value is None else value
 
 
+def _plant_models(study, cells):
+    """The plant models of the cells: their ``plant`` values, else the study's plant (or [])."""
+    plant = _attr(study, "plant", None)
+    models = [c["params"].get("plant", plant) for c in cells]
+    return list(dict.fromkeys(m for m in models if m is not None))
+
+
 def _seeds(study, rows):
     seeds = list(_attr(study, "seeds", ())) or sorted({r["seed"] for r in rows})
     return {"count": len(seeds), "first": seeds[0] if seeds else None,
@@ -225,7 +241,8 @@ def summary_data(study, rows):
                       "parameters": list(_attr(study, "parameters", ())),
                       "metrics": summarised, "seeds": _seeds(study, rows),
                       "engine": _attr(study, "engine", None), "build": _attr(study, "build", None),
-                      "confidence": confidence},
+                      "confidence": confidence, "plant": _attr(study, "plant", None),
+                      "plant_models": _plant_models(study, cells)},
             "intervals": dict(INTERVALS),
             "runs": {"total": len(rows), "ok": len(rows) - failed, "failed": failed},
             "cells": cells, "subgrids": subs, "figures": []}
@@ -258,8 +275,29 @@ def _value_text(v):
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
-def _params_text(params):
-    return ", ".join(f"{k} = {_value_text(v)}" for k, v in params.items()) or "(base scenario)"
+def _owners(name):
+    """The plant models that have the parameter ``name`` (all of them for other names)."""
+    role, _, bare = name.partition(".")
+    owners = [m for m, names in PLANT_MODELS.items() if bare in names]
+    return owners if role == "plant" and owners else list(PLANT_MODELS)
+
+
+def _fixed_text(data, sub):
+    """A sub-grid's fixed values; one a plant model of its cells lacks says whose it is.
+
+    Such a value is the cell's base value, which the runs of that plant model
+    do not get (:meth:`cosim.study.Study.run_parameters` drops it).
+    """
+    by_cell = {c["cell"]: c for c in data["cells"]}
+    plant = data["study"].get("plant")
+    models = {by_cell[i]["params"].get("plant", plant) for i in sub["cells"]} - {None}
+    parts = []
+    for k, v in sub["fixed"].items():
+        owners = _owners(k)
+        only = (f" ({' and '.join(owners)} plant only)"
+                if models and not models <= set(owners) else "")
+        parts.append(f"{k} = {_value_text(v)}{only}")
+    return ", ".join(parts) or "(base scenario)"
 
 
 def _method_cell(metric, stat):
@@ -345,10 +383,18 @@ def _in_words(data):
         flips = _where(data, sub, "settles", "flips")
         if flips:
             parts.append(f"more runs that never settle at {', '.join(flips)}")
-        fixed = f" (fixed: {_params_text(sub['fixed'])})" if sub["fixed"] else ""
+        fixed = f" (fixed: {_fixed_text(data, sub)})" if sub["fixed"] else ""
         lines.append(f"- along {', '.join(f'`{p}`' for p in sub['parameters'])}{fixed}: "
                      + ("; ".join(parts) if parts else "no cell with a verdict") + ".")
     return lines
+
+
+def _plants_text(s):
+    """``"linear plant; "``, ``"plant models linear, nonlinear (the plant axis); "`` or ""."""
+    models = s.get("plant_models") or []
+    if "plant" in s.get("parameters", ()):
+        return f"plant models {', '.join(models)} (the `plant` axis); "
+    return f"{models[0]} plant; " if len(models) == 1 else ""
 
 
 def markdown(data):
@@ -358,8 +404,11 @@ def markdown(data):
     seed_text = (f"{seeds['count']} seeds ({seeds['first']} .. {seeds['last']})"
                  if seeds["count"] else "no seeds")
     build = f", {s['build']} build" if s.get("build") else ""
+    if s.get("build") == "native" and "nonlinear" in (s.get("plant_models") or []):
+        build += " (the nonlinear plant: its pythonfmu FMU, it has no native build)"
     lines = [f"# Study `{s['name']}`", "",
              f"Base scenario `{s['scenario']}`; methods {', '.join(s['methods'])}; "
+             f"{_plants_text(s)}"
              f"{len(data['cells'])} grid cells in {len(data['subgrids'])} sub-grid(s); "
              f"{seed_text} per cell and method; engine {s['engine']}{build}; "
              f"{data['runs']['total']} runs, {data['runs']['failed']} failed (excluded from "
@@ -374,7 +423,7 @@ def markdown(data):
         varied = ", ".join(f"`{p}`" for p in sub["parameters"]) or "nothing (one cell)"
         lines += [f"## Sub-grid {k}: {varied}", ""]
         if sub["fixed"]:
-            lines += [f"Fixed: {_params_text(sub['fixed'])}.", ""]
+            lines += [f"Fixed: {_fixed_text(data, sub)}.", ""]
         lines += [_table(data, sub), ""]
         if sub["figure"]:
             lines += [f"![sub-grid {k}]({sub['figure']})", ""]

@@ -18,6 +18,11 @@
   rerun computes only the runs the store lacks.
 - A run an FMU (or the in-process core) refuses is a row with status
   ``failed`` and the refusal's text; the sweep goes on.
+- The plant model: each run's is its cell's (:meth:`cosim.study.Study.plant_model`).
+  The FMUs shipped are the controller and one plant FMU per plant model the
+  study uses, ``blobs = ({model: FmuBlob}, controller FmuBlob)`` (a single
+  plant FmuBlob stands for the study-level plant model); a run uses the FMU
+  of its plant model.
 """
 
 from __future__ import annotations
@@ -81,6 +86,7 @@ class RunSpec:
     build: str | None
     plant_guid: str | None
     controller_guid: str | None
+    plant_model: str = "linear"
 
 
 @dataclass(frozen=True)
@@ -137,20 +143,63 @@ class SweepResult:
 
 
 def fmu_blobs(plant_path, controller_path):
-    """Check a plant/controller FMU pair and read both files for shipping.
+    """Check plant and controller FMUs and read the files for shipping.
+
+    Parameters
+    ----------
+    plant_path : path-like or dict
+        The plant FMU, or ``{plant model: path}``: one plant FMU per plant
+        model of the study (``"linear"``, ``"nonlinear"``).
+    controller_path : path-like
 
     Returns
     -------
-    (FmuBlob, FmuBlob)
+    plants : FmuBlob or dict
+        The plant's blob, or ``{plant model: FmuBlob}`` for a dict.
+    controller : FmuBlob
 
     Raises
     ------
     FileNotFoundError, cosim.fmi.FmuFileError, ValueError
-        As :class:`cosim.runner.FmuPair` (missing file, not an FMU, wrong role).
+        As :class:`cosim.runner.FmuPair` (missing file, not an FMU, wrong
+        role), or a built plant FMU of another plant model than its key.
     """
     from .runner import FmuPair
-    FmuPair(plant_path, controller_path).close()      # the checks, before any run
-    return FmuBlob.read(plant_path), FmuBlob.read(controller_path)
+    if not isinstance(plant_path, dict):
+        FmuPair(plant_path, controller_path).close()      # the checks, before any run
+        return FmuBlob.read(plant_path), FmuBlob.read(controller_path)
+    plants = {}
+    for model, path in plant_path.items():
+        _check_plant(model, path, controller_path)
+        plants[model] = FmuBlob.read(path)
+    return plants, FmuBlob.read(controller_path)
+
+
+def _check_plant(model, path, controller_path):
+    """FmuPair's checks, and that a built plant FMU is the one of ``model``."""
+    from .runner import FmuPair, plant_model_of
+    pair = FmuPair(path, controller_path)
+    try:
+        name = pair.plant.model_description.modelName
+    finally:
+        pair.close()
+    built = plant_model_of(name)
+    # Another FMU with the plant's interface may stand for a model; a built plant of the
+    # other model would refuse the parameters or, worse, run the wrong physics.
+    if built is not None and built != model:
+        raise ValueError(f"{path} is the {built} plant (model {name}), not the {model} one")
+
+
+def _plants(study, blobs):
+    """``{plant model: FmuBlob}`` for every plant model ``study`` uses, from ``blobs``."""
+    plants = blobs[0]
+    if isinstance(plants, FmuBlob):
+        plants = {study.plant: plants}
+    missing = [m for m in study.plant_models if m not in plants]
+    if missing:
+        raise ValueError(f"study {study.name!r} runs the {missing[0]} plant, but no FMU of it "
+                         f"is given (FMUs of: {', '.join(plants) or 'none'})")
+    return plants
 
 
 def plan_runs(study, blobs=None):
@@ -159,25 +208,31 @@ def plan_runs(study, blobs=None):
     Parameters
     ----------
     study : cosim.study.Study
-    blobs : (FmuBlob, FmuBlob), optional
-        The plant and controller FMUs; needed for ``study.engine == "fmu"``.
+    blobs : (plants, FmuBlob), optional
+        The plant FMUs and the controller FMU; needed for ``study.engine ==
+        "fmu"``. ``plants`` is ``{plant model: FmuBlob}`` with every plant
+        model the study uses, or one FmuBlob for the study-level plant model.
 
     Returns
     -------
     list of RunSpec
         ``run_id`` is a hash of the study name, the method, the seed, the
-        engine, the build, both FMUs' GUIDs and SHA-256, the schedule and every
-        parameter of the run: the same run gets the same id in every sweep (an
-        edited study finds its stored runs again), and rebuilt FMUs make new
-        runs.
+        engine, the build, both FMUs' GUIDs and SHA-256, the schedule, every
+        parameter of the run and, for a plant model other than the linear
+        one, the plant model: the same run gets the same id in every sweep
+        (an edited study finds its stored runs again; a plant axis added to a
+        study keeps the ids of its linear runs), and rebuilt FMUs make new
+        runs. ``build`` is the build of the run's plant FMU.
     """
     fmu = study.engine == "fmu"
     if fmu and blobs is None:
         raise ValueError("a study with engine 'fmu' needs the FMUs (blobs)")
-    plant_blob, controller_blob = blobs if fmu else (None, None)
-    build = plant_blob.build if fmu else None
+    plants, controller_blob = (_plants(study, blobs), blobs[1]) if fmu else ({}, None)
     specs = []
     for cell_index, cell in enumerate(study.cells):
+        model = study.plant_model(cell_index)
+        plant_blob = plants.get(model)
+        build = plant_blob.build if fmu else None
         for method in study.methods:
             schedule = study.case(method).schedule
             for seed in study.seeds:
@@ -189,13 +244,16 @@ def plan_runs(study, blobs=None):
                             "schedule": [schedule.T_plant, schedule.T_y, schedule.stop_time,
                                          schedule.start_time, schedule.master_delay],
                             "plant": plant, "controller": controller}
+                if model != "linear":
+                    # Only here: the linear runs keep the ids they had before plant models.
+                    identity["plant_model"] = model
                 run_id = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()
                                         ).hexdigest()[:32]
                 specs.append(RunSpec(
                     run_id, study.name, cell_index, dict(cell), method, int(seed), schedule,
                     plant, controller, float(plant.get("impulse_time", 1.0)), study.engine,
                     build, plant_blob.guid if fmu else None,
-                    controller_blob.guid if fmu else None))
+                    controller_blob.guid if fmu else None, model))
     return specs
 
 
@@ -270,7 +328,8 @@ def _run_one(spec, plant_fmu, controller_fmu, worker):
             data = run_cosim(spec.schedule, plant_fmu, controller_fmu, spec.plant,
                              spec.controller)
         else:
-            data = run_inprocess(spec.schedule, spec.plant, spec.controller)
+            data = run_inprocess(spec.schedule, spec.plant, spec.controller,
+                                 plant_model=spec.plant_model)
         metrics, status, message = run_metrics(data, spec.impulse_time), "ok", ""
     except FmuCallError as exc:         # the FMU refused: its own message
         metrics, status, message = _failed_metrics(), "failed", str(exc)
@@ -293,19 +352,43 @@ def run_chunk(specs, plant_blob=None, controller_blob=None):
     Parameters
     ----------
     specs : list of RunSpec
-    plant_blob, controller_blob : FmuBlob, optional
-        The FMUs, for runs with engine ``"fmu"``.
+    plant_blob : FmuBlob or dict, optional
+        The plant FMU of every run, or ``{plant model: FmuBlob}`` (each run
+        takes its ``plant_model``'s), for runs with engine ``"fmu"``.
+    controller_blob : FmuBlob, optional
+        The controller FMU, for runs with engine ``"fmu"``.
 
     Returns
     -------
     list of dict
         One row per spec (see :mod:`cosim.study_store`).
+
+    Raises
+    ------
+    ValueError
+        A run whose plant model has no FMU here, or whose plant GUID is not
+        that FMU's (the specs were planned with other FMUs).
     """
     needs_fmus = any(s.engine == "fmu" for s in specs)
-    plant = _extracted(plant_blob) if needs_fmus else None
     controller = _extracted(controller_blob) if needs_fmus else None
     worker = _worker_name()
-    return [_run_one(spec, plant, controller, worker) for spec in specs]
+    rows = []
+    for spec in specs:
+        plant = _plant_fmu(spec, plant_blob) if spec.engine == "fmu" else None
+        rows.append(_run_one(spec, plant, controller, worker))
+    return rows
+
+
+def _plant_fmu(spec, plant_blob):
+    """The worker's extraction of the plant FMU of ``spec``'s plant model."""
+    blob = plant_blob.get(spec.plant_model) if isinstance(plant_blob, dict) else plant_blob
+    if blob is None:
+        raise ValueError(f"run {spec.run_id}: no FMU of the {spec.plant_model} plant was "
+                         f"shipped")
+    if blob.guid != spec.plant_guid:
+        raise ValueError(f"run {spec.run_id}: planned with plant FMU {spec.plant_guid}, "
+                         f"shipped {blob.guid}")
+    return _extracted(blob)
 
 
 def dask_setup(worker):
@@ -410,8 +493,9 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
     study : cosim.study.Study
     store_path : path-like
         The SQLite file (created if missing).
-    blobs : (FmuBlob, FmuBlob), optional
-        The plant and controller FMUs (engine ``"fmu"``), from :func:`fmu_blobs`.
+    blobs : (plants, FmuBlob), optional
+        The plant FMUs and the controller FMU (engine ``"fmu"``), from
+        :func:`fmu_blobs`; ``plants`` as in :func:`plan_runs`.
     scheduler : str, optional
         An existing scheduler's address; None starts a LocalCluster.
     workers : int, optional
@@ -457,7 +541,8 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
         if todo:
             n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
             size = chunk or max(1, min(MAX_CHUNK, math.ceil(len(todo) / (4 * n_workers))))
-            computed, seconds = _execute(client, todo, size, blobs, store, tqdm, progress,
+            shipped = (_plants(study, blobs), blobs[1]) if study.engine == "fmu" else None
+            computed, seconds = _execute(client, todo, size, shipped, store, tqdm, progress,
                                          study.name)
         rows = store.rows(study.name, wanted)
         failed = sum(r["status"] == "failed" for r in rows)
@@ -475,9 +560,13 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
 
 def _execute(client, todo, size, blobs, store, tqdm, progress, name):
     from distributed import as_completed
-    shipped = ((client.scatter(blobs[0], broadcast=True, hash=True),
-                client.scatter(blobs[1], broadcast=True, hash=True))
-               if todo[0].engine == "fmu" else (None, None))
+    shipped = (None, None)
+    if todo[0].engine == "fmu":
+        # Only the plant FMUs of the runs to do; Dask resolves the futures inside the dict.
+        models = {s.plant_model for s in todo}
+        shipped = ({m: client.scatter(b, broadcast=True, hash=True)
+                    for m, b in blobs[0].items() if m in models},
+                   client.scatter(blobs[1], broadcast=True, hash=True))
     futures = []
     for part in _chunks(todo, size):
         key = "cosim-runs-" + hashlib.sha256("".join(s.run_id for s in part).encode()

@@ -1,6 +1,7 @@
 """Study definitions: the TOML parser, the grid it spans, the runs' parameters, its errors."""
 
 import itertools
+import json
 import tomllib
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.scenarios import SCENARIOS
 from cosim.study import SIGMAS, StudyError, load_study, short_form, study_from_dict
 from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
+from plant_fmu.parameters import NONLINEAR_DEFAULT_PARAMETERS as NONLINEAR_DEFAULTS
 
 REPO = Path(__file__).resolve().parents[1]
 STUDIES = REPO / "studies"
@@ -21,6 +23,16 @@ def base(**extra):
             "seeds": 3, "grid": [{"controller.dV_threshold": [-1e6, 0.0]}]}
     data.update(extra)
     return data
+
+
+def json_key(params):
+    """A run's (plant, controller) parameters as one hashable text."""
+    return json.dumps(params, sort_keys=True)
+
+
+def as_key(value):
+    """A cell value as a comparable key: numbers as floats, a plant model as its name."""
+    return value if isinstance(value, str) else float(value)
 
 
 def write(tmp_path, text, name="s.toml"):
@@ -37,6 +49,8 @@ def test_shipped_robustness_study_spans_the_union_of_its_sub_grids():
     experiment = {c.key: c for c in SCENARIOS["experiment"].cases}
 
     def base_value(name):          # the experiment's value, the same for both methods
+        if name == "plant":
+            return "linear"        # the study-level plant (the key's default)
         role, bare = name.split(".", 1)
         if name == "plant.noise_scale":
             return 1.0
@@ -53,8 +67,8 @@ def test_shipped_robustness_study_spans_the_union_of_its_sub_grids():
                 for n, spec in grid.items()]
         for combo in itertools.product(*axes):
             point = {n: base_value(n) for n in names} | dict(zip(grid, combo))
-            expected.add(tuple(float(point[n]) for n in names))
-    got = [tuple(float(c[n]) for n in names) for c in study.cells]
+            expected.add(tuple(as_key(point[n]) for n in names))
+    got = [tuple(as_key(c[n]) for n in names) for c in study.cells]
     assert len(got) == len(set(got)) == len(expected)      # shared points are one cell
     assert set(got) == expected
     assert study.parameters == tuple(names)
@@ -202,3 +216,158 @@ def test_short_form_refuses_bad_values_in_one_line():
         short_form("x", "experiment", "proposed", ["controller.dV_threshold=abc"])
     with pytest.raises(StudyError, match="no values"):
         short_form("x", "experiment", "proposed", ["controller.dV_threshold="])
+
+
+# -- the plant model: study key and grid axis --------------------------------------------------
+
+NONLINEAR_ONLY = sorted(set(NONLINEAR_DEFAULTS) - set(PLANT_DEFAULTS))
+LINEAR_ONLY = sorted(set(PLANT_DEFAULTS) - set(NONLINEAR_DEFAULTS))
+
+
+def test_the_study_plant_is_every_cells_and_is_recorded():
+    linear = study_from_dict(base())
+    nonlinear = study_from_dict(base(plant="nonlinear"))
+    assert linear.plant == "linear" and nonlinear.plant == "nonlinear"
+    assert [nonlinear.plant_model(i) for i in range(len(nonlinear.cells))] == ["nonlinear"] * 2
+    assert nonlinear.plant_models == ("nonlinear",) and linear.plant_models == ("linear",)
+    assert "plant" not in nonlinear.cells[0]               # not an axis: not in the cells
+    assert nonlinear.definition()["plant"] == "nonlinear"
+    assert linear.definition()["plant"] == "linear"
+
+
+def test_a_plant_axis_puts_the_model_into_the_cells_with_the_study_plant_as_base():
+    study = study_from_dict(base(grid=[{"plant.L": [0.015, 0.02]},
+                                       {"plant": ["linear", "nonlinear"],
+                                        "plant.noise_scale": [0.0, 1.0]}]))
+    assert study.parameters == ("plant.L", "plant", "plant.noise_scale")
+    assert study.base["plant"] == "linear"
+    # (linear, 1.0) at L = 20 ms is the base cell, shared with the first sub-grid
+    assert [tuple(c.values()) for c in study.cells] == [
+        (0.015, "linear", 1.0), (0.02, "linear", 1.0), (0.02, "linear", 0.0),
+        (0.02, "nonlinear", 0.0), (0.02, "nonlinear", 1.0)]
+    assert [study.plant_model(i) for i in range(5)] == ["linear"] * 3 + ["nonlinear"] * 2
+    assert study.subgrids[1].cells == (2, 1, 3, 4)       # the product, plant first
+    assert study.plant_models == ("linear", "nonlinear")
+
+
+def test_run_parameters_are_those_of_the_cells_plant_model():
+    study = study_from_dict(base(grid=[{"plant.b_u": {"scale": [0.8, 1.0]}},
+                                       {"plant": ["linear", "nonlinear"],
+                                        "plant.noise_scale": [0.0, 2.0]}]))
+    cell = {tuple(c.values()): i for i, c in enumerate(study.cells)}
+    b_u = PLANT_DEFAULTS["b_u"]
+    lin, _ = study.run_parameters(cell[(b_u, "linear", 2.0)], "proposed", 5)
+    nl, controller = study.run_parameters(cell[(b_u, "nonlinear", 2.0)], "proposed", 5)
+    # the linear plant keeps b_u at its base value; the nonlinear one has no b_u to get
+    assert lin == {"sensor_noise": True, "b_u": b_u, "seed": 5,
+                   **{s: 2.0 * PLANT_DEFAULTS[s] for s in SIGMAS}}
+    assert nl == {"sensor_noise": True, "seed": 5,
+                  **{s: 2.0 * NONLINEAR_DEFAULTS[s] for s in SIGMAS}}
+    assert set(nl) <= set(NONLINEAR_DEFAULTS)
+    case = SCENARIOS["experiment"].cases[0]
+    assert controller == dict(case.controller)          # the controller is the same
+    off, _ = study.run_parameters(cell[(0.8 * b_u, "linear", 1.0)], "conventional", 1)
+    assert off["b_u"] == 0.8 * b_u
+
+
+def test_parameters_of_the_nonlinear_plant_are_typed_by_its_defaults():
+    study = study_from_dict(base(grid=[{"plant": ["nonlinear"], "plant.tau_v": [0, 0.005],
+                                        "plant.P_s": [5e5]},
+                                       {"plant.L": [0.015]}]))
+    assert study.base["plant.tau_v"] == NONLINEAR_DEFAULTS["tau_v"]
+    values = [c["plant.tau_v"] for c in study.cells]
+    assert values == [0.0, 0.005, NONLINEAR_DEFAULTS["tau_v"]]
+    assert all(isinstance(v, float) for v in values)      # 0 became 0.0: a real parameter
+    nl, _ = study.run_parameters(1, "proposed", 1)
+    assert (nl["tau_v"], nl["P_s"], nl["L"]) == (0.005, 5e5, 0.02)
+    lin, _ = study.run_parameters(2, "proposed", 1)       # the linear cell of plant.L
+    assert lin["L"] == 0.015 and not set(lin) & set(NONLINEAR_ONLY)
+    with pytest.raises(StudyError, match=r"plant\.tau_v = True: expected a number"):
+        study_from_dict(base(plant="nonlinear", grid=[{"plant.tau_v": [True]}]))
+
+
+def test_the_shipped_robustness_study_runs_its_linear_cells_as_before():
+    """The plant sub-grid adds two nonlinear cells; the other cells' runs are unchanged."""
+    raw = tomllib.loads((STUDIES / "robustness.toml").read_text(encoding="utf-8"))
+    assert raw["grid"][-1] == {"plant": ["linear", "nonlinear"], "plant.noise_scale": [0.0, 1.0]}
+    study = load_study(STUDIES / "robustness.toml")
+    before = study_from_dict({**raw, "grid": raw["grid"][:-1]})
+    nonlinear = [i for i in range(len(study.cells)) if study.plant_model(i) == "nonlinear"]
+    assert len(study.cells) == len(before.cells) + 2 == 45 and len(nonlinear) == 2
+    old = {json_key(before.run_parameters(i, m, 1)) for i in range(len(before.cells))
+           for m in before.methods}
+    new = {json_key(study.run_parameters(i, m, 1)) for i in range(len(study.cells))
+           for m in study.methods if i not in nonlinear}
+    assert new == old
+    for i in nonlinear:
+        plant, _ = study.run_parameters(i, "proposed", 1)
+        assert set(plant) <= set(NONLINEAR_DEFAULTS) and "b_u" not in plant
+        scale = study.cells[i]["plant.noise_scale"]
+        assert plant["sigma_z"] == scale * NONLINEAR_DEFAULTS["sigma_z"]
+
+
+def test_the_shipped_nonlinear_study():
+    study = load_study(STUDIES / "nonlinear.toml")
+    assert (study.name, study.scenario, study.methods, study.build) == \
+        ("nonlinear", "impulse", ("proposed", "conventional", "exact"), "python")
+    assert len(study.seeds) == 20 and study.n_runs == 4 * 3 * 20
+    assert [(c["plant"], c["plant.sensor_noise"]) for c in study.cells] == [
+        ("linear", False), ("linear", True), ("nonlinear", False), ("nonlinear", True)]
+    plant, _ = study.run_parameters(3, "exact", 7)
+    assert plant == {"sensor_noise": True, "seed": 7}
+
+
+@pytest.mark.parametrize("change, words", [
+    # a linear coefficient off its base value in a nonlinear cell
+    ({"grid": [{"plant.L": [0.015]}, {"plant": ["linear", "nonlinear"],
+                                      "plant.b_u": [1.2e9, PLANT_DEFAULTS["b_u"]]}]},
+     ["s.toml: grid[1]: plant.b_u = 1200000000.0", "linear plant only",
+      "the nonlinear plant has no b_u"]),
+    ({"plant": "nonlinear", "grid": [{"plant.c_m": {"scale": [0.5, 1.0]}}]},
+     ["s.toml: grid: plant.c_m", "the nonlinear plant has no c_m"]),
+    # a physical parameter off its base value in a linear cell
+    ({"grid": [{"plant.tau_v": [0.001]}]},
+     ["grid: plant.tau_v = 0.001", "nonlinear plant only", "the linear plant has no tau_v"]),
+    ({"set": {"plant.tau_v": 0.001}, "grid": [{"plant": ["linear", "nonlinear"]}]},
+     ["set: plant.tau_v = 0.001", "the linear plant has no tau_v"]),
+    ({"plant": "quadratic"}, ["plant = 'quadratic'", "linear, nonlinear"]),
+    ({"plant": ["linear"]}, ["plant = ['linear']", "linear, nonlinear"]),
+    ({"grid": [{"plant": ["linear", "physical"]}]},
+     ["grid: plant = 'physical'", "linear, nonlinear"]),
+    ({"grid": [{"plant": [1]}]}, ["plant = 1", "a plant model"]),
+    ({"grid": [{"plant": ["linear", "linear"]}]}, ["plant", "repeats a value"]),
+    ({"grid": [{"plant": {"scale": [1.0]}}]}, ["plant = {scale = ...}", "real parameter"]),
+    ({"set": {"plant": "nonlinear"}}, ["set: plant", "study's key plant"]),
+    ({"grid": [{"plant.tau_w": [0.1]}]}, ["the plant has no parameter 'tau_w'", "tau_v"]),
+])
+def test_plant_model_mistakes_fail_in_one_line_naming_them(change, words):
+    with pytest.raises(StudyError) as info:
+        study_from_dict(base(**change), "s.toml")
+    text = str(info.value)
+    assert "\n" not in text and text.startswith("s.toml")
+    for word in words:
+        assert word in text, text
+
+
+def test_with_plant_replaces_the_study_plant_and_checks_the_cells():
+    study = study_from_dict(base(grid=[{"plant.L": [0.015, 0.02]}]))
+    nl = study.with_plant("nonlinear")
+    assert nl.plant_models == ("nonlinear",) and nl.cells == study.cells
+    assert nl.run_parameters(0, "proposed", 3)[0] == {"sensor_noise": True, "L": 0.015, "seed": 3}
+    with pytest.raises(StudyError, match=r"^--plant nonlinear: grid: plant\.b_u = 2\.0"):
+        study_from_dict(base(grid=[{"plant.b_u": [2.0]}])).with_plant("nonlinear")
+    axis = study_from_dict(base(grid=[{"plant": ["linear", "nonlinear"]}]))
+    with pytest.raises(StudyError, match=r"^--plant linear: the study's grid has a plant axis"):
+        axis.with_plant("linear")
+    with pytest.raises(StudyError, match=r"plant = 'cubic': expected a plant model, one of "
+                                         r"linear, nonlinear"):
+        study.with_plant("cubic")
+
+
+def test_short_form_takes_the_plant_axis_and_the_plant():
+    study = short_form("x", "impulse", "proposed", ["plant=linear,nonlinear"], seeds=1)
+    assert [c["plant"] for c in study.cells] == ["linear", "nonlinear"]
+    assert short_form("y", "impulse", "proposed", ["plant.tau_v=0,0.01"],
+                      plant="nonlinear").plant_models == ("nonlinear",)
+    with pytest.raises(StudyError, match=r"--param: plant = 'cubic': expected a plant model"):
+        short_form("z", "impulse", "proposed", ["plant=linear,cubic"])

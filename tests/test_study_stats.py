@@ -325,3 +325,21 @@ def test_bad_input_is_named():
     with pytest.raises(StudyStatsError, match="successes = 4, n = 3"):
         wilson_interval(4, 3)
     assert share_interval([])["n"] == 0 and share_interval([])["mean"] is None
+
+
+def test_cells_of_a_plant_axis_are_summarised_by_their_own_rows():
+    """A categorical parameter (the plant model) groups like any other: by cell index."""
+    cells = [{"plant": "linear"}, {"plant": "nonlinear"}]
+    shift = {0: -2e-6, 1: +3e-6}                   # proposed - conventional per cell
+    rows = [row(c, m, s, rmse=(20 + s + (shift[c] * 1e6 + 0.1 * s * s if m == "proposed"
+                                         else 0)) * 1e-6, params=cells[c])
+            for c in (0, 1) for m in ("proposed", "conventional") for s in range(6)]
+    out = summarize(rows, ["proposed", "conventional"], ["rmse"], cells=cells)
+    assert [c["params"] for c in out] == cells
+    for c in (0, 1):
+        prop = [r["rmse"] for r in rows if r["cell"] == c and r["method"] == "proposed"]
+        base = [r["rmse"] for r in rows if r["cell"] == c and r["method"] == "conventional"]
+        d = out[c]["difference"]["rmse"]
+        low, high = scipy_t(np.subtract(prop, base))
+        assert (d["ci_low"], d["ci_high"]) == pytest.approx((low, high), rel=1e-9)
+    assert [c["verdict"] for c in out] == ["better", "worse"]

@@ -326,3 +326,123 @@ def test_report_robustness_section_says_where_the_conclusions_hold_and_flip(writ
     (bad / "summary.json").write_text("{not json")
     assert "`studies/broken/summary.json` cannot be read" in robustness_section(out)
     assert robustness_section(tmp_path / "empty") == ""
+
+
+# -- a categorical axis: the plant model ---------------------------------------------------------
+
+B_U = 2.71795e9
+#: Effect of the proposed method on the RMSE [um] per (b_u factor, plant model, sensor noise).
+PLANT_EFFECT = {(0.8, "linear", True): -5.0, (1.0, "linear", True): -5.0,
+                (1.0, "nonlinear", True): +5.0, (1.0, "linear", False): -5.0,
+                (1.0, "nonlinear", False): 0.0}
+
+
+def plant_study(seeds=12):
+    return study_from_dict({
+        "name": "plants", "scenario": "experiment", "methods": list(METHODS), "seeds": seeds,
+        "engine": "inprocess",
+        "grid": [{"plant.b_u": {"scale": [0.8, 1.0]}},
+                 {"plant": ["linear", "nonlinear"]},
+                 {"plant": ["linear", "nonlinear"], "plant.sensor_noise": [False, True]}]})
+
+
+def plant_rows(study):
+    """Rows as make_rows gives them, with the effects of PLANT_EFFECT."""
+    rng = np.random.default_rng(5)
+    common = {s: rng.normal() for s in study.seeds}
+    rows = []
+    for c, params in enumerate(study.cells):
+        effect = PLANT_EFFECT[(round(params["plant.b_u"] / B_U, 6), params["plant"],
+                               params["plant.sensor_noise"])]
+        for seed in study.seeds:
+            conv = (40 + 15 * common[seed]) * 1e-6
+            prop = conv + (effect + rng.normal()) * 1e-6
+            for method, rmse in (("proposed", prop), ("conventional", conv)):
+                rows.append({"run_id": f"{c}-{method}-{seed}", "study": study.name, "cell": c,
+                             "params": dict(params), "method": method, "seed": seed,
+                             "engine": "inprocess", "build": None, "plant_guid": None,
+                             "controller_guid": None, "status": "ok", "message": "",
+                             "rmse": rmse, "convergence_time": 0.5, "settles": True,
+                             "switches": 10, "peak": 1e-3, "wall_s": 0.1, "worker": "w"})
+    return rows
+
+
+@pytest.fixture
+def plants_written(tmp_path, captured):
+    study = plant_study()
+    assert study.cells[0]["plant.b_u"] == pytest.approx(0.8 * B_U)   # the base b_u is B_U
+    rows = plant_rows(study)
+    path = write_summary(study, rows, tmp_path)
+    return study, rows, tmp_path, path, captured
+
+
+def test_a_plant_axis_is_a_column_and_a_study_key_in_the_summary(plants_written):
+    study, rows, folder, path, _ = plants_written
+    data = json.loads((folder / "summary.json").read_text())
+    assert data["study"]["plant"] == "linear"
+    assert data["study"]["plant_models"] == ["linear", "nonlinear"]
+    assert data["study"]["parameters"] == ["plant.b_u", "plant", "plant.sensor_noise"]
+    assert [c["params"]["plant"] for c in data["cells"]] == [c["plant"] for c in study.cells]
+    assert [c["verdict"] for c in data["cells"]] == [expected_verdict(rows, c)
+                                                     for c in range(len(study.cells))]
+    assert {expected_verdict(rows, c) for c in range(5)} == {"better", "worse", "neither"}
+    text = path.read_text()
+    assert "plant models linear, nonlinear (the `plant` axis)" in text
+    assert "| cell | `plant` | method |" in text
+    assert "| cell | `plant` | `plant.sensor_noise` | method |" in text
+    for cell, params in enumerate(study.cells):
+        if params["plant.b_u"] != B_U:
+            continue
+        line = next(ln for ln in text.splitlines() if ln.startswith(
+            f"| {cell} | {params['plant']} | {params['plant.sensor_noise']} |") and "paired" in ln)
+        mean, low, high = expected_rmse_difference(rows, cell)
+        assert f"{mean * 1e6:+.3g} [{low * 1e6:.3g}, {high * 1e6:.3g}]" in line
+        assert f"**{expected_verdict(rows, cell)}**" in line
+    words = text.split("## Intervals")[0]
+    # cell 1 (linear) is better, cell 2 (nonlinear) worse, with the sensor noise on
+    assert "- along `plant` (fixed: plant.b_u = 2.71795e+09 (linear plant only), " \
+           "plant.sensor_noise = True): smaller RMSE at linear; larger RMSE at nonlinear." in words
+    assert "- along `plant.b_u` (fixed: plant = linear, plant.sensor_noise = True)" in words
+
+
+def test_the_plant_axis_figure_has_its_models_as_categories(plants_written):
+    study, rows, _, _, figs = plants_written
+    fig = figs["subgrid02_plant.png"]
+    axes = {ax.get_label(): ax for ax in fig.axes}
+    ax = axes["rmse"]
+    assert ax.get_xlabel() == "plant model"
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["linear", "nonlinear"]
+    cells = [1, 2]                                   # linear, nonlinear at the base settings
+    for j, method in enumerate(METHODS):
+        (points,) = [ln for ln in ax.get_lines() if ln.get_label() == method]
+        assert points.get_linestyle() == "None"      # no line between two plant models
+        offset = study_figures._DODGE * (j - 0.5)
+        assert list(points.get_xdata()) == pytest.approx([0 + offset, 1 + offset])
+        means = [np.mean(list(values(rows, c, method, "rmse").values())) * 1e6 for c in cells]
+        assert points.get_ydata() == pytest.approx(means, rel=1e-12)
+        (bars,) = [b for b in ax.collections if b.get_label() == f"_{method} interval"]
+        for c, segment in zip(cells, bars.get_segments()):
+            x = list(values(rows, c, method, "rmse").values())
+            low, high = stats.t.interval(0.95, len(x) - 1, loc=np.mean(x), scale=stats.sem(x))
+            assert sorted(segment[:, 1]) == pytest.approx([low * 1e6, high * 1e6], rel=1e-9)
+    diff = axes["difference rmse"]
+    (mean_points,) = [ln for ln in diff.get_lines() if ln.get_label() != "no difference"]
+    assert list(mean_points.get_xdata()) == [0.0, 1.0]
+    assert mean_points.get_ydata() == pytest.approx(
+        [expected_rmse_difference(rows, c)[0] * 1e6 for c in cells], rel=1e-9)
+
+
+def test_the_plant_by_noise_verdict_map(plants_written):
+    study, rows, _, _, figs = plants_written
+    fig = figs["subgrid03_plant_plant.sensor_noise.png"]
+    (ax,) = [a for a in fig.axes if a.get_label() == "verdict map"]
+    assert ax.get_xlabel() == "plant model"
+    xs = [t.get_text() for t in ax.get_xticklabels()]
+    ys = [t.get_text() for t in ax.get_yticklabels()]
+    assert sorted(xs) == ["linear", "nonlinear"] and sorted(ys) == ["False", "True"]
+    grid = np.asarray(ax.get_images()[0].get_array())
+    for cell, params in enumerate(study.cells):
+        if params["plant.b_u"] != B_U:
+            continue
+        i, j = xs.index(params["plant"]), ys.index(str(params["plant.sensor_noise"]))
+        assert grid[j, i] == study_figures.VERDICT_CODES[expected_verdict(rows, cell)]

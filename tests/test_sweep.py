@@ -7,6 +7,7 @@ workers, or a ``dask scheduler`` with 2 ``dask worker`` processes started here i
 another directory.
 """
 
+import hashlib
 import json
 import os
 import shutil
@@ -16,6 +17,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -27,12 +29,14 @@ from cosim.fmi import ExtractedFmu
 from cosim.inprocess import run_inprocess
 from cosim.master import run_cosim
 from cosim.metrics import convergence_time
-from cosim.study import load_study
+from cosim.study import load_study, study_from_dict
 from cosim.study_store import ResultsStore
+from cosim.runner import PLANT_FMUS
 from cosim.sweep import FmuBlob, plan_runs
 
 BIN = Path(sys.executable).parent
 PLANT, CONTROLLER = "PneumaticIsolationTable", "MultirateMPCController"
+NONLINEAR = PLANT_FMUS["nonlinear"]
 
 
 @pytest.fixture()
@@ -82,21 +86,25 @@ def count(path):
 def one_by_one(study, fmus=None):
     """Every run of ``study`` made here, one after the other, without Dask.
 
-    The metrics straight from the samples: RMSE of z over 2-4 s, convergence
-    time after the impulse (None: never settles), valve switchings of the held
-    command, largest |z|.
+    Each cell on its plant model: the FMU of that model (``fmus`` by model name)
+    or the in-process core of that model. The metrics straight from the samples:
+    RMSE of z over 2-4 s, convergence time after the impulse (None: never
+    settles), valve switchings of the held command, largest |z|.
     """
     if fmus is not None:
-        plant, controller = ExtractedFmu(fmus[PLANT]), ExtractedFmu(fmus[CONTROLLER])
+        plants = {m: ExtractedFmu(fmus[PLANT_FMUS[m]]) for m in study.plant_models}
+        controller = ExtractedFmu(fmus[CONTROLLER])
     out = {}
     try:
         for cell in range(len(study.cells)):
+            model = study.plant_model(cell)
             for method in study.methods:
                 for seed in study.seeds:
                     p, c = study.run_parameters(cell, method, seed)
                     schedule = study.case(method).schedule
-                    data = (run_cosim(schedule, plant, controller, p, c) if fmus is not None
-                            else run_inprocess(schedule, p, c))
+                    data = (run_cosim(schedule, plants[model], controller, p, c)
+                            if fmus is not None
+                            else run_inprocess(schedule, p, c, plant_model=model))
                     t, z, u = data["time"], data["z"], data["u"]
                     window = (t >= 2.0 - 1e-9) & (t <= 4.0 + 1e-9)
                     settle = convergence_time(t, z, p.get("impulse_time", 1.0))
@@ -108,8 +116,8 @@ def one_by_one(study, fmus=None):
                         "peak": float(np.max(np.abs(z)))}
     finally:
         if fmus is not None:
-            plant.cleanup()
-            controller.cleanup()
+            for fmu in (*plants.values(), controller):
+                fmu.cleanup()
     return out
 
 
@@ -358,3 +366,182 @@ def test_an_unreachable_scheduler_fails_in_one_line_within_seconds(tmp_path, env
     assert_one_line_error(proc, "cannot reach the Dask scheduler", address)
     assert elapsed < 20, elapsed          # a short connect timeout, not a hang
     assert not (tmp_path / "out").exists()
+
+
+# -- the plant model as a study parameter ------------------------------------------------------
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def fake_blob(name, build):
+    """An FmuBlob with a made-up identity: planning runs needs no FMU file."""
+    return FmuBlob(name, "{" + name + "}", hashlib.sha256(name.encode()).hexdigest(), build,
+                   b"")
+
+
+def old_run_id(study, spec, blobs):
+    """A run's id by the formula of the sweeps before plant models (no plant model in it)."""
+    s = spec.schedule
+    identity = {"study": study.name, "method": spec.method, "seed": spec.seed,
+                "engine": study.engine, "build": blobs[0].build if blobs else None,
+                "fmus": [(b.guid, b.sha256) for b in blobs],
+                "schedule": [s.T_plant, s.T_y, s.stop_time, s.start_time, s.master_delay],
+                "plant": spec.plant, "controller": spec.controller}
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:32]
+
+
+def test_adding_a_plant_axis_keeps_the_ids_of_the_linear_runs():
+    raw = tomllib.loads((REPO / "studies" / "robustness.toml").read_text(encoding="utf-8"))
+    reduced = load_study(REPO / "studies" / "robustness_reduced.toml")
+    # robustness_reduced as it was before its plant sub-grid
+    before = study_from_dict({**raw, "name": reduced.name, "seeds": len(reduced.seeds),
+                              "grid": raw["grid"][:-1]})
+    linear, nonlinear = fake_blob(PLANT, "native"), fake_blob(NONLINEAR, "python")
+    controller = fake_blob(CONTROLLER, "native")
+    old = plan_runs(before, (linear, controller))           # one plant blob, as before
+    assert all(s.run_id == old_run_id(before, s, (linear, controller)) for s in old)
+    new = plan_runs(reduced, ({"linear": linear, "nonlinear": nonlinear}, controller))
+    lin = [s for s in new if s.plant_model == "linear"]
+    nl = [s for s in new if s.plant_model == "nonlinear"]
+    assert {s.run_id for s in lin} == {s.run_id for s in old} and len(lin) == len(old)
+    assert len(nl) == 2 * 2 * 20 and not {s.run_id for s in nl} & {s.run_id for s in old}
+    # the nonlinear runs: the pythonfmu nonlinear plant with the native controller
+    assert {(s.build, s.plant_guid, s.controller_guid) for s in nl} == {
+        ("python", nonlinear.guid, controller.guid)}
+    assert {(s.build, s.plant_guid) for s in lin} == {("native", linear.guid)}
+    assert all(s.params["plant"] == "nonlinear" and "b_u" not in s.plant for s in nl)
+    # in process as well
+    from dataclasses import replace
+    ip_before = replace(before, engine="inprocess", build=None)
+    ip_old = plan_runs(ip_before)
+    ip_new = plan_runs(replace(reduced, engine="inprocess", build=None))
+    assert all(s.run_id == old_run_id(ip_before, s, ()) for s in ip_old)
+    assert {s.run_id for s in ip_new if s.plant_model == "linear"} == {s.run_id for s in ip_old}
+    with pytest.raises(ValueError, match="runs the nonlinear plant, but no FMU of it"):
+        plan_runs(reduced, (linear, controller))
+
+
+def test_a_rerun_after_adding_a_plant_axis_computes_only_the_nonlinear_runs(tmp_path, env):
+    head = ['name = "grow"', 'scenario = "impulse"', 'methods = ["proposed"]', "seeds = 2",
+            'engine = "inprocess"', "[[grid]]", '"plant.z0" = [0.0, 1e-4]']
+    path = tmp_path / "grow.toml"
+    path.write_text("\n".join(head) + "\n", encoding="utf-8")
+    out = tmp_path / "out"
+    args = ["sweep", path, "--workers", "1", "--out", out]
+    first = cosim(args, env, tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert "4 runs computed" in first.stdout
+    path.write_text("\n".join(head + ["[[grid]]", 'plant = ["linear", "nonlinear"]']) + "\n",
+                    encoding="utf-8")
+    second = cosim(args, env, tmp_path)
+    assert second.returncode == 0, second.stderr
+    # the cell (z0 = 0, linear) is the stored one; (z0 = 0, nonlinear) is new: 2 seeds
+    assert "2 runs computed" in second.stdout and "4 were stored already" in second.stdout
+    assert "plant models linear, nonlinear (grid axis)" in second.stdout
+    study = load_study(path)
+    rows = stored(out / "results.sqlite", "grow")
+    assert_same_metrics(rows, one_by_one(study))
+    assert {r["params"]["plant"] for r in rows.values()} == {"linear", "nonlinear"}
+
+
+def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(fmus, tmp_path):
+    from cosim.sweep import fmu_blobs, run_chunk, run_metrics, run_study
+    study = study_from_dict({"name": "physics", "scenario": "impulse",
+                             "methods": ["proposed", "conventional"], "seeds": 2,
+                             "grid": [{"plant": ["linear", "nonlinear"],
+                                       "plant.sensor_noise": [False, True]}]})
+    blobs = fmu_blobs({"linear": fmus[PLANT], "nonlinear": fmus[NONLINEAR]}, fmus[CONTROLLER])
+    # through Dask: both plant FMUs shipped to 2 workers
+    result = run_study(study, tmp_path / "r.sqlite", blobs, workers=2, progress=False)
+    assert (result.total, result.computed, result.failed) == (16, 16, 0)
+    rows = {(r["cell"], r["method"], r["seed"]): r for r in result.rows}
+    assert_same_metrics(rows, one_by_one(study, fmus))
+    nl_guid = FmuBlob.read(fmus[NONLINEAR]).guid
+    plant_nl, controller = ExtractedFmu(fmus[NONLINEAR]), ExtractedFmu(fmus[CONTROLLER])
+    try:
+        for (cell, method, seed), row in rows.items():
+            if study.plant_model(cell) != "nonlinear":
+                assert row["plant_guid"] == FmuBlob.read(fmus[PLANT]).guid
+                continue
+            assert (row["params"]["plant"], row["build"], row["plant_guid"]) == \
+                ("nonlinear", "python", nl_guid)
+            p, c = study.run_parameters(cell, method, seed)
+            data = run_cosim(study.case(method).schedule, plant_nl, controller, p, c)
+            assert {m: row[m] for m in ("rmse", "convergence_time", "settles", "switches",
+                                        "peak")} == run_metrics(data, 1.0)
+            # not the linear plant's run of the same settings
+            twin = study.cells.index({**study.cells[cell], "plant": "linear"})
+            assert row["rmse"] != rows[(twin, method, seed)]["rmse"]
+    finally:
+        plant_nl.cleanup()
+        controller.cleanup()
+    # in process: the nonlinear core, the same runs as the FMUs give
+    from dataclasses import replace
+    inproc = replace(study, engine="inprocess", build=None)
+    ip_rows = {(r["cell"], r["method"], r["seed"]): r for r in run_chunk(plan_runs(inproc))}
+    assert_same_metrics(ip_rows, one_by_one(inproc))
+    for key, row in ip_rows.items():
+        assert row["build"] is None and row["plant_guid"] is None
+        assert (row["switches"], row["settles"]) == (rows[key]["switches"], rows[key]["settles"])
+        assert row["rmse"] == pytest.approx(rows[key]["rmse"], rel=1e-9)
+
+
+def test_cli_plant_replaces_the_study_plant(fmus, tmp_path, env):
+    path = study_file(tmp_path, "onnl", {"plant.L": [0.02]}, seeds=2, methods=["proposed"],
+                      scenario="impulse")
+    out = tmp_path / "out"
+    proc = cosim(["sweep", path, "--plant", "nonlinear", "--workers", "1", "--plant-fmu",
+                  fmus[NONLINEAR], "--controller-fmu", fmus[CONTROLLER], "--out", out],
+                 env, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "python FMUs; nonlinear plant" in proc.stdout and "2 runs computed" in proc.stdout
+    study = load_study(path).with_plant("nonlinear")
+    rows = stored(out / "results.sqlite", "onnl")
+    assert_same_metrics(rows, one_by_one(study, fmus))
+    with ResultsStore(out / "results.sqlite") as store:
+        definition, provenance = store.study_record("onnl")
+    assert definition["plant"] == "nonlinear"
+    assert provenance["fmus"]["plants"]["nonlinear"]["guid"] == FmuBlob.read(fmus[NONLINEAR]).guid
+    # the linear plant's FMU cannot stand for the nonlinear plant
+    bad = cosim(["sweep", path, "--plant", "nonlinear", "--plant-fmu", fmus[PLANT],
+                 "--controller-fmu", fmus[CONTROLLER], "--out", tmp_path / "bad"],
+                env, tmp_path)
+    assert bad.returncode == 1
+    assert_one_line_error(bad, "is the linear plant", "not the nonlinear one")
+
+
+@pytest.mark.parametrize("grid, args, status, words", [
+    ({"plant": ["linear", "nonlinear"]}, ["--plant", "nonlinear"], 2,
+     ["--plant nonlinear", "plant axis", "drop --plant"]),
+    ({"plant": ["linear", "nonlinear"]}, ["--plant-fmu", "x.fmu"], 2,
+     ["--plant-fmu x.fmu", "plant axis", "drop --plant-fmu"]),
+    ({"plant.b_u": [2.0e9]}, ["--plant", "nonlinear"], 2,
+     ["--plant nonlinear: grid: plant.b_u = 2000000000.0", "the nonlinear plant has no b_u"]),
+    ({"plant.L": [0.02]}, ["--plant", "nonlinear", "--plant-fmu", "missing.fmu"], 1,
+     ["no plant FMU at missing.fmu"]),
+])
+def test_cli_plant_conflicts_are_one_line(grid, args, status, words, tmp_path, capsys):
+    path = study_file(tmp_path, "conflict", grid, seeds=2)
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), *args, "--out", str(out)]) == status
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cosim: "), err
+    for word in words:
+        assert word in lines[0], lines[0]
+    assert not out.exists()
+
+
+def test_a_native_study_runs_the_nonlinear_plant_from_the_pythonfmu_build():
+    from argparse import Namespace
+
+    from cosim.cli import _sweep_fmus
+    from cosim.runner import build_folder
+    study = study_from_dict({"name": "mixed", "scenario": "impulse", "methods": ["proposed"],
+                             "build": "native",
+                             "grid": [{"plant": ["linear", "nonlinear"]}]})
+    args = Namespace(plant_fmu=None, controller_fmu=None)
+    plants, controller = _sweep_fmus(study, args)
+    assert plants == {"linear": build_folder("native") / f"{PLANT}.fmu",
+                      "nonlinear": build_folder("python") / f"{NONLINEAR}.fmu"}
+    assert controller == build_folder("native") / f"{CONTROLLER}.fmu"
