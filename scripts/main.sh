@@ -3,14 +3,24 @@
 # build/fmus/native/), check that both builds give the same results in every scenario, run
 # every scenario of the paper through them into out/ (CSV, figures, out/report.md), and
 # refresh the README's copy of the report table; run the reduced robustness study into
-# out/studies/robustness_reduced/; also write the closed loop as SSP and OSP
-# system files (build/system/, and build/system/native/ with the native FMUs).
+# out/studies/robustness_reduced/; the same scenarios on the nonlinear (physical) plant into
+# out/nonlinear/, its large-signal departure from the linear plant and the nonlinear study
+# into out/studies/nonlinear/; also write the closed loop as SSP and OSP system files
+# (build/system/, build/system/native/ with the native FMUs, build/system/nonlinear/ with the
+# nonlinear plant).
 source "$(dirname "$0")/_env.sh"
 python scripts/build_fmus.py
 python scripts/compare_builds.py
 python -m cosim export --out build/system
 python -m cosim export --fmus native
-# The robustness study, reduced (1720 runs on a local Dask cluster, native FMUs: the fastest);
-# before the report, which gets its Robustness section from out/studies/*/summary.json.
+python -m cosim export --plant nonlinear
+# The robustness study, reduced (1920 runs on a local Dask cluster, native FMUs where there is
+# a native build: the fastest; its 100 nonlinear-plant runs use the pythonfmu plant).
 python -m cosim sweep studies/robustness_reduced.toml --fmus native
+# The nonlinear plant: the scenarios, the large signals, the study (420 runs, pythonfmu FMUs).
+python -m cosim run all --plant nonlinear
+python scripts/compare_plants.py
+python -m cosim sweep studies/nonlinear.toml
+# Last: the report gets its Robustness section from out/studies/*/summary.json and its
+# Nonlinear plant section from out/nonlinear/.
 python -m cosim run all --out out --readme README.md

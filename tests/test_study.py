@@ -54,7 +54,9 @@ def test_shipped_robustness_study_spans_the_union_of_its_sub_grids():
         role, bare = name.split(".", 1)
         if name == "plant.noise_scale":
             return 1.0
-        values = {({**PLANT_DEFAULTS, **experiment[m].plant} if role == "plant" else
+        # A nonlinear-only parameter's base is the nonlinear plant's default.
+        values = {({**NONLINEAR_DEFAULTS, **PLANT_DEFAULTS, **experiment[m].plant}
+                   if role == "plant" else
                    {**CONTROLLER_DEFAULTS, **experiment[m].controller})[bare]
                   for m in ("proposed", "conventional")}
         assert len(values) == 1
@@ -287,13 +289,14 @@ def test_parameters_of_the_nonlinear_plant_are_typed_by_its_defaults():
 
 
 def test_the_shipped_robustness_study_runs_its_linear_cells_as_before():
-    """The plant sub-grid adds two nonlinear cells; the other cells' runs are unchanged."""
+    """The plant sub-grids add five nonlinear cells; the other cells' runs are unchanged."""
     raw = tomllib.loads((STUDIES / "robustness.toml").read_text(encoding="utf-8"))
-    assert raw["grid"][-1] == {"plant": ["linear", "nonlinear"], "plant.noise_scale": [0.0, 1.0]}
+    assert raw["grid"][-2:] == [{"plant": ["linear", "nonlinear"], "plant.noise_scale": [0.0, 1.0]},
+                                {"plant": ["nonlinear"], "plant.tau_v": [0.0, 0.001, 0.004]}]
     study = load_study(STUDIES / "robustness.toml")
-    before = study_from_dict({**raw, "grid": raw["grid"][:-1]})
+    before = study_from_dict({**raw, "grid": raw["grid"][:-2]})
     nonlinear = [i for i in range(len(study.cells)) if study.plant_model(i) == "nonlinear"]
-    assert len(study.cells) == len(before.cells) + 2 == 45 and len(nonlinear) == 2
+    assert len(study.cells) == len(before.cells) + 5 == 48 and len(nonlinear) == 5
     old = {json_key(before.run_parameters(i, m, 1)) for i in range(len(before.cells))
            for m in before.methods}
     new = {json_key(study.run_parameters(i, m, 1)) for i in range(len(study.cells))
@@ -310,11 +313,16 @@ def test_the_shipped_nonlinear_study():
     study = load_study(STUDIES / "nonlinear.toml")
     assert (study.name, study.scenario, study.methods, study.build) == \
         ("nonlinear", "impulse", ("proposed", "conventional", "exact"), "python")
-    assert len(study.seeds) == 20 and study.n_runs == 4 * 3 * 20
-    assert [(c["plant"], c["plant.sensor_noise"]) for c in study.cells] == [
-        ("linear", False), ("linear", True), ("nonlinear", False), ("nonlinear", True)]
+    assert len(study.seeds) == 20 and study.n_runs == 7 * 3 * 20
+    assert [(c["plant"], c["plant.sensor_noise"], c["plant.tau_v"]) for c in study.cells] == [
+        ("linear", False, 0.002), ("linear", True, 0.002), ("nonlinear", False, 0.002),
+        ("nonlinear", True, 0.002), ("nonlinear", True, 0.0), ("nonlinear", True, 0.001),
+        ("nonlinear", True, 0.004)]
+    assert study.run_parameters(0, "exact", 7)[0] == {"sensor_noise": False, "seed": 7}  # no tau_v
+    assert study.run_parameters(4, "exact", 7)[0] == {"sensor_noise": True, "seed": 7,
+                                                      "tau_v": 0.0}
     plant, _ = study.run_parameters(3, "exact", 7)
-    assert plant == {"sensor_noise": True, "seed": 7}
+    assert plant == {"sensor_noise": True, "seed": 7, "tau_v": 0.002}
 
 
 @pytest.mark.parametrize("change, words", [
