@@ -26,6 +26,8 @@ import math
 import os
 from pathlib import Path
 
+from plant_fmu.parameters import PLANT_MODELS
+
 from .claims import PAPER, claim
 from .scenarios import SCENARIOS
 from .study_stats import conclusions
@@ -567,7 +569,12 @@ def _noise_of(params):
 
 
 def _plant_study_cells(summary):
-    """``[(plant, noise, others, cell)]`` of a study with a ``plant`` axis, linear first."""
+    """``[(plant, noise, others, cell)]`` of a study with a ``plant`` axis, linear first.
+
+    ``others`` holds the cell's remaining parameters that its plant model has
+    (a cell carries every varied parameter, e.g. the nonlinear plant's tau_v
+    in a linear cell, where it does nothing).
+    """
     base_plant = summary["study"].get("plant", "linear")
     out = []
     for cell in summary["cells"]:
@@ -576,19 +583,28 @@ def _plant_study_cells(summary):
         noise = _noise_of(params)
         for name in ("plant.sensor_noise", "sensor_noise", "plant.noise_scale"):
             params.pop(name, None)
+        own = PLANT_MODELS.get(plant, {})
+        params = {k: v for k, v in params.items()
+                  if not k.startswith("plant.") or k.split(".", 1)[1] in own}
         out.append((plant, noise, params, cell))
     order = {"linear": 0, "nonlinear": 1}
     return sorted(out, key=lambda x: (order.get(x[0], 2), str(x[0]), bool(x[1]), x[3]["cell"]))
+
+
+def _shared(params):
+    """The parameters both plant models have (what a linear and a nonlinear cell can share)."""
+    return {k: v for k, v in params.items() if not k.startswith("plant.")
+            or all(k.split(".", 1)[1] in d for d in PLANT_MODELS.values())}
 
 
 def _study_sentences(summary):
     """One sentence per (plant, noise) cell, and the conclusions the nonlinear plant loses."""
     pct = f"{summary['study']['confidence']:.0%}"
     lines, lost = [], []
-    verdicts = {}
+    verdicts = []
     for plant, noise, others, cell in _plant_study_cells(summary):
         v = conclusions(cell)
-        verdicts[(plant, noise, json.dumps(others, sort_keys=True, default=str))] = v
+        verdicts.append((plant, noise, others, v))
         noise_text = {True: "sensor noise on", False: "sensor noise off",
                       None: "sensor noise as in the base scenario"}[noise]
         extra = f" ({_params_short(others)})" if others else ""
@@ -600,17 +616,22 @@ def _study_sentences(summary):
                      f"method {beats}; RMSE proposed - conventional {interval} um ({pct} "
                      f"interval, {n} paired seeds); Tab. 2 (settle share): "
                      f"{_CONCLUSION[v['settles']]}.")
-    for (plant, noise, others), v in verdicts.items():
-        base = verdicts.get(("linear", noise, others))
-        if plant == "linear" or base is None:
+    for plant, noise, others, v in verdicts:
+        if plant == "linear":
+            continue
+        base = next((bv for bp, bn, bo, bv in verdicts
+                     if bp == "linear" and bn == noise and _shared(bo) == _shared(others)), None)
+        if base is None:
             continue
         for key, what in (("rmse", "Tab. 1 (smaller RMSE)"), ("settles", "Tab. 2 (settles more "
                                                                              "often)")):
             if base[key] == "holds" and v[key] != "holds":
                 noise_text = {True: "sensor noise on", False: "sensor noise off",
                               None: "base noise"}[noise]
-                lost.append(f"{what} in the study `{NONLINEAR_STUDY}`, {noise_text}: holds on "
-                            f"the linear plant, {_CONCLUSION[v[key]]} on the {plant} plant.")
+                extra = f", {_params_short(others)}" if others else ""
+                lost.append(f"{what} in the study `{NONLINEAR_STUDY}`, {noise_text}{extra}: "
+                            f"holds on the linear plant, {_CONCLUSION[v[key]]} on the {plant} "
+                            f"plant.")
     return lines, lost
 
 

@@ -368,6 +368,24 @@ def test_nonlinear_section_renders_large_signals_and_the_plant_study(tmp_path):
            "linear plant, not resolved on the nonlinear plant." in lost
 
 
+def test_plant_study_sentences_name_only_the_parameters_a_plant_has():
+    # A tau_v axis: every cell carries plant.tau_v, which the linear plant does not have.
+    from cosim.report import _study_sentences
+    cells = [_study_cell(0, "linear", True, (-20e-6, -25e-6, -15e-6)),
+             _study_cell(1, "nonlinear", True, (-9e-6, -13e-6, -5e-6)),
+             _study_cell(2, "nonlinear", True, (9e-6, 5e-6, 13e-6))]
+    for cell, tau in zip(cells, (0.002, 0.002, 0.0)):
+        cell["params"]["plant.tau_v"] = tau
+    lines, lost = _study_sentences({"cells": cells, "study": {"confidence": 0.95}})
+    assert lines[0].startswith("- Linear plant, sensor noise on: the proposed method beats")
+    assert "(plant.tau_v = 0.002): the proposed method still beats" in lines[1]
+    assert "(plant.tau_v = 0): the proposed method **loses" in lines[2]
+    # Each nonlinear cell is judged against the linear cell of the same shared settings.
+    assert lost == ["Tab. 1 (smaller RMSE) in the study `nonlinear`, sensor noise on, "
+                    "plant.tau_v = 0: holds on the linear plant, **flips** on the nonlinear "
+                    "plant."]
+
+
 def test_nonlinear_section_survives_unreadable_pieces(tmp_path):
     out = tmp_path / "out"
     _two_plants(out)
