@@ -608,10 +608,15 @@ class GuardedSlave(Fmi2Slave):
         if not self.CAN_GET_AND_SET_STATE:
             raise FmuUsageError("fmi2GetFMUstate is not supported by this FMU")
         # A snapshot: plain data, copied, so the instance can go on without changing it.
+        # A core built before the last parameter set (Initialization Mode) is stale: saved
+        # without it, the restored instance rebuilds it from the saved parameters when
+        # needed, as this one would; with it, restoring would build the core from
+        # parameters that may be refused, and a state this FMU gave out could not be set.
+        fresh = self.core_ready and not self._dirty
         return {"format": STATE_FORMAT, "model": type(self).__name__,
                 "fmi_state": self.fmi_state, "start_time": self.start_time,
                 "stop_time": self.stop_time, "time": self.time, "values": list(self._v),
-                "core": self.core_state() if self.core_ready else None}
+                "core": self.core_state() if fresh else None}
 
     def _checked_header(self, state):
         # Every field but the core, converted; raises naming the first bad one.

@@ -9,6 +9,8 @@ coefficients, and the integrator's tolerance.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fmu_support.slave import FmuUsageError
@@ -56,16 +58,30 @@ _PHYSICAL = (
     ("tau_v", "s", "Valve opening/closing time constant (0: instantaneous)"),
 )
 _IMPULSE_DEPS = ("impulse_time", "impulse", "m")
+_OPENING_SLACK = 1e-9          # [-]: tolerance of a saved valve opening beyond [0, 1]
 _ALL_PHYSICAL = tuple(name for name, _, _ in _PHYSICAL)
 
+#: |value| <= bound of the physical parameters, in their units: far beyond any table on air
+#: springs, so that an absurd value is refused by name when it is set. The physical ranges
+#: (> 0, n_poly in [1, 1.67], P_s above P0, ...) are checked when initialization mode is
+#: left, where the parameters are known together (NonlinearParameters).
+_PHYSICAL_BOUND = {"m": 1e6, "k": 1e12, "c": 1e12, "A_e": 1e3, "V_a0": 1e3, "V_b": 1e3,
+                   "n_poly": 10.0, "T": 1e4, "R": 1e5, "P_atm": 1e8, "g": 1e3, "P_s": 1e9,
+                   "C_sup": 1.0, "C_exh": 1.0, "C_ab": 1.0, "b": 1.0, "r_lam": 1.0,
+                   "G_plus": 1.0, "G_minus": 1.0, "tau_v": 10.0}
+assert set(_PHYSICAL_BOUND) == set(_ALL_PHYSICAL)
+
 BOUNDS = {"u": 1.0, "f_d": 1e6, "L": 10.0, "impulse_time": 1e9, "impulse": 1e3,
+          "tolerance": 1e-2, **_PHYSICAL_BOUND,
           **{f"{name}0": b for name, b in _STATE_BOUND.items()},
           **{f"sigma_{name}": b for name, b in _STATE_BOUND.items()}}
 
 
 def _state_deps(name):
+    # p_a is published from the spring's air mass, which z0 sets with p_a0 (the volume):
+    # z0 changes the initial p_a by round-off, so it is a dependency.
     return (f"{name}0", "L", "tolerance") + _ALL_PHYSICAL + (
-        _IMPULSE_DEPS if name == "dz" else ())
+        _IMPULSE_DEPS if name == "dz" else ("z0",) if name == "p_a" else ())
 
 
 def _check_seed(value):
@@ -91,9 +107,11 @@ VARIABLES = (
     real_parameter("L", TRANSPORT_DELAY, "s", "Transport delay of the command",
                    check=check_nonnegative, bound=BOUNDS["L"]),
     *(real_parameter(name, getattr(_N, name), unit, f"{text} (default derived from the "
-                     f"identified linear model)") for name, unit, text in _PHYSICAL),
+                     f"identified linear model)", bound=BOUNDS[name])
+      for name, unit, text in _PHYSICAL),
     real_parameter("tolerance", 1e-6, "1", "Relative tolerance of the adaptive integrator "
-                   "(exponential Rosenbrock exprb32)", check=_check_tolerance),
+                   "(exponential Rosenbrock exprb32)", check=_check_tolerance,
+                   bound=BOUNDS["tolerance"]),
     *(real_parameter(f"{name}0", 0.0, unit, f"Initial {text}", bound=BOUNDS[f"{name}0"])
       for name, unit, text in _STATE),
     Variable("sensor_noise", "Boolean", "parameter", "tunable",
@@ -146,10 +164,21 @@ class PneumaticIsolationTableNonlinear(PlantSlave):
             raise FmuUsageError(f"fmi2SetFMUstate: core.y[6], the integrator's next step, must "
                                 f"be in (0, {MAX_STEP:g}] s, got {h!r}")
         try:
-            self.simulator._physics.pressure_deviations(state["y"][:6])
+            pressures = self.simulator._physics.pressure_deviations(state["y"][:6])
         except OutsideDomain as exc:
             raise FmuUsageError(f"fmi2SetFMUstate: core.y is outside the physical domain: "
                                 f"{exc}") from None
+        except OverflowError:
+            pressures = (math.inf,)               # an air mass too large for a float pressure
+        if not all(math.isfinite(p) for p in pressures):
+            raise FmuUsageError(f"fmi2SetFMUstate: core.y gives a pressure beyond the largest "
+                                f"float (state deviation {state['y'][:6]})")
+        # The openings relax towards commands in [0, 1] and cannot leave it; the slack is
+        # far above the integrator's round-off.
+        for j, name in ((4, "v_sup"), (5, "v_exh")):
+            if not -_OPENING_SLACK <= state["y"][j] <= 1.0 + _OPENING_SLACK:
+                raise FmuUsageError(f"fmi2SetFMUstate: core.y[{j}], the valve opening {name}, "
+                                    f"must be in [0, 1], got {state['y'][j]!r}")
 
     def restore_integrated_state(self, values):
         sim = self.simulator

@@ -190,6 +190,11 @@ class PlantSlave(GuardedSlave):
         if not times or any(b < a for a, b in zip(times, times[1:])):
             raise FmuUsageError("fmi2SetFMUstate: core.delay_times is not a non-empty, "
                                 "non-decreasing list")
+        # The history holds the commands of past steps only; a later time would refuse
+        # every following step (a command cannot be held before the last one).
+        if times[-1] > t + time_tolerance(t):
+            raise FmuUsageError(f"fmi2SetFMUstate: core.delay_times holds {times[-1]!r} s, "
+                                f"after the state's time {t!r} s")
         for value in state["delay_values"]:
             if abs(value) > self.U_BOUND:
                 raise FmuUsageError(f"fmi2SetFMUstate: core.delay_values: {value!r} kg/s is "

@@ -8,10 +8,16 @@ Times, interleaved and repeated (median of N):
   fmpy, instantiation and termination included, once with the pythonfmu
   builds and once with the native (C) builds;
 - the same loop on the in-process Python cores;
+- the same loop with the nonlinear physical plant
+  (PneumaticIsolationTableNonlinear, pythonfmu only) in place of the linear
+  one, through the FMUs and on the in-process cores;
 - the plant FMU in open loop, and a bare FMU with the same interface that
   does nothing per step, driven by the same master code: for the pythonfmu
   build a bare pythonfmu FMU, for the native build a bare C FMU built with
-  the same native FMI layer (scripts/bench_support/model.c);
+  the same native FMI layer (scripts/bench_support/model.c); the nonlinear
+  plant FMU in the same open loop (one 5 ms supply pulse, the ball's impulse
+  at 1 s: mostly near the equilibrium, where its integrator is exact on the
+  linear part and cheapest; the closed loop shows its cost under control);
 - then the closed loop again on a busy machine: the benchmark starts
   ``--busy`` processes that each keep a core busy with a numpy loop, times
   the loop with the BLAS library pinned to one thread (as the FMUs and the
@@ -20,9 +26,11 @@ Times, interleaved and repeated (median of N):
 
 and prints the real-time factor through the FMUs, idle and busy side by side
 (target >= 100 idle), the native builds' real-time factor next to it (target
->= 500), the ratio of the FMU loop to the in-process loop, and each plant
-FMU's cost per tick relative to its bare FMU's (pythonfmu: target <= 2;
-native: <= 1.5).
+>= 500), the real-time factor with the nonlinear plant (target >= 20), the
+ratio of the FMU loop to the in-process loop, each plant FMU's cost per tick
+relative to its bare FMU's (pythonfmu: target <= 2; native: <= 1.5), and the
+nonlinear plant FMU's cost per tick in microseconds and relative to the
+linear plant FMU's and to the bare FMU's.
 """
 
 import argparse
@@ -127,6 +135,7 @@ def main(argv=None):
         bare_path = build_bare(tmp)
         bare_native_path = build_native_fmu(BARE_NATIVE, Path(tmp) / "bare_native")
         plant = ExtractedFmu(fmus["PneumaticIsolationTable"])
+        nonlinear = ExtractedFmu(fmus["PneumaticIsolationTableNonlinear"])
         controller = ExtractedFmu(fmus["MultirateMPCController"])
         bare = ExtractedFmu(bare_path)
         native_plant = ExtractedFmu(native["PneumaticIsolationTable"])
@@ -145,7 +154,14 @@ def main(argv=None):
                                                           case.controller),
             "closed loop, in-process": lambda: run_inprocess(case.schedule, case.plant,
                                                              case.controller),
+            "closed loop, nonlinear plant FMU": lambda: run_cosim(case.schedule, nonlinear,
+                                                                  controller, case.plant,
+                                                                  case.controller),
+            "closed loop, nonlinear in-process": lambda: run_inprocess(
+                case.schedule, case.plant, case.controller, plant_model="nonlinear"),
             "plant FMU, open loop": lambda: run_cosim(open_loop, plant, open_loop_u=pulses),
+            "nonlinear plant FMU, open loop": lambda: run_cosim(open_loop, nonlinear,
+                                                                open_loop_u=pulses),
             "bare FMU, open loop": lambda: run_cosim(open_loop, bare, open_loop_u=pulses),
             "native plant FMU, open loop": lambda: run_cosim(open_loop, native_plant,
                                                              open_loop_u=pulses),
@@ -171,7 +187,8 @@ def main(argv=None):
             idle(procs)
         t = {name: statistics.median(v) for name, v in samples.items()}
         tb = {name: statistics.median(v) for name, v in busy.items()}
-        for f in (plant, controller, bare, native_plant, native_controller, bare_native):
+        for f in (plant, nonlinear, controller, bare, native_plant, native_controller,
+                  bare_native):
             f.cleanup()
     per_tick = {k: t[k] / ticks * 1e6 for k in t if "open loop" in k}
     print(f"median of {args.repeat} interleaved runs; BLAS threads: {pinned} (pinned), "
@@ -202,6 +219,15 @@ def main(argv=None):
           f"{per_tick['bare C FMU, open loop']:.2f} us = "
           f"{per_tick['native plant FMU, open loop'] / per_tick['bare C FMU, open loop']:.2f} | "
           f"<= 1.5 |")
+    nl_tick, lin_tick = per_tick["nonlinear plant FMU, open loop"], per_tick["plant FMU, open loop"]
+    print(f"| real-time factor of the same loop with the nonlinear plant FMU, idle machine | "
+          f"{horizon / t['closed loop, nonlinear plant FMU']:.0f} | >= 20 |")
+    print(f"| ... nonlinear FMU loop / nonlinear in-process loop | "
+          f"{t['closed loop, nonlinear plant FMU'] / t['closed loop, nonlinear in-process']:.2f}"
+          f" | - |")
+    print(f"| nonlinear plant FMU per tick; / linear plant FMU; / bare pythonfmu FMU | "
+          f"{nl_tick:.1f} us; {nl_tick / lin_tick:.2f}; "
+          f"{nl_tick / per_tick['bare FMU, open loop']:.2f} | - |")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,9 @@ allowed-state masks of the standard), value references, types and causality
 (from modelDescription.xml) and non-finite values. Besides numeric calls it
 makes fmi2GetString/fmi2SetString calls (the models have no String variable)
 and feeds fmi2SetFMUstate corrupted serialized states: random bytes,
-truncated serializations, and valid JSON whose fields have the wrong type.
+truncated serializations, valid JSON whose fields have the wrong type, and
+states with one number of a state vector replaced (non-finite, huge, negative:
+e.g. the nonlinear plant's air mass, valve opening or integrator step).
 """
 
 import copy
@@ -29,6 +31,14 @@ INSTANTIATED, INIT, STEP, TERMINATED = "instantiated", "init", "step", "terminat
 
 FLOATS = [0.0, 1.0, -1.0, 1e-3, 2.7e-4, -2.57e-4, 0.02, 0.005, 1e300, -1e300, 5e-324,
           float("nan"), float("inf"), float("-inf")]
+#: Replacements for one number of a saved state's vector.
+ELEMENTS = [float("nan"), float("inf"), float("-inf"), 1e300, -1e300, -1.0, 0.0, 5.0, -1e-3]
+
+
+def _numbers(value):
+    """Whether ``value`` is a non-empty list of plain numbers (a state vector)."""
+    return (isinstance(value, list) and bool(value)
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value))
 
 
 def main(path, seed, calls):
@@ -42,11 +52,18 @@ def main(path, seed, calls):
     state = STEP
     time = 0.0
     saved = []
+    # After a corrupted state was accepted the instance may hold values no run could reach
+    # (e.g. a command far beyond the valves' flows): the oracle then cannot call any later
+    # refusal wrong, until a reset or the restore of a state saved before it.
+    doubt = [False]
     seen = {"calls": 0, "illegal": 0, "refused": 0, "silent_refusals": 0,
             "illegal_accepted": [], "legal_refused": [], "corrupt_refused": 0,
-            "corrupt_accepted": 0, "fatal": 0, "statuses": {}, "steps_ok": 0}
+            "corrupt_accepted": 0, "fatal": 0, "statuses": {}, "steps_ok": 0, "in_doubt": 0}
 
     def call(name, legal, fn):
+        if doubt[0]:
+            seen["in_doubt"] += 1
+            legal = None if legal is True else legal
         before = len(inst.log)
         status = fn()
         seen["calls"] += 1
@@ -100,7 +117,7 @@ def main(path, seed, calls):
             if kind == "truncated":
                 return kind, data[:rng.randrange(1, len(data))]
             return kind, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
-        kind = rng.choice(["random", "truncated", "field", "core", "value", "list"])
+        kind = rng.choice(["random", "truncated", "field", "core", "element", "value", "list"])
         if kind == "random":
             return kind, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
         if kind == "truncated":
@@ -114,6 +131,14 @@ def main(path, seed, calls):
         elif kind == "core" and isinstance(bad.get("core"), dict) and bad["core"]:
             key = "core." + rng.choice(sorted(bad["core"]))
             bad["core"][key[5:]] = rng.choice([w for w in WRONG if w != bad["core"][key[5:]]])
+        elif kind == "element" and isinstance(bad.get("core"), dict) and any(
+                _numbers(v) for v in bad["core"].values()):
+            # One number of a state vector: out of its domain, non-finite, or maybe legal
+            # (the nonlinear plant's air masses, valve openings, integrator step).
+            name = rng.choice(sorted(k for k, v in bad["core"].items() if _numbers(v)))
+            i = rng.randrange(len(bad["core"][name]))
+            bad["core"][name][i] = rng.choice(ELEMENTS)
+            key = f"core.{name}[{i}]"
         else:
             kind, key = "value", rng.randrange(len(bad["values"]))
             bad["values"][key] = rng.choice(["x", None, [1.0], {"v": 1}])
@@ -125,6 +150,10 @@ def main(path, seed, calls):
         if op == "set":
             var = rng.choice(variables)
             value = rng.choice(FLOATS) if var.type == "Real" else rng.choice([0, 1, -5, 7, 2**30])
+            if var.type == "Real" and var.start is not None and rng.random() < 0.3:
+                # Near the start value: mostly legal, so that a model with many physical
+                # parameters (the nonlinear plant's) still gets initialized and stepped.
+                value = float(var.start) * rng.choice([1.0, 0.9, 1.1])
             settable = var.causality in ("parameter", "input")
             if state == STEP:
                 settable = var.causality == "input" or var.variability == "tunable"
@@ -163,13 +192,15 @@ def main(path, seed, calls):
                 seen["steps_ok"] += 1
         elif op == "state":
             if saved and rng.random() < 0.5:
-                s, s_time, s_state = rng.choice(saved)
-                if call("setFMUstate", True, lambda: raw["fmi2SetFMUstate"](comp, s)) == OK:
-                    time, state = s_time, s_state
+                s, s_time, s_state, s_doubt = rng.choice(saved)
+                # A state saved in doubt may hold values no run reaches: it may be refused.
+                if call("setFMUstate", None if s_doubt else True,
+                        lambda: raw["fmi2SetFMUstate"](comp, s)) == OK:
+                    time, state, doubt[0] = s_time, s_state, s_doubt
             else:
                 s = fmi2FMUstate()
                 if call("getFMUstate", True, lambda: raw["fmi2GetFMUstate"](comp, ctypes.byref(s))) == OK:
-                    saved.append((s, time, state))
+                    saved.append((s, time, state, doubt[0]))
         elif op == "serialize":
             data = ctypes.create_string_buffer(rng.choice([b"garbage", b"{}", b"[1, 2]", b""]) or b"x")
             s = fmi2FMUstate()
@@ -194,10 +225,11 @@ def main(path, seed, calls):
             if s:
                 # A wrong value of a variable is always illegal; some replaced fields
                 # can still be valid (stop_time None, core None before initialization).
-                legal = None if kind.startswith(("field", "core")) else False
+                legal = None if kind.startswith(("field", "core", "element")) else False
                 if call(f"set corrupted state: {kind}", legal,
                         lambda: raw["fmi2SetFMUstate"](comp, s)) == OK and legal is None:
                     seen["corrupt_accepted"] += 1
+                    doubt[0] = True
                 else:
                     seen["corrupt_refused"] += 1
         elif op == "string":
@@ -216,7 +248,7 @@ def main(path, seed, calls):
             action = rng.choice(["reset", "setup", "enter", "exit", "terminate"])
             if action == "reset":
                 if call("reset", True, lambda: raw["fmi2Reset"](comp)) == OK:
-                    state, time = INSTANTIATED, 0.0
+                    state, time, doubt[0] = INSTANTIATED, 0.0, False
             elif action == "setup":
                 status = call(f"setupExperiment in {state}", False if state != INSTANTIATED else True,
                               lambda: raw["fmi2SetupExperiment"](comp, 0, 0.0, 0.0, 0, 0.0))

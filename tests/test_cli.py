@@ -363,3 +363,94 @@ def test_a_non_default_run_never_touches_the_default_report(env, tmp_path):
         assert f"-> out/{folder}/pulse" in proc.stdout
         assert (tmp_path / "out" / folder / "report.md").is_file()
         assert snapshot(default) == before
+
+
+# -- the nonlinear plant (--plant nonlinear) ------------------------------------------------------
+
+NONLINEAR = "PneumaticIsolationTableNonlinear"
+
+
+def _metrics_of_cases(metrics):
+    """The per-case metrics and the claims' verdicts of a metrics.json (no provenance)."""
+    return {k: v for k, v in metrics.items() if k not in ("provenance", "engine")}
+
+
+def test_plant_nonlinear_runs_the_nonlinear_fmu_into_its_own_folder(built, env, tmp_path):
+    from fmpy import read_model_description
+    work = tmp_path / "work"
+    work.mkdir()
+    proc = subprocess.run(with_built_fmus(built, ["run", "impulse", "--plant", "nonlinear",
+                                                  "--no-figures"]),
+                          capture_output=True, text=True, env=env, cwd=work, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "-> out/nonlinear/impulse" in proc.stdout
+    assert not (work / "out" / "impulse").exists()            # the default report untouched
+    fmu_run = json.loads((work / "out" / "nonlinear" / "impulse" / "metrics.json").read_text())
+    p = fmu_run["provenance"]
+    md = read_model_description(str(built / f"{NONLINEAR}.fmu"))
+    assert p["plant_model"] == "nonlinear" and p["engine"] == "fmu" and p["build"] == "python"
+    assert p["fmus"]["plant"]["model_name"] == NONLINEAR
+    assert p["fmus"]["plant"]["guid"] == md.guid
+    assert p["fmus"]["plant"]["path"] == str(built / f"{NONLINEAR}.fmu")
+    assert "P_s" in p["cases"]["proposed"]["plant"] and "b_u" not in p["cases"]["proposed"]["plant"]
+    assert (work / "out" / "nonlinear" / "report.md").is_file()
+    # The Python cores with the nonlinear plant: their own folder, the same metrics.
+    proc = cosim(["run", "impulse", "--plant", "nonlinear", "--engine", "inprocess",
+                  "--no-figures"], env, work)
+    assert proc.returncode == 0, proc.stderr
+    assert "-> out/nonlinear_inprocess/impulse" in proc.stdout
+    inprocess = json.loads((work / "out" / "nonlinear_inprocess" / "impulse" / "metrics.json")
+                           .read_text())
+    assert inprocess["provenance"]["plant_model"] == "nonlinear"
+    assert inprocess["provenance"]["fmus"] == "inprocess"
+    got, want = _metrics_of_cases(inprocess), _metrics_of_cases(fmu_run)
+    assert got.keys() == want.keys()
+    for key in ("proposed", "conventional", "exact"):
+        assert got[key] == pytest.approx(want[key], rel=1e-9, abs=1e-15), key
+    assert [c["holds"] for c in got["claims"]] == [c["holds"] for c in want["claims"]]
+    # ... and not the linear plant's metrics.
+    linear = cosim(["run", "impulse", "--engine", "inprocess", "--no-figures"], env, work)
+    assert linear.returncode == 0, linear.stderr
+    lin = json.loads((work / "out" / "inprocess" / "impulse" / "metrics.json").read_text())
+    assert lin["proposed"]["rmse"] != pytest.approx(got["proposed"]["rmse"], rel=1e-3)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["run", "impulse", "--plant", "nonlinear", "--fmus", "native"],
+     ["nonlinear plant has no native build", "--fmus python"]),
+    (["run", "impulse", "--plant", "nonlinear", "--plant-fmu", "x.fmu"],
+     ["--plant nonlinear", "--plant-fmu", "drop one or the other"]),
+    (["run", "impulse", "--plant", "nonlinear", "--set", "plant.b_u=1"],
+     ["the plant has no parameter 'b_u'", "V_a0", "P_s"]),
+    (["run", "impulse", "--plant", "nonlinear", "--engine", "inprocess", "--set", "plant.b_u=1"],
+     ["the plant has no parameter 'b_u'", "V_a0", "P_s"]),
+    (["export", "--plant", "nonlinear", "--fmus", "native"],
+     ["nonlinear plant has no native build"]),
+])
+def test_plant_nonlinear_mistakes_are_one_line_with_status_2(built, env, tmp_path, args, words):
+    work = tmp_path / "work"
+    work.mkdir()
+    proc = subprocess.run(with_built_fmus(built, args), capture_output=True, text=True,
+                          env=env, cwd=work, timeout=300)
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    assert_one_line_error(proc, *words)
+    assert list(work.iterdir()) == []                          # nothing written
+    assert list(Path(env["TMPDIR"]).iterdir()) == []          # nothing left extracted
+
+
+def test_export_plant_nonlinear_writes_its_own_folder(built, env, tmp_path):
+    work = tmp_path / "work"
+    work.mkdir()
+    proc = subprocess.run(with_built_fmus(built, ["export", "--plant", "nonlinear"]),
+                          capture_output=True, text=True, env=env, cwd=work, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    folder = work / "build" / "system" / "nonlinear"
+    assert sorted(p.name for p in (work / "build" / "system").iterdir()) == ["nonlinear"]
+    import zipfile
+    with zipfile.ZipFile(folder / "PneumaticIsolationTableMPC.ssp") as z:
+        packed = z.read(f"resources/{NONLINEAR}.fmu")
+        assert "resources/PneumaticIsolationTable.fmu" not in z.namelist()
+    nonlinear = (built / f"{NONLINEAR}.fmu").read_bytes()
+    assert packed == nonlinear
+    assert (folder / "osp" / f"{NONLINEAR}.fmu").read_bytes() == nonlinear
+    assert f"{NONLINEAR}.fmu" in (folder / "osp" / "OspSystemStructure.xml").read_text()

@@ -42,6 +42,34 @@ def test_fmpy_master_equals_the_inprocess_loop_for_the_impulse_scenario(pair):
             assert np.all(np.abs(fmi[name][:-1] - ref[name][:-1]) <= 1e-9 * scale), (case.key, name)
 
 
+@pytest.fixture(scope="module")
+def nonlinear_pair(fmus):
+    with FmuPair(fmus["PneumaticIsolationTableNonlinear"], fmus["MultirateMPCController"]) as p:
+        yield p
+
+
+@pytest.mark.parametrize("noise", [{}, {"sensor_noise": True, "seed": 3}])
+def test_fmpy_master_with_the_nonlinear_plant_equals_the_inprocess_loop(nonlinear_pair, noise):
+    # The tolerance of the linear plant's test: the master steps the plant to t_k + h and
+    # the in-process loop to t_0 + (k + 1) h, which differ by round-off; the adaptive
+    # integrator's steps then differ in the last bits (measured: 2e-13 of each signal).
+    case = next(c for c in SCENARIOS["impulse"].cases if c.key == "proposed")
+    plant = {**case.plant, **noise}
+    fmi = run_cosim(case.schedule, nonlinear_pair.plant, nonlinear_pair.controller, plant,
+                    case.controller)
+    ref = run_inprocess(case.schedule, plant, case.controller, plant_model="nonlinear")
+    assert set(fmi) == set(ref)
+    for name in ref:
+        scale = max(np.abs(ref[name][:-1]).max(), 1e-300)
+        assert np.all(np.abs(fmi[name][:-1] - ref[name][:-1]) <= 1e-9 * scale), name
+    assert np.array_equal(fmi["u"][:-1], ref["u"][:-1])      # the same decisions
+    # It is the physical plant: the linear one gives a trajectory 2.5 % of the peak apart.
+    linear = run_inprocess(case.schedule, plant, case.controller)
+    scale = np.abs(ref["z"]).max()
+    assert np.abs(linear["z"] - ref["z"]).max() > 1e-3 * scale
+    assert (ref["z_meas"] != ref["z"]).any() == bool(noise)
+
+
 @pytest.mark.parametrize("case_key, plant_steps, controller_steps, controller_h", [
     ("proposed", 1000, 250, 0.020), ("conventional", 1000, 250, 0.020)])
 def test_each_fmu_is_stepped_at_its_own_rate(pair, case_key, plant_steps, controller_steps,

@@ -1,4 +1,4 @@
-"""FMI 2.0 conformance of the three FMUs, through the real binaries loaded by fmpy.
+"""FMI 2.0 conformance of the FMUs, through the real binaries loaded by fmpy.
 
 Each test runs its FMU in a fresh interpreter (tests/helpers.run_python) and
 asserts on its exit code first: a call that crashed the host shows up as a
@@ -19,7 +19,8 @@ from fmpy import read_model_description
 from helpers import run_python
 
 PLANT, CONTROLLER, RATE = "PneumaticIsolationTable", "MultirateMPCController", "RateTransition"
-MODELS = [PLANT, CONTROLLER, RATE]
+NONLINEAR = "PneumaticIsolationTableNonlinear"
+MODELS = [PLANT, NONLINEAR, CONTROLLER, RATE]
 
 # A driver around fmpy's raw FMI functions with a logger that keeps status and category.
 DRIVER = '''
@@ -233,8 +234,8 @@ def test_wrongly_typed_states_are_refused_by_name_and_change_nothing(fmus, model
 
 
 # -- flags in modelDescription.xml -------------------------------------------------------------
-@pytest.mark.parametrize("model, variable_steps", [(PLANT, True), (CONTROLLER, False),
-                                                   (RATE, False)])
+@pytest.mark.parametrize("model, variable_steps", [(PLANT, True), (NONLINEAR, True),
+                                                   (CONTROLLER, False), (RATE, False)])
 def test_cosimulation_flags_say_what_the_fmu_needs_and_accepts(fmus, model, variable_steps):
     cs = read_model_description(str(fmus[model])).coSimulation
     assert cs.needsExecutionTool is True               # it runs on the host's Python
@@ -265,15 +266,19 @@ def test_controller_warns_at_initialization_when_the_stop_time_is_off_its_grid(f
 
 
 # -- Initialization Mode ----------------------------------------------------------------------------
-def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus):
+# The nonlinear plant publishes the pressures it computes from the air masses: p_a0 comes
+# back through the polytrope, to round-off.
+@pytest.mark.parametrize("model, unrelated, rel", [(PLANT, ("k_m", 2000.0), 0.0),
+                                                   (NONLINEAR, ("impulse", 0.5), 1e-12)])
+def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus, model, unrelated, rel):
     r = drive(f"""
-        d = Dut({str(fmus[PLANT])!r})
+        d = Dut({str(fmus[model])!r})
         d.setup()
         d.call("fmi2EnterInitializationMode")
         start = [d.get(n)[1] for n in ("z", "z_meas", "dz", "p_a")]
         d.set("z0", 0.003); d.set("p_a0", 120.0)
         first = [d.get(n)[1] for n in ("z", "z_meas", "p_a", "p_a_meas")]
-        d.set("k_m", 2000.0)                         # not an initial dependency of z
+        d.set(*{unrelated!r})                        # not an initial dependency of z
         unrelated = d.get("z")[1]
         d.set("sensor_noise", True); d.set("seed", 7)
         noisy = [d.get(n)[1] for n in ("z", "z_meas", "p_a_meas")]
@@ -283,26 +288,32 @@ def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus):
         report(start=start, first=first, unrelated=unrelated, noisy=noisy, after=after)
     """)
     assert r["start"] == [0.0, 0.0, 0.0, 0.0]
-    assert r["first"] == [0.003, 0.003, 120.0, 120.0]       # the values just set
+    assert r["first"][:2] == [0.003, 0.003]                 # the values just set
+    assert r["first"][2:] == pytest.approx([120.0, 120.0], rel=rel, abs=0)
+    assert r["first"][2] == r["first"][3]                   # no noise yet
     assert r["unrelated"] == 0.003
     z, z_meas, p_meas = r["noisy"]
     assert z == 0.003 and z_meas != z and p_meas != 120.0     # noise from the seed, now
     assert r["after"] == r["noisy"]                            # what exit publishes
 
 
-def test_initial_unknowns_depend_only_on_their_declared_parameters(fmus):
-    md = read_model_description(str(fmus[PLANT]))
+# Each parameter is moved off its start value: halved (the linear plant, any value >= 0 is
+# physical) or by 1 % (the nonlinear plant: n_poly, r_lam and P_s have narrow ranges).
+@pytest.mark.parametrize("model, moved", [(PLANT, "start * 0.5 + 0.001"),
+                                          (NONLINEAR, "start * 1.01 if start else 0.001")])
+def test_initial_unknowns_depend_only_on_their_declared_parameters(fmus, model, moved):
+    md = read_model_description(str(fmus[model]))
     deps = {u.variable.name: {v.name for v in u.dependencies} for u in md.initialUnknowns}
     params = {v.name: v for v in md.modelVariables if v.causality == "parameter" and v.type == "Real"}
     r = drive(f"""
-        d = Dut({str(fmus[PLANT])!r})
+        d = Dut({str(fmus[model])!r})
         d.setup(); d.call("fmi2EnterInitializationMode")
         d.set("sensor_noise", True)
         outputs = {sorted(deps)!r}
         base = {{n: d.get(n)[1] for n in outputs}}
         changed = {{}}
         for p, start in {[(n, float(v.start)) for n, v in params.items()]!r}:
-            assert d.set(p, start * 0.5 + 0.001) == 0, p
+            assert d.set(p, {moved}) == 0, p
             now = {{n: d.get(n) for n in outputs}}
             assert all(s == 0 for s, _ in now.values()), p
             changed[p] = [n for n in outputs if now[n][1] != base[n]]
@@ -369,8 +380,8 @@ def test_calls_outside_their_fmi_states_are_refused(fmus, model):
     assert r["terminate_again"] != 0
 
 
-@pytest.mark.parametrize("model, real_input", [(PLANT, "u"), (CONTROLLER, "z_meas"),
-                                               (RATE, "U[1]")])
+@pytest.mark.parametrize("model, real_input", [(PLANT, "u"), (NONLINEAR, "u"),
+                                               (CONTROLLER, "z_meas"), (RATE, "U[1]")])
 def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(fmus, model, real_input):
     r = drive(f"""
         d = Dut({str(fmus[model])!r})
@@ -580,3 +591,253 @@ def test_sys_path_stays_flat_over_600_instantiations(fmus):
     """, timeout=600)
     assert r["base"] == r["first"] == r["last"] == r["most"]
     assert r["resources"] == []
+
+
+# -- the nonlinear plant: physical parameters, the physical domain -----------------------------
+def _equilibrium(path):
+    """``P0`` [Pa] and the equilibrium air masses ``M_a0``, ``M_b0`` [kg] from the start values.
+
+    ``P0 = P_atm + m g / A_e``, ``rho0 = P0 / (R T)``, ``M = rho0 V`` (docs/nonlinear_model.md).
+    """
+    s = {v.name: float(v.start) for v in read_model_description(str(path)).modelVariables
+         if v.causality == "parameter" and v.type == "Real"}
+    P0 = s["P_atm"] + s["m"] * s["g"] / s["A_e"]
+    rho0 = P0 / (s["R"] * s["T"])
+    return P0, rho0 * s["V_a0"], rho0 * s["V_b"], s
+
+
+@pytest.mark.parametrize("name, value, bound", [
+    ("V_a0", 0.0, "> 0"), ("V_b", -1e-3, "> 0"), ("A_e", 0.0, "> 0"), ("P_atm", 0.0, "> 0"),
+    ("T", 0.0, "> 0"), ("C_sup", 0.0, "> 0"), ("C_exh", -1e-9, "> 0"), ("C_ab", 0.0, "> 0"),
+    ("P_s", "just below P0", "equilibrium pressure P0"),
+    ("n_poly", 0.99, "[1, 1.67]"), ("n_poly", 1.7, "[1, 1.67]")])
+def test_nonlinear_plant_refuses_non_physical_parameters_when_initialization_ends(
+        fmus, name, value, bound):
+    P0, _, _, start = _equilibrium(fmus[NONLINEAR])
+    if value == "just below P0":
+        value = P0 * (1 - 1e-6)
+    r = drive(f"""
+        d = Dut({str(fmus[NONLINEAR])!r})
+        d.setup(); d.call("fmi2EnterInitializationMode")
+        set_status = d.set({name!r}, {value!r})        # each value alone may be fine: accepted
+        k = len(LOG)
+        get_status = d.get("p_a")[0]                   # the InitialUnknowns need the core
+        exit_status = d.call("fmi2ExitInitializationMode")
+        refusal = [m[2] for m in since(k)]
+        # Nothing was taken: with the start value back, the same instance initializes.
+        d.set({name!r}, {start[name]!r})
+        again = d.call("fmi2ExitInitializationMode")
+        step = d.step(0.0, 0.005)
+        d.free()
+        report(set_status=set_status, get_status=get_status, exit_status=exit_status,
+               refusal=refusal, again=again, step=step)
+    """)
+    assert r["set_status"] == 0
+    # Refused (pythonfmu returns fmi2Fatal for any refusal; the instance stays usable).
+    assert r["get_status"] != 0 and r["exit_status"] in (3, 4)
+    lines = [m for m in r["refusal"] if "exit_initialization_mode" in m]
+    assert len(lines) == 1, r["refusal"]
+    assert f"parameter {name}" in lines[0] and bound in lines[0], lines[0]
+    assert r["again"] == 0 and r["step"] == 0
+
+
+def test_nonlinear_plant_takes_a_supply_pressure_just_above_p0(fmus):
+    P0, _, _, _ = _equilibrium(fmus[NONLINEAR])
+    r = drive(f"""
+        d = Dut({str(fmus[NONLINEAR])!r})
+        d.init(P_s={P0 * (1 + 1e-6)!r})
+        d.set("u", 2.7e-4)
+        steps = [d.step(j * 0.005, 0.005) for j in range(10)]
+        d.free()
+        report(steps=steps)
+    """)
+    assert r["steps"] == [0] * 10
+
+
+STATE_OUTPUTS = ["z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act"]
+
+
+def test_a_step_out_of_the_physical_domain_is_refused_and_changes_nothing(fmus):
+    # A downward force at the bound on a 7 kg table: the spring's volume would vanish
+    # within the step. The twin instance never sees that step; the command tried with it
+    # (the full supply flow) must leave no trace in the delay line either.
+    r = drive(f"""
+        outputs = {STATE_OUTPUTS!r}
+        d, twin = Dut({str(fmus[NONLINEAR])!r}, "dut"), Dut({str(fmus[NONLINEAR])!r}, "twin")
+        h = 0.005
+        for x in (d, twin):
+            x.init(impulse=0.0)
+            for j in range(3):
+                x.set("u", 2.7e-4 if j == 1 else 0.0)
+                assert x.step(j * h, h) == 0
+        saved = d.get_state()
+        before = [d.get(n)[1] for n in outputs]
+        d.set("u", 2.7e-4); d.set("f_d", -1e6)
+        k = len(LOG)
+        refused = d.step(3 * h, h)
+        messages = [m for m in since(k)]
+        kept = [d.get(n) for n in outputs]
+        rows, twin_rows = [], []
+        for x, out in ((d, rows), (twin, twin_rows)):
+            x.set("u", 0.0); x.set("f_d", 0.0)
+            for j in range(3, 13):
+                assert x.step(j * h, h) == 0
+                out.append([x.get(n)[1] for n in outputs])
+        restored = d.call("fmi2SetFMUstate", saved)
+        at_saved = [d.get(n)[1] for n in outputs]
+        replay = []
+        for j in range(3, 13):
+            assert d.step(j * h, h) == 0
+            replay.append([d.get(n)[1] for n in outputs])
+        d.free(); twin.free()
+        report(before=before, refused=refused, messages=messages, kept=kept, rows=rows,
+               twin_rows=twin_rows, restored=restored, at_saved=at_saved, replay=replay)
+    """)
+    assert r["refused"] == 2                                     # fmi2Discard
+    text = " ".join(m for s, c, m in r["messages"] if c == "logStatusDiscard")
+    assert "refused" in text and "physical domain" in text and "kept" in text, r["messages"]
+    assert [s for s, _ in r["kept"]] == [0] * len(STATE_OUTPUTS)
+    assert [v for _, v in r["kept"]] == r["before"]              # the previous values
+    assert r["rows"] == r["twin_rows"]                           # as if never tried
+    assert max(abs(row[0]) for row in r["rows"]) > 1e-7          # (the loop did move)
+    assert r["restored"] == 0 and r["at_saved"] == r["before"] and r["replay"] == r["rows"]
+
+
+def test_a_table_too_fast_for_the_isothermal_spring_is_refused_and_restorable(fmus):
+    # 100 m/s into an isothermal spring: V / V0 = exp(-kinetic energy / (P0 V0)) is below
+    # the smallest float, so the volume vanishes numerically within the first step.
+    r = drive(f"""
+        outputs = {STATE_OUTPUTS!r}
+        d = Dut({str(fmus[NONLINEAR])!r})
+        d.init(n_poly=1.0, dz0=-100.0, impulse=0.0)
+        saved = d.get_state()
+        before = [d.get(n)[1] for n in outputs]
+        k = len(LOG)
+        refused = [d.step(0.0, 0.005), d.step(0.0, 0.001)]
+        messages = [m[2] for m in since(k)]
+        kept = [d.get(n)[1] for n in outputs]
+        restored = d.call("fmi2SetFMUstate", saved)
+        at_saved = [d.get(n)[1] for n in outputs]
+        terminate = d.call("fmi2Terminate")
+        d.free()
+        report(before=before, refused=refused, messages=messages, kept=kept, restored=restored,
+               at_saved=at_saved, terminate=terminate)
+    """)
+    assert r["before"][1] == -100.0
+    assert r["refused"] == [2, 2] and len(r["messages"]) == 2
+    assert all("physical domain" in m and "t = 0.0 s is kept" in m for m in r["messages"])
+    assert r["kept"] == r["before"]
+    assert r["restored"] == 0 and r["at_saved"] == r["before"] and r["terminate"] == 0
+
+
+def test_nonlinear_saved_states_outside_the_domain_are_refused_by_name(fmus):
+    P0, M_a0, M_b0, start = _equilibrium(fmus[NONLINEAR])
+    V_a0, A_e = start["V_a0"], start["A_e"]
+    nan, inf = float("nan"), float("inf")
+
+    def y(good, index, value):
+        out = list(good)
+        out[index] = value
+        return out
+    r = drive(f"""
+        nan, inf = float("nan"), float("inf")
+        d = Dut({str(fmus[NONLINEAR])!r})
+        d.init()
+        h = 0.005
+        for j in range(3):
+            d.set("u", 2.7e-4 if j == 0 else 0.0)
+            assert d.step(j * h, h) == 0
+        good = json.loads(d.serialize(d.get_state()))
+        report(y=good["core"]["y"])
+    """)
+    good_y = r["y"]
+    assert len(good_y) == 7 and good_y[6] > 0                   # 6 deviations, the next step
+    cases = {
+        "6 numbers": (good_y[:6], "core.y is not a list of 7"),
+        "8 numbers": (good_y + [0.0], "core.y is not a list of 7"),
+        "NaN velocity": (y(good_y, 1, nan), "is not finite"),
+        "infinite z": (y(good_y, 0, inf), "is not finite"),
+        "no next step": (y(good_y, 6, 0.0), "core.y[6]"),
+        "a negative next step": (y(good_y, 6, -1e-3), "core.y[6]"),
+        "no air in the spring": (y(good_y, 2, -1.5 * M_a0), "physical domain"),
+        "no air in the tank": (y(good_y, 3, -1.01 * M_b0), "physical domain"),
+        "no spring volume": (y(good_y, 0, -1.01 * V_a0 / A_e), "physical domain"),
+        "a pressure beyond any float": (y(good_y, 2, 1e300), "largest float"),
+        "a valve open 500 %": (y(good_y, 4, 5.0), "[0, 1]"),
+        "a command held after the state's time": ("DELAY", "after the state's time"),
+    }
+    r = drive(f"""
+        nan, inf = float("nan"), float("inf")
+        outputs = {STATE_OUTPUTS!r}
+        d = Dut({str(fmus[NONLINEAR])!r})
+        d.init()
+        h = 0.005
+        for j in range(3):
+            d.set("u", 2.7e-4 if j == 0 else 0.0)
+            assert d.step(j * h, h) == 0
+        good = json.loads(d.serialize(d.get_state()))
+        before = [d.get(n)[1] for n in outputs]
+        results = {{}}
+        for label, (new_y, _) in {cases!r}.items():
+            bad = json.loads(json.dumps(good))
+            if new_y == "DELAY":
+                bad["core"]["delay_times"].append(bad["core"]["t"] + 1.0)
+                bad["core"]["delay_values"].append(0.0)
+            else:
+                bad["core"]["y"] = new_y
+            k = len(LOG)
+            status = d.call("fmi2SetFMUstate", d.deserialize(json.dumps(bad).encode()))
+            results[label] = (status, [m[2] for m in since(k)])
+        # Half the spring's air gone is still a state of the table: taken.
+        half = json.loads(json.dumps(good))
+        half["core"]["y"][2] = -0.5 * {M_a0!r}
+        half_status = d.call("fmi2SetFMUstate", d.deserialize(json.dumps(half).encode()))
+        half_step = d.step(3 * h, h)
+        half_p_a = d.get("p_a")[1]
+        back = d.call("fmi2SetFMUstate", d.deserialize(json.dumps(good).encode()))
+        after = [d.get(n)[1] for n in outputs]
+        step = d.step(3 * h, h)
+        d.free()
+        report(results=results, half_status=half_status, half_step=half_step,
+               half_p_a=half_p_a, back=back, same=before == after, step=step)
+    """)
+    for label, (_, words) in cases.items():
+        status, messages = r["results"][label]
+        text = " ".join(messages)
+        assert status != 0, f"{label}: accepted"
+        assert "fmi2SetFMUstate" in text and words in text, (label, text)
+    # The core was taken: with half the air the polytrope puts the spring at P0 (1/2)^n_poly;
+    # over the step the tank's air flows back and the falling table compresses the spring,
+    # both only raise it, and 5 ms is far too short to refill it (the tank's time constant).
+    assert r["half_status"] == 0 and r["half_step"] == 0
+    lowest = P0 * (0.5 ** start["n_poly"] - 1)
+    assert lowest * (1 + 1e-9) <= r["half_p_a"] < -0.25 * P0, (r["half_p_a"], lowest)
+    assert r["back"] == 0 and r["same"] and r["step"] == 0
+
+
+def test_absurd_values_on_the_nonlinear_plant_are_refused_at_the_set_by_their_bound(fmus):
+    md = read_model_description(str(fmus[NONLINEAR]))
+    bound = {v.name: float(v.max) for v in md.modelVariables if v.max is not None}
+    r = drive(f"""
+        d = Dut({str(fmus[NONLINEAR])!r})
+        d.setup(); d.call("fmi2EnterInitializationMode")
+        out = {{}}
+        for name, value in (("m", 1e300), ("k", -1e300), ("V_a0", 1e30), ("P_s", 1e300),
+                            ("tolerance", 0.5), ("n_poly", 1e9)):
+            k = len(LOG)
+            out[name] = (d.set(name, value), [m[2] for m in since(k)])
+        exit_status = d.call("fmi2ExitInitializationMode")    # with the start values
+        k = len(LOG)
+        u = d.set("u", 1e300)
+        msg_u = [m[2] for m in since(k)]
+        d.set("u", 0.0)
+        step = d.step(0.0, 0.005)
+        d.free()
+        report(out=out, exit_status=exit_status, u=u, msg_u=msg_u, step=step)
+    """)
+    for name, (status, messages) in r["out"].items():
+        text = " ".join(messages)
+        assert status != 0 and name in text, (name, text)
+        assert f"{bound[name]:g}" in text, (name, text)        # names the bound
+    assert r["exit_status"] == 0 and r["step"] == 0
+    assert r["u"] != 0 and "|u| <= " in " ".join(r["msg_u"])

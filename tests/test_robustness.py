@@ -10,7 +10,10 @@ import pytest
 from helpers import run_python
 
 FUZZ = Path(__file__).with_name("fuzz_fmi.py")
-MODELS = ["PneumaticIsolationTable", "MultirateMPCController", "RateTransition"]
+MODELS = ["PneumaticIsolationTable", "PneumaticIsolationTableNonlinear", "MultirateMPCController",
+          "RateTransition"]
+#: The FMUs with a native (C) build: the nonlinear plant is pythonfmu only.
+NATIVE_MODELS = ["PneumaticIsolationTable", "MultirateMPCController", "RateTransition"]
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -25,11 +28,13 @@ def test_random_fmi_calls_never_crash_and_every_refusal_says_why(fmus, model, se
     assert seen["illegal_accepted"] == []                     # every illegal call refused
     assert seen["silent_refusals"] == 0                       # ... with a log message
     assert seen["legal_refused"] == []                        # and legal calls still work
+    assert seen["in_doubt"] < seen["calls"] / 2               # ... judged for most calls
+    assert seen["steps_ok"] > 0                               # it did get to step
     assert seen["corrupt_refused"] > 100                      # corrupted, wrongly typed states
     assert seen["final_get_status"] == 0                      # reset, initialize, get: all OK
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", NATIVE_MODELS)
 @pytest.mark.parametrize("seed", [1, 2])
 def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fmus, model, seed):
     import subprocess
@@ -52,7 +57,9 @@ def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fm
     assert seen["final_get_status"] == 0
 
 
-def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus):
+@pytest.mark.parametrize("plant_model", ["PneumaticIsolationTable",
+                                         "PneumaticIsolationTableNonlinear"])
+def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_model):
     proc = run_python(f"""
         import math, json
         from cosim.fmi import ExtractedFmu, FmuInstance
@@ -63,7 +70,7 @@ def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus):
                 if line.startswith("VmRSS:"):
                     return int(line.split()[1])
 
-        plant = FmuInstance(ExtractedFmu({str(fmus["PneumaticIsolationTable"])!r}), "plant")
+        plant = FmuInstance(ExtractedFmu({str(fmus[plant_model])!r}), "plant")
         ctrl = FmuInstance(ExtractedFmu({str(fmus["MultirateMPCController"])!r}), "controller")
         # Noise, Kalman filter and an impulse every... once, at 1 s; 3600 s at 5 ms.
         plant.instantiate(parameters={{"sensor_noise": True, "seed": 3}})
@@ -117,6 +124,7 @@ def instantiate_in_child(path, sabotage):
 
 @pytest.mark.parametrize("model, blocked, words", [
     ("PneumaticIsolationTable", "scipy", "scipy>=1.11"),
+    ("PneumaticIsolationTableNonlinear", "scipy", "scipy>=1.11"),
     ("MultirateMPCController", "control", "control>=0.10.1"),
 ])
 def test_missing_package_is_named_at_instantiation(fmus, model, blocked, words):
@@ -132,6 +140,7 @@ def test_wrong_python_is_named_at_instantiation(fmus):
 
 
 @pytest.mark.parametrize("model, stop", [("PneumaticIsolationTable", 5.0),
+                                         ("PneumaticIsolationTableNonlinear", 5.0),
                                          ("MultirateMPCController", 5.0), ("RateTransition", 5.0)])
 def test_fmpy_cli_info_and_simulate_each_fmu_alone(fmus, tmp_path, model, stop):
     import numpy as np

@@ -412,3 +412,91 @@ def test_proposed_still_beats_conventional_under_libcosim_with_native_fmus(nativ
     p, c = native_libcosim_runs["proposed"], native_libcosim_runs["conventional"]
     assert rmse(p["time"], p["z"]) < rmse(c["time"], c["z"])
     assert convergence_time(p["time"], p["z"], 1.0) < convergence_time(c["time"], c["z"], 1.0)
+
+
+# -- the same files with the nonlinear plant (cosim export --plant nonlinear) ------------------
+
+NONLINEAR = "PneumaticIsolationTableNonlinear"
+
+
+@pytest.fixture(scope="module")
+def nonlinear_systems(fmus, tmp_path_factory):
+    # What `cosim export --plant nonlinear` packs: the nonlinear FMU in the plant's place.
+    chosen = {**fmus, "PneumaticIsolationTable": fmus[NONLINEAR]}
+    return export_systems(tmp_path_factory.mktemp("nonlinear_system"), chosen)
+
+
+@pytest.fixture(scope="module")
+def nonlinear_pair(fmus):
+    plant = ExtractedFmu(fmus[NONLINEAR])
+    controller = ExtractedFmu(fmus["MultirateMPCController"])
+    yield plant, controller
+    plant.cleanup()
+    controller.cleanup()
+
+
+def test_nonlinear_ssp_packs_the_nonlinear_plant(nonlinear_systems, fmus):
+    ssp, _ = nonlinear_systems
+    read_ssd(str(ssp), validate=True)
+    values, sources, wires = component_level_read(ssp)
+    assert sources == {"plant": f"resources/{NONLINEAR}.fmu",
+                       "controller": "resources/MultirateMPCController.fmu"}
+    with zipfile.ZipFile(ssp) as z:
+        packed = z.read(f"resources/{NONLINEAR}.fmu")
+        assert "resources/PneumaticIsolationTable.fmu" not in z.namelist()
+    with open(fmus[NONLINEAR], "rb") as f:
+        assert packed == f.read()
+    assert values["plant"] == {"seed": 1, "sensor_noise": False}
+    assert (("controller", "u"), ("plant", "u")) in wires
+
+
+def test_nonlinear_ssp_under_fmpys_runner_equals_our_master_with_one_step_of_delay(
+        nonlinear_systems, nonlinear_pair, pair):
+    ssp, _ = nonlinear_systems
+    ps = read_ssv(str(ssp), "resources/impulse_proposed.ssv")
+    res = simulate_ssp(str(ssp), stop_time=5.0, step_size=0.005, parameter_set=ps)
+    case = IMPULSE["proposed"]
+    _, controller = system_parameters(case, 1, "single-rate")
+    right = emulated(nonlinear_pair, case, jacobi_delay("single-rate", 0.02, 0.005), controller)
+    assert np.abs(right["u_act"]).max() > 0                  # the loop is closed
+    for name in ("z", "p_a", "u_act"):
+        got = res[f"plant.{name}"][:1000]                    # after each step: at t + 5 ms
+        scale = max(np.abs(right[name]).max(), 1e-300)
+        assert np.abs(got - right[name][1:1001]).max() <= 1e-9 * scale, name
+    # The same file with the linear plant runs another plant: the trajectories differ.
+    linear = emulated(pair, case, jacobi_delay("single-rate", 0.02, 0.005), controller)
+    z = res["plant.z"][:1000]
+    assert np.abs(z - linear["z"][1:1001]).max() > 1e-3 * np.abs(right["z"]).max()
+
+
+def test_nonlinear_osp_files_name_the_nonlinear_plant(nonlinear_systems, fmus):
+    _, osp = nonlinear_systems
+    assert (osp / f"{NONLINEAR}.fmu").read_bytes() == fmus[NONLINEAR].read_bytes()
+    assert not (osp / "PneumaticIsolationTable.fmu").exists()
+    files = [osp / "OspSystemStructure.xml", *sorted(osp.glob("*/*/OspSystemStructure.xml"))]
+    assert len(files) == 1 + len(closed_loop_cases())
+    for path in files:
+        root = ElementTree.parse(path).getroot()
+        source = root.find("o:Simulators/o:Simulator[@name='plant']", OSP_NS).get("source")
+        assert posixpath.basename(source) == f"{NONLINEAR}.fmu", path
+        assert (path.parent / source).resolve() == (osp / f"{NONLINEAR}.fmu").resolve()
+
+
+def test_nonlinear_osp_under_libcosim_equals_our_master_with_the_same_total_delay(
+        nonlinear_systems, nonlinear_pair, tmp_path):
+    _, osp = nonlinear_systems
+    proc = run_python(f"""
+        import numpy as np
+        from cosim.libcosim import run_libcosim
+        r = run_libcosim({str(osp / "impulse" / "proposed")!r}, 5.0)
+        np.savez({str(tmp_path / "proposed.npz")!r}, **r)
+    """, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = dict(np.load(tmp_path / "proposed.npz"))
+    case = IMPULSE["proposed"]
+    _, controller = system_parameters(case, 1, "osp")
+    ref = emulated(nonlinear_pair, case, jacobi_delay("osp", 0.02, 0.005), controller)
+    assert len(got["z"]) == 1000 and np.abs(ref["u_act"]).max() > 0
+    for name in ("z", "p_a", "u_act"):
+        scale = max(np.abs(ref[name]).max(), 1e-300)
+        assert np.abs(got[name] - ref[name][1:]).max() <= 1e-9 * scale, name
