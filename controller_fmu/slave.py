@@ -239,6 +239,20 @@ class MultirateMPCController(GuardedSlave):
                 raise FmuUsageError(f"fmi2SetFMUstate: the controller state lacks {key}")
         check_state_value(state["commands"], "finites", "core.commands", len(c.commands))
         check_state_value(state["estimate"], "finites", "core.estimate", len(c.estimate))
+        # Commands the valves can give, states the measurements can show: anything beyond
+        # would make the next decision's cost overflow (J = -inf) instead of being refused.
+        u_max = max(c.settings.G_plus, -c.settings.G_minus)
+        for key in ("commands",):
+            for u in state[key]:
+                if abs(u) > u_max:
+                    raise FmuUsageError(f"fmi2SetFMUstate: core.{key}: {u!r} kg/s is beyond "
+                                        f"the valve flows G_minus ... G_plus "
+                                        f"({c.settings.G_minus:g} ... {c.settings.G_plus:g})")
+        for key in ("estimate",):
+            for value, limit, (name, unit, _) in zip(state[key], _MEAS_LIMITS, _MEAS):
+                if abs(value) > limit:
+                    raise FmuUsageError(f"fmi2SetFMUstate: core.{key}: {name} = {value!r} "
+                                        f"{unit} is beyond its bound {limit:g} {unit}")
         if c.filter is None:
             if state["filter"] is not None:
                 raise FmuUsageError("fmi2SetFMUstate: core.filter must be None (no Kalman filter)")
@@ -257,6 +271,9 @@ class MultirateMPCController(GuardedSlave):
                 raise FmuUsageError(f"fmi2SetFMUstate: core.decision lacks {key}")
         for key in ("U", "U_opt"):
             check_state_value(d[key], "finites", f"core.decision.{key}", c.n)
+            if any(abs(u) > u_max for u in d[key]):
+                raise FmuUsageError(f"fmi2SetFMUstate: core.decision.{key} holds a command "
+                                    f"beyond the valve flows G_minus ... G_plus")
         for key in ("J", "V", "dV"):
             check_state_value(d[key], "finite", f"core.decision.{key}")
         check_state_value(d["branch"], "bool", "core.decision.branch")

@@ -386,11 +386,11 @@ def _check_applicable(names, overrides):
               f"no controller); its metrics.json records that", file=sys.stderr)
 
 
-def _built(build, plant="linear"):
+def _built(build, plant="linear", other="--plant-fmu to give another plant FMU"):
     """The built plant (of model ``plant``) and controller FMUs of one build."""
     if build == "native" and plant not in NATIVE_PLANTS:
         raise UsageError(f"the {plant} plant has no native build (its FMU is pythonfmu only): "
-                         f"use --fmus python, or --plant-fmu to give another plant FMU")
+                         f"use --fmus python, or {other}")
     folder = build_folder(build)
     return folder / f"{PLANT_FMUS[plant]}.fmu", folder / f"{CONTROLLER}.fmu"
 
@@ -575,7 +575,8 @@ def _export(args):
         raise UsageError(f"--fmu-dir packs the FMUs of a folder and --plant {args.plant} a "
                          f"built set: drop one or the other")
     folder = Path(args.fmu_dir) if args.fmu_dir else build_folder(args.fmus)
-    plant = _built(args.fmus, args.plant)[0].name if not args.fmu_dir else f"{PLANT}.fmu"
+    plant = (f"{PLANT}.fmu" if args.fmu_dir else
+             _built(args.fmus, args.plant, "--fmu-dir to pack the FMUs of a folder")[0].name)
     fmus = {PLANT: folder / plant, CONTROLLER: folder / f"{CONTROLLER}.fmu",
             RATE_TRANSITION: folder / f"{RATE_TRANSITION}.fmu"}
     for name, path in fmus.items():

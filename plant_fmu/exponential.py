@@ -29,11 +29,24 @@ class OutsideDomain(ArithmeticError):
 
 
 class StepSizeTooSmall(ArithmeticError):
-    """The step size fell below the round-off of time without meeting the tolerance."""
+    """The step size fell below the round-off of time without meeting the tolerance.
 
-    def __init__(self, message, t):
+    Attributes
+    ----------
+    t : float
+        Time reached [s].
+    y : ndarray or None
+        State reached.
+    reason : {"domain", "non-finite", "tolerance"}
+        Why the last trial step failed: it left the domain of ``f``, met
+        non-finite numbers, or missed the tolerance.
+    """
+
+    def __init__(self, message, t, reason="tolerance", y=None):
         super().__init__(message)
         self.t = t
+        self.reason = reason
+        self.y = y
 
 
 def phi_times(A, v, k):
@@ -127,11 +140,14 @@ def integrate(f, f_and_jacobian, y, t_span, rtol, atol, h0, max_steps=100_000):
     F, J = f_and_jacobian(y)
     h = min(h0, t_end - t)
     accepted = tries = 0
+    seen = set()          # why the trial steps since the last accepted one failed
     while t < t_end:
         h_min = 1e-14 * max(1.0, abs(t))
         if h < h_min or tries >= max_steps:
+            reason = next(r for r in ("domain", "non-finite", "tolerance")
+                          if r in seen or r == "tolerance")
             raise StepSizeTooSmall(f"no step of at least {h_min:.3g} s meets the tolerance "
-                                   f"(after {tries} tries)", t)
+                                   f"(after {tries} tries)", t, reason, y)
         proposed = h
         last = t_end - (t + h) <= 1e-12 * max(1.0, abs(t_end))
         if last:
@@ -143,8 +159,11 @@ def integrate(f, f_and_jacobian, y, t_span, rtol, atol, h0, max_steps=100_000):
             err = math.sqrt(float(np.mean((correction / scale) ** 2)))
             if err <= 1.0:
                 F_new, J_new = f_and_jacobian(y_new)
+            if not math.isfinite(err):
+                seen.add("non-finite")
         except OutsideDomain:
             err = math.inf
+            seen.add("domain")
         if not math.isfinite(err):
             h *= 0.2
             continue
@@ -154,6 +173,7 @@ def integrate(f, f_and_jacobian, y, t_span, rtol, atol, h0, max_steps=100_000):
             t = t_end if last else t + h
             y, F, J = y_new, F_new, J_new
             accepted += 1
+            seen.clear()
             # A step cut short to land on t_end says nothing against the longer one.
             h = max(h * factor, proposed) if last and factor >= 1.0 else h * factor
         else:

@@ -451,10 +451,13 @@ def state_from_deviations(x, params, valves=(0.0, 0.0)):
     p = params
     z, dz, p_a, p_b = (float(v) for v in x)
     V_a = p.V_a0 + p.A_e * z
-    for name, value in (("spring pressure P0 + p_a", p.P0 + p_a),
-                        ("tank pressure P0 + p_b", p.P0 + p_b), ("spring volume V_a", V_a)):
-        if not value > 0:
-            raise DomainError(f"{name} must be > 0, got {value!r} (state x = {list(x)})")
+    for name, value, given in (
+            ("spring pressure P0 + p_a", f"{p.P0 + p_a!r} Pa", f"p_a = {p_a!r} Pa"),
+            ("tank pressure P0 + p_b", f"{p.P0 + p_b!r} Pa", f"p_b = {p_b!r} Pa"),
+            ("spring volume V_a = V_a0 + A_e z", f"{V_a!r} m^3", f"z = {z!r} m")):
+        if not float(value.split()[0]) > 0:
+            raise DomainError(f"{name} must be > 0, got {value} from {given} "
+                              f"(initial state z0, dz0, p_a0, p_b0 = {[z, dz, p_a, p_b]})")
     M_a = p.rho0 * V_a * ((p.P0 + p_a) / p.P0) ** (1.0 / p.n_poly)
     M_b = p.rho0 * p.V_b * ((p.P0 + p_b) / p.P0) ** (1.0 / p.n_poly)
     return np.array([z, dz, M_a, M_b, float(valves[0]), float(valves[1])])
@@ -637,19 +640,37 @@ class NonlinearPlantSimulator:
             return physics.evaluate(yy, v_cmd, f_d, jacobian=True)
 
         try:
-            if self.method == "exprb32":
-                y_end, self._h, steps = integrate(f, f_and_jacobian, y, (t_a, t_b),
-                                                  self.tolerance, self._atol, self._h,
-                                                  max_steps=MAX_TRIES)
-                self.steps += steps
-                return y_end
-            return self._solve_ivp(f, f_and_jacobian, y, t_a, t_b)
+            # Overflow in a trial step is expected near the domain's edge: the step
+            # control rejects it, and a failure is reported below, not as a warning.
+            with np.errstate(all="ignore"):
+                if self.method == "exprb32":
+                    y_end, self._h, steps = integrate(f, f_and_jacobian, y, (t_a, t_b),
+                                                      self.tolerance, self._atol, self._h,
+                                                      max_steps=MAX_TRIES)
+                    self.steps += steps
+                    return y_end
+                return self._solve_ivp(f, f_and_jacobian, y, t_a, t_b)
         except (OutsideDomain, StepSizeTooSmall) as exc:
             t_fail = getattr(exc, "t", t_a)
-            raise DomainError(f"the step to t = {t_b!r} s is refused: the state would leave the "
-                              f"physical domain (spring volume or an air mass <= 0) near "
+            reason = getattr(exc, "reason", "domain")
+            if reason == "tolerance" and self._near_domain_edge(getattr(exc, "y", None)):
+                reason = "domain"          # the stiffness of a vanishing volume or mass
+            why = {"domain": "the state would leave the physical domain (spring volume or an "
+                             "air mass <= 0)",
+                   "non-finite": "the integration met non-finite numbers (parameters or "
+                                 "inputs beyond what the physics can take)",
+                   "tolerance": "the integrator cannot meet the tolerance"}[reason]
+            raise DomainError(f"the step to t = {t_b!r} s is refused: {why} near "
                               f"t = {t_fail!r} s ({exc}); the state at t = {self.t!r} s is "
                               f"kept") from None
+
+    def _near_domain_edge(self, y):
+        """Whether the spring volume or an air mass is below 0.1 % of its equilibrium value."""
+        if y is None:
+            return False
+        p, physics = self.params, self._physics
+        return min(1.0 + p.A_e * y[0] / p.V_a0, 1.0 + y[2] / physics.M_a0,
+                   1.0 + y[3] / physics.M_b0) < 1e-3
 
     def _solve_ivp(self, f, f_and_jacobian, y, t_a, t_b):
         # Imported here: the FMUs' default integrator does not need it, and it is slow to load.

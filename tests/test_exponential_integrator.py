@@ -104,6 +104,7 @@ def test_a_blow_up_gives_step_size_too_small_at_its_time():
         integrate(f, jac, np.array([1.0]), (0.0, 2.0), 1e-6, np.array([1e-9]), h0=0.1,
                   max_steps=20_000)
     assert err.value.t == pytest.approx(1.0, abs=1e-2)
+    assert err.value.reason in ("tolerance", "non-finite") and err.value.y[0] > 1e2
 
 
 def test_an_undefined_region_shortens_the_step_and_is_never_entered():
@@ -118,4 +119,4 @@ def test_an_undefined_region_shortens_the_step_and_is_never_entered():
     assert y[0] == pytest.approx(0.1, abs=1e-12)
     with pytest.raises(StepSizeTooSmall) as err:
         integrate(f, jac, np.array([1.0]), (0.0, 1.5), 1e-8, np.array([1e-12]), h0=5.0)
-    assert err.value.t == pytest.approx(1.0, abs=1e-9)
+    assert err.value.t == pytest.approx(1.0, abs=1e-9) and err.value.reason == "domain"

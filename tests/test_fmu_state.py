@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from cosim.fmi import ExtractedFmu, FmuInstance
+from cosim.fmi import ExtractedFmu, FmuCallError, FmuInstance
 from cosim.inprocess import MEASUREMENTS, PLANT_OUTPUTS
 from helpers import run_python
 
@@ -125,6 +125,28 @@ def test_bad_states_are_refused_and_the_instance_goes_on(fmus):
     assert "garbage: 4" in proc.stdout and "not a serialized state" in proc.stdout
     assert "other model: 4" in proc.stdout and "a state of 'PneumaticIsolationTable'" in proc.stdout
     assert "still working 0.005 0.02" in proc.stdout
+
+
+@pytest.mark.parametrize("key, index, value, words", [
+    ("commands", 5, 5.0, "core.commands: 5.0 kg/s is beyond the valve flows"),
+    ("estimate", 2, 1e300, "core.estimate: p_a = 1e+300 Pa is beyond its bound"),
+    ("estimate", 0, -2.0, "core.estimate: z = -2.0 m is beyond its bound"),
+])
+def test_controller_states_beyond_the_physics_are_refused(loop, key, index, value, words):
+    # Finite but absurd: accepted, they made the next decision's cost overflow to -inf.
+    loop.run(100)
+    p, c = loop.plant, loop.controller
+    good = (p.get_state(), c.get_state(), loop.k, loop.U)
+    before = loop.run(40)
+    state = json.loads(c.serialize_state(good[1]))
+    state["core"][key][index] = value
+    with pytest.raises(FmuCallError) as err:
+        c.set_state(c.deserialize_state(json.dumps(state).encode()))
+    assert words in err.value.log[-1]
+    p.set_state(good[0])                               # the instance goes on from a good state
+    c.set_state(good[1])
+    loop.k, loop.U = good[2], good[3]
+    np.testing.assert_array_equal(loop.run(40), before)
 
 
 def test_tunable_parameters_change_mid_run(fmus):

@@ -255,7 +255,7 @@ def test_leaving_the_domain_refuses_the_step_and_keeps_the_state():
     p = derive_parameters(n_poly=1.0)
     sim = NonlinearPlantSimulator(p, impulse=0.0, x0=(0.0, -100.0, 0.0, 0.0))
     x_before, t_before, X_before = sim.x.copy(), sim.t, sim.X.copy()
-    with pytest.raises(DomainError, match="refused"):
+    with pytest.raises(DomainError, match="refused: the state would leave the physical domain"):
         sim.advance(0.005, 0.0)
     assert sim.t == t_before
     np.testing.assert_array_equal(sim.x, x_before)
