@@ -395,7 +395,7 @@ def test_adding_a_plant_axis_keeps_the_ids_of_the_linear_runs():
     reduced = load_study(REPO / "studies" / "robustness_reduced.toml")
     # robustness_reduced as it was before its plant sub-grid
     before = study_from_dict({**raw, "name": reduced.name, "seeds": len(reduced.seeds),
-                              "grid": raw["grid"][:-1]})
+                              "grid": [g for g in raw["grid"] if "plant" not in g]})
     linear, nonlinear = fake_blob(PLANT, "native"), fake_blob(NONLINEAR, "python")
     controller = fake_blob(CONTROLLER, "native")
     old = plan_runs(before, (linear, controller))           # one plant blob, as before
@@ -404,7 +404,7 @@ def test_adding_a_plant_axis_keeps_the_ids_of_the_linear_runs():
     lin = [s for s in new if s.plant_model == "linear"]
     nl = [s for s in new if s.plant_model == "nonlinear"]
     assert {s.run_id for s in lin} == {s.run_id for s in old} and len(lin) == len(old)
-    assert len(nl) == 2 * 2 * 20 and not {s.run_id for s in nl} & {s.run_id for s in old}
+    assert len(nl) == 5 * 2 * 20 and not {s.run_id for s in nl} & {s.run_id for s in old}
     # the nonlinear runs: the pythonfmu nonlinear plant with the native controller
     assert {(s.build, s.plant_guid, s.controller_guid) for s in nl} == {
         ("python", nonlinear.guid, controller.guid)}
