@@ -568,14 +568,25 @@ def _noise_of(params):
     return None
 
 
+def _study_base(summary):
+    """``{parameter: base value}`` of a study: what the sub-grids that do not vary it fix."""
+    base = {}
+    for grid in summary.get("subgrids") or []:
+        for name, value in (grid.get("fixed") or {}).items():
+            base.setdefault(name, value)
+    return base
+
+
 def _plant_study_cells(summary):
     """``[(plant, noise, others, cell)]`` of a study with a ``plant`` axis, linear first.
 
-    ``others`` holds the cell's remaining parameters that its plant model has
-    (a cell carries every varied parameter, e.g. the nonlinear plant's tau_v
-    in a linear cell, where it does nothing).
+    ``others`` holds the cell's remaining parameters that depart from the
+    study's base values and that its plant model has (a cell carries every
+    varied parameter, e.g. the nonlinear plant's tau_v in a linear cell,
+    where it does nothing).
     """
     base_plant = summary["study"].get("plant", "linear")
+    base = _study_base(summary)
     out = []
     for cell in summary["cells"]:
         params = dict(cell["params"])
@@ -585,7 +596,8 @@ def _plant_study_cells(summary):
             params.pop(name, None)
         own = PLANT_MODELS.get(plant, {})
         params = {k: v for k, v in params.items()
-                  if not k.startswith("plant.") or k.split(".", 1)[1] in own}
+                  if (not k.startswith("plant.") or k.split(".", 1)[1] in own)
+                  and (k not in base or base[k] != v)}
         out.append((plant, noise, params, cell))
     order = {"linear": 0, "nonlinear": 1}
     return sorted(out, key=lambda x: (order.get(x[0], 2), str(x[0]), bool(x[1]), x[3]["cell"]))
@@ -597,63 +609,92 @@ def _shared(params):
             or all(k.split(".", 1)[1] in d for d in PLANT_MODELS.values())}
 
 
-def _study_sentences(summary):
-    """One sentence per (plant, noise) cell, and the conclusions the nonlinear plant loses."""
+_NOISE_TEXT = {True: "sensor noise on", False: "sensor noise off",
+               None: "sensor noise as in the base scenario"}
+
+
+def _study_sentences(summary, name=NONLINEAR_STUDY):
+    """One sentence per nonlinear cell and its linear counterpart; the conclusions lost.
+
+    A linear cell is the counterpart of a nonlinear one when it has the same
+    noise and the same settings of the parameters both plants have; linear
+    cells without a nonlinear counterpart (another sub-grid's) are left out.
+    """
     pct = f"{summary['study']['confidence']:.0%}"
+    scenario = summary["study"].get("scenario")
+    where = f"`{name}`" + (f" ({scenario})" if scenario else "")
+    cells = _plant_study_cells(summary)
+
+    def counterpart(noise, others):
+        return next((c for c in cells if c[0] == "linear" and c[1] == noise
+                     and _shared(c[2]) == _shared(others)), None)
+
+    matched = [counterpart(n, o) for p, n, o, _ in cells if p != "linear"]
     lines, lost = [], []
-    verdicts = []
-    for plant, noise, others, cell in _plant_study_cells(summary):
+    for plant, noise, others, cell in cells:
+        if plant == "linear" and not any(m is not None and m[3] is cell for m in matched):
+            continue
         v = conclusions(cell)
-        verdicts.append((plant, noise, others, v))
-        noise_text = {True: "sensor noise on", False: "sensor noise off",
-                      None: "sensor noise as in the base scenario"}[noise]
         extra = f" ({_params_short(others)})" if others else ""
         d = (cell.get("difference") or {}).get("rmse")
-        interval = _interval_text(d, 1e6)
         n = d.get("n") if d else 0
         beats = _BEATS[v["rmse"]].format(beats="beats" if plant == "linear" else "still beats")
-        lines.append(f"- {str(plant).capitalize()} plant, {noise_text}{extra}: the proposed "
-                     f"method {beats}; RMSE proposed - conventional {interval} um ({pct} "
-                     f"interval, {n} paired seeds); Tab. 2 (settle share): "
-                     f"{_CONCLUSION[v['settles']]}.")
-    for plant, noise, others, v in verdicts:
-        if plant == "linear":
-            continue
-        base = next((bv for bp, bn, bo, bv in verdicts
-                     if bp == "linear" and bn == noise and _shared(bo) == _shared(others)), None)
+        lines.append(f"- {str(plant).capitalize()} plant, {_NOISE_TEXT[noise]}{extra}: the "
+                     f"proposed method {beats}; RMSE proposed - conventional "
+                     f"{_interval_text(d, 1e6)} um ({pct} interval, {n} paired seeds); Tab. 2 "
+                     f"(settle share): {_CONCLUSION[v['settles']]}.")
+        base = counterpart(noise, others) if plant != "linear" else None
         if base is None:
             continue
-        for key, what in (("rmse", "Tab. 1 (smaller RMSE)"), ("settles", "Tab. 2 (settles more "
-                                                                             "often)")):
-            if base[key] == "holds" and v[key] != "holds":
-                noise_text = {True: "sensor noise on", False: "sensor noise off",
-                              None: "base noise"}[noise]
-                extra = f", {_params_short(others)}" if others else ""
-                lost.append(f"{what} in the study `{NONLINEAR_STUDY}`, {noise_text}{extra}: "
+        bv = conclusions(base[3])
+        for key, what in (("rmse", "Tab. 1 (smaller RMSE)"),
+                          ("settles", "Tab. 2 (settles more often)")):
+            if bv[key] == "holds" and v[key] != "holds":
+                lost.append(f"{what} in the study {where}, "
+                            f"{_NOISE_TEXT[noise]}{extra.replace(' (', ', ').rstrip(')')}: "
                             f"holds on the linear plant, {_CONCLUSION[v[key]]} on the {plant} "
                             f"plant.")
     return lines, lost
 
 
+def _has_nonlinear_cells(summary):
+    base_plant = summary["study"].get("plant", "linear")
+    return any(c["params"].get("plant", base_plant) != "linear" for c in summary["cells"])
+
+
 def _nonlinear_study_lines(out):
-    path = Path(out) / "studies" / NONLINEAR_STUDY / "summary.json"
-    lines = [f"### Study `{NONLINEAR_STUDY}`: both plants, sensor noise off and on", ""]
-    if not path.is_file():
-        return lines + [f"No study of both plants yet: `cosim sweep` with a `plant` axis "
-                        f"(\"linear\", \"nonlinear\") and `plant.sensor_noise` (false, true), "
-                        f"named `{NONLINEAR_STUDY}`, writes `studies/{NONLINEAR_STUDY}/"
-                        f"summary.json` (see `docs/studies.md`)."], [], False
-    try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
-        s = summary["study"]
-        sentences, lost = _study_sentences(summary)
-    except (ValueError, KeyError, TypeError) as exc:
-        return lines + [f"`studies/{NONLINEAR_STUDY}/summary.json` cannot be read "
-                        f"({type(exc).__name__}: {exc}); run the study again."], [], False
-    lines += [f"Base scenario `{s['scenario']}`, {s['seeds']['count']} seeds per cell and "
-              f"method, the same noise for both methods; the paired interval of proposed - "
-              f"conventional decides (Robustness section). Per plant and noise setting:", ""]
-    return lines + sentences, lost, True
+    """Per study with nonlinear cells: its sentences; the lost conclusions; whether any."""
+    lines, lost = [], []
+    paths = sorted(Path(out).glob("studies/*/summary.json"),
+                   key=lambda p: (p.parent.name != NONLINEAR_STUDY, p.parent.name))
+    found = False
+    for path in paths:
+        name = path.parent.name
+        try:
+            summary = json.loads(path.read_text(encoding="utf-8"))
+            if not _has_nonlinear_cells(summary):
+                continue
+            s = summary["study"]
+            sentences, study_lost = _study_sentences(summary, name)
+        except (ValueError, KeyError, TypeError) as exc:
+            lines += [f"### Study `{name}`", "",
+                      f"`studies/{name}/summary.json` cannot be read ({type(exc).__name__}: "
+                      f"{exc}); run the study again.", ""]
+            continue
+        found = True
+        lost += study_lost
+        lines += [f"### Study `{name}`: the nonlinear plant against the linear one", "",
+                  f"Base scenario `{s['scenario']}`, {s['seeds']['count']} seeds per cell and "
+                  f"method, the same noise for both methods; the paired interval of proposed "
+                  f"- conventional decides (Robustness section). Each nonlinear cell, and the "
+                  f"linear cell of the same settings:", ""] + sentences + [""]
+    if not found:
+        lines += [f"### Study `{NONLINEAR_STUDY}`", "",
+                  f"No study of both plants yet: `cosim sweep studies/{NONLINEAR_STUDY}.toml` "
+                  f"(a `plant` axis, \"linear\" and \"nonlinear\", with the sensor noise off "
+                  f"and on) writes `studies/{NONLINEAR_STUDY}/summary.json` (see "
+                  f"`docs/studies.md`).", ""]
+    return lines, lost, found
 
 
 def nonlinear_section(out, metrics=None):

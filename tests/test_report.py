@@ -249,7 +249,7 @@ def test_nonlinear_section_sets_both_plants_side_by_side(tmp_path):
     # The missing pieces: a line each saying how to make them.
     assert f"python scripts/compare_plants.py --out {out / 'nonlinear' / 'large_signals'}" \
         in section
-    assert "No study of both plants yet: `cosim sweep` with a `plant` axis" in section
+    assert "No study of both plants yet: `cosim sweep studies/nonlinear.toml`" in section
     assert "was run with other settings" not in section
     # The nonlinear folder's own report has no section about a sub-folder of its own.
     assert "## Nonlinear plant" not in write_report(out / "nonlinear").read_text()
@@ -362,10 +362,10 @@ def test_nonlinear_section_renders_large_signals_and_the_plant_study(tmp_path):
         "one (Tab. 1 flips)**; RMSE proposed - conventional +9 [5, 13] um (95% interval, 20 "
         "paired seeds); Tab. 2 (settle share): no difference."]
     lost = section.split("do not survive the nonlinear plant:**", 1)[1].split("###", 1)[0]
-    assert "Tab. 1 (smaller RMSE) in the study `nonlinear`, sensor noise on: holds on the " \
-           "linear plant, **flips** on the nonlinear plant." in lost
-    assert "Tab. 1 (smaller RMSE) in the study `nonlinear`, sensor noise off: holds on the " \
-           "linear plant, not resolved on the nonlinear plant." in lost
+    assert "Tab. 1 (smaller RMSE) in the study `nonlinear` (experiment), sensor noise on: holds " \
+           "on the linear plant, **flips** on the nonlinear plant." in lost
+    assert "Tab. 1 (smaller RMSE) in the study `nonlinear` (experiment), sensor noise off: " \
+           "holds on the linear plant, not resolved on the nonlinear plant." in lost
 
 
 def test_plant_study_sentences_name_only_the_parameters_a_plant_has():
@@ -383,6 +383,33 @@ def test_plant_study_sentences_name_only_the_parameters_a_plant_has():
     # Each nonlinear cell is judged against the linear cell of the same shared settings.
     assert lost == ["Tab. 1 (smaller RMSE) in the study `nonlinear`, sensor noise on, "
                     "plant.tau_v = 0: holds on the linear plant, **flips** on the nonlinear "
+                    "plant."]
+
+
+def test_a_robustness_study_shows_its_nonlinear_cells_and_their_linear_counterparts():
+    # Cells carry every varied parameter; only departures from the base are named, and a
+    # linear cell of another sub-grid (b_u mismatch) is no counterpart of a nonlinear cell.
+    from cosim.report import _study_sentences
+    cells = [_study_cell(0, "linear", True, (-80e-6, -100e-6, -60e-6)),
+             _study_cell(1, "linear", True, (9e-6, 5e-6, 13e-6)),
+             _study_cell(2, "nonlinear", True, (10e-6, 8e-6, 12e-6)),
+             _study_cell(3, "nonlinear", True, (-26e-6, -48e-6, -4e-6))]
+    for cell, b_u, tau in zip(cells, (2.7e9, 3.2e9, 2.7e9, 2.7e9), (0.002, 0.002, 0.002, 0.0)):
+        cell["params"].update({"plant.b_u": b_u, "plant.tau_v": tau,
+                               "controller.dV_threshold": -1.5e5})
+    fixed = {"plant.b_u": 2.7e9, "plant.tau_v": 0.002, "controller.dV_threshold": -1.5e5}
+    summary = {"cells": cells, "study": {"confidence": 0.95, "scenario": "experiment"},
+               "subgrids": [{"parameters": ["plant.b_u"], "fixed": fixed},
+                            {"parameters": ["plant", "plant.tau_v"], "fixed": fixed}]}
+    lines, lost = _study_sentences(summary, "robustness_reduced")
+    assert len(lines) == 3                              # cell 1 (b_u mismatch) left out
+    assert lines[0].startswith("- Linear plant, sensor noise on: the proposed method beats")
+    assert lines[1].startswith("- Nonlinear plant, sensor noise on: the proposed method "
+                               "**loses")
+    assert lines[2].startswith("- Nonlinear plant, sensor noise on (plant.tau_v = 0): the "
+                               "proposed method still beats")
+    assert lost == ["Tab. 1 (smaller RMSE) in the study `robustness_reduced` (experiment), "
+                    "sensor noise on: holds on the linear plant, **flips** on the nonlinear "
                     "plant."]
 
 
