@@ -25,7 +25,7 @@ from plant_fmu.model import VALVE_FLOW_MINUS, VALVE_FLOW_PLUS  # noqa: E402
 from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time,  # noqa: E402
                       last_switch, rmse)
 
-__all__ = ["draw", "build", "VALVE_LEVELS", "LANE_HEIGHT"]
+__all__ = ["draw", "build", "save_figure", "VALVE_LEVELS", "LANE_HEIGHT"]
 
 _MM = 1e3          # m -> mm
 _UM = 1e6          # m -> um
@@ -43,7 +43,8 @@ _STYLES = {"proposed": {"color": "tab:blue"},
            "exact": {"color": "tab:green", "linestyle": ":", "linewidth": 2.2}}
 
 
-def _save(fig, folder, name):
+def save_figure(fig, folder, name):
+    """Write ``fig`` as ``folder/name`` (PNG, through a ``.part.png`` file), close it; the path."""
     path = Path(folder) / name
     part = path.with_name(path.name + ".part.png")
     fig.savefig(part, dpi=110, metadata={"Software": None})
@@ -471,4 +472,4 @@ def draw(result, folder):
     list of pathlib.Path
         The PNGs written.
     """
-    return [_save(fig, folder, name) for name, fig in build(result)]
+    return [save_figure(fig, folder, name) for name, fig in build(result)]

@@ -17,7 +17,6 @@ from controller_fmu.controller import MultirateController, on_output_grid
 from controller_fmu.parameters import settings_from_parameters
 from plant_fmu.parameters import build_nonlinear_plant, build_plant
 
-from .schedule import Schedule
 
 __all__ = ["run_inprocess", "PLANT_OUTPUTS", "MEASUREMENTS", "CONTROLLER_DIAGNOSTICS"]
 

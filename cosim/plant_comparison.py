@@ -40,6 +40,7 @@ from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
 
 from .fmi import ExtractedFmu
 from .master import run_cosim
+from .runner import start_value
 from .scenarios import Pulse
 from .schedule import Schedule
 
@@ -106,14 +107,6 @@ CASES = (
 )
 
 
-def _start(v):
-    if v.type == "Boolean":
-        return str(v.start).lower() in ("true", "1")
-    if v.type == "Integer":
-        return int(v.start)
-    return float(v.start)
-
-
 def fmu_parameters(fmu, overrides=None):
     """``{name: value}`` of an FMU's parameters: its start values, then ``overrides``.
 
@@ -122,7 +115,7 @@ def fmu_parameters(fmu, overrides=None):
     KeyError
         An override names no parameter of the FMU.
     """
-    values = {v.name: _start(v) for v in fmu.model_description.modelVariables
+    values = {v.name: start_value(v) for v in fmu.model_description.modelVariables
               if v.causality == "parameter"}
     for name in overrides or {}:
         if name not in values:
@@ -453,15 +446,9 @@ def figure(result, cases=CASES):
 
 def draw(result, path, cases=CASES):
     """Write :func:`figure` as a PNG to ``path`` (a ``.part.png`` file, renamed); return it."""
-    import matplotlib.pyplot as plt
-
-    fig = figure(result, cases)
+    from .figures import save_figure
     path = Path(path)
-    part = path.with_name(path.name + ".part.png")
-    fig.savefig(part, dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    os.replace(part, path)
-    return path
+    return save_figure(figure(result, cases), path.parent, path.name)
 
 
 def _json_ready(x):

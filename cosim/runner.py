@@ -36,7 +36,7 @@ from .master import interrupts_deferred, run_cosim
 __all__ = ["RunRecord", "ScenarioResult", "FmuPair", "run_scenario", "write_csv",
            "provenance", "not_applicable", "check_output_folder", "package_versions",
            "DEFAULT_PLANT_FMU", "DEFAULT_CONTROLLER_FMU", "ENGINES", "PACKAGES", "BUILDS",
-           "build_folder", "fmu_build", "PLANT_FMUS", "NATIVE_PLANTS", "plant_model_of"]
+           "build_folder", "fmu_build", "start_value", "PLANT_FMUS", "NATIVE_PLANTS", "plant_model_of"]
 
 #: Packages whose versions every result records.
 PACKAGES = ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib", "multirate-mpc-fmu")
@@ -159,7 +159,7 @@ class FmuPair:
     def parameters(self, role):
         """``{name: start value}`` of the parameters of the ``"plant"`` or ``"controller"`` FMU."""
         fmu = getattr(self, role)
-        return {v.name: _start(v) for v in fmu.model_description.modelVariables
+        return {v.name: start_value(v) for v in fmu.model_description.modelVariables
                 if v.causality == "parameter"}
 
     def describe(self, role):
@@ -209,7 +209,8 @@ def _check_role(role, fmu, other):
                      f"{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}{hint}")
 
 
-def _start(v):
+def start_value(v):
+    """The start value of an fmpy ``ScalarVariable``, typed (bool, int or float)."""
     if v.type == "Boolean":
         return str(v.start).lower() in ("true", "1")
     if v.type == "Integer":

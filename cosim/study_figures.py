@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from .figures import _COLORS, _STYLES, _save  # noqa: E402
+from .figures import _COLORS, _STYLES, save_figure  # noqa: E402
 from .study_stats import CONVENTIONAL, PROPOSED  # noqa: E402
 
 __all__ = ["line_figure", "verdict_map", "save", "parameter_label", "METRIC_AXES",
@@ -294,4 +294,4 @@ def save(fig, folder, name):
     -------
     pathlib.Path
     """
-    return _save(fig, folder, name)
+    return save_figure(fig, folder, name)
