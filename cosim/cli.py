@@ -454,7 +454,9 @@ def _sweep_study(args):
         study = short_form(name, args.scenario, methods, args.param,
                            seeds=10 if args.seeds is None else args.seeds,
                            first_seed=1 if args.first_seed is None else args.first_seed,
-                           metrics=args.metrics, settings=args.set)
+                           metrics=args.metrics, settings=args.set,
+                           # the plant first: its parameters are checked against it
+                           plant=args.plant or "linear")
     engine = args.engine or study.engine
     chosen = [flag for flag, value in (("--fmus", args.fmus), ("--plant-fmu", args.plant_fmu),
                                        ("--controller-fmu", args.controller_fmu)) if value]

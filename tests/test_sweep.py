@@ -29,7 +29,7 @@ from cosim.fmi import ExtractedFmu
 from cosim.inprocess import run_inprocess
 from cosim.master import run_cosim
 from cosim.metrics import convergence_time
-from cosim.study import load_study, study_from_dict
+from cosim.study import StudyError, load_study, study_from_dict
 from cosim.study_store import ResultsStore
 from cosim.runner import PLANT_FMUS
 from cosim.sweep import FmuBlob, plan_runs
@@ -530,6 +530,17 @@ def test_cli_plant_conflicts_are_one_line(grid, args, status, words, tmp_path, c
     for word in words:
         assert word in lines[0], lines[0]
     assert not out.exists()
+
+
+def test_short_form_checks_its_parameters_against_the_plant_given():
+    # plant.tau_v is a parameter of the nonlinear plant only: fine with --plant nonlinear.
+    from cosim.cli import _parser, _sweep_study
+    argv = ["sweep", "--scenario", "impulse", "--param", "plant.tau_v=0,0.002", "--seeds", "2"]
+    study = _sweep_study(_parser().parse_args(argv + ["--plant", "nonlinear"]))
+    assert study.plant == "nonlinear" and [c["plant.tau_v"] for c in study.cells] == [0.0, 0.002]
+    assert study.run_parameters(0, "proposed", 1)[0]["tau_v"] == 0.0
+    with pytest.raises(StudyError, match="the linear plant has no tau_v"):
+        _sweep_study(_parser().parse_args(argv))
 
 
 def test_a_native_study_runs_the_nonlinear_plant_from_the_pythonfmu_build():
