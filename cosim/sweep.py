@@ -38,6 +38,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -405,6 +406,10 @@ def _quiet_dask():
     # user's business: the sweep reports what matters in one line.
     dask.config.set({"distributed.logging.distributed": "error",
                      "distributed.admin.tick.limit": "1h"})
+    # The scheduler's HTTP server moves to a free port when 8787 is taken (another
+    # cluster's): nothing the user has to act on, and no dashboard is asked for.
+    warnings.filterwarnings("ignore", message=r"Port \d+ is already in use",
+                            category=UserWarning)
     for name in ("distributed", "distributed.nanny", "distributed.scheduler",
                  "distributed.worker", "distributed.core", "distributed.comm"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
