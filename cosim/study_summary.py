@@ -445,15 +445,20 @@ def _figures(data, folder):
     names = []
     for k, sub in enumerate(data["subgrids"], start=1):
         cells = [by_cell[i] for i in sub["cells"]]
-        if len(sub["parameters"]) == 1 and len(cells) > 1:
+        # An axis with one value (plant = ["nonlinear"]) is drawn as fixed, not as an axis.
+        varying = [p for p in sub["parameters"]
+                   if len({_key(c["params"].get(p)) for c in cells}) > 1]
+        fixed = {**sub["fixed"], **{p: cells[0]["params"].get(p) for p in sub["parameters"]
+                                    if p not in varying}}
+        if len(varying) == 1 and len(cells) > 1:
             fig = study_figures.line_figure(
-                cells, sub["parameters"][0], s["methods"], s["metrics"], s["confidence"],
-                title=f"study {s['name']}: metrics against {sub['parameters'][0]}",
-                fixed=sub["fixed"])
-        elif len(sub["parameters"]) == 2 and sub["product"] and cells[0]["difference"]:
+                cells, varying[0], s["methods"], s["metrics"], s["confidence"],
+                title=f"study {s['name']}: metrics against {varying[0]}", fixed=fixed)
+        elif (len(varying) == 2 and len(varying) == len(sub["parameters"]) and sub["product"]
+              and cells[0]["difference"]):
             fig = study_figures.verdict_map(
-                cells, sub["parameters"], s["confidence"],
-                title=f"study {s['name']}: proposed vs conventional", fixed=sub["fixed"])
+                cells, varying, s["confidence"],
+                title=f"study {s['name']}: proposed vs conventional", fixed=fixed)
         else:
             continue
         name = f"subgrid{k:02d}_{_slug('_'.join(sub['parameters']))}.png"

@@ -446,3 +446,37 @@ def test_the_plant_by_noise_verdict_map(plants_written):
             continue
         i, j = xs.index(params["plant"]), ys.index(str(params["plant.sensor_noise"]))
         assert grid[j, i] == study_figures.VERDICT_CODES[expected_verdict(rows, cell)]
+
+
+def test_a_sub_grid_with_one_plant_model_is_a_line_against_its_other_axis(tmp_path, captured):
+    # plant = ["nonlinear"] is one value: the figure is drawn against plant.tau_v, the plant
+    # named among the fixed parameters.
+    study = study_from_dict({
+        "name": "lag", "scenario": "experiment", "methods": list(METHODS), "seeds": 4,
+        "engine": "inprocess",
+        "grid": [{"plant": ["linear", "nonlinear"]},
+                 {"plant": ["nonlinear"], "plant.tau_v": [0.0, 0.001, 0.004]}]})
+    rows = []
+    for c, params in enumerate(study.cells):
+        for seed in study.seeds:
+            for method, rmse in (("proposed", 30e-6 + c * 1e-6 + seed * 1e-7),
+                                 ("conventional", 40e-6 + seed * 1e-7)):
+                rows.append({"run_id": f"{c}-{method}-{seed}", "study": study.name, "cell": c,
+                             "params": dict(params), "method": method, "seed": seed,
+                             "engine": "inprocess", "build": None, "plant_guid": None,
+                             "controller_guid": None, "status": "ok", "message": "",
+                             "rmse": rmse, "convergence_time": 0.5, "settles": True,
+                             "switches": 10, "peak": 1e-3, "wall_s": 0.1, "worker": "w"})
+    write_summary(study, rows, tmp_path)
+    data = json.loads((tmp_path / "summary.json").read_text())
+    assert data["subgrids"][1]["figure"] == "subgrid02_plant_plant.tau_v.png"
+    fig = captured["subgrid02_plant_plant.tau_v.png"]
+    ax = {a.get_label(): a for a in fig.axes}["rmse"]
+    assert ax.get_xlabel().startswith("plant.tau_v")
+    (proposed,) = [ln for ln in ax.get_lines() if ln.get_label() == "proposed"]
+    assert list(proposed.get_xdata()) == pytest.approx([0.0, 0.001, 0.004])
+    cells = data["subgrids"][1]["cells"]
+    expected = [np.mean([r["rmse"] for r in rows if r["cell"] == c and r["method"] == "proposed"])
+                for c in cells]
+    assert list(proposed.get_ydata()) == pytest.approx(np.array(expected) * 1e6)
+    assert "plant = nonlinear" in fig._suptitle.get_text()
