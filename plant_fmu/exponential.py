@@ -125,7 +125,8 @@ def integrate(f, f_and_jacobian, y, t_span, rtol, atol, h0, max_steps=100_000):
     h : float
         Step proposed for the next call [s].
     steps : int
-        Accepted steps.
+        Accepted steps (0 from an equilibrium, ``f(y) = 0``, which is the
+        solution at every time).
 
     Raises
     ------
@@ -138,6 +139,8 @@ def integrate(f, f_and_jacobian, y, t_span, rtol, atol, h0, max_steps=100_000):
     """
     t, t_end = (float(v) for v in t_span)
     F, J = f_and_jacobian(y)
+    if not F.any():
+        return y, h0, 0            # an equilibrium: it stays put, exactly
     h = min(h0, t_end - t)
     accepted = tries = 0
     seen = set()          # why the trial steps since the last accepted one failed

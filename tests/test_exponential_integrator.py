@@ -120,3 +120,9 @@ def test_an_undefined_region_shortens_the_step_and_is_never_entered():
     with pytest.raises(StepSizeTooSmall) as err:
         integrate(f, jac, np.array([1.0]), (0.0, 1.5), 1e-8, np.array([1e-12]), h0=5.0)
     assert err.value.t == pytest.approx(1.0, abs=1e-9) and err.value.reason == "domain"
+
+
+def test_an_equilibrium_costs_no_step_and_stays_put():
+    f, jac, _ = logistic()
+    y, h, steps = integrate(f, jac, np.array([1.0]), (0.0, 5.0), 1e-8, np.array([1e-12]), h0=0.3)
+    assert y.tolist() == [1.0] and steps == 0 and h == 0.3
