@@ -22,7 +22,7 @@ from .exponential import OutsideDomain
 from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS
 from .parameters import NONLINEAR_DEFAULT_PARAMETERS, build_nonlinear_plant
 from .simulator import MAX_STEP
-from .slave import PlantSlave
+from .slave import IMPULSE_DEPS, STATE_BOUND, PlantSlave, check_seed, state_outputs
 
 __all__ = ["PneumaticIsolationTableNonlinear"]
 
@@ -32,7 +32,6 @@ _STATE = (("z", "m", "table displacement, positive up"),
           ("dz", "m/s", "table velocity"),
           ("p_a", "Pa", "air-spring pressure deviation from the equilibrium pressure P0"),
           ("p_b", "Pa", "buffer-tank pressure deviation from the equilibrium pressure P0"))
-_STATE_BOUND = {"z": 1.0, "dz": 100.0, "p_a": 1e7, "p_b": 1e7}     # m, m/s, Pa, Pa
 
 #: The physical parameters: (name, unit, description); checked by NonlinearParameters.
 _PHYSICAL = (
@@ -57,7 +56,6 @@ _PHYSICAL = (
     ("G_minus", "kg/s", "Command that opens the exhaust valve fully (its flow at P0), < 0"),
     ("tau_v", "s", "Valve opening/closing time constant (0: instantaneous)"),
 )
-_IMPULSE_DEPS = ("impulse_time", "impulse", "m")
 _OPENING_SLACK = 1e-9          # [-]: tolerance of a saved valve opening beyond [0, 1]
 _ALL_PHYSICAL = tuple(name for name, _, _ in _PHYSICAL)
 
@@ -73,19 +71,15 @@ assert set(_PHYSICAL_BOUND) == set(_ALL_PHYSICAL)
 
 BOUNDS = {"u": 1.0, "f_d": 1e6, "L": 10.0, "impulse_time": 1e9, "impulse": 1e3,
           "tolerance": 1e-2, **_PHYSICAL_BOUND,
-          **{f"{name}0": b for name, b in _STATE_BOUND.items()},
-          **{f"sigma_{name}": b for name, b in _STATE_BOUND.items()}}
+          **{f"{name}0": b for name, b in STATE_BOUND.items()},
+          **{f"sigma_{name}": b for name, b in STATE_BOUND.items()}}
 
 
 def _state_deps(name):
     # p_a is published from the spring's air mass, which z0 sets with p_a0 (the volume):
     # z0 changes the initial p_a by round-off, so it is a dependency.
     return (f"{name}0", "L", "tolerance") + _ALL_PHYSICAL + (
-        _IMPULSE_DEPS if name == "dz" else ("z0",) if name == "p_a" else ())
-
-
-def _check_seed(value):
-    return None if 0 <= value <= 2**31 - 1 else "must be in 0 ... 2147483647"
+        IMPULSE_DEPS if name == "dz" else ("z0",) if name == "p_a" else ())
 
 
 def _check_tolerance(value):
@@ -98,11 +92,7 @@ VARIABLES = (
                "the transport delay L", bound=BOUNDS["u"]),
     real_input("f_d", "N", "External force on the table, positive up, held over the step "
                "(not delayed)", bound=BOUNDS["f_d"]),
-    *(real_output(name, unit, f"True {text}", _state_deps(name)) for name, unit, text in _STATE),
-    *(real_output(f"{name}_meas", unit, f"Measured {text}: true value plus Gaussian noise of "
-                  f"std sigma_{name} when sensor_noise is on",
-                  _state_deps(name) + ("sensor_noise", "seed", f"sigma_{name}"))
-      for name, unit, text in _STATE),
+    *state_outputs(_STATE, _state_deps),
     real_output("u_act", "kg/s", "Delayed command acting on the valves now, u(t - L)"),
     real_parameter("L", TRANSPORT_DELAY, "s", "Transport delay of the command",
                    check=check_nonnegative, bound=BOUNDS["L"]),
@@ -119,7 +109,7 @@ VARIABLES = (
              start=False),
     Variable("seed", "Integer", "parameter", "fixed",
              "Seed of the sensor-noise generator (the linear plant's generator)", start=0,
-             check=_check_seed),
+             check=check_seed),
     *(real_parameter(f"sigma_{name}", std, unit,
                      f"Noise standard deviation of {name}_meas (paper Eq. 25); tunable",
                      check=check_nonnegative, variability="tunable", bound=BOUNDS[f"sigma_{name}"])

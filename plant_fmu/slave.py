@@ -23,7 +23,8 @@ from fmu_support.variables import (Variable, check_nonnegative, real_input, real
 from .noise import NoiseGenerator
 from .parameters import DEFAULT_PARAMETERS, build_plant
 
-__all__ = ["PneumaticIsolationTable", "PlantSlave"]
+__all__ = ["PneumaticIsolationTable", "PlantSlave", "STATE_BOUND", "IMPULSE_DEPS", "check_seed",
+           "state_outputs"]
 
 _P = DEFAULT_PARAMETERS
 _OUTPUT_NAMES = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas",
@@ -32,18 +33,20 @@ _STATE = (("z", "m", "table displacement, positive up"),
           ("dz", "m/s", "table velocity"),
           ("p_a", "Pa", "air-spring pressure deviation from equilibrium"),
           ("p_b", "Pa", "buffer-tank pressure deviation from equilibrium"))
-_IMPULSE_DEPS = ("impulse_time", "impulse", "m")
+#: What the velocity's start depends on, besides its own: the impulse at the start time.
+IMPULSE_DEPS = ("impulse_time", "impulse", "m")
 
-#: Physical bound |value| <= bound of the Reals, per unit of the state and by name.
-_STATE_BOUND = {"z": 1.0, "dz": 100.0, "p_a": 1e7, "p_b": 1e7}     # m, m/s, Pa, Pa
+#: Physical bound |value| <= bound of the Reals, per unit of the state and by name (both
+#: plants: their state, initial state and noise share it).
+STATE_BOUND = {"z": 1.0, "dz": 100.0, "p_a": 1e7, "p_b": 1e7}     # m, m/s, Pa, Pa
 BOUNDS = {"u": 1.0, "f_d": 1e6, "L": 10.0, "m": 1e6, "impulse_time": 1e9, "impulse": 1e3,
           **{name: 1e12 for name in ("k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u")},
-          **{f"{name}0": b for name, b in _STATE_BOUND.items()},
-          **{f"sigma_{name}": b for name, b in _STATE_BOUND.items()}}
+          **{f"{name}0": b for name, b in STATE_BOUND.items()},
+          **{f"sigma_{name}": b for name, b in STATE_BOUND.items()}}
 
 
 def _state_deps(name):
-    return (f"{name}0",) + (_IMPULSE_DEPS if name == "dz" else ())
+    return (f"{name}0",) + (IMPULSE_DEPS if name == "dz" else ())
 
 
 def _check_mass(value):
@@ -51,8 +54,31 @@ def _check_mass(value):
     return None if value >= 1e-3 else "must be >= 0.001 kg"
 
 
-def _check_seed(value):
+def check_seed(value):
+    """The noise seed's range (a 31-bit integer), or None when ``value`` is in it."""
     return None if 0 <= value <= 2**31 - 1 else "must be in 0 ... 2147483647"
+
+
+def state_outputs(state, state_deps):
+    """The plant's outputs of its state: the true values, then the measured ones.
+
+    Parameters
+    ----------
+    state : sequence of (name, unit, text)
+        The four state variables.
+    state_deps : callable
+        ``state_deps(name)``: the parameters a true value depends on initially.
+
+    Returns
+    -------
+    tuple of Variable
+    """
+    return (*(real_output(name, unit, f"True {text}", state_deps(name))
+              for name, unit, text in state),
+            *(real_output(f"{name}_meas", unit, f"Measured {text}: true value plus Gaussian "
+                          f"noise of std sigma_{name} when sensor_noise is on",
+                          state_deps(name) + ("sensor_noise", "seed", f"sigma_{name}"))
+              for name, unit, text in state))
 
 
 VARIABLES = (
@@ -60,11 +86,7 @@ VARIABLES = (
                "acts after the transport delay L", bound=BOUNDS["u"]),
     real_input("f_d", "N", "External force on the table, positive up, held over the step "
                "(not delayed)", bound=BOUNDS["f_d"]),
-    *(real_output(name, unit, f"True {text}", _state_deps(name)) for name, unit, text in _STATE),
-    *(real_output(f"{name}_meas", unit, f"Measured {text}: true value plus Gaussian noise of "
-                  f"std sigma_{name} when sensor_noise is on",
-                  _state_deps(name) + ("sensor_noise", "seed", f"sigma_{name}"))
-      for name, unit, text in _STATE),
+    *state_outputs(_STATE, _state_deps),
     real_output("u_act", "kg/s", "Delayed flow acting on the spring now, u(t - L)"),
     real_parameter("L", _P["L"], "s", "Transport delay of the air flow (need not be a "
                    "multiple of the step size)", check=check_nonnegative, bound=BOUNDS["L"]),
@@ -91,7 +113,7 @@ VARIABLES = (
              start=_P["sensor_noise"]),
     Variable("seed", "Integer", "parameter", "fixed",
              "Seed of the sensor-noise generator (xoshiro256** seeded by splitmix64; the same "
-             "noise in the Python and the native build)", start=_P["seed"], check=_check_seed),
+             "noise in the Python and the native build)", start=_P["seed"], check=check_seed),
     *(real_parameter(f"sigma_{name}", _P[f"sigma_{name}"], unit,
                      f"Noise standard deviation of {name}_meas (paper Eq. 25); tunable",
                      check=check_nonnegative, variability="tunable", bound=BOUNDS[f"sigma_{name}"])
