@@ -40,12 +40,12 @@ from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
 
 from .fmi import ExtractedFmu
 from .master import run_cosim
-from .runner import start_value
+from .runner import parameter_starts
 from .scenarios import Pulse
 from .schedule import Schedule
 
 __all__ = ["ComparisonCase", "CASES", "LINEAR_MODEL", "NONLINEAR_MODEL", "compare_plants",
-           "departure", "air_added_linear", "air_added_nonlinear", "equilibrium_pressure",
+           "departure", "air_added_linear", "air_added_nonlinear",
            "fmu_parameters", "figure", "draw", "write_outputs", "summary_lines", "FIGURE",
            "NUMBERS", "PlantComparisonError"]
 
@@ -115,8 +115,7 @@ def fmu_parameters(fmu, overrides=None):
     KeyError
         An override names no parameter of the FMU.
     """
-    values = {v.name: start_value(v) for v in fmu.model_description.modelVariables
-              if v.causality == "parameter"}
+    values = parameter_starts(fmu.model_description)
     for name in overrides or {}:
         if name not in values:
             raise KeyError(f"{fmu.path.name} has no parameter {name!r}")
@@ -131,12 +130,6 @@ def _physical(values):
 def _coefficients(values):
     return PlantCoefficients(**{name: float(values[name])
                                 for name in PlantCoefficients.__dataclass_fields__})
-
-
-def equilibrium_pressure(nonlinear_values):
-    """``P0 = P_atm + m g / A_e`` [Pa] of the nonlinear plant's parameters ``{name: value}``."""
-    v = nonlinear_values
-    return float(v["P_atm"]) + float(v["m"]) * float(v["g"]) / float(v["A_e"])
 
 
 def air_added_linear(x, x0, coeffs):
@@ -295,8 +288,8 @@ def compare_plants(linear_fmu, nonlinear_fmu, cases=CASES, stop_time=3.0, T_plan
             _check_model(fmus[role], model)
         lin_values = fmu_parameters(fmus["linear"])
         nl_values = fmu_parameters(fmus["nonlinear"], overrides)
-        P0 = equilibrium_pressure(nl_values)
-        ctx = _Context(P0=P0, coeffs=_coefficients(lin_values), physical=_physical(nl_values),
+        physical = _physical(nl_values)
+        ctx = _Context(P0=physical.P0, coeffs=_coefficients(lin_values), physical=physical,
                        # The nonlinear plant's delay plus its valve lag as a delay.
                        L_lagged=float(nl_values["L"]) + float(nl_values["tau_v"]),
                        impulse=float(nl_values["impulse"]))
@@ -313,7 +306,7 @@ def compare_plants(linear_fmu, nonlinear_fmu, cases=CASES, stop_time=3.0, T_plan
                                                open_loop_u=case)
             runs[case.key] = r
             numbers[case.key] = _case_numbers(case, r, ctx)
-        settings = {"T_plant": T_plant, "stop_time": stop_time, "P0": P0,
+        settings = {"T_plant": T_plant, "stop_time": stop_time, "P0": ctx.P0,
                     "tau_v": float(nl_values["tau_v"]), "L_linear": float(lin_values["L"]),
                     "L_nonlinear": float(nl_values["L"]), "nonlinear_overrides": overrides,
                     "fmus": {role: {"path": str(Path(f.path)), "guid": f.model_description.guid}

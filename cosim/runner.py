@@ -36,7 +36,8 @@ from .master import interrupts_deferred, run_cosim
 __all__ = ["RunRecord", "ScenarioResult", "FmuPair", "run_scenario", "write_csv",
            "provenance", "not_applicable", "check_output_folder", "package_versions",
            "DEFAULT_PLANT_FMU", "DEFAULT_CONTROLLER_FMU", "ENGINES", "PACKAGES", "BUILDS",
-           "build_folder", "fmu_build", "start_value", "PLANT_FMUS", "NATIVE_PLANTS", "plant_model_of"]
+           "build_folder", "fmu_build", "start_value", "parameter_starts", "PLANT_FMUS",
+           "NATIVE_PLANTS", "plant_model_of"]
 
 #: Packages whose versions every result records.
 PACKAGES = ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib", "multirate-mpc-fmu")
@@ -158,9 +159,7 @@ class FmuPair:
 
     def parameters(self, role):
         """``{name: start value}`` of the parameters of the ``"plant"`` or ``"controller"`` FMU."""
-        fmu = getattr(self, role)
-        return {v.name: start_value(v) for v in fmu.model_description.modelVariables
-                if v.causality == "parameter"}
+        return parameter_starts(getattr(self, role).model_description)
 
     def describe(self, role):
         """Path, model name, build, GUID, SHA-256 and generation tool of one FMU (provenance).
@@ -207,6 +206,12 @@ def _check_role(role, fmu, other):
             f"swapped?" if swapped else "")
     raise ValueError(f"{fmu.path} (model {md.modelName}) cannot be the {role} FMU: it lacks "
                      f"{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}{hint}")
+
+
+def parameter_starts(model_description):
+    """``{name: start value}`` of an FMU's parameters, typed (:func:`start_value`)."""
+    return {v.name: start_value(v) for v in model_description.modelVariables
+            if v.causality == "parameter"}
 
 
 def start_value(v):

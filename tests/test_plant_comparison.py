@@ -8,7 +8,7 @@ import pytest
 
 from cosim.plant_comparison import (CASES, FIGURE, LINEAR_MODEL, NONLINEAR_MODEL, NUMBERS,
                                     PlantComparisonError, compare_plants, departure,
-                                    equilibrium_pressure, figure, write_outputs)
+                                    figure, write_outputs)
 from fmu_support.build import build_all
 from plant_fmu.model import (DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
                              VALVE_FLOW_PLUS, continuous_matrices)
@@ -81,11 +81,9 @@ def test_departure_numbers_of_known_arrays():
 
 
 def test_equilibrium_pressure_is_the_weight_over_the_area():
-    assert equilibrium_pressure(NONLINEAR_DEFAULT_PARAMETERS) == pytest.approx(P0, rel=1e-12)
     # The spring carries the table: A_e (P0 - P_atm) = m g.
     p = DEFAULT_NONLINEAR_PARAMETERS
-    assert p.A_e * (equilibrium_pressure(NONLINEAR_DEFAULT_PARAMETERS) - p.P_atm) == \
-        pytest.approx(p.m * p.g, rel=1e-12)
+    assert p.A_e * (p.P0 - p.P_atm) == pytest.approx(p.m * p.g, rel=1e-12)
 
 
 # --- through the FMUs ---------------------------------------------------------------------
