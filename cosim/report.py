@@ -626,13 +626,15 @@ def _study_sentences(summary, name=NONLINEAR_STUDY):
     cells = _plant_study_cells(summary)
 
     def counterpart(noise, others):
-        return next((c for c in cells if c[0] == "linear" and c[1] == noise
+        return next((c[3] for c in cells if c[0] == "linear" and c[1] == noise
                      and _shared(c[2]) == _shared(others)), None)
 
-    matched = [counterpart(n, o) for p, n, o, _ in cells if p != "linear"]
+    base_of = {id(cell): counterpart(noise, others)
+               for plant, noise, others, cell in cells if plant != "linear"}
+    shown = {id(b) for b in base_of.values() if b is not None}
     lines, lost = [], []
     for plant, noise, others, cell in cells:
-        if plant == "linear" and not any(m is not None and m[3] is cell for m in matched):
+        if plant == "linear" and id(cell) not in shown:
             continue
         v = conclusions(cell)
         extra = f" ({_params_short(others)})" if others else ""
@@ -643,15 +645,15 @@ def _study_sentences(summary, name=NONLINEAR_STUDY):
                      f"proposed method {beats}; RMSE proposed - conventional "
                      f"{_interval_text(d, 1e6)} um ({pct} interval, {n} paired seeds); Tab. 2 "
                      f"(settle share): {_CONCLUSION[v['settles']]}.")
-        base = counterpart(noise, others) if plant != "linear" else None
+        base = base_of.get(id(cell))
         if base is None:
             continue
-        bv = conclusions(base[3])
+        bv = conclusions(base)
         for key, what in (("rmse", "Tab. 1 (smaller RMSE)"),
                           ("settles", "Tab. 2 (settles more often)")):
             if bv[key] == "holds" and v[key] != "holds":
-                lost.append(f"{what} in the study {where}, "
-                            f"{_NOISE_TEXT[noise]}{extra.replace(' (', ', ').rstrip(')')}: "
+                setting = f", {_params_short(others)}" if others else ""
+                lost.append(f"{what} in the study {where}, {_NOISE_TEXT[noise]}{setting}: "
                             f"holds on the linear plant, {_CONCLUSION[v[key]]} on the {plant} "
                             f"plant.")
     return lines, lost
