@@ -37,6 +37,7 @@ import numpy as np
 
 from plant_fmu.model import PlantCoefficients, VALVE_FLOW_MINUS, conserved_air_weights
 from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
+from plant_fmu.parameters import physical_parameters
 
 from .fmi import ExtractedFmu
 from .master import run_cosim
@@ -120,11 +121,6 @@ def fmu_parameters(fmu, overrides=None):
         if name not in values:
             raise KeyError(f"{fmu.path.name} has no parameter {name!r}")
     return {**values, **(overrides or {})}
-
-
-def _physical(values):
-    return NonlinearParameters(**{name: float(values[name])
-                                  for name in NonlinearParameters.__dataclass_fields__})
 
 
 def _coefficients(values):
@@ -288,7 +284,7 @@ def compare_plants(linear_fmu, nonlinear_fmu, cases=CASES, stop_time=3.0, T_plan
             _check_model(fmus[role], model)
         lin_values = fmu_parameters(fmus["linear"])
         nl_values = fmu_parameters(fmus["nonlinear"], overrides)
-        physical = _physical(nl_values)
+        physical = physical_parameters(nl_values)
         ctx = _Context(P0=physical.P0, coeffs=_coefficients(lin_values), physical=physical,
                        # The nonlinear plant's delay plus its valve lag as a delay.
                        L_lagged=float(nl_values["L"]) + float(nl_values["tau_v"]),

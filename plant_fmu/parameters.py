@@ -16,7 +16,7 @@ from .sensors import NoisySensors
 from .simulator import PlantSimulator
 
 __all__ = ["DEFAULT_PARAMETERS", "NONLINEAR_DEFAULT_PARAMETERS", "PLANT_MODELS", "build_plant",
-           "build_nonlinear_plant", "check_names", "plant_defaults"]
+           "build_nonlinear_plant", "check_names", "physical_parameters", "plant_defaults"]
 
 #: Every parameter of the plant with its default (units in the FMU's README).
 DEFAULT_PARAMETERS = {
@@ -91,6 +91,18 @@ def build_plant(params=None, t0=0.0):
     return simulator, _sensors(v)
 
 
+def physical_parameters(values):
+    """The :class:`NonlinearParameters` among FMU-style parameters ``{name: value}``.
+
+    Raises
+    ------
+    ValueError
+        A non-physical parameter (named, with its bound).
+    """
+    return NonlinearParameters(**{name: float(values[name])
+                                  for name in NonlinearParameters.__dataclass_fields__})
+
+
 def build_nonlinear_plant(params=None, t0=0.0):
     """Nonlinear simulator and sensors from FMU-style parameters.
 
@@ -115,8 +127,7 @@ def build_nonlinear_plant(params=None, t0=0.0):
     params = dict(params or {})
     check_names(params, NONLINEAR_DEFAULT_PARAMETERS, "the nonlinear plant")
     v = {**NONLINEAR_DEFAULT_PARAMETERS, **params}
-    physical = NonlinearParameters(**{name: float(v[name])
-                                      for name in NonlinearParameters.__dataclass_fields__})
+    physical = physical_parameters(v)
     simulator = NonlinearPlantSimulator(
         physical, L=v["L"], impulse_time=v["impulse_time"], impulse=v["impulse"],
         x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]], t0=t0, tolerance=v["tolerance"])
