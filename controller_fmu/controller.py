@@ -15,23 +15,20 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from plant_fmu.discretization import delay_steps
-from plant_fmu.model import (DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, TRANSPORT_DELAY,
-                             VALVE_FLOW_MINUS, VALVE_FLOW_PLUS, PlantCoefficients)
+from table_model.discretization import delay_steps
+from table_model.model import DEFAULT_COEFFICIENTS, PlantCoefficients
 
-from .design import design, paper_weights
-from .estimator import R_V_PAPER, KalmanFilter, kalman_gain
-from .interpretations import (GAIN_EQ24, GAIN_LIFTED, INIT_MEASUREMENT, INIT_ZERO,
-                              INTERPRETATIONS, STEP4_ALL, interpretation_error)
+from .design import design
+from .estimator import KalmanFilter, kalman_gain
+from .interpretations import GAIN_EQ24, INIT_MEASUREMENT, INTERPRETATIONS
 from .laws import Decision, MpcProblem, conventional_decision, mpc_decision
+from .variables import (COEFFICIENT_NAMES, CONVENTIONAL, DEFAULT_PARAMETERS, EXACT, GRADIENT,
+                        METHODS, N_Q, check_parameters)
 
 __all__ = ["ControllerSettings", "MultirateController", "METHODS", "CONVENTIONAL", "GRADIENT",
            "EXACT", "on_output_grid"]
 
-CONVENTIONAL, GRADIENT, EXACT = 1, 2, 3
-METHODS = {CONVENTIONAL: "conventional switching law (Eq. 19-20)",
-           GRADIENT: "multirate MPC, the paper's gradient search (Steps 1-5)",
-           EXACT: "multirate MPC, exact search over all 3^n sequences"}
+_D = DEFAULT_PARAMETERS
 
 
 def on_output_grid(U, n_outputs):
@@ -101,25 +98,26 @@ class ControllerSettings:
         finite measurement. See :mod:`controller_fmu.interpretations`.
     """
 
-    method: int = GRADIENT
-    T_y: float = 0.020
-    T_u: float = 0.005
-    L: float = TRANSPORT_DELAY
-    extra_delay: float = 0.0
-    q: tuple = field(default=paper_weights(21, 16))
-    R: float = 1.0
-    G_plus: float = VALVE_FLOW_PLUS
-    G_minus: float = VALVE_FLOW_MINUS
-    dV_threshold: float = 0.0
-    kalman: bool = False
-    continuous_actuator: bool = False
+    # The defaults are the FMU parameters' (controller_fmu.variables, the one table).
+    method: int = _D["method"]
+    T_y: float = _D["T_y"]
+    T_u: float = _D["T_u"]
+    L: float = _D["L"]
+    extra_delay: float = _D["extra_delay"]
+    q: tuple = field(default=tuple(_D[f"q[{j}]"] for j in range(1, N_Q + 1)))
+    R: float = _D["R"]
+    G_plus: float = _D["G_plus"]
+    G_minus: float = _D["G_minus"]
+    dV_threshold: float = _D["dV_threshold"]
+    kalman: bool = _D["kalman"]
+    continuous_actuator: bool = _D["continuous_actuator"]
     coeffs: PlantCoefficients = DEFAULT_COEFFICIENTS
-    R_e: tuple = SENSOR_NOISE_VARIANCE
-    R_v: tuple = R_V_PAPER
+    R_e: tuple = tuple(_D[f"R_e[{j}]"] for j in range(1, 5))
+    R_v: tuple = tuple(_D[f"R_v[{j}]"] for j in range(1, 5))
     n_max: int | None = None
-    step4_range: int = STEP4_ALL
-    kalman_gain: int = GAIN_LIFTED
-    kalman_init: int = INIT_ZERO
+    step4_range: int = _D["step4_range"]
+    kalman_gain: int = _D["kalman_gain"]
+    kalman_init: int = _D["kalman_init"]
 
     def with_values(self, **changes):
         """A copy with some fields changed."""
@@ -130,19 +128,32 @@ class ControllerSettings:
         """Input periods per measurement period, ``T_y / T_u``."""
         return delay_steps(self.T_y, self.T_u) if self.T_u > 0 else 0
 
+    def parameters(self):
+        """The settings as the FMU's parameters, ``{name: value}`` (``q[1]``, ``k_m``, ...).
+
+        ``q`` gives as many entries as it has (at most the FMU's N_Q are checked
+        by name); ``n_max`` is not a parameter (it is the FMU's built n).
+        """
+        values = {name: getattr(self, name) for name in
+                  ("method", "T_y", "T_u", "L", "extra_delay", "R", "G_plus", "G_minus",
+                   "dV_threshold", "kalman", "continuous_actuator", *INTERPRETATIONS)}
+        values.update({f"q[{j}]": v for j, v in enumerate(self.q[:N_Q], start=1)})
+        values.update({name: getattr(self.coeffs, name) for name in COEFFICIENT_NAMES})
+        values.update({f"R_e[{j}]": v for j, v in enumerate(self.R_e, start=1)})
+        values.update({f"R_v[{j}]": v for j, v in enumerate(self.R_v, start=1)})
+        return values
+
     def validate(self):
-        """Raise ValueError naming the first parameter that is wrong."""
-        if self.method not in METHODS:
-            raise ValueError(f"method = {self.method!r} must be one of "
-                             + ", ".join(f"{k} ({v})" for k, v in METHODS.items()))
-        for name in INTERPRETATIONS:
-            error = interpretation_error(name, getattr(self, name))
-            if error:
-                raise ValueError(f"{name} = {getattr(self, name)!r} {error}")
-        for name in ("T_y", "T_u"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} = {value!r} s must be > 0")
+        """Raise ValueError naming the first parameter that is wrong.
+
+        Each value is judged by its FMU parameter's entry in
+        :data:`controller_fmu.variables.VARIABLES` (the checks the FMUs apply when
+        it is set, with the same words); then the settings that depend on each
+        other.
+        """
+        if len(self.R_e) != 4 or len(self.R_v) != 4:
+            raise ValueError(f"R_e and R_v need 4 entries, got {len(self.R_e)} and {len(self.R_v)}")
+        check_parameters(self.parameters())
         try:
             n = delay_steps(self.T_y, self.T_u)
         except ValueError:
@@ -162,17 +173,10 @@ class ControllerSettings:
             delay_steps(self.L, self.T_u)
         except ValueError as exc:
             raise ValueError(f"L: {exc} (T_u)") from None
-        if not (self.G_plus > 0 and math.isfinite(self.G_plus)):
-            raise ValueError(f"G_plus = {self.G_plus!r} kg/s must be > 0")
-        if not (self.G_minus < 0 and math.isfinite(self.G_minus)):
-            raise ValueError(f"G_minus = {self.G_minus!r} kg/s must be < 0")
-        if not math.isfinite(self.dV_threshold):
-            raise ValueError(f"dV_threshold = {self.dV_threshold!r} must be finite")
-        for name in ("R_e", "R_v"):
-            for j, v in enumerate(getattr(self, name)):
-                if not (math.isfinite(v) and v >= 0) or (name == "R_e" and v == 0):
-                    bound = "> 0" if name == "R_e" else ">= 0"
-                    raise ValueError(f"{name}[{j + 1}] = {v!r} must be finite and {bound}")
+        d_total = round((self.L + self.extra_delay) / self.T_u)
+        if 4 + d_total > N_Q:
+            raise ValueError(f"(L + extra_delay) / T_u = {d_total} delay states, but q has "
+                             f"entries for at most {N_Q - 4}")
 
 
 class MultirateController:

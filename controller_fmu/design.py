@@ -22,8 +22,8 @@ import control
 import numpy as np
 from scipy.linalg import matrix_balance, solve_discrete_lyapunov
 
-from plant_fmu.discretization import augment_delay, c2d_zoh, delay_steps
-from plant_fmu.model import DEFAULT_COEFFICIENTS, continuous_matrices
+from table_model.discretization import augment_delay, c2d_zoh, delay_steps
+from table_model.model import DEFAULT_COEFFICIENTS, continuous_matrices
 
 __all__ = ["Design", "lq_gain", "lyapunov_matrix", "lift", "mpc_weights", "design",
            "scaled_residual", "PAPER_WEIGHTS", "paper_weights", "RESIDUAL_TOLERANCE"]

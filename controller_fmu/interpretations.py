@@ -2,6 +2,8 @@
 
 :data:`INTERPRETATIONS` maps a parameter name to ``(question, {value: meaning})``;
 value 1 is the project's reading and the default, value 2 the alternative.
+The FMU's variable of each (:mod:`controller_fmu.variables`) refuses any
+other value with a text naming both readings, in both builds.
 ``docs/interpretations.md`` gives the paper's text and the measured effect of
 each choice. The report renders this table with the values a run used.
 """
@@ -9,8 +11,7 @@ each choice. The report renders this table with the values a run used.
 from __future__ import annotations
 
 __all__ = ["INTERPRETATIONS", "STEP4_ALL", "STEP4_PAPER", "GAIN_LIFTED", "GAIN_EQ24",
-           "INIT_ZERO", "INIT_MEASUREMENT", "DEFAULT_INTERPRETATIONS",
-           "check_interpretation", "interpretation_error"]
+           "INIT_ZERO", "INIT_MEASUREMENT", "DEFAULT_INTERPRETATIONS"]
 
 #: step4_range: every element of U may shift in Step 4 / only u[k'+1] .. u[k'+n-1].
 STEP4_ALL, STEP4_PAPER = 1, 2
@@ -42,32 +43,3 @@ INTERPRETATIONS = {
 
 #: The default (value 1) of every interpretation parameter.
 DEFAULT_INTERPRETATIONS = {name: 1 for name in INTERPRETATIONS}
-
-
-def interpretation_error(name, value):
-    """Error text for a value of an interpretation parameter, or None if it is allowed.
-
-    Parameters
-    ----------
-    name : str
-        A key of :data:`INTERPRETATIONS`.
-    value : object
-        The value given.
-
-    Returns
-    -------
-    str or None
-        ``"must be 1 (...) or 2 (...)"`` if ``value`` is not an allowed value.
-    """
-    readings = INTERPRETATIONS[name][1]
-    if not isinstance(value, bool) and value in readings:
-        return None
-    return "must be " + " or ".join(f"{k} ({v})" for k, v in readings.items())
-
-
-def check_interpretation(name):
-    """A variable check (value -> error text or None) for the parameter ``name``."""
-    if name not in INTERPRETATIONS:
-        raise KeyError(f"no interpretation parameter {name!r}; there are "
-                       + ", ".join(INTERPRETATIONS))
-    return lambda value: interpretation_error(name, value)

@@ -1,47 +1,21 @@
 """The controller's parameters by their FMU names, and the settings built from them.
 
 The FMU and the in-process co-simulation both go through
-:func:`settings_from_parameters`, so a parameter dict means the same to both.
+:func:`settings_from_parameters`, so a parameter dict means the same to both;
+the values are judged by the FMU's variable table (:mod:`controller_fmu.variables`)
+when the settings are validated.
 """
 
 from __future__ import annotations
 
-from plant_fmu.model import DEFAULT_COEFFICIENTS, PlantCoefficients
-from plant_fmu.parameters import check_names
+from fmu_support.variables import check_names
+from table_model.model import DEFAULT_COEFFICIENTS, PlantCoefficients
 
 from .controller import ControllerSettings
 from .interpretations import INTERPRETATIONS
+from .variables import COEFFICIENT_NAMES, DEFAULT_PARAMETERS, N_Q, check_parameters
 
 __all__ = ["DEFAULT_PARAMETERS", "N_Q", "COEFFICIENT_NAMES", "settings_from_parameters"]
-
-#: Entries of q: 4 physical states and up to 16 delay states.
-N_Q = 20
-
-#: The design-model coefficients the controller has as parameters (m is not needed).
-COEFFICIENT_NAMES = ("k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u")
-
-_S = ControllerSettings()
-
-#: Every parameter of the controller with its default (units in the FMU's README).
-DEFAULT_PARAMETERS = {
-    "method": _S.method,
-    "T_y": _S.T_y,
-    "T_u": _S.T_u,
-    "L": _S.L,
-    "extra_delay": _S.extra_delay,
-    **{f"q[{j}]": _S.q[j - 1] for j in range(1, N_Q + 1)},
-    "R": _S.R,
-    "G_plus": _S.G_plus,
-    "G_minus": _S.G_minus,
-    "dV_threshold": _S.dV_threshold,
-    "kalman": _S.kalman,
-    "T_step": 0.0,
-    "continuous_actuator": _S.continuous_actuator,
-    **{name: getattr(DEFAULT_COEFFICIENTS, name) for name in COEFFICIENT_NAMES},
-    **{f"R_e[{j}]": _S.R_e[j - 1] for j in range(1, 5)},
-    **{f"R_v[{j}]": _S.R_v[j - 1] for j in range(1, 5)},
-    **{name: getattr(_S, name) for name in INTERPRETATIONS},   # step4_range, kalman_gain, ...
-}
 
 
 def _integer(value):
@@ -66,15 +40,24 @@ def settings_from_parameters(params=None, n_max=None):
     -------
     ControllerSettings
         Not yet validated (``MultirateController`` validates).
+
+    Raises
+    ------
+    KeyError
+        A name that is not a parameter of the controller.
+    ValueError
+        A value the FMU would refuse, in its words.
     """
     params = dict(params or {})
     check_names(params, DEFAULT_PARAMETERS, "the controller")
+    # Judged as the FMU judges a set, before the core's own types see them.
+    check_parameters(params)
     v = {**DEFAULT_PARAMETERS, **params}
     coeffs = PlantCoefficients(**{name: float(v[name]) for name in COEFFICIENT_NAMES},
                                m=DEFAULT_COEFFICIENTS.m)
     return ControllerSettings(
-        method=int(v["method"]), T_y=float(v["T_y"]), T_u=float(v["T_u"]), L=float(v["L"]),
-        extra_delay=float(v["extra_delay"]),
+        method=_integer(v["method"]), T_y=float(v["T_y"]), T_u=float(v["T_u"]),
+        L=float(v["L"]), extra_delay=float(v["extra_delay"]),
         q=tuple(float(v[f"q[{j}]"]) for j in range(1, N_Q + 1)), R=float(v["R"]),
         G_plus=float(v["G_plus"]), G_minus=float(v["G_minus"]),
         dV_threshold=float(v["dV_threshold"]), kalman=bool(v["kalman"]),

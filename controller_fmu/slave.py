@@ -1,7 +1,8 @@
 """FMI glue of the MultirateMPCController FMU: variables and calls into the core.
 
-The numerics live in :mod:`controller_fmu.controller` and below; this class
-maps FMI variables onto :class:`ControllerSettings`, decides once per ``T_y``
+The numerics live in :mod:`controller_fmu.controller` and below, the variables
+in :mod:`controller_fmu.variables`; this class maps FMI variables onto
+:class:`ControllerSettings`, decides once per ``T_y``
 (stepped every ``T_y``, or every ``T_step``) and publishes the decision and its
 diagnostics.
 """
@@ -15,118 +16,14 @@ from pythonfmu.enums import Fmi2Status
 
 from fmu_support.slave import (FmuUsageError, GuardedSlave, ResultNotFinite, StepRefused,
                                check_state_value, time_tolerance)
-from fmu_support.variables import (Variable, check_finite, check_nonnegative, check_positive,
-                                   real_input, real_output, real_parameter)
-from plant_fmu.discretization import delay_steps
+from table_model.timegrid import whole_multiple
 
-from .build_options import N_BUILT
-from .controller import METHODS, MultirateController, on_output_grid
-from .interpretations import INTERPRETATIONS, check_interpretation
+from .controller import MultirateController, on_output_grid
 from .laws import Decision
-from .parameters import DEFAULT_PARAMETERS, N_Q, settings_from_parameters
+from .parameters import settings_from_parameters
+from .variables import DEFAULT_PARAMETERS, MEAS_BOUND, MEASURED, METHODS, N_BUILT, VARIABLES
 
 __all__ = ["MultirateMPCController", "N_BUILT"]
-
-_P = DEFAULT_PARAMETERS
-_MEAS = (("z", "m", "table displacement"), ("dz", "m/s", "table velocity"),
-         ("p_a", "Pa", "air-spring pressure deviation"),
-         ("p_b", "Pa", "buffer-tank pressure deviation"))
-#: Physical bound of each measurement [m, m/s, Pa, Pa]: a measurement beyond it is
-#: treated like a non-finite one (valves closed for that period, a warning).
-MEAS_BOUND = {"z": 1.0, "dz": 100.0, "p_a": 1e7, "p_b": 1e7}
-_COEFFS = (("k_m", "1/s2", "Stiffness over mass"), ("c_m", "1/s", "Damping over mass"),
-           ("Ae_m", "m2/kg", "Effective spring area over mass"),
-           ("k_pz", "Pa/m", "Spring pressure change per displacement"),
-           ("g_a", "1/s", "Spring-to-tank conductance, spring side"),
-           ("g_b", "1/s", "Spring-to-tank conductance, tank side"),
-           ("b_u", "Pa/kg", "Spring pressure rise per kilogram of air"))
-
-
-def _check_method(value):
-    return None if value in METHODS else f"must be one of {sorted(METHODS)}"
-
-
-def _discrete(name, unit, description):
-    return real_output(name, unit, description, variability="discrete")
-
-
-VARIABLES = (
-    *(real_input(f"{name}_meas", unit, f"Measured {text}, read at each doStep (NaN, inf or "
-                 f"|value| > {MEAS_BOUND[name]:g} {unit}: valves closed for that period)",
-                 allow_nonfinite=True, bound=MEAS_BOUND[name])
-      for name, unit, text in _MEAS),
-    *(_discrete(f"U[{j}]", "kg/s", f"Valve flow command over the {j}-th of {N_BUILT} equal parts "
-                f"of the controller period that starts at the last doStep")
-      for j in range(1, N_BUILT + 1)),
-    _discrete("u", "kg/s", "The command over the communication step that starts at the last "
-              "doStep: U[1] when stepped every T_y, the current command when T_step is set"),
-    _discrete("J", "1", "Cost J(U_opt) of the search result (Eq. 12), before the branch"),
-    _discrete("V", "1", "Lyapunov function V = x~' P x~ at the last measurement (Eq. 9)"),
-    _discrete("dV", "1", "Delta V of the search result (Eq. 16; Eq. 20 for method 1)"),
-    Variable("branch", "Boolean", "output", "discrete",
-             "Whether the branch condition held and U = U_opt (Eq. 15 / 19)"),
-    Variable("iterations", "Integer", "output", "discrete",
-             "Iterations of the gradient search (Step 2) in the last decision"),
-    Variable("measurement_ok", "Boolean", "output", "discrete",
-             "Whether the last measurement was finite (else valves closed)"),
-    *(_discrete(f"{name}_hat", unit, f"Estimated {text} (Kalman filter, or the measurement)")
-      for name, unit, text in _MEAS),
-    Variable("method", "Integer", "parameter", "fixed",
-             "1 conventional switching law (Eq. 19-20), 2 multirate MPC with the paper's gradient "
-             "search (Steps 1-5), 3 multirate MPC with exact search", start=_P["method"],
-             check=_check_method),
-    real_parameter("T_y", _P["T_y"], "s", "Measurement period = communication step size of "
-                   "this FMU", check=check_positive, bound=10.0),
-    real_parameter("T_u", _P["T_u"], "s", "Input (valve switching) period; T_y must be a "
-                   "multiple of it, equal to it for method 1", check=check_positive, bound=10.0),
-    real_parameter("L", _P["L"], "s", "Transport delay of the design model, a multiple of T_u",
-                   check=check_nonnegative, bound=10.0),
-    real_parameter("extra_delay", _P["extra_delay"], "s", "Delay the co-simulation master adds between this "
-                   "FMU's output and the plant's input, a multiple of T_u: 0 for a controller-first "
-                   "master, T_y for a Jacobi master, T_y + T_u with a rate-transition FMU",
-                   check=check_nonnegative, bound=10.0),
-    *(real_parameter(f"q[{j}]", _P[f"q[{j}]"], "1",
-                     "Diagonal of Q: " + ("weight of state " + _MEAS[j - 1][0] if j <= 4 else
-                                          f"weight of delay state {j - 4} (used if "
-                                          f"(L + extra_delay) / T_u >= {j - 4})"),
-                     check=check_nonnegative, bound=1e15) for j in range(1, N_Q + 1)),
-    real_parameter("R", _P["R"], "1", "Input weight of the LQ design", check=check_positive,
-                   bound=1e15),
-    real_parameter("G_plus", _P["G_plus"], "kg/s", "Valve flow when opened to supply (G1+)",
-                   check=check_positive, bound=1.0),
-    real_parameter("G_minus", _P["G_minus"], "kg/s", "Valve flow when opened to exhaust "
-                   "(G1-, negative)", check=lambda v: None if v < 0 else "must be < 0",
-                   bound=1.0),
-    real_parameter("dV_threshold", _P["dV_threshold"], "1", "Branch threshold: act only if Delta V is below it "
-                   "(0 in Eq. 15, -1.5e5 in the experiments of Sec. 6.3); tunable: takes effect "
-                   "at the next measurement", check=check_finite, variability="tunable"),
-    Variable("kalman", "Boolean", "parameter", "fixed",
-             "Estimate the state with the Kalman filter (Eq. 22-26)", start=_P["kalman"]),
-    real_parameter("T_step", _P["T_step"], "s", "Communication step size the master uses for "
-                   "this FMU: 0 means T_y (one measurement and decision per step); a divisor of "
-                   "T_u (e.g. 0.005 s) makes it measure on every (T_y / T_step)-th step and "
-                   "output the current command as u, for masters that step all FMUs alike",
-                   check=check_nonnegative, bound=10.0),
-    Variable("continuous_actuator", "Boolean", "parameter", "fixed",
-             "Do not quantize: phi(sigma) = sigma (the paper's continuous-actuator curves)",
-             start=_P["continuous_actuator"]),
-    # The paper's open points (controller_fmu/interpretations.py): 1 = default reading.
-    *(Variable(name, "Integer", "parameter", "fixed",
-               f"{question}: " + "; ".join(f"{k} = {v}" for k, v in readings.items()),
-               start=_P[name], check=check_interpretation(name))
-      for name, (question, readings) in INTERPRETATIONS.items()),
-    *(real_parameter(name, _P[name], unit, f"Design model: {text}",
-                     check=check_nonnegative, bound=1e12) for name, unit, text in _COEFFS),
-    *(real_parameter(f"R_e[{j}]", _P[f"R_e[{j}]"], unit,
-                     f"Measurement noise variance of {_MEAS[j - 1][0]} (Eq. 25)", check=check_positive,
-                     bound=1e15)
-      for j, unit in zip(range(1, 5), ("m2", "m2/s2", "Pa2", "Pa2"))),
-    *(real_parameter(f"R_v[{j}]", _P[f"R_v[{j}]"], unit,
-                     f"Process noise variance of {_MEAS[j - 1][0]} per T_u step (Eq. 26)",
-                     check=check_nonnegative, bound=1e15)
-      for j, unit in zip(range(1, 5), ("m2", "m2/s2", "Pa2", "Pa2"))),
-)
-
 
 class MultirateMPCController(GuardedSlave):
     """Multirate discrete-valued MPC of the pneumatic isolation table (paper Sec. 4-6)."""
@@ -150,20 +47,16 @@ class MultirateMPCController(GuardedSlave):
 
     def setup(self):
         params = self.parameters()
-        settings = settings_from_parameters({name: params[name] for name in _P}, N_BUILT)
-        d_total = round((settings.L + settings.extra_delay) / settings.T_u) if settings.T_u > 0 else 0
-        if 4 + d_total > N_Q:
-            raise ValueError(f"(L + extra_delay) / T_u = {d_total} delay states, but q has "
-                             f"entries for at most {N_Q - 4}")
+        settings = settings_from_parameters(
+            {name: params[name] for name in DEFAULT_PARAMETERS if name != "T_step"}, N_BUILT)
+        controller = MultirateController(settings)
+        # T_step is the FMU's own: how the master steps it, no setting of the core.
         T_step = params["T_step"] or settings.T_y
-        try:
-            per_period = delay_steps(settings.T_y, T_step)
-            if params["T_step"]:
-                delay_steps(settings.T_u, T_step)
-        except ValueError:
+        per_period = whole_multiple(settings.T_y, T_step)
+        if not per_period or (params["T_step"] and whole_multiple(settings.T_u, T_step) is None):
             raise ValueError(f"T_step = {params['T_step']!r} s must divide T_u = {settings.T_u!r} s "
-                             f"(and so T_y), or be 0 to step every T_y") from None
-        self.controller = MultirateController(settings)
+                             f"(and so T_y), or be 0 to step every T_y")
+        self.controller = controller
         self.step_size, self.steps_per_period = T_step, per_period
         self.substep = 0
         D = self.controller.design
@@ -180,9 +73,8 @@ class MultirateMPCController(GuardedSlave):
         stop, h = self.stop_time, self.step_size
         if stop is None:
             return
-        steps = (stop - self.start_time) / h
-        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-            last = self.start_time + math.floor(steps) * h
+        if whole_multiple(stop - self.start_time, h) is None:
+            last = self.start_time + math.floor((stop - self.start_time) / h) * h
             self.log(f"stopTime = {stop!r} s is not startTime + a multiple of the step size "
                      f"{h!r} s (this FMU accepts no other step size): the last step that can be "
                      f"made ends at {last:.6g} s, a step to stopTime will be refused",
@@ -211,7 +103,7 @@ class MultirateMPCController(GuardedSlave):
                 bad = [f"{name}_meas = {raw[i]!r}" + (f" (beyond |{name}_meas| <= "
                                                        f"{MEAS_BOUND[name]:g} {unit})"
                                                        if math.isfinite(raw[i]) else "")
-                       for i, (name, unit, _) in enumerate(_MEAS) if not math.isfinite(y[i])]
+                       for i, (name, unit, _) in enumerate(MEASURED) if not math.isfinite(y[i])]
                 self.log(f"t = {current_time:.6g} s: {', '.join(bad)}; valves closed until the "
                          f"next measurement, the estimator predicts without correcting",
                          Fmi2Status.warning)
@@ -249,7 +141,7 @@ class MultirateMPCController(GuardedSlave):
                                         f"the valve flows G_minus ... G_plus "
                                         f"({c.settings.G_minus:g} ... {c.settings.G_plus:g})")
         for key in ("estimate",):
-            for value, limit, (name, unit, _) in zip(state[key], _MEAS_LIMITS, _MEAS):
+            for value, limit, (name, unit, _) in zip(state[key], _MEAS_LIMITS, MEASURED):
                 if abs(value) > limit:
                     raise FmuUsageError(f"fmi2SetFMUstate: core.{key}: {name} = {value!r} "
                                         f"{unit} is beyond its bound {limit:g} {unit}")
@@ -309,9 +201,9 @@ class MultirateMPCController(GuardedSlave):
 
 
 _VR = MultirateMPCController.VR
-_VR_MEAS = [_VR[f"{name}_meas"] for name, _, _ in _MEAS]
-_MEAS_LIMITS = [MEAS_BOUND[name] for name, _, _ in _MEAS]
+_VR_MEAS = [_VR[f"{name}_meas"] for name, _, _ in MEASURED]
+_MEAS_LIMITS = [MEAS_BOUND[name] for name, _, _ in MEASURED]
 _VR_REAL_OUT = MultirateMPCController._REAL_OUTPUTS
 _VR_OUT = ([_VR[f"U[{j}]"] for j in range(1, N_BUILT + 1)]
            + [_VR[n] for n in ("u", "J", "V", "dV", "branch", "iterations", "measurement_ok")]
-           + [_VR[f"{name}_hat"] for name, _, _ in _MEAS])
+           + [_VR[f"{name}_hat"] for name, _, _ in MEASURED])

@@ -16,16 +16,19 @@ import threading
 from pathlib import Path
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
+from cosim.host.engines import ENGINES
+from cosim.host.fmi import FmuCallError, FmuFileError
+from cosim.host.fmus import FmuPair
+from cosim.paper.runner import check_output_folder, not_applicable, run_scenario, text_progress
+from cosim.paper.scenarios import SCENARIOS
+from cosim.provenance import describe_fmu
+from cosim.report import ReportError, update_readme, write_report
+from cosim.studies.definition import StudyError
+from cosim.studies.sweep import SweepError
+from fmu_build.catalogue import (BUILDS, PLANT_MODELS, build_folder, controller_fmu, fmu_path,
+                                 has_native, plant_fmu, rate_transition_fmu)
 from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
-from plant_fmu.parameters import PLANT_MODELS, plant_defaults
-
-from .fmi import FmuCallError, FmuFileError
-from .report import ReportError, update_readme, write_report
-from .runner import (BUILDS, ENGINES, NATIVE_PLANTS, PLANT_FMUS, FmuPair, build_folder,
-                     check_output_folder, not_applicable, run_scenario, text_progress)
-from .scenarios import SCENARIOS
-from .study import StudyError
-from .sweep import SweepError
+from plant_fmu.parameters import plant_defaults
 
 __all__ = ["main", "parse_settings", "variant_folder", "UsageError", "DEFAULT_OUT"]
 
@@ -35,8 +38,7 @@ DEFAULT_OUT = "out"
 DEFAULT_STUDIES = "out/studies"
 #: Output folder of ``cosim export`` with the pythonfmu FMUs.
 DEFAULT_SYSTEM = "build/system"
-PLANT, CONTROLLER, RATE_TRANSITION = ("PneumaticIsolationTable", "MultirateMPCController",
-                                      "RateTransition")
+PLANT, CONTROLLER = plant_fmu("linear").model, controller_fmu().model
 
 EPILOG = """\
 examples:
@@ -388,11 +390,10 @@ def _check_applicable(names, overrides):
 
 def _built(build, plant="linear", other="--plant-fmu to give another plant FMU"):
     """The built plant (of model ``plant``) and controller FMUs of one build."""
-    if build == "native" and plant not in NATIVE_PLANTS:
+    if build not in plant_fmu(plant).builds:
         raise UsageError(f"the {plant} plant has no native build (its FMU is pythonfmu only): "
                          f"use --fmus python, or {other}")
-    folder = build_folder(build)
-    return folder / f"{PLANT_FMUS[plant]}.fmu", folder / f"{CONTROLLER}.fmu"
+    return fmu_path(plant_fmu(plant).model, build), fmu_path(CONTROLLER, build)
 
 
 def _fmu_paths(args):
@@ -412,7 +413,7 @@ def _variant(args, fmus):
                     for a, b in zip(chosen, _built(args.fmus, args.plant)))
         if not built:
             given = tuple(f"{d['guid']}:{d['sha256']}" for d in
-                          (fmus.describe("plant"), fmus.describe("controller")))
+                          (describe_fmu(fmus.plant), describe_fmu(fmus.controller)))
     return variant_folder(args.seed, args.set, args.engine, given,
                           args.fmus if args.engine == "fmu" else "python", args.plant)
 
@@ -421,7 +422,7 @@ def _sweep_study(args):
     """The study of a ``cosim sweep`` command line: the file's, or the short form's."""
     from dataclasses import replace
 
-    from .study import load_study, short_form
+    from cosim.studies.definition import load_study, short_form
     given = [flag for flag, value in (("--scenario", args.scenario), ("--param", args.param),
                                       ("--methods", args.methods), ("--set", args.set),
                                       ("--metrics", args.metrics)) if value]
@@ -470,7 +471,7 @@ def _sweep_study(args):
 
 def _sweep_plant(study, args):
     """The study with ``--plant``'s plant model; UsageError where a plant axis decides."""
-    from .study import PLANT_AXIS
+    from cosim.studies.definition import PLANT_AXIS
     axis = PLANT_AXIS in study.parameters
     for flag, value in (("--plant", args.plant), ("--plant-fmu", args.plant_fmu)):
         if value is not None and axis:
@@ -483,8 +484,8 @@ def _sweep_plant(study, args):
 def _sweep(args, argv):
     import importlib.util
 
-    from .runner import _git, package_versions
-    from .sweep import fmu_blobs, run_study
+    from cosim.provenance import git_state, package_versions
+    from cosim.studies.sweep import fmu_blobs, run_study
     study = _sweep_study(args)
     blobs = None
     if study.engine == "fmu":
@@ -499,7 +500,7 @@ def _sweep(args, argv):
         raise NotADirectoryError(f"cannot write the study to {folder}: it is a file")
     store = folder / "results.sqlite"
     provenance = {"command": shlex.join(["cosim", *argv]), "versions": package_versions(),
-                  "git": _git(), "scheduler": args.scheduler or "local",
+                  "git": git_state(), "scheduler": args.scheduler or "local",
                   "fmus": None if blobs is None else _described(study, blobs)}
     print(f"sweep {study.name}: {study.n_runs} runs ({_count(study.cells, 'cell')} x "
           f"{_count(study.methods, 'method')} x {_count(study.seeds, 'seed')}), engine "
@@ -511,10 +512,10 @@ def _sweep(args, argv):
     print(f"sweep {study.name}: {result.computed} runs computed in {result.seconds:.1f} s"
           f"{rate}; {result.stored_before} were stored already; {result.failed} failed "
           f"-> {store}")
-    if importlib.util.find_spec("cosim.study_summary") is None:
-        print("cosim: note: no summary (cosim.study_summary is not installed)", file=sys.stderr)
+    if importlib.util.find_spec("cosim.studies.summary") is None:
+        print("cosim: note: no summary (cosim.studies.summary is not installed)", file=sys.stderr)
         return
-    from .study_summary import write_summary
+    from cosim.studies.summary import write_summary
     summary = write_summary(study, result.rows, folder)
     print(f"summary: {summary}")
 
@@ -526,12 +527,12 @@ def _sweep_fmus(study, args):
     the nonlinear plant has no native build, so it is the pythonfmu FMU in
     every build. ``--plant-fmu`` replaces the study-level plant model's FMU.
     """
-    folder = build_folder(study.build)
-    plants = {model: (folder if model in NATIVE_PLANTS else build_folder("python"))
-              / f"{PLANT_FMUS[model]}.fmu" for model in study.plant_models}
+    plants = {model: fmu_path(plant_fmu(model).model,
+                              study.build if has_native(model) else "python")
+              for model in study.plant_models}
     if args.plant_fmu:
         plants[study.plant] = Path(args.plant_fmu)
-    return plants, Path(args.controller_fmu or folder / f"{CONTROLLER}.fmu")
+    return plants, Path(args.controller_fmu or fmu_path(CONTROLLER, study.build))
 
 
 def _described(study, blobs):
@@ -553,14 +554,14 @@ def _fmus_text(study, blobs):
     if len({b.build for b in plants.values()} | {controller.build}) == 1:
         return f", {controller.build} FMUs"
     # E.g. a native study's nonlinear cells: the pythonfmu plant, with the native controller.
-    parts = [f"{m} plant {b.build}" + ("" if m in NATIVE_PLANTS else " (no native build)")
+    parts = [f"{m} plant {b.build}" + ("" if has_native(m) else " (no native build)")
              for m, b in plants.items()]
     return ", FMUs: " + ", ".join(parts + [f"controller {controller.build}"])
 
 
 def _plants_text(study):
     """``plant linear`` or ``plant models linear, nonlinear (grid axis)`` for the start line."""
-    from .study import PLANT_AXIS
+    from cosim.studies.definition import PLANT_AXIS
     models = study.plant_models
     if PLANT_AXIS in study.parameters:
         return f"plant model{'s' if len(models) > 1 else ''} {', '.join(models)} (grid axis)"
@@ -572,15 +573,16 @@ def _count(items, word):
 
 
 def _export(args):
-    from .systems import export_systems
+    from cosim.export.systems import export_systems
     if args.fmu_dir and args.plant != "linear":
         raise UsageError(f"--fmu-dir packs the FMUs of a folder and --plant {args.plant} a "
                          f"built set: drop one or the other")
     folder = Path(args.fmu_dir) if args.fmu_dir else build_folder(args.fmus)
     plant = (f"{PLANT}.fmu" if args.fmu_dir else
              _built(args.fmus, args.plant, "--fmu-dir to pack the FMUs of a folder")[0].name)
+    transition = rate_transition_fmu().model
     fmus = {PLANT: folder / plant, CONTROLLER: folder / f"{CONTROLLER}.fmu",
-            RATE_TRANSITION: folder / f"{RATE_TRANSITION}.fmu"}
+            transition: folder / f"{transition}.fmu"}
     for name, path in fmus.items():
         if not path.is_file():
             hint = ("" if args.fmu_dir else

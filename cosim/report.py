@@ -28,9 +28,9 @@ from pathlib import Path
 
 from plant_fmu.parameters import PLANT_MODELS
 
-from .claims import PAPER, claim
-from .scenarios import SCENARIOS
-from .study_stats import conclusions
+from cosim.paper.claims import PAPER, claim
+from cosim.paper.scenarios import SCENARIOS
+from cosim.studies.stats import conclusions
 
 __all__ = ["claims_table", "write_report", "update_readme", "settings_of", "mixed_settings",
            "describe_settings", "interpretations_table", "robustness_section",

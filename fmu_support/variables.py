@@ -10,10 +10,11 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
-__all__ = ["Variable", "UNIT_DEFINITIONS", "real_parameter", "real_input", "real_output",
-           "check_finite", "check_nonnegative", "check_positive"]
+__all__ = ["Variable", "Check", "UNIT_DEFINITIONS", "real_parameter", "real_input", "real_output",
+           "check_finite", "check_nonnegative", "check_positive", "check_negative", "in_range",
+           "one_of", "check_names", "check_values"]
 
 #: SI base-unit exponents of every unit a slave may use (FMI 2.0 Sec. 2.2.2).
 UNIT_DEFINITIONS = {
@@ -46,30 +47,134 @@ UNIT_DEFINITIONS = {
     "m3/(s.Pa)": {"kg": -1, "m": 4, "s": 1},
 }
 
-Check = Callable[[object], Optional[str]]
-
 _FLOAT_MAX = sys.float_info.max
 
 
-def check_finite(value):
-    """Return an error text unless ``value`` is a finite number."""
-    if not math.isfinite(value):
-        return "must be finite"
-    return None
+@dataclass(frozen=True)
+class Check:
+    """A declarative check of one value: ``check(value)`` is None or the error text.
+
+    Declared as data (not as a function) so that the native build generates
+    the same check, with the same text, into each model's ``config.h``: the
+    Python table is the one definition of every single-value check of both
+    builds.
+
+    Attributes
+    ----------
+    kind : {"finite", "range", "one_of"}
+        ``finite``: any finite number; ``range``: finite and within the
+        bounds; ``one_of``: one of ``values`` (never a bool).
+    lo, hi : float
+        Bounds of a range (``-inf``/``inf``: none).
+    lo_open, hi_open : bool
+        Whether a bound itself is excluded.
+    values : tuple of int
+        The allowed values of ``one_of``.
+    text : str
+        The error text, completing ``"NAME = VALUE UNIT ..."``.
+    """
+
+    kind: str
+    text: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+    values: tuple = ()
+
+    def __call__(self, value):
+        if self.kind == "one_of":
+            ok = not isinstance(value, bool) and value in self.values
+        else:
+            ok = math.isfinite(value) and (
+                self.kind == "finite"
+                or ((value > self.lo if self.lo_open else value >= self.lo)
+                    and (value < self.hi if self.hi_open else value <= self.hi)))
+        return None if ok else self.text
 
 
-def check_nonnegative(value):
-    """Return an error text unless ``value`` is finite and >= 0."""
-    if not (math.isfinite(value) and value >= 0):
-        return "must be finite and >= 0"
-    return None
+def in_range(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False, text=None):
+    """A :class:`Check` of a finite value within ``lo`` ... ``hi``.
+
+    The default text says the range: ``"must be in 0 ... 2147483647"``,
+    ``"must be >= 0.001"``, ``"must be in (0, 0.01]"``.
+    """
+    if text is None:
+        if math.isinf(lo) or math.isinf(hi):
+            op, bound = ((">" if lo_open else ">=", lo) if math.isinf(hi) else
+                         ("<" if hi_open else "<=", hi))
+            text = f"must be finite and {op} {bound:g}"
+        elif lo_open or hi_open:
+            text = f"must be in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        else:
+            text = f"must be in {lo:g} ... {hi:g}"
+    return Check("range", text, float(lo), float(hi), bool(lo_open), bool(hi_open))
 
 
-def check_positive(value):
-    """Return an error text unless ``value`` is finite and > 0."""
-    if not (math.isfinite(value) and value > 0):
-        return "must be finite and > 0"
-    return None
+def one_of(readings):
+    """A :class:`Check` that the value is a key of ``readings`` ``{value: meaning}``.
+
+    Its text names every allowed value with its meaning:
+    ``"must be 1 (...) or 2 (...)"``.
+    """
+    text = "must be " + " or ".join(f"{k} ({v})" for k, v in readings.items())
+    return Check("one_of", text, values=tuple(int(k) for k in readings))
+
+
+#: ``check(value)`` texts: the standard checks of a Real parameter.
+check_finite = Check("finite", "must be finite")
+check_nonnegative = in_range(0.0, text="must be finite and >= 0")
+check_positive = in_range(0.0, lo_open=True, text="must be finite and > 0")
+check_negative = in_range(hi=0.0, hi_open=True, text="must be < 0")
+
+
+def check_names(params, defaults, what):
+    """Raise KeyError naming the first unknown parameter, with the known ones.
+
+    Parameters
+    ----------
+    params : iterable of str
+        The names given.
+    defaults : dict
+        The known parameters (any mapping of their names).
+    what : str
+        Whose parameters, for the message (``"the controller"``).
+    """
+    for name in params:
+        if name not in defaults:
+            raise KeyError(f"{what} has no parameter {name!r}; known: {', '.join(defaults)}")
+
+
+def check_values(variables, values):
+    """Check values by name as an FMU checks a set: return them converted.
+
+    The one place where a value of a parameter is judged in the Python build:
+    the FMUs call :meth:`Variable.coerce` when a value is set, and the
+    in-process cores call this on the parameters they are given, so both
+    refuse the same values with the same words.
+
+    Parameters
+    ----------
+    variables : sequence of Variable
+        The FMU's table.
+    values : dict
+        ``{name: value}``, names of settable variables of the table.
+
+    Returns
+    -------
+    dict
+        The values as the FMU would store them.
+
+    Raises
+    ------
+    KeyError
+        A name that is not a parameter or input of the table.
+    ValueError
+        A value the table refuses (``"NAME = VALUE UNIT must be ..."``).
+    """
+    table = {v.name: v for v in variables if v.settable}
+    check_names(values, table, "the FMU")
+    return {name: table[name].coerce(value) for name, value in values.items()}
 
 
 @dataclass(frozen=True)
@@ -92,8 +197,9 @@ class Variable:
         Unit of a Real, a key of :data:`UNIT_DEFINITIONS`.
     start : float, int or bool, optional
         Start value; required for parameters and inputs.
-    check : callable, optional
-        ``check(value) -> None or error text``, applied when the variable is set.
+    check : Check, optional
+        ``check(value) -> None or error text``, applied when the variable is
+        set (and generated into the native build's table).
     allow_nonfinite : bool
         Whether a Real input accepts NaN or infinity (the slave handles it in
         ``do_step``). Ignored for other types.
@@ -135,6 +241,9 @@ class Variable:
             raise ValueError(f"variable {self.name}: a bound must be a finite number > 0 on a Real")
         if self.bound is not None and self.settable and abs(self.start) > self.bound:
             raise ValueError(f"variable {self.name}: start {self.start!r} is beyond the bound")
+        if self.check is not None and not isinstance(self.check, Check):
+            raise ValueError(f"variable {self.name}: a check must be a Check (declarative, so "
+                             f"that the native build generates it), got {self.check!r}")
 
     @property
     def limit(self):
@@ -171,6 +280,11 @@ class Variable:
                     raise ValueError(f"{self.name} = {value!r}{unit} is beyond its physical bound "
                                      f"|{self.name}| <= {self.bound:g}{unit}")
         elif self.type == "Integer":
+            if isinstance(value, bool) or not float(value).is_integer():
+                # A setting from Python (the in-process engine) can be 2.5 or True; FMI
+                # sets are whole numbers. Named here rather than truncated.
+                raise ValueError(f"{self.name} = {value!r} " + (self.check.text if self.check
+                                                                  else "must be an integer"))
             value = int(value)
         else:
             value = bool(value)

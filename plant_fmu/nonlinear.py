@@ -1,7 +1,7 @@
 """Nonlinear physical model of the table: air spring, buffer tank, ISO 6358 valves.
 
 The physics and the derivation of every parameter from the identified
-coefficients of :mod:`plant_fmu.model` are in ``docs/nonlinear_model.md``.
+coefficients of :mod:`table_model.model` are in ``docs/nonlinear_model.md``.
 
 State ``X = [z, dz, M_a, M_b, v_sup, v_exh]``:
 
@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from .model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
+from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
                     VALVE_FLOW_PLUS)
 from .exponential import OutsideDomain, StepSizeTooSmall, integrate
 from .simulator import MAX_STEP, TIME_TOLERANCE, DelayLine, step_events

@@ -1,46 +1,32 @@
 """The plants' parameters by their FMU names, and the plants built from them.
 
 The FMUs and the in-process co-simulation both build the plant here, so a
-parameter dict means the same thing to both. Two plant models share one
+parameter dict means the same thing to both: each value is judged by the
+plant's variable table (:mod:`plant_fmu.variables`), as the FMU judges a set. Two plant models share one
 interface: ``"linear"`` (the identified model, Eq. 1) and ``"nonlinear"``
 (the physical table of :mod:`plant_fmu.nonlinear`).
 """
 
 from __future__ import annotations
 
-from .model import BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, SENSOR_NOISE_STD, TRANSPORT_DELAY
-from .model import PlantCoefficients
+from fmu_support.variables import check_names
+from table_model.model import PlantCoefficients
+
 from .noise import NoiseGenerator
-from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS, NonlinearParameters, NonlinearPlantSimulator
+from .nonlinear import NonlinearParameters, NonlinearPlantSimulator
 from .sensors import NoisySensors
 from .simulator import PlantSimulator
+from .variables import LINEAR_VARIABLES, NONLINEAR_VARIABLES, check_parameters, parameters_of
 
 __all__ = ["DEFAULT_PARAMETERS", "NONLINEAR_DEFAULT_PARAMETERS", "PLANT_MODELS", "build_plant",
-           "build_nonlinear_plant", "check_names", "physical_parameters", "plant_defaults"]
+           "build_nonlinear_plant", "physical_parameters", "plant_defaults"]
 
 #: Every parameter of the plant with its default (units in the FMU's README).
-DEFAULT_PARAMETERS = {
-    "L": TRANSPORT_DELAY,
-    **DEFAULT_COEFFICIENTS.as_dict(),
-    "z0": 0.0, "dz0": 0.0, "p_a0": 0.0, "p_b0": 0.0,
-    "sensor_noise": False,
-    "seed": 0,
-    **dict(zip(("sigma_z", "sigma_dz", "sigma_p_a", "sigma_p_b"), SENSOR_NOISE_STD)),
-    "impulse_time": 1.0,
-    "impulse": BALL_DROP_IMPULSE,
-}
-
+DEFAULT_PARAMETERS = parameters_of(LINEAR_VARIABLES)
 
 #: Every parameter of the nonlinear plant with its default: the physical parameters derived
 #: from the identified model, the integrator's tolerance, and the linear plant's interface.
-NONLINEAR_DEFAULT_PARAMETERS = {
-    "L": TRANSPORT_DELAY,
-    **DEFAULT_NONLINEAR_PARAMETERS.as_dict(),
-    "tolerance": 1e-6,
-    **{name: DEFAULT_PARAMETERS[name] for name in (
-        "z0", "dz0", "p_a0", "p_b0", "sensor_noise", "seed", "sigma_z", "sigma_dz",
-        "sigma_p_a", "sigma_p_b", "impulse_time", "impulse")},
-}
+NONLINEAR_DEFAULT_PARAMETERS = parameters_of(NONLINEAR_VARIABLES)
 
 #: The plant models by name: their parameters' defaults.
 PLANT_MODELS = {"linear": DEFAULT_PARAMETERS, "nonlinear": NONLINEAR_DEFAULT_PARAMETERS}
@@ -58,13 +44,6 @@ def _sensors(v):
                         rng=NoiseGenerator(int(v["seed"])), enabled=bool(v["sensor_noise"]))
 
 
-def check_names(params, defaults, what):
-    """Raise KeyError naming the first unknown parameter, with the known ones."""
-    for name in params:
-        if name not in defaults:
-            raise KeyError(f"{what} has no parameter {name!r}; known: {', '.join(defaults)}")
-
-
 def build_plant(params=None, t0=0.0):
     """Simulator and sensors from FMU-style parameters.
 
@@ -80,10 +59,17 @@ def build_plant(params=None, t0=0.0):
     simulator : PlantSimulator
     sensors : NoisySensors
         With a generator seeded by ``seed``.
+
+    Raises
+    ------
+    KeyError
+        An unknown parameter.
+    ValueError
+        A value the FMU would refuse, in its words.
     """
     params = dict(params or {})
     check_names(params, DEFAULT_PARAMETERS, "the plant")
-    v = {**DEFAULT_PARAMETERS, **params}
+    v = {**DEFAULT_PARAMETERS, **check_parameters(LINEAR_VARIABLES, params)}
     coeffs = PlantCoefficients(**{name: v[name] for name in PlantCoefficients.__dataclass_fields__})
     simulator = PlantSimulator(coeffs, L=v["L"], impulse_time=v["impulse_time"],
                                impulse=v["impulse"], x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]],
@@ -126,7 +112,7 @@ def build_nonlinear_plant(params=None, t0=0.0):
     """
     params = dict(params or {})
     check_names(params, NONLINEAR_DEFAULT_PARAMETERS, "the nonlinear plant")
-    v = {**NONLINEAR_DEFAULT_PARAMETERS, **params}
+    v = {**NONLINEAR_DEFAULT_PARAMETERS, **check_parameters(NONLINEAR_VARIABLES, params)}
     physical = physical_parameters(v)
     simulator = NonlinearPlantSimulator(
         physical, L=v["L"], impulse_time=v["impulse_time"], impulse=v["impulse"],

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import SENSOR_NOISE_STD
+from table_model.model import SENSOR_NOISE_STD
 
 __all__ = ["NoisySensors"]
 

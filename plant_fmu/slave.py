@@ -1,12 +1,13 @@
 """FMI glue of the PneumaticIsolationTable FMU: variables and calls into the core.
 
-All numerics live in :mod:`plant_fmu.simulator` and :mod:`plant_fmu.sensors`;
-this class only maps FMI variables onto them.
+All numerics live in :mod:`plant_fmu.simulator` and :mod:`plant_fmu.sensors`,
+the variables in :mod:`plant_fmu.variables`; this class only maps FMI
+variables onto them.
 
-Every Real has a physical bound (:data:`BOUNDS`, the README's limits): far
-beyond anything a table on air springs can reach, small enough that no output
-can overflow from values inside them; a value beyond its bound is refused by
-name, and a step that still gives a non-finite output fails by name.
+Every Real has a physical bound (the README's limits): far beyond anything a
+table on air springs can reach, small enough that no output can overflow from
+values inside them; a value beyond its bound is refused by name, and a step
+that still gives a non-finite output fails by name.
 """
 
 from __future__ import annotations
@@ -17,113 +18,12 @@ import numpy as np
 
 from fmu_support.slave import (FmuUsageError, GuardedSlave, ResultNotFinite, StepRefused,
                                check_state_value, time_tolerance)
-from fmu_support.variables import (Variable, check_nonnegative, real_input, real_output,
-                                   real_parameter)
 
 from .noise import NoiseGenerator
 from .parameters import DEFAULT_PARAMETERS, build_plant
+from .variables import LINEAR_VARIABLES, OUTPUT_NAMES, STATE
 
-__all__ = ["PneumaticIsolationTable", "PlantSlave", "STATE_BOUND", "IMPULSE_DEPS", "check_seed",
-           "state_outputs"]
-
-_P = DEFAULT_PARAMETERS
-_OUTPUT_NAMES = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas",
-                 "u_act")
-_STATE = (("z", "m", "table displacement, positive up"),
-          ("dz", "m/s", "table velocity"),
-          ("p_a", "Pa", "air-spring pressure deviation from equilibrium"),
-          ("p_b", "Pa", "buffer-tank pressure deviation from equilibrium"))
-#: What the velocity's start depends on, besides its own: the impulse at the start time.
-IMPULSE_DEPS = ("impulse_time", "impulse", "m")
-
-#: Physical bound |value| <= bound of the Reals, per unit of the state and by name (both
-#: plants: their state, initial state and noise share it).
-STATE_BOUND = {"z": 1.0, "dz": 100.0, "p_a": 1e7, "p_b": 1e7}     # m, m/s, Pa, Pa
-BOUNDS = {"u": 1.0, "f_d": 1e6, "L": 10.0, "m": 1e6, "impulse_time": 1e9, "impulse": 1e3,
-          **{name: 1e12 for name in ("k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u")},
-          **{f"{name}0": b for name, b in STATE_BOUND.items()},
-          **{f"sigma_{name}": b for name, b in STATE_BOUND.items()}}
-
-
-def _state_deps(name):
-    return (f"{name}0",) + (IMPULSE_DEPS if name == "dz" else ())
-
-
-def _check_mass(value):
-    # A lighter table turns the largest impulse into more than the velocity bound.
-    return None if value >= 1e-3 else "must be >= 0.001 kg"
-
-
-def check_seed(value):
-    """The noise seed's range (a 31-bit integer), or None when ``value`` is in it."""
-    return None if 0 <= value <= 2**31 - 1 else "must be in 0 ... 2147483647"
-
-
-def state_outputs(state, state_deps):
-    """The plant's outputs of its state: the true values, then the measured ones.
-
-    Parameters
-    ----------
-    state : sequence of (name, unit, text)
-        The four state variables.
-    state_deps : callable
-        ``state_deps(name)``: the parameters a true value depends on initially.
-
-    Returns
-    -------
-    tuple of Variable
-    """
-    return (*(real_output(name, unit, f"True {text}", state_deps(name))
-              for name, unit, text in state),
-            *(real_output(f"{name}_meas", unit, f"Measured {text}: true value plus Gaussian "
-                          f"noise of std sigma_{name} when sensor_noise is on",
-                          state_deps(name) + ("sensor_noise", "seed", f"sigma_{name}"))
-              for name, unit, text in state))
-
-
-VARIABLES = (
-    real_input("u", "kg/s", "Air mass flow commanded into the air spring, held over the step; "
-               "acts after the transport delay L", bound=BOUNDS["u"]),
-    real_input("f_d", "N", "External force on the table, positive up, held over the step "
-               "(not delayed)", bound=BOUNDS["f_d"]),
-    *state_outputs(_STATE, _state_deps),
-    real_output("u_act", "kg/s", "Delayed flow acting on the spring now, u(t - L)"),
-    real_parameter("L", _P["L"], "s", "Transport delay of the air flow (need not be a "
-                   "multiple of the step size)", check=check_nonnegative, bound=BOUNDS["L"]),
-    real_parameter("k_m", _P["k_m"], "1/s2", "Stiffness over mass", check=check_nonnegative,
-                   bound=BOUNDS["k_m"]),
-    real_parameter("c_m", _P["c_m"], "1/s", "Damping over mass", check=check_nonnegative,
-                   bound=BOUNDS["c_m"]),
-    real_parameter("Ae_m", _P["Ae_m"], "m2/kg", "Effective spring area over mass",
-                   check=check_nonnegative, bound=BOUNDS["Ae_m"]),
-    real_parameter("k_pz", _P["k_pz"], "Pa/m", "Spring pressure change per displacement",
-                   check=check_nonnegative, bound=BOUNDS["k_pz"]),
-    real_parameter("g_a", _P["g_a"], "1/s", "Spring-to-tank flow conductance, spring side",
-                   check=check_nonnegative, bound=BOUNDS["g_a"]),
-    real_parameter("g_b", _P["g_b"], "1/s", "Spring-to-tank flow conductance, tank side",
-                   check=check_nonnegative, bound=BOUNDS["g_b"]),
-    real_parameter("b_u", _P["b_u"], "Pa/kg", "Spring pressure rise per kilogram of air",
-                   check=check_nonnegative, bound=BOUNDS["b_u"]),
-    real_parameter("m", _P["m"], "kg", "Equivalent table mass (converts force and impulse to "
-                   "acceleration)", check=_check_mass, bound=BOUNDS["m"]),
-    *(real_parameter(f"{name}0", _P[f"{name}0"], unit, f"Initial {text}",
-                     bound=BOUNDS[f"{name}0"]) for name, unit, text in _STATE),
-    Variable("sensor_noise", "Boolean", "parameter", "tunable",
-             "Add Gaussian noise to the *_meas outputs (tunable: from the next step on)",
-             start=_P["sensor_noise"]),
-    Variable("seed", "Integer", "parameter", "fixed",
-             "Seed of the sensor-noise generator (xoshiro256** seeded by splitmix64; the same "
-             "noise in the Python and the native build)", start=_P["seed"], check=check_seed),
-    *(real_parameter(f"sigma_{name}", _P[f"sigma_{name}"], unit,
-                     f"Noise standard deviation of {name}_meas (paper Eq. 25); tunable",
-                     check=check_nonnegative, variability="tunable", bound=BOUNDS[f"sigma_{name}"])
-      for name, unit, _ in _STATE),
-    real_parameter("impulse_time", _P["impulse_time"], "s", "Time of the impulse disturbance",
-                   bound=BOUNDS["impulse_time"]),
-    real_parameter("impulse", _P["impulse"], "N.s",
-                   "Impulse of the dropped ball on the table, acting downward (-z); 0 disables. "
-                   "Default: 0.138 kg ball from 0.6 m, restitution 0.6", bound=BOUNDS["impulse"]),
-)
+__all__ = ["PneumaticIsolationTable", "PlantSlave"]
 
 
 class PlantSlave(GuardedSlave):
@@ -141,14 +41,14 @@ class PlantSlave(GuardedSlave):
     CAN_GET_AND_SET_STATE = True
     #: Key and length of the simulator's integrated state in the saved state.
     CORE_STATE = ("x", 4)
-    #: |u| bound [kg/s]: the delay line of a saved state holds values of u.
-    U_BOUND = 1.0
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         if cls.VARIABLES:
             cls._VR_U, cls._VR_F = cls.VR["u"], cls.VR["f_d"]
-            cls._VR_OUT = [cls.VR[n] for n in _OUTPUT_NAMES]
+            cls._VR_OUT = [cls.VR[n] for n in OUTPUT_NAMES]
+            # |u| bound [kg/s]: the delay line of a saved state holds values of u.
+            cls.U_BOUND = cls.VARIABLES[cls._VR_U].bound
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -175,7 +75,7 @@ class PlantSlave(GuardedSlave):
                                             for n in names):
             v, vr = self._v, self.VR
             self.sensors.enabled = bool(v[vr["sensor_noise"]])
-            self.sensors.std = np.array([v[vr[f"sigma_{n}"]] for n, _, _ in _STATE])
+            self.sensors.std = np.array([v[vr[f"sigma_{n}"]] for n, _, _ in STATE])
 
     def integrated_state(self):
         """The simulator's integrated state, as a list of floats."""
@@ -248,13 +148,12 @@ class PlantSlave(GuardedSlave):
 class PneumaticIsolationTable(PlantSlave):
     """Vertical motion of a table on air springs with a delayed flow input (Eq. 1)."""
 
-    VARIABLES = VARIABLES
+    VARIABLES = LINEAR_VARIABLES
     MODEL_DESCRIPTION = (
         "Pneumatic isolation table on air springs with a buffer tank: state z, dz, p_a, p_b; "
         "air mass flow u acts after the transport delay L (paper Eq. 1). Integrated exactly "
         "for any communication step size; impulse disturbance and noisy sensors.")
     DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 5.0, "stepSize": 0.005}
-    U_BOUND = BOUNDS["u"]
 
     def setup(self):
         params = self.parameters()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from fmu_support.slave import (FmuUsageError, GuardedSlave, StepRefused, check_state_value,
                                time_tolerance)
 from fmu_support.variables import check_positive, real_input, real_output, real_parameter
+from table_model.timegrid import whole_multiple
 
 from .build_options import N_INPUTS
 
@@ -49,8 +50,7 @@ class RateTransition(GuardedSlave):
     def step(self, current_time, step_size):
         T_y = self._v[_VR_T_Y]
         if self.step_size is None:
-            per = T_y / step_size
-            if round(per) < 1 or abs(per - round(per)) > 1e-9 * per:
+            if not whole_multiple(T_y, step_size):
                 raise StepRefused(f"communicationStepSize = {step_size!r} s must divide "
                                   f"T_y = {T_y!r} s")
             self.step_size = step_size
@@ -79,8 +79,7 @@ class RateTransition(GuardedSlave):
         if state["step_size"] is not None:
             h = check_state_value(state["step_size"], "finite", "core.step_size")
             T_y = self._v[_VR_T_Y]
-            per = T_y / h if h > 0 else 0.0
-            if not (h > 0 and round(per) >= 1 and abs(per - round(per)) <= 1e-9 * per):
+            if not whole_multiple(T_y, h):
                 raise FmuUsageError(f"fmi2SetFMUstate: core.step_size = {h!r} s does not divide "
                                     f"T_y = {T_y!r} s")
 

@@ -13,8 +13,8 @@ import numpy as np
 
 from controller_fmu.controller import ControllerSettings, MultirateController
 from controller_fmu.design import paper_weights
-from cosim.inprocess import run_inprocess
-from cosim.schedule import Schedule
+from cosim.host.inprocess import run_inprocess
+from cosim.host.schedule import Schedule
 
 BUDGET = 0.020   # s: one measurement period
 

@@ -44,22 +44,25 @@ from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from cosim.fmi import ExtractedFmu
-from cosim.inprocess import PLANT_OUTPUTS, run_inprocess
-from cosim.master import run_cosim
-from cosim.scenarios import SCENARIOS, Pulse
-from cosim.schedule import Schedule
-from fmu_support.build import build_all
-from fmu_support.native_build import NativeSpec, build_native_all, build_native_fmu
+from cosim.host.fmi import ExtractedFmu
+from cosim.host.inprocess import run_inprocess
+from cosim.host.interface import PLANT_OUTPUTS
+from cosim.host.fmus import run_cosim
+from cosim.paper.scenarios import SCENARIOS, Pulse
+from cosim.host.schedule import Schedule
+from dataclasses import replace
+
+from fmu_build.catalogue import CATALOGUE, NativeSources
+from fmu_build.native_build import build_native_all, build_native_fmu
+from fmu_build.python_build import build_all
 from fmu_support.threads import blas_threads
 
 BENCH_SUPPORT = Path(__file__).resolve().parent / "bench_support"
 REPO = BENCH_SUPPORT.parents[1]
 # The bare C FMU: the plant's variable table (plant_fmu.slave), a model.c that does nothing.
-BARE_NATIVE = NativeSpec("PneumaticIsolationTable", "plant_fmu.slave",
-                         str(BENCH_SUPPORT.relative_to(REPO)), ("model.c",),
-                         ("fmu_support", "plant_fmu"),
-                         str((BENCH_SUPPORT / "README.md").relative_to(REPO)))
+BARE_NATIVE = replace(CATALOGUE["PneumaticIsolationTable"],
+                      readme=str((BENCH_SUPPORT / "README.md").relative_to(REPO)),
+                      native=NativeSources(str(BENCH_SUPPORT.relative_to(REPO))))
 
 # One busy core per process: numpy work on one BLAS thread, never ending.
 BUSY_LOOP = """

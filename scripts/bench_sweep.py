@@ -29,9 +29,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from cosim.runner import build_folder  # noqa: E402
-from cosim.study import study_from_dict  # noqa: E402
-from cosim.sweep import connect, fmu_blobs, run_study  # noqa: E402
+from fmu_build.catalogue import build_folder  # noqa: E402
+from cosim.studies.definition import study_from_dict  # noqa: E402
+from cosim.studies.sweep import connect, fmu_blobs, run_study  # noqa: E402
 
 #: Runs per measurement at --scale 1: about 10-15 s of work with one worker each.
 RUNS = {"pythonfmu": 200, "native": 1600, "inprocess": 200}

@@ -11,14 +11,15 @@ import sys
 
 from pathlib import Path
 
-from fmu_support.build import DEFAULT_OUTPUT, FMUS, build_all
-from fmu_support.native_build import available, build_native_all
+from fmu_build.catalogue import CATALOGUE, DEFAULT_OUTPUT, controller_fmu, rate_transition_fmu
+from fmu_build.native_build import available, build_native_all
+from fmu_build.python_build import build_all
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", metavar="NAME",
-                        help=f"FMUs to build (default: all of {', '.join(FMUS)})")
+                        help=f"FMUs to build (default: all of {', '.join(CATALOGUE)})")
     parser.add_argument("--out", default=str(DEFAULT_OUTPUT), help="output folder (default: %(default)s)")
     parser.add_argument("--controller-n", type=int, default=None, metavar="N",
                         help="outputs U[1]..U[N] of the controller, the largest T_y / T_u it "
@@ -30,12 +31,12 @@ def main(argv=None):
     if args.controller_n is not None:
         if args.controller_n < 1:
             parser.error("--controller-n must be >= 1")
-        options["MultirateMPCController"] = {"N_BUILT": args.controller_n}
-        options["RateTransition"] = {"N_INPUTS": args.controller_n}
+        options[controller_fmu().model] = {"N_BUILT": args.controller_n}
+        options[rate_transition_fmu().model] = {"N_INPUTS": args.controller_n}
     try:
         built = build_all(args.out, args.names or None, options)
         if not args.no_native:
-            names = [n for n in (args.names or FMUS) if n in available()]
+            names = [n for n in (args.names or CATALOGUE) if n in available()]
             native = build_native_all(Path(args.out) / "native", names, options)
             built.update({f"{name} (native)": path for name, path in native.items()})
     except (KeyError, ValueError, RuntimeError) as exc:

@@ -16,9 +16,10 @@ import sys
 
 import numpy as np
 
-from cosim.master import run_cosim
-from cosim.runner import FmuPair, build_folder
-from cosim.scenarios import SCENARIOS
+from cosim.host.fmus import run_cosim
+from cosim.host.fmus import FmuPair
+from fmu_build.catalogue import build_folder
+from cosim.paper.scenarios import SCENARIOS
 
 PLANT, CONTROLLER = "PneumaticIsolationTable", "MultirateMPCController"
 TOLERANCE = 1e-9

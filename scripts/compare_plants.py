@@ -6,7 +6,7 @@ Runs, through the fmpy master, the same open-loop inputs on
 ``PneumaticIsolationTable.fmu`` and ``PneumaticIsolationTableNonlinear.fmu``
 from ``--fmus`` (default: build/fmus; nothing is built here): the 5 ms G+
 pulse, a 200 ms G+ pulse, a 200 ms G- pulse and the ball impulse, 3 s each at
-T_plant = 5 ms (``cosim/plant_comparison.py``). Writes ``large_signals.png``
+T_plant = 5 ms (``cosim/paper/plant_comparison.py``). Writes ``large_signals.png``
 and ``departure.json`` into ``--out`` (default: out/nonlinear/large_signals;
 the report's "Nonlinear plant" section reads them) and prints one line per
 input.
@@ -16,10 +16,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from cosim.plant_comparison import (LINEAR_MODEL, NONLINEAR_MODEL, PlantComparisonError,
+from cosim.paper.plant_comparison import (LINEAR_MODEL, NONLINEAR_MODEL, PlantComparisonError,
                                     compare_plants, summary_lines, write_outputs)
-from cosim.runner import build_folder
-from fmu_support.build import REPO
+from fmu_build.catalogue import build_folder
+from fmu_build.python_build import REPO
 
 DEFAULT_OUT = REPO / "out" / "nonlinear" / "large_signals"
 

@@ -9,8 +9,8 @@ gains the way the controller does (exact ZOH discretization, delay
 augmentation of Eq. 2-4, ``dlqr`` with R = 1) and fits the coefficients by
 least squares on the relative errors of the 13 entries, from ``N`` seeded
 starting points spread log-uniformly over a factor ``F`` around
-``plant_fmu.model``'s values. It prints every start's result, the best fit
-next to ``plant_fmu.model``'s coefficients with its standard errors, the
+``table_model.model``'s values. It prints every start's result, the best fit
+next to ``table_model.model``'s coefficients with its standard errors, the
 error of each gain entry, the physical reading of the coefficients and the
 eigenvalues. See docs/model.md. The default 20 starts take about 1.5 min
 on one core.
@@ -30,8 +30,8 @@ from scipy.optimize import least_squares
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controller_fmu.design import lq_gain, paper_weights  # noqa: E402
-from plant_fmu.discretization import augment_delay, c2d_zoh, delay_steps  # noqa: E402
-from plant_fmu.model import (DEFAULT_COEFFICIENTS, TRANSPORT_DELAY,  # noqa: E402
+from table_model.discretization import augment_delay, c2d_zoh, delay_steps  # noqa: E402
+from table_model.model import (DEFAULT_COEFFICIENTS, TRANSPORT_DELAY,  # noqa: E402
                              PlantCoefficients, continuous_matrices, infer_mass)
 
 #: The seven coefficients the gains determine (m only scales a force, it is not in the gains).
@@ -212,13 +212,13 @@ def main(argv=None):
     parser.add_argument("--starts", type=int, default=20, help="number of starting points")
     parser.add_argument("--seed", type=int, default=0, help="seed of the starting points")
     parser.add_argument("--spread", type=float, default=3.0,
-                        help="starts lie within this factor of plant_fmu.model's values")
+                        help="starts lie within this factor of table_model.model's values")
     args = parser.parse_args(argv)
     if args.starts < 1:
         parser.error(f"--starts must be >= 1, got {args.starts}")
 
     print(f"{args.starts} starts, each coefficient log-uniform within a factor {args.spread:g} "
-          f"of plant_fmu.model's (seed {args.seed})\n")
+          f"of table_model.model's (seed {args.seed})\n")
     print(f"{'start':>5}  {'rms error':>9}  {'max error':>9}  {'max |c / c_model - 1|':>21}")
     results = []
     for k, start in enumerate(random_starts(args.starts, args.seed, args.spread)):
@@ -235,7 +235,7 @@ def main(argv=None):
           f"their coefficients agree within {spread:.1e} (relative).{others}\n")
 
     se = standard_errors(best)
-    print(f"{'coefficient':>11}  {'fitted':>13}  {'plant_fmu.model':>15}  {'rel. diff':>9}  "
+    print(f"{'coefficient':>11}  {'fitted':>13}  {'table_model.model':>15}  {'rel. diff':>9}  "
           f"{'std. error':>10}")
     for n in FITTED:
         a, b = getattr(best, n), getattr(DEFAULT_COEFFICIENTS, n)

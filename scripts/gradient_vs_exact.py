@@ -12,8 +12,8 @@ import numpy as np
 
 from controller_fmu.controller import ControllerSettings, MultirateController
 from controller_fmu.laws import exact_search, gradient_search
-from cosim.inprocess import run_inprocess
-from cosim.schedule import Schedule
+from cosim.host.inprocess import run_inprocess
+from cosim.host.schedule import Schedule
 
 
 def sample_states(controller, n, seed):

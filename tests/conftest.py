@@ -2,7 +2,7 @@
 
 import pytest
 
-from fmu_support.build import build_all
+from fmu_build.python_build import build_all
 
 
 @pytest.fixture(scope="session")
@@ -14,7 +14,7 @@ def fmus(tmp_path_factory):
 @pytest.fixture(scope="session")
 def native_fmus(tmp_path_factory):
     """``{model name: path}`` of freshly built native (C) FMUs, those with C sources."""
-    from fmu_support.native_build import build_native_all
+    from fmu_build.native_build import build_native_all
     return build_native_all(tmp_path_factory.mktemp("native_fmus"))
 
 

@@ -24,7 +24,7 @@ import sys
 from fmpy import read_model_description
 from fmpy.fmi2 import fmi2FMUstate, fmi2True
 
-from cosim.fmi import ExtractedFmu, FmuInstance
+from cosim.host.fmi import ExtractedFmu, FmuInstance
 
 OK = 0
 INSTANTIATED, INIT, STEP, TERMINATED = "instantiated", "init", "step", "terminated"

@@ -6,7 +6,7 @@ import textwrap
 
 import numpy as np
 
-from cosim.fmi import ExtractedFmu, FmuInstance
+from cosim.host.fmi import ExtractedFmu, FmuInstance
 from plant_fmu import PlantSimulator
 
 STATE = ("z", "dz", "p_a", "p_b")

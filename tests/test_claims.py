@@ -1,4 +1,4 @@
-"""Every verdict rule of cosim.claims, on both sides of its threshold, with hand-made runs."""
+"""Every verdict rule of cosim.paper.claims, on both sides of its threshold, with hand-made runs."""
 
 import math
 from pathlib import Path
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.stats import fisher_exact
 
-from cosim.claims import PAPER, SIGNIFICANCE, claim, evaluate, fewer_by_chance
-from cosim.metrics import CONVERGENCE_BAND
-from cosim.runner import RunRecord, ScenarioResult
-from cosim.scenarios import SCENARIOS
-from plant_fmu.model import DEFAULT_COEFFICIENTS, VALVE_FLOW_PLUS, steady_state_per_air_mass
+from cosim.paper.claims import PAPER, SIGNIFICANCE, claim, evaluate, fewer_by_chance
+from cosim.paper.metrics import CONVERGENCE_BAND
+from cosim.paper.runner import RunRecord, ScenarioResult
+from cosim.paper.scenarios import SCENARIOS
+from table_model.model import DEFAULT_COEFFICIENTS, VALVE_FLOW_PLUS, steady_state_per_air_mass
 
 DT = 0.005
 TIME = np.arange(1001) * DT                     # 0 ... 5 s
@@ -386,7 +386,7 @@ def test_experiment_needs_as_many_runs_of_each_method():
 
 def test_settling_helper_has_the_advertised_metrics():
     d = settling(0.35, 2e-5)
-    from cosim.metrics import convergence_time, rmse
+    from cosim.paper.metrics import convergence_time, rmse
     assert convergence_time(d["time"], d["z"], 1.0) == pytest.approx(0.35, abs=1e-9)
     assert rmse(d["time"], d["z"]) == pytest.approx(2e-5)
     assert math.isnan(convergence_time(d["time"], settling(0.3, CONVERGENCE_BAND)["z"], 1.0))

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from cosim.cli import variant_folder
-from cosim.scenarios import SCENARIOS
+from cosim.paper.scenarios import SCENARIOS
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent          # the virtualenv the tests run in
@@ -247,7 +247,7 @@ def test_a_controller_setting_for_all_scenarios_notes_the_open_loop_one(env, tmp
     from cosim.cli import _check_applicable, parse_settings
     overrides = parse_settings(["controller.kalman=true"])
     _check_applicable(list(SCENARIOS), overrides)
-    from cosim.runner import not_applicable
+    from cosim.paper.runner import not_applicable
     assert not_applicable(SCENARIOS["pulse"], overrides) == ["controller.kalman"]
     assert not_applicable(SCENARIOS["impulse"], overrides) == []
 
@@ -299,7 +299,7 @@ def with_built_fmus(folder, args):
     """``python -c`` code that runs ``cosim args`` with ``folder`` as the repository's
     build/fmus/ (so that the default FMUs of each build are this session's)."""
     return [sys.executable, "-c",
-            "import sys, cosim.runner as r, pathlib; "
+            "import sys, fmu_build.catalogue as r, pathlib; "
             f"r.DEFAULT_OUTPUT = pathlib.Path({str(folder)!r}); "
             f"from cosim.cli import main; sys.exit(main({list(args)!r}))"]
 

@@ -6,7 +6,7 @@ import pytest
 from controller_fmu.controller import ControllerSettings, MultirateController
 from controller_fmu.design import design, lift, paper_weights
 from controller_fmu.estimator import kalman_gain
-from plant_fmu import PlantCoefficients
+from table_model.model import PlantCoefficients
 
 F1 = [-5.36e-1, 6.59e-3, 1.39e-8, 2.96e-7, 8.03e-1]
 F2 = [-1.53, 6.14e-2, 4.79e-8, 7.02e-7, 6.51e-1, 6.32e-1, 6.13e-1, 5.81e-1]

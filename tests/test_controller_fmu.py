@@ -12,11 +12,12 @@ import controller_fmu.controller as controller_module
 from controller_fmu.controller import MultirateController
 from controller_fmu.parameters import settings_from_parameters
 from controller_fmu.slave import MultirateMPCController
-from cosim.fmi import ExtractedFmu, FmuInstance
-from cosim.inprocess import run_inprocess
-from cosim.master import run_cosim
-from cosim.schedule import Schedule
-from fmu_support.build import FMUS, build_fmu
+from cosim.host.fmi import ExtractedFmu, FmuInstance
+from cosim.host.inprocess import run_inprocess
+from cosim.host.fmus import run_cosim
+from cosim.host.schedule import Schedule
+from fmu_build.catalogue import CATALOGUE
+from fmu_build.python_build import build_fmu
 from helpers import run_python
 
 CONTRACT = {
@@ -124,7 +125,7 @@ def test_outputs_are_always_valve_levels(controller_fmu_path):
 
 def test_wrong_step_size_is_refused(controller_fmu_path):
     proc = run_python(f"""
-        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
+        from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         inst = FmuInstance(ExtractedFmu({str(controller_fmu_path)!r}), "c")
         inst.instantiate()
         try:
@@ -151,7 +152,7 @@ BAD_PARAMETERS = [({"T_y": 0.0225}, "T_y = 0.0225 s must be a positive integer m
 def test_invalid_parameters_are_refused_by_name(controller_fmu_path):
     proc = run_python(f"""
         import json
-        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
+        from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         fmu = ExtractedFmu({str(controller_fmu_path)!r})
         out = []
         for params, _ in {BAD_PARAMETERS!r}:
@@ -198,7 +199,7 @@ def test_design_is_computed_once_at_initialization(monkeypatch):
 
 @pytest.fixture(scope="module")
 def six_output_fmu(tmp_path_factory):
-    return build_fmu(FMUS["MultirateMPCController"], tmp_path_factory.mktemp("six"),
+    return build_fmu(CATALOGUE["MultirateMPCController"], tmp_path_factory.mktemp("six"),
                      options={"N_BUILT": 6})
 
 
@@ -261,7 +262,7 @@ def test_controller_built_with_six_outputs(six_output_fmu, tmp_path):
     names = {v.name for v in md.modelVariables}
     assert {"U[5]", "U[6]"} <= names and "U[7]" not in names
     with pytest.raises(ValueError, match="no build option"):
-        build_fmu(FMUS["MultirateMPCController"], tmp_path, options={"N": 6})
+        build_fmu(CATALOGUE["MultirateMPCController"], tmp_path, options={"N": 6})
 
 
 @pytest.mark.parametrize("T_y", [0.030, 0.015, 0.010], ids=["n=6", "n=3", "n=2"])

@@ -13,8 +13,8 @@ import pytest
 
 from controller_fmu.controller import MultirateController
 from controller_fmu.parameters import settings_from_parameters
-from cosim.fmi import ExtractedFmu, FmuInstance
-from cosim.scenarios import weights
+from cosim.host.fmi import ExtractedFmu, FmuInstance
+from cosim.paper.scenarios import weights
 
 G_PLUS, G_MINUS = 2.70e-4, -2.57e-4
 THRESHOLD = -1.5e5                                         # Sec. 6.3

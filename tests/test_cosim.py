@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 
 from cosim.cli import parse_settings, UsageError
-from cosim.fmi import FmuCallError
-from cosim.inprocess import run_inprocess
-from cosim.master import run_cosim
-from cosim.runner import FmuPair, run_scenario
-from cosim.scenarios import SCENARIOS
-from cosim.schedule import Schedule
+from cosim.host.fmi import FmuCallError
+from cosim.host.inprocess import run_inprocess
+from cosim.host.fmus import run_cosim
+from cosim.host.fmus import FmuPair
+from cosim.paper.runner import run_scenario
+from cosim.paper.scenarios import SCENARIOS
+from cosim.host.schedule import Schedule
 from helpers import run_python
 
 
@@ -241,7 +242,7 @@ def test_the_fmus_pin_blas_to_one_thread(fmus, threadpoolctl):
             setter.argtypes = [ctypes.c_int]
             setter(2)
         before = blas_threads()
-        from cosim.fmi import ExtractedFmu, FmuInstance
+        from cosim.host.fmi import ExtractedFmu, FmuInstance
         fmu = ExtractedFmu({str(fmus["PneumaticIsolationTable"])!r})
         inst = FmuInstance(fmu, "plant")
         inst.instantiate()
@@ -260,7 +261,7 @@ def test_extraction_folders_are_removed_even_without_cleanup(fmus, tmp_path):
     tmp = tmp_path / "tmpdir"
     tmp.mkdir()
     proc = subprocess.run([sys.executable, "-c", textwrap.dedent(f"""
-        from cosim.fmi import ExtractedFmu
+        from cosim.host.fmi import ExtractedFmu
         import os
         fmu = ExtractedFmu({str(fmus["PneumaticIsolationTable"])!r})
         print(len(os.listdir({str(tmp)!r})))
@@ -276,10 +277,10 @@ def test_ctrl_c_during_a_cosimulation_is_a_keyboard_interrupt_and_the_fmus_survi
     proc = run_python(f"""
         import os, signal, threading
         import numpy as np
-        from cosim.fmi import FmuCallError
-        from cosim.master import run_cosim
-        from cosim.runner import FmuPair
-        from cosim.scenarios import SCENARIOS
+        from cosim.host.fmi import FmuCallError
+        from cosim.host.fmus import run_cosim
+        from cosim.host.fmus import FmuPair
+        from cosim.paper.scenarios import SCENARIOS
         case = SCENARIOS["impulse"].cases[0]
         with FmuPair({str(fmus["PneumaticIsolationTable"])!r},
                      {str(fmus["MultirateMPCController"])!r}) as pair:

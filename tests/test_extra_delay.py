@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cosim.inprocess import run_inprocess
-from cosim.schedule import Schedule
+from cosim.host.inprocess import run_inprocess
+from cosim.host.schedule import Schedule
 
 
 def rmse(run, start=1.0, stop=5.0):

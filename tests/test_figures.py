@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from matplotlib.collections import PolyCollection
 
-from cosim import figures
-from cosim.claims import evaluate
-from cosim.metrics import CONVERGENCE_BAND
-from plant_fmu.model import VALVE_FLOW_MINUS, VALVE_FLOW_PLUS
+from cosim.paper import figures
+from cosim.paper.claims import evaluate
+from cosim.paper.metrics import CONVERGENCE_BAND
+from table_model.model import VALVE_FLOW_MINUS, VALVE_FLOW_PLUS
 from test_claims import (GOOD_C, GOOD_P, experiment, impulse, kalman_result, pulse_result,
                          single_rate)
 

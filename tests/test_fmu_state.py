@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from cosim.fmi import ExtractedFmu, FmuCallError, FmuInstance
-from cosim.inprocess import MEASUREMENTS, PLANT_OUTPUTS
+from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
+from cosim.host.interface import MEASUREMENTS, PLANT_OUTPUTS
 from helpers import run_python
 
 CONTROLLER_OUTPUTS = ("U[1]", "U[2]", "U[3]", "U[4]", "u", "J", "V", "dV", "z_hat", "dz_hat",
@@ -105,7 +105,7 @@ def test_reset_repeats_the_run_bit_identically(loop):
 
 def test_bad_states_are_refused_and_the_instance_goes_on(fmus):
     proc = run_python(f"""
-        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
+        from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         p = FmuInstance(ExtractedFmu({str(fmus["PneumaticIsolationTable"])!r}), "p")
         c = FmuInstance(ExtractedFmu({str(fmus["MultirateMPCController"])!r}), "c")
         p.instantiate(); c.instantiate()

@@ -19,11 +19,11 @@ from scipy.linalg import expm, solve_discrete_are
 from controller_fmu.controller import ControllerSettings, MultirateController
 from controller_fmu.interpretations import INTERPRETATIONS
 from controller_fmu.parameters import DEFAULT_PARAMETERS, settings_from_parameters
-from cosim.fmi import ExtractedFmu, FmuInstance
-from cosim.inprocess import run_inprocess
-from cosim.schedule import Schedule
+from cosim.host.fmi import ExtractedFmu, FmuInstance
+from cosim.host.inprocess import run_inprocess
+from cosim.host.schedule import Schedule
 from helpers import run_python
-from plant_fmu import continuous_matrices
+from table_model.model import continuous_matrices
 
 G_PLUS, G_MINUS = 2.70e-4, -2.57e-4
 LEVELS = np.array([G_MINUS, 0.0, G_PLUS])     # level index -1, 0, +1 -> LEVELS[i + 1]
@@ -364,7 +364,7 @@ def test_fmu_declares_them_as_fixed_integer_parameters(controller_fmu_path):
 def test_fmu_refuses_a_bad_value_by_name(controller_fmu_path):
     proc = run_python(f"""
         import json
-        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
+        from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         fmu = ExtractedFmu({str(controller_fmu_path)!r})
         out = []
         for name in ("step4_range", "kalman_gain", "kalman_init"):

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from controller_fmu.controller import ControllerSettings, MultirateController
-from cosim.fmi import ExtractedFmu, FmuInstance
-from cosim.inprocess import run_inprocess
-from cosim.schedule import Schedule
+from cosim.host.fmi import ExtractedFmu, FmuInstance
+from cosim.host.inprocess import run_inprocess
+from cosim.host.schedule import Schedule
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time,
+from cosim.paper.metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time,
                            estimation_variance_ratio, final_value, last_switch, peak, rmse)
 
 DT = 0.005

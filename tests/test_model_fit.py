@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from controller_fmu.design import design, paper_weights
-from plant_fmu.model import DEFAULT_COEFFICIENTS
+from table_model.model import DEFAULT_COEFFICIENTS
 
 _SPEC = importlib.util.spec_from_file_location(
     "fit_model", Path(__file__).resolve().parents[1] / "scripts" / "fit_model.py")
@@ -23,7 +23,7 @@ NAMES = ("k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u")
 
 
 def perturbed(signs):
-    """plant_fmu.model's coefficients, each moved by 20 % up (+1) or down (-1)."""
+    """table_model.model's coefficients, each moved by 20 % up (+1) or down (-1)."""
     return replace(DEFAULT_COEFFICIENTS, **{n: getattr(DEFAULT_COEFFICIENTS, n) * (1 + 0.2 * s)
                                             for n, s in zip(NAMES, signs)})
 
@@ -38,7 +38,7 @@ def test_the_fit_returns_to_the_models_coefficients(fitted):
     coeffs, _ = fitted
     assert fit_model.FITTED == NAMES
     for n in NAMES:
-        # plant_fmu.model prints 6 digits; the fit's own convergence is near 1e-5.
+        # table_model.model prints 6 digits; the fit's own convergence is near 1e-5.
         assert getattr(coeffs, n) == pytest.approx(getattr(DEFAULT_COEFFICIENTS, n), rel=5e-4), n
     assert coeffs.m == DEFAULT_COEFFICIENTS.m                 # not in the gains: left alone
 

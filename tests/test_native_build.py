@@ -12,7 +12,8 @@ from xml.etree.ElementTree import fromstring
 import numpy as np
 import pytest
 
-from fmu_support.native_build import NATIVE_FMUS, build_native_fmu
+from fmu_build.catalogue import CATALOGUE
+from fmu_build.native_build import build_native_fmu
 from test_native_fmi import Native
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,12 +73,12 @@ def test_native_fmus_pass_fmpy_validation(native_fmus, model):
 def test_every_parameter_check_of_the_python_table_exists_in_c(native_fmus, tmp_path, model):
     # The oracle: Variable.coerce, the check the pythonfmu build applies to every set.
     import importlib
-    module = importlib.import_module(NATIVE_FMUS[model].module)
+    module = importlib.import_module(CATALOGUE[model].module)
     inst = Native(native_fmus[model], tmp_path)
     try:
         inst.fmu.setupExperiment(startTime=0.0)
         checked = 0
-        for var in module.VARIABLES:
+        for var in getattr(module, model).VARIABLES:
             if not var.settable:
                 continue
             bound = var.bound or 1e300
@@ -140,7 +141,7 @@ def test_fmpy_rebuilds_the_binary_from_the_fmus_own_sources(native_fmus, tmp_pat
 
 
 def test_build_options_change_the_native_table(tmp_path):
-    fmu = build_native_fmu(NATIVE_FMUS["RateTransition"], tmp_path, options={"N_INPUTS": 6})
+    fmu = build_native_fmu(CATALOGUE["RateTransition"], tmp_path, options={"N_INPUTS": 6})
     names = [v.get("name") for v in description(fmu).find("ModelVariables")]
     assert names[:6] == [f"U[{j}]" for j in range(1, 7)] and "U[7]" not in names
     inst = Native(fmu, tmp_path)

@@ -22,10 +22,10 @@ from scipy.linalg import matrix_balance, solve_discrete_lyapunov
 
 from controller_fmu.design import design, paper_weights
 from controller_fmu.estimator import R_V_PAPER, kalman_gain
-from cosim.fmi import ExtractedFmu, FmuCallError, FmuInstance
-from cosim.master import run_cosim
-from cosim.schedule import Schedule
-from plant_fmu.model import DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, PlantCoefficients
+from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
+from cosim.host.fmus import run_cosim
+from cosim.host.schedule import Schedule
+from table_model.model import DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, PlantCoefficients
 
 REPO = Path(__file__).resolve().parents[1]
 NATIVE = REPO / "controller_fmu" / "native"

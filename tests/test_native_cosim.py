@@ -12,11 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.fmi import ExtractedFmu
-from cosim.master import run_cosim
-from cosim.runner import FmuPair, fmu_build, run_scenario
-from cosim.scenarios import SCENARIOS
-from cosim.schedule import Schedule
+from cosim.host.fmi import ExtractedFmu
+from cosim.host.fmus import run_cosim
+from cosim.host.fmus import FmuPair
+from cosim.paper.runner import run_scenario
+from fmu_build.catalogue import build_of_description as fmu_build
+from cosim.paper.scenarios import SCENARIOS
+from cosim.host.schedule import Schedule
 
 REPO = Path(__file__).resolve().parents[1]
 HOST = REPO / "tests" / "c_host" / "host.c"

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.fmi import ExtractedFmu, FmuInstance
-from cosim.master import run_cosim
-from cosim.schedule import Schedule
-from fmu_support.build import FMUS, build_fmu
-from fmu_support.native_build import NATIVE_FMUS, build_native_fmu
+from cosim.host.fmi import ExtractedFmu, FmuInstance
+from cosim.host.fmus import run_cosim
+from cosim.host.schedule import Schedule
+from fmu_build.catalogue import CATALOGUE
+from fmu_build.python_build import build_fmu
+from fmu_build.native_build import build_native_fmu
 from test_controller_fmu import check_against_brute_force
 from test_native_controller import measurement
 
@@ -23,8 +24,8 @@ OUTPUTS = tuple(SIX) + ("u", "J", "V", "dV", "branch", "iterations", "measuremen
 def six(tmp_path_factory):
     """``(pythonfmu, native)`` controller FMUs built with N_BUILT = 6."""
     folder = tmp_path_factory.mktemp("six_outputs")
-    py = build_fmu(FMUS["MultirateMPCController"], folder / "python", options={"N_BUILT": 6})
-    nat = build_native_fmu(NATIVE_FMUS["MultirateMPCController"], folder / "native",
+    py = build_fmu(CATALOGUE["MultirateMPCController"], folder / "python", options={"N_BUILT": 6})
+    nat = build_native_fmu(CATALOGUE["MultirateMPCController"], folder / "native",
                            options={"N_BUILT": 6})
     return py, nat
 

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plant_fmu.discretization import c2d_zoh
-from plant_fmu.model import (DEFAULT_COEFFICIENTS, conserved_air_weights, continuous_matrices,
+from table_model.discretization import c2d_zoh
+from table_model.model import (DEFAULT_COEFFICIENTS, conserved_air_weights, continuous_matrices,
                              steady_state_per_air_mass)
 from plant_fmu.noise import MASK64, NoiseGenerator, splitmix64
 from test_discretization import assert_accurate_zoh, reference_zoh
@@ -83,7 +83,7 @@ def test_native_plant_equals_pythonfmu_plant_with_noise(fmus, native_fmus, tmp_p
     assert np.allclose(noise_nat, noise_py, rtol=1e-12, atol=1e-12 * scale[4:8])
 
 
-# -- the shared ZOH numerics (fmu_support/native/dense.c) -----------------------------------
+# -- the shared ZOH numerics (table_model/native/dense.c) -----------------------------------
 
 @pytest.fixture(scope="module")
 def dense(tmp_path_factory):

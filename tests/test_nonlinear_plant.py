@@ -5,8 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from plant_fmu import DEFAULT_COEFFICIENTS, VALVE_FLOW_MINUS, VALVE_FLOW_PLUS, PlantSimulator
-from plant_fmu import continuous_matrices
+from table_model.model import DEFAULT_COEFFICIENTS, VALVE_FLOW_MINUS, VALVE_FLOW_PLUS
+from plant_fmu import PlantSimulator
+from table_model.model import continuous_matrices
 from plant_fmu.nonlinear import (DEFAULT_NONLINEAR_PARAMETERS, DomainError, NonlinearParameters,
                                  NonlinearPlantSimulator, derive_parameters, jacobian,
                                  orifice_flow, rhs, valve_command)
@@ -266,8 +267,9 @@ def test_leaving_the_domain_refuses_the_step_and_keeps_the_state():
 
 from fmpy.validation import validate_fmu  # noqa: E402
 
-from cosim.fmi import ExtractedFmu, FmuInstance  # noqa: E402
-from fmu_support.build import FMUS, build_fmu  # noqa: E402
+from cosim.host.fmi import ExtractedFmu, FmuInstance  # noqa: E402
+from fmu_build.catalogue import CATALOGUE  # noqa: E402
+from fmu_build.python_build import build_fmu  # noqa: E402
 from helpers import run_fmu, run_python  # noqa: E402
 from plant_fmu import NoisySensors  # noqa: E402
 from plant_fmu.noise import NoiseGenerator  # noqa: E402
@@ -277,7 +279,7 @@ OUT = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_
 
 @pytest.fixture(scope="module")
 def nonlinear_fmu(tmp_path_factory):
-    return build_fmu(FMUS["PneumaticIsolationTableNonlinear"], tmp_path_factory.mktemp("nl"))
+    return build_fmu(CATALOGUE["PneumaticIsolationTableNonlinear"], tmp_path_factory.mktemp("nl"))
 
 
 def test_fmu_passes_fmpy_validation(nonlinear_fmu):
@@ -341,7 +343,7 @@ def test_fmu_saved_state_and_reset_repeat_the_run(nonlinear_fmu):
 
 def test_fmu_refuses_bad_parameters_and_domain_exits(nonlinear_fmu):
     proc = run_python(f"""
-        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
+        from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         fmu = ExtractedFmu({str(nonlinear_fmu)!r})
         for name, value in (("V_b", 0.0), ("P_s", 1.2e5), ("n_poly", 2.0)):
             p = FmuInstance(fmu, "p")

@@ -6,11 +6,11 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from cosim.plant_comparison import (CASES, FIGURE, LINEAR_MODEL, NONLINEAR_MODEL, NUMBERS,
+from cosim.paper.plant_comparison import (CASES, FIGURE, LINEAR_MODEL, NONLINEAR_MODEL, NUMBERS,
                                     PlantComparisonError, compare_plants, departure,
                                     figure, write_outputs)
-from fmu_support.build import build_all
-from plant_fmu.model import (DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
+from fmu_build.python_build import build_all
+from table_model.model import (DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
                              VALVE_FLOW_PLUS, continuous_matrices)
 from plant_fmu.nonlinear import (DEFAULT_NONLINEAR_PARAMETERS, NonlinearPlantSimulator,
                                  derive_parameters)
@@ -228,7 +228,7 @@ def test_outputs_are_a_png_and_the_numbers(result, tmp_path):
 
 def test_script_writes_both_files_and_names_missing_fmus(plant_fmus, tmp_path, capsys):
     import importlib.util
-    from fmu_support.build import REPO
+    from fmu_build.python_build import REPO
     spec = importlib.util.spec_from_file_location("compare_plants",
                                                   REPO / "scripts" / "compare_plants.py")
     script = importlib.util.module_from_spec(spec)

@@ -9,7 +9,8 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from helpers import STATE, run_fmu, run_python
-from plant_fmu import BALL_DROP_IMPULSE, VALVE_FLOW_PLUS, NoisySensors, PlantSimulator
+from table_model.model import BALL_DROP_IMPULSE, VALVE_FLOW_PLUS
+from plant_fmu import NoisySensors, PlantSimulator
 from plant_fmu.noise import NoiseGenerator
 
 MEAS = tuple(f"{n}_meas" for n in STATE)
@@ -96,7 +97,7 @@ def test_u_act_shows_the_flow_exactly_L_later(plant_fmu_path):
 
 ABUSE = """
 import json, math, sys
-from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
+from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
 fmu = ExtractedFmu(sys.argv[1])
 results = {}
 def attempt(key, fn):
@@ -185,7 +186,7 @@ def test_many_instances_and_two_copies_in_one_process(plant_fmu_path):
     # a modified copy of the FMU (impulse doubled in its own resources) must run its own code.
     proc = run_python(f"""
         from pathlib import Path
-        from cosim.fmi import ExtractedFmu, FmuInstance
+        from cosim.host.fmi import ExtractedFmu, FmuInstance
         a = ExtractedFmu({str(plant_fmu_path)!r})
         b = ExtractedFmu({str(plant_fmu_path)!r})
         sim = Path(b.unzipdir, "resources", "plant_fmu", "simulator.py")

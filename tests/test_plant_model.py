@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.linalg import null_space
 
-from plant_fmu.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, PlantCoefficients,
+from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, PlantCoefficients,
                              conserved_air_weights, continuous_matrices, infer_mass,
                              steady_state_per_air_mass)
 

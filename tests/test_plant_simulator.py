@@ -8,8 +8,9 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import null_space
 
 from helpers import run_core, step_times
-from plant_fmu import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, VALVE_FLOW_PLUS, NoisySensors, PlantSimulator,
-                       continuous_matrices)
+from plant_fmu import NoisySensors, PlantSimulator
+from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, VALVE_FLOW_PLUS,
+                               continuous_matrices)
 
 G1P = VALVE_FLOW_PLUS
 

@@ -16,8 +16,9 @@ from controller_fmu.interpretations import INTERPRETATIONS
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.report import (README_END, README_START, ReportError, claims_table,
                           interpretations_table, update_readme, write_report)
-from cosim.runner import FmuPair, provenance, run_scenario
-from cosim.scenarios import SCENARIOS
+from cosim.host.fmus import FmuPair
+from cosim.paper.runner import provenance, run_scenario
+from cosim.paper.scenarios import SCENARIOS
 
 README = f"# Title\n\nbefore\n\n{README_START}\n| old table |\n{README_END}\n\nafter\n"
 

@@ -62,8 +62,8 @@ def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fm
 def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_model):
     proc = run_python(f"""
         import math, json
-        from cosim.fmi import ExtractedFmu, FmuInstance
-        from cosim.inprocess import MEASUREMENTS, PLANT_OUTPUTS
+        from cosim.host.fmi import ExtractedFmu, FmuInstance
+        from cosim.host.interface import MEASUREMENTS, PLANT_OUTPUTS
 
         def rss_kib():
             for line in open("/proc/self/status"):
@@ -109,7 +109,7 @@ def instantiate_in_child(path, sabotage):
     """Instantiate an FMU in a fresh interpreter after ``sabotage`` (Python code) ran."""
     proc = run_python(f"""
         import sys
-        from cosim.fmi import ExtractedFmu, FmuInstance, FmuCallError
+        from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         inst = FmuInstance(ExtractedFmu({str(path)!r}), "x")
         {sabotage}
         try:

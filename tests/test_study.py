@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
-from cosim.scenarios import SCENARIOS
-from cosim.study import SIGMAS, StudyError, load_study, short_form, study_from_dict
+from cosim.paper.scenarios import SCENARIOS
+from cosim.studies.definition import SIGMAS, StudyError, load_study, short_form, study_from_dict
 from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
 from plant_fmu.parameters import NONLINEAR_DEFAULT_PARAMETERS as NONLINEAR_DEFAULTS
 

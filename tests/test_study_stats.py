@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from cosim.study_stats import (StudyStatsError, conclusions, mean_interval, paired_difference,
+from cosim.studies.stats import (StudyStatsError, conclusions, mean_interval, paired_difference,
                                paired_share_interval, share_interval, summarize,
                                summarize_cell, verdict, wilson_interval)
 

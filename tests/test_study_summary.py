@@ -1,6 +1,6 @@
 """summary.md, summary.json, the study figures and the report's Robustness section.
 
-Checked on constructed result rows of a real :class:`cosim.study.Study` (and a
+Checked on constructed result rows of a real :class:`cosim.studies.definition.Study` (and a
 small study-like dataclass for grids without declared sub-grids); every
 expected interval and verdict is computed here with scipy.stats from the rows.
 """
@@ -14,11 +14,11 @@ import pytest
 from matplotlib.collections import PolyCollection
 from scipy import stats
 
-from cosim import study_figures
+from cosim.studies import figures as study_figures
 from cosim.report import robustness_section, write_report
-from cosim.study import study_from_dict
-from cosim.study_stats import summarize
-from cosim.study_summary import subgrids, write_summary
+from cosim.studies.definition import study_from_dict
+from cosim.studies.stats import summarize
+from cosim.studies.summary import subgrids, write_summary
 
 METHODS = ("proposed", "conventional")
 #: Effect of the proposed method on the RMSE per cell [um] (negative: it is better).

@@ -25,18 +25,18 @@ import psutil
 import pytest
 
 from cosim.cli import main
-from cosim.fmi import ExtractedFmu
-from cosim.inprocess import run_inprocess
-from cosim.master import run_cosim
-from cosim.metrics import convergence_time
-from cosim.study import StudyError, load_study, study_from_dict
-from cosim.study_store import ResultsStore
-from cosim.runner import PLANT_FMUS
-from cosim.sweep import FmuBlob, plan_runs
+from cosim.host.fmi import ExtractedFmu
+from cosim.host.inprocess import run_inprocess
+from cosim.host.fmus import run_cosim
+from cosim.paper.metrics import convergence_time
+from cosim.studies.definition import StudyError, load_study, study_from_dict
+from cosim.studies.store import ResultsStore
+from fmu_build.catalogue import build_folder, plant_fmu
+from cosim.studies.sweep import FmuBlob, plan_runs
 
 BIN = Path(sys.executable).parent
 PLANT, CONTROLLER = "PneumaticIsolationTable", "MultirateMPCController"
-NONLINEAR = PLANT_FMUS["nonlinear"]
+NONLINEAR = plant_fmu("nonlinear").model
 
 
 @pytest.fixture()
@@ -92,7 +92,7 @@ def one_by_one(study, fmus=None):
     settles), valve switchings of the held command, largest |z|.
     """
     if fmus is not None:
-        plants = {m: ExtractedFmu(fmus[PLANT_FMUS[m]]) for m in study.plant_models}
+        plants = {m: ExtractedFmu(fmus[plant_fmu(m).model]) for m in study.plant_models}
         controller = ExtractedFmu(fmus[CONTROLLER])
     out = {}
     try:
@@ -445,7 +445,7 @@ def test_a_rerun_after_adding_a_plant_axis_computes_only_the_nonlinear_runs(tmp_
 
 
 def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(fmus, tmp_path):
-    from cosim.sweep import fmu_blobs, run_chunk, run_metrics, run_study
+    from cosim.studies.sweep import fmu_blobs, run_chunk, run_metrics, run_study
     study = study_from_dict({"name": "physics", "scenario": "impulse",
                              "methods": ["proposed", "conventional"], "seeds": 2,
                              "grid": [{"plant": ["linear", "nonlinear"],
@@ -547,7 +547,6 @@ def test_a_native_study_runs_the_nonlinear_plant_from_the_pythonfmu_build():
     from argparse import Namespace
 
     from cosim.cli import _sweep_fmus
-    from cosim.runner import build_folder
     study = study_from_dict({"name": "mixed", "scenario": "impulse", "methods": ["proposed"],
                              "build": "native",
                              "grid": [{"plant": ["linear", "nonlinear"]}]})

@@ -12,12 +12,12 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv, validate_tree
 
-from cosim.fmi import ExtractedFmu
-from cosim.master import run_cosim
-from cosim.metrics import convergence_time, rmse
-from cosim.scenarios import SCENARIOS
-from cosim.schedule import Schedule
-from cosim.systems import (closed_loop_cases, export_systems, jacobi_delay, system_parameters,
+from cosim.host.fmi import ExtractedFmu
+from cosim.host.fmus import run_cosim
+from cosim.paper.metrics import convergence_time, rmse
+from cosim.paper.scenarios import SCENARIOS
+from cosim.host.schedule import Schedule
+from cosim.export.systems import (closed_loop_cases, export_systems, jacobi_delay, system_parameters,
                            write_ssp)
 from helpers import run_python
 
@@ -302,7 +302,7 @@ def libcosim_runs(systems, tmp_path_factory):
     out = tmp_path_factory.mktemp("libcosim")
     proc = run_python(f"""
         import numpy as np
-        from cosim.libcosim import run_libcosim
+        from cosim.export.libcosim import run_libcosim
         for key in ("proposed", "conventional"):
             r = run_libcosim({str(osp / "impulse")!r} + "/" + key, 5.0)
             np.savez({str(out)!r} + "/" + key + ".npz", **r)
@@ -382,7 +382,7 @@ def native_libcosim_runs(native_systems, tmp_path_factory):
     out = tmp_path_factory.mktemp("native_libcosim")
     proc = run_python(f"""
         import numpy as np
-        from cosim.libcosim import run_libcosim
+        from cosim.export.libcosim import run_libcosim
         for key in ("proposed", "conventional"):
             r = run_libcosim({str(osp / "impulse")!r} + "/" + key, 5.0)
             np.savez({str(out)!r} + "/" + key + ".npz", **r)
@@ -487,7 +487,7 @@ def test_nonlinear_osp_under_libcosim_equals_our_master_with_the_same_total_dela
     _, osp = nonlinear_systems
     proc = run_python(f"""
         import numpy as np
-        from cosim.libcosim import run_libcosim
+        from cosim.export.libcosim import run_libcosim
         r = run_libcosim({str(osp / "impulse" / "proposed")!r}, 5.0)
         np.savez({str(tmp_path / "proposed.npz")!r}, **r)
     """, timeout=300)

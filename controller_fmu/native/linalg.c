@@ -1,6 +1,6 @@
 /*
  * linalg.c: the controller's own dense linear algebra (see linalg.h); the shared
- * products, LU, balancing and matrix exponential are in fmu_support/native/dense.c.
+ * products, LU, balancing and matrix exponential are in table_model/native/dense.c.
  */
 #include <float.h>
 #include <math.h>

@@ -1,6 +1,6 @@
 /*
  * linalg.h: the dense linear algebra of the controller's design beyond the shared
- * numerics of fmu_support/native/dense.h (la_mat, products, LU, balancing, the
+ * numerics of table_model/native/dense.h (la_mat, products, LU, balancing, the
  * matrix exponential and the ZOH discretization): Riccati, Stein and eigenvalue
  * solvers and the PBH test. C99, libm only, no allocation, no global state.
  *

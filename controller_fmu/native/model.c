@@ -2,7 +2,7 @@
  * model.c: the MultirateMPCController model for the shared native FMI layer
  * (fmu_model.h), the C twin of controller_fmu/slave.py and controller.py.
  *
- * The design (fmu_support/native/dense.c, linalg.c, design.c) is computed once in
+ * The design (table_model/native/dense.c, linalg.c, design.c) is computed once in
  * model_setup from the parameters; each measurement then costs one decision (laws.c)
  * and one filter update (estimator.c), microseconds. All data is plain and fixed-size inside
  * ModelData, so a saved FMU state is a byte copy.
@@ -112,7 +112,7 @@ const char *model_check_value(unsigned int vr, double value)
     }
 }
 
-/* plant_fmu.discretization.delay_steps: d with L = d dt, or -1. */
+/* table_model.discretization.delay_steps: d with L = d dt, or -1. */
 static long delay_steps(double L, double dt)
 {
     if (!(isfinite(dt) && dt > 0.0) || !(isfinite(L) && L >= 0.0)) return -1;

@@ -1,14 +1,14 @@
 /*
  * model.c of the native PneumaticIsolationTable FMU: the table of Eq. 1 with the
  * delayed, zero-order-held air flow, integrated exactly (the C twin of
- * plant_fmu/simulator.py, plant_fmu/discretization.py and plant_fmu/sensors.py;
+ * plant_fmu/simulator.py, table_model/discretization.py and plant_fmu/sensors.py;
  * the FMI side is fmu_support/native/fmi2Functions.c).
  *
  * A step is split wherever the delayed flow u(t - L) changes or the impulse
  * acts; each piece uses the exact ZOH transition of its length,
  * expm([[A, B, E], [0, 0, 0]] tau), cached by length. The exponential is the
- * balanced one of fmu_support/native/dense.c (shared with the controller), the
- * same algorithm as plant_fmu/discretization.py, so both builds agree to
+ * balanced one of table_model/native/dense.c (shared with the controller), the
+ * same algorithm as table_model/discretization.py, so both builds agree to
  * round-off. dense.c is compiled into this file (its functions static), so the
  * FMU's sources stay fmi2Functions.c and model.c.
  * Sensor noise: the generator specified in plant_fmu/noise.py.

@@ -1,6 +1,6 @@
 /*
  * harness.c: a test-only entry point into the native controller's design and laws,
- * compiled with fmu_support/native/dense.c and controller_fmu/native/{linalg,design}.c
+ * compiled with table_model/native/dense.c and controller_fmu/native/{linalg,design}.c
  * into a shared library that tests/test_native_controller.py loads with ctypes.
  *
  * ctl_test_design(p, out, why, why_size): p and out are flat arrays, laid out as

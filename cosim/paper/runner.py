@@ -10,85 +10,26 @@ parameter of every case, package versions and the git commit.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
-import platform
 import shutil
-import subprocess
 import sys
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
-from fmu_support.build import DEFAULT_OUTPUT, REPO
+from cosim.host.engines import ENGINES, make_engine
+from cosim.host.fmi import interrupts_deferred
+from cosim.provenance import describe_fmu, git_state, package_versions
+from fmu_build.catalogue import plant_model_of
 from fmu_support.threads import limit_blas_threads
-from plant_fmu.parameters import PLANT_MODELS, plant_defaults
+from plant_fmu.parameters import plant_defaults
 
-from .fmi import ExtractedFmu
-from .inprocess import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, run_inprocess
-from .master import interrupts_deferred, run_cosim
-
-__all__ = ["RunRecord", "ScenarioResult", "FmuPair", "run_scenario", "write_csv",
-           "provenance", "not_applicable", "check_output_folder", "package_versions",
-           "DEFAULT_PLANT_FMU", "DEFAULT_CONTROLLER_FMU", "ENGINES", "PACKAGES", "BUILDS",
-           "build_folder", "fmu_build", "start_value", "parameter_starts", "PLANT_FMUS",
-           "NATIVE_PLANTS", "plant_model_of"]
-
-#: Packages whose versions every result records.
-PACKAGES = ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib", "multirate-mpc-fmu")
-
-DEFAULT_PLANT_FMU = DEFAULT_OUTPUT / "PneumaticIsolationTable.fmu"
-DEFAULT_CONTROLLER_FMU = DEFAULT_OUTPUT / "MultirateMPCController.fmu"
-ENGINES = ("fmu", "inprocess")
-#: The two builds of every FMU: pythonfmu (the default) and native C
-#: (``scripts/build_fmus.py`` writes them into ``build/fmus/native/``).
-BUILDS = ("python", "native")
-
-
-#: The plant models (``--plant``) and the model names of their FMUs.
-PLANT_FMUS = {"linear": "PneumaticIsolationTable",
-              "nonlinear": "PneumaticIsolationTableNonlinear"}
-#: The plant models that have a native (C) build.
-NATIVE_PLANTS = ("linear",)
-assert set(PLANT_FMUS) == set(PLANT_MODELS)
-
-
-def plant_model_of(model_name):
-    """``"linear"`` or ``"nonlinear"`` for a plant FMU's model name, None for another FMU."""
-    return next((k for k, v in PLANT_FMUS.items() if v == model_name), None)
-
-
-def build_folder(build="python"):
-    """Folder of the built FMUs of one build.
-
-    Parameters
-    ----------
-    build : {"python", "native"}
-        ``python``: the pythonfmu FMUs in ``build/fmus/``; ``native``: the C
-        FMUs in ``build/fmus/native/``.
-
-    Returns
-    -------
-    pathlib.Path
-    """
-    if build not in BUILDS:
-        raise ValueError(f"build {build!r} is not one of {', '.join(BUILDS)}")
-    return DEFAULT_OUTPUT if build == "python" else DEFAULT_OUTPUT / "native"
-
-
-def fmu_build(model_description):
-    """``"native"`` or ``"python"``: which build an FMU is, from its modelDescription.xml.
-
-    A pythonfmu FMU needs the host's Python (``needsExecutionTool="true"``);
-    a native FMU needs nothing but its binary.
-    """
-    cs = model_description.coSimulation
-    return "python" if cs is not None and cs.needsExecutionTool else "native"
+__all__ = ["RunRecord", "ScenarioResult", "run_scenario", "write_csv", "provenance",
+           "not_applicable", "check_output_folder", "text_progress"]
 
 
 @dataclass
@@ -115,135 +56,6 @@ class ScenarioResult:
     def of_case(self, key):
         """The runs of the case ``key``, in run order."""
         return [r for r in self.runs if r.case.key == key]
-
-
-class FmuPair:
-    """The plant and controller FMUs, extracted once for a whole set of runs.
-
-    Parameters
-    ----------
-    plant, controller : path-like
-        Any FMU pair with the plant's and the controller's interface (the
-        variables the master connects).
-
-    Raises
-    ------
-    FileNotFoundError
-        A file does not exist.
-    cosim.fmi.FmuFileError
-        A file is not a readable FMU.
-    ValueError
-        An FMU lacks the variables of its role (e.g. the two are swapped).
-    """
-
-    def __init__(self, plant=DEFAULT_PLANT_FMU, controller=DEFAULT_CONTROLLER_FMU):
-        for role, path in (("plant", plant), ("controller", controller)):
-            if not Path(path).is_file():
-                raise FileNotFoundError(f"no {role} FMU at {path}; build the FMUs with "
-                                        f"python scripts/build_fmus.py")
-        self.plant = self.controller = None
-        try:
-            self.plant = ExtractedFmu(plant)
-            self.controller = ExtractedFmu(controller)
-            _check_role("plant", self.plant, self.controller)
-            _check_role("controller", self.controller, self.plant)
-        except BaseException:
-            self.close()
-            raise
-
-    def close(self):
-        """Unload both FMUs and remove their extracted files; safe to call more than once."""
-        for fmu in (self.plant, self.controller):
-            if fmu is not None:
-                fmu.cleanup()
-
-    def parameters(self, role):
-        """``{name: start value}`` of the parameters of the ``"plant"`` or ``"controller"`` FMU."""
-        return parameter_starts(getattr(self, role).model_description)
-
-    def describe(self, role):
-        """Path, model name, build, GUID, SHA-256 and generation tool of one FMU (provenance).
-
-        The path is relative to the repository for an FMU inside it (the built
-        ones), absolute otherwise.
-        """
-        fmu = getattr(self, role)
-        md = fmu.model_description
-        digest = hashlib.sha256(fmu.path.read_bytes()).hexdigest()
-        path = fmu.path.resolve()
-        try:
-            shown = str(path.relative_to(REPO))
-        except ValueError:
-            shown = str(path)
-        return {"path": shown, "model_name": md.modelName, "build": fmu_build(md),
-                "guid": md.guid, "sha256": digest, "generation_tool": md.generationTool}
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-
-# The variables the master connects, per role: an FMU without them cannot play it.
-_INTERFACE = {"plant": (("input", ("u",)), ("output", PLANT_OUTPUTS)),
-              "controller": (("input", MEASUREMENTS), ("output", ("U[1]",) + CONTROLLER_DIAGNOSTICS))}
-
-
-def _missing(fmu, role):
-    return [name for causality, names in _INTERFACE[role] for name in names
-            if name not in fmu.variables or fmu.variables[name].causality != causality]
-
-
-def _check_role(role, fmu, other):
-    missing = _missing(fmu, role)
-    if not missing:
-        return
-    other_role = "controller" if role == "plant" else "plant"
-    md = fmu.model_description
-    swapped = not _missing(fmu, other_role) and bool(_missing(other, other_role))
-    hint = (f"; it has the {other_role}'s interface: are --plant-fmu and --controller-fmu "
-            f"swapped?" if swapped else "")
-    raise ValueError(f"{fmu.path} (model {md.modelName}) cannot be the {role} FMU: it lacks "
-                     f"{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}{hint}")
-
-
-def parameter_starts(model_description):
-    """``{name: start value}`` of an FMU's parameters, typed (:func:`start_value`)."""
-    return {v.name: start_value(v) for v in model_description.modelVariables
-            if v.causality == "parameter"}
-
-
-def start_value(v):
-    """The start value of an fmpy ``ScalarVariable``, typed (bool, int or float)."""
-    if v.type == "Boolean":
-        return str(v.start).lower() in ("true", "1")
-    if v.type == "Integer":
-        return int(v.start)
-    return float(v.start)
-
-
-def package_versions():
-    """``{package: version}`` of Python and the packages of :data:`PACKAGES` (None if absent)."""
-    out = {"python": platform.python_version()}
-    for name in PACKAGES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
-
-
-def _git():
-    try:
-        def git(*args):
-            return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True,
-                                  text=True, timeout=10, check=True).stdout.strip()
-        commit = git("rev-parse", "HEAD")
-        dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return {"commit": commit, "dirty": dirty}
 
 
 def not_applicable(scenario, overrides):
@@ -290,7 +102,7 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
     closed = any(case.controller is not None for case in scenario.cases)
     roles = ("plant", "controller") if closed else ("plant",)
     if engine == "fmu":
-        described = {role: fmus.describe(role) for role in roles}
+        described = {role: describe_fmu(getattr(fmus, role)) for role in roles}
         defaults = {role: fmus.parameters(role) for role in roles}
     else:
         described = "inprocess"
@@ -319,7 +131,7 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
             "seed": seed,
             "run_seeds": [seed + k for k in range(1, scenario.runs + 1)],
             "overrides": overrides, "not_applicable": not_applicable(scenario, overrides),
-            "fmus": described, "cases": cases, "versions": package_versions(), "git": _git(),
+            "fmus": described, "cases": cases, "versions": package_versions(), "git": git_state(),
             "command": command}
 
 
@@ -397,6 +209,8 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
         raise ValueError(f"engine {engine!r} is not one of {', '.join(ENGINES)}")
     if engine == "fmu" and fmus is None:
         raise ValueError("engine 'fmu' needs the FMUs (an FmuPair)")
+    runs_on = (make_engine("fmu", fmus.plant, fmus.controller) if engine == "fmu"
+               else make_engine("inprocess", plant_model=plant_model))
     overrides = overrides or {}
     out = Path(out)
     check_output_folder(out, scenario.name)
@@ -416,13 +230,7 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
                 plant = _merge(case.plant, {"seed": run_seed, **overrides.get("plant", {})})
                 controller = (None if case.controller is None
                               else _merge(case.controller, overrides.get("controller")))
-                if engine == "fmu":
-                    data = run_cosim(case.schedule, fmus.plant,
-                                     fmus.controller if controller is not None else None,
-                                     plant, controller, open_loop_u=case.open_loop)
-                else:
-                    data = run_inprocess(case.schedule, plant, controller,
-                                         open_loop_u=case.open_loop, plant_model=plant_model)
+                data = runs_on.run(case.schedule, plant, controller, case.open_loop)
                 name = case.key if scenario.runs == 1 else f"{case.key}_run{k:02d}"
                 csv = partial / f"{name}.csv"
                 write_csv(csv, data)

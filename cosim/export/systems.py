@@ -28,10 +28,11 @@ from pathlib import Path
 from xml.dom import minidom
 from xml.etree.ElementTree import Element, SubElement, tostring
 
+from fmu_build.catalogue import controller_fmu, plant_fmu, rate_transition_fmu
 from fmu_support.model_description import format_real
 
-from .inprocess import MEASUREMENTS
-from .scenarios import SCENARIOS
+from cosim.host.interface import MEASUREMENTS
+from cosim.paper.scenarios import SCENARIOS
 
 __all__ = ["closed_loop_cases", "jacobi_delay", "system_parameters", "bound_parameters",
            "write_ssp", "write_osp", "export_systems", "SSP_NAME", "OSP_DEFAULT_CASE"]
@@ -384,8 +385,8 @@ def write_osp(folder, plant_fmu, controller_fmu, rate_transition_fmu):
     dict
         ``{(scenario, case key, run): path of its OspSystemStructure.xml}``.
     """
-    from .master import controller_outputs
-    from .fmi import ExtractedFmu
+    from cosim.host.interface import controller_outputs
+    from cosim.host.fmi import ExtractedFmu
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for f in (plant_fmu, controller_fmu, rate_transition_fmu):
@@ -415,17 +416,17 @@ def export_systems(out, fmus):
     ----------
     out : path-like
     fmus : dict
-        Paths of ``PneumaticIsolationTable``, ``MultirateMPCController`` and
-        ``RateTransition``, of either build (pythonfmu, or native C: the files
-        are the same, they pack the FMUs given).
+        ``{model name: path}`` of the plant (under the linear plant's name, whichever
+        plant it is), the controller and the rate transition, of either build
+        (pythonfmu, or native C: the files are the same, they pack the FMUs given).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ssp = out / SSP_NAME
-    write_ssp(ssp, fmus["PneumaticIsolationTable"], fmus["MultirateMPCController"])
+    plant, controller = fmus[plant_fmu("linear").model], fmus[controller_fmu().model]
+    write_ssp(ssp, plant, controller)
     with tempfile.TemporaryDirectory(dir=out) as tmp:
-        write_osp(Path(tmp) / "osp", fmus["PneumaticIsolationTable"],
-                  fmus["MultirateMPCController"], fmus["RateTransition"])
+        write_osp(Path(tmp) / "osp", plant, controller, fmus[rate_transition_fmu().model])
         shutil.rmtree(out / "osp", ignore_errors=True)
         os.replace(Path(tmp) / "osp", out / "osp")
     return ssp, out / "osp"

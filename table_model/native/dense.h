@@ -4,7 +4,7 @@
  * matrix exponential and the exact zero-order-hold discretization computed with
  * them. The plant (plant_fmu/native/model.c) and the controller's design
  * (controller_fmu/native/design.c) use this one implementation, the twin of
- * plant_fmu/discretization.py. C99, libm only, no allocation, no global state.
+ * table_model/discretization.py. C99, libm only, no allocation, no global state.
  *
  * Matrices are row-major in a fixed LA_MAX x LA_MAX array; every function takes
  * the dimensions it works on. The controller's design needs at most 4 physical
@@ -48,7 +48,7 @@ LA_API int la_expm(int n, const la_mat *A, la_mat *E);
 LA_API int la_expm_balanced(int n, const la_mat *M, la_mat *E);
 /* The exact ZOH discretization of dx/dt = A x + B u over dt [s] (A n x n, B n x m,
  * n + m <= LA_MAX): Ad = expm(A dt), Bd = integral_0^dt expm(A s) ds B, from the
- * balanced exponential of [[A, B], [0, 0]] dt (plant_fmu/discretization.py c2d_zoh).
+ * balanced exponential of [[A, B], [0, 0]] dt (table_model/discretization.py c2d_zoh).
  * Returns 0, or 1 if the exponential failed or is not finite. */
 LA_API int la_zoh(int n, int m, const la_mat *A, const la_mat *B, double dt, la_mat *Ad,
                   la_mat *Bd);

@@ -7,7 +7,7 @@
   their GUID and SHA-256); a worker extracts them into its own temp folder
   once per process and keeps them, so workers never read the client's files
   or depend on its working directory. Loaded FMU libraries are reused from
-  run to run (:class:`cosim.fmi.ExtractedFmu` keeps them), so a run costs one
+  run to run (:class:`cosim.host.fmi.ExtractedFmu` keeps them), so a run costs one
   ``fmi2Instantiate`` per FMU, not a library load.
 - A task is a chunk of runs and a pure function of its arguments: its rows
   depend on nothing else (a retried task gives the same metrics). Dask
@@ -18,7 +18,7 @@
   rerun computes only the runs the store lacks.
 - A run an FMU (or the in-process core) refuses is a row with status
   ``failed`` and the refusal's text; the sweep goes on.
-- The plant model: each run's is its cell's (:meth:`cosim.study.Study.plant_model`).
+- The plant model: each run's is its cell's (:meth:`cosim.studies.definition.Study.plant_model`).
   The FMUs shipped are the controller and one plant FMU per plant model the
   study uses, ``blobs = ({model: FmuBlob}, controller FmuBlob)`` (a single
   plant FmuBlob stands for the study-level plant model); a run uses the FMU
@@ -42,12 +42,13 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .claims import _switches
-from .fmi import ExtractedFmu, FmuCallError, interrupts_deferred
-from .inprocess import run_inprocess
-from .master import run_cosim
-from .metrics import convergence_time, peak, rmse
-from .study_store import ResultsStore
+from cosim.host.engines import make_engine
+from cosim.host.fmi import ExtractedFmu, FmuCallError, interrupts_deferred
+from cosim.host.fmus import FmuPair
+from cosim.paper.metrics import convergence_time, peak, rmse, switches
+from fmu_build.catalogue import build_of_description, plant_model_of
+
+from .store import ResultsStore
 
 __all__ = ["RunSpec", "FmuBlob", "SweepError", "SweepResult", "plan_runs", "run_chunk",
            "run_metrics", "run_study", "connect", "fmu_blobs", "CONNECT_TIMEOUT",
@@ -105,11 +106,11 @@ class FmuBlob:
         """The blob of the FMU file ``path`` (its GUID from modelDescription.xml)."""
         from fmpy import read_model_description
 
-        from .runner import fmu_build
         path = Path(path)
         data = path.read_bytes()
         md = read_model_description(str(path))
-        return cls(path.stem, md.guid, hashlib.sha256(data).hexdigest(), fmu_build(md), data)
+        return cls(path.stem, md.guid, hashlib.sha256(data).hexdigest(),
+                   build_of_description(md), data)
 
 
 @dataclass
@@ -161,11 +162,11 @@ def fmu_blobs(plant_path, controller_path):
 
     Raises
     ------
-    FileNotFoundError, cosim.fmi.FmuFileError, ValueError
-        As :class:`cosim.runner.FmuPair` (missing file, not an FMU, wrong
+    FileNotFoundError, cosim.host.fmi.FmuFileError, ValueError
+        As :class:`cosim.paper.runner.FmuPair` (missing file, not an FMU, wrong
         role), or a built plant FMU of another plant model than its key.
     """
-    from .runner import FmuPair
+    from cosim.paper.runner import FmuPair
     if not isinstance(plant_path, dict):
         FmuPair(plant_path, controller_path).close()      # the checks, before any run
         return FmuBlob.read(plant_path), FmuBlob.read(controller_path)
@@ -178,7 +179,6 @@ def fmu_blobs(plant_path, controller_path):
 
 def _check_plant(model, path, controller_path):
     """FmuPair's checks, and that a built plant FMU is the one of ``model``."""
-    from .runner import FmuPair, plant_model_of
     pair = FmuPair(path, controller_path)
     try:
         name = pair.plant.model_description.modelName
@@ -208,7 +208,7 @@ def plan_runs(study, blobs=None):
 
     Parameters
     ----------
-    study : cosim.study.Study
+    study : cosim.studies.definition.Study
     blobs : (plants, FmuBlob), optional
         The plant FMUs and the controller FMU; needed for ``study.engine ==
         "fmu"``. ``plants`` is ``{plant model: FmuBlob}`` with every plant
@@ -269,7 +269,7 @@ def _extracted(blob):
 
     The bytes are written to a file of the worker's temp folder only for the
     extraction, and removed right after it; the extracted files go when the
-    process ends (:class:`cosim.fmi.ExtractedFmu`).
+    process ends (:class:`cosim.host.fmi.ExtractedFmu`).
     """
     key = (blob.guid, blob.sha256)
     with _CACHE_LOCK:
@@ -314,7 +314,7 @@ def run_metrics(data, impulse_time):
     settles = not math.isnan(settle)
     return {"rmse": rmse(data["time"], data["z"]),
             "convergence_time": settle if settles else None, "settles": settles,
-            "switches": _switches(data), "peak": peak(data["z"])}
+            "switches": switches(data), "peak": peak(data["z"])}
 
 
 def _failed_metrics():
@@ -325,12 +325,8 @@ def _failed_metrics():
 def _run_one(spec, plant_fmu, controller_fmu, worker):
     start = time.perf_counter()
     try:
-        if spec.engine == "fmu":
-            data = run_cosim(spec.schedule, plant_fmu, controller_fmu, spec.plant,
-                             spec.controller)
-        else:
-            data = run_inprocess(spec.schedule, spec.plant, spec.controller,
-                                 plant_model=spec.plant_model)
+        engine = make_engine(spec.engine, plant_fmu, controller_fmu, spec.plant_model)
+        data = engine.run(spec.schedule, spec.plant, spec.controller)
         metrics, status, message = run_metrics(data, spec.impulse_time), "ok", ""
     except FmuCallError as exc:         # the FMU refused: its own message
         metrics, status, message = _failed_metrics(), "failed", str(exc)
@@ -362,7 +358,7 @@ def run_chunk(specs, plant_blob=None, controller_blob=None):
     Returns
     -------
     list of dict
-        One row per spec (see :mod:`cosim.study_store`).
+        One row per spec (see :mod:`cosim.studies.store`).
 
     Raises
     ------
@@ -495,7 +491,7 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
 
     Parameters
     ----------
-    study : cosim.study.Study
+    study : cosim.studies.definition.Study
     store_path : path-like
         The SQLite file (created if missing).
     blobs : (plants, FmuBlob), optional

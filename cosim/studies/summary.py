@@ -9,8 +9,8 @@
   verdict, the settle share [Wilson interval] and the failed runs;
 - ``summary.json`` (below);
 - a PNG per one-parameter sub-grid (metrics against the parameter, with
-  bands; see :func:`cosim.study_figures.line_figure`) and per two-parameter
-  full grid (the verdict map, :func:`cosim.study_figures.verdict_map`), named
+  bands; see :func:`cosim.studies.figures.line_figure`) and per two-parameter
+  full grid (the verdict map, :func:`cosim.studies.figures.verdict_map`), named
   ``subgridNN_PARAMETERS.png`` after the sub-grid's number and parameters.
 
 Every file is written to a ``.part`` file first and renamed (``os.replace``),
@@ -57,8 +57,8 @@ belongs to every line).
     C      = "holds" | "flips" | "not resolved" | "no difference" | "no interval"
              | "no data"
 
-The statistics are those of :mod:`cosim.study_stats` (see there for the
-methods); ``conclusions`` is :func:`cosim.study_stats.conclusions`.
+The statistics are those of :mod:`cosim.studies.stats` (see there for the
+methods); ``conclusions`` is :func:`cosim.studies.stats.conclusions`.
 
 A categorical parameter, such as the plant model axis ``plant`` (``"linear"``,
 ``"nonlinear"``) or a Boolean, is a column of the tables like any other; its
@@ -78,8 +78,8 @@ from pathlib import Path
 
 from plant_fmu.parameters import PLANT_MODELS
 
-from . import study_figures
-from .study_stats import (CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize)
+from . import figures as study_figures
+from .stats import (CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize)
 
 __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "INTERVALS"]
 
@@ -203,7 +203,7 @@ def summary_data(study, rows):
 
     Parameters
     ----------
-    study : cosim.study.Study or alike
+    study : cosim.studies.definition.Study or alike
         Read: ``name``, ``scenario``, ``methods``, ``parameters``, ``cells``,
         ``seeds``, ``metrics``, ``engine``, ``build``, ``confidence`` (missing
         ones fall back to what the rows show, or 0.95).
@@ -286,7 +286,7 @@ def _fixed_text(data, sub):
     """A sub-grid's fixed values; one a plant model of its cells lacks says whose it is.
 
     Such a value is the cell's base value, which the runs of that plant model
-    do not get (:meth:`cosim.study.Study.run_parameters` drops it).
+    do not get (:meth:`cosim.studies.definition.Study.run_parameters` drops it).
     """
     by_cell = {c["cell"]: c for c in data["cells"]}
     plant = data["study"].get("plant")
@@ -486,7 +486,7 @@ def write_summary(study, rows, folder):
 
     Parameters
     ----------
-    study : cosim.study.Study or alike
+    study : cosim.studies.definition.Study or alike
         The study definition (see :func:`summary_data`).
     rows : iterable of dict
         Its result rows, one per run (as the results store gives them).

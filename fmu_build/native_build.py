@@ -34,85 +34,33 @@ import sys
 import tempfile
 import uuid
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 from xml.etree.ElementTree import SubElement, fromstring, tostring
 
-from .build import GUID_FILE
+from .catalogue import CATALOGUE, REPO, build_folder, native_models
+from .python_build import GUID_FILE, _write_options
 
-__all__ = ["NativeSpec", "NATIVE_FMUS", "DEFAULT_NATIVE_OUTPUT", "build_native_fmu",
-           "build_native_all", "available", "C_FLAGS", "HEADERS"]
+__all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "available",
+           "C_FLAGS", "HEADERS"]
 
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_NATIVE_OUTPUT = REPO / "build" / "fmus" / "native"
+DEFAULT_NATIVE_OUTPUT = build_folder("native")
 NATIVE_DIR = REPO / "fmu_support" / "native"
 #: The layer's files copied into every FMU's sources/ (FMI headers: BSD, Modelica Association).
 HEADERS = ("fmu_model.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 LAYER_SOURCES = ("fmi2Functions.c",)
-#: The shared numerics (balancing, matrix exponential, ZOH) that a model's model.c compiles in.
-DENSE_SOURCES = ("dense.h", "dense.c")
 C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared")
 GENERATION_TOOL = "multirate-mpc-fmu native_build.py (C99, system C compiler)"
 
 
-@dataclass(frozen=True)
-class NativeSpec:
-    """What goes into one native FMU.
-
-    Attributes
-    ----------
-    model : str
-        Model name = modelIdentifier = Python slave class name.
-    module : str
-        Module of the Python slave class (its VARIABLES table is the interface).
-    c_dir : str
-        Folder of the model's C sources, relative to the repository.
-    c_sources : tuple of str
-        The model's C files in ``c_dir`` (the layer's fmi2Functions.c is added).
-    packages : tuple of str
-        Packages the Python slave module needs (copied when options are given).
-    readme : str
-        The FMU's readme, relative to the repository.
-    options_module : str or None
-        Build-options module, as for the pythonfmu build.
-    shared_sources : tuple of str
-        Files of ``fmu_support/native/`` the model compiles in besides the layer
-        (the shared numerics ``dense.c``/``dense.h``), shipped in ``sources/``.
-    """
-
-    model: str
-    module: str
-    c_dir: str
-    c_sources: tuple
-    packages: tuple
-    readme: str
-    options_module: str | None = None
-    shared_sources: tuple = ()
-
-
-NATIVE_FMUS = {
-    "PneumaticIsolationTable": NativeSpec(
-        "PneumaticIsolationTable", "plant_fmu.slave", "plant_fmu/native", ("model.c",),
-        ("fmu_support", "plant_fmu"), "plant_fmu/README.md", shared_sources=DENSE_SOURCES),
-    "MultirateMPCController": NativeSpec(
-        "MultirateMPCController", "controller_fmu.slave", "controller_fmu/native",
-        # model.c compiles the numerics in (one translation unit); the rest ships as sources
-        ("model.c", "linalg.h", "linalg.c", "design.h", "design.c", "laws.h", "laws.c",
-         "estimator.h", "estimator.c"),
-        ("fmu_support", "plant_fmu", "controller_fmu"), "controller_fmu/README.md",
-        "controller_fmu/build_options.py", shared_sources=DENSE_SOURCES),
-    "RateTransition": NativeSpec(
-        "RateTransition", "rate_transition_fmu.slave", "rate_transition_fmu/native", ("model.c",),
-        ("fmu_support", "rate_transition_fmu"), "rate_transition_fmu/README.md",
-        "rate_transition_fmu/build_options.py"),
-}
-
-
 def available():
     """Names of the models whose C sources exist (the default set to build)."""
-    return [name for name, spec in NATIVE_FMUS.items()
-            if all((REPO / spec.c_dir / f).is_file() for f in spec.c_sources)
-            and all((NATIVE_DIR / f).is_file() for f in spec.shared_sources)]
+    return [name for name in native_models() if not _missing_sources(CATALOGUE[name])]
+
+
+def _missing_sources(spec):
+    src = spec.native
+    return ([f"{src.c_dir}/{f}" for f in src.c_sources if not (REPO / src.c_dir / f).is_file()]
+            + [f for f in src.shared_sources if not (REPO / f).is_file()])
 
 
 # -- the variable table, read from the Python slave ----------------------------------------
@@ -171,7 +119,6 @@ def _options_of(path):
 
 
 def _describe(spec, options, stage):
-    from .build import _write_options
     root = REPO
     if options:
         root = stage / "packages"
@@ -180,9 +127,11 @@ def _describe(spec, options, stage):
             shutil.copytree(REPO / package, root / package,
                             ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
         _write_options(spec, root, options)
-    code = ("import json, sys; from fmu_support.native_build import describe_here; "
+    code = ("import json, sys; from fmu_build.native_build import describe_here; "
             f"print(json.dumps(describe_here({spec.module!r}, {spec.model!r})))")
-    env = dict(os.environ, PYTHONPATH=str(root))
+    # The staged packages (with the options written in) first; this package from the
+    # repository.
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(dict.fromkeys((str(root), str(REPO)))))
     proc = subprocess.run([sys.executable, "-c", code], cwd=str(root), env=env,
                           capture_output=True, text=True)
     if proc.returncode != 0:
@@ -213,7 +162,7 @@ def _c_string(text):
 def config_header(spec, data):
     """Text of the generated ``config.h``."""
     table = data["table"]
-    lines = [f"/* config.h of {spec.model}: generated by fmu_support/native_build.py from the "
+    lines = [f"/* config.h of {spec.model}: generated by fmu_build/native_build.py from the "
              f"variable table of {spec.module}; do not edit. */",
              "#ifndef FMU_CONFIG_H", "#define FMU_CONFIG_H", "",
              f"#define MODEL_IDENTIFIER {_c_string(spec.model)}",
@@ -279,10 +228,12 @@ def stage_sources(spec, data, folder):
     """Write the FMU's sources/ (layer, model, headers, config.h) into ``folder``."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    for name in HEADERS + LAYER_SOURCES + tuple(spec.shared_sources):
+    for name in HEADERS + LAYER_SOURCES:
         shutil.copyfile(NATIVE_DIR / name, folder / name)
-    for name in spec.c_sources:
-        shutil.copyfile(REPO / spec.c_dir / name, folder / name)
+    for path in spec.native.shared_sources:
+        shutil.copyfile(REPO / path, folder / Path(path).name)
+    for name in spec.native.c_sources:
+        shutil.copyfile(REPO / spec.native.c_dir / name, folder / name)
     (folder / "config.h").write_text(config_header(spec, data), encoding="utf-8")
 
 
@@ -292,7 +243,8 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
 
     Parameters
     ----------
-    spec : NativeSpec
+    spec : fmu_build.catalogue.Fmu
+        An FMU with native sources.
     dest : path-like
         Output folder; created if missing.
     options : dict, optional
@@ -309,9 +261,9 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
     """
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    missing = [f"{spec.c_dir}/{f}" for f in spec.c_sources if not (REPO / spec.c_dir / f).is_file()]
-    missing += [f"fmu_support/native/{f}" for f in spec.shared_sources
-                if not (NATIVE_DIR / f).is_file()]
+    if spec.native is None:
+        raise ValueError(f"{spec.model} has no native build (no C sources)")
+    missing = _missing_sources(spec)
     if missing:
         raise ValueError(f"{spec.model} has no native sources yet ({missing[0]})")
     fmu = dest / f"{spec.model}.fmu"
@@ -362,9 +314,9 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
 def build_native_all(dest=DEFAULT_NATIVE_OUTPUT, names=None, options=None, extra_flags=()):
     """Build the named native FMUs (default: all with sources); return ``{name: path}``."""
     names = available() if names is None else list(names)
-    unknown = [n for n in names if n not in NATIVE_FMUS]
+    unknown = [n for n in names if n not in native_models()]
     if unknown:
-        raise KeyError(f"unknown native FMU {unknown[0]!r}; known: {', '.join(NATIVE_FMUS)}")
+        raise KeyError(f"unknown native FMU {unknown[0]!r}; known: {', '.join(native_models())}")
     options = options or {}
-    return {name: build_native_fmu(NATIVE_FMUS[name], dest, options.get(name),
+    return {name: build_native_fmu(CATALOGUE[name], dest, options.get(name),
                                    extra_flags=extra_flags) for name in names}

@@ -1,6 +1,6 @@
 """Metrics of each scenario and the paper's claims they test.
 
-:func:`evaluate` turns a :class:`~cosim.runner.ScenarioResult` into a dict of
+:func:`evaluate` turns a :class:`~cosim.paper.runner.ScenarioResult` into a dict of
 metrics with a list of claims, each with the paper's value or statement, the
 measured value, and whether it holds. The report is assembled from these.
 """
@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from plant_fmu.model import DEFAULT_COEFFICIENTS, steady_state_per_air_mass
+from table_model.model import DEFAULT_COEFFICIENTS, steady_state_per_air_mass
 
 from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time,
-                      estimation_variance_ratio, final_value, last_switch, peak, rmse)
+                      estimation_variance_ratio, final_value, last_switch, peak, rmse, switches)
 
 __all__ = ["evaluate", "claim", "fewer_by_chance", "PAPER", "SIGNIFICANCE"]
 
@@ -95,11 +95,6 @@ def fewer_by_chance(k_a, k_b, n):
     return sum(ways) / math.comb(2 * n, n)
 
 
-def _switches(data):
-    u = np.asarray(data["u"][:-1])
-    return int(np.count_nonzero(np.diff(u)))
-
-
 def _window(data, window=RMSE_WINDOW):
     t = np.asarray(data["time"])
     return np.asarray(data["z"])[(t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)]
@@ -112,7 +107,7 @@ def _closed_loop_metrics(run):
     return {"rmse": rmse(d["time"], d["z"]), "offset": float(np.mean(z)),
             "ripple": float(np.std(z)),
             "convergence_time": convergence_time(d["time"], d["z"], _impulse_time(run)),
-            "peak": peak(d["z"]), "switches": _switches(d)}
+            "peak": peak(d["z"]), "switches": switches(d)}
 
 
 def _pulse(result):

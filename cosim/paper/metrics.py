@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 __all__ = ["rmse", "convergence_time", "peak", "final_value", "estimation_variance_ratio",
-           "last_switch", "CONVERGENCE_BAND", "RMSE_WINDOW"]
+           "last_switch", "switches", "CONVERGENCE_BAND", "RMSE_WINDOW"]
 
 #: |z| below this for good counts as converged [m] (Sec. 6.3).
 CONVERGENCE_BAND = 1e-4
@@ -142,3 +142,15 @@ def last_switch(time, u):
     time, u = _signal(time, u, "u")
     changes = np.nonzero(np.diff(u))[0]
     return float(time[changes[-1] + 1]) if len(changes) else None
+
+
+def switches(data):
+    """Number of valve switchings of a run: changes of the plant input ``u`` between samples.
+
+    Parameters
+    ----------
+    data : dict of array_like
+        A run's samples; ``u`` is the input held from each sample (NaN at the last).
+    """
+    u = np.asarray(data["u"][:-1])
+    return int(np.count_nonzero(np.diff(u)))

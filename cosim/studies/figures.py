@@ -1,8 +1,8 @@
 """Figures of a study: metrics against a parameter with interval bands, and a verdict map.
 
-Drawn from the per-cell statistics of :mod:`cosim.study_stats` (one
-:func:`~cosim.study_stats.summarize_cell` dict per grid cell), in the style of
-:mod:`cosim.figures`: the same colours and line styles per method, units on
+Drawn from the per-cell statistics of :mod:`cosim.studies.stats` (one
+:func:`~cosim.studies.stats.summarize_cell` dict per grid cell), in the style of
+:mod:`cosim.paper.figures`: the same colours and line styles per method, units on
 every axis, and a ``label`` on each axes (the metric's name, ``"difference
 rmse"``, ``"verdict map"``) that the tests use to find them.
 
@@ -35,8 +35,10 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from .figures import _COLORS, _STYLES, save_figure  # noqa: E402
-from .study_stats import CONVENTIONAL, PROPOSED  # noqa: E402
+from controller_fmu.variables import VARIABLES as CONTROLLER_VARIABLES  # noqa: E402
+from cosim.paper.figures import _COLORS, _STYLES, save_figure  # noqa: E402
+from plant_fmu.variables import LINEAR_VARIABLES, NONLINEAR_VARIABLES  # noqa: E402
+from .stats import CONVENTIONAL, PROPOSED  # noqa: E402
 
 __all__ = ["line_figure", "verdict_map", "save", "parameter_label", "METRIC_AXES",
            "VERDICT_CODES", "VERDICT_COLORS"]
@@ -85,17 +87,9 @@ def parameter_label(name):
 
 
 def _fmu_units(role):
-    try:
-        if role == "plant":         # both plant models' variables (the shared ones agree)
-            from plant_fmu.nonlinear_slave import VARIABLES as NONLINEAR
-            from plant_fmu.slave import VARIABLES as LINEAR
-            variables = NONLINEAR + LINEAR
-        elif role == "controller":
-            from controller_fmu.slave import VARIABLES as variables
-        else:
-            return {}
-    except ImportError:             # the FMU glue needs pythonfmu; labels then go without
-        return {}
+    # Both plant models' variables (the shared ones are one definition).
+    variables = {"plant": NONLINEAR_VARIABLES + LINEAR_VARIABLES,
+                 "controller": CONTROLLER_VARIABLES}.get(role, ())
     return {v.name: v.unit for v in variables}
 
 
@@ -153,7 +147,7 @@ def line_figure(cells, parameter, methods, metrics, confidence=0.95, title=None,
     Parameters
     ----------
     cells : sequence of dict
-        :func:`cosim.study_stats.summarize_cell` results of a one-parameter
+        :func:`cosim.studies.stats.summarize_cell` results of a one-parameter
         sub-grid, in the order to draw (by the parameter's value).
     parameter : str
         The varied parameter (a key of each cell's ``params``).
@@ -231,7 +225,7 @@ def verdict_map(cells, parameters, confidence=0.95, title=None, fixed=None):
     Parameters
     ----------
     cells : sequence of dict
-        :func:`cosim.study_stats.summarize_cell` results of a two-parameter grid.
+        :func:`cosim.studies.stats.summarize_cell` results of a two-parameter grid.
     parameters : (str, str)
         The parameters on the x and y axes.
     confidence : float

@@ -2,7 +2,7 @@
 
 Needs ``libcosimpy`` (on PyPI; Linux x86_64 and Windows wheels). The
 execution is stepped one base step at a time and the plant's outputs are
-recorded after every step, like :func:`cosim.master.run_cosim` records them.
+recorded after every step, like :func:`cosim.host.fmus.run_cosim` records them.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .inprocess import PLANT_OUTPUTS
+from cosim.host.interface import PLANT_OUTPUTS
 
 __all__ = ["run_libcosim"]
 

@@ -20,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from plant_fmu.model import VALVE_FLOW_MINUS, VALVE_FLOW_PLUS  # noqa: E402
+from table_model.model import VALVE_FLOW_MINUS, VALVE_FLOW_PLUS  # noqa: E402
 
 from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time,  # noqa: E402
                       last_switch, rmse)
@@ -445,7 +445,7 @@ def build(result):
     Parameters
     ----------
     result : ScenarioResult
-        Runs of one scenario with their metrics (as :func:`cosim.claims.evaluate` gives).
+        Runs of one scenario with their metrics (as :func:`cosim.paper.claims.evaluate` gives).
 
     Returns
     -------

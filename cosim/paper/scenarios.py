@@ -3,7 +3,7 @@
 A :class:`Scenario` is a list of :class:`Case` objects (one curve each: rates,
 parameters of both FMUs, or an open-loop input) and a number of repeated
 runs with different noise seeds. Nothing here runs anything: see
-:mod:`cosim.runner`.
+:mod:`cosim.paper.runner`.
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from controller_fmu.design import paper_weights
-from plant_fmu.model import VALVE_FLOW_PLUS
+from table_model.model import VALVE_FLOW_PLUS
 
-from .schedule import Schedule
+from cosim.host.schedule import Schedule
 
 __all__ = ["Pulse", "Case", "Scenario", "SCENARIOS", "weights", "EXPERIMENT_THRESHOLD"]
 

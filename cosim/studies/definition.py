@@ -65,7 +65,9 @@ from pathlib import Path
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from plant_fmu.parameters import PLANT_MODELS
 
-from .scenarios import SCENARIOS
+from cosim.host.engines import ENGINES
+from cosim.paper.scenarios import SCENARIOS
+from fmu_build.catalogue import BUILDS
 
 __all__ = ["Study", "SubGrid", "StudyError", "METRICS", "DERIVED", "ENGINES", "BUILDS",
            "PLANT_AXIS", "load_study", "study_from_dict", "short_form", "parse_value", "SIGMAS"]
@@ -76,8 +78,6 @@ METRICS = ("rmse", "convergence_time", "settles", "switches", "peak")
 DERIVED = {"plant.noise_scale": 1.0}
 #: The plant's sensor noise standard deviations, which ``plant.noise_scale`` multiplies.
 SIGMAS = ("sigma_z", "sigma_dz", "sigma_p_a", "sigma_p_b")
-ENGINES = ("fmu", "inprocess")
-BUILDS = ("python", "native")
 #: The grid axis (and study key) that chooses the plant model, a key of PLANT_MODELS.
 PLANT_AXIS = "plant"
 # Every plant parameter of either model, with its default (the linear plant's where both
@@ -123,7 +123,7 @@ class Study:
     name : str
         Folder name of its results (``out/studies/NAME/``) and key in the store.
     scenario : str
-        The base scenario (a key of :data:`cosim.scenarios.SCENARIOS`).
+        The base scenario (a key of :data:`cosim.paper.scenarios.SCENARIOS`).
     methods : tuple of str
         Case keys of the base scenario, e.g. ``("proposed", "conventional")``.
     parameters : tuple of str
@@ -176,7 +176,7 @@ class Study:
         return len(self.cells) * len(self.methods) * len(self.seeds)
 
     def case(self, method):
-        """The base scenario's :class:`~cosim.scenarios.Case` of ``method``."""
+        """The base scenario's :class:`~cosim.paper.scenarios.Case` of ``method``."""
         return _cases(SCENARIOS[self.scenario])[method]
 
     def plant_model(self, cell):

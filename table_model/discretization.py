@@ -8,7 +8,7 @@ same algorithm already by 1e-8 at 1 ms. The exponential is therefore computed
 in the basis balanced by LAPACK ``dgebal`` (scaling only): ``D`` is a diagonal
 of powers of two, so ``D^-1 M D`` and the way back are exact, and the balanced
 matrix has entries of comparable size, whose exponential is accurate entry by
-entry. The native builds (``fmu_support/native/dense.c``) compute the same
+entry. The native builds (``table_model/native/dense.c``) compute the same
 balanced exponential, so both builds agree to round-off.
 """
 
@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 from scipy.linalg import expm, matrix_balance
+
+from .timegrid import TIME_RTOL, whole_multiple
 
 __all__ = ["c2d_zoh", "expm_balanced", "delay_steps", "augment_delay"]
 
@@ -98,7 +100,7 @@ def c2d_zoh(A, B, dt):
     return E[:n, :n], E[:n, n:]
 
 
-def delay_steps(L, dt, rtol=1e-9):
+def delay_steps(L, dt, rtol=TIME_RTOL):
     """Number of whole periods in a transport delay, ``d = L / dt``.
 
     Parameters
@@ -124,13 +126,12 @@ def delay_steps(L, dt, rtol=1e-9):
         raise ValueError(f"sampling period must be > 0 s, got {dt!r}")
     if not (math.isfinite(L) and L >= 0):
         raise ValueError(f"delay L must be >= 0 s, got {L!r}")
-    ratio = L / dt
-    d = round(ratio)
-    if abs(ratio - d) > rtol * max(1.0, ratio):
+    d = whole_multiple(L, dt, rtol)
+    if d is None:
         raise ValueError(
             f"delay L = {L!r} s is not an integer multiple of the period {dt!r} s "
-            f"(L / period = {ratio:.6g})")
-    return int(d)
+            f"(L / period = {L / dt:.6g})")
+    return d
 
 
 def augment_delay(Ad, Bd, d):

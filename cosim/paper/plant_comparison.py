@@ -4,7 +4,7 @@ The identified model (Eq. 1, ``PneumaticIsolationTable.fmu``) and the physical
 table (``PneumaticIsolationTableNonlinear.fmu``, ``docs/nonlinear_model.md``)
 share their linearization at the equilibrium, so they agree for small inputs
 and part for large ones. :func:`compare_plants` runs both FMUs through the
-fmpy master (:func:`cosim.master.run_cosim`, open loop) on the inputs of
+fmpy master (:func:`cosim.host.fmus.run_cosim`, open loop) on the inputs of
 :data:`CASES`:
 
 - ``pulse_5ms``: the paper's 5 ms G+ pulse (Fig. 6), a small signal;
@@ -35,15 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_fmu.model import PlantCoefficients, VALVE_FLOW_MINUS, conserved_air_weights
+from table_model.model import PlantCoefficients, VALVE_FLOW_MINUS, conserved_air_weights
 from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
 from plant_fmu.parameters import physical_parameters
 
-from .fmi import ExtractedFmu
-from .master import run_cosim
-from .runner import parameter_starts
+from cosim.host.fmi import ExtractedFmu
+from cosim.host.fmus import run_cosim
+from cosim.host.interface import parameter_starts
 from .scenarios import Pulse
-from .schedule import Schedule
+from cosim.host.schedule import Schedule
 
 __all__ = ["ComparisonCase", "CASES", "LINEAR_MODEL", "NONLINEAR_MODEL", "compare_plants",
            "departure", "air_added_linear", "air_added_nonlinear",
@@ -131,7 +131,7 @@ def _coefficients(values):
 def air_added_linear(x, x0, coeffs):
     """Air added to the linear plant between states ``x0`` and ``x`` [kg].
 
-    The conserved quantity ``w @ x`` (:func:`plant_fmu.model.conserved_air_weights`)
+    The conserved quantity ``w @ x`` (:func:`table_model.model.conserved_air_weights`)
     changes by ``b_u`` per kilogram of air.
     """
     w = conserved_air_weights(coeffs)

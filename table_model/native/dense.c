@@ -323,7 +323,7 @@ LA_API void la_balance(int n, const la_mat *A0, double *scale)
 
 LA_API int la_expm_balanced(int n, const la_mat *M, la_mat *E)
 {
-    /* As plant_fmu/discretization.py expm_balanced, operation for operation:
+    /* As table_model/discretization.py expm_balanced, operation for operation:
      * M_s = M / s_i * s_j, E = s_i * expm(M_s) / s_j (exact: powers of two). */
     double s[LA_MAX];
     la_mat Ms = {{{0}}}, Es = {{{0}}};

@@ -1,0 +1,163 @@
+"""The MultirateMPCController's interface: every variable, its default, unit, bound and check.
+
+The one definition of the controller's parameters for both builds: the
+pythonfmu FMU (:mod:`controller_fmu.slave`) and the native FMU (its
+generated ``config.h``) take their variables, start values, bounds and
+value checks from :data:`VARIABLES`, and the core judges a setting by the
+same entries (:meth:`controller_fmu.controller.ControllerSettings.validate`),
+so the FMUs and the in-process engine refuse the same values in the same
+words. Plain data: nothing here imports pythonfmu.
+"""
+
+from __future__ import annotations
+
+from fmu_support.variables import (Variable, check_finite, check_negative, check_nonnegative,
+                                   check_positive, check_values, one_of, real_input, real_output,
+                                   real_parameter)
+from table_model.model import (DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, TRANSPORT_DELAY,
+                               VALVE_FLOW_MINUS, VALVE_FLOW_PLUS)
+
+from .build_options import N_BUILT
+from .design import RESIDUAL_TOLERANCE, paper_weights
+from .estimator import R_V_PAPER
+from .interpretations import INTERPRETATIONS
+
+__all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "CONVENTIONAL",
+           "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES", "MEASURED", "MEAS_BOUND",
+           "NATIVE_CONSTANTS", "check_parameters"]
+
+CONVENTIONAL, GRADIENT, EXACT = 1, 2, 3
+METHODS = {CONVENTIONAL: "conventional switching law (Eq. 19-20)",
+           GRADIENT: "multirate MPC, the paper's gradient search (Steps 1-5)",
+           EXACT: "multirate MPC, exact search over all 3^n sequences"}
+
+#: Entries of q: 4 physical states and up to 16 delay states.
+N_Q = 20
+
+#: The design-model coefficients the controller has as parameters (m is not needed).
+COEFFICIENT_NAMES = ("k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u")
+_COEFFS = (("k_m", "1/s2", "Stiffness over mass"), ("c_m", "1/s", "Damping over mass"),
+           ("Ae_m", "m2/kg", "Effective spring area over mass"),
+           ("k_pz", "Pa/m", "Spring pressure change per displacement"),
+           ("g_a", "1/s", "Spring-to-tank conductance, spring side"),
+           ("g_b", "1/s", "Spring-to-tank conductance, tank side"),
+           ("b_u", "Pa/kg", "Spring pressure rise per kilogram of air"))
+
+#: The measured states: (name, unit, text).
+MEASURED = (("z", "m", "table displacement"), ("dz", "m/s", "table velocity"),
+            ("p_a", "Pa", "air-spring pressure deviation"),
+            ("p_b", "Pa", "buffer-tank pressure deviation"))
+#: Physical bound of each measurement [m, m/s, Pa, Pa]: a measurement beyond it is
+#: treated like a non-finite one (valves closed for that period, a warning).
+MEAS_BOUND = {"z": 1.0, "dz": 100.0, "p_a": 1e7, "p_b": 1e7}
+
+_Q_DEFAULT = paper_weights(21, N_Q - 4)
+
+
+def _discrete(name, unit, description):
+    return real_output(name, unit, description, variability="discrete")
+
+
+VARIABLES = (
+    *(real_input(f"{name}_meas", unit, f"Measured {text}, read at each doStep (NaN, inf or "
+                 f"|value| > {MEAS_BOUND[name]:g} {unit}: valves closed for that period)",
+                 allow_nonfinite=True, bound=MEAS_BOUND[name])
+      for name, unit, text in MEASURED),
+    *(_discrete(f"U[{j}]", "kg/s", f"Valve flow command over the {j}-th of {N_BUILT} equal parts "
+                f"of the controller period that starts at the last doStep")
+      for j in range(1, N_BUILT + 1)),
+    _discrete("u", "kg/s", "The command over the communication step that starts at the last "
+              "doStep: U[1] when stepped every T_y, the current command when T_step is set"),
+    _discrete("J", "1", "Cost J(U_opt) of the search result (Eq. 12), before the branch"),
+    _discrete("V", "1", "Lyapunov function V = x~' P x~ at the last measurement (Eq. 9)"),
+    _discrete("dV", "1", "Delta V of the search result (Eq. 16; Eq. 20 for method 1)"),
+    Variable("branch", "Boolean", "output", "discrete",
+             "Whether the branch condition held and U = U_opt (Eq. 15 / 19)"),
+    Variable("iterations", "Integer", "output", "discrete",
+             "Iterations of the gradient search (Step 2) in the last decision"),
+    Variable("measurement_ok", "Boolean", "output", "discrete",
+             "Whether the last measurement was finite (else valves closed)"),
+    *(_discrete(f"{name}_hat", unit, f"Estimated {text} (Kalman filter, or the measurement)")
+      for name, unit, text in MEASURED),
+    Variable("method", "Integer", "parameter", "fixed",
+             "1 conventional switching law (Eq. 19-20), 2 multirate MPC with the paper's gradient "
+             "search (Steps 1-5), 3 multirate MPC with exact search", start=GRADIENT,
+             check=one_of(METHODS)),
+    real_parameter("T_y", 0.020, "s", "Measurement period = communication step size of "
+                   "this FMU", check=check_positive, bound=10.0),
+    real_parameter("T_u", 0.005, "s", "Input (valve switching) period; T_y must be a "
+                   "multiple of it, equal to it for method 1", check=check_positive, bound=10.0),
+    real_parameter("L", TRANSPORT_DELAY, "s", "Transport delay of the design model, a multiple "
+                   "of T_u", check=check_nonnegative, bound=10.0),
+    real_parameter("extra_delay", 0.0, "s", "Delay the co-simulation master adds between this "
+                   "FMU's output and the plant's input, a multiple of T_u: 0 for a controller-first "
+                   "master, T_y for a Jacobi master, T_y + T_u with a rate-transition FMU",
+                   check=check_nonnegative, bound=10.0),
+    *(real_parameter(f"q[{j}]", _Q_DEFAULT[j - 1], "1",
+                     "Diagonal of Q: " + ("weight of state " + MEASURED[j - 1][0] if j <= 4 else
+                                          f"weight of delay state {j - 4} (used if "
+                                          f"(L + extra_delay) / T_u >= {j - 4})"),
+                     check=check_nonnegative, bound=1e15) for j in range(1, N_Q + 1)),
+    real_parameter("R", 1.0, "1", "Input weight of the LQ design", check=check_positive,
+                   bound=1e15),
+    real_parameter("G_plus", VALVE_FLOW_PLUS, "kg/s", "Valve flow when opened to supply (G1+)",
+                   check=check_positive, bound=1.0),
+    real_parameter("G_minus", VALVE_FLOW_MINUS, "kg/s", "Valve flow when opened to exhaust "
+                   "(G1-, negative)", check=check_negative, bound=1.0),
+    real_parameter("dV_threshold", 0.0, "1", "Branch threshold: act only if Delta V is below it "
+                   "(0 in Eq. 15, -1.5e5 in the experiments of Sec. 6.3); tunable: takes effect "
+                   "at the next measurement", check=check_finite, variability="tunable"),
+    Variable("kalman", "Boolean", "parameter", "fixed",
+             "Estimate the state with the Kalman filter (Eq. 22-26)", start=False),
+    real_parameter("T_step", 0.0, "s", "Communication step size the master uses for "
+                   "this FMU: 0 means T_y (one measurement and decision per step); a divisor of "
+                   "T_u (e.g. 0.005 s) makes it measure on every (T_y / T_step)-th step and "
+                   "output the current command as u, for masters that step all FMUs alike",
+                   check=check_nonnegative, bound=10.0),
+    Variable("continuous_actuator", "Boolean", "parameter", "fixed",
+             "Do not quantize: phi(sigma) = sigma (the paper's continuous-actuator curves)",
+             start=False),
+    # The paper's open points (controller_fmu/interpretations.py): 1 = default reading.
+    *(Variable(name, "Integer", "parameter", "fixed",
+               f"{question}: " + "; ".join(f"{k} = {v}" for k, v in readings.items()),
+               start=1, check=one_of(readings))
+      for name, (question, readings) in INTERPRETATIONS.items()),
+    *(real_parameter(name, getattr(DEFAULT_COEFFICIENTS, name), unit, f"Design model: {text}",
+                     check=check_nonnegative, bound=1e12) for name, unit, text in _COEFFS),
+    *(real_parameter(f"R_e[{j}]", SENSOR_NOISE_VARIANCE[j - 1], unit,
+                     f"Measurement noise variance of {MEASURED[j - 1][0]} (Eq. 25)",
+                     check=check_positive, bound=1e15)
+      for j, unit in zip(range(1, 5), ("m2", "m2/s2", "Pa2", "Pa2"))),
+    *(real_parameter(f"R_v[{j}]", R_V_PAPER[j - 1], unit,
+                     f"Process noise variance of {MEASURED[j - 1][0]} per T_u step (Eq. 26)",
+                     check=check_nonnegative, bound=1e15)
+      for j, unit in zip(range(1, 5), ("m2", "m2/s2", "Pa2", "Pa2"))),
+)
+
+#: The parameters of :data:`VARIABLES`, by name.
+PARAMETERS = {v.name: v for v in VARIABLES if v.causality == "parameter"}
+#: Every parameter of the controller with its default (units in the FMU's README).
+DEFAULT_PARAMETERS = {name: v.start for name, v in PARAMETERS.items()}
+
+#: Facts of the core that the native build needs, generated into its config.h
+#: (``FMU_CONST_<NAME>``): constants, and texts indexed by a parameter's value.
+NATIVE_CONSTANTS = {"N_Q": N_Q, "RESIDUAL_TOLERANCE": RESIDUAL_TOLERANCE,
+                    "METHOD_TEXT": ["", *METHODS.values()]}
+
+
+def check_parameters(values):
+    """Judge parameter values as the FMU does when they are set; return them converted.
+
+    Parameters
+    ----------
+    values : dict
+        ``{FMU parameter name: value}``.
+
+    Raises
+    ------
+    KeyError
+        An unknown name.
+    ValueError
+        A refused value, ``"NAME = VALUE UNIT must be ..."``.
+    """
+    return check_values(PARAMETERS.values(), values)

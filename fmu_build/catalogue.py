@@ -1,0 +1,213 @@
+"""The project's FMUs: names, roles, builds, sources and where the built files are.
+
+The one list of the FMUs. The builds (:mod:`fmu_build.python_build`,
+:mod:`fmu_build.native_build`), ``scripts/build_fmus.py``, the co-simulation
+driver (its CLI, runner and studies) and the tests find an FMU, its role in
+the loop and its file here, never by a name typed elsewhere.
+
+- :data:`CATALOGUE`: ``{model name: Fmu}``; the model name is the FMU's
+  ``modelName``, ``modelIdentifier`` and slave class.
+- Roles: ``"plant"`` (input ``u``, the state outputs), ``"controller"``
+  (measurements in, ``U[1..n]`` out), ``"rate_transition"`` (``U[1..n]`` in,
+  ``u`` out). Plant FMUs also name their plant model, ``"linear"`` or
+  ``"nonlinear"``.
+- Builds: ``"python"`` (pythonfmu, every FMU, into ``build/fmus/``) and
+  ``"native"`` (C99, the FMUs with C sources, into ``build/fmus/native/``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["Fmu", "NativeSources", "CATALOGUE", "BUILDS", "ROLES", "PLANT_MODELS", "REPO",
+           "DEFAULT_OUTPUT", "build_folder", "fmu_path", "plant_fmu", "controller_fmu",
+           "rate_transition_fmu", "plant_model_of", "native_models", "has_native",
+           "build_of_description"]
+
+REPO = Path(__file__).resolve().parents[1]
+#: Folder of the pythonfmu build; the native build is its ``native/`` subfolder.
+DEFAULT_OUTPUT = REPO / "build" / "fmus"
+BUILDS = ("python", "native")
+ROLES = ("plant", "controller", "rate_transition")
+#: The plant models, in the order the CLI lists them.
+PLANT_MODELS = ("linear", "nonlinear")
+
+_NUMERICS = (("numpy", "1.26"), ("scipy", "1.11"))
+#: The shared numerics (balancing, matrix exponential, ZOH) of the native plant and
+#: controller: the C twin of table_model/discretization.py.
+_DENSE = ("table_model/native/dense.h", "table_model/native/dense.c")
+
+
+@dataclass(frozen=True)
+class NativeSources:
+    """The C sources of a native build.
+
+    Attributes
+    ----------
+    c_dir : str
+        Folder of the model's C files, relative to the repository.
+    c_sources : tuple of str
+        The model's files in ``c_dir`` (``model.c`` first; the shared FMI layer is added).
+    shared_sources : tuple of str
+        Files elsewhere in the repository (relative paths) that the model compiles in,
+        shipped in ``sources/`` by their file name.
+    """
+
+    c_dir: str
+    c_sources: tuple = ("model.c",)
+    shared_sources: tuple = ()
+
+
+@dataclass(frozen=True)
+class Fmu:
+    """One FMU of the project.
+
+    Attributes
+    ----------
+    model : str
+        Model name = modelIdentifier = slave class name.
+    role : str
+        One of :data:`ROLES`.
+    module : str
+        Module of the slave class (its ``VARIABLES`` table is the interface of both builds).
+    packages : tuple of str
+        Project packages bundled into the pythonfmu FMU's ``resources``.
+    readme : str
+        The FMU's readme, relative to the repository.
+    requires : tuple of (str, str)
+        Host packages and minimum versions the pythonfmu build needs at run time.
+    options_module : str or None
+        Build-time options (path relative to the repository), rewritten in the
+        FMU's copy when options are given.
+    plant_model : str or None
+        For a plant: ``"linear"`` or ``"nonlinear"``.
+    native : NativeSources or None
+        The C sources, for an FMU that has a native build.
+    """
+
+    model: str
+    role: str
+    module: str
+    packages: tuple
+    readme: str
+    requires: tuple = field(default=_NUMERICS)
+    options_module: str | None = None
+    plant_model: str | None = None
+    native: NativeSources | None = None
+
+    @property
+    def builds(self):
+        """The builds this FMU has: ``("python",)`` or ``("python", "native")``."""
+        return BUILDS if self.native is not None else BUILDS[:1]
+
+
+CATALOGUE = {fmu.model: fmu for fmu in (
+    Fmu("PneumaticIsolationTable", "plant", "plant_fmu.slave",
+        ("fmu_support", "table_model", "plant_fmu"), "plant_fmu/README.md",
+        plant_model="linear",
+        native=NativeSources("plant_fmu/native", shared_sources=_DENSE)),
+    Fmu("PneumaticIsolationTableNonlinear", "plant", "plant_fmu.nonlinear_slave",
+        ("fmu_support", "table_model", "plant_fmu"), "plant_fmu/README_nonlinear.md",
+        plant_model="nonlinear"),
+    Fmu("MultirateMPCController", "controller", "controller_fmu.slave",
+        ("fmu_support", "table_model", "controller_fmu"), "controller_fmu/README.md",
+        requires=_NUMERICS + (("control", "0.10.1"),),
+        options_module="controller_fmu/build_options.py",
+        # model.c compiles the numerics in (one translation unit); the rest ships as sources
+        native=NativeSources("controller_fmu/native",
+                             ("model.c", "linalg.h", "linalg.c", "design.h", "design.c",
+                              "laws.h", "laws.c", "estimator.h", "estimator.c"), _DENSE)),
+    Fmu("RateTransition", "rate_transition", "rate_transition_fmu.slave",
+        ("fmu_support", "table_model", "rate_transition_fmu"), "rate_transition_fmu/README.md",
+        requires=(), options_module="rate_transition_fmu/build_options.py",
+        native=NativeSources("rate_transition_fmu/native")),
+)}
+
+
+def _entry(model):
+    try:
+        return CATALOGUE[model]
+    except KeyError:
+        raise KeyError(f"unknown FMU {model!r}; known: {', '.join(CATALOGUE)}") from None
+
+
+def build_folder(build="python", root=None):
+    """Folder of the built FMUs of one build.
+
+    Parameters
+    ----------
+    build : {"python", "native"}
+        ``python``: the pythonfmu FMUs in ``root``; ``native``: the C FMUs in
+        ``root/native``.
+    root : path-like, optional
+        The build's output folder (default :data:`DEFAULT_OUTPUT`, ``build/fmus``).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    if build not in BUILDS:
+        raise ValueError(f"build {build!r} is not one of {', '.join(BUILDS)}")
+    root = Path(DEFAULT_OUTPUT if root is None else root)
+    return root if build == "python" else root / "native"
+
+
+def fmu_path(model, build="python", root=None):
+    """Where the build puts one FMU: ``build_folder(build, root) / "<model>.fmu"``.
+
+    Raises
+    ------
+    KeyError
+        An unknown model.
+    ValueError
+        A build the FMU does not have (the nonlinear plant is pythonfmu only).
+    """
+    fmu = _entry(model)
+    if build not in fmu.builds:
+        raise ValueError(f"{model} has no {build} build (it has: {', '.join(fmu.builds)})")
+    return build_folder(build, root) / f"{model}.fmu"
+
+
+def plant_fmu(plant_model="linear"):
+    """The catalogue entry of the plant FMU of a plant model (``"linear"``, ``"nonlinear"``)."""
+    for fmu in CATALOGUE.values():
+        if fmu.role == "plant" and fmu.plant_model == plant_model:
+            return fmu
+    raise ValueError(f"plant model {plant_model!r} is not one of {', '.join(PLANT_MODELS)}")
+
+
+def controller_fmu():
+    """The catalogue entry of the controller FMU."""
+    return next(f for f in CATALOGUE.values() if f.role == "controller")
+
+
+def rate_transition_fmu():
+    """The catalogue entry of the rate-transition FMU."""
+    return next(f for f in CATALOGUE.values() if f.role == "rate_transition")
+
+
+def plant_model_of(model_name):
+    """``"linear"`` or ``"nonlinear"`` for a plant FMU's model name, None for another FMU."""
+    fmu = CATALOGUE.get(model_name)
+    return fmu.plant_model if fmu is not None else None
+
+
+def has_native(plant_model):
+    """Whether the plant FMU of ``plant_model`` has a native build."""
+    return "native" in plant_fmu(plant_model).builds
+
+
+def native_models():
+    """Names of the FMUs that have a native build, in catalogue order."""
+    return [name for name, fmu in CATALOGUE.items() if fmu.native is not None]
+
+
+def build_of_description(model_description):
+    """``"native"`` or ``"python"``: which build an FMU is, from its fmpy model description.
+
+    A pythonfmu FMU needs the host's Python (``needsExecutionTool="true"``);
+    a native FMU needs nothing but its binary.
+    """
+    cs = model_description.coSimulation
+    return "python" if cs is not None and cs.needsExecutionTool else "native"
