@@ -14,8 +14,9 @@ import math
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
-from fmu_support.slave import (FmuUsageError, GuardedSlave, ResultNotFinite, StepRefused,
-                               check_state_value, time_tolerance)
+from fmu_support.fmi_states import FmuUsageError, ResultNotFinite, StepRefused, time_tolerance
+from fmu_support.saved_state import check_state_value
+from fmu_support.slave import GuardedSlave
 from table_model.timegrid import whole_multiple
 
 from .controller import MultirateController, on_output_grid

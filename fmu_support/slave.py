@@ -36,7 +36,7 @@ Association's Reference-FMUs implement them):
   output, and only getters, terminate, reset and the saved-state calls are
   allowed from then on;
 - a saved state is checked completely (every field, its type and range)
-  before any of it is taken;
+  before any of it is taken (:mod:`fmu_support.saved_state`);
 - every log message carries one of the declared log categories, chosen from
   what the host selected with ``fmi2SetDebugLogging`` (read from the C layer,
   :mod:`fmu_support.host_logger`): ``logAll`` delivers everything, an unknown
@@ -47,36 +47,20 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import json
 import math
 import numbers
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
+from .fmi_states import (GET_STATES, INITIALIZATION, INSTANTIATED, STEP, STEP_FAILED,
+                         TERMINATED, FmuUsageError, ResultNotFinite, StepRefused)
 from .host_logger import HostLogger
 from .model_description import model_description_element
+from .saved_state import SavedStateMixin, deserialize_state, not_a_state, serialize_state
 from .threads import limit_blas_threads
 
-__all__ = ["GuardedSlave", "FmuUsageError", "StepRefused", "ResultNotFinite", "fmi_call",
-           "time_tolerance", "check_state_value", "STATE_ERROR"]
-
-
-class FmuUsageError(ValueError):
-    """An FMI call that is not allowed in the current state or with these values."""
-
-
-class StepRefused(ValueError):
-    """``do_step`` cannot advance; the instance stays at the current time."""
-
-
-class ResultNotFinite(ValueError):
-    """A step gave a non-finite output from finite inputs; the instance is unusable."""
-
-
-def time_tolerance(t):
-    """Tolerance [s] for comparing communication points near time ``t`` [s]."""
-    return 1e-9 * max(1.0, abs(t))
+__all__ = ["GuardedSlave", "fmi_call"]
 
 
 def guid_problem(resources):
@@ -161,72 +145,18 @@ def fmi_call(method):
     return wrapper
 
 
-#: Tag of the saved-state format; a state with another tag is refused.
-STATE_FORMAT = "multirate-mpc-fmu/state/1"
-
-# FMI 2.0 co-simulation states (FMI 2.0.4 spec, Sec. 4.2.4), as used here.
-INSTANTIATED = "instantiated"
-INITIALIZATION = "initialization mode"
-STEP = "step mode"
-STEP_FAILED = STATE_ERROR = "step failed"
-TERMINATED = "terminated"
-_STATES = {s: s for s in (INSTANTIATED, INITIALIZATION, STEP, STEP_FAILED, TERMINATED)}
-_GET_STATES = (INITIALIZATION, STEP, STEP_FAILED, TERMINATED)
-
 #: The category of a message of each status (the FMI 2.0 standard categories, and
 #: logEvents for the FMU's own notes: the design summary, warnings at setup).
 _STATUS_CATEGORY = {0: "logEvents", 1: "logStatusWarning", 2: "logStatusDiscard",
                     3: "logStatusError", 4: "logStatusFatal"}
 
 
-def check_state_value(value, kind, name, length=None):
-    """Check one field of a saved state; return it converted, or raise naming it.
-
-    Parameters
-    ----------
-    value : object
-        The field as read from the state.
-    kind : {"real", "finite", "int", "bool", "reals", "finites"}
-        ``real``: a float or int (NaN and infinity allowed); ``finite``: a finite
-        one; ``int``: an int >= 0; ``bool``; ``reals``/``finites``: a list of them.
-    name : str
-        Field name for the message.
-    length : int, optional
-        Required length of a list.
-
-    Raises
-    ------
-    FmuUsageError
-    """
-    def number(x, finite):
-        if isinstance(x, bool) or not isinstance(x, (int, float)):
-            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {x!r} is not a number")
-        x = float(x)
-        if finite and not math.isfinite(x):
-            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {x!r} is not finite")
-        return x
-
-    if kind in ("real", "finite"):
-        return number(value, kind == "finite")
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {value!r} is not an integer >= 0")
-        return value
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {value!r} is not a boolean")
-        return value
-    if not isinstance(value, list) or (length is not None and len(value) != length):
-        want = "a list" if length is None else f"a list of {length}"
-        raise FmuUsageError(f"fmi2SetFMUstate: {name} is not {want} numbers")
-    return [number(x, kind == "finites") for x in value]
-
-
-class GuardedSlave(Fmi2Slave):
+class GuardedSlave(SavedStateMixin, Fmi2Slave):
     """Base of the project's FMUs: variables, FMI state machine, error policy.
 
     Subclasses set the class attributes and implement :meth:`setup` and
-    :meth:`step`.
+    :meth:`step` (and, for saved states, the hooks of
+    :class:`~fmu_support.saved_state.SavedStateMixin`).
 
     Class attributes
     ----------------
@@ -498,7 +428,7 @@ class GuardedSlave(Fmi2Slave):
         return [v[vr] for vr in vrs]
 
     def _prepare_get(self, call):
-        self._require_state(call, *_GET_STATES)
+        self._require_state(call, *GET_STATES)
         if self.fmi_state == INITIALIZATION and (self._dirty or not self.core_ready):
             # The InitialUnknowns: outputs from the parameters set so far.
             self._build_core()
@@ -558,7 +488,7 @@ class GuardedSlave(Fmi2Slave):
     @fmi_call
     def get_string(self, vrs):
         # Guarded like every call: an exception here used to free the instance.
-        self._require_state("fmi2GetString", *_GET_STATES)
+        self._require_state("fmi2GetString", *GET_STATES)
         if len(vrs):
             raise FmuUsageError(f"fmi2GetString: this model has no String variables "
                                 f"(valueReference {vrs[0]!r})")
@@ -583,125 +513,21 @@ class GuardedSlave(Fmi2Slave):
             raise FmuUsageError(f"fmi2SetString: this model has no String variables (vr {vrs[0]})")
 
     # -- saved states (fmi2Get/SetFMUstate, fmi2(De)SerializeFMUstate) --------------------
-    def core_state(self):
-        """The numerical core's dynamic state as JSON-compatible data (subclasses)."""
-        raise NotImplementedError
-
-    def restore_core_state(self, state):
-        """Restore :meth:`core_state` data into a core freshly built by :meth:`setup`.
-
-        ``state`` has passed :meth:`check_core_state`.
-        """
-        raise NotImplementedError
-
-    def check_core_state(self, state):
-        """Check every field of :meth:`core_state` data before anything is restored.
-
-        Raise :class:`FmuUsageError` naming the field (see :func:`check_state_value`).
-        Called with the core built from the state's parameters.
-        """
-        raise NotImplementedError
-
     @fmi_call
     def _get_fmu_state(self):
         self._check_log_selection()
-        if not self.CAN_GET_AND_SET_STATE:
-            raise FmuUsageError("fmi2GetFMUstate is not supported by this FMU")
-        # A snapshot: plain data, copied, so the instance can go on without changing it.
-        # A core built before the last parameter set (Initialization Mode) is stale: saved
-        # without it, the restored instance rebuilds it from the saved parameters when
-        # needed, as this one would; with it, restoring would build the core from
-        # parameters that may be refused, and a state this FMU gave out could not be set.
-        fresh = self.core_ready and not self._dirty
-        return {"format": STATE_FORMAT, "model": type(self).__name__,
-                "fmi_state": self.fmi_state, "start_time": self.start_time,
-                "stop_time": self.stop_time, "time": self.time, "values": list(self._v),
-                "core": self.core_state() if fresh else None}
-
-    def _checked_header(self, state):
-        # Every field but the core, converted; raises naming the first bad one.
-        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-            reason = state.get("invalid") if isinstance(state, dict) else None
-            raise FmuUsageError("fmi2SetFMUstate: " + (reason if isinstance(reason, str)
-                                                      else "not a state of this FMU"))
-        if state.get("model") != type(self).__name__:
-            raise FmuUsageError(f"fmi2SetFMUstate: a state of {state.get('model')!r}, "
-                                f"not of {type(self).__name__}")
-        missing = [k for k in ("fmi_state", "start_time", "stop_time", "time", "values", "core")
-                   if k not in state]
-        if missing:
-            raise FmuUsageError(f"fmi2SetFMUstate: the state lacks {', '.join(missing)}")
-        fmi_state = _STATES.get(state["fmi_state"]) if isinstance(state["fmi_state"], str) else None
-        if fmi_state is None:
-            raise FmuUsageError(f"fmi2SetFMUstate: fmi_state = {state['fmi_state']!r} is not one "
-                                f"of {', '.join(_STATES)}")
-        start = check_state_value(state["start_time"], "finite", "start_time")
-        stop = state["stop_time"]
-        if stop is not None:
-            stop = check_state_value(stop, "finite", "stop_time")
-            if stop < start:
-                raise FmuUsageError(f"fmi2SetFMUstate: stop_time = {stop!r} s is before "
-                                    f"start_time = {start!r} s")
-        time = check_state_value(state["time"], "finite", "time")
-        if time < start - time_tolerance(start) or (
-                stop is not None and time > stop + time_tolerance(stop)):
-            raise FmuUsageError(f"fmi2SetFMUstate: time = {time!r} s is outside "
-                                f"[{start!r}, {stop!r}] s")
-        values = state["values"]
-        if not isinstance(values, list) or len(values) != len(self.VARIABLES):
-            raise FmuUsageError(f"fmi2SetFMUstate: values is not a list of "
-                                f"{len(self.VARIABLES)} values (one per variable)")
-        checked = []
-        for var, value in zip(self.VARIABLES, values):
-            kind = {"Integer": int, "Boolean": bool}.get(var.type, float)
-            if isinstance(value, bool) != (kind is bool) or not isinstance(value, (int, float)) \
-                    or (kind is int and not isinstance(value, int)):
-                raise FmuUsageError(f"fmi2SetFMUstate: {var.name} = {value!r} is not "
-                                    f"{'an' if var.type == 'Integer' else 'a'} {var.type}")
-            if var.settable:
-                try:
-                    value = var.coerce(value)
-                except (TypeError, ValueError, OverflowError) as exc:
-                    raise FmuUsageError(f"fmi2SetFMUstate: {exc}") from None
-            elif kind is float:        # outputs: finite, unless the saved step had failed
-                value = check_state_value(value, "real" if fmi_state == STEP_FAILED
-                                          else "finite", var.name)
-            checked.append(value)
-        core = state["core"]
-        needs_core = fmi_state in (STEP, STEP_FAILED, TERMINATED)
-        if core is None and needs_core:
-            raise FmuUsageError(f"fmi2SetFMUstate: a state in {fmi_state} needs its core")
-        if core is not None and not isinstance(core, dict):
-            raise FmuUsageError(f"fmi2SetFMUstate: core = {core!r} is not a dict")
-        return fmi_state, start, stop, time, checked, core
+        return self.save_state()
 
     @fmi_call
     def _set_fmu_state(self, state):
         self._check_log_selection()
-        if not self.CAN_GET_AND_SET_STATE:
-            raise FmuUsageError("fmi2SetFMUstate is not supported by this FMU")
-        fmi_state, start, stop, time, values, core = self._checked_header(state)
-        saved = self.__dict__.copy()     # attributes are replaced below, never mutated
-        try:
-            self._v = list(values)
-            self.start_time, self.stop_time = start, stop
-            self.fmi_state, self.time = fmi_state, time
-            self.core_ready = core is not None
-            self._dirty = not self.core_ready
-            if self.core_ready:
-                self.setup()                         # the core, from the restored parameters
-                self.check_core_state(core)
-                self.restore_core_state(core)
-                self._v = list(values)               # setup() published fresh outputs
-        except Exception:
-            self.__dict__.update(saved)              # a failed restore changes nothing
-            raise
+        self.restore_state(state)
 
     @staticmethod
     def _fmu_state_to_bytes(state):
         # Called on the class by pythonfmu: it must not raise (no instance to protect).
         try:
-            return json.dumps(state, allow_nan=True).encode("utf-8")
+            return serialize_state(state)
         except Exception:
             return b"{}"
 
@@ -709,11 +535,9 @@ class GuardedSlave(Fmi2Slave):
     def _fmu_state_from_bytes(data):
         # Must not raise either; a bad buffer becomes a state that fmi2SetFMUstate refuses.
         try:
-            state = json.loads(bytes(data).decode("utf-8"))
-            return state if isinstance(state, dict) else {"invalid": "not a state of this FMU"}
-
+            return deserialize_state(data)
         except Exception as exc:
-            return {"invalid": f"the bytes are not a serialized state of this FMU ({exc})"}
+            return not_a_state(f"the bytes are not a serialized state of this FMU ({exc})")
 
     # -- convenience for Python users and tests -------------------------------------------
     def set_by_name(self, **values):

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from fmu_support.slave import FmuUsageError
+from fmu_support.fmi_states import FmuUsageError
 
 from .exponential import OutsideDomain
 from .parameters import NONLINEAR_DEFAULT_PARAMETERS, build_nonlinear_plant

@@ -16,8 +16,9 @@ import math
 
 import numpy as np
 
-from fmu_support.slave import (FmuUsageError, GuardedSlave, ResultNotFinite, StepRefused,
-                               check_state_value, time_tolerance)
+from fmu_support.fmi_states import FmuUsageError, ResultNotFinite, StepRefused, time_tolerance
+from fmu_support.saved_state import check_state_value
+from fmu_support.slave import GuardedSlave
 
 from .noise import NoiseGenerator
 from .parameters import DEFAULT_PARAMETERS, build_plant

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from fmu_support.slave import (FmuUsageError, GuardedSlave, StepRefused, check_state_value,
-                               time_tolerance)
+from fmu_support.fmi_states import FmuUsageError, StepRefused, time_tolerance
+from fmu_support.saved_state import check_state_value
+from fmu_support.slave import GuardedSlave
 from fmu_support.variables import check_positive, real_input, real_output, real_parameter
 from table_model.timegrid import whole_multiple
 
