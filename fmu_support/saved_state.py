@@ -14,7 +14,7 @@ gives :class:`fmu_support.slave.GuardedSlave` the snapshot and the restore:
 
 Serialized, a state is its JSON text in UTF-8 (:func:`serialize_state`,
 :func:`deserialize_state`). Nothing here knows pythonfmu: the never-raising
-forms pythonfmu 0.7.0 needs are in :mod:`fmu_support.slave`.
+forms pythonfmu 0.7.0 needs are in :mod:`fmu_support.pythonfmu_070`.
 """
 
 from __future__ import annotations

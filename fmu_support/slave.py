@@ -1,30 +1,15 @@
-"""FMI 2.0 co-simulation state machine and error handling, shared by the FMUs.
+"""FMI 2.0 co-simulation state machine and error policy, shared by the FMUs.
 
 The FMU classes derive from :class:`GuardedSlave` and only provide their
 variable table and three hooks (``setup``, ``step``, and optionally the saved
-state); everything about the FMI call sequence lives here once.
+state); everything about the FMI call sequence lives here once. Following the
+allowed-state masks of FMI 2.0 (as the Modelica Association's Reference-FMUs
+implement them):
 
-What pythonfmu's C layer does with a Python exception (pythonfmu 0.7.0,
-``PySlaveInstance::handle_py_exception``): it logs the exception, returns
-``fmi2Fatal`` and *drops one reference* to the slave instance, its class and
-its log queue, although it keeps using them and drops them again in
-``fmi2FreeInstance``. The next call after an exception then runs on a freed
-object and crashes the host (seen: a segmentation fault in fmpy). So every
-method the C layer calls goes through :func:`fmi_call`, which
-
-- turns ``do_step`` refusals into ``False`` (``fmi2Discard``, the instance
-  stays at the last good communication point), and
-- for any other refused call gives the C layer the references it is about
-  to drop and raises an exception whose text names what was wrong: the caller
-  sees ``fmi2Fatal`` with that text in the log, and the instance stays alive
-  and unchanged, so the host does not crash whatever it calls next.
-
-Only the pythonfmu binary drops those references, so the compensation is only
-made when the C layer created the instance (it passes a ``logger`` argument).
-
-Besides, following the allowed-state masks of FMI 2.0 (as the Modelica
-Association's Reference-FMUs implement them):
-
+- every method the host calls goes through :func:`fmi_call`: a refused step
+  returns ``False`` (``fmi2Discard``, the instance stays at the last good
+  communication point); any other refused call logs its text and raises it
+  (``fmi2Fatal`` with that text), and the instance stays unchanged;
 - getters are refused before ``fmi2EnterInitializationMode``; in
   Initialization Mode they return the initial outputs computed from the
   parameters set so far (recomputed lazily after a set, as the
@@ -35,17 +20,21 @@ Association's Reference-FMUs implement them):
   the "step failed" state: doStep returns fmi2Discard with a message naming the
   output, and only getters, terminate, reset and the saved-state calls are
   allowed from then on;
-- a saved state is checked completely (every field, its type and range)
-  before any of it is taken (:mod:`fmu_support.saved_state`);
-- every log message carries one of the declared log categories, chosen from
-  what the host selected with ``fmi2SetDebugLogging`` (read from the C layer,
-  :mod:`fmu_support.host_logger`): ``logAll`` delivers everything, an unknown
-  category is reported as an error naming it.
+- a value is checked (type, settability, bound) before any of a call's
+  values is stored;
+- saved states are :mod:`fmu_support.saved_state`;
+- every log message carries one of the declared log categories
+  (``logEvents`` for the FMU's notes, a ``logStatus*`` one per status).
+
+The states and the exceptions are :mod:`fmu_support.fmi_states`. What
+pythonfmu 0.7.0's C layer needs on top (keeping the instance alive through an
+exception, the GUID check, the host's log-category selection, never-raising
+state serialization) is :mod:`fmu_support.pythonfmu_070`, reached only through
+the hooks marked ``pythonfmu_070`` below.
 """
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import math
 import numbers
@@ -53,60 +42,37 @@ import numbers
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
+from . import pythonfmu_070
 from .fmi_states import (GET_STATES, INITIALIZATION, INSTANTIATED, STEP, STEP_FAILED,
                          TERMINATED, FmuUsageError, ResultNotFinite, StepRefused)
-from .host_logger import HostLogger
 from .model_description import model_description_element
-from .saved_state import SavedStateMixin, deserialize_state, not_a_state, serialize_state
+from .saved_state import SavedStateMixin
 from .threads import limit_blas_threads
 
 __all__ = ["GuardedSlave", "fmi_call"]
 
 
-def guid_problem(resources):
-    """Text naming a GUID mismatch between this FMU's build and its modelDescription.xml.
+def fmi_call(method):
+    """Decorate a method that pythonfmu's C layer calls: the FMI error policy.
 
-    pythonfmu 0.7.0 does not pass ``fmi2Instantiate``'s ``fmuGUID`` to Python,
-    so the host's GUID cannot be checked. What can be checked: the build wrote
-    the GUID of its modelDescription.xml into ``resources/model_guid.txt``; the
-    modelDescription.xml the host unpacked next to ``resources`` must carry
-    the same one, else the description and the code are from different builds.
+    A ``do_step`` that raises :class:`~fmu_support.fmi_states.StepRefused`
+    returns ``False`` (``fmi2Discard``); one that raises
+    :class:`~fmu_support.fmi_states.ResultNotFinite` also puts the instance in
+    the "step failed" state. Any other exception is a refused call: it is
+    logged and raised as :class:`~fmu_support.fmi_states.FmuUsageError` whose
+    text names the call and what was wrong (for an instance pythonfmu 0.7.0's
+    C layer created, :meth:`fmu_support.pythonfmu_070.CLayer.refusal` delivers
+    the text instead and keeps the instance alive through the raise).
 
     Parameters
     ----------
-    resources : str
-        The resources folder pythonfmu passes to the slave.
+    method : callable
+        A method of :class:`GuardedSlave` named as pythonfmu calls it.
 
     Returns
     -------
-    str or None
-        None if they agree, or if either file is missing (nothing to compare).
+    callable
     """
-    import os
-    from xml.etree.ElementTree import parse
-    try:
-        with open(os.path.join(resources, "model_guid.txt"), encoding="utf-8") as f:
-            built = f.read().strip()
-        described = parse(os.path.join(os.path.dirname(os.path.abspath(resources)),
-                                       "modelDescription.xml")).getroot().get("guid")
-    except (OSError, ValueError, SyntaxError):
-        return None
-    if described == built:
-        return None
-    return (f"fmi2Instantiate: GUID mismatch: modelDescription.xml next to this FMU's resources "
-            f"has guid {described!r}, but this FMU was built with guid {built!r} (the model "
-            f"description and the code are from different builds; use the FMU as built)")
-
-
-def _keep_alive_for_host(slave):
-    # pythonfmu's handle_py_exception decrefs these three objects once more
-    # than it increfed them; give it the references it will drop.
-    for obj in (type(slave), slave, slave.log_queue):
-        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
-
-
-def fmi_call(method):
-    """Decorate a method that pythonfmu's C layer calls (see module docs)."""
 
     @functools.wraps(method)
     def wrapper(self, *args):
@@ -123,24 +89,10 @@ def fmi_call(method):
                     self.log(f"doStep refused: {exc}", Fmi2Status.discard)
                 return False
             text = f"{method.__name__}: " + (str(exc) if isinstance(exc, ValueError) else repr(exc))
-            if not self._hosted:
-                self.log(text, Fmi2Status.error)
-                raise FmuUsageError(text) from None
-            # pythonfmu flushes the log queue into the host's logger callback while the
-            # exception is still pending, which runs Python code with an exception set
-            # (it loses the exception, and can corrupt memory). So the queue is emptied
-            # here and its messages travel in the exception, which pythonfmu logs as
-            # fmi2Fatal with no category; the text is a printf format there, hence the
-            # doubled '%'. When the host selected categories, the C layer drops a
-            # message without one, so then the messages go to the host directly, each
-            # with its category, and the exception text is what the C layer drops.
-            queued = list(self.log_queue)
-            self.log_queue.clear()
-            _keep_alive_for_host(self)
-            if self._deliver_directly(queued, text.replace("%", "%%")):
-                raise FmuUsageError(text.replace("%", "%%")) from None
-            raise FmuUsageError(" | ".join([m.msg for m in queued]
-                                           + [text.replace("%", "%%")])) from None
+            if self._c_layer.hosted:   # pythonfmu_070: keep the instance alive through the raise
+                raise FmuUsageError(self._c_layer.refusal(self, text)) from None
+            self.log(text, Fmi2Status.error)
+            raise FmuUsageError(text) from None
 
     return wrapper
 
@@ -210,14 +162,11 @@ class GuardedSlave(SavedStateMixin, Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._hosted = "logger" in kwargs
-        if self._hosted:
+        self._c_layer = pythonfmu_070.CLayer(kwargs)      # pythonfmu_070: what the C layer needs
+        problem = self._c_layer.instantiation_problem()   # pythonfmu_070: the GUID check
+        if problem:
             # Raised here, the C layer's fmi2Instantiate returns NULL with this text.
-            problem = guid_problem(str(kwargs.get("resources", "")))
-            if problem:
-                raise FmuUsageError(problem)
-        self._host_logger = HostLogger(kwargs.get("logger"), str(kwargs.get("instance_name", "")))
-        self._reported_categories = ()
+            raise FmuUsageError(problem)
         self._dirty = True                # parameters changed since setup() last ran
         # Current value of every variable, indexed by value reference.
         self._v = [v.start if v.settable else (0.0 if v.type == "Real" else
@@ -250,42 +199,13 @@ class GuardedSlave(SavedStateMixin, Fmi2Slave):
         elif category not in self.log_categories:
             raise ValueError(f"log category {category!r} is not declared")
         self._check_log_selection()
-        if "logAll" in self._host_logger.selection()[1]:
-            category = "logAll"
+        category = self._c_layer.category(category)   # pythonfmu_070: logAll delivers all
         super().log(str(msg).replace("%", "%%"), status, category)
 
     def _check_log_selection(self):
         # fmi2SetDebugLogging never reaches Python (and returns OK for any category):
         # report a category this FMU does not have, once per selection.
-        if not self._host_logger.known:
-            return
-        on, selected = self._host_logger.selection()
-        unknown = tuple(c for c in selected if c not in self.log_categories)
-        if not unknown or unknown == self._reported_categories:
-            return
-        self._reported_categories = unknown
-        text = (f"fmi2SetDebugLogging: unknown log categor{'ies' if len(unknown) > 1 else 'y'} "
-                f"{', '.join(repr(c) for c in unknown)} (this FMU has: "
-                f"{', '.join(self.log_categories)}); pythonfmu returned fmi2OK and ignores "
-                f"{'them' if len(unknown) > 1 else 'it'}")
-        if on:
-            self._host_logger.deliver(Fmi2Status.error, "logStatusError", text.replace("%", "%%"))
-
-    def _deliver_directly(self, messages, refusal):
-        # See fmi_call: with categories selected, send the refusal and the messages
-        # queued before it to the host with their categories. False: not possible.
-        host = self._host_logger
-        on, selected = host.selection()
-        if not (on and selected and host.known):
-            return False
-        for m in messages:
-            cat = "logAll" if "logAll" in selected else m.category
-            if cat in selected:
-                host.deliver(m.status, cat, m.msg)
-        cat = "logAll" if "logAll" in selected else "logStatusFatal"
-        if cat in selected:
-            host.deliver(Fmi2Status.fatal, cat, refusal)
-        return True
+        self._c_layer.report_unknown_categories(self.log_categories)   # pythonfmu_070
 
     # -- model description ----------------------------------------------------
     @classmethod
@@ -523,21 +443,10 @@ class GuardedSlave(SavedStateMixin, Fmi2Slave):
         self._check_log_selection()
         self.restore_state(state)
 
-    @staticmethod
-    def _fmu_state_to_bytes(state):
-        # Called on the class by pythonfmu: it must not raise (no instance to protect).
-        try:
-            return serialize_state(state)
-        except Exception:
-            return b"{}"
-
-    @staticmethod
-    def _fmu_state_from_bytes(data):
-        # Must not raise either; a bad buffer becomes a state that fmi2SetFMUstate refuses.
-        try:
-            return deserialize_state(data)
-        except Exception as exc:
-            return not_a_state(f"the bytes are not a serialized state of this FMU ({exc})")
+    # pythonfmu_070: pythonfmu calls these on the class, where an exception cannot be
+    # survived; they never raise (upgraded: serialize_state and deserialize_state).
+    _fmu_state_to_bytes = staticmethod(pythonfmu_070.state_to_bytes)
+    _fmu_state_from_bytes = staticmethod(pythonfmu_070.state_from_bytes)
 
     # -- convenience for Python users and tests -------------------------------------------
     def set_by_name(self, **values):
