@@ -177,7 +177,8 @@ GUID_FILE = "model_guid.txt"
 
 def _record_guid(fmu):
     # pythonfmu passes fmi2Instantiate's fmuGUID to nobody; the slave compares this
-    # copy with the modelDescription.xml next to its resources instead.
+    # copy with the modelDescription.xml next to its resources instead
+    # (fmu_support/pythonfmu_070.py, guid_problem).
     import zipfile
     from xml.etree.ElementTree import fromstring
     with zipfile.ZipFile(fmu, "a") as archive:
