@@ -1,30 +1,15 @@
-"""FMI 2.0 co-simulation state machine and error handling, shared by the FMUs.
+"""FMI 2.0 co-simulation state machine and error policy, shared by the FMUs.
 
 The FMU classes derive from :class:`GuardedSlave` and only provide their
 variable table and three hooks (``setup``, ``step``, and optionally the saved
-state); everything about the FMI call sequence lives here once.
+state); everything about the FMI call sequence lives here once. Following the
+allowed-state masks of FMI 2.0 (as the Modelica Association's Reference-FMUs
+implement them):
 
-What pythonfmu's C layer does with a Python exception (pythonfmu 0.7.0,
-``PySlaveInstance::handle_py_exception``): it logs the exception, returns
-``fmi2Fatal`` and *drops one reference* to the slave instance, its class and
-its log queue, although it keeps using them and drops them again in
-``fmi2FreeInstance``. The next call after an exception then runs on a freed
-object and crashes the host (seen: a segmentation fault in fmpy). So every
-method the C layer calls goes through :func:`fmi_call`, which
-
-- turns ``do_step`` refusals into ``False`` (``fmi2Discard``, the instance
-  stays at the last good communication point), and
-- for any other refused call gives the C layer the references it is about
-  to drop and raises an exception whose text names what was wrong: the caller
-  sees ``fmi2Fatal`` with that text in the log, and the instance stays alive
-  and unchanged, so the host does not crash whatever it calls next.
-
-Only the pythonfmu binary drops those references, so the compensation is only
-made when the C layer created the instance (it passes a ``logger`` argument).
-
-Besides, following the allowed-state masks of FMI 2.0 (as the Modelica
-Association's Reference-FMUs implement them):
-
+- every method the host calls goes through :func:`fmi_call`: a refused step
+  returns ``False`` (``fmi2Discard``, the instance stays at the last good
+  communication point); any other refused call logs its text and raises it
+  (``fmi2Fatal`` with that text), and the instance stays unchanged;
 - getters are refused before ``fmi2EnterInitializationMode``; in
   Initialization Mode they return the initial outputs computed from the
   parameters set so far (recomputed lazily after a set, as the
@@ -35,94 +20,59 @@ Association's Reference-FMUs implement them):
   the "step failed" state: doStep returns fmi2Discard with a message naming the
   output, and only getters, terminate, reset and the saved-state calls are
   allowed from then on;
-- a saved state is checked completely (every field, its type and range)
-  before any of it is taken;
-- every log message carries one of the declared log categories, chosen from
-  what the host selected with ``fmi2SetDebugLogging`` (read from the C layer,
-  :mod:`fmu_support.host_logger`): ``logAll`` delivers everything, an unknown
-  category is reported as an error naming it.
+- a value is checked (type, settability, bound) before any of a call's
+  values is stored;
+- saved states are :mod:`fmu_support.saved_state`;
+- every log message carries one of the declared log categories
+  (``logEvents`` for the FMU's notes, a ``logStatus*`` one per status).
+
+The states and the exceptions are :mod:`fmu_support.fmi_states`. What
+pythonfmu 0.7.0's C layer needs on top (keeping the instance alive through an
+exception, the GUID check, the host's log-category selection, never-raising
+state serialization) is :mod:`fmu_support.pythonfmu_070`, reached only through
+the hooks marked ``pythonfmu_070`` below.
 """
 
 from __future__ import annotations
 
-import ctypes
 import functools
-import json
 import math
 import numbers
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
-from .host_logger import HostLogger
+from . import pythonfmu_070
+from .fmi_states import (GET_STATES, INITIALIZATION, INSTANTIATED, STEP, STEP_FAILED,
+                         TERMINATED, FmuUsageError, ResultNotFinite, StepRefused)
 from .model_description import model_description_element
+from .saved_state import SavedStateMixin
 from .threads import limit_blas_threads
 
-__all__ = ["GuardedSlave", "FmuUsageError", "StepRefused", "ResultNotFinite", "fmi_call",
-           "time_tolerance", "check_state_value", "STATE_ERROR"]
-
-
-class FmuUsageError(ValueError):
-    """An FMI call that is not allowed in the current state or with these values."""
-
-
-class StepRefused(ValueError):
-    """``do_step`` cannot advance; the instance stays at the current time."""
-
-
-class ResultNotFinite(ValueError):
-    """A step gave a non-finite output from finite inputs; the instance is unusable."""
-
-
-def time_tolerance(t):
-    """Tolerance [s] for comparing communication points near time ``t`` [s]."""
-    return 1e-9 * max(1.0, abs(t))
-
-
-def guid_problem(resources):
-    """Text naming a GUID mismatch between this FMU's build and its modelDescription.xml.
-
-    pythonfmu 0.7.0 does not pass ``fmi2Instantiate``'s ``fmuGUID`` to Python,
-    so the host's GUID cannot be checked. What can be checked: the build wrote
-    the GUID of its modelDescription.xml into ``resources/model_guid.txt``; the
-    modelDescription.xml the host unpacked next to ``resources`` must carry
-    the same one, else the description and the code are from different builds.
-
-    Parameters
-    ----------
-    resources : str
-        The resources folder pythonfmu passes to the slave.
-
-    Returns
-    -------
-    str or None
-        None if they agree, or if either file is missing (nothing to compare).
-    """
-    import os
-    from xml.etree.ElementTree import parse
-    try:
-        with open(os.path.join(resources, "model_guid.txt"), encoding="utf-8") as f:
-            built = f.read().strip()
-        described = parse(os.path.join(os.path.dirname(os.path.abspath(resources)),
-                                       "modelDescription.xml")).getroot().get("guid")
-    except (OSError, ValueError, SyntaxError):
-        return None
-    if described == built:
-        return None
-    return (f"fmi2Instantiate: GUID mismatch: modelDescription.xml next to this FMU's resources "
-            f"has guid {described!r}, but this FMU was built with guid {built!r} (the model "
-            f"description and the code are from different builds; use the FMU as built)")
-
-
-def _keep_alive_for_host(slave):
-    # pythonfmu's handle_py_exception decrefs these three objects once more
-    # than it increfed them; give it the references it will drop.
-    for obj in (type(slave), slave, slave.log_queue):
-        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+__all__ = ["GuardedSlave", "fmi_call"]
 
 
 def fmi_call(method):
-    """Decorate a method that pythonfmu's C layer calls (see module docs)."""
+    """Decorate a method that pythonfmu's C layer calls: the FMI error policy.
+
+    A ``do_step`` that raises :class:`~fmu_support.fmi_states.StepRefused`
+    returns ``False`` (``fmi2Discard``); one that raises
+    :class:`~fmu_support.fmi_states.ResultNotFinite` also puts the instance in
+    the "step failed" state. Any other exception is a refused call: it is
+    logged and raised as :class:`~fmu_support.fmi_states.FmuUsageError` whose
+    text names the call and what was wrong (for an instance pythonfmu 0.7.0's
+    C layer created, :meth:`fmu_support.pythonfmu_070.CLayer.refusal` delivers
+    the text instead and keeps the instance alive through the raise).
+
+    Parameters
+    ----------
+    method : callable
+        A method of :class:`GuardedSlave` named as pythonfmu calls it.
+
+    Returns
+    -------
+    callable
+    """
 
     @functools.wraps(method)
     def wrapper(self, *args):
@@ -139,39 +89,13 @@ def fmi_call(method):
                     self.log(f"doStep refused: {exc}", Fmi2Status.discard)
                 return False
             text = f"{method.__name__}: " + (str(exc) if isinstance(exc, ValueError) else repr(exc))
-            if not self._hosted:
-                self.log(text, Fmi2Status.error)
-                raise FmuUsageError(text) from None
-            # pythonfmu flushes the log queue into the host's logger callback while the
-            # exception is still pending, which runs Python code with an exception set
-            # (it loses the exception, and can corrupt memory). So the queue is emptied
-            # here and its messages travel in the exception, which pythonfmu logs as
-            # fmi2Fatal with no category; the text is a printf format there, hence the
-            # doubled '%'. When the host selected categories, the C layer drops a
-            # message without one, so then the messages go to the host directly, each
-            # with its category, and the exception text is what the C layer drops.
-            queued = list(self.log_queue)
-            self.log_queue.clear()
-            _keep_alive_for_host(self)
-            if self._deliver_directly(queued, text.replace("%", "%%")):
-                raise FmuUsageError(text.replace("%", "%%")) from None
-            raise FmuUsageError(" | ".join([m.msg for m in queued]
-                                           + [text.replace("%", "%%")])) from None
+            if self._c_layer.hosted:   # pythonfmu_070: keep the instance alive through the raise
+                raise FmuUsageError(self._c_layer.refusal(self, text)) from None
+            self.log(text, Fmi2Status.error)
+            raise FmuUsageError(text) from None
 
     return wrapper
 
-
-#: Tag of the saved-state format; a state with another tag is refused.
-STATE_FORMAT = "multirate-mpc-fmu/state/1"
-
-# FMI 2.0 co-simulation states (FMI 2.0.4 spec, Sec. 4.2.4), as used here.
-INSTANTIATED = "instantiated"
-INITIALIZATION = "initialization mode"
-STEP = "step mode"
-STEP_FAILED = STATE_ERROR = "step failed"
-TERMINATED = "terminated"
-_STATES = {s: s for s in (INSTANTIATED, INITIALIZATION, STEP, STEP_FAILED, TERMINATED)}
-_GET_STATES = (INITIALIZATION, STEP, STEP_FAILED, TERMINATED)
 
 #: The category of a message of each status (the FMI 2.0 standard categories, and
 #: logEvents for the FMU's own notes: the design summary, warnings at setup).
@@ -179,54 +103,12 @@ _STATUS_CATEGORY = {0: "logEvents", 1: "logStatusWarning", 2: "logStatusDiscard"
                     3: "logStatusError", 4: "logStatusFatal"}
 
 
-def check_state_value(value, kind, name, length=None):
-    """Check one field of a saved state; return it converted, or raise naming it.
-
-    Parameters
-    ----------
-    value : object
-        The field as read from the state.
-    kind : {"real", "finite", "int", "bool", "reals", "finites"}
-        ``real``: a float or int (NaN and infinity allowed); ``finite``: a finite
-        one; ``int``: an int >= 0; ``bool``; ``reals``/``finites``: a list of them.
-    name : str
-        Field name for the message.
-    length : int, optional
-        Required length of a list.
-
-    Raises
-    ------
-    FmuUsageError
-    """
-    def number(x, finite):
-        if isinstance(x, bool) or not isinstance(x, (int, float)):
-            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {x!r} is not a number")
-        x = float(x)
-        if finite and not math.isfinite(x):
-            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {x!r} is not finite")
-        return x
-
-    if kind in ("real", "finite"):
-        return number(value, kind == "finite")
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {value!r} is not an integer >= 0")
-        return value
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise FmuUsageError(f"fmi2SetFMUstate: {name} = {value!r} is not a boolean")
-        return value
-    if not isinstance(value, list) or (length is not None and len(value) != length):
-        want = "a list" if length is None else f"a list of {length}"
-        raise FmuUsageError(f"fmi2SetFMUstate: {name} is not {want} numbers")
-    return [number(x, kind == "finites") for x in value]
-
-
-class GuardedSlave(Fmi2Slave):
+class GuardedSlave(SavedStateMixin, Fmi2Slave):
     """Base of the project's FMUs: variables, FMI state machine, error policy.
 
     Subclasses set the class attributes and implement :meth:`setup` and
-    :meth:`step`.
+    :meth:`step` (and, for saved states, the hooks of
+    :class:`~fmu_support.saved_state.SavedStateMixin`).
 
     Class attributes
     ----------------
@@ -280,14 +162,11 @@ class GuardedSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._hosted = "logger" in kwargs
-        if self._hosted:
+        self._c_layer = pythonfmu_070.CLayer(kwargs)      # pythonfmu_070: what the C layer needs
+        problem = self._c_layer.instantiation_problem()   # pythonfmu_070: the GUID check
+        if problem:
             # Raised here, the C layer's fmi2Instantiate returns NULL with this text.
-            problem = guid_problem(str(kwargs.get("resources", "")))
-            if problem:
-                raise FmuUsageError(problem)
-        self._host_logger = HostLogger(kwargs.get("logger"), str(kwargs.get("instance_name", "")))
-        self._reported_categories = ()
+            raise FmuUsageError(problem)
         self._dirty = True                # parameters changed since setup() last ran
         # Current value of every variable, indexed by value reference.
         self._v = [v.start if v.settable else (0.0 if v.type == "Real" else
@@ -320,42 +199,13 @@ class GuardedSlave(Fmi2Slave):
         elif category not in self.log_categories:
             raise ValueError(f"log category {category!r} is not declared")
         self._check_log_selection()
-        if "logAll" in self._host_logger.selection()[1]:
-            category = "logAll"
+        category = self._c_layer.category(category)   # pythonfmu_070: logAll delivers all
         super().log(str(msg).replace("%", "%%"), status, category)
 
     def _check_log_selection(self):
         # fmi2SetDebugLogging never reaches Python (and returns OK for any category):
         # report a category this FMU does not have, once per selection.
-        if not self._host_logger.known:
-            return
-        on, selected = self._host_logger.selection()
-        unknown = tuple(c for c in selected if c not in self.log_categories)
-        if not unknown or unknown == self._reported_categories:
-            return
-        self._reported_categories = unknown
-        text = (f"fmi2SetDebugLogging: unknown log categor{'ies' if len(unknown) > 1 else 'y'} "
-                f"{', '.join(repr(c) for c in unknown)} (this FMU has: "
-                f"{', '.join(self.log_categories)}); pythonfmu returned fmi2OK and ignores "
-                f"{'them' if len(unknown) > 1 else 'it'}")
-        if on:
-            self._host_logger.deliver(Fmi2Status.error, "logStatusError", text.replace("%", "%%"))
-
-    def _deliver_directly(self, messages, refusal):
-        # See fmi_call: with categories selected, send the refusal and the messages
-        # queued before it to the host with their categories. False: not possible.
-        host = self._host_logger
-        on, selected = host.selection()
-        if not (on and selected and host.known):
-            return False
-        for m in messages:
-            cat = "logAll" if "logAll" in selected else m.category
-            if cat in selected:
-                host.deliver(m.status, cat, m.msg)
-        cat = "logAll" if "logAll" in selected else "logStatusFatal"
-        if cat in selected:
-            host.deliver(Fmi2Status.fatal, cat, refusal)
-        return True
+        self._c_layer.report_unknown_categories(self.log_categories)   # pythonfmu_070
 
     # -- model description ----------------------------------------------------
     @classmethod
@@ -498,7 +348,7 @@ class GuardedSlave(Fmi2Slave):
         return [v[vr] for vr in vrs]
 
     def _prepare_get(self, call):
-        self._require_state(call, *_GET_STATES)
+        self._require_state(call, *GET_STATES)
         if self.fmi_state == INITIALIZATION and (self._dirty or not self.core_ready):
             # The InitialUnknowns: outputs from the parameters set so far.
             self._build_core()
@@ -558,7 +408,7 @@ class GuardedSlave(Fmi2Slave):
     @fmi_call
     def get_string(self, vrs):
         # Guarded like every call: an exception here used to free the instance.
-        self._require_state("fmi2GetString", *_GET_STATES)
+        self._require_state("fmi2GetString", *GET_STATES)
         if len(vrs):
             raise FmuUsageError(f"fmi2GetString: this model has no String variables "
                                 f"(valueReference {vrs[0]!r})")
@@ -583,137 +433,20 @@ class GuardedSlave(Fmi2Slave):
             raise FmuUsageError(f"fmi2SetString: this model has no String variables (vr {vrs[0]})")
 
     # -- saved states (fmi2Get/SetFMUstate, fmi2(De)SerializeFMUstate) --------------------
-    def core_state(self):
-        """The numerical core's dynamic state as JSON-compatible data (subclasses)."""
-        raise NotImplementedError
-
-    def restore_core_state(self, state):
-        """Restore :meth:`core_state` data into a core freshly built by :meth:`setup`.
-
-        ``state`` has passed :meth:`check_core_state`.
-        """
-        raise NotImplementedError
-
-    def check_core_state(self, state):
-        """Check every field of :meth:`core_state` data before anything is restored.
-
-        Raise :class:`FmuUsageError` naming the field (see :func:`check_state_value`).
-        Called with the core built from the state's parameters.
-        """
-        raise NotImplementedError
-
     @fmi_call
     def _get_fmu_state(self):
         self._check_log_selection()
-        if not self.CAN_GET_AND_SET_STATE:
-            raise FmuUsageError("fmi2GetFMUstate is not supported by this FMU")
-        # A snapshot: plain data, copied, so the instance can go on without changing it.
-        # A core built before the last parameter set (Initialization Mode) is stale: saved
-        # without it, the restored instance rebuilds it from the saved parameters when
-        # needed, as this one would; with it, restoring would build the core from
-        # parameters that may be refused, and a state this FMU gave out could not be set.
-        fresh = self.core_ready and not self._dirty
-        return {"format": STATE_FORMAT, "model": type(self).__name__,
-                "fmi_state": self.fmi_state, "start_time": self.start_time,
-                "stop_time": self.stop_time, "time": self.time, "values": list(self._v),
-                "core": self.core_state() if fresh else None}
-
-    def _checked_header(self, state):
-        # Every field but the core, converted; raises naming the first bad one.
-        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-            reason = state.get("invalid") if isinstance(state, dict) else None
-            raise FmuUsageError("fmi2SetFMUstate: " + (reason if isinstance(reason, str)
-                                                      else "not a state of this FMU"))
-        if state.get("model") != type(self).__name__:
-            raise FmuUsageError(f"fmi2SetFMUstate: a state of {state.get('model')!r}, "
-                                f"not of {type(self).__name__}")
-        missing = [k for k in ("fmi_state", "start_time", "stop_time", "time", "values", "core")
-                   if k not in state]
-        if missing:
-            raise FmuUsageError(f"fmi2SetFMUstate: the state lacks {', '.join(missing)}")
-        fmi_state = _STATES.get(state["fmi_state"]) if isinstance(state["fmi_state"], str) else None
-        if fmi_state is None:
-            raise FmuUsageError(f"fmi2SetFMUstate: fmi_state = {state['fmi_state']!r} is not one "
-                                f"of {', '.join(_STATES)}")
-        start = check_state_value(state["start_time"], "finite", "start_time")
-        stop = state["stop_time"]
-        if stop is not None:
-            stop = check_state_value(stop, "finite", "stop_time")
-            if stop < start:
-                raise FmuUsageError(f"fmi2SetFMUstate: stop_time = {stop!r} s is before "
-                                    f"start_time = {start!r} s")
-        time = check_state_value(state["time"], "finite", "time")
-        if time < start - time_tolerance(start) or (
-                stop is not None and time > stop + time_tolerance(stop)):
-            raise FmuUsageError(f"fmi2SetFMUstate: time = {time!r} s is outside "
-                                f"[{start!r}, {stop!r}] s")
-        values = state["values"]
-        if not isinstance(values, list) or len(values) != len(self.VARIABLES):
-            raise FmuUsageError(f"fmi2SetFMUstate: values is not a list of "
-                                f"{len(self.VARIABLES)} values (one per variable)")
-        checked = []
-        for var, value in zip(self.VARIABLES, values):
-            kind = {"Integer": int, "Boolean": bool}.get(var.type, float)
-            if isinstance(value, bool) != (kind is bool) or not isinstance(value, (int, float)) \
-                    or (kind is int and not isinstance(value, int)):
-                raise FmuUsageError(f"fmi2SetFMUstate: {var.name} = {value!r} is not "
-                                    f"{'an' if var.type == 'Integer' else 'a'} {var.type}")
-            if var.settable:
-                try:
-                    value = var.coerce(value)
-                except (TypeError, ValueError, OverflowError) as exc:
-                    raise FmuUsageError(f"fmi2SetFMUstate: {exc}") from None
-            elif kind is float:        # outputs: finite, unless the saved step had failed
-                value = check_state_value(value, "real" if fmi_state == STEP_FAILED
-                                          else "finite", var.name)
-            checked.append(value)
-        core = state["core"]
-        needs_core = fmi_state in (STEP, STEP_FAILED, TERMINATED)
-        if core is None and needs_core:
-            raise FmuUsageError(f"fmi2SetFMUstate: a state in {fmi_state} needs its core")
-        if core is not None and not isinstance(core, dict):
-            raise FmuUsageError(f"fmi2SetFMUstate: core = {core!r} is not a dict")
-        return fmi_state, start, stop, time, checked, core
+        return self.save_state()
 
     @fmi_call
     def _set_fmu_state(self, state):
         self._check_log_selection()
-        if not self.CAN_GET_AND_SET_STATE:
-            raise FmuUsageError("fmi2SetFMUstate is not supported by this FMU")
-        fmi_state, start, stop, time, values, core = self._checked_header(state)
-        saved = self.__dict__.copy()     # attributes are replaced below, never mutated
-        try:
-            self._v = list(values)
-            self.start_time, self.stop_time = start, stop
-            self.fmi_state, self.time = fmi_state, time
-            self.core_ready = core is not None
-            self._dirty = not self.core_ready
-            if self.core_ready:
-                self.setup()                         # the core, from the restored parameters
-                self.check_core_state(core)
-                self.restore_core_state(core)
-                self._v = list(values)               # setup() published fresh outputs
-        except Exception:
-            self.__dict__.update(saved)              # a failed restore changes nothing
-            raise
+        self.restore_state(state)
 
-    @staticmethod
-    def _fmu_state_to_bytes(state):
-        # Called on the class by pythonfmu: it must not raise (no instance to protect).
-        try:
-            return json.dumps(state, allow_nan=True).encode("utf-8")
-        except Exception:
-            return b"{}"
-
-    @staticmethod
-    def _fmu_state_from_bytes(data):
-        # Must not raise either; a bad buffer becomes a state that fmi2SetFMUstate refuses.
-        try:
-            state = json.loads(bytes(data).decode("utf-8"))
-            return state if isinstance(state, dict) else {"invalid": "not a state of this FMU"}
-
-        except Exception as exc:
-            return {"invalid": f"the bytes are not a serialized state of this FMU ({exc})"}
+    # pythonfmu_070: pythonfmu calls these on the class, where an exception cannot be
+    # survived; they never raise (upgraded: serialize_state and deserialize_state).
+    _fmu_state_to_bytes = staticmethod(pythonfmu_070.state_to_bytes)
+    _fmu_state_from_bytes = staticmethod(pythonfmu_070.state_from_bytes)
 
     # -- convenience for Python users and tests -------------------------------------------
     def set_by_name(self, **values):
