@@ -491,6 +491,7 @@ def _sweep(args, argv):
     if study.engine == "fmu":
         blobs = fmu_blobs(*_sweep_fmus(study, args))
         from dataclasses import replace
+
         # The build of the FMUs the --fmus build chose: the linear plant's, else the
         # controller's (the nonlinear plant is pythonfmu in every build).
         shown = blobs[0].get("linear", blobs[1])

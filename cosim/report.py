@@ -26,11 +26,10 @@ import math
 import os
 from pathlib import Path
 
-from plant_fmu.parameters import PLANT_MODELS
-
 from cosim.paper.claims import PAPER, claim
 from cosim.paper.scenarios import SCENARIOS
 from cosim.studies.stats import conclusions
+from plant_fmu.parameters import PLANT_MODELS
 
 __all__ = ["claims_table", "write_report", "update_readme", "settings_of", "mixed_settings",
            "describe_settings", "interpretations_table", "robustness_section",

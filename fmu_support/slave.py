@@ -43,8 +43,8 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
 from . import pythonfmu_070
-from .fmi_states import (GET_STATES, INITIALIZATION, INSTANTIATED, STEP, STEP_FAILED,
-                         TERMINATED, FmuUsageError, ResultNotFinite, StepRefused)
+from .fmi_states import (GET_STATES, INITIALIZATION, INSTANTIATED, STEP, STEP_FAILED, TERMINATED,
+                         FmuUsageError, ResultNotFinite, StepRefused)
 from .model_description import model_description_element
 from .saved_state import SavedStateMixin
 from .threads import limit_blas_threads

@@ -27,8 +27,9 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
-                    VALVE_FLOW_PLUS)
+from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY,
+                               VALVE_FLOW_MINUS, VALVE_FLOW_PLUS)
+
 from .exponential import OutsideDomain, StepSizeTooSmall, integrate
 from .simulator import MAX_STEP, TIME_TOLERANCE, DelayLine, step_events
 

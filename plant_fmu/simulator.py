@@ -17,7 +17,7 @@ import numpy as np
 
 from table_model.discretization import c2d_zoh
 from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY,
-                    continuous_matrices)
+                               continuous_matrices)
 
 __all__ = ["DelayLine", "PlantSimulator", "step_events", "TIME_TOLERANCE", "MAX_PIECE", "MAX_STEP"]
 

@@ -14,8 +14,8 @@ nothing here imports pythonfmu.
 
 from __future__ import annotations
 
-from fmu_support.variables import (Variable, check_nonnegative, check_values, in_range,
-                                   real_input, real_output, real_parameter)
+from fmu_support.variables import (Variable, check_nonnegative, check_values, in_range, real_input,
+                                   real_output, real_parameter)
 from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, SENSOR_NOISE_STD,
                                TRANSPORT_DELAY)
 

@@ -40,18 +40,17 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
 from cosim.host.fmi import ExtractedFmu
+from cosim.host.fmus import run_cosim
 from cosim.host.inprocess import run_inprocess
 from cosim.host.interface import PLANT_OUTPUTS
-from cosim.host.fmus import run_cosim
-from cosim.paper.scenarios import SCENARIOS, Pulse
 from cosim.host.schedule import Schedule
-from dataclasses import replace
-
+from cosim.paper.scenarios import SCENARIOS, Pulse
 from fmu_build.catalogue import CATALOGUE, NativeSources
 from fmu_build.native_build import build_native_all, build_native_fmu
 from fmu_build.python_build import build_all

@@ -23,15 +23,14 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fmu_build.catalogue import build_folder  # noqa: E402
 from cosim.studies.definition import study_from_dict  # noqa: E402
 from cosim.studies.sweep import connect, fmu_blobs, run_study  # noqa: E402
+from fmu_build.catalogue import controller_fmu, fmu_path, plant_fmu  # noqa: E402
 
 #: Runs per measurement at --scale 1: about 10-15 s of work with one worker each.
 RUNS = {"pythonfmu": 200, "native": 1600, "inprocess": 200}
@@ -61,10 +60,10 @@ def main(argv=None):
                         help="measurements of each engine and cluster size; the best counts "
                              "(default 2)")
     args = parser.parse_args(argv)
-    engines = {"pythonfmu": ("fmu", fmu_blobs(build_folder("python") / "PneumaticIsolationTable.fmu",
-                                             build_folder("python") / "MultirateMPCController.fmu")),
-               "native": ("fmu", fmu_blobs(build_folder("native") / "PneumaticIsolationTable.fmu",
-                                          build_folder("native") / "MultirateMPCController.fmu")),
+    plant, controller = plant_fmu("linear").model, controller_fmu().model
+    engines = {"pythonfmu": ("fmu", fmu_blobs(fmu_path(plant, "python"),
+                                             fmu_path(controller, "python"))),
+               "native": ("fmu", fmu_blobs(fmu_path(plant, "native"), fmu_path(controller, "native"))),
                "inprocess": ("inprocess", None)}
     rates = {}
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as folder:

@@ -8,7 +8,6 @@ Usage: python scripts/build_fmus.py [--out DIR] [--controller-n N] [--no-native]
 
 import argparse
 import sys
-
 from pathlib import Path
 
 from fmu_build.catalogue import CATALOGUE, DEFAULT_OUTPUT, controller_fmu, rate_transition_fmu

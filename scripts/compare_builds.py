@@ -16,12 +16,11 @@ import sys
 
 import numpy as np
 
-from cosim.host.fmus import run_cosim
-from cosim.host.fmus import FmuPair
-from fmu_build.catalogue import build_folder
+from cosim.host.fmus import FmuPair, run_cosim
 from cosim.paper.scenarios import SCENARIOS
+from fmu_build.catalogue import build_folder, controller_fmu, plant_fmu
 
-PLANT, CONTROLLER = "PneumaticIsolationTable", "MultirateMPCController"
+PLANT, CONTROLLER = plant_fmu("linear").model, controller_fmu().model
 TOLERANCE = 1e-9
 
 

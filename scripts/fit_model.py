@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from controller_fmu.design import lq_gain, paper_weights  # noqa: E402
 from table_model.discretization import augment_delay, c2d_zoh, delay_steps  # noqa: E402
 from table_model.model import (DEFAULT_COEFFICIENTS, TRANSPORT_DELAY,  # noqa: E402
-                             PlantCoefficients, continuous_matrices, infer_mass)
+                               PlantCoefficients, continuous_matrices, infer_mass)
 
 #: The seven coefficients the gains determine (m only scales a force, it is not in the gains).
 FITTED = ("k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u")

@@ -13,8 +13,8 @@ from controller_fmu.controller import MultirateController
 from controller_fmu.parameters import settings_from_parameters
 from controller_fmu.slave import MultirateMPCController
 from cosim.host.fmi import ExtractedFmu, FmuInstance
-from cosim.host.inprocess import run_inprocess
 from cosim.host.fmus import run_cosim
+from cosim.host.inprocess import run_inprocess
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.python_build import build_fmu

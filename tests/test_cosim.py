@@ -10,14 +10,13 @@ import textwrap
 import numpy as np
 import pytest
 
-from cosim.cli import parse_settings, UsageError
+from cosim.cli import UsageError, parse_settings
 from cosim.host.fmi import FmuCallError
+from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.inprocess import run_inprocess
-from cosim.host.fmus import run_cosim
-from cosim.host.fmus import FmuPair
+from cosim.host.schedule import Schedule
 from cosim.paper.runner import run_scenario
 from cosim.paper.scenarios import SCENARIOS
-from cosim.host.schedule import Schedule
 from helpers import run_python
 
 

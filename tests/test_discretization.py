@@ -9,9 +9,8 @@ import pytest
 from scipy.linalg import expm, matrix_balance
 from scipy.signal import cont2discrete
 
-from table_model.discretization import augment_delay, c2d_zoh, delay_steps
+from table_model.discretization import augment_delay, c2d_zoh, delay_steps, expm_balanced
 from table_model.model import continuous_matrices
-from table_model.discretization import expm_balanced
 
 # The paper's published gains (Sec. 5.1.1 and 5.1.2) and their weights.
 F1 = [-5.36e-1, 6.59e-3, 1.39e-8, 2.96e-7, 8.03e-1]

@@ -6,13 +6,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from matplotlib.collections import PolyCollection
+from test_claims import (GOOD_C, GOOD_P, experiment, impulse, kalman_result, pulse_result,
+                         single_rate)
 
 from cosim.paper import figures
 from cosim.paper.claims import evaluate
 from cosim.paper.metrics import CONVERGENCE_BAND
 from table_model.model import VALVE_FLOW_MINUS, VALVE_FLOW_PLUS
-from test_claims import (GOOD_C, GOOD_P, experiment, impulse, kalman_result, pulse_result,
-                         single_rate)
 
 LEVELS_1E4 = {VALVE_FLOW_MINUS * 1e4, 0.0, VALVE_FLOW_PLUS * 1e4}
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cosim.paper.metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time,
-                           estimation_variance_ratio, final_value, last_switch, peak, rmse)
+                                 estimation_variance_ratio, final_value, last_switch, peak, rmse)
 
 DT = 0.005
 TIME = np.arange(1001) * DT                    # 0 ... 5 s on the plant's grid

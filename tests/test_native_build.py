@@ -11,10 +11,10 @@ from xml.etree.ElementTree import fromstring
 
 import numpy as np
 import pytest
+from test_native_fmi import Native
 
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import build_native_fmu
-from test_native_fmi import Native
 
 REPO = Path(__file__).resolve().parents[1]
 NATIVE = ["PneumaticIsolationTable", "RateTransition"]

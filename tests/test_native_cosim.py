@@ -13,12 +13,11 @@ import numpy as np
 import pytest
 
 from cosim.host.fmi import ExtractedFmu
-from cosim.host.fmus import run_cosim
-from cosim.host.fmus import FmuPair
-from cosim.paper.runner import run_scenario
-from fmu_build.catalogue import build_of_description as fmu_build
-from cosim.paper.scenarios import SCENARIOS
+from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.schedule import Schedule
+from cosim.paper.runner import run_scenario
+from cosim.paper.scenarios import SCENARIOS
+from fmu_build.catalogue import build_of_description as fmu_build
 
 REPO = Path(__file__).resolve().parents[1]
 HOST = REPO / "tests" / "c_host" / "host.c"

@@ -5,15 +5,15 @@ as commands of their own; n = 3 repeats each command over two outputs."""
 import numpy as np
 import pytest
 from fmpy import read_model_description
+from test_controller_fmu import check_against_brute_force
+from test_native_controller import measurement
 
 from cosim.host.fmi import ExtractedFmu, FmuInstance
 from cosim.host.fmus import run_cosim
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import CATALOGUE
-from fmu_build.python_build import build_fmu
 from fmu_build.native_build import build_native_fmu
-from test_controller_fmu import check_against_brute_force
-from test_native_controller import measurement
+from fmu_build.python_build import build_fmu
 
 SIX = [f"U[{j}]" for j in range(1, 7)]
 OUTPUTS = tuple(SIX) + ("u", "J", "V", "dV", "branch", "iterations", "measurement_ok",

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from table_model.discretization import c2d_zoh
-from table_model.model import (DEFAULT_COEFFICIENTS, conserved_air_weights, continuous_matrices,
-                             steady_state_per_air_mass)
-from plant_fmu.noise import MASK64, NoiseGenerator, splitmix64
 from test_discretization import assert_accurate_zoh, reference_zoh
 from test_native_fmi import Native
+
+from plant_fmu.noise import MASK64, NoiseGenerator, splitmix64
+from table_model.discretization import c2d_zoh
+from table_model.model import (DEFAULT_COEFFICIENTS, conserved_air_weights, continuous_matrices,
+                               steady_state_per_air_mass)
 
 SHARED = Path(__file__).resolve().parents[1] / "fmu_support" / "native"
 
@@ -129,6 +129,7 @@ def test_c_zoh_refuses_what_it_cannot_compute(dense):
 
 def test_saved_state_serialization_and_reset_are_bit_identical(native_fmus, tmp_path):
     import ctypes
+
     from fmpy.fmi2 import fmi2FMUstate
     path = native_fmus["PneumaticIsolationTable"]
     params = {"sensor_noise": True, "seed": 9, "L": 0.0177}

@@ -5,12 +5,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from table_model.model import DEFAULT_COEFFICIENTS, VALVE_FLOW_MINUS, VALVE_FLOW_PLUS
 from plant_fmu import PlantSimulator
-from table_model.model import continuous_matrices
 from plant_fmu.nonlinear import (DEFAULT_NONLINEAR_PARAMETERS, DomainError, NonlinearParameters,
-                                 NonlinearPlantSimulator, derive_parameters, jacobian,
-                                 orifice_flow, rhs, valve_command)
+                                 NonlinearPlantSimulator, derive_parameters, jacobian, orifice_flow,
+                                 rhs, valve_command)
+from table_model.model import (DEFAULT_COEFFICIENTS, VALVE_FLOW_MINUS, VALVE_FLOW_PLUS,
+                               continuous_matrices)
 
 G1P = VALVE_FLOW_PLUS
 

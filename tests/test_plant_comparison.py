@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 
 from cosim.paper.plant_comparison import (CASES, FIGURE, LINEAR_MODEL, NONLINEAR_MODEL, NUMBERS,
-                                    PlantComparisonError, compare_plants, departure,
-                                    figure, write_outputs)
+                                          PlantComparisonError, compare_plants, departure, figure,
+                                          write_outputs)
 from fmu_build.python_build import build_all
-from table_model.model import (DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
-                             VALVE_FLOW_PLUS, continuous_matrices)
 from plant_fmu.nonlinear import (DEFAULT_NONLINEAR_PARAMETERS, NonlinearPlantSimulator,
                                  derive_parameters)
 from plant_fmu.parameters import NONLINEAR_DEFAULT_PARAMETERS
 from plant_fmu.simulator import PlantSimulator
+from table_model.model import (DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,
+                               VALVE_FLOW_PLUS, continuous_matrices)
 
 STOP, STEP = 3.0, 0.005
 TAU_V = DEFAULT_NONLINEAR_PARAMETERS.tau_v
@@ -228,6 +228,7 @@ def test_outputs_are_a_png_and_the_numbers(result, tmp_path):
 
 def test_script_writes_both_files_and_names_missing_fmus(plant_fmus, tmp_path, capsys):
     import importlib.util
+
     from fmu_build.python_build import REPO
     spec = importlib.util.spec_from_file_location("compare_plants",
                                                   REPO / "scripts" / "compare_plants.py")

@@ -9,9 +9,9 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from helpers import STATE, run_fmu, run_python
-from table_model.model import BALL_DROP_IMPULSE, VALVE_FLOW_PLUS
 from plant_fmu import NoisySensors, PlantSimulator
 from plant_fmu.noise import NoiseGenerator
+from table_model.model import BALL_DROP_IMPULSE, VALVE_FLOW_PLUS
 
 MEAS = tuple(f"{n}_meas" for n in STATE)
 CONTRACT_PARAMETERS = ("L", "k_m", "c_m", "Ae_m", "k_pz", "g_a", "g_b", "b_u", "m", "sensor_noise",

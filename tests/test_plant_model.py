@@ -7,8 +7,8 @@ import pytest
 from scipy.linalg import null_space
 
 from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, PlantCoefficients,
-                             conserved_air_weights, continuous_matrices, infer_mass,
-                             steady_state_per_air_mass)
+                               conserved_air_weights, continuous_matrices, infer_mass,
+                               steady_state_per_air_mass)
 
 
 def test_eigenvalues_integrator_5_4_hz_pair_and_fast_pole():

@@ -14,11 +14,11 @@ import pytest
 
 from controller_fmu.interpretations import INTERPRETATIONS
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
-from cosim.report import (README_END, README_START, ReportError, claims_table,
-                          interpretations_table, update_readme, write_report)
 from cosim.host.fmus import FmuPair
 from cosim.paper.runner import provenance, run_scenario
 from cosim.paper.scenarios import SCENARIOS
+from cosim.report import (README_END, README_START, ReportError, claims_table,
+                          interpretations_table, update_readme, write_report)
 
 README = f"# Title\n\nbefore\n\n{README_START}\n| old table |\n{README_END}\n\nafter\n"
 

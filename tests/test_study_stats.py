@@ -7,8 +7,8 @@ import pytest
 from scipy import stats
 
 from cosim.studies.stats import (StudyStatsError, conclusions, mean_interval, paired_difference,
-                               paired_share_interval, share_interval, summarize,
-                               summarize_cell, verdict, wilson_interval)
+                                 paired_share_interval, share_interval, summarize, summarize_cell,
+                                 verdict, wilson_interval)
 
 
 def row(cell, method, seed, rmse=1e-5, convergence_time=0.5, switches=10, peak=1e-3,

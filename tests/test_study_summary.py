@@ -14,8 +14,8 @@ import pytest
 from matplotlib.collections import PolyCollection
 from scipy import stats
 
-from cosim.studies import figures as study_figures
 from cosim.report import robustness_section, write_report
+from cosim.studies import figures as study_figures
 from cosim.studies.definition import study_from_dict
 from cosim.studies.stats import summarize
 from cosim.studies.summary import subgrids, write_summary

@@ -26,13 +26,13 @@ import pytest
 
 from cosim.cli import main
 from cosim.host.fmi import ExtractedFmu
-from cosim.host.inprocess import run_inprocess
 from cosim.host.fmus import run_cosim
+from cosim.host.inprocess import run_inprocess
 from cosim.paper.metrics import convergence_time
 from cosim.studies.definition import StudyError, load_study, study_from_dict
 from cosim.studies.store import ResultsStore
-from fmu_build.catalogue import build_folder, plant_fmu
 from cosim.studies.sweep import FmuBlob, plan_runs
+from fmu_build.catalogue import build_folder, plant_fmu
 
 BIN = Path(sys.executable).parent
 PLANT, CONTROLLER = "PneumaticIsolationTable", "MultirateMPCController"

@@ -12,13 +12,13 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv, validate_tree
 
+from cosim.export.systems import (closed_loop_cases, export_systems, jacobi_delay,
+                                  system_parameters, write_ssp)
 from cosim.host.fmi import ExtractedFmu
 from cosim.host.fmus import run_cosim
+from cosim.host.schedule import Schedule
 from cosim.paper.metrics import convergence_time, rmse
 from cosim.paper.scenarios import SCENARIOS
-from cosim.host.schedule import Schedule
-from cosim.export.systems import (closed_loop_cases, export_systems, jacobi_delay, system_parameters,
-                           write_ssp)
 from helpers import run_python
 
 IMPULSE = {c.key: c for c in SCENARIOS["impulse"].cases}

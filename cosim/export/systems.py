@@ -28,11 +28,10 @@ from pathlib import Path
 from xml.dom import minidom
 from xml.etree.ElementTree import Element, SubElement, tostring
 
-from fmu_build.catalogue import controller_fmu, plant_fmu, rate_transition_fmu
-from fmu_support.model_description import format_real
-
 from cosim.host.interface import MEASUREMENTS
 from cosim.paper.scenarios import SCENARIOS
+from fmu_build.catalogue import controller_fmu, plant_fmu, rate_transition_fmu
+from fmu_support.model_description import format_real
 
 __all__ = ["closed_loop_cases", "jacobi_delay", "system_parameters", "bound_parameters",
            "write_ssp", "write_osp", "export_systems", "SSP_NAME", "OSP_DEFAULT_CASE"]
@@ -385,8 +384,8 @@ def write_osp(folder, plant_fmu, controller_fmu, rate_transition_fmu):
     dict
         ``{(scenario, case key, run): path of its OspSystemStructure.xml}``.
     """
-    from cosim.host.interface import controller_outputs
     from cosim.host.fmi import ExtractedFmu
+    from cosim.host.interface import controller_outputs
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for f in (plant_fmu, controller_fmu, rate_transition_fmu):

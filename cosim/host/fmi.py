@@ -319,7 +319,7 @@ class FmuInstance:
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:
-            from fmpy.logging import addLoggerProxy   # formats printf-style messages
+            from fmpy.logging import addLoggerProxy  # formats printf-style messages
             addLoggerProxy(ctypes.byref(self._callbacks))
         except Exception:  # pragma: no cover - proxy missing on exotic platforms
             pass

@@ -13,8 +13,8 @@ import numpy as np
 
 from table_model.model import DEFAULT_COEFFICIENTS, steady_state_per_air_mass
 
-from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time,
-                      estimation_variance_ratio, final_value, last_switch, peak, rmse, switches)
+from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time, estimation_variance_ratio,
+                      final_value, last_switch, peak, rmse, switches)
 
 __all__ = ["evaluate", "claim", "fewer_by_chance", "PAPER", "SIGNIFICANCE"]
 

@@ -22,8 +22,8 @@ import numpy as np  # noqa: E402
 
 from table_model.model import VALVE_FLOW_MINUS, VALVE_FLOW_PLUS  # noqa: E402
 
-from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time,  # noqa: E402
-                      last_switch, rmse)
+from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time, last_switch,  # noqa: E402
+                      rmse)
 
 __all__ = ["draw", "build", "save_figure", "VALVE_LEVELS", "LANE_HEIGHT"]
 

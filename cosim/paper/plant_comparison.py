@@ -35,23 +35,24 @@ from pathlib import Path
 
 import numpy as np
 
-from table_model.model import PlantCoefficients, VALVE_FLOW_MINUS, conserved_air_weights
-from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
-from plant_fmu.parameters import physical_parameters
-
 from cosim.host.fmi import ExtractedFmu
 from cosim.host.fmus import run_cosim
 from cosim.host.interface import parameter_starts
-from .scenarios import Pulse
 from cosim.host.schedule import Schedule
+from fmu_build.catalogue import plant_fmu
+from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
+from plant_fmu.parameters import physical_parameters
+from table_model.model import VALVE_FLOW_MINUS, PlantCoefficients, conserved_air_weights
+
+from .scenarios import Pulse
 
 __all__ = ["ComparisonCase", "CASES", "LINEAR_MODEL", "NONLINEAR_MODEL", "compare_plants",
            "departure", "air_added_linear", "air_added_nonlinear",
            "fmu_parameters", "figure", "draw", "write_outputs", "summary_lines", "FIGURE",
            "NUMBERS", "PlantComparisonError"]
 
-LINEAR_MODEL = "PneumaticIsolationTable"
-NONLINEAR_MODEL = "PneumaticIsolationTableNonlinear"
+LINEAR_MODEL = plant_fmu("linear").model
+NONLINEAR_MODEL = plant_fmu("nonlinear").model
 #: File names written by :func:`write_outputs`.
 FIGURE, NUMBERS = "large_signals.png", "departure.json"
 _STATE = ("z", "dz", "p_a", "p_b")

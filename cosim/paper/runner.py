@@ -202,7 +202,7 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
         ``out / scenario.name`` cannot be written; nothing is left behind and
         the previous results there are kept.
     """
-    from .claims import evaluate          # claims and figures import this module
+    from .claims import evaluate  # claims and figures import this module
     from .figures import draw
 
     if engine not in ENGINES:

@@ -11,9 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from controller_fmu.design import paper_weights
-from table_model.model import VALVE_FLOW_PLUS
-
 from cosim.host.schedule import Schedule
+from table_model.model import VALVE_FLOW_PLUS
 
 __all__ = ["Pulse", "Case", "Scenario", "SCENARIOS", "weights", "EXPERIMENT_THRESHOLD"]
 

@@ -63,11 +63,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
-from plant_fmu.parameters import PLANT_MODELS
-
 from cosim.host.engines import ENGINES
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import BUILDS
+from plant_fmu.parameters import PLANT_MODELS
 
 __all__ = ["Study", "SubGrid", "StudyError", "METRICS", "DERIVED", "ENGINES", "BUILDS",
            "PLANT_AXIS", "load_study", "study_from_dict", "short_form", "parse_value", "SIGMAS"]

@@ -38,6 +38,7 @@ from matplotlib.patches import Patch  # noqa: E402
 from controller_fmu.variables import VARIABLES as CONTROLLER_VARIABLES  # noqa: E402
 from cosim.paper.figures import _COLORS, _STYLES, save_figure  # noqa: E402
 from plant_fmu.variables import LINEAR_VARIABLES, NONLINEAR_VARIABLES  # noqa: E402
+
 from .stats import CONVENTIONAL, PROPOSED  # noqa: E402
 
 __all__ = ["line_figure", "verdict_map", "save", "parameter_label", "METRIC_AXES",

@@ -79,7 +79,7 @@ from pathlib import Path
 from plant_fmu.parameters import PLANT_MODELS
 
 from . import figures as study_figures
-from .stats import (CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize)
+from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize
 
 __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "INTERVALS"]
 

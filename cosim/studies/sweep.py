@@ -397,6 +397,7 @@ def dask_setup(worker):
 
 def _quiet_dask():
     import dask
+
     # The cluster's own log lines (a restarted worker, a closing comm) are not the
     # user's business: the sweep reports what matters in one line.
     dask.config.set({"distributed.logging.distributed": "error",
