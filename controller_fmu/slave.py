@@ -21,7 +21,8 @@ from table_model.timegrid import whole_multiple
 from .controller import MultirateController, on_output_grid
 from .laws import Decision
 from .parameters import settings_from_parameters
-from .variables import DEFAULT_PARAMETERS, MEAS_BOUND, MEASURED, METHODS, N_BUILT, VARIABLES
+from .variables import (DEFAULT_PARAMETERS, MEAS_BOUND, MEASURED, METHODS, N_BUILT,
+                        NATIVE_CONSTANTS, VARIABLES)
 
 __all__ = ["MultirateMPCController", "N_BUILT"]
 
@@ -29,6 +30,8 @@ class MultirateMPCController(GuardedSlave):
     """Multirate discrete-valued MPC of the pneumatic isolation table (paper Sec. 4-6)."""
 
     VARIABLES = VARIABLES
+    #: Facts of the core the native build's C code needs (generated into its config.h).
+    NATIVE_CONSTANTS = NATIVE_CONSTANTS
     MODEL_DESCRIPTION = (
         "Multirate discrete-valued model predictive controller: measures every T_y, commands "
         f"the valve flow in {{G1-, 0, G1+}} for each T_u (outputs U[1]..U[{N_BUILT}]), by the "

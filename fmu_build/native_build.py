@@ -5,8 +5,14 @@ class attributes that fmu_support/slave.py turns into modelDescription.xml):
 
 - ``config.h``: ``MODEL_IDENTIFIER``, ``MODEL_GUID``, ``N_VARIABLES``, one
   ``VR_<name>`` enumerator per variable and the variable table (type,
-  causality, variability, start value, bound, standard check), plus the build
-  options as ``FMU_OPTION_<NAME>`` macros;
+  causality, variability, start value, bound and the variable's complete
+  :class:`~fmu_support.variables.Check`: kind, bounds, open flags, allowed
+  values and its text, which the layer applies to every set), the build
+  options as ``FMU_OPTION_<NAME>`` macros, and the constants the C code shares
+  with the Python build: ``FMU_CONST_TIME_RTOL`` (:data:`table_model.timegrid.
+  TIME_RTOL`, for every model) and the slave class's ``NATIVE_CONSTANTS``
+  (numbers as ``#define FMU_CONST_<NAME>``, lists of texts as constant string
+  tables ``FMU_CONST_<NAME>[]`` with ``FMU_CONST_<NAME>_LENGTH``);
 - ``modelDescription.xml``: written by :mod:`fmu_support.model_description`
   from the same table, then marked as native: ``needsExecutionTool="false"``,
   ``canNotUseMemoryManagementFunctions="false"`` (the C code allocates through
@@ -41,13 +47,17 @@ from .catalogue import CATALOGUE, REPO, build_folder, native_models
 from .python_build import GUID_FILE, _write_options
 
 __all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "available",
-           "C_FLAGS", "HEADERS"]
+           "C_FLAGS", "HEADERS", "LAYER_SOURCES", "SOURCE_FILES"]
 
 DEFAULT_NATIVE_OUTPUT = build_folder("native")
 NATIVE_DIR = REPO / "fmu_support" / "native"
 #: The layer's files copied into every FMU's sources/ (FMI headers: BSD, Modelica Association).
 HEADERS = ("fmu_model.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
-LAYER_SOURCES = ("fmi2Functions.c",)
+#: The layer's compilation units (the FMI layer, the shared helpers).
+LAYER_SOURCES = ("fmi2Functions.c", "fmu_util.c")
+#: Every compilation unit of a native FMU, as ``<SourceFiles>`` lists them (the model's
+#: other C files are included by its model.c).
+SOURCE_FILES = LAYER_SOURCES + ("model.c",)
 C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared")
 GENERATION_TOOL = "multirate-mpc-fmu native_build.py (C99, system C compiler)"
 
@@ -65,13 +75,25 @@ def _missing_sources(spec):
 
 # -- the variable table, read from the Python slave ----------------------------------------
 
-def _check_kind(var):
-    from fmu_support.variables import check_finite, check_nonnegative, check_positive
-    known = {check_finite: "FMU_CHECK_FINITE", check_nonnegative: "FMU_CHECK_NONNEGATIVE",
-             check_positive: "FMU_CHECK_POSITIVE"}
-    if var.check is None:
-        return "FMU_CHECK_NONE"
-    return known.get(var.check, "FMU_CHECK_MODEL")
+def _check_of(var):
+    """The variable's :class:`~fmu_support.variables.Check` as data, or None."""
+    check = var.check
+    if check is None:
+        return None
+    if check.kind not in ("finite", "range", "one_of"):
+        raise ValueError(f"variable {var.name}: no native form of the check kind {check.kind!r}")
+    return {"kind": check.kind, "lo": float(check.lo), "hi": float(check.hi),
+            "lo_open": bool(check.lo_open), "hi_open": bool(check.hi_open),
+            "values": [float(x) for x in check.values], "text": check.text}
+
+
+def _constants(cls):
+    """The constants generated into config.h: TIME_RTOL and the class's NATIVE_CONSTANTS."""
+    from table_model.timegrid import TIME_RTOL
+    own = dict(getattr(cls, "NATIVE_CONSTANTS", {}))
+    if "TIME_RTOL" in own:
+        raise ValueError(f"{cls.__name__}.NATIVE_CONSTANTS: TIME_RTOL is the layer's own")
+    return {"TIME_RTOL": TIME_RTOL, **own}
 
 
 def describe_here(module, model):
@@ -94,7 +116,7 @@ def describe_here(module, model):
     cs.set("needsExecutionTool", "false")         # nothing but the binary itself
     cs.set("canNotUseMemoryManagementFunctions", "false")
     files = SubElement(cs, "SourceFiles")
-    for name in ("fmi2Functions.c", "model.c"):
+    for name in SOURCE_FILES:
         SubElement(files, "File", {"name": name})
     root.set("guid", "{00000000-0000-0000-0000-000000000000}")
     root.set("guid", "{" + str(uuid.uuid5(_GUID_NAMESPACE, tostring(root, encoding="unicode")))
@@ -105,11 +127,11 @@ def describe_here(module, model):
                       "causality": var.causality, "variability": var.variability,
                       "start": (float(var.start) if var.start is not None else 0.0),
                       "bound": var.bound or 0.0, "allow_nonfinite": bool(var.allow_nonfinite),
-                      "check": _check_kind(var)})
+                      "check": _check_of(var)})
     return {"xml": tostring(root, encoding="unicode"), "table": table,
             "categories": list(cls.log_categories), "guid": root.get("guid"),
             "variable_step": bool(cls.VARIABLE_STEP_SIZE),
-            "state": bool(cls.CAN_GET_AND_SET_STATE)}
+            "state": bool(cls.CAN_GET_AND_SET_STATE), "constants": _constants(cls)}
 
 
 def _options_of(path):
@@ -155,8 +177,60 @@ def _c_double(x):
     return repr(x) if ("e" in repr(x) or "." in repr(x)) else repr(x) + ".0"
 
 
+def _c_limit(x):
+    """A bound of a range check: a double, or +-HUGE_VAL (no bound)."""
+    x = float(x)
+    if math.isinf(x):
+        return "HUGE_VAL" if x > 0 else "(-HUGE_VAL)"
+    return _c_double(x)
+
+
 def _c_string(text):
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A C string literal of ``text``: ASCII as it is, other bytes (UTF-8) as octal escapes."""
+    out = []
+    for byte in text.encode("utf-8"):
+        ch = chr(byte)
+        if ch in '"\\?':                  # '?': no trigraph can form
+            out.append("\\" + ch)
+        elif 32 <= byte < 127:
+            out.append(ch)
+        else:
+            out.append(f"\\{byte:03o}")
+    return '"' + "".join(out) + '"'
+
+
+_C_CHECK_KIND = {None: "FMU_CHECK_NONE", "finite": "FMU_CHECK_FINITE",
+                 "range": "FMU_CHECK_RANGE", "one_of": "FMU_CHECK_ONE_OF"}
+
+
+def _c_check(check, max_values):
+    """The initializer of an FmuCheck (fmu_model.h)."""
+    if check is None:
+        return "{ FMU_CHECK_NONE, 0.0, 0.0, 0, 0, 0, { 0.0 }, NULL }"
+    values = ", ".join(_c_double(x) for x in check["values"]) or "0.0"
+    assert len(check["values"]) <= max_values
+    return (f"{{ {_C_CHECK_KIND[check['kind']]}, {_c_limit(check['lo'])}, "
+            f"{_c_limit(check['hi'])}, {int(check['lo_open'])}, {int(check['hi_open'])}, "
+            f"{len(check['values'])}, {{ {values} }}, {_c_string(check['text'])} }}")
+
+
+def _c_constant(model, name, value):
+    """config.h lines of one generated constant ``FMU_CONST_<name>``."""
+    if not name.isidentifier() or not name.isupper():
+        raise ValueError(f"{model}: constant name {name!r} is not an upper-case C identifier")
+    ident = f"FMU_CONST_{name}"
+    if type(value) is int:
+        return [f"#define {ident} {value}"]
+    if type(value) is float:
+        return [f"#define {ident} {_c_double(value)}"]
+    if isinstance(value, (list, tuple)) and all(isinstance(t, str) for t in value):
+        rows = ",\n".join(f"    {_c_string(t)}" for t in value)
+        return [f"#define {ident}_LENGTH {len(value)}",
+                f"static const char *const {ident}[{max(len(value), 1)}] FMU_CONST_UNUSED = {{",
+                rows if value else "    NULL",
+                "};"]
+    raise ValueError(f"{model}: constant {name} = {value!r}: only int, float and lists of "
+                     f"str can be generated")
 
 
 def config_header(spec, data):
@@ -165,6 +239,7 @@ def config_header(spec, data):
     lines = [f"/* config.h of {spec.model}: generated by fmu_build/native_build.py from the "
              f"variable table of {spec.module}; do not edit. */",
              "#ifndef FMU_CONFIG_H", "#define FMU_CONFIG_H", "",
+             "#include <math.h>   /* HUGE_VAL: a range check without a bound */", "",
              f"#define MODEL_IDENTIFIER {_c_string(spec.model)}",
              f"#define MODEL_GUID {_c_string(data['guid'])}",
              f"#define N_VARIABLES {len(table)}",
@@ -172,6 +247,12 @@ def config_header(spec, data):
              f"#define FMU_CAN_GET_AND_SET_STATE {int(data['state'])}", ""]
     for name, value in sorted(data["options"].items()):
         lines.append(f"#define FMU_OPTION_{name} {value}")
+    lines += ["", "/* Constants shared with the Python build (NATIVE_CONSTANTS of the slave "
+              "class; TIME_RTOL: table_model.timegrid). */",
+              "#if defined(__GNUC__)", "#define FMU_CONST_UNUSED __attribute__((unused))",
+              "#else", "#define FMU_CONST_UNUSED", "#endif"]
+    for name, value in data["constants"].items():
+        lines += _c_constant(spec.model, name, value)
     lines += ["", "enum {"]
     seen = set()
     for vr, var in enumerate(table):
@@ -180,8 +261,12 @@ def config_header(spec, data):
             raise ValueError(f"{spec.model}: two variables map to the C name {ident}")
         seen.add(ident)
         lines.append(f"    {ident} = {vr},")
-    lines += ["};", "", "/* name, unit, type, causality, variability, start, bound, "
-              "allow_nonfinite, check */", "#define FMU_VARIABLE_TABLE \\"]
+    max_values = max([len(v["check"]["values"]) for v in table if v["check"]] + [1])
+    lines += ["};", "", "/* The most allowed values of a one-of check (FmuCheck.values). */",
+              f"#define FMU_CHECK_MAX_VALUES {max_values}", "",
+              "/* name, unit, type, causality, variability, start, bound, allow_nonfinite, "
+              "check { kind, lo, hi, lo_open, hi_open, n_values, values, text } */",
+              "#define FMU_VARIABLE_TABLE \\"]
     enum = {"Real": "FMU_REAL", "Integer": "FMU_INTEGER", "Boolean": "FMU_BOOLEAN",
             "parameter": "FMU_PARAMETER", "input": "FMU_INPUT", "output": "FMU_OUTPUT",
             "local": "FMU_LOCAL", "fixed": "FMU_FIXED", "tunable": "FMU_TUNABLE",
@@ -193,7 +278,7 @@ def config_header(spec, data):
         rows.append(f"    {{ {_c_string(var['name'])}, {unit}, {enum[var['type']]}, "
                     f"{enum[var['causality']]}, {enum[var['variability']]}, "
                     f"{_c_double(var['start'])}, {_c_double(var['bound'])}, "
-                    f"{int(var['allow_nonfinite'])}, {var['check']} }}")
+                    f"{int(var['allow_nonfinite'])}, {_c_check(var['check'], max_values)} }}")
     lines.append(", \\\n".join(rows))
     lines += ["", "#endif /* FMU_CONFIG_H */", ""]
     return "\n".join(lines)
@@ -207,7 +292,7 @@ def compile_binary(sources_dir, output, extra_flags=(), compiler=None):
     Parameters
     ----------
     sources_dir : path-like
-        Folder with fmi2Functions.c, model.c and the headers.
+        Folder with the compilation units of :data:`SOURCE_FILES` and the headers.
     output : path-like
         The ``.so`` to write.
     extra_flags : sequence of str
@@ -218,7 +303,7 @@ def compile_binary(sources_dir, output, extra_flags=(), compiler=None):
     sources_dir = Path(sources_dir)
     cc = compiler or os.environ.get("CC", "cc")
     cmd = [cc, *C_FLAGS, *extra_flags, "-I", str(sources_dir), "-o", str(output),
-           str(sources_dir / "fmi2Functions.c"), str(sources_dir / "model.c"), "-lm"]
+           *(str(sources_dir / name) for name in SOURCE_FILES), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"compiling {output} failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")

@@ -2,9 +2,10 @@
 decisions against the pythonfmu FMU through fmpy, its refusals, saved states, reset,
 and a sanitizer build driven through legal and illegal calls.
 
-The C numerics are also compiled, with tests/native_controller/harness.c, into a
-small shared library loaded by ctypes, so that the design matrices can be compared
-one by one with controller_fmu.design and controller_fmu.estimator.
+The C numerics are also compiled from the native FMU's own sources (with its
+generated config.h and the layer's fmu_util.c), with tests/native_controller/harness.c,
+into a small shared library loaded by ctypes, so that the design matrices can be
+compared one by one with controller_fmu.design and controller_fmu.estimator.
 """
 
 import ctypes
@@ -14,6 +15,7 @@ import shutil
 import subprocess
 import zipfile
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -28,8 +30,6 @@ from cosim.host.schedule import Schedule
 from table_model.model import DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, PlantCoefficients
 
 REPO = Path(__file__).resolve().parents[1]
-NATIVE = REPO / "controller_fmu" / "native"
-SHARED = REPO / "fmu_support" / "native"
 HERE = Path(__file__).resolve().parent / "native_controller"
 LA_MAX, NMAX = 20, 8
 LAYOUT = (("A", (4, 4)), ("B", (4,)), ("At", (LA_MAX, LA_MAX)), ("Bt", (LA_MAX,)),
@@ -44,12 +44,16 @@ MISMATCH = PlantCoefficients(b_u=DEFAULT_COEFFICIENTS.b_u * 0.8, c_m=DEFAULT_COE
 # -- the design, through the ctypes harness ---------------------------------------------------
 
 @pytest.fixture(scope="module")
-def harness(tmp_path_factory):
-    lib = tmp_path_factory.mktemp("native_controller") / "harness.so"
+def harness(tmp_path_factory, native_fmus):
+    folder = tmp_path_factory.mktemp("native_controller")
+    with zipfile.ZipFile(native_fmus["MultirateMPCController"]) as z:
+        z.extractall(folder / "fmu")
+    sources = folder / "fmu" / "sources"       # config.h: the generated constants
+    lib = folder / "harness.so"
     subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
-                    "-I", str(NATIVE), "-I", str(SHARED), "-o", str(lib), str(SHARED / "dense.c"),
-                    str(NATIVE / "linalg.c"), str(NATIVE / "design.c"), str(HERE / "harness.c"),
-                    "-lm"], check=True)
+                    "-I", str(sources), "-o", str(lib),
+                    *(str(sources / f) for f in ("dense.c", "linalg.c", "design.c", "fmu_util.c")),
+                    str(HERE / "harness.c"), "-lm"], check=True)
     return ctypes.CDLL(str(lib))
 
 
@@ -431,10 +435,12 @@ def test_sanitizer_build_survives_legal_and_illegal_calls(native_controller, tmp
     guid = read_model_description(str(native_controller)).guid
     sources = tmp_path / "fmu" / "sources"
     exe = tmp_path / "driver"
+    units = [f.get("name") for f in ElementTree.parse(tmp_path / "fmu" / "modelDescription.xml")
+             .getroot().find("CoSimulation/SourceFiles")]
     subprocess.run(["cc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror",
                     "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
                     "-I", str(sources), "-o", str(exe), str(HERE / "sanitizer_driver.c"),
-                    str(sources / "fmi2Functions.c"), str(sources / "model.c"), "-lm"],
+                    *(str(sources / name) for name in units), "-lm"],
                    check=True)
     env = {"PATH": os.environ.get("PATH", ""), "ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0",
            "UBSAN_OPTIONS": "print_stacktrace=1"}

@@ -9,55 +9,6 @@
 
 #include "design.h"
 
-CTL_API void ctl_repr(double x, char *buf, size_t size)
-{
-    if (isnan(x)) { snprintf(buf, size, "nan"); return; }
-    if (isinf(x)) { snprintf(buf, size, x > 0 ? "inf" : "-inf"); return; }
-    if (x == 0.0) { snprintf(buf, size, signbit(x) ? "-0.0" : "0.0"); return; }
-    char e[40];
-    int p;
-    for (p = 1; p <= 17; p++) {
-        snprintf(e, sizeof e, "%.*e", p - 1, x);
-        if (strtod(e, NULL) == x) break;
-    }
-    /* e = [-]d[.ddd]e(+|-)XX: the digits and the decimal exponent */
-    char digits[20];
-    int nd = 0, neg = (e[0] == '-');
-    const char *c = e + neg;
-    for (; *c && *c != 'e'; c++)
-        if (*c >= '0' && *c <= '9') digits[nd++] = *c;
-    digits[nd] = '\0';
-    int exp10 = atoi(c + 1);
-    while (nd > 1 && digits[nd - 1] == '0') digits[--nd] = '\0';
-    char out[64];
-    int k = 0;
-    if (neg) out[k++] = '-';
-    if (exp10 >= -4 && exp10 < 16) {
-        if (exp10 < 0) {
-            out[k++] = '0'; out[k++] = '.';
-            for (int i = 0; i < -exp10 - 1; i++) out[k++] = '0';
-            for (int i = 0; i < nd; i++) out[k++] = digits[i];
-        } else {
-            for (int i = 0; i <= exp10; i++) out[k++] = i < nd ? digits[i] : '0';
-            out[k++] = '.';
-            if (nd > exp10 + 1)
-                for (int i = exp10 + 1; i < nd; i++) out[k++] = digits[i];
-            else
-                out[k++] = '0';
-        }
-        out[k] = '\0';
-    } else {
-        out[k++] = digits[0];
-        if (nd > 1) {
-            out[k++] = '.';
-            for (int i = 1; i < nd; i++) out[k++] = digits[i];
-        }
-        out[k] = '\0';
-        snprintf(out + k, sizeof out - (size_t)k, "e%c%02d", exp10 < 0 ? '-' : '+', abs(exp10));
-    }
-    snprintf(buf, size, "%s", out);
-}
-
 /* max |R_ij| / sqrt(|S_ii S_jj|): a residual that does not care about units. */
 static double scaled_residual(int n, const la_mat *R, const la_mat *S)
 {
@@ -411,13 +362,13 @@ CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t
     }
     for (int j = 0; j < 4 + in->d; j++)
         if (!(isfinite(in->q[j]) && in->q[j] >= 0.0)) {
-            ctl_repr(in->q[j], a, sizeof a);
+            fmu_repr(in->q[j], a, sizeof a);
             snprintf(why, why_size, "q[%d] = %s must be finite and >= 0 (Q positive "
                      "semidefinite)", j + 1, a);
             return 1;
         }
     if (!(isfinite(in->R) && in->R > 0.0)) {
-        ctl_repr(in->R, a, sizeof a);
+        fmu_repr(in->R, a, sizeof a);
         snprintf(why, why_size, "R = %s must be > 0", a);
         return 1;
     }
@@ -426,7 +377,7 @@ CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t
     D->N = 4 + in->d;
     if (c2d(&in->coeffs, in->T_u, D)) {
         char a[32];
-        ctl_repr(in->T_u, a, sizeof a);
+        fmu_repr(in->T_u, a, sizeof a);
         snprintf(why, why_size, "the ZOH model of the design coefficients over T_u = %s s is "
                  "not finite; check k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u", a);
         return 1;

@@ -12,12 +12,17 @@
 
 #include <stddef.h>
 
+#include "fmu_model.h"   /* config.h (FMU_CONST_*), fmu_repr */
 #include "linalg.h"
 
 /* Largest n = T_y / T_u any build supports (N_BUILT is 4, 6 or 8). */
 #define CTL_NMAX 8
-/* Largest number of delay states: q has 20 entries, 4 of them physical. */
-#define CTL_DMAX (LA_MAX - 4)
+/* Largest number of delay states: q has N_Q entries (controller_fmu.variables.N_Q,
+ * generated into config.h), 4 of them physical; the matrices hold them all. */
+#if FMU_CONST_N_Q > LA_MAX || FMU_CONST_N_Q < 5
+#error "N_Q (controller_fmu/variables.py) must be in 5 .. LA_MAX (table_model/native/dense.h)"
+#endif
+#define CTL_DMAX (FMU_CONST_N_Q - 4)
 
 /* The design model (Eq. 1): the seven coefficients the controller has as parameters. */
 typedef struct {
@@ -57,16 +62,14 @@ typedef struct {
     double kalman_residual;
 } CtlDesign;
 
-/* Largest acceptable scaled residual of a Riccati or Lyapunov solution. */
-#define CTL_RESIDUAL_TOLERANCE 1e-8
+/* Largest acceptable scaled residual of a Riccati or Lyapunov solution
+ * (controller_fmu.design.RESIDUAL_TOLERANCE, generated into config.h). */
+#define CTL_RESIDUAL_TOLERANCE FMU_CONST_RESIDUAL_TOLERANCE
 
 /* Compute the design. Returns 0, or nonzero with `why` saying what is wrong. */
 CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_size);
 
 /* x' M x over the first n entries. */
 CTL_API double ctl_quadratic(int n, const la_mat *M, const double *x);
-
-/* Python's repr() of a float (shortest round-trip digits), for messages. */
-CTL_API void ctl_repr(double x, char *buf, size_t size);
 
 #endif /* CTL_DESIGN_H */

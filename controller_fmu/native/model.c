@@ -8,8 +8,15 @@
  * ModelData, so a saved FMU state is a byte copy.
  *
  * The numerics are compiled into this translation unit (their functions static),
- * so that the FMU's sources stay two files for any host: fmi2Functions.c and
- * this one.
+ * so that the model is one compilation unit for any host, beside the layer's.
+ *
+ * Every single-value check (method, the interpretations, G_minus < 0, ...) is
+ * generated into config.h from controller_fmu/variables.py and applied by the
+ * layer whenever a value is set (and to every value of a saved state); setup()
+ * checks only what depends on several parameters, in the words of
+ * ControllerSettings.validate and the slave. The constants shared with the
+ * Python core (N_Q, the method texts, the residual tolerance) are generated too
+ * (FMU_CONST_*), and the measurement bounds are read from the variable table.
  */
 #if defined(__GNUC__)
 #define CTL_API static __attribute__((unused))
@@ -39,34 +46,18 @@
 #error "N_BUILT must be in 1 .. CTL_NMAX"
 #endif
 
-#define N_Q 20
+#define N_Q FMU_CONST_N_Q          /* entries of q; design.h checks it against LA_MAX */
 #define CONVENTIONAL 1
 #define GRADIENT 2
 #define EXACT 3
 #define HIST_MAX (CTL_DMAX + CTL_NMAX)
 
-static const char *const METHOD_TEXT[4] = {
-    "", "conventional switching law (Eq. 19-20)",
-    "multirate MPC, the paper's gradient search (Steps 1-5)",
-    "multirate MPC, exact search over all 3^n sequences"};
-
-static const char *const STEP4_TEXT =
-    "must be 1 (every element u[k'] .. u[k'+n-1] of U (the paper's j = 1..n-1 read as a typo)) "
-    "or 2 (only u[k'+1] .. u[k'+n-1], the paper's j = 1..n-1 literally: the first command "
-    "u[k'] keeps the value Steps 2-3 gave it)";
-static const char *const GAIN_TEXT =
-    "must be 1 (the measurement-period (T_y-periodic, lifted) equation: A_2^n and the process "
-    "noise summed over the n input periods between corrections) or 2 (Eq. 24 as written, with "
-    "A = A_2 (the T_u model) and R_v once, although the filter corrects only every "
-    "n = T_y / T_u model steps)";
-static const char *const INIT_TEXT =
-    "must be 1 (the equilibrium x = 0 as prior before the first measurement (the table is "
-    "assumed at rest)) or 2 (no prior: the first finite measurement is taken as the estimate; "
-    "the filter runs from there)";
-
-static const char *const MEAS_NAME[4] = {"z", "dz", "p_a", "p_b"};
-static const char *const MEAS_UNIT[4] = {"m", "m/s", "Pa", "Pa"};
-static const double MEAS_BOUND[4] = {1.0, 100.0, 1e7, 1e7};
+/* controller_fmu.variables.METHODS by method number (0: none). */
+static const char *method_text(int method)
+{
+    return (method >= 1 && method < FMU_CONST_METHOD_TEXT_LENGTH) ? FMU_CONST_METHOD_TEXT[method]
+                                                                 : "";
+}
 
 struct ModelData {
     int ready;                      /* model_setup succeeded */
@@ -94,44 +85,27 @@ void model_set_start_values(ModelData *m)
     m->measurement_ok = 1;
 }
 
-const char *model_check_value(unsigned int vr, double value)
-{
-    switch (vr) {
-    case VR_method:
-        return (value == 1.0 || value == 2.0 || value == 3.0) ? NULL : "must be one of [1, 2, 3]";
-    case VR_G_minus:
-        return value < 0.0 ? NULL : "must be < 0";
-    case VR_step4_range:
-        return (value == 1.0 || value == 2.0) ? NULL : STEP4_TEXT;
-    case VR_kalman_gain:
-        return (value == 1.0 || value == 2.0) ? NULL : GAIN_TEXT;
-    case VR_kalman_init:
-        return (value == 1.0 || value == 2.0) ? NULL : INIT_TEXT;
-    default:
-        return NULL;
-    }
-}
-
-/* table_model.discretization.delay_steps: d with L = d dt, or -1. */
+/* table_model.discretization.delay_steps: d with L = d dt (fmu_whole_multiple), or -1;
+ * also -1 beyond 1e6 periods (no count here may be that large). */
 static long delay_steps(double L, double dt)
 {
-    if (!(isfinite(dt) && dt > 0.0) || !(isfinite(L) && L >= 0.0)) return -1;
-    double ratio = L / dt, d = nearbyint(ratio);
-    if (fabs(ratio - d) > 1e-9 * fmax(1.0, ratio) || d > 1e6) return -1;
+    long long d;
+    if (!fmu_whole_multiple(L, dt, &d) || d > 1000000) return -1;
     return (long)d;
 }
 
 static void delay_text(char *why, size_t size, const char *prefix, double L, double dt)
 {
     char a[40], b[40];
-    ctl_repr(L, a, sizeof a);
-    ctl_repr(dt, b, sizeof b);
+    fmu_repr(L, a, sizeof a);
+    fmu_repr(dt, b, sizeof b);
     snprintf(why, size, "%sdelay L = %s s is not an integer multiple of the period %s s "
              "(L / period = %.6g)", prefix, a, b, L / dt);
 }
 
-/* The checks of the Python build (slave.setup, ControllerSettings.validate, design)
- * and the design itself. fmu may be NULL (no log). */
+/* The joint checks of the Python build (slave.setup, ControllerSettings.validate,
+ * design; each value alone has passed its generated check in the layer) and the
+ * design itself. fmu may be NULL (no log). */
 static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, size_t size)
 {
     char a[40], b[40];
@@ -148,30 +122,16 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
     double h = T_step != 0.0 ? T_step : T_y;
     long per_period = delay_steps(T_y, h);
     if (per_period < 0 || (T_step != 0.0 && delay_steps(T_u, T_step) < 0)) {
-        ctl_repr(T_step, a, sizeof a);
-        ctl_repr(T_u, b, sizeof b);
+        fmu_repr(T_step, a, sizeof a);
+        fmu_repr(T_u, b, sizeof b);
         snprintf(why, size, "T_step = %s s must divide T_u = %s s (and so T_y), or be 0 to "
                  "step every T_y", a, b);
         return 1;
     }
-    /* ControllerSettings.validate */
-    if (model_check_value(VR_method, v[VR_method])) {
-        snprintf(why, size, "method = %d must be one of 1 (%s), 2 (%s), 3 (%s)", method,
-                 METHOD_TEXT[1], METHOD_TEXT[2], METHOD_TEXT[3]);
-        return 1;
-    }
-    static const unsigned int interp_vr[3] = {VR_step4_range, VR_kalman_gain, VR_kalman_init};
-    static const char *const interp_name[3] = {"step4_range", "kalman_gain", "kalman_init"};
-    for (int k = 0; k < 3; k++) {
-        const char *problem = model_check_value(interp_vr[k], v[interp_vr[k]]);
-        if (problem) {
-            snprintf(why, size, "%s = %d %s", interp_name[k], (int)v[interp_vr[k]], problem);
-            return 1;
-        }
-    }
+    /* ControllerSettings.validate: what depends on several parameters */
     long n = delay_steps(T_y, T_u);
-    ctl_repr(T_y, a, sizeof a);
-    ctl_repr(T_u, b, sizeof b);
+    fmu_repr(T_y, a, sizeof a);
+    fmu_repr(T_u, b, sizeof b);
     if (n < 0) {
         snprintf(why, size, "T_y = %s s must be a positive integer multiple of T_u = %s s", a, b);
         return 1;
@@ -201,29 +161,6 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
         snprintf(why + k, size - k, " (T_u)");
         return 1;
     }
-    if (!(v[VR_G_plus] > 0.0)) {
-        ctl_repr(v[VR_G_plus], a, sizeof a);
-        snprintf(why, size, "G_plus = %s kg/s must be > 0", a);
-        return 1;
-    }
-    if (!(v[VR_G_minus] < 0.0)) {
-        ctl_repr(v[VR_G_minus], a, sizeof a);
-        snprintf(why, size, "G_minus = %s kg/s must be < 0", a);
-        return 1;
-    }
-    for (int j = 0; j < 4; j++) {
-        double re = v[VR_R_e_1_ + j], rv = v[VR_R_v_1_ + j];
-        if (!(isfinite(re) && re > 0.0)) {
-            ctl_repr(re, a, sizeof a);
-            snprintf(why, size, "R_e[%d] = %s must be finite and > 0", j + 1, a);
-            return 1;
-        }
-        if (!(isfinite(rv) && rv >= 0.0)) {
-            ctl_repr(rv, a, sizeof a);
-            snprintf(why, size, "R_v[%d] = %s must be finite and >= 0", j + 1, a);
-            return 1;
-        }
-    }
     /* design() */
     long d_extra = delay_steps(extra, T_u);
     if (d_extra < 0) {
@@ -231,7 +168,7 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
         return 1;
     }
     if (d_plant + d_extra < 1) {
-        ctl_repr(L + extra, a, sizeof a);
+        fmu_repr(L + extra, a, sizeof a);
         snprintf(why, size, "the augmented model needs a delay of at least one input period "
                  "(L + extra_delay = %s s, T_u = %s s)", a, b);
         return 1;
@@ -272,7 +209,7 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
             k += (size_t)snprintf(F + k, sizeof F - k, "%s%.3e", j ? " " : "", m->D.F[j]);
         snprintf(F + k, sizeof F - k, "]");
         fmu_log(fmu, FMU_LOG_EVENTS, "design: %s; n = %d, d = %d; F = %s; closed-loop spectral "
-                "radius %.6f; scaled residuals: Riccati %.1e, Lyapunov %.1e", METHOD_TEXT[method],
+                "radius %.6f; scaled residuals: Riccati %.1e, Lyapunov %.1e", method_text(method),
                 m->n, m->d, F, m->D.radius, m->D.riccati_residual, m->D.lyapunov_residual);
     }
     return 0;
@@ -286,11 +223,11 @@ static void check_experiment(FmuInstance *fmu, const ModelData *m)
     double start_time = fmu_start_time(fmu), stop = fmu_stop_time(fmu, &defined);
     double h = m->step_size;
     if (!defined) return;
-    double steps = (stop - start_time) / h;
-    if (fabs(steps - round(steps)) > 1e-9 * fmax(1.0, steps)) {
+    if (!fmu_whole_multiple(stop - start_time, h, NULL)) {
+        double steps = (stop - start_time) / h;
         char a[40], b[40];
-        ctl_repr(stop, a, sizeof a);
-        ctl_repr(h, b, sizeof b);
+        fmu_repr(stop, a, sizeof a);
+        fmu_repr(h, b, sizeof b);
         fmu_log(fmu, FMU_LOG_WARNING, "stopTime = %s s is not startTime + a multiple of the "
                 "step size %s s (this FMU accepts no other step size): the last step that can "
                 "be made ends at %.6g s, a step to stopTime will be refused", a, b,
@@ -366,10 +303,10 @@ FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, dou
                             char *why, size_t why_size)
 {
     double H = m->step_size;
-    if (fabs(h - H) > 1e-9 * fmax(1.0, fabs(H))) {
+    if (fabs(h - H) > fmu_time_tolerance(H)) {
         char a[40], b[40];
-        ctl_repr(h, a, sizeof a);
-        ctl_repr(H, b, sizeof b);
+        fmu_repr(h, a, sizeof a);
+        fmu_repr(H, b, sizeof b);
         if (m->steps_per_period > 1)
             snprintf(why, why_size, "communicationStepSize = %s s must equal T_step = %s s "
                      "(T_step is set)", a, b);
@@ -383,8 +320,8 @@ FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, dou
         double y[4];
         int ok = 1;
         for (int i = 0; i < 4; i++) {
-            double raw = v[VR_z_meas + i];
-            y[i] = (raw >= -MEAS_BOUND[i] && raw <= MEAS_BOUND[i]) ? raw : NAN;
+            double raw = v[VR_z_meas + i], bound = fmu_variable(VR_z_meas + i)->bound;
+            y[i] = (raw >= -bound && raw <= bound) ? raw : NAN;
             if (!isfinite(y[i])) ok = 0;
         }
         decide(m, y, ok, v[VR_dV_threshold]);
@@ -394,13 +331,14 @@ FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, dou
             bad[0] = '\0';
             for (int i = 0; i < 4; i++) {
                 if (isfinite(y[i])) continue;
+                const FmuVariable *meas = fmu_variable(VR_z_meas + i);
                 double raw = v[VR_z_meas + i];
-                ctl_repr(raw, r, sizeof r);
-                k += (size_t)snprintf(bad + k, sizeof bad - k, "%s%s_meas = %s", k ? ", " : "",
-                                      MEAS_NAME[i], r);
+                fmu_repr(raw, r, sizeof r);
+                k += (size_t)snprintf(bad + k, sizeof bad - k, "%s%s = %s", k ? ", " : "",
+                                      meas->name, r);
                 if (isfinite(raw) && k < sizeof bad)
-                    k += (size_t)snprintf(bad + k, sizeof bad - k, " (beyond |%s_meas| <= %g %s)",
-                                          MEAS_NAME[i], MEAS_BOUND[i], MEAS_UNIT[i]);
+                    k += (size_t)snprintf(bad + k, sizeof bad - k, " (beyond |%s| <= %g %s)",
+                                          meas->name, meas->bound, meas->unit);
                 if (k >= sizeof bad) k = sizeof bad - 1;
             }
             fmu_log(fmu, FMU_LOG_WARNING, "t = %.6g s: %s; valves closed until the next "

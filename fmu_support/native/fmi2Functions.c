@@ -1,8 +1,8 @@
 /*
  * fmi2Functions.c: the one FMI 2.0 co-simulation layer of the project's native FMUs.
  *
- * Everything about the FMI call sequence lives here; a model (model.c) only
- * provides the functions of fmu_model.h. Design (after the Modelica
+ * Everything about the FMI call sequence lives here (with the pure helpers of
+ * fmu_util.c); a model (model.c) only provides the functions of fmu_model.h. Design (after the Modelica
  * Association's Reference-FMUs, written anew):
  *   - one allowed-state mask per function, checked before anything else;
  *   - every pointer argument checked; a refusal returns fmi2Error (fmi2Discard
@@ -237,50 +237,69 @@ static uint64_t guid_tag(void) {
     return fnv1a((const unsigned char *)MODEL_GUID, sizeof MODEL_GUID - 1, 14695981039346656037ull);
 }
 
-/* " unit" for messages, empty for dimensionless. */
+/* " unit" for messages, empty for dimensionless (and for Integers and Booleans). */
 static const char *unit_suffix(const FmuVariable *var, char *buf, size_t size) {
     if (!var->unit || strcmp(var->unit, "1") == 0) return "";
     snprintf(buf, size, " %s", var->unit);
     return buf;
 }
 
-/* Check one value for variable vr as fmi2Set* would (not the state or causality).
+/* The variable's generated check (fmu_support.variables.Check.__call__): NULL if x
+ * passes it, else its text. */
+static const char *check_problem(const FmuVariable *var, double x) {
+    const FmuCheck *k = &var->check;
+    int ok = 1;
+    switch (k->kind) {
+    case FMU_CHECK_NONE:
+        return NULL;
+    case FMU_CHECK_FINITE:
+        ok = isfinite(x);
+        break;
+    case FMU_CHECK_RANGE:
+        ok = isfinite(x) && (k->lo_open ? x > k->lo : x >= k->lo)
+             && (k->hi_open ? x < k->hi : x <= k->hi);
+        break;
+    case FMU_CHECK_ONE_OF:
+        ok = 0;
+        if (var->type != FMU_BOOLEAN)           /* Python: a bool is never one of them */
+            for (int i = 0; i < k->n_values && i < FMU_CHECK_MAX_VALUES; i++)
+                if (x == k->values[i]) ok = 1;
+        break;
+    default:
+        ok = 0;
+        break;
+    }
+    return ok ? NULL : (k->text ? k->text : "is refused");
+}
+
+/* Check one value for variable vr as fmi2Set* would (not the state or causality):
+ * Variable.coerce of fmu_support/variables.py, the same order and the same words.
  * Returns 0, or 1 with c->why = "NAME = VALUE ... problem". */
 static int check_value(FmuInstance *c, unsigned int vr, double x) {
     const FmuVariable *var = &VARIABLES[vr];
-    char unit[40];
+    char unit[40], repr[40];
     const char *u = unit_suffix(var, unit, sizeof unit);
-    const char *problem = NULL;
+    const char *problem;
     if (var->type == FMU_REAL) {
         int lenient = var->allow_nonfinite && var->causality == FMU_INPUT;
+        fmu_repr(x, repr, sizeof repr);
         if (!lenient && !isfinite(x)) {
-            snprintf(c->why, WHY_SIZE, "%s = %.17g is not finite", var->name, x);
+            snprintf(c->why, WHY_SIZE, "%s = %s is not finite", var->name, repr);
             return 1;
         }
         if (!lenient && var->bound > 0 && fabs(x) > var->bound) {
-            snprintf(c->why, WHY_SIZE, "%s = %.17g%s is beyond its physical bound |%s| <= %g%s",
-                     var->name, x, u, var->name, var->bound, u);
+            snprintf(c->why, WHY_SIZE, "%s = %s%s is beyond its physical bound |%s| <= %g%s",
+                     var->name, repr, u, var->name, var->bound, u);
             return 1;
         }
-        switch (var->check) {
-        case FMU_CHECK_FINITE: if (!isfinite(x)) problem = "must be finite"; break;
-        case FMU_CHECK_NONNEGATIVE:
-            if (!(isfinite(x) && x >= 0)) problem = "must be finite and >= 0";
-            break;
-        case FMU_CHECK_POSITIVE:
-            if (!(isfinite(x) && x > 0)) problem = "must be finite and > 0";
-            break;
-        default: break;
-        }
+    } else if (var->type == FMU_INTEGER) {
+        snprintf(repr, sizeof repr, "%.0f", x);
+    } else {
+        snprintf(repr, sizeof repr, "%s", x != 0 ? "True" : "False");
     }
-    if (!problem) problem = model_check_value(vr, x);
+    problem = check_problem(var, x);
     if (problem) {
-        if (var->type == FMU_BOOLEAN)
-            snprintf(c->why, WHY_SIZE, "%s = %s %s", var->name, x != 0 ? "True" : "False", problem);
-        else if (var->type == FMU_INTEGER)
-            snprintf(c->why, WHY_SIZE, "%s = %.0f %s", var->name, x, problem);
-        else
-            snprintf(c->why, WHY_SIZE, "%s = %.17g%s %s", var->name, x, u, problem);
+        snprintf(c->why, WHY_SIZE, "%s = %s%s %s", var->name, repr, u, problem);
         return 1;
     }
     return 0;
@@ -328,10 +347,6 @@ static int build_core(FmuInstance *c, const char *call) {
     c->p.core_ready = 1;
     c->p.dirty = 0;
     return 1;
-}
-
-static double time_tolerance(double t) {
-    return 1e-9 * fmax(1.0, fabs(t));
 }
 
 /* ---- Inquire, logging, instantiation ------------------------------------------ */
@@ -782,8 +797,8 @@ static int check_plain(FmuInstance *c, const Plain *p) {
                  p->stop_time, p->start_time);
         return 1;
     }
-    if (p->time < p->start_time - time_tolerance(p->start_time)
-        || (p->stop_defined && p->time > p->stop_time + time_tolerance(p->stop_time))) {
+    if (p->time < p->start_time - fmu_time_tolerance(p->start_time)
+        || (p->stop_defined && p->time > p->stop_time + fmu_time_tolerance(p->stop_time))) {
         snprintf(c->why, WHY_SIZE, "time = %.17g s is outside [start_time, stop_time]", p->time);
         return 1;
     }
@@ -962,13 +977,13 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
         return fmi2Discard;
     }
     now = c->p.time;
-    if (!(fabs(t - now) <= time_tolerance(now))) {
+    if (!(fabs(t - now) <= fmu_time_tolerance(now))) {
         fmu_log(c, FMU_LOG_DISCARD, "doStep refused: currentCommunicationPoint = %.17g s, "
                 "expected %.17g s (the end of the last step)", t, now);
         return fmi2Discard;
     }
     end = t + h;
-    if (c->p.stop_defined && end > c->p.stop_time + time_tolerance(c->p.stop_time)) {
+    if (c->p.stop_defined && end > c->p.stop_time + fmu_time_tolerance(c->p.stop_time)) {
         fmu_log(c, FMU_LOG_ERROR, "%s: the step to %.17g s goes past stopTime = %.17g s", call,
                 end, c->p.stop_time);
         return fmi2Error;

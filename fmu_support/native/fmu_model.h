@@ -1,6 +1,7 @@
 /*
  * fmu_model.h: the interface between the shared FMI 2.0 co-simulation layer
- * (fmi2Functions.c) and one native model (a model.c). C99, no dependency but libm.
+ * (fmi2Functions.c, fmu_util.c) and one native model (a model.c).
+ * C99, no dependency but libm.
  *
  * ---------------------------------------------------------------------------
  * How a native FMU is put together
@@ -11,14 +12,24 @@
  *                    MODEL_GUID, N_VARIABLES, one enumerator VR_<name> per
  *                    variable (non-identifier characters become '_': "U[1]"
  *                    -> VR_U_1_), FMU_VARIABLE_TABLE (the initializer of the
- *                    FmuVariable table below), FMU_VARIABLE_STEP_SIZE (1 if any
- *                    communication step size is accepted) and
- *                    FMU_CAN_GET_AND_SET_STATE.
+ *                    FmuVariable table below, each variable with its complete
+ *                    check), FMU_CHECK_MAX_VALUES, FMU_VARIABLE_STEP_SIZE (1 if
+ *                    any communication step size is accepted),
+ *                    FMU_CAN_GET_AND_SET_STATE, the build options
+ *                    FMU_OPTION_<NAME>, and the constants shared with the Python
+ *                    build: FMU_CONST_TIME_RTOL (table_model.timegrid.TIME_RTOL)
+ *                    and the slave class's NATIVE_CONSTANTS (a number as
+ *                    FMU_CONST_<NAME>; a list of texts as the constant table
+ *                    FMU_CONST_<NAME>[FMU_CONST_<NAME>_LENGTH]).
  *   fmu_model.h      this file.
  *   fmi2Functions.c  the one FMI layer of all native FMUs: state machine,
  *                    argument checks, variable checks, logging, saved states.
+ *   fmu_util.c       fmu_whole_multiple, fmu_time_tolerance and fmu_repr
+ *                    (below): pure functions that the layer and the models
+ *                    share.
  *   model.c          the model: provides the functions declared under
  *                    "What a model file provides" and nothing else visible.
+ * These three are the compilation units (<SourceFiles>) of every native FMU.
  *
  * ---------------------------------------------------------------------------
  * Variable values
@@ -37,11 +48,13 @@
  *     Terminated);
  *   - Reals: finite unless allow_nonfinite (inputs only), and |value| <= bound
  *     when the variable has a bound;
- *   - the generated standard check (check field: finite, >= 0, > 0);
- *   - then model_check_value, the model's own checks (the Python table's
- *     custom check functions, e.g. a seed range).
- * All values of one call are checked before any is stored: a refused call
- * changes nothing.
+ *   - the variable's check (FmuCheck, generated from the Python table's Check:
+ *     finite, a range with open or closed bounds, or one of a set of values),
+ *     refused with the Python text: "NAME = VALUE UNIT text", VALUE as Python's
+ *     repr() writes it (fmu_repr), so both builds refuse in the same words.
+ * That is the one place where the native build judges a single value; models
+ * check only what depends on several values (in model_setup). All values of
+ * one call are checked before any is stored: a refused call changes nothing.
  *
  * ---------------------------------------------------------------------------
  * Model data and saved states
@@ -65,7 +78,6 @@
  * The sequence of calls into the model
  * ---------------------------------------------------------------------------
  *   fmi2Instantiate        model_set_start_values(m)
- *   fmi2Set* (any state)   model_check_value(vr, value) per value
  *   fmi2Set* in step mode  model_parameter_changed(vr) after a tunable
  *                          parameter was stored (inputs are read from v)
  *   a getter in Initialization Mode after a set, or
@@ -108,12 +120,23 @@ typedef enum {
     FMU_FIXED = 0, FMU_TUNABLE = 1, FMU_CONTINUOUS = 2, FMU_DISCRETE = 3, FMU_CONSTANT = 4
 } FmuVariability;
 
-/* The generated standard check of a set value (the Python table's
- * check_finite, check_nonnegative, check_positive); FMU_CHECK_MODEL: a custom
- * check that model_check_value implements. */
+/* The kinds of fmu_support.variables.Check. */
 typedef enum {
-    FMU_CHECK_NONE = 0, FMU_CHECK_FINITE = 1, FMU_CHECK_NONNEGATIVE = 2,
-    FMU_CHECK_POSITIVE = 3, FMU_CHECK_MODEL = 4
+    FMU_CHECK_NONE = 0,          /* no check */
+    FMU_CHECK_FINITE = 1,        /* "finite": any finite number */
+    FMU_CHECK_RANGE = 2,         /* "range": finite and within lo .. hi */
+    FMU_CHECK_ONE_OF = 3         /* "one_of": one of values (never a Boolean) */
+} FmuCheckKind;
+
+/* A variable's check, generated from its Check in the Python table: the layer
+ * refuses a value that fails it with "NAME = VALUE UNIT text". */
+typedef struct {
+    FmuCheckKind kind;
+    double lo, hi;               /* range: the bounds; -HUGE_VAL / HUGE_VAL: none */
+    int lo_open, hi_open;        /* range: whether a bound itself is excluded */
+    int n_values;                /* one_of: the allowed values */
+    double values[FMU_CHECK_MAX_VALUES];
+    const char *text;            /* completes "NAME = VALUE UNIT ..."; NULL: no check */
 } FmuCheck;
 
 typedef struct {
@@ -157,6 +180,23 @@ void fmu_log(FmuInstance *fmu, FmuLogCategory category, const char *format, ...)
 /* The variable table, by value reference (NULL for an unknown one). */
 const FmuVariable *fmu_variable(unsigned int vr);
 
+/* Whether a is a whole multiple k >= 0 of b: the rule of
+ * table_model/timegrid.py whole_multiple, the one integer-multiple check of
+ * both builds: a >= 0, b > 0, both finite, and
+ * |a/b - round(a/b)| <= FMU_CONST_TIME_RTOL * max(1, a/b) (round half to even).
+ * Returns 1 and sets *k (if k is not NULL) to round(a/b), saturated at
+ * LLONG_MAX for a ratio beyond it (callers bound k where it sizes anything);
+ * else 0 (also for an infinite ratio, where Python's round() raises). */
+int fmu_whole_multiple(double a, double b, long long *k);
+
+/* Tolerance [s] for comparing two times near t [s]: communication points, step
+ * sizes (fmu_support/slave.py time_tolerance: 1e-9 * max(1, |t|)). */
+double fmu_time_tolerance(double t);
+
+/* Python's repr() of a float (shortest round-trip digits: "0.1", "1e-05", "nan"),
+ * for messages that must read as the Python build's. */
+void fmu_repr(double x, char *buf, size_t size);
+
 /* The experiment's times, read-only, as fmi2SetupExperiment gave them (before it:
  * start 0, no stop time; fmi2Reset forgets them). fmi2SetupExperiment is allowed
  * only before Initialization Mode, so from model_setup on they are final; the
@@ -177,16 +217,11 @@ size_t model_data_size(void);
  * (instantiation, fmi2Reset). m is zeroed by the layer first. */
 void model_set_start_values(ModelData *m);
 
-/* A custom check of a value about to be set to variable vr (called after the
- * layer's checks, for every set of a settable variable). Return NULL if
- * accepted, else a constant text that completes "NAME = VALUE UNIT ...", e.g.
- * "must be in 0 ... 2147483647". */
-const char *model_check_value(unsigned int vr, double value);
-
-/* Check the parameters jointly and build the numerical core from v at
- * start_time [s] (exit of Initialization Mode; a getter in Initialization
- * Mode). Must leave m ready for model_calculate_outputs. Return 0, or nonzero
- * with `why` naming the parameter. */
+/* Check the parameters jointly (each value has passed its own check when it
+ * was set) and build the numerical core from v at start_time [s] (exit of
+ * Initialization Mode; a getter in Initialization Mode). Must leave m ready for
+ * model_calculate_outputs. Return 0, or nonzero with `why` naming the
+ * parameter. */
 int model_setup(FmuInstance *fmu, ModelData *m, const double *v, double start_time,
                 char *why, size_t why_size);
 

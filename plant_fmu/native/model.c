@@ -2,7 +2,9 @@
  * model.c of the native PneumaticIsolationTable FMU: the table of Eq. 1 with the
  * delayed, zero-order-held air flow, integrated exactly (the C twin of
  * plant_fmu/simulator.py, table_model/discretization.py and plant_fmu/sensors.py;
- * the FMI side is fmu_support/native/fmi2Functions.c).
+ * the FMI side is the layer in fmu_support/native/; every single-value check,
+ * m >= 0.001 kg and the seed's range included, is generated into config.h from
+ * plant_fmu/variables.py and applied there).
  *
  * A step is split wherever the delayed flow u(t - L) changes or the impulse
  * acts; each piece uses the exact ZOH transition of its length,
@@ -10,7 +12,7 @@
  * balanced one of table_model/native/dense.c (shared with the controller), the
  * same algorithm as table_model/discretization.py, so both builds agree to
  * round-off. dense.c is compiled into this file (its functions static), so the
- * FMU's sources stay fmi2Functions.c and model.c.
+ * model is one compilation unit beside the layer's.
  * Sensor noise: the generator specified in plant_fmu/noise.py.
  */
 #if defined(__GNUC__)
@@ -67,14 +69,6 @@ void model_set_start_values(ModelData *m) {
     m->times[0] = -INFINITY;
     m->values[0] = 0.0;
     m->s[0] = 1;                    /* replaced at setup; never all zero */
-}
-
-const char *model_check_value(unsigned int vr, double value) {
-    if (vr == VR_m && !(value >= 1e-3))
-        return "must be >= 0.001 kg";   /* a lighter table turns the impulse into > 100 m/s */
-    if (vr == VR_seed && !(value >= 0 && value <= 2147483647.0))
-        return "must be in 0 ... 2147483647";
-    return NULL;
 }
 
 /* ---- Noise: plant_fmu/noise.py is the specification -------------------------- */

@@ -23,12 +23,6 @@ size_t model_data_size(void) { return sizeof(ModelData); }
 
 void model_set_start_values(ModelData *m) { (void)m; }
 
-const char *model_check_value(unsigned int vr, double value) {
-    (void)vr;
-    (void)value;                /* the generated checks cover every variable */
-    return NULL;
-}
-
 int model_setup(FmuInstance *fmu, ModelData *m, const double *v, double start_time,
                 char *why, size_t why_size) {
     (void)fmu; (void)v; (void)start_time; (void)why; (void)why_size;
@@ -47,10 +41,11 @@ void model_calculate_outputs(FmuInstance *fmu, ModelData *m, double *v) {
     }
 }
 
-/* 1 if h divides T_y (to 1e-9 relative), as the Python slave decides it. */
+/* 1 if h divides T_y: T_y = k h for a whole k >= 1 (table_model.timegrid.whole_multiple,
+ * as the Python slave decides it). */
 static int divides(double T_y, double h) {
-    double per = T_y / h, r = round(per);
-    return h > 0 && r >= 1 && fabs(per - r) <= 1e-9 * per;
+    long long k;
+    return fmu_whole_multiple(T_y, h, &k) && k >= 1;
 }
 
 FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, double t, double h,
@@ -67,7 +62,7 @@ FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, dou
         }
         m->step_size = h;
         m->has_step_size = 1;
-    } else if (fabs(h - m->step_size) > 1e-9 * fmax(1.0, fabs(m->step_size))) {
+    } else if (fabs(h - m->step_size) > fmu_time_tolerance(m->step_size)) {
         snprintf(why, why_size, "communicationStepSize = %.17g s must stay %.17g s (the first "
                  "step's size)", h, m->step_size);
         return FMU_STEP_DISCARD;

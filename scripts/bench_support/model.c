@@ -2,7 +2,7 @@
  * model.c of a bare native FMU with the plant's interface (PneumaticIsolationTable's
  * variable table: input u, the nine outputs, every parameter) that computes nothing:
  * its outputs stay 0. scripts/bench_cosim.py builds it with the native FMI layer
- * (fmu_support/native/fmi2Functions.c) and drives it through the same master as the
+ * (fmu_support/native/: fmi2Functions.c, fmu_util.c) and drives it through the same master as the
  * native plant: what it costs per tick is the floor of the layer, ctypes and the master.
  */
 #include <stddef.h>
@@ -16,12 +16,6 @@ struct ModelData {
 size_t model_data_size(void) { return sizeof(ModelData); }
 
 void model_set_start_values(ModelData *m) { (void)m; }
-
-const char *model_check_value(unsigned int vr, double value) {
-    (void)vr;
-    (void)value;
-    return NULL;
-}
 
 int model_setup(FmuInstance *fmu, ModelData *m, const double *v, double start_time,
                 char *why, size_t why_size) {

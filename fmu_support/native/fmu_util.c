@@ -1,0 +1,81 @@
+/*
+ * fmu_util.c: the pure functions of the native FMI layer that the models use
+ * too (declared in fmu_model.h): the integer-multiple rule of
+ * table_model/timegrid.py, the time tolerance of fmu_support/slave.py and
+ * Python's repr() of a float for messages. No instance, no state; the one C
+ * implementation of each.
+ */
+#include <limits.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmu_model.h"
+
+#ifndef FMU_CONST_TIME_RTOL
+#error "config.h must define FMU_CONST_TIME_RTOL (table_model.timegrid.TIME_RTOL)"
+#endif
+
+int fmu_whole_multiple(double a, double b, long long *k) {
+    double ratio, r;
+    if (!(isfinite(a) && isfinite(b) && b > 0.0 && a >= 0.0)) return 0;
+    ratio = a / b;
+    if (!isfinite(ratio)) return 0;              /* Python's round() raises here */
+    r = nearbyint(ratio);                        /* round half to even, as Python's round */
+    if (fabs(ratio - r) > FMU_CONST_TIME_RTOL * fmax(1.0, ratio)) return 0;
+    if (k) *k = r < 9.2e18 ? (long long)r : LLONG_MAX;
+    return 1;
+}
+
+double fmu_time_tolerance(double t) {
+    return 1e-9 * fmax(1.0, fabs(t));    /* fmu_support/slave.py time_tolerance */
+}
+
+void fmu_repr(double x, char *buf, size_t size) {
+    char e[40], digits[20], out[64];
+    int p, nd = 0, neg, exp10, k = 0;
+    const char *c;
+    if (size == 0) return;
+    if (isnan(x)) { snprintf(buf, size, "nan"); return; }
+    if (isinf(x)) { snprintf(buf, size, x > 0 ? "inf" : "-inf"); return; }
+    if (x == 0.0) { snprintf(buf, size, signbit(x) ? "-0.0" : "0.0"); return; }
+    /* the fewest significant digits that read back as x */
+    for (p = 1; p <= 17; p++) {
+        snprintf(e, sizeof e, "%.*e", p - 1, x);
+        if (strtod(e, NULL) == x) break;
+    }
+    /* e = [-]d[.ddd]e(+|-)XX: the digits and the decimal exponent */
+    neg = (e[0] == '-');
+    for (c = e + neg; *c && *c != 'e'; c++)
+        if (*c >= '0' && *c <= '9' && nd < (int)sizeof digits - 1) digits[nd++] = *c;
+    digits[nd] = '\0';
+    exp10 = atoi(c + 1);
+    while (nd > 1 && digits[nd - 1] == '0') digits[--nd] = '\0';
+    if (neg) out[k++] = '-';
+    if (exp10 >= -4 && exp10 < 16) {            /* Python's repr: positional */
+        if (exp10 < 0) {
+            out[k++] = '0';
+            out[k++] = '.';
+            for (int i = 0; i < -exp10 - 1; i++) out[k++] = '0';
+            for (int i = 0; i < nd; i++) out[k++] = digits[i];
+        } else {
+            for (int i = 0; i <= exp10; i++) out[k++] = i < nd ? digits[i] : '0';
+            out[k++] = '.';
+            if (nd > exp10 + 1)
+                for (int i = exp10 + 1; i < nd; i++) out[k++] = digits[i];
+            else
+                out[k++] = '0';
+        }
+        out[k] = '\0';
+    } else {                                     /* exponent, at least two digits */
+        out[k++] = digits[0];
+        if (nd > 1) {
+            out[k++] = '.';
+            for (int i = 1; i < nd; i++) out[k++] = digits[i];
+        }
+        out[k] = '\0';
+        snprintf(out + k, sizeof out - (size_t)k, "e%c%02d", exp10 < 0 ? '-' : '+', abs(exp10));
+    }
+    snprintf(buf, size, "%s", out);
+}
