@@ -52,9 +52,10 @@ __all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "ava
 DEFAULT_NATIVE_OUTPUT = build_folder("native")
 NATIVE_DIR = REPO / "fmu_support" / "native"
 #: The layer's files copied into every FMU's sources/ (FMI headers: BSD, Modelica Association).
-HEADERS = ("fmu_model.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
-#: The layer's compilation units (the FMI layer, the shared helpers).
-LAYER_SOURCES = ("fmi2Functions.c", "fmu_util.c")
+HEADERS = ("fmu_model.h", "cosimulation.h", "fmi2Functions.h", "fmi2FunctionTypes.h",
+           "fmi2TypesPlatform.h")
+#: The layer's compilation units (the FMI entry points, the instance, the shared helpers).
+LAYER_SOURCES = ("fmi2Functions.c", "cosimulation.c", "fmu_util.c")
 #: Every compilation unit of a native FMU, as ``<SourceFiles>`` lists them (the model's
 #: other C files are included by its model.c).
 SOURCE_FILES = LAYER_SOURCES + ("model.c",)

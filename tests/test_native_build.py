@@ -57,7 +57,7 @@ def test_model_descriptions_of_both_builds_agree_variable_by_variable(fmus, nati
     with zipfile.ZipFile(native_fmus[model]) as z:
         names = set(z.namelist())
     listed = [f.get("name") for f in cs.find("SourceFiles")]
-    assert listed == ["fmi2Functions.c", "fmu_util.c", "model.c"]
+    assert listed == ["fmi2Functions.c", "cosimulation.c", "fmu_util.c", "model.c"]
     assert {f"sources/{n}" for n in listed} <= names
     assert {"sources/fmi2Functions.h", "sources/fmu_model.h", "sources/config.h",
             f"binaries/linux64/{model}.so", "documentation/README.md"} <= names

@@ -1,6 +1,6 @@
 /*
  * fmu_model.h: the interface between the shared FMI 2.0 co-simulation layer
- * (fmi2Functions.c, fmu_util.c) and one native model (a model.c).
+ * (fmi2Functions.c, cosimulation.c, fmu_util.c) and one native model (a model.c).
  * C99, no dependency but libm.
  *
  * ---------------------------------------------------------------------------
@@ -22,14 +22,19 @@
  *                    FMU_CONST_<NAME>; a list of texts as the constant table
  *                    FMU_CONST_<NAME>[FMU_CONST_<NAME>_LENGTH]).
  *   fmu_model.h      this file.
- *   fmi2Functions.c  the one FMI layer of all native FMUs: state machine,
- *                    argument checks, variable checks, logging, saved states.
+ *   fmi2Functions.c  the FMI 2.0 entry points of all native FMUs: the allowed-
+ *                    state mask and the argument checks of each call, then
+ *                    cosimulation.c does the work (the split of the Modelica
+ *                    Association's Reference-FMUs).
+ *   cosimulation.c   the instance: creation and resources, logging, the
+ *   cosimulation.h   variable checks, values, initialization, the step, saved
+ *                    states (cosimulation.h: the layer's internal interface).
  *   fmu_util.c       fmu_whole_multiple, fmu_time_tolerance and fmu_repr
  *                    (below): pure functions that the layer and the models
  *                    share.
  *   model.c          the model: provides the functions declared under
  *                    "What a model file provides" and nothing else visible.
- * These three are the compilation units (<SourceFiles>) of every native FMU.
+ * These four are the compilation units (<SourceFiles>) of every native FMU.
  *
  * ---------------------------------------------------------------------------
  * Variable values

@@ -2,7 +2,7 @@
  * model.c of a bare native FMU with the plant's interface (PneumaticIsolationTable's
  * variable table: input u, the nine outputs, every parameter) that computes nothing:
  * its outputs stay 0. scripts/bench_cosim.py builds it with the native FMI layer
- * (fmu_support/native/: fmi2Functions.c, fmu_util.c) and drives it through the same master as the
+ * (fmu_support/native/: fmi2Functions.c, cosimulation.c, fmu_util.c) and drives it through the same master as the
  * native plant: what it costs per tick is the floor of the layer, ctypes and the master.
  */
 #include <stddef.h>

@@ -1,0 +1,121 @@
+/*
+ * cosimulation.h: the internal interface of the native FMI layer, between
+ * fmi2Functions.c (the FMI 2.0 entry points: the allowed-state mask and the
+ * argument checks of each call) and cosimulation.c (the instance and all that
+ * it does: creation, logging, the variable checks, values, initialization, the
+ * step, saved states). The split follows the Modelica Association's
+ * Reference-FMUs (src/fmi2Functions.c, src/cosimulation.c). Models do not
+ * include this file: their interface is fmu_model.h.
+ */
+#ifndef FMU_COSIMULATION_H
+#define FMU_COSIMULATION_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "fmu_model.h"
+#include "fmi2Functions.h"
+
+/* ---- States and their masks ------------------------------------------------ */
+
+enum {
+    ST_INSTANTIATED = 1 << 0,
+    ST_INITIALIZATION = 1 << 1,
+    ST_STEP = 1 << 2,
+    ST_STEP_FAILED = 1 << 3,
+    ST_TERMINATED = 1 << 4
+};
+#define ST_ANY (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP | ST_STEP_FAILED | ST_TERMINATED)
+
+#define WHY_SIZE 512
+#define MESSAGE_SIZE 1024
+
+/* ---- The instance ----------------------------------------------------------- */
+
+/* The plain part of an instance: what a saved state holds besides the model data. */
+typedef struct {
+    int state;
+    int stop_defined;
+    int dirty;                  /* a parameter changed since the last setup */
+    int core_ready;             /* model_setup has succeeded with the current values */
+    double start_time;          /* s */
+    double stop_time;           /* s */
+    double time;                /* s: the current communication point */
+    double v[N_VARIABLES];      /* every variable by value reference */
+} Plain;
+
+struct FmuInstance {
+    unsigned int magic;
+    fmi2CallbackFunctions cb;   /* a copy: the host's struct may go away */
+    char *name;
+    int logging_on;
+    unsigned int selected;      /* bit per category; 0: all */
+    Plain p;
+    ModelData *m;
+    ModelData *scratch;         /* checks a saved state before it is taken */
+    char why[WHY_SIZE];         /* scratch for refusal texts (no state) */
+    int warned;                 /* a warning was logged during the current call */
+};
+
+/* ---- What cosimulation.c provides to fmi2Functions.c ------------------------ */
+
+/* The instance behind a component, or NULL if it is none (or freed). */
+FmuInstance *cs_instance_of(fmi2Component component);
+
+/* 1 if the instance's state is in mask; else 0, logged with the call's name. */
+int cs_allowed(FmuInstance *c, int mask, const char *call);
+
+/* "Real", "Integer" or "Boolean". */
+const char *cs_type_name(FmuType type);
+
+/* fmi2Instantiate: log a refusal through the host's logger (no instance yet). */
+void cs_refuse_instantiation(const fmi2CallbackFunctions *functions, fmi2String name,
+                             const char *format, const char *detail);
+
+/* fmi2Instantiate after its argument checks: check the resource location,
+ * allocate and start an instance; NULL (logged) on failure. */
+FmuInstance *cs_create_instance(fmi2String name, fmi2String resource_location,
+                                const fmi2CallbackFunctions *functions, int logging_on);
+void cs_free_instance(FmuInstance *c);
+
+/* The start values of every variable and the model (instantiation, fmi2Reset). */
+void cs_set_start_values(FmuInstance *c);
+
+/* fmi2SetDebugLogging with non-NULL category names: select them, or refuse an
+ * unknown one. */
+fmi2Status cs_set_debug_logging(FmuInstance *c, const char *call, int logging_on,
+                                size_t n, const fmi2String categories[]);
+
+/* model_setup and the initial outputs; on failure no core (and the reason logged).
+ * Returns 1 on success. */
+int cs_build_core(FmuInstance *c, const char *call);
+
+/* Getters: check every value reference and its type, and (in Initialization
+ * Mode) build the core if a parameter changed. vr is not NULL. Returns 1 if
+ * the values may be read from c->p.v. */
+int cs_prepare_get(FmuInstance *c, const char *call, const fmi2ValueReference vr[], size_t nvr,
+                   FmuType type);
+
+/* Setters: check and store nvr values (as doubles in x); nothing is stored if one
+ * is refused. vr and x are not NULL. */
+fmi2Status cs_set_values(FmuInstance *c, const char *call, const fmi2ValueReference vr[],
+                         size_t nvr, const double *x, FmuType type);
+
+/* Saved states. cs_state_of checks that s is a state of this model (logged if not). */
+typedef struct SavedState SavedState;
+SavedState *cs_state_of(FmuInstance *c, const char *call, fmi2FMUstate s);
+fmi2Status cs_get_state(FmuInstance *c, const char *call, fmi2FMUstate *FMUstate);
+fmi2Status cs_set_state(FmuInstance *c, const char *call, fmi2FMUstate FMUstate);
+void cs_free_state(FmuInstance *c, SavedState *st);
+size_t cs_serialized_size(void);
+void cs_serialize(const SavedState *st, fmi2Byte out[]);
+/* Check serialized bytes (size already checked) and copy them into *FMUstate
+ * (a state of this model, or NULL: allocated). */
+fmi2Status cs_deserialize(FmuInstance *c, const char *call, const fmi2Byte bytes[],
+                          fmi2FMUstate *FMUstate);
+
+/* fmi2DoStep after its argument checks (step size, communication point, stop
+ * time): the model's step, the outputs, the check that they are finite. */
+fmi2Status cs_do_step(FmuInstance *c, double t, double h);
+
+#endif /* FMU_COSIMULATION_H */
