@@ -21,6 +21,7 @@ from fmu_support.slave import (FmuUsageError, GuardedSlave, ResultNotFinite, Ste
 
 from .noise import NoiseGenerator
 from .parameters import DEFAULT_PARAMETERS, build_plant
+from .simulator import MAX_PIECE, MAX_STEP, TIME_TOLERANCE
 from .variables import LINEAR_VARIABLES, OUTPUT_NAMES, STATE
 
 __all__ = ["PneumaticIsolationTable", "PlantSlave"]
@@ -149,6 +150,9 @@ class PneumaticIsolationTable(PlantSlave):
     """Vertical motion of a table on air springs with a delayed flow input (Eq. 1)."""
 
     VARIABLES = LINEAR_VARIABLES
+    #: The simulator's constants the native build's C code shares (generated into config.h).
+    NATIVE_CONSTANTS = {"TIME_TOLERANCE": TIME_TOLERANCE, "MAX_PIECE": MAX_PIECE,
+                        "MAX_STEP": MAX_STEP}
     MODEL_DESCRIPTION = (
         "Pneumatic isolation table on air springs with a buffer tank: state z, dz, p_a, p_b; "
         "air mass flow u acts after the transport delay L (paper Eq. 1). Integrated exactly "

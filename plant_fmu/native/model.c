@@ -31,9 +31,10 @@
 #include "dense.c"
 
 #define NX 4
-#define TIME_TOLERANCE 1e-9         /* s: event times this close are one */
-#define MAX_PIECE 10.0              /* s: longest piece per matrix exponential */
-#define MAX_STEP (1000 * MAX_PIECE) /* s: longest step accepted */
+/* plant_fmu/simulator.py's, generated into config.h */
+#define TIME_TOLERANCE FMU_CONST_TIME_TOLERANCE /* s: event times this close are one */
+#define MAX_PIECE FMU_CONST_MAX_PIECE   /* s: longest piece per matrix exponential */
+#define MAX_STEP FMU_CONST_MAX_STEP     /* s: longest step accepted */
 #define DELAY_CAPACITY 8192         /* changes of u held within one delay L */
 #define CACHE_SIZE 16               /* cached transitions (by piece length) */
 
