@@ -4,10 +4,12 @@ The vocabulary that the state machine (:mod:`fmu_support.slave`) and the
 saved-state handling (:mod:`fmu_support.saved_state`) share, and that the
 FMUs' own slaves raise: the names of the states (FMI 2.0.4 Sec. 4.2.4, as
 used here), the exceptions of a refused call or step, and the tolerance for
-comparing communication points. It imports nothing.
+comparing communication points (the time grid's, :mod:`table_model.timegrid`).
 """
 
 from __future__ import annotations
+
+from table_model.timegrid import TIME_RTOL
 
 __all__ = ["FmuUsageError", "StepRefused", "ResultNotFinite", "time_tolerance",
            "INSTANTIATED", "INITIALIZATION", "STEP", "STEP_FAILED", "STATE_ERROR", "TERMINATED",
@@ -37,9 +39,9 @@ def time_tolerance(t):
     Returns
     -------
     float
-        ``1e-9 * max(1, |t|)`` [s].
+        ``TIME_RTOL * max(1, |t|)`` [s], ``TIME_RTOL = 1e-9``.
     """
-    return 1e-9 * max(1.0, abs(t))
+    return TIME_RTOL * max(1.0, abs(t))
 
 
 # FMI 2.0 co-simulation states (FMI 2.0.4 spec, Sec. 4.2.4), as used here.

@@ -42,6 +42,8 @@ import numbers
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
+from table_model.timegrid import TIME_RTOL
+
 from . import pythonfmu_070
 from .fmi_states import (GET_STATES, INITIALIZATION, INSTANTIATED, STEP, STEP_FAILED, TERMINATED,
                          FmuUsageError, ResultNotFinite, StepRefused)
@@ -311,12 +313,12 @@ class GuardedSlave(SavedStateMixin, Fmi2Slave):
         if not (step_size > 0 and step_size - step_size == 0):
             raise StepRefused(f"communicationStepSize = {step_size!r} s must be > 0")
         now = self.time
-        if not abs(current_time - now) <= 1e-9 * max(1.0, abs(now)):   # time_tolerance(now)
+        if not abs(current_time - now) <= TIME_RTOL * max(1.0, abs(now)):   # time_tolerance
             raise StepRefused(f"currentCommunicationPoint = {current_time!r} s, expected "
                               f"{now!r} s (the end of the last step)")
         end = current_time + step_size
         stop = self.stop_time
-        if stop is not None and end > stop + 1e-9 * max(1.0, abs(stop)):
+        if stop is not None and end > stop + TIME_RTOL * max(1.0, abs(stop)):
             raise StepRefused(f"step to {end!r} s goes past stopTime = {stop!r} s")
         self.step(current_time, step_size)
         self.time = end

@@ -17,7 +17,7 @@ from table_model.discretization import c2d_zoh
 from table_model.model import (DEFAULT_COEFFICIENTS, conserved_air_weights, continuous_matrices,
                                steady_state_per_air_mass)
 
-SHARED = Path(__file__).resolve().parents[1] / "fmu_support" / "native"
+SHARED = Path(__file__).resolve().parents[1] / "table_model" / "native"
 
 OUT = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")
 PULSE = 2.7e-4

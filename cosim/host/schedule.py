@@ -9,15 +9,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from table_model.timegrid import whole_multiple
+
 __all__ = ["Schedule"]
 
 
 def _ratio(a, b, what):
-    r = a / b
-    k = round(r)
-    if k < 1 or abs(r - k) > 1e-9 * max(1.0, r):
+    k = whole_multiple(a, b)
+    if not k:
         raise ValueError(f"{what}: {a!r} s is not a positive integer multiple of {b!r} s")
-    return int(k)
+    return k
 
 
 @dataclass(frozen=True)

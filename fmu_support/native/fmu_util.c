@@ -29,7 +29,7 @@ int fmu_whole_multiple(double a, double b, long long *k) {
 }
 
 double fmu_time_tolerance(double t) {
-    return 1e-9 * fmax(1.0, fabs(t));    /* fmu_support/slave.py time_tolerance */
+    return FMU_CONST_TIME_RTOL * fmax(1.0, fabs(t));   /* fmu_support/fmi_states.py */
 }
 
 void fmu_repr(double x, char *buf, size_t size) {
