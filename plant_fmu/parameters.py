@@ -39,6 +39,13 @@ def plant_defaults(model="linear"):
     return dict(PLANT_MODELS[model])
 
 
+def _values(params, variables, defaults, what):
+    """Every parameter's value: the defaults, then ``params``, judged as the FMU judges them."""
+    params = dict(params or {})
+    check_names(params, defaults, what)
+    return {**defaults, **check_parameters(variables, params)}
+
+
 def _sensors(v):
     return NoisySensors(std=[v["sigma_z"], v["sigma_dz"], v["sigma_p_a"], v["sigma_p_b"]],
                         rng=NoiseGenerator(int(v["seed"])), enabled=bool(v["sensor_noise"]))
@@ -67,9 +74,7 @@ def build_plant(params=None, t0=0.0):
     ValueError
         A value the FMU would refuse, in its words.
     """
-    params = dict(params or {})
-    check_names(params, DEFAULT_PARAMETERS, "the plant")
-    v = {**DEFAULT_PARAMETERS, **check_parameters(LINEAR_VARIABLES, params)}
+    v = _values(params, LINEAR_VARIABLES, DEFAULT_PARAMETERS, "the plant")
     coeffs = PlantCoefficients(**{name: v[name] for name in PlantCoefficients.__dataclass_fields__})
     simulator = PlantSimulator(coeffs, L=v["L"], impulse_time=v["impulse_time"],
                                impulse=v["impulse"], x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]],
@@ -110,9 +115,7 @@ def build_nonlinear_plant(params=None, t0=0.0):
     ValueError
         A non-physical parameter (named, with its bound).
     """
-    params = dict(params or {})
-    check_names(params, NONLINEAR_DEFAULT_PARAMETERS, "the nonlinear plant")
-    v = {**NONLINEAR_DEFAULT_PARAMETERS, **check_parameters(NONLINEAR_VARIABLES, params)}
+    v = _values(params, NONLINEAR_VARIABLES, NONLINEAR_DEFAULT_PARAMETERS, "the nonlinear plant")
     physical = physical_parameters(v)
     simulator = NonlinearPlantSimulator(
         physical, L=v["L"], impulse_time=v["impulse_time"], impulse=v["impulse"],
