@@ -163,10 +163,9 @@ def fmu_blobs(plant_path, controller_path):
     Raises
     ------
     FileNotFoundError, cosim.host.fmi.FmuFileError, ValueError
-        As :class:`cosim.paper.runner.FmuPair` (missing file, not an FMU, wrong
+        As :class:`cosim.host.fmus.FmuPair` (missing file, not an FMU, wrong
         role), or a built plant FMU of another plant model than its key.
     """
-    from cosim.paper.runner import FmuPair
     if not isinstance(plant_path, dict):
         FmuPair(plant_path, controller_path).close()      # the checks, before any run
         return FmuBlob.read(plant_path), FmuBlob.read(controller_path)
