@@ -1,4 +1,11 @@
-"""Shared fixtures: the real FMUs, built once per test session into a temporary folder."""
+"""Shared fixtures: the real FMUs, built once per test session into a temporary folder.
+
+The tiers (markers declared in pyproject.toml): ``native`` is added here to every
+test that uses the native FMUs (the ``native_fmus`` fixture, directly or through
+another fixture) and to every test of a ``test_native_*.py`` file (they compile C
+code of their own); the other marks are written at the tests. ``./scripts/test.sh``
+runs every test, ``./scripts/test.sh --fast`` deselects the marked ones.
+"""
 
 import pytest
 
@@ -34,3 +41,10 @@ settings.load_profile("project")
 @pytest.fixture(scope="session")
 def controller_fmu_path(fmus):
     return fmus["MultirateMPCController"]
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if ("native_fmus" in getattr(item, "fixturenames", ())
+                or item.path.name.startswith("test_native_")):
+            item.add_marker(pytest.mark.native)

@@ -88,6 +88,7 @@ def test_readme_says_how_to_reach_the_commands():
         assert (BIN / program).is_file() and os.access(BIN / program, os.X_OK), program
 
 
+@pytest.mark.slow
 def test_every_command_of_using_it_works_as_written(fmus, native_fmus, env, tmp_path):
     # The README's commands, run in a fresh folder with the virtualenv's bin first on PATH
     # (what `source .venv/bin/activate` does); build/fmus/ is this session's build.
@@ -132,6 +133,7 @@ def test_every_command_of_using_it_works_as_written(fmus, native_fmus, env, tmp_
     assert json.loads(native[0].read_text())["provenance"]["build"] == "native"
 
 
+@pytest.mark.slow
 def test_console_scripts_run_without_activating_the_virtualenv(fmus, env, tmp_path):
     proc = cosim(["list"], env, tmp_path)
     assert proc.returncode == 0, proc.stderr
@@ -160,6 +162,7 @@ def _interrupt_when(args, env, cwd, ready, timeout=120):
     return proc, err
 
 
+@pytest.mark.slow
 def test_ctrl_c_at_any_moment_is_interrupted_130_and_keeps_the_old_results(fmus, env, tmp_path):
     out = tmp_path / "out"
     args = ["run", "experiment", "--out", str(out), "--no-figures", *fmu_args(fmus)]
@@ -189,6 +192,7 @@ def test_ctrl_c_at_any_moment_is_interrupted_130_and_keeps_the_old_results(fmus,
 
 # -- one-line errors ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_an_fmus_refusal_is_its_own_message_in_one_line(fmus, env, tmp_path):
     proc = cosim(["run", "impulse", "--out", str(tmp_path / "o"), *fmu_args(fmus),
                   "--set", "controller.T_u=-1"], env, tmp_path)
@@ -200,6 +204,7 @@ def test_an_fmus_refusal_is_its_own_message_in_one_line(fmus, env, tmp_path):
     assert list(Path(env["TMPDIR"]).iterdir()) == []
 
 
+@pytest.mark.slow
 def test_a_corrupt_fmu_is_one_line(fmus, env, tmp_path):
     good = Path(fmus["PneumaticIsolationTable"]).read_bytes()
     cases = {"garbage.fmu": b"this is not a zip archive\n",
@@ -214,6 +219,7 @@ def test_a_corrupt_fmu_is_one_line(fmus, env, tmp_path):
         assert list(Path(env["TMPDIR"]).iterdir()) == [], name
 
 
+@pytest.mark.slow
 def test_swapped_fmus_are_named_in_one_line(fmus, env, tmp_path):
     proc = cosim(["run", "impulse", "--out", str(tmp_path / "o"),
                   "--plant-fmu", str(fmus["MultirateMPCController"]),
@@ -223,6 +229,7 @@ def test_swapped_fmus_are_named_in_one_line(fmus, env, tmp_path):
     assert list(Path(env["TMPDIR"]).iterdir()) == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, words", [
     (["run", "pulse", "--engine", "inprocess", "--set", "controller.kalman=true"],
      ["controller.kalman", "'pulse' is open loop", "ignored"]),
@@ -252,6 +259,7 @@ def test_a_controller_setting_for_all_scenarios_notes_the_open_loop_one(env, tmp
     assert not_applicable(SCENARIOS["impulse"], overrides) == []
 
 
+@pytest.mark.slow
 def test_a_blocked_output_path_is_one_line_and_leaves_nothing(fmus, env, tmp_path):
     out = tmp_path / "o"
     out.mkdir()
@@ -268,6 +276,7 @@ def test_a_blocked_output_path_is_one_line_and_leaves_nothing(fmus, env, tmp_pat
     assert list(Path(env["TMPDIR"]).iterdir()) == []
 
 
+@pytest.mark.slow
 def test_a_successful_run_leaves_no_extraction_folder(fmus, env, tmp_path):
     proc = cosim(["run", "pulse", "--out", str(tmp_path / "o"), "--no-figures", *fmu_args(fmus)],
                  env, tmp_path)
@@ -313,6 +322,7 @@ def built(fmus, native_fmus, tmp_path):
     return folder
 
 
+@pytest.mark.slow
 def test_fmus_native_runs_the_native_build_into_its_own_folder(built, env, tmp_path):
     work = tmp_path / "work"
     work.mkdir()
@@ -342,6 +352,7 @@ def test_fmus_native_runs_the_native_build_into_its_own_folder(built, env, tmp_p
                 ).read_bytes() == f.read()
 
 
+@pytest.mark.slow
 def test_fmus_native_with_the_inprocess_engine_is_refused(env, tmp_path):
     proc = cosim(["run", "pulse", "--engine", "inprocess", "--fmus", "native"], env, tmp_path)
     assert proc.returncode == 2
@@ -349,6 +360,7 @@ def test_fmus_native_with_the_inprocess_engine_is_refused(env, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_a_non_default_run_never_touches_the_default_report(env, tmp_path):
     first = cosim(["run", "pulse", "--engine", "inprocess", "--no-figures"], env, tmp_path)
     assert first.returncode == 0, first.stderr
@@ -375,6 +387,7 @@ def _metrics_of_cases(metrics):
     return {k: v for k, v in metrics.items() if k not in ("provenance", "engine")}
 
 
+@pytest.mark.slow
 def test_plant_nonlinear_runs_the_nonlinear_fmu_into_its_own_folder(built, env, tmp_path):
     from fmpy import read_model_description
     work = tmp_path / "work"
@@ -415,6 +428,7 @@ def test_plant_nonlinear_runs_the_nonlinear_fmu_into_its_own_folder(built, env, 
     assert lin["proposed"]["rmse"] != pytest.approx(got["proposed"]["rmse"], rel=1e-3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, words", [
     (["run", "impulse", "--plant", "nonlinear", "--fmus", "native"],
      ["nonlinear plant has no native build", "--fmus python"]),
@@ -438,6 +452,7 @@ def test_plant_nonlinear_mistakes_are_one_line_with_status_2(built, env, tmp_pat
     assert list(Path(env["TMPDIR"]).iterdir()) == []          # nothing left extracted
 
 
+@pytest.mark.slow
 def test_export_plant_nonlinear_writes_its_own_folder(built, env, tmp_path):
     work = tmp_path / "work"
     work.mkdir()

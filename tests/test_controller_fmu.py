@@ -123,6 +123,7 @@ def test_outputs_are_always_valve_levels(controller_fmu_path):
     assert values <= {2.70e-4, 0.0, -2.57e-4} and len(values) > 1
 
 
+@pytest.mark.slow
 def test_wrong_step_size_is_refused(controller_fmu_path):
     proc = run_python(f"""
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
@@ -149,6 +150,7 @@ BAD_PARAMETERS = [({"T_y": 0.0225}, "T_y = 0.0225 s must be a positive integer m
                   ({"method": 7}, "method = 7"), ({"extra_delay": 0.003}, "extra_delay")]
 
 
+@pytest.mark.slow
 def test_invalid_parameters_are_refused_by_name(controller_fmu_path):
     proc = run_python(f"""
         import json

@@ -104,6 +104,7 @@ def test_loop_delay_is_exactly_the_plants_L(pair):
     assert r["u_act"][first + 3] == 0 and r["u_act"][first + 4] == command[first]
 
 
+@pytest.mark.slow
 def test_fig6_fig7_ratio_and_integrator(results):
     m = results["pulse"].metrics
     assert m["pulse_20ms"]["final"] / m["pulse_5ms"]["final"] == pytest.approx(4.0, rel=1e-6)
@@ -112,6 +113,7 @@ def test_fig6_fig7_ratio_and_integrator(results):
                                                     rel=1e-6)
 
 
+@pytest.mark.slow
 def test_fig8_fig9_damping_is_worse_at_20ms(results):
     m = results["single-rate"].metrics
     d5, d20 = m["conventional_5ms_discrete"], m["conventional_20ms_discrete"]
@@ -119,12 +121,14 @@ def test_fig8_fig9_damping_is_worse_at_20ms(results):
     assert d20["rmse"] > 1.5 * d5["rmse"]
 
 
+@pytest.mark.slow
 def test_fig13_proposed_beats_conventional(results):
     m = results["impulse"].metrics
     p, c = m["proposed"], m["conventional"]
     assert p["rmse"] < c["rmse"] and p["convergence_time"] < c["convergence_time"]
 
 
+@pytest.mark.slow
 def test_experiment_what_the_model_supports(results):
     m = results["experiment"].metrics
     p, c = m["proposed"], m["conventional"]
@@ -135,6 +139,7 @@ def test_experiment_what_the_model_supports(results):
     assert len({round(x, 12) for x in p["rmse"]}) > 5
 
 
+@pytest.mark.slow
 def test_outputs_on_disk(results):
     r = results["impulse"]
     folder = r.folder
@@ -176,6 +181,7 @@ def cli(*args, cwd=None):
     """)
 
 
+@pytest.mark.slow
 def test_cli_errors_are_one_line(fmus):
     paths = ("--plant-fmu", str(fmus["PneumaticIsolationTable"]),
              "--controller-fmu", str(fmus["MultirateMPCController"]))
@@ -192,6 +198,7 @@ def test_cli_errors_are_one_line(fmus):
         assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_cli_list_and_help():
     proc = cli("list")
     assert proc.returncode == 0
@@ -200,6 +207,7 @@ def test_cli_list_and_help():
     assert proc.returncode == 0 and "--set NAME=VALUE" in proc.stdout and "examples" in proc.stdout
 
 
+@pytest.mark.slow
 def test_cli_runs_a_scenario_with_swapped_fmus(fmus, tmp_path):
     plant = shutil.copy(fmus["PneumaticIsolationTable"], tmp_path / "MyPlant.fmu")
     proc = cli("run", "impulse", "--out", str(tmp_path / "out"), "--plant-fmu", str(plant),
@@ -271,6 +279,7 @@ def test_extraction_folders_are_removed_even_without_cleanup(fmus, tmp_path):
     assert list(tmp.iterdir()) == []                     # and removed at exit
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_cosimulation_is_a_keyboard_interrupt_and_the_fmus_survive(fmus):
     # SIGINT at several moments of repeated runs (instantiation, loop, freeing): always a
     # KeyboardInterrupt from the master, never an FMU failure, and the next run is unchanged.

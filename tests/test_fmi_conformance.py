@@ -138,6 +138,7 @@ def drive(code, timeout=300):
 
 
 # -- fmi2GetString / fmi2SetString -------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_get_string_is_refused_and_the_host_goes_on(fmus, model):
     r = drive(f"""
@@ -180,6 +181,7 @@ CORRUPTIONS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_wrongly_typed_states_are_refused_by_name_and_change_nothing(fmus, model):
     r = drive(f"""
@@ -242,6 +244,7 @@ def test_cosimulation_flags_say_what_the_fmu_needs_and_accepts(fmus, model, vari
     assert cs.canHandleVariableCommunicationStepSize is variable_steps
 
 
+@pytest.mark.slow
 def test_controller_warns_at_initialization_when_the_stop_time_is_off_its_grid(fmus):
     r = drive(f"""
         d = Dut({str(fmus[CONTROLLER])!r})
@@ -268,6 +271,7 @@ def test_controller_warns_at_initialization_when_the_stop_time_is_off_its_grid(f
 # -- Initialization Mode ----------------------------------------------------------------------------
 # The nonlinear plant publishes the pressures it computes from the air masses: p_a0 comes
 # back through the polytrope, to round-off.
+@pytest.mark.slow
 @pytest.mark.parametrize("model, unrelated, rel", [(PLANT, ("k_m", 2000.0), 0.0),
                                                    (NONLINEAR, ("impulse", 0.5), 1e-12)])
 def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus, model, unrelated, rel):
@@ -299,6 +303,7 @@ def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus, model,
 
 # Each parameter is moved off its start value: halved (the linear plant, any value >= 0 is
 # physical) or by 1 % (the nonlinear plant: n_poly, r_lam and P_s have narrow ranges).
+@pytest.mark.slow
 @pytest.mark.parametrize("model, moved", [(PLANT, "start * 0.5 + 0.001"),
                                           (NONLINEAR, "start * 1.01 if start else 0.001")])
 def test_initial_unknowns_depend_only_on_their_declared_parameters(fmus, model, moved):
@@ -328,6 +333,7 @@ def test_initial_unknowns_depend_only_on_their_declared_parameters(fmus, model, 
     assert r["changed"]["sigma_z"] == ["z_meas"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model, params", [
     (CONTROLLER, {"method": 3, "kalman": True}), (RATE, {"T_y": 0.04})])
 def test_outputs_in_initialization_mode_are_what_exit_publishes(fmus, model, params):
@@ -352,6 +358,7 @@ def test_outputs_in_initialization_mode_are_what_exit_publishes(fmus, model, par
 
 
 # -- state masks -----------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_calls_outside_their_fmi_states_are_refused(fmus, model):
     r = drive(f"""
@@ -380,6 +387,7 @@ def test_calls_outside_their_fmi_states_are_refused(fmus, model):
     assert r["terminate_again"] != 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model, real_input", [(PLANT, "u"), (NONLINEAR, "u"),
                                                (CONTROLLER, "z_meas"), (RATE, "U[1]")])
 def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(fmus, model, real_input):
@@ -403,6 +411,7 @@ def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(fmus, model, rea
 
 
 # -- GUID ------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_model_description_from_another_build_is_refused_at_instantiation(fmus, tmp_path):
     # pythonfmu does not pass fmi2Instantiate's GUID to Python; the FMU compares the
     # modelDescription.xml next to its resources with the GUID its build recorded.
@@ -458,6 +467,7 @@ def _nan_measurement_and_a_refusal(fmus, categories):
     """)
 
 
+@pytest.mark.slow
 def test_every_message_has_a_declared_category(fmus):
     declared = _declared_categories(fmus[CONTROLLER])
     assert {"logEvents", "logStatusWarning", "logStatusError", "logAll"} <= set(declared)
@@ -473,6 +483,7 @@ def test_every_message_has_a_declared_category(fmus):
     assert any("fixed parameter" in t for _, _, t in r["got"])
 
 
+@pytest.mark.slow
 def test_log_all_delivers_every_message(fmus):
     r = _nan_measurement_and_a_refusal(fmus, ["logAll"])
     texts = [t for _, _, t in r["got"]]
@@ -481,6 +492,7 @@ def test_log_all_delivers_every_message(fmus):
     assert {c for _, c, _ in r["got"]} == {"logAll"}
 
 
+@pytest.mark.slow
 def test_a_selected_category_delivers_only_its_messages(fmus):
     r = _nan_measurement_and_a_refusal(fmus, ["logStatusWarning"])
     assert r["got"] and {c for _, c, _ in r["got"]} == {"logStatusWarning"}
@@ -488,6 +500,7 @@ def test_a_selected_category_delivers_only_its_messages(fmus):
     assert r["refused"] != 0                                   # refused, but not shown
 
 
+@pytest.mark.slow
 def test_an_unknown_category_is_reported_by_name(fmus):
     r = drive(f"""
         d = Dut({str(fmus[PLANT])!r})
@@ -505,6 +518,7 @@ def test_an_unknown_category_is_reported_by_name(fmus):
     assert category == "logStatusError" and "'noSuchCategory'" in text and "logEvents" in text
 
 
+@pytest.mark.slow
 def test_the_controller_step_with_a_bad_measurement_logs_a_warning(fmus):
     # pythonfmu's doStep can return only fmi2OK or fmi2Discard: the warning is in the
     # log (status fmi2Warning) and in measurement_ok, the status stays OK (a documented limit).
@@ -526,6 +540,7 @@ def test_the_controller_step_with_a_bad_measurement_logs_a_warning(fmus):
 
 
 # -- absurd finite values ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_absurd_finite_values_are_refused_or_treated_as_bad_measurements(fmus):
     md = {m: read_model_description(str(fmus[m])) for m in (PLANT, CONTROLLER)}
     bound = {v.name: float(v.max) for v in md[PLANT].modelVariables if v.max is not None}
@@ -575,6 +590,7 @@ def test_every_bound_is_declared_as_min_and_max(fmus):
 
 
 # -- sys.path ------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_sys_path_stays_flat_over_600_instantiations(fmus):
     r = drive(f"""
         base = len(sys.path)
@@ -606,6 +622,7 @@ def _equilibrium(path):
     return P0, rho0 * s["V_a0"], rho0 * s["V_b"], s
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, value, bound", [
     ("V_a0", 0.0, "> 0"), ("V_b", -1e-3, "> 0"), ("A_e", 0.0, "> 0"), ("P_atm", 0.0, "> 0"),
     ("T", 0.0, "> 0"), ("C_sup", 0.0, "> 0"), ("C_exh", -1e-9, "> 0"), ("C_ab", 0.0, "> 0"),
@@ -641,6 +658,7 @@ def test_nonlinear_plant_refuses_non_physical_parameters_when_initialization_end
     assert r["again"] == 0 and r["step"] == 0
 
 
+@pytest.mark.slow
 def test_nonlinear_plant_takes_a_supply_pressure_just_above_p0(fmus):
     P0, _, _, _ = _equilibrium(fmus[NONLINEAR])
     r = drive(f"""
@@ -657,6 +675,7 @@ def test_nonlinear_plant_takes_a_supply_pressure_just_above_p0(fmus):
 STATE_OUTPUTS = ["z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act"]
 
 
+@pytest.mark.slow
 def test_a_step_out_of_the_physical_domain_is_refused_and_changes_nothing(fmus):
     # A downward force at the bound on a 7 kg table: the spring's volume would vanish
     # within the step. The twin instance never sees that step; the command tried with it
@@ -703,6 +722,7 @@ def test_a_step_out_of_the_physical_domain_is_refused_and_changes_nothing(fmus):
     assert r["restored"] == 0 and r["at_saved"] == r["before"] and r["replay"] == r["rows"]
 
 
+@pytest.mark.slow
 def test_a_table_too_fast_for_the_isothermal_spring_is_refused_and_restorable(fmus):
     # 100 m/s into an isothermal spring: V / V0 = exp(-kinetic energy / (P0 V0)) is below
     # the smallest float, so the volume vanishes numerically within the first step.
@@ -730,6 +750,7 @@ def test_a_table_too_fast_for_the_isothermal_spring_is_refused_and_restorable(fm
     assert r["restored"] == 0 and r["at_saved"] == r["before"] and r["terminate"] == 0
 
 
+@pytest.mark.slow
 def test_nonlinear_saved_states_outside_the_domain_are_refused_by_name(fmus):
     P0, M_a0, M_b0, start = _equilibrium(fmus[NONLINEAR])
     V_a0, A_e = start["V_a0"], start["A_e"]
@@ -815,6 +836,7 @@ def test_nonlinear_saved_states_outside_the_domain_are_refused_by_name(fmus):
     assert r["back"] == 0 and r["same"] and r["step"] == 0
 
 
+@pytest.mark.slow
 def test_absurd_values_on_the_nonlinear_plant_are_refused_at_the_set_by_their_bound(fmus):
     md = read_model_description(str(fmus[NONLINEAR]))
     bound = {v.name: float(v.max) for v in md.modelVariables if v.max is not None}

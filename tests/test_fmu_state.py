@@ -103,6 +103,7 @@ def test_reset_repeats_the_run_bit_identically(loop):
     assert np.array_equal(first, second)
 
 
+@pytest.mark.slow
 def test_bad_states_are_refused_and_the_instance_goes_on(fmus):
     proc = run_python(f"""
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError

@@ -361,6 +361,7 @@ def test_fmu_declares_them_as_fixed_integer_parameters(controller_fmu_path):
                                                   for text in readings.values())
 
 
+@pytest.mark.slow
 def test_fmu_refuses_a_bad_value_by_name(controller_fmu_path):
     proc = run_python(f"""
         import json

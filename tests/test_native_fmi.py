@@ -363,6 +363,7 @@ def test_c_host_100_runs_never_crash(c_host):
     assert len(outputs) == 1                              # and give the same result every time
 
 
+@pytest.mark.valgrind
 @pytest.mark.parametrize("model", ["PneumaticIsolationTable", "RateTransition"])
 def test_legal_and_illegal_calls_under_valgrind_no_invalid_access_no_leak(c_host, model):
     exe, dirs = c_host

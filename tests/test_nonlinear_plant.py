@@ -210,6 +210,7 @@ def test_results_do_not_depend_on_the_master_step():
         assert np.all(np.abs(f - finals[0]) <= 100 * tol * scale)
 
 
+@pytest.mark.slow
 def test_exponential_integrator_agrees_with_radau():
     # A controller-like command (G+, 0 or G- held for 20 ms), the ball impulse on top:
     # two independent integrators, each at its own tolerance, against a tight Radau run.

@@ -212,6 +212,7 @@ def test_figure_has_a_column_per_case_with_z_difference_and_pressure(result):
         plt.close(fig)
 
 
+@pytest.mark.slow
 def test_outputs_are_a_png_and_the_numbers(result, tmp_path):
     png, numbers = write_outputs(result, tmp_path / "ls")
     assert png == tmp_path / "ls" / FIGURE and numbers == tmp_path / "ls" / NUMBERS
@@ -226,6 +227,7 @@ def test_outputs_are_a_png_and_the_numbers(result, tmp_path):
     assert sorted(p.name for p in (tmp_path / "ls").iterdir()) == sorted([FIGURE, NUMBERS])
 
 
+@pytest.mark.slow
 def test_script_writes_both_files_and_names_missing_fmus(plant_fmus, tmp_path, capsys):
     import importlib.util
     from fmu_build.python_build import REPO

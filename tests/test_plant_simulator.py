@@ -196,6 +196,7 @@ def test_constant_force_settles_where_the_equations_say():
     assert x[0] > 0                               # an upward force lifts the table
 
 
+@pytest.mark.slow
 def test_delay_buffer_and_memory_stay_flat_over_one_hour():
     sim = PlantSimulator(impulse=0.0)
     rng = np.random.default_rng(7)

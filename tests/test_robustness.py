@@ -16,6 +16,7 @@ MODELS = ["PneumaticIsolationTable", "PneumaticIsolationTableNonlinear", "Multir
 NATIVE_MODELS = ["PneumaticIsolationTable", "MultirateMPCController", "RateTransition"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("seed", [1, 2])
 def test_random_fmi_calls_never_crash_and_every_refusal_says_why(fmus, model, seed):
@@ -34,6 +35,7 @@ def test_random_fmi_calls_never_crash_and_every_refusal_says_why(fmus, model, se
     assert seen["final_get_status"] == 0                      # reset, initialize, get: all OK
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", NATIVE_MODELS)
 @pytest.mark.parametrize("seed", [1, 2])
 def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fmus, model, seed):
@@ -57,6 +59,7 @@ def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fm
     assert seen["final_get_status"] == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("plant_model", ["PneumaticIsolationTable",
                                          "PneumaticIsolationTableNonlinear"])
 def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_model):
@@ -139,6 +142,7 @@ def test_wrong_python_is_named_at_instantiation(fmus):
     assert "REFUSED" in out and "needs Python >= 3.10" in out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model, stop", [("PneumaticIsolationTable", 5.0),
                                          ("PneumaticIsolationTableNonlinear", 5.0),
                                          ("MultirateMPCController", 5.0), ("RateTransition", 5.0)])

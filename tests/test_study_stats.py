@@ -272,6 +272,7 @@ def test_settle_difference_interval_stays_in_range_where_a_t_interval_does_not()
     assert -1 <= d["ci_low"] < d["mean"] < d["ci_high"] <= 1
 
 
+@pytest.mark.slow
 def test_settle_difference_interval_covers_the_true_difference():
     # Monte Carlo: correlated pairs with P(a) = 0.8, P(b) = 0.5; 95 % intervals from 40 pairs
     # should hold the true 0.3 in about 95 % of 3000 studies (binomial sd 0.4 %).

@@ -111,6 +111,7 @@ def written(tmp_path, captured):
     return study, rows, folder, path, captured
 
 
+@pytest.mark.slow
 def test_files_are_written_and_summary_json_is_study_stats(written):
     study, rows, folder, path, _ = written
     assert path == folder / "summary.md"
@@ -149,6 +150,7 @@ def test_files_are_written_and_summary_json_is_study_stats(written):
                     (["plant.L", "plant.noise_scale"], [3, 4, 5, 6])]
 
 
+@pytest.mark.slow
 def test_line_figure_shows_means_bands_and_the_paired_difference(written):
     study, rows, folder, _, figs = written
     fig = figs["subgrid01_controller.dV_threshold.png"]
@@ -185,6 +187,7 @@ def test_line_figure_shows_means_bands_and_the_paired_difference(written):
     assert axes["peak"].get_ylabel() == "peak |z| [mm]"
 
 
+@pytest.mark.slow
 def test_verdict_map_colours_each_cell_by_its_verdict(written):
     _, rows, _, _, figs = written
     fig = figs["subgrid02_plant.L_plant.noise_scale.png"]
@@ -203,6 +206,7 @@ def test_verdict_map_colours_each_cell_by_its_verdict(written):
     assert f"{expected_rmse_difference(rows, 4)[0] * 1e6:+.2g}" in texts
 
 
+@pytest.mark.slow
 def test_summary_md_has_a_table_per_subgrid_and_says_where_it_wins(written):
     _, rows, _, path, _ = written
     text = path.read_text()
@@ -229,6 +233,7 @@ def test_summary_md_has_a_table_per_subgrid_and_says_where_it_wins(written):
     assert base[0].endswith("| 1 |") and "| 11 |" in base[0]
 
 
+@pytest.mark.slow
 def test_a_study_with_one_seed_says_there_is_no_interval(tmp_path, captured):
     study = make_study(seeds=1)
     rows = make_rows(study)
@@ -277,6 +282,7 @@ def test_subgrids_are_inferred_from_the_cells():
     assert sub["parameters"] == ["a", "b"] and sub["product"] and len(sub["cells"]) == 6
 
 
+@pytest.mark.slow
 def test_write_summary_with_a_study_like_object(tmp_path, captured):
     cells = ({"plant.L": 0.015}, {"plant.L": 0.02}, {"plant.L": 0.025})
     study = LooseStudy("loose", "experiment", METHODS, ("plant.L",), cells, tuple(range(8)))
@@ -301,6 +307,7 @@ def test_write_summary_with_a_study_like_object(tmp_path, captured):
     assert next(a for a in fig.axes if a.get_label() == "rmse").get_xlabel() == "plant.L [s]"
 
 
+@pytest.mark.slow
 def test_report_robustness_section_says_where_the_conclusions_hold_and_flip(written, tmp_path):
     _, rows, folder, _, _ = written
     out = folder.parent.parent
@@ -376,6 +383,7 @@ def plants_written(tmp_path, captured):
     return study, rows, tmp_path, path, captured
 
 
+@pytest.mark.slow
 def test_a_plant_axis_is_a_column_and_a_study_key_in_the_summary(plants_written):
     study, rows, folder, path, _ = plants_written
     data = json.loads((folder / "summary.json").read_text())
@@ -405,6 +413,7 @@ def test_a_plant_axis_is_a_column_and_a_study_key_in_the_summary(plants_written)
     assert "- along `plant.b_u` (fixed: plant = linear, plant.sensor_noise = True)" in words
 
 
+@pytest.mark.slow
 def test_the_plant_axis_figure_has_its_models_as_categories(plants_written):
     study, rows, _, _, figs = plants_written
     fig = figs["subgrid02_plant.png"]
@@ -432,6 +441,7 @@ def test_the_plant_axis_figure_has_its_models_as_categories(plants_written):
         [expected_rmse_difference(rows, c)[0] * 1e6 for c in cells], rel=1e-9)
 
 
+@pytest.mark.slow
 def test_the_plant_by_noise_verdict_map(plants_written):
     study, rows, _, _, figs = plants_written
     fig = figs["subgrid03_plant_plant.sensor_noise.png"]
@@ -448,6 +458,7 @@ def test_the_plant_by_noise_verdict_map(plants_written):
         assert grid[j, i] == study_figures.VERDICT_CODES[expected_verdict(rows, cell)]
 
 
+@pytest.mark.slow
 def test_a_sub_grid_with_one_plant_model_is_a_line_against_its_other_axis(tmp_path, captured):
     # plant = ["nonlinear"] is one value: the figure is drawn against plant.tau_v, the plant
     # named among the fixed parameters.

@@ -139,6 +139,7 @@ def assert_one_line_error(proc, *words):
 
 # -- the command's own LocalCluster ------------------------------------------------------------
 
+@pytest.mark.dask
 def test_local_cluster_gives_the_runs_made_one_by_one(fmus, tmp_path, env):
     path = study_file(tmp_path, "small", {"controller.dV_threshold": [-1e6, 0.0]}, seeds=3)
     out = tmp_path / "out"
@@ -159,6 +160,7 @@ def test_local_cluster_gives_the_runs_made_one_by_one(fmus, tmp_path, env):
     assert not left
 
 
+@pytest.mark.dask
 def test_resume_computes_only_the_missing_runs(tmp_path, env):
     path = study_file(tmp_path, "resume", {"plant.z0": [0.0, 1e-4]}, seeds=4,
                       engine="inprocess")
@@ -190,6 +192,7 @@ def test_resume_computes_only_the_missing_runs(tmp_path, env):
     assert_same_metrics(stored(db, "resume"), one_by_one(load_study(path)))
 
 
+@pytest.mark.dask
 def test_ctrl_c_keeps_every_finished_run_and_a_rerun_completes(tmp_path, env):
     path = study_file(tmp_path, "interrupt", {"plant.z0": [0.0, 1e-4, 2e-4, -1e-4]},
                       seeds=20, engine="inprocess")
@@ -256,6 +259,7 @@ def cluster(tmp_path_factory):
                 proc.kill()
 
 
+@pytest.mark.dask
 def test_workers_in_another_directory_get_the_fmus_shipped(cluster, fmus, tmp_path, env):
     client_home = tmp_path / "client"
     client_home.mkdir()
@@ -276,6 +280,7 @@ def test_workers_in_another_directory_get_the_fmus_shipped(cluster, fmus, tmp_pa
         assert not list(Path(env["TMPDIR"]).glob(f"{name}_*"))
 
 
+@pytest.mark.dask
 def test_a_run_the_fmu_refuses_is_recorded_as_failed_and_the_sweep_goes_on(cluster, fmus,
                                                                             tmp_path, env):
     path = study_file(tmp_path, "refused", {"controller.step4_range": [1, 3]}, seeds=2,
@@ -298,6 +303,7 @@ def test_a_run_the_fmu_refuses_is_recorded_as_failed_and_the_sweep_goes_on(clust
                                                 "switches", "peak"))
 
 
+@pytest.mark.dask
 def test_a_killed_worker_is_retried_and_every_run_is_stored_once(cluster, tmp_path, env):
     path = study_file(tmp_path, "killed", {"plant.z0": [0.0, 1e-4, 2e-4, -1e-4]},
                       seeds=20, engine="inprocess")
@@ -347,6 +353,7 @@ def test_bad_input_is_one_line_before_any_run(args, words, tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_bad_study_file_is_one_line_naming_the_file(tmp_path, env):
     path = study_file(tmp_path, "bad", {"plant.L": []}, seeds=2)
     proc = cosim(["sweep", path, "--out", tmp_path / "out"], env, tmp_path)
@@ -355,6 +362,7 @@ def test_a_bad_study_file_is_one_line_naming_the_file(tmp_path, env):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_fails_in_one_line_within_seconds(tmp_path, env):
     address = f"tcp://127.0.0.1:{_free_port()}"
     start = time.monotonic()
@@ -421,6 +429,7 @@ def test_adding_a_plant_axis_keeps_the_ids_of_the_linear_runs():
         plan_runs(reduced, (linear, controller))
 
 
+@pytest.mark.dask
 def test_a_rerun_after_adding_a_plant_axis_computes_only_the_nonlinear_runs(tmp_path, env):
     head = ['name = "grow"', 'scenario = "impulse"', 'methods = ["proposed"]', "seeds = 2",
             'engine = "inprocess"', "[[grid]]", '"plant.z0" = [0.0, 1e-4]']
@@ -444,6 +453,7 @@ def test_a_rerun_after_adding_a_plant_axis_computes_only_the_nonlinear_runs(tmp_
     assert {r["params"]["plant"] for r in rows.values()} == {"linear", "nonlinear"}
 
 
+@pytest.mark.dask
 def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(fmus, tmp_path):
     from cosim.studies.sweep import fmu_blobs, run_chunk, run_metrics, run_study
     study = study_from_dict({"name": "physics", "scenario": "impulse",
@@ -486,6 +496,7 @@ def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(fmus, tmp_path):
         assert row["rmse"] == pytest.approx(rows[key]["rmse"], rel=1e-9)
 
 
+@pytest.mark.dask
 def test_cli_plant_replaces_the_study_plant(fmus, tmp_path, env):
     path = study_file(tmp_path, "onnl", {"plant.L": [0.02]}, seeds=2, methods=["proposed"],
                       scenario="impulse")

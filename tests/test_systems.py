@@ -245,6 +245,7 @@ def test_an_unknown_default_case_is_named(fmus, tmp_path):
     assert not (tmp_path / "x.ssp").exists()
 
 
+@pytest.mark.slow
 def test_the_component_level_values_run_the_closed_loop_like_fmpys_ssp_runner(systems, tmp_path):
     ssp, _ = systems
     mine = run_component_level(ssp, tmp_path / "on", 5.0)
@@ -264,6 +265,7 @@ def test_the_component_level_values_run_the_closed_loop_like_fmpys_ssp_runner(sy
     assert t_on < 0.5 * t_off, (t_on, t_off)
 
 
+@pytest.mark.slow
 def test_fmpys_ssp_runner_adds_exactly_one_step_of_delay(systems, pair):
     ssp, _ = systems
     ps = read_ssv(str(ssp), "resources/impulse_proposed.ssv")
@@ -311,6 +313,7 @@ def libcosim_runs(systems, tmp_path_factory):
     return {key: dict(np.load(out / f"{key}.npz")) for key in ("proposed", "conventional")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ["proposed", "conventional"])
 def test_libcosim_equals_fmpy_master_with_the_same_total_delay(libcosim_runs, pair, key):
     case = IMPULSE[key]
@@ -325,6 +328,7 @@ def test_libcosim_equals_fmpy_master_with_the_same_total_delay(libcosim_runs, pa
         assert np.abs(got[name] - ref[name][1:]).max() <= 1e-9 * scale, name
 
 
+@pytest.mark.slow
 def test_proposed_still_beats_conventional_under_libcosim(libcosim_runs):
     p, c = libcosim_runs["proposed"], libcosim_runs["conventional"]
     assert rmse(p["time"], p["z"]) < rmse(c["time"], c["z"])
@@ -391,6 +395,7 @@ def native_libcosim_runs(native_systems, tmp_path_factory):
     return {key: dict(np.load(out / f"{key}.npz")) for key in ("proposed", "conventional")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ["proposed", "conventional"])
 def test_native_osp_under_libcosim_equals_our_master_with_the_same_total_delay(
         native_libcosim_runs, native_pair, key):
@@ -408,6 +413,7 @@ def test_native_osp_under_libcosim_equals_our_master_with_the_same_total_delay(
     assert np.abs(got["z"] - wrong["z"][1:]).max() > 1e-3 * np.abs(ref["z"]).max()
 
 
+@pytest.mark.slow
 def test_proposed_still_beats_conventional_under_libcosim_with_native_fmus(native_libcosim_runs):
     p, c = native_libcosim_runs["proposed"], native_libcosim_runs["conventional"]
     assert rmse(p["time"], p["z"]) < rmse(c["time"], c["z"])
@@ -450,6 +456,7 @@ def test_nonlinear_ssp_packs_the_nonlinear_plant(nonlinear_systems, fmus):
     assert (("controller", "u"), ("plant", "u")) in wires
 
 
+@pytest.mark.slow
 def test_nonlinear_ssp_under_fmpys_runner_equals_our_master_with_one_step_of_delay(
         nonlinear_systems, nonlinear_pair, pair):
     ssp, _ = nonlinear_systems
@@ -482,6 +489,7 @@ def test_nonlinear_osp_files_name_the_nonlinear_plant(nonlinear_systems, fmus):
         assert (path.parent / source).resolve() == (osp / f"{NONLINEAR}.fmu").resolve()
 
 
+@pytest.mark.slow
 def test_nonlinear_osp_under_libcosim_equals_our_master_with_the_same_total_delay(
         nonlinear_systems, nonlinear_pair, tmp_path):
     _, osp = nonlinear_systems
