@@ -43,6 +43,18 @@ def controller_fmu_path(fmus):
     return fmus["MultirateMPCController"]
 
 
+@pytest.fixture(scope="session")
+def build_fmus(request):
+    """``build_fmus(build)``: ``{model name: path}`` of the ``"python"`` or ``"native"`` build.
+
+    The native FMUs are built only when a test asks for them (mark such a test's
+    native case ``native``: see :func:`helpers.by_build`).
+    """
+    def get(build):
+        return request.getfixturevalue({"python": "fmus", "native": "native_fmus"}[build])
+    return get
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if ("native_fmus" in getattr(item, "fixturenames", ())

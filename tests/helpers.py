@@ -52,3 +52,24 @@ def run_python(code, timeout=120):
     """Run ``code`` in a fresh interpreter; return the CompletedProcess."""
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
                           text=True, timeout=timeout)
+
+
+def by_build(models=None, builds=("python", "native")):
+    """``pytest.param(build, model)`` for every FMU of each build, the native ones marked.
+
+    ``models``: model names (default: every FMU of the catalogue); a model
+    without a native build gets only its python case.
+    """
+    import pytest
+
+    from fmu_build.catalogue import CATALOGUE, native_models
+
+    native = set(native_models())
+    cases = []
+    for build in builds:
+        for model in models or CATALOGUE:
+            if build == "native" and model not in native:
+                continue
+            marks = [pytest.mark.native] if build == "native" else []
+            cases.append(pytest.param(build, model, id=f"{build}-{model}", marks=marks))
+    return cases

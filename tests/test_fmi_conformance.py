@@ -16,11 +16,15 @@ from xml.etree.ElementTree import fromstring
 import pytest
 from fmpy import read_model_description
 
-from helpers import run_python
+from helpers import by_build, run_python
 
 PLANT, CONTROLLER, RATE = "PneumaticIsolationTable", "MultirateMPCController", "RateTransition"
 NONLINEAR = "PneumaticIsolationTableNonlinear"
 MODELS = [PLANT, NONLINEAR, CONTROLLER, RATE]
+#: The status of a refused call other than fmi2DoStep, by build: the native FMUs return
+#: fmi2Error; pythonfmu 0.7.0 can only return fmi2Fatal (the instance survives it and stays
+#: unchanged, fmu_support/slave.py). A refused step is fmi2Discard in both.
+REFUSED = {"python": 4, "native": 3}
 
 # A driver around fmpy's raw FMI functions with a logger that keeps status and category.
 DRIVER = '''
@@ -385,6 +389,51 @@ def test_calls_outside_their_fmi_states_are_refused(fmus, model):
     assert r["terminate_init"] != 0 and "fmi2Terminate" in " ".join(r["msg_term"])
     assert r["get_init"] == 0 and r["terminate_step"] == 0 and r["get_terminated"] == 0
     assert r["terminate_again"] != 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build())
+def test_sets_after_terminate_are_refused_naming_the_state(build_fmus, build, model):
+    # One variable of each type, one the FMU would take in step mode where there is one
+    # (a Real input, a tunable Boolean); an FMU without Integers or Booleans is asked to
+    # set its Real input through fmi2SetInteger/fmi2SetBoolean, refused for the state
+    # before its type is looked at.
+    r = drive(f"""
+        d = Dut({str(build_fmus(build)[model])!r})
+        d.init()
+        h = float(d.md.defaultExperiment.stepSize)
+        assert d.step(0.0, h) == 0
+        variables = d.md.modelVariables
+        real = next(v.name for v in variables if v.causality == "input" and v.type == "Real")
+        pick = {{}}
+        for t in ("Real", "Integer", "Boolean"):
+            named = [v.name for v in variables if v.type == t and v.causality != "output"]
+            tunable = [v.name for v in variables if v.type == t and v.variability == "tunable"]
+            pick[t] = real if t == "Real" or not named else (tunable or named)[0]
+        before = {{t: d.get(n)[1] for t, n in pick.items()}}
+        outputs = [v.name for v in variables if v.causality == "output" and v.type == "Real"]
+        out_before = [d.get(n)[1] for n in outputs]
+        assert d.call("fmi2Terminate") == 0
+        results = {{}}
+        for t, name in pick.items():
+            k = len(LOG)
+            status = d.set(name, 1, as_type=t)
+            results[t] = (name, status, [m[2] for m in since(k)])
+        after = {{t: d.get(n) for t, n in pick.items()}}
+        out_after = [d.get(n) for n in outputs]
+        d.free()
+        report(results=results, before=before, after=after, out_before=out_before,
+               out_after=out_after)
+    """)
+    for type_name, (name, status, messages) in r["results"].items():
+        assert status == REFUSED[build], (type_name, name, status, messages)
+        text = " ".join(messages)
+        assert f"fmi2Set{type_name} is not allowed in terminated" in text, (type_name, text)
+    # Nothing was taken, and the instance still answers.
+    for type_name, (status, value) in r["after"].items():
+        assert status == 0 and value == r["before"][type_name], type_name
+    assert [s for s, _ in r["out_after"]] == [0] * len(r["out_before"])
+    assert [v for _, v in r["out_after"]] == r["out_before"]
 
 
 @pytest.mark.slow
