@@ -2,12 +2,14 @@
 
 - No import cycle between the top-level packages, nor between cosim's parts
   (its subpackages and top-level modules).
-- The layers: table_model and fmu_support at the bottom, the FMU packages on
-  them and on nothing else of the project (no FMU package imports another;
-  in particular the controller never imports the plant), fmu_build on top of
-  the FMU packages but imported by none of them, cosim above all. Inside
-  cosim, the host (the loop and the FMU driver) and the provenance import no
-  other part, and only ``python -m cosim`` imports the command line.
+- The floors (README, Layout): table_model at the bottom, importing no other
+  project package; fmu_support on it; the FMU packages on both and on nothing
+  else of the project (no FMU package imports another, nor fmu_build; in
+  particular the controller never imports the plant); fmu_build, the catalogue
+  and the builds, on table_model and fmu_support only (it names the FMU
+  packages' modules, it does not import them); cosim above all. Inside cosim,
+  the host (the loop and the FMU driver) and the provenance import no other
+  part, and only ``python -m cosim`` imports the command line.
 - Every FMU ships only the project packages its files import: the controller
   FMU carries no plant code.
 
@@ -30,10 +32,10 @@ PACKAGES = ("table_model", "fmu_support", "plant_fmu", "controller_fmu", "rate_t
 FMU_PACKAGES = ("plant_fmu", "controller_fmu", "rate_transition_fmu")
 #: What each top-level package may import of the project (besides itself).
 ALLOWED = {
-    "table_model": {"fmu_support"},
-    "fmu_support": set(),
+    "table_model": set(),
+    "fmu_support": {"table_model"},
     **{p: {"table_model", "fmu_support"} for p in FMU_PACKAGES},
-    "fmu_build": {"table_model", "fmu_support", *FMU_PACKAGES},
+    "fmu_build": {"table_model", "fmu_support"},
     "cosim": {"table_model", "fmu_support", *FMU_PACKAGES, "fmu_build"},
 }
 
