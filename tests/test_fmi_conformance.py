@@ -6,6 +6,12 @@ failed test, not as a dead test run. The expectations come from the FMI 2.0
 standard (allowed-state masks as the Reference-FMUs implement them, flags,
 InitialUnknowns), from the values the test itself sets, and from the
 modelDescription.xml, not from the FMUs' code.
+
+A property that both builds have is tested once, parametrized by build
+(``helpers.by_build``: the pythonfmu FMUs and the native ones, PneumaticIsolationTable,
+MultirateMPCController and RateTransition); where the builds answer differently
+(:data:`REFUSED`, the log category of a refusal, fmi2SetDebugLogging) the test
+says so. The native build's own behaviour is in tests/test_native_fmi.py.
 """
 
 import json
@@ -25,6 +31,10 @@ MODELS = [PLANT, NONLINEAR, CONTROLLER, RATE]
 #: fmi2Error; pythonfmu 0.7.0 can only return fmi2Fatal (the instance survives it and stays
 #: unchanged, fmu_support/slave.py). A refused step is fmi2Discard in both.
 REFUSED = {"python": 4, "native": 3}
+#: The log category of such a refusal, by build.
+REFUSAL_CATEGORY = {"python": "logStatusFatal", "native": "logStatusError"}
+#: canHandleVariableCommunicationStepSize of each FMU (the same in both builds).
+VARIABLE_STEPS = {PLANT: True, NONLINEAR: True, CONTROLLER: False, RATE: False}
 
 # A driver around fmpy's raw FMI functions with a logger that keeps status and category.
 DRIVER = '''
@@ -240,12 +250,32 @@ def test_wrongly_typed_states_are_refused_by_name_and_change_nothing(fmus, model
 
 
 # -- flags in modelDescription.xml -------------------------------------------------------------
-@pytest.mark.parametrize("model, variable_steps", [(PLANT, True), (NONLINEAR, True),
-                                                   (CONTROLLER, False), (RATE, False)])
-def test_cosimulation_flags_say_what_the_fmu_needs_and_accepts(fmus, model, variable_steps):
-    cs = read_model_description(str(fmus[model])).coSimulation
-    assert cs.needsExecutionTool is True               # it runs on the host's Python
-    assert cs.canHandleVariableCommunicationStepSize is variable_steps
+@pytest.mark.parametrize("build, model", by_build())
+def test_cosimulation_flags_say_what_the_fmu_needs_and_accepts(build_fmus, build, model):
+    cs = read_model_description(str(build_fmus(build)[model])).coSimulation
+    # A pythonfmu FMU runs on the host's Python; a native one is its binary alone.
+    assert cs.needsExecutionTool is (build == "python")
+    assert cs.canHandleVariableCommunicationStepSize is VARIABLE_STEPS[model]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build([RATE]))
+def test_a_fixed_step_fmu_takes_only_its_first_step_size_a_divisor_of_t_y(build_fmus, build,
+                                                                          model):
+    r = drive(f"""
+        d = Dut({str(build_fmus(build)[model])!r})
+        d.init()
+        k = len(LOG)
+        odd = d.step(0.0, 0.003)                      # does not divide T_y = 20 ms
+        msg = [m[2] for m in since(k)]
+        first = d.step(0.0, 0.005)
+        other = d.step(0.005, 0.01)                   # must stay 5 ms
+        same = d.step(0.005, 0.005)
+        d.free()
+        report(odd=odd, msg=msg, first=first, other=other, same=same)
+    """)
+    assert r["odd"] == 2 and "must divide T_y" in " ".join(r["msg"])     # fmi2Discard
+    assert r["first"] == 0 and r["other"] == 2 and r["same"] == 0
 
 
 @pytest.mark.slow
@@ -275,12 +305,15 @@ def test_controller_warns_at_initialization_when_the_stop_time_is_off_its_grid(f
 # -- Initialization Mode ----------------------------------------------------------------------------
 # The nonlinear plant publishes the pressures it computes from the air masses: p_a0 comes
 # back through the polytrope, to round-off.
+UNRELATED = {PLANT: (("k_m", 2000.0), 0.0), NONLINEAR: (("impulse", 0.5), 1e-12)}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("model, unrelated, rel", [(PLANT, ("k_m", 2000.0), 0.0),
-                                                   (NONLINEAR, ("impulse", 0.5), 1e-12)])
-def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus, model, unrelated, rel):
+@pytest.mark.parametrize("build, model", by_build([PLANT, NONLINEAR]))
+def test_plant_outputs_in_initialization_mode_follow_the_parameters(build_fmus, build, model):
+    unrelated, rel = UNRELATED[model]
     r = drive(f"""
-        d = Dut({str(fmus[model])!r})
+        d = Dut({str(build_fmus(build)[model])!r})
         d.setup()
         d.call("fmi2EnterInitializationMode")
         start = [d.get(n)[1] for n in ("z", "z_meas", "dz", "p_a")]
@@ -303,6 +336,37 @@ def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus, model,
     z, z_meas, p_meas = r["noisy"]
     assert z == 0.003 and z_meas != z and p_meas != 120.0     # noise from the seed, now
     assert r["after"] == r["noisy"]                            # what exit publishes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build([PLANT]))
+def test_outputs_in_initialization_mode_follow_each_set_and_reset_starts_over(build_fmus, build,
+                                                                              model):
+    r = drive(f"""
+        d = Dut({str(build_fmus(build)[model])!r})
+        d.setup(); d.call("fmi2EnterInitializationMode")
+        d.set("z0", 0.001)
+        first = [d.get(n)[1] for n in ("z", "z_meas")]     # from the parameters set so far
+        d.set("z0", 0.002)
+        second = d.get("z")[1]
+        assert d.call("fmi2ExitInitializationMode") == 0
+        assert d.step(0.0, 0.01) == 0
+        reset = d.call("fmi2Reset")
+        k = len(LOG)
+        after_reset = d.get("z")[0]                         # instantiated again
+        msg = [m[2] for m in since(k)]
+        d.init()
+        again = d.get("z")[1]
+        step = d.step(0.0, 0.01)
+        d.free()
+        report(first=first, second=second, reset=reset, after_reset=after_reset, msg=msg,
+               again=again, step=step)
+    """)
+    assert r["first"] == [0.001, 0.001] and r["second"] == 0.002
+    assert r["reset"] == 0
+    assert r["after_reset"] == REFUSED[build]
+    assert "fmi2GetReal is not allowed in instantiated" in " ".join(r["msg"])
+    assert r["again"] == 0.0 and r["step"] == 0               # z0 back at its start value
 
 
 # Each parameter is moved off its start value: halved (the linear plant, any value >= 0 is
@@ -363,10 +427,10 @@ def test_outputs_in_initialization_mode_are_what_exit_publishes(fmus, model, par
 
 # -- state masks -----------------------------------------------------------------------------
 @pytest.mark.slow
-@pytest.mark.parametrize("model", MODELS)
-def test_calls_outside_their_fmi_states_are_refused(fmus, model):
+@pytest.mark.parametrize("build, model", by_build())
+def test_calls_outside_their_fmi_states_are_refused(build_fmus, build, model):
     r = drive(f"""
-        d = Dut({str(fmus[model])!r})
+        d = Dut({str(build_fmus(build)[model])!r})
         out = next(v.name for v in d.md.modelVariables if v.causality == "output" and v.type == "Real")
         k = len(LOG)
         get_instantiated = d.get(out)[0]
@@ -385,10 +449,12 @@ def test_calls_outside_their_fmi_states_are_refused(fmus, model):
                msg_term=msg_term, get_init=get_init, terminate_step=terminate_step,
                get_terminated=get_terminated, terminate_again=terminate_again)
     """)
-    assert r["get_instantiated"] != 0 and "not allowed in instantiated" in " ".join(r["msg_get"])
-    assert r["terminate_init"] != 0 and "fmi2Terminate" in " ".join(r["msg_term"])
+    refused = REFUSED[build]
+    assert r["get_instantiated"] == refused
+    assert "fmi2GetReal is not allowed in instantiated" in " ".join(r["msg_get"])
+    assert r["terminate_init"] == refused and "fmi2Terminate" in " ".join(r["msg_term"])
     assert r["get_init"] == 0 and r["terminate_step"] == 0 and r["get_terminated"] == 0
-    assert r["terminate_again"] != 0
+    assert r["terminate_again"] == refused
 
 
 @pytest.mark.slow
@@ -436,12 +502,15 @@ def test_sets_after_terminate_are_refused_naming_the_state(build_fmus, build, mo
     assert [v for _, v in r["out_after"]] == r["out_before"]
 
 
+REAL_INPUT = {PLANT: "u", NONLINEAR: "u", CONTROLLER: "z_meas", RATE: "U[1]"}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("model, real_input", [(PLANT, "u"), (NONLINEAR, "u"),
-                                               (CONTROLLER, "z_meas"), (RATE, "U[1]")])
-def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(fmus, model, real_input):
+@pytest.mark.parametrize("build, model", by_build())
+def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(build_fmus, build, model):
+    real_input = REAL_INPUT[model]
     r = drive(f"""
-        d = Dut({str(fmus[model])!r})
+        d = Dut({str(build_fmus(build)[model])!r})
         d.init()
         assert d.set({real_input!r}, 1e-4) == 0
         out = {{}}
@@ -453,7 +522,7 @@ def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(fmus, model, rea
         report(out=out, value=value)
     """)
     for type_name, (status, messages) in r["out"].items():
-        assert status != 0
+        assert status == REFUSED[build], type_name
         text = " ".join(messages)
         assert real_input in text and "of type Real" in text and f"not {type_name}" in text
     assert r["value"] == 1e-4                  # not 1.0
@@ -500,71 +569,103 @@ def _declared_categories(path):
     return [c.get("name") for c in root.iter("Category")]
 
 
-def _nan_measurement_and_a_refusal(fmus, categories):
+def _warning_discard_and_refusal(path, categories):
+    """A NaN measurement (a warning), a step of negative size (fmi2Discard) and a set of a
+    fixed parameter in step mode (refused), with ``categories`` selected (None: none)."""
     return drive(f"""
-        d = Dut({str(fmus[CONTROLLER])!r})
+        d = Dut({str(path)!r})
         d.init()
         if {categories!r} is not None:
             assert d.logging(True, {categories!r}) == 0
         k = len(LOG)
         d.set("z_meas", float("nan"))
         step = d.step(0.0, 0.02)
+        discard = d.step(0.02, -1.0)
         refused = d.set("T_y", 0.04)                 # a fixed parameter in step mode
         got = since(k)
         d.free()
-        report(got=got, step=step, refused=refused)
+        report(got=got, step=step, discard=discard, refused=refused)
     """)
 
 
 @pytest.mark.slow
-def test_every_message_has_a_declared_category(fmus):
-    declared = _declared_categories(fmus[CONTROLLER])
+@pytest.mark.parametrize("build, model", by_build([CONTROLLER]))
+def test_every_message_has_a_declared_category(build_fmus, build, model):
+    path = build_fmus(build)[model]
+    declared = _declared_categories(path)
     assert {"logEvents", "logStatusWarning", "logStatusError", "logAll"} <= set(declared)
-    r = _nan_measurement_and_a_refusal(fmus, None)
+    r = _warning_discard_and_refusal(path, None)
     assert (1, "logStatusWarning") in {(s, c) for s, c, _ in r["got"]}
+    assert (2, "logStatusDiscard") in {(s, c) for s, c, _ in r["got"]}
     for status, category, text in r["got"]:
         if category is None:
-            # Only the C layer's own fmi2Fatal report of a refusal comes without one
+            # Only pythonfmu's own fmi2Fatal report of a refusal comes without one
             # (pythonfmu 0.7.0 logs it with no category; a documented limit).
+            assert build == "python", text
             assert status == 4 and text.startswith("Fatal py exception encountered"), text
         else:
             assert category in declared, text
     assert any("fixed parameter" in t for _, _, t in r["got"])
+    assert r["discard"] == 2 and r["refused"] == REFUSED[build]
 
 
 @pytest.mark.slow
-def test_log_all_delivers_every_message(fmus):
-    r = _nan_measurement_and_a_refusal(fmus, ["logAll"])
+@pytest.mark.parametrize("build, model", by_build([CONTROLLER]))
+def test_log_all_delivers_every_message(build_fmus, build, model):
+    r = _warning_discard_and_refusal(build_fmus(build)[model], ["logAll"])
     texts = [t for _, _, t in r["got"]]
     assert any("valves closed" in t for t in texts)            # the warning
+    assert any("communicationStepSize" in t for t in texts)    # the refused step
     assert any("fixed parameter" in t for t in texts)          # the refusal
-    assert {c for _, c, _ in r["got"]} == {"logAll"}
+    assert {c for _, c, _ in r["got"]} == {"logAll"}           # each as logAll
 
 
 @pytest.mark.slow
-def test_a_selected_category_delivers_only_its_messages(fmus):
-    r = _nan_measurement_and_a_refusal(fmus, ["logStatusWarning"])
-    assert r["got"] and {c for _, c, _ in r["got"]} == {"logStatusWarning"}
-    assert all(s == 1 for s, _, _ in r["got"])
-    assert r["refused"] != 0                                   # refused, but not shown
+@pytest.mark.parametrize("build, model", by_build([CONTROLLER]))
+def test_a_selected_category_delivers_only_its_messages(build_fmus, build, model):
+    path = build_fmus(build)[model]
+    r = _warning_discard_and_refusal(path, ["logStatusWarning"])
+    assert r["discard"] == 2 and r["refused"] == REFUSED[build]
+    warnings = [m for m in r["got"] if m[1] == "logStatusWarning"]
+    assert warnings and all(s == 1 for s, _, _ in warnings)
+    others = [m for m in r["got"] if m[1] != "logStatusWarning"]
+    if build == "python":
+        assert others == []                   # the refused step and the refusal: not shown
+    else:
+        # The native FMUs deliver every error whatever is selected (no silent refusal);
+        # the refused step is not shown.
+        assert [(s, c) for s, c, _ in others] == [(3, "logStatusError")]
+        assert "fixed parameter" in others[0][2]
+    # The refusals' category alone: the refusal is delivered, the warning and the
+    # refused step are not.
+    r = _warning_discard_and_refusal(path, [REFUSAL_CATEGORY[build]])
+    assert r["discard"] == 2 and r["refused"] == REFUSED[build]
+    assert r["got"] and {c for _, c, _ in r["got"]} == {REFUSAL_CATEGORY[build]}
+    assert any("fixed parameter" in t for _, _, t in r["got"])
+    assert all(s == REFUSED[build] for s, _, _ in r["got"])
 
 
 @pytest.mark.slow
-def test_an_unknown_category_is_reported_by_name(fmus):
+@pytest.mark.parametrize("build, model", by_build([PLANT]))
+def test_an_unknown_category_is_reported_by_name(build_fmus, build, model):
+    # The native FMU refuses fmi2SetDebugLogging at once (fmi2Error); pythonfmu 0.7.0
+    # returns fmi2OK without asking the FMU, which reports the category at its next call.
     r = drive(f"""
-        d = Dut({str(fmus[PLANT])!r})
+        d = Dut({str(build_fmus(build)[model])!r})
         d.init()
-        status = d.logging(True, ["logEvents", "noSuchCategory"])
         k = len(LOG)
+        status = d.logging(True, ["logEvents", "noSuchCategory"])
         d.call("fmi2Terminate")
         got = since(k)
         d.free()
         report(status=status, got=got)
     """)
+    assert r["status"] == {"python": 0, "native": 3}[build]
     errors = [(c, t) for s, c, t in r["got"] if s == 3]
     assert len(errors) == 1
     category, text = errors[0]
     assert category == "logStatusError" and "'noSuchCategory'" in text and "logEvents" in text
+    assert "unknown log category 'noSuchCategory'" in text
 
 
 @pytest.mark.slow

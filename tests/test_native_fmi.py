@@ -1,5 +1,8 @@
-"""The native FMUs' FMI behaviour: status policy, instantiation checks, saved states, logging,
-many instances, a C host with no Python in its process, valgrind."""
+"""The native FMUs' FMI behaviour: status policy, instantiation checks, saved states,
+many instances, a C host with no Python in its process, valgrind.
+
+What both builds share (state masks, refused types, flags, log categories,
+Initialization Mode, reset) is tested once for both in tests/test_fmi_conformance.py."""
 
 import ctypes
 import math
@@ -99,13 +102,10 @@ def test_bad_values_unknown_references_wrong_types_and_states_are_errors_naming_
     assert plant.set_status("m", 1e-4) == ERROR and "m = 0.0001 kg must be >= 0.001 kg" in messages(plant)
     assert plant.set_status("seed", -3) == ERROR and "seed = -3 must be in 0 ... 2147483647" in messages(plant)
     assert plant.set_status("z", 1.0) == ERROR and "z is an output and cannot be set" in messages(plant)
-    assert plant.set_status("L", 1, "Integer") == ERROR and "of type Real, not Integer" in messages(plant)
     vr = (ctypes.c_uint * 1)(10 ** 6)
     assert plant.status("fmi2SetReal", vr, 1, (ctypes.c_double * 1)(0.0)) == ERROR
     assert "no variable with valueReference 1000000" in messages(plant)
     out = (ctypes.c_double * 1)()
-    assert plant.status("fmi2GetReal", (ctypes.c_uint * 1)(plant.vr["z"]), 1, out) == ERROR
-    assert "fmi2GetReal is not allowed in instantiated" in messages(plant)
     # NULL pointers are refused, not dereferenced
     assert plant.status("fmi2SetReal", None, 1, out) == ERROR
     assert plant.status("fmi2GetFMUstate", None) == ERROR
@@ -214,57 +214,6 @@ def test_saved_states_reuse_free_and_serialization_sizes(plant):
     assert plant.status("fmi2FreeFMUstate", ctypes.byref(s)) == OK      # NULL: nothing to do
     assert plant.status("fmi2SetFMUstate", s2) == OK
     assert plant.status("fmi2FreeFMUstate", ctypes.byref(s2)) == OK and not s2
-
-
-def test_debug_logging_selects_categories_and_refuses_unknown_ones(plant):
-    arr = (ctypes.c_char_p * 1)(b"noSuchCategory")
-    assert plant.status("fmi2SetDebugLogging", 1, 1, arr) == ERROR
-    assert "unknown log category 'noSuchCategory'" in plant.log[-1][2]
-    arr = (ctypes.c_char_p * 1)(b"logAll")
-    assert plant.status("fmi2SetDebugLogging", 1, 1, arr) == OK
-    plant.fmu.setupExperiment(startTime=0.0)
-    plant.set_status("L", -1.0)
-    assert plant.log[-1][1] == "logAll"                     # logAll: every message as logAll
-    arr = (ctypes.c_char_p * 1)(b"logStatusError")
-    assert plant.status("fmi2SetDebugLogging", 1, 1, arr) == OK
-    plant.fmu.enterInitializationMode()
-    plant.fmu.exitInitializationMode()
-    n = len(plant.log)
-    assert plant.status("fmi2DoStep", 0.0, -1.0, 1) == DISCARD   # logStatusDiscard: not selected
-    assert len(plant.log) == n
-    assert plant.set_status("L", 1.0) == ERROR and plant.log[-1][1] == "logStatusError"
-
-
-def test_outputs_valid_in_initialization_mode_and_reset(plant):
-    plant.fmu.setupExperiment(startTime=0.0)
-    plant.fmu.enterInitializationMode()
-    plant.set("z0", 0.001)
-    assert plant.get("z", "z_meas") == [0.001, 0.001]        # from the parameters set so far
-    plant.set("z0", 0.002)
-    assert plant.get("z")[0] == 0.002
-    plant.fmu.exitInitializationMode()
-    plant.fmu.doStep(0.0, 0.01)
-    plant.fmu.reset()
-    assert plant.status("fmi2GetReal", (ctypes.c_uint * 1)(plant.vr["z"]), 1,
-                        (ctypes.c_double * 1)()) == ERROR     # instantiated again
-    plant.start()
-    assert plant.get("z")[0] == 0.0                           # z0 back at its start value
-
-
-def test_variable_step_size_flag_is_true_only_where_any_step_is_accepted(native_fmus, tmp_path):
-    plant = read_model_description(str(native_fmus["PneumaticIsolationTable"]))
-    rt = read_model_description(str(native_fmus["RateTransition"]))
-    assert plant.coSimulation.canHandleVariableCommunicationStepSize is True
-    assert rt.coSimulation.canHandleVariableCommunicationStepSize is False
-    inst = Native(native_fmus["RateTransition"], tmp_path)
-    try:
-        inst.start()
-        assert inst.status("fmi2DoStep", 0.0, 0.003, 1) == DISCARD      # does not divide T_y
-        assert "must divide T_y" in messages(inst)
-        assert inst.status("fmi2DoStep", 0.0, 0.005, 1) == OK
-        assert inst.status("fmi2DoStep", 0.005, 0.01, 1) == DISCARD     # must stay 5 ms
-    finally:
-        inst.free()
 
 
 def _run_plant(inst, steps, u_of_t):
