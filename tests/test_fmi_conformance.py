@@ -6,6 +6,12 @@ failed test, not as a dead test run. The expectations come from the FMI 2.0
 standard (allowed-state masks as the Reference-FMUs implement them, flags,
 InitialUnknowns), from the values the test itself sets, and from the
 modelDescription.xml, not from the FMUs' code.
+
+A property that both builds have is tested once, parametrized by build
+(``helpers.by_build``: the pythonfmu FMUs and the native ones, PneumaticIsolationTable,
+MultirateMPCController and RateTransition); where the builds answer differently
+(:data:`REFUSED`, the log category of a refusal, fmi2SetDebugLogging) the test
+says so. The native build's own behaviour is in tests/test_native_fmi.py.
 """
 
 import json
@@ -16,11 +22,19 @@ from xml.etree.ElementTree import fromstring
 import pytest
 from fmpy import read_model_description
 
-from helpers import run_python
+from helpers import by_build, run_python
 
 PLANT, CONTROLLER, RATE = "PneumaticIsolationTable", "MultirateMPCController", "RateTransition"
 NONLINEAR = "PneumaticIsolationTableNonlinear"
 MODELS = [PLANT, NONLINEAR, CONTROLLER, RATE]
+#: The status of a refused call other than fmi2DoStep, by build: the native FMUs return
+#: fmi2Error; pythonfmu 0.7.0 can only return fmi2Fatal (the instance survives it and stays
+#: unchanged, fmu_support/slave.py). A refused step is fmi2Discard in both.
+REFUSED = {"python": 4, "native": 3}
+#: The log category of such a refusal, by build.
+REFUSAL_CATEGORY = {"python": "logStatusFatal", "native": "logStatusError"}
+#: canHandleVariableCommunicationStepSize of each FMU (the same in both builds).
+VARIABLE_STEPS = {PLANT: True, NONLINEAR: True, CONTROLLER: False, RATE: False}
 
 # A driver around fmpy's raw FMI functions with a logger that keeps status and category.
 DRIVER = '''
@@ -138,6 +152,7 @@ def drive(code, timeout=300):
 
 
 # -- fmi2GetString / fmi2SetString -------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_get_string_is_refused_and_the_host_goes_on(fmus, model):
     r = drive(f"""
@@ -180,6 +195,7 @@ CORRUPTIONS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_wrongly_typed_states_are_refused_by_name_and_change_nothing(fmus, model):
     r = drive(f"""
@@ -234,14 +250,35 @@ def test_wrongly_typed_states_are_refused_by_name_and_change_nothing(fmus, model
 
 
 # -- flags in modelDescription.xml -------------------------------------------------------------
-@pytest.mark.parametrize("model, variable_steps", [(PLANT, True), (NONLINEAR, True),
-                                                   (CONTROLLER, False), (RATE, False)])
-def test_cosimulation_flags_say_what_the_fmu_needs_and_accepts(fmus, model, variable_steps):
-    cs = read_model_description(str(fmus[model])).coSimulation
-    assert cs.needsExecutionTool is True               # it runs on the host's Python
-    assert cs.canHandleVariableCommunicationStepSize is variable_steps
+@pytest.mark.parametrize("build, model", by_build())
+def test_cosimulation_flags_say_what_the_fmu_needs_and_accepts(build_fmus, build, model):
+    cs = read_model_description(str(build_fmus(build)[model])).coSimulation
+    # A pythonfmu FMU runs on the host's Python; a native one is its binary alone.
+    assert cs.needsExecutionTool is (build == "python")
+    assert cs.canHandleVariableCommunicationStepSize is VARIABLE_STEPS[model]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build([RATE]))
+def test_a_fixed_step_fmu_takes_only_its_first_step_size_a_divisor_of_t_y(build_fmus, build,
+                                                                          model):
+    r = drive(f"""
+        d = Dut({str(build_fmus(build)[model])!r})
+        d.init()
+        k = len(LOG)
+        odd = d.step(0.0, 0.003)                      # does not divide T_y = 20 ms
+        msg = [m[2] for m in since(k)]
+        first = d.step(0.0, 0.005)
+        other = d.step(0.005, 0.01)                   # must stay 5 ms
+        same = d.step(0.005, 0.005)
+        d.free()
+        report(odd=odd, msg=msg, first=first, other=other, same=same)
+    """)
+    assert r["odd"] == 2 and "must divide T_y" in " ".join(r["msg"])     # fmi2Discard
+    assert r["first"] == 0 and r["other"] == 2 and r["same"] == 0
+
+
+@pytest.mark.slow
 def test_controller_warns_at_initialization_when_the_stop_time_is_off_its_grid(fmus):
     r = drive(f"""
         d = Dut({str(fmus[CONTROLLER])!r})
@@ -268,11 +305,15 @@ def test_controller_warns_at_initialization_when_the_stop_time_is_off_its_grid(f
 # -- Initialization Mode ----------------------------------------------------------------------------
 # The nonlinear plant publishes the pressures it computes from the air masses: p_a0 comes
 # back through the polytrope, to round-off.
-@pytest.mark.parametrize("model, unrelated, rel", [(PLANT, ("k_m", 2000.0), 0.0),
-                                                   (NONLINEAR, ("impulse", 0.5), 1e-12)])
-def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus, model, unrelated, rel):
+UNRELATED = {PLANT: (("k_m", 2000.0), 0.0), NONLINEAR: (("impulse", 0.5), 1e-12)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build([PLANT, NONLINEAR]))
+def test_plant_outputs_in_initialization_mode_follow_the_parameters(build_fmus, build, model):
+    unrelated, rel = UNRELATED[model]
     r = drive(f"""
-        d = Dut({str(fmus[model])!r})
+        d = Dut({str(build_fmus(build)[model])!r})
         d.setup()
         d.call("fmi2EnterInitializationMode")
         start = [d.get(n)[1] for n in ("z", "z_meas", "dz", "p_a")]
@@ -297,8 +338,40 @@ def test_plant_outputs_in_initialization_mode_follow_the_parameters(fmus, model,
     assert r["after"] == r["noisy"]                            # what exit publishes
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build([PLANT]))
+def test_outputs_in_initialization_mode_follow_each_set_and_reset_starts_over(build_fmus, build,
+                                                                              model):
+    r = drive(f"""
+        d = Dut({str(build_fmus(build)[model])!r})
+        d.setup(); d.call("fmi2EnterInitializationMode")
+        d.set("z0", 0.001)
+        first = [d.get(n)[1] for n in ("z", "z_meas")]     # from the parameters set so far
+        d.set("z0", 0.002)
+        second = d.get("z")[1]
+        assert d.call("fmi2ExitInitializationMode") == 0
+        assert d.step(0.0, 0.01) == 0
+        reset = d.call("fmi2Reset")
+        k = len(LOG)
+        after_reset = d.get("z")[0]                         # instantiated again
+        msg = [m[2] for m in since(k)]
+        d.init()
+        again = d.get("z")[1]
+        step = d.step(0.0, 0.01)
+        d.free()
+        report(first=first, second=second, reset=reset, after_reset=after_reset, msg=msg,
+               again=again, step=step)
+    """)
+    assert r["first"] == [0.001, 0.001] and r["second"] == 0.002
+    assert r["reset"] == 0
+    assert r["after_reset"] == REFUSED[build]
+    assert "fmi2GetReal is not allowed in instantiated" in " ".join(r["msg"])
+    assert r["again"] == 0.0 and r["step"] == 0               # z0 back at its start value
+
+
 # Each parameter is moved off its start value: halved (the linear plant, any value >= 0 is
 # physical) or by 1 % (the nonlinear plant: n_poly, r_lam and P_s have narrow ranges).
+@pytest.mark.slow
 @pytest.mark.parametrize("model, moved", [(PLANT, "start * 0.5 + 0.001"),
                                           (NONLINEAR, "start * 1.01 if start else 0.001")])
 def test_initial_unknowns_depend_only_on_their_declared_parameters(fmus, model, moved):
@@ -328,6 +401,7 @@ def test_initial_unknowns_depend_only_on_their_declared_parameters(fmus, model, 
     assert r["changed"]["sigma_z"] == ["z_meas"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model, params", [
     (CONTROLLER, {"method": 3, "kalman": True}), (RATE, {"T_y": 0.04})])
 def test_outputs_in_initialization_mode_are_what_exit_publishes(fmus, model, params):
@@ -352,10 +426,11 @@ def test_outputs_in_initialization_mode_are_what_exit_publishes(fmus, model, par
 
 
 # -- state masks -----------------------------------------------------------------------------
-@pytest.mark.parametrize("model", MODELS)
-def test_calls_outside_their_fmi_states_are_refused(fmus, model):
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build())
+def test_calls_outside_their_fmi_states_are_refused(build_fmus, build, model):
     r = drive(f"""
-        d = Dut({str(fmus[model])!r})
+        d = Dut({str(build_fmus(build)[model])!r})
         out = next(v.name for v in d.md.modelVariables if v.causality == "output" and v.type == "Real")
         k = len(LOG)
         get_instantiated = d.get(out)[0]
@@ -374,17 +449,68 @@ def test_calls_outside_their_fmi_states_are_refused(fmus, model):
                msg_term=msg_term, get_init=get_init, terminate_step=terminate_step,
                get_terminated=get_terminated, terminate_again=terminate_again)
     """)
-    assert r["get_instantiated"] != 0 and "not allowed in instantiated" in " ".join(r["msg_get"])
-    assert r["terminate_init"] != 0 and "fmi2Terminate" in " ".join(r["msg_term"])
+    refused = REFUSED[build]
+    assert r["get_instantiated"] == refused
+    assert "fmi2GetReal is not allowed in instantiated" in " ".join(r["msg_get"])
+    assert r["terminate_init"] == refused and "fmi2Terminate" in " ".join(r["msg_term"])
     assert r["get_init"] == 0 and r["terminate_step"] == 0 and r["get_terminated"] == 0
-    assert r["terminate_again"] != 0
+    assert r["terminate_again"] == refused
 
 
-@pytest.mark.parametrize("model, real_input", [(PLANT, "u"), (NONLINEAR, "u"),
-                                               (CONTROLLER, "z_meas"), (RATE, "U[1]")])
-def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(fmus, model, real_input):
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build())
+def test_sets_after_terminate_are_refused_naming_the_state(build_fmus, build, model):
+    # One variable of each type, one the FMU would take in step mode where there is one
+    # (a Real input, a tunable Boolean); an FMU without Integers or Booleans is asked to
+    # set its Real input through fmi2SetInteger/fmi2SetBoolean, refused for the state
+    # before its type is looked at.
     r = drive(f"""
-        d = Dut({str(fmus[model])!r})
+        d = Dut({str(build_fmus(build)[model])!r})
+        d.init()
+        h = float(d.md.defaultExperiment.stepSize)
+        assert d.step(0.0, h) == 0
+        variables = d.md.modelVariables
+        real = next(v.name for v in variables if v.causality == "input" and v.type == "Real")
+        pick = {{}}
+        for t in ("Real", "Integer", "Boolean"):
+            named = [v.name for v in variables if v.type == t and v.causality != "output"]
+            tunable = [v.name for v in variables if v.type == t and v.variability == "tunable"]
+            pick[t] = real if t == "Real" or not named else (tunable or named)[0]
+        before = {{t: d.get(n)[1] for t, n in pick.items()}}
+        outputs = [v.name for v in variables if v.causality == "output" and v.type == "Real"]
+        out_before = [d.get(n)[1] for n in outputs]
+        assert d.call("fmi2Terminate") == 0
+        results = {{}}
+        for t, name in pick.items():
+            k = len(LOG)
+            status = d.set(name, 1, as_type=t)
+            results[t] = (name, status, [m[2] for m in since(k)])
+        after = {{t: d.get(n) for t, n in pick.items()}}
+        out_after = [d.get(n) for n in outputs]
+        d.free()
+        report(results=results, before=before, after=after, out_before=out_before,
+               out_after=out_after)
+    """)
+    for type_name, (name, status, messages) in r["results"].items():
+        assert status == REFUSED[build], (type_name, name, status, messages)
+        text = " ".join(messages)
+        assert f"fmi2Set{type_name} is not allowed in terminated" in text, (type_name, text)
+    # Nothing was taken, and the instance still answers.
+    for type_name, (status, value) in r["after"].items():
+        assert status == 0 and value == r["before"][type_name], type_name
+    assert [s for s, _ in r["out_after"]] == [0] * len(r["out_before"])
+    assert [v for _, v in r["out_after"]] == r["out_before"]
+
+
+REAL_INPUT = {PLANT: "u", NONLINEAR: "u", CONTROLLER: "z_meas", RATE: "U[1]"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build())
+def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(build_fmus, build, model):
+    real_input = REAL_INPUT[model]
+    r = drive(f"""
+        d = Dut({str(build_fmus(build)[model])!r})
         d.init()
         assert d.set({real_input!r}, 1e-4) == 0
         out = {{}}
@@ -396,13 +522,14 @@ def test_integer_and_boolean_sets_on_a_real_are_refused_by_name(fmus, model, rea
         report(out=out, value=value)
     """)
     for type_name, (status, messages) in r["out"].items():
-        assert status != 0
+        assert status == REFUSED[build], type_name
         text = " ".join(messages)
         assert real_input in text and "of type Real" in text and f"not {type_name}" in text
     assert r["value"] == 1e-4                  # not 1.0
 
 
 # -- GUID ------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_model_description_from_another_build_is_refused_at_instantiation(fmus, tmp_path):
     # pythonfmu does not pass fmi2Instantiate's GUID to Python; the FMU compares the
     # modelDescription.xml next to its resources with the GUID its build recorded.
@@ -442,69 +569,106 @@ def _declared_categories(path):
     return [c.get("name") for c in root.iter("Category")]
 
 
-def _nan_measurement_and_a_refusal(fmus, categories):
+def _warning_discard_and_refusal(path, categories):
+    """A NaN measurement (a warning), a step of negative size (fmi2Discard) and a set of a
+    fixed parameter in step mode (refused), with ``categories`` selected (None: none)."""
     return drive(f"""
-        d = Dut({str(fmus[CONTROLLER])!r})
+        d = Dut({str(path)!r})
         d.init()
         if {categories!r} is not None:
             assert d.logging(True, {categories!r}) == 0
         k = len(LOG)
         d.set("z_meas", float("nan"))
         step = d.step(0.0, 0.02)
+        discard = d.step(0.02, -1.0)
         refused = d.set("T_y", 0.04)                 # a fixed parameter in step mode
         got = since(k)
         d.free()
-        report(got=got, step=step, refused=refused)
+        report(got=got, step=step, discard=discard, refused=refused)
     """)
 
 
-def test_every_message_has_a_declared_category(fmus):
-    declared = _declared_categories(fmus[CONTROLLER])
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build([CONTROLLER]))
+def test_every_message_has_a_declared_category(build_fmus, build, model):
+    path = build_fmus(build)[model]
+    declared = _declared_categories(path)
     assert {"logEvents", "logStatusWarning", "logStatusError", "logAll"} <= set(declared)
-    r = _nan_measurement_and_a_refusal(fmus, None)
+    r = _warning_discard_and_refusal(path, None)
     assert (1, "logStatusWarning") in {(s, c) for s, c, _ in r["got"]}
+    assert (2, "logStatusDiscard") in {(s, c) for s, c, _ in r["got"]}
     for status, category, text in r["got"]:
         if category is None:
-            # Only the C layer's own fmi2Fatal report of a refusal comes without one
+            # Only pythonfmu's own fmi2Fatal report of a refusal comes without one
             # (pythonfmu 0.7.0 logs it with no category; a documented limit).
+            assert build == "python", text
             assert status == 4 and text.startswith("Fatal py exception encountered"), text
         else:
             assert category in declared, text
     assert any("fixed parameter" in t for _, _, t in r["got"])
+    assert r["discard"] == 2 and r["refused"] == REFUSED[build]
 
 
-def test_log_all_delivers_every_message(fmus):
-    r = _nan_measurement_and_a_refusal(fmus, ["logAll"])
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build([CONTROLLER]))
+def test_log_all_delivers_every_message(build_fmus, build, model):
+    r = _warning_discard_and_refusal(build_fmus(build)[model], ["logAll"])
     texts = [t for _, _, t in r["got"]]
     assert any("valves closed" in t for t in texts)            # the warning
+    assert any("communicationStepSize" in t for t in texts)    # the refused step
     assert any("fixed parameter" in t for t in texts)          # the refusal
-    assert {c for _, c, _ in r["got"]} == {"logAll"}
+    assert {c for _, c, _ in r["got"]} == {"logAll"}           # each as logAll
 
 
-def test_a_selected_category_delivers_only_its_messages(fmus):
-    r = _nan_measurement_and_a_refusal(fmus, ["logStatusWarning"])
-    assert r["got"] and {c for _, c, _ in r["got"]} == {"logStatusWarning"}
-    assert all(s == 1 for s, _, _ in r["got"])
-    assert r["refused"] != 0                                   # refused, but not shown
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build([CONTROLLER]))
+def test_a_selected_category_delivers_only_its_messages(build_fmus, build, model):
+    path = build_fmus(build)[model]
+    r = _warning_discard_and_refusal(path, ["logStatusWarning"])
+    assert r["discard"] == 2 and r["refused"] == REFUSED[build]
+    warnings = [m for m in r["got"] if m[1] == "logStatusWarning"]
+    assert warnings and all(s == 1 for s, _, _ in warnings)
+    others = [m for m in r["got"] if m[1] != "logStatusWarning"]
+    if build == "python":
+        assert others == []                   # the refused step and the refusal: not shown
+    else:
+        # The native FMUs deliver every error whatever is selected (no silent refusal);
+        # the refused step is not shown.
+        assert [(s, c) for s, c, _ in others] == [(3, "logStatusError")]
+        assert "fixed parameter" in others[0][2]
+    # The refusals' category alone: the refusal is delivered, the warning and the
+    # refused step are not.
+    r = _warning_discard_and_refusal(path, [REFUSAL_CATEGORY[build]])
+    assert r["discard"] == 2 and r["refused"] == REFUSED[build]
+    assert r["got"] and {c for _, c, _ in r["got"]} == {REFUSAL_CATEGORY[build]}
+    assert any("fixed parameter" in t for _, _, t in r["got"])
+    assert all(s == REFUSED[build] for s, _, _ in r["got"])
 
 
-def test_an_unknown_category_is_reported_by_name(fmus):
+@pytest.mark.slow
+@pytest.mark.parametrize("build, model", by_build([PLANT]))
+def test_an_unknown_category_is_reported_by_name(build_fmus, build, model):
+    # The native FMU refuses fmi2SetDebugLogging at once (fmi2Error); pythonfmu 0.7.0
+    # returns fmi2OK without asking the FMU, which reports the category at its next call.
     r = drive(f"""
-        d = Dut({str(fmus[PLANT])!r})
+        d = Dut({str(build_fmus(build)[model])!r})
         d.init()
-        status = d.logging(True, ["logEvents", "noSuchCategory"])
         k = len(LOG)
+        status = d.logging(True, ["logEvents", "noSuchCategory"])
         d.call("fmi2Terminate")
         got = since(k)
         d.free()
         report(status=status, got=got)
     """)
+    assert r["status"] == {"python": 0, "native": 3}[build]
     errors = [(c, t) for s, c, t in r["got"] if s == 3]
     assert len(errors) == 1
     category, text = errors[0]
     assert category == "logStatusError" and "'noSuchCategory'" in text and "logEvents" in text
+    assert "unknown log category 'noSuchCategory'" in text
 
 
+@pytest.mark.slow
 def test_the_controller_step_with_a_bad_measurement_logs_a_warning(fmus):
     # pythonfmu's doStep can return only fmi2OK or fmi2Discard: the warning is in the
     # log (status fmi2Warning) and in measurement_ok, the status stays OK (a documented limit).
@@ -526,6 +690,7 @@ def test_the_controller_step_with_a_bad_measurement_logs_a_warning(fmus):
 
 
 # -- absurd finite values ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_absurd_finite_values_are_refused_or_treated_as_bad_measurements(fmus):
     md = {m: read_model_description(str(fmus[m])) for m in (PLANT, CONTROLLER)}
     bound = {v.name: float(v.max) for v in md[PLANT].modelVariables if v.max is not None}
@@ -575,6 +740,7 @@ def test_every_bound_is_declared_as_min_and_max(fmus):
 
 
 # -- sys.path ------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_sys_path_stays_flat_over_600_instantiations(fmus):
     r = drive(f"""
         base = len(sys.path)
@@ -606,6 +772,7 @@ def _equilibrium(path):
     return P0, rho0 * s["V_a0"], rho0 * s["V_b"], s
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, value, bound", [
     ("V_a0", 0.0, "> 0"), ("V_b", -1e-3, "> 0"), ("A_e", 0.0, "> 0"), ("P_atm", 0.0, "> 0"),
     ("T", 0.0, "> 0"), ("C_sup", 0.0, "> 0"), ("C_exh", -1e-9, "> 0"), ("C_ab", 0.0, "> 0"),
@@ -641,6 +808,7 @@ def test_nonlinear_plant_refuses_non_physical_parameters_when_initialization_end
     assert r["again"] == 0 and r["step"] == 0
 
 
+@pytest.mark.slow
 def test_nonlinear_plant_takes_a_supply_pressure_just_above_p0(fmus):
     P0, _, _, _ = _equilibrium(fmus[NONLINEAR])
     r = drive(f"""
@@ -657,6 +825,7 @@ def test_nonlinear_plant_takes_a_supply_pressure_just_above_p0(fmus):
 STATE_OUTPUTS = ["z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act"]
 
 
+@pytest.mark.slow
 def test_a_step_out_of_the_physical_domain_is_refused_and_changes_nothing(fmus):
     # A downward force at the bound on a 7 kg table: the spring's volume would vanish
     # within the step. The twin instance never sees that step; the command tried with it
@@ -703,6 +872,7 @@ def test_a_step_out_of_the_physical_domain_is_refused_and_changes_nothing(fmus):
     assert r["restored"] == 0 and r["at_saved"] == r["before"] and r["replay"] == r["rows"]
 
 
+@pytest.mark.slow
 def test_a_table_too_fast_for_the_isothermal_spring_is_refused_and_restorable(fmus):
     # 100 m/s into an isothermal spring: V / V0 = exp(-kinetic energy / (P0 V0)) is below
     # the smallest float, so the volume vanishes numerically within the first step.
@@ -730,6 +900,7 @@ def test_a_table_too_fast_for_the_isothermal_spring_is_refused_and_restorable(fm
     assert r["restored"] == 0 and r["at_saved"] == r["before"] and r["terminate"] == 0
 
 
+@pytest.mark.slow
 def test_nonlinear_saved_states_outside_the_domain_are_refused_by_name(fmus):
     P0, M_a0, M_b0, start = _equilibrium(fmus[NONLINEAR])
     V_a0, A_e = start["V_a0"], start["A_e"]
@@ -815,6 +986,7 @@ def test_nonlinear_saved_states_outside_the_domain_are_refused_by_name(fmus):
     assert r["back"] == 0 and r["same"] and r["step"] == 0
 
 
+@pytest.mark.slow
 def test_absurd_values_on_the_nonlinear_plant_are_refused_at_the_set_by_their_bound(fmus):
     md = read_model_description(str(fmus[NONLINEAR]))
     bound = {v.name: float(v.max) for v in md.modelVariables if v.max is not None}
