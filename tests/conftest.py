@@ -10,6 +10,7 @@ runs every test, ``./scripts/test.sh --fast`` deselects the marked ones.
 import pytest
 
 from fmu_build.python_build import build_all
+from helpers import CONTROLLER, PLANT
 
 
 @pytest.fixture(scope="session")
@@ -27,7 +28,7 @@ def native_fmus(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def plant_fmu_path(fmus):
-    return fmus["PneumaticIsolationTable"]
+    return fmus[PLANT]
 
 
 from hypothesis import settings  # noqa: E402
@@ -40,7 +41,7 @@ settings.load_profile("project")
 
 @pytest.fixture(scope="session")
 def controller_fmu_path(fmus):
-    return fmus["MultirateMPCController"]
+    return fmus[CONTROLLER]
 
 
 @pytest.fixture(scope="session")

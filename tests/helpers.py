@@ -7,9 +7,16 @@ import textwrap
 import numpy as np
 
 from cosim.host.fmi import ExtractedFmu, FmuInstance
+from fmu_build.catalogue import (controller_fmu, native_models, plant_fmu,
+                                 rate_transition_fmu)
 from plant_fmu import PlantSimulator
 
 STATE = ("z", "dz", "p_a", "p_b")
+#: The FMUs by role, as the catalogue names them.
+PLANT, NONLINEAR = plant_fmu("linear").model, plant_fmu("nonlinear").model
+CONTROLLER, RATE = controller_fmu().model, rate_transition_fmu().model
+#: The FMUs that have a native build.
+NATIVE_MODELS = native_models()
 
 
 def step_times(step_sizes, t0=0.0):

@@ -21,6 +21,7 @@ import pytest
 
 from cosim.cli import variant_folder
 from cosim.paper.scenarios import SCENARIOS
+from helpers import CONTROLLER, NONLINEAR, PLANT
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent          # the virtualenv the tests run in
@@ -40,8 +41,8 @@ def env(tmp_path):
 
 
 def fmu_args(fmus):
-    return ["--plant-fmu", str(fmus["PneumaticIsolationTable"]),
-            "--controller-fmu", str(fmus["MultirateMPCController"])]
+    return ["--plant-fmu", str(fmus[PLANT]),
+            "--controller-fmu", str(fmus[CONTROLLER])]
 
 
 def cosim(args, env, cwd, timeout=300):
@@ -94,12 +95,12 @@ def test_every_command_of_using_it_works_as_written(fmus, native_fmus, env, tmp_
     # (what `source .venv/bin/activate` does); build/fmus/ is this session's build.
     work = tmp_path / "clone"
     (work / "build").mkdir(parents=True)
-    shutil.copytree(Path(fmus["PneumaticIsolationTable"]).parent, work / "build" / "fmus")
-    shutil.copytree(Path(native_fmus["PneumaticIsolationTable"]).parent,
+    shutil.copytree(Path(fmus[PLANT]).parent, work / "build" / "fmus")
+    shutil.copytree(Path(native_fmus[PLANT]).parent,
                     work / "build" / "fmus" / "native")
     (work / "other").mkdir()
-    shutil.copy(fmus["PneumaticIsolationTable"], work / "other" / "Plant.fmu")
-    shutil.copy(fmus["MultirateMPCController"], work / "other" / "Ctrl.fmu")
+    shutil.copy(fmus[PLANT], work / "other" / "Plant.fmu")
+    shutil.copy(fmus[CONTROLLER], work / "other" / "Ctrl.fmu")
     active = {**env, "PATH": f"{BIN}{os.pathsep}{env['PATH']}"}
     built = ["--plant-fmu", "build/fmus/PneumaticIsolationTable.fmu",
              "--controller-fmu", "build/fmus/MultirateMPCController.fmu"]
@@ -138,7 +139,7 @@ def test_console_scripts_run_without_activating_the_virtualenv(fmus, env, tmp_pa
     proc = cosim(["list"], env, tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert all(name in proc.stdout for name in SCENARIOS)
-    proc = subprocess.run([str(BIN / "fmpy"), "info", str(fmus["MultirateMPCController"])],
+    proc = subprocess.run([str(BIN / "fmpy"), "info", str(fmus[CONTROLLER])],
                           capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "MultirateMPCController" in proc.stdout
@@ -206,14 +207,14 @@ def test_an_fmus_refusal_is_its_own_message_in_one_line(fmus, env, tmp_path):
 
 @pytest.mark.slow
 def test_a_corrupt_fmu_is_one_line(fmus, env, tmp_path):
-    good = Path(fmus["PneumaticIsolationTable"]).read_bytes()
+    good = Path(fmus[PLANT]).read_bytes()
     cases = {"garbage.fmu": b"this is not a zip archive\n",
              "truncated.fmu": good[: len(good) // 2]}
     for name, data in cases.items():
         bad = tmp_path / name
         bad.write_bytes(data)
         proc = cosim(["run", "impulse", "--out", str(tmp_path / "o"), "--plant-fmu", str(bad),
-                      "--controller-fmu", str(fmus["MultirateMPCController"])], env, tmp_path)
+                      "--controller-fmu", str(fmus[CONTROLLER])], env, tmp_path)
         line = assert_one_line_error(proc, str(bad))
         assert "BadZipFile" not in line and "zipfile" not in line
         assert list(Path(env["TMPDIR"]).iterdir()) == [], name
@@ -222,8 +223,8 @@ def test_a_corrupt_fmu_is_one_line(fmus, env, tmp_path):
 @pytest.mark.slow
 def test_swapped_fmus_are_named_in_one_line(fmus, env, tmp_path):
     proc = cosim(["run", "impulse", "--out", str(tmp_path / "o"),
-                  "--plant-fmu", str(fmus["MultirateMPCController"]),
-                  "--controller-fmu", str(fmus["PneumaticIsolationTable"])], env, tmp_path)
+                  "--plant-fmu", str(fmus[CONTROLLER]),
+                  "--controller-fmu", str(fmus[PLANT])], env, tmp_path)
     assert_one_line_error(proc, "MultirateMPCController", "cannot be the plant FMU", "swapped")
     assert "KeyError" not in proc.stderr
     assert list(Path(env["TMPDIR"]).iterdir()) == []
@@ -317,8 +318,8 @@ def with_built_fmus(folder, args):
 def built(fmus, native_fmus, tmp_path):
     """A build/fmus/ folder with both builds, as scripts/build_fmus.py writes it."""
     folder = tmp_path / "build" / "fmus"
-    shutil.copytree(Path(fmus["PneumaticIsolationTable"]).parent, folder)
-    shutil.copytree(Path(native_fmus["PneumaticIsolationTable"]).parent, folder / "native")
+    shutil.copytree(Path(fmus[PLANT]).parent, folder)
+    shutil.copytree(Path(native_fmus[PLANT]).parent, folder / "native")
     return folder
 
 
@@ -379,7 +380,6 @@ def test_a_non_default_run_never_touches_the_default_report(env, tmp_path):
 
 # -- the nonlinear plant (--plant nonlinear) ------------------------------------------------------
 
-NONLINEAR = "PneumaticIsolationTableNonlinear"
 
 
 def _metrics_of_cases(metrics):

@@ -18,7 +18,7 @@ from cosim.host.inprocess import run_inprocess
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.python_build import build_fmu
-from helpers import run_python
+from helpers import CONTROLLER, PLANT, run_python
 
 CONTRACT = {
     "input": {"z_meas", "dz_meas", "p_a_meas", "p_b_meas"},
@@ -58,7 +58,7 @@ def test_model_description_is_complete(controller_fmu_path):
 def test_closed_loop_through_fmpy_equals_the_python_cores(fmus, controller_params):
     schedule = Schedule(stop_time=2.0)
     plant_params = {"sensor_noise": True, "seed": 7, "impulse_time": 0.5}
-    plant, ctrl = ExtractedFmu(fmus["PneumaticIsolationTable"]), ExtractedFmu(fmus["MultirateMPCController"])
+    plant, ctrl = ExtractedFmu(fmus[PLANT]), ExtractedFmu(fmus[CONTROLLER])
     try:
         fmi = run_cosim(schedule, plant, ctrl, plant_params, controller_params)
     finally:
@@ -201,7 +201,7 @@ def test_design_is_computed_once_at_initialization(monkeypatch):
 
 @pytest.fixture(scope="module")
 def six_output_fmu(tmp_path_factory):
-    return build_fmu(CATALOGUE["MultirateMPCController"], tmp_path_factory.mktemp("six"),
+    return build_fmu(CATALOGUE[CONTROLLER], tmp_path_factory.mktemp("six"),
                      options={"N_BUILT": 6})
 
 
@@ -264,7 +264,7 @@ def test_controller_built_with_six_outputs(six_output_fmu, tmp_path):
     names = {v.name for v in md.modelVariables}
     assert {"U[5]", "U[6]"} <= names and "U[7]" not in names
     with pytest.raises(ValueError, match="no build option"):
-        build_fmu(CATALOGUE["MultirateMPCController"], tmp_path, options={"N": 6})
+        build_fmu(CATALOGUE[CONTROLLER], tmp_path, options={"N": 6})
 
 
 @pytest.mark.parametrize("T_y", [0.030, 0.015, 0.010], ids=["n=6", "n=3", "n=2"])

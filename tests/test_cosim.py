@@ -17,12 +17,12 @@ from cosim.host.inprocess import run_inprocess
 from cosim.host.schedule import Schedule
 from cosim.paper.runner import run_scenario
 from cosim.paper.scenarios import SCENARIOS
-from helpers import run_python
+from helpers import CONTROLLER, NONLINEAR, PLANT, run_python
 
 
 @pytest.fixture(scope="module")
 def pair(fmus):
-    with FmuPair(fmus["PneumaticIsolationTable"], fmus["MultirateMPCController"]) as p:
+    with FmuPair(fmus[PLANT], fmus[CONTROLLER]) as p:
         yield p
 
 
@@ -44,7 +44,7 @@ def test_fmpy_master_equals_the_inprocess_loop_for_the_impulse_scenario(pair):
 
 @pytest.fixture(scope="module")
 def nonlinear_pair(fmus):
-    with FmuPair(fmus["PneumaticIsolationTableNonlinear"], fmus["MultirateMPCController"]) as p:
+    with FmuPair(fmus[NONLINEAR], fmus[CONTROLLER]) as p:
         yield p
 
 
@@ -182,8 +182,8 @@ def cli(*args, cwd=None):
 
 @pytest.mark.slow
 def test_cli_errors_are_one_line(fmus):
-    paths = ("--plant-fmu", str(fmus["PneumaticIsolationTable"]),
-             "--controller-fmu", str(fmus["MultirateMPCController"]))
+    paths = ("--plant-fmu", str(fmus[PLANT]),
+             "--controller-fmu", str(fmus[CONTROLLER]))
     for args, words in [(("run", "nope"), "unknown scenario 'nope'"),
                         (("run", "impulse", "--set", "foo=1", *paths), "no parameter 'foo'"),
                         (("run", "impulse", "--set", "L=1", *paths), "both FMUs"),
@@ -208,9 +208,9 @@ def test_cli_list_and_help():
 
 @pytest.mark.slow
 def test_cli_runs_a_scenario_with_swapped_fmus(fmus, tmp_path):
-    plant = shutil.copy(fmus["PneumaticIsolationTable"], tmp_path / "MyPlant.fmu")
+    plant = shutil.copy(fmus[PLANT], tmp_path / "MyPlant.fmu")
     proc = cli("run", "impulse", "--out", str(tmp_path / "out"), "--plant-fmu", str(plant),
-               "--controller-fmu", str(fmus["MultirateMPCController"]), "--set", "impulse=0.5")
+               "--controller-fmu", str(fmus[CONTROLLER]), "--set", "impulse=0.5")
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "out"
     assert (out / "impulse" / "fig13_impulse.png").stat().st_size > 10_000
@@ -250,7 +250,7 @@ def test_the_fmus_pin_blas_to_one_thread(fmus, threadpoolctl):
             setter(2)
         before = blas_threads()
         from cosim.host.fmi import ExtractedFmu, FmuInstance
-        fmu = ExtractedFmu({str(fmus["PneumaticIsolationTable"])!r})
+        fmu = ExtractedFmu({str(fmus[PLANT])!r})
         inst = FmuInstance(fmu, "plant")
         inst.instantiate()
         import json
@@ -270,7 +270,7 @@ def test_extraction_folders_are_removed_even_without_cleanup(fmus, tmp_path):
     proc = subprocess.run([sys.executable, "-c", textwrap.dedent(f"""
         from cosim.host.fmi import ExtractedFmu
         import os
-        fmu = ExtractedFmu({str(fmus["PneumaticIsolationTable"])!r})
+        fmu = ExtractedFmu({str(fmus[PLANT])!r})
         print(len(os.listdir({str(tmp)!r})))
     """)], capture_output=True, text=True, env={**os.environ, "TMPDIR": str(tmp)}, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -290,8 +290,8 @@ def test_ctrl_c_during_a_cosimulation_is_a_keyboard_interrupt_and_the_fmus_survi
         from cosim.host.fmus import FmuPair
         from cosim.paper.scenarios import SCENARIOS
         case = SCENARIOS["impulse"].cases[0]
-        with FmuPair({str(fmus["PneumaticIsolationTable"])!r},
-                     {str(fmus["MultirateMPCController"])!r}) as pair:
+        with FmuPair({str(fmus[PLANT])!r},
+                     {str(fmus[CONTROLLER])!r}) as pair:
             run = lambda: run_cosim(case.schedule, pair.plant, pair.controller, case.plant,
                                     case.controller)
             reference = run()

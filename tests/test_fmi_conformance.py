@@ -22,10 +22,8 @@ from xml.etree.ElementTree import fromstring
 import pytest
 from fmpy import read_model_description
 
-from helpers import by_build, run_python
+from helpers import CONTROLLER, NONLINEAR, PLANT, RATE, by_build, run_python
 
-PLANT, CONTROLLER, RATE = "PneumaticIsolationTable", "MultirateMPCController", "RateTransition"
-NONLINEAR = "PneumaticIsolationTableNonlinear"
 MODELS = [PLANT, NONLINEAR, CONTROLLER, RATE]
 #: The status of a refused call other than fmi2DoStep, by build: the native FMUs return
 #: fmi2Error; pythonfmu 0.7.0 can only return fmi2Fatal (the instance survives it and stays

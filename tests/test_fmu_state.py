@@ -7,7 +7,7 @@ import pytest
 
 from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
 from cosim.host.interface import MEASUREMENTS, PLANT_OUTPUTS
-from helpers import run_python
+from helpers import CONTROLLER, PLANT, run_python
 
 CONTROLLER_OUTPUTS = ("U[1]", "U[2]", "U[3]", "U[4]", "u", "J", "V", "dV", "z_hat", "dz_hat",
                       "p_a_hat", "p_b_hat", "branch", "iterations", "measurement_ok")
@@ -19,8 +19,8 @@ class Loop:
     """Plant and controller FMUs stepped controller-first, by hand, so that states can be saved."""
 
     def __init__(self, fmus, plant_params=PLANT_PARAMS, controller_params=CONTROLLER_PARAMS):
-        self.files = (ExtractedFmu(fmus["PneumaticIsolationTable"]),
-                      ExtractedFmu(fmus["MultirateMPCController"]))
+        self.files = (ExtractedFmu(fmus[PLANT]),
+                      ExtractedFmu(fmus[CONTROLLER]))
         self.plant = FmuInstance(self.files[0], "plant")
         self.controller = FmuInstance(self.files[1], "controller")
         self.plant_params, self.controller_params = plant_params, controller_params
@@ -107,8 +107,8 @@ def test_reset_repeats_the_run_bit_identically(loop):
 def test_bad_states_are_refused_and_the_instance_goes_on(fmus):
     proc = run_python(f"""
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
-        p = FmuInstance(ExtractedFmu({str(fmus["PneumaticIsolationTable"])!r}), "p")
-        c = FmuInstance(ExtractedFmu({str(fmus["MultirateMPCController"])!r}), "c")
+        p = FmuInstance(ExtractedFmu({str(fmus[PLANT])!r}), "p")
+        c = FmuInstance(ExtractedFmu({str(fmus[CONTROLLER])!r}), "c")
         p.instantiate(); c.instantiate()
         out = []
         for what, fn in [("garbage", lambda: p.set_state(p.deserialize_state(b"not json"))),

@@ -25,6 +25,7 @@ from pathlib import Path, PurePosixPath
 import pytest
 
 from fmu_build.catalogue import CATALOGUE
+from helpers import CONTROLLER
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("table_model", "fmu_support", "plant_fmu", "controller_fmu", "rate_transition_fmu",
@@ -223,7 +224,7 @@ def test_each_built_fmu_ships_only_the_packages_its_code_imports(fmus, model, tm
 
 
 def test_the_controller_fmu_ships_no_plant_code(fmus):
-    with zipfile.ZipFile(fmus["MultirateMPCController"]) as z:
+    with zipfile.ZipFile(fmus[CONTROLLER]) as z:
         names = z.namelist()
     assert any(PurePosixPath(n).parts[:2] == ("resources", "controller_fmu") for n in names)
     plant = [n for n in names if "plant_fmu" in PurePosixPath(n).parts]

@@ -21,6 +21,7 @@ from cosim.host.fmi import ExtractedFmu
 from cosim.host.interface import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS
 from cosim.host.loop import run_loop
 from cosim.host.schedule import Schedule
+from helpers import CONTROLLER, PLANT
 
 # Where the fake plant puts what it knows: the measured outputs carry the plant's
 # step count, its time, its state and the last input, so a controller's input
@@ -303,8 +304,8 @@ def recorded_run(monkeypatch, module, engine, schedule, plant, controller=None, 
 
 @pytest.fixture(scope="module")
 def fmu_engine(fmus):
-    plant = ExtractedFmu(fmus["PneumaticIsolationTable"])
-    controller = ExtractedFmu(fmus["MultirateMPCController"])
+    plant = ExtractedFmu(fmus[PLANT])
+    controller = ExtractedFmu(fmus[CONTROLLER])
     yield FmuEngine(plant, controller)
     plant.cleanup()
     controller.cleanup()

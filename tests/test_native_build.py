@@ -15,9 +15,10 @@ from test_native_fmi import Native
 
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import build_native_fmu
+from helpers import PLANT, RATE
 
 REPO = Path(__file__).resolve().parents[1]
-NATIVE = ["PneumaticIsolationTable", "RateTransition"]
+NATIVE = [PLANT, RATE]
 IGNORED = {"generationTool", "needsExecutionTool", "guid", "canNotUseMemoryManagementFunctions"}
 
 
@@ -116,7 +117,7 @@ def _run(path, tmp, name):
 
 def test_fmpy_rebuilds_the_binary_from_the_fmus_own_sources(native_fmus, tmp_path):
     from fmpy.build import build_platform_binary
-    path = native_fmus["PneumaticIsolationTable"]
+    path = native_fmus[PLANT]
     unzipped = tmp_path / "rebuilt"
     with zipfile.ZipFile(path) as z:
         z.extractall(unzipped)
@@ -141,7 +142,7 @@ def test_fmpy_rebuilds_the_binary_from_the_fmus_own_sources(native_fmus, tmp_pat
 
 
 def test_build_options_change_the_native_table(tmp_path):
-    fmu = build_native_fmu(CATALOGUE["RateTransition"], tmp_path, options={"N_INPUTS": 6})
+    fmu = build_native_fmu(CATALOGUE[RATE], tmp_path, options={"N_INPUTS": 6})
     names = [v.get("name") for v in description(fmu).find("ModelVariables")]
     assert names[:6] == [f"U[{j}]" for j in range(1, 7)] and "U[7]" not in names
     inst = Native(fmu, tmp_path)
@@ -161,7 +162,7 @@ def test_build_options_change_the_native_table(tmp_path):
 
 def test_build_script_writes_native_fmus_beside_the_pythonfmu_ones(tmp_path):
     proc = subprocess.run([sys.executable, str(REPO / "scripts" / "build_fmus.py"), "--out",
-                           str(tmp_path), "RateTransition"], capture_output=True, text=True,
+                           str(tmp_path), RATE], capture_output=True, text=True,
                           cwd=str(REPO))
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "RateTransition.fmu").is_file()

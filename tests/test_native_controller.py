@@ -28,6 +28,7 @@ from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
 from cosim.host.fmus import run_cosim
 from cosim.host.schedule import Schedule
 from table_model.model import DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, PlantCoefficients
+from helpers import CONTROLLER, PLANT
 
 REPO = Path(__file__).resolve().parents[1]
 HERE = Path(__file__).resolve().parent / "native_controller"
@@ -46,7 +47,7 @@ MISMATCH = PlantCoefficients(b_u=DEFAULT_COEFFICIENTS.b_u * 0.8, c_m=DEFAULT_COE
 @pytest.fixture(scope="module")
 def harness(tmp_path_factory, native_fmus):
     folder = tmp_path_factory.mktemp("native_controller")
-    with zipfile.ZipFile(native_fmus["MultirateMPCController"]) as z:
+    with zipfile.ZipFile(native_fmus[CONTROLLER]) as z:
         z.extractall(folder / "fmu")
     sources = folder / "fmu" / "sources"       # config.h: the generated constants
     lib = folder / "harness.so"
@@ -160,7 +161,7 @@ def test_design_refuses_an_unstabilizable_model(harness):
 
 @pytest.fixture(scope="module")
 def native_controller(native_fmus):
-    return native_fmus["MultirateMPCController"]
+    return native_fmus[CONTROLLER]
 
 
 def test_interface_equals_the_pythonfmu_build(native_controller, controller_fmu_path):
@@ -208,9 +209,9 @@ CLOSED_LOOPS = [
 def test_closed_loop_equals_the_pythonfmu_controller(fmus, native_controller, controller_params,
                                                      plant_params):
     plant_params = {"impulse_time": 0.5, **plant_params}
-    ref = closed_loop(fmus["PneumaticIsolationTable"], fmus["MultirateMPCController"],
+    ref = closed_loop(fmus[PLANT], fmus[CONTROLLER],
                       plant_params, controller_params)
-    nat = closed_loop(fmus["PneumaticIsolationTable"], native_controller, plant_params,
+    nat = closed_loop(fmus[PLANT], native_controller, plant_params,
                       controller_params)
     assert nat.keys() == ref.keys()
     for name in ref:

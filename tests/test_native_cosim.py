@@ -18,11 +18,11 @@ from cosim.host.schedule import Schedule
 from cosim.paper.runner import run_scenario
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import build_of_description as fmu_build
+from helpers import CONTROLLER, PLANT
 
 REPO = Path(__file__).resolve().parents[1]
 HOST = REPO / "tests" / "c_host" / "host.c"
 NATIVE_INCLUDE = REPO / "fmu_support" / "native"
-PLANT, CONTROLLER = "PneumaticIsolationTable", "MultirateMPCController"
 #: The largest relative difference per channel allowed between the two builds.
 TOLERANCE = 1e-9
 #: Runs per case of the repeated scenario (the experiment's 10 runs differ only by seed).

@@ -19,6 +19,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackAllocateMem
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE, fmi2FMUstate,
                        fmi2ModelExchange, fmi2CoSimulation)
 from fmpy import calloc, free
+from helpers import PLANT, RATE
 
 HOST = Path(__file__).with_name("c_host") / "host.c"
 NATIVE_INCLUDE = Path(__file__).resolve().parents[1] / "fmu_support" / "native"
@@ -88,7 +89,7 @@ def messages(inst):
 
 @pytest.fixture
 def plant(native_fmus, tmp_path):
-    inst = Native(native_fmus["PneumaticIsolationTable"], tmp_path)
+    inst = Native(native_fmus[PLANT], tmp_path)
     yield inst
     inst.free()
 
@@ -133,7 +134,7 @@ def test_refused_steps_discard_or_error_and_leave_the_state_unchanged(plant):
 
 
 def test_instantiate_refuses_wrong_guid_type_and_missing_callbacks(native_fmus, tmp_path):
-    inst = Native(native_fmus["PneumaticIsolationTable"], tmp_path)
+    inst = Native(native_fmus[PLANT], tmp_path)
     try:
         f = inst.raw.fmi2Instantiate
         f.restype = ctypes.c_void_p
@@ -160,7 +161,7 @@ def test_instantiate_refuses_wrong_guid_type_and_missing_callbacks(native_fmus, 
 
 
 def test_instantiate_refuses_a_missing_or_wrong_resource_location(native_fmus, tmp_path):
-    inst = Native(native_fmus["PneumaticIsolationTable"], tmp_path)
+    inst = Native(native_fmus[PLANT], tmp_path)
     try:
         f = inst.raw.fmi2Instantiate
         f.restype = ctypes.c_void_p
@@ -228,7 +229,7 @@ def _run_plant(inst, steps, u_of_t):
 
 def test_many_instances_in_one_process_are_independent(native_fmus, tmp_path):
     pulse = lambda t: 2.7e-4 if 0.1 <= t < 0.105 - 1e-12 else 0.0  # noqa: E731
-    insts = [Native(native_fmus["PneumaticIsolationTable"], tmp_path, name=f"i{k}")
+    insts = [Native(native_fmus[PLANT], tmp_path, name=f"i{k}")
              for k in range(12)]
     try:
         for k, inst in enumerate(insts):
@@ -243,7 +244,7 @@ def test_many_instances_in_one_process_are_independent(native_fmus, tmp_path):
                 inst.fmu.doStep(t, h)
                 results[k].append(inst.get("z_meas", "p_a_meas"))
             t += h
-        alone = Native(native_fmus["PneumaticIsolationTable"], tmp_path, name="alone")
+        alone = Native(native_fmus[PLANT], tmp_path, name="alone")
         alone.start({"sensor_noise": True, "seed": 1})
         ref = _run_plant(alone, steps, pulse)[:, [3]]
         alone.free()
@@ -289,11 +290,11 @@ def _fmpy_open_loop(path, tmp):
 
 def test_c_host_runs_the_plant_without_python_and_matches_fmpy(c_host, native_fmus, tmp_path):
     exe, dirs = c_host
-    proc = subprocess.run(["env", "-i", str(exe), "run", str(dirs["PneumaticIsolationTable"])],
+    proc = subprocess.run(["env", "-i", str(exe), "run", str(dirs[PLANT])],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr              # 3 would mean libpython is mapped
     data = np.genfromtxt(proc.stdout.splitlines(), delimiter=",", names=True)
-    ref = _fmpy_open_loop(native_fmus["PneumaticIsolationTable"], tmp_path)
+    ref = _fmpy_open_loop(native_fmus[PLANT], tmp_path)
     got = np.column_stack([data[n] for n in data.dtype.names[2:]])
     assert got.shape == ref.shape == (1001, 9)
     assert np.array_equal(got, ref)                       # the same binary: the same bits
@@ -305,7 +306,7 @@ def test_c_host_100_runs_never_crash(c_host):
     exe, dirs = c_host
     outputs = set()
     for _ in range(100):
-        proc = subprocess.run(["env", "-i", str(exe), "run", str(dirs["PneumaticIsolationTable"])],
+        proc = subprocess.run(["env", "-i", str(exe), "run", str(dirs[PLANT])],
                               capture_output=True, text=True, timeout=60)
         assert proc.returncode == 0, proc.stderr
         outputs.add(proc.stdout)
@@ -313,7 +314,7 @@ def test_c_host_100_runs_never_crash(c_host):
 
 
 @pytest.mark.valgrind
-@pytest.mark.parametrize("model", ["PneumaticIsolationTable", "RateTransition"])
+@pytest.mark.parametrize("model", [PLANT, RATE])
 def test_legal_and_illegal_calls_under_valgrind_no_invalid_access_no_leak(c_host, model):
     exe, dirs = c_host
     if shutil.which("valgrind") is None:

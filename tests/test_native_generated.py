@@ -24,8 +24,9 @@ from fmu_build.catalogue import CATALOGUE, REPO
 from fmu_build.native_build import LAYER_SOURCES, NATIVE_DIR, SOURCE_FILES
 from table_model.timegrid import TIME_RTOL, whole_multiple
 from test_native_fmi import Native
+from helpers import CONTROLLER, PLANT, RATE
 
-MODELS = ["PneumaticIsolationTable", "RateTransition", "MultirateMPCController"]
+MODELS = [PLANT, RATE, CONTROLLER]
 KINDS = {0: None, 1: "finite", 2: "range", 3: "one_of"}
 TYPES = {0: "Real", 1: "Integer", 2: "Boolean"}
 CAUSALITIES = {0: "parameter", 1: "input", 2: "output", 3: "local"}
@@ -155,13 +156,13 @@ def test_each_model_generates_the_constants_its_c_code_shares():
     from controller_fmu.design import RESIDUAL_TOLERANCE
     from controller_fmu.variables import METHODS, N_Q
     from plant_fmu.simulator import MAX_PIECE, MAX_STEP, TIME_TOLERANCE
-    assert constants_of("MultirateMPCController") == {
+    assert constants_of(CONTROLLER) == {
         "TIME_RTOL": TIME_RTOL, "N_Q": N_Q, "RESIDUAL_TOLERANCE": RESIDUAL_TOLERANCE,
         "METHOD_TEXT": ["", *METHODS.values()]}
-    assert constants_of("PneumaticIsolationTable") == {
+    assert constants_of(PLANT) == {
         "TIME_RTOL": TIME_RTOL, "TIME_TOLERANCE": TIME_TOLERANCE, "MAX_PIECE": MAX_PIECE,
         "MAX_STEP": MAX_STEP}
-    assert constants_of("RateTransition") == {"TIME_RTOL": TIME_RTOL}
+    assert constants_of(RATE) == {"TIME_RTOL": TIME_RTOL}
 
 
 # -- every refusal in the Python build's words ------------------------------------------
@@ -221,7 +222,7 @@ def test_a_saved_state_with_a_refused_value_is_refused_by_the_generated_check(na
     # The controller's setup no longer re-checks single values: fmi2SetFMUstate checks
     # every saved value with the same generated check as a set, in the same words.
     from fmpy.fmi2 import fmi2FMUstate
-    inst = Native(native_fmus["MultirateMPCController"], tmp_path)
+    inst = Native(native_fmus[CONTROLLER], tmp_path)
     try:
         inst.start()
         state = fmi2FMUstate()
@@ -248,7 +249,7 @@ def test_a_saved_state_with_a_refused_value_is_refused_by_the_generated_check(na
                                ctypes.byref(restored)) == 0
             inst.log.clear()
             assert inst.status("fmi2SetFMUstate", restored) == 3
-            var = next(v for v in slave_class("MultirateMPCController").VARIABLES
+            var = next(v for v in slave_class(CONTROLLER).VARIABLES
                        if v.name == name)
             with pytest.raises(ValueError) as exc:
                 var.coerce(int(bad) if var.type == "Integer" else bad)
@@ -304,7 +305,7 @@ def _cases():
 def test_fmu_whole_multiple_is_the_python_whole_multiple(sources):
     cases = [(a, b) for a, b in _cases()
              if not (math.isfinite(a) and b > 0 and math.isfinite(b) and a / b >= 9.2e18)]
-    lines = compile_and_run(sources["RateTransition"], "whole_multiple", WHOLE_MULTIPLE,
+    lines = compile_and_run(sources[RATE], "whole_multiple", WHOLE_MULTIPLE,
                             extra_units=("fmu_util.c",),
                             stdin="".join(f"{a!r} {b!r}\n" for a, b in cases)).splitlines()
     assert len(lines) == len(cases)
@@ -326,7 +327,7 @@ def test_fmu_whole_multiple_beyond_a_long_long(sources):
     # Python answers with a big integer (or raises: an infinite ratio); C saturates k
     # (every caller bounds it) or refuses.
     cases = [(1e20, 1.0), (10.0, 1e-300), (1e300, 1e-300)]
-    lines = compile_and_run(sources["RateTransition"], "whole_multiple_big", WHOLE_MULTIPLE,
+    lines = compile_and_run(sources[RATE], "whole_multiple_big", WHOLE_MULTIPLE,
                             extra_units=("fmu_util.c",),
                             stdin="".join(f"{a!r} {b!r}\n" for a, b in cases)).splitlines()
     assert lines == [f"1 {2 ** 63 - 1}", f"1 {2 ** 63 - 1}", "0 -1"]
@@ -397,7 +398,7 @@ def test_the_copy_detector_finds_the_copies_of_old(tmp_path):
                    'static const char *const MEAS_UNIT[4] = {"m", "m/s", "Pa", "Pa"};\n'
                    'f("G_minus = %s kg/s must be < 0");\n'
                    'g("R_e[%d] = %s must be finite and "\n  "> 0");\n', encoding="utf-8")
-    kinds = sorted({(kind, what) for _, kind, what in _copies("MultirateMPCController", [old])})
+    kinds = sorted({(kind, what) for _, kind, what in _copies(CONTROLLER, [old])})
     assert kinds == [("check text", "must be < 0"), ("check text", "must be finite and > 0"),
                      ("constant", "#define CTL_RESIDUAL_TOLERANCE 1e-8"),
                      ("constant", "#define N_Q 20"),
@@ -407,7 +408,7 @@ def test_the_copy_detector_finds_the_copies_of_old(tmp_path):
     plant.write_text('#define TIME_TOLERANCE 1e-9\n#define MAX_STEP (1000 * MAX_PIECE)\n'
                      'return "must be >= 0.001 kg";\nreturn "must be in 0 ... 2147483647";\n',
                      encoding="utf-8")
-    assert sorted(t for _, _, t in _copies("PneumaticIsolationTable", [plant])) == [
+    assert sorted(t for _, _, t in _copies(PLANT, [plant])) == [
         "#define MAX_STEP (1000 * MAX_PIECE)", "#define TIME_TOLERANCE 1e-9",
         "must be >= 0.001 kg", "must be in 0 ... 2147483647"]
 

@@ -14,6 +14,7 @@ from cosim.host.schedule import Schedule
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import build_native_fmu
 from fmu_build.python_build import build_fmu
+from helpers import CONTROLLER, PLANT
 
 SIX = [f"U[{j}]" for j in range(1, 7)]
 OUTPUTS = tuple(SIX) + ("u", "J", "V", "dV", "branch", "iterations", "measurement_ok",
@@ -24,8 +25,8 @@ OUTPUTS = tuple(SIX) + ("u", "J", "V", "dV", "branch", "iterations", "measuremen
 def six(tmp_path_factory):
     """``(pythonfmu, native)`` controller FMUs built with N_BUILT = 6."""
     folder = tmp_path_factory.mktemp("six_outputs")
-    py = build_fmu(CATALOGUE["MultirateMPCController"], folder / "python", options={"N_BUILT": 6})
-    nat = build_native_fmu(CATALOGUE["MultirateMPCController"], folder / "native",
+    py = build_fmu(CATALOGUE[CONTROLLER], folder / "python", options={"N_BUILT": 6})
+    nat = build_native_fmu(CATALOGUE[CONTROLLER], folder / "native",
                            options={"N_BUILT": 6})
     return py, nat
 
@@ -98,7 +99,7 @@ def test_native_six_output_closed_loop_at_30_ms_equals_the_pythonfmu_build(fmus,
     ctrl = {"T_y": 0.03, "method": 2, "kalman": True}
     runs = []
     for path in six:
-        p, c = ExtractedFmu(fmus["PneumaticIsolationTable"]), ExtractedFmu(path)
+        p, c = ExtractedFmu(fmus[PLANT]), ExtractedFmu(path)
         try:
             runs.append(run_cosim(schedule, p, c, plant, ctrl))
         finally:

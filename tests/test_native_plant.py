@@ -16,6 +16,7 @@ from plant_fmu.noise import MASK64, NoiseGenerator, splitmix64
 from table_model.discretization import c2d_zoh
 from table_model.model import (DEFAULT_COEFFICIENTS, conserved_air_weights, continuous_matrices,
                                steady_state_per_air_mass)
+from helpers import PLANT
 
 SHARED = Path(__file__).resolve().parents[1] / "table_model" / "native"
 
@@ -71,8 +72,8 @@ def test_native_plant_equals_pythonfmu_plant_with_noise(fmus, native_fmus, tmp_p
     spec = CASES[case]
     params = {"sensor_noise": True, "seed": 11, "impulse_time": 0.5, **spec.get("params", {})}
     kw = dict(steps=spec["steps"], params=params, f_d=spec.get("f_d"))
-    _, py = run(fmus["PneumaticIsolationTable"], tmp_path, "py", **kw)
-    _, nat = run(native_fmus["PneumaticIsolationTable"], tmp_path, "nat", **kw)
+    _, py = run(fmus[PLANT], tmp_path, "py", **kw)
+    _, nat = run(native_fmus[PLANT], tmp_path, "nat", **kw)
     scale = np.max(np.abs(py), axis=0)
     rel = np.max(np.abs(nat - py), axis=0) / np.where(scale > 0, scale, 1.0)
     # Both builds take the balanced exponential, each accurate to round-off, so they
@@ -131,7 +132,7 @@ def test_saved_state_serialization_and_reset_are_bit_identical(native_fmus, tmp_
     import ctypes
 
     from fmpy.fmi2 import fmi2FMUstate
-    path = native_fmus["PneumaticIsolationTable"]
+    path = native_fmus[PLANT]
     params = {"sensor_noise": True, "seed": 9, "L": 0.0177}
     steps = irregular_steps(1.5, seed=8)
     _, ref = run(path, tmp_path, "ref", steps, params)
@@ -176,7 +177,7 @@ def test_saved_state_serialization_and_reset_are_bit_identical(native_fmus, tmp_
 
 def test_native_steady_state_delay_and_conserved_air_are_analytic(native_fmus, tmp_path):
     L = 0.0123
-    times, x = run(native_fmus["PneumaticIsolationTable"], tmp_path, "an", [0.005] * 1000,
+    times, x = run(native_fmus[PLANT], tmp_path, "an", [0.005] * 1000,
                    {"L": L, "impulse_time": 0.5, "impulse": 0.0})
     air = PULSE * 0.005                                       # kg
     z_ss = steady_state_per_air_mass(DEFAULT_COEFFICIENTS)[0] * air
@@ -248,7 +249,7 @@ def test_c_generator_equals_python_generator_over_100000_draws(native_fmus, tmp_
     # With the state at rest and sigma = 1, each *_meas output is exactly one normal draw.
     params = {"sensor_noise": True, "seed": 123, "impulse": 0.0, "sigma_z": 1.0,
               "sigma_dz": 1.0, "sigma_p_a": 1.0, "sigma_p_b": 1.0}
-    _, rows = run(native_fmus["PneumaticIsolationTable"], tmp_path, "noise",
+    _, rows = run(native_fmus[PLANT], tmp_path, "noise",
                   [0.005] * 24999, params, u=lambda t: 0.0)
     drawn = rows[:, 4:8].reshape(-1)
     assert drawn.size == 100000 and np.all(rows[:, :4] == 0.0)

@@ -271,7 +271,7 @@ from fmpy.validation import validate_fmu  # noqa: E402
 from cosim.host.fmi import ExtractedFmu, FmuInstance  # noqa: E402
 from fmu_build.catalogue import CATALOGUE  # noqa: E402
 from fmu_build.python_build import build_fmu  # noqa: E402
-from helpers import run_fmu, run_python  # noqa: E402
+from helpers import NONLINEAR, run_fmu, run_python  # noqa: E402
 from plant_fmu import NoisySensors  # noqa: E402
 from plant_fmu.noise import NoiseGenerator  # noqa: E402
 
@@ -280,7 +280,7 @@ OUT = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_
 
 @pytest.fixture(scope="module")
 def nonlinear_fmu(tmp_path_factory):
-    return build_fmu(CATALOGUE["PneumaticIsolationTableNonlinear"], tmp_path_factory.mktemp("nl"))
+    return build_fmu(CATALOGUE[NONLINEAR], tmp_path_factory.mktemp("nl"))
 
 
 def test_fmu_passes_fmpy_validation(nonlinear_fmu):

@@ -19,6 +19,7 @@ from cosim.paper.runner import provenance, run_scenario
 from cosim.paper.scenarios import SCENARIOS
 from cosim.report import (README_END, README_START, ReportError, claims_table,
                           interpretations_table, update_readme, write_report)
+from helpers import CONTROLLER, PLANT
 
 README = f"# Title\n\nbefore\n\n{README_START}\n| old table |\n{README_END}\n\nafter\n"
 
@@ -40,7 +41,7 @@ def complete(tmp_path_factory):
 
 def test_metrics_json_records_what_produced_it(fmus, tmp_path):
     overrides = {"plant": {"impulse": 0.5}, "controller": {"dV_threshold": -1e5}}
-    with FmuPair(fmus["PneumaticIsolationTable"], fmus["MultirateMPCController"]) as pair:
+    with FmuPair(fmus[PLANT], fmus[CONTROLLER]) as pair:
         run_scenario(SCENARIOS["impulse"], tmp_path, "fmu", pair, seed=7, overrides=overrides,
                      figures=False, command="cosim run impulse --seed 7")
     p = json.loads((tmp_path / "impulse" / "metrics.json").read_text())["provenance"]
@@ -49,8 +50,8 @@ def test_metrics_json_records_what_produced_it(fmus, tmp_path):
     assert p["build"] == "python"
     assert p["overrides"] == overrides and p["not_applicable"] == []
     assert p["command"] == "cosim run impulse --seed 7"
-    for role, model in (("plant", "PneumaticIsolationTable"),
-                        ("controller", "MultirateMPCController")):
+    for role, model in (("plant", PLANT),
+                        ("controller", CONTROLLER)):
         path = Path(fmus[model])
         assert p["fmus"][role]["guid"] == guid_in_zip(path)
         assert p["fmus"][role]["model_name"] == model
@@ -73,8 +74,8 @@ def test_metrics_json_records_what_produced_it(fmus, tmp_path):
     report = write_report(tmp_path).read_text()
     section = report.split("## Fig. 13: `impulse`", 1)[1]
     for text in ("Provenance:", "base seed 7", "plant.impulse=0.5",
-                 "controller.dV_threshold=-100000.0", guid_in_zip(fmus["MultirateMPCController"]),
-                 str(Path(fmus["PneumaticIsolationTable"]).resolve()),
+                 "controller.dV_threshold=-100000.0", guid_in_zip(fmus[CONTROLLER]),
+                 str(Path(fmus[PLANT]).resolve()),
                  f"numpy {np.__version__}", "`cosim run impulse --seed 7`", "pythonfmu build"):
         assert text in section, text
 

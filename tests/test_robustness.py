@@ -7,13 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from helpers import run_python
+from helpers import CONTROLLER, NONLINEAR, PLANT, RATE, run_python
 
 FUZZ = Path(__file__).with_name("fuzz_fmi.py")
-MODELS = ["PneumaticIsolationTable", "PneumaticIsolationTableNonlinear", "MultirateMPCController",
-          "RateTransition"]
+MODELS = [PLANT, NONLINEAR, CONTROLLER,
+          RATE]
 #: The FMUs with a native (C) build: the nonlinear plant is pythonfmu only.
-NATIVE_MODELS = ["PneumaticIsolationTable", "MultirateMPCController", "RateTransition"]
+NATIVE_MODELS = [PLANT, CONTROLLER, RATE]
 
 
 @pytest.mark.slow
@@ -60,8 +60,8 @@ def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fm
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("plant_model", ["PneumaticIsolationTable",
-                                         "PneumaticIsolationTableNonlinear"])
+@pytest.mark.parametrize("plant_model", [PLANT,
+                                         NONLINEAR])
 def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_model):
     proc = run_python(f"""
         import math, json
@@ -74,7 +74,7 @@ def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_model)
                     return int(line.split()[1])
 
         plant = FmuInstance(ExtractedFmu({str(fmus[plant_model])!r}), "plant")
-        ctrl = FmuInstance(ExtractedFmu({str(fmus["MultirateMPCController"])!r}), "controller")
+        ctrl = FmuInstance(ExtractedFmu({str(fmus[CONTROLLER])!r}), "controller")
         # Noise, Kalman filter and an impulse every... once, at 1 s; 3600 s at 5 ms.
         plant.instantiate(parameters={{"sensor_noise": True, "seed": 3}})
         ctrl.instantiate(parameters={{"kalman": True, "dV_threshold": -1.5e5}})
@@ -126,9 +126,9 @@ def instantiate_in_child(path, sabotage):
 
 
 @pytest.mark.parametrize("model, blocked, words", [
-    ("PneumaticIsolationTable", "scipy", "scipy>=1.11"),
-    ("PneumaticIsolationTableNonlinear", "scipy", "scipy>=1.11"),
-    ("MultirateMPCController", "control", "control>=0.10.1"),
+    (PLANT, "scipy", "scipy>=1.11"),
+    (NONLINEAR, "scipy", "scipy>=1.11"),
+    (CONTROLLER, "control", "control>=0.10.1"),
 ])
 def test_missing_package_is_named_at_instantiation(fmus, model, blocked, words):
     # sys.modules[name] = None makes "import name" fail, as if it were not installed.
@@ -137,15 +137,15 @@ def test_missing_package_is_named_at_instantiation(fmus, model, blocked, words):
 
 
 def test_wrong_python_is_named_at_instantiation(fmus):
-    out = instantiate_in_child(fmus["RateTransition"],
+    out = instantiate_in_child(fmus[RATE],
                                'sys.version_info = (3, 8, 10, "final", 0)')  # an old host
     assert "REFUSED" in out and "needs Python >= 3.10" in out
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model, stop", [("PneumaticIsolationTable", 5.0),
-                                         ("PneumaticIsolationTableNonlinear", 5.0),
-                                         ("MultirateMPCController", 5.0), ("RateTransition", 5.0)])
+@pytest.mark.parametrize("model, stop", [(PLANT, 5.0),
+                                         (NONLINEAR, 5.0),
+                                         (CONTROLLER, 5.0), (RATE, 5.0)])
 def test_fmpy_cli_info_and_simulate_each_fmu_alone(fmus, tmp_path, model, stop):
     import numpy as np
     out = tmp_path / f"{model}.csv"

@@ -33,9 +33,9 @@ from cosim.studies.definition import StudyError, load_study, study_from_dict
 from cosim.studies.store import ResultsStore
 from cosim.studies.sweep import FmuBlob, plan_runs
 from fmu_build.catalogue import build_folder, plant_fmu
+from helpers import CONTROLLER, PLANT
 
 BIN = Path(sys.executable).parent
-PLANT, CONTROLLER = "PneumaticIsolationTable", "MultirateMPCController"
 NONLINEAR = plant_fmu("nonlinear").model
 
 

@@ -19,13 +19,13 @@ from cosim.host.fmus import run_cosim
 from cosim.host.schedule import Schedule
 from cosim.paper.metrics import convergence_time, rmse
 from cosim.paper.scenarios import SCENARIOS
-from helpers import run_python
+from helpers import CONTROLLER, NONLINEAR, PLANT, RATE, run_python
 
 IMPULSE = {c.key: c for c in SCENARIOS["impulse"].cases}
 OSP_NS = {"o": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
 SSP_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
           "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
-COMPONENT_FMUS = {"plant": "PneumaticIsolationTable", "controller": "MultirateMPCController"}
+COMPONENT_FMUS = {"plant": PLANT, "controller": CONTROLLER}
 
 
 # An independent minimal SSP importer, like the hosts that read only what is bound to each
@@ -145,8 +145,8 @@ def systems(fmus, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def pair(fmus):
-    plant = ExtractedFmu(fmus["PneumaticIsolationTable"])
-    controller = ExtractedFmu(fmus["MultirateMPCController"])
+    plant = ExtractedFmu(fmus[PLANT])
+    controller = ExtractedFmu(fmus[CONTROLLER])
     yield plant, controller
     plant.cleanup()
     controller.cleanup()
@@ -240,8 +240,8 @@ def test_every_case_has_a_variant_that_binds_it_on_the_components(systems):
 
 def test_an_unknown_default_case_is_named(fmus, tmp_path):
     with pytest.raises(ValueError, match=r"'impulse', 'nope'.*impulse_proposed"):
-        write_ssp(tmp_path / "x.ssp", fmus["PneumaticIsolationTable"],
-                  fmus["MultirateMPCController"], default=("impulse", "nope"))
+        write_ssp(tmp_path / "x.ssp", fmus[PLANT],
+                  fmus[CONTROLLER], default=("impulse", "nope"))
     assert not (tmp_path / "x.ssp").exists()
 
 
@@ -344,8 +344,8 @@ def native_systems(native_fmus, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def native_pair(native_fmus):
-    plant = ExtractedFmu(native_fmus["PneumaticIsolationTable"])
-    controller = ExtractedFmu(native_fmus["MultirateMPCController"])
+    plant = ExtractedFmu(native_fmus[PLANT])
+    controller = ExtractedFmu(native_fmus[CONTROLLER])
     yield plant, controller
     plant.cleanup()
     controller.cleanup()
@@ -363,7 +363,7 @@ def test_native_export_packs_the_native_fmus(native_systems, tmp_path):
         z.extractall(tmp_path)
     for name in COMPONENT_FMUS.values():
         assert _needs_python(tmp_path / "resources" / f"{name}.fmu") == "false", name
-    for name in ("PneumaticIsolationTable", "MultirateMPCController", "RateTransition"):
+    for name in (PLANT, CONTROLLER, RATE):
         assert _needs_python(osp / f"{name}.fmu") == "false", name
 
 
@@ -422,20 +422,19 @@ def test_proposed_still_beats_conventional_under_libcosim_with_native_fmus(nativ
 
 # -- the same files with the nonlinear plant (cosim export --plant nonlinear) ------------------
 
-NONLINEAR = "PneumaticIsolationTableNonlinear"
 
 
 @pytest.fixture(scope="module")
 def nonlinear_systems(fmus, tmp_path_factory):
     # What `cosim export --plant nonlinear` packs: the nonlinear FMU in the plant's place.
-    chosen = {**fmus, "PneumaticIsolationTable": fmus[NONLINEAR]}
+    chosen = {**fmus, PLANT: fmus[NONLINEAR]}
     return export_systems(tmp_path_factory.mktemp("nonlinear_system"), chosen)
 
 
 @pytest.fixture(scope="module")
 def nonlinear_pair(fmus):
     plant = ExtractedFmu(fmus[NONLINEAR])
-    controller = ExtractedFmu(fmus["MultirateMPCController"])
+    controller = ExtractedFmu(fmus[CONTROLLER])
     yield plant, controller
     plant.cleanup()
     controller.cleanup()
