@@ -8,7 +8,9 @@
   written from the FMU's variable table.
 - :mod:`.native_build`: the native C99 build (``build/fmus/native/``): a
   ``config.h`` generated from the same variable table, the shared FMI layer
-  of ``fmu_support/native/`` and the model's C files.
+  of ``fmu_support/native/`` and the model's C files;
+- :mod:`.staging`: what both do alike (the staged packages with their build
+  options, the documentation folder, the GUID file).
 
 Nothing of this package is shipped inside an FMU.
 """

@@ -44,7 +44,7 @@ from pathlib import Path
 from xml.etree.ElementTree import SubElement, fromstring, tostring
 
 from .catalogue import CATALOGUE, REPO, build_folder, native_models
-from .python_build import GUID_FILE, _write_options
+from .staging import GUID_FILE, read_options, stage_packages, write_documentation
 
 __all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "available",
            "C_FLAGS", "HEADERS", "LAYER_SOURCES", "SOURCE_FILES"]
@@ -135,21 +135,12 @@ def describe_here(module, model):
             "state": bool(cls.CAN_GET_AND_SET_STATE), "constants": _constants(cls)}
 
 
-def _options_of(path):
-    known = {}
-    exec(compile(Path(path).read_text(encoding="utf-8"), str(path), "exec"), known)
-    return {k: v for k, v in known.items() if k.isupper() and type(v) is int}
-
-
 def _describe(spec, options, stage):
     root = REPO
     if options:
         root = stage / "packages"
         root.mkdir()
-        for package in spec.packages:
-            shutil.copytree(REPO / package, root / package,
-                            ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        _write_options(spec, root, options)
+        stage_packages(spec, root, options)
     code = ("import json, sys; from fmu_build.native_build import describe_here; "
             f"print(json.dumps(describe_here({spec.module!r}, {spec.model!r})))")
     # The staged packages (with the options written in) first; this package from the
@@ -160,7 +151,7 @@ def _describe(spec, options, stage):
     if proc.returncode != 0:
         raise RuntimeError(f"{spec.model}: reading the variable table failed:\n{proc.stderr[-2000:]}")
     data = json.loads(proc.stdout.strip().splitlines()[-1])
-    data["options"] = _options_of(root / spec.options_module) if spec.options_module else {}
+    data["options"] = read_options(root / spec.options_module) if spec.options_module else {}
     return data
 
 
@@ -365,14 +356,7 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
         resources = tmp / "fmu" / "resources"
         resources.mkdir()
         (resources / GUID_FILE).write_text(data["guid"] + "\n", encoding="utf-8")
-        docs = tmp / "fmu" / "documentation"
-        docs.mkdir()
-        readme = (REPO / spec.readme).read_text(encoding="utf-8")
-        (docs / "README.md").write_text(readme, encoding="utf-8")
-        escaped = readme.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-        (docs / "index.html").write_text(
-            f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{spec.model}</title>"
-            f"</head><body><pre>\n{escaped}</pre></body></html>\n", encoding="utf-8")
+        write_documentation(spec, tmp / "fmu" / "documentation")
         xml = '<?xml version="1.0" encoding="UTF-8"?>\n' + data["xml"]
         fromstring(data["xml"])                     # well-formed, or fail here
         (tmp / "fmu" / "modelDescription.xml").write_text(xml, encoding="utf-8")

@@ -20,14 +20,14 @@ it: 600 instances made ``sys.path`` 600 entries longer).
 
 from __future__ import annotations
 
-import shutil
 import sys
 import tempfile
 from pathlib import Path
 
-from .catalogue import CATALOGUE, DEFAULT_OUTPUT, REPO
+from .catalogue import CATALOGUE, DEFAULT_OUTPUT
+from .staging import GUID_FILE, stage_packages, write_documentation
 
-__all__ = ["build_fmu", "build_all", "GUID_FILE"]
+__all__ = ["build_fmu", "build_all"]
 
 MIN_PYTHON = (3, 10)
 
@@ -142,39 +142,6 @@ if locals() is not globals():
 '''
 
 
-_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "tests", "*.egg-info")
-
-
-def _documentation(spec, folder):
-    readme = (REPO / spec.readme).read_text(encoding="utf-8")
-    folder.mkdir()
-    (folder / "README.md").write_text(readme, encoding="utf-8")
-    escaped = readme.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-    (folder / "index.html").write_text(
-        f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{spec.model}</title></head>"
-        f"<body><pre>\n{escaped}</pre></body></html>\n", encoding="utf-8")
-
-
-def _write_options(spec, stage, options):
-    if spec.options_module is None:
-        raise ValueError(f"{spec.model} has no build options")
-    path = stage / spec.options_module
-    known = {}
-    exec(compile(path.read_text(encoding="utf-8"), str(path), "exec"), known)
-    text = path.read_text(encoding="utf-8")
-    for name, value in options.items():
-        if name not in known or not name.isupper():
-            raise ValueError(f"{spec.model} has no build option {name!r}")
-        if type(value) is not type(known[name]):
-            raise ValueError(f"build option {name} must be a {type(known[name]).__name__}")
-        text += f"{name} = {value!r}  # set by the build\n"
-    path.write_text(text, encoding="utf-8")
-
-
-#: File in an FMU's resources holding the GUID its build wrote into modelDescription.xml.
-GUID_FILE = "model_guid.txt"
-
-
 def _record_guid(fmu):
     # pythonfmu passes fmi2Instantiate's fmuGUID to nobody; the slave compares this
     # copy with the modelDescription.xml next to its resources instead
@@ -211,16 +178,13 @@ def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True, options=None):
     with tempfile.TemporaryDirectory(prefix=f"build_{spec.model}_") as tmp:
         stage = Path(tmp) / "stage"
         stage.mkdir()
-        for package in spec.packages:
-            shutil.copytree(REPO / package, stage / package, ignore=_IGNORE)
-        if options:
-            _write_options(spec, stage, options)
+        stage_packages(spec, stage, options)
         script = stage / f"{spec.model}.py"
         script.write_text(ENTRY_TEMPLATE.format(
             model=spec.model, module=spec.module, packages=tuple(spec.packages),
             requires=tuple(spec.requires), min_python=MIN_PYTHON), encoding="utf-8")
         docs = Path(tmp) / "documentation"
-        _documentation(spec, docs)
+        write_documentation(spec, docs)
         fmu = FmuBuilder.build_FMU(script, dest=dest / f"{spec.model}.fmu",
                                    project_files=[stage / p for p in spec.packages],
                                    documentation_folder=docs)
