@@ -19,7 +19,7 @@ from pathlib import Path
 from cosim.paper.plant_comparison import (LINEAR_MODEL, NONLINEAR_MODEL, PlantComparisonError,
                                           compare_plants, summary_lines, write_outputs)
 from fmu_build.catalogue import build_folder
-from fmu_build.python_build import REPO
+from fmu_build.catalogue import REPO
 
 DEFAULT_OUT = REPO / "out" / "nonlinear" / "large_signals"
 

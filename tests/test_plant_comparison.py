@@ -231,7 +231,7 @@ def test_outputs_are_a_png_and_the_numbers(result, tmp_path):
 def test_script_writes_both_files_and_names_missing_fmus(plant_fmus, tmp_path, capsys):
     import importlib.util
 
-    from fmu_build.python_build import REPO
+    from fmu_build.catalogue import REPO
     spec = importlib.util.spec_from_file_location("compare_plants",
                                                   REPO / "scripts" / "compare_plants.py")
     script = importlib.util.module_from_spec(spec)
