@@ -197,24 +197,26 @@ def test_constant_force_settles_where_the_equations_say():
 
 
 @pytest.mark.slow
-def test_delay_buffer_and_memory_stay_flat_over_one_hour():
+def test_delay_buffer_and_memory_stay_flat_over_ten_minutes():
+    # Ten simulated minutes (120 000 steps): a retained object per step would show as
+    # megabytes; traced memory needs no hour for that.
     sim = PlantSimulator(impulse=0.0)
     rng = np.random.default_rng(7)
-    flows = rng.choice([-2.57e-4, 0.0, G1P], size=720_000)
+    flows = rng.choice([-2.57e-4, 0.0, G1P], size=120_000)
     bound = int(round(sim.L / 0.005)) + 2
     tracemalloc.start()
     try:
-        for k in range(720_000):                   # 3600 s at 5 ms, the flow switching at random
+        for k in range(120_000):                   # 600 s at 5 ms, the flow switching at random
             sim.advance((k + 1) * 0.005, flows[k])
-            if k == 60_000:
-                after_5_min, _ = tracemalloc.get_traced_memory()
+            if k == 12_000:
+                after_1_min, _ = tracemalloc.get_traced_memory()
             if k % 997 == 0:
                 assert len(sim.delay_line) <= bound
-        at_one_hour, _ = tracemalloc.get_traced_memory()
+        at_ten_min, _ = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert sim.t == pytest.approx(3600.0, rel=1e-12)
-    assert at_one_hour - after_5_min < 64 * 1024, "memory grows with simulated time"
+    assert sim.t == pytest.approx(600.0, rel=1e-12)
+    assert at_ten_min - after_1_min < 64 * 1024, "memory grows with simulated time"
     assert np.all(np.isfinite(sim.x))
 
 

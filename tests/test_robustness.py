@@ -1,4 +1,4 @@
-"""Random legal and illegal FMI calls (string calls and corrupted states included), a one-hour
+"""Random legal and illegal FMI calls (string calls and corrupted states included), a long
 run, and the host checks at instantiation."""
 
 import json
@@ -59,53 +59,35 @@ def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fm
     assert seen["final_get_status"] == 0
 
 
+SOAK = Path(__file__).resolve().parents[1] / "scripts" / "soak_memory.py"
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("plant_model", [PLANT,
-                                         NONLINEAR])
-def test_one_hour_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_model):
-    proc = run_python(f"""
-        import math, json
-        from cosim.host.fmi import ExtractedFmu, FmuInstance
-        from cosim.host.interface import MEASUREMENTS, PLANT_OUTPUTS
-
-        def rss_kib():
-            for line in open("/proc/self/status"):
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1])
-
-        plant = FmuInstance(ExtractedFmu({str(fmus[plant_model])!r}), "plant")
-        ctrl = FmuInstance(ExtractedFmu({str(fmus[CONTROLLER])!r}), "controller")
-        # Noise, Kalman filter and an impulse every... once, at 1 s; 3600 s at 5 ms.
-        plant.instantiate(parameters={{"sensor_noise": True, "seed": 3}})
-        ctrl.instantiate(parameters={{"kalman": True, "dV_threshold": -1.5e5}})
-        get_y, set_u = plant.getter(PLANT_OUTPUTS), plant.real_setter(["u"])
-        set_meas = ctrl.real_setter(MEASUREMENTS)
-        get_U = ctrl.getter(["U[1]", "U[2]", "U[3]", "U[4]"])
-        at = [PLANT_OUTPUTS.index(n) for n in MEASUREMENTS]
-        y, U, memory, finite = get_y(), None, {{}}, True
-        for k in range(720_000):
-            t = k * 0.005
-            if k % 4 == 0:
-                set_meas([y[i] for i in at])
-                ctrl.do_step(t, 0.02)
-                U = get_U()
-            set_u([U[k % 4]])
-            plant.do_step(t, 0.005)
-            y = get_y()
-            if k % 1000 == 0:
-                finite = finite and all(math.isfinite(v) for v in y + U)
-            if k in (120_000, 719_999):            # after 10 min and at the end of the hour
-                memory[k] = rss_kib()
-        print(json.dumps({{"finite": finite, "memory": memory, "t": plant.time, "z": y[0]}}))
-        ctrl.free(); plant.free()
-    """, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+@pytest.mark.parametrize("plant_model, seconds", [(PLANT, 600.0), (NONLINEAR, 300.0)])
+def test_a_long_run_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_model, seconds):
+    # The soak script's loop, reduced: 10 (nonlinear: 5) simulated minutes, memory read after
+    # the first minute. A leak of 100 bytes per 5 ms step shows as > 4 MiB here; the full
+    # hour is `python scripts/soak_memory.py` (minutes per plant, no place in the suite).
+    import subprocess
+    proc = subprocess.run([sys.executable, str(SOAK), "--plant", str(fmus[plant_model]),
+                           "--controller", str(fmus[CONTROLLER]), "--seconds", str(seconds),
+                           "--warm-up", "60", "--json"],
+                          capture_output=True, text=True, timeout=900)
     r = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert proc.returncode == 0, (r, proc.stderr[-3000:])
     assert r["finite"]
-    assert r["t"] == pytest.approx(3600.0)
+    assert r["t"] == pytest.approx(seconds)
     assert abs(r["z"]) < 1e-3
-    growth = r["memory"]["719999"] - r["memory"]["120000"]
-    assert growth < 4096, f"resident memory grew by {growth} KiB over 50 simulated minutes"
+    assert r["growth"] < 4096, f"resident memory grew by {r['growth']} KiB after the first minute"
+
+
+def test_soak_script_refuses_a_length_off_the_controller_grid_in_one_line(fmus):
+    import subprocess
+    proc = subprocess.run([sys.executable, str(SOAK), "--plant", str(fmus[PLANT]),
+                           "--controller", str(fmus[CONTROLLER]), "--seconds", "1.01"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "whole number of 20 ms periods" in proc.stderr
 
 
 def instantiate_in_child(path, sabotage):
