@@ -128,8 +128,10 @@ def _drop_resources_path(here):
         del sys.path[0]
 
 
-_check_host("{model}", {min_python!r}, {requires!r})
+# First the exit fix, then the host check: a refused host exits too (the use-after-free
+# struck the wrong-Python refusal in CI when the check came first).
 _release_at_exit("{model}", _resources("{model}", __file__))
+_check_host("{model}", {min_python!r}, {requires!r})
 {model} = _import_private("{model}", {packages!r}, "{module}",
                           _resources("{model}", __file__)).{model}
 # pythonfmu takes the class from the module's globals, which are not this run's
