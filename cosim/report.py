@@ -306,14 +306,17 @@ def _experiment_tables(m):
 
 
 _CONCLUSION = {"holds": "holds", "flips": "**flips**", "not resolved": "not resolved",
-               "no difference": "no difference", "no interval": "no interval (n < 2)",
-               "no data": "no data"}
+               "no difference": "no difference",
+               "deterministic": "deterministic (every seed)",
+               "no interval": "no interval (n < 2)", "no data": "no data"}
 
 
 def _interval_text(d, scale=1.0, digits=3):
     if d is None or d.get("mean") is None:
         return "no data"
     mean = f"{d['mean'] * scale:+.{digits}g}"
+    if d.get("deterministic"):
+        return f"{mean} (every one of {d['n']} seeds)"
     if d.get("ci_low") is None:
         return f"{mean} (n = {d['n']}, no interval)"
     return f"{mean} [{d['ci_low'] * scale:.{digits}g}, {d['ci_high'] * scale:.{digits}g}]"
@@ -352,7 +355,8 @@ def _study_lines(folder, summary):
                      f"{counts['flips']}" + (f" ({where})" if where else "")
                      + f", not resolved in {counts['not resolved']}"
                      + "".join(f", {name} in {counts[name]}" for name in
-                               ("no difference", "no interval", "no data") if counts[name])
+                               ("no difference", "deterministic", "no interval", "no data")
+                               if counts[name])
                      + ".")
     lines += ["", f"| cell | parameters | RMSE proposed - conventional [um], {pct} | Tab. 1 | "
               f"settle share proposed / conventional, {pct} | difference | Tab. 2 | failed |",
@@ -552,6 +556,8 @@ _BEATS = {"holds": "{beats} the conventional one (Tab. 1 holds)",
           "not resolved": "does not beat the conventional one beyond chance (the interval "
                           "holds 0)",
           "no difference": "gives the conventional one's RMSE on every seed",
+          "deterministic": "differs from the conventional one by the same amount on every "
+                           "seed (one outcome, not judged)",
           "no interval": "has no interval (fewer than 2 seeds)",
           "no data": "has no data"}
 

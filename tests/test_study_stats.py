@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from cosim.studies.stats import (StudyStatsError, conclusions, mean_interval, paired_difference,
-                                 paired_share_interval, share_interval, summarize, summarize_cell,
-                                 verdict, wilson_interval)
+from cosim.studies.stats import (StudyStatsError, adjust, conclusions, holm, mean_interval,
+                                 paired_difference, paired_share_interval, share_interval,
+                                 sign_test, summarize, summarize_cell, verdict, wilcoxon_test,
+                                 wilson_interval)
 
 
 def row(cell, method, seed, rmse=1e-5, convergence_time=0.5, switches=10, peak=1e-3,
@@ -141,8 +142,8 @@ def test_pairing_is_by_seed_not_by_position():
     ([-3.0, -2.0, -2.5, -3.5], "better"),
     ([3.0, 2.0, 2.5, 3.5], "worse"),
     ([-3.0, 2.0, -2.5, 3.5], "neither"),
-    ([-1.0, -1.0, -1.0], "better"),             # zero width below 0: known exactly
-    ([0.0, 0.0, 0.0], "neither"),               # zero width at 0
+    ([-1.0, -1.0, -1.0], "deterministic"),      # the same on every seed: no interval
+    ([0.0, 0.0, 0.0], "neither"),               # the same zero on every seed
 ])
 def test_verdict_from_the_paired_interval(diffs, expected):
     d = paired_difference(dict(enumerate(diffs)), dict.fromkeys(range(len(diffs)), 0.0))
@@ -151,7 +152,10 @@ def test_verdict_from_the_paired_interval(diffs, expected):
     if np.std(diffs) > 0:
         assert (low, high) == pytest.approx(scipy_t(diffs), rel=1e-12)
     assert verdict(d)[0] == expected
-    assert (high < 0) == (expected == "better") and (low > 0) == (expected == "worse")
+    if np.std(diffs) > 0:
+        assert (high < 0) == (expected == "better") and (low > 0) == (expected == "worse")
+    else:
+        assert d["deterministic"] and low is None and high is None and d["mean"] == diffs[0]
 
 
 def test_verdict_without_an_interval():
@@ -253,12 +257,12 @@ def test_settle_difference_newcombe_and_mcnemar():
     d2 = cell2["difference"]["settles"]
     assert (d2["ci_low"], d2["ci_high"]) == pytest.approx((-d["ci_high"], -d["ci_low"]))
     assert conclusions(cell2)["settles"] == "flips"
-    # Both always settle: the same on every seed, not "not resolved"; still an interval.
+    # Both always settle: the same on every seed, not "not resolved", and no interval.
     same = [row(0, m, s) for m in ("proposed", "conventional") for s in range(5)]
     (cell3,) = summarize(same)
     assert conclusions(cell3)["settles"] == "no difference"
     d3 = cell3["difference"]["settles"]
-    assert d3["ci_low"] < 0 < d3["ci_high"] and d3["p_value"] is None
+    assert d3["deterministic"] and d3["ci_low"] is None and d3["p_value"] is None
 
 
 def test_settle_difference_interval_stays_in_range_where_a_t_interval_does_not():
@@ -344,3 +348,116 @@ def test_cells_of_a_plant_axis_are_summarised_by_their_own_rows():
         low, high = scipy_t(np.subtract(prop, base))
         assert (d["ci_low"], d["ci_high"]) == pytest.approx((low, high), rel=1e-9)
     assert [c["verdict"] for c in out] == ["better", "worse"]
+
+
+# --- Tests that fit bimodal outcomes, deterministic cells, Holm's adjustment -------------------
+
+def sign_flip_p(d):
+    """Exact two-sided signed-rank p by brute force over the 2^n sign flips (untied |d|)."""
+    import itertools
+    d = np.asarray([x for x in d if x != 0], dtype=float)
+    ranks = stats.rankdata(np.abs(d))
+    observed = ranks[d > 0].sum()
+    centre = ranks.sum() / 2
+    sums = [sum(r for r, s in zip(ranks, signs) if s)
+            for signs in itertools.product((0, 1), repeat=len(d))]
+    return np.mean([abs(x - centre) >= abs(observed - centre) - 1e-12 for x in sums])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_wilcoxon_is_the_exact_sign_flip_distribution(seed):
+    d = np.random.default_rng(seed).normal(-0.4, 1.0, 10)
+    r = wilcoxon_test(d)
+    assert r["p_value"] == pytest.approx(sign_flip_p(d), rel=1e-12)
+    ranks = stats.rankdata(np.abs(d))
+    assert r["rank_sum_below"] + r["rank_sum_above"] == ranks.sum() == 55
+
+
+def test_sign_test_by_hand():
+    d = [-1.0] * 7 + [2.0] + [0.0] * 2
+    r = sign_test(d)
+    assert (r["below"], r["above"], r["ties"]) == (7, 1, 2)
+    # Two-sided binomial p of 7 of 8: P(X <= 1) + P(X >= 7) at p = 1/2.
+    assert r["p_value"] == pytest.approx((1 + 8 + 8 + 1) / 2 ** 8, rel=1e-12)
+    assert sign_test([0.0, 0.0])["p_value"] is None
+
+
+def test_a_bimodal_win_the_t_interval_misses_is_seen_by_the_rank_tests():
+    # 20 seeds, the proposed method better on every one: by 1 um on 18 (it settles), by
+    # 100 um on 2 (the conventional law stays a pulse off). The t interval holds 0.
+    d = [-1e-6] * 18 + [-100e-6] * 2
+    diff = paired_difference(dict(enumerate(d)), dict.fromkeys(range(20), 0.0))
+    assert diff["ci_low"] < 0 < diff["ci_high"] and verdict(diff)[0] == "neither"
+    assert diff["sign_p"] == pytest.approx(2 * 0.5 ** 20, rel=1e-12)   # 1.9e-6
+    assert diff["wilcoxon_p"] < 1e-3 and diff["rank_sum_above"] == 0
+    rows = [row(0, "proposed", s, rmse=50e-6 + d[s]) for s in range(20)]
+    rows += [row(0, "conventional", s, rmse=50e-6) for s in range(20)]
+    (cell,) = summarize(rows, ["proposed", "conventional"])
+    assert cell["verdict"] == "neither" and cell["adjusted"]["verdict"] == "better"
+    assert cell["adjusted"]["family"] == 1
+
+
+def test_a_cell_whose_seeds_all_agree_is_deterministic_not_significant():
+    rows = [row(0, "proposed", s, rmse=40e-6) for s in range(20)]
+    rows += [row(0, "conventional", s, rmse=127e-6) for s in range(20)]
+    (cell,) = summarize(rows, ["proposed", "conventional"])
+    d = cell["difference"]["rmse"]
+    assert d["deterministic"] and d["mean"] == pytest.approx(-87e-6, abs=1e-18)
+    assert d["ci_low"] is None and d["ci_high"] is None and "deterministic" in d["note"]
+    assert cell["verdict"] == "deterministic" and conclusions(cell)["rmse"] == "deterministic"
+    assert cell["adjusted"]["verdict"] == "deterministic"
+    assert cell["adjusted"]["p_adjusted"] is None and cell["adjusted"]["family"] == 0
+
+
+def holm_by_loop(p, alpha):
+    """Holm's procedure as the textbook states it: reject while p_(i) <= alpha / (m - i)."""
+    order = sorted(range(len(p)), key=lambda i: p[i])
+    reject = [False] * len(p)
+    for i, k in enumerate(order):
+        if p[k] > alpha / (len(p) - i):
+            break
+        reject[k] = True
+    return reject
+
+
+def test_holm_adjusted_p_values_by_hand():
+    # sorted: 0.005 * 4 = 0.02, 0.01 * 3 = 0.03, 0.03 * 2 = 0.06, 0.04 * 1 -> max(0.06, 0.04)
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        p = list(rng.uniform(0, 0.1, rng.integers(1, 12)))
+        for alpha in (0.05, 0.01):
+            assert [q <= alpha for q in holm(p)] == holm_by_loop(p, alpha)
+    with pytest.raises(StudyStatsError, match="in \\[0, 1\\]"):
+        holm([0.2, 1.5])
+
+
+def test_adjusted_verdicts_are_holms_procedure_over_the_cells():
+    rng = np.random.default_rng(9)
+    effects = [-3.0, -1.2, -0.7, 0.0, 0.6, 2.5]      # um, proposed - conventional, per cell
+    rows = []
+    for c, effect in enumerate(effects):
+        for s in range(12):
+            base = 40 + 10 * rng.normal()
+            rows.append(row(c, "conventional", s, rmse=base * 1e-6))
+            rows.append(row(c, "proposed", s, rmse=(base + effect + rng.normal()) * 1e-6))
+    # Cell 6: deterministic, outside the family.
+    rows += [row(6, m, s, rmse=(40 if m == "proposed" else 45) * 1e-6)
+             for m in ("proposed", "conventional") for s in range(12)]
+    cells = summarize(rows, ["proposed", "conventional"])
+    p = []
+    for c in range(6):
+        d = [r["rmse"] for r in rows if r["cell"] == c and r["method"] == "proposed"]
+        e = [r["rmse"] for r in rows if r["cell"] == c and r["method"] == "conventional"]
+        p.append(stats.wilcoxon(np.subtract(d, e)).pvalue)
+    reject = holm_by_loop(p, 0.05)
+    for c in range(6):
+        a = cells[c]["adjusted"]
+        assert a["family"] == 6 and a["p_value"] == pytest.approx(p[c], rel=1e-12)
+        direction = "better" if effects[c] < 0 else "worse"
+        assert a["verdict"] == (direction if reject[c] else "neither"), (c, p, a)
+    assert cells[6]["adjusted"]["verdict"] == "deterministic"
+    # The adjustment can only take verdicts away from a cell's own Wilcoxon test.
+    assert sum(reject) < sum(q < 0.05 for q in p)
+    # adjust() is idempotent on summarised cells.
+    assert [c["adjusted"] for c in adjust(cells)] == [c["adjusted"] for c in cells]

@@ -111,6 +111,36 @@ def written(tmp_path, captured):
     return study, rows, folder, path, captured
 
 
+def test_summary_md_says_how_many_verdicts_survive_holm(written):
+    _, rows, folder, path, _ = written
+    text = path.read_text()
+    # Independently: scipy's Wilcoxon p per cell, Holm's loop, the t verdicts from scipy.
+    p = []
+    for cell in range(7):
+        a, b = values(rows, cell, "proposed", "rmse"), values(rows, cell, "conventional", "rmse")
+        seeds = sorted(a.keys() & b.keys())
+        p.append(stats.wilcoxon([a[s] - b[s] for s in seeds]).pvalue)
+    order = sorted(range(7), key=p.__getitem__)
+    survive = set()
+    for i, k in enumerate(order):
+        if p[k] > 0.05 / (7 - i):
+            break
+        survive.add(k)
+    raw = {c: expected_verdict(rows, c) for c in range(7)}
+    judged = [c for c, v in raw.items() if v != "neither"]
+    kept = [c for c in judged if c in survive]
+    assert 0 < len(kept) <= len(judged)
+    assert (f"Holm over the Wilcoxon p values of the 7 tested cells, family-wise 5%): "
+            f"{len(kept)} of the {len(judged)} RMSE verdicts of the t intervals survive") in text
+    data = json.loads((folder / "summary.json").read_text())
+    for c in data["cells"]:
+        word = raw[c["cell"]] if c["cell"] in survive else "neither"
+        assert c["adjusted"]["verdict"] == word
+        line = next(ln for ln in text.splitlines()
+                    if ln.startswith(f"| {c['cell']} |") and "paired" in ln)
+        assert f"| **{word}** (p = " in line
+
+
 @pytest.mark.slow
 def test_files_are_written_and_summary_json_is_study_stats(written):
     study, rows, folder, path, _ = written

@@ -51,8 +51,8 @@ METRIC_AXES = {"rmse": ("RMSE of z, 2-4 s [um]", 1e6),
                "switches": ("valve switches per run [-]", 1.0),
                "peak": ("peak |z| [mm]", 1e3)}
 #: Value of each verdict in the map's image (NaN: no verdict).
-VERDICT_CODES = {"better": 0, "neither": 1, "worse": 2}
-VERDICT_COLORS = ("tab:green", "0.85", "tab:red")
+VERDICT_CODES = {"better": 0, "neither": 1, "worse": 2, "deterministic": 3}
+VERDICT_COLORS = ("tab:green", "0.85", "tab:red", "tab:purple")
 #: Units of the derived study parameters (not FMU variables).
 _DERIVED_UNITS = {"plant.noise_scale": "1"}
 #: Axis labels of the study parameters that are not numbers with a unit.
@@ -257,8 +257,8 @@ def verdict_map(cells, parameters, confidence=0.95, title=None, fixed=None):
         d = (c.get("difference") or {}).get("rmse")
         text = "n/a" if d is None or d["mean"] is None else f"{d['mean'] * 1e6:+.2g}"
         ax.text(i, j, text, ha="center", va="center", fontsize=8)
-    ax.imshow(image, cmap=ListedColormap(VERDICT_COLORS), vmin=-0.5, vmax=2.5, origin="lower",
-              aspect="auto")
+    ax.imshow(image, cmap=ListedColormap(VERDICT_COLORS), vmin=-0.5,
+              vmax=len(VERDICT_COLORS) - 0.5, origin="lower", aspect="auto")
     ax.set_xticks(range(len(xs)), [_tick(v) for v in xs])
     ax.set_yticks(range(len(ys)), [_tick(v) for v in ys])
     ax.set_xlabel(parameter_label(px))
@@ -269,7 +269,7 @@ def verdict_map(cells, parameters, confidence=0.95, title=None, fixed=None):
               loc="upper left", bbox_to_anchor=(1.01, 1.0), title="proposed is")
     heading = title or f"proposed vs conventional over {px} and {py}"
     heading += (f"\nRMSE: {pct} paired interval of proposed - conventional; numbers: its mean "
-                "[um]")
+                "[um]; deterministic: the same difference on every seed")
     if fixed:
         heading += f"\n(fixed: {_fixed_text(fixed, 80)})"
     ax.set_title(heading, fontsize=8)

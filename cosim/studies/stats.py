@@ -19,15 +19,30 @@ store gives them) into, per cell:
 - the paired difference proposed - conventional of every metric over the
   seeds both methods have (same seed = same noise realisation): the Student t
   interval on the per-seed differences with the paired t test's two-sided p
-  value. For ``convergence_time`` only the seeds where both settle are
-  paired. For ``settles`` the difference of the two settle shares gets
+  value, and beside it the two tests that assume no distribution of the
+  differences (outcomes here are often bimodal: a run settles near zero or
+  stays one air pulse off): Wilcoxon's signed-rank test and the sign test,
+  both exact for the study's seed counts. A comparison whose per-seed
+  differences all coincide (the noise does not move the outcome, e.g. every
+  seed gives the same valve pulse sequence) is ``deterministic``: it carries
+  its value and no interval, since a zero-width interval would read as
+  certainty about what is one sample of the disturbance. For
+  ``convergence_time`` only the seeds where both settle are paired. For ``settles`` the difference of the two settle shares gets
   Newcombe's hybrid score interval for paired shares (built from the two
   Wilson intervals and the correlation of the pairs) and McNemar's exact p
   value on the discordant seeds: a t interval on 0/1 differences can reach
   beyond [-1, 1] and has zero width when every seed agrees;
 - a verdict for the proposed method from the paired RMSE interval:
-  ``"better"`` (entirely below 0), ``"worse"`` (entirely above 0) or
-  ``"neither"`` (it holds 0, or there is no interval);
+  ``"better"`` (entirely below 0), ``"worse"`` (entirely above 0),
+  ``"neither"`` (it holds 0, or there is no interval) or ``"deterministic"``
+  (every seed gives the same nonzero difference);
+- across the cells of a study (:func:`adjust`), the verdict again with Holm's
+  step-down adjustment of the cells' Wilcoxon p values at ``1 - confidence``:
+  a study of 48 cells tests 48 hypotheses, and a verdict is read as a claim
+  about its cell, so the error to control is the chance of any false verdict
+  (the family-wise error). Holm controls it under any dependence between the
+  cells (they share their seeds); Benjamini-Hochberg's false discovery rate
+  would allow a share of false verdicts and needs positive dependence;
 - the failed runs per method (excluded from every statistic) with their
   messages.
 
@@ -45,10 +60,10 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["METRICS", "METRIC_UNITS", "PROPOSED", "CONVENTIONAL", "VERDICTS",
-           "mean_interval", "wilson_interval", "share_interval", "paired_share_interval",
-           "paired_difference",
-           "verdict", "summarize_cell", "summarize", "conclusions", "check_rows",
-           "StudyStatsError"]
+           "ADJUSTMENT", "mean_interval", "wilson_interval", "share_interval",
+           "paired_share_interval", "paired_difference", "sign_test", "wilcoxon_test",
+           "holm", "verdict", "adjust", "summarize_cell", "summarize", "conclusions",
+           "check_rows", "StudyStatsError"]
 
 #: Metrics a study row carries, in report order.
 METRICS = ("rmse", "convergence_time", "settles", "switches", "peak")
@@ -57,7 +72,13 @@ METRIC_UNITS = {"rmse": "m", "convergence_time": "s", "settles": "1", "switches"
                 "peak": "m"}
 #: The methods the paired difference compares (proposed - conventional).
 PROPOSED, CONVENTIONAL = "proposed", "conventional"
-VERDICTS = ("better", "worse", "neither")
+VERDICTS = ("better", "worse", "neither", "deterministic")
+#: How :func:`adjust` judges the cells of a study together, in words.
+ADJUSTMENT = {"test": "wilcoxon signed-rank", "method": "holm",
+              "words": "the cells' two-sided Wilcoxon signed-rank p values of the paired RMSE "
+                       "difference, Holm's step-down adjustment at 1 - confidence over the "
+                       "cells that have one (deterministic cells and cells with fewer than 2 "
+                       "pairs are not tested); the direction is the signed-rank sum's"}
 _STATUS = ("ok", "failed")
 _ROW_KEYS = ("cell", "method", "seed", "status")
 
@@ -223,6 +244,86 @@ def paired_share_interval(both, only_a, only_b, neither, confidence=0.95):
     return max(-1.0, pa - pb - delta), min(1.0, pa - pb + eps)
 
 
+def sign_test(differences):
+    """Exact two-sided sign test of per-seed differences against 0.
+
+    Parameters
+    ----------
+    differences : array_like of float
+        One difference per seed; zeros (ties) are left out.
+
+    Returns
+    -------
+    dict
+        ``below``, ``above``, ``ties`` (counts of differences < 0, > 0, = 0) and
+        ``p_value`` (binomial, p = 1/2, over the ``below + above`` untied seeds;
+        None when every difference is 0).
+    """
+    d = np.asarray(differences, dtype=float).ravel()
+    below, above = int(np.count_nonzero(d < 0)), int(np.count_nonzero(d > 0))
+    p = float(stats.binomtest(below, below + above, 0.5).pvalue) if below + above else None
+    return {"below": below, "above": above, "ties": int(d.size) - below - above,
+            "p_value": p}
+
+
+def wilcoxon_test(differences):
+    """Two-sided Wilcoxon signed-rank test of per-seed differences against 0.
+
+    Zero differences are dropped (Wilcoxon's own treatment); the p value is
+    scipy's exact null distribution for up to 50 seeds with distinct ``|d|``,
+    else its normal approximation with the tie correction.
+
+    Parameters
+    ----------
+    differences : array_like of float
+        One difference per seed.
+
+    Returns
+    -------
+    dict
+        ``p_value`` (None when every difference is 0), ``rank_sum_below`` and
+        ``rank_sum_above`` (sums of the ranks of ``|d|`` of the negative and the
+        positive differences: the larger says the direction).
+    """
+    d = np.asarray(differences, dtype=float).ravel()
+    d = d[d != 0]
+    if d.size == 0:
+        return {"p_value": None, "rank_sum_below": 0.0, "rank_sum_above": 0.0}
+    ranks = stats.rankdata(np.abs(d))
+    # Named, not "auto": with tied ranks scipy's "auto" resamples (seconds per call).
+    exact = d.size <= 50 and np.unique(np.abs(d)).size == d.size
+    p = float(stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided",
+                             method="exact" if exact else "approx").pvalue)
+    return {"p_value": p, "rank_sum_below": float(ranks[d < 0].sum()),
+            "rank_sum_above": float(ranks[d > 0].sum())}
+
+
+def holm(p_values):
+    """Holm's step-down adjusted p values (family-wise error under any dependence).
+
+    Parameters
+    ----------
+    p_values : sequence of float
+        The family's p values, in [0, 1].
+
+    Returns
+    -------
+    list of float
+        Adjusted p values in the input order: sorted ascending, the ``i``-th
+        (from 0) of ``m`` is ``max over j <= i of min(1, (m - j) p_(j))``.
+        Rejecting where the adjusted p is below ``alpha`` is Holm's procedure
+        at level ``alpha``.
+    """
+    p = [float(x) for x in p_values]
+    if any(not 0.0 <= x <= 1.0 for x in p):
+        raise StudyStatsError(f"p values must lie in [0, 1], got {p}")
+    m, out, running = len(p), [0.0] * len(p), 0.0
+    for rank, i in enumerate(sorted(range(m), key=p.__getitem__)):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        out[i] = running
+    return out
+
+
 def paired_difference(a, b, confidence=0.95, binary=False):
     """Paired difference ``a - b`` over the keys (seeds) both have.
 
@@ -245,9 +346,14 @@ def paired_difference(a, b, confidence=0.95, binary=False):
         differences (Student t interval, the metric's unit); ``p_value`` (paired
         t test, two-sided; None without spread); ``unpaired`` (seeds with a value
         on one side only, left out); ``interval`` ``"paired student t"``;
-        ``note``; with ``binary``: ``interval`` ``"paired newcombe score"``,
-        ``p_value`` McNemar's (exact, two-sided; None with no discordant seed)
-        and ``discordant`` ``[a only, b only]``.
+        ``note``; ``deterministic`` (at least 2 pairs, every difference the
+        same: then ``ci_low`` and ``ci_high`` are None and ``mean`` is that
+        difference); ``below``, ``above``, ``ties`` and ``sign_p`` (the sign
+        test, :func:`sign_test`); ``wilcoxon_p`` and the signed-rank sums
+        ``rank_sum_below``, ``rank_sum_above`` (:func:`wilcoxon_test`); with
+        ``binary``: ``interval`` ``"paired newcombe score"``, ``p_value``
+        McNemar's (exact, two-sided; None with no discordant seed) and
+        ``discordant`` ``[a only, b only]``.
     """
     va = {s: v for s, v in a.items() if v is not None}
     vb = {s: v for s, v in b.items() if v is not None}
@@ -273,6 +379,21 @@ def paired_difference(a, b, confidence=0.95, binary=False):
             out["ci_low"], out["ci_high"] = paired_share_interval(both, only_a, only_b,
                                                                   neither, confidence)
             out["note"] = "" if only_a + only_b else "no discordant seed"
+    sign = sign_test(d)
+    out.update(below=sign["below"], above=sign["above"], ties=sign["ties"],
+               sign_p=sign["p_value"])
+    signed_rank = wilcoxon_test(d)
+    out["wilcoxon_p"] = signed_rank["p_value"]
+    out["rank_sum_below"] = signed_rank["rank_sum_below"]
+    out["rank_sum_above"] = signed_rank["rank_sum_above"]
+    out["deterministic"] = bool(out["n"] >= 2 and np.all(d == d[0]))
+    if out["deterministic"]:
+        # The same outcome on every seed: its value, no interval (a zero-width interval
+        # would read as certainty about one sample of the disturbance).
+        out["mean"] = float(d[0])
+        out["ci_low"] = out["ci_high"] = None
+        out["note"] = (f"deterministic: every one of the {out['n']} seeds gives the same "
+                       "difference; one outcome, no interval")
     return out
 
 
@@ -288,10 +409,18 @@ def verdict(diff):
     -------
     (str, str)
         ``"better"`` (interval entirely below 0: a smaller RMSE), ``"worse"``
-        (entirely above 0) or ``"neither"``; and the reason in words.
+        (entirely above 0), ``"neither"`` (it holds 0, no interval, or the same
+        zero difference on every seed) or ``"deterministic"`` (the same nonzero
+        difference on every seed: no interval, the value is in the note); and
+        the reason in words.
     """
     if diff is None or diff["n"] == 0:
         return "neither", "no seed with both methods: no comparison"
+    if diff.get("deterministic"):
+        if diff["mean"] == 0:
+            return "neither", "the same on every seed: no difference"
+        return "deterministic", (f"every seed gives {diff['mean']:+.4g} (proposed - "
+                                 "conventional): one outcome, not an interval")
     if diff["ci_low"] is None:
         return "neither", f"n = {diff['n']}: no interval, no verdict"
     if diff["ci_high"] < 0:
@@ -299,6 +428,56 @@ def verdict(diff):
     if diff["ci_low"] > 0:
         return "worse", "the interval of the paired difference lies above 0"
     return "neither", "the interval of the paired difference holds 0"
+
+
+def adjust(cells, confidence=0.95):
+    """Holm-adjusted verdicts over the cells of a study (see :data:`ADJUSTMENT`).
+
+    Parameters
+    ----------
+    cells : list of dict
+        :func:`summarize_cell` results; each gets an ``"adjusted"`` entry.
+    confidence : float
+        ``1 - alpha``, the family-wise level, in (0, 1).
+
+    Returns
+    -------
+    list of dict
+        The same cells; ``cell["adjusted"]`` is ``{"verdict", "p_value" (the
+        cell's Wilcoxon p, or None), "p_adjusted" (or None), "family" (the
+        number of cells tested together), "note"}``, or None for a cell without
+        the pair of methods. ``"verdict"`` is ``"better"`` / ``"worse"`` where
+        the adjusted p is below ``alpha`` (the direction from the signed-rank
+        sums), ``"deterministic"`` / ``"neither"`` as :func:`verdict` for
+        deterministic cells, else ``"neither"``.
+    """
+    alpha = 1.0 - _check_confidence(confidence)
+    tested = [c for c in cells if c.get("difference") is not None
+              and not c["difference"]["rmse"].get("deterministic")
+              and c["difference"]["rmse"].get("n", 0) >= 2
+              and c["difference"]["rmse"].get("wilcoxon_p") is not None]
+    adjusted = dict(zip((id(c) for c in tested),
+                        holm([c["difference"]["rmse"]["wilcoxon_p"] for c in tested])))
+    for c in cells:
+        if c.get("difference") is None:
+            c["adjusted"] = None
+            continue
+        d = c["difference"]["rmse"]
+        entry = {"verdict": "neither", "p_value": d.get("wilcoxon_p"), "p_adjusted": None,
+                 "family": len(tested)}
+        if id(c) in adjusted:
+            entry["p_adjusted"] = p = adjusted[id(c)]
+            if p < alpha:
+                entry["verdict"] = ("better" if d["rank_sum_below"] > d["rank_sum_above"]
+                                    else "worse")
+            entry["note"] = (f"Holm-adjusted Wilcoxon p = {p:.3g} over {len(tested)} cells "
+                             f"({'below' if p < alpha else 'not below'} {alpha:.3g})")
+        elif d.get("deterministic"):
+            entry["verdict"], entry["note"] = verdict(d)
+        else:
+            entry["note"] = "not tested: fewer than 2 pairs or no nonzero difference"
+        c["adjusted"] = entry
+    return cells
 
 
 def check_rows(rows):
@@ -452,7 +631,8 @@ def summarize(rows, methods=None, metrics=METRICS, confidence=0.95, cells=None):
     Returns
     -------
     list of dict
-        One :func:`summarize_cell` result per cell, by cell index.
+        One :func:`summarize_cell` result per cell, by cell index, each with
+        its Holm-adjusted verdict over the study's cells (:func:`adjust`).
     """
     rows = check_rows(rows)
     confidence = _check_confidence(confidence)
@@ -471,17 +651,19 @@ def summarize(rows, methods=None, metrics=METRICS, confidence=0.95, cells=None):
         if stray:
             raise StudyStatsError(f"rows name cell(s) {stray[:5]} but the grid has "
                                   f"{len(cells)} cells (0 .. {len(cells) - 1})")
-    return [summarize_cell(grouped.get(c, []), methods, metrics, confidence, params[c], c)
-            for c in indexes]
+    return adjust([summarize_cell(grouped.get(c, []), methods, metrics, confidence, params[c], c)
+                   for c in indexes], confidence)
 
 
 def _direction(diff, larger_is_win):
     """holds / flips / not resolved / no interval, from a paired difference (proposed - other)."""
     if diff is None or diff["n"] == 0:
         return "no data"
+    if diff.get("deterministic"):
+        return "no difference" if diff["mean"] == 0 else "deterministic"
     if diff["ci_low"] is None:
         return "no interval"
-    if diff["mean"] == 0 and diff["sd"] == 0:
+    if diff["mean"] == 0 and diff["sd"] == 0:     # a summary written before "deterministic"
         return "no difference"
     low, high = (diff["ci_low"], diff["ci_high"]) if larger_is_win else \
         (-diff["ci_high"], -diff["ci_low"])
@@ -508,8 +690,9 @@ def conclusions(cell):
         share is larger. Each is ``"holds"`` (the paired interval excludes 0 on
         the paper's side), ``"flips"`` (excludes 0 on the other side), ``"not
         resolved"`` (holds 0), ``"no difference"`` (the same value on every seed,
-        e.g. both methods settle in every run), ``"no interval"`` (n < 2) or
-        ``"no data"``.
+        e.g. both methods settle in every run), ``"deterministic"`` (the same
+        nonzero difference on every seed: one outcome, not judged), ``"no
+        interval"`` (n < 2) or ``"no data"``.
     """
     diff = cell.get("difference")
     if diff is None:

@@ -34,7 +34,8 @@ belongs to every line).
                "seeds": {"count", "first", "last"}, "engine", "build", "confidence",
                "plant",                   # the study-level plant model (or null)
                "plant_models": [...]},    # the plant models of the cells
-     "intervals": {"mean", "share", "convergence_time", "paired", "verdict"},  # in words
+     "intervals": {"mean", "share", "convergence_time", "paired", "tests", "deterministic",
+                   "verdict", "adjusted"},                               # in words
      "runs": {"total", "ok", "failed"},
      "cells": [                           # one per grid cell, by index
         {"cell": int, "params": {name: value},
@@ -43,7 +44,8 @@ belongs to every line).
                               "failure_messages": {message: count},
                               "metrics": {metric: STAT}}},
          "difference": {metric: PAIRED} or null,   # proposed - conventional
-         "verdict": "better" | "worse" | "neither" | null, "verdict_note": str,
+         "verdict": V | null, "verdict_note": str,
+         "adjusted": {"verdict": V, "p_value", "p_adjusted", "family", "note"} or null,
          "conclusions": {"rmse": C, "settles": C}}],
      "subgrids": [{"parameters": [...], "fixed": {name: value}, "cells": [int, ...],
                    "product": bool, "figure": "file.png" or null}],
@@ -52,10 +54,13 @@ belongs to every line).
     STAT   = {"n", "mean", "ci_low", "ci_high", "sd", "interval", "note"}
              (settles adds "count", the runs that settle; convergence_time adds
              "of", the runs it was taken from: only runs that settle count in n)
-    PAIRED = STAT + {"p_value", "unpaired"} (settles adds "discordant": seeds where
-             only the proposed / only the conventional method settles)
-    C      = "holds" | "flips" | "not resolved" | "no difference" | "no interval"
-             | "no data"
+    PAIRED = STAT + {"p_value", "unpaired", "deterministic", "below", "above", "ties",
+             "sign_p", "wilcoxon_p", "rank_sum_below", "rank_sum_above"} (settles adds
+             "discordant": seeds where only the proposed / only the conventional method
+             settles)
+    V      = "better" | "worse" | "neither" | "deterministic"
+    C      = "holds" | "flips" | "not resolved" | "no difference" | "deterministic"
+             | "no interval" | "no data"
 
 The statistics are those of :mod:`cosim.studies.stats` (see there for the
 methods); ``conclusions`` is :func:`cosim.studies.stats.conclusions`.
@@ -93,8 +98,21 @@ INTERVALS = {
               "per-seed differences, paired t test p (for convergence_time the seeds where "
               "both settle); for settles the difference of the paired shares: Newcombe's "
               "hybrid score interval, McNemar's exact p",
+    "tests": "beside the t test, per paired comparison: Wilcoxon's signed-rank test and the "
+             "sign test (exact binomial), two-sided; they assume nothing about the shape of "
+             "the per-seed differences, which are often bimodal (a run settles or stays one "
+             "air pulse off)",
+    "deterministic": "a comparison whose per-seed differences all coincide (the noise does "
+                     "not move the outcome) is reported with its value and no interval: one "
+                     "outcome, not a sampled spread",
     "verdict": "from the paired RMSE interval: better (entirely below 0), worse (entirely "
-               "above 0), neither (holds 0, or fewer than 2 pairs)",
+               "above 0), neither (holds 0, or fewer than 2 pairs), deterministic (the same "
+               "nonzero difference on every seed)",
+    "adjusted": "across the study's cells: Holm's step-down adjustment of the cells' "
+                "Wilcoxon p values at 1 - confidence (family-wise error under any dependence "
+                "between cells, which share their seeds; chosen over Benjamini-Hochberg "
+                "because each cell's verdict is read as a claim of its own); deterministic "
+                "cells are not tested",
 }
 _COLUMNS = {"rmse": ("RMSE [um]", 1e6), "convergence_time": ("convergence time [s]", 1.0),
             "settles": ("settle share", 1.0), "switches": ("valve switches", 1.0),
@@ -264,9 +282,16 @@ def _stat_text(s, scale=1.0, signed=False):
         return "no data"
     mean = s["mean"] * scale
     text = f"{mean:+.3g}" if signed else _num(mean)
+    if s.get("deterministic"):
+        return f"{text} (every seed)"
     if s.get("ci_low") is None:
         return f"{text} (no interval)"
     return f"{text} [{_num(s['ci_low'] * scale)}, {_num(s['ci_high'] * scale)}]"
+
+
+def _p_text(d):
+    """``t / Wilcoxon / sign`` p values of a paired RMSE difference (``-``: none)."""
+    return " / ".join(_num(d.get(k), 2) for k in ("p_value", "wilcoxon_p", "sign_p"))
 
 
 def _value_text(v):
@@ -314,7 +339,8 @@ def _table(data, sub):
     metrics = data["study"]["metrics"]
     varied = sub["parameters"]
     head = ["cell", *(f"`{p}`" for p in varied), "method", "runs (ok)",
-            *(_COLUMNS[m][0] for m in metrics), "verdict", "failed"]
+            *(_COLUMNS[m][0] for m in metrics), "verdict", "p (RMSE): t / Wilcoxon / sign",
+            "Holm-adjusted", "failed"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     by_cell = {c["cell"]: c for c in data["cells"]}
     for idx in sub["cells"]:
@@ -322,7 +348,7 @@ def _table(data, sub):
         values = [_value_text(c["params"].get(p)) for p in varied]
         for m, ms in c["methods"].items():
             cells = [str(idx), *values, m, str(ms["ok"]),
-                     *(_method_cell(k, ms["metrics"].get(k)) for k in metrics), "",
+                     *(_method_cell(k, ms["metrics"].get(k)) for k in metrics), "", "", "",
                      str(ms["failed"])]
             lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
         if c["difference"] is not None:
@@ -334,8 +360,13 @@ def _table(data, sub):
                 if d["n"] != pairs:     # convergence time: only seeds where both settle
                     text += f" ({d['n']} pairs)"
                 diffs.append(text)
+            adjusted = c.get("adjusted") or {}
             cells = [str(idx), *values, "proposed - conventional (paired)", str(pairs), *diffs,
-                     f"**{c['verdict']}**", str(c["failed"])]
+                     f"**{c['verdict']}**", _p_text(c["difference"]["rmse"]),
+                     (f"**{adjusted['verdict']}** (p = {_num(adjusted['p_adjusted'], 2)})"
+                      if adjusted.get("p_adjusted") is not None
+                      else str(adjusted.get("verdict", "-"))),
+                     str(c["failed"])]
             lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
     return "\n".join(lines)
 
@@ -351,6 +382,26 @@ def _where(data, sub, key, value):
                             for p in sub["parameters"]) + ")" for c in hits]
 
 
+def _survival_text(cells, confidence):
+    """How many RMSE verdicts survive Holm's adjustment, and which cells gain or lose one."""
+    judged = [c for c in cells if c.get("adjusted")]
+    raw = [c for c in judged if c["verdict"] in ("better", "worse")]
+    kept = [c for c in raw if c["adjusted"]["verdict"] == c["verdict"]]
+    gained = [c for c in judged if c["verdict"] not in ("better", "worse")
+              and c["adjusted"]["verdict"] in ("better", "worse")]
+    deterministic = sum(c["verdict"] == "deterministic" for c in judged)
+    family = judged[0]["adjusted"]["family"] if judged else 0
+    lost = [str(c["cell"]) for c in raw if c not in kept]
+    return (f"Judged together (Holm over the Wilcoxon p values of the {family} tested cells, "
+            f"family-wise {1 - confidence:.0%}): {len(kept)} of the {len(raw)} "
+            f"RMSE verdicts of the t intervals survive"
+            + (f" (lost: cell {', '.join(lost)})" if lost else "")
+            + (f"; {len(gained)} cell(s) gain a verdict the t interval missed "
+               f"(cell {', '.join(str(c['cell']) for c in gained)})" if gained else "")
+            + (f"; {deterministic} cell(s) are deterministic (the same difference on every "
+               "seed: one outcome, not judged)" if deterministic else "") + ".")
+
+
 def _in_words(data):
     cells = data["cells"]
     if not cells or cells[0]["difference"] is None:
@@ -364,6 +415,8 @@ def _in_words(data):
              f"{count['not resolved']}"
              + (f"; it is the same on every seed in {count['no difference']}"
                 if count["no difference"] else "")
+             + (f"; {count['deterministic']} are deterministic (the same nonzero difference "
+                "on every seed)" if count["deterministic"] else "")
              + (f"; {count['no interval'] + count['no data']} have too few runs for an interval"
                 if count['no interval'] + count['no data'] else "") + ". "
              f"Fewer of its runs never settle (a larger settle share, paired) in "
@@ -371,6 +424,7 @@ def _in_words(data):
              f"{settle['not resolved']}"
              + (f", the same on every seed in {settle['no difference']}"
                 if settle["no difference"] else "") + ".", ""]
+    lines += [_survival_text(cells, data["study"]["confidence"]), ""]
     for sub in data["subgrids"]:
         if not sub["parameters"]:
             continue
