@@ -311,6 +311,11 @@ _CONCLUSION = {"holds": "holds", "flips": "**flips**", "not resolved": "not reso
                "no interval": "no interval (n < 2)", "no data": "no data"}
 
 
+#: The Holm-adjusted verdict (of the proposed method's RMSE) in the Tab. 1 column's words.
+_HOLM = {"better": "holds", "worse": "**flips**", "neither": "not resolved",
+         "deterministic": "deterministic (every seed)"}
+
+
 def _interval_text(d, scale=1.0, digits=3):
     if d is None or d.get("mean") is None:
         return "no data"
@@ -358,15 +363,29 @@ def _study_lines(folder, summary):
                                ("no difference", "deterministic", "no interval", "no data")
                                if counts[name])
                      + ".")
+    adjusted = [c.get("adjusted") for c in cells]
+    if any(adjusted):
+        raw = [c for c in cells if c["verdict"] in ("better", "worse")]
+        kept = sum((c.get("adjusted") or {}).get("verdict") == c["verdict"] for c in raw)
+        family = next(a["family"] for a in adjusted if a)
+        lines.append(f"- Judged together (Holm over the cells' Wilcoxon signed-rank p values, "
+                     f"{family} cells tested, family-wise {1 - s['confidence']:.0%}): {kept} of "
+                     f"the {len(raw)} Tab. 1 verdicts of the t intervals survive (column "
+                     "\"Tab. 1, Holm\").")
     lines += ["", f"| cell | parameters | RMSE proposed - conventional [um], {pct} | Tab. 1 | "
-              f"settle share proposed / conventional, {pct} | difference | Tab. 2 | failed |",
-              "|---|---|---|---|---|---|---|---|"]
+              f"Tab. 1, Holm | settle share proposed / conventional, {pct} | difference | "
+              "Tab. 2 | failed |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for c, v in zip(cells, verdicts):
         d = c["difference"]
         share = " / ".join(_share_text(c["methods"][m]["metrics"].get("settles"))
                            for m in ("proposed", "conventional"))
+        adj = c.get("adjusted")
+        holm_text = (f"{_HOLM[adj['verdict']]} (p = {adj['p_adjusted']:.2g})"
+                     if adj and adj.get("p_adjusted") is not None
+                     else _HOLM[adj["verdict"]] if adj else "-")
         row = [str(c["cell"]), label(c), _interval_text(d["rmse"], 1e6),
-               _CONCLUSION[v["rmse"]], share, _interval_text(d["settles"], 1.0, 2),
+               _CONCLUSION[v["rmse"]], holm_text, share, _interval_text(d["settles"], 1.0, 2),
                _CONCLUSION[v["settles"]], str(c["failed"])]
         lines.append("| " + " | ".join(x.replace("|", "\\|") for x in row) + " |")
     return lines + [""]

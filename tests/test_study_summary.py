@@ -354,6 +354,18 @@ def test_report_robustness_section_says_where_the_conclusions_hold_and_flip(writ
         assert f"{mean * 1e6:+.3g} [{low * 1e6:.3g}, {high * 1e6:.3g}]" in line
         assert {"better": "| holds |", "worse": "| **flips** |",
                 "neither": "| not resolved |"}[v] in line
+    # Holm beside it, from summary.json's adjusted verdicts (checked against a hand loop in
+    # test_summary_md_says_how_many_verdicts_survive_holm).
+    data = json.loads((out / "studies" / "robust" / "summary.json").read_text())
+    kept = 0
+    for c in data["cells"]:
+        line = next(ln for ln in section.splitlines() if ln.startswith(f"| {c['cell']} |"))
+        word = {"better": "holds", "worse": "**flips**", "neither": "not resolved"}[
+            c["adjusted"]["verdict"]]
+        assert line.split(" | ")[4].startswith(word)
+        kept += c["adjusted"]["verdict"] == c["verdict"] != "neither"
+    judged = sum(v != "neither" for v in verdicts.values())
+    assert f"{kept} of the {judged} Tab. 1 verdicts of the t intervals survive" in section
     assert "studies/robust/summary.md" in section
     report = write_report(out).read_text()
     assert "## Robustness" in report and "### Study `robust`" in report
