@@ -28,7 +28,7 @@ from pathlib import Path
 
 from cosim.paper.claims import PAPER, claim
 from cosim.paper.scenarios import SCENARIOS
-from cosim.studies.stats import conclusions
+from cosim.studies.stats import conclusions, survival
 from plant_fmu.parameters import PLANT_MODELS
 
 __all__ = ["claims_table", "write_report", "update_readme", "settings_of", "mixed_settings",
@@ -312,8 +312,9 @@ _CONCLUSION = {"holds": "holds", "flips": "**flips**", "not resolved": "not reso
 
 
 #: The Holm-adjusted verdict (of the proposed method's RMSE) in the Tab. 1 column's words.
-_HOLM = {"better": "holds", "worse": "**flips**", "neither": "not resolved",
-         "deterministic": "deterministic (every seed)"}
+_HOLM = {verdict: _CONCLUSION[word] for verdict, word in (
+    ("better", "holds"), ("worse", "flips"), ("neither", "not resolved"),
+    ("deterministic", "deterministic"))}
 
 
 def _interval_text(d, scale=1.0, digits=3):
@@ -363,15 +364,12 @@ def _study_lines(folder, summary):
                                ("no difference", "deterministic", "no interval", "no data")
                                if counts[name])
                      + ".")
-    adjusted = [c.get("adjusted") for c in cells]
-    if any(adjusted):
-        raw = [c for c in cells if c["verdict"] in ("better", "worse")]
-        kept = sum((c.get("adjusted") or {}).get("verdict") == c["verdict"] for c in raw)
-        family = next(a["family"] for a in adjusted if a)
+    kept = survival(cells)
+    if kept is not None:
         lines.append(f"- Judged together (Holm over the cells' Wilcoxon signed-rank p values, "
-                     f"{family} cells tested, family-wise {1 - s['confidence']:.0%}): {kept} of "
-                     f"the {len(raw)} Tab. 1 verdicts of the t intervals survive (column "
-                     "\"Tab. 1, Holm\").")
+                     f"{kept['family']} cells tested, family-wise {1 - s['confidence']:.0%}): "
+                     f"{kept['kept']} of the {kept['judged']} Tab. 1 verdicts of the t "
+                     "intervals survive (column \"Tab. 1, Holm\").")
     lines += ["", f"| cell | parameters | RMSE proposed - conventional [um], {pct} | Tab. 1 | "
               f"Tab. 1, Holm | settle share proposed / conventional, {pct} | difference | "
               "Tab. 2 | failed |",

@@ -73,6 +73,7 @@ def test_a_long_run_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_mode
                            "--controller", str(fmus[CONTROLLER]), "--seconds", str(seconds),
                            "--warm-up", "60", "--json"],
                           capture_output=True, text=True, timeout=900)
+    assert proc.stdout.strip(), proc.stderr[-3000:]           # it ran to its report
     r = json.loads(proc.stdout.strip().splitlines()[-1])
     assert proc.returncode == 0, (r, proc.stderr[-3000:])
     assert r["finite"]

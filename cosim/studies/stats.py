@@ -62,7 +62,7 @@ from scipy import stats
 __all__ = ["METRICS", "METRIC_UNITS", "PROPOSED", "CONVENTIONAL", "VERDICTS",
            "ADJUSTMENT", "mean_interval", "wilson_interval", "share_interval",
            "paired_share_interval", "paired_difference", "sign_test", "wilcoxon_test",
-           "holm", "verdict", "adjust", "summarize_cell", "summarize", "conclusions",
+           "holm", "verdict", "adjust", "survival", "summarize_cell", "summarize", "conclusions",
            "check_rows", "StudyStatsError"]
 
 #: Metrics a study row carries, in report order.
@@ -478,6 +478,35 @@ def adjust(cells, confidence=0.95):
             entry["note"] = "not tested: fewer than 2 pairs or no nonzero difference"
         c["adjusted"] = entry
     return cells
+
+
+def survival(cells):
+    """Which RMSE verdicts of the t intervals survive :func:`adjust`'s Holm adjustment.
+
+    Parameters
+    ----------
+    cells : sequence of dict
+        :func:`adjust`-ed cells (as ``summary.json`` stores them).
+
+    Returns
+    -------
+    dict or None
+        ``family`` (cells tested together), ``judged`` (cells with a ``better``
+        or ``worse`` t verdict), ``kept`` (those whose adjusted verdict is the
+        same), ``lost`` and ``gained`` (cell indexes: a t verdict the
+        adjustment takes away; an adjusted verdict the t interval missed),
+        ``deterministic`` (their count); None when no cell was adjusted.
+    """
+    adjusted = [c for c in cells if c.get("adjusted")]
+    if not adjusted:
+        return None
+    judged = [c for c in adjusted if c["verdict"] in ("better", "worse")]
+    kept = [c for c in judged if c["adjusted"]["verdict"] == c["verdict"]]
+    return {"family": adjusted[0]["adjusted"]["family"], "judged": len(judged),
+            "kept": len(kept), "lost": [c["cell"] for c in judged if c not in kept],
+            "gained": [c["cell"] for c in adjusted if c["verdict"] not in ("better", "worse")
+                       and c["adjusted"]["verdict"] in ("better", "worse")],
+            "deterministic": sum(c["verdict"] == "deterministic" for c in adjusted)}
 
 
 def check_rows(rows):

@@ -84,7 +84,7 @@ from pathlib import Path
 from plant_fmu.parameters import PLANT_MODELS
 
 from . import figures as study_figures
-from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize
+from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize, survival
 
 __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "INTERVALS"]
 
@@ -384,22 +384,17 @@ def _where(data, sub, key, value):
 
 def _survival_text(cells, confidence):
     """How many RMSE verdicts survive Holm's adjustment, and which cells gain or lose one."""
-    judged = [c for c in cells if c.get("adjusted")]
-    raw = [c for c in judged if c["verdict"] in ("better", "worse")]
-    kept = [c for c in raw if c["adjusted"]["verdict"] == c["verdict"]]
-    gained = [c for c in judged if c["verdict"] not in ("better", "worse")
-              and c["adjusted"]["verdict"] in ("better", "worse")]
-    deterministic = sum(c["verdict"] == "deterministic" for c in judged)
-    family = judged[0]["adjusted"]["family"] if judged else 0
-    lost = [str(c["cell"]) for c in raw if c not in kept]
-    return (f"Judged together (Holm over the Wilcoxon p values of the {family} tested cells, "
-            f"family-wise {1 - confidence:.0%}): {len(kept)} of the {len(raw)} "
+    k = survival(cells)
+    if k is None:
+        return "No cell was judged together with the others (no adjusted verdicts)."
+    return (f"Judged together (Holm over the Wilcoxon p values of the {k['family']} tested "
+            f"cells, family-wise {1 - confidence:.0%}): {k['kept']} of the {k['judged']} "
             f"RMSE verdicts of the t intervals survive"
-            + (f" (lost: cell {', '.join(lost)})" if lost else "")
-            + (f"; {len(gained)} cell(s) gain a verdict the t interval missed "
-               f"(cell {', '.join(str(c['cell']) for c in gained)})" if gained else "")
-            + (f"; {deterministic} cell(s) are deterministic (the same difference on every "
-               "seed: one outcome, not judged)" if deterministic else "") + ".")
+            + (f" (lost: cell {', '.join(map(str, k['lost']))})" if k["lost"] else "")
+            + (f"; {len(k['gained'])} cell(s) gain a verdict the t interval missed "
+               f"(cell {', '.join(map(str, k['gained']))})" if k["gained"] else "")
+            + (f"; {k['deterministic']} cell(s) are deterministic (the same difference on "
+               "every seed: one outcome, not judged)" if k["deterministic"] else "") + ".")
 
 
 def _in_words(data):
