@@ -19,6 +19,7 @@ from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.host.engines import ENGINES
 from cosim.host.fmi import FmuCallError, FmuFileError
 from cosim.host.fmus import FmuPair
+from cosim.paper.disturbance import DISTRIBUTIONS, Disturbance
 from cosim.paper.runner import check_output_folder, not_applicable, run_scenario, text_progress
 from cosim.paper.scenarios import SCENARIOS
 from cosim.provenance import describe_fmu
@@ -26,9 +27,9 @@ from cosim.report import ReportError, update_readme, write_report
 from cosim.studies.definition import StudyError
 from cosim.studies.sweep import SweepError
 from fmu_build.catalogue import (BUILDS, PLANT_MODELS, build_folder, controller_fmu, fmu_path,
-                                 has_native, plant_fmu, rate_transition_fmu)
+                                 has_native, plant_fmu, plant_model_of, rate_transition_fmu)
 from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
-from plant_fmu.parameters import plant_defaults
+from plant_fmu.parameters import check_valve_lag, plant_defaults
 
 __all__ = ["main", "parse_settings", "variant_folder", "UsageError", "DEFAULT_OUT"]
 
@@ -50,6 +51,7 @@ examples:
   cosim run impulse --engine inprocess          # the plain-Python cores, no FMI
   cosim run impulse --fmus native               # the native C FMUs, into out/native/
   cosim run all --plant nonlinear               # the physical plant, into out/nonlinear/
+  cosim run experiment --disturbance uniform    # the impulse drawn per seed, out/uniform/
 
 --set NAME=VALUE sets an FMU parameter in every case of the scenario, after the
 scenario's own settings. NAME is plant.NAME or controller.NAME, or just NAME if
@@ -59,13 +61,17 @@ nonlinear) has physical parameters (V_a0, P_s, tau_v, ...) in place of the
 identified coefficients; `fmpy info` on its FMU lists them.
 
 Without --out, runs with the default settings go to out/; runs with another
---seed, any --set, other FMUs, --plant nonlinear or --engine inprocess go to a
+--seed, any --set, other FMUs, --plant nonlinear, --disturbance uniform or
+--engine inprocess go to a
 folder of their own under out/ named after those settings (e.g. out/seed100/,
 out/native/ for --fmus native), so they never change the default report. Every metrics.json and report.md records the
 settings, the FMUs (path and GUID) and the package versions that produced it.
 """
 
 
+DISTURBANCE_HELP = ("the ball's impulse: fixed (the scenario's J and time, the paper's) or "
+                    "uniform (per seed: J within +-20 %% of it, its time uniform over one "
+                    "controller period; docs/studies.md)")
 PLANT_HELP = ("the plant model: linear (the identified model, Eq. 1) or nonlinear (the physical "
               "table: air spring, tank, ISO 6358 valves; pythonfmu build only)")
 
@@ -176,6 +182,8 @@ def _parser():
                           "%(default)s)")
     run.add_argument("--plant", choices=tuple(PLANT_MODELS), default="linear",
                      help=PLANT_HELP + " (default: %(default)s)")
+    run.add_argument("--disturbance", choices=DISTRIBUTIONS, default="fixed",
+                     help=DISTURBANCE_HELP + " (default: %(default)s, the paper's)")
     run.add_argument("--plant-fmu", default=None,
                      help=f"plant FMU to use (default: the --plant model's FMU of the --fmus "
                           f"build, {PLANT}.fmu for the linear plant)")
@@ -245,6 +253,9 @@ def _sweep_parser(sub):
     sweep.add_argument("--plant-fmu", default=None,
                        help="plant FMU to use for the study's plant model (not with a plant "
                             "axis in the grid)")
+    sweep.add_argument("--disturbance", choices=DISTRIBUTIONS, default=None,
+                       help=DISTURBANCE_HELP + " (default: the study's, else uniform; not with "
+                            "a disturbance axis in the grid)")
     sweep.add_argument("--controller-fmu", default=None, help="controller FMU to use")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="use this running Dask scheduler (e.g. tcp://host:8786) instead "
@@ -276,7 +287,7 @@ def _safe(text):
 
 
 def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
-                   plant="linear"):
+                   plant="linear", disturbance="fixed"):
     """Folder name (under ``out/``) of a run with non-default settings, or None for the defaults.
 
     Parameters
@@ -292,14 +303,19 @@ def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
         Which build's FMUs (``--fmus``); the pythonfmu build is the default.
     plant : {"linear", "nonlinear"}
         The plant model (``--plant``); the linear plant is the default.
+    disturbance : {"fixed", "uniform"}
+        The impulse's distribution (``--disturbance``); the paper's fixed
+        impulse is the default.
 
     Returns
     -------
     str or None
         E.g. ``"seed100"``, ``"set-impulse=0.5"``, ``"inprocess_seed3"``,
-        ``"native_seed100"``, ``"nonlinear"``.
+        ``"native_seed100"``, ``"nonlinear"``, ``"uniform"``.
     """
     parts = [plant] if plant != "linear" else []
+    if disturbance != "fixed":
+        parts.append(disturbance)
     if engine != "fmu":
         parts.append(engine)
     if build != "python":
@@ -344,6 +360,11 @@ def _run(args, argv):
         else:
             overrides = parse_settings(args.set, plant_defaults(args.plant))
         _check_applicable(names, overrides)
+        disturbance = Disturbance(args.disturbance)
+        _check_runs(names, overrides, disturbance,
+                    fmus.parameters("plant") if fmus else plant_defaults(args.plant),
+                    args.plant if fmus is None else plant_model_of(
+                        describe_fmu(fmus.plant)["model_name"]))
         variant = _variant(args, fmus)
         if args.readme and variant is not None:
             raise UsageError(f"--readme copies the main job's table, made with the default "
@@ -361,7 +382,7 @@ def _run(args, argv):
             progress = text_progress() if total > 2 and sys.stderr.isatty() else None
             result = run_scenario(scenario, out, args.engine, fmus, args.seed, overrides,
                                   progress, figures=not args.no_figures, command=command,
-                                  plant_model=args.plant)
+                                  plant_model=args.plant, disturbance=disturbance)
             verdicts = [c["holds"] for c in result.metrics["claims"]]
             print(f"{name}: {len(result.runs)} runs -> {result.folder}; claims hold: "
                   f"{sum(v is True for v in verdicts)}/{sum(v is not None for v in verdicts)}")
@@ -373,6 +394,22 @@ def _run(args, argv):
     if args.readme:
         update_readme(args.readme, out)
         print(f"updated the report table in {args.readme}")
+
+
+def _check_runs(names, overrides, disturbance, defaults, model):
+    """One line before any run: an impulse time outside a run, a valve lag longer than L."""
+    for name in names:
+        for case in SCENARIOS[name].cases:
+            plant = {**defaults, **case.plant, **overrides.get("plant", {})}
+            try:
+                if case.controller is not None:
+                    disturbance.check(plant["impulse"], plant["impulse_time"], case.schedule.T_y,
+                                      case.schedule.start_time, case.schedule.stop_time,
+                                      f"--disturbance {disturbance.distribution}")
+                if model is not None:
+                    check_valve_lag(plant, model)
+            except ValueError as exc:
+                raise UsageError(f"{name}, case {case.key}: {exc}") from None
 
 
 def _check_applicable(names, overrides):
@@ -415,7 +452,8 @@ def _variant(args, fmus):
             given = tuple(f"{d['guid']}:{d['sha256']}" for d in
                           (describe_fmu(fmus.plant), describe_fmu(fmus.controller)))
     return variant_folder(args.seed, args.set, args.engine, given,
-                          args.fmus if args.engine == "fmu" else "python", args.plant)
+                          args.fmus if args.engine == "fmu" else "python", args.plant,
+                          args.disturbance)
 
 
 def _sweep_study(args):
@@ -465,6 +503,8 @@ def _sweep_study(args):
         raise UsageError(f"{chosen[0]} chooses FMUs, but the engine inprocess runs the Python "
                          f"cores without any FMU: drop one or the other")
     study = _sweep_plant(study, args)
+    if args.disturbance is not None:
+        study = study.with_disturbance(args.disturbance)
     build = None if engine == "inprocess" else (args.fmus or study.build or "python")
     return replace(study, engine=engine, build=build)
 

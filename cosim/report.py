@@ -526,6 +526,14 @@ def _pct(x, digits=2, sign=""):
     return "n/a" if x is None else f"{x * 100:{sign}.{digits}g} %"
 
 
+def _lag_reading(settings):
+    """How the nonlinear plant of a comparison counts its valve lag, in words."""
+    if "tau_v_in_L" not in settings:
+        return "the lag on top of L (a comparison from before tau_v_in_L)"
+    return ("the lag counted inside L: the command waits L - tau_v" if settings["tau_v_in_L"]
+            else "the lag on top of L")
+
+
 def _large_signal_lines(folder, rel, command):
     """The large-signal comparison of the two plants from ``departure.json`` (or how to make it)."""
     path = folder / "departure.json"
@@ -539,10 +547,11 @@ def _large_signal_lines(folder, rel, command):
         lines += [f"The same open-loop inputs on both plant FMUs (fmpy master, "
                   f"{s['stop_time']:g} s at T_plant = {s['T_plant'] * 1e3:g} ms; nonlinear "
                   f"plant: P0 = {s['P0']:.6g} Pa, valve time constant tau_v = "
-                  f"{s['tau_v'] * 1e3:g} ms). Departure: max \\|z_nl - z_lin\\| over the "
-                  f"linear plant's peak \\|z\\|; \"L + tau_v\": against the linear plant with "
-                  f"its delay lengthened by tau_v (a first-order valve lag acts like an extra "
-                  f"delay tau_v), which leaves the physics of the air.", "",
+                  f"{s['tau_v'] * 1e3:g} ms, {_lag_reading(s)}). Departure: max "
+                  f"\\|z_nl - z_lin\\| over the linear plant's peak \\|z\\|; \"L + tau_v\": "
+                  f"with the lag on top of L, against the linear plant with its delay "
+                  f"lengthened by tau_v (a first-order valve lag acts like an extra delay "
+                  f"tau_v), over that run's peak: what is left is the physics of the air.", "",
                   "| input | peak \\|z\\| linear / nonlinear [mm] | departure | against L + "
                   "tau_v | final z linear / nonlinear [mm] | final z, (nl - lin) / \\|lin\\| | "
                   "peak \\|p_a\\| / P0, linear / nonlinear | air added linear / nonlinear [mg] |",
@@ -552,7 +561,9 @@ def _large_signal_lines(folder, rel, command):
             air = c.get("air")
             row = [c.get("label", key),
                    f"{c['peak_linear'] * 1e3:.4g} / {c['peak_nonlinear'] * 1e3:.4g}",
-                   _pct(c["departure"]), _pct(lag["departure"]) if lag else "(no valve)",
+                   _pct(c["departure"]),
+                   _pct(lag["departure"]) if lag else
+                   "(the same delay)" if c.get("air") else "(no valve)",
                    f"{c['final_linear'] * 1e3:.4g} / {c['final_nonlinear'] * 1e3:.4g}",
                    _pct(c["final_relative_difference"], sign="+")
                    if c["final_relative_difference"] is not None else "both back at rest",

@@ -19,7 +19,8 @@ from .simulator import PlantSimulator
 from .variables import LINEAR_VARIABLES, NONLINEAR_VARIABLES, check_parameters, parameters_of
 
 __all__ = ["DEFAULT_PARAMETERS", "NONLINEAR_DEFAULT_PARAMETERS", "PLANT_MODELS", "build_plant",
-           "build_nonlinear_plant", "physical_parameters", "plant_defaults"]
+           "build_nonlinear_plant", "physical_parameters", "plant_defaults", "check_valve_lag",
+           "command_delay"]
 
 #: Every parameter of the plant with its default (units in the FMU's README).
 DEFAULT_PARAMETERS = parameters_of(LINEAR_VARIABLES)
@@ -49,6 +50,43 @@ def _values(params, variables, defaults, what):
 def _sensors(v):
     return NoisySensors(std=[v["sigma_z"], v["sigma_dz"], v["sigma_p_a"], v["sigma_p_b"]],
                         rng=NoiseGenerator(int(v["seed"])), enabled=bool(v["sensor_noise"]))
+
+
+def check_valve_lag(values, model="nonlinear"):
+    """Refuse a valve lag longer than the transport delay that includes it.
+
+    Parameters
+    ----------
+    values : dict
+        Every parameter of the plant ``model`` by name (``L``, ``tau_v``,
+        ``tau_v_in_L`` for the nonlinear plant) [s].
+    model : {"linear", "nonlinear"}
+        The linear plant has no valve lag: nothing to check.
+
+    Raises
+    ------
+    ValueError
+        ``tau_v > L`` with ``tau_v_in_L``, in one line naming both.
+    """
+    if model != "nonlinear" or not values["tau_v_in_L"]:
+        return
+    L, tau_v = float(values["L"]), float(values["tau_v"])
+    if tau_v > L:
+        raise ValueError(f"the valve lag tau_v = {tau_v:g} s is longer than the transport delay "
+                         f"L = {L:g} s that includes it (tau_v_in_L = true): the command's own "
+                         f"delay L - tau_v would be negative; make tau_v <= L, or set "
+                         f"tau_v_in_L = false to add the lag on top of L")
+
+
+def command_delay(values):
+    """The nonlinear plant's delay of the command before the valves' lag [s].
+
+    ``L - tau_v`` when ``tau_v_in_L`` (the default: the identified L is the
+    whole delay, and a first-order lag acts at the table's frequencies like a
+    delay ``tau_v``), else ``L``.
+    """
+    L = float(values["L"])
+    return L - float(values["tau_v"]) if values["tau_v_in_L"] else L
 
 
 def build_plant(params=None, t0=0.0):
@@ -113,11 +151,18 @@ def build_nonlinear_plant(params=None, t0=0.0):
     Raises
     ------
     ValueError
-        A non-physical parameter (named, with its bound).
+        A non-physical parameter (named, with its bound), or a valve lag
+        longer than the delay that includes it (:func:`check_valve_lag`).
+
+    Notes
+    -----
+    The simulator's own ``L`` is the command's delay before the valves
+    (:func:`command_delay`): the FMU's ``L`` minus ``tau_v`` by default.
     """
     v = _values(params, NONLINEAR_VARIABLES, NONLINEAR_DEFAULT_PARAMETERS, "the nonlinear plant")
     physical = physical_parameters(v)
+    check_valve_lag(v)
     simulator = NonlinearPlantSimulator(
-        physical, L=v["L"], impulse_time=v["impulse_time"], impulse=v["impulse"],
+        physical, L=command_delay(v), impulse_time=v["impulse_time"], impulse=v["impulse"],
         x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]], t0=t0, tolerance=v["tolerance"])
     return simulator, _sensors(v)

@@ -173,7 +173,7 @@ _PHYSICAL_NAMES = tuple(name for name, _, _, _ in PHYSICAL)
 def _nonlinear_deps(name):
     # p_a is published from the spring's air mass, which z0 sets with p_a0 (the volume):
     # z0 changes the initial p_a by round-off, so it is a dependency.
-    return (f"{name}0", "L", "tolerance") + _PHYSICAL_NAMES + (
+    return (f"{name}0", "L", "tolerance", "tau_v_in_L") + _PHYSICAL_NAMES + (
         IMPULSE_DEPS if name == "dz" else ("z0",) if name == "p_a" else ())
 
 
@@ -187,10 +187,21 @@ NONLINEAR_VARIABLES = plant_variables(
     state=_NONLINEAR_STATE, state_deps=_nonlinear_deps,
     u_text="Commanded air mass flow, held over the step: its sign chooses the valve, u / G_plus "
            "or u / G_minus its opening (clipped to [0, 1]); acts after the transport delay L",
-    u_act_text="Delayed command acting on the valves now, u(t - L)",
-    L_text="Transport delay of the command",
+    u_act_text="Delayed command acting on the valves now: u(t - L + tau_v) when tau_v_in_L, "
+               "else u(t - L)",
+    L_text="Transport delay from the command to the air flow; with tau_v_in_L (default) it "
+           "includes the valves' lag: the command waits L - tau_v, then the valves open with "
+           "time constant tau_v",
     seed_text="Seed of the sensor-noise generator (the linear plant's generator)",
-    impulse_text="Impulse of the dropped ball on the table, acting downward (-z); 0 disables")
+    impulse_text="Impulse of the dropped ball on the table, acting downward (-z); 0 disables"
+) + (
+    # Last, so that the value references of the variables before it stay as they were.
+    Variable("tau_v_in_L", "Boolean", "parameter", "fixed",
+             "The transport delay L includes the valves' lag tau_v (the identified L = 20 ms "
+             "is the whole delay, as in the paper): the command is delayed by L - tau_v, which "
+             "must be >= 0. false: delayed by L, then lagged (about L + tau_v in all)",
+             start=True),
+)
 
 
 def parameters_of(variables):

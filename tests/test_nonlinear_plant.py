@@ -164,6 +164,11 @@ def test_small_pulse_matches_the_linear_plant():
     nl_tau = run(NonlinearPlantSimulator(derive_parameters(tau_v=tau), impulse=0.0), steps,
                  pulse(0.005))
     assert np.abs(nl_tau[:, 0] - lin_tau[:, 0]).max() <= 0.01 * peak
+    # So a lag counted inside the identified delay (the FMU's default, tau_v_in_L: the
+    # command waits L - tau_v) gives back the identified plant with its own L.
+    nl_in = run(NonlinearPlantSimulator(derive_parameters(tau_v=tau), impulse=0.0, L=0.020 - tau),
+                steps, pulse(0.005))
+    assert np.abs(nl_in[:, 0] - lin[:, 0]).max() <= 0.01 * peak
 
 
 def test_large_signals_depart_boundedly():
@@ -293,14 +298,18 @@ def fmu_inputs(t):
             "f_d": 0.5 if 0.3 <= t < 0.35 else 0.0}
 
 
-def test_fmu_matches_the_python_core(nonlinear_fmu):
+@pytest.mark.parametrize("lag_in_L, command_delay", [(True, 0.0173 - 0.003), (False, 0.0173)])
+def test_fmu_matches_the_python_core(nonlinear_fmu, lag_in_L, command_delay):
+    # tau_v_in_L (the default): the FMU's L = 17.3 ms includes the 3 ms valve lag, so the
+    # core's command line delays by 14.3 ms; the other reading delays by all of L.
     rng = np.random.default_rng(1)
     steps = rng.choice([0.001, 0.0025, 0.005], size=200)
     params = {"sensor_noise": True, "seed": 7, "impulse_time": 0.2013, "L": 0.0173,
-              "n_poly": 1.4, "tau_v": 0.003, "P_s": 7e5, "tolerance": 1e-7}
+              "n_poly": 1.4, "tau_v": 0.003, "P_s": 7e5, "tolerance": 1e-7,
+              "tau_v_in_L": lag_in_L}
     times, out = run_fmu(nonlinear_fmu, steps, fmu_inputs, params, outputs=OUT)
     p = dataclasses.replace(DEFAULT_NONLINEAR_PARAMETERS, tau_v=0.003, P_s=7e5)
-    sim = NonlinearPlantSimulator(p, impulse_time=0.2013, L=0.0173, tolerance=1e-7)
+    sim = NonlinearPlantSimulator(p, impulse_time=0.2013, L=command_delay, tolerance=1e-7)
     sensors = NoisySensors(rng=NoiseGenerator(7))
     rows = [np.concatenate([sim.x, sensors.measure(sim.x), [sim.u_act]])]
     for t, t_next in zip(times[:-1], times[1:]):

@@ -102,17 +102,14 @@ def test_the_numbers_are_those_of_the_recorded_runs(result):
                                                rel=1e-12)
         assert c["pressure_peak_nonlinear"] == pytest.approx(np.abs(nl["p_a"]).max() / P0,
                                                              rel=1e-12)
-        if "linear_lagged" in runs:
-            lag = runs["linear_lagged"]
-            assert c["against_lagged"]["departure"] == pytest.approx(
-                np.abs(nl["z"] - lag["z"]).max() / peak, rel=1e-12)
 
 
 def test_the_fmus_give_the_cores_responses(result):
     # Independent of the FMI layer and the master: the plain-Python plants directly.
     pulse = CASES[0].pulse
     z_lin, p_lin = core_run(PlantSimulator(impulse=0.0), pulse)
-    z_nl, p_nl = core_run(NonlinearPlantSimulator(impulse=0.0), pulse)
+    # The FMU's L = 20 ms includes the valve lag: the core's command waits L - tau_v.
+    z_nl, p_nl = core_run(NonlinearPlantSimulator(impulse=0.0, L=TRANSPORT_DELAY - TAU_V), pulse)
     runs = result["runs"]["pulse_5ms"]
     scale = np.abs(z_lin).max()
     assert np.abs(runs["linear"]["z"] - z_lin).max() <= 1e-9 * scale
@@ -120,16 +117,33 @@ def test_the_fmus_give_the_cores_responses(result):
     assert np.abs(runs["nonlinear"]["p_a"] - p_nl).max() <= 1e-6 * np.abs(p_lin).max()
 
 
-def test_small_pulse_is_within_one_percent_once_the_valve_lag_is_a_delay(result):
+def test_small_pulse_is_within_one_percent_with_the_lag_inside_L(result):
     c = result["cases"]["pulse_5ms"]
-    # Against L alone the 2 ms valve lag shows (about 4 % of the peak) ...
-    assert 0.02 < c["departure"] < 0.08
-    # ... against L + tau_v it is the small-signal agreement the linearization promises.
-    assert c["against_lagged"]["L"] == pytest.approx(TRANSPORT_DELAY + TAU_V)
-    assert c["against_lagged"]["departure"] < 0.01
+    # The valve lag counted inside the 20 ms (the default): the small-signal agreement the
+    # linearization promises, with no second linear run (the total delays are equal).
+    assert result["settings"]["tau_v_in_L"] is True
+    assert result["settings"]["L_equivalent"] == pytest.approx(TRANSPORT_DELAY)
+    assert c["departure"] < 0.01 and "against_lagged" not in c
+    assert "linear_lagged" not in result["runs"]["pulse_5ms"]
     # Both plants add the commanded air (the lag delays the flow, it keeps its area).
     assert c["air"]["linear"] == pytest.approx(VALVE_FLOW_PLUS * 0.005, rel=1e-9)
     assert c["air"]["nonlinear"] == pytest.approx(VALVE_FLOW_PLUS * 0.005, rel=1e-6)
+
+
+def test_lag_on_top_of_L_is_compared_against_L_plus_tau_v(plant_fmus):
+    _, linear, nonlinear = plant_fmus
+    r = compare_plants(linear, nonlinear, cases=CASES[:1], stop_time=STOP, T_plant=STEP,
+                       nonlinear_overrides={"tau_v_in_L": False})
+    c, runs = r["cases"]["pulse_5ms"], r["runs"]["pulse_5ms"]
+    # Against L alone the 2 ms lag on top shows (about 4 % of the peak) ...
+    assert 0.02 < c["departure"] < 0.08
+    # ... against L + tau_v it is the small-signal agreement again, over that run's peak.
+    lag = c["against_lagged"]
+    assert lag["L"] == pytest.approx(TRANSPORT_DELAY + TAU_V) and lag["departure"] < 0.01
+    peak = np.abs(runs["linear_lagged"]["z"]).max()
+    assert lag["peak_linear"] == peak
+    assert lag["departure"] == pytest.approx(
+        np.abs(runs["nonlinear"]["z"] - runs["linear_lagged"]["z"]).max() / peak, rel=1e-12)
 
 
 def test_200ms_pulse_departs_boundedly_and_the_linear_plant_integrates(result):
@@ -174,7 +188,7 @@ def test_instant_valves_make_the_small_pulse_linear(plant_fmus):
     r = compare_plants(linear, nonlinear, cases=CASES[:1], stop_time=STOP, T_plant=STEP,
                        nonlinear_overrides={"tau_v": 0.0})
     c = r["cases"]["pulse_5ms"]
-    assert r["settings"]["tau_v"] == 0.0 and c["against_lagged"]["L"] == TRANSPORT_DELAY
+    assert r["settings"]["tau_v"] == 0.0 and "against_lagged" not in c
     assert c["departure"] < 0.01
     # And the same through the core with tau_v = 0.
     z_nl, _ = core_run(NonlinearPlantSimulator(derive_parameters(tau_v=0.0), impulse=0.0),
@@ -205,8 +219,8 @@ def test_figure_has_a_column_per_case_with_z_difference_and_pressure(result):
         assert by["z pulse_200ms_plus"].get_ylabel() == "z [mm]"   # 1.4 mm peak
         title = by["z pulse_200ms_plus"].get_title()
         assert f"{result['cases']['pulse_200ms_plus']['departure'] * 100:.2g} %" in title
-        # The pulses show the linear plant with L + tau_v as a third curve.
-        assert len(by["z pulse_5ms"].get_lines()) == 3
+        # The lag counted inside L: no third curve (L + tau_v) for the pulses.
+        assert len(by["z pulse_5ms"].get_lines()) == 2
         assert len(by["z ball_impulse"].get_lines()) == 2
     finally:
         plt.close(fig)

@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
+from cosim.paper.disturbance import STREAM, Disturbance, DisturbanceError, draw_uniform
 from cosim.paper.scenarios import SCENARIOS
+from plant_fmu.noise import NoiseGenerator
+from table_model.model import BALL_DROP_IMPULSE
 from cosim.studies.definition import SIGMAS, StudyError, load_study, short_form, study_from_dict
 from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
 from plant_fmu.parameters import NONLINEAR_DEFAULT_PARAMETERS as NONLINEAR_DEFAULTS
@@ -23,6 +26,11 @@ def base(**extra):
             "seeds": 3, "grid": [{"controller.dV_threshold": [-1e6, 0.0]}]}
     data.update(extra)
     return data
+
+
+def without_draw(plant):
+    """A run's plant parameters without the disturbance's draw (impulse and its time)."""
+    return {k: v for k, v in plant.items() if k not in ("impulse", "impulse_time")}
 
 
 def json_key(params):
@@ -143,7 +151,17 @@ def test_run_parameters_are_the_case_then_set_then_the_cell():
     plant, controller = study.run_parameters(0, "proposed", 4)
     case = SCENARIOS["experiment"].cases[0]
     assert controller == {**case.controller, "kalman": False, "dV_threshold": -2e5}
-    assert plant == {**case.plant, "seed": 4}
+    # The default disturbance draws the impulse around the case's (plant defaults: 0.757 N s
+    # at 1 s): J uniform within +-20 %, its time over one controller period (20 ms).
+    u1, u2 = draw_uniform(4)
+    assert plant == {**case.plant, "seed": 4,
+                     "impulse": pytest.approx(BALL_DROP_IMPULSE * (0.8 + 0.4 * u1), rel=1e-12),
+                     "impulse_time": pytest.approx(1.0 + 0.020 * u2, rel=1e-12)}
+    # The paper's fixed impulse leaves the case's parameters as they are (no impulse key:
+    # the runs and their ids are those of the studies before the distribution).
+    fixed = study_from_dict(base(set={"controller.kalman": False}, disturbance="fixed",
+                                 grid=[{"controller.dV_threshold": [-2e5]}]))
+    assert fixed.run_parameters(0, "proposed", 4) == ({**case.plant, "seed": 4}, controller)
 
 
 def test_seeds_count_list_and_first_seed():
@@ -261,10 +279,10 @@ def test_run_parameters_are_those_of_the_cells_plant_model():
     lin, _ = study.run_parameters(cell[(b_u, "linear", 2.0)], "proposed", 5)
     nl, controller = study.run_parameters(cell[(b_u, "nonlinear", 2.0)], "proposed", 5)
     # the linear plant keeps b_u at its base value; the nonlinear one has no b_u to get
-    assert lin == {"sensor_noise": True, "b_u": b_u, "seed": 5,
-                   **{s: 2.0 * PLANT_DEFAULTS[s] for s in SIGMAS}}
-    assert nl == {"sensor_noise": True, "seed": 5,
-                  **{s: 2.0 * NONLINEAR_DEFAULTS[s] for s in SIGMAS}}
+    assert without_draw(lin) == {"sensor_noise": True, "b_u": b_u, "seed": 5,
+                                 **{s: 2.0 * PLANT_DEFAULTS[s] for s in SIGMAS}}
+    assert without_draw(nl) == {"sensor_noise": True, "seed": 5,
+                                **{s: 2.0 * NONLINEAR_DEFAULTS[s] for s in SIGMAS}}
     assert set(nl) <= set(NONLINEAR_DEFAULTS)
     case = SCENARIOS["experiment"].cases[0]
     assert controller == dict(case.controller)          # the controller is the same
@@ -318,11 +336,17 @@ def test_the_shipped_nonlinear_study():
         ("linear", False, 0.002), ("linear", True, 0.002), ("nonlinear", False, 0.002),
         ("nonlinear", True, 0.002), ("nonlinear", True, 0.0), ("nonlinear", True, 0.001),
         ("nonlinear", True, 0.004)]
-    assert study.run_parameters(0, "exact", 7)[0] == {"sensor_noise": False, "seed": 7}  # no tau_v
-    assert study.run_parameters(4, "exact", 7)[0] == {"sensor_noise": True, "seed": 7,
-                                                      "tau_v": 0.0}
+    first = study.run_parameters(0, "exact", 7)[0]
+    assert without_draw(first) == {"sensor_noise": False, "seed": 7}  # no tau_v
+    assert without_draw(study.run_parameters(4, "exact", 7)[0]) == {
+        "sensor_noise": True, "seed": 7, "tau_v": 0.0}
     plant, _ = study.run_parameters(3, "exact", 7)
-    assert plant == {"sensor_noise": True, "seed": 7, "tau_v": 0.002}
+    assert without_draw(plant) == {"sensor_noise": True, "seed": 7, "tau_v": 0.002}
+    # Seed 7's impulse is the same in every cell and for every method (paired comparisons).
+    assert study.disturbance.distribution == "uniform"
+    assert {(p["impulse"], p["impulse_time"]) for p in
+            (study.run_parameters(i, m, 7)[0] for i in range(7) for m in study.methods)} == {
+        (first["impulse"], first["impulse_time"])}
 
 
 @pytest.mark.parametrize("change, words", [
@@ -361,7 +385,8 @@ def test_with_plant_replaces_the_study_plant_and_checks_the_cells():
     study = study_from_dict(base(grid=[{"plant.L": [0.015, 0.02]}]))
     nl = study.with_plant("nonlinear")
     assert nl.plant_models == ("nonlinear",) and nl.cells == study.cells
-    assert nl.run_parameters(0, "proposed", 3)[0] == {"sensor_noise": True, "L": 0.015, "seed": 3}
+    assert without_draw(nl.run_parameters(0, "proposed", 3)[0]) == {
+        "sensor_noise": True, "L": 0.015, "seed": 3}
     with pytest.raises(StudyError, match=r"^--plant nonlinear: grid: plant\.b_u = 2\.0"):
         study_from_dict(base(grid=[{"plant.b_u": [2.0]}])).with_plant("nonlinear")
     axis = study_from_dict(base(grid=[{"plant": ["linear", "nonlinear"]}]))
@@ -379,3 +404,97 @@ def test_short_form_takes_the_plant_axis_and_the_plant():
                       plant="nonlinear").plant_models == ("nonlinear",)
     with pytest.raises(StudyError, match=r"--param: plant = 'cubic': expected a plant model"):
         short_form("z", "impulse", "proposed", ["plant=linear,cubic"])
+
+
+# --- the disturbance --------------------------------------------------------------------------
+
+def test_draws_are_the_specified_generator_on_its_own_stream():
+    # Two uniforms of xoshiro256** seeded by splitmix64 with seed ^ STREAM, in that order;
+    # not the sensor noise's stream of the same seed.
+    for seed in (0, 1, 17, 2**31 - 1):
+        rng = NoiseGenerator(seed ^ STREAM)
+        assert draw_uniform(seed) == (rng.uniform(), rng.uniform())
+        assert draw_uniform(seed)[0] != NoiseGenerator(seed).uniform()
+    d = Disturbance("uniform", impulse_spread=0.1, impulse_window=0.005)
+    u1, u2 = draw_uniform(3)
+    assert d.draw(3, 2.0, 0.5, 0.020) == (1.8 + 0.4 * u1, 0.5 + 0.005 * u2)
+    assert Disturbance("fixed").draw(3, 2.0, 0.5, 0.020) == (2.0, 0.5)
+
+
+def test_uniform_draws_cover_their_ranges_evenly():
+    d = Disturbance()
+    draws = np.array([d.draw(seed, 0.757, 1.0, 0.020) for seed in range(1, 2001)])
+    assert draws[:, 0].min() >= 0.757 * 0.8 and draws[:, 0].max() < 0.757 * 1.2
+    assert draws[:, 1].min() >= 1.0 and draws[:, 1].max() < 1.02
+    # Uniform: each tenth of the ranges holds about a tenth (binomial sd 6.7 of 200).
+    for column, (lo, hi) in ((0, (0.757 * 0.8, 0.757 * 1.2)), (1, (1.0, 1.02))):
+        counts, _ = np.histogram(draws[:, column], bins=10, range=(lo, hi))
+        assert counts.min() > 160 and counts.max() < 240, counts
+    # The two coordinates are not correlated.
+    assert abs(np.corrcoef(draws.T)[0, 1]) < 0.1
+
+
+@pytest.mark.parametrize("spec, words", [
+    ("gauss", ["disturbance: distribution 'gauss' does not exist", "fixed, uniform"]),
+    ({"impulse_spread": -0.1}, ["impulse_spread = -0.1", "range empty"]),
+    ({"impulse_spread": 1.5}, ["impulse_spread = 1.5", "negative impulses"]),
+    ({"impulse_spread": "wide"}, ["impulse_spread = 'wide'", "a number"]),
+    ({"impulse_window": -0.01}, ["impulse_window = -0.01", "duration >= 0"]),
+    ({"impulse_window": 4.5}, ["the impulse time [1, 5.5) s lies outside the run (0 ... 5 s)"]),
+    ({"seed": 3}, ["disturbance: unknown key 'seed'", "distribution, impulse_spread"]),
+    (3, ["disturbance = 3", "expected a distribution"]),
+])
+def test_disturbance_mistakes_fail_in_one_line_before_any_run(spec, words):
+    with pytest.raises(StudyError) as info:
+        study_from_dict(base(disturbance=spec), "s.toml")
+    text = str(info.value)
+    assert "\n" not in text and text.startswith("s.toml")
+    for word in words:
+        assert word in text, text
+
+
+def test_an_impulse_time_outside_the_run_is_refused_for_fixed_and_drawn_impulses():
+    with pytest.raises(StudyError, match=r"cell 1 \(proposed\): disturbance fixed: the impulse "
+                                         r"time 6 s lies outside the run \(0 \.\.\. 5 s\)$"):
+        study_from_dict(base(disturbance="fixed", grid=[{"plant.impulse_time": [1.0, 6.0]}]),
+                        "s.toml")
+    # 4.99 + 20 ms ends after the run; no ball (impulse 0) has no time to check.
+    with pytest.raises(StudyError, match=r"\[4\.99, 5\.01\) s lies outside the run"):
+        study_from_dict(base(set={"plant.impulse_time": 4.99}), "s.toml")
+    study_from_dict(base(set={"plant.impulse_time": 9.0, "plant.impulse": 0.0}))
+    with pytest.raises(DisturbanceError, match="does not exist"):
+        Disturbance("normal")
+
+
+def test_valve_lag_longer_than_L_is_refused_before_any_run():
+    nl = {"plant": "nonlinear", "grid": [{"plant.tau_v": [0.002, 0.025]}]}
+    with pytest.raises(StudyError, match=r"^s\.toml: cell 1 \(proposed\): the valve lag tau_v = "
+                                         r"0\.025 s is longer than the transport delay L = 0\.02 s"):
+        study_from_dict(base(**nl), "s.toml")
+    # The other reading (the lag on top of L) has no such bound.
+    study = study_from_dict(base(**nl, set={"plant.tau_v_in_L": False}))
+    assert study.run_parameters(1, "proposed", 1)[0]["tau_v"] == 0.025
+
+
+def test_a_disturbance_axis_runs_fixed_and_drawn_cells_on_the_same_seeds():
+    study = study_from_dict(base(grid=[{"disturbance": ["fixed", "uniform"]}], seeds=4))
+    assert study.cells == ({"disturbance": "fixed"}, {"disturbance": "uniform"})
+    for seed in study.seeds:
+        fixed, _ = study.run_parameters(0, "conventional", seed)
+        drawn, _ = study.run_parameters(1, "conventional", seed)
+        assert "impulse" not in fixed and without_draw(drawn) == fixed
+        assert drawn["impulse"] == pytest.approx(BALL_DROP_IMPULSE * (0.8 + 0.4 * draw_uniform(seed)[0]))
+    with pytest.raises(StudyError, match="grid: disturbance = 'gamma': expected a distribution, "
+                                         "one of fixed, uniform"):
+        study_from_dict(base(grid=[{"disturbance": ["fixed", "gamma"]}]))
+    with pytest.raises(StudyError, match="^--disturbance fixed: the study's grid has a "
+                                         "disturbance axis"):
+        study.with_disturbance("fixed")
+    assert study_from_dict(base()).with_disturbance("fixed").disturbance.random is False
+
+
+def test_the_drawn_impulse_is_centred_on_the_cells_own_value():
+    study = study_from_dict(base(grid=[{"plant.impulse": [0.5, 1.0]}]))
+    for cell, J in ((0, 0.5), (1, 1.0)):
+        plant, _ = study.run_parameters(cell, "proposed", 2)
+        assert plant["impulse"] == pytest.approx(J * (0.8 + 0.4 * draw_uniform(2)[0]))

@@ -52,7 +52,8 @@ def claim(ref, statement, paper, measured, holds):
 
 
 def _impulse_time(run):
-    return float(run.case.plant.get("impulse_time", 1.0))
+    # The run's own (an override or the disturbance's draw), else the case's.
+    return float(run.plant.get("impulse_time", run.case.plant.get("impulse_time", 1.0)))
 
 
 def _fmt(x, digits=3):

@@ -54,7 +54,8 @@ def save_figure(fig, folder, name):
 
 
 def _impulse_time(run):
-    return float(run.case.plant.get("impulse_time", 1.0))
+    # The run's own (an override or the disturbance's draw), else the case's.
+    return float(run.plant.get("impulse_time", run.case.plant.get("impulse_time", 1.0)))
 
 
 def _grid(ax, label, ylabel, xlabel="time t [s]"):

@@ -14,10 +14,15 @@ fmpy master (:func:`cosim.host.fmus.run_cosim`, open loop) on the inputs of
   spring pressure);
 - ``ball_impulse``: the paper's ball impulse with the valves closed.
 
-Each pulse case is also run on the linear plant with its delay lengthened by
-the nonlinear plant's valve time constant, ``L + tau_v``: a first-order valve
-lag acts at the table's frequencies like an extra delay ``tau_v``, so this
-comparison separates the valves' opening time from the physics of the air.
+The nonlinear plant's valve lag ``tau_v`` is counted inside its transport
+delay by default (``tau_v_in_L``: the command waits ``L - tau_v``, then the
+valves open with time constant ``tau_v``; a first-order lag acts at the
+table's frequencies like a delay ``tau_v``), so both plants have the same
+total delay and the departure is the physics of the air. With the other
+reading (``tau_v_in_L = false``: the lag on top of ``L``) each pulse case is
+also run on the linear plant with the equivalent delay ``L + tau_v``
+(``against_lagged``), which separates the valves' opening time from the
+physics of the air again.
 
 :func:`departure` turns the arrays into the departure numbers (no plotting
 there); :func:`draw` makes the figure; :func:`write_outputs` writes
@@ -41,7 +46,7 @@ from cosim.host.interface import parameter_starts
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import plant_fmu
 from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
-from plant_fmu.parameters import physical_parameters
+from plant_fmu.parameters import command_delay, physical_parameters
 from table_model.model import VALVE_FLOW_MINUS, PlantCoefficients, conserved_air_weights
 
 from .scenarios import Pulse
@@ -215,7 +220,8 @@ class _Context:
     P0: float                       # equilibrium pressure of the nonlinear plant [Pa]
     coeffs: PlantCoefficients       # the linear plant's
     physical: NonlinearParameters   # the nonlinear plant's
-    L_lagged: float                 # the nonlinear plant's L + its valves' tau_v [s]
+    L_lagged: float                 # the nonlinear plant's delay as one: command's + tau_v [s]
+    L_linear: float                 # the linear plant's L [s]
     impulse: float                  # the ball's impulse [N s]
 
 
@@ -233,13 +239,14 @@ def _case_numbers(case, runs, ctx):
     numbers["air"] = {"commanded": case.air_commanded, "linear": added_lin,
                       "nonlinear": added_nl,
                       "relative_difference": _relative(added_nl, added_lin)}
-    lag = runs["linear_lagged"]
+    lag = runs.get("linear_lagged")
+    if lag is None:
+        return numbers                  # the same total delay: the departure above is it
     d = departure(lag["z"], nl["z"], lag["p_a"], nl["p_a"], ctx.P0)
+    # Relative to the lagged linear run's own peak: the delay moves the peak too.
     numbers["against_lagged"] = {
         "L": ctx.L_lagged, "peak_linear": d["peak_linear"],
-        "max_difference": d["max_difference"],
-        # Relative to the linear plant's peak with its own L, as the departure above.
-        "departure": d["max_difference"] / numbers["peak_linear"],
+        "max_difference": d["max_difference"], "departure": d["departure"],
         "final_relative_difference": d["final_relative_difference"]}
     return numbers
 
@@ -263,12 +270,14 @@ def compare_plants(linear_fmu, nonlinear_fmu, cases=CASES, stop_time=3.0, T_plan
     Returns
     -------
     dict
-        ``"settings"``: steps, P0 [Pa], tau_v [s], both L [s], the FMUs
-        (path, GUID) and the overrides; ``"cases"``: ``{key: numbers}``
-        (:func:`departure` plus ``air`` [kg] and ``against_lagged`` for the
-        pulses, ``impulse`` [s, N s] for the ball); ``"runs"``: ``{key:
-        {"linear", "nonlinear", "linear_lagged": data}}`` with the master's
-        arrays (not written to ``departure.json``).
+        ``"settings"``: steps, P0 [Pa], tau_v [s], ``tau_v_in_L``, both L and
+        the nonlinear plant's delay as one (``L_equivalent``, its command's
+        delay + tau_v) [s], the FMUs (path, GUID) and the overrides;
+        ``"cases"``: ``{key: numbers}`` (:func:`departure` plus ``air`` [kg]
+        for the pulses, and ``against_lagged`` where ``L_equivalent`` is not
+        the linear plant's L; ``impulse`` [s, N s] for the ball); ``"runs"``:
+        ``{key: {"linear", "nonlinear"[, "linear_lagged"]: data}}`` with the
+        master's arrays (not written to ``departure.json``).
 
     Raises
     ------
@@ -287,9 +296,9 @@ def compare_plants(linear_fmu, nonlinear_fmu, cases=CASES, stop_time=3.0, T_plan
         nl_values = fmu_parameters(fmus["nonlinear"], overrides)
         physical = physical_parameters(nl_values)
         ctx = _Context(P0=physical.P0, coeffs=_coefficients(lin_values), physical=physical,
-                       # The nonlinear plant's delay plus its valve lag as a delay.
-                       L_lagged=float(nl_values["L"]) + float(nl_values["tau_v"]),
-                       impulse=float(nl_values["impulse"]))
+                       # The command's delay plus the valve lag as a delay.
+                       L_lagged=command_delay(nl_values) + float(nl_values["tau_v"]),
+                       L_linear=float(lin_values["L"]), impulse=float(nl_values["impulse"]))
         numbers, runs = {}, {}
         for case in cases:
             params = case.plant_parameters()
@@ -297,15 +306,17 @@ def compare_plants(linear_fmu, nonlinear_fmu, cases=CASES, stop_time=3.0, T_plan
                                      open_loop_u=case),
                  "nonlinear": run_cosim(schedule, fmus["nonlinear"],
                                         plant_params={**overrides, **params}, open_loop_u=case)}
-            if case.pulse is not None:
+            if case.pulse is not None and not math.isclose(ctx.L_lagged, ctx.L_linear,
+                                                           rel_tol=0, abs_tol=1e-12):
                 r["linear_lagged"] = run_cosim(schedule, fmus["linear"],
                                                plant_params={**params, "L": ctx.L_lagged},
                                                open_loop_u=case)
             runs[case.key] = r
             numbers[case.key] = _case_numbers(case, r, ctx)
         settings = {"T_plant": T_plant, "stop_time": stop_time, "P0": ctx.P0,
-                    "tau_v": float(nl_values["tau_v"]), "L_linear": float(lin_values["L"]),
-                    "L_nonlinear": float(nl_values["L"]), "nonlinear_overrides": overrides,
+                    "tau_v": float(nl_values["tau_v"]), "tau_v_in_L": bool(nl_values["tau_v_in_L"]),
+                    "L_linear": float(lin_values["L"]), "L_nonlinear": float(nl_values["L"]),
+                    "L_equivalent": ctx.L_lagged, "nonlinear_overrides": overrides,
                     "fmus": {role: {"path": str(Path(f.path)), "guid": f.model_description.guid}
                              for role, f in fmus.items()}}
     finally:
@@ -330,7 +341,8 @@ def summary_lines(numbers):
                 f"linear peak")
         if c.get("against_lagged"):
             a = c["against_lagged"]
-            text += f" ({_pct(a['departure'])} against L = {a['L'] * 1e3:.4g} ms)"
+            text += (f" ({_pct(a['departure'])} against L = {a['L'] * 1e3:.4g} ms, of that "
+                     f"run's peak)")
         if c["final_relative_difference"] is not None:
             text += f", final z {_pct(c['final_relative_difference'], sign='+')} off"
         text += (f", peak |p_a| {_pct(c['pressure_peak_linear'])} / "
@@ -355,7 +367,7 @@ def _title(case, c, scale, unit):
              f"{c['peak_linear'] * scale:.3g} {unit}"]
     if c.get("against_lagged"):
         lines.append(f"{_pct(c['against_lagged']['departure'])} against L + tau_v = "
-                     f"{c['against_lagged']['L'] * 1e3:.3g} ms")
+                     f"{c['against_lagged']['L'] * 1e3:.3g} ms (of its peak)")
     if c["final_relative_difference"] is not None:
         lines.append(f"final z lin / nl {c['final_linear'] * scale:.4g} / "
                      f"{c['final_nonlinear'] * scale:.4g} {unit} "

@@ -15,7 +15,7 @@ import math
 import os
 import shutil
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ from cosim.host.engines import ENGINES, make_engine
 from cosim.host.fmi import interrupts_deferred
 from cosim.provenance import describe_fmu, git_state, package_versions
 from fmu_build.catalogue import plant_model_of
+from cosim.paper.disturbance import FIXED
 from fmu_support.threads import limit_blas_threads
 from plant_fmu.parameters import plant_defaults
 
@@ -41,6 +42,8 @@ class RunRecord:
     seed: int
     data: dict
     csv: Path
+    #: The plant parameters of the run (the case's, the overrides, the disturbance's draw).
+    plant: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -71,7 +74,8 @@ def not_applicable(scenario, overrides):
     return [f"controller.{name}" for name in (overrides or {}).get("controller", {})]
 
 
-def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_model="linear"):
+def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_model="linear",
+               disturbance=FIXED):
     """What produces a scenario's results, as recorded in its ``metrics.json``.
 
     Parameters
@@ -87,15 +91,19 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
         The command line.
     plant_model : {"linear", "nonlinear"}
         The plant model in process; with FMUs, the plant FMU's model says it.
+    disturbance : cosim.paper.disturbance.Disturbance
+        How each run's impulse was chosen.
 
     Returns
     -------
     dict
-        ``scenario``, ``engine``, ``plant_model``, ``seed``, ``run_seeds``, ``overrides``,
+        ``scenario``, ``engine``, ``plant_model``, ``seed``, ``run_seeds``,
+        ``disturbance``, ``overrides``,
         ``not_applicable``, ``fmus`` (per role: path, model name, build, GUID,
         SHA-256; or ``"inprocess"``), ``build`` (``"python"``, ``"native"``,
         ``"mixed"``, or None in process), ``cases`` (every parameter each FMU
-        was given, and the rates), ``versions``, ``git`` and ``command``.
+        was given, and the rates; with a random disturbance, ``impulses``:
+        ``[[J, time], ...]`` of the run seeds, which replace those two), ``versions``, ``git`` and ``command``.
     """
     overrides = {"plant": dict((overrides or {}).get("plant", {})),
                  "controller": dict((overrides or {}).get("controller", {}))}
@@ -120,6 +128,10 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
                            "stop_time": case.schedule.stop_time,
                            "open_loop": None if case.open_loop is None else repr(case.open_loop),
                            "plant": plant, "controller": controller}
+        if disturbance.random and controller is not None:
+            cases[case.key]["impulses"] = [
+                list(disturbance.draw(seed + k, plant["impulse"], plant["impulse_time"],
+                                      case.schedule.T_y)) for k in range(1, scenario.runs + 1)]
     build = None
     if engine == "fmu":
         builds = {d["build"] for d in described.values()}
@@ -130,6 +142,7 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
             "plant_model": plant_model, "build": build,
             "seed": seed,
             "run_seeds": [seed + k for k in range(1, scenario.runs + 1)],
+            "disturbance": disturbance.as_dict(),
             "overrides": overrides, "not_applicable": not_applicable(scenario, overrides),
             "fmus": described, "cases": cases, "versions": package_versions(), "git": git_state(),
             "command": command}
@@ -166,7 +179,8 @@ def check_output_folder(out, name):
 
 
 def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
-                 progress=None, figures=True, command=None, plant_model="linear"):
+                 progress=None, figures=True, command=None, plant_model="linear",
+                 disturbance=None):
     """Run every case and repetition of a scenario and write its outputs.
 
     Parameters
@@ -190,6 +204,9 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
         The command line, recorded in the provenance.
     plant_model : {"linear", "nonlinear"}
         The plant of ``engine="inprocess"`` (with FMUs, the plant FMU is the plant).
+    disturbance : cosim.paper.disturbance.Disturbance, optional
+        How each run's impulse is chosen from its seed (default: the
+        scenario's, the paper's fixed impulse).
 
     Returns
     -------
@@ -215,7 +232,10 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
     out = Path(out)
     check_output_folder(out, scenario.name)
     limit_blas_threads()
-    origin = provenance(scenario, engine, fmus, seed, overrides, command, plant_model)
+    disturbance = scenario.disturbance if disturbance is None else disturbance
+    origin = provenance(scenario, engine, fmus, seed, overrides, command, plant_model,
+                        disturbance)
+    defaults = plant_defaults(plant_model) if engine == "inprocess" else fmus.parameters("plant")
     out.mkdir(parents=True, exist_ok=True)
     partial = out / f".{scenario.name}.partial"
     shutil.rmtree(partial, ignore_errors=True)
@@ -228,13 +248,17 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
             for k in range(1, scenario.runs + 1):
                 run_seed = seed + k
                 plant = _merge(case.plant, {"seed": run_seed, **overrides.get("plant", {})})
+                if disturbance.random and case.controller is not None:
+                    fixed = {**defaults, **plant}
+                    plant["impulse"], plant["impulse_time"] = disturbance.draw(
+                        run_seed, fixed["impulse"], fixed["impulse_time"], case.schedule.T_y)
                 controller = (None if case.controller is None
                               else _merge(case.controller, overrides.get("controller")))
                 data = runs_on.run(case.schedule, plant, controller, case.open_loop)
                 name = case.key if scenario.runs == 1 else f"{case.key}_run{k:02d}"
                 csv = partial / f"{name}.csv"
                 write_csv(csv, data)
-                runs.append(RunRecord(case, k, run_seed, data, final / csv.name))
+                runs.append(RunRecord(case, k, run_seed, data, final / csv.name, plant))
                 if progress is not None:
                     progress(len(runs), total, f"{case.key} run {k}")
         result = ScenarioResult(scenario, runs, {}, [], final)

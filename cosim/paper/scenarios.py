@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 from controller_fmu.design import paper_weights
 from cosim.host.schedule import Schedule
+from cosim.paper.disturbance import FIXED, Disturbance
 from table_model.model import VALVE_FLOW_PLUS
 
 __all__ = ["Pulse", "Case", "Scenario", "SCENARIOS", "weights", "EXPERIMENT_THRESHOLD"]
@@ -85,6 +86,10 @@ class Scenario:
     cases : tuple of Case
     runs : int
         Repetitions of every case with noise seeds ``seed + 1 ... seed + runs``.
+    disturbance : Disturbance
+        How each run's impulse is chosen from its seed: the paper's fixed
+        impulse (the cases' ``impulse`` and ``impulse_time``) for every figure
+        and table; ``cosim run --disturbance uniform`` and the studies draw it.
     """
 
     name: str
@@ -92,6 +97,7 @@ class Scenario:
     summary: str
     cases: tuple
     runs: int = 1
+    disturbance: Disturbance = FIXED
 
 
 _IMPULSE = Schedule(T_plant=0.005, T_y=0.020, stop_time=5.0)

@@ -36,6 +36,14 @@ the plant and the controller's design model is a plant coefficient varied on
 its own: ``plant.b_u`` changes the plant while the controller keeps its
 design value ``controller.b_u`` (vary ``controller.b_u`` for the opposite).
 
+The disturbance: the study-level ``disturbance`` (``"uniform"`` by default:
+the ball's impulse and its time drawn per seed, see
+:mod:`cosim.paper.disturbance`; ``"fixed"``: the scenario's values, the
+paper's experiment) is every cell's, unless the grid has a ``disturbance``
+axis; a table ``[disturbance]`` with ``distribution``, ``impulse_spread`` and
+``impulse_window`` sets the ranges. Every method and cell gets the same draw
+for the same seed.
+
 The plant model: the study-level ``plant`` (``"linear"``, the identified
 model, or ``"nonlinear"``, the physical table) is every cell's, unless the
 grid has a ``plant`` axis, whose base value it is; a cell then records its
@@ -64,12 +72,13 @@ from pathlib import Path
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.host.engines import ENGINES
+from cosim.paper.disturbance import DISTRIBUTIONS, UNIFORM, Disturbance, DisturbanceError
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import BUILDS
-from plant_fmu.parameters import PLANT_MODELS
+from plant_fmu.parameters import PLANT_MODELS, check_valve_lag, plant_defaults
 
 __all__ = ["Study", "SubGrid", "StudyError", "METRICS", "DERIVED", "ENGINES", "BUILDS",
-           "PLANT_AXIS", "load_study", "study_from_dict", "short_form", "parse_value", "SIGMAS"]
+           "PLANT_AXIS", "DISTURBANCE_AXIS", "load_study", "study_from_dict", "short_form", "parse_value", "SIGMAS"]
 
 #: The metrics a study can report (those of the report), in this order.
 METRICS = ("rmse", "convergence_time", "settles", "switches", "peak")
@@ -79,6 +88,10 @@ DERIVED = {"plant.noise_scale": 1.0}
 SIGMAS = ("sigma_z", "sigma_dz", "sigma_p_a", "sigma_p_b")
 #: The grid axis (and study key) that chooses the plant model, a key of PLANT_MODELS.
 PLANT_AXIS = "plant"
+#: The grid axis (and study key) that chooses the disturbance, one of DISTRIBUTIONS.
+DISTURBANCE_AXIS = "disturbance"
+#: The axes whose values are names, with the names they take.
+_NAMED_AXES = {PLANT_AXIS: tuple(PLANT_MODELS), DISTURBANCE_AXIS: DISTRIBUTIONS}
 # Every plant parameter of either model, with its default (the linear plant's where both
 # have a name: those shared names have the same default); it types the values.
 _PLANT_NAMES = {name: value for model in reversed(PLANT_MODELS)
@@ -89,7 +102,8 @@ _OWNED = {"plant.seed": "the noise seed is the study's seeds axis (key seeds)",
           "controller.method": "the law is chosen by the study's methods",
           "controller.T_y": "the measurement period is the scenario's schedule"}
 _KEYS = ("name", "description", "scenario", "methods", "seeds", "first_seed", "metrics",
-         "engine", "build", "plant", "confidence", "set", "grid", "extends")
+         "engine", "build", "plant", "disturbance", "confidence", "set", "grid", "extends")
+_DISTURBANCE_KEYS = ("distribution", "impulse_spread", "impulse_window")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
@@ -143,6 +157,10 @@ class Study:
         ``plant`` grid axis (see :meth:`plant_model`).
     confidence : float
         Level of the summaries' confidence intervals (default 0.95).
+    disturbance : cosim.paper.disturbance.Disturbance
+        How each seed's impulse is drawn; its ``distribution`` is every
+        cell's, or the base value of a ``disturbance`` grid axis (see
+        :meth:`disturbance_of`).
     settings : dict
         ``{parameter: value}`` fixed in every cell (the file's ``[set]``).
     subgrids : tuple of SubGrid
@@ -164,6 +182,7 @@ class Study:
     build: str | None = "python"
     plant: str = "linear"
     confidence: float = 0.95
+    disturbance: Disturbance = UNIFORM
     settings: dict = field(default_factory=dict)
     subgrids: tuple = ()
     base: dict = field(default_factory=dict)
@@ -193,11 +212,55 @@ class Study:
         """
         return self.cells[cell].get(PLANT_AXIS) or self.plant
 
+    def disturbance_of(self, cell):
+        """The disturbance of cell ``cell``: its ``disturbance`` axis value, else the study's.
+
+        Parameters
+        ----------
+        cell : int
+            Index into :attr:`cells`.
+
+        Returns
+        -------
+        cosim.paper.disturbance.Disturbance
+        """
+        name = self.cells[cell].get(DISTURBANCE_AXIS)
+        return replace(self.disturbance, distribution=name) if name else self.disturbance
+
     @property
     def plant_models(self):
         """The plant models the cells use, in the order of ``PLANT_MODELS``."""
         used = {self.plant_model(i) for i in range(len(self.cells))}
         return tuple(m for m in PLANT_MODELS if m in used)
+
+    def with_disturbance(self, name, where=None):
+        """This study with another study-level distribution (``cosim sweep --disturbance``).
+
+        Parameters
+        ----------
+        name : str
+            One of :data:`cosim.paper.disturbance.DISTRIBUTIONS`.
+        where : str, optional
+            What to name in an error (default ``"--disturbance NAME"``).
+
+        Returns
+        -------
+        Study
+
+        Raises
+        ------
+        StudyError
+            An unknown distribution, or a study whose grid has a
+            ``disturbance`` axis.
+        """
+        where = where or f"--disturbance {name}"
+        if DISTURBANCE_AXIS in self.parameters:
+            raise StudyError(f"{where}: the study's grid has a disturbance axis, which chooses "
+                             f"each cell's distribution")
+        study = replace(self, disturbance=_disturbance({"distribution": name}, where,
+                                                       self.disturbance))
+        _check_runs(study, where)
+        return study
 
     def with_plant(self, model, where=None):
         """This study with another study-level plant model (``cosim sweep --plant``).
@@ -225,6 +288,7 @@ class Study:
                              f"cell's plant model")
         study = replace(self, plant=_plant_key(model, where))
         _check_plants(study, where)
+        _check_runs(study, where)
         return study
 
     def run_parameters(self, cell, method, seed):
@@ -244,8 +308,22 @@ class Study:
         plant, controller : dict
             FMU parameters by name: the case's, then :attr:`settings`, then the
             cell's values (derived ones turned into the FMU's own); the plant's
-            are those of the cell's plant model (:meth:`plant_model`).
+            are those of the cell's plant model (:meth:`plant_model`). With a
+            random disturbance (:meth:`disturbance_of`), ``impulse`` and
+            ``impulse_time`` are this seed's draw around those values; with
+            ``"fixed"`` they are left as they are (so a fixed study's runs are
+            the runs of a study before distributions, ids included).
         """
+        plant, controller = self._fixed_parameters(cell, method, seed)
+        disturbance = self.disturbance_of(cell)
+        if disturbance.random:
+            impulse, time = _impulse_of(plant, self.plant_model(cell))
+            plant["impulse"], plant["impulse_time"] = disturbance.draw(
+                seed, impulse, time, self.case(method).schedule.T_y)
+        return plant, controller
+
+    def _fixed_parameters(self, cell, method, seed):
+        """:meth:`run_parameters` before the disturbance's draw."""
         case = self.case(method)
         model = self.plant_model(cell)
         params = {"plant": dict(case.plant), "controller": dict(case.controller)}
@@ -264,7 +342,7 @@ class Study:
                 "parameters": list(self.parameters), "cells": [dict(c) for c in self.cells],
                 "seeds": list(self.seeds), "metrics": list(self.metrics),
                 "engine": self.engine, "build": self.build, "plant": self.plant,
-                "confidence": self.confidence,
+                "disturbance": self.disturbance.as_dict(), "confidence": self.confidence,
                 "settings": dict(self.settings), "description": self.description,
                 "subgrids": [{"parameters": list(g.parameters), "cells": list(g.cells)}
                              for g in self.subgrids]}
@@ -273,7 +351,7 @@ class Study:
 def _apply(params, values, model="linear"):
     scale = None
     for name, value in values.items():
-        if value is None or name == PLANT_AXIS:
+        if value is None or name in _NAMED_AXES:
             continue                    # the method keeps its own base value; not a parameter
         if name == "plant.noise_scale":
             scale = value
@@ -288,6 +366,57 @@ def _apply(params, values, model="linear"):
 
 def _cases(scenario):
     return {case.key: case for case in scenario.cases}
+
+
+def _impulse_of(plant, model):
+    """A run's fixed impulse [N s] and time [s]: its parameters', else the model's defaults."""
+    defaults = PLANT_MODELS[model]
+    return (float(plant.get("impulse", defaults["impulse"])),
+            float(plant.get("impulse_time", defaults["impulse_time"])))
+
+
+# -- the disturbance ---------------------------------------------------------------------------
+
+def _disturbance(spec, where, base=UNIFORM):
+    """The study's :class:`Disturbance` from ``disturbance = NAME`` or its table."""
+    if isinstance(spec, str):
+        spec = {"distribution": spec}
+    if not isinstance(spec, dict):
+        raise StudyError(f"{where}: disturbance = {spec!r}: expected a distribution "
+                         f"({', '.join(DISTRIBUTIONS)}) or a table with "
+                         f"{', '.join(_DISTURBANCE_KEYS)}")
+    unknown = [k for k in spec if k not in _DISTURBANCE_KEYS]
+    if unknown:
+        raise StudyError(f"{where}: disturbance: unknown key {unknown[0]!r}; it has: "
+                         f"{', '.join(_DISTURBANCE_KEYS)}")
+    try:
+        return replace(base, **spec)
+    except DisturbanceError as exc:
+        raise StudyError(f"{where}: {exc}") from None
+
+
+def _check_runs(study, where):
+    """What every run's parameters must satisfy together, before any run starts.
+
+    The impulse time's range lies within each method's run, and the nonlinear
+    plant's valve lag fits in its transport delay. Checked on the runs of the
+    first seed per cell and method (the ranges do not depend on the seed).
+    """
+    seed = study.seeds[0]
+    for index in range(len(study.cells)):
+        disturbance = study.disturbance_of(index)
+        model = study.plant_model(index)
+        at = f"{where}: cell {index}" if len(study.cells) > 1 else where
+        for method in study.methods:
+            schedule = study.case(method).schedule
+            plant, _ = study._fixed_parameters(index, method, seed)
+            impulse, time = _impulse_of(plant, model)
+            try:
+                disturbance.check(impulse, time, schedule.T_y, schedule.start_time,
+                                  schedule.stop_time, f"disturbance {disturbance.distribution}")
+                check_valve_lag({**plant_defaults(model), **plant}, model)
+            except ValueError as exc:
+                raise StudyError(f"{at} ({method}): {exc}") from None
 
 
 # -- the plant model ---------------------------------------------------------------------------
@@ -352,6 +481,8 @@ def _default(name, where):
         return DERIVED[name]
     if name == PLANT_AXIS:
         return "linear"
+    if name == DISTURBANCE_AXIS:
+        return UNIFORM.distribution
     if name in _OWNED:
         raise StudyError(f"{where}: {name} cannot be varied: {_OWNED[name]}")
     role, dot, bare = name.partition(".")
@@ -371,9 +502,10 @@ def _default(name, where):
     return _DEFAULTS[role][bare]
 
 
-def _kind(default):
+def _kind(default, name=PLANT_AXIS):
     if isinstance(default, str):
-        return f"a plant model, one of {', '.join(PLANT_MODELS)}"
+        what = "a plant model" if name == PLANT_AXIS else "a distribution"
+        return f"{what}, one of {', '.join(_NAMED_AXES[name])}"
     if isinstance(default, bool):
         return "true or false"
     if isinstance(default, int):
@@ -383,9 +515,9 @@ def _kind(default):
 
 def _typed(name, value, default, where):
     """``value`` as the parameter's type, or StudyError naming what was expected."""
-    if isinstance(default, str):        # the plant axis: a model's name
-        if not isinstance(value, str) or value not in PLANT_MODELS:
-            raise StudyError(f"{where}: {name} = {value!r}: expected {_kind(default)}")
+    if isinstance(default, str):        # a named axis: a plant model's or a distribution's name
+        if not isinstance(value, str) or value not in _NAMED_AXES[name]:
+            raise StudyError(f"{where}: {name} = {value!r}: expected {_kind(default, name)}")
         return value
     ok = (isinstance(value, bool) if isinstance(default, bool) else
           isinstance(value, int) and not isinstance(value, bool) if isinstance(default, int)
@@ -431,7 +563,7 @@ def parse_value(name, text, where="--param"):
                           default, where)
         except ValueError:
             pass
-    raise StudyError(f"{where}: {name} = {text!r}: expected {_kind(default)}")
+    raise StudyError(f"{where}: {name} = {text!r}: expected {_kind(default, name)}")
 
 
 # -- building a study --------------------------------------------------------------------------
@@ -458,14 +590,18 @@ def _scenario_methods(scenario, methods, where):
     return tuple(methods)
 
 
-def _base_values(scenario, methods, settings, name, plant="linear"):
+def _base_values(scenario, methods, settings, name, plant="linear", distribution="uniform"):
     """The value ``name`` has in each method's runs without a grid, or None if they differ.
 
     ``plant`` is the study-level plant model: the base value of the ``plant``
-    axis, and the model whose default a plant parameter has first.
+    axis, and the model whose default a plant parameter has first;
+    ``distribution`` the study-level distribution, the base of a
+    ``disturbance`` axis.
     """
     if name == PLANT_AXIS:
         return plant
+    if name == DISTURBANCE_AXIS:
+        return distribution
     cases = _cases(SCENARIOS[scenario])
     values = set()
     for method in methods:
@@ -555,6 +691,7 @@ def study_from_dict(data, where="study"):
     if build not in BUILDS:
         raise StudyError(f"{where}: build = {build!r}: expected one of {', '.join(BUILDS)}")
     plant = _plant_key(data.get("plant", "linear"), where)
+    disturbance = _disturbance(data.get("disturbance", UNIFORM.distribution), where)
     confidence = data.get("confidence", 0.95)
     if (isinstance(confidence, bool) or not isinstance(confidence, (int, float))
             or not 0 < confidence < 1):
@@ -587,18 +724,20 @@ def study_from_dict(data, where="study"):
             _default(pname, at)                          # the name first, then the values
             if pname in settings:
                 raise StudyError(f"{at}: {pname} is also fixed by [set]; keep one of the two")
-            base = _base_values(scenario, methods, settings, pname, plant)
+            base = _base_values(scenario, methods, settings, pname, plant,
+                                disturbance.distribution)
             axes[-1][pname] = _axis(pname, spec, base, at)
     return _assemble(name, scenario, methods, seeds, tuple(metrics), engine, build,
-                     float(confidence), settings, axes, description, plant, where)
+                     float(confidence), settings, axes, description, plant, where, disturbance)
 
 
 def _assemble(name, scenario, methods, seeds, metrics, engine, build, confidence, settings,
-              axes, description="", plant="linear", where="study"):
+              axes, description="", plant="linear", where="study", disturbance=UNIFORM):
     parameters = []
     for axis in axes:
         parameters += [p for p in axis if p not in parameters]
-    base = {p: _base_values(scenario, methods, settings, p, plant) for p in parameters}
+    base = {p: _base_values(scenario, methods, settings, p, plant, disturbance.distribution)
+            for p in parameters}
     cells, index, subgrids = [], {}, []
     for axis in axes:
         members = []
@@ -613,9 +752,10 @@ def _assemble(name, scenario, methods, seeds, metrics, engine, build, confidence
     study = Study(name=name, scenario=scenario, methods=methods, parameters=tuple(parameters),
                   cells=tuple(cells), seeds=seeds, metrics=metrics, engine=engine,
                   build=None if engine == "inprocess" else build, plant=plant,
-                  confidence=confidence, settings=settings, subgrids=tuple(subgrids),
-                  base=base, description=description)
+                  confidence=confidence, disturbance=disturbance, settings=settings,
+                  subgrids=tuple(subgrids), base=base, description=description)
     _check_plants(study, where)
+    _check_runs(study, where)
     return study
 
 
@@ -683,7 +823,8 @@ def _read_toml(path, where):
 
 
 def short_form(name, scenario, methods, params, seeds=10, first_seed=1, metrics=None,
-               settings=(), engine="fmu", build="python", plant="linear"):
+               settings=(), engine="fmu", build="python", plant="linear",
+               disturbance="uniform"):
     """A study from the command line's short form (``cosim sweep --scenario ... --param ...``).
 
     Parameters
@@ -704,6 +845,8 @@ def short_form(name, scenario, methods, params, seeds=10, first_seed=1, metrics=
     engine, build : str
     plant : {"linear", "nonlinear"}
         The study-level plant model.
+    disturbance : {"uniform", "fixed"}
+        The study-level distribution of the impulse.
 
     Returns
     -------
@@ -730,7 +873,8 @@ def short_form(name, scenario, methods, params, seeds=10, first_seed=1, metrics=
     data = {"name": name, "scenario": scenario,
             "methods": [m.strip() for m in methods.split(",") if m.strip()],
             "seeds": seeds, "first_seed": first_seed, "engine": engine, "build": build,
-            "plant": plant, "set": fixed, "grid": [grid] if grid else []}
+            "plant": plant, "disturbance": disturbance, "set": fixed,
+            "grid": [grid] if grid else []}
     if metrics:
         data["metrics"] = [m.strip() for m in metrics.split(",") if m.strip()]
     return study_from_dict(data, "command line")

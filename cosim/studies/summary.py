@@ -260,7 +260,8 @@ def summary_data(study, rows):
                       "metrics": summarised, "seeds": _seeds(study, rows),
                       "engine": _attr(study, "engine", None), "build": _attr(study, "build", None),
                       "confidence": confidence, "plant": _attr(study, "plant", None),
-                      "plant_models": _plant_models(study, cells)},
+                      "plant_models": _plant_models(study, cells),
+                      "disturbance": _disturbance(study)},
             "intervals": dict(INTERVALS),
             "runs": {"total": len(rows), "ok": len(rows) - failed, "failed": failed},
             "cells": cells, "subgrids": subs, "figures": []}
@@ -438,6 +439,26 @@ def _in_words(data):
     return lines
 
 
+def _disturbance(study):
+    """The study's disturbance as recorded, or None for a study object without one."""
+    d = _attr(study, "disturbance", None)
+    return d.as_dict() if hasattr(d, "as_dict") else d
+
+
+def _disturbance_text(s):
+    """The impulse's distribution in words, for the summary's first paragraph."""
+    d = s.get("disturbance")
+    if not d:
+        return ""
+    axis = " (and the `disturbance` axis)" if "disturbance" in s.get("parameters", ()) else ""
+    if d["distribution"] == "fixed":
+        return f"the scenario's fixed impulse{axis}; "
+    window = ("one controller period" if d.get("impulse_window") is None
+              else f"{d['impulse_window']:g} s")
+    return (f"impulse drawn per seed{axis}: J uniform within +-{d['impulse_spread']:.0%} of "
+            f"the scenario's, its time uniform over {window}; ")
+
+
 def _plants_text(s):
     """``"linear plant; "``, ``"plant models linear, nonlinear (the plant axis); "`` or ""."""
     models = s.get("plant_models") or []
@@ -457,7 +478,7 @@ def markdown(data):
         build += " (the nonlinear plant: its pythonfmu FMU, it has no native build)"
     lines = [f"# Study `{s['name']}`", "",
              f"Base scenario `{s['scenario']}`; methods {', '.join(s['methods'])}; "
-             f"{_plants_text(s)}"
+             f"{_plants_text(s)}{_disturbance_text(s)}"
              f"{len(data['cells'])} grid cells in {len(data['subgrids'])} sub-grid(s); "
              f"{seed_text} per cell and method; engine {s['engine']}{build}; "
              f"{data['runs']['total']} runs, {data['runs']['failed']} failed (excluded from "
