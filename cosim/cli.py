@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import math
 import re
 import shlex
 import signal
@@ -16,7 +17,7 @@ import threading
 from pathlib import Path
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
-from cosim.host.engines import ENGINES
+from cosim.host.engines import ENGINES, make_engine
 from cosim.host.fmi import FmuCallError, FmuFileError
 from cosim.host.fmus import FmuPair
 from cosim.paper.disturbance import DISTRIBUTIONS, Disturbance
@@ -195,7 +196,80 @@ def _parser():
                           "(between its markers)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     _sweep_parser(sub)
+    _lottery_parser(sub)
     return parser
+
+
+def _lottery_parser(sub):
+    lottery = sub.add_parser(
+        "lottery", help="both laws against the impulse's size, noise-free, on a fine grid",
+        description="Run the proposed and the conventional law of a scenario without sensor "
+                    "noise over a grid of impulses J at a few plant delays L; per run the RMSE "
+                    "(2-4 s), whether it settles, the G+ / G- quanta, the rest offset "
+                    "predicted from the net air and the measured one. Writes lottery.csv, "
+                    "lottery.json and lottery.png (docs/studies.md, \"The lottery\").")
+    lottery.add_argument("--scenario", default="experiment",
+                         help="a closed-loop scenario with cases proposed and conventional "
+                              "(default: %(default)s, the settings of Tab. 1; impulse: Fig. 13)")
+    lottery.add_argument("--impulses", default="0.2:1.5:0.01", metavar="LO:HI:STEP",
+                         help="the impulse grid [N s] (default: %(default)s)")
+    lottery.add_argument("--delays", default="0.015,0.02,0.025,0.03", metavar="L1,L2,...",
+                         help="plant delays L [s], multiples of 5 ms (default: %(default)s)")
+    lottery.add_argument("--fmus", choices=BUILDS, default="python",
+                         help="which build of the FMUs (default: %(default)s)")
+    lottery.add_argument("--engine", choices=ENGINES, default="fmu",
+                         help="fmu: the FMUs through fmpy (default); inprocess: the Python cores")
+    lottery.add_argument("--out", default=None, metavar="FOLDER",
+                         help=f"output folder (default: {DEFAULT_OUT}/lottery/SCENARIO)")
+
+
+def _grid(text, flag):
+    """``LO:HI:STEP`` as the grid's points (HI included), or UsageError."""
+    parts = text.split(":")
+    try:
+        lo, hi, step = (float(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"{flag} {text}: expected LO:HI:STEP, e.g. 0.2:1.5:0.01") from None
+    if not (step > 0 and hi >= lo) or not all(map(math.isfinite, (lo, hi, step))):
+        raise UsageError(f"{flag} {text}: the range is empty (need HI >= LO and STEP > 0)")
+    count = int(round((hi - lo) / step)) + 1
+    if count > 100000:
+        raise UsageError(f"{flag} {text}: {count} points; give a coarser STEP")
+    return [round(lo + k * step, 12) for k in range(count)]
+
+
+def _lottery(args, argv):
+    from cosim.provenance import describe_fmu as describe, git_state, package_versions
+    from cosim.studies.lottery import LotteryError, run_lottery, write_outputs
+    impulses = _grid(args.impulses, "--impulses")
+    try:
+        delays = [float(d) for d in args.delays.split(",") if d.strip()]
+    except ValueError:
+        raise UsageError(f"--delays {args.delays}: expected numbers [s], e.g. 0.02,0.025") \
+            from None
+    fmus = None
+    try:
+        if args.engine == "fmu":
+            fmus = FmuPair(*_built(args.fmus))
+            engine = make_engine("fmu", fmus.plant, fmus.controller)
+        else:
+            engine = make_engine("inprocess")
+        out = Path(args.out) if args.out else Path(DEFAULT_OUT) / "lottery" / args.scenario
+        total = len(impulses) * len(delays) * 2
+        progress = text_progress() if sys.stderr.isatty() else None
+        try:
+            rows = run_lottery(engine, args.scenario, impulses, delays, progress=progress)
+        except LotteryError as exc:
+            raise UsageError(str(exc)) from None
+        origin = {"command": shlex.join(["cosim", *argv]), "engine": args.engine,
+                  "fmus": None if fmus is None else {r: describe(getattr(fmus, r))
+                                                     for r in ("plant", "controller")},
+                  "versions": package_versions(), "git": git_state()}
+        paths = write_outputs(rows, out, provenance=origin)
+    finally:
+        if fmus is not None:
+            fmus.close()
+    print(f"lottery {args.scenario}: {total} runs -> {paths['csv'].parent}")
 
 
 SWEEP_EPILOG = f"""\
@@ -667,6 +741,8 @@ def main(argv=None):
             _run(args, argv)
         elif args.command == "sweep":
             _sweep(args, argv)
+        elif args.command == "lottery":
+            _lottery(args, argv)
         else:
             parser.print_help()
             return 2

@@ -413,6 +413,136 @@ def _params_short(params):
                      for k, v in params.items()) or "(base scenario)"
 
 
+#: The study whose cells are the experiment with the fixed and with the drawn impulse.
+DISTURBANCE_STUDY = "disturbance"
+
+
+def _mean_text(d, scale=1.0, digits=3):
+    if not d or d.get("mean") is None:
+        return "-"
+    if d.get("ci_low") is None:
+        return f"{d['mean'] * scale:.{digits}g}"
+    return (f"{d['mean'] * scale:.{digits}g} [{d['ci_low'] * scale:.{digits}g}, "
+            f"{d['ci_high'] * scale:.{digits}g}]")
+
+
+def disturbance_section(out):
+    """Tab. 1, 2 over the disturbance, from ``out/studies/disturbance/summary.json``; "" if none.
+
+    One row per cell of the study's ``disturbance`` axis (the paper's fixed
+    impulse, the impulse drawn per seed): both methods' mean RMSE and
+    convergence time with their intervals, the paired RMSE difference with
+    its Wilcoxon p and the Holm-adjusted verdict, and the settle shares.
+    """
+    path = Path(out) / "studies" / DISTURBANCE_STUDY / "summary.json"
+    if not path.is_file():
+        return ""
+    title = ["## Tab. 1, 2 over the disturbance", ""]
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+        s, cells = summary["study"], summary["cells"]
+        pct = f"{s['confidence']:.0%}"
+        lines = title + [
+            f"The experiment (Kalman filter, Eq. 27/28, threshold -1.5e5, sensor noise) over "
+            f"{s['seeds']['count']} seeds per cell, the same seeds in both cells: with the "
+            f"paper's fixed impulse (J = 0.757 N s at 1 s), and with the impulse drawn per seed "
+            f"(J uniform within +-20 %, its time uniform over one 20 ms controller period). "
+            f"Means with {pct} intervals; convergence time over the runs that settle "
+            f"([`studies/{DISTURBANCE_STUDY}/summary.md`](studies/{DISTURBANCE_STUDY}/"
+            f"summary.md)).", "",
+            "| impulse | RMSE proposed [um] | RMSE conventional [um] | proposed - conventional "
+            "[um] (Wilcoxon p) | Tab. 1, Holm | conv. time proposed [s] | conventional [s] | "
+            "settle share proposed / conventional |", "|---|---|---|---|---|---|---|---|"]
+        for c in cells:
+            p, k = (c["methods"][m]["metrics"] for m in ("proposed", "conventional"))
+            d = c["difference"]["rmse"]
+            adj = c.get("adjusted") or {}
+            wil = f" (p = {d['wilcoxon_p']:.2g})" if d.get("wilcoxon_p") is not None else ""
+            row = [str(c["params"].get("disturbance", "?")), _mean_text(p["rmse"], 1e6),
+                   _mean_text(k["rmse"], 1e6), _interval_text(d, 1e6) + wil,
+                   _HOLM.get(adj.get("verdict"), "-"), _mean_text(p["convergence_time"]),
+                   _mean_text(k["convergence_time"]),
+                   f"{_share_text(p['settles'])} / {_share_text(k['settles'])}"]
+            lines.append("| " + " | ".join(x.replace("|", "\\|") for x in row) + " |")
+        return "\n".join(lines + [""])
+    except (ValueError, KeyError, TypeError) as exc:
+        return "\n".join(title + [f"`studies/{DISTURBANCE_STUDY}/summary.json` cannot be read "
+                                   f"({type(exc).__name__}: {exc}); run the study again.", ""])
+
+
+def _bands_text(bands):
+    if not bands:
+        return "none"
+    return ", ".join(f"{lo:.2f}" if lo == hi else f"{lo:.2f}-{hi:.2f}" for lo, hi in bands)
+
+
+def _lottery_lines(folder, data):
+    """One scenario's lottery (``out/lottery/SCENARIO/lottery.json``) as Markdown."""
+    rows = data["rows"]
+    scenario = rows[0]["scenario"] if rows else folder
+    js = sorted({r["impulse"] for r in rows})
+    lat = data["lattice"]
+    paper = data["paper_impulse"]
+    lines = [f"### `{scenario}` settings, noise-free", "",
+             f"{len(js)} impulses J = {js[0]:g} ... {js[-1]:g} N s at {len(data['delays'])} plant "
+             f"delays, both laws designed for L = 20 ms: {len(rows)} runs "
+             f"([`lottery/{folder}/lottery.csv`](lottery/{folder}/lottery.csv): every run's RMSE, "
+             "G+ / G- quanta, predicted and measured rest). Rest offset predicted from the net "
+             f"air against z at the end, over the {lat['runs']} of {lat['of']} runs whose valve "
+             f"is quiet for the last {lat['quiet']:g} s: largest difference "
+             f"{lat['max_error'] * 1e6:.2g} um." if lat["max_error"] is not None else "", "",
+             "| L [ms] | proposed RMSE smaller (share of J) | never settles, proposed: J [N s] | "
+             "conventional | RMSE at the paper's J, proposed / conventional [um] | median RMSE "
+             "over J, proposed / conventional [um] |", "|---|---|---|---|---|---|"]
+    for e in data["delays"]:
+        p, c = e["methods"]["proposed"], e["methods"]["conventional"]
+        lines.append(f"| {e['L'] * 1e3:g} | {e['proposed_better']:.0%} | "
+                     f"{_bands_text(p['never_settles'])} | {_bands_text(c['never_settles'])} | "
+                     f"{p['rmse_at_paper'] * 1e6:.3g} / {c['rmse_at_paper'] * 1e6:.3g} | "
+                     f"{p['rmse_median'] * 1e6:.3g} / {c['rmse_median'] * 1e6:.3g} |")
+    near = [r for r in rows if abs(r["L"] - 0.020) < 1e-12 and abs(r["impulse"] - paper) <= 0.055]
+    if near:
+        lines += ["", f"Around the paper's J at L = 20 ms: each run's G+ / G- quanta (5 ms "
+                  "each) and its rest offset, predicted from them and measured:", "",
+                  "| J [N s] | proposed: RMSE [um] | G+ / G- | rest predicted / measured [um] | "
+                  "conventional: RMSE [um] | G+ / G- | rest predicted / measured [um] |",
+                  "|---|---|---|---|---|---|---|"]
+        by = {(r["impulse"], r["method"]): r for r in near}
+        for j in sorted({r["impulse"] for r in near}):
+            cells = [f"{j:.2f}"]
+            for m in ("proposed", "conventional"):
+                r = by[(j, m)]
+                cells += [f"{r['rmse'] * 1e6:.1f}" + ("" if r["settles"] else " (never settles)"),
+                          f"{r['n_plus']} / {r['n_minus']}",
+                          f"{r['rest_predicted'] * 1e6:+.1f} / {r['rest_measured'] * 1e6:+.1f}"]
+            lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", f"![lottery {scenario}](lottery/{folder}/lottery.png)", ""]
+    return lines
+
+
+def lottery_section(out):
+    """The report's "The lottery" section from every ``out/lottery/*/lottery.json``; "" if none."""
+    paths = sorted(Path(out).glob("lottery/*/lottery.json"))
+    if not paths:
+        return ""
+    parts = ["## The lottery: the outcome against the impulse", "",
+             "Both laws end every run at rest on a lattice of positions set by the net air the "
+             "valves delivered (one 5 ms G+ quantum moves the rest position by about +31.6 um, "
+             "a G- quantum by -30.1 um), and each holds whatever lattice point its transient "
+             "leaves inside its dead band. Which point that is depends on borderline valve "
+             "decisions, so it jumps with the impulse J. `cosim lottery` runs both laws "
+             "without noise over a fine grid of J (the bands where a law never settles, "
+             "|z| >= 100 um for good, are shaded in the figures).", ""]
+    for path in paths:
+        try:
+            parts += _lottery_lines(path.parent.name,
+                                    json.loads(path.read_text(encoding="utf-8")))
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            parts += [f"`lottery/{path.parent.name}/lottery.json` cannot be read "
+                      f"({type(exc).__name__}: {exc}); run `cosim lottery` again.", ""]
+    return "\n".join(parts)
+
+
 def robustness_section(out):
     """The report's "Robustness" section from every ``out/studies/*/summary.json``.
 
@@ -826,9 +956,12 @@ def write_report(out):
                   "They move the results by 10-30 %: `docs/interpretations.md` in the "
                   "repository gives the paper's text, both readings and their measured effect "
                   "(30 seeds each), and the Robustness section below varies them.", ""]
-    robustness = robustness_section(out)
-    if robustness:
-        parts += [robustness, ""]
+    for section in (disturbance_section(out), robustness_section(out)):
+        if section:
+            parts += [section, ""]
+    lottery = lottery_section(out)
+    if lottery:
+        parts += [lottery, ""]
     nonlinear = nonlinear_section(out, metrics)
     if nonlinear:
         parts += [nonlinear, ""]

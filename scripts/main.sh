@@ -3,7 +3,8 @@
 # build/fmus/native/), check that both builds give the same results in every scenario, run
 # every scenario of the paper through them into out/ (CSV, figures, out/report.md), and
 # refresh the README's copy of the report table; run the reduced robustness study into
-# out/studies/robustness_reduced/; the same scenarios on the nonlinear (physical) plant into
+# out/studies/robustness_reduced/, Tab. 1, 2 over the disturbance into out/studies/disturbance/
+# and the lottery into out/lottery/; the same scenarios on the nonlinear (physical) plant into
 # out/nonlinear/, its large-signal departure from the linear plant and the nonlinear study
 # into out/studies/nonlinear/; also write the closed loop as SSP and OSP system files
 # (build/system/, build/system/native/ with the native FMUs, build/system/nonlinear/ with the
@@ -17,6 +18,13 @@ python -m cosim export --plant nonlinear
 # The robustness study, reduced (1920 runs on a local Dask cluster, native FMUs where there is
 # a native build: the fastest; its 100 nonlinear-plant runs use the pythonfmu plant).
 python -m cosim sweep studies/robustness_reduced.toml --fmus native
+# Tab. 1, 2 over the disturbance: the experiment with the fixed and with the drawn impulse,
+# 100 seeds each (400 runs, native FMUs).
+python -m cosim sweep studies/disturbance.toml --fmus native
+# The lottery: both laws against the impulse's size, noise-free (131 impulses x 4 delays x 2
+# laws per scenario: the experiment's settings and Fig. 13's).
+python -m cosim lottery --fmus native --scenario experiment
+python -m cosim lottery --fmus native --scenario impulse
 # The nonlinear plant: the scenarios, the large signals, the study (420 runs, pythonfmu FMUs).
 python -m cosim run all --plant nonlinear
 python scripts/compare_plants.py

@@ -1,0 +1,83 @@
+"""A study over the disturbance, by hand: the fixed cell is the scenario's run, the drawn one
+differs as the drawn impulses say."""
+
+import numpy as np
+import pytest
+
+from cosim.host.engines import make_engine
+from cosim.paper.disturbance import draw_uniform
+from cosim.paper.metrics import rmse
+from cosim.paper.scenarios import SCENARIOS
+from cosim.report import disturbance_section
+from cosim.studies.definition import study_from_dict
+from cosim.studies.summary import summary_data, write_summary
+from cosim.studies.sweep import plan_runs, run_chunk
+from table_model.model import BALL_DROP_IMPULSE
+
+SEEDS = (1, 2, 3)
+
+
+@pytest.fixture(scope="module")
+def study_and_rows():
+    # Fig. 13's noise-free settings in process: every seed of the fixed cell is one run.
+    study = study_from_dict({"name": "disturbance", "scenario": "impulse",
+                             "methods": ["proposed", "conventional"], "seeds": list(SEEDS),
+                             "engine": "inprocess",
+                             "grid": [{"disturbance": ["fixed", "uniform"]}]})
+    return study, run_chunk(plan_runs(study))
+
+
+def by_hand(method, impulse=None, impulse_time=None):
+    """The RMSE of one run of the impulse scenario's case, through the engine directly."""
+    case = {c.key: c for c in SCENARIOS["impulse"].cases}[method]
+    plant = dict(case.plant)
+    if impulse is not None:
+        plant.update(impulse=impulse, impulse_time=impulse_time)
+    data = make_engine("inprocess").run(case.schedule, plant, case.controller)
+    return rmse(data["time"], data["z"])
+
+
+def test_the_fixed_cell_is_todays_run_and_deterministic(study_and_rows):
+    study, rows = study_and_rows
+    fixed = {(r["method"], r["seed"]): r["rmse"] for r in rows if r["cell"] == 0}
+    today = {m: by_hand(m) for m in study.methods}
+    for (method, seed), value in fixed.items():
+        assert value == today[method]                  # bit for bit: the same run
+    cell = summary_data(study, rows)["cells"][0]
+    d = cell["difference"]["rmse"]
+    # Noise-free and one impulse: the three seeds are one sample, reported as such.
+    assert d["deterministic"] and cell["verdict"] == "deterministic"
+    assert d["mean"] == pytest.approx(today["proposed"] - today["conventional"], rel=1e-12)
+    assert d["ci_low"] is None and cell["adjusted"]["verdict"] == "deterministic"
+
+
+def test_the_drawn_cell_differs_as_the_drawn_impulses_say(study_and_rows):
+    study, rows = study_and_rows
+    diffs = []
+    for seed in SEEDS:
+        u1, u2 = draw_uniform(seed)
+        J, t = BALL_DROP_IMPULSE * (0.8 + 0.4 * u1), 1.0 + 0.020 * u2
+        hand = {m: by_hand(m, J, t) for m in study.methods}
+        stored = {r["method"]: r["rmse"] for r in rows if r["cell"] == 1 and r["seed"] == seed}
+        assert stored == pytest.approx(hand, rel=1e-12)
+        diffs.append(hand["proposed"] - hand["conventional"])
+    cell = summary_data(study, rows)["cells"][1]
+    d = cell["difference"]["rmse"]
+    # The seeds now sample the disturbance: three different differences, a t interval.
+    assert len(set(diffs)) == 3 and not d["deterministic"]
+    assert d["mean"] == pytest.approx(np.mean(diffs), rel=1e-12)
+    half = 4.302652729911275 * np.std(diffs, ddof=1) / np.sqrt(3)      # t(0.975, 2)
+    assert d["ci_low"] == pytest.approx(np.mean(diffs) - half, rel=1e-9)
+    assert d["ci_high"] == pytest.approx(np.mean(diffs) + half, rel=1e-9)
+
+
+def test_the_report_shows_both_cells(study_and_rows, tmp_path):
+    study, rows = study_and_rows
+    write_summary(study, rows, tmp_path / "studies" / "disturbance")
+    text = disturbance_section(tmp_path)
+    lines = [line for line in text.splitlines() if line.startswith("| fixed")
+             or line.startswith("| uniform")]
+    assert len(lines) == 2
+    fixed = summary_data(study, rows)["cells"][0]["difference"]["rmse"]
+    assert f"{fixed['mean'] * 1e6:+.3g} (every one of 3 seeds)" in lines[0]
+    assert "deterministic (every seed)" in lines[0]
