@@ -483,14 +483,15 @@ def _lottery_lines(folder, data):
     js = sorted({r["impulse"] for r in rows})
     lat = data["lattice"]
     paper = data["paper_impulse"]
+    check = ("" if lat["max_error"] is None else
+             f" Rest offset predicted from the net air against z at the end, over the "
+             f"{lat['runs']} of {lat['of']} runs whose valve is quiet for the last "
+             f"{lat['quiet']:g} s: largest difference {lat['max_error'] * 1e6:.2g} um.")
     lines = [f"### `{scenario}` settings, noise-free", "",
              f"{len(js)} impulses J = {js[0]:g} ... {js[-1]:g} N s at {len(data['delays'])} plant "
              f"delays, both laws designed for L = 20 ms: {len(rows)} runs "
              f"([`lottery/{folder}/lottery.csv`](lottery/{folder}/lottery.csv): every run's RMSE, "
-             "G+ / G- quanta, predicted and measured rest). Rest offset predicted from the net "
-             f"air against z at the end, over the {lat['runs']} of {lat['of']} runs whose valve "
-             f"is quiet for the last {lat['quiet']:g} s: largest difference "
-             f"{lat['max_error'] * 1e6:.2g} um." if lat["max_error"] is not None else "", "",
+             f"G+ / G- quanta, predicted and measured rest).{check}", "",
              "| L [ms] | proposed RMSE smaller (share of J) | never settles, proposed: J [N s] | "
              "conventional | RMSE at the paper's J, proposed / conventional [um] | median RMSE "
              "over J, proposed / conventional [um] |", "|---|---|---|---|---|---|"]
@@ -502,7 +503,7 @@ def _lottery_lines(folder, data):
                      f"{p['rmse_median'] * 1e6:.3g} / {c['rmse_median'] * 1e6:.3g} |")
     near = [r for r in rows if abs(r["L"] - 0.020) < 1e-12 and abs(r["impulse"] - paper) <= 0.055]
     if near:
-        lines += ["", f"Around the paper's J at L = 20 ms: each run's G+ / G- quanta (5 ms "
+        lines += ["", "Around the paper's J at L = 20 ms: each run's G+ / G- quanta (5 ms "
                   "each) and its rest offset, predicted from them and measured:", "",
                   "| J [N s] | proposed: RMSE [um] | G+ / G- | rest predicted / measured [um] | "
                   "conventional: RMSE [um] | G+ / G- | rest predicted / measured [um] |",
