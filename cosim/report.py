@@ -344,7 +344,8 @@ def _study_lines(folder, summary):
     lines = [f"### Study `{s['name']}`", "",
              f"Base scenario `{s['scenario']}`; {len(cells)} grid cells over "
              f"{', '.join(f'`{p}`' for p in s['parameters']) or 'no parameter'}; {seeds} seeds "
-             f"per cell and method; engine {s['engine']}{build}; {summary['runs']['total']} runs, "
+             f"per cell and method; {_impulse_text(s)}; engine {s['engine']}{build}; "
+             f"{summary['runs']['total']} runs, "
              f"{summary['runs']['failed']} failed. Every cell's intervals: "
              f"[`studies/{folder}/summary.md`](studies/{folder}/summary.md).", ""]
     if not cells or cells[0].get("difference") is None:
@@ -387,6 +388,17 @@ def _study_lines(folder, summary):
                _CONCLUSION[v["settles"]], str(c["failed"])]
         lines.append("| " + " | ".join(x.replace("|", "\\|") for x in row) + " |")
     return lines + [""]
+
+
+def _impulse_text(study):
+    """How a study's summary says its impulse was chosen, in a few words."""
+    d = study.get("disturbance")
+    axis = " (and a disturbance axis)" if "disturbance" in study.get("parameters", ()) else ""
+    if not d:
+        return "the scenario's fixed impulse (a study from before the distribution)"
+    if d["distribution"] == "fixed":
+        return f"the paper's fixed impulse{axis}"
+    return f"the impulse drawn per seed (J +-{d['impulse_spread']:.0%}, its time over one period){axis}"
 
 
 def _cell_labels(summary):
@@ -571,7 +583,11 @@ def robustness_section(out):
              "the per-seed differences; settle share: Newcombe's score interval for paired "
              "shares): it **holds** where the interval excludes 0 on the paper's side, it "
              "**flips** where it excludes 0 on the other side, and it is not resolved where "
-             "the interval holds 0. Each settle share carries its Wilson interval.", ""]
+             "the interval holds 0. Each settle share carries its Wilson interval. Unless a "
+             "study says otherwise, every seed draws its own impulse (J within +-20 % of the "
+             "paper's 0.757 N s, its time uniform over one 20 ms controller period), the same "
+             "for both methods and every cell: the seeds sample the disturbance, not only the "
+             "noise.", ""]
     for path in paths:
         folder = path.parent.name
         try:

@@ -355,7 +355,7 @@ def test_fmu_refuses_bad_parameters_and_domain_exits(nonlinear_fmu):
     proc = run_python(f"""
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         fmu = ExtractedFmu({str(nonlinear_fmu)!r})
-        for name, value in (("V_b", 0.0), ("P_s", 1.2e5), ("n_poly", 2.0)):
+        for name, value in (("V_b", 0.0), ("P_s", 1.2e5), ("n_poly", 2.0), ("tau_v", 0.025)):
             p = FmuInstance(fmu, "p")
             try:
                 p.instantiate(parameters={{name: value}})
@@ -376,7 +376,9 @@ def test_fmu_refuses_bad_parameters_and_domain_exits(nonlinear_fmu):
     """)
     out = proc.stdout
     assert proc.returncode == 0, proc.stderr
-    for name, bound in (("V_b", "> 0"), ("P_s", "P0"), ("n_poly", "[1, 1.67]")):
+    # A valve lag longer than the 20 ms that holds it: the command's delay would be negative.
+    for name, bound in (("V_b", "> 0"), ("P_s", "P0"), ("n_poly", "[1, 1.67]"),
+                        ("tau_v", "longer than the transport delay L = 0.02 s")):
         line = next(s for s in out.splitlines() if s.split()[1:2] == [name])
         assert line.startswith("REFUSED") and bound in line, line
     assert "DISCARD 2" in out and "refused" in out and "KEPT True" in out, out
