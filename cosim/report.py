@@ -476,10 +476,75 @@ def disturbance_section(out):
                    _mean_text(k["convergence_time"]),
                    f"{_share_text(p['settles'])} / {_share_text(k['settles'])}"]
             lines.append("| " + " | ".join(x.replace("|", "\\|") for x in row) + " |")
+        lines += [""] + _disturbance_conclusions(cells, _lottery_at(out, "experiment"))
         return "\n".join(lines + [""])
     except (ValueError, KeyError, TypeError) as exc:
         return "\n".join(title + [f"`studies/{DISTURBANCE_STUDY}/summary.json` cannot be read "
                                    f"({type(exc).__name__}: {exc}); run the study again.", ""])
+
+
+def _lottery_at(out, scenario, L=0.020):
+    """The lottery's entry for delay ``L`` of ``scenario``, or None if there is none."""
+    path = Path(out) / "lottery" / scenario / "lottery.json"
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        return next((e for e in data["delays"] if abs(e["L"] - L) < 1e-12), None)
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _disturbance_conclusions(cells, lottery=None):
+    """What holds over the disturbance, in words, from the two cells' numbers."""
+    by = {c["params"].get("disturbance"): c for c in cells}
+    fixed, drawn = by.get("fixed"), by.get("uniform")
+    if fixed is None or drawn is None:
+        return []
+
+    def rmse(cell, m):
+        return cell["methods"][m]["metrics"]["rmse"]["mean"] * 1e6
+
+    def share(cell, m):
+        return cell["methods"][m]["metrics"]["settles"]["mean"]
+
+    d_fixed, d_drawn = fixed["difference"]["rmse"], drawn["difference"]["rmse"]
+    holm = _HOLM.get((drawn.get("adjusted") or {}).get("verdict"), "not judged")
+    out = [f"- **Tab. 1 (RMSE)**: with the paper's impulse the proposed law's RMSE is smaller "
+           f"by {-d_fixed['mean'] * 1e6:.3g} um ({_CONCLUSION[fixed['conclusions']['rmse']]}); "
+           f"with the impulse drawn per seed the difference is {_interval_text(d_drawn, 1e6)} "
+           f"um ({_CONCLUSION[drawn['conclusions']['rmse']]}; Holm: {holm}). The proposed "
+           f"law barely moves ({rmse(fixed, 'proposed'):.3g} -> {rmse(drawn, 'proposed'):.3g} "
+           f"um: it comes to rest inside its dead band of about 45 um whatever the impulse); "
+           f"the conventional law goes from {rmse(fixed, 'conventional'):.3g} to "
+           f"{rmse(drawn, 'conventional'):.3g} um, and its settle share from "
+           f"{share(fixed, 'conventional'):.2f} to {share(drawn, 'conventional'):.2f}."]
+    if share(fixed, "conventional") < 0.5 <= share(drawn, "conventional"):
+        out[-1] += (" The fixed impulse's margin is the conventional law's draw, not the "
+                    "method's: at J = 0.757 N s its transient takes a borderline branch "
+                    "decision that leaves it one 20 ms pulse (about 120 um) short of zero, "
+                    "which its quantizer's dead band (about +-0.68 mm at rest) then holds for "
+                    "good.")
+    ct = drawn["difference"].get("convergence_time") or {}
+    if ct.get("mean") is not None:
+        side = ("sooner" if ct.get("ci_high") is not None and ct["ci_high"] < 0 else
+                "later" if ct.get("ci_low") is not None and ct["ci_low"] > 0 else
+                "no differently, beyond the interval,")
+        out.append(f"- **Tab. 2 (convergence)**: over the drawn impulse the proposed law "
+                   f"settles {side} than the conventional one: {_interval_text(ct, 1.0)} s "
+                   f"over the {ct['n']} seeds where both settle (Wilcoxon p = "
+                   f"{ct['wilcoxon_p']:.2g}); its runs settle {share(drawn, 'proposed'):.2f} "
+                   f"of the time against {share(drawn, 'conventional'):.2f}.")
+    if lottery is not None:
+        conv = lottery["methods"]["conventional"]
+        paper = lottery.get("paper_grid_impulse")
+        among = any(lo <= paper <= hi for lo, hi in conv["never_settles"]) if paper else False
+        out.append(f"- **The lottery** (the same settings without noise, L = 20 ms, J on a "
+                   f"0.01 N s grid): the proposed law has the smaller RMSE for "
+                   f"{lottery['proposed_better']:.0%} of J; the conventional law never settles "
+                   f"for J in {_bands_text(conv['never_settles'])} N s"
+                   + (" (the paper's J among them)" if among else "") + ".")
+    return out
 
 
 def _bands_text(bands):

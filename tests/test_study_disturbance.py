@@ -81,3 +81,8 @@ def test_the_report_shows_both_cells(study_and_rows, tmp_path):
     fixed = summary_data(study, rows)["cells"][0]["difference"]["rmse"]
     assert f"{fixed['mean'] * 1e6:+.3g} (every one of 3 seeds)" in lines[0]
     assert "deterministic (every seed)" in lines[0]
+    # The words say the same numbers: the fixed margin, the drawn interval.
+    drawn = summary_data(study, rows)["cells"][1]["difference"]["rmse"]
+    words = next(line for line in text.splitlines() if line.startswith("- **Tab. 1 (RMSE)**"))
+    assert f"smaller by {-fixed['mean'] * 1e6:.3g} um" in words or fixed["mean"] > 0
+    assert f"the difference is {drawn['mean'] * 1e6:+.3g} [" in words
