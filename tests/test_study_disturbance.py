@@ -86,3 +86,28 @@ def test_the_report_shows_both_cells(study_and_rows, tmp_path):
     words = next(line for line in text.splitlines() if line.startswith("- **Tab. 1 (RMSE)**"))
     assert f"smaller by {-fixed['mean'] * 1e6:.3g} um" in words or fixed["mean"] > 0
     assert f"the difference is {drawn['mean'] * 1e6:+.3g} [" in words
+
+
+def test_cosim_run_draws_the_impulse_per_run_seed(tmp_path):
+    import csv
+    import json
+
+    from cosim.cli import main, variant_folder
+    assert main(["run", "impulse", "--engine", "inprocess", "--disturbance", "uniform",
+                 "--no-figures", "--out", str(tmp_path)]) == 0
+    metrics = json.loads((tmp_path / "impulse" / "metrics.json").read_text())
+    origin = metrics["provenance"]
+    assert origin["disturbance"]["distribution"] == "uniform"
+    u1, u2 = draw_uniform(1)                       # run 1 of base seed 0: plant seed 1
+    J, t = BALL_DROP_IMPULSE * (0.8 + 0.4 * u1), 1.0 + 0.020 * u2
+    assert origin["cases"]["proposed"]["impulses"] == [[pytest.approx(J), pytest.approx(t)]]
+    with open(tmp_path / "impulse" / "proposed.csv") as f:
+        rows = list(csv.DictReader(f))
+    time = np.array([float(r["time"]) for r in rows])
+    z = np.array([float(r["z"]) for r in rows])
+    # The ball hits at the drawn time, between two 5 ms steps: nothing moves before it.
+    assert np.all(z[time < t] == 0.0) and z[time > t + 0.005].min() < -1e-4
+    # The run equals the engine's run with the drawn impulse (the claims' convergence time
+    # counts from the drawn time too).
+    assert metrics["proposed"]["rmse"] == pytest.approx(by_hand("proposed", J, t), rel=1e-12)
+    assert variant_folder(disturbance="uniform") == "uniform"
