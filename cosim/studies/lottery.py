@@ -326,13 +326,14 @@ def figure(rows, paper_impulse=BALL_DROP_IMPULSE):
             lambda v, _: f"{v:g}" if str(f"{v:g}")[0] in "25" else ""))
         ax.text(paper_impulse, 0.97, f" paper's J = {paper_impulse:.3g} N s", fontsize=8,
                 va="top", transform=ax.get_xaxis_transform())
-    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=2, bbox_to_anchor=(1.0, 0.88))
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper right", fontsize=8, ncol=2, frameon=False)
     axes[-1, 0].set_xlabel("impulse J [N s]  (strips and shading: the law never settles, "
                            "|z| stays >= 100 um; dotted: 100 um)")
     scenario = rows[0]["scenario"] if rows else ""
     fig.suptitle(f"The lottery: RMSE against the impulse, noise-free ({scenario} scenario)",
-                 fontsize=11)
-    fig.tight_layout()
+                 fontsize=11, x=0.02, ha="left")
+    fig.tight_layout(rect=(0, 0, 1, 0.975))
     return fig
 
 
