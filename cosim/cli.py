@@ -549,7 +549,7 @@ def _sweep_study(args):
         if value is not None and value < least:
             raise UsageError(f"{flag} {value}: expected an integer >= {least}")
     if args.study is not None:
-        study = load_study(args.study)
+        study = load_study(args.study, disturbance=args.disturbance)
         if args.seeds is not None or args.first_seed is not None:
             first = args.first_seed if args.first_seed is not None else study.seeds[0]
             count = args.seeds if args.seeds is not None else len(study.seeds)
@@ -569,7 +569,8 @@ def _sweep_study(args):
                            first_seed=1 if args.first_seed is None else args.first_seed,
                            metrics=args.metrics, settings=args.set,
                            # the plant first: its parameters are checked against it
-                           plant=args.plant or "linear")
+                           plant=args.plant or "linear",
+                           disturbance=args.disturbance or "uniform")
     engine = args.engine or study.engine
     chosen = [flag for flag, value in (("--fmus", args.fmus), ("--plant-fmu", args.plant_fmu),
                                        ("--controller-fmu", args.controller_fmu)) if value]
@@ -577,8 +578,10 @@ def _sweep_study(args):
         raise UsageError(f"{chosen[0]} chooses FMUs, but the engine inprocess runs the Python "
                          f"cores without any FMU: drop one or the other")
     study = _sweep_plant(study, args)
-    if args.disturbance is not None:
-        study = study.with_disturbance(args.disturbance)
+    if args.disturbance is not None and "disturbance" in study.parameters:
+        raise UsageError(f"--disturbance {args.disturbance} replaces the distribution of every "
+                         f"cell, but study {study.name!r} has a disturbance axis in its grid: "
+                         f"drop --disturbance")
     build = None if engine == "inprocess" else (args.fmus or study.build or "python")
     return replace(study, engine=engine, build=build)
 

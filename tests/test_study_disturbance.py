@@ -1,6 +1,8 @@
 """A study over the disturbance, by hand: the fixed cell is the scenario's run, the drawn one
 differs as the drawn impulses say."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -111,3 +113,28 @@ def test_cosim_run_draws_the_impulse_per_run_seed(tmp_path):
     # counts from the drawn time too).
     assert metrics["proposed"]["rmse"] == pytest.approx(by_hand("proposed", J, t), rel=1e-12)
     assert variant_folder(disturbance="uniform") == "uniform"
+
+
+def test_sweep_disturbance_option_replaces_the_studys_and_is_checked():
+    from cosim.cli import _parser, _sweep_study
+    from cosim.studies.definition import StudyError
+    argv = ["sweep", "--scenario", "experiment", "--param", "plant.L=0.02", "--seeds", "2"]
+    drawn = _sweep_study(_parser().parse_args(argv))
+    fixed = _sweep_study(_parser().parse_args(argv + ["--disturbance", "fixed"]))
+    assert drawn.disturbance.random and not fixed.disturbance.random
+    assert "impulse" in drawn.run_parameters(0, "proposed", 1)[0]
+    assert "impulse" not in fixed.run_parameters(0, "proposed", 1)[0]
+    # A late impulse fits the fixed run but not its drawn window.
+    late = ["--set", "plant.impulse_time=4.99"]
+    _sweep_study(_parser().parse_args(argv + late + ["--disturbance", "fixed"]))
+    with pytest.raises(StudyError, match=r"\[4\.99, 5\.01\) s lies outside the run"):
+        _sweep_study(_parser().parse_args(argv + late))
+    # A study file: its distribution replaced, its ranges kept; not over a disturbance axis.
+    from cosim.cli import UsageError
+    studies = Path(__file__).resolve().parents[1] / "studies"
+    study = _sweep_study(_parser().parse_args(["sweep", str(studies / "robustness_reduced.toml"),
+                                               "--disturbance", "fixed"]))
+    assert not study.disturbance.random and len(study.cells) == 48
+    with pytest.raises(UsageError, match="has a disturbance axis in its grid"):
+        _sweep_study(_parser().parse_args(["sweep", str(studies / "disturbance.toml"),
+                                           "--disturbance", "fixed"]))

@@ -776,7 +776,7 @@ def _seeds(seeds, first, where):
     return tuple(range(first, first + seeds))
 
 
-def load_study(path):
+def load_study(path, disturbance=None):
     """Read and validate a study file.
 
     Parameters
@@ -785,6 +785,9 @@ def load_study(path):
         A TOML file (see the module docs). ``extends = "other.toml"`` (relative
         to the file) takes every key of that file first; this file's keys
         replace them (``name`` must be its own).
+    disturbance : str, optional
+        A distribution that replaces the file's (``cosim sweep
+        --disturbance``; its ranges stay the file's), before the checks.
 
     Returns
     -------
@@ -807,6 +810,10 @@ def load_study(path):
             raise StudyError(f"{path.name}: extends {parent!r} in a loop")
         chain.append(parent_path)
         data = {**_read_toml(parent_path, f"{path.name}: extends {parent!r}"), **data}
+    if disturbance is not None:
+        given = data.get("disturbance", {})
+        data["disturbance"] = ({**given, "distribution": disturbance} if isinstance(given, dict)
+                               else disturbance)
     return study_from_dict(data, path.name)
 
 
