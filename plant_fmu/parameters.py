@@ -68,7 +68,8 @@ def check_valve_lag(values, model="nonlinear"):
     ValueError
         ``tau_v > L`` with ``tau_v_in_L``, in one line naming both.
     """
-    if model != "nonlinear" or not values["tau_v_in_L"]:
+    # An FMU built before tau_v_in_L has the lag on top of L: nothing to check.
+    if model != "nonlinear" or not values.get("tau_v_in_L", False):
         return
     L, tau_v = float(values["L"]), float(values["tau_v"])
     if tau_v > L:
@@ -83,10 +84,11 @@ def command_delay(values):
 
     ``L - tau_v`` when ``tau_v_in_L`` (the default: the identified L is the
     whole delay, and a first-order lag acts at the table's frequencies like a
-    delay ``tau_v``), else ``L``.
+    delay ``tau_v``), else ``L`` (also for the parameters of an FMU built
+    before ``tau_v_in_L``, which had the lag on top of L).
     """
     L = float(values["L"])
-    return L - float(values["tau_v"]) if values["tau_v_in_L"] else L
+    return L - float(values["tau_v"]) if values.get("tau_v_in_L", False) else L
 
 
 def build_plant(params=None, t0=0.0):
