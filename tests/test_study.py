@@ -498,3 +498,22 @@ def test_the_drawn_impulse_is_centred_on_the_cells_own_value():
     for cell, J in ((0, 0.5), (1, 1.0)):
         plant, _ = study.run_parameters(cell, "proposed", 2)
         assert plant["impulse"] == pytest.approx(J * (0.8 + 0.4 * draw_uniform(2)[0]))
+
+
+def test_the_shipped_studies_draw_the_impulse():
+    for name in ("robustness.toml", "robustness_reduced.toml", "nonlinear.toml"):
+        assert load_study(STUDIES / name).disturbance == Disturbance("uniform"), name
+    study = load_study(STUDIES / "disturbance.toml")
+    assert study.cells == ({"disturbance": "fixed"}, {"disturbance": "uniform"})
+    assert study.seeds == tuple(range(1, 101)) and study.scenario == "experiment"
+    # The base cell of the robustness study and the drawn cell here are the same runs (the
+    # robustness cell names its base values, which are the plant's defaults).
+    robust = load_study(STUDIES / "robustness.toml")
+    base = next(i for i, c in enumerate(robust.cells) if all(
+        c[p] == robust.base[p] for p in robust.parameters))
+    for seed in (1, 50, 100):
+        for method in ("proposed", "conventional"):
+            ours, theirs = (s.run_parameters(cell, method, seed)
+                            for s, cell in ((robust, base), (study, 1)))
+            assert {**PLANT_DEFAULTS, **ours[0]} == {**PLANT_DEFAULTS, **theirs[0]}
+            assert {**CONTROLLER_DEFAULTS, **ours[1]} == {**CONTROLLER_DEFAULTS, **theirs[1]}
