@@ -235,8 +235,10 @@ def test_outputs_are_a_png_and_the_numbers(result, tmp_path):
     assert (width, height) == (round(4.2 * len(CASES) * 110), round(9.0 * 110))
     data = json.loads(numbers.read_text())
     assert data["format"] == 1 and "runs" not in data
-    assert data["cases"]["pulse_5ms"]["against_lagged"]["departure"] == \
-        result["cases"]["pulse_5ms"]["against_lagged"]["departure"]
+    assert data["cases"]["pulse_5ms"]["departure"] == result["cases"]["pulse_5ms"]["departure"]
+    # The lag inside L: no second linear run, so no number against L + tau_v.
+    assert "against_lagged" not in data["cases"]["pulse_5ms"]
+    assert data["settings"]["tau_v_in_L"] is True
     assert data["settings"]["fmus"]["nonlinear"]["guid"]
     assert sorted(p.name for p in (tmp_path / "ls").iterdir()) == sorted([FIGURE, NUMBERS])
 
