@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 __all__ = [
+    "rest_position",
     "PlantCoefficients",
     "DEFAULT_COEFFICIENTS",
     "STATE_NAMES",
@@ -210,6 +211,32 @@ def steady_state_per_air_mass(coeffs=DEFAULT_COEFFICIENTS):
     c = coeffs
     p = c.b_u / (c.k_pz * c.Ae_m / c.k_m + 1.0 + c.g_a / c.g_b)
     return np.array([c.Ae_m * p / c.k_m, 0.0, p, p])
+
+
+def rest_position(x, air=0.0, coeffs=DEFAULT_COEFFICIENTS):
+    """Where the table comes to rest from state ``x`` with the valves closed [m].
+
+    The integrator mode in closed form: the conserved quantity ``w @ x``
+    (:func:`conserved_air_weights`) is the state's air content measured from
+    the equilibrium, so the rest position is the steady state of that much air
+    (:func:`steady_state_per_air_mass`), plus ``air`` still to come (commands
+    waiting in the transport delay, or net air counted over a run).
+
+    Parameters
+    ----------
+    x : array_like, shape (4,)
+        ``[z, dz, p_a, p_b]`` [m, m/s, Pa, Pa].
+    air : float
+        Net air mass the spring still receives [kg] (G+ positive).
+    coeffs : PlantCoefficients
+
+    Returns
+    -------
+    float
+        The rest displacement [m]: exact for Eq. 1, whose other modes decay.
+    """
+    content = float(conserved_air_weights(coeffs) @ np.asarray(x, dtype=float)) / coeffs.b_u
+    return float(steady_state_per_air_mass(coeffs)[0]) * (content + float(air))
 
 
 def infer_mass(Ae_m, k_pz, b_u, theta=293.0, p_atm=101325.0, g=9.80665, R_air=287.05):

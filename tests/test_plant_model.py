@@ -55,3 +55,20 @@ def test_ball_drop_impulse():
 def test_bad_coefficients_are_named(name, value):
     with pytest.raises(ValueError, match=name):
         PlantCoefficients(**{name: value})
+
+
+def test_rest_position_from_the_state_is_where_the_exact_plant_comes_to_rest():
+    from plant_fmu.simulator import PlantSimulator
+    from table_model.model import VALVE_FLOW_PLUS, rest_position
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        x0 = rng.normal(0.0, [1e-4, 1e-3, 300.0, 100.0])
+        # Commands still in the 20 ms delay line: a G+ quantum that has not acted yet.
+        sim = PlantSimulator(impulse=0.0, x0=x0)
+        sim.advance(0.005, VALVE_FLOW_PLUS, 0.0)
+        pending = VALVE_FLOW_PLUS * 0.005           # acts over [20, 25) ms
+        predicted = rest_position(sim.x, pending)
+        for k in range(2, 16001):                   # 80 s: the oscillation is gone
+            sim.advance(0.005 * k, 0.0, 0.0)
+        assert abs(sim.x[1]) < 1e-12
+        assert predicted == pytest.approx(sim.x[0], rel=1e-9, abs=1e-15)

@@ -7,8 +7,8 @@ comes to rest where the net air the valves delivered puts it,
     z_rest = z_rest(0) + (net air) * dz_rest/dm,   net air = T_plant * sum_k u_act[k],
 
 with ``dz_rest/dm`` the rest displacement per kilogram of air
-(:func:`table_model.model.steady_state_per_air_mass`: about 23.4 um per 5 ms
-G+ pulse... see :func:`pulse_offsets`). ``z_rest(0)`` is the rest position of
+(:func:`table_model.model.rest_position`; one 5 ms quantum: +31.6 um of G+,
+-30.1 um of G-, :func:`pulse_offsets`). ``z_rest(0)`` is the rest position of
 the initial state (0 at the equilibrium; the impulse adds none: it moves no
 air). Which lattice point a run ends on depends on borderline valve decisions
 during the transient, so it jumps with the impulse ``J``: this module runs a
@@ -38,7 +38,7 @@ from cosim.host.engines import make_engine
 from cosim.paper.metrics import convergence_time, rmse
 from cosim.paper.scenarios import SCENARIOS
 from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, PlantCoefficients,
-                               steady_state_per_air_mass)
+                               rest_position, steady_state_per_air_mass)
 
 __all__ = ["IMPULSES", "DELAYS", "METHODS", "rest_offset", "pulse_offsets", "lottery_row",
            "run_lottery", "bands", "QUIET", "summarise", "figure", "write_outputs", "FIELDS",
@@ -113,12 +113,8 @@ def rest_offset(u_act, T_plant, coeffs=DEFAULT_COEFFICIENTS, x0=(0.0, 0.0, 0.0, 
     """
     u = np.asarray(u_act, dtype=float)[:-1]
     net = float(u.sum()) * T_plant
-    per_kg = steady_state_per_air_mass(coeffs)
-    # The initial state's own rest: its conserved air content, as air added from equilibrium.
-    w = np.array([coeffs.k_pz, 0.0, 1.0, coeffs.g_a / coeffs.g_b])
-    initial = float(w @ np.asarray(x0, dtype=float)) / coeffs.b_u
     return {"n_plus": int((u > 0).sum()), "n_minus": int((u < 0).sum()), "net_air": net,
-            "rest": float(per_kg[0] * (net + initial))}
+            "rest": rest_position(x0, net, coeffs)}
 
 
 def _last_switch(time, u):
