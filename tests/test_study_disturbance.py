@@ -138,3 +138,27 @@ def test_sweep_disturbance_option_replaces_the_studys_and_is_checked():
     with pytest.raises(UsageError, match="has a disturbance axis in its grid"):
         _sweep_study(_parser().parse_args(["sweep", str(studies / "disturbance.toml"),
                                            "--disturbance", "fixed"]))
+
+
+def test_fixed_runs_keep_the_ids_of_the_studies_before_the_distribution():
+    # The run id hashes the run's identity (plan_runs); a fixed impulse adds nothing to it,
+    # so a store written before the distribution existed is found again, run for run.
+    import hashlib
+    import json
+    fixed = study_from_dict({"name": "t", "scenario": "impulse", "methods": ["proposed"],
+                             "seeds": [4], "engine": "inprocess", "disturbance": "fixed",
+                             "grid": [{"plant.L": [0.02]}]})
+    (spec,) = plan_runs(fixed)
+    case = SCENARIOS["impulse"].cases[0]
+    s = case.schedule
+    identity = {"study": "t", "method": "proposed", "seed": 4, "engine": "inprocess",
+                "build": None, "fmus": [],
+                "schedule": [s.T_plant, s.T_y, s.stop_time, s.start_time, s.master_delay],
+                "plant": {**case.plant, "L": 0.02, "seed": 4},
+                "controller": dict(case.controller)}
+    assert spec.run_id == hashlib.sha256(json.dumps(identity, sort_keys=True).encode()
+                                         ).hexdigest()[:32]
+    drawn = study_from_dict({"name": "t", "scenario": "impulse", "methods": ["proposed"],
+                             "seeds": [4], "engine": "inprocess",
+                             "grid": [{"plant.L": [0.02]}]})
+    assert plan_runs(drawn)[0].run_id != spec.run_id     # another run: another id
