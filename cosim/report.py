@@ -398,7 +398,8 @@ def _impulse_text(study):
         return "the scenario's fixed impulse (a study from before the distribution)"
     if d["distribution"] == "fixed":
         return f"the paper's fixed impulse{axis}"
-    return f"the impulse drawn per seed (J +-{d['impulse_spread']:.0%}, its time over one period){axis}"
+    return (f"the impulse drawn per seed (J +-{d['impulse_spread']:.0%}, its time over one "
+            f"period){axis}")
 
 
 def _cell_labels(summary):

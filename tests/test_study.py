@@ -468,8 +468,9 @@ def test_an_impulse_time_outside_the_run_is_refused_for_fixed_and_drawn_impulses
 
 def test_valve_lag_longer_than_L_is_refused_before_any_run():
     nl = {"plant": "nonlinear", "grid": [{"plant.tau_v": [0.002, 0.025]}]}
-    with pytest.raises(StudyError, match=r"^s\.toml: cell 1 \(proposed\): the valve lag tau_v = "
-                                         r"0\.025 s is longer than the transport delay L = 0\.02 s"):
+    with pytest.raises(StudyError, match=r"^s\.toml: cell 1 \(proposed\): the valve lag tau_v "
+                                         r"= 0\.025 s is longer than the transport delay "
+                                         r"L = 0\.02 s"):
         study_from_dict(base(**nl), "s.toml")
     # The other reading (the lag on top of L) has no such bound.
     study = study_from_dict(base(**nl, set={"plant.tau_v_in_L": False}))
@@ -483,7 +484,8 @@ def test_a_disturbance_axis_runs_fixed_and_drawn_cells_on_the_same_seeds():
         fixed, _ = study.run_parameters(0, "conventional", seed)
         drawn, _ = study.run_parameters(1, "conventional", seed)
         assert "impulse" not in fixed and without_draw(drawn) == fixed
-        assert drawn["impulse"] == pytest.approx(BALL_DROP_IMPULSE * (0.8 + 0.4 * draw_uniform(seed)[0]))
+        u1 = draw_uniform(seed)[0]
+        assert drawn["impulse"] == pytest.approx(BALL_DROP_IMPULSE * (0.8 + 0.4 * u1))
     with pytest.raises(StudyError, match="grid: disturbance = 'gamma': expected a distribution, "
                                          "one of fixed, uniform"):
         study_from_dict(base(grid=[{"disturbance": ["fixed", "gamma"]}]))

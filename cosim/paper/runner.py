@@ -103,7 +103,8 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
         SHA-256; or ``"inprocess"``), ``build`` (``"python"``, ``"native"``,
         ``"mixed"``, or None in process), ``cases`` (every parameter each FMU
         was given, and the rates; with a random disturbance, ``impulses``:
-        ``[[J, time], ...]`` of the run seeds, which replace those two), ``versions``, ``git`` and ``command``.
+        ``[[J, time], ...]`` of the run seeds, which replace those two),
+        ``versions``, ``git`` and ``command``.
     """
     overrides = {"plant": dict((overrides or {}).get("plant", {})),
                  "controller": dict((overrides or {}).get("controller", {}))}

@@ -78,7 +78,8 @@ from fmu_build.catalogue import BUILDS
 from plant_fmu.parameters import PLANT_MODELS, check_valve_lag, plant_defaults
 
 __all__ = ["Study", "SubGrid", "StudyError", "METRICS", "DERIVED", "ENGINES", "BUILDS",
-           "PLANT_AXIS", "DISTURBANCE_AXIS", "load_study", "study_from_dict", "short_form", "parse_value", "SIGMAS"]
+           "PLANT_AXIS", "DISTURBANCE_AXIS", "load_study", "study_from_dict", "short_form",
+           "parse_value", "SIGMAS"]
 
 #: The metrics a study can report (those of the report), in this order.
 METRICS = ("rmse", "convergence_time", "settles", "switches", "peak")

@@ -12,7 +12,8 @@ with ``dz_rest/dm`` the rest displacement per kilogram of air
 the initial state (0 at the equilibrium; the impulse adds none: it moves no
 air). Which lattice point a run ends on depends on borderline valve decisions
 during the transient, so it jumps with the impulse ``J``: this module runs a
-scenario's laws (the noise-free Fig. 13 scenario by default) over a fine grid
+scenario's laws with the sensor noise off (:func:`run_lottery`: Fig. 13's
+scenario by default; ``cosim lottery``: the experiment's) over a fine grid
 of ``J`` at a few plant delays ``L`` and records, per run, the RMSE (2-4 s),
 whether it settles (``|z| < 100 um`` for good), the G+ and G- quanta (plant
 steps of ``T_plant`` with the valve open), the rest offset predicted from them
@@ -132,7 +133,8 @@ def lottery_row(data, scenario, L, impulse, method, plant, T_plant, impulse_time
     settles = math.isfinite(settle)
     return {"scenario": scenario, "L": L, "impulse": impulse, "method": method,
             "rmse": rmse(data["time"], data["z"]), "settles": settles,
-            "convergence_time": settle if settles else None, "n_plus": rest["n_plus"], "n_minus": rest["n_minus"],
+            "convergence_time": settle if settles else None, "n_plus": rest["n_plus"],
+            "n_minus": rest["n_minus"],
             "net_air": rest["net_air"], "rest_predicted": rest["rest"],
             "rest_measured": float(data["z"][-1]),
             "last_switch": last, "quiet_for": float(data["time"][-1]) - (last or 0.0)}
