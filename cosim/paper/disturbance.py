@@ -16,10 +16,9 @@ A :class:`Disturbance` turns a run's fixed impulse (the plant parameters
 ``"uniform"``
     ``impulse`` uniform in ``[J (1 - spread), J (1 + spread)]`` and
     ``impulse_time`` uniform in ``[t, t + window)``, with ``J`` and ``t`` the
-    run's fixed values. The defaults: ``spread = 0.2`` (a dropped ball's
-    height and rebound are not repeatable to better than that: J scales with
-    ``sqrt(h) (1 + e)``, and 20 % is a height of 600 mm -36 % ... +44 %, or a
-    restitution of 0.6 +- 0.3), ``window`` = the controller's period T_y
+    run's fixed values. The defaults: ``spread = 0.2`` (a choice, for a ball
+    dropped by hand: J scales with ``sqrt(h) (1 + e)``, and 20 % is a height
+    of 600 mm -36 % ... +44 %, or a restitution of 0.6 +- 0.3), ``window`` = the controller's period T_y
     (20 ms): the ball does not know the controller's clock, so its phase in the
     measurement grid is uniform over one period.
 
