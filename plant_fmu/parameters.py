@@ -20,7 +20,7 @@ from .variables import LINEAR_VARIABLES, NONLINEAR_VARIABLES, check_parameters, 
 
 __all__ = ["DEFAULT_PARAMETERS", "NONLINEAR_DEFAULT_PARAMETERS", "PLANT_MODELS", "build_plant",
            "build_nonlinear_plant", "physical_parameters", "plant_defaults", "check_valve_lag",
-           "command_delay"]
+           "command_delay", "plant_coefficients"]
 
 #: Every parameter of the plant with its default (units in the FMU's README).
 DEFAULT_PARAMETERS = parameters_of(LINEAR_VARIABLES)
@@ -91,6 +91,34 @@ def command_delay(values):
     return L - float(values["tau_v"]) if values.get("tau_v_in_L", False) else L
 
 
+def plant_coefficients(params=None):
+    """The identified coefficients of Eq. 1 among FMU-style parameters of the linear plant.
+
+    Parameters
+    ----------
+    params : dict, optional
+        Any subset of :data:`DEFAULT_PARAMETERS`; the others keep their
+        defaults.
+
+    Returns
+    -------
+    PlantCoefficients
+
+    Raises
+    ------
+    KeyError
+        An unknown parameter.
+    ValueError
+        A value the FMU would refuse, in its words.
+    """
+    return _coefficients_of(_values(params, LINEAR_VARIABLES, DEFAULT_PARAMETERS, "the plant"))
+
+
+def _coefficients_of(values):
+    return PlantCoefficients(**{name: values[name]
+                                for name in PlantCoefficients.__dataclass_fields__})
+
+
 def build_plant(params=None, t0=0.0):
     """Simulator and sensors from FMU-style parameters.
 
@@ -115,8 +143,7 @@ def build_plant(params=None, t0=0.0):
         A value the FMU would refuse, in its words.
     """
     v = _values(params, LINEAR_VARIABLES, DEFAULT_PARAMETERS, "the plant")
-    coeffs = PlantCoefficients(**{name: v[name] for name in PlantCoefficients.__dataclass_fields__})
-    simulator = PlantSimulator(coeffs, L=v["L"], impulse_time=v["impulse_time"],
+    simulator = PlantSimulator(_coefficients_of(v), L=v["L"], impulse_time=v["impulse_time"],
                                impulse=v["impulse"], x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]],
                                t0=t0)
     return simulator, _sensors(v)

@@ -46,7 +46,7 @@ from cosim.host.interface import parameter_starts
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import plant_fmu
 from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
-from plant_fmu.parameters import command_delay, physical_parameters
+from plant_fmu.parameters import command_delay, physical_parameters, plant_coefficients
 from table_model.model import VALVE_FLOW_MINUS, PlantCoefficients, conserved_air_weights
 
 from .scenarios import Pulse
@@ -128,10 +128,6 @@ def fmu_parameters(fmu, overrides=None):
             raise KeyError(f"{fmu.path.name} has no parameter {name!r}")
     return {**values, **(overrides or {})}
 
-
-def _coefficients(values):
-    return PlantCoefficients(**{name: float(values[name])
-                                for name in PlantCoefficients.__dataclass_fields__})
 
 
 def air_added_linear(x, x0, coeffs):
@@ -295,7 +291,7 @@ def compare_plants(linear_fmu, nonlinear_fmu, cases=CASES, stop_time=3.0, T_plan
         lin_values = fmu_parameters(fmus["linear"])
         nl_values = fmu_parameters(fmus["nonlinear"], overrides)
         physical = physical_parameters(nl_values)
-        ctx = _Context(P0=physical.P0, coeffs=_coefficients(lin_values), physical=physical,
+        ctx = _Context(P0=physical.P0, coeffs=plant_coefficients(lin_values), physical=physical,
                        # The command's delay plus the valve lag as a delay.
                        L_lagged=command_delay(nl_values) + float(nl_values["tau_v"]),
                        L_linear=float(lin_values["L"]), impulse=float(nl_values["impulse"]))

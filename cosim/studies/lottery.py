@@ -36,10 +36,11 @@ from pathlib import Path
 import numpy as np
 
 from cosim.host.engines import make_engine
-from cosim.paper.metrics import convergence_time, rmse
+from cosim.paper.metrics import convergence_time, last_switch, rmse
 from cosim.paper.scenarios import SCENARIOS
-from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, PlantCoefficients,
-                               rest_position, steady_state_per_air_mass)
+from plant_fmu.parameters import plant_coefficients
+from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, rest_position,
+                               steady_state_per_air_mass)
 
 __all__ = ["IMPULSES", "DELAYS", "METHODS", "rest_offset", "pulse_offsets", "lottery_row",
            "run_lottery", "bands", "QUIET", "summarise", "figure", "write_outputs", "FIELDS",
@@ -61,13 +62,6 @@ QUIET = 1.0
 
 class LotteryError(ValueError):
     """Bad lottery input (an empty grid, a delay the plant cannot have); one line."""
-
-
-def _coefficients(plant):
-    """The linear plant's coefficients among FMU-style parameters (defaults elsewhere)."""
-    names = PlantCoefficients.__dataclass_fields__
-    return PlantCoefficients(**{n: float(plant.get(n, getattr(DEFAULT_COEFFICIENTS, n)))
-                                for n in names})
 
 
 def pulse_offsets(G_plus, G_minus, T_plant=0.005, coeffs=DEFAULT_COEFFICIENTS):
@@ -118,17 +112,12 @@ def rest_offset(u_act, T_plant, coeffs=DEFAULT_COEFFICIENTS, x0=(0.0, 0.0, 0.0, 
             "rest": rest_position(x0, net, coeffs)}
 
 
-def _last_switch(time, u):
-    changes = np.flatnonzero(np.diff(np.asarray(u, dtype=float)) != 0)
-    return float(time[changes[-1] + 1]) if changes.size else None
-
-
 def lottery_row(data, scenario, L, impulse, method, plant, T_plant, impulse_time):
     """One run's row (see :data:`FIELDS`) from the master's arrays ``data``."""
-    coeffs = _coefficients(plant)
+    coeffs = plant_coefficients(plant)
     x0 = [float(plant.get(f"{s}0", 0.0)) for s in ("z", "dz", "p_a", "p_b")]
     rest = rest_offset(data["u_act"], T_plant, coeffs, x0)
-    last = _last_switch(data["time"], data["u_act"])
+    last = last_switch(data["time"], data["u_act"])
     settle = convergence_time(data["time"], data["z"], impulse_time)     # NaN: never
     settles = math.isfinite(settle)
     return {"scenario": scenario, "L": L, "impulse": impulse, "method": method,
