@@ -29,6 +29,7 @@ from pathlib import Path
 from cosim.paper.claims import PAPER, claim
 from cosim.paper.scenarios import SCENARIOS
 from cosim.studies.stats import conclusions, survival
+from cosim.studies.summary import disturbance_text
 from plant_fmu.parameters import PLANT_MODELS
 
 __all__ = ["claims_table", "write_report", "update_readme", "settings_of", "mixed_settings",
@@ -344,7 +345,7 @@ def _study_lines(folder, summary):
     lines = [f"### Study `{s['name']}`", "",
              f"Base scenario `{s['scenario']}`; {len(cells)} grid cells over "
              f"{', '.join(f'`{p}`' for p in s['parameters']) or 'no parameter'}; {seeds} seeds "
-             f"per cell and method; {_impulse_text(s)}; engine {s['engine']}{build}; "
+             f"per cell and method; {disturbance_text(s)}; engine {s['engine']}{build}; "
              f"{summary['runs']['total']} runs, "
              f"{summary['runs']['failed']} failed. Every cell's intervals: "
              f"[`studies/{folder}/summary.md`](studies/{folder}/summary.md).", ""]
@@ -388,18 +389,6 @@ def _study_lines(folder, summary):
                _CONCLUSION[v["settles"]], str(c["failed"])]
         lines.append("| " + " | ".join(x.replace("|", "\\|") for x in row) + " |")
     return lines + [""]
-
-
-def _impulse_text(study):
-    """How a study's summary says its impulse was chosen, in a few words."""
-    d = study.get("disturbance")
-    axis = " (and a disturbance axis)" if "disturbance" in study.get("parameters", ()) else ""
-    if not d:
-        return "the scenario's fixed impulse (a study from before the distribution)"
-    if d["distribution"] == "fixed":
-        return f"the paper's fixed impulse{axis}"
-    return (f"the impulse drawn per seed (J +-{d['impulse_spread']:.0%}, its time over one "
-            f"period){axis}")
 
 
 def _cell_labels(summary):

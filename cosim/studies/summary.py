@@ -86,7 +86,7 @@ from plant_fmu.parameters import PLANT_MODELS
 from . import figures as study_figures
 from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize, survival
 
-__all__ = ["write_summary", "summary_data", "subgrids", "markdown", "INTERVALS"]
+__all__ = ["write_summary", "summary_data", "subgrids", "markdown", "disturbance_text", "INTERVALS"]
 
 #: How each interval is computed, in words (copied into summary.json and summary.md).
 INTERVALS = {
@@ -445,18 +445,31 @@ def _disturbance(study):
     return d.as_dict() if hasattr(d, "as_dict") else d
 
 
-def _disturbance_text(s):
-    """The impulse's distribution in words, for the summary's first paragraph."""
-    d = s.get("disturbance")
+def disturbance_text(study):
+    """How a study chose its impulse, in words (summary.md and the report).
+
+    Parameters
+    ----------
+    study : dict
+        The ``"study"`` entry of a ``summary.json``.
+
+    Returns
+    -------
+    str
+        E.g. "impulse drawn per seed: J uniform within +-20% of the scenario's,
+        its time uniform over one controller period".
+    """
+    d = study.get("disturbance")
     if not d:
-        return ""
-    axis = " (and the `disturbance` axis)" if "disturbance" in s.get("parameters", ()) else ""
+        return "the scenario's fixed impulse (a study from before the distribution)"
+    axis = (" (and the `disturbance` axis)" if "disturbance" in study.get("parameters", ())
+            else "")
     if d["distribution"] == "fixed":
-        return f"the scenario's fixed impulse{axis}; "
+        return f"the scenario's fixed impulse{axis}"
     window = ("one controller period" if d.get("impulse_window") is None
               else f"{d['impulse_window']:g} s")
     return (f"impulse drawn per seed{axis}: J uniform within +-{d['impulse_spread']:.0%} of "
-            f"the scenario's, its time uniform over {window}; ")
+            f"the scenario's, its time uniform over {window}")
 
 
 def _plants_text(s):
@@ -478,7 +491,7 @@ def markdown(data):
         build += " (the nonlinear plant: its pythonfmu FMU, it has no native build)"
     lines = [f"# Study `{s['name']}`", "",
              f"Base scenario `{s['scenario']}`; methods {', '.join(s['methods'])}; "
-             f"{_plants_text(s)}{_disturbance_text(s)}"
+             f"{_plants_text(s)}{disturbance_text(s)}; "
              f"{len(data['cells'])} grid cells in {len(data['subgrids'])} sub-grid(s); "
              f"{seed_text} per cell and method; engine {s['engine']}{build}; "
              f"{data['runs']['total']} runs, {data['runs']['failed']} failed (excluded from "
