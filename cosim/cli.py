@@ -21,7 +21,7 @@ from cosim.host.engines import ENGINES, make_engine
 from cosim.host.fmi import FmuCallError, FmuFileError
 from cosim.host.fmus import FmuPair
 from cosim.paper.disturbance import DISTRIBUTIONS, Disturbance
-from cosim.paper.runner import check_output_folder, not_applicable, run_scenario, text_progress
+from cosim.paper.runner import check_output_folder, check_run, not_applicable, run_scenario, text_progress
 from cosim.paper.scenarios import SCENARIOS
 from cosim.provenance import describe_fmu
 from cosim.report import ReportError, update_readme, write_report
@@ -30,7 +30,7 @@ from cosim.studies.sweep import SweepError
 from fmu_build.catalogue import (BUILDS, PLANT_MODELS, build_folder, controller_fmu, fmu_path,
                                  has_native, plant_fmu, plant_model_of, rate_transition_fmu)
 from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
-from plant_fmu.parameters import check_valve_lag, plant_defaults
+from plant_fmu.parameters import plant_defaults
 
 __all__ = ["main", "parse_settings", "variant_folder", "UsageError", "DEFAULT_OUT"]
 
@@ -476,12 +476,8 @@ def _check_runs(names, overrides, disturbance, defaults, model):
         for case in SCENARIOS[name].cases:
             plant = {**defaults, **case.plant, **overrides.get("plant", {})}
             try:
-                if case.controller is not None:
-                    disturbance.check(plant["impulse"], plant["impulse_time"], case.schedule.T_y,
-                                      case.schedule.start_time, case.schedule.stop_time,
-                                      f"--disturbance {disturbance.distribution}")
-                if model is not None:
-                    check_valve_lag(plant, model)
+                check_run(plant, case.schedule, disturbance, model, case.controller is not None,
+                          "--disturbance")
             except ValueError as exc:
                 raise UsageError(f"{name}, case {case.key}: {exc}") from None
 

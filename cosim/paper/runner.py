@@ -27,10 +27,10 @@ from cosim.provenance import describe_fmu, git_state, package_versions
 from fmu_build.catalogue import plant_model_of
 from cosim.paper.disturbance import FIXED
 from fmu_support.threads import limit_blas_threads
-from plant_fmu.parameters import plant_defaults
+from plant_fmu.parameters import check_valve_lag, plant_defaults
 
 __all__ = ["RunRecord", "ScenarioResult", "run_scenario", "write_csv", "provenance",
-           "not_applicable", "check_output_folder", "text_progress"]
+           "not_applicable", "check_output_folder", "check_run", "text_progress"]
 
 
 @dataclass
@@ -161,6 +161,37 @@ def write_csv(path, data):
 
 def _merge(base, extra):
     return {**(base or {}), **(extra or {})}
+
+
+def check_run(plant, schedule, disturbance, model, closed_loop=True, where="disturbance"):
+    """Refuse, before a run starts, what its parameters cannot do together.
+
+    Parameters
+    ----------
+    plant : dict
+        Every plant parameter of the run, defaults included.
+    schedule : Schedule
+        Its rates and span.
+    disturbance : cosim.paper.disturbance.Disturbance
+    model : {"linear", "nonlinear"} or None
+        The plant model (None: an FMU of neither model, nothing to check).
+    closed_loop : bool
+        Whether a controller runs (an open-loop run's impulse is not judged).
+    where : str
+        What names the disturbance in the message.
+
+    Raises
+    ------
+    ValueError
+        An impulse time outside the run (the drawn window included), or a
+        valve lag longer than the transport delay that holds it.
+    """
+    if closed_loop:
+        disturbance.check(plant["impulse"], plant["impulse_time"], schedule.T_y,
+                          schedule.start_time, schedule.stop_time,
+                          f"{where} {disturbance.distribution}")
+    if model is not None:
+        check_valve_lag(plant, model)
 
 
 def check_output_folder(out, name):

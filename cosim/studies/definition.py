@@ -73,9 +73,10 @@ from pathlib import Path
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.host.engines import ENGINES
 from cosim.paper.disturbance import DISTRIBUTIONS, UNIFORM, Disturbance, DisturbanceError
+from cosim.paper.runner import check_run
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import BUILDS
-from plant_fmu.parameters import PLANT_MODELS, check_valve_lag, plant_defaults
+from plant_fmu.parameters import PLANT_MODELS
 
 __all__ = ["Study", "SubGrid", "StudyError", "METRICS", "DERIVED", "ENGINES", "BUILDS",
            "PLANT_AXIS", "DISTURBANCE_AXIS", "load_study", "study_from_dict", "short_form",
@@ -409,13 +410,10 @@ def _check_runs(study, where):
         model = study.plant_model(index)
         at = f"{where}: cell {index}" if len(study.cells) > 1 else where
         for method in study.methods:
-            schedule = study.case(method).schedule
             plant, _ = study._fixed_parameters(index, method, seed)
-            impulse, time = _impulse_of(plant, model)
             try:
-                disturbance.check(impulse, time, schedule.T_y, schedule.start_time,
-                                  schedule.stop_time, f"disturbance {disturbance.distribution}")
-                check_valve_lag({**plant_defaults(model), **plant}, model)
+                check_run({**PLANT_MODELS[model], **plant}, study.case(method).schedule,
+                          disturbance, model)
             except ValueError as exc:
                 raise StudyError(f"{at} ({method}): {exc}") from None
 
