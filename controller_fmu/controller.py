@@ -22,8 +22,12 @@ from .design import design
 from .estimator import KalmanFilter, kalman_gain
 from .interpretations import GAIN_EQ24, INIT_MEASUREMENT, INTERPRETATIONS
 from .laws import Decision, MpcProblem, conventional_decision, mpc_decision
+from .settling import Settler, settling_design
 from .variables import (COEFFICIENT_NAMES, CONVENTIONAL, DEFAULT_PARAMETERS, EXACT, GRADIENT,
                         METHODS, N_Q, check_parameters)
+
+#: The settling mode's parameters (beyond the paper).
+SETTLE_NAMES = ("settle", "settle_wait", "settle_price", "settle_pulses")
 
 __all__ = ["ControllerSettings", "MultirateController", "METHODS", "CONVENTIONAL", "GRADIENT",
            "EXACT", "on_output_grid"]
@@ -42,6 +46,8 @@ def on_output_grid(U, n_outputs):
     list of float
     """
     U = list(U)
+    if n_outputs % len(U):
+        raise ValueError(f"{len(U)} commands cannot be spread over {n_outputs} outputs")
     repeat = n_outputs // len(U)
     return [float(U[j // repeat]) for j in range(n_outputs)]
 
@@ -96,6 +102,14 @@ class ControllerSettings:
     kalman_init : int
         1 the filter starts from the prior ``x = 0`` (default), 2 from the first
         finite measurement. See :mod:`controller_fmu.interpretations`.
+    settle : bool
+        The settling mode (beyond the paper, :mod:`controller_fmu.settling`).
+    settle_wait : float
+        Quiet time of the law before the mode may act [s], > 0.
+    settle_price : float
+        Price of one pulse, a fraction in (0, 1) of the smaller pulse step squared.
+    settle_pulses : int
+        Most pulses in one plan, 1 ... 32.
     """
 
     # The defaults are the FMU parameters' (controller_fmu.variables, the one table).
@@ -118,6 +132,10 @@ class ControllerSettings:
     step4_range: int = _D["step4_range"]
     kalman_gain: int = _D["kalman_gain"]
     kalman_init: int = _D["kalman_init"]
+    settle: bool = _D["settle"]
+    settle_wait: float = _D["settle_wait"]
+    settle_price: float = _D["settle_price"]
+    settle_pulses: int = _D["settle_pulses"]
 
     def with_values(self, **changes):
         """A copy with some fields changed."""
@@ -136,7 +154,8 @@ class ControllerSettings:
         """
         values = {name: getattr(self, name) for name in
                   ("method", "T_y", "T_u", "L", "extra_delay", "R", "G_plus", "G_minus",
-                   "dV_threshold", "kalman", "continuous_actuator", *INTERPRETATIONS)}
+                   "dV_threshold", "kalman", "continuous_actuator", *INTERPRETATIONS,
+                   *SETTLE_NAMES)}
         values.update({f"q[{j}]": v for j, v in enumerate(self.q[:N_Q], start=1)})
         values.update({name: getattr(self.coeffs, name) for name in COEFFICIENT_NAMES})
         values.update({f"R_e[{j}]": v for j, v in enumerate(self.R_e, start=1)})
@@ -173,6 +192,9 @@ class ControllerSettings:
             delay_steps(self.L, self.T_u)
         except ValueError as exc:
             raise ValueError(f"L: {exc} (T_u)") from None
+        if self.settle and self.continuous_actuator:
+            raise ValueError("settle = true has no meaning with continuous_actuator = true: the "
+                             "settling mode fires pulses of the three-valued valve")
         d_total = round((self.L + self.extra_delay) / self.T_u)
         if 4 + d_total > N_Q:
             raise ValueError(f"(L + extra_delay) / T_u = {d_total} delay states, but q has "
@@ -212,6 +234,14 @@ class MultirateController:
             self.kalman_gain, _, _ = kalman_gain(D.A, np.diag(s.R_v), np.diag(s.R_e), steps)
             self.filter = KalmanFilter(D.A, D.B, self.kalman_gain,
                                        None if s.kalman_init == INIT_MEASUREMENT else np.zeros(4))
+        # Pulse slots of the outputs: the settling mode's pulse is T_y / slots.
+        self.slots = s.n_max or self.n
+        self.settling_design = settling_design(
+            s.coeffs, s.T_u, s.T_y, D.d, s.G_plus, s.G_minus, s.settle_wait, s.settle_price,
+            s.settle_pulses, self.slots)
+        self.settler = Settler(self.settling_design) if s.settle else None
+        self.rest = 0.0
+        self.output = [0.0] * self.slots
         # Commands on the T_u grid, newest last: the d delay states plus the n
         # inputs that acted in the last period (for the filter's prediction).
         self.commands = deque([0.0] * (D.d + self.n), maxlen=D.d + self.n)
@@ -250,12 +280,35 @@ class MultirateController:
                 self.estimate = estimate
         elif self.measurement_ok:
             self.estimate = y.copy()
+        x_tilde = self.augmented_state(self.estimate)
         if not self.measurement_ok:
-            x_tilde = self.augmented_state(self.estimate)
             decision = Decision(U=np.zeros(self.n), U_opt=np.zeros(self.n), J=0.0,
                                 V=float(x_tilde @ self.design.P @ x_tilde), dV=0.0, branch=False)
         else:
-            decision = self._law(self.augmented_state(self.estimate))
+            decision = self._law(x_tilde)
+        # The rest from the measurement itself, not the estimate: the air content is
+        # constant between commands whatever the disturbance, so the raw predictions
+        # are unbiased with independent errors, where the filter's estimate of it lags
+        # a disturbance by seconds (docs/settling.md).
+        g = self.settling_design.gain
+        rest = (float(g @ self.augmented_state(y)) if self.measurement_ok
+                else float(g @ x_tilde))
+        pulses = None
+        if self.settler is None:
+            self.rest = rest
+        else:
+            s = self.settings
+            pulses = self.settler.decide(decision.U.tolist(), rest if self.measurement_ok
+                                         else None, s.G_plus, s.G_minus)
+            if pulses is not None:
+                # The history holds one command per T_u: the pulses' mean flow over it
+                # (the same air; for n = slots, the pulses themselves).
+                r = self.slots // self.n
+                decision = decision._replace(U=np.array(
+                    [sum(pulses[k * r:(k + 1) * r]) / r for k in range(self.n)]))
+            self.rest = rest if math.isnan(self.settler.rest) else self.settler.rest
+        self.output = (pulses if self.settler is not None and pulses is not None
+                       else on_output_grid(decision.U, self.slots))
         self.commands.extend(decision.U)
         self.last = decision
         return decision

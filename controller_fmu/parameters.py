@@ -64,4 +64,6 @@ def settings_from_parameters(params=None, n_max=None):
         continuous_actuator=bool(v["continuous_actuator"]), coeffs=coeffs,
         R_e=tuple(float(v[f"R_e[{j}]"]) for j in range(1, 5)),
         R_v=tuple(float(v[f"R_v[{j}]"]) for j in range(1, 5)), n_max=n_max,
+        settle=bool(v["settle"]), settle_wait=float(v["settle_wait"]),
+        settle_price=float(v["settle_price"]), settle_pulses=_integer(v["settle_pulses"]),
         **{name: _integer(v[name]) for name in INTERPRETATIONS})

@@ -126,11 +126,17 @@ class MultirateMPCController(GuardedSlave):
                 "filter": None if c.filter is None else c.filter.x.tolist(),
                 "decision": {"U": d.U.tolist(), "U_opt": d.U_opt.tolist(), "J": d.J, "V": d.V,
                              "dV": d.dV, "branch": d.branch, "iterations": d.iterations},
-                "measurement_ok": c.measurement_ok, "substep": self.substep}
+                "measurement_ok": c.measurement_ok, "substep": self.substep,
+                "output": list(c.output), "rest": c.rest,
+                "settler": None if c.settler is None else {
+                    "quiet": c.settler.quiet, "count": c.settler.count, "mean": c.settler.mean,
+                    "m2": c.settler.m2, "pending": list(c.settler.pending),
+                    "acting": c.settler.acting}}
 
     def check_core_state(self, state):
         c = self.controller
-        for key in ("commands", "estimate", "filter", "decision", "measurement_ok", "substep"):
+        for key in ("commands", "estimate", "filter", "decision", "measurement_ok", "substep",
+                    "output", "rest", "settler"):
             if key not in state:
                 raise FmuUsageError(f"fmi2SetFMUstate: the controller state lacks {key}")
         check_state_value(state["commands"], "finites", "core.commands", len(c.commands))
@@ -176,6 +182,34 @@ class MultirateMPCController(GuardedSlave):
         check_state_value(d["iterations"], "int", "core.decision.iterations")
         check_state_value(state["measurement_ok"], "bool", "core.measurement_ok")
         check_state_value(state["substep"], "int", "core.substep")
+        check_state_value(state["output"], "finites", "core.output", c.slots)
+        if any(abs(u) > u_max for u in state["output"]):
+            raise FmuUsageError("fmi2SetFMUstate: core.output holds a command beyond the valve "
+                                "flows G_minus ... G_plus")
+        check_state_value(state["rest"], "finite", "core.rest")
+        self._check_settler(state["settler"])
+
+    def _check_settler(self, settler):
+        c = self.controller
+        if c.settler is None:
+            if settler is not None:
+                raise FmuUsageError("fmi2SetFMUstate: core.settler must be None (settle is off)")
+            return
+        if not isinstance(settler, dict):
+            raise FmuUsageError(f"fmi2SetFMUstate: core.settler = {settler!r} is not a dict")
+        for key, kind in (("quiet", "int"), ("count", "int"), ("mean", "finite"),
+                          ("m2", "finite"), ("acting", "bool")):
+            if key not in settler:
+                raise FmuUsageError(f"fmi2SetFMUstate: core.settler lacks {key}")
+            check_state_value(settler[key], kind, f"core.settler.{key}")
+        if settler["quiet"] < 0 or not 0 <= settler["count"] <= settler["quiet"] or settler["m2"] < 0:
+            raise FmuUsageError("fmi2SetFMUstate: core.settler's counts are not ones the "
+                                "settling mode can produce")
+        pending = settler.get("pending")
+        if (not isinstance(pending, list) or len(pending) > c.settings.settle_pulses
+                or any(p not in (1, -1) or isinstance(p, bool) for p in pending)):
+            raise FmuUsageError(f"fmi2SetFMUstate: core.settler.pending = {pending!r} is not a "
+                                f"list of at most {c.settings.settle_pulses} pulses +1 / -1")
 
     def restore_core_state(self, state):
         c = self.controller
@@ -189,17 +223,24 @@ class MultirateMPCController(GuardedSlave):
                           dV=d["dV"], branch=d["branch"], iterations=d["iterations"])
         c.measurement_ok = bool(state["measurement_ok"])
         self.substep = int(state["substep"])
+        c.output = [float(u) for u in state["output"]]
+        c.rest = float(state["rest"])
+        if c.settler is not None:
+            t = state["settler"]
+            c.settler.quiet, c.settler.count = int(t["quiet"]), int(t["count"])
+            c.settler.mean, c.settler.m2 = float(t["mean"]), float(t["m2"])
+            c.settler.pending, c.settler.acting = [int(p) for p in t["pending"]], bool(t["acting"])
 
     def _publish(self):
         c, v = self.controller, self._v
         d = c.last
-        U = d.U.tolist()
+        U = on_output_grid(c.output, N_BUILT)
         # The command over the step that starts now: U sampled at T_step resolution.
         phase = self.substep % self.steps_per_period
-        current = U[phase * c.n // self.steps_per_period]
-        values = (on_output_grid(U, N_BUILT)
-                  + [current, d.J, d.V, d.dV, d.branch, d.iterations, c.measurement_ok]
-                  + c.estimate.tolist())
+        current = U[phase * N_BUILT // self.steps_per_period]
+        values = (U + [current, d.J, d.V, d.dV, d.branch, d.iterations, c.measurement_ok]
+                  + c.estimate.tolist()
+                  + [c.settler is not None and c.settler.acting, c.rest])
         for vr, value in zip(_VR_OUT, values):
             v[vr] = value
 
@@ -210,4 +251,4 @@ _MEAS_LIMITS = [MEAS_BOUND[name] for name, _, _ in MEASURED]
 _VR_REAL_OUT = MultirateMPCController._REAL_OUTPUTS
 _VR_OUT = ([_VR[f"U[{j}]"] for j in range(1, N_BUILT + 1)]
            + [_VR[n] for n in ("u", "J", "V", "dV", "branch", "iterations", "measurement_ok")]
-           + [_VR[f"{name}_hat"] for name, _, _ in MEASURED])
+           + [_VR[f"{name}_hat"] for name, _, _ in MEASURED] + [_VR["settling"], _VR["z_rest"]])

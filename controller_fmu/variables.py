@@ -12,8 +12,8 @@ words. Plain data: nothing here imports pythonfmu.
 from __future__ import annotations
 
 from fmu_support.variables import (Variable, check_finite, check_negative, check_nonnegative,
-                                   check_positive, check_values, one_of, real_input, real_output,
-                                   real_parameter)
+                                   check_positive, check_values, in_range, one_of, real_input,
+                                   real_output, real_parameter)
 from table_model.model import (DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, TRANSPORT_DELAY,
                                VALVE_FLOW_MINUS, VALVE_FLOW_PLUS)
 
@@ -21,6 +21,7 @@ from .build_options import N_BUILT
 from .design import RESIDUAL_TOLERANCE, paper_weights
 from .estimator import R_V_PAPER
 from .interpretations import INTERPRETATIONS
+from .settling import Z_CONFIDENCE
 
 __all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "CONVENTIONAL",
            "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES", "MEASURED", "MEAS_BOUND",
@@ -132,6 +133,27 @@ VARIABLES = (
                      f"Process noise variance of {MEASURED[j - 1][0]} per T_u step (Eq. 26)",
                      check=check_nonnegative, bound=1e15)
       for j, unit in zip(range(1, 5), ("m2", "m2/s2", "Pa2", "Pa2"))),
+    # The settling mode (beyond the paper, controller_fmu/settling.py, docs/settling.md);
+    # appended last so that no value reference of the paper's interface moves.
+    Variable("settle", "Boolean", "parameter", "fixed",
+             "Settling mode (beyond the paper; default off): once the law has been quiet for "
+             "settle_wait, fire the G+/G- pulse combination that brings the predicted rest "
+             "position closest to zero (not with continuous_actuator)", start=False),
+    real_parameter("settle_wait", 0.2, "s", "Settling mode: quiet time of the law before the "
+                   "mode may act; the rest predictions since the last command are averaged",
+                   check=in_range(0.0, 10.0, lo_open=True), bound=10.0),
+    real_parameter("settle_price", 0.1, "1", "Settling mode: price of one pulse as a fraction of "
+                   "the square of the smaller pulse's rest step (a single pulse is fired once the "
+                   "rest is more than (1 + settle_price) / 2 of a step from zero)",
+                   check=in_range(0.0, 1.0, lo_open=True, hi_open=True)),
+    Variable("settle_pulses", "Integer", "parameter", "fixed",
+             "Settling mode: most pulses of T_u in one plan (G+ and G- pulses; pairs place the "
+             "rest on a finer lattice)", start=4, check=in_range(1, 32, text="must be in 1 ... 32")),
+    Variable("settling", "Boolean", "output", "discrete",
+             "Whether the last decision's commands are the settling mode's pulses"),
+    _discrete("z_rest", "m", "Predicted rest position of the table with the valves closed, from "
+              "the estimate and the commands in the delay line (averaged over the quiet time "
+              "when settle is on)"),
 )
 
 #: The parameters of :data:`VARIABLES`, by name.
@@ -142,6 +164,7 @@ DEFAULT_PARAMETERS = {name: v.start for name, v in PARAMETERS.items()}
 #: Facts of the core that the native build needs, generated into its config.h
 #: (``FMU_CONST_<NAME>``): constants, and texts indexed by a parameter's value.
 NATIVE_CONSTANTS = {"N_Q": N_Q, "RESIDUAL_TOLERANCE": RESIDUAL_TOLERANCE,
+                    "SETTLE_Z": Z_CONFIDENCE,
                     "METHOD_TEXT": ["", *METHODS.values()]}
 
 

@@ -117,7 +117,8 @@ CATALOGUE = {fmu.model: fmu for fmu in (
         # model.c compiles the numerics in (one translation unit); the rest ships as sources
         native=NativeSources("controller_fmu/native",
                              ("model.c", "linalg.h", "linalg.c", "design.h", "design.c",
-                              "laws.h", "laws.c", "estimator.h", "estimator.c"), _DENSE)),
+                              "laws.h", "laws.c", "estimator.h", "estimator.c", "settling.h",
+                              "settling.c"), _DENSE)),
     Fmu("RateTransition", "rate_transition", "rate_transition_fmu.slave",
         ("fmu_support", "table_model", "rate_transition_fmu"), "rate_transition_fmu/README.md",
         requires=(), options_module="rate_transition_fmu/build_options.py",

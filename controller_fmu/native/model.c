@@ -37,6 +37,7 @@
 #include "design.c"
 #include "laws.c"
 #include "estimator.c"
+#include "settling.c"
 
 #ifndef FMU_OPTION_N_BUILT
 #error "config.h must define FMU_OPTION_N_BUILT (controller_fmu/build_options.py)"
@@ -62,16 +63,20 @@ static const char *method_text(int method)
 struct ModelData {
     int ready;                      /* model_setup succeeded */
     /* settings fixed at setup */
-    int method, n, d, kalman, continuous, step4_range, kalman_init;
+    int method, n, d, kalman, continuous, step4_range, kalman_init, settle;
     double G_plus, G_minus;
     double step_size;               /* T_step, or T_y */
     int steps_per_period;           /* T_y / step_size */
     CtlDesign D;
+    CtlSettleDesign S;              /* the settling mode's (also when it is off: z_rest) */
     /* dynamic state */
     double commands[HIST_MAX];      /* u[k'-d-n] .. u[k'-1], oldest first (d + n entries) */
     double estimate[4];
     double filter_x[4];             /* all NaN: no prior yet (kalman_init = 2) */
     CtlDecision last;
+    double output[N_BUILT];         /* U[1..N_BUILT]: the decision, or the mode's pulses */
+    double rest;                    /* z_rest [m] */
+    CtlSettler settler;
     int measurement_ok;
     int phase;                      /* substep % steps_per_period of the last step */
     long long substep;              /* communication steps since the start */
@@ -149,6 +154,11 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
         snprintf(why, size, "T_y / T_u = %ld must divide the built n = %d", n, N_BUILT);
         return 1;
     }
+    if (v[VR_settle] != 0.0 && v[VR_continuous_actuator] != 0.0) {
+        snprintf(why, size, "settle = true has no meaning with continuous_actuator = true: the "
+                 "settling mode fires pulses of the three-valued valve");
+        return 1;
+    }
     if (method == CONVENTIONAL && n != 1) {
         snprintf(why, size, "the conventional law (method 1) is single rate: T_u = %s s must "
                  "equal T_y = %s s", b, a);
@@ -198,6 +208,9 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
     m->G_minus = v[VR_G_minus];
     m->step_size = h;
     m->steps_per_period = (int)per_period;
+    m->settle = v[VR_settle] != 0.0;
+    ctl_settle_design(&in.coeffs, T_u, T_y, in.d, m->G_plus, m->G_minus, v[VR_settle_wait],
+                      v[VR_settle_price], (int)v[VR_settle_pulses], N_BUILT, &m->S);
     for (int i = 0; i < 4; i++)
         m->filter_x[i] = (m->kalman && m->kalman_init == 2) ? NAN : 0.0;
     m->ready = 1;
@@ -249,11 +262,9 @@ int model_setup(FmuInstance *fmu, ModelData *m, const double *v, double start_ti
 void model_calculate_outputs(FmuInstance *fmu, ModelData *m, double *v)
 {
     (void)fmu;
-    int n = m->n > 0 ? m->n : 1;
-    int repeat = N_BUILT / n;
-    for (int j = 0; j < N_BUILT; j++) v[VR_U_1_ + j] = m->last.U[j / repeat];
+    for (int j = 0; j < N_BUILT; j++) v[VR_U_1_ + j] = m->output[j];
     int spp = m->steps_per_period > 0 ? m->steps_per_period : 1;
-    v[VR_u] = m->last.U[m->phase * n / spp];
+    v[VR_u] = m->output[m->phase * N_BUILT / spp];
     v[VR_J] = m->last.J;
     v[VR_V] = m->last.V;
     v[VR_dV] = m->last.dV;
@@ -264,6 +275,8 @@ void model_calculate_outputs(FmuInstance *fmu, ModelData *m, double *v)
     v[VR_dz_hat] = m->estimate[1];
     v[VR_p_a_hat] = m->estimate[2];
     v[VR_p_b_hat] = m->estimate[3];
+    v[VR_settling] = m->settler.acting ? 1.0 : 0.0;
+    v[VR_z_rest] = m->rest;
 }
 
 /* MultirateController.decide */
@@ -293,6 +306,25 @@ static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
         ctl_mpc_decision(&m->D, x, search, m->G_plus, m->G_minus, dV_threshold, m->step4_range,
                          &dec);
     }
+    /* the rest from the measurement itself (controller.py says why), else the estimate */
+    double rest = 0.0;
+    for (int i = 0; i < 4; i++) rest += m->S.gain[i] * (ok ? y[i] : m->estimate[i]);
+    for (int i = 0; i < d; i++) rest += m->S.gain[4 + i] * x[4 + i];
+    int r = N_BUILT / n;
+    double pulses[N_BUILT];
+    if (m->settle && ctl_settle_decide(&m->S, &m->settler, dec.U, n, ok, rest, m->G_plus,
+                                       m->G_minus, pulses)) {
+        /* one history command per T_u: the pulses' mean flow over it */
+        for (int k = 0; k < n; k++) {
+            double sum = 0.0;
+            for (int j = 0; j < r; j++) sum += pulses[k * r + j];
+            dec.U[k] = sum / r;
+        }
+        memcpy(m->output, pulses, sizeof m->output);
+    } else {
+        for (int j = 0; j < N_BUILT; j++) m->output[j] = dec.U[j / r];
+    }
+    m->rest = (m->settle && m->settler.count > 0) ? m->settler.mean : rest;
     memmove(m->commands, m->commands + n, (size_t)d * sizeof *m->commands);
     memcpy(m->commands + d, dec.U, (size_t)n * sizeof *m->commands);
     m->last = dec;
@@ -409,11 +441,32 @@ int model_check_data(ModelData *m, const double *v, int core_ready, char *why, s
         return check_fail(why, why_size, "measurement_ok");
     if (m->substep < 0 || m->phase < 0 || m->phase >= fresh.steps_per_period)
         return check_fail(why, why_size, "step counter");
+    double u_max = fresh.G_plus > -fresh.G_minus ? fresh.G_plus : -fresh.G_minus;
+    for (int j = 0; j < N_BUILT; j++)
+        if (!isfinite(m->output[j]) || fabs(m->output[j]) > u_max)
+            return check_fail(why, why_size, "outputs U");
+    if (!isfinite(m->rest)) return check_fail(why, why_size, "z_rest");
+    const CtlSettler *t = &m->settler;
+    if (t->quiet < 0 || t->count < 0 || t->count > t->quiet || !isfinite(t->mean)
+        || !isfinite(t->m2) || t->m2 < 0.0 || (t->acting != 0 && t->acting != 1)
+        || t->n_pending < 0 || t->n_pending > fresh.S.max_pulses)
+        return check_fail(why, why_size, "settling mode");
+    for (int k = 0; k < CTL_SETTLE_MAX_PULSES; k++)
+        if (k < t->n_pending ? (t->pending[k] != 1 && t->pending[k] != -1) : t->pending[k] != 0)
+            return check_fail(why, why_size, "settling mode");
+    if (!fresh.settle) {
+        CtlSettler off;
+        memset(&off, 0, sizeof off);
+        if (memcmp(t, &off, sizeof off) != 0) return check_fail(why, why_size, "settling mode");
+    }
     /* take the recomputed design and settings, keep the dynamic state */
     memcpy(fresh.commands, m->commands, sizeof fresh.commands);
     memcpy(fresh.estimate, m->estimate, sizeof fresh.estimate);
     memcpy(fresh.filter_x, m->filter_x, sizeof fresh.filter_x);
     fresh.last = m->last;
+    memcpy(fresh.output, m->output, sizeof fresh.output);
+    fresh.rest = m->rest;
+    fresh.settler = m->settler;
     fresh.measurement_ok = m->measurement_ok;
     fresh.phase = m->phase;
     fresh.substep = m->substep;

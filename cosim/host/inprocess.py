@@ -58,7 +58,8 @@ class CoreController:
         self._decision = self.controller.decide(self._y)
 
     def commands(self):
-        return on_output_grid(self._decision.U, self.n_outputs)
+        # The controller's output slots (its pulses), on the loop's n_outputs.
+        return on_output_grid(self.controller.output, self.n_outputs)
 
     def diagnostics(self):
         d, c = self._decision, self.controller

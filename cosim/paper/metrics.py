@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 __all__ = ["rmse", "convergence_time", "peak", "final_value", "estimation_variance_ratio",
-           "last_switch", "switches", "CONVERGENCE_BAND", "RMSE_WINDOW"]
+           "last_switch", "switches", "switches_after", "CONVERGENCE_BAND", "RMSE_WINDOW"]
 
 #: |z| below this for good counts as converged [m] (Sec. 6.3).
 CONVERGENCE_BAND = 1e-4
@@ -154,3 +154,29 @@ def switches(data):
     """
     u = np.asarray(data["u"][:-1])
     return int(np.count_nonzero(np.diff(u)))
+
+
+def switches_after(time, u, after):
+    """Valve switchings from ``after`` on: changes of ``u`` at samples later than ``after``.
+
+    The settled valve's count: a law (or the settling mode) that has settled
+    gives 0; a limit cycle keeps counting.
+
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s].
+    u : array_like
+        The input held from each sample [kg/s] (a NaN at the last sample is ignored).
+    after : float
+        Start of the count [s].
+
+    Returns
+    -------
+    int
+    """
+    time, u = _signal(time, u, "u")
+    if np.isnan(u[-1]):
+        time, u = time[:-1], u[:-1]
+    changed = np.nonzero(np.diff(u))[0] + 1
+    return int(np.count_nonzero(time[changed] > after + _TIME_TOLERANCE))
