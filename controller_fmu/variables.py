@@ -145,7 +145,7 @@ VARIABLES = (
     real_parameter("settle_price", 0.1, "1", "Settling mode: price of one pulse as a fraction of "
                    "the square of the smaller pulse's rest step (a single pulse is fired once the "
                    "rest is more than (1 + settle_price) / 2 of a step from zero)",
-                   check=in_range(0.0, 1.0, lo_open=True, hi_open=True)),
+                   check=in_range(0.0, 1.0, lo_open=True, hi_open=True), bound=1.0),
     Variable("settle_pulses", "Integer", "parameter", "fixed",
              "Settling mode: most pulses of T_u in one plan (G+ and G- pulses; pairs place the "
              "rest on a finer lattice)", start=4, check=in_range(1, 32, text="must be in 1 ... 32")),

@@ -4,6 +4,9 @@ Usage: python scripts/bench_controller.py [--decisions N]
 
 The states are taken from a closed-loop impulse response (so the searches see
 realistic inputs); each decision is timed alone and the median is reported.
+Then the settling mode's cost: each law with and without it, side by side in
+this run, on the same measurements and on a table at rest 40 um off zero (the
+law quiet, so the mode predicts and plans at every decision: its worst case).
 """
 
 import argparse
@@ -54,6 +57,18 @@ def main(argv=None):
     for name, settings in cases:
         t = median_decision_time(settings, ys)
         print(f"{name:<38} {t * 1e6:>17.1f} us {t / BUDGET:>14.2%}")
+    # A table at rest 40 um off zero (air for it in spring and tank), noise of Eq. 25.
+    rest = np.array([40e-6, 0.0, 0.0, 0.0])
+    rest[2] = rest[3] = 40e-6 * ControllerSettings().coeffs.k_m / ControllerSettings().coeffs.Ae_m
+    noise = np.sqrt(np.array(ControllerSettings().R_e))
+    at_rest = rest + np.random.default_rng(1).standard_normal((args.decisions, 4)) * noise * 0.01
+    print(f"\n{'settling mode (settle_pulses = 4)':<38} {'off':>9} {'on':>9} {'on / off':>9}")
+    for name, settings in cases[:4]:
+        for where, inputs in (("impulse response", ys), ("at rest, planning", at_rest)):
+            off = median_decision_time(settings, inputs)
+            on = median_decision_time(settings.with_values(settle=True), inputs)
+            print(f"{name + ', ' + where:<52} {off * 1e6:>6.1f} us {on * 1e6:>6.1f} us "
+                  f"{on / off:>8.2f}")
 
 
 if __name__ == "__main__":

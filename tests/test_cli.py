@@ -469,3 +469,18 @@ def test_export_plant_nonlinear_writes_its_own_folder(built, env, tmp_path):
     assert packed == nonlinear
     assert (folder / "osp" / f"{NONLINEAR}.fmu").read_bytes() == nonlinear
     assert f"{NONLINEAR}.fmu" in (folder / "osp" / "OspSystemStructure.xml").read_text()
+
+
+@pytest.mark.parametrize("settings, words", [
+    (["controller.settle_wait=-1"], ["settle_wait = -1.0 s must be in (0, 10]"]),
+    (["controller.settle=true", "controller.continuous_actuator=true"],
+     ["settle = true has no meaning with continuous_actuator = true"]),
+])
+def test_a_bad_settling_setting_is_one_line_before_any_run(env, tmp_path, settings, words):
+    args = ["run", "impulse", "--engine", "inprocess", "--out", str(tmp_path / "o")]
+    for setting in settings:
+        args += ["--set", setting]
+    proc = cosim(args, env, tmp_path)
+    assert proc.returncode != 0
+    assert_one_line_error(proc, *words)
+    assert not (tmp_path / "o" / "impulse").exists()

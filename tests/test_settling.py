@@ -204,7 +204,7 @@ def test_the_fmus_refuse_the_mode_with_a_continuous_actuator(fmus, native_fmus, 
             inst.free()
         inst = FmuInstance(f, "c")
         try:
-            with pytest.raises(FmuCallError, match=r"settle_price = 1.5 must be in \(0, 1\)"):
-                inst.instantiate(parameters={"settle_price": 1.5})
+            with pytest.raises(FmuCallError, match=r"settle_price = 1.0 must be in \(0, 1\)"):
+                inst.instantiate(parameters={"settle_price": 1.0})
         finally:
             inst.free()
