@@ -109,7 +109,7 @@ class ControllerSettings:
     settle_price : float
         Price of one pulse, a fraction in (0, 1) of the smaller pulse step squared.
     settle_pulses : int
-        Most pulses in one plan, 1 ... 32.
+        Most pulses in one plan, 1 ... 64.
     """
 
     # The defaults are the FMU parameters' (controller_fmu.variables, the one table).
@@ -237,11 +237,13 @@ class MultirateController:
         # Pulse slots of the outputs: the settling mode's pulse is T_y / slots.
         self.slots = s.n_max or self.n
         self.settling_design = settling_design(
-            s.coeffs, s.T_u, s.T_y, D.d, s.G_plus, s.G_minus, s.settle_wait, s.settle_price,
-            s.settle_pulses, self.slots)
+            s.coeffs, s.T_u, s.T_y, D.d, D.Am, s.R_e, s.G_plus, s.G_minus, s.settle_wait,
+            s.settle_price, s.settle_pulses, self.slots)
         self.settler = Settler(self.settling_design) if s.settle else None
         self.rest = 0.0
         self.output = [0.0] * self.slots
+        # The model's response of x~ to the settling mode's pulses (zero without the mode).
+        self.feedforward = np.zeros(4 + D.d)
         # Commands on the T_u grid, newest last: the d delay states plus the n
         # inputs that acted in the last period (for the filter's prediction).
         self.commands = deque([0.0] * (D.d + self.n), maxlen=D.d + self.n)
@@ -281,34 +283,41 @@ class MultirateController:
         elif self.measurement_ok:
             self.estimate = y.copy()
         x_tilde = self.augmented_state(self.estimate)
+        # The law regulates what the settling mode's pulses did not cause: by linearity,
+        # the state minus the model's response to them (zero without the mode). The
+        # pulses are the mode's plan, not a disturbance to answer (docs/settling.md).
+        x_law = x_tilde - self.feedforward
         if not self.measurement_ok:
             decision = Decision(U=np.zeros(self.n), U_opt=np.zeros(self.n), J=0.0,
-                                V=float(x_tilde @ self.design.P @ x_tilde), dV=0.0, branch=False)
+                                V=float(x_law @ self.design.P @ x_law), dV=0.0, branch=False)
         else:
-            decision = self._law(x_tilde)
-        # The rest from the measurement itself, not the estimate: the air content is
-        # constant between commands whatever the disturbance, so the raw predictions
-        # are unbiased with independent errors, where the filter's estimate of it lags
-        # a disturbance by seconds (docs/settling.md).
+            decision = self._law(x_law)
+        # Without the mode, z_rest is the rest predicted from this measurement (else the
+        # estimate); the mode estimates it over the window since the last command.
         g = self.settling_design.gain
         rest = (float(g @ self.augmented_state(y)) if self.measurement_ok
                 else float(g @ x_tilde))
         pulses = None
-        if self.settler is None:
-            self.rest = rest
-        else:
+        if self.settler is not None:
             s = self.settings
-            pulses = self.settler.decide(decision.U.tolist(), rest if self.measurement_ok
-                                         else None, s.G_plus, s.G_minus)
+            delay = list(self.commands)[-self.design.d:]
+            pulses = self.settler.decide(decision.U.tolist(), y if self.measurement_ok else None,
+                                         delay, s.G_plus, s.G_minus)
             if pulses is not None:
                 # The history holds one command per T_u: the pulses' mean flow over it
                 # (the same air; for n = slots, the pulses themselves).
                 r = self.slots // self.n
                 decision = decision._replace(U=np.array(
                     [sum(pulses[k * r:(k + 1) * r]) / r for k in range(self.n)]))
-            self.rest = rest if math.isnan(self.settler.rest) else self.settler.rest
-        self.output = (pulses if self.settler is not None and pulses is not None
-                       else on_output_grid(decision.U, self.slots))
+            window = self.settler.rest
+            rest = rest if math.isnan(window) else window
+            # The law acting (a disturbance): from now on it regulates the whole state.
+            ff = (np.zeros_like(self.feedforward) if pulses is None and decision.U.any()
+                  else self.feedforward)
+            mode = decision.U if pulses is not None else np.zeros(self.n)
+            self.feedforward = self.design.Am @ ff + self.design.Bm @ mode
+        self.rest = rest
+        self.output = pulses if pulses is not None else on_output_grid(decision.U, self.slots)
         self.commands.extend(decision.U)
         self.last = decision
         return decision

@@ -6,33 +6,40 @@ almost nothing (it assumes a continuous input would remove it later), and the
 conventional law's quantizer has a dead band of its own. The valve can do much
 better, because the table's air content is an integrator: with the valves
 closed the table comes to rest at a position fixed by the air it holds, and
-each pulse of ``T_u`` moves that rest position by a known step.
+each pulse moves that rest position by a known step.
 
 The mode is a supervisor on top of any law (conventional, gradient or exact
 MPC, with or without the Kalman filter), active only while the law is quiet:
 
-1. The rest position ``r = rest_gain @ x~`` (:func:`rest_gain`) is predicted
-   from each estimate and the commands still in the delay line: exact for the
-   design model, whose other modes all decay.
-2. After the law has commanded nothing for ``settle_wait``, the predictions
-   since the last command are averaged; the variance of that mean follows
-   from the controller's own noise model (:func:`mean_variance`: the Kalman
-   filter's error covariance and its correlation over the window, or the
-   measurement noise ``R_e`` without a filter).
-3. The planner (:func:`plan_pulses`) chooses the pulse combination, ``i`` G+
-   and ``j`` G- pulses of ``T_u`` with ``i + j <= settle_pulses``, that
-   minimises the worst case over the confidence interval ``r in [r_mean -
-   z sigma, r_mean + z sigma]`` of the rest offset's square, plus a price per
-   pulse::
+1. The rest position is ``r = rest_gain @ x~`` (:func:`rest_gain`): constant
+   while the valves stay closed, whatever the ball does. Over the *window*
+   since the last command the mode estimates the state at the window's start,
+   ``x_0``, by weighted least squares from every measurement of the window and
+   the design model's free response (:class:`RestEstimator`: the commands still
+   in the delay line are known), and ``r`` from it. The weights are the
+   controller's measurement noise ``R_e``; the standard error of ``r`` is the
+   least squares' own, scaled by the window's residuals (so it also grows when
+   the model does not fit). Once the table has come to rest the estimate is,
+   in effect, the mean of the measured positions.
+2. After the law has commanded nothing for ``settle_wait``, the planner
+   (:func:`plan_pulses`) chooses the pulse combination, ``i`` G+ and ``j`` G-
+   pulses of ``T_y / N`` with ``i + j <= settle_pulses``, that minimises the
+   worst case over the confidence interval ``[r - z sigma, r + z sigma]`` of
+   the square of the rest offset, plus a price per pulse::
 
-       c(s) = (r_mean + s)^2 + 2 z sigma |s| + price (i + j),   s = i s+ + j s-
+       c(s) = (r + s)^2 + 2 z sigma |s| + price (i + j),   s = i s+ + j s-
 
-   ``c(0) = r_mean^2``: doing nothing wins unless the plan pays for itself even
-   if the estimate is ``z`` standard errors off. The price is
-   ``settle_price * min(s+, |s-|)^2``: for a single pulse the mode acts once
-   ``|r| > (1 + settle_price) / 2`` of a pulse step (with no uncertainty).
-4. The plan's pulses go out (up to ``n`` per period, G+ and G- alternating),
-   the law keeping priority: a nonzero decision of the law cancels the plan.
+   ``c(0) = r^2``: doing nothing wins unless the plan pays for itself even if
+   the estimate is ``z`` standard errors off. The price is ``settle_price *
+   min(s+, |s-|)^2``: a single pulse is fired once ``|r| > (1 + settle_price)
+   / 2`` of a pulse step (with no uncertainty); pairs of G+ and G- pulses,
+   whose steps differ by ``s+ + s-``, place the rest on a finer lattice.
+3. The plan's pulses go out (up to ``N`` per period; :func:`pulse_sequence`
+   orders them so that its pairs do not ring the table), the law keeping
+   priority: a nonzero decision of the law cancels the plan. The law itself
+   regulates the deviation from the model's response to the mode's pulses (the
+   controller's ``feedforward``), so that it does not answer them as if they
+   were a disturbance. Each command starts a new window.
 
 Each action lowers ``r^2`` by more than the price, so with an exact estimate
 the mode acts finitely often and the valves then stay closed: no limit cycle.
@@ -41,13 +48,14 @@ The derivation and the measured alternatives are in ``docs/settling.md``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from table_model.model import conserved_air_weights, steady_state_per_air_mass
 
-__all__ = ["Z_CONFIDENCE", "SettlingDesign", "Settler", "rest_gain", "settling_design",
-           "plan_pulses", "pulse_sequence", "plan_cost"]
+__all__ = ["Z_CONFIDENCE", "SettlingDesign", "Settler", "RestEstimator", "rest_gain",
+           "settling_design", "plan_pulses", "pulse_sequence", "plan_cost"]
 
 #: Standard errors by which the plan must pay for itself (two-sided ~95 %).
 Z_CONFIDENCE = 2.0
@@ -92,7 +100,7 @@ def plan_pulses(r, sigma, shift_plus, shift_minus, price, max_pulses, z=Z_CONFID
     sigma : float
         Its standard error [m].
     shift_plus, shift_minus : float
-        Rest shift of one G+ and one G- pulse of ``T_u`` [m] (``> 0``, ``< 0``).
+        Rest shift of one G+ and one G- pulse [m] (``> 0``, ``< 0``).
     price : float
         Price of one pulse [m^2].
     max_pulses : int
@@ -105,28 +113,48 @@ def plan_pulses(r, sigma, shift_plus, shift_minus, price, max_pulses, z=Z_CONFID
     n_plus, n_minus : int
         Pulses of each sign; ``(0, 0)`` unless a plan costs less than
         doing nothing. Among equal costs the first in the order (total
-        pulses, then ``n_plus``) ascending wins.
+        pulses, then ``n_plus``) ascending wins, as in a search over all
+        combinations.
+
+    Notes
+    -----
+    ``c`` is strictly convex in ``s``, so for ``t`` pulses, where ``s = j s- +
+    i (s+ - s-)`` is affine in ``i``, the best ``i`` is one of the two integers
+    around the continuous minimiser ``s*``: ``2 M`` costs, not ``M^2 / 2``.
     """
-    best, best_i, best_j = r * r, 0, 0
-    for total in range(1, int(max_pulses) + 1):
-        for i in range(total + 1):
-            j = total - i
-            c = plan_cost(r, sigma, i * shift_plus + j * shift_minus, total, price, z)
-            if c < best:
-                best, best_i, best_j = c, i, j
-    return best_i, best_j
+    if sigma == math.inf:
+        return 0, 0
+    # The continuous minimiser of (r + s)^2 + 2 z sigma |s|.
+    lean = z * sigma
+    s_star = -r - lean if -r - lean > 0 else (-r + lean if -r + lean < 0 else 0.0)
+    step = shift_plus - shift_minus
+    # The candidates in the order (total, n_plus): argmin's first minimum is the loop's.
+    totals = np.arange(1, int(max_pulses) + 1)
+    lo = np.clip(np.floor((s_star - totals * shift_minus) / step), 0, totals)
+    i = np.stack([lo, np.minimum(lo + 1, totals)], axis=1).ravel()
+    t = np.repeat(totals, 2)
+    s = i * shift_plus + (t - i) * shift_minus
+    cost = (r + s) ** 2 + 2.0 * z * sigma * np.abs(s) + price * t
+    k = int(np.argmin(cost))
+    if not cost[k] < r * r:
+        return 0, 0
+    return int(i[k]), int(t[k] - i[k])
 
 
 def pulse_sequence(n_plus, n_minus):
-    """The plan as commands in pulse units: ``+1`` and ``-1`` alternating, the rest after."""
-    out = []
-    while n_plus or n_minus:
-        if n_plus:
-            out.append(1)
-            n_plus -= 1
-        if n_minus:
-            out.append(-1)
-            n_minus -= 1
+    """The plan as commands in pulse units (+1 G+, -1 G-), in the order they go out.
+
+    The unpaired pulses first, then the G+/G- pairs as ``+- -+ +- -+ ...``: a pair
+    fired as ``+-`` excites the table's lightly damped mode like a doublet (the
+    derivative of a pulse, times one slot), and a train of them adds up; the
+    reversed pair cancels it, so the pairs move the rest by their small net step
+    without ringing the table (docs/settling.md).
+    """
+    pairs = min(n_plus, n_minus)
+    sign = 1 if n_plus > n_minus else -1
+    out = [sign] * (max(n_plus, n_minus) - pairs)
+    for k in range(pairs):
+        out += [1, -1] if k % 2 == 0 else [-1, 1]
     return out
 
 
@@ -137,7 +165,14 @@ class SettlingDesign:
     Attributes
     ----------
     gain : ndarray, shape (4 + d,)
-        ``gain @ [y, u[k-d], ..., u[k-1]]`` is the predicted rest position [m].
+        ``gain @ x~`` is the rest position [m].
+    period : ndarray, shape (4 + d, 4 + d)
+        Free response of ``x~`` over one measurement period ``T_y`` (the
+        design's ``Am``: inputs zero).
+    noise : ndarray, shape (4,)
+        Standard deviation of each measurement (``sqrt(R_e)``) [m, m/s, Pa, Pa].
+    scaling : ndarray, shape (4, 4)
+        ``noise[j] / noise[i]``: a state matrix in units of the noise, elementwise.
     shift_plus, shift_minus : float
         Rest shift of one G+ / G- pulse [m].
     price : float
@@ -152,6 +187,9 @@ class SettlingDesign:
     """
 
     gain: np.ndarray
+    period: np.ndarray
+    noise: np.ndarray
+    scaling: np.ndarray
     shift_plus: float
     shift_minus: float
     price: float
@@ -160,7 +198,8 @@ class SettlingDesign:
     slots: int
 
 
-def settling_design(coeffs, T_u, T_y, d, G_plus, G_minus, wait, price, max_pulses, slots):
+def settling_design(coeffs, T_u, T_y, d, period, R_e, G_plus, G_minus, wait, price, max_pulses,
+                    slots):
     """The :class:`SettlingDesign` of a controller.
 
     Parameters
@@ -171,6 +210,10 @@ def settling_design(coeffs, T_u, T_y, d, G_plus, G_minus, wait, price, max_pulse
         Input and measurement periods [s].
     d : int
         Delay states.
+    period : array_like, shape (4 + d, 4 + d)
+        The augmented model's transition over ``T_y`` (``Design.Am``).
+    R_e : sequence of float, length 4
+        Measurement noise variances [m^2, (m/s)^2, Pa^2, Pa^2], all > 0.
     G_plus, G_minus : float
         Valve flows [kg/s].
     wait : float
@@ -187,11 +230,106 @@ def settling_design(coeffs, T_u, T_y, d, G_plus, G_minus, wait, price, max_pulse
     per_kg = float(steady_state_per_air_mass(coeffs)[0])          # [m/kg]
     pulse = T_y / slots                        # [s]
     plus, minus = per_kg * G_plus * pulse, per_kg * G_minus * pulse
-    # Two samples at least: the standard error needs a sample variance.
+    # Two samples at least: the standard error needs a residual.
     steps = max(2, int(np.ceil(wait / T_y - 1e-9)))
-    return SettlingDesign(gain=g, shift_plus=plus, shift_minus=minus,
+    noise = np.sqrt(np.asarray(R_e, dtype=float))
+    return SettlingDesign(gain=g, period=np.array(period, dtype=float), noise=noise,
+                          scaling=noise[None, :] / noise[:, None],
+                          shift_plus=plus, shift_minus=minus,
                           price=price * min(plus, -minus) ** 2, max_pulses=int(max_pulses),
                           wait=steps, slots=int(slots))
+
+
+class RestEstimator:
+    """The rest position from one window's measurements, by weighted least squares.
+
+    In units of the measurement noise (``x = S x'``, ``S = diag(noise)``) the
+    ``k``-th measurement of the window is ``y'_k = Phi'_k x'_0 + xi'_k + e_k``
+    with unit white ``e_k``, where ``[Phi_k | xi_k]`` is the free response over
+    ``k`` periods of ``[I; 0 | 0; u_delay]`` (the window start's unknown state
+    and its known delay line). The estimator accumulates the normal equations
+    ``Lambda = sum Phi'^T Phi'``, ``eta = sum Phi'^T (y' - xi')`` and the sum of
+    squares ``ss = sum |y' - xi'|^2``.
+
+    Attributes
+    ----------
+    response : ndarray, shape (4 + d, 5) or None
+        ``[Phi_k | xi_k]`` at the last measurement; None before the window starts.
+    rest_delay : float
+        Rest shift of the commands in the delay line at the window's start [m].
+    info : ndarray, shape (4, 4)
+    vector : ndarray, shape (4,)
+    squares : float
+    count : int
+        Measurements accumulated.
+    """
+
+    def __init__(self, design):
+        self.design = design
+        self.clear()
+
+    def clear(self):
+        """Forget the window."""
+        self.response = None
+        self.rest_delay = 0.0
+        self.info = np.zeros((4, 4))
+        self.vector = np.zeros(4)
+        self.squares = 0.0
+        self.count = 0
+
+    def add(self, y, delay):
+        """Advance one period and take the measurement ``y``.
+
+        Parameters
+        ----------
+        y : array_like, shape (4,), or None
+            ``[z, dz, p_a, p_b]``; None when it was unusable (the window then
+            only advances).
+        delay : sequence of float, length d
+            Commands in the delay line now [kg/s]; used at the window's start.
+        """
+        D = self.design
+        if self.response is None:
+            d = len(delay)
+            self.response = np.zeros((4 + d, 5))
+            self.response[:4, :4] = np.eye(4)
+            self.response[4:, 4] = delay
+            self.rest_delay = float(D.gain[4:] @ np.asarray(delay, dtype=float))
+        else:
+            self.response = D.period @ self.response
+        if y is None:
+            return
+        s = D.noise
+        phi = self.response[:4, :4] * D.scaling
+        e = (np.asarray(y, dtype=float) - self.response[:4, 4]) / s
+        self.info += phi.T @ phi
+        self.vector += phi.T @ e
+        self.squares += float(e @ e)
+        self.count += 1
+
+    def estimate(self):
+        """The rest position and its standard error.
+
+        Returns
+        -------
+        rest : float
+            [m]; NaN before the first measurement.
+        sigma : float
+            [m]; inf below two measurements (no residual yet).
+        """
+        if self.count == 0:
+            return float("nan"), float("inf")
+        D = self.design
+        h = D.gain[:4] * D.noise
+        # Lambda is positive definite from the first measurement on (Phi'_0 = I); one
+        # solve for both right-hand sides.
+        x0, w = np.linalg.solve(self.info, np.column_stack([self.vector, h])).T
+        rest = float(h @ x0) + self.rest_delay
+        if self.count < 2:
+            return rest, float("inf")
+        # The residual's variance per measurement, 4 count - 4 degrees of freedom.
+        scale = max(self.squares - float(self.vector @ x0), 0.0) / (4 * self.count - 4)
+        return rest, float(np.sqrt(scale * float(h @ w)))
 
 
 class Settler:
@@ -201,12 +339,8 @@ class Settler:
     ----------
     quiet : int
         Decisions since the last nonzero command (law or mode).
-    count : int
-        Rest predictions averaged since then.
-    mean : float
-        Their mean [m] (Welford's running mean).
-    m2 : float
-        Sum of their squared deviations from the mean [m^2].
+    window : RestEstimator
+        The rest estimate over those decisions.
     pending : list of int
         Pulses of the plan still to go out, in pulse units (+1 G+, -1 G-).
     acting : bool
@@ -215,31 +349,36 @@ class Settler:
 
     def __init__(self, design):
         self.design = design
+        self.window = RestEstimator(design)
         self.acting = False
         self._restart()
 
     @property
+    def count(self):
+        """Measurements in the window."""
+        return self.window.count
+
+    @property
     def rest(self):
-        """The averaged predicted rest position [m] (NaN before the first prediction)."""
-        return self.mean if self.count else float("nan")
+        """The window's rest estimate [m] (NaN before its first measurement)."""
+        return self._estimate[0]
 
     def sigma(self):
-        """Standard error of :attr:`rest` [m]: the sample deviation over the square root of
-        the count (inf below two samples)."""
-        if self.count < 2:
-            return float("inf")
-        return float(np.sqrt(self.m2 / (self.count - 1) / self.count))
+        """Standard error of :attr:`rest` [m] (inf below two measurements)."""
+        return self._estimate[1]
 
-    def decide(self, U_law, rest, G_plus, G_minus):
+    def decide(self, U_law, y, delay, G_plus, G_minus):
         """The mode's pulses for the next period, or None for the law's decision.
 
         Parameters
         ----------
         U_law : sequence of float
             The law's decision [kg/s].
-        rest : float or None
-            This measurement's rest prediction [m]; None when the measurement
-            was unusable (no prediction, no pulse: the valves stay closed).
+        y : array_like, shape (4,), or None
+            This measurement ``[z, dz, p_a, p_b]``; None when it was unusable
+            (no pulse then: the valves stay closed).
+        delay : sequence of float
+            The ``d`` commands in the delay line [kg/s], oldest first.
         G_plus, G_minus : float
             Valve flows [kg/s].
 
@@ -255,15 +394,13 @@ class Settler:
             self._restart()
             return None
         self.quiet += 1
-        if rest is None:
+        self.window.add(y, delay)
+        if y is None:
             return None
-        self.count += 1
-        delta = rest - self.mean
-        self.mean += delta / self.count
-        self.m2 += delta * (rest - self.mean)
+        self._estimate = self.window.estimate()
         if not self.pending and self.quiet >= D.wait:
-            i, j = plan_pulses(self.mean, self.sigma(), D.shift_plus, D.shift_minus, D.price,
-                               D.max_pulses)
+            rest, sigma = self._estimate
+            i, j = plan_pulses(rest, sigma, D.shift_plus, D.shift_minus, D.price, D.max_pulses)
             self.pending = pulse_sequence(i, j)
         if not self.pending:
             return None
@@ -274,5 +411,28 @@ class Settler:
         self.acting = True
         return U
 
+    def state(self):
+        """The mode's state as plain lists and numbers (for a saved FMU state)."""
+        w = self.window
+        return {"quiet": self.quiet, "pending": list(self.pending), "acting": self.acting,
+                "window": {"count": w.count, "rest_delay": w.rest_delay, "squares": w.squares,
+                           "vector": w.vector.tolist(), "info": w.info.ravel().tolist(),
+                           "response": None if w.response is None
+                           else w.response.ravel().tolist()}}
+
+    def load_state(self, state):
+        """Take a :meth:`state` back (checked by the caller)."""
+        w, t = self.window, state["window"]
+        self.quiet, self.acting = int(state["quiet"]), bool(state["acting"])
+        self.pending = [int(p) for p in state["pending"]]
+        w.count, w.rest_delay, w.squares = int(t["count"]), float(t["rest_delay"]), float(t["squares"])
+        w.vector = np.array(t["vector"], dtype=float)
+        w.info = np.reshape(np.array(t["info"], dtype=float), (4, 4))
+        w.response = (None if t["response"] is None
+                      else np.reshape(np.array(t["response"], dtype=float), (-1, 5)))
+        self._estimate = w.estimate()
+
     def _restart(self):
-        self.quiet, self.count, self.mean, self.m2, self.pending = 0, 0, 0.0, 0.0, []
+        self.quiet, self.pending = 0, []
+        self.window.clear()
+        self._estimate = (float("nan"), float("inf"))

@@ -128,15 +128,13 @@ class MultirateMPCController(GuardedSlave):
                              "dV": d.dV, "branch": d.branch, "iterations": d.iterations},
                 "measurement_ok": c.measurement_ok, "substep": self.substep,
                 "output": list(c.output), "rest": c.rest,
-                "settler": None if c.settler is None else {
-                    "quiet": c.settler.quiet, "count": c.settler.count, "mean": c.settler.mean,
-                    "m2": c.settler.m2, "pending": list(c.settler.pending),
-                    "acting": c.settler.acting}}
+                "feedforward": c.feedforward.tolist(),
+                "settler": None if c.settler is None else c.settler.state()}
 
     def check_core_state(self, state):
         c = self.controller
         for key in ("commands", "estimate", "filter", "decision", "measurement_ok", "substep",
-                    "output", "rest", "settler"):
+                    "output", "rest", "feedforward", "settler"):
             if key not in state:
                 raise FmuUsageError(f"fmi2SetFMUstate: the controller state lacks {key}")
         check_state_value(state["commands"], "finites", "core.commands", len(c.commands))
@@ -187,6 +185,9 @@ class MultirateMPCController(GuardedSlave):
             raise FmuUsageError("fmi2SetFMUstate: core.output holds a command beyond the valve "
                                 "flows G_minus ... G_plus")
         check_state_value(state["rest"], "finite", "core.rest")
+        check_state_value(state["feedforward"], "finites", "core.feedforward", len(c.feedforward))
+        if c.settler is None and any(state["feedforward"]):
+            raise FmuUsageError("fmi2SetFMUstate: core.feedforward must be zero (settle is off)")
         self._check_settler(state["settler"])
 
     def _check_settler(self, settler):
@@ -197,14 +198,30 @@ class MultirateMPCController(GuardedSlave):
             return
         if not isinstance(settler, dict):
             raise FmuUsageError(f"fmi2SetFMUstate: core.settler = {settler!r} is not a dict")
-        for key, kind in (("quiet", "int"), ("count", "int"), ("mean", "finite"),
-                          ("m2", "finite"), ("acting", "bool")):
-            if key not in settler:
+        w = settler.get("window")
+        if not isinstance(w, dict):
+            raise FmuUsageError(f"fmi2SetFMUstate: core.settler.window = {w!r} is not a dict")
+        rows = 4 + c.design.d
+        for key, kind, length, where in (
+                ("quiet", "int", None, settler), ("acting", "bool", None, settler),
+                ("count", "int", None, w), ("rest_delay", "finite", None, w),
+                ("squares", "finite", None, w), ("vector", "finites", 4, w),
+                ("info", "finites", 16, w), ("response", "finites", rows * 5, w)):
+            if key not in where:
                 raise FmuUsageError(f"fmi2SetFMUstate: core.settler lacks {key}")
-            check_state_value(settler[key], kind, f"core.settler.{key}")
-        if settler["quiet"] < 0 or not 0 <= settler["count"] <= settler["quiet"] or settler["m2"] < 0:
+            if key == "response" and where[key] is None:
+                continue                        # the window has not started
+            check_state_value(where[key], kind, f"core.settler.{key}", length)
+        if (settler["quiet"] < 0 or not 0 <= w["count"] <= settler["quiet"] or w["squares"] < 0
+                or (w["count"] > 0 and w["response"] is None)):
             raise FmuUsageError("fmi2SetFMUstate: core.settler's counts are not ones the "
                                 "settling mode can produce")
+        if w["count"] > 0:
+            try:
+                np.linalg.cholesky(np.reshape(w["info"], (4, 4)))
+            except np.linalg.LinAlgError:
+                raise FmuUsageError("fmi2SetFMUstate: core.settler.info is not positive "
+                                    "definite") from None
         pending = settler.get("pending")
         if (not isinstance(pending, list) or len(pending) > c.settings.settle_pulses
                 or any(p not in (1, -1) or isinstance(p, bool) for p in pending)):
@@ -225,11 +242,9 @@ class MultirateMPCController(GuardedSlave):
         self.substep = int(state["substep"])
         c.output = [float(u) for u in state["output"]]
         c.rest = float(state["rest"])
+        c.feedforward = np.array(state["feedforward"], dtype=float)
         if c.settler is not None:
-            t = state["settler"]
-            c.settler.quiet, c.settler.count = int(t["quiet"]), int(t["count"])
-            c.settler.mean, c.settler.m2 = float(t["mean"]), float(t["m2"])
-            c.settler.pending, c.settler.acting = [int(p) for p in t["pending"]], bool(t["acting"])
+            c.settler.load_state(state["settler"])
 
     def _publish(self):
         c, v = self.controller, self._v

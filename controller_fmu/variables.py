@@ -140,20 +140,20 @@ VARIABLES = (
              "settle_wait, fire the G+/G- pulse combination that brings the predicted rest "
              "position closest to zero (not with continuous_actuator)", start=False),
     real_parameter("settle_wait", 0.2, "s", "Settling mode: quiet time of the law before the "
-                   "mode may act; the rest predictions since the last command are averaged",
+                   "mode may act; every measurement since the last command estimates the rest",
                    check=in_range(0.0, 10.0, lo_open=True), bound=10.0),
-    real_parameter("settle_price", 0.1, "1", "Settling mode: price of one pulse as a fraction of "
+    real_parameter("settle_price", 0.002, "1", "Settling mode: price of one pulse as a fraction of "
                    "the square of the smaller pulse's rest step (a single pulse is fired once the "
                    "rest is more than (1 + settle_price) / 2 of a step from zero)",
                    check=in_range(0.0, 1.0, lo_open=True, hi_open=True), bound=1.0),
     Variable("settle_pulses", "Integer", "parameter", "fixed",
-             "Settling mode: most pulses of T_u in one plan (G+ and G- pulses; pairs place the "
-             "rest on a finer lattice)", start=4, check=in_range(1, 32, text="must be in 1 ... 32")),
+             "Settling mode: most pulses of T_y / N in one plan (G+ and G- pulses; pairs place "
+             "the rest on a finer lattice)", start=32, check=in_range(1, 64, text="must be in 1 ... 64")),
     Variable("settling", "Boolean", "output", "discrete",
              "Whether the last decision's commands are the settling mode's pulses"),
     _discrete("z_rest", "m", "Predicted rest position of the table with the valves closed, from "
-              "the estimate and the commands in the delay line (averaged over the quiet time "
-              "when settle is on)"),
+              "the measurement and the commands in the delay line (with settle on: estimated "
+              "from every measurement since the last command)"),
 )
 
 #: The parameters of :data:`VARIABLES`, by name.

@@ -53,7 +53,8 @@ def harness(tmp_path_factory, native_fmus):
     lib = folder / "harness.so"
     subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
                     "-I", str(sources), "-o", str(lib),
-                    *(str(sources / f) for f in ("dense.c", "linalg.c", "design.c", "fmu_util.c")),
+                    *(str(sources / f) for f in ("dense.c", "linalg.c", "design.c", "settling.c",
+                                                  "fmu_util.c")),
                     str(HERE / "harness.c"), "-lm"], check=True)
     return ctypes.CDLL(str(lib))
 
@@ -156,6 +157,28 @@ def test_design_refuses_an_unstabilizable_model(harness):
     rc, why, _ = c_design(harness, PlantCoefficients(b_u=0.0), 0.005, 4, 4, paper_weights(21, 4))
     assert rc != 0 and "not stabilizable" in why and "b_u" in why
 
+
+
+def test_the_c_planner_chooses_what_every_combination_says(harness):
+    # settling.c's two-candidates-per-total search against all (n+, n-) pairs (the Python
+    # test's brute force), on long plans and wide intervals.
+    from test_settling import every_pair
+    plan = harness.ctl_plan_pulses
+    plan.restype = None
+    plan.argtypes = [ctypes.c_double] * 5 + [ctypes.c_int, ctypes.POINTER(ctypes.c_int),
+                                             ctypes.POINTER(ctypes.c_int)]
+    rng = np.random.default_rng(21)
+    i, j = ctypes.c_int(), ctypes.c_int()
+    for trial in range(300):
+        plus = float(rng.uniform(20e-6, 40e-6))
+        minus = -plus * float(rng.uniform(0.9, 1.1))
+        M = int(rng.integers(1, 65))
+        r = float(rng.uniform(-400e-6, 400e-6))
+        sigma = float(rng.choice([0.0, rng.uniform(0, 20e-6), math.inf]))
+        price = float(rng.uniform(0.0005, 0.5)) * min(plus, -minus) ** 2
+        plan(r, sigma, plus, minus, price, M, ctypes.byref(i), ctypes.byref(j))
+        want = (0, 0) if sigma == math.inf else every_pair(r, sigma, plus, minus, price, M)
+        assert (i.value, j.value) == want, trial
 
 # -- the FMU against the pythonfmu build --------------------------------------------------
 

@@ -8,8 +8,9 @@ import pytest
 
 from controller_fmu.controller import ControllerSettings, MultirateController
 from controller_fmu.parameters import settings_from_parameters
-from controller_fmu.settling import (Z_CONFIDENCE, Settler, plan_cost, plan_pulses,
-                                     pulse_sequence, rest_gain, settling_design)
+from controller_fmu.design import lift
+from controller_fmu.settling import (Z_CONFIDENCE, RestEstimator, Settler, plan_cost,
+                                     plan_pulses, pulse_sequence, rest_gain, settling_design)
 from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.inprocess import run_inprocess
 from cosim.paper.metrics import rmse, switches_after
@@ -41,15 +42,31 @@ def test_the_rest_prediction_is_where_the_simulated_table_comes_to_rest(T_u, d):
         assert np.abs((far @ x)[1]) < 1e-12           # at rest indeed
 
 
+R_E = (3.86e-11, 1.91e-05, 54300.0, 50900.0)   # Eq. 25's variances
+
+
+def augmented(T_u, d):
+    A_c, B_c, _ = continuous_matrices(DEFAULT_COEFFICIENTS)
+    return augment_delay(*c2d_zoh(A_c, B_c, T_u), d)
+
+
+def design_for(T_u=0.005, T_y=0.02, d=4, wait=0.2, price=0.1, pulses=4, slots=4):
+    """A settling design on the default model, its period matrix built here."""
+    At, Bt = augmented(T_u, d)
+    Am, _ = lift(At, Bt, int(round(T_y / T_u)))
+    return settling_design(DEFAULT_COEFFICIENTS, T_u, T_y, d, Am, R_E, 2.7e-4, -2.57e-4, wait,
+                           price, pulses, slots)
+
+
 def test_one_pulse_moves_the_rest_by_its_air_as_the_design_says():
-    D = settling_design(DEFAULT_COEFFICIENTS, 0.005, 0.02, 4, 2.7e-4, -2.57e-4, 0.2, 0.1, 4, 4)
+    D = design_for()
     # A G+ pulse of 5 ms entering the delay line: the rest moves by shift_plus.
     x = np.zeros(8)
     x[-1] = 2.7e-4
     assert D.gain @ x == pytest.approx(D.shift_plus, rel=1e-12)
     assert 30e-6 < D.shift_plus < 33e-6 and -31e-6 < D.shift_minus < -29e-6
     # The conventional law at 20 ms still fires 5 ms pulses (T_y / slots).
-    C = settling_design(DEFAULT_COEFFICIENTS, 0.02, 0.02, 1, 2.7e-4, -2.57e-4, 0.2, 0.1, 4, 4)
+    C = design_for(T_u=0.02, d=1)
     assert C.shift_plus == pytest.approx(D.shift_plus, rel=1e-12)
 
 
@@ -79,6 +96,33 @@ def test_the_planner_finds_the_brute_force_optimum_on_random_offsets():
         assert got == pytest.approx(cost, rel=1e-12, abs=1e-24), (trial, r, sigma, M)
 
 
+def every_pair(r, sigma, plus, minus, price, max_pulses):
+    """All (n+, n-) with n+ + n- <= max_pulses, by total then n+: the first lowest cost."""
+    best = (r * r, 0, 0)
+    for total in range(1, max_pulses + 1):
+        for i in range(total + 1):
+            c = plan_cost(r, sigma, i * plus + (total - i) * minus, total, price)
+            if c < best[0]:
+                best = (c, i, total - i)
+    return best[1:]
+
+
+def test_the_planner_s_choice_is_every_pair_s_up_to_the_largest_plans():
+    # Long plans (up to settle_pulses = 64), fine lattices and wide intervals: the planner
+    # looks at two candidates per total, this at all of them.
+    rng = np.random.default_rng(12)
+    for trial in range(400):
+        plus = float(rng.uniform(20e-6, 40e-6))
+        minus = -plus * float(rng.uniform(0.9, 1.1))
+        M = int(rng.integers(1, 65))
+        r = float(rng.uniform(-400e-6, 400e-6))
+        sigma = float(rng.choice([0.0, rng.uniform(0, 20e-6)]))
+        price = float(rng.uniform(0.0005, 0.5)) * min(plus, -minus) ** 2
+        assert plan_pulses(r, sigma, plus, minus, price, M) == every_pair(
+            r, sigma, plus, minus, price, M), trial
+    assert plan_pulses(50e-6, float("inf"), plus, minus, price, 8) == (0, 0)
+
+
 def test_a_single_pulse_is_fired_from_half_a_step_plus_half_the_price():
     plus, minus, price = 31.6e-6, -30.1e-6, 0.1
     p = price * 30.1e-6 ** 2
@@ -90,18 +134,88 @@ def test_a_single_pulse_is_fired_from_half_a_step_plus_half_the_price():
     assert Z_CONFIDENCE == 2.0
 
 
-def test_a_plan_goes_out_alternating_and_the_law_takes_over():
-    assert pulse_sequence(3, 1) == [1, -1, 1, 1]
-    D = settling_design(DEFAULT_COEFFICIENTS, 0.005, 0.02, 4, 2.7e-4, -2.57e-4, 0.04, 0.1, 8, 4)
+def free_response(D, x0, periods):
+    """Noise-free measurements of the design model left alone: x~ <- Am x~ every period."""
+    x, ys = np.array(x0, dtype=float), []
+    for _ in range(periods):
+        ys.append(x[:4].copy())
+        x = D.period @ x
+    return ys
+
+
+def test_the_window_estimate_is_the_rest_of_the_free_response_and_its_error_its_sigma():
+    D = design_for()
+    rng = np.random.default_rng(5)
+    scale = np.array([1e-4, 1e-3, 30.0, 30.0] + [2.7e-4] * 4)
+    noise = np.sqrt(R_E)
+    # Noise-free, a moving table and air still in the delay line: the rest exactly.
+    for _ in range(10):
+        x0 = rng.standard_normal(8) * scale
+        w = RestEstimator(D)
+        for y in free_response(D, x0, 6):
+            w.add(y, x0[4:])
+        rest, sigma = w.estimate()
+        assert rest == pytest.approx(D.gain @ x0, rel=1e-9, abs=1e-15)
+        assert sigma < 1e-11                   # rounding only: 1e-6 of a pulse step
+    # With the measurement noise of R_e: the errors over many windows have the spread the
+    # estimator states (a chi-square check of sigma, 400 windows: within 15 %).
+    z_scores = []
+    for _ in range(400):
+        x0 = rng.standard_normal(8) * scale
+        w = RestEstimator(D)
+        for y in free_response(D, x0, 10):
+            w.add(y + noise * rng.standard_normal(4), x0[4:])
+        rest, sigma = w.estimate()
+        z_scores.append((rest - D.gain @ x0) / sigma)
+    assert abs(np.mean(z_scores)) < 0.2
+    assert 0.85 < np.std(z_scores) < 1.15
+    # ... and the window beats one measurement's prediction by far (50 um alone).
+    one = np.sqrt(np.sum(D.gain[:4] ** 2 * np.array(R_E)))
+    assert sigma < one / 3
+
+
+def simulate_pulses(signs, seconds=1.0):
+    """z [m] of the design model at rest, given 5 ms pulses (+1 G+, -1 G-), then closed valves."""
+    At, Bt = augmented(0.005, 4)
+    x, z = np.zeros(8), []
+    for k in range(int(round(seconds / 0.005))):
+        s = signs[k] if k < len(signs) else 0
+        x = At @ x + Bt.ravel() * (2.7e-4 if s > 0 else -2.57e-4 if s < 0 else 0.0)
+        z.append(x[0])
+    return np.array(z)
+
+
+def test_the_pulse_order_keeps_the_pairs_from_ringing_the_table():
+    for i, j in ((3, 1), (0, 5), (7, 7), (10, 11), (12, 4)):
+        seq = pulse_sequence(i, j)
+        assert seq.count(1) == i and seq.count(-1) == j
+        odd = abs(i - j)
+        assert len(set(seq[:odd])) <= 1                # the unpaired pulses first
+    # Ten pairs: fired +- +- ..., the doublets add up and ring the table (a 30 um swing
+    # for a 15 um step); ordered +- -+ ..., the table moves to its new rest with a third
+    # of the deviation (the model simulated).
+    naive, ordered = [1, -1] * 10, pulse_sequence(10, 10)
+    za, zb = simulate_pulses(naive, 3.0), simulate_pulses(ordered, 3.0)
+    assert zb[-1] == pytest.approx(za[-1], rel=1e-3)   # 3 s: nearly at the same rest
+    dev = [np.sqrt(np.mean((z[:200] - z[-1]) ** 2)) for z in (za, zb)]
+    assert dev[1] < dev[0] / 3
+
+
+def test_a_plan_goes_out_and_the_law_takes_over():
+    D = design_for(wait=0.04, pulses=8)
     s = Settler(D)
     law_quiet = [0.0] * 4
-    assert s.decide(law_quiet, 200e-6, 2.7e-4, -2.57e-4) is None     # waiting (quiet 1 < 2)
-    out = s.decide(law_quiet, 200e-6, 2.7e-4, -2.57e-4)   # sigma 0: plan at once
+    x0 = np.zeros(8)
+    x0[0] = 200e-6 / D.gain[0]                 # the air of a rest at 200 um, the ball at z
+    ys = free_response(D, x0, 2)
+    assert D.gain @ x0 == pytest.approx(200e-6)
+    assert s.decide(law_quiet, ys[0], x0[4:], 2.7e-4, -2.57e-4) is None   # waiting (1 < 2)
+    out = s.decide(law_quiet, ys[1], x0[4:], 2.7e-4, -2.57e-4)   # sigma 0: plan at once
     # 200 um: seven G- pulses (-211 um) are the best of up to 8: four now, three pending.
     assert plan_pulses(200e-6, 0.0, D.shift_plus, D.shift_minus, D.price, 8) == (0, 7)
     assert out == [-2.57e-4] * 4 and s.acting and s.pending == [-1, -1, -1]
     # The law acts: the rest of the plan is dropped.
-    assert s.decide([2.7e-4, 0, 0, 0], 0.0, 2.7e-4, -2.57e-4) is None
+    assert s.decide([2.7e-4, 0, 0, 0], ys[1], x0[4:], 2.7e-4, -2.57e-4) is None
     assert s.pending == [] and not s.acting
 
 
@@ -109,7 +223,7 @@ def test_a_plan_goes_out_alternating_and_the_law_takes_over():
 def test_noise_free_the_table_settles_within_the_lattice_and_the_valve_goes_quiet(key):
     case = case_of("impulse", key)
     without = run_inprocess(case.schedule, case.plant, case.controller)
-    params = {**case.controller, "settle": True, "settle_pulses": 1}
+    params = {**case.controller, "settle": True, "settle_pulses": 1, "settle_price": 0.1}
     with_mode = run_inprocess(case.schedule, case.plant, params)
     t = with_mode["time"]
     # Quiet after 3 s, and at rest within (1 + price) / 2 of a 5 ms pulse's step.
@@ -121,6 +235,42 @@ def test_noise_free_the_table_settles_within_the_lattice_and_the_valve_goes_quie
     assert after <= before
     if abs(without["z"][-1]) > (1 + 0.1) / 2 * step:   # the mode had something to do
         assert after < 0.5 * before
+
+
+@pytest.mark.parametrize("key", ["proposed", "exact", "conventional"])
+def test_noise_free_fig13_the_plan_runs_unanswered_and_the_feedforward_holds_its_shift(
+        key, monkeypatch):
+    # Record every decision: the law must not answer the mode's pulses (the law regulates the
+    # deviation from their response), and that response carries exactly the plan's rest shift.
+    log = []
+    decide = MultirateController.decide
+
+    def recording(self, y):
+        out = decide(self, y)
+        if self.settler is not None:
+            log.append((self.settler.acting, self.output[:], self.feedforward.copy(),
+                        self.settling_design))
+        return out
+
+    monkeypatch.setattr(MultirateController, "decide", recording)
+    case = case_of("impulse", key)
+    run = run_inprocess(case.schedule, case.plant, {**case.controller, "settle": True})
+    acting = [k for k, entry in enumerate(log) if entry[0]]
+    assert acting, "the mode had an offset to remove"
+    first, last = acting[0], acting[-1]
+    assert acting == list(range(first, last + 1))            # one plan, never cancelled
+    D = log[0][3]
+    fired = [u for entry in log[first:last + 1] for u in entry[1] if u != 0.0]
+    shift = sum(D.shift_plus if u > 0 else D.shift_minus for u in fired)
+    g = D.gain
+    assert g @ log[last][2] == pytest.approx(shift, rel=1e-9)
+    assert g @ log[-1][2] == pytest.approx(shift, rel=1e-9)   # ... for the rest of the run
+    # The goal of the noise-free impulse: the MPCs within 5 um RMSE (2-4 s), from 14.3 um.
+    without = run_inprocess(case.schedule, case.plant, case.controller)
+    t = run["time"]
+    assert rmse(t, run["z"]) < 0.35 * rmse(t, without["z"])
+    if key != "conventional":
+        assert rmse(t, run["z"]) <= 5e-6
 
 
 def test_the_conventional_law_with_the_mode_settles_in_every_noisy_run():
@@ -138,8 +288,8 @@ def test_the_conventional_law_with_the_mode_settles_in_every_noisy_run():
     ({"settle_wait": 0.0}, "settle_wait = 0.0 s must be in (0, 10]"),
     ({"settle_price": 1.0}, "settle_price = 1.0 must be in (0, 1)"),
     ({"settle_price": 0.0}, "settle_price = 0.0 must be in (0, 1)"),
-    ({"settle_pulses": 0}, "settle_pulses = 0 must be in 1 ... 32"),
-    ({"settle_pulses": 33}, "settle_pulses = 33 must be in 1 ... 32"),
+    ({"settle_pulses": 0}, "settle_pulses = 0 must be in 1 ... 64"),
+    ({"settle_pulses": 65}, "settle_pulses = 65 must be in 1 ... 64"),
     ({"settle": True, "continuous_actuator": True}, "settle = true has no meaning with "
                                                     "continuous_actuator = true"),
 ])
@@ -208,3 +358,34 @@ def test_the_fmus_refuse_the_mode_with_a_continuous_actuator(fmus, native_fmus, 
                 inst.instantiate(parameters={"settle_price": 1.0})
         finally:
             inst.free()
+
+
+@pytest.mark.native
+@pytest.mark.parametrize("build", ["python", "native"])
+def test_a_state_saved_mid_window_replays_the_mode_exactly(fmus, native_fmus, build):
+    from test_fmu_state import CONTROLLER_PARAMS, Loop
+    loop = Loop(fmus if build == "python" else native_fmus,
+                controller_params={**CONTROLLER_PARAMS, "settle": True})
+    try:
+        loop.run(312)                                  # 1.56 s: six quiet decisions into a window
+        saved = (loop.plant.get_state(), loop.controller.get_state(), loop.k, loop.U)
+        first = loop.run(300)
+        assert np.abs(np.diff(first[:, -15 + 4])).max() > 0   # u switches in what follows
+        loop.plant.set_state(saved[0])
+        loop.controller.set_state(saved[1])
+        loop.k, loop.U = saved[2], saved[3]
+        np.testing.assert_array_equal(loop.run(300), first)
+        if build == "python":
+            # A window whose normal equations are not positive definite is refused by name.
+            import json
+            from cosim.host.fmi import FmuCallError
+            state = json.loads(loop.controller.serialize_state(saved[1]))
+            window = state["core"]["settler"]["window"]
+            assert window["count"] > 0
+            window["info"] = [-1.0] + window["info"][1:]
+            with pytest.raises(FmuCallError) as err:
+                loop.controller.set_state(
+                    loop.controller.deserialize_state(json.dumps(state).encode()))
+            assert "core.settler.info is not positive definite" in err.value.log[-1]
+    finally:
+        loop.close()

@@ -76,6 +76,7 @@ struct ModelData {
     CtlDecision last;
     double output[N_BUILT];         /* U[1..N_BUILT]: the decision, or the mode's pulses */
     double rest;                    /* z_rest [m] */
+    double feedforward[LA_MAX];     /* the model's response of x~ to the mode's pulses */
     CtlSettler settler;
     int measurement_ok;
     int phase;                      /* substep % steps_per_period of the last step */
@@ -209,8 +210,9 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
     m->step_size = h;
     m->steps_per_period = (int)per_period;
     m->settle = v[VR_settle] != 0.0;
-    ctl_settle_design(&in.coeffs, T_u, T_y, in.d, m->G_plus, m->G_minus, v[VR_settle_wait],
-                      v[VR_settle_price], (int)v[VR_settle_pulses], N_BUILT, &m->S);
+    ctl_settle_design(&in.coeffs, T_u, T_y, in.d, &m->D.Am, in.R_e, m->G_plus, m->G_minus,
+                      v[VR_settle_wait], v[VR_settle_price], (int)v[VR_settle_pulses], N_BUILT,
+                      &m->S);
     for (int i = 0; i < 4; i++)
         m->filter_x[i] = (m->kalman && m->kalman_init == 2) ? NAN : 0.0;
     m->ready = 1;
@@ -294,26 +296,32 @@ static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
     double x[LA_MAX];
     memcpy(x, m->estimate, 4 * sizeof *x);
     for (int i = 0; i < d; i++) x[4 + i] = m->commands[hist - d + i];
+    /* the law regulates the state minus the model's response to the mode's pulses */
+    double xl[LA_MAX];
+    for (int i = 0; i < m->D.N; i++) xl[i] = x[i] - m->feedforward[i];
     if (!ok) {
         memset(&dec, 0, sizeof dec);
-        dec.V = ctl_quadratic(m->D.N, &m->D.P, x);
+        dec.V = ctl_quadratic(m->D.N, &m->D.P, xl);
     } else if (m->method == CONVENTIONAL) {
-        ctl_conventional_decision(&m->D, x, m->G_plus, m->G_minus, dV_threshold, m->continuous,
+        ctl_conventional_decision(&m->D, xl, m->G_plus, m->G_minus, dV_threshold, m->continuous,
                                   &dec);
     } else {
         int search = m->continuous ? CTL_SEARCH_CONTINUOUS
                      : (m->method == EXACT ? CTL_SEARCH_EXACT : CTL_SEARCH_GRADIENT);
-        ctl_mpc_decision(&m->D, x, search, m->G_plus, m->G_minus, dV_threshold, m->step4_range,
+        ctl_mpc_decision(&m->D, xl, search, m->G_plus, m->G_minus, dV_threshold, m->step4_range,
                          &dec);
     }
-    /* the rest from the measurement itself (controller.py says why), else the estimate */
+    /* z_rest: the rest predicted from this measurement (else the estimate), or the
+     * settling mode's estimate over its window */
     double rest = 0.0;
     for (int i = 0; i < 4; i++) rest += m->S.gain[i] * (ok ? y[i] : m->estimate[i]);
     for (int i = 0; i < d; i++) rest += m->S.gain[4 + i] * x[4 + i];
     int r = N_BUILT / n;
     double pulses[N_BUILT];
-    if (m->settle && ctl_settle_decide(&m->S, &m->settler, dec.U, n, ok, rest, m->G_plus,
-                                       m->G_minus, pulses)) {
+    int mode = m->settle && ctl_settle_decide(&m->S, &m->settler, dec.U, n, ok ? y : NULL,
+                                              x + 4, m->G_plus, m->G_minus, pulses);
+    int law_acts = 0;
+    if (mode) {
         /* one history command per T_u: the pulses' mean flow over it */
         for (int k = 0; k < n; k++) {
             double sum = 0.0;
@@ -323,8 +331,26 @@ static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
         memcpy(m->output, pulses, sizeof m->output);
     } else {
         for (int j = 0; j < N_BUILT; j++) m->output[j] = dec.U[j / r];
+        for (int k = 0; k < n; k++) if (dec.U[k] != 0.0) law_acts = 1;
     }
-    m->rest = (m->settle && m->settler.count > 0) ? m->settler.mean : rest;
+    if (m->settle) {
+        /* the law acting (a disturbance): from now on it regulates the whole state */
+        if (law_acts) memset(m->feedforward, 0, sizeof m->feedforward);
+        double next[LA_MAX];
+        for (int i = 0; i < m->D.N; i++) {
+            double sum = 0.0;
+            for (int k = 0; k < m->D.N; k++) sum += m->D.Am.a[i][k] * m->feedforward[k];
+            if (mode)
+                for (int j = 0; j < n; j++) sum += m->D.Bm[i][j] * dec.U[j];
+            next[i] = sum;
+        }
+        memcpy(m->feedforward, next, (size_t)m->D.N * sizeof *next);
+    }
+    double window_rest, window_sigma;
+    if (m->settle && ctl_rest_estimate(&m->S, &m->settler.window, &window_rest,
+                                       &window_sigma) == 0)
+        rest = window_rest;
+    m->rest = rest;
     memmove(m->commands, m->commands + n, (size_t)d * sizeof *m->commands);
     memcpy(m->commands + d, dec.U, (size_t)n * sizeof *m->commands);
     m->last = dec;
@@ -446,10 +472,29 @@ int model_check_data(ModelData *m, const double *v, int core_ready, char *why, s
         if (!isfinite(m->output[j]) || fabs(m->output[j]) > u_max)
             return check_fail(why, why_size, "outputs U");
     if (!isfinite(m->rest)) return check_fail(why, why_size, "z_rest");
+    for (int i = 0; i < LA_MAX; i++)
+        if (!isfinite(m->feedforward[i]) || (i >= fresh.D.N && m->feedforward[i] != 0.0)
+            || (!fresh.settle && m->feedforward[i] != 0.0))
+            return check_fail(why, why_size, "settling mode's feedforward");
     const CtlSettler *t = &m->settler;
-    if (t->quiet < 0 || t->count < 0 || t->count > t->quiet || !isfinite(t->mean)
-        || !isfinite(t->m2) || t->m2 < 0.0 || (t->acting != 0 && t->acting != 1)
-        || t->n_pending < 0 || t->n_pending > fresh.S.max_pulses)
+    const CtlRestWindow *w = &t->window;
+    if (t->quiet < 0 || w->count < 0 || w->count > t->quiet || (t->acting != 0 && t->acting != 1)
+        || (w->started != 0 && w->started != 1) || (w->count > 0 && !w->started)
+        || t->n_pending < 0 || t->n_pending > fresh.S.max_pulses
+        || !isfinite(w->rest_delay) || !isfinite(w->squares) || w->squares < 0.0)
+        return check_fail(why, why_size, "settling mode");
+    for (int i = 0; i < LA_MAX; i++)
+        for (int c = 0; c < 5; c++)
+            if (!isfinite(w->response[i][c]))
+                return check_fail(why, why_size, "settling mode");
+    for (int i = 0; i < 4; i++) {
+        if (!isfinite(w->vector[i])) return check_fail(why, why_size, "settling mode");
+        for (int j = 0; j < 4; j++)
+            if (!isfinite(w->info[i][j]) || w->info[i][j] != w->info[j][i])
+                return check_fail(why, why_size, "settling mode");
+    }
+    double check_rest, check_sigma;
+    if (w->count > 0 && ctl_rest_estimate(&fresh.S, w, &check_rest, &check_sigma))
         return check_fail(why, why_size, "settling mode");
     for (int k = 0; k < CTL_SETTLE_MAX_PULSES; k++)
         if (k < t->n_pending ? (t->pending[k] != 1 && t->pending[k] != -1) : t->pending[k] != 0)
@@ -466,6 +511,7 @@ int model_check_data(ModelData *m, const double *v, int core_ready, char *why, s
     fresh.last = m->last;
     memcpy(fresh.output, m->output, sizeof fresh.output);
     fresh.rest = m->rest;
+    memcpy(fresh.feedforward, m->feedforward, sizeof fresh.feedforward);
     fresh.settler = m->settler;
     fresh.measurement_ok = m->measurement_ok;
     fresh.phase = m->phase;
