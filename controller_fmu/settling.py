@@ -48,10 +48,12 @@ The derivation and the measured alternatives are in ``docs/settling.md``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 from table_model.model import conserved_air_weights, steady_state_per_air_mass
 
 __all__ = ["Z_CONFIDENCE", "SettlingDesign", "Settler", "RestEstimator", "rest_gain",
@@ -129,16 +131,23 @@ def plan_pulses(r, sigma, shift_plus, shift_minus, price, max_pulses, z=Z_CONFID
     s_star = -r - lean if -r - lean > 0 else (-r + lean if -r + lean < 0 else 0.0)
     step = shift_plus - shift_minus
     # The candidates in the order (total, n_plus): argmin's first minimum is the loop's.
-    totals = np.arange(1, int(max_pulses) + 1)
+    totals, t = _totals(int(max_pulses))
     lo = np.clip(np.floor((s_star - totals * shift_minus) / step), 0, totals)
-    i = np.stack([lo, np.minimum(lo + 1, totals)], axis=1).ravel()
-    t = np.repeat(totals, 2)
+    i = np.empty(2 * len(totals))
+    i[0::2], i[1::2] = lo, np.minimum(lo + 1, totals)
     s = i * shift_plus + (t - i) * shift_minus
     cost = (r + s) ** 2 + 2.0 * z * sigma * np.abs(s) + price * t
     k = int(np.argmin(cost))
     if not cost[k] < r * r:
         return 0, 0
     return int(i[k]), int(t[k] - i[k])
+
+
+@functools.lru_cache(maxsize=8)
+def _totals(max_pulses):
+    """``1 .. max_pulses`` and each twice (the candidates' totals), as floats."""
+    totals = np.arange(1.0, max_pulses + 1.0)
+    return totals, np.repeat(totals, 2)
 
 
 def pulse_sequence(n_plus, n_minus):
@@ -257,25 +266,42 @@ class RestEstimator:
         ``[Phi_k | xi_k]`` at the last measurement; None before the window starts.
     rest_delay : float
         Rest shift of the commands in the delay line at the window's start [m].
-    info : ndarray, shape (4, 4)
-    vector : ndarray, shape (4,)
-    squares : float
+    normal : ndarray, shape (5, 5)
+        ``[[Lambda, eta], [eta', ss]]`` (:attr:`info`, :attr:`vector`, :attr:`squares`).
     count : int
         Measurements accumulated.
     """
 
     def __init__(self, design):
         self.design = design
+        self._h = design.gain[:4] * design.noise            # the rest row, in noise units
+        # [Phi_k | xi_k] to [Phi'_k | y'_k - xi'_k]: columns j < 4 times noise[j] / noise[i],
+        # the last one over noise[i].
+        self._units = np.column_stack([design.scaling, 1.0 / design.noise])
         self.clear()
 
     def clear(self):
         """Forget the window."""
         self.response = None
         self.rest_delay = 0.0
-        self.info = np.zeros((4, 4))
-        self.vector = np.zeros(4)
-        self.squares = 0.0
+        # [[Lambda, eta], [eta', ss]]: the normal equations and the sum of squares together.
+        self.normal = np.zeros((5, 5))
         self.count = 0
+
+    @property
+    def info(self):
+        """``Lambda`` (4 x 4)."""
+        return self.normal[:4, :4]
+
+    @property
+    def vector(self):
+        """``eta`` (4,)."""
+        return self.normal[:4, 4]
+
+    @property
+    def squares(self):
+        """``ss``."""
+        return float(self.normal[4, 4])
 
     def add(self, y, delay):
         """Advance one period and take the measurement ``y``.
@@ -299,12 +325,10 @@ class RestEstimator:
             self.response = D.period @ self.response
         if y is None:
             return
-        s = D.noise
-        phi = self.response[:4, :4] * D.scaling
-        e = (np.asarray(y, dtype=float) - self.response[:4, 4]) / s
-        self.info += phi.T @ phi
-        self.vector += phi.T @ e
-        self.squares += float(e @ e)
+        row = self.response[:4].copy()
+        row[:, 4] = y - row[:, 4]
+        row *= self._units
+        self.normal += row.T @ row
         self.count += 1
 
     def estimate(self):
@@ -319,16 +343,21 @@ class RestEstimator:
         """
         if self.count == 0:
             return float("nan"), float("inf")
-        D = self.design
-        h = D.gain[:4] * D.noise
-        # Lambda is positive definite from the first measurement on (Phi'_0 = I); one
-        # solve for both right-hand sides.
-        x0, w = np.linalg.solve(self.info, np.column_stack([self.vector, h])).T
+        h = self._h
+        rhs = np.empty((4, 2))
+        rhs[:, 0], rhs[:, 1] = self.normal[:4, 4], h
+        # Lambda is positive definite from the first measurement on (Phi'_0 = I): Cholesky
+        # (LAPACK's dposv, as the C twin), one solve for both right-hand sides.
+        _, solution, info = dposv(self.normal[:4, :4], rhs)
+        if info != 0:
+            raise ValueError("the settling window's normal equations are not positive definite")
+        x0, w = solution.T
         rest = float(h @ x0) + self.rest_delay
         if self.count < 2:
             return rest, float("inf")
         # The residual's variance per measurement, 4 count - 4 degrees of freedom.
-        scale = max(self.squares - float(self.vector @ x0), 0.0) / (4 * self.count - 4)
+        scale = max(float(self.normal[4, 4]) - float(self.normal[:4, 4] @ x0), 0.0) / (
+            4 * self.count - 4)
         return rest, float(np.sqrt(scale * float(h @ w)))
 
 
@@ -425,9 +454,11 @@ class Settler:
         w, t = self.window, state["window"]
         self.quiet, self.acting = int(state["quiet"]), bool(state["acting"])
         self.pending = [int(p) for p in state["pending"]]
-        w.count, w.rest_delay, w.squares = int(t["count"]), float(t["rest_delay"]), float(t["squares"])
-        w.vector = np.array(t["vector"], dtype=float)
-        w.info = np.reshape(np.array(t["info"], dtype=float), (4, 4))
+        w.count, w.rest_delay = int(t["count"]), float(t["rest_delay"])
+        w.normal = np.zeros((5, 5))
+        w.normal[:4, :4] = np.reshape(np.array(t["info"], dtype=float), (4, 4))
+        w.normal[:4, 4] = w.normal[4, :4] = t["vector"]
+        w.normal[4, 4] = float(t["squares"])
         w.response = (None if t["response"] is None
                       else np.reshape(np.array(t["response"], dtype=float), (-1, 5)))
         self._estimate = w.estimate()
