@@ -20,6 +20,7 @@ def row(run_id, **changes):
             "method": "proposed", "seed": 1, "engine": "inprocess", "build": None,
             "plant_guid": None, "controller_guid": None, "status": "ok", "message": "",
             "rmse": 1e-6, "convergence_time": 0.25, "settles": True, "switches": 12,
+            "tail_switches": 1,
             "peak": 3e-5, "wall_s": 0.5, "worker": "w1"}
     base.update(changes)
     assert set(base) == set(COLUMNS)
@@ -151,3 +152,30 @@ def test_a_rerun_submits_exactly_the_runs_the_store_lacks(tmp_path, fake_dask):
     strip = lambda rows: [{k: v for k, v in r.items() if k not in ("wall_s",)}  # noqa: E731
                           for r in rows]
     assert strip(again.rows) == strip(first.rows)   # the same metrics, recomputed
+
+
+def test_a_store_of_the_older_schema_gets_the_new_metric_column_and_names_its_runs(tmp_path):
+    import sqlite3
+    path = tmp_path / "old.sqlite"
+    old = [c for c in COLUMNS if c != "tail_switches"]
+    db = sqlite3.connect(path)
+    db.execute(f"CREATE TABLE runs ({', '.join(old)}, stored_at REAL NOT NULL)")
+    values = {**row("old"), "params": "{}", "settles": 1}
+    db.execute(f"INSERT INTO runs VALUES ({', '.join('?' * (len(old) + 1))})",
+               [values[c] for c in old] + [0.0])
+    failed = {**values, "run_id": "failed", "seed": 2, "status": "failed", "rmse": None,
+              "settles": None, "switches": None, "peak": None, "convergence_time": None}
+    db.execute(f"INSERT INTO runs VALUES ({', '.join('?' * (len(old) + 1))})",
+               [failed[c] for c in old] + [0.0])
+    db.commit()
+    db.close()
+    with ResultsStore(path) as store:
+        (stored, stored_failed) = store.rows("s")
+        assert stored["tail_switches"] is None and stored["rmse"] == 1e-6
+        # the ok run lacks the metric: named to be computed again; the failed run has none
+        assert store.incomplete("s") == {"old"}
+        store.insert([row("new", seed=3)])
+        assert store.incomplete("s") == {"old"}
+        assert store.rows("s", {"new"})[0]["tail_switches"] == 1
+    with ResultsStore(path) as store:                     # opened again: nothing to add
+        assert store.count("s") == 3

@@ -113,6 +113,9 @@ def one_by_one(study, fmus=None):
                         "convergence_time": None if np.isnan(settle) else settle,
                         "settles": not np.isnan(settle),
                         "switches": int(np.count_nonzero(np.diff(u[:-1]))),
+                        # changes of u at samples after 3 s (the last sample's u is unset)
+                        "tail_switches": int(np.count_nonzero(
+                            (np.diff(u[:-1]) != 0) & (t[1:-1] > 3.0 + 1e-9))),
                         "peak": float(np.max(np.abs(z)))}
     finally:
         if fmus is not None:
@@ -189,6 +192,17 @@ def test_resume_computes_only_the_missing_runs(tmp_path, env):
     after = stamps()
     assert set(after) == set(before)
     assert {r for r in after if after[r] != before[r]} == set(removed)
+    assert_same_metrics(stored(db, "resume"), one_by_one(load_study(path)))
+    # Rows stored before a metric existed (NULL there) are computed again, and only those.
+    stale = sorted(after)[:3]
+    with sqlite3.connect(db) as c:
+        c.executemany("UPDATE runs SET tail_switches = NULL WHERE run_id = ?",
+                      [(r,) for r in stale])
+    fourth = cosim(args, env, tmp_path)
+    assert fourth.returncode == 0, fourth.stderr
+    assert "3 runs computed" in fourth.stdout
+    final = stamps()
+    assert {r for r in final if final[r] != after[r]} == set(stale)
     assert_same_metrics(stored(db, "resume"), one_by_one(load_study(path)))
 
 
@@ -300,7 +314,7 @@ def test_a_run_the_fmu_refuses_is_recorded_as_failed_and_the_sweep_goes_on(clust
             assert row["status"] == "failed"
             assert "step4_range = 3 must be 1" in row["message"], row["message"]
             assert all(row[m] is None for m in ("rmse", "convergence_time", "settles",
-                                                "switches", "peak"))
+                                                "switches", "tail_switches", "peak"))
 
 
 @pytest.mark.dask

@@ -7,12 +7,16 @@ import math
 import numpy as np
 
 __all__ = ["rmse", "convergence_time", "peak", "final_value", "estimation_variance_ratio",
-           "last_switch", "switches", "switches_after", "CONVERGENCE_BAND", "RMSE_WINDOW"]
+           "last_switch", "switches", "switches_after", "CONVERGENCE_BAND", "RMSE_WINDOW",
+           "TAIL_START"]
 
 #: |z| below this for good counts as converged [m] (Sec. 6.3).
 CONVERGENCE_BAND = 1e-4
 #: RMSE window of the paper [s] (Sec. 6.3).
 RMSE_WINDOW = (2.0, 4.0)
+#: Start of the "tail" [s]: valve switchings after it are those of a valve that should have
+#: settled (the RMSE window's middle, 2 s after the ball; ``tail_switches``).
+TAIL_START = 3.0
 _TIME_TOLERANCE = 1e-9          # sample times are k * T_plant, off by rounding only
 
 

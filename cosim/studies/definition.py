@@ -83,7 +83,7 @@ __all__ = ["Study", "SubGrid", "StudyError", "METRICS", "DERIVED", "ENGINES", "B
            "parse_value", "SIGMAS"]
 
 #: The metrics a study can report (those of the report), in this order.
-METRICS = ("rmse", "convergence_time", "settles", "switches", "peak")
+METRICS = ("rmse", "convergence_time", "settles", "switches", "tail_switches", "peak")
 #: Parameters that are not an FMU's own but set several of them.
 DERIVED = {"plant.noise_scale": 1.0}
 #: The plant's sensor noise standard deviations, which ``plant.noise_scale`` multiplies.

@@ -49,6 +49,7 @@ METRIC_AXES = {"rmse": ("RMSE of z, 2-4 s [um]", 1e6),
                "convergence_time": ("convergence time, runs that settle [s]", 1.0),
                "settles": ("share of runs that settle [-]", 1.0),
                "switches": ("valve switches per run [-]", 1.0),
+               "tail_switches": ("valve switches after 3 s per run [-]", 1.0),
                "peak": ("peak |z| [mm]", 1e3)}
 #: Value of each verdict in the map's image (NaN: no verdict).
 VERDICT_CODES = {"better": 0, "neither": 1, "worse": 2, "deterministic": 3}

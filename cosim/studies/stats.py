@@ -6,7 +6,9 @@ store gives them) into, per cell:
 
 - per method and metric, the mean and a confidence interval:
 
-  * ``rmse`` [m], ``peak`` [m], ``switches`` [-]: Student t interval on the
+  * ``rmse`` [m], ``peak`` [m], ``switches`` [-], ``tail_switches`` [-]
+    (valve switchings after 3 s; over the rows that have it: a row stored
+    before the metric existed lacks it): Student t interval on the
     per-seed values, ``mean +- t_{(1+c)/2, n-1} s / sqrt(n)`` (``s`` with
     ``n - 1`` degrees of freedom);
   * ``settles`` [-, a share]: the share of runs that settle with its Wilson
@@ -59,17 +61,20 @@ from collections import Counter
 import numpy as np
 from scipy import stats
 
-__all__ = ["METRICS", "METRIC_UNITS", "PROPOSED", "CONVENTIONAL", "VERDICTS",
+__all__ = ["METRICS", "METRIC_UNITS", "OPTIONAL_METRICS", "PROPOSED", "CONVENTIONAL", "VERDICTS",
            "ADJUSTMENT", "mean_interval", "wilson_interval", "share_interval",
            "paired_share_interval", "paired_difference", "sign_test", "wilcoxon_test",
            "holm", "verdict", "adjust", "survival", "summarize_cell", "summarize", "conclusions",
            "check_rows", "StudyStatsError"]
 
 #: Metrics a study row carries, in report order.
-METRICS = ("rmse", "convergence_time", "settles", "switches", "peak")
+METRICS = ("rmse", "convergence_time", "settles", "switches", "tail_switches", "peak")
 #: Unit of each metric ("1": a share or a count).
 METRIC_UNITS = {"rmse": "m", "convergence_time": "s", "settles": "1", "switches": "1",
-                "peak": "m"}
+                "tail_switches": "1", "peak": "m"}
+#: Metrics a row of an older store may lack (None although the run did not fail): the
+#: statistics take them over the rows that have them (``n`` says how many).
+OPTIONAL_METRICS = ("tail_switches",)
 #: The methods the paired difference compares (proposed - conventional).
 PROPOSED, CONVENTIONAL = "proposed", "conventional"
 VERDICTS = ("better", "worse", "neither", "deterministic")
@@ -550,6 +555,11 @@ def check_rows(rows):
             if value is None or (metric != "settles" and not math.isfinite(float(value))):
                 raise StudyStatsError(f"{name}: status 'ok' but {metric} = {value!r}; only "
                                       "failed runs may lack a metric")
+        for metric in OPTIONAL_METRICS:
+            value = row.get(metric)
+            if value is not None and not math.isfinite(float(value)):
+                raise StudyStatsError(f"{name}: {metric} = {value!r}, expected a finite value "
+                                      "or None (a row stored before the metric existed)")
         ct = row.get("convergence_time")
         if ct is not None and not math.isfinite(float(ct)):
             raise StudyStatsError(f"{name}: convergence_time = {ct!r}, expected a finite "
@@ -574,13 +584,21 @@ def _method_stats(rows, metrics, confidence):
             s["note"] = (f"over the {len(times)} of {len(ok)} runs that settle"
                          + (f"; {s['note']}" if s["note"] else ""))
             out["metrics"][metric] = s
+        elif metric in OPTIONAL_METRICS:
+            values = [r[metric] for r in ok if r.get(metric) is not None]
+            s = mean_interval(values, confidence)
+            if len(values) < len(ok):
+                s["note"] = (f"over the {len(values)} of {len(ok)} runs that have it (rows "
+                             "stored before the metric lack it)"
+                             + (f"; {s['note']}" if s["note"] else ""))
+            out["metrics"][metric] = s
         else:
             out["metrics"][metric] = mean_interval([r[metric] for r in ok], confidence)
     return out
 
 
 def _by_seed(rows, metric):
-    return {r["seed"]: (None if r[metric] is None else
+    return {r["seed"]: (None if r.get(metric) is None else
                         float(bool(r[metric])) if metric == "settles" else r[metric])
             for r in rows if r["status"] == "ok"}
 

@@ -18,7 +18,9 @@ The row (one per run; see :data:`COLUMNS`): ``run_id``, ``study``, ``cell``,
 ``engine``, ``build``, ``plant_guid``, ``controller_guid``, ``status`` ("ok" or
 "failed"), ``message`` (the refusal for a failed run, "" otherwise), the
 metrics ``rmse`` [m], ``convergence_time`` [s] (None: never settles),
-``settles``, ``switches``, ``peak`` [m] (all None for a failed run), and
+``settles``, ``switches``, ``tail_switches`` (valve switchings after 3 s), ``peak`` [m]
+(all None for a failed run; ``tail_switches`` also None in a row stored before it
+existed), and
 ``wall_s`` [s] and ``worker`` (who ran it, and how long it took).
 """
 
@@ -34,9 +36,9 @@ __all__ = ["ResultsStore", "COLUMNS", "METRIC_COLUMNS"]
 #: The columns of a run's row, in order.
 COLUMNS = ("run_id", "study", "cell", "params", "method", "seed", "engine", "build",
            "plant_guid", "controller_guid", "status", "message", "rmse", "convergence_time",
-           "settles", "switches", "peak", "wall_s", "worker")
+           "settles", "switches", "tail_switches", "peak", "wall_s", "worker")
 #: The metric columns (None for failed runs).
-METRIC_COLUMNS = ("rmse", "convergence_time", "settles", "switches", "peak")
+METRIC_COLUMNS = ("rmse", "convergence_time", "settles", "switches", "tail_switches", "peak")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -56,6 +58,7 @@ CREATE TABLE IF NOT EXISTS runs (
     convergence_time REAL,
     settles INTEGER,
     switches INTEGER,
+    tail_switches INTEGER,
     peak REAL,
     wall_s REAL,
     worker TEXT,
@@ -89,6 +92,13 @@ class ResultsStore:
         # before the checkpoint), at a fraction of FULL's fsyncs.
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.executescript(_SCHEMA)
+        self._add_missing_columns()
+
+    def _add_missing_columns(self):
+        """Give a file of an older schema the metric columns added since (NULL in its rows)."""
+        have = {r[1] for r in self._db.execute("PRAGMA table_info(runs)")}
+        for column in (c for c in METRIC_COLUMNS if c not in have):
+            self._db.execute(f"ALTER TABLE runs ADD COLUMN {column} {_TYPES[column]}")
 
     def close(self):
         """Close the connection (committed rows are on disk); safe to call twice."""
@@ -128,6 +138,18 @@ class ResultsStore:
         """The ``run_id`` of every stored run of ``study``, as a set."""
         return {r[0] for r in self._db.execute("SELECT run_id FROM runs WHERE study = ?",
                                                (study,))}
+
+    def incomplete(self, study):
+        """``run_id`` of the runs of ``study`` that did not fail but lack a metric.
+
+        Rows stored before a metric existed have None there; a sweep computes
+        those runs again (:func:`cosim.studies.sweep.run_study`).
+        """
+        missing = " OR ".join(f"{c} IS NULL" for c in METRIC_COLUMNS
+                              if c != "convergence_time")     # None: never settles
+        return {r[0] for r in self._db.execute(
+            f"SELECT run_id FROM runs WHERE study = ? AND status = 'ok' AND ({missing})",
+            (study,))}
 
     def rows(self, study, run_ids=None):
         """The stored runs of ``study`` as dicts, ordered by cell, method and seed.
@@ -197,6 +219,11 @@ class ResultsStore:
     def integrity(self):
         """SQLite's ``PRAGMA integrity_check``: ``"ok"`` for a sound file."""
         return self._db.execute("PRAGMA integrity_check").fetchone()[0]
+
+
+#: SQLite types of the metric columns (for :meth:`ResultsStore._add_missing_columns`).
+_TYPES = {"rmse": "REAL", "convergence_time": "REAL", "settles": "INTEGER",
+          "switches": "INTEGER", "tail_switches": "INTEGER", "peak": "REAL"}
 
 
 class _transaction:

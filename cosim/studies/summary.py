@@ -90,7 +90,7 @@ __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "disturbance
 
 #: How each interval is computed, in words (copied into summary.json and summary.md).
 INTERVALS = {
-    "mean": "Student t interval on the per-seed values (rmse, peak, switches)",
+    "mean": "Student t interval on the per-seed values (rmse, peak, switches, tail_switches)",
     "share": "Wilson score interval (the share of runs that settle)",
     "convergence_time": "over the runs that settle only (a run that never settles has no "
                         "convergence time); Student t; read it with the settle share",
@@ -116,6 +116,7 @@ INTERVALS = {
 }
 _COLUMNS = {"rmse": ("RMSE [um]", 1e6), "convergence_time": ("convergence time [s]", 1.0),
             "settles": ("settle share", 1.0), "switches": ("valve switches", 1.0),
+            "tail_switches": ("switches after 3 s", 1.0),
             "peak": ("peak \\|z\\| [mm]", 1e3)}
 
 

@@ -45,7 +45,7 @@ from pathlib import Path
 from cosim.host.engines import make_engine
 from cosim.host.fmi import ExtractedFmu, FmuCallError, interrupts_deferred
 from cosim.host.fmus import FmuPair
-from cosim.paper.metrics import convergence_time, peak, rmse, switches
+from cosim.paper.metrics import TAIL_START, convergence_time, peak, rmse, switches, switches_after
 from fmu_build.catalogue import build_of_description, plant_model_of
 
 from .store import ResultsStore
@@ -307,18 +307,22 @@ def run_metrics(data, impulse_time):
     dict
         ``rmse`` [m] (z over 2-4 s), ``convergence_time`` [s] (None: never
         settles inside the band), ``settles`` (bool), ``switches`` (valve
-        switchings), ``peak`` [m] (largest ``|z|``).
+        switchings), ``tail_switches`` (valve switchings after
+        :data:`~cosim.paper.metrics.TAIL_START` = 3 s: a settled valve's is 0),
+        ``peak`` [m] (largest ``|z|``).
     """
     settle = convergence_time(data["time"], data["z"], impulse_time)
     settles = not math.isnan(settle)
     return {"rmse": rmse(data["time"], data["z"]),
             "convergence_time": settle if settles else None, "settles": settles,
-            "switches": switches(data), "peak": peak(data["z"])}
+            "switches": switches(data),
+            "tail_switches": switches_after(data["time"], data["u"], TAIL_START),
+            "peak": peak(data["z"])}
 
 
 def _failed_metrics():
     return {"rmse": None, "convergence_time": None, "settles": None, "switches": None,
-            "peak": None}
+            "tail_switches": None, "peak": None}
 
 
 def _run_one(spec, plant_fmu, controller_fmu, worker):
@@ -524,10 +528,12 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
     from tqdm import tqdm
     specs = plan_runs(study, blobs)
     wanted = {s.run_id for s in specs}
-    present = set()
+    present, stale = set(), set()
     if Path(store_path).exists():
         with ResultsStore(store_path) as store:
-            present = store.run_ids(study.name) & wanted
+            # A run stored before a metric existed lacks it: computed again, replaced.
+            stale = store.incomplete(study.name) & wanted
+            present = (store.run_ids(study.name) & wanted) - stale
     todo = [s for s in specs if s.run_id not in present]
     client = cluster = None
     # The cluster first: an unreachable scheduler leaves no store behind.
@@ -537,6 +543,8 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
     try:
         store = ResultsStore(store_path)
         store.record_study(study.name, study.definition(), provenance or {})
+        if stale:
+            store.delete(stale)
         store.relabel({s.run_id: (s.cell, s.params) for s in specs if s.run_id in present})
         computed, seconds, n_workers = 0, 0.0, 0
         if todo:
