@@ -533,3 +533,26 @@ def test_a_sub_grid_with_one_plant_model_is_a_line_against_its_other_axis(tmp_pa
                 for c in cells]
     assert list(proposed.get_ydata()) == pytest.approx(np.array(expected) * 1e6)
     assert "plant = nonlinear" in fig._suptitle.get_text()
+
+
+def test_runs_csv_holds_exactly_the_rows_of_the_summary(written):
+    from cosim.studies.runs import COLUMNS, RUNS_FILE, read_runs
+    _, rows, folder, _, _ = written
+    back = read_runs(folder)
+    assert len(back) == len(rows)
+    for got, row in zip(back, rows):
+        # every value as the row had it: floats exactly, None for a failed run's metrics
+        # and for the metric these rows lack (tail_switches)
+        assert got == {c: row.get(c) for c in COLUMNS}
+    assert any(r["status"] == "failed" and r["rmse"] is None for r in back)
+    assert any(r["convergence_time"] is None for r in back if r["status"] == "ok")
+    lines = (folder / RUNS_FILE).read_text().splitlines()
+    assert lines[0] == ",".join(COLUMNS) and len(lines) == len(rows) + 1
+
+
+def test_a_runs_csv_of_other_columns_is_refused_by_name(tmp_path):
+    from cosim.studies.runs import RUNS_FILE, read_runs
+    (tmp_path / RUNS_FILE).write_text("run_id,cell,method,seed,status,rmse\n")
+    with pytest.raises(ValueError, match="columns run_id, cell, method, seed, status, rmse; "
+                                         "expected .*tail_switches"):
+        read_runs(tmp_path)

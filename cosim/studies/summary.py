@@ -8,6 +8,8 @@
   metric, the paired difference proposed - conventional [interval], the
   verdict, the settle share [Wilson interval] and the failed runs;
 - ``summary.json`` (below);
+- ``runs.csv``: the rows the summary is made from, one per run
+  (:mod:`cosim.studies.runs`), for comparisons of two studies seed for seed;
 - a PNG per one-parameter sub-grid (metrics against the parameter, with
   bands; see :func:`cosim.studies.figures.line_figure`) and per two-parameter
   full grid (the verdict map, :func:`cosim.studies.figures.verdict_map`), named
@@ -84,6 +86,7 @@ from pathlib import Path
 from plant_fmu.parameters import PLANT_MODELS
 
 from . import figures as study_figures
+from .runs import write_runs
 from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize, survival
 
 __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "disturbance_text", "INTERVALS"]
@@ -584,10 +587,12 @@ def write_summary(study, rows, folder):
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    rows = list(rows)
     data = summary_data(study, rows)
     _figures(data, folder)
     _write(folder / "summary.json",
            json.dumps(data, indent=1, allow_nan=False, default=_plain) + "\n")
+    write_runs(folder, rows)
     path = folder / "summary.md"
     _write(path, markdown(data))
     return path
