@@ -461,3 +461,13 @@ def test_adjusted_verdicts_are_holms_procedure_over_the_cells():
     assert sum(reject) < sum(q < 0.05 for q in p)
     # adjust() is idempotent on summarised cells.
     assert [c["adjusted"] for c in adjust(cells)] == [c["adjusted"] for c in cells]
+
+
+def test_simultaneous_level_covers_the_family_by_bonferroni():
+    from cosim.studies.stats import simultaneous_level
+    # m intervals each missing with probability alpha / m miss together at most alpha
+    assert simultaneous_level(0.95, 1) == pytest.approx(0.95)
+    assert 1 - 10 * (1 - simultaneous_level(0.95, 10)) == pytest.approx(0.95)
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(StudyStatsError, match="family"):
+            simultaneous_level(0.95, bad)

@@ -64,7 +64,8 @@ from scipy import stats
 __all__ = ["METRICS", "METRIC_UNITS", "OPTIONAL_METRICS", "PROPOSED", "CONVENTIONAL", "VERDICTS",
            "ADJUSTMENT", "mean_interval", "wilson_interval", "share_interval",
            "paired_share_interval", "paired_difference", "sign_test", "wilcoxon_test",
-           "holm", "verdict", "adjust", "survival", "summarize_cell", "summarize", "conclusions",
+           "holm", "holm_verdicts", "simultaneous_level", "verdict", "adjust", "survival",
+           "summarize_cell", "summarize", "conclusions",
            "check_rows", "StudyStatsError"]
 
 #: Metrics a study row carries, in report order.
@@ -402,13 +403,15 @@ def paired_difference(a, b, confidence=0.95, binary=False):
     return out
 
 
-def verdict(diff):
+def verdict(diff, compared="proposed - conventional"):
     """The proposed method's verdict from the interval of a paired difference (proposed - other).
 
     Parameters
     ----------
     diff : dict or None
         A :func:`paired_difference` result (of the RMSE [m]), or None.
+    compared : str
+        What the difference is, in words (the deterministic note names it).
 
     Returns
     -------
@@ -424,8 +427,8 @@ def verdict(diff):
     if diff.get("deterministic"):
         if diff["mean"] == 0:
             return "neither", "the same on every seed: no difference"
-        return "deterministic", (f"every seed gives {diff['mean']:+.4g} (proposed - "
-                                 "conventional): one outcome, not an interval")
+        return "deterministic", (f"every seed gives {diff['mean']:+.4g} ({compared}): one "
+                                 "outcome, not an interval")
     if diff["ci_low"] is None:
         return "neither", f"n = {diff['n']}: no interval, no verdict"
     if diff["ci_high"] < 0:
@@ -433,6 +436,87 @@ def verdict(diff):
     if diff["ci_low"] > 0:
         return "worse", "the interval of the paired difference lies above 0"
     return "neither", "the interval of the paired difference holds 0"
+
+
+def holm_verdicts(diffs, confidence=0.95, compared="proposed - conventional",
+                  unit="comparisons"):
+    """Holm-adjusted verdicts of a family of paired RMSE differences (see :data:`ADJUSTMENT`).
+
+    Parameters
+    ----------
+    diffs : sequence of dict or None
+        :func:`paired_difference` results (``a - b``; a smaller ``a`` is
+        ``"better"``), None where there is no comparison.
+    confidence : float
+        ``1 - alpha``, the family-wise level, in (0, 1).
+    compared : str
+        What the differences are, in words (for :func:`verdict`'s note).
+    unit : str
+        What the family is made of, in words (the note's "over 48 cells").
+
+    Returns
+    -------
+    list of dict or None
+        Per difference, in order: ``{"verdict", "p_value" (its Wilcoxon p, or
+        None), "p_adjusted" (or None), "family" (the number tested together),
+        "note"}``, or None where ``diffs`` has None. ``"verdict"`` is
+        ``"better"`` / ``"worse"`` where the adjusted p is below ``alpha`` (the
+        direction from the signed-rank sums), ``"deterministic"`` /
+        ``"neither"`` as :func:`verdict` for deterministic differences, else
+        ``"neither"``. Deterministic differences and those with fewer than 2
+        pairs are not tested.
+    """
+    alpha = 1.0 - _check_confidence(confidence)
+    tested = [i for i, d in enumerate(diffs) if d is not None and not d.get("deterministic")
+              and d.get("n", 0) >= 2 and d.get("wilcoxon_p") is not None]
+    adjusted = dict(zip(tested, holm([diffs[i]["wilcoxon_p"] for i in tested])))
+    out = []
+    for i, d in enumerate(diffs):
+        if d is None:
+            out.append(None)
+            continue
+        entry = {"verdict": "neither", "p_value": d.get("wilcoxon_p"), "p_adjusted": None,
+                 "family": len(tested)}
+        if i in adjusted:
+            entry["p_adjusted"] = p = adjusted[i]
+            if p < alpha:
+                entry["verdict"] = ("better" if d["rank_sum_below"] > d["rank_sum_above"]
+                                    else "worse")
+            entry["note"] = (f"Holm-adjusted Wilcoxon p = {p:.3g} over {len(tested)} {unit} "
+                             f"({'below' if p < alpha else 'not below'} {alpha:.3g})")
+        elif d.get("deterministic"):
+            entry["verdict"], entry["note"] = verdict(d, compared)
+        else:
+            entry["note"] = "not tested: fewer than 2 pairs or no nonzero difference"
+        out.append(entry)
+    return out
+
+
+def simultaneous_level(confidence, family):
+    """Per-comparison coverage of Bonferroni's simultaneous intervals of a family.
+
+    Holm's step-down procedure (:func:`holm`) has no confidence interval of its
+    own; intervals of ``family`` comparisons, each at ``1 - (1 - confidence) /
+    family``, cover all their parameters together with probability at least
+    ``confidence`` under any dependence between them (Bonferroni's inequality):
+    the family-wise error that Holm's tests control.
+
+    Parameters
+    ----------
+    confidence : float
+        Coverage of the whole family, in (0, 1).
+    family : int
+        Number of comparisons, >= 1.
+
+    Returns
+    -------
+    float
+        The level of each interval, in [confidence, 1).
+    """
+    confidence = _check_confidence(confidence)
+    if not isinstance(family, (int, np.integer)) or isinstance(family, bool) or family < 1:
+        raise StudyStatsError(f"family = {family!r}: expected an integer >= 1")
+    return 1.0 - (1.0 - confidence) / int(family)
 
 
 def adjust(cells, confidence=0.95):
@@ -448,39 +532,12 @@ def adjust(cells, confidence=0.95):
     Returns
     -------
     list of dict
-        The same cells; ``cell["adjusted"]`` is ``{"verdict", "p_value" (the
-        cell's Wilcoxon p, or None), "p_adjusted" (or None), "family" (the
-        number of cells tested together), "note"}``, or None for a cell without
-        the pair of methods. ``"verdict"`` is ``"better"`` / ``"worse"`` where
-        the adjusted p is below ``alpha`` (the direction from the signed-rank
-        sums), ``"deterministic"`` / ``"neither"`` as :func:`verdict` for
-        deterministic cells, else ``"neither"``.
+        The same cells; ``cell["adjusted"]`` is :func:`holm_verdicts`' entry
+        of the cell's paired RMSE difference proposed - conventional, or None
+        for a cell without the pair of methods.
     """
-    alpha = 1.0 - _check_confidence(confidence)
-    tested = [c for c in cells if c.get("difference") is not None
-              and not c["difference"]["rmse"].get("deterministic")
-              and c["difference"]["rmse"].get("n", 0) >= 2
-              and c["difference"]["rmse"].get("wilcoxon_p") is not None]
-    adjusted = dict(zip((id(c) for c in tested),
-                        holm([c["difference"]["rmse"]["wilcoxon_p"] for c in tested])))
-    for c in cells:
-        if c.get("difference") is None:
-            c["adjusted"] = None
-            continue
-        d = c["difference"]["rmse"]
-        entry = {"verdict": "neither", "p_value": d.get("wilcoxon_p"), "p_adjusted": None,
-                 "family": len(tested)}
-        if id(c) in adjusted:
-            entry["p_adjusted"] = p = adjusted[id(c)]
-            if p < alpha:
-                entry["verdict"] = ("better" if d["rank_sum_below"] > d["rank_sum_above"]
-                                    else "worse")
-            entry["note"] = (f"Holm-adjusted Wilcoxon p = {p:.3g} over {len(tested)} cells "
-                             f"({'below' if p < alpha else 'not below'} {alpha:.3g})")
-        elif d.get("deterministic"):
-            entry["verdict"], entry["note"] = verdict(d)
-        else:
-            entry["note"] = "not tested: fewer than 2 pairs or no nonzero difference"
+    diffs = [None if c.get("difference") is None else c["difference"]["rmse"] for c in cells]
+    for c, entry in zip(cells, holm_verdicts(diffs, confidence, unit="cells")):
         c["adjusted"] = entry
     return cells
 
