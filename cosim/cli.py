@@ -21,7 +21,8 @@ from cosim.host.engines import ENGINES, make_engine
 from cosim.host.fmi import FmuCallError, FmuFileError
 from cosim.host.fmus import FmuPair
 from cosim.paper.disturbance import DISTRIBUTIONS, Disturbance
-from cosim.paper.runner import check_output_folder, check_run, not_applicable, run_scenario, text_progress
+from cosim.paper.runner import (EXCLUSIVE, check_output_folder, check_run, not_applicable,
+                                 not_applicable_cases, run_scenario, text_progress)
 from cosim.paper.scenarios import SCENARIOS
 from cosim.provenance import describe_fmu
 from cosim.report import ReportError, update_readme, write_report
@@ -493,6 +494,29 @@ def _check_applicable(names, overrides):
                              f"be ignored")
         print(f"cosim: note: --set {item} does not apply to {', '.join(without)} (open loop, "
               f"no controller); its metrics.json records that", file=sys.stderr)
+    _check_exclusive(names, overrides, unused)
+
+
+def _check_exclusive(names, overrides, unused):
+    """A note per case that skips an override its own settings exclude; an error if all do."""
+    skipped = {name: not_applicable_cases(SCENARIOS[name], overrides) for name in names}
+    items = sorted({i for cases in skipped.values() for items in cases.values() for i in items})
+    for item in items:
+        bare = item.split(".", 1)[1]
+        why = next(text for name, _, _, _, text in EXCLUSIVE if name == bare)
+        where = [f"{name}/{key}" for name, cases in skipped.items()
+                 for key, items in cases.items() if item in items]
+        # The cases that take it: closed loop, and not skipping it.
+        takers = [n for n in names if item not in unused[n] and any(
+            c.controller is not None and c.key not in skipped[n]
+            for c in SCENARIOS[n].cases)]
+        value = overrides["controller"][bare]
+        text = f"{item}={str(value).lower() if isinstance(value, bool) else value}"
+        if not takers:
+            raise UsageError(f"--set {text}: {why}, and every closed-loop case here has "
+                             f"that setting ({', '.join(where)}), so it would be ignored")
+        print(f"cosim: note: --set {text} does not apply to {', '.join(where)} ({why}): "
+              f"those cases run without it; their metrics.json records that", file=sys.stderr)
 
 
 def _built(build, plant="linear", other="--plant-fmu to give another plant FMU"):

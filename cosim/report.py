@@ -261,6 +261,12 @@ def _provenance_lines(m):
     if p.get("not_applicable"):
         lines.append(f"- not applicable to this scenario (open loop, no controller): "
                      f"{', '.join(p['not_applicable'])}")
+    skipped = {k: c["not_applicable"] for k, c in (p.get("cases") or {}).items()
+               if c.get("not_applicable")}
+    for item in sorted({i for items in skipped.values() for i in items}):
+        lines.append(f"- not applicable to the case(s) "
+                     f"{', '.join(k for k, items in skipped.items() if item in items)} "
+                     f"(their own settings exclude it): {item}; they ran without it")
     if p["fmus"] == "inprocess":
         lines.append("- FMUs: none, the in-process Python cores")
     else:

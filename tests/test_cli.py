@@ -484,3 +484,29 @@ def test_a_bad_settling_setting_is_one_line_before_any_run(env, tmp_path, settin
     assert proc.returncode != 0
     assert_one_line_error(proc, *words)
     assert not (tmp_path / "o" / "impulse").exists()
+
+
+def test_the_settling_mode_skips_the_continuous_actuator_cases_of_run_all(env, tmp_path):
+    """--set settle=true on single-rate: its continuous-actuator cases run without the mode."""
+    from cosim.paper.runner import run_scenario
+    out = tmp_path / "o"
+    proc = cosim(["run", "single-rate", "--engine", "inprocess", "--no-figures", "--set",
+                  "settle=true", "--out", str(out)], env, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    note = [line for line in proc.stderr.splitlines() if line.startswith("cosim: note:")]
+    assert len(note) == 1 and "single-rate/conventional_5ms_continuous" in note[0] \
+        and "single-rate/conventional_20ms_continuous" in note[0] \
+        and "settle = true has no meaning with continuous_actuator = true" in note[0]
+    cases = json.loads((out / "single-rate" / "metrics.json").read_text())["provenance"]["cases"]
+    for key, case in cases.items():
+        continuous = key.endswith("_continuous")
+        assert case["controller"]["settle"] is not continuous, key
+        assert case["not_applicable"] == (["controller.settle"] if continuous else []), key
+    # without the mode the continuous cases are the runs of no --set at all, to the bit;
+    # the discrete cases are not (the mode acts there)
+    plain = tmp_path / "plain"
+    run_scenario(SCENARIOS["single-rate"], plain, "inprocess", figures=False)
+    for key in cases:
+        same = ((out / "single-rate" / f"{key}.csv").read_bytes()
+                == (plain / "single-rate" / f"{key}.csv").read_bytes())
+        assert same is key.endswith("_continuous"), key

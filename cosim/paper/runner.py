@@ -30,7 +30,8 @@ from fmu_support.threads import limit_blas_threads
 from plant_fmu.parameters import check_valve_lag, plant_defaults
 
 __all__ = ["RunRecord", "ScenarioResult", "run_scenario", "write_csv", "provenance",
-           "not_applicable", "check_output_folder", "check_run", "text_progress"]
+           "not_applicable", "not_applicable_cases", "case_controller", "EXCLUSIVE",
+           "check_output_folder", "check_run", "text_progress"]
 
 
 @dataclass
@@ -74,6 +75,56 @@ def not_applicable(scenario, overrides):
     return [f"controller.{name}" for name in (overrides or {}).get("controller", {})]
 
 
+#: Controller settings a case cannot take with another of its own: ``(name, value, other,
+#: other's value, why)``. The controller refuses the pair (both builds); an override of every
+#: case (``--set``) skips the cases that have the other, as an open-loop scenario skips
+#: every controller override, rather than fail half-way through ``run all``.
+EXCLUSIVE = (("settle", True, "continuous_actuator", True,
+              "settle = true has no meaning with continuous_actuator = true: the settling "
+              "mode fires pulses of the three-valued valve"),)
+
+
+def case_controller(case, overrides):
+    """The controller parameters of a case with the overrides, and the overrides it skips.
+
+    Parameters
+    ----------
+    case : Case
+        A closed-loop case (``case.controller`` not None).
+    overrides : dict
+        ``{"plant": {...}, "controller": {...}}`` as given.
+
+    Returns
+    -------
+    (dict, list of str)
+        The case's own settings with every override it can take; the
+        ``"controller.NAME"`` of the overrides it cannot take with its own
+        settings (:data:`EXCLUSIVE`: ``settle = true`` where the case, or the
+        overrides, give it a continuous actuator).
+    """
+    given = dict((overrides or {}).get("controller", {}))
+    merged = _merge(case.controller, given)
+    skipped = [name for name, value, other, other_value, _ in EXCLUSIVE
+               if given.get(name) == value and merged.get(other) == other_value
+               and case.controller.get(name) != value]
+    return ({**case.controller, **{k: v for k, v in given.items() if k not in skipped}},
+            [f"controller.{name}" for name in skipped])
+
+
+def not_applicable_cases(scenario, overrides):
+    """``{case key: ["controller.NAME", ...]}``: the overrides each closed-loop case skips.
+
+    Only cases that skip one are listed (see :func:`case_controller`).
+    """
+    out = {}
+    for case in scenario.cases:
+        if case.controller is not None:
+            skipped = case_controller(case, overrides)[1]
+            if skipped:
+                out[case.key] = skipped
+    return out
+
+
 def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_model="linear",
                disturbance=FIXED):
     """What produces a scenario's results, as recorded in its ``metrics.json``.
@@ -102,7 +153,8 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
         ``not_applicable``, ``fmus`` (per role: path, model name, build, GUID,
         SHA-256; or ``"inprocess"``), ``build`` (``"python"``, ``"native"``,
         ``"mixed"``, or None in process), ``cases`` (every parameter each FMU
-        was given, and the rates; with a random disturbance, ``impulses``:
+        was given, and the rates; ``not_applicable``: the overrides the case
+        skipped, :func:`case_controller`; with a random disturbance, ``impulses``:
         ``[[J, time], ...]`` of the run seeds, which replace those two),
         ``versions``, ``git`` and ``command``.
     """
@@ -121,14 +173,15 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
     for case in scenario.cases:
         plant = {**defaults["plant"], **case.plant, **overrides["plant"]}
         plant.pop("seed", None)                     # per run: see run_seeds
-        controller = None
+        controller, skipped = None, []
         if case.controller is not None:
-            controller = {**defaults["controller"], "T_y": case.schedule.T_y, **case.controller,
-                          **overrides["controller"]}
+            own, skipped = case_controller(case, overrides)
+            controller = {**defaults["controller"], "T_y": case.schedule.T_y, **own}
         cases[case.key] = {"T_plant": case.schedule.T_plant, "T_y": case.schedule.T_y,
                            "stop_time": case.schedule.stop_time,
                            "open_loop": None if case.open_loop is None else repr(case.open_loop),
-                           "plant": plant, "controller": controller}
+                           "plant": plant, "controller": controller,
+                           "not_applicable": skipped}
         if disturbance.random and controller is not None:
             cases[case.key]["impulses"] = [
                 list(disturbance.draw(seed + k, plant["impulse"], plant["impulse_time"],
@@ -285,7 +338,7 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
                     plant["impulse"], plant["impulse_time"] = disturbance.draw(
                         run_seed, fixed["impulse"], fixed["impulse_time"], case.schedule.T_y)
                 controller = (None if case.controller is None
-                              else _merge(case.controller, overrides.get("controller")))
+                              else case_controller(case, overrides)[0])
                 data = runs_on.run(case.schedule, plant, controller, case.open_loop)
                 name = case.key if scenario.runs == 1 else f"{case.key}_run{k:02d}"
                 csv = partial / f"{name}.csv"
