@@ -22,7 +22,6 @@ sensor noise off/on) where present.
 from __future__ import annotations
 
 import json
-import math
 import os
 from pathlib import Path
 
@@ -30,6 +29,9 @@ from cosim.paper.claims import PAPER, claim
 from cosim.paper.scenarios import SCENARIOS
 from cosim.studies.stats import conclusions, survival
 from cosim.studies.summary import disturbance_text
+from cosim.report_text import (cell_labels as _cell_labels, interval_text as _interval_text,
+                               mean_text as _mean_text, num as _num,
+                               params_short as _params_short, share_text as _share_text)
 from plant_fmu.parameters import PLANT_MODELS
 
 __all__ = ["claims_table", "write_report", "update_readme", "settings_of", "mixed_settings",
@@ -285,10 +287,6 @@ def _provenance_lines(m):
     return lines + [""]
 
 
-def _num(x, digits=3):
-    return "none" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}g}"
-
-
 def _experiment_tables(m):
     paper_rmse = {"proposed": [9.57e-5, 8.99e-5, 3.97e-5, 3.97e-5, 4.30e-5, 6.65e-5, 2.38e-5,
                                4.08e-5, 1.67e-5, 2.56e-5],
@@ -322,23 +320,6 @@ _CONCLUSION = {"holds": "holds", "flips": "**flips**", "not resolved": "not reso
 _HOLM = {verdict: _CONCLUSION[word] for verdict, word in (
     ("better", "holds"), ("worse", "flips"), ("neither", "not resolved"),
     ("deterministic", "deterministic"))}
-
-
-def _interval_text(d, scale=1.0, digits=3):
-    if d is None or d.get("mean") is None:
-        return "no data"
-    mean = f"{d['mean'] * scale:+.{digits}g}"
-    if d.get("deterministic"):
-        return f"{mean} (every one of {d['n']} seeds)"
-    if d.get("ci_low") is None:
-        return f"{mean} (n = {d['n']}, no interval)"
-    return f"{mean} [{d['ci_low'] * scale:.{digits}g}, {d['ci_high'] * scale:.{digits}g}]"
-
-
-def _share_text(s):
-    if s is None or not s.get("n"):
-        return "no runs"
-    return f"{s['mean']:.2f} [{s['ci_low']:.2f}, {s['ci_high']:.2f}]"
 
 
 def _study_lines(folder, summary):
@@ -397,41 +378,8 @@ def _study_lines(folder, summary):
     return lines + [""]
 
 
-def _cell_labels(summary):
-    """``label(cell) -> str``: only where a cell departs from the base settings.
-
-    The base value of a parameter is the one the sub-grids that do not vary it
-    fix it at; a cell at the base values of every parameter is "the base settings".
-    """
-    base = {}
-    for grid in summary.get("subgrids") or []:
-        for name, value in (grid.get("fixed") or {}).items():
-            base.setdefault(name, value)
-
-    def label(cell):
-        if not base:
-            return _params_short(cell["params"])
-        moved = {k: v for k, v in cell["params"].items() if k not in base or base[k] != v}
-        return _params_short(moved) if moved else "the base settings"
-    return label
-
-
-def _params_short(params):
-    return ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
-                     for k, v in params.items()) or "(base scenario)"
-
-
 #: The study whose cells are the experiment with the fixed and with the drawn impulse.
 DISTURBANCE_STUDY = "disturbance"
-
-
-def _mean_text(d, scale=1.0, digits=3):
-    if not d or d.get("mean") is None:
-        return "-"
-    if d.get("ci_low") is None:
-        return f"{d['mean'] * scale:.{digits}g}"
-    return (f"{d['mean'] * scale:.{digits}g} [{d['ci_low'] * scale:.{digits}g}, "
-            f"{d['ci_high'] * scale:.{digits}g}]")
 
 
 def disturbance_section(out):

@@ -13,8 +13,9 @@ import numpy as np
 
 from table_model.model import DEFAULT_COEFFICIENTS, steady_state_per_air_mass
 
-from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time, estimation_variance_ratio,
-                      final_value, last_switch, peak, rmse, switches)
+from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, TAIL_START, convergence_time,
+                      estimation_variance_ratio, final_value, last_switch, peak, rmse, switches,
+                      switches_after)
 
 __all__ = ["evaluate", "claim", "fewer_by_chance", "PAPER", "SIGNIFICANCE"]
 
@@ -108,7 +109,12 @@ def _closed_loop_metrics(run):
     return {"rmse": rmse(d["time"], d["z"]), "offset": float(np.mean(z)),
             "ripple": float(np.std(z)),
             "convergence_time": convergence_time(d["time"], d["z"], _impulse_time(run)),
-            "peak": peak(d["z"]), "switches": switches(d)}
+            "peak": peak(d["z"]), "switches": switches(d), "tail_switches": _tail_switches(d)}
+
+
+def _tail_switches(data):
+    """Valve switchings after 3 s: a valve that has settled makes none."""
+    return switches_after(data["time"], data["u"], TAIL_START)
 
 
 def _pulse(result):
@@ -250,7 +256,8 @@ def _experiment(result):
                   "convergence_mean": float(np.mean(settled)) if settled else math.nan,
                   "none": len(ct) - len(settled),
                   "best_run": int(np.argmin(rm)) + 1,
-                  "last_switch": [_last_switch(r.data) for r in runs]}
+                  "last_switch": [_last_switch(r.data) for r in runs],
+                  "tail_switches": [_tail_switches(r.data) for r in runs]}
     p, c = m["proposed"], m["conventional"]
     n = len(p["rmse"])
     if len(c["rmse"]) != n:
