@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["num", "interval_text", "share_text", "mean_text", "cell_labels", "params_short"]
+__all__ = ["VERDICT", "num", "interval_text", "share_text", "mean_text", "cell_labels",
+           "params_short"]
+
+#: A claim's verdict (its ``holds``) in the claims table's words.
+VERDICT = {True: "holds", False: "does not hold", None: "(reported)"}
 
 
 def num(x, digits=3):

@@ -174,3 +174,9 @@ def test_study_records_that_are_not_twins_are_refused_by_name(other, words):
         check_studies(summary(), other)
     assert words in str(info.value)
     check_studies(summary(), summary())               # twins pass
+
+
+def test_the_methods_keep_the_order_given():
+    off, on = rows_of()
+    result = compare_runs(off, on, methods=("conventional", "proposed"))
+    assert [p["method"] for p in result["pairs"][:2]] == ["conventional", "proposed"]

@@ -25,7 +25,7 @@ from table_model.model import VALVE_FLOW_MINUS, VALVE_FLOW_PLUS  # noqa: E402
 from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time, last_switch,  # noqa: E402
                       rmse)
 
-__all__ = ["draw", "build", "save_figure", "VALVE_LEVELS", "LANE_HEIGHT"]
+__all__ = ["draw", "build", "save_figure", "settling_window", "VALVE_LEVELS", "LANE_HEIGHT"]
 
 _MM = 1e3          # m -> mm
 _UM = 1e6          # m -> um
@@ -51,6 +51,45 @@ def save_figure(fig, folder, name):
     plt.close(fig)
     os.replace(part, path)
     return path
+
+
+def settling_window(without, with_, window=RMSE_WINDOW):
+    """z over the RMSE window of each law, without and with the settling mode, side by side.
+
+    Parameters
+    ----------
+    without, with_ : dict
+        ``{law: (time [s], z [m])}`` of the runs without and with the mode (e.g.
+        Fig. 13's proposed, conventional and exact laws); a law missing on one
+        side is drawn on the other only.
+    window : (float, float)
+        The time range drawn [s] (the paper's RMSE window, 2-4 s).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two panels on one z axis [um], labelled ``"without"`` and ``"with"``;
+        each law's line is labelled with its RMSE over the window [um].
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    for ax, runs, title in zip(axes, (without, with_), ("without", "with")):
+        ax.set_label(title)
+        ax.axhline(0.0, color="black", lw=0.6)
+        for law, (time, z) in runs.items():
+            time, z = np.asarray(time, dtype=float), np.asarray(z, dtype=float)
+            shown = (time >= window[0] - 1e-9) & (time <= window[1] + 1e-9)
+            ax.plot(time[shown], z[shown] * _UM, label=f"{law}: RMSE "
+                    f"{rmse(time, z, window) * _UM:.3g} um", **_STYLES.get(law, {}))
+        ax.set_title(f"{title} the settling mode", fontsize=10)
+        ax.set_xlabel("time [s]")
+        ax.set_xlim(*window)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    axes[0].set_ylabel("z [um]")
+    fig.suptitle(f"Fig. 13 (impulse, noise-free): z over {window[0]:g}-{window[1]:g} s",
+                 fontsize=11)
+    fig.tight_layout()
+    return fig
 
 
 def _impulse_time(run):

@@ -175,7 +175,7 @@ def _outcome(adjusted):
 
 
 def compare_runs(without, with_, confidence=0.95, params=None, names=("without", "with"),
-                 metric="rmse"):
+                 metric="rmse", methods=None):
     """Per (cell, method): the paired difference *with - without* of a metric, seed for seed.
 
     Parameters
@@ -191,6 +191,9 @@ def compare_runs(without, with_, confidence=0.95, params=None, names=("without",
         How the two are named in messages.
     metric : str
         The compared metric (default ``rmse`` [m], of z over 2-4 s).
+    methods : sequence of str, optional
+        The order of the methods within a cell (default: as the rows first
+        name them); methods not listed come after.
 
     Returns
     -------
@@ -219,7 +222,7 @@ def compare_runs(without, with_, confidence=0.95, params=None, names=("without",
     """
     a, b = check_pairing(without, with_, names)
     try:
-        methods = list(dict.fromkeys(r["method"] for r in a))
+        methods = list(dict.fromkeys([*(methods or ()), *(r["method"] for r in a)]))
         keys = sorted({(r["cell"], r["method"]) for r in a},
                       key=lambda k: (k[0], methods.index(k[1])))
         level = simultaneous_level(confidence, len(keys))
