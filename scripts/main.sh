@@ -6,9 +6,11 @@
 # out/studies/robustness_reduced/, Tab. 1, 2 over the disturbance into out/studies/disturbance/
 # and the lottery into out/lottery/; the same scenarios on the nonlinear (physical) plant into
 # out/nonlinear/, its large-signal departure from the linear plant and the nonlinear study
-# into out/studies/nonlinear/; also write the closed loop as SSP and OSP system files
-# (build/system/, build/system/native/ with the native FMUs, build/system/nonlinear/ with the
-# nonlinear plant).
+# into out/studies/nonlinear/; the settling mode (beyond the paper) against each law without
+# it: its studies into out/studies/settling_reduced/ and out/studies/disturbance_settling/,
+# the scenarios with it into out/settling/; also write the closed loop as SSP and OSP system
+# files (build/system/, build/system/native/ with the native FMUs, build/system/nonlinear/
+# with the nonlinear plant).
 source "$(dirname "$0")/_env.sh"
 python scripts/build_fmus.py
 python scripts/compare_builds.py
@@ -29,6 +31,14 @@ python -m cosim lottery --fmus native --scenario impulse
 python -m cosim run all --plant nonlinear
 python scripts/compare_plants.py
 python -m cosim sweep studies/nonlinear.toml
-# Last: the report gets its Robustness section from out/studies/*/summary.json and its
-# Nonlinear plant section from out/nonlinear/.
+# The settling mode (controller.settle = true): the twins of the reduced robustness study and
+# of the disturbance study (every run paired with the run without the mode: same seed, noise
+# and impulse; 1920 + 400 runs, native FMUs), and every scenario with the mode (the cases with
+# a continuous actuator, where it has no meaning, run without it).
+python -m cosim sweep studies/settling_reduced.toml --fmus native
+python -m cosim sweep studies/disturbance_settling.toml --fmus native
+python -m cosim run all --set settle=true --out out/settling
+# Last: the report gets its Robustness section from out/studies/*/summary.json, its
+# Nonlinear plant section from out/nonlinear/ and its settling-mode section from
+# out/settling/ and the studies' runs.csv.
 python -m cosim run all --out out --readme README.md
