@@ -60,7 +60,10 @@ scenario's own settings. NAME is plant.NAME or controller.NAME, or just NAME if
 only one of the two FMUs has it (L is in both: write plant.L or controller.L).
 Values: numbers, or true/false for Booleans. The nonlinear plant (--plant
 nonlinear) has physical parameters (V_a0, P_s, tau_v, ...) in place of the
-identified coefficients; `fmpy info` on its FMU lists them.
+identified coefficients; `fmpy info` on its FMU lists them. A setting a case
+cannot take with its own settings is skipped there, with a note: --set
+settle=true (the settling mode) runs the cases with a continuous actuator
+without it; it is an error only when no case can take it.
 
 Without --out, runs with the default settings go to out/; runs with another
 --seed, any --set, other FMUs, --plant nonlinear, --disturbance uniform or

@@ -214,7 +214,7 @@ def _robustness_lines(out):
               f"seeds each; per (cell, law) the paired RMSE difference "
               f"{_family_text(result)}.", "",
               f"- the mode is **better** beyond the interval in {c['better']} of {m} "
-              f"(cell, law) pairs ({result['shares']['better']:.0%}), **worse** in "
+              f"(cell, law) pairs ({result['shares']['better']:.1%}), **worse** in "
               f"{c['worse']}, undecided in {c['undecided']};",
               f"- judged by Holm over the pairs' Wilcoxon signed-rank p values (no "
               f"assumption on the differences' distribution): better in {holm['better']}, "
@@ -305,7 +305,7 @@ def _robustness_goals(result):
     return [claim("beyond the paper", "the robustness grid: better than the same law without "
                   "the mode beyond the family-adjusted interval, in a share of the (cell, law) "
                   "pairs", f">= {GOALS['better_share']:.0%}",
-                  f"{share:.0%} ({c['better']} of {m})", share >= GOALS["better_share"]),
+                  f"{share:.1%} ({c['better']} of {m})", share >= GOALS["better_share"]),
             claim("beyond the paper", "... and never worse beyond its interval", "0 pairs",
                   f"{c['worse']} of {m}", c["worse"] == 0)]
 
