@@ -6,7 +6,9 @@ store gives them) into, per cell:
 
 - per method and metric, the mean and a confidence interval:
 
-  * ``rmse`` [m], ``peak`` [m], ``switches`` [-]: Student t interval on the
+  * ``rmse`` [m], ``peak`` [m], ``switches`` [-], ``tail_switches`` [-]
+    (valve switchings after 3 s; over the rows that have it: a row stored
+    before the metric existed lacks it): Student t interval on the
     per-seed values, ``mean +- t_{(1+c)/2, n-1} s / sqrt(n)`` (``s`` with
     ``n - 1`` degrees of freedom);
   * ``settles`` [-, a share]: the share of runs that settle with its Wilson
@@ -59,17 +61,21 @@ from collections import Counter
 import numpy as np
 from scipy import stats
 
-__all__ = ["METRICS", "METRIC_UNITS", "PROPOSED", "CONVENTIONAL", "VERDICTS",
+__all__ = ["METRICS", "METRIC_UNITS", "OPTIONAL_METRICS", "PROPOSED", "CONVENTIONAL", "VERDICTS",
            "ADJUSTMENT", "mean_interval", "wilson_interval", "share_interval",
            "paired_share_interval", "paired_difference", "sign_test", "wilcoxon_test",
-           "holm", "verdict", "adjust", "survival", "summarize_cell", "summarize", "conclusions",
+           "holm", "holm_verdicts", "simultaneous_level", "verdict", "adjust", "survival",
+           "summarize_cell", "summarize", "conclusions",
            "check_rows", "StudyStatsError"]
 
 #: Metrics a study row carries, in report order.
-METRICS = ("rmse", "convergence_time", "settles", "switches", "peak")
+METRICS = ("rmse", "convergence_time", "settles", "switches", "tail_switches", "peak")
 #: Unit of each metric ("1": a share or a count).
 METRIC_UNITS = {"rmse": "m", "convergence_time": "s", "settles": "1", "switches": "1",
-                "peak": "m"}
+                "tail_switches": "1", "peak": "m"}
+#: Metrics a row of an older store may lack (None although the run did not fail): the
+#: statistics take them over the rows that have them (``n`` says how many).
+OPTIONAL_METRICS = ("tail_switches",)
 #: The methods the paired difference compares (proposed - conventional).
 PROPOSED, CONVENTIONAL = "proposed", "conventional"
 VERDICTS = ("better", "worse", "neither", "deterministic")
@@ -397,13 +403,15 @@ def paired_difference(a, b, confidence=0.95, binary=False):
     return out
 
 
-def verdict(diff):
+def verdict(diff, compared="proposed - conventional"):
     """The proposed method's verdict from the interval of a paired difference (proposed - other).
 
     Parameters
     ----------
     diff : dict or None
         A :func:`paired_difference` result (of the RMSE [m]), or None.
+    compared : str
+        What the difference is, in words (the deterministic note names it).
 
     Returns
     -------
@@ -419,8 +427,8 @@ def verdict(diff):
     if diff.get("deterministic"):
         if diff["mean"] == 0:
             return "neither", "the same on every seed: no difference"
-        return "deterministic", (f"every seed gives {diff['mean']:+.4g} (proposed - "
-                                 "conventional): one outcome, not an interval")
+        return "deterministic", (f"every seed gives {diff['mean']:+.4g} ({compared}): one "
+                                 "outcome, not an interval")
     if diff["ci_low"] is None:
         return "neither", f"n = {diff['n']}: no interval, no verdict"
     if diff["ci_high"] < 0:
@@ -428,6 +436,87 @@ def verdict(diff):
     if diff["ci_low"] > 0:
         return "worse", "the interval of the paired difference lies above 0"
     return "neither", "the interval of the paired difference holds 0"
+
+
+def holm_verdicts(diffs, confidence=0.95, compared="proposed - conventional",
+                  unit="comparisons"):
+    """Holm-adjusted verdicts of a family of paired RMSE differences (see :data:`ADJUSTMENT`).
+
+    Parameters
+    ----------
+    diffs : sequence of dict or None
+        :func:`paired_difference` results (``a - b``; a smaller ``a`` is
+        ``"better"``), None where there is no comparison.
+    confidence : float
+        ``1 - alpha``, the family-wise level, in (0, 1).
+    compared : str
+        What the differences are, in words (for :func:`verdict`'s note).
+    unit : str
+        What the family is made of, in words (the note's "over 48 cells").
+
+    Returns
+    -------
+    list of dict or None
+        Per difference, in order: ``{"verdict", "p_value" (its Wilcoxon p, or
+        None), "p_adjusted" (or None), "family" (the number tested together),
+        "note"}``, or None where ``diffs`` has None. ``"verdict"`` is
+        ``"better"`` / ``"worse"`` where the adjusted p is below ``alpha`` (the
+        direction from the signed-rank sums), ``"deterministic"`` /
+        ``"neither"`` as :func:`verdict` for deterministic differences, else
+        ``"neither"``. Deterministic differences and those with fewer than 2
+        pairs are not tested.
+    """
+    alpha = 1.0 - _check_confidence(confidence)
+    tested = [i for i, d in enumerate(diffs) if d is not None and not d.get("deterministic")
+              and d.get("n", 0) >= 2 and d.get("wilcoxon_p") is not None]
+    adjusted = dict(zip(tested, holm([diffs[i]["wilcoxon_p"] for i in tested])))
+    out = []
+    for i, d in enumerate(diffs):
+        if d is None:
+            out.append(None)
+            continue
+        entry = {"verdict": "neither", "p_value": d.get("wilcoxon_p"), "p_adjusted": None,
+                 "family": len(tested)}
+        if i in adjusted:
+            entry["p_adjusted"] = p = adjusted[i]
+            if p < alpha:
+                entry["verdict"] = ("better" if d["rank_sum_below"] > d["rank_sum_above"]
+                                    else "worse")
+            entry["note"] = (f"Holm-adjusted Wilcoxon p = {p:.3g} over {len(tested)} {unit} "
+                             f"({'below' if p < alpha else 'not below'} {alpha:.3g})")
+        elif d.get("deterministic"):
+            entry["verdict"], entry["note"] = verdict(d, compared)
+        else:
+            entry["note"] = "not tested: fewer than 2 pairs or no nonzero difference"
+        out.append(entry)
+    return out
+
+
+def simultaneous_level(confidence, family):
+    """Per-comparison coverage of Bonferroni's simultaneous intervals of a family.
+
+    Holm's step-down procedure (:func:`holm`) has no confidence interval of its
+    own; intervals of ``family`` comparisons, each at ``1 - (1 - confidence) /
+    family``, cover all their parameters together with probability at least
+    ``confidence`` under any dependence between them (Bonferroni's inequality):
+    the family-wise error that Holm's tests control.
+
+    Parameters
+    ----------
+    confidence : float
+        Coverage of the whole family, in (0, 1).
+    family : int
+        Number of comparisons, >= 1.
+
+    Returns
+    -------
+    float
+        The level of each interval, in [confidence, 1).
+    """
+    confidence = _check_confidence(confidence)
+    if not isinstance(family, (int, np.integer)) or isinstance(family, bool) or family < 1:
+        raise StudyStatsError(f"family = {family!r}: expected an integer >= 1")
+    return 1.0 - (1.0 - confidence) / int(family)
 
 
 def adjust(cells, confidence=0.95):
@@ -443,39 +532,12 @@ def adjust(cells, confidence=0.95):
     Returns
     -------
     list of dict
-        The same cells; ``cell["adjusted"]`` is ``{"verdict", "p_value" (the
-        cell's Wilcoxon p, or None), "p_adjusted" (or None), "family" (the
-        number of cells tested together), "note"}``, or None for a cell without
-        the pair of methods. ``"verdict"`` is ``"better"`` / ``"worse"`` where
-        the adjusted p is below ``alpha`` (the direction from the signed-rank
-        sums), ``"deterministic"`` / ``"neither"`` as :func:`verdict` for
-        deterministic cells, else ``"neither"``.
+        The same cells; ``cell["adjusted"]`` is :func:`holm_verdicts`' entry
+        of the cell's paired RMSE difference proposed - conventional, or None
+        for a cell without the pair of methods.
     """
-    alpha = 1.0 - _check_confidence(confidence)
-    tested = [c for c in cells if c.get("difference") is not None
-              and not c["difference"]["rmse"].get("deterministic")
-              and c["difference"]["rmse"].get("n", 0) >= 2
-              and c["difference"]["rmse"].get("wilcoxon_p") is not None]
-    adjusted = dict(zip((id(c) for c in tested),
-                        holm([c["difference"]["rmse"]["wilcoxon_p"] for c in tested])))
-    for c in cells:
-        if c.get("difference") is None:
-            c["adjusted"] = None
-            continue
-        d = c["difference"]["rmse"]
-        entry = {"verdict": "neither", "p_value": d.get("wilcoxon_p"), "p_adjusted": None,
-                 "family": len(tested)}
-        if id(c) in adjusted:
-            entry["p_adjusted"] = p = adjusted[id(c)]
-            if p < alpha:
-                entry["verdict"] = ("better" if d["rank_sum_below"] > d["rank_sum_above"]
-                                    else "worse")
-            entry["note"] = (f"Holm-adjusted Wilcoxon p = {p:.3g} over {len(tested)} cells "
-                             f"({'below' if p < alpha else 'not below'} {alpha:.3g})")
-        elif d.get("deterministic"):
-            entry["verdict"], entry["note"] = verdict(d)
-        else:
-            entry["note"] = "not tested: fewer than 2 pairs or no nonzero difference"
+    diffs = [None if c.get("difference") is None else c["difference"]["rmse"] for c in cells]
+    for c, entry in zip(cells, holm_verdicts(diffs, confidence, unit="cells")):
         c["adjusted"] = entry
     return cells
 
@@ -550,6 +612,11 @@ def check_rows(rows):
             if value is None or (metric != "settles" and not math.isfinite(float(value))):
                 raise StudyStatsError(f"{name}: status 'ok' but {metric} = {value!r}; only "
                                       "failed runs may lack a metric")
+        for metric in OPTIONAL_METRICS:
+            value = row.get(metric)
+            if value is not None and not math.isfinite(float(value)):
+                raise StudyStatsError(f"{name}: {metric} = {value!r}, expected a finite value "
+                                      "or None (a row stored before the metric existed)")
         ct = row.get("convergence_time")
         if ct is not None and not math.isfinite(float(ct)):
             raise StudyStatsError(f"{name}: convergence_time = {ct!r}, expected a finite "
@@ -574,13 +641,21 @@ def _method_stats(rows, metrics, confidence):
             s["note"] = (f"over the {len(times)} of {len(ok)} runs that settle"
                          + (f"; {s['note']}" if s["note"] else ""))
             out["metrics"][metric] = s
+        elif metric in OPTIONAL_METRICS:
+            values = [r[metric] for r in ok if r.get(metric) is not None]
+            s = mean_interval(values, confidence)
+            if len(values) < len(ok):
+                s["note"] = (f"over the {len(values)} of {len(ok)} runs that have it (rows "
+                             "stored before the metric lack it)"
+                             + (f"; {s['note']}" if s["note"] else ""))
+            out["metrics"][metric] = s
         else:
             out["metrics"][metric] = mean_interval([r[metric] for r in ok], confidence)
     return out
 
 
 def _by_seed(rows, metric):
-    return {r["seed"]: (None if r[metric] is None else
+    return {r["seed"]: (None if r.get(metric) is None else
                         float(bool(r[metric])) if metric == "settles" else r[metric])
             for r in rows if r["status"] == "ok"}
 

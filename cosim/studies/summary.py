@@ -8,6 +8,8 @@
   metric, the paired difference proposed - conventional [interval], the
   verdict, the settle share [Wilson interval] and the failed runs;
 - ``summary.json`` (below);
+- ``runs.csv``: the rows the summary is made from, one per run
+  (:mod:`cosim.studies.runs`), for comparisons of two studies seed for seed;
 - a PNG per one-parameter sub-grid (metrics against the parameter, with
   bands; see :func:`cosim.studies.figures.line_figure`) and per two-parameter
   full grid (the verdict map, :func:`cosim.studies.figures.verdict_map`), named
@@ -84,13 +86,14 @@ from pathlib import Path
 from plant_fmu.parameters import PLANT_MODELS
 
 from . import figures as study_figures
+from .runs import write_runs
 from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize, survival
 
 __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "disturbance_text", "INTERVALS"]
 
 #: How each interval is computed, in words (copied into summary.json and summary.md).
 INTERVALS = {
-    "mean": "Student t interval on the per-seed values (rmse, peak, switches)",
+    "mean": "Student t interval on the per-seed values (rmse, peak, switches, tail_switches)",
     "share": "Wilson score interval (the share of runs that settle)",
     "convergence_time": "over the runs that settle only (a run that never settles has no "
                         "convergence time); Student t; read it with the settle share",
@@ -116,6 +119,7 @@ INTERVALS = {
 }
 _COLUMNS = {"rmse": ("RMSE [um]", 1e6), "convergence_time": ("convergence time [s]", 1.0),
             "settles": ("settle share", 1.0), "switches": ("valve switches", 1.0),
+            "tail_switches": ("switches after 3 s", 1.0),
             "peak": ("peak \\|z\\| [mm]", 1e3)}
 
 
@@ -583,10 +587,12 @@ def write_summary(study, rows, folder):
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    rows = list(rows)
     data = summary_data(study, rows)
     _figures(data, folder)
     _write(folder / "summary.json",
            json.dumps(data, indent=1, allow_nan=False, default=_plain) + "\n")
+    write_runs(folder, rows)
     path = folder / "summary.md"
     _write(path, markdown(data))
     return path
