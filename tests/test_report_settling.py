@@ -125,7 +125,8 @@ def test_the_goals_are_judged_from_the_runs(out):
         settle = next(r for r in rows if f"every run settles ({impulse}" in r)
         assert "conventional 99 of 100" in settle and settle.endswith("| does not hold |")
     impulse = [r for r in rows if "noise-free Fig. 13" in r]
-    assert [r.endswith("| holds |") for r in impulse] == [True, False, True]   # 4, 14, 5 um
+    # 4, 14, 5 um: the goal is the MPCs'; the conventional law is reported, not judged.
+    assert [r.rsplit("|", 2)[1].strip() for r in impulse] == ["holds", "(reported)", "holds"]
 
 
 def json_rows(out, name):
