@@ -295,9 +295,7 @@ class MultirateController:
         # Without the mode, z_rest is the rest predicted from this measurement (else the
         # estimate); the mode estimates it over the window since the last command.
         g = self.settling_design.gain
-        rest = (float(g @ self.augmented_state(y)) if self.measurement_ok
-                else float(g @ x_tilde))
-        pulses = None
+        pulses, rest = None, math.nan
         if self.settler is not None:
             s = self.settings
             delay = list(self.commands)[-self.design.d:]
@@ -309,13 +307,16 @@ class MultirateController:
                 r = self.slots // self.n
                 decision = decision._replace(U=np.array(
                     [sum(pulses[k * r:(k + 1) * r]) / r for k in range(self.n)]))
-            window = self.settler.rest
-            rest = rest if math.isnan(window) else window
-            # The law acting (a disturbance): from now on it regulates the whole state.
-            ff = (np.zeros_like(self.feedforward) if pulses is None and decision.U.any()
-                  else self.feedforward)
-            mode = decision.U if pulses is not None else np.zeros(self.n)
-            self.feedforward = self.design.Am @ ff + self.design.Bm @ mode
+                self.feedforward = self.design.Am @ self.feedforward + self.design.Bm @ decision.U
+            elif decision.U.any():
+                # The law acting (a disturbance): from now on it regulates the whole state.
+                self.feedforward = np.zeros_like(self.feedforward)
+            elif self.feedforward.any():
+                self.feedforward = self.design.Am @ self.feedforward
+            rest = self.settler.rest
+        if math.isnan(rest):
+            rest = (float(g @ self.augmented_state(y)) if self.measurement_ok
+                    else float(g @ x_tilde))
         self.rest = rest
         self.output = pulses if pulses is not None else on_output_grid(decision.U, self.slots)
         self.commands.extend(decision.U)
