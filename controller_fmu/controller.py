@@ -27,7 +27,7 @@ from .variables import (COEFFICIENT_NAMES, CONVENTIONAL, DEFAULT_PARAMETERS, EXA
                         METHODS, N_Q, check_parameters)
 
 #: The settling mode's parameters (beyond the paper).
-SETTLE_NAMES = ("settle", "settle_wait", "settle_price", "settle_pulses")
+SETTLE_NAMES = ("settle", "settle_wait", "settle_price", "settle_pulses", "settle_pulse")
 
 __all__ = ["ControllerSettings", "MultirateController", "METHODS", "CONVENTIONAL", "GRADIENT",
            "EXACT", "on_output_grid"]
@@ -110,6 +110,10 @@ class ControllerSettings:
         Price of one pulse, a fraction in (0, 1) of the smaller pulse step squared.
     settle_pulses : int
         Most pulses in one plan, 1 ... 64.
+    settle_pulse : float
+        Duration of one pulse [s]: the shortest the valve and the master apply
+        (the plant's input step). ``T_y / settle_pulse`` must be a multiple of
+        ``T_y / T_u`` (and divide ``n_max``).
     """
 
     # The defaults are the FMU parameters' (controller_fmu.variables, the one table).
@@ -136,6 +140,7 @@ class ControllerSettings:
     settle_wait: float = _D["settle_wait"]
     settle_price: float = _D["settle_price"]
     settle_pulses: int = _D["settle_pulses"]
+    settle_pulse: float = _D["settle_pulse"]
 
     def with_values(self, **changes):
         """A copy with some fields changed."""
@@ -161,6 +166,29 @@ class ControllerSettings:
         values.update({f"R_e[{j}]": v for j, v in enumerate(self.R_e, start=1)})
         values.update({f"R_v[{j}]": v for j, v in enumerate(self.R_v, start=1)})
         return values
+
+    def pulse_slots(self):
+        """Pulse slots per period of the settling mode, ``T_y / settle_pulse``.
+
+        Raises
+        ------
+        ValueError
+            Naming ``settle_pulse`` when it does not cut the period into a
+            multiple of ``T_y / T_u`` slots (a whole number per input period),
+            or into more slots than the outputs ``U[1..n_max]`` can say.
+        """
+        n = round(self.T_y / self.T_u)
+        k = round(self.T_y / self.settle_pulse)
+        ok = k >= 1 and abs(k * self.settle_pulse - self.T_y) <= 1e-9 * self.T_y and k % n == 0
+        if ok and self.n_max is not None:
+            ok = self.n_max % k == 0
+        if not ok:
+            outputs = "" if self.n_max is None else (
+                f" that divides N = {self.n_max} (the outputs U[1..{self.n_max}])")
+            raise ValueError(f"settle_pulse = {self.settle_pulse!r} s must cut T_y = "
+                             f"{self.T_y!r} s into a whole multiple of T_y / T_u = {n} pulse "
+                             f"slots{outputs}")
+        return k
 
     def validate(self):
         """Raise ValueError naming the first parameter that is wrong.
@@ -195,6 +223,8 @@ class ControllerSettings:
         if self.settle and self.continuous_actuator:
             raise ValueError("settle = true has no meaning with continuous_actuator = true: the "
                              "settling mode fires pulses of the three-valued valve")
+        if self.settle:
+            self.pulse_slots()
         d_total = round((self.L + self.extra_delay) / self.T_u)
         if 4 + d_total > N_Q:
             raise ValueError(f"(L + extra_delay) / T_u = {d_total} delay states, but q has "
@@ -235,7 +265,7 @@ class MultirateController:
             self.filter = KalmanFilter(D.A, D.B, self.kalman_gain,
                                        None if s.kalman_init == INIT_MEASUREMENT else np.zeros(4))
         # Pulse slots of the outputs: the settling mode's pulse is T_y / slots.
-        self.slots = s.n_max or self.n
+        self.slots = s.pulse_slots() if s.settle else (s.n_max or self.n)
         self.settling_design = settling_design(
             s.coeffs, s.T_u, s.T_y, D.d, D.Am, s.R_e, s.G_plus, s.G_minus, s.settle_wait,
             s.settle_price, s.settle_pulses, self.slots)

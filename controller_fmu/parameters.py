@@ -66,4 +66,5 @@ def settings_from_parameters(params=None, n_max=None):
         R_v=tuple(float(v[f"R_v[{j}]"]) for j in range(1, 5)), n_max=n_max,
         settle=bool(v["settle"]), settle_wait=float(v["settle_wait"]),
         settle_price=float(v["settle_price"]), settle_pulses=_integer(v["settle_pulses"]),
+        settle_pulse=float(v["settle_pulse"]),
         **{name: _integer(v[name]) for name in INTERPRETATIONS})

@@ -149,6 +149,10 @@ VARIABLES = (
     Variable("settle_pulses", "Integer", "parameter", "fixed",
              "Settling mode: most pulses of T_y / N in one plan (G+ and G- pulses; pairs place "
              "the rest on a finer lattice)", start=32, check=in_range(1, 64, text="must be in 1 ... 64")),
+    real_parameter("settle_pulse", 0.005, "s", "Settling mode: duration of one pulse, the "
+                   "shortest the valve and the master apply (the plant's input step): T_y / "
+                   "settle_pulse slots per period, a multiple of T_y / T_u dividing the built N",
+                   check=in_range(0.0, 1.0, lo_open=True), bound=1.0),
     Variable("settling", "Boolean", "output", "discrete",
              "Whether the last decision's commands are the settling mode's pulses"),
     _discrete("z_rest", "m", "Predicted rest position of the table with the valves closed, from "

@@ -154,6 +154,11 @@ def main(path, seed, calls):
                 # Near the start value: mostly legal, so that a model with many physical
                 # parameters (the nonlinear plant's) still gets initialized and stepped.
                 value = float(var.start) * rng.choice([1.0, 0.9, 1.1])
+            elif var.type in ("Integer", "Boolean") and var.start is not None \
+                    and rng.random() < 0.3:
+                # The start value, for the same reason (a switch such as the controller's
+                # settle turns on parameters that a random set then makes impossible).
+                value = int(var.start in ("true", "1") if var.type == "Boolean" else var.start)
             settable = var.causality in ("parameter", "input")
             if state == STEP:
                 settable = var.causality == "input" or var.variability == "tunable"
@@ -245,8 +250,21 @@ def main(path, seed, calls):
                 call(f"setString({n}) in {state}", n == 0 and state != TERMINATED,
                      lambda: raw["fmi2SetString"](comp, vr, n, vals))
         else:
-            action = rng.choice(["reset", "setup", "enter", "exit", "terminate"])
-            if action == "reset":
+            action = rng.choice(["reset", "setup", "enter", "exit", "terminate", "restart"])
+            if action == "restart":
+                # A host reusing the instance: reset, then the legal way to step mode with
+                # the start values (random sets rarely leave every parameter compatible).
+                if call("reset", True, lambda: raw["fmi2Reset"](comp)) == OK:
+                    state, time, doubt[0] = INSTANTIATED, 0.0, False
+                    for name, fn in (("setupExperiment", lambda: raw["fmi2SetupExperiment"](
+                                         comp, 0, 0.0, 0.0, 0, 0.0)),
+                                     ("enterInit", lambda: raw["fmi2EnterInitializationMode"](comp)),
+                                     ("exitInit", lambda: raw["fmi2ExitInitializationMode"](comp))):
+                        if call(f"{name} after reset", True, fn) != OK:
+                            break
+                    else:
+                        state = STEP
+            elif action == "reset":
                 if call("reset", True, lambda: raw["fmi2Reset"](comp)) == OK:
                     state, time, doubt[0] = INSTANTIATED, 0.0, False
             elif action == "setup":

@@ -14,7 +14,7 @@ from controller_fmu.settling import (Z_CONFIDENCE, RestEstimator, Settler, plan_
 from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.inprocess import run_inprocess
 from cosim.paper.metrics import rmse, switches_after
-from cosim.paper.scenarios import SCENARIOS
+from cosim.paper.scenarios import CONVENTIONAL_5, SCENARIOS
 from table_model.model import DEFAULT_COEFFICIENTS, continuous_matrices
 from table_model.discretization import augment_delay, c2d_zoh
 from helpers import CONTROLLER, PLANT
@@ -292,11 +292,19 @@ def test_the_conventional_law_with_the_mode_settles_in_every_noisy_run():
     ({"settle_pulses": 65}, "settle_pulses = 65 must be in 1 ... 64"),
     ({"settle": True, "continuous_actuator": True}, "settle = true has no meaning with "
                                                     "continuous_actuator = true"),
+    ({"settle_pulse": 0.0}, "settle_pulse = 0.0 s must be in (0, 1]"),
+    # A pulse longer than the period, and one that is not a whole part of an input period.
+    ({"settle_pulse": 0.01, **CONVENTIONAL_5},
+     "settle_pulse = 0.01 s must cut T_y = 0.005 s into a whole multiple of T_y / T_u = 1 "
+     "pulse slots that divides N = 4 (the outputs U[1..4])"),
+    ({"settle_pulse": 0.0075}, "settle_pulse = 0.0075 s must cut T_y = 0.02 s into a whole"),
+    ({"settle_pulse": 0.01}, "settle_pulse = 0.01 s must cut T_y = 0.02 s into a whole multiple "
+                             "of T_y / T_u = 4 pulse slots"),
 ])
 def test_bad_settling_parameters_are_named(params, words):
     with pytest.raises(ValueError, match=words.replace("(", r"\(").replace(")", r"\)")
                        .replace("[", r"\[").replace("]", r"\]").replace(".", r"\.")):
-        MultirateController(settings_from_parameters({"settle": True, **params}))
+        MultirateController(settings_from_parameters({"settle": True, **params}, 4))
 
 
 def test_off_by_default_the_paper_s_method_is_unchanged():
@@ -321,7 +329,8 @@ def test_switches_after_counts_the_changes_after_a_time():
 @pytest.mark.native
 @pytest.mark.parametrize("scenario, key", [("experiment", "proposed"),
                                            ("experiment", "conventional"),
-                                           ("impulse", "exact")])
+                                           ("impulse", "exact"),
+                                           ("single-rate", "conventional_5ms_discrete")])
 def test_both_builds_give_the_core_s_closed_loop(fmus, native_fmus, scenario, key):
     case = case_of(scenario, key)
     plant = {**case.plant, "seed": 3}

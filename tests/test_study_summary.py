@@ -147,7 +147,8 @@ def test_files_are_written_and_summary_json_is_study_stats(written):
     assert path == folder / "summary.md"
     data = json.loads((folder / "summary.json").read_text())
     names = sorted(p.name for p in folder.iterdir())
-    assert names == sorted(["summary.md", "summary.json", *data["figures"]])   # no .part left
+    # no .part left; runs.csv: the rows the summary was made from
+    assert names == sorted(["summary.md", "summary.json", "runs.csv", *data["figures"]])
     assert len(data["figures"]) == 2                 # one line figure, one verdict map
     for name in data["figures"]:
         assert (folder / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -184,8 +185,8 @@ def test_files_are_written_and_summary_json_is_study_stats(written):
 def test_line_figure_shows_means_bands_and_the_paired_difference(written):
     study, rows, folder, _, figs = written
     fig = figs["subgrid01_controller.dV_threshold.png"]
-    axes = {ax.get_label(): ax for ax in fig.axes}
-    assert set(axes) == {*study.metrics, "difference rmse"}
+    axes = {ax.get_label(): ax for ax in fig.axes if ax.get_visible()}
+    assert set(axes) == {*study.metrics, "difference rmse"}      # the grid's spare panel hidden
     ax = axes["rmse"]
     assert ax.get_xlabel() == "controller.dV_threshold [-]"
     assert "[um]" in ax.get_ylabel()

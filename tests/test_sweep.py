@@ -492,7 +492,8 @@ def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(fmus, tmp_path):
             p, c = study.run_parameters(cell, method, seed)
             data = run_cosim(study.case(method).schedule, plant_nl, controller, p, c)
             assert {m: row[m] for m in ("rmse", "convergence_time", "settles", "switches",
-                                        "peak")} == run_metrics(data, p["impulse_time"])
+                                        "peak", "tail_switches")} == run_metrics(
+                data, p["impulse_time"])
             # not the linear plant's run of the same settings
             twin = study.cells.index({**study.cells[cell], "plant": "linear"})
             assert row["rmse"] != rows[(twin, method, seed)]["rmse"]

@@ -160,6 +160,22 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
                  "settling mode fires pulses of the three-valued valve");
         return 1;
     }
+    int slots = N_BUILT;
+    if (v[VR_settle] != 0.0) {
+        /* ControllerSettings.pulse_slots */
+        double pulse = v[VR_settle_pulse];
+        long k = (long)nearbyint(T_y / pulse);
+        if (!(k >= 1 && fabs(k * pulse - T_y) <= 1e-9 * T_y && k % n == 0 && N_BUILT % k == 0)) {
+            char c[40];
+            fmu_repr(pulse, a, sizeof a);
+            fmu_repr(T_y, c, sizeof c);
+            snprintf(why, size, "settle_pulse = %s s must cut T_y = %s s into a whole multiple "
+                     "of T_y / T_u = %ld pulse slots that divides N = %d (the outputs "
+                     "U[1..%d])", a, c, n, N_BUILT, N_BUILT);
+            return 1;
+        }
+        slots = (int)k;
+    }
     if (method == CONVENTIONAL && n != 1) {
         snprintf(why, size, "the conventional law (method 1) is single rate: T_u = %s s must "
                  "equal T_y = %s s", b, a);
@@ -211,7 +227,7 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
     m->steps_per_period = (int)per_period;
     m->settle = v[VR_settle] != 0.0;
     ctl_settle_design(&in.coeffs, T_u, T_y, in.d, &m->D.Am, in.R_e, m->G_plus, m->G_minus,
-                      v[VR_settle_wait], v[VR_settle_price], (int)v[VR_settle_pulses], N_BUILT,
+                      v[VR_settle_wait], v[VR_settle_price], (int)v[VR_settle_pulses], slots,
                       &m->S);
     for (int i = 0; i < 4; i++)
         m->filter_x[i] = (m->kalman && m->kalman_init == 2) ? NAN : 0.0;
@@ -316,19 +332,20 @@ static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
     double rest = 0.0;
     for (int i = 0; i < 4; i++) rest += m->S.gain[i] * (ok ? y[i] : m->estimate[i]);
     for (int i = 0; i < d; i++) rest += m->S.gain[4 + i] * x[4 + i];
-    int r = N_BUILT / n;
+    int r = N_BUILT / n, per = m->S.slots / n;
     double pulses[N_BUILT];
     int mode = m->settle && ctl_settle_decide(&m->S, &m->settler, dec.U, n, ok ? y : NULL,
                                               x + 4, m->G_plus, m->G_minus, pulses);
     int law_acts = 0;
     if (mode) {
-        /* one history command per T_u: the pulses' mean flow over it */
+        /* one history command per T_u: the pulses' mean flow over it; the outputs
+         * U[1..N] repeat each pulse slot over the N / slots parts it covers */
         for (int k = 0; k < n; k++) {
             double sum = 0.0;
-            for (int j = 0; j < r; j++) sum += pulses[k * r + j];
-            dec.U[k] = sum / r;
+            for (int j = 0; j < per; j++) sum += pulses[k * per + j];
+            dec.U[k] = sum / per;
         }
-        memcpy(m->output, pulses, sizeof m->output);
+        for (int j = 0; j < N_BUILT; j++) m->output[j] = pulses[j * m->S.slots / N_BUILT];
     } else {
         for (int j = 0; j < N_BUILT; j++) m->output[j] = dec.U[j / r];
         for (int k = 0; k < n; k++) if (dec.U[k] != 0.0) law_acts = 1;
