@@ -92,7 +92,8 @@ def plan_cost(r, sigma, s, pulses, price, z=Z_CONFIDENCE):
     return (r + s) ** 2 + 2.0 * z * sigma * abs(s) + price * pulses
 
 
-def plan_pulses(r, sigma, shift_plus, shift_minus, price, max_pulses, z=Z_CONFIDENCE):
+def plan_pulses(r, sigma, shift_plus, shift_minus, price, max_pulses, z=Z_CONFIDENCE,
+                max_net=None):
     """The pulse combination that brings the rest position closest to zero, at a price.
 
     Parameters
@@ -109,6 +110,12 @@ def plan_pulses(r, sigma, shift_plus, shift_minus, price, max_pulses, z=Z_CONFID
         Most pulses in one plan.
     z : float
         Standard errors of the confidence interval.
+    max_net : int, optional
+        Most unpaired pulses, ``|n_plus - n_minus|`` (default: ``max_pulses``).
+        The mode passes one period's slots: a plan moves the rest by at most a
+        period of pulses and the next window checks where it went, so that a
+        valve gain the model gets wrong is corrected in steps instead of
+        overshot at once.
 
     Returns
     -------
@@ -132,9 +139,13 @@ def plan_pulses(r, sigma, shift_plus, shift_minus, price, max_pulses, z=Z_CONFID
     step = shift_plus - shift_minus
     # The candidates in the order (total, n_plus): argmin's first minimum is the loop's.
     totals, t = _totals(int(max_pulses))
-    lo = np.clip(np.floor((s_star - totals * shift_minus) / step), 0, totals)
+    net = int(max_pulses if max_net is None else max_net)
+    # The n_plus that keep |n_plus - n_minus| <= net; the best is the continuous one clipped.
+    low = np.maximum(np.ceil((totals - net) / 2), 0)
+    high = np.minimum(np.floor((totals + net) / 2), totals)
+    best = np.floor((s_star - totals * shift_minus) / step)
     i = np.empty(2 * len(totals))
-    i[0::2], i[1::2] = lo, np.minimum(lo + 1, totals)
+    i[0::2], i[1::2] = np.clip(best, low, high), np.clip(best + 1, low, high)
     s = i * shift_plus + (t - i) * shift_minus
     cost = (r + s) ** 2 + 2.0 * z * sigma * np.abs(s) + price * t
     k = int(np.argmin(cost))
@@ -429,7 +440,8 @@ class Settler:
         self._estimate = self.window.estimate()
         if not self.pending and self.quiet >= D.wait:
             rest, sigma = self._estimate
-            i, j = plan_pulses(rest, sigma, D.shift_plus, D.shift_minus, D.price, D.max_pulses)
+            i, j = plan_pulses(rest, sigma, D.shift_plus, D.shift_minus, D.price, D.max_pulses,
+                               max_net=D.slots)
             self.pending = pulse_sequence(i, j)
         if not self.pending:
             return None

@@ -165,7 +165,8 @@ def test_the_c_planner_chooses_what_every_combination_says(harness):
     from test_settling import every_pair
     plan = harness.ctl_plan_pulses
     plan.restype = None
-    plan.argtypes = [ctypes.c_double] * 5 + [ctypes.c_int, ctypes.POINTER(ctypes.c_int),
+    plan.argtypes = [ctypes.c_double] * 5 + [ctypes.c_int, ctypes.c_int,
+                                             ctypes.POINTER(ctypes.c_int),
                                              ctypes.POINTER(ctypes.c_int)]
     rng = np.random.default_rng(21)
     i, j = ctypes.c_int(), ctypes.c_int()
@@ -176,8 +177,9 @@ def test_the_c_planner_chooses_what_every_combination_says(harness):
         r = float(rng.uniform(-400e-6, 400e-6))
         sigma = float(rng.choice([0.0, rng.uniform(0, 20e-6), math.inf]))
         price = float(rng.uniform(0.0005, 0.5)) * min(plus, -minus) ** 2
-        plan(r, sigma, plus, minus, price, M, ctypes.byref(i), ctypes.byref(j))
-        want = (0, 0) if sigma == math.inf else every_pair(r, sigma, plus, minus, price, M)
+        net = M if trial % 2 else int(rng.integers(1, 9))
+        plan(r, sigma, plus, minus, price, M, net, ctypes.byref(i), ctypes.byref(j))
+        want = (0, 0) if sigma == math.inf else every_pair(r, sigma, plus, minus, price, M, net)
         assert (i.value, j.value) == want, trial
 
 # -- the FMU against the pythonfmu build --------------------------------------------------

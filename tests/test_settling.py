@@ -96,11 +96,14 @@ def test_the_planner_finds_the_brute_force_optimum_on_random_offsets():
         assert got == pytest.approx(cost, rel=1e-12, abs=1e-24), (trial, r, sigma, M)
 
 
-def every_pair(r, sigma, plus, minus, price, max_pulses):
-    """All (n+, n-) with n+ + n- <= max_pulses, by total then n+: the first lowest cost."""
+def every_pair(r, sigma, plus, minus, price, max_pulses, max_net=None):
+    """All (n+, n-) with n+ + n- <= max_pulses (and |n+ - n-| <= max_net), by total then
+    n+: the first lowest cost."""
     best = (r * r, 0, 0)
     for total in range(1, max_pulses + 1):
         for i in range(total + 1):
+            if max_net is not None and abs(2 * i - total) > max_net:
+                continue
             c = plan_cost(r, sigma, i * plus + (total - i) * minus, total, price)
             if c < best[0]:
                 best = (c, i, total - i)
@@ -118,8 +121,9 @@ def test_the_planner_s_choice_is_every_pair_s_up_to_the_largest_plans():
         r = float(rng.uniform(-400e-6, 400e-6))
         sigma = float(rng.choice([0.0, rng.uniform(0, 20e-6)]))
         price = float(rng.uniform(0.0005, 0.5)) * min(plus, -minus) ** 2
-        assert plan_pulses(r, sigma, plus, minus, price, M) == every_pair(
-            r, sigma, plus, minus, price, M), trial
+        net = None if trial % 2 else int(rng.integers(1, 9))
+        assert plan_pulses(r, sigma, plus, minus, price, M, max_net=net) == every_pair(
+            r, sigma, plus, minus, price, M, net), trial
     assert plan_pulses(50e-6, float("inf"), plus, minus, price, 8) == (0, 0)
 
 
@@ -211,10 +215,15 @@ def test_a_plan_goes_out_and_the_law_takes_over():
     assert D.gain @ x0 == pytest.approx(200e-6)
     assert s.decide(law_quiet, ys[0], x0[4:], 2.7e-4, -2.57e-4) is None   # waiting (1 < 2)
     out = s.decide(law_quiet, ys[1], x0[4:], 2.7e-4, -2.57e-4)   # sigma 0: plan at once
-    # 200 um: seven G- pulses (-211 um) are the best of up to 8: four now, three pending.
+    # 200 um: seven G- pulses (-211 um) would be the best of up to 8, but a plan moves the
+    # rest by at most one period of pulses (4 unpaired), then the next window checks.
     assert plan_pulses(200e-6, 0.0, D.shift_plus, D.shift_minus, D.price, 8) == (0, 7)
-    assert out == [-2.57e-4] * 4 and s.acting and s.pending == [-1, -1, -1]
-    # The law acts: the rest of the plan is dropped.
+    assert plan_pulses(200e-6, 0.0, D.shift_plus, D.shift_minus, D.price, 8,
+                       max_net=4) == (0, 4)
+    assert out == [-2.57e-4] * 4 and s.acting and s.pending == []
+    # A longer plan (pairs after the unpaired pulses), and the law acting: the rest of the
+    # plan is dropped.
+    s.pending = pulse_sequence(1, 3)[4:] + [1, -1]
     assert s.decide([2.7e-4, 0, 0, 0], ys[1], x0[4:], 2.7e-4, -2.57e-4) is None
     assert s.pending == [] and not s.acting
 

@@ -40,7 +40,8 @@ static double plan_cost(double r, double sigma, double s, int pulses, double pri
 }
 
 CTL_API void ctl_plan_pulses(double r, double sigma, double shift_plus, double shift_minus,
-                             double price, int max_pulses, int *n_plus, int *n_minus)
+                             double price, int max_pulses, int max_net, int *n_plus,
+                             int *n_minus)
 {
     *n_plus = 0;
     *n_minus = 0;
@@ -51,10 +52,13 @@ CTL_API void ctl_plan_pulses(double r, double sigma, double shift_plus, double s
     double step = shift_plus - shift_minus;
     double best = r * r;
     for (int total = 1; total <= max_pulses; total++) {
-        double i_star = (s_star - total * shift_minus) / step;
-        double f = floor(i_star);
-        int lo = f < 0.0 ? 0 : (f > total ? total : (int)f);
-        int hi = lo + 1 > total ? total : lo + 1;
+        /* the n_plus with |n_plus - n_minus| <= max_net; the continuous best clipped */
+        int low = (total - max_net + 1) / 2 > 0 ? (total - max_net + 1) / 2 : 0;
+        int high = (total + max_net) / 2 < total ? (total + max_net) / 2 : total;
+        if (total - max_net < 0) low = 0;
+        double f = floor((s_star - total * shift_minus) / step);
+        int lo = f < low ? low : (f > high ? high : (int)f);
+        int hi = lo + 1 > high ? high : lo + 1;
         for (int i = lo; i <= hi; i++) {
             int j = total - i;
             double cost = plan_cost(r, sigma, i * shift_plus + j * shift_minus, total, price);
@@ -187,7 +191,7 @@ CTL_API int ctl_settle_decide(const CtlSettleDesign *S, CtlSettler *t, const dou
         int np = 0, nm = 0, k = 0;
         if (ctl_rest_estimate(S, &t->window, &rest, &sigma) == 0)
             ctl_plan_pulses(rest, sigma, S->shift_plus, S->shift_minus, S->price,
-                            S->max_pulses, &np, &nm);
+                            S->max_pulses, S->slots, &np, &nm);
         /* settling.pulse_sequence: the unpaired pulses, then the pairs +- -+ +- ... */
         int pairs = np < nm ? np : nm, sign = np > nm ? 1 : -1;
         for (int s = 0; s < np + nm - 2 * pairs; s++) t->pending[k++] = sign;

@@ -46,9 +46,10 @@ CTL_API void ctl_settle_design(const CtlCoefficients *c, double T_u, double T_y,
                                double G_minus, double wait, double price, int max_pulses,
                                int slots, CtlSettleDesign *S);
 
-/* settling.plan_pulses */
+/* settling.plan_pulses (max_net: most unpaired pulses) */
 CTL_API void ctl_plan_pulses(double r, double sigma, double shift_plus, double shift_minus,
-                             double price, int max_pulses, int *n_plus, int *n_minus);
+                             double price, int max_pulses, int max_net, int *n_plus,
+                             int *n_minus);
 
 /* RestEstimator.estimate: 0 with the rest [m] and its standard error [m] (INFINITY below
  * two measurements); 1 when the window holds no measurement or its normal equations are
