@@ -191,8 +191,6 @@ class SettlingDesign:
         design's ``Am``: inputs zero).
     noise : ndarray, shape (4,)
         Standard deviation of each measurement (``sqrt(R_e)``) [m, m/s, Pa, Pa].
-    scaling : ndarray, shape (4, 4)
-        ``noise[j] / noise[i]``: a state matrix in units of the noise, elementwise.
     shift_plus, shift_minus : float
         Rest shift of one G+ / G- pulse [m].
     price : float
@@ -209,7 +207,6 @@ class SettlingDesign:
     gain: np.ndarray
     period: np.ndarray
     noise: np.ndarray
-    scaling: np.ndarray
     shift_plus: float
     shift_minus: float
     price: float
@@ -254,7 +251,6 @@ def settling_design(coeffs, T_u, T_y, d, period, R_e, G_plus, G_minus, wait, pri
     steps = max(2, int(np.ceil(wait / T_y - 1e-9)))
     noise = np.sqrt(np.asarray(R_e, dtype=float))
     return SettlingDesign(gain=g, period=np.array(period, dtype=float), noise=noise,
-                          scaling=noise[None, :] / noise[:, None],
                           shift_plus=plus, shift_minus=minus,
                           price=price * min(plus, -minus) ** 2, max_pulses=int(max_pulses),
                           wait=steps, slots=int(slots))
@@ -288,7 +284,8 @@ class RestEstimator:
         self._h = design.gain[:4] * design.noise            # the rest row, in noise units
         # [Phi_k | xi_k] to [Phi'_k | y'_k - xi'_k]: columns j < 4 times noise[j] / noise[i],
         # the last one over noise[i].
-        self._units = np.column_stack([design.scaling, 1.0 / design.noise])
+        s = design.noise
+        self._units = np.column_stack([s[None, :] / s[:, None], 1.0 / s])
         self.clear()
 
     def clear(self):
@@ -394,18 +391,9 @@ class Settler:
         self._restart()
 
     @property
-    def count(self):
-        """Measurements in the window."""
-        return self.window.count
-
-    @property
     def rest(self):
         """The window's rest estimate [m] (NaN before its first measurement)."""
         return self._estimate[0]
-
-    def sigma(self):
-        """Standard error of :attr:`rest` [m] (inf below two measurements)."""
-        return self._estimate[1]
 
     def decide(self, U_law, y, delay, G_plus, G_minus):
         """The mode's pulses for the next period, or None for the law's decision.
