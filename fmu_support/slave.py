@@ -320,6 +320,15 @@ class GuardedSlave(SavedStateMixin, Fmi2Slave):
         stop = self.stop_time
         if stop is not None and end > stop + TIME_RTOL * max(1.0, abs(stop)):
             raise StepRefused(f"step to {end!r} s goes past stopTime = {stop!r} s")
+        if not self.VARIABLE_STEP_SIZE and step_size <= TIME_RTOL * max(1.0, abs(end)):
+            # A host that sums its step sizes (t += h) reaches its stop time short by a
+            # rounding remainder and steps it (OMSimulator: 8.4e-14 s at 5 s). A step
+            # shorter than the time tolerance ends at the communication point it starts
+            # from: nothing to compute, the model's step grid stays where it is.
+            self.log(f"doStep: a step of {step_size!r} s from t = {current_time!r} s is shorter "
+                     f"than the time tolerance: nothing changes")
+            self.time = end
+            return True
         self.step(current_time, step_size)
         self.time = end
         return True

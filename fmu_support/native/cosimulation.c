@@ -491,6 +491,21 @@ fmi2Status cs_do_step(FmuInstance *c, double t, double h) {
     int bad;
     c->why[0] = '\0';
     c->warned = 0;
+#if !FMU_VARIABLE_STEP_SIZE
+    /* A host that sums its step sizes (t += h) reaches its stop time short by a rounding
+     * remainder and steps it (OMSimulator: 8.4e-14 s at 5 s). A step shorter than the time
+     * tolerance ends at the communication point it starts from: nothing to compute, the
+     * model's step grid stays where it is (fmu_support/slave.py does the same). */
+    if (h <= fmu_time_tolerance(end)) {
+        char hs[32], ts[32];
+        fmu_repr(h, hs, sizeof hs);
+        fmu_repr(t, ts, sizeof ts);
+        fmu_log(c, FMU_LOG_EVENTS, "doStep: a step of %s s from t = %s s is shorter than the "
+                "time tolerance: nothing changes", hs, ts);
+        c->p.time = end;
+        return fmi2OK;
+    }
+#endif
     if (model_do_step(c, c->m, c->p.v, t, h, c->why, WHY_SIZE) != FMU_STEP_OK) {
         fmu_log(c, FMU_LOG_DISCARD, "doStep refused: %s", c->why[0] ? c->why : "(no reason)");
         return fmi2Discard;

@@ -52,19 +52,24 @@ FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, dou
                             char *why, size_t why_size) {
     double T_y = v[VR_T_y];
     long long per;
+    char hs[32], ks[32];          /* the numbers as the Python build writes them (repr) */
     (void)fmu;
     (void)t;
     if (!m->has_step_size) {
         if (!divides(T_y, h)) {
-            snprintf(why, why_size, "communicationStepSize = %.17g s must divide T_y = %.17g s",
-                     h, T_y);
+            fmu_repr(h, hs, sizeof hs);
+            fmu_repr(T_y, ks, sizeof ks);
+            snprintf(why, why_size, "communicationStepSize = %s s must divide T_y = %s s", hs,
+                     ks);
             return FMU_STEP_DISCARD;
         }
         m->step_size = h;
         m->has_step_size = 1;
     } else if (fabs(h - m->step_size) > fmu_time_tolerance(m->step_size)) {
-        snprintf(why, why_size, "communicationStepSize = %.17g s must stay %.17g s (the first "
-                 "step's size)", h, m->step_size);
+        fmu_repr(h, hs, sizeof hs);
+        fmu_repr(m->step_size, ks, sizeof ks);
+        snprintf(why, why_size, "communicationStepSize = %s s must stay %s s (the first step's "
+                 "size)", hs, ks);
         return FMU_STEP_DISCARD;
     }
     per = llround(T_y / m->step_size);
