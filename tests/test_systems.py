@@ -1,8 +1,11 @@
 """SSP and OSP system descriptions, run by fmpy's SSP runner and by libcosim."""
 
+import importlib.util
+import math
 import posixpath
 import shutil
 import zipfile
+from xml.dom import minidom
 from xml.etree import ElementTree
 
 import numpy as np
@@ -13,7 +16,7 @@ from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv, validate_tree
 
 from cosim.export.systems import (closed_loop_cases, export_systems, jacobi_delay,
-                                  system_parameters, write_ssp)
+                                  single_rate_step, system_parameters, write_ssp)
 from cosim.host.fmi import ExtractedFmu
 from cosim.host.fmus import run_cosim
 from cosim.host.schedule import Schedule
@@ -243,6 +246,128 @@ def test_an_unknown_default_case_is_named(fmus, tmp_path):
         write_ssp(tmp_path / "x.ssp", fmus[PLANT],
                   fmus[CONTROLLER], default=("impulse", "nope"))
     assert not (tmp_path / "x.ssp").exists()
+
+
+# -- OMSimulator's annotation of the master ---------------------------------------------------
+# OMSimulator (github.com/OpenModelica/OMSimulator) imports an SSD's system only with its own
+# annotation of the master: Model::getSystemType (src/OMSimulatorLib/Model.cpp) reads the kind
+# of system from nothing else, and without it System::NewSystem logs "internal error" and the
+# command line aborts. Its importer is pugixml, which matches prefixed names literally
+# ("oms:FixedStepMaster"), not namespaces, so the prefixes count as much as the names. The
+# structure below is the one of OMSimulator's own files at commit
+# 2940ef11c2316c167bc78618d89de085b7cac52f, read from (not copied: none of them is vendored)
+#   testsuite/tests/resources/toplevelparameter1/SystemStructure.ssd (written by OMSimulator's
+#     exporter, SystemWC::exportToSSD_SimulationInformation: description, stepSize,
+#     relativeTolerance),
+#   testsuite/tests/resources/ParkerSimPack/SystemStructure.ssd and .../LOC/SystemStructure.ssd
+#     (the same element with absoluteTolerance too),
+# and what its importer reads of it: SystemWC::importFromSSD_SimulationInformation
+# (src/OMSimulatorLib/SystemWC.cpp) takes description (a fixed-step master is "oms-ma"),
+# stepSize and relativeTolerance; absoluteTolerance is never read.
+
+OMS_FILES = ("testsuite/tests/resources/toplevelparameter1/SystemStructure.ssd",
+             "testsuite/tests/resources/ParkerSimPack/SystemStructure.ssd",
+             "testsuite/tests/resources/LOC/SystemStructure.ssd")
+OMS_NAMESPACES = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+                  "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+                  "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+                  "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/"
+                         "schema/oms.xsd"}
+OMS_MASTER_PATH = ("ssd:SystemStructureDescription", "ssd:System", "ssd:Annotations",
+                   ("ssc:Annotation", {"type": "org.openmodelica"}), "oms:Annotations",
+                   "oms:SimulationInformation", "oms:FixedStepMaster")
+OMS_MASTER_READ = {"description", "stepSize", "relativeTolerance"}
+OMS_MASTER_SEEN = OMS_MASTER_READ | {"absoluteTolerance"}
+
+
+def _children(node, tag):
+    return [c for c in node.childNodes if c.nodeType == c.ELEMENT_NODE and c.tagName == tag]
+
+
+def oms_fixed_step_master(ssd_bytes):
+    """The ``oms:FixedStepMaster`` element as OMSimulator's importer finds it, or fail.
+
+    Follows :data:`OMS_MASTER_PATH` by prefixed names (as pugixml does), checking each
+    element's namespace too.
+    """
+    node = minidom.parseString(ssd_bytes)
+    for step in OMS_MASTER_PATH:
+        tag, attrs = step if isinstance(step, tuple) else (step, {})
+        found = [c for c in _children(node, tag)
+                 if all(c.getAttribute(k) == v for k, v in attrs.items())]
+        assert len(found) == 1, f"{tag} {attrs or ''} under {getattr(node, 'tagName', '/')}"
+        node = found[0]
+        prefix = tag.split(":")[0]
+        assert node.namespaceURI == OMS_NAMESPACES[prefix], (tag, node.namespaceURI)
+    return node
+
+
+def test_every_ssd_carries_omsimulators_master_annotation_with_the_cases_step(systems):
+    ssp, _ = systems
+    cases = {f"{scenario.name}_{case.key}" + (f"_run{run:02d}" if scenario.runs > 1 else ""): case
+             for scenario, case, run, _ in closed_loop_cases()}
+    with zipfile.ZipFile(ssp) as z:
+        ssds = sorted(n for n in z.namelist() if n.endswith(".ssd"))
+        assert len(ssds) == 1 + len(closed_loop_cases())
+        for name in ssds:
+            data = z.read(name)
+            root = minidom.parseString(data).documentElement
+            for prefix, uri in OMS_NAMESPACES.items():         # the prefixes OMSimulator uses
+                assert root.getAttribute(f"xmlns:{prefix}") == uri, (name, prefix)
+            master = oms_fixed_step_master(data)
+            attrs = set(master.attributes.keys())
+            assert OMS_MASTER_READ <= attrs <= OMS_MASTER_SEEN, (name, attrs)
+            assert master.getAttribute("description") == "oms-ma"
+            step = float(master.getAttribute("stepSize"))
+            assert 0 < float(master.getAttribute("relativeTolerance")) < 1
+            # The step is the one the controller is bound to take (its component-level
+            # T_step, read from the file like an importer) ...
+            values, _, _ = component_level_read(ssp, name)
+            assert step == values["controller"]["T_step"] == values["controller"]["T_u"], name
+            # ... and its case's valve period: 5 ms, or 20 ms for the conventional law at 20 ms.
+            case = cases.get(name.removesuffix(".ssd"), IMPULSE["proposed"])
+            assert step == case.controller["T_u"], name
+            validate_tree(_lxml(data), "SystemStructureDescription.xsd")
+    by_variant = {}
+    with zipfile.ZipFile(ssp) as z:
+        for name in ("impulse_proposed.ssd", "impulse_conventional.ssd", "SystemStructure.ssd"):
+            by_variant[name] = float(oms_fixed_step_master(z.read(name)).getAttribute("stepSize"))
+    assert by_variant == {"impulse_proposed.ssd": 0.005, "impulse_conventional.ssd": 0.02,
+                          "SystemStructure.ssd": 0.005}
+
+
+def test_the_single_rate_step_is_refused_unless_the_controller_and_the_plant_can_take_it():
+    case = IMPULSE["proposed"]
+    _, controller = system_parameters(case, 1, "single-rate")
+    assert single_rate_step(case, controller) == 0.005
+    conventional = IMPULSE["conventional"]
+    assert single_rate_step(conventional, system_parameters(conventional, 1, "single-rate")[1]) \
+        == 0.02
+    bad = [({"T_step": 0.02}, "is not the controller's T_u = 0.005"),
+           ({"T_step": 0.0075, "T_u": 0.0075}, "not a whole multiple of the plant's step"),
+           ({"T_step": 0.0025, "T_u": 0.0025}, "not a whole multiple of the plant's step"),
+           ({"T_step": math.nan}, "finite number > 0"),
+           ({"T_step": -0.005}, "finite number > 0"),
+           ({"T_step": None}, "finite number > 0")]
+    for change, message in bad:
+        with pytest.raises(ValueError, match=f"case proposed: .*{message}"):
+            single_rate_step(case, {**controller, **change})
+
+
+def test_a_cases_parameter_sets_share_its_name_and_lie_flat_in_resources(systems):
+    ssp, _ = systems
+    with zipfile.ZipFile(ssp) as z:
+        entries = [n for n in z.namelist() if n.endswith(".ssv")]
+        assert all(posixpath.dirname(n) == "resources" for n in entries), entries
+        for scenario, case, run, _ in closed_loop_cases():
+            set_name = f"{scenario.name}_{case.key}" + (f"_run{run:02d}" if scenario.runs > 1
+                                                          else "")
+            root = ElementTree.fromstring(z.read(f"{set_name}.ssd"))
+            sources = [b.get("source") for b in root.iter(f"{{{SSP_NS['ssd']}}}ParameterBinding")]
+            assert len(sources) == 3, set_name                  # system, plant, controller
+            for source in sources:
+                pset = ElementTree.fromstring(z.read(source))
+                assert pset.get("name") == set_name, (source, pset.get("name"))
 
 
 @pytest.mark.slow

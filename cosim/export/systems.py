@@ -5,10 +5,14 @@
   whose parameters are bound both on the system (one ``.ssv`` with
   hierarchical names, ``plant.seed``) and on each component (one ``.ssv`` per
   component with its variable names), since importers differ in which level
-  they read; ``SystemStructure.ssd`` is the default case. Meant for masters
-  that step every FMU with one step size (fmpy's SSP runner, OMSimulator,
+  they read; ``SystemStructure.ssd`` is the default case. The three sets of a
+  case share one ParameterSet name (the case's), so a tool that applies sets
+  by name (ecos) applies a whole case at once. Meant for masters that step
+  every FMU with one step size (fmpy's SSP runner, OMSimulator, ecos,
   Simulink): every FMU is stepped every ``T_u`` (the controller with
-  ``T_step = T_u``) and the controller hands the plant its scalar ``u``.
+  ``T_step = T_u``) and the controller hands the plant its scalar ``u``. Each
+  SSD carries that step in OMSimulator's own annotation of its master
+  (``oms:FixedStepMaster``), without which OMSimulator cannot import it.
 - Open Simulation Platform ``OspSystemStructure.xml`` files for libcosim:
   plant at 5 ms, rate transition at the controller's ``T_u``, controller at
   its own ``T_y``.
@@ -20,6 +24,7 @@ which delays the controller's commands; each file sets the controller's
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import tempfile
@@ -33,8 +38,8 @@ from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import controller_fmu, plant_fmu, rate_transition_fmu
 from fmu_support.model_description import format_real
 
-__all__ = ["closed_loop_cases", "jacobi_delay", "system_parameters", "bound_parameters",
-           "write_ssp", "write_osp", "export_systems", "SSP_NAME", "OSP_DEFAULT_CASE"]
+__all__ = ["closed_loop_cases", "jacobi_delay", "system_parameters", "single_rate_step",
+           "bound_parameters", "write_ssp", "write_osp", "export_systems", "SSP_NAME", "OSP_DEFAULT_CASE"]
 
 SSP_NAME = "PneumaticIsolationTableMPC.ssp"
 _SSD_NAME = "PneumaticIsolationTableMPC"
@@ -45,6 +50,16 @@ _NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
        "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
        "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
 _OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+# OMSimulator's vendor annotation: the namespace its own SSDs declare for the prefix oms:
+# (src/OMSimulatorLib/Snapshot.cpp), the annotation type and master it reads
+# (src/OMSimulatorLib/ssd/Tags.cpp; SystemWC::importFromSSD_SimulationInformation: a fixed-step
+# master is "oms-ma", its stepSize and relativeTolerance are read, nothing else).
+OMS_NS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+OMS_ANNOTATION_TYPE = "org.openmodelica"
+OMS_FIXED_STEP_MASTER = "oms-ma"
+#: The relative tolerance the annotation states (OMSimulator's default, ``--tolerance``): it
+#: only reaches the FMUs' fmi2SetupExperiment, and both integrate exactly whatever it is.
+OMS_RELATIVE_TOLERANCE = 1e-4
 
 PLANT_RECORDED = ("z", "dz", "p_a", "p_b", "u_act")
 CONTROLLER_RECORDED = ("U[1]", "U[2]", "U[3]", "U[4]", "J", "V", "dV", "z_hat", "dz_hat",
@@ -95,6 +110,42 @@ def system_parameters(case, seed, master):
     if master == "single-rate":
         controller["T_step"] = T_u
     return plant, controller
+
+
+def single_rate_step(case, controller):
+    """The one step size [s] a single-rate master takes for a case: the controller's ``T_step``.
+
+    It is what each SSD's ``oms:FixedStepMaster`` states and what a user gives
+    a tool without that annotation (fmpy's ``step_size``, ecos's ``--stepSize``).
+
+    Parameters
+    ----------
+    case : cosim.paper.scenarios.Case
+    controller : dict
+        The controller's parameters under a single-rate master
+        (:func:`system_parameters`).
+
+    Raises
+    ------
+    ValueError
+        Unless ``T_step`` is finite, positive, the controller's ``T_u`` (the
+        period its ``u`` output holds each value) and a whole multiple of the
+        case's plant step (``case.schedule.T_plant``, 5 ms: where the
+        reference master changes the plant's input).
+    """
+    step, T_u = controller.get("T_step"), controller["T_u"]
+    T_plant = case.schedule.T_plant
+    if not (isinstance(step, float) and math.isfinite(step) and step > 0):
+        raise ValueError(f"case {case.key}: the single-rate step controller.T_step = {step!r} "
+                         f"s must be a finite number > 0")
+    if step != T_u:
+        raise ValueError(f"case {case.key}: the single-rate step controller.T_step = {step!r} s "
+                         f"is not the controller's T_u = {T_u!r} s")
+    ratio = step / T_plant
+    if not (round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio):
+        raise ValueError(f"case {case.key}: the single-rate step {step!r} s is not a whole "
+                         f"multiple of the plant's step T_plant = {T_plant!r} s")
+    return step
 
 
 def _set_name(scenario, case, run):
@@ -208,10 +259,14 @@ class _FmuVariables:
 def _parameter_sets(name, plant, controller, variables):
     """``{archive entry: ssv bytes}`` of one case.
 
-    ``resources/<name>/plant.ssv`` and ``resources/<name>/controller.ssv`` carry
+    ``resources/<name>_plant.ssv`` and ``resources/<name>_controller.ssv`` carry
     bare variable names and are bound on the components; ``resources/<name>.ssv``
     has the same values with hierarchical names (``plant.seed``), bound on the
-    system, and is the set fmpy's SSP runner takes as ``parameter_set``.
+    system, and is the set fmpy's SSP runner takes as ``parameter_set``. All
+    three are named ``name``: ecos gathers the component-level sets of one name
+    into one set it applies by that name. The files lie flat in ``resources/``:
+    OMSimulator, activating a variant, looks every imported set up there by its
+    file name alone.
     """
     names = bound_parameters()
     per_component = {c: variables[c].component_values(c, names[c], values)
@@ -219,7 +274,7 @@ def _parameter_sets(name, plant, controller, variables):
     files, system_values, system_kinds = {}, {}, {}
     for component, values in per_component.items():
         kinds = variables[component].kind
-        files[f"resources/{name}/{component}.ssv"] = _ssv(f"{name}.{component}", values, kinds)
+        files[_component_set(name, component)] = _ssv(name, values, kinds)
         for k, v in values.items():
             # fmpy's SSP runner turns every Boolean text into True, "false" included; the
             # Booleans default to false, so the system-level set has only the true ones.
@@ -230,16 +285,39 @@ def _parameter_sets(name, plant, controller, variables):
     return files
 
 
+def _component_set(name, component):
+    return f"resources/{name}_{component}.ssv"
+
+
 def _binding(parent, source):
     SubElement(SubElement(parent, "ssd:ParameterBindings"), "ssd:ParameterBinding",
                {"source": source})
 
 
-def _ssd(ssd_name, set_name, plant_fmu, controller_fmu, variables):
-    """The system structure with the parameter set ``set_name`` bound on every level."""
+def _oms_annotation(system, step):
+    """OMSimulator's annotation of its master on ``system``: a fixed step of ``step`` [s].
+
+    OMSimulator reads the kind of a system only from it (without it the
+    import fails: ``[NewSystem] internal error``) and steps every FMU with its
+    ``stepSize``, exchanging values after each step.
+    """
+    annotation = SubElement(SubElement(system, "ssd:Annotations"), "ssc:Annotation",
+                            {"type": OMS_ANNOTATION_TYPE})
+    info = SubElement(SubElement(annotation, "oms:Annotations"), "oms:SimulationInformation")
+    SubElement(info, "oms:FixedStepMaster", {
+        "description": OMS_FIXED_STEP_MASTER, "stepSize": format_real(step),
+        "relativeTolerance": format_real(OMS_RELATIVE_TOLERANCE)})
+
+
+def _ssd(ssd_name, set_name, step, plant_fmu, controller_fmu, variables):
+    """The system structure with the parameter set ``set_name`` bound on every level.
+
+    ``step`` [s] is the single-rate master's step (:func:`single_rate_step`).
+    """
+    # The prefixes are OMSimulator's (it matches prefixed names, not namespaces).
     root = Element("ssd:SystemStructureDescription", {
         "xmlns:ssd": _NS["ssd"], "xmlns:ssc": _NS["ssc"], "xmlns:ssv": _NS["ssv"],
-        "version": "1.0", "name": ssd_name})
+        "xmlns:oms": OMS_NS, "version": "1.0", "name": ssd_name})
     system = SubElement(root, "ssd:System", {
         "name": "closed_loop",
         "description": f"Pneumatic isolation table and multirate MPC controller, parameter set "
@@ -258,7 +336,7 @@ def _ssd(ssd_name, set_name, plant_fmu, controller_fmu, variables):
         _connector(pc, n, "output", plant_units[n])
     # Importers that read only component-level bindings find the same values here. No
     # parameter connectors are needed: a component's binding matches FMU variable names.
-    _binding(plant, f"resources/{set_name}/plant.ssv")
+    _binding(plant, _component_set(set_name, "plant"))
     ctrl = SubElement(elements, "ssd:Component", {
         "name": "controller", "type": "application/x-fmu-sharedlibrary",
         "source": f"resources/{Path(controller_fmu).name}"})
@@ -267,13 +345,14 @@ def _ssd(ssd_name, set_name, plant_fmu, controller_fmu, variables):
         _connector(cc, n, "input", ctrl_units[n])
     for n in ("u",) + CONTROLLER_RECORDED:
         _connector(cc, n, "output", ctrl_units[n])
-    _binding(ctrl, f"resources/{set_name}/controller.ssv")
+    _binding(ctrl, _component_set(set_name, "controller"))
     connections = SubElement(system, "ssd:Connections")
     for n in MEASUREMENTS:
         SubElement(connections, "ssd:Connection", {"startElement": "plant", "startConnector": n,
                                                    "endElement": "controller", "endConnector": n})
     SubElement(connections, "ssd:Connection", {"startElement": "controller", "startConnector": "u",
                                                "endElement": "plant", "endConnector": "u"})
+    _oms_annotation(system, step)
     units = SubElement(root, "ssd:Units")
     for unit, exps in (("m", {"m": "1"}), ("m/s", {"m": "1", "s": "-1"}),
                        ("Pa", {"kg": "1", "m": "-1", "s": "-2"}), ("kg/s", {"kg": "1", "s": "-1"}),
@@ -292,12 +371,15 @@ def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
 
     - ``<set>.ssd``: a variant of the system (SSP 1.0 allows several SSDs at
       the root) binding that case's parameters on the system and on each
-      component;
-    - ``resources/<set>/plant.ssv``, ``resources/<set>/controller.ssv``: the
+      component, with OMSimulator's annotation of the case's step
+      (:func:`single_rate_step`);
+    - ``resources/<set>_plant.ssv``, ``resources/<set>_controller.ssv``: the
       component-level sets (bare variable names);
     - ``resources/<set>.ssv``: the system-level set (``plant.seed``, ...).
 
-    ``SystemStructure.ssd``, the default variant, binds the ``default`` case.
+    All three sets are named ``<set>``. ``SystemStructure.ssd``, the default
+    variant (the only SSD that OMSimulator's command line, ecos and fmpy's
+    runner read), binds the ``default`` case.
 
     Parameters
     ----------
@@ -315,27 +397,29 @@ def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
     """
     path = Path(path)
     variables = {"plant": _FmuVariables(plant_fmu), "controller": _FmuVariables(controller_fmu)}
-    sets = [(_set_name(scenario, case, run), case, seed,
-             (scenario.name, case.key) == tuple(default) and run == 1)
-            for scenario, case, run, seed in closed_loop_cases()]
-    defaults = [name for name, _, _, is_default in sets if is_default]
+    sets = []
+    for scenario, case, run, seed in closed_loop_cases():
+        plant, controller = system_parameters(case, seed, "single-rate")
+        sets.append((_set_name(scenario, case, run), plant, controller,
+                     single_rate_step(case, controller),
+                     (scenario.name, case.key) == tuple(default) and run == 1))
+    defaults = [(name, step) for name, _, _, step, is_default in sets if is_default]
     if not defaults:
         raise ValueError(f"default {default!r} is not a closed-loop (scenario, case); choose one "
-                         f"of {sorted({n for n, _, _, _ in sets})}")
+                         f"of {sorted({s[0] for s in sets})}")
     part = path.with_name(path.name + ".part")
     with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", _ssd(_SSD_NAME, defaults[0], plant_fmu,
+        z.writestr("SystemStructure.ssd", _ssd(_SSD_NAME, *defaults[0], plant_fmu,
                                                controller_fmu, variables))
         z.write(plant_fmu, f"resources/{Path(plant_fmu).name}")
         z.write(controller_fmu, f"resources/{Path(controller_fmu).name}")
-        for name, case, seed, _ in sets:
-            z.writestr(f"{name}.ssd", _ssd(f"{_SSD_NAME}_{name}", name, plant_fmu,
+        for name, plant, controller, step, _ in sets:
+            z.writestr(f"{name}.ssd", _ssd(f"{_SSD_NAME}_{name}", name, step, plant_fmu,
                                            controller_fmu, variables))
-            plant, controller = system_parameters(case, seed, "single-rate")
             for entry, data in _parameter_sets(name, plant, controller, variables).items():
                 z.writestr(entry, data)
     os.replace(part, path)
-    return [f"resources/{name}.ssv" for name, _, _, _ in sets]
+    return [f"resources/{s[0]}.ssv" for s in sets]
 
 
 def _osp_initial_values(parent, values):
