@@ -545,6 +545,90 @@ def test_proposed_still_beats_conventional_under_libcosim_with_native_fmus(nativ
     assert convergence_time(p["time"], p["z"], 1.0) < convergence_time(c["time"], c["z"], 1.0)
 
 
+# -- ecos (ecospy 0.7.2): the native SSP file, a case applied by its parameter set's name ------
+# ecos reads only the components' bindings of SystemStructure.ssd and gathers the sets of one
+# ParameterSet name into one set, applied by name (ecos simulate --parameterSet NAME, or
+# EcosSimulation.init(parameter_set=NAME)); with no name, or an unknown one, it applies none
+# and says so only in its debug log. Another case runs from the archive unpacked with that
+# case's variant as SystemStructure.ssd (ecos takes a folder too), as docs/importing.md says.
+
+ECOS_SIGNALS = ("plant::z", "plant::p_a", "plant::u_act", "controller::u")
+ECOS_RUNS = {"proposed": ("impulse_proposed", None, 0.005),
+             "conventional": ("impulse_conventional", "impulse_conventional.ssd", 0.02),
+             "unknown": ("impulse_propsed", None, 0.005)}
+
+
+@pytest.fixture(scope="module")
+def ecos_runs(native_systems, tmp_path_factory):
+    # ecos is C++ (libecosc through ctypes): it runs in a child process, so that an abort
+    # there fails these tests and not the session.
+    if importlib.util.find_spec("ecospy") is None:
+        pytest.fail("ecos is not installed: pip install 'ecospy==0.7.2' (in the test extra: "
+                    "pip install -e '.[test]'); it needs libtbb12 (apt-get install libtbb12)")
+    ssp, _ = native_systems
+    out = tmp_path_factory.mktemp("ecos")
+    paths = {}
+    for key, (_, variant, _) in ECOS_RUNS.items():
+        paths[key] = ssp
+        if variant is not None:
+            folder = out / variant.removesuffix(".ssd")
+            with zipfile.ZipFile(ssp) as z:
+                z.extractall(folder)
+            shutil.copyfile(folder / variant, folder / "SystemStructure.ssd")
+            paths[key] = folder
+    runs = {}
+    for key, (pset, _, step) in ECOS_RUNS.items():
+        proc = run_python(f"""
+            import numpy as np
+            from ecospy import EcosLib, EcosSimulation
+            EcosLib.set_log_level("debug")
+            rows = []
+            with EcosSimulation(ssp_path={str(paths[key])!r}, step_size={step!r}) as sim:
+                sim.init(parameter_set={pset!r})
+                for _ in range({round(5.0 / step)}):
+                    sim.step()
+                    rows.append([sim.get_time()] + [sim.get_real(n) for n in {ECOS_SIGNALS!r}])
+                sim.terminate()
+            np.save({str(out / key)!r} + ".npy", np.array(rows))
+        """, timeout=300)
+        assert proc.returncode == 0, (proc.stdout[-2000:], proc.stderr[-3000:])
+        data = np.load(out / f"{key}.npy")
+        runs[key] = {"time": data[:, 0], "log": proc.stdout,
+                     **{n.split("::")[1]: data[:, j + 1] for j, n in enumerate(ECOS_SIGNALS)}}
+    return runs
+
+
+@pytest.mark.parametrize("key", ["proposed", "conventional"])
+def test_ecos_applies_a_case_by_its_name_and_equals_our_master_with_the_same_total_delay(
+        ecos_runs, native_pair, key):
+    got, (pset, _, step) = ecos_runs[key], ECOS_RUNS[key]
+    # One name applies the plant's and the controller's sets: both instances.
+    assert f"Parameterset '{pset}' applied to 2 instances" in got["log"]
+    case = IMPULSE[key]
+    _, controller = system_parameters(case, 1, "single-rate")
+    assert controller["T_step"] == step
+    ref = emulated(native_pair, case, jacobi_delay("single-rate", case.controller["T_y"],
+                                                   case.controller["T_u"]), controller)
+    assert len(got["time"]) == round(5.0 / step) and np.abs(got["u"]).max() > 0
+    at = np.rint(got["time"] / case.schedule.T_plant).astype(int)   # ecos: after each step
+    assert np.allclose(ref["time"][at], got["time"], rtol=0, atol=1e-9)
+    for name in ("z", "p_a", "u_act"):
+        scale = max(np.abs(ref[name]).max(), 1e-300)
+        assert np.abs(got[name] - ref[name][at]).max() <= 1e-12 * scale, name
+    # The delay is the one the file declares: without it the trajectories differ clearly.
+    wrong = emulated(native_pair, case, 0.0, controller)
+    assert np.abs(got["z"] - wrong["z"][at]).max() > 1e-3 * np.abs(ref["z"]).max()
+
+
+def test_ecos_given_an_unknown_set_name_applies_nothing_and_the_loop_runs_open(ecos_runs):
+    got, right = ecos_runs["unknown"], ecos_runs["proposed"]
+    assert "Parameterset 'impulse_propsed' applied to 0 instances" in got["log"]
+    # The controller keeps its default T_step (0: it steps by T_y, 20 ms), refuses every 5 ms
+    # step and commands nothing: the impulse's displacement stays.
+    assert np.all(got["u"] == 0) and np.all(got["u_act"] == 0)
+    assert rmse(got["time"], got["z"]) > 2 * rmse(right["time"], right["z"])
+
+
 # -- the same files with the nonlinear plant (cosim export --plant nonlinear) ------------------
 
 
