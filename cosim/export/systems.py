@@ -39,7 +39,8 @@ from fmu_build.catalogue import controller_fmu, plant_fmu, rate_transition_fmu
 from fmu_support.model_description import format_real
 
 __all__ = ["closed_loop_cases", "jacobi_delay", "system_parameters", "single_rate_step",
-           "bound_parameters", "write_ssp", "write_osp", "export_systems", "SSP_NAME", "OSP_DEFAULT_CASE"]
+           "bound_parameters", "write_ssp", "write_osp", "export_systems", "SSP_NAME",
+           "OSP_DEFAULT_CASE"]
 
 SSP_NAME = "PneumaticIsolationTableMPC.ssp"
 _SSD_NAME = "PneumaticIsolationTableMPC"
@@ -135,7 +136,8 @@ def single_rate_step(case, controller):
     """
     step, T_u = controller.get("T_step"), controller["T_u"]
     T_plant = case.schedule.T_plant
-    if not (isinstance(step, float) and math.isfinite(step) and step > 0):
+    if not (isinstance(step, (int, float)) and not isinstance(step, bool)
+            and math.isfinite(step) and step > 0):
         raise ValueError(f"case {case.key}: the single-rate step controller.T_step = {step!r} "
                          f"s must be a finite number > 0")
     if step != T_u:
