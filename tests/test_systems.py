@@ -256,8 +256,8 @@ def test_an_unknown_default_case_is_named(fmus, tmp_path):
 # ("oms:FixedStepMaster"), not namespaces, so the prefixes count as much as the names. The
 # structure below is the one of OMSimulator's own files at commit
 # 2940ef11c2316c167bc78618d89de085b7cac52f, read from (not copied: none of them is vendored)
-#   testsuite/tests/resources/toplevelparameter1/SystemStructure.ssd (written by OMSimulator's
-#     exporter, SystemWC::exportToSSD_SimulationInformation: description, stepSize,
+#   testsuite/tests/resources/toplevelparameter1/SystemStructure.ssd (in the form OMSimulator's
+#     exporter writes, SystemWC::exportToSSD_SimulationInformation: description, stepSize,
 #     relativeTolerance),
 #   testsuite/tests/resources/ParkerSimPack/SystemStructure.ssd and .../LOC/SystemStructure.ssd
 #     (the same element with absoluteTolerance too),
@@ -295,7 +295,8 @@ def oms_fixed_step_master(ssd_bytes):
         tag, attrs = step if isinstance(step, tuple) else (step, {})
         found = [c for c in _children(node, tag)
                  if all(c.getAttribute(k) == v for k, v in attrs.items())]
-        assert len(found) == 1, f"{tag} {attrs or ''} under {getattr(node, 'tagName', '/')}"
+        assert len(found) == 1, (f"{tag} {attrs or ''} under {getattr(node, 'tagName', '/')}, "
+                                 f"as in OMSimulator's {', '.join(OMS_FILES)}")
         node = found[0]
         prefix = tag.split(":")[0]
         assert node.namespaceURI == OMS_NAMESPACES[prefix], (tag, node.namespaceURI)
