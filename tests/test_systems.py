@@ -1,8 +1,11 @@
 """SSP and OSP system descriptions, run by fmpy's SSP runner and by libcosim."""
 
+import importlib.util
+import math
 import posixpath
 import shutil
 import zipfile
+from xml.dom import minidom
 from xml.etree import ElementTree
 
 import numpy as np
@@ -13,7 +16,7 @@ from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv, validate_tree
 
 from cosim.export.systems import (closed_loop_cases, export_systems, jacobi_delay,
-                                  system_parameters, write_ssp)
+                                  single_rate_step, system_parameters, write_ssp)
 from cosim.host.fmi import ExtractedFmu
 from cosim.host.fmus import run_cosim
 from cosim.host.schedule import Schedule
@@ -245,6 +248,129 @@ def test_an_unknown_default_case_is_named(fmus, tmp_path):
     assert not (tmp_path / "x.ssp").exists()
 
 
+# -- OMSimulator's annotation of the master ---------------------------------------------------
+# OMSimulator (github.com/OpenModelica/OMSimulator) imports an SSD's system only with its own
+# annotation of the master: Model::getSystemType (src/OMSimulatorLib/Model.cpp) reads the kind
+# of system from nothing else, and without it System::NewSystem logs "internal error" and the
+# command line aborts. Its importer is pugixml, which matches prefixed names literally
+# ("oms:FixedStepMaster"), not namespaces, so the prefixes count as much as the names. The
+# structure below is the one of OMSimulator's own files at commit
+# 2940ef11c2316c167bc78618d89de085b7cac52f, read from (not copied: none of them is vendored)
+#   testsuite/tests/resources/toplevelparameter1/SystemStructure.ssd (in the form OMSimulator's
+#     exporter writes, SystemWC::exportToSSD_SimulationInformation: description, stepSize,
+#     relativeTolerance),
+#   testsuite/tests/resources/ParkerSimPack/SystemStructure.ssd and .../LOC/SystemStructure.ssd
+#     (the same element with absoluteTolerance too),
+# and what its importer reads of it: SystemWC::importFromSSD_SimulationInformation
+# (src/OMSimulatorLib/SystemWC.cpp) takes description (a fixed-step master is "oms-ma"),
+# stepSize and relativeTolerance; absoluteTolerance is never read.
+
+OMS_FILES = ("testsuite/tests/resources/toplevelparameter1/SystemStructure.ssd",
+             "testsuite/tests/resources/ParkerSimPack/SystemStructure.ssd",
+             "testsuite/tests/resources/LOC/SystemStructure.ssd")
+OMS_NAMESPACES = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+                  "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+                  "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+                  "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/"
+                         "schema/oms.xsd"}
+OMS_MASTER_PATH = ("ssd:SystemStructureDescription", "ssd:System", "ssd:Annotations",
+                   ("ssc:Annotation", {"type": "org.openmodelica"}), "oms:Annotations",
+                   "oms:SimulationInformation", "oms:FixedStepMaster")
+OMS_MASTER_READ = {"description", "stepSize", "relativeTolerance"}
+OMS_MASTER_SEEN = OMS_MASTER_READ | {"absoluteTolerance"}
+
+
+def _children(node, tag):
+    return [c for c in node.childNodes if c.nodeType == c.ELEMENT_NODE and c.tagName == tag]
+
+
+def oms_fixed_step_master(ssd_bytes):
+    """The ``oms:FixedStepMaster`` element as OMSimulator's importer finds it, or fail.
+
+    Follows :data:`OMS_MASTER_PATH` by prefixed names (as pugixml does), checking each
+    element's namespace too.
+    """
+    node = minidom.parseString(ssd_bytes)
+    for step in OMS_MASTER_PATH:
+        tag, attrs = step if isinstance(step, tuple) else (step, {})
+        found = [c for c in _children(node, tag)
+                 if all(c.getAttribute(k) == v for k, v in attrs.items())]
+        assert len(found) == 1, (f"{tag} {attrs or ''} under {getattr(node, 'tagName', '/')}, "
+                                 f"as in OMSimulator's {', '.join(OMS_FILES)}")
+        node = found[0]
+        prefix = tag.split(":")[0]
+        assert node.namespaceURI == OMS_NAMESPACES[prefix], (tag, node.namespaceURI)
+    return node
+
+
+def test_every_ssd_carries_omsimulators_master_annotation_with_the_cases_step(systems):
+    ssp, _ = systems
+    cases = {f"{scenario.name}_{case.key}" + (f"_run{run:02d}" if scenario.runs > 1 else ""): case
+             for scenario, case, run, _ in closed_loop_cases()}
+    with zipfile.ZipFile(ssp) as z:
+        ssds = sorted(n for n in z.namelist() if n.endswith(".ssd"))
+        assert len(ssds) == 1 + len(closed_loop_cases())
+        for name in ssds:
+            data = z.read(name)
+            root = minidom.parseString(data).documentElement
+            for prefix, uri in OMS_NAMESPACES.items():         # the prefixes OMSimulator uses
+                assert root.getAttribute(f"xmlns:{prefix}") == uri, (name, prefix)
+            master = oms_fixed_step_master(data)
+            attrs = set(master.attributes.keys())
+            assert OMS_MASTER_READ <= attrs <= OMS_MASTER_SEEN, (name, attrs)
+            assert master.getAttribute("description") == "oms-ma"
+            step = float(master.getAttribute("stepSize"))
+            assert 0 < float(master.getAttribute("relativeTolerance")) < 1
+            # The step is the one the controller is bound to take (its component-level
+            # T_step, read from the file like an importer) ...
+            values, _, _ = component_level_read(ssp, name)
+            assert step == values["controller"]["T_step"] == values["controller"]["T_u"], name
+            # ... and its case's valve period: 5 ms, or 20 ms for the conventional law at 20 ms.
+            case = cases.get(name.removesuffix(".ssd"), IMPULSE["proposed"])
+            assert step == case.controller["T_u"], name
+            validate_tree(_lxml(data), "SystemStructureDescription.xsd")
+    by_variant = {}
+    with zipfile.ZipFile(ssp) as z:
+        for name in ("impulse_proposed.ssd", "impulse_conventional.ssd", "SystemStructure.ssd"):
+            by_variant[name] = float(oms_fixed_step_master(z.read(name)).getAttribute("stepSize"))
+    assert by_variant == {"impulse_proposed.ssd": 0.005, "impulse_conventional.ssd": 0.02,
+                          "SystemStructure.ssd": 0.005}
+
+
+def test_the_single_rate_step_is_refused_unless_the_controller_and_the_plant_can_take_it():
+    case = IMPULSE["proposed"]
+    _, controller = system_parameters(case, 1, "single-rate")
+    assert single_rate_step(case, controller) == 0.005
+    conventional = IMPULSE["conventional"]
+    assert single_rate_step(conventional, system_parameters(conventional, 1, "single-rate")[1]) \
+        == 0.02
+    bad = [({"T_step": 0.02}, "is not the controller's T_u = 0.005"),
+           ({"T_step": 0.0075, "T_u": 0.0075}, "not a whole multiple of the plant's step"),
+           ({"T_step": 0.0025, "T_u": 0.0025}, "not a whole multiple of the plant's step"),
+           ({"T_step": math.nan}, "finite number > 0"),
+           ({"T_step": -0.005}, "finite number > 0"),
+           ({"T_step": None}, "finite number > 0")]
+    for change, message in bad:
+        with pytest.raises(ValueError, match=f"case proposed: .*{message}"):
+            single_rate_step(case, {**controller, **change})
+
+
+def test_a_cases_parameter_sets_share_its_name_and_lie_flat_in_resources(systems):
+    ssp, _ = systems
+    with zipfile.ZipFile(ssp) as z:
+        entries = [n for n in z.namelist() if n.endswith(".ssv")]
+        assert all(posixpath.dirname(n) == "resources" for n in entries), entries
+        for scenario, case, run, _ in closed_loop_cases():
+            set_name = f"{scenario.name}_{case.key}" + (f"_run{run:02d}" if scenario.runs > 1
+                                                          else "")
+            root = ElementTree.fromstring(z.read(f"{set_name}.ssd"))
+            sources = [b.get("source") for b in root.iter(f"{{{SSP_NS['ssd']}}}ParameterBinding")]
+            assert len(sources) == 3, set_name                  # system, plant, controller
+            for source in sources:
+                pset = ElementTree.fromstring(z.read(source))
+                assert pset.get("name") == set_name, (source, pset.get("name"))
+
+
 @pytest.mark.slow
 def test_the_component_level_values_run_the_closed_loop_like_fmpys_ssp_runner(systems, tmp_path):
     ssp, _ = systems
@@ -418,6 +544,90 @@ def test_proposed_still_beats_conventional_under_libcosim_with_native_fmus(nativ
     p, c = native_libcosim_runs["proposed"], native_libcosim_runs["conventional"]
     assert rmse(p["time"], p["z"]) < rmse(c["time"], c["z"])
     assert convergence_time(p["time"], p["z"], 1.0) < convergence_time(c["time"], c["z"], 1.0)
+
+
+# -- ecos (ecospy 0.7.2): the native SSP file, a case applied by its parameter set's name ------
+# ecos reads only the components' bindings of SystemStructure.ssd and gathers the sets of one
+# ParameterSet name into one set, applied by name (ecos simulate --parameterSet NAME, or
+# EcosSimulation.init(parameter_set=NAME)); with no name, or an unknown one, it applies none
+# and says so only in its debug log. Another case runs from the archive unpacked with that
+# case's variant as SystemStructure.ssd (ecos takes a folder too), as docs/importing.md says.
+
+ECOS_SIGNALS = ("plant::z", "plant::p_a", "plant::u_act", "controller::u")
+ECOS_RUNS = {"proposed": ("impulse_proposed", None, 0.005),
+             "conventional": ("impulse_conventional", "impulse_conventional.ssd", 0.02),
+             "unknown": ("impulse_propsed", None, 0.005)}
+
+
+@pytest.fixture(scope="module")
+def ecos_runs(native_systems, tmp_path_factory):
+    # ecos is C++ (libecosc through ctypes): it runs in a child process, so that an abort
+    # there fails these tests and not the session.
+    if importlib.util.find_spec("ecospy") is None:
+        pytest.fail("ecos is not installed: pip install 'ecospy==0.7.2' (in the test extra: "
+                    "pip install -e '.[test]'); it needs libtbb12 (apt-get install libtbb12)")
+    ssp, _ = native_systems
+    out = tmp_path_factory.mktemp("ecos")
+    paths = {}
+    for key, (_, variant, _) in ECOS_RUNS.items():
+        paths[key] = ssp
+        if variant is not None:
+            folder = out / variant.removesuffix(".ssd")
+            with zipfile.ZipFile(ssp) as z:
+                z.extractall(folder)
+            shutil.copyfile(folder / variant, folder / "SystemStructure.ssd")
+            paths[key] = folder
+    runs = {}
+    for key, (pset, _, step) in ECOS_RUNS.items():
+        proc = run_python(f"""
+            import numpy as np
+            from ecospy import EcosLib, EcosSimulation
+            EcosLib.set_log_level("debug")
+            rows = []
+            with EcosSimulation(ssp_path={str(paths[key])!r}, step_size={step!r}) as sim:
+                sim.init(parameter_set={pset!r})
+                for _ in range({round(5.0 / step)}):
+                    sim.step()
+                    rows.append([sim.get_time()] + [sim.get_real(n) for n in {ECOS_SIGNALS!r}])
+                sim.terminate()
+            np.save({str(out / key)!r} + ".npy", np.array(rows))
+        """, timeout=300)
+        assert proc.returncode == 0, (proc.stdout[-2000:], proc.stderr[-3000:])
+        data = np.load(out / f"{key}.npy")
+        runs[key] = {"time": data[:, 0], "log": proc.stdout,
+                     **{n.split("::")[1]: data[:, j + 1] for j, n in enumerate(ECOS_SIGNALS)}}
+    return runs
+
+
+@pytest.mark.parametrize("key", ["proposed", "conventional"])
+def test_ecos_applies_a_case_by_its_name_and_equals_our_master_with_the_same_total_delay(
+        ecos_runs, native_pair, key):
+    got, (pset, _, step) = ecos_runs[key], ECOS_RUNS[key]
+    # One name applies the plant's and the controller's sets: both instances.
+    assert f"Parameterset '{pset}' applied to 2 instances" in got["log"]
+    case = IMPULSE[key]
+    _, controller = system_parameters(case, 1, "single-rate")
+    assert controller["T_step"] == step
+    ref = emulated(native_pair, case, jacobi_delay("single-rate", case.controller["T_y"],
+                                                   case.controller["T_u"]), controller)
+    assert len(got["time"]) == round(5.0 / step) and np.abs(got["u"]).max() > 0
+    at = np.rint(got["time"] / case.schedule.T_plant).astype(int)   # ecos: after each step
+    assert np.allclose(ref["time"][at], got["time"], rtol=0, atol=1e-9)
+    for name in ("z", "p_a", "u_act"):
+        scale = max(np.abs(ref[name]).max(), 1e-300)
+        assert np.abs(got[name] - ref[name][at]).max() <= 1e-12 * scale, name
+    # The delay is the one the file declares: without it the trajectories differ clearly.
+    wrong = emulated(native_pair, case, 0.0, controller)
+    assert np.abs(got["z"] - wrong["z"][at]).max() > 1e-3 * np.abs(ref["z"]).max()
+
+
+def test_ecos_given_an_unknown_set_name_applies_nothing_and_the_loop_runs_open(ecos_runs):
+    got, right = ecos_runs["unknown"], ecos_runs["proposed"]
+    assert "Parameterset 'impulse_propsed' applied to 0 instances" in got["log"]
+    # The controller keeps its default T_step (0: it steps by T_y, 20 ms), refuses every 5 ms
+    # step and commands nothing: the impulse's displacement stays.
+    assert np.all(got["u"] == 0) and np.all(got["u_act"] == 0)
+    assert rmse(got["time"], got["z"]) > 2 * rmse(right["time"], right["z"])
 
 
 # -- the same files with the nonlinear plant (cosim export --plant nonlinear) ------------------
