@@ -20,6 +20,9 @@ class attributes that fmu_support/slave.py turns into modelDescription.xml):
   the GUID is recomputed over the result the same way;
 - ``binaries/linux64/<model>.so``: compiled by the system C compiler with
   ``-std=c99 -O2 -Wall -Wextra -Werror``, linked against libm only;
+- ``binaries/win64/<model>.dll``: the same sources and flags cross-compiled by
+  mingw-w64 (:data:`WIN64_COMPILER`), when it is installed (:func:`default_platforms`);
+  without it the FMU carries the linux64 binary and ``sources/`` only;
 - ``sources/``: the C files (declared in ``<SourceFiles>``) and headers, so
   that a host on another platform compiles the binary itself;
 - ``documentation/``: the model's README.
@@ -47,7 +50,8 @@ from .catalogue import CATALOGUE, REPO, build_folder, native_models
 from .staging import GUID_FILE, read_options, stage_packages, write_documentation
 
 __all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "available",
-           "C_FLAGS", "HEADERS", "LAYER_SOURCES", "SOURCE_FILES"]
+           "default_platforms", "win64_compiler", "C_FLAGS", "HEADERS", "LAYER_SOURCES",
+           "SOURCE_FILES", "PLATFORMS", "WIN64_COMPILER", "WIN64_LINK_FLAGS"]
 
 DEFAULT_NATIVE_OUTPUT = build_folder("native")
 NATIVE_DIR = REPO / "fmu_support" / "native"
@@ -60,12 +64,39 @@ LAYER_SOURCES = ("fmi2Functions.c", "cosimulation.c", "fmu_util.c")
 #: other C files are included by its model.c).
 SOURCE_FILES = LAYER_SOURCES + ("model.c",)
 C_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared")
+#: Every platform a native FMU can carry a binary for: FMI 2.0's folder name and the
+#: binary's suffix.
+PLATFORMS = {"linux64": ".so", "win64": ".dll"}
+#: The mingw-w64 cross compiler of the win64 DLLs (Debian: gcc-mingw-w64-x86-64); the
+#: environment variable ``CC_WIN64`` names another.
+WIN64_COMPILER = "x86_64-w64-mingw32-gcc"
+#: Link flags of the win64 DLLs, besides :data:`C_FLAGS`. ld writes the link time into
+#: the PE header and derives the image base from the output's path unless told not to:
+#: without the last two flags two builds of the same sources differ. ``-s``: the debug
+#: sections are mingw-w64's runtime's (465 KB of a 123 KB DLL); ``-static-libgcc``: no
+#: libgcc DLL to ship (the DLLs import only KERNEL32.dll and msvcrt.dll).
+WIN64_LINK_FLAGS = ("-s", "-static-libgcc", "-Wl,--no-insert-timestamp",
+                    "-Wl,--disable-auto-image-base")
 GENERATION_TOOL = "multirate-mpc-fmu native_build.py (C99, system C compiler)"
 
 
 def available():
     """Names of the models whose C sources exist (the default set to build)."""
     return [name for name in native_models() if not _missing_sources(CATALOGUE[name])]
+
+
+def win64_compiler():
+    """Path of the mingw-w64 cross compiler (``$CC_WIN64`` or :data:`WIN64_COMPILER`), or None."""
+    return shutil.which(os.environ.get("CC_WIN64", WIN64_COMPILER))
+
+
+def default_platforms():
+    """The platforms :func:`build_native_fmu` compiles for by default on this machine.
+
+    ``linux64`` always (the system C compiler), ``win64`` when :func:`win64_compiler`
+    finds the cross compiler.
+    """
+    return ("linux64", "win64") if win64_compiler() else ("linux64",)
 
 
 def _missing_sources(spec):
@@ -278,7 +309,7 @@ def config_header(spec, data):
 
 # -- compile and pack ---------------------------------------------------------------------
 
-def compile_binary(sources_dir, output, extra_flags=(), compiler=None):
+def compile_binary(sources_dir, output, extra_flags=(), compiler=None, platform="linux64"):
     """Compile the FMU's sources/ into a shared library.
 
     Parameters
@@ -286,15 +317,26 @@ def compile_binary(sources_dir, output, extra_flags=(), compiler=None):
     sources_dir : path-like
         Folder with the compilation units of :data:`SOURCE_FILES` and the headers.
     output : path-like
-        The ``.so`` to write.
+        The ``.so`` (linux64) or ``.dll`` (win64) to write.
     extra_flags : sequence of str
         More compiler flags (e.g. sanitizers for tests).
     compiler : str, optional
-        The C compiler; default ``$CC`` or ``cc``.
+        The C compiler; default ``$CC`` or ``cc`` for linux64, :func:`win64_compiler`
+        for win64.
+    platform : {"linux64", "win64"}
+        The binary's platform; win64 adds :data:`WIN64_LINK_FLAGS`.
     """
     sources_dir = Path(sources_dir)
-    cc = compiler or os.environ.get("CC", "cc")
-    cmd = [cc, *C_FLAGS, *extra_flags, "-I", str(sources_dir), "-o", str(output),
+    if platform == "linux64":
+        cc, flags = compiler or os.environ.get("CC", "cc"), C_FLAGS
+    elif platform == "win64":
+        cc, flags = compiler or win64_compiler(), C_FLAGS + WIN64_LINK_FLAGS
+        if cc is None:
+            raise RuntimeError(f"win64: no {WIN64_COMPILER} (install mingw-w64: apt-get "
+                               f"install gcc-mingw-w64-x86-64), or build without win64")
+    else:
+        raise ValueError(f"unknown platform {platform!r}; known: {', '.join(PLATFORMS)}")
+    cmd = [cc, *flags, *extra_flags, "-I", str(sources_dir), "-o", str(output),
            *(str(sources_dir / name) for name in SOURCE_FILES), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -315,7 +357,7 @@ def stage_sources(spec, data, folder):
 
 
 def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=True,
-                     extra_flags=()):
+                     extra_flags=(), platforms=None):
     """Build one native FMU into ``dest`` and return its path.
 
     Parameters
@@ -329,7 +371,11 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
     validate : bool
         Run ``fmpy.validation.validate_fmu`` and raise if it finds problems.
     extra_flags : sequence of str
-        More compiler flags (tests: ``-fsanitize=address``).
+        More compiler flags of the linux64 binary (tests: ``-fsanitize=address``).
+    platforms : sequence of str, optional
+        The binaries to compile, of :data:`PLATFORMS` (linux64 always among them);
+        default :func:`default_platforms` (win64 when mingw-w64 is installed). Asking for
+        win64 without mingw-w64 raises RuntimeError.
 
     Returns
     -------
@@ -343,15 +389,22 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
     missing = _missing_sources(spec)
     if missing:
         raise ValueError(f"{spec.model} has no native sources yet ({missing[0]})")
+    chosen = default_platforms() if platforms is None else tuple(platforms)
+    unknown = [p for p in chosen if p not in PLATFORMS]
+    if unknown or "linux64" not in chosen:
+        raise ValueError(f"platforms {', '.join(chosen) or '(none)'}: give linux64 and, "
+                         f"optionally, the others of {', '.join(PLATFORMS)}")
     fmu = dest / f"{spec.model}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"native_{spec.model}_") as tmp:
         tmp = Path(tmp)
         data = _describe(spec, options, tmp)
         sources = tmp / "fmu" / "sources"
         stage_sources(spec, data, sources)
-        binary = tmp / "fmu" / "binaries" / "linux64" / f"{spec.model}.so"
-        binary.parent.mkdir(parents=True)
-        compile_binary(sources, binary, extra_flags)
+        for platform in chosen:
+            binary = tmp / "fmu" / "binaries" / platform / (spec.model + PLATFORMS[platform])
+            binary.parent.mkdir(parents=True)
+            compile_binary(sources, binary, extra_flags if platform == "linux64" else (),
+                           platform=platform)
         # fmi2Instantiate checks that the host's resource location is this FMU's folder.
         resources = tmp / "fmu" / "resources"
         resources.mkdir()
@@ -369,7 +422,7 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
                     info = zipfile.ZipInfo(path.relative_to(tmp / "fmu").as_posix(),
                                            date_time=(1980, 1, 1, 0, 0, 0))
                     info.compress_type = zipfile.ZIP_DEFLATED
-                    info.external_attr = (0o755 if path.suffix == ".so" else 0o644) << 16
+                    info.external_attr = (0o755 if path.suffix in (".so", ".dll") else 0o644) << 16
                     archive.writestr(info, path.read_bytes())
         os.replace(partial, fmu)
     if validate:
@@ -381,12 +434,17 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
     return fmu
 
 
-def build_native_all(dest=DEFAULT_NATIVE_OUTPUT, names=None, options=None, extra_flags=()):
-    """Build the named native FMUs (default: all with sources); return ``{name: path}``."""
+def build_native_all(dest=DEFAULT_NATIVE_OUTPUT, names=None, options=None, extra_flags=(),
+                     platforms=None):
+    """Build the named native FMUs (default: all with sources); return ``{name: path}``.
+
+    ``platforms``: as for :func:`build_native_fmu` (default :func:`default_platforms`).
+    """
     names = available() if names is None else list(names)
     unknown = [n for n in names if n not in native_models()]
     if unknown:
         raise KeyError(f"unknown native FMU {unknown[0]!r}; known: {', '.join(native_models())}")
     options = options or {}
     return {name: build_native_fmu(CATALOGUE[name], dest, options.get(name),
-                                   extra_flags=extra_flags) for name in names}
+                                   extra_flags=extra_flags, platforms=platforms)
+            for name in names}

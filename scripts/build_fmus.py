@@ -1,9 +1,13 @@
 """Build the project's FMUs into build/fmus/ (or --out DIR) and validate them.
 
 Also builds the native (C) FMUs that have C sources into build/fmus/native/
-(or DIR/native); --no-native skips them.
+(or DIR/native); --no-native skips them. Each native FMU carries a linux64 binary
+and, when the mingw-w64 cross compiler (x86_64-w64-mingw32-gcc) is installed, a
+win64 one; without it the build says so and the FMUs carry linux64 and their
+sources/ (docs/platforms.md). --platforms linux64,win64 makes win64 required.
 
-Usage: python scripts/build_fmus.py [--out DIR] [--controller-n N] [--no-native] [NAME ...]
+Usage: python scripts/build_fmus.py [--out DIR] [--controller-n N] [--no-native]
+       [--platforms LIST] [NAME ...]
 """
 
 import argparse
@@ -11,7 +15,8 @@ import sys
 from pathlib import Path
 
 from fmu_build.catalogue import CATALOGUE, DEFAULT_OUTPUT, controller_fmu, rate_transition_fmu
-from fmu_build.native_build import available, build_native_all
+from fmu_build.native_build import (PLATFORMS, WIN64_COMPILER, available, build_native_all,
+                                    default_platforms)
 from fmu_build.python_build import build_all
 
 
@@ -25,7 +30,13 @@ def main(argv=None):
                              "supports (default 4)")
     parser.add_argument("--no-native", action="store_true",
                         help="build only the pythonfmu FMUs, not the native ones in OUT/native")
+    parser.add_argument("--platforms", default=None, metavar="LIST",
+                        help=f"binaries of the native FMUs, comma-separated, of "
+                             f"{', '.join(PLATFORMS)} (default: linux64, and win64 when "
+                             f"{WIN64_COMPILER} is installed)")
     args = parser.parse_args(argv)
+    platforms = (default_platforms() if args.platforms is None
+                 else tuple(p.strip() for p in args.platforms.split(",") if p.strip()))
     options = {}
     if args.controller_n is not None:
         if args.controller_n < 1:
@@ -36,13 +47,18 @@ def main(argv=None):
         built = build_all(args.out, args.names or None, options)
         if not args.no_native:
             names = [n for n in (args.names or CATALOGUE) if n in available()]
-            native = build_native_all(Path(args.out) / "native", names, options)
+            native = build_native_all(Path(args.out) / "native", names, options,
+                                      platforms=platforms)
             built.update({f"{name} (native)": path for name, path in native.items()})
     except (KeyError, ValueError, RuntimeError) as exc:
         print(f"build_fmus: {exc.args[0] if exc.args else exc}", file=sys.stderr)
         return 1
     for name, path in built.items():
-        print(f"built {path} (passes fmpy validation)")
+        binaries = f"; binaries: {', '.join(platforms)}" if name.endswith("(native)") else ""
+        print(f"built {path} (passes fmpy validation{binaries})")
+    if not args.no_native and args.platforms is None and "win64" not in platforms:
+        print(f"native FMUs without win64 binaries: no {WIN64_COMPILER} (apt-get install "
+              f"gcc-mingw-w64-x86-64); they carry linux64 and sources/ (docs/platforms.md)")
     return 0
 
 
