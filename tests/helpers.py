@@ -3,6 +3,8 @@
 import subprocess
 import sys
 import textwrap
+import zipfile
+from pathlib import Path
 
 import numpy as np
 
@@ -17,6 +19,10 @@ PLANT, NONLINEAR = plant_fmu("linear").model, plant_fmu("nonlinear").model
 CONTROLLER, RATE = controller_fmu().model, rate_transition_fmu().model
 #: The FMUs that have a native build.
 NATIVE_MODELS = native_models()
+REPO = Path(__file__).resolve().parents[1]
+#: The C host (one source for Linux and Windows) and the layer's headers it includes.
+C_HOST = REPO / "tests" / "c_host" / "host.c"
+NATIVE_INCLUDE = REPO / "fmu_support" / "native"
 
 
 def step_times(step_sizes, t0=0.0):
@@ -80,3 +86,56 @@ def by_build(models=None, builds=("python", "native")):
             marks = [pytest.mark.native] if build == "native" else []
             cases.append(pytest.param(build, model, id=f"{build}-{model}", marks=marks))
     return cases
+
+
+def compile_c_host(exe, platform="linux64"):
+    """Compile :data:`C_HOST` into ``exe`` for ``"linux64"`` (cc) or ``"win64"`` (mingw-w64).
+
+    The same source and warnings as the FMUs' binaries; raises CalledProcessError if the
+    compiler fails.
+    """
+    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(NATIVE_INCLUDE)]
+    if platform == "linux64":
+        cmd = ["cc", *flags, "-D_POSIX_C_SOURCE=200809L", "-o", str(exe), str(C_HOST),
+               "-ldl", "-lm"]
+    elif platform == "win64":
+        from fmu_build.native_build import WIN64_COMPILER, win64_compiler
+        compiler = win64_compiler()
+        if compiler is None:
+            raise FileNotFoundError(f"{WIN64_COMPILER} is needed for the win64 host "
+                                    f"(apt-get install gcc-mingw-w64-x86-64)")
+        cmd = [compiler, *flags, "-o", str(exe), str(C_HOST)]
+    else:
+        raise ValueError(platform)
+    subprocess.run(cmd, check=True)
+    return exe
+
+
+def unzip_fmus(fmus, folder):
+    """Unzip each FMU of ``{name: path}`` into ``folder / name``; return ``{name: folder}``."""
+    dirs = {}
+    for name, path in fmus.items():
+        dirs[name] = Path(folder) / name
+        with zipfile.ZipFile(path) as z:
+            z.extractall(dirs[name])
+    return dirs
+
+
+def relative_differences(a, b):
+    """``{channel: max |a - b| / max |b|}`` over every sample (NaN where both are NaN).
+
+    A channel that is 0 throughout in ``b`` must be 0 in ``a`` too (its difference
+    is then taken absolutely).
+    """
+    out = {}
+    assert list(a) == list(b)
+    for name in a:
+        x, y = np.asarray(a[name], float), np.asarray(b[name], float)
+        assert x.shape == y.shape, name
+        both_nan = np.isnan(x) & np.isnan(y)
+        assert np.array_equal(np.isnan(x), np.isnan(y)), name
+        x, y = x[~both_nan], y[~both_nan]
+        scale = np.abs(y).max() if y.size else 0.0
+        diff = np.abs(x - y).max() if y.size else 0.0
+        out[name] = diff / scale if scale > 0 else diff
+    return out

@@ -18,35 +18,13 @@ from cosim.host.schedule import Schedule
 from cosim.paper.runner import run_scenario
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import build_of_description as fmu_build
-from helpers import CONTROLLER, PLANT
+from helpers import (C_HOST, CONTROLLER, PLANT, compile_c_host, relative_differences,
+                     unzip_fmus)
 
-REPO = Path(__file__).resolve().parents[1]
-HOST = REPO / "tests" / "c_host" / "host.c"
-NATIVE_INCLUDE = REPO / "fmu_support" / "native"
 #: The largest relative difference per channel allowed between the two builds.
 TOLERANCE = 1e-9
 #: Runs per case of the repeated scenario (the experiment's 10 runs differ only by seed).
 RUNS = 2
-
-
-def relative_differences(a, b):
-    """``{channel: max |a - b| / max |b|}`` over every sample (NaN where both are NaN).
-
-    A channel that is 0 throughout in ``b`` must be 0 in ``a`` too (its difference
-    is then taken absolutely).
-    """
-    out = {}
-    assert list(a) == list(b)
-    for name in a:
-        x, y = np.asarray(a[name], float), np.asarray(b[name], float)
-        assert x.shape == y.shape, name
-        both_nan = np.isnan(x) & np.isnan(y)
-        assert np.array_equal(np.isnan(x), np.isnan(y)), name
-        x, y = x[~both_nan], y[~both_nan]
-        scale = np.abs(y).max() if y.size else 0.0
-        diff = np.abs(x - y).max() if y.size else 0.0
-        out[name] = diff / scale if scale > 0 else diff
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -112,16 +90,8 @@ def test_provenance_names_the_build_from_the_fmus_own_description(native_fmus, f
 @pytest.fixture(scope="module")
 def c_host(tmp_path_factory, native_fmus):
     folder = tmp_path_factory.mktemp("c_host_closed_loop")
-    exe = folder / "host"
-    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
-                    "-D_POSIX_C_SOURCE=200809L", "-I", str(NATIVE_INCLUDE), "-o", str(exe),
-                    str(HOST), "-ldl", "-lm"], check=True)
-    dirs = {}
-    for name in (PLANT, CONTROLLER):
-        dirs[name] = folder / name
-        with zipfile.ZipFile(native_fmus[name]) as z:
-            z.extractall(dirs[name])
-    return exe, dirs
+    exe = compile_c_host(folder / "host")
+    return exe, unzip_fmus({name: native_fmus[name] for name in (PLANT, CONTROLLER)}, folder)
 
 
 def host_closed_loop(c_host):
@@ -188,7 +158,7 @@ def test_a_host_without_libm_loads_the_shipped_binaries_and_cmake_ones_only_with
     from fmpy.build import build_platform_binary
     exe = tmp_path / "load"
     subprocess.run(["cc", "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-o", str(exe),
-                    str(HOST.with_name("load.c")), "-ldl"], check=True)
+                    str(C_HOST.with_name("load.c")), "-ldl"], check=True)
     libs = subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout
     assert "libm" not in libs
     binaries = {}

@@ -19,10 +19,8 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackAllocateMem
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE, fmi2FMUstate,
                        fmi2ModelExchange, fmi2CoSimulation)
 from fmpy import calloc, free
-from helpers import PLANT, RATE
+from helpers import PLANT, RATE, compile_c_host, unzip_fmus
 
-HOST = Path(__file__).with_name("c_host") / "host.c"
-NATIVE_INCLUDE = Path(__file__).resolve().parents[1] / "fmu_support" / "native"
 OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
 
 
@@ -260,16 +258,7 @@ def test_many_instances_in_one_process_are_independent(native_fmus, tmp_path):
 @pytest.fixture(scope="module")
 def c_host(tmp_path_factory, native_fmus):
     folder = tmp_path_factory.mktemp("c_host")
-    exe = folder / "host"
-    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
-                    "-D_POSIX_C_SOURCE=200809L", "-I", str(NATIVE_INCLUDE), "-o", str(exe),
-                    str(HOST), "-ldl", "-lm"], check=True)
-    dirs = {}
-    for name, path in native_fmus.items():
-        dirs[name] = folder / name
-        with zipfile.ZipFile(path) as z:
-            z.extractall(dirs[name])
-    return exe, dirs
+    return compile_c_host(folder / "host"), unzip_fmus(native_fmus, folder)
 
 
 def _fmpy_open_loop(path, tmp):

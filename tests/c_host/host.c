@@ -11,21 +11,135 @@
  *   host abuse FMU_DIR
  *       A fixed sequence of legal and illegal calls on several instances;
  *       checks every status and that every allocation is freed.
+ *   host step FMU_DIR H
+ *       One fmi2DoStep of H seconds from 0 after the default initialization (stop
+ *       time 5 s); prints its status and the FMU's last log message.
  *
- * Exit status: 0 OK, 1 usage or load error, 2 an unexpected status, 3 libpython
- * is mapped into the process (checked after loading and again after the run),
- * 4 a leak (allocations not freed).
+ * One source for Linux and Windows: the platform layer below opens
+ * binaries/linux64/<id>.so with dlopen, or binaries/win64/<id>.dll with LoadLibrary
+ * (built with mingw-w64, it runs under wine too). FMU folders are absolute paths
+ * (C:\... or Z:\... under wine on Windows).
+ *
+ * Exit status: 0 OK, 1 usage or load error, 2 an unexpected status (step: a status
+ * other than fmi2OK), 3 libpython is mapped into the process (checked after loading and
+ * again after the run), 4 a leak (allocations not freed).
  */
-#include <dlfcn.h>
+#include <ctype.h>
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "fmi2Functions.h"
 
+/* -- the platform: open a library, find a symbol, close it, the error's text; paths ---- */
+
+#ifdef _WIN32
+#include <windows.h>
+#include <tlhelp32.h>
+
+#define PLATFORM "win64"
+#define LIBRARY_SUFFIX ".dll"
+#define SEP "\\"
+typedef HMODULE Library;
+
+static Library library_open(const char *path) {
+    SetErrorMode(SEM_FAILCRITICALERRORS | SEM_NOOPENFILEERRORBOX);   /* no dialog boxes */
+    return LoadLibraryA(path);
+}
+
+static void *library_symbol(Library lib, const char *name) {
+    FARPROC proc = GetProcAddress(lib, name);
+    void *p;
+    memcpy(&p, &proc, sizeof p);                  /* a function pointer, as dlsym's */
+    return p;
+}
+
+static void library_close(Library lib) { FreeLibrary(lib); }
+
+/* The text of the last failed library_open / library_symbol. */
+static const char *library_error(char *text, size_t size) {
+    DWORD code = GetLastError();
+    size_t n = (size_t)snprintf(text, size, "error %lu: ", (unsigned long)code);
+    if (n < size && FormatMessageA(FORMAT_MESSAGE_FROM_SYSTEM | FORMAT_MESSAGE_IGNORE_INSERTS,
+                                   NULL, code, 0, text + n, (DWORD)(size - n), NULL) == 0)
+        snprintf(text + n, size - n, "(no system message)");
+    for (n = strlen(text); n > 0 && isspace((unsigned char)text[n - 1]); n--) text[n - 1] = '\0';
+    return text;
+}
+
+static int is_absolute(const char *path) {
+    return (isalpha((unsigned char)path[0]) && path[1] == ':' && (path[2] == '\\' || path[2] == '/'))
+           || (path[0] == '\\' && path[1] == '\\');
+}
+
+/* file:///C:/dir/resources: the drive's path with forward slashes. */
+static void resources_uri(const char *dir, char *uri, size_t size) {
+    size_t n = (size_t)snprintf(uri, size, "file:///%s/resources", dir);
+    for (size_t i = 0; i < n && i < size; i++)
+        if (uri[i] == '\\') uri[i] = '/';
+}
+
+static int python_is_mapped(void) {
+    MODULEENTRY32 module;
+    int found = 0;
+    HANDLE snapshot = CreateToolhelp32Snapshot(TH32CS_SNAPMODULE, 0);
+    if (snapshot == INVALID_HANDLE_VALUE) return 0;
+    module.dwSize = sizeof module;
+    for (BOOL ok = Module32First(snapshot, &module); ok; ok = Module32Next(snapshot, &module)) {
+        char name[sizeof module.szModule];
+        size_t i;
+        for (i = 0; module.szModule[i] && i + 1 < sizeof name; i++)
+            name[i] = (char)tolower((unsigned char)module.szModule[i]);
+        name[i] = '\0';
+        if (strstr(name, "python")) found = 1;
+    }
+    CloseHandle(snapshot);
+    return found;
+}
+#else
+#include <dlfcn.h>
+
+#define PLATFORM "linux64"
+#define LIBRARY_SUFFIX ".so"
+#define SEP "/"
+typedef void *Library;
+
+static Library library_open(const char *path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
+
+static void *library_symbol(Library lib, const char *name) { return dlsym(lib, name); }
+
+static void library_close(Library lib) { dlclose(lib); }
+
+static const char *library_error(char *text, size_t size) {
+    const char *why = dlerror();
+    snprintf(text, size, "%s", why ? why : "(no dlerror)");
+    return text;
+}
+
+static int is_absolute(const char *path) { return path[0] == '/'; }
+
+static void resources_uri(const char *dir, char *uri, size_t size) {
+    snprintf(uri, size, "file://%s/resources", dir);
+}
+
+static int python_is_mapped(void) {
+    char line[4096];
+    int found = 0;
+    FILE *fp = fopen("/proc/self/maps", "r");
+    if (!fp) return 0;
+    while (fgets(line, sizeof line, fp))
+        if (strstr(line, "libpython")) found = 1;
+    fclose(fp);
+    return found;
+}
+#endif
+
+/* -- the host ---------------------------------------------------------------------------- */
+
 typedef struct {
-    void *lib;
+    Library lib;
     char guid[128];
     char dir[4096];
     char resources[4200];         /* file: URI of the FMU's resources folder */
@@ -56,6 +170,7 @@ typedef struct {
 
 static long live_allocations;     /* the host's own bookkeeping (a test program) */
 static long messages;
+static char last_message[2048];   /* the FMUs' last log message, printed with a failure */
 
 static void *allocate(size_t n, size_t size) {
     void *p = calloc(n, size);
@@ -70,22 +185,32 @@ static void release(void *p) {
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
+    va_list args;
     (void)env;
     messages++;
+    va_start(args, message);
+    vsnprintf(last_message, sizeof last_message, message, args);
+    va_end(args);
     if (getenv("HOST_VERBOSE"))
-        fprintf(stderr, "[%s|%d|%s] %s\n", name, (int)status, category, message);
+        fprintf(stderr, "[%s|%d|%s] %s\n", name, (int)status, category, last_message);
+}
+
+static const char *status_name(int status) {
+    static const char *const NAMES[] = {"fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error",
+                                        "fmi2Fatal", "fmi2Pending"};
+    return status >= 0 && status <= 5 ? NAMES[status] : "(not an fmi2Status)";
 }
 
 static const fmi2CallbackFunctions CALLBACKS = {logger, allocate, release, NULL, NULL};
 
 static int load(Fmu *f, const char *dir) {
-    char path[8192], *p, *name, id[256];
+    char path[8192], why[1024], *p, *name, id[256];
     FILE *fp;
     size_t n;
-    if (dir[0] != '/') { fprintf(stderr, "%s: give the FMU folder as an absolute path\n", dir); return 1; }
+    if (!is_absolute(dir)) { fprintf(stderr, "%s: give the FMU folder as an absolute path\n", dir); return 1; }
     snprintf(f->dir, sizeof f->dir, "%s", dir);
-    snprintf(f->resources, sizeof f->resources, "file://%s/resources", dir);
-    snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
+    resources_uri(dir, f->resources, sizeof f->resources);
+    snprintf(path, sizeof path, "%s" SEP "modelDescription.xml", dir);
     fp = fopen(path, "rb");
     if (!fp) { fprintf(stderr, "cannot open %s\n", path); return 1; }
     n = fread(f->xml, 1, sizeof f->xml - 1, fp);
@@ -96,12 +221,23 @@ static int load(Fmu *f, const char *dir) {
     if (!p || !name) { fprintf(stderr, "no guid or modelIdentifier in %s\n", path); return 1; }
     sscanf(p + 7, "%127[^\"]", f->guid);
     sscanf(name + 17, "%255[^\"]", id);
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
-    f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!f->lib) { fprintf(stderr, "dlopen: %s\n", dlerror()); return 1; }
+    snprintf(path, sizeof path, "%s" SEP "binaries" SEP PLATFORM SEP "%s" LIBRARY_SUFFIX, dir, id);
+    fp = fopen(path, "rb");
+    if (!fp) {
+        fprintf(stderr, "%s: no such file: the FMU has no " PLATFORM " binary (build it from its "
+                "sources/)\n", path);
+        return 1;
+    }
+    fclose(fp);
+    f->lib = library_open(path);
+    if (!f->lib) {
+        fprintf(stderr, "cannot load %s (not a " PLATFORM " library?): %s\n", path,
+                library_error(why, sizeof why));
+        return 1;
+    }
 #define SYM(field, fname) \
-    *(void **)(&f->field) = dlsym(f->lib, fname); \
-    if (!f->field) { fprintf(stderr, "missing %s\n", fname); return 1; }
+    *(void **)(&f->field) = library_symbol(f->lib, fname); \
+    if (!f->field) { fprintf(stderr, "%s exports no %s\n", path, fname); return 1; }
     SYM(instantiate, "fmi2Instantiate") SYM(free_instance, "fmi2FreeInstance")
     SYM(setup, "fmi2SetupExperiment") SYM(enter, "fmi2EnterInitializationMode")
     SYM(exit_init, "fmi2ExitInitializationMode") SYM(terminate, "fmi2Terminate")
@@ -128,23 +264,13 @@ static fmi2ValueReference vr_of(const Fmu *f, const char *name) {
     return (fmi2ValueReference)strtoul(p + 16, NULL, 10);
 }
 
-static int python_is_mapped(void) {
-    char line[4096];
-    int found = 0;
-    FILE *fp = fopen("/proc/self/maps", "r");
-    if (!fp) return 0;
-    while (fgets(line, sizeof line, fp))
-        if (strstr(line, "libpython")) found = 1;
-    fclose(fp);
-    return found;
-}
-
 #define EXPECT(call, want) \
     do { \
         int got_ = (int)(call); \
         if (got_ != (int)(want)) { \
-            fprintf(stderr, "line %d: %s returned %d, expected %d\n", __LINE__, #call, got_, \
-                    (int)(want)); \
+            fprintf(stderr, "line %d: %s returned %s, expected %s (the FMU's last message: " \
+                    "%s)\n", __LINE__, #call, status_name(got_), status_name((int)(want)), \
+                    messages ? last_message : "none"); \
             return 2; \
         } \
     } while (0)
@@ -305,21 +431,43 @@ static int abuse(Fmu *f) {
     return 0;
 }
 
+/* One step of h seconds from 0 after the default initialization; its status printed with
+ * the FMU's last message. 0 if the FMU returned fmi2OK, 2 if not. */
+static int one_step(Fmu *f, double h) {
+    fmi2Component c = f->instantiate("step", fmi2CoSimulation, f->guid, f->resources, &CALLBACKS,
+                                     fmi2False, fmi2True);
+    int status;
+    if (!c) {
+        fprintf(stderr, "fmi2Instantiate returned NULL: %s\n", messages ? last_message : "");
+        return 2;
+    }
+    if (start(f, c, 5.0)) return 2;
+    EXPECT(f->exit_init(c), fmi2OK);
+    last_message[0] = '\0';
+    status = f->do_step(c, 0.0, h, fmi2True);
+    printf("fmi2DoStep(0, %.17g) returned %s%s%s\n", h, status_name(status),
+           last_message[0] ? ": " : "", last_message);
+    f->free_instance(c);
+    return status == fmi2OK ? 0 : 2;
+}
+
 int main(int argc, char **argv) {
     static Fmu plant, ctrl;
-    int rc;
-    if (argc < 3) {
-        fprintf(stderr, "usage: host run PLANT_DIR [CONTROLLER_DIR] | host abuse FMU_DIR\n");
+    int rc, closed_loop = argc > 3 && strcmp(argv[1], "run") == 0;
+    if (argc < 3 || (strcmp(argv[1], "step") == 0 && argc != 4)) {
+        fprintf(stderr, "usage: host run PLANT_DIR [CONTROLLER_DIR] | host abuse FMU_DIR | "
+                "host step FMU_DIR H\n");
         return 1;
     }
     if (load(&plant, argv[2])) return 1;
-    if (argc > 3 && load(&ctrl, argv[3])) return 1;
+    if (closed_loop && load(&ctrl, argv[3])) return 1;
     if (python_is_mapped()) {
         fprintf(stderr, "libpython is mapped into the host process\n");
         return 3;
     }
-    if (strcmp(argv[1], "run") == 0) rc = run(&plant, argc > 3 ? &ctrl : NULL);
+    if (strcmp(argv[1], "run") == 0) rc = run(&plant, closed_loop ? &ctrl : NULL);
     else if (strcmp(argv[1], "abuse") == 0) rc = abuse(&plant);
+    else if (strcmp(argv[1], "step") == 0) rc = one_step(&plant, strtod(argv[3], NULL));
     else return 1;
     if (rc) return rc;
     if (python_is_mapped()) {       /* and nothing the FMUs did brought it in */
@@ -330,8 +478,8 @@ int main(int argc, char **argv) {
         fprintf(stderr, "%ld allocations were not freed\n", live_allocations);
         return 4;
     }
-    dlclose(plant.lib);
-    if (argc > 3) dlclose(ctrl.lib);
+    library_close(plant.lib);
+    if (closed_loop) library_close(ctrl.lib);
     fprintf(stderr, "OK, %ld log messages\n", messages);
     return 0;
 }
