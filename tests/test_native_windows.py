@@ -164,6 +164,24 @@ def test_fmpy_validates_the_fmus_and_lists_both_platforms(native_fmus):
         assert re.search(r"Platforms\s+c-code, linux64, win64", info), info
 
 
+def test_without_mingw_the_build_ships_linux64_says_so_and_refuses_a_required_win64(tmp_path):
+    script = Path(__file__).resolve().parents[1] / "scripts" / "build_fmus.py"
+    env = dict(os.environ, CC_WIN64=str(tmp_path / "no-such-gcc"))
+    proc = subprocess.run([sys.executable, str(script), "--out", str(tmp_path), RATE],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "binaries: linux64)" in proc.stdout
+    assert "native FMUs without win64 binaries: no x86_64-w64-mingw32-gcc" in proc.stdout
+    from fmpy import supported_platforms
+    assert supported_platforms(str(tmp_path / "native" / f"{RATE}.fmu")) == ["c-code", "linux64"]
+    proc = subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "required"),
+                           "--platforms", "linux64,win64", RATE],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 1
+    assert proc.stderr.startswith("build_fmus: win64: no x86_64-w64-mingw32-gcc")
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
 # -- the win64 host under wine ---------------------------------------------------------------
 
 @pytest.mark.parametrize("loop", ["closed", "plant alone"])
