@@ -70,8 +70,8 @@ static const char *library_error(char *text, size_t size) {
 }
 
 static int is_absolute(const char *path) {
-    return (isalpha((unsigned char)path[0]) && path[1] == ':' && (path[2] == '\\' || path[2] == '/'))
-           || (path[0] == '\\' && path[1] == '\\');
+    int drive = isalpha((unsigned char)path[0]) && path[1] == ':';
+    return (drive && (path[2] == '\\' || path[2] == '/')) || (path[0] == '\\' && path[1] == '\\');
 }
 
 /* file:///C:/dir/resources: the drive's path with forward slashes. */
@@ -207,7 +207,10 @@ static int load(Fmu *f, const char *dir) {
     char path[8192], why[1024], *p, *name, id[256];
     FILE *fp;
     size_t n;
-    if (!is_absolute(dir)) { fprintf(stderr, "%s: give the FMU folder as an absolute path\n", dir); return 1; }
+    if (!is_absolute(dir)) {
+        fprintf(stderr, "%s: give the FMU folder as an absolute path\n", dir);
+        return 1;
+    }
     snprintf(f->dir, sizeof f->dir, "%s", dir);
     resources_uri(dir, f->resources, sizeof f->resources);
     snprintf(path, sizeof path, "%s" SEP "modelDescription.xml", dir);
