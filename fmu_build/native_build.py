@@ -72,9 +72,10 @@ PLATFORMS = {"linux64": ".so", "win64": ".dll"}
 WIN64_COMPILER = "x86_64-w64-mingw32-gcc"
 #: Link flags of the win64 DLLs, besides :data:`C_FLAGS`. ld writes the link time into
 #: the PE header and derives the image base from the output's path unless told not to:
-#: without the last two flags two builds of the same sources differ. ``-s``: the debug
-#: sections are mingw-w64's runtime's (465 KB of a 123 KB DLL); ``-static-libgcc``: no
-#: libgcc DLL to ship (the DLLs import only KERNEL32.dll and msvcrt.dll).
+#: without the last two flags two builds of the same sources differ. ``-s``: no debug
+#: sections (mingw-w64's runtime's: the plant's DLL is 465 KB with them, 123 KB without);
+#: ``-static-libgcc``: no libgcc DLL to ship (the DLLs import only KERNEL32.dll and
+#: msvcrt.dll).
 WIN64_LINK_FLAGS = ("-s", "-static-libgcc", "-Wl,--no-insert-timestamp",
                     "-Wl,--disable-auto-image-base")
 GENERATION_TOOL = "multirate-mpc-fmu native_build.py (C99, system C compiler)"
