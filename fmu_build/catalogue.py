@@ -9,10 +9,12 @@ the loop and its file here, never by a name typed elsewhere.
   ``modelName``, ``modelIdentifier`` and slave class.
 - Roles: ``"plant"`` (input ``u``, the state outputs), ``"controller"``
   (measurements in, ``U[1..n]`` out), ``"rate_transition"`` (``U[1..n]`` in,
-  ``u`` out). Plant FMUs also name their plant model, ``"linear"`` or
-  ``"nonlinear"``.
-- Builds: ``"python"`` (pythonfmu, every FMU, into ``build/fmus/``) and
-  ``"native"`` (C99, the FMUs with C sources, into ``build/fmus/native/``).
+  ``u`` out), ``"closed_loop"`` (the plant and the controller in one FMU:
+  input ``f_d``, the plant's and the controller's outputs). Plant FMUs also
+  name their plant model, ``"linear"`` or ``"nonlinear"``.
+- Builds: ``"python"`` (pythonfmu, every FMU but the closed loop, into
+  ``build/fmus/``) and ``"native"`` (C99, the FMUs with C sources, into
+  ``build/fmus/native/``).
 """
 
 from __future__ import annotations
@@ -22,14 +24,14 @@ from pathlib import Path
 
 __all__ = ["Fmu", "NativeSources", "CATALOGUE", "BUILDS", "ROLES", "PLANT_MODELS", "REPO",
            "DEFAULT_OUTPUT", "build_folder", "fmu_path", "plant_fmu", "controller_fmu",
-           "rate_transition_fmu", "plant_model_of", "native_models", "has_native",
-           "build_of_description"]
+           "rate_transition_fmu", "closed_loop_fmu", "plant_model_of", "python_models", "native_models",
+           "has_native", "build_of_description"]
 
 REPO = Path(__file__).resolve().parents[1]
 #: Folder of the pythonfmu build; the native build is its ``native/`` subfolder.
 DEFAULT_OUTPUT = REPO / "build" / "fmus"
 BUILDS = ("python", "native")
-ROLES = ("plant", "controller", "rate_transition")
+ROLES = ("plant", "controller", "rate_transition", "closed_loop")
 #: The plant models, in the order the CLI lists them.
 PLANT_MODELS = ("linear", "nonlinear")
 
@@ -52,11 +54,23 @@ class NativeSources:
     shared_sources : tuple of str
         Files elsewhere in the repository (relative paths) that the model compiles in,
         shipped in ``sources/`` by their file name.
+    units : tuple of str
+        More compilation units in ``c_dir`` beside ``model.c`` (listed in
+        ``<SourceFiles>`` after it); also in ``c_sources``.
+    renamed_sources : tuple of (str, str)
+        Files elsewhere in the repository shipped in ``sources/`` under another name
+        (repository path, name in ``sources/``): another model's ``model.c``.
+    parts : tuple of (str, str)
+        Other FMUs of the catalogue that this model compiles in, each with the
+        name under which its generated ``config.h`` ships (``plant_config.h``).
     """
 
     c_dir: str
     c_sources: tuple = ("model.c",)
     shared_sources: tuple = ()
+    units: tuple = ()
+    renamed_sources: tuple = ()
+    parts: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -84,6 +98,8 @@ class Fmu:
         For a plant: ``"linear"`` or ``"nonlinear"``.
     native : NativeSources or None
         The C sources, for an FMU that has a native build.
+    pythonfmu : bool
+        Whether it has a pythonfmu build (the closed loop is native only).
     """
 
     model: str
@@ -95,11 +111,13 @@ class Fmu:
     options_module: str | None = None
     plant_model: str | None = None
     native: NativeSources | None = None
+    pythonfmu: bool = True
 
     @property
     def builds(self):
-        """The builds this FMU has: ``("python",)`` or ``("python", "native")``."""
-        return BUILDS if self.native is not None else BUILDS[:1]
+        """The builds this FMU has: ``("python",)``, ``("python", "native")`` or ``("native",)``."""
+        return tuple(b for b, has in zip(BUILDS, (self.pythonfmu, self.native is not None))
+                     if has)
 
 
 CATALOGUE = {fmu.model: fmu for fmu in (
@@ -123,6 +141,22 @@ CATALOGUE = {fmu.model: fmu for fmu in (
         ("fmu_support", "table_model", "rate_transition_fmu"), "rate_transition_fmu/README.md",
         requires=(), options_module="rate_transition_fmu/build_options.py",
         native=NativeSources("rate_transition_fmu/native")),
+    # The plant and the controller in one native FMU: their model.c compiled as parts,
+    # each in its own translation unit with its own config.h (closed_loop_fmu/native/).
+    Fmu("PneumaticIsolationTableMPC", "closed_loop", "closed_loop_fmu.table",
+        ("fmu_support", "table_model", "plant_fmu", "controller_fmu", "closed_loop_fmu"),
+        "closed_loop_fmu/README.md", pythonfmu=False,
+        native=NativeSources(
+            "closed_loop_fmu/native",
+            ("model.c", "parts.h", "part.c", "plant_part.c", "controller_part.c"),
+            _DENSE + tuple(f"controller_fmu/native/{f}" for f in (
+                "linalg.h", "linalg.c", "design.h", "design.c", "laws.h", "laws.c",
+                "estimator.h", "estimator.c", "settling.h", "settling.c")),
+            units=("plant_part.c", "controller_part.c"),
+            renamed_sources=(("plant_fmu/native/model.c", "plant_model.c"),
+                             ("controller_fmu/native/model.c", "controller_model.c")),
+            parts=(("PneumaticIsolationTable", "plant_config.h"),
+                   ("MultirateMPCController", "controller_config.h")))),
 )}
 
 
@@ -188,6 +222,11 @@ def rate_transition_fmu():
     return next(f for f in CATALOGUE.values() if f.role == "rate_transition")
 
 
+def closed_loop_fmu():
+    """The catalogue entry of the closed-loop FMU (plant and controller in one)."""
+    return next(f for f in CATALOGUE.values() if f.role == "closed_loop")
+
+
 def plant_model_of(model_name):
     """``"linear"`` or ``"nonlinear"`` for a plant FMU's model name, None for another FMU."""
     fmu = CATALOGUE.get(model_name)
@@ -197,6 +236,11 @@ def plant_model_of(model_name):
 def has_native(plant_model):
     """Whether the plant FMU of ``plant_model`` has a native build."""
     return "native" in plant_fmu(plant_model).builds
+
+
+def python_models():
+    """Names of the FMUs that have a pythonfmu build, in catalogue order."""
+    return [name for name, fmu in CATALOGUE.items() if fmu.pythonfmu]
 
 
 def native_models():

@@ -24,6 +24,12 @@ class attributes that fmu_support/slave.py turns into modelDescription.xml):
   that a host on another platform compiles the binary itself;
 - ``documentation/``: the model's README.
 
+A model may compile other FMUs of the catalogue in as parts
+(:attr:`~fmu_build.catalogue.NativeSources.parts`: the closed loop holds the
+plant and the controller): each part's ``config.h`` is generated from its own
+table under another name, its ``model.c`` ships renamed, and the model's
+extra compilation units (one per part) are listed in ``<SourceFiles>``.
+
 Build options (e.g. the number of inputs of the rate transition) change the
 variable table; the table is therefore read in a child interpreter from a
 copy of the packages with the options written in, as the pythonfmu build does.
@@ -47,7 +53,7 @@ from .catalogue import CATALOGUE, REPO, build_folder, native_models
 from .staging import GUID_FILE, read_options, stage_packages, write_documentation
 
 __all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "available",
-           "C_FLAGS", "HEADERS", "LAYER_SOURCES", "SOURCE_FILES"]
+           "source_files", "C_FLAGS", "HEADERS", "LAYER_SOURCES", "SOURCE_FILES"]
 
 DEFAULT_NATIVE_OUTPUT = build_folder("native")
 NATIVE_DIR = REPO / "fmu_support" / "native"
@@ -71,7 +77,13 @@ def available():
 def _missing_sources(spec):
     src = spec.native
     return ([f"{src.c_dir}/{f}" for f in src.c_sources if not (REPO / src.c_dir / f).is_file()]
-            + [f for f in src.shared_sources if not (REPO / f).is_file()])
+            + [f for f in src.shared_sources if not (REPO / f).is_file()]
+            + [f for f, _ in src.renamed_sources if not (REPO / f).is_file()])
+
+
+def source_files(spec):
+    """The compilation units of a native FMU, as its ``<SourceFiles>`` lists them."""
+    return SOURCE_FILES + tuple(spec.native.units)
 
 
 # -- the variable table, read from the Python slave ----------------------------------------
@@ -97,10 +109,11 @@ def _constants(cls):
     return {"TIME_RTOL": TIME_RTOL, **own}
 
 
-def describe_here(module, model):
+def describe_here(module, model, units=()):
     """The table and the native modelDescription.xml of a slave class, as JSON-ready data.
 
-    Run in the child interpreter (see the module docstring).
+    Run in the child interpreter (see the module docstring); ``units``: the model's
+    compilation units beside :data:`SOURCE_FILES`.
     """
     import importlib
 
@@ -117,7 +130,7 @@ def describe_here(module, model):
     cs.set("needsExecutionTool", "false")         # nothing but the binary itself
     cs.set("canNotUseMemoryManagementFunctions", "false")
     files = SubElement(cs, "SourceFiles")
-    for name in SOURCE_FILES:
+    for name in SOURCE_FILES + tuple(units):
         SubElement(files, "File", {"name": name})
     root.set("guid", "{00000000-0000-0000-0000-000000000000}")
     root.set("guid", "{" + str(uuid.uuid5(_GUID_NAMESPACE, tostring(root, encoding="unicode")))
@@ -142,7 +155,8 @@ def _describe(spec, options, stage):
         root.mkdir()
         stage_packages(spec, root, options)
     code = ("import json, sys; from fmu_build.native_build import describe_here; "
-            f"print(json.dumps(describe_here({spec.module!r}, {spec.model!r})))")
+            f"print(json.dumps(describe_here({spec.module!r}, {spec.model!r}, "
+            f"{tuple(spec.native.units)!r})))")
     # The staged packages (with the options written in) first; this package from the
     # repository.
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(dict.fromkeys((str(root), str(REPO)))))
@@ -278,7 +292,7 @@ def config_header(spec, data):
 
 # -- compile and pack ---------------------------------------------------------------------
 
-def compile_binary(sources_dir, output, extra_flags=(), compiler=None):
+def compile_binary(sources_dir, output, extra_flags=(), compiler=None, units=SOURCE_FILES):
     """Compile the FMU's sources/ into a shared library.
 
     Parameters
@@ -291,26 +305,36 @@ def compile_binary(sources_dir, output, extra_flags=(), compiler=None):
         More compiler flags (e.g. sanitizers for tests).
     compiler : str, optional
         The C compiler; default ``$CC`` or ``cc``.
+    units : sequence of str
+        The compilation units (:func:`source_files` of the FMU).
     """
     sources_dir = Path(sources_dir)
     cc = compiler or os.environ.get("CC", "cc")
     cmd = [cc, *C_FLAGS, *extra_flags, "-I", str(sources_dir), "-o", str(output),
-           *(str(sources_dir / name) for name in SOURCE_FILES), "-lm"]
+           *(str(sources_dir / name) for name in units), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"compiling {output} failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
 
 
-def stage_sources(spec, data, folder):
-    """Write the FMU's sources/ (layer, model, headers, config.h) into ``folder``."""
+def stage_sources(spec, data, folder, parts=None):
+    """Write the FMU's sources/ (layer, model, headers, config.h) into ``folder``.
+
+    ``parts``: ``{config header name: (part spec, its described table)}`` of the
+    model's parts, whose config.h files are written under those names.
+    """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for name in HEADERS + LAYER_SOURCES:
         shutil.copyfile(NATIVE_DIR / name, folder / name)
     for path in spec.native.shared_sources:
         shutil.copyfile(REPO / path, folder / Path(path).name)
+    for path, name in spec.native.renamed_sources:
+        shutil.copyfile(REPO / path, folder / name)
     for name in spec.native.c_sources:
         shutil.copyfile(REPO / spec.native.c_dir / name, folder / name)
+    for header, (part, part_data) in (parts or {}).items():
+        (folder / header).write_text(config_header(part, part_data), encoding="utf-8")
     (folder / "config.h").write_text(config_header(spec, data), encoding="utf-8")
 
 
@@ -347,11 +371,13 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
     with tempfile.TemporaryDirectory(prefix=f"native_{spec.model}_") as tmp:
         tmp = Path(tmp)
         data = _describe(spec, options, tmp)
+        parts = {header: (CATALOGUE[name], _describe(CATALOGUE[name], None, tmp))
+                 for name, header in spec.native.parts}
         sources = tmp / "fmu" / "sources"
-        stage_sources(spec, data, sources)
+        stage_sources(spec, data, sources, parts)
         binary = tmp / "fmu" / "binaries" / "linux64" / f"{spec.model}.so"
         binary.parent.mkdir(parents=True)
-        compile_binary(sources, binary, extra_flags)
+        compile_binary(sources, binary, extra_flags, units=source_files(spec))
         # fmi2Instantiate checks that the host's resource location is this FMU's folder.
         resources = tmp / "fmu" / "resources"
         resources.mkdir()

@@ -24,7 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .catalogue import CATALOGUE, DEFAULT_OUTPUT
+from .catalogue import CATALOGUE, DEFAULT_OUTPUT, python_models
 from .staging import GUID_FILE, stage_packages, write_documentation
 
 __all__ = ["build_fmu", "build_all"]
@@ -175,6 +175,8 @@ def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True, options=None):
     """
     from pythonfmu.builder import FmuBuilder
 
+    if not spec.pythonfmu:
+        raise ValueError(f"{spec.model} has no pythonfmu build (it is native only)")
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"build_{spec.model}_") as tmp:
@@ -204,13 +206,15 @@ def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True, options=None):
 
 
 def build_all(dest=DEFAULT_OUTPUT, names=None, options=None):
-    """Build the named FMUs of the catalogue (default: all) into ``dest``; return ``{name: path}``.
+    """Build the named FMUs of the catalogue (default: all with a pythonfmu build) into ``dest``.
+
+    Returns ``{name: path}``.
 
     ``options`` maps a model name to its build options.
     """
-    names = list(CATALOGUE) if names is None else list(names)
-    unknown = [n for n in names if n not in CATALOGUE]
+    names = python_models() if names is None else list(names)
+    unknown = [n for n in names if n not in python_models()]
     if unknown:
-        raise KeyError(f"unknown FMU {unknown[0]!r}; known: {', '.join(CATALOGUE)}")
+        raise KeyError(f"unknown FMU {unknown[0]!r}; known: {', '.join(python_models())}")
     options = options or {}
     return {name: build_fmu(CATALOGUE[name], dest, options=options.get(name)) for name in names}

@@ -1,7 +1,8 @@
 """Build the project's FMUs into build/fmus/ (or --out DIR) and validate them.
 
 Also builds the native (C) FMUs that have C sources into build/fmus/native/
-(or DIR/native); --no-native skips them.
+(or DIR/native), the closed loop PneumaticIsolationTableMPC among them (native
+only); --no-native skips them.
 
 Usage: python scripts/build_fmus.py [--out DIR] [--controller-n N] [--no-native] [NAME ...]
 """
@@ -10,7 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from fmu_build.catalogue import CATALOGUE, DEFAULT_OUTPUT, controller_fmu, rate_transition_fmu
+from fmu_build.catalogue import (CATALOGUE, DEFAULT_OUTPUT, controller_fmu, python_models,
+                                 rate_transition_fmu)
 from fmu_build.native_build import available, build_native_all
 from fmu_build.python_build import build_all
 
@@ -33,7 +35,12 @@ def main(argv=None):
         options[controller_fmu().model] = {"N_BUILT": args.controller_n}
         options[rate_transition_fmu().model] = {"N_INPUTS": args.controller_n}
     try:
-        built = build_all(args.out, args.names or None, options)
+        unknown = [n for n in args.names if n not in CATALOGUE]
+        if unknown:
+            raise KeyError(f"unknown FMU {unknown[0]!r}; known: {', '.join(CATALOGUE)}")
+        # The closed loop (PneumaticIsolationTableMPC) has only the native build.
+        built = build_all(args.out, [n for n in args.names if n in python_models()]
+                          if args.names else None, options)
         if not args.no_native:
             names = [n for n in (args.names or CATALOGUE) if n in available()]
             native = build_native_all(Path(args.out) / "native", names, options)

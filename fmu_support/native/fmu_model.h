@@ -111,7 +111,14 @@
 
 #include <stddef.h>
 
+/* A model that compiles another FMU's model.c as a part (closed_loop_fmu/native/)
+ * includes it in a translation unit of its own with that FMU's configuration:
+ * FMU_CONFIG_HEADER names the header ("plant_config.h"); default config.h. */
+#ifdef FMU_CONFIG_HEADER
+#include FMU_CONFIG_HEADER
+#else
 #include "config.h"
+#endif
 
 /* ---- The variable table (generated into config.h) ------------------------ */
 
