@@ -7,7 +7,7 @@ import textwrap
 import numpy as np
 
 from cosim.host.fmi import ExtractedFmu, FmuInstance
-from fmu_build.catalogue import (controller_fmu, native_models, plant_fmu,
+from fmu_build.catalogue import (closed_loop_fmu, controller_fmu, native_models, plant_fmu,
                                  rate_transition_fmu)
 from plant_fmu import PlantSimulator
 
@@ -15,6 +15,8 @@ STATE = ("z", "dz", "p_a", "p_b")
 #: The FMUs by role, as the catalogue names them.
 PLANT, NONLINEAR = plant_fmu("linear").model, plant_fmu("nonlinear").model
 CONTROLLER, RATE = controller_fmu().model, rate_transition_fmu().model
+#: The closed loop (plant and controller in one FMU; native only).
+CLOSED_LOOP = closed_loop_fmu().model
 #: The FMUs that have a native build.
 NATIVE_MODELS = native_models()
 
@@ -65,7 +67,8 @@ def by_build(models=None, builds=("python", "native")):
     """``pytest.param(build, model)`` for every FMU of each build, the native ones marked.
 
     ``models``: model names (default: every FMU of the catalogue); a model
-    without a native build gets only its python case.
+    gets a case for each build it has (no native case without C sources, no python
+    case for the native-only closed loop).
     """
     import pytest
 
@@ -76,6 +79,8 @@ def by_build(models=None, builds=("python", "native")):
     for build in builds:
         for model in models or CATALOGUE:
             if build == "native" and model not in native:
+                continue
+            if build == "python" and "python" not in CATALOGUE[model].builds:
                 continue
             marks = [pytest.mark.native] if build == "native" else []
             cases.append(pytest.param(build, model, id=f"{build}-{model}", marks=marks))

@@ -22,7 +22,7 @@ from xml.etree.ElementTree import fromstring
 import pytest
 from fmpy import read_model_description
 
-from helpers import CONTROLLER, NONLINEAR, PLANT, RATE, by_build, run_python
+from helpers import CLOSED_LOOP, CONTROLLER, NONLINEAR, PLANT, RATE, by_build, run_python
 
 MODELS = [PLANT, NONLINEAR, CONTROLLER, RATE]
 #: The status of a refused call other than fmi2DoStep, by build: the native FMUs return
@@ -32,7 +32,8 @@ REFUSED = {"python": 4, "native": 3}
 #: The log category of such a refusal, by build.
 REFUSAL_CATEGORY = {"python": "logStatusFatal", "native": "logStatusError"}
 #: canHandleVariableCommunicationStepSize of each FMU (the same in both builds).
-VARIABLE_STEPS = {PLANT: True, NONLINEAR: True, CONTROLLER: False, RATE: False}
+VARIABLE_STEPS = {PLANT: True, NONLINEAR: True, CONTROLLER: False, RATE: False,
+                  CLOSED_LOOP: False}
 
 # A driver around fmpy's raw FMI functions with a logger that keeps status and category.
 DRIVER = '''
@@ -500,7 +501,8 @@ def test_sets_after_terminate_are_refused_naming_the_state(build_fmus, build, mo
     assert [v for _, v in r["out_after"]] == r["out_before"]
 
 
-REAL_INPUT = {PLANT: "u", NONLINEAR: "u", CONTROLLER: "z_meas", RATE: "U[1]"}
+REAL_INPUT = {PLANT: "u", NONLINEAR: "u", CONTROLLER: "z_meas", RATE: "U[1]",
+              CLOSED_LOOP: "f_d"}
 
 
 @pytest.mark.slow

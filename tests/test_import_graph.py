@@ -5,7 +5,8 @@
 - The floors (README, Layout): table_model at the bottom, importing no other
   project package; fmu_support on it; the FMU packages on both and on nothing
   else of the project (no FMU package imports another, nor fmu_build; in
-  particular the controller never imports the plant); fmu_build, the catalogue
+  particular the controller never imports the plant; the closed loop's table,
+  closed_loop_fmu, is made of the plant's and the controller's); fmu_build, the catalogue
   and the builds, on table_model and fmu_support only (it names the FMU
   packages' modules, it does not import them); cosim above all. Inside cosim,
   the host (the loop and the FMU driver) and the provenance import no other
@@ -29,15 +30,17 @@ from helpers import CONTROLLER
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("table_model", "fmu_support", "plant_fmu", "controller_fmu", "rate_transition_fmu",
-            "fmu_build", "cosim")
+            "closed_loop_fmu", "fmu_build", "cosim")
 FMU_PACKAGES = ("plant_fmu", "controller_fmu", "rate_transition_fmu")
 #: What each top-level package may import of the project (besides itself).
 ALLOWED = {
     "table_model": set(),
     "fmu_support": {"table_model"},
     **{p: {"table_model", "fmu_support"} for p in FMU_PACKAGES},
+    # the closed loop's table is made of the plant's and the controller's
+    "closed_loop_fmu": {"table_model", "fmu_support", "plant_fmu", "controller_fmu"},
     "fmu_build": {"table_model", "fmu_support"},
-    "cosim": {"table_model", "fmu_support", *FMU_PACKAGES, "fmu_build"},
+    "cosim": {"table_model", "fmu_support", *FMU_PACKAGES, "closed_loop_fmu", "fmu_build"},
 }
 
 
@@ -208,7 +211,7 @@ def test_the_controller_never_imports_the_plant(graph):
     assert not wrong, one_per_line(wrong)
 
 
-@pytest.mark.parametrize("model", sorted(CATALOGUE))
+@pytest.mark.parametrize("model", sorted(m for m in CATALOGUE if CATALOGUE[m].pythonfmu))
 def test_each_built_fmu_ships_only_the_packages_its_code_imports(fmus, model, tmp_path):
     with zipfile.ZipFile(fmus[model]) as z:
         names = z.namelist()

@@ -173,7 +173,7 @@ def test_the_host_and_every_native_binary_need_nothing_but_libc_libdl_and_libm(
         with zipfile.ZipFile(path) as z:
             z.extractall(tmp_path / name)
         targets.append(tmp_path / name / "binaries" / "linux64" / f"{name}.so")
-    assert len(targets) == 4
+    assert len(targets) == len(native_fmus) + 1 >= 5      # the closed loop among them
     for target in targets:
         out = subprocess.run(["ldd", str(target)], capture_output=True, text=True).stdout
         libs = {line.split()[0] for line in out.splitlines() if "=>" in line}

@@ -8,6 +8,11 @@
  *       U[k mod 4 + 1] to the plant: no added delay), else the plant alone with one
  *       5 ms pulse of 2.7e-4 kg/s at 0.1 s. Sensor noise on (seed 3). Prints
  *       CSV: time,u,z,dz,p_a,p_b,z_meas,dz_meas,p_a_meas,p_b_meas,u_act.
+ *   host mpc CLOSED_LOOP_DIR
+ *       The closed loop as one FMU (PneumaticIsolationTableMPC): the same run as
+ *       "host run PLANT_DIR CONTROLLER_DIR" (5 s at 5 ms, default parameters, sensor
+ *       noise on, seed 3), the same CSV, u being the FMU's output u (the command over
+ *       the next 5 ms; at 5 s the one after the end, where "run" prints 0).
  *   host abuse FMU_DIR
  *       A fixed sequence of legal and illegal calls on several instances;
  *       checks every status and that every allocation is freed.
@@ -221,6 +226,36 @@ static int run(Fmu *plant, Fmu *ctrl) {
     return 0;
 }
 
+/* The closed-loop FMU alone: its outputs at every 5 ms communication point. */
+static int mpc(Fmu *f) {
+    const double h = 0.005, stop = 5.0;
+    fmi2ValueReference out[10], vr_noise = vr_of(f, "sensor_noise"), vr_seed = vr_of(f, "seed");
+    fmi2Component c;
+    fmi2Boolean on = fmi2True;
+    fmi2Integer seed = 3;
+    double y[10];
+    out[0] = vr_of(f, "u");
+    for (int i = 0; i < 9; i++) out[1 + i] = vr_of(f, OUT_NAMES[i]);
+    c = f->instantiate("mpc", fmi2CoSimulation, f->guid, f->resources, &CALLBACKS, fmi2False,
+                       fmi2False);
+    if (!c) return 2;
+    if (start(f, c, stop)) return 2;
+    EXPECT(f->set_boolean(c, &vr_noise, 1, &on), fmi2OK);
+    EXPECT(f->set_integer(c, &vr_seed, 1, &seed), fmi2OK);
+    EXPECT(f->exit_init(c), fmi2OK);
+    printf("time,u,z,dz,p_a,p_b,z_meas,dz_meas,p_a_meas,p_b_meas,u_act\n");
+    for (long k = 0; k <= (long)llround(stop / h); k++) {
+        if (k > 0) EXPECT(f->do_step(c, (k - 1) * h, h, fmi2True), fmi2OK);
+        EXPECT(f->get_real(c, out, 10, y), fmi2OK);
+        printf("%.17g", k * h);
+        for (int i = 0; i < 10; i++) printf(",%.17g", y[i]);
+        printf("\n");
+    }
+    EXPECT(f->terminate(c), fmi2OK);
+    f->free_instance(c);
+    return 0;
+}
+
 /* Legal and illegal calls; every status as FMI 2.0 and the project's policy say. */
 static int abuse(Fmu *f) {
     fmi2CallbackFunctions no_logger = CALLBACKS;
@@ -309,7 +344,8 @@ int main(int argc, char **argv) {
     static Fmu plant, ctrl;
     int rc;
     if (argc < 3) {
-        fprintf(stderr, "usage: host run PLANT_DIR [CONTROLLER_DIR] | host abuse FMU_DIR\n");
+        fprintf(stderr, "usage: host run PLANT_DIR [CONTROLLER_DIR] | host mpc CLOSED_LOOP_DIR | "
+                "host abuse FMU_DIR\n");
         return 1;
     }
     if (load(&plant, argv[2])) return 1;
@@ -319,6 +355,7 @@ int main(int argc, char **argv) {
         return 3;
     }
     if (strcmp(argv[1], "run") == 0) rc = run(&plant, argc > 3 ? &ctrl : NULL);
+    else if (strcmp(argv[1], "mpc") == 0) rc = mpc(&plant);
     else if (strcmp(argv[1], "abuse") == 0) rc = abuse(&plant);
     else return 1;
     if (rc) return rc;
