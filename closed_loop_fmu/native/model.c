@@ -233,15 +233,16 @@ void model_calculate_outputs(FmuInstance *fmu, ModelData *m, double *v) {
 FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, double t, double h,
                             char *why, size_t why_size) {
     Loop *L = &m->loop;
-    long long k, tick0 = L->tick;
+    long long k = 0, tick0 = L->tick;
+    int whole = fmu_whole_multiple(h, L->T_plant, &k);
     char part[512];
     double *pv = cl_plant_values(plant(m));
     (void)t;                    /* = start + tick T_plant, within the layer's tolerance */
-    if (!fmu_whole_multiple(h, L->T_plant, &k) || k < 1 || k > MAX_TICKS) {
+    if (!whole || k < 1 || k > MAX_TICKS) {
         char a[40], b[40];
         fmu_repr(h, a, sizeof a);
         fmu_repr(L->T_plant, b, sizeof b);
-        if (k > MAX_TICKS)
+        if (whole && k > MAX_TICKS)
             snprintf(why, why_size, "communicationStepSize = %s s is more than %lld steps of "
                      "T_plant = %s s; take shorter steps", a, MAX_TICKS, b);
         else
