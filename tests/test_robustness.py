@@ -7,13 +7,14 @@ from pathlib import Path
 
 import pytest
 
-from helpers import CONTROLLER, NONLINEAR, PLANT, RATE, run_python
+from helpers import CLOSED_LOOP, CONTROLLER, NONLINEAR, PLANT, RATE, run_python
 
 FUZZ = Path(__file__).with_name("fuzz_fmi.py")
 MODELS = [PLANT, NONLINEAR, CONTROLLER,
           RATE]
-#: The FMUs with a native (C) build: the nonlinear plant is pythonfmu only.
-NATIVE_MODELS = [PLANT, CONTROLLER, RATE]
+#: The FMUs with a native (C) build: the nonlinear plant is pythonfmu only, the closed
+#: loop native only.
+NATIVE_MODELS = [PLANT, CONTROLLER, RATE, CLOSED_LOOP]
 
 
 @pytest.mark.slow
