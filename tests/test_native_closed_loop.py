@@ -187,6 +187,43 @@ def test_a_step_that_is_no_multiple_of_t_plant_is_refused_by_name_and_changes_no
         inst.free()
 
 
+def test_a_step_the_plant_refuses_half_way_leaves_the_fmu_as_it_was(loop_fmu, tmp_path):
+    # A continuous actuator at T_u = 0.1 ms changes u on every plant step; within the
+    # plant's L = 10 s its delay line (8192 changes) is full after about 0.82 s of
+    # control, from the impulse at 1 s: in the 20 ms step from 1.8 s, at its 192nd tick.
+    start = {"plant.L": 10.0, "controller.L": 0.0004, "T_plant": 1e-4, "T_y": 0.0004,
+             "T_u": 0.0001, "continuous_actuator": True}
+    names = ("z", "u", "u_act", "U[1]", "z_hat")
+
+    def fine_steps(inst):
+        rows = []
+        for k in range(400):
+            t = 1.8 + k * 1e-4
+            if inst.status("fmi2DoStep", t, 1e-4, 1) != OK:
+                return rows, t
+            rows.append(inst.get(*names))
+        return rows, None
+
+    a = Native(loop_fmu, tmp_path, name="full")
+    b = Native(loop_fmu, tmp_path, name="copy", logging_on=False)
+    try:
+        for inst in (a, b):                       # the same run to 1.8 s
+            inst.start(start)
+            for k in range(90):
+                assert inst.status("fmi2DoStep", k * 0.02, 0.02, 1) == OK
+        before = a.get(*names)
+        assert a.status("fmi2DoStep", 1.8, 0.02, 1) == DISCARD
+        assert "plant at t = 1.819" in messages(a) and "delay line is full" in messages(a)
+        assert a.get(*names) == before
+        rows_a, end_a = fine_steps(a)             # goes on from where the refused step began
+        rows_b, end_b = fine_steps(b)             # as the run that never tried it
+        assert len(rows_a) == 191 and end_a == pytest.approx(1.8191)
+        assert rows_a == rows_b and end_a == end_b
+    finally:
+        a.free()
+        b.free()
+
+
 # -- bad parameters: refused by name, in the part FMUs' words ----------------------------------
 
 def _refusal(path, tmp, name, value, label):
