@@ -142,6 +142,18 @@ def test_the_fmpy_command_line_runs_it(loop_fmu, parts, tmp_path):
     assert_equal_to_master(data, master(parts, plant_params, controller_params))
 
 
+@pytest.mark.parametrize("interval", [0.005, 0.02])
+def test_the_loop_delay_is_the_plants_l_whatever_the_step(loop_fmu, interval):
+    # docs/importing.md, "Measure the delay in your tool": the table starts displaced, the
+    # first decision (at t = 0, in the initial outputs) commands a flow, and the plant
+    # feels it L later.
+    r = fmpy.simulate_fmu(str(loop_fmu), stop_time=0.1, output_interval=interval,
+                          start_values={"z0": 0.001, "impulse": 0.0, "plant.L": 0.02})
+    assert r["u"][0] != 0.0 and r["U[1]"][0] == r["u"][0]
+    first = r["time"][np.flatnonzero(r["u_act"])[0]]
+    assert first == pytest.approx(0.02, abs=1e-12)
+
+
 def test_any_whole_multiple_of_t_plant_is_a_step_and_gives_the_same_run(loop_fmu, tmp_path):
     # 5, 20 and 15 ms steps (and one a few ulps off 5 ms, as hosts that add steps send)
     # through the same points as 5 ms steps: the same outputs there.

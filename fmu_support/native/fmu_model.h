@@ -34,7 +34,9 @@
  *                    share.
  *   model.c          the model: provides the functions declared under
  *                    "What a model file provides" and nothing else visible.
- * These four are the compilation units (<SourceFiles>) of every native FMU.
+ * These four are the compilation units (<SourceFiles>) of every native FMU; a model
+ * that compiles other FMUs' model.c in as parts (the closed loop) adds one unit per
+ * part, each with that FMU's config.h (FMU_CONFIG_HEADER below; closed_loop_fmu/native/part.c).
  *
  * ---------------------------------------------------------------------------
  * Variable values
