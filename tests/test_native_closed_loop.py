@@ -315,7 +315,8 @@ def test_a_stop_time_off_the_plant_grid_is_warned_about(loop_fmu, tmp_path):
     try:
         inst.start(stop=1.0025)
         warned = [m for s, _, m in inst.log if s == 1]
-        assert len(warned) == 1 and "stopTime = 1.0025 s" in warned[0] and "1" in warned[0]
+        assert len(warned) == 1 and "stopTime = 1.0025 s" in warned[0]
+        assert "T_plant = 0.005 s" in warned[0] and "ends at 1 s" in warned[0]
     finally:
         inst.free()
 

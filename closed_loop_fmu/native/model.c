@@ -141,9 +141,14 @@ static int check_rates(Loop *L, const double *v, char *why, size_t size) {
     double T_plant = v[VR_T_plant], T_y = v[VR_T_y];
     fmu_repr(T_plant, a, sizeof a);
     fmu_repr(T_y, b, sizeof b);
-    if (!fmu_whole_multiple(T_y, T_plant, &r) || r < 1 || r > 1000000) {
+    if (!fmu_whole_multiple(T_y, T_plant, &r) || r < 1) {
         snprintf(why, size, "T_y = %s s is not a positive integer multiple of T_plant = %s s "
                  "(the plant's step)", b, a);
+        return 1;
+    }
+    if (r > MAX_TICKS) {
+        snprintf(why, size, "T_y = %s s is more than %lld steps of T_plant = %s s", b,
+                 MAX_TICKS, a);
         return 1;
     }
     if (!fmu_whole_multiple(T_y / N_COMMANDS, T_plant, &per_command) || per_command < 1) {
