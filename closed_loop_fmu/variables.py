@@ -32,11 +32,9 @@ from controller_fmu.variables import VARIABLES as CONTROLLER_VARIABLES
 from fmu_support.variables import check_positive, real_output, real_parameter
 from plant_fmu.variables import LINEAR_VARIABLES as PLANT_VARIABLES
 
-__all__ = ["VARIABLES", "PARTS", "SOURCE", "T_PLANT", "NOT_TAKEN", "COMMANDS", "MEASUREMENTS",
+__all__ = ["VARIABLES", "SOURCE", "T_PLANT", "NOT_TAKEN", "COMMANDS", "MEASUREMENTS",
            "PLANT_INPUT", "name_in_loop"]
 
-#: The parts, in the order of the C model's parts.
-PARTS = ("plant", "controller")
 _TABLES = {"plant": PLANT_VARIABLES, "controller": CONTROLLER_VARIABLES}
 #: Variables of the parts the closed loop does not publish (see the module docstring).
 NOT_TAKEN = {"plant": ("u",), "controller": ("T_step", "extra_delay", "u")}
@@ -88,10 +86,11 @@ def _build():
     for v in _taken("plant", "input"):                     # f_d
         add(v, "plant", v.name)
     plant_outputs = _taken("plant", "output")
-    plant_params = [v for v in PLANT_VARIABLES if v.causality == "parameter"]
+    plant_params = _taken("plant", "parameter")
     controller_params = _taken("controller", "parameter")
     # What the measurements at the start time depend on: the first decision is taken there.
-    measured = {d for v in plant_outputs if v.name in MEASUREMENTS for d in _initial_deps(v, "plant")}
+    measured = {d for v in plant_outputs if v.name in MEASUREMENTS
+                for d in _initial_deps(v, "plant")}
     decision_deps = tuple(sorted(measured | {name_in_loop("controller", v.name)
                                              for v in controller_params}))
     add(real_output("u", "kg/s", "Air mass flow commanded into the air spring over the plant "

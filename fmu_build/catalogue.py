@@ -24,8 +24,8 @@ from pathlib import Path
 
 __all__ = ["Fmu", "NativeSources", "CATALOGUE", "BUILDS", "ROLES", "PLANT_MODELS", "REPO",
            "DEFAULT_OUTPUT", "build_folder", "fmu_path", "plant_fmu", "controller_fmu",
-           "rate_transition_fmu", "closed_loop_fmu", "plant_model_of", "python_models", "native_models",
-           "has_native", "build_of_description"]
+           "rate_transition_fmu", "closed_loop_fmu", "plant_model_of", "python_models",
+           "native_models", "has_native", "build_of_description"]
 
 REPO = Path(__file__).resolve().parents[1]
 #: Folder of the pythonfmu build; the native build is its ``native/`` subfolder.
@@ -39,6 +39,9 @@ _NUMERICS = (("numpy", "1.26"), ("scipy", "1.11"))
 #: The shared numerics (balancing, matrix exponential, ZOH) of the native plant and
 #: controller: the C twin of table_model/discretization.py.
 _DENSE = ("table_model/native/dense.h", "table_model/native/dense.c")
+#: The controller's numerics beside its model.c (which includes them).
+_CONTROLLER_NUMERICS = ("linalg.h", "linalg.c", "design.h", "design.c", "laws.h", "laws.c",
+                        "estimator.h", "estimator.c", "settling.h", "settling.c")
 
 
 @dataclass(frozen=True)
@@ -133,10 +136,8 @@ CATALOGUE = {fmu.model: fmu for fmu in (
         requires=_NUMERICS + (("control", "0.10.1"),),
         options_module="controller_fmu/build_options.py",
         # model.c compiles the numerics in (one translation unit); the rest ships as sources
-        native=NativeSources("controller_fmu/native",
-                             ("model.c", "linalg.h", "linalg.c", "design.h", "design.c",
-                              "laws.h", "laws.c", "estimator.h", "estimator.c", "settling.h",
-                              "settling.c"), _DENSE)),
+        native=NativeSources("controller_fmu/native", ("model.c",) + _CONTROLLER_NUMERICS,
+                             _DENSE)),
     Fmu("RateTransition", "rate_transition", "rate_transition_fmu.slave",
         ("fmu_support", "table_model", "rate_transition_fmu"), "rate_transition_fmu/README.md",
         requires=(), options_module="rate_transition_fmu/build_options.py",
@@ -149,9 +150,7 @@ CATALOGUE = {fmu.model: fmu for fmu in (
         native=NativeSources(
             "closed_loop_fmu/native",
             ("model.c", "parts.h", "part.c", "plant_part.c", "controller_part.c"),
-            _DENSE + tuple(f"controller_fmu/native/{f}" for f in (
-                "linalg.h", "linalg.c", "design.h", "design.c", "laws.h", "laws.c",
-                "estimator.h", "estimator.c", "settling.h", "settling.c")),
+            _DENSE + tuple(f"controller_fmu/native/{f}" for f in _CONTROLLER_NUMERICS),
             units=("plant_part.c", "controller_part.c"),
             renamed_sources=(("plant_fmu/native/model.c", "plant_model.c"),
                              ("controller_fmu/native/model.c", "controller_model.c")),

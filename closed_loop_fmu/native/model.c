@@ -60,7 +60,9 @@ struct ModelData {
 
 static size_t round_up(size_t n) { return (n + ALIGN - 1) / ALIGN * ALIGN; }
 static size_t parts_offset(void) { return round_up(sizeof(ModelData)); }
-static size_t parts_size(void) { return round_up(cl_plant_size()) + round_up(cl_controller_size()); }
+static size_t parts_size(void) {
+    return round_up(cl_plant_size()) + round_up(cl_controller_size());
+}
 
 size_t model_data_size(void) { return parts_offset() + 2 * parts_size(); }
 
@@ -74,7 +76,8 @@ static unsigned char *copy(ModelData *m) { return parts(m) + parts_size(); }
 /* ---- Wiring ------------------------------------------------------------------------ */
 
 static int missing(char *why, size_t size, const char *part, const char *name) {
-    if (why) snprintf(why, size, "internal: the %s has no variable %s (rebuild the FMU)", part, name);
+    if (why)
+        snprintf(why, size, "internal: the %s has no variable %s (rebuild the FMU)", part, name);
     return 1;
 }
 

@@ -85,11 +85,6 @@ int PART(find)(const char *name) {
     return -1;
 }
 
-const char *PART(name)(int vr) {
-    const FmuVariable *var = fmu_variable((unsigned int)vr);
-    return var ? var->name : "?";
-}
-
 int PART(is_parameter)(int vr) {
     const FmuVariable *var = fmu_variable((unsigned int)vr);
     return var && var->causality == FMU_PARAMETER;

@@ -19,7 +19,6 @@
     double P##_start_value(int vr);                /* start of a parameter or input */  \
     int P##_count(void);                          /* variables of the part's table */  \
     int P##_find(const char *name);          /* value reference of a name, or -1 */     \
-    const char *P##_name(int vr);                                                       \
     int P##_is_parameter(int vr);                                                        \
     double *P##_values(P##_Part *p);               /* v, by the part's references */    \
     int P##_setup(FmuInstance *fmu, P##_Part *p, double start_time, char *why,          \
