@@ -34,7 +34,9 @@
  *                    share.
  *   model.c          the model: provides the functions declared under
  *                    "What a model file provides" and nothing else visible.
- * These four are the compilation units (<SourceFiles>) of every native FMU.
+ * These four are the compilation units (<SourceFiles>) of every native FMU; a model
+ * that compiles other FMUs' model.c in as parts (the closed loop) adds one unit per
+ * part, each with that FMU's config.h (FMU_CONFIG_HEADER below; closed_loop_fmu/native/part.c).
  *
  * ---------------------------------------------------------------------------
  * Variable values
@@ -111,7 +113,14 @@
 
 #include <stddef.h>
 
+/* A model that compiles another FMU's model.c as a part (closed_loop_fmu/native/)
+ * includes it in a translation unit of its own with that FMU's configuration:
+ * FMU_CONFIG_HEADER names the header ("plant_config.h"); default config.h. */
+#ifdef FMU_CONFIG_HEADER
+#include FMU_CONFIG_HEADER
+#else
 #include "config.h"
+#endif
 
 /* ---- The variable table (generated into config.h) ------------------------ */
 
