@@ -22,7 +22,7 @@ from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import WIN64_COMPILER, build_native_fmu, win64_compiler
-from helpers import (C_HOST, CONTROLLER, NATIVE_INCLUDE, PLANT, RATE, compile_c_host,
+from helpers import (C_HOST, CLOSED_LOOP, CONTROLLER, NATIVE_INCLUDE, PLANT, RATE, compile_c_host,
                      relative_differences, unzip_fmus)
 
 #: Where Debian's wine64 package puts wine (not on PATH); else wine64 or wine on PATH.
@@ -217,6 +217,24 @@ def test_the_win64_host_under_wine_runs_like_the_linux64_host_and_the_fmpy_maste
     for name in got.dtype.names[2:]:
         scale = np.abs(master[name]).max()
         assert np.abs(got[name] - master[name]).max() <= TOLERANCE * scale, name
+
+
+def test_the_closed_loop_fmu_s_win64_dll_under_wine_runs_like_its_linux64_binary(wine, hosts):
+    """The one-FMU closed loop (its two parts in one DLL) against the two-FMU loop too."""
+    win = run_windows(wine, hosts, "mpc", hosts["dirs"][CLOSED_LOOP])
+    lin = run_linux(hosts, "mpc", hosts["dirs"][CLOSED_LOOP])
+    pair = run_linux(hosts, "run", hosts["dirs"][PLANT], hosts["dirs"][CONTROLLER])
+    for proc in (win, lin, pair):
+        assert proc.returncode == 0, proc.stderr
+    got, ref, two = table(win.stdout), table(lin.stdout), table(pair.stdout)
+    assert len(got) == len(ref) == 1001
+    diffs = relative_differences({n: got[n] for n in got.dtype.names},
+                                 {n: ref[n] for n in ref.dtype.names})
+    assert max(diffs.values()) <= TOLERANCE, diffs
+    for name in got.dtype.names[2:]:                     # u at 5 s: see host.c ("mpc")
+        scale = np.abs(two[name]).max()
+        assert np.abs(got[name] - two[name]).max() <= TOLERANCE * scale, name
+    assert np.array_equal(got["u"][:-1], two["u"][:-1]) and np.abs(got["u"]).max() > 0
 
 
 def test_the_win64_closed_loop_under_wine_20_runs_never_crash(wine, hosts):
