@@ -34,8 +34,8 @@ ROLES = ("plant", "controller", "rate_transition")
 PLANT_MODELS = ("linear", "nonlinear")
 
 _NUMERICS = (("numpy", "1.26"), ("scipy", "1.11"))
-#: The shared numerics (balancing, matrix exponential, ZOH) of the native plant and
-#: controller: the C twin of table_model/discretization.py.
+#: The shared numerics (balancing, matrix exponential, ZOH) of the native plants and
+#: controller: the C twin of table_model/discretization.py (and of scipy.linalg.expm).
 _DENSE = ("table_model/native/dense.h", "table_model/native/dense.c")
 
 
@@ -109,7 +109,8 @@ CATALOGUE = {fmu.model: fmu for fmu in (
         native=NativeSources("plant_fmu/native", shared_sources=_DENSE)),
     Fmu("PneumaticIsolationTableNonlinear", "plant", "plant_fmu.nonlinear_slave",
         ("fmu_support", "table_model", "plant_fmu"), "plant_fmu/README_nonlinear.md",
-        plant_model="nonlinear"),
+        plant_model="nonlinear",
+        native=NativeSources("plant_fmu/native_nonlinear", shared_sources=_DENSE)),
     Fmu("MultirateMPCController", "controller", "controller_fmu.slave",
         ("fmu_support", "table_model", "controller_fmu"), "controller_fmu/README.md",
         requires=_NUMERICS + (("control", "0.10.1"),),
@@ -162,7 +163,7 @@ def fmu_path(model, build="python", root=None):
     KeyError
         An unknown model.
     ValueError
-        A build the FMU does not have (the nonlinear plant is pythonfmu only).
+        A build the FMU does not have.
     """
     fmu = _entry(model)
     if build not in fmu.builds:

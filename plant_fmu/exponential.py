@@ -21,7 +21,18 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["phi_times", "exprb32_step", "OutsideDomain", "StepSizeTooSmall", "integrate"]
+__all__ = ["phi_times", "exprb32_step", "OutsideDomain", "StepSizeTooSmall", "integrate",
+           "STEP_CONTROL"]
+
+#: The step-size control of :func:`integrate` (the native build's C twin reads the same
+#: numbers, generated into its config.h): after a step with error ``err`` (in units of the
+#: tolerance) the next is ``h * min(GROW_MAX, max(SHRINK_MIN, SAFETY * err^(-1/3)))``, a
+#: rejected one shrinking by at least ``REJECT_MAX``; a trial that left the domain or met
+#: non-finite numbers shrinks by ``FAIL_SHRINK``; a step below ``H_MIN_REL * max(1, |t|)``
+#: gives up, and one ending within ``LAST_REL * max(1, |t_end|)`` of the end lands on it.
+STEP_CONTROL = {"SAFETY": 0.9, "GROW_MAX": 5.0, "SHRINK_MIN": 0.2, "REJECT_MAX": 0.9,
+                "FAIL_SHRINK": 0.2, "H_MIN_REL": 1e-14, "LAST_REL": 1e-12}
+_C = STEP_CONTROL
 
 
 class OutsideDomain(ArithmeticError):
@@ -145,14 +156,14 @@ def integrate(f, f_and_jacobian, y, t_span, rtol, atol, h0, max_steps=100_000):
     accepted = tries = 0
     seen = set()          # why the trial steps since the last accepted one failed
     while t < t_end:
-        h_min = 1e-14 * max(1.0, abs(t))
+        h_min = _C["H_MIN_REL"] * max(1.0, abs(t))
         if h < h_min or tries >= max_steps:
             reason = next(r for r in ("domain", "non-finite", "tolerance")
                           if r in seen or r == "tolerance")
             raise StepSizeTooSmall(f"no step of at least {h_min:.3g} s meets the tolerance "
                                    f"(after {tries} tries)", t, reason, y)
         proposed = h
-        last = t_end - (t + h) <= 1e-12 * max(1.0, abs(t_end))
+        last = t_end - (t + h) <= _C["LAST_REL"] * max(1.0, abs(t_end))
         if last:
             h = t_end - t
         tries += 1
@@ -168,10 +179,11 @@ def integrate(f, f_and_jacobian, y, t_span, rtol, atol, h0, max_steps=100_000):
             err = math.inf
             seen.add("domain")
         if not math.isfinite(err):
-            h *= 0.2
+            h *= _C["FAIL_SHRINK"]
             continue
         # The usual controller for an order-2 estimate: h ~ err^(-1/3).
-        factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / 3.0)))
+        factor = (_C["GROW_MAX"] if err == 0.0 else
+                  min(_C["GROW_MAX"], max(_C["SHRINK_MIN"], _C["SAFETY"] * err ** (-1.0 / 3.0))))
         if err <= 1.0:
             t = t_end if last else t + h
             y, F, J = y_new, F_new, J_new
@@ -180,5 +192,5 @@ def integrate(f, f_and_jacobian, y, t_span, rtol, atol, h0, max_steps=100_000):
             # A step cut short to land on t_end says nothing against the longer one.
             h = max(h * factor, proposed) if last and factor >= 1.0 else h * factor
         else:
-            h *= min(factor, 0.9)
+            h *= min(factor, _C["REJECT_MAX"])
     return y, h, accepted

@@ -48,6 +48,9 @@ T_ANR = 293.15
 #: Integrator steps (accepted or not) one piece of a communication step may take before it
 #: is refused: about 2 s of work; a regular 5 ms step takes 1 to 100 (tolerance 1e-4 to 1e-10).
 MAX_TRIES = 20_000
+#: The integrator's absolute tolerances per unit of its relative one, by state component
+#: [m, m/s, kg, kg, -, -].
+ATOL_SCALE = (1e-4, 1e-2, 1e-6, 1e-6, 1.0, 1.0)
 
 
 class DomainError(ValueError):
@@ -587,7 +590,7 @@ class NonlinearPlantSimulator:
         # Deviations from the equilibrium are integrated: the tolerances then
         # act on the small changes, not on the large absolute masses.
         self._y = state_from_deviations(x0, params) - self._X_eq
-        self._atol = self.tolerance * np.array([1e-4, 1e-2, 1e-6, 1e-6, 1.0, 1.0])
+        self._atol = self.tolerance * np.array(ATOL_SCALE)
         self._h = MAX_STEP                       # the step the integrator proposes next
         #: Accepted integrator steps so far (a cost measure).
         self.steps = 0
@@ -733,7 +736,7 @@ class NonlinearPlantSimulator:
         saved_line = line.state()
         points, impulse_here = step_events(self, t_end, u)
 
-        y = self._y
+        y, h = self._y, self._h
         applied = self.impulse_applied
         seg_start = t_start
         try:
@@ -746,6 +749,7 @@ class NonlinearPlantSimulator:
                     applied = True
         except DomainError:
             line.set_state(*saved_line)
+            self._h = h                 # the next step size too: a refused step left no trace
             raise
         self._y, self.impulse_applied = y, applied
         self.t = float(t_end)

@@ -16,9 +16,10 @@ import numpy as np
 
 from fmu_support.fmi_states import FmuUsageError
 
-from .exponential import OutsideDomain
+from .exponential import STEP_CONTROL, OutsideDomain
+from .nonlinear import ATOL_SCALE, MAX_TRIES, RHO_ANR, T_ANR
 from .parameters import NONLINEAR_DEFAULT_PARAMETERS, build_nonlinear_plant
-from .simulator import MAX_STEP
+from .simulator import MAX_STEP, TIME_TOLERANCE
 from .slave import PlantSlave
 from .variables import NONLINEAR_VARIABLES
 
@@ -31,6 +32,13 @@ class PneumaticIsolationTableNonlinear(PlantSlave):
     """The table's physics: air spring, tank, ISO 6358 valves (``docs/nonlinear_model.md``)."""
 
     VARIABLES = NONLINEAR_VARIABLES
+    #: The core's constants the native build's C code shares (generated into config.h):
+    #: the simulator's, the orifices' reference state, the integrator's tolerances and
+    #: step-size control, the saved state's slack.
+    NATIVE_CONSTANTS = {"TIME_TOLERANCE": TIME_TOLERANCE, "MAX_STEP": MAX_STEP,
+                        "MAX_TRIES": MAX_TRIES, "RHO_ANR": RHO_ANR, "T_ANR": T_ANR,
+                        **{f"ATOL_{i}": a for i, a in enumerate(ATOL_SCALE)},
+                        **STEP_CONTROL, "OPENING_SLACK": _OPENING_SLACK}
     MODEL_DESCRIPTION = (
         "Nonlinear pneumatic isolation table: table mass on an air spring whose volume changes "
         "with z, a buffer tank behind an orifice, polytropic air, ISO 6358 supply and exhaust "
