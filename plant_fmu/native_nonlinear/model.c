@@ -312,7 +312,7 @@ static void phi_times(const la_mat *A, const double *v, int k, double *out) {
         M.a[i][NY] = v[i];
     }
     for (int i = 0; i < k - 1; i++) M.a[NY + i][NY + i + 1] = 1.0;
-    if (la_expm(NY + k, &M, &E)) {
+    if (la_expm_block(NY + k, NY, &M, &E)) {
         for (int i = 0; i < NY; i++) out[i] = NAN;
         return;
     }

@@ -42,6 +42,10 @@ LA_API void la_balance(int n, const la_mat *A, double *scale);
  * the order and scaling rules of scipy.linalg.expm). Returns 0, or 1 (E undefined)
  * if A is not finite or would need more than 1000 squarings. */
 LA_API int la_expm(int n, const la_mat *A, la_mat *E);
+/* la_expm of a matrix zero below its leading nb x nb block (A[i][j] = 0 for i >= nb > j),
+ * e.g. the augmented matrices of the phi functions: the same bits, the zero block's
+ * products left out (about half the work for nb = 6 of 9). Any other A: la_expm. */
+LA_API int la_expm_block(int n, int nb, const la_mat *A, la_mat *E);
 /* expm(M) = D expm(D^-1 M D) D^-1 with D = diag(la_balance(M)): powers of two, so
  * the change of basis is exact, and the balanced exponential is accurate entry by
  * entry although M's entries span many orders of magnitude. Returns as la_expm. */
