@@ -78,7 +78,7 @@ DISTURBANCE_HELP = ("the ball's impulse: fixed (the scenario's J and time, the p
                     "uniform (per seed: J within +-20 %% of it, its time uniform over one "
                     "controller period; docs/studies.md)")
 PLANT_HELP = ("the plant model: linear (the identified model, Eq. 1) or nonlinear (the physical "
-              "table: air spring, tank, ISO 6358 valves; pythonfmu build only)")
+              "table: air spring, tank, ISO 6358 valves)")
 
 
 class UsageError(Exception):
@@ -289,9 +289,8 @@ per core. Results go to {DEFAULT_STUDIES}/NAME/results.sqlite (one row per run)
 with a summary; running the same study again computes only the runs the store
 lacks (after Ctrl-C, a lost worker, a grown grid or more seeds).
 The plant model is the study's plant key or a grid axis (plant = ["linear",
-"nonlinear"]); --plant replaces the study's. The nonlinear plant has a
-pythonfmu build only: with --fmus native its cells run the pythonfmu nonlinear
-plant with the native controller.
+"nonlinear"]); --plant replaces the study's. Every plant model's FMU is the
+--fmus build's.
 The study file format: docs/studies.md.
 """
 
@@ -633,7 +632,7 @@ def _sweep(args, argv):
         from dataclasses import replace
 
         # The build of the FMUs the --fmus build chose: the linear plant's, else the
-        # controller's (the nonlinear plant is pythonfmu in every build).
+        # controller's.
         shown = blobs[0].get("linear", blobs[1])
         study = replace(study, build=shown.build)
     folder = Path(args.out) if args.out is not None else Path(DEFAULT_STUDIES) / study.name
@@ -664,9 +663,9 @@ def _sweep(args, argv):
 def _sweep_fmus(study, args):
     """``({plant model: path}, controller path)`` of a sweep: one plant FMU per plant model.
 
-    The linear plant and the controller are the study's build's (``--fmus``);
-    the nonlinear plant has no native build, so it is the pythonfmu FMU in
-    every build. ``--plant-fmu`` replaces the study-level plant model's FMU.
+    Every plant model's FMU and the controller are the study's build's (``--fmus``;
+    a plant model without that build would take its pythonfmu FMU). ``--plant-fmu``
+    replaces the study-level plant model's FMU.
     """
     plants = {model: fmu_path(plant_fmu(model).model,
                               study.build if has_native(model) else "python")
@@ -694,7 +693,7 @@ def _fmus_text(study, blobs):
     plants, controller = blobs
     if len({b.build for b in plants.values()} | {controller.build}) == 1:
         return f", {controller.build} FMUs"
-    # E.g. a native study's nonlinear cells: the pythonfmu plant, with the native controller.
+    # E.g. a study with --plant-fmu of another build than the controller's.
     parts = [f"{m} plant {b.build}" + ("" if has_native(m) else " (no native build)")
              for m, b in plants.items()]
     return ", FMUs: " + ", ".join(parts + [f"controller {controller.build}"])

@@ -17,8 +17,8 @@ python scripts/compare_builds.py
 python -m cosim export --out build/system
 python -m cosim export --fmus native
 python -m cosim export --plant nonlinear
-# The robustness study, reduced (1920 runs on a local Dask cluster, native FMUs where there is
-# a native build: the fastest; its 100 nonlinear-plant runs use the pythonfmu plant).
+# The robustness study, reduced (1920 runs on a local Dask cluster, native FMUs: the fastest;
+# byte-reproducible, so a rerun computes only what the store lacks).
 python -m cosim sweep studies/robustness_reduced.toml --fmus native
 # Tab. 1, 2 over the disturbance: the experiment with the fixed and with the drawn impulse,
 # 100 seeds each (400 runs, native FMUs).
@@ -27,7 +27,8 @@ python -m cosim sweep studies/disturbance.toml --fmus native
 # laws per scenario: the experiment's settings and Fig. 13's).
 python -m cosim lottery --fmus native --scenario experiment
 python -m cosim lottery --fmus native --scenario impulse
-# The nonlinear plant: the scenarios, the large signals, the study (420 runs, pythonfmu FMUs).
+# The nonlinear plant: the scenarios (pythonfmu FMUs, the reference build), the large signals,
+# the study (420 runs, native FMUs: studies/nonlinear.toml).
 python -m cosim run all --plant nonlinear
 python scripts/compare_plants.py
 python -m cosim sweep studies/nonlinear.toml

@@ -430,16 +430,12 @@ def test_plant_nonlinear_runs_the_nonlinear_fmu_into_its_own_folder(built, env, 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("args, words", [
-    (["run", "impulse", "--plant", "nonlinear", "--fmus", "native"],
-     ["nonlinear plant has no native build", "--fmus python"]),
     (["run", "impulse", "--plant", "nonlinear", "--plant-fmu", "x.fmu"],
      ["--plant nonlinear", "--plant-fmu", "drop one or the other"]),
     (["run", "impulse", "--plant", "nonlinear", "--set", "plant.b_u=1"],
      ["the plant has no parameter 'b_u'", "V_a0", "P_s"]),
     (["run", "impulse", "--plant", "nonlinear", "--engine", "inprocess", "--set", "plant.b_u=1"],
      ["the plant has no parameter 'b_u'", "V_a0", "P_s"]),
-    (["export", "--plant", "nonlinear", "--fmus", "native"],
-     ["nonlinear plant has no native build"]),
 ])
 def test_plant_nonlinear_mistakes_are_one_line_with_status_2(built, env, tmp_path, args, words):
     work = tmp_path / "work"

@@ -12,8 +12,8 @@ from helpers import CONTROLLER, NONLINEAR, PLANT, RATE, run_python
 FUZZ = Path(__file__).with_name("fuzz_fmi.py")
 MODELS = [PLANT, NONLINEAR, CONTROLLER,
           RATE]
-#: The FMUs with a native (C) build: the nonlinear plant is pythonfmu only.
-NATIVE_MODELS = [PLANT, CONTROLLER, RATE]
+#: The FMUs with a native (C) build: every one.
+NATIVE_MODELS = MODELS
 
 
 @pytest.mark.slow

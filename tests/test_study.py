@@ -330,7 +330,7 @@ def test_the_shipped_robustness_study_runs_its_linear_cells_as_before():
 def test_the_shipped_nonlinear_study():
     study = load_study(STUDIES / "nonlinear.toml")
     assert (study.name, study.scenario, study.methods, study.build) == \
-        ("nonlinear", "impulse", ("proposed", "conventional", "exact"), "python")
+        ("nonlinear", "impulse", ("proposed", "conventional", "exact"), "native")
     assert len(study.seeds) == 20 and study.n_runs == 7 * 3 * 20
     assert [(c["plant"], c["plant.sensor_noise"], c["plant.tau_v"]) for c in study.cells] == [
         ("linear", False, 0.002), ("linear", True, 0.002), ("nonlinear", False, 0.002),

@@ -427,7 +427,7 @@ def test_adding_a_plant_axis_keeps_the_ids_of_the_linear_runs():
     nl = [s for s in new if s.plant_model == "nonlinear"]
     assert {s.run_id for s in lin} == {s.run_id for s in old} and len(lin) == len(old)
     assert len(nl) == 5 * 2 * 20 and not {s.run_id for s in nl} & {s.run_id for s in old}
-    # the nonlinear runs: the pythonfmu nonlinear plant with the native controller
+    # the nonlinear runs: their own plant blob (here of another build), the same controller
     assert {(s.build, s.plant_guid, s.controller_guid) for s in nl} == {
         ("python", nonlinear.guid, controller.guid)}
     assert {(s.build, s.plant_guid) for s in lin} == {("native", linear.guid)}

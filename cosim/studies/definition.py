@@ -152,8 +152,7 @@ class Study:
         A subset of :data:`METRICS`.
     engine : {"fmu", "inprocess"}
     build : {"python", "native"} or None
-        The FMUs' build (None in process). The nonlinear plant has a
-        pythonfmu build only: a native study runs it with the native controller.
+        The FMUs' build (None in process), of every plant model and the controller.
     plant : {"linear", "nonlinear"}
         The study-level plant model: every cell's, or the base value of a
         ``plant`` grid axis (see :meth:`plant_model`).

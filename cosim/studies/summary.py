@@ -491,8 +491,6 @@ def markdown(data):
     seed_text = (f"{seeds['count']} seeds ({seeds['first']} .. {seeds['last']})"
                  if seeds["count"] else "no seeds")
     build = f", {s['build']} build" if s.get("build") else ""
-    if s.get("build") == "native" and "nonlinear" in (s.get("plant_models") or []):
-        build += " (the nonlinear plant: its pythonfmu FMU, it has no native build)"
     lines = [f"# Study `{s['name']}`", "",
              f"Base scenario `{s['scenario']}`; methods {', '.join(s['methods'])}; "
              f"{_plants_text(s)}{disturbance_text(s)}; "
