@@ -15,10 +15,10 @@ from test_native_fmi import Native
 
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import build_native_fmu
-from helpers import PLANT, RATE
+from helpers import NONLINEAR, PLANT, RATE
 
 REPO = Path(__file__).resolve().parents[1]
-NATIVE = [PLANT, RATE]
+NATIVE = [PLANT, NONLINEAR, RATE]
 IGNORED = {"generationTool", "needsExecutionTool", "guid", "canNotUseMemoryManagementFunctions"}
 
 

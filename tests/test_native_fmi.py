@@ -19,7 +19,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackAllocateMem
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE, fmi2FMUstate,
                        fmi2ModelExchange, fmi2CoSimulation)
 from fmpy import calloc, free
-from helpers import PLANT, RATE
+from helpers import NONLINEAR, PLANT, RATE
 
 HOST = Path(__file__).with_name("c_host") / "host.c"
 NATIVE_INCLUDE = Path(__file__).resolve().parents[1] / "fmu_support" / "native"
@@ -314,7 +314,7 @@ def test_c_host_100_runs_never_crash(c_host):
 
 
 @pytest.mark.valgrind
-@pytest.mark.parametrize("model", [PLANT, RATE])
+@pytest.mark.parametrize("model", [PLANT, NONLINEAR, RATE])
 def test_legal_and_illegal_calls_under_valgrind_no_invalid_access_no_leak(c_host, model):
     exe, dirs = c_host
     if shutil.which("valgrind") is None:

@@ -1,0 +1,360 @@
+"""The native nonlinear plant (plant_fmu/native_nonlinear/model.c) against its Python core.
+
+The reference is the Python core (plant_fmu/nonlinear.py, exponential.py) run in process
+with the Python controller core: every scenario of cosim/paper (one case each here; every
+case and run, pythonfmu against native, in scripts/compare_builds.py). Both builds do the
+same arithmetic in the same order, the matrix exponential being dense.c's twin of
+scipy.linalg.expm (equal to about 1e-13 relative), so most runs differ by round-off
+(measured: 1e-12). But the Jacobian clips the valve openings to [0, 1] (slope 0 outside),
+and an opening that decays to 0 sits on that edge: round-off there (or one ulp of a time)
+can change a trial step's Jacobian, and the step control then takes another, equally valid
+step sequence. The builds then differ by the integrator's error, not by round-off:
+TOLERANCE is its documented accuracy, 20 times its relative tolerance per channel (as
+tests/test_nonlinear_plant.py holds it against a tight Radau run; measured here: 1.8e-7 in
+the Kalman scenario's p_a, where the exhaust valve reopens at 4.038 s). Then the refusals in
+the Python build's words, saved states, the C host, valgrind, a sanitizer build and the
+byte-reproducible build.
+"""
+
+import math
+import os
+import re
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_native_fmi import DISCARD, ERROR, NATIVE_INCLUDE, Native
+
+from cosim.host.fmi import ExtractedFmu
+from cosim.host.fmus import run_cosim
+from cosim.host.inprocess import run_inprocess
+from cosim.paper.scenarios import SCENARIOS
+from fmu_build.catalogue import CATALOGUE
+from fmu_build.native_build import build_native_fmu, compile_binary
+from helpers import CONTROLLER, NONLINEAR
+from plant_fmu.parameters import build_nonlinear_plant, plant_defaults
+
+HOST = Path(__file__).with_name("c_host") / "host.c"
+#: Largest relative difference per channel between the native plant and the Python core:
+#: 20 times the integrator's default relative tolerance (1e-6).
+TOLERANCE = 20 * plant_defaults("nonlinear")["tolerance"]
+OUT = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")
+
+
+def relative_differences(a, b):
+    """``{channel: max |a - b| / max |b|}`` (absolute where ``b`` is 0 throughout)."""
+    out = {}
+    for name in b:
+        x, y = np.asarray(a[name], float), np.asarray(b[name], float)
+        assert x.shape == y.shape, name
+        assert np.array_equal(np.isnan(x), np.isnan(y)), name
+        keep = ~np.isnan(y)
+        x, y = x[keep], y[keep]
+        scale = np.abs(y).max() if y.size else 0.0
+        diff = np.abs(x - y).max() if y.size else 0.0
+        out[name] = diff / scale if scale > 0 else diff
+    return out
+
+
+@pytest.fixture(scope="module")
+def extracted(native_fmus):
+    plant, controller = ExtractedFmu(native_fmus[NONLINEAR]), ExtractedFmu(native_fmus[CONTROLLER])
+    yield plant, controller
+    plant.cleanup()
+    controller.cleanup()
+
+
+# One case of every scenario: open loop, the single-rate law, the proposed method, the Kalman
+# filter with noise, the experiment with noise and the impulse.
+CASES = [(name, SCENARIOS[name].cases[0].key) for name in SCENARIOS]
+
+
+@pytest.mark.parametrize("scenario, key", CASES)
+def test_every_scenario_equals_the_python_core(extracted, scenario, key):
+    case = next(c for c in SCENARIOS[scenario].cases if c.key == key)
+    plant = {**case.plant, "seed": 1}
+    plant_fmu, controller_fmu = extracted
+    native = run_cosim(case.schedule, plant_fmu, controller_fmu if case.controller else None,
+                       plant, case.controller, open_loop_u=case.open_loop)
+    core = run_inprocess(case.schedule, plant, case.controller, open_loop_u=case.open_loop,
+                         plant_model="nonlinear")
+    diffs = relative_differences(native, core)
+    worst = max(diffs, key=diffs.get)
+    assert diffs[worst] <= TOLERANCE, (worst, diffs[worst])
+    assert np.abs(core["z"]).max() > 1e-6                   # the table did move
+
+
+# -- refusals in the Python build's words -----------------------------------------------------
+
+def _python_refusal(params):
+    """The text the Python core refuses ``params`` with (the pythonfmu build's message)."""
+    with pytest.raises(ValueError) as err:
+        build_nonlinear_plant(params)
+    return str(err.value)
+
+
+def _native_refusal(path, tmp, params):
+    inst = Native(path, tmp, name="bad")
+    try:
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.fmu.enterInitializationMode()
+        for name, value in params.items():
+            assert inst.set_status(name, value) == 0          # each value alone is accepted
+        status = inst.status("fmi2ExitInitializationMode")
+        return status, " ".join(m for _, _, m in inst.log)
+    finally:
+        inst.free()
+
+
+P0 = plant_defaults("nonlinear")["P_atm"] + (plant_defaults("nonlinear")["m"] *
+                                             plant_defaults("nonlinear")["g"] /
+                                             plant_defaults("nonlinear")["A_e"])
+BAD_PARAMETERS = {
+    "no spring volume": {"V_a0": 0.0},
+    "a negative tank": {"V_b": -1e-3},
+    "n_poly above 1.67": {"n_poly": 1.7},
+    "r_lam below b": {"r_lam": 0.4},
+    "b at 1": {"b": 1.0, "r_lam": 0.99},
+    "G_minus positive": {"G_minus": 1e-4},
+    "negative damping": {"c": -1.0},
+    "supply below P0": {"P_s": P0 * (1 - 1e-6)},
+    "valve lag beyond L": {"tau_v": 0.03},
+    "negative spring pressure": {"p_a0": -2.0 * P0},
+    "spring volume from z0": {"z0": -0.9},
+}
+
+
+@pytest.mark.parametrize("label", list(BAD_PARAMETERS))
+def test_non_physical_parameters_are_refused_in_the_python_builds_words(native_fmus, tmp_path,
+                                                                        label):
+    params = BAD_PARAMETERS[label]
+    expected = _python_refusal(params)
+    status, log = _native_refusal(native_fmus[NONLINEAR], tmp_path, params)
+    assert status == ERROR
+    assert expected in log, (expected, log)
+
+
+def test_a_step_out_of_the_domain_and_a_wrong_step_are_refused_and_change_nothing(
+        native_fmus, tmp_path):
+    params = {"impulse": 0.0}
+    sim, _ = build_nonlinear_plant(params)
+    inst = Native(native_fmus[NONLINEAR], tmp_path, name="dom")
+    try:
+        inst.start(params)
+        h = 0.005
+        for j in range(3):
+            inst.fmu.setReal([inst.vr["u"]], [2.7e-4 if j == 1 else 0.0])
+            inst.fmu.doStep(j * h, h)
+            sim.advance((j + 1) * h, 2.7e-4 if j == 1 else 0.0)
+        before = inst.get(*OUT)
+        # A downward force at its bound on the 7 kg table: the spring would vanish.
+        inst.fmu.setReal([inst.vr["u"], inst.vr["f_d"]], [2.7e-4, -1e6])
+        assert inst.status("fmi2DoStep", 3 * h, h, 1) == DISCARD
+        with pytest.raises(ValueError) as err:
+            sim.advance(4 * h, 2.7e-4, -1e6)
+        # The same words; the time of the failure (after the same number of tries) to
+        # round-off.
+        near = re.compile(r"near t = ([0-9.e+-]+) s")
+        python_text, native_text = str(err.value), inst.log[-1][2]
+        assert near.sub("near t = T s", python_text) in near.sub("near t = T s", native_text), (
+            python_text, native_text)
+        t_python, t_native = (float(near.search(x).group(1)) for x in (python_text, native_text))
+        assert t_native == pytest.approx(t_python, rel=1e-12, abs=0)
+        assert "physical domain" in native_text and "tries" in native_text
+        assert inst.get(*OUT) == before                      # nothing changed
+        # The wrong communication point: refused by the layer, naming it.
+        assert inst.status("fmi2DoStep", 2 * h, h, 1) == DISCARD
+        assert "currentCommunicationPoint" in inst.log[-1][2]
+        # Both cores carry on from the same state: the refused steps left no trace.
+        inst.fmu.setReal([inst.vr["u"], inst.vr["f_d"]], [0.0, 0.0])
+        rows, ref = [], []
+        for j in range(3, 40):
+            inst.fmu.doStep(j * h, h)
+            rows.append(inst.get("z", "dz", "p_a", "p_b"))
+            ref.append(sim.advance((j + 1) * h, 0.0))
+        rows, ref = np.array(rows), np.array(ref)
+        scale = np.abs(ref).max(axis=0)
+        assert np.all(np.abs(rows - ref).max(axis=0) <= TOLERANCE * scale)
+    finally:
+        inst.free()
+
+
+# -- saved states -----------------------------------------------------------------------------
+
+def _steps(inst, t0, n, h=0.005):
+    rows = []
+    for j in range(n):
+        t = t0 + j * h
+        inst.fmu.setReal([inst.vr["u"]], [2.7e-4 if (j // 3) % 5 == 0 else -2.7e-4 * (j % 2)])
+        inst.fmu.doStep(t, h)
+        rows.append(inst.get(*OUT))
+    return rows
+
+
+def test_saved_states_and_their_serialization_repeat_the_run_bit_for_bit(native_fmus, tmp_path):
+    params = {"sensor_noise": True, "seed": 5, "impulse_time": 0.05}
+    a = Native(native_fmus[NONLINEAR], tmp_path, name="a", logging_on=False)
+    b = Native(native_fmus[NONLINEAR], tmp_path, name="b", logging_on=False)
+    try:
+        a.start(params)
+        b.start({"seed": 9})
+        _steps(a, 0.0, 20)
+        state = a.fmu.getFMUstate()
+        blob = a.fmu.serializeFMUstate(state)
+        first = _steps(a, 0.1, 30)                          # across the impulse, noisy
+        a.fmu.setFMUstate(state)
+        again = _steps(a, 0.1, 30)
+        b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))  # another instance, from bytes
+        other = _steps(b, 0.1, 30)
+        a.fmu.freeFMUstate(state)
+        assert first == again == other
+        assert len({row[0] for row in first}) > 10           # it moved
+    finally:
+        a.free()
+        b.free()
+
+
+#: Where ModelData (model.c) keeps y: after Physics (27 doubles) and L, impulse,
+#: impulse_time, rtol, atol[6] (10 doubles) and t (1 double); it starts with m, k.
+Y_OFFSET = (27 + 10 + 1) * 8
+
+
+def test_saved_states_outside_the_domain_are_refused_by_name(native_fmus, tmp_path):
+    # The saved state is the layer's copy of the model data: found by its first two
+    # doubles (m, k), changed in place, then offered back to fmi2SetFMUstate.
+    import ctypes
+    import struct
+
+    from fmpy.fmi2 import fmi2FMUstate
+    defaults = plant_defaults("nonlinear")
+    inst = Native(native_fmus[NONLINEAR], tmp_path, name="c")
+    try:
+        inst.start()
+        _steps(inst, 0.0, 5)
+        s = fmi2FMUstate()
+        assert inst.status("fmi2GetFMUstate", ctypes.byref(s)) == 0
+        size = ctypes.c_size_t()
+        assert inst.status("fmi2SerializedFMUstateSize", s, ctypes.byref(size)) == 0
+        raw = ctypes.string_at(s.value, size.value)
+        at = raw.rindex(struct.pack("<2d", defaults["m"], defaults["k"])) + Y_OFFSET
+        y = struct.unpack_from("<7d", raw, at)                 # y[0..5], then h
+        assert 0 < y[6] <= 0.005 and abs(y[0]) < 1e-3           # found: a small z, a step
+        rho0 = P0 / (defaults["R"] * defaults["T"])
+        before = inst.get(*OUT)
+        cases = {2: (-1.5 * rho0 * defaults["V_a0"], "physical domain"),
+                 3: (-1.01 * rho0 * defaults["V_b"], "physical domain"),
+                 0: (-1.01 * defaults["V_a0"] / defaults["A_e"], "physical domain"),
+                 1: (math.nan, "core.y[1] = nan is not finite"),
+                 4: (5.0, "core.y[4], the valve opening v_sup, must be in [0, 1], got 5.0"),
+                 6: (0.0, "core.y[6], the integrator's next step, must be in (0, 10000] s"),
+                 5: (-0.5, "core.y[5], the valve opening v_exh, must be in [0, 1]")}
+        for index, (value, words) in cases.items():
+            ctypes.memmove(s.value + at + 8 * index, struct.pack("<d", value), 8)
+            n = len(inst.log)
+            assert inst.status("fmi2SetFMUstate", s) == ERROR, index
+            text = " ".join(m for _, _, m in inst.log[n:])
+            assert "fmi2SetFMUstate" in text and words in text, (index, text)
+            ctypes.memmove(s.value + at + 8 * index, struct.pack("<d", y[index]), 8)
+        ctypes.memmove(s.value + at + 16, struct.pack("<d", 1e300), 8)   # M_a: no float P_a
+        n = len(inst.log)
+        assert inst.status("fmi2SetFMUstate", s) == ERROR
+        assert "beyond the largest float" in " ".join(m for _, _, m in inst.log[n:])
+        ctypes.memmove(s.value + at + 16, struct.pack("<d", y[2]), 8)
+        assert inst.get(*OUT) == before                          # nothing was taken
+        assert inst.status("fmi2SetFMUstate", s) == 0            # the good state is taken
+        assert inst.get(*OUT) == before
+        inst.status("fmi2FreeFMUstate", ctypes.byref(s))
+    finally:
+        inst.free()
+
+
+# -- the C host, valgrind, sanitizers ---------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def c_host(tmp_path_factory, native_fmus):
+    folder = tmp_path_factory.mktemp("c_host_nonlinear")
+    exe = folder / "host"
+    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
+                    "-D_POSIX_C_SOURCE=200809L", "-I", str(NATIVE_INCLUDE), "-o", str(exe),
+                    str(HOST), "-ldl", "-lm"], check=True)
+    dirs = {}
+    for name in (NONLINEAR, CONTROLLER):
+        dirs[name] = folder / name
+        with zipfile.ZipFile(native_fmus[name]) as z:
+            z.extractall(dirs[name])
+    return exe, dirs
+
+
+def test_c_host_runs_the_closed_loop_without_python_like_the_python_core(c_host):
+    exe, dirs = c_host
+    proc = subprocess.run(["env", "-i", str(exe), "run", str(dirs[NONLINEAR]),
+                           str(dirs[CONTROLLER])], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr              # 3 would mean libpython is mapped
+    data = np.genfromtxt(proc.stdout.splitlines(), delimiter=",", names=True)
+    assert data.shape == (1001,) and np.all(np.isfinite(data["z"]))
+    # The host's loop (controller first, no added delay) is not the master's, but the
+    # physics is the core's: replay the host's commands through the Python core.
+    sim, sensors = build_nonlinear_plant({"sensor_noise": True, "seed": 3})
+    z = [sim.x[0]]
+    for k in range(1000):
+        z.append(sim.advance((k + 1) * 0.005, float(data["u"][k]))[0])
+    assert np.abs(data["z"] - np.array(z)).max() <= TOLERANCE * np.abs(z).max()
+
+
+@pytest.mark.valgrind
+def test_closed_loop_and_abuse_under_valgrind_no_invalid_access_no_leak(c_host):
+    exe, dirs = c_host
+    if shutil.which("valgrind") is None:
+        pytest.fail("valgrind is needed (apt-get install -y valgrind)")
+    for args in (["abuse", str(dirs[NONLINEAR])],
+                 ["run", str(dirs[NONLINEAR]), str(dirs[CONTROLLER])]):
+        proc = subprocess.run(["valgrind", "-q", "--error-exitcode=9", "--leak-check=full",
+                               "--errors-for-leak-kinds=definite,indirect", str(exe), *args],
+                              capture_output=True, text=True, timeout=900,
+                              env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")})
+        assert proc.returncode == 0, (args[0], proc.stderr[-3000:])
+
+
+def test_a_sanitizer_build_runs_the_closed_loop_and_the_abuse_clean(native_fmus, tmp_path):
+    if shutil.which("cc") is None:
+        pytest.fail("no C compiler (apt-get install -y gcc)")
+    flags = ["-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
+    folder = tmp_path / "plant"
+    with zipfile.ZipFile(native_fmus[NONLINEAR]) as z:
+        z.extractall(folder)
+    compile_binary(folder / "sources", folder / "binaries" / "linux64" / f"{NONLINEAR}.so", flags)
+    with zipfile.ZipFile(native_fmus[CONTROLLER]) as z:
+        z.extractall(tmp_path / "controller")
+    exe = tmp_path / "host"
+    subprocess.run(["cc", "-std=c99", "-O1", *flags, "-D_POSIX_C_SOURCE=200809L", "-I",
+                    str(NATIVE_INCLUDE), "-o", str(exe), str(HOST), "-ldl", "-lm"], check=True)
+    env = {"PATH": os.environ.get("PATH", ""), "ASAN_OPTIONS": "detect_leaks=1",
+           "UBSAN_OPTIONS": "print_stacktrace=1"}
+    for args in (["abuse", str(folder)], ["run", str(folder), str(tmp_path / "controller")]):
+        proc = subprocess.run([str(exe), *args], capture_output=True, text=True, env=env,
+                              timeout=300)
+        assert proc.returncode == 0, (args[0], proc.stderr[-3000:])
+        assert "AddressSanitizer" not in proc.stderr and "runtime error" not in proc.stderr
+
+
+# -- the build --------------------------------------------------------------------------------
+
+def test_two_builds_are_the_same_bytes(native_fmus, tmp_path):
+    again = build_native_fmu(CATALOGUE[NONLINEAR], tmp_path, validate=False)
+    assert again.read_bytes() == Path(native_fmus[NONLINEAR]).read_bytes()
+
+
+def test_the_integrator_shares_the_python_cores_constants(native_fmus, tmp_path):
+    # config.h carries every NATIVE_CONSTANTS entry; tests/test_native_generated.py reads
+    # them back for every model. Here: the ones the integrator's C code would otherwise
+    # hard-code are there, with the Python values.
+    from plant_fmu.exponential import STEP_CONTROL
+    from plant_fmu.nonlinear import ATOL_SCALE
+    with zipfile.ZipFile(native_fmus[NONLINEAR]) as z:
+        config = z.read("sources/config.h").decode()
+    for name, value in {**STEP_CONTROL, **{f"ATOL_{i}": a for i, a in enumerate(ATOL_SCALE)}}.items():
+        line = next(x for x in config.splitlines() if x.startswith(f"#define FMU_CONST_{name} "))
+        assert math.isclose(float(line.split()[-1]), value, rel_tol=0, abs_tol=0), line
