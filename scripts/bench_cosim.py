@@ -9,15 +9,16 @@ Times, interleaved and repeated (median of N):
   builds and once with the native (C) builds;
 - the same loop on the in-process Python cores;
 - the same loop with the nonlinear physical plant
-  (PneumaticIsolationTableNonlinear, pythonfmu only) in place of the linear
-  one, through the FMUs and on the in-process cores;
+  (PneumaticIsolationTableNonlinear) in place of the linear one, through the
+  pythonfmu FMUs, through the native FMUs and on the in-process cores;
 - the plant FMU in open loop, and a bare FMU with the same interface that
   does nothing per step, driven by the same master code: for the pythonfmu
   build a bare pythonfmu FMU, for the native build a bare C FMU built with
   the same native FMI layer (scripts/bench_support/model.c); the nonlinear
-  plant FMU in the same open loop (one 5 ms supply pulse, the ball's impulse
-  at 1 s: mostly near the equilibrium, where its integrator is exact on the
-  linear part and cheapest; the closed loop shows its cost under control);
+  plant FMU in the same open loop, both builds (one 5 ms supply pulse, the
+  ball's impulse at 1 s: mostly near the equilibrium, where its integrator is
+  exact on the linear part and cheapest; the closed loop shows its cost under
+  control);
 - then the closed loop again on a busy machine: the benchmark starts
   ``--busy`` processes that each keep a core busy with a numpy loop, times
   the loop with the BLAS library pinned to one thread (as the FMUs and the
@@ -28,9 +29,12 @@ and prints the real-time factor through the FMUs, idle and busy side by side
 (target >= 100 idle), the native builds' real-time factor next to it (target
 >= 500), the real-time factor with the nonlinear plant (target >= 20), the
 ratio of the FMU loop to the in-process loop, each plant FMU's cost per tick
-relative to its bare FMU's (pythonfmu: target <= 2; native: <= 1.5), and the
+relative to its bare FMU's (pythonfmu: target <= 2; native: <= 1.5), the
 nonlinear plant FMU's cost per tick in microseconds and relative to the
-linear plant FMU's and to the bare FMU's.
+linear plant FMU's and to the bare FMU's, and the native nonlinear plant's
+beside the pythonfmu one: the closed loop's real-time factor (target >= 300),
+its ratio to the pythonfmu nonlinear loop's, and its cost per tick relative to
+the native linear plant's (target <= 3).
 """
 
 import argparse
@@ -133,6 +137,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         fmus = build_all(Path(tmp) / "fmus")
         native = build_native_all(Path(tmp) / "native", ["PneumaticIsolationTable",
+                                                         "PneumaticIsolationTableNonlinear",
                                                          "MultirateMPCController"])
         bare_path = build_bare(tmp)
         bare_native_path = build_native_fmu(BARE_NATIVE, Path(tmp) / "bare_native")
@@ -142,6 +147,7 @@ def main(argv=None):
         bare = ExtractedFmu(bare_path)
         native_plant = ExtractedFmu(native["PneumaticIsolationTable"])
         native_controller = ExtractedFmu(native["MultirateMPCController"])
+        native_nonlinear = ExtractedFmu(native["PneumaticIsolationTableNonlinear"])
         bare_native = ExtractedFmu(bare_native_path)
         case = next(c for c in SCENARIOS["impulse"].cases if c.key == "proposed")
         horizon = case.schedule.stop_time - case.schedule.start_time
@@ -159,6 +165,8 @@ def main(argv=None):
             "closed loop, nonlinear plant FMU": lambda: run_cosim(case.schedule, nonlinear,
                                                                   controller, case.plant,
                                                                   case.controller),
+            "closed loop, native nonlinear plant FMU": lambda: run_cosim(
+                case.schedule, native_nonlinear, native_controller, case.plant, case.controller),
             "closed loop, nonlinear in-process": lambda: run_inprocess(
                 case.schedule, case.plant, case.controller, plant_model="nonlinear"),
             "plant FMU, open loop": lambda: run_cosim(open_loop, plant, open_loop_u=pulses),
@@ -169,6 +177,8 @@ def main(argv=None):
                                                              open_loop_u=pulses),
             "bare C FMU, open loop": lambda: run_cosim(open_loop, bare_native,
                                                        open_loop_u=pulses),
+            "native nonlinear plant FMU, open loop": lambda: run_cosim(
+                open_loop, native_nonlinear, open_loop_u=pulses),
         }
         for job in jobs.values():          # warm up: imports, caches
             job()
@@ -190,7 +200,7 @@ def main(argv=None):
         t = {name: statistics.median(v) for name, v in samples.items()}
         tb = {name: statistics.median(v) for name, v in busy.items()}
         for f in (plant, nonlinear, controller, bare, native_plant, native_controller,
-                  bare_native):
+                  bare_native, native_nonlinear):
             f.cleanup()
     per_tick = {k: t[k] / ticks * 1e6 for k in t if "open loop" in k}
     print(f"median of {args.repeat} interleaved runs; BLAS threads: {pinned} (pinned), "
@@ -230,6 +240,15 @@ def main(argv=None):
     print(f"| nonlinear plant FMU per tick; / linear plant FMU; / bare pythonfmu FMU | "
           f"{nl_tick:.1f} us; {nl_tick / lin_tick:.2f}; "
           f"{nl_tick / per_tick['bare FMU, open loop']:.2f} | - |")
+    native_nl_loop = t["closed loop, native nonlinear plant FMU"]
+    print(f"| real-time factor of the same loop with the native nonlinear plant and controller, "
+          f"idle machine; / the pythonfmu nonlinear loop's | {horizon / native_nl_loop:.0f}; "
+          f"{t['closed loop, nonlinear plant FMU'] / native_nl_loop:.1f} | >= 300; - |")
+    nnl_tick = per_tick["native nonlinear plant FMU, open loop"]
+    nlin_tick = per_tick["native plant FMU, open loop"]
+    print(f"| native nonlinear plant FMU per tick; / native linear plant FMU; / bare C FMU | "
+          f"{nnl_tick:.2f} us; {nnl_tick / nlin_tick:.2f}; "
+          f"{nnl_tick / per_tick['bare C FMU, open loop']:.2f} | -; <= 3; - |")
 
 
 if __name__ == "__main__":

@@ -1,14 +1,20 @@
 """Run every scenario with the pythonfmu and the native FMUs and print the largest difference.
 
 Usage: python scripts/compare_builds.py [--python DIR] [--native DIR] [--runs N]
+                                        [--plant {linear,nonlinear,all}]
 
 Every case and run of every scenario of ``python -m cosim run`` (sensor noise on
 where the scenario has it, all 10 runs of the experiment unless ``--runs``), once
 through each build with our fmpy master; every recorded signal (the plant's
 states, measurements and actuation, the controller's decisions and diagnostics)
 is compared per channel: max |native - pythonfmu| / max |pythonfmu|. Prints the
-largest per scenario with its channel, and overall; exits 1 if any exceeds
-1e-9.
+largest per scenario with its channel, and overall, for each plant model (the
+linear plant, then the nonlinear one, each with the controller of its build);
+exits 1 if any exceeds its plant's limit: 1e-9 for the linear plant (exact
+integration: round-off), 20 times the integrator's relative tolerance for the
+nonlinear one (its documented accuracy: where a valve opening decays onto the
+edge of its clip, round-off can choose another, equally valid step sequence;
+docs/nonlinear_model.md).
 """
 
 import argparse
@@ -18,10 +24,12 @@ import numpy as np
 
 from cosim.host.fmus import FmuPair, run_cosim
 from cosim.paper.scenarios import SCENARIOS
-from fmu_build.catalogue import build_folder, controller_fmu, plant_fmu
+from fmu_build.catalogue import PLANT_MODELS, build_folder, controller_fmu, plant_fmu
+from plant_fmu.parameters import plant_defaults
 
-PLANT, CONTROLLER = plant_fmu("linear").model, controller_fmu().model
-TOLERANCE = 1e-9
+CONTROLLER = controller_fmu().model
+#: The largest relative difference per channel, by plant model.
+TOLERANCE = {"linear": 1e-9, "nonlinear": 20 * plant_defaults("nonlinear")["tolerance"]}
 
 
 def channel_differences(a, b):
@@ -51,13 +59,27 @@ def main(argv=None):
                         help="folder of the native FMUs (default: %(default)s)")
     parser.add_argument("--runs", type=int, default=None,
                         help="runs per case of repeated scenarios (default: all)")
+    parser.add_argument("--plant", choices=(*PLANT_MODELS, "all"), default="all",
+                        help="the plant model(s) to compare (default: %(default)s)")
     args = parser.parse_args(argv)
-    pairs = {build: FmuPair(f"{folder}/{PLANT}.fmu", f"{folder}/{CONTROLLER}.fmu")
-             for build, folder in (("python", args.python), ("native", args.native))}
+    failed = False
+    for model in PLANT_MODELS if args.plant == "all" else (args.plant,):
+        worst = compare(model, args.python, args.native, args.runs)
+        print(f"{model} plant: largest relative difference native vs pythonfmu, every scenario: "
+              f"{worst[0]:.3g} ({worst[1]}: {worst[2]}); limit {TOLERANCE[model]:g}")
+        failed |= not worst[0] <= TOLERANCE[model]
+    return 1 if failed else 0
+
+
+def compare(model, python_folder, native_folder, runs_per_case):
+    """``(largest difference, scenario, where)`` over every scenario of one plant model."""
+    plant_name = plant_fmu(model).model
+    pairs = {build: FmuPair(f"{folder}/{plant_name}.fmu", f"{folder}/{CONTROLLER}.fmu")
+             for build, folder in (("python", python_folder), ("native", native_folder))}
     overall = (0.0, "", "")
     try:
         for scenario in SCENARIOS.values():
-            runs = scenario.runs if args.runs is None else min(args.runs, scenario.runs)
+            runs = scenario.runs if runs_per_case is None else min(runs_per_case, scenario.runs)
             worst = (0.0, "")
             for case in scenario.cases:
                 for k in range(1, runs + 1):
@@ -70,15 +92,13 @@ def main(argv=None):
                     name = max(diffs, key=diffs.get)
                     where = f"{case.key} run {k}, {name}"
                     worst = max(worst, (diffs[name], where))
-            print(f"{scenario.name:<12} {len(scenario.cases) * runs:>3} runs: largest relative "
-                  f"difference {worst[0]:.3g} ({worst[1]})")
+            print(f"{model:<9} {scenario.name:<12} {len(scenario.cases) * runs:>3} runs: largest "
+                  f"relative difference {worst[0]:.3g} ({worst[1]})")
             overall = max(overall, (worst[0], scenario.name, worst[1]))
     finally:
         for pair in pairs.values():
             pair.close()
-    print(f"largest relative difference native vs pythonfmu, every scenario: {overall[0]:.3g} "
-          f"({overall[1]}: {overall[2]}); limit {TOLERANCE:g}")
-    return 0 if overall[0] <= TOLERANCE else 1
+    return overall
 
 
 if __name__ == "__main__":
