@@ -87,6 +87,56 @@ def test_every_scenario_equals_the_python_core(extracted, scenario, key):
     assert np.abs(core["z"]).max() > 1e-6                   # the table did move
 
 
+# -- the phi functions' exponential (table_model/native/dense.c) -----------------------------
+
+@pytest.fixture(scope="module")
+def dense(tmp_path_factory):
+    import ctypes
+    shared = Path(__file__).resolve().parents[1] / "table_model" / "native"
+    lib = tmp_path_factory.mktemp("dense_block") / "dense.so"
+    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
+                    "-I", str(shared), "-o", str(lib), str(shared / "dense.c"), "-lm"],
+                   check=True)
+    return ctypes.CDLL(str(lib))
+
+
+def test_the_block_exponential_is_the_full_ones_bits_and_scipys_to_round_off(dense):
+    # The integrator's augmented matrices [[hJ, v, 0], [0, 0, I], [0, 0, 0]] of the plant's
+    # Jacobians at two states of a pulse response, and random ones (norms up to about 10).
+    import ctypes
+
+    from scipy.linalg import expm
+
+    from plant_fmu.exponential import phi_times
+    from plant_fmu.nonlinear import DEFAULT_NONLINEAR_PARAMETERS, _Physics
+    physics, rng = _Physics(DEFAULT_NONLINEAR_PARAMETERS), np.random.default_rng(3)
+    mats = []
+    for y in ([1e-5, 1e-4, 1e-7, 0.0, 0.3, 0.0], [-2e-4, 3e-3, -5e-7, 2e-7, 0.0, 0.9]):
+        F, J = physics.evaluate(np.array(y), [0.3, 0.0], 0.0, jacobian=True)
+        for h, k in ((0.005, 1), (0.005, 3), (2e-4, 3)):
+            mats.append((h * J, h * F, k))
+    for _ in range(40):
+        n = int(rng.integers(1, 8))
+        mats.append((rng.normal(size=(n, n)) * 10.0 ** rng.integers(-4, 1),
+                     rng.normal(size=n), int(rng.integers(1, 4))))
+    for A, v, k in mats:
+        n = A.shape[0]
+        M = np.zeros((20, 20))
+        M[:n, :n], M[:n, n] = A, v
+        for i in range(k - 1):
+            M[n + i, n + i + 1] = 1.0
+        full, block = np.zeros((20, 20)), np.zeros((20, 20))
+        ptr = lambda x: x.ctypes.data_as(ctypes.c_void_p)
+        assert dense.la_expm(n + k, ptr(M), ptr(full)) == 0
+        assert dense.la_expm_block(n + k, n, ptr(M), ptr(block)) == 0
+        assert np.array_equal(full, block)                      # the same bits
+        ref = expm(M[:n + k, :n + k])
+        scale = np.abs(ref).max()
+        assert np.abs(block[:n + k, :n + k] - ref).max() <= 1e-13 * scale
+        assert np.allclose(block[:n, n + k - 1], phi_times(A, v, k), rtol=0,
+                           atol=1e-13 * scale)
+
+
 # -- refusals in the Python build's words -----------------------------------------------------
 
 def _python_refusal(params):

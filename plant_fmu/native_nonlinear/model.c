@@ -561,8 +561,8 @@ static int initial_state(ModelData *m, const double *v, char *why, size_t why_si
                      given_unit[i], list);
             return 1;
         }
-    m->y[0] = x0[0] - 0.0;
-    m->y[1] = x0[1] - 0.0;
+    m->y[0] = x0[0];                /* the equilibrium is at z = 0, dz = 0 */
+    m->y[1] = x0[1];
     m->y[2] = rho0 * V_a * pow((p->P0 + x0[2]) / p->P0, 1.0 / p->n_poly) - p->M_a0;
     m->y[3] = rho0 * p->V_b * pow((p->P0 + x0[3]) / p->P0, 1.0 / p->n_poly) - p->M_b0;
     m->y[4] = m->y[5] = 0.0;

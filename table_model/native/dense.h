@@ -2,9 +2,11 @@
  * dense.h: the dense matrix numerics shared by the native models: small matrices
  * of fixed maximum size, products, LU, the diagonal scaling of LAPACK dgebal, the
  * matrix exponential and the exact zero-order-hold discretization computed with
- * them. The plant (plant_fmu/native/model.c) and the controller's design
+ * them. The plant (plant_fmu/native/model.c), the nonlinear plant's integrator
+ * (plant_fmu/native_nonlinear/model.c) and the controller's design
  * (controller_fmu/native/design.c) use this one implementation, the twin of
- * table_model/discretization.py. C99, libm only, no allocation, no global state.
+ * table_model/discretization.py and scipy.linalg.expm. C99, libm only, no
+ * allocation, no global state.
  *
  * Matrices are row-major in a fixed LA_MAX x LA_MAX array; every function takes
  * the dimensions it works on. The controller's design needs at most 4 physical
