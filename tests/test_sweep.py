@@ -569,7 +569,7 @@ def test_short_form_checks_its_parameters_against_the_plant_given():
         _sweep_study(_parser().parse_args(argv))
 
 
-def test_a_native_study_runs_the_nonlinear_plant_from_the_pythonfmu_build():
+def test_a_native_study_runs_every_plant_model_from_the_native_build():
     from argparse import Namespace
 
     from cosim.cli import _sweep_fmus
@@ -579,5 +579,5 @@ def test_a_native_study_runs_the_nonlinear_plant_from_the_pythonfmu_build():
     args = Namespace(plant_fmu=None, controller_fmu=None)
     plants, controller = _sweep_fmus(study, args)
     assert plants == {"linear": build_folder("native") / f"{PLANT}.fmu",
-                      "nonlinear": build_folder("python") / f"{NONLINEAR}.fmu"}
+                      "nonlinear": build_folder("native") / f"{NONLINEAR}.fmu"}
     assert controller == build_folder("native") / f"{CONTROLLER}.fmu"
