@@ -396,15 +396,3 @@ def test_two_builds_are_the_same_bytes(native_fmus, tmp_path):
     again = build_native_fmu(CATALOGUE[NONLINEAR], tmp_path, validate=False)
     assert again.read_bytes() == Path(native_fmus[NONLINEAR]).read_bytes()
 
-
-def test_the_integrator_shares_the_python_cores_constants(native_fmus, tmp_path):
-    # config.h carries every NATIVE_CONSTANTS entry; tests/test_native_generated.py reads
-    # them back for every model. Here: the ones the integrator's C code would otherwise
-    # hard-code are there, with the Python values.
-    from plant_fmu.exponential import STEP_CONTROL
-    from plant_fmu.nonlinear import ATOL_SCALE
-    with zipfile.ZipFile(native_fmus[NONLINEAR]) as z:
-        config = z.read("sources/config.h").decode()
-    for name, value in {**STEP_CONTROL, **{f"ATOL_{i}": a for i, a in enumerate(ATOL_SCALE)}}.items():
-        line = next(x for x in config.splitlines() if x.startswith(f"#define FMU_CONST_{name} "))
-        assert math.isclose(float(line.split()[-1]), value, rel_tol=0, abs_tol=0), line
