@@ -12,9 +12,8 @@ from helpers import CLOSED_LOOP, CONTROLLER, NONLINEAR, PLANT, RATE, run_python
 FUZZ = Path(__file__).with_name("fuzz_fmi.py")
 MODELS = [PLANT, NONLINEAR, CONTROLLER,
           RATE]
-#: The FMUs with a native (C) build: the nonlinear plant is pythonfmu only, the closed
-#: loop native only.
-NATIVE_MODELS = [PLANT, CONTROLLER, RATE, CLOSED_LOOP]
+#: The FMUs with a native (C) build: every one, and the closed loop (native only).
+NATIVE_MODELS = MODELS + [CLOSED_LOOP]
 
 
 @pytest.mark.slow

@@ -427,7 +427,7 @@ def test_adding_a_plant_axis_keeps_the_ids_of_the_linear_runs():
     nl = [s for s in new if s.plant_model == "nonlinear"]
     assert {s.run_id for s in lin} == {s.run_id for s in old} and len(lin) == len(old)
     assert len(nl) == 5 * 2 * 20 and not {s.run_id for s in nl} & {s.run_id for s in old}
-    # the nonlinear runs: the pythonfmu nonlinear plant with the native controller
+    # the nonlinear runs: their own plant blob (here of another build), the same controller
     assert {(s.build, s.plant_guid, s.controller_guid) for s in nl} == {
         ("python", nonlinear.guid, controller.guid)}
     assert {(s.build, s.plant_guid) for s in lin} == {("native", linear.guid)}
@@ -569,7 +569,7 @@ def test_short_form_checks_its_parameters_against_the_plant_given():
         _sweep_study(_parser().parse_args(argv))
 
 
-def test_a_native_study_runs_the_nonlinear_plant_from_the_pythonfmu_build():
+def test_a_native_study_runs_every_plant_model_from_the_native_build():
     from argparse import Namespace
 
     from cosim.cli import _sweep_fmus
@@ -579,5 +579,5 @@ def test_a_native_study_runs_the_nonlinear_plant_from_the_pythonfmu_build():
     args = Namespace(plant_fmu=None, controller_fmu=None)
     plants, controller = _sweep_fmus(study, args)
     assert plants == {"linear": build_folder("native") / f"{PLANT}.fmu",
-                      "nonlinear": build_folder("python") / f"{NONLINEAR}.fmu"}
+                      "nonlinear": build_folder("native") / f"{NONLINEAR}.fmu"}
     assert controller == build_folder("native") / f"{CONTROLLER}.fmu"

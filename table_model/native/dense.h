@@ -2,9 +2,11 @@
  * dense.h: the dense matrix numerics shared by the native models: small matrices
  * of fixed maximum size, products, LU, the diagonal scaling of LAPACK dgebal, the
  * matrix exponential and the exact zero-order-hold discretization computed with
- * them. The plant (plant_fmu/native/model.c) and the controller's design
+ * them. The plant (plant_fmu/native/model.c), the nonlinear plant's integrator
+ * (plant_fmu/native_nonlinear/model.c) and the controller's design
  * (controller_fmu/native/design.c) use this one implementation, the twin of
- * table_model/discretization.py. C99, libm only, no allocation, no global state.
+ * table_model/discretization.py and scipy.linalg.expm. C99, libm only, no
+ * allocation, no global state.
  *
  * Matrices are row-major in a fixed LA_MAX x LA_MAX array; every function takes
  * the dimensions it works on. The controller's design needs at most 4 physical
@@ -42,6 +44,10 @@ LA_API void la_balance(int n, const la_mat *A, double *scale);
  * the order and scaling rules of scipy.linalg.expm). Returns 0, or 1 (E undefined)
  * if A is not finite or would need more than 1000 squarings. */
 LA_API int la_expm(int n, const la_mat *A, la_mat *E);
+/* la_expm of a matrix zero below its leading nb x nb block (A[i][j] = 0 for i >= nb > j),
+ * e.g. the augmented matrices of the phi functions: the same bits, the zero block's
+ * products left out (about half the work for nb = 6 of 9). Any other A: la_expm. */
+LA_API int la_expm_block(int n, int nb, const la_mat *A, la_mat *E);
 /* expm(M) = D expm(D^-1 M D) D^-1 with D = diag(la_balance(M)): powers of two, so
  * the change of basis is exact, and the balanced exponential is accurate entry by
  * entry although M's entries span many orders of magnitude. Returns as la_expm. */
