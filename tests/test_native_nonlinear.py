@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_native_fmi import DISCARD, ERROR, NATIVE_INCLUDE, Native
+from helpers import NATIVE_INCLUDE
+from test_native_fmi import DISCARD, ERROR, Native
 
 from cosim.host.fmi import ExtractedFmu
 from cosim.host.fmus import run_cosim
