@@ -39,6 +39,8 @@ _NUMERICS = (("numpy", "1.26"), ("scipy", "1.11"))
 #: The shared numerics (balancing, matrix exponential, ZOH) of the native plants and
 #: controller: the C twin of table_model/discretization.py (and of scipy.linalg.expm).
 _DENSE = ("table_model/native/dense.h", "table_model/native/dense.c")
+#: What both plants' C models share: the sensor-noise generator and the transport delay.
+_PLANT_SHARED = ("plant_fmu/native/sensor_noise.c", "plant_fmu/native/delay_line.c")
 #: The controller's numerics beside its model.c (which includes them).
 _CONTROLLER_NUMERICS = ("linalg.h", "linalg.c", "design.h", "design.c", "laws.h", "laws.c",
                         "estimator.h", "estimator.c", "settling.h", "settling.c")
@@ -127,11 +129,12 @@ CATALOGUE = {fmu.model: fmu for fmu in (
     Fmu("PneumaticIsolationTable", "plant", "plant_fmu.slave",
         ("fmu_support", "table_model", "plant_fmu"), "plant_fmu/README.md",
         plant_model="linear",
-        native=NativeSources("plant_fmu/native", shared_sources=_DENSE)),
+        native=NativeSources("plant_fmu/native", shared_sources=_DENSE + _PLANT_SHARED)),
     Fmu("PneumaticIsolationTableNonlinear", "plant", "plant_fmu.nonlinear_slave",
         ("fmu_support", "table_model", "plant_fmu"), "plant_fmu/README_nonlinear.md",
         plant_model="nonlinear",
-        native=NativeSources("plant_fmu/native_nonlinear", shared_sources=_DENSE)),
+        native=NativeSources("plant_fmu/native_nonlinear",
+                             shared_sources=_DENSE + _PLANT_SHARED)),
     Fmu("MultirateMPCController", "controller", "controller_fmu.slave",
         ("fmu_support", "table_model", "controller_fmu"), "controller_fmu/README.md",
         requires=_NUMERICS + (("control", "0.10.1"),),
@@ -151,7 +154,8 @@ CATALOGUE = {fmu.model: fmu for fmu in (
         native=NativeSources(
             "closed_loop_fmu/native",
             ("model.c", "parts.h", "part.c", "plant_part.c", "controller_part.c"),
-            _DENSE + tuple(f"controller_fmu/native/{f}" for f in _CONTROLLER_NUMERICS),
+            _DENSE + _PLANT_SHARED
+            + tuple(f"controller_fmu/native/{f}" for f in _CONTROLLER_NUMERICS),
             units=("plant_part.c", "controller_part.c"),
             renamed_sources=(("plant_fmu/native/model.c", "plant_model.c"),
                              ("controller_fmu/native/model.c", "controller_model.c")),

@@ -16,8 +16,9 @@
  * polytrope is evaluated with log1p/expm1), with the integrator's proposed next step h:
  * a saved state repeats the run bit for bit.
  *
- * The delay line and the noise generator are the linear plant's (plant_fmu/native/
- * model.c; specified by plant_fmu/simulator.py DelayLine and plant_fmu/noise.py).
+ * The delay line and the noise generator are the linear plant's, shared:
+ * plant_fmu/native/delay_line.c and sensor_noise.c (specified by plant_fmu/simulator.py
+ * DelayLine and plant_fmu/noise.py), compiled into this file like dense.c.
  */
 #if defined(__GNUC__)
 #define LA_API static __attribute__((unused))
@@ -33,6 +34,7 @@
 #include "fmu_model.h"
 
 #include "dense.c"
+#include "sensor_noise.c"   /* the noise generator (plant_fmu/noise.py) */
 
 #define NY 6                        /* z, dz, M_a, M_b, v_sup, v_exh (deviations) */
 #define TIME_TOLERANCE FMU_CONST_TIME_TOLERANCE /* s: event times this close are one */
@@ -42,6 +44,8 @@
 #define T_ANR FMU_CONST_T_ANR           /* K: ISO 6358 reference temperature */
 #define DELAY_CAPACITY 8192         /* changes of u held within one delay */
 #define WHAT_SIZE 512               /* a reason inside a refusal */
+
+#include "delay_line.c"     /* the input's delay L (plant_fmu/simulator.py) */
 
 /* One ISO 6358 orifice (plant_fmu/nonlinear.py _Orifice). */
 typedef struct {
@@ -68,19 +72,14 @@ struct ModelData {
     double y[NY];                   /* deviation from the equilibrium */
     double h;                       /* s: the integrator's proposed next step */
     int impulse_applied;
-    int head, count;                /* delay line: ring buffer of (time, value) changes */
-    double times[DELAY_CAPACITY];   /* s; the first entry is -inf (the command before t0) */
-    double values[DELAY_CAPACITY];  /* kg/s */
+    DelayLine dl;                   /* the input's changes over the last delay L */
     uint64_t s[4];                  /* noise generator (xoshiro256**) */
 };
 
 size_t model_data_size(void) { return sizeof(ModelData); }
 
 void model_set_start_values(ModelData *m) {
-    m->count = 1;
-    m->head = 0;
-    m->times[0] = -INFINITY;
-    m->values[0] = 0.0;
+    dl_reset(&m->dl);
     m->h = MAX_STEP;
     m->s[0] = 1;                    /* replaced at setup; never all zero */
 }
@@ -95,97 +94,6 @@ static void repr_list(const double *x, int n, char *buf, size_t size) {
         used += (size_t)snprintf(buf + used, size - used, "%s%s", i ? ", " : "[", one);
     }
     if (used + 1 < size) snprintf(buf + used, size - used, "]");
-}
-
-/* ---- Noise: plant_fmu/noise.py is the specification -------------------------- */
-
-static uint64_t rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
-
-static void seed_noise(uint64_t s[4], uint64_t seed) {
-    uint64_t x = seed;
-    for (int i = 0; i < 4; i++) {
-        uint64_t z;
-        x += 0x9E3779B97F4A7C15ull;
-        z = x;
-        z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-        z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-        s[i] = z ^ (z >> 31);
-    }
-}
-
-static uint64_t next_uint64(uint64_t s[4]) {
-    const uint64_t result = rotl(s[1] * 5, 7) * 9;
-    const uint64_t t = s[1] << 17;
-    s[2] ^= s[0];
-    s[3] ^= s[1];
-    s[1] ^= s[2];
-    s[0] ^= s[3];
-    s[2] ^= t;
-    s[3] = rotl(s[3], 45);
-    return result;
-}
-
-static double uniform(uint64_t s[4]) {
-    return (double)(next_uint64(s) >> 11) * 0x1.0p-53;
-}
-
-static void normal_pair(uint64_t s[4], double *n1, double *n2) {
-    for (;;) {
-        double a = 2.0 * uniform(s) - 1.0;
-        double b = 2.0 * uniform(s) - 1.0;
-        double q = a * a + b * b;
-        if (q > 0.0 && q < 1.0) {
-            double f = sqrt(-2.0 * log(q) / q);
-            *n1 = a * f;
-            *n2 = b * f;
-            return;
-        }
-    }
-}
-
-/* ---- Delay line (plant_fmu/simulator.py DelayLine) ----------------------------- */
-
-static int at(const ModelData *m, int i) { return (m->head + i) % DELAY_CAPACITY; }
-
-/* u(t - L), right-continuous. */
-static double delayed_value(const ModelData *m, double t) {
-    double s = t - m->L + TIME_TOLERANCE;
-    for (int i = m->count - 1; i >= 0; i--)
-        if (m->times[at(m, i)] <= s) return m->values[at(m, i)];
-    return m->values[at(m, 0)];
-}
-
-/* Hold value from t on; 0, or 1 if the line is full. */
-static int hold(ModelData *m, double t, double value) {
-    int last = at(m, m->count - 1);
-    if (fabs(t - m->times[last]) <= TIME_TOLERANCE) {
-        m->values[last] = value;       /* re-set at the same instant: the last write wins */
-        if (m->count > 1 && m->values[at(m, m->count - 2)] == value) m->count--;
-    } else if (value != m->values[last]) {
-        if (m->count == DELAY_CAPACITY) return 1;
-        m->times[at(m, m->count)] = t;
-        m->values[at(m, m->count)] = value;
-        m->count++;
-    }
-    return 0;
-}
-
-static void forget_before(ModelData *m, double t) {
-    double horizon = t - m->L - TIME_TOLERANCE;
-    while (m->count > 1 && m->times[at(m, 1)] <= horizon) {
-        m->head = (m->head + 1) % DELAY_CAPACITY;
-        m->count--;
-    }
-}
-
-/* The next event time in (lo, hi) of the delayed command after index *k, or hi. */
-static double next_change(const ModelData *m, int *k, double lo, double hi) {
-    while (*k < m->count) {
-        double te = m->times[at(m, *k)] + m->L;
-        (*k)++;
-        if (lo < te && te < hi) return te;
-    }
-    return hi;
 }
 
 /* ---- Physics (plant_fmu/nonlinear.py) --------------------------------------------- */
@@ -604,7 +512,7 @@ void model_calculate_outputs(FmuInstance *fmu, ModelData *m, double *v) {
     } else {
         for (int i = 0; i < 4; i++) v[vr_meas[i]] = x[i];
     }
-    v[VR_u_act] = delayed_value(m, m->t);
+    v[VR_u_act] = dl_value(&m->dl, m->L, m->t);
 }
 
 /* Whether the spring volume or an air mass is below 0.1 % of its equilibrium value. */
@@ -657,8 +565,9 @@ static int integrate_piece(ModelData *m, double *y, double *h, double t_a, doubl
 FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, double t, double h,
                             char *why, size_t why_size) {
     double u = v[VR_u], f = v[VR_f_d], t_end = t + h, t_start = m->t, y[NY], h_int = m->h;
-    double saved_time[2], saved_value[2], lo, hi, te, seg_start, impulse_event = 0.0;
-    int saved_count, saved_head, applied, impulse_here, impulse_pending, k = 0, failed = 0;
+    DelayLineMark mark;
+    double lo, hi, te, seg_start, impulse_event = 0.0;
+    int applied, impulse_here, impulse_pending, k = 0, failed = 0;
     (void)fmu;
     if (!(isfinite(t_end) && t_end > m->t)) {
         char a[32], b[32];
@@ -673,15 +582,8 @@ FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, dou
         snprintf(why, why_size, "a step of %s s is longer than %g s", a, MAX_STEP);
         return FMU_STEP_DISCARD;
     }
-    /* The hold changes at most the last two entries: kept to undo a refused step. */
-    saved_count = m->count;
-    saved_head = m->head;
-    for (int i = 0; i < 2; i++) {
-        int j = m->count - 1 - i >= 0 ? at(m, m->count - 1 - i) : at(m, 0);
-        saved_time[i] = m->times[j];
-        saved_value[i] = m->values[j];
-    }
-    if (hold(m, t_start, u)) {
+    dl_mark(&m->dl, &mark);         /* to undo the hold of a refused step */
+    if (dl_hold(&m->dl, t_start, u)) {
         snprintf(why, why_size, "u changed more than %d times within one delay L = %g s (the "
                  "delay line is full); take longer steps or a shorter L", DELAY_CAPACITY, m->L);
         return FMU_STEP_DISCARD;
@@ -695,7 +597,7 @@ FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, dou
     seg_start = t_start;
     lo = t_start + TIME_TOLERANCE;
     hi = t_end - TIME_TOLERANCE;
-    te = next_change(m, &k, lo, hi);
+    te = dl_next_change(&m->dl, m->L, &k, lo, hi);
     for (;;) {
         double seg_end;
         /* The next point: the earlier of the next delayed change and the impulse. */
@@ -704,12 +606,12 @@ FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, dou
             impulse_pending = 0;
         } else if (te < hi) {
             seg_end = te;
-            te = next_change(m, &k, lo, hi);
+            te = dl_next_change(&m->dl, m->L, &k, lo, hi);
         } else {
             seg_end = t_end;
         }
         if (seg_end - seg_start > 0.0
-            && integrate_piece(m, y, &h_int, seg_start, seg_end, delayed_value(m, seg_start),
+            && integrate_piece(m, y, &h_int, seg_start, seg_end, dl_value(&m->dl, m->L, seg_start),
                                f, why, why_size)) {
             failed = 1;
             break;
@@ -723,20 +625,14 @@ FmuStepResult model_do_step(FmuInstance *fmu, ModelData *m, const double *v, dou
     }
     if (failed) {
         /* Undo the hold; the state and the next step size are kept. */
-        m->count = saved_count;
-        m->head = saved_head;
-        for (int i = 0; i < 2 && saved_count - 1 - i >= 0; i++) {
-            int j = at(m, saved_count - 1 - i);
-            m->times[j] = saved_time[i];
-            m->values[j] = saved_value[i];
-        }
+        dl_undo(&m->dl, &mark);
         return FMU_STEP_DISCARD;
     }
     memcpy(m->y, y, sizeof y);
     m->h = h_int;
     m->impulse_applied = applied;
     m->t = t_end;
-    forget_before(m, m->t);
+    dl_forget_before(&m->dl, m->L, m->t);
     return FMU_STEP_OK;
 }
 
@@ -750,29 +646,13 @@ void model_parameter_changed(ModelData *m, const double *v, unsigned int vr) {
 int model_check_data(ModelData *m, const double *v, int core_ready, char *why, size_t why_size) {
     char a[32], list[WHAT_SIZE];
     double dP_a, dP_b, V_a;
-    if (m->count < 1 || m->count > DELAY_CAPACITY || m->head < 0 || m->head >= DELAY_CAPACITY) {
-        snprintf(why, why_size, "core.delay_line: %d entries from %d is not within its capacity "
-                 "%d", m->count, m->head, DELAY_CAPACITY);
-        return 1;
-    }
-    for (int i = 0; i < m->count; i++) {
-        double ti = m->times[at(m, i)], ui = m->values[at(m, i)];
-        if (ti != ti || ti == INFINITY || (i > 0 && ti < m->times[at(m, i - 1)])) {
-            snprintf(why, why_size, "core.delay_times is not a non-decreasing list of times");
-            return 1;
-        }
-        if (!(fabs(ui) <= 1.0)) {
-            snprintf(why, why_size, "core.delay_values: %g kg/s is beyond the bound of u, 1 kg/s",
-                     ui);
-            return 1;
-        }
-    }
+    if (dl_check(&m->dl, why, why_size)) return 1;
     if (!isfinite(m->t)) {
         snprintf(why, why_size, "core.t = %g s is not finite", m->t);
         return 1;
     }
-    if (m->times[at(m, m->count - 1)] > m->t + fmu_time_tolerance(m->t)) {
-        fmu_repr(m->times[at(m, m->count - 1)], a, sizeof a);
+    if (m->dl.times[dl_at(&m->dl, m->dl.count - 1)] > m->t + fmu_time_tolerance(m->t)) {
+        fmu_repr(m->dl.times[dl_at(&m->dl, m->dl.count - 1)], a, sizeof a);
         snprintf(why, why_size, "core.delay_times holds %s s, after the state's time", a);
         return 1;
     }
