@@ -138,6 +138,44 @@ def test_the_block_exponential_is_the_full_ones_bits_and_scipys_to_round_off(den
                            atol=1e-13 * scale)
 
 
+def test_la_phi_times_is_the_augmented_exponentials_column_to_round_off(dense):
+    # The plant's Jacobians over a closed-loop run (entries over 12 orders of magnitude,
+    # ||hJ||_1 up to 3600: the balanced Taylor series), random badly scaled matrices, and
+    # norms beyond LA_PHI_TAYLOR_NORM after balancing (the exponential's path).
+    import ctypes
+
+    from plant_fmu.exponential import phi_times
+    from plant_fmu.nonlinear import DEFAULT_NONLINEAR_PARAMETERS, _Physics
+    physics, rng = _Physics(DEFAULT_NONLINEAR_PARAMETERS), np.random.default_rng(5)
+    cases = []
+    for y in ([1e-5, 1e-4, 1e-7, 0.0, 0.3, 0.0], [-2e-4, 3e-3, -5e-7, 2e-7, 0.0, 0.9],
+              [3e-5, -1e-3, 2e-7, -1e-7, 1.0, 0.2]):
+        for v_cmd in ([0.3, 0.0], [0.0, 0.8], [1.0, 1.0]):
+            F, J = physics.evaluate(np.array(y), v_cmd, 0.0, jacobian=True)
+            for h, k in ((0.005, 1), (0.005, 3), (2e-4, 1), (0.02, 3)):
+                cases.append((h * J, h * F, k))
+    for _ in range(60):
+        n = int(rng.integers(1, 8))
+        scale = 10.0 ** rng.integers(-6, 7, size=n)
+        A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 1.3) * scale[:, None] / scale
+        cases.append((A, rng.normal(size=n) * scale, int(rng.integers(1, 4))))
+    ptr = lambda x: x.ctypes.data_as(ctypes.c_void_p)
+    norms = []
+    for A, v, k in cases:
+        n = A.shape[0]
+        M = np.zeros((20, 20))
+        M[:n, :n] = A
+        out = np.zeros(20)
+        assert dense.la_phi_times(n, ptr(M), ptr(np.ascontiguousarray(v)), k, ptr(out)) == 0
+        ref = phi_times(A, v, k)
+        assert np.abs(out[:n] - ref).max() <= 1e-12 * np.abs(ref).max(), (A, v, k)
+        norms.append(np.abs(A).sum(axis=0).max())
+    assert max(norms) > 1e3                      # the badly scaled ones are among them
+    bad = np.zeros((20, 20))
+    bad[0, 0] = np.nan
+    assert dense.la_phi_times(2, ptr(bad), ptr(np.ones(20)), 1, ptr(np.zeros(20))) == 1
+
+
 # -- refusals in the Python build's words -----------------------------------------------------
 
 def _python_refusal(params):

@@ -22,8 +22,8 @@ from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import WIN64_COMPILER, build_native_fmu, win64_compiler
-from helpers import (C_HOST, CLOSED_LOOP, CONTROLLER, NATIVE_INCLUDE, PLANT, RATE, compile_c_host,
-                     relative_differences, unzip_fmus)
+from helpers import (C_HOST, CLOSED_LOOP, CONTROLLER, NATIVE_INCLUDE, NONLINEAR, PLANT, RATE,
+                     compile_c_host, relative_differences, unzip_fmus)
 
 #: Where Debian's wine64 package puts wine (not on PATH); else wine64 or wine on PATH.
 WINE_CANDIDATES = ("/usr/lib/wine/wine64", "wine64", "wine")
@@ -237,6 +237,23 @@ def test_the_closed_loop_fmu_s_win64_dll_under_wine_runs_like_its_linux64_binary
     assert np.array_equal(got["u"][:-1], two["u"][:-1]) and np.abs(got["u"]).max() > 0
 
 
+def test_the_nonlinear_plant_s_win64_dll_under_wine_runs_like_its_linux64_binary(wine, hosts):
+    """To its integrator's accuracy: mingw-w64's libm differs by an ulp or two (below), which
+    can choose another valid step sequence where a valve opening decays onto its clip."""
+    dirs = (hosts["dirs"][NONLINEAR], hosts["dirs"][CONTROLLER])
+    win, lin = run_windows(wine, hosts, "run", *dirs), run_linux(hosts, "run", *dirs)
+    assert win.returncode == 0, win.stderr
+    assert lin.returncode == 0, lin.stderr
+    got, ref = table(win.stdout), table(lin.stdout)
+    assert got.dtype.names == ref.dtype.names and len(got) == len(ref) == 1001
+    diffs = relative_differences({n: got[n] for n in got.dtype.names[2:]},
+                                 {n: ref[n] for n in ref.dtype.names[2:]})
+    print(f"nonlinear plant: win64 under wine vs linux64, largest relative difference "
+          f"{max(diffs.values()):.3g}")
+    assert max(diffs.values()) <= 20 * 1e-6, diffs        # 20 x the default tolerance
+    assert np.abs(got["u"]).max() > 0 and np.abs(got["z"]).max() > 0
+
+
 def test_the_win64_closed_loop_under_wine_20_runs_never_crash(wine, hosts):
     dirs = (hosts["dirs"][PLANT], hosts["dirs"][CONTROLLER])
     outputs, started = set(), time.perf_counter()
@@ -351,6 +368,9 @@ def test_the_libm_functions_agree_to_one_ulp_between_glibc_and_mingw_w64(
         differ[name] = differ.get(name, 0) + (d != 0)
     print("win64 vs linux64 libm, " + ", ".join(f"{k}: {differ[k]} of {n} differ, by at most "
                                                 f"{ulps[k]} ulp" for k in sorted(ulps)))
-    assert max(ulps.values()) <= 1, ulps
+    # mingw-w64's expm1 (the nonlinear plant's polytrope) is 2 ulp off glibc's for about 7 %
+    # of the arguments; every other function at most 1 ulp.
+    assert ulps.pop("expm1") <= 2 and max(ulps.values()) <= 1, ulps
     # The operations IEEE 754 rounds exactly are the same bits on both.
-    assert all(ulps[k] == 0 for k in ("sqrt", "ceil", "nearbyint", "llround", "fmin", "fmax"))
+    assert all(ulps[k] == 0 for k in ("sqrt", "ceil", "nearbyint", "llround", "lround", "ldexp",
+                                      "fmin", "fmax"))

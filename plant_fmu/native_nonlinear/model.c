@@ -209,22 +209,13 @@ static int evaluate(const Physics *p, const double *y, const double *v_cmd, doub
 
 /* ---- exprb32 (plant_fmu/exponential.py) ------------------------------------------ */
 
-/* out = phi_k(A) v from the exponential of the augmented matrix (Al-Mohy & Higham 2011,
- * Theorem 2.1); NaN where the exponential cannot be computed (a non-finite matrix), as
- * scipy.linalg.expm returns it: the step control then rejects the trial. */
+/* out = phi_k(A) v by dense.c's la_phi_times (plant_fmu/exponential.py phi_times takes
+ * it from the augmented matrix's exponential; both agree to round-off, the Taylor series
+ * in a balanced basis costing a tenth); NaN where it cannot be computed (a non-finite
+ * matrix), as scipy.linalg.expm returns it: the step control then rejects the trial. */
 static void phi_times(const la_mat *A, const double *v, int k, double *out) {
-    la_mat M, E;
-    la_zero(&M);
-    for (int i = 0; i < NY; i++) {
-        for (int j = 0; j < NY; j++) M.a[i][j] = A->a[i][j];
-        M.a[i][NY] = v[i];
-    }
-    for (int i = 0; i < k - 1; i++) M.a[NY + i][NY + i + 1] = 1.0;
-    if (la_expm_block(NY + k, NY, &M, &E)) {
+    if (la_phi_times(NY, A, v, k, out))
         for (int i = 0; i < NY; i++) out[i] = NAN;
-        return;
-    }
-    for (int i = 0; i < NY; i++) out[i] = E.a[i][NY + k - 1];
 }
 
 typedef enum { TRIAL_OK = 0, TRIAL_DOMAIN = 1, TRIAL_NONFINITE = 2 } Trial;

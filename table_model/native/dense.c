@@ -317,6 +317,101 @@ LA_API int la_expm_block(int n, int nb, const la_mat *A, la_mat *E)
     return la_expm_structured(n, nb < 0 ? 0 : nb, A, E);
 }
 
+/* ---- phi-function products --------------------------------------------------------- */
+
+/* Powers of two d (d[i] = 2^e) that roughly equalize the 1-norms of row and column i of
+ * D^-1 A D (Parlett and Reinsch's balancing with 1-norms, a few sweeps): exact to apply,
+ * cheap (no square roots), and enough to bring the norm of a matrix whose entries span
+ * many orders of magnitude (a Jacobian in mixed units) near its spectral radius. */
+static void la_balance_1norm(int n, const la_mat *A, double *d)
+{
+    for (int i = 0; i < n; i++) d[i] = 1.0;
+    for (int sweep = 0; sweep < 8; sweep++) {
+        int changed = 0;
+        for (int i = 0; i < n; i++) {
+            double c = 0.0, r = 0.0;            /* of D^-1 A D, without the diagonal */
+            for (int k = 0; k < n; k++) {
+                if (k == i) continue;
+                c += fabs(A->a[k][i]) * d[i] / d[k];
+                r += fabs(A->a[i][k]) * d[k] / d[i];
+            }
+            if (!(c > 0.0 && r > 0.0 && isfinite(c + r))) continue;
+            /* f = 2^e closest to sqrt(r / c): c f = r / f. */
+            int e = (int)lround(0.5 * log2(r / c));
+            if (e == 0 || (c * ldexp(1.0, e) + r * ldexp(1.0, -e)) >= 0.95 * (c + r)) continue;
+            d[i] = ldexp(d[i], e);
+            changed = 1;
+        }
+        if (!changed) break;
+    }
+}
+
+LA_API int la_phi_times(int n, const la_mat *A, const double *v, int k, double *out)
+{
+    double d[LA_MAX], w[LA_MAX], term[LA_MAX], next[LA_MAX], sum[LA_MAX];
+    la_mat B;
+    double norm = 0.0, fact = 1.0;
+    if (n < 1 || n >= LA_MAX || k < 1 || k >= LA_MAX - n) return 1;
+    for (int i = 0; i < n; i++) {
+        if (!isfinite(v[i])) return 1;
+        for (int j = 0; j < n; j++)
+            if (!isfinite(A->a[i][j])) return 1;
+    }
+    la_balance_1norm(n, A, d);
+    for (int j = 0; j < n; j++) {
+        double col = 0.0;
+        for (int i = 0; i < n; i++) {
+            B.a[i][j] = A->a[i][j] / d[i] * d[j];
+            col += fabs(B.a[i][j]);
+        }
+        if (col > norm) norm = col;
+    }
+    if (norm <= LA_PHI_TAYLOR_NORM) {
+        /* phi_k(B) w = sum_j B^j w / (j + k)!, the terms by B term / (j + k). Past the
+         * hump (j > norm) the terms fall at least by norm / j each: stop when one is below
+         * round-off of the sum; the cancellation is bounded by the hump's height, at most
+         * e^norm (about 3e3 at the bound, a few ulp of the result in practice). */
+        for (int i = 2; i <= k; i++) fact *= i;
+        for (int i = 0; i < n; i++) {
+            w[i] = v[i] / d[i];
+            term[i] = w[i] / fact;
+            sum[i] = term[i];
+        }
+        for (int j = 1; j <= LA_PHI_TAYLOR_TERMS; j++) {
+            double tmax = 0.0, smax = 0.0;
+            for (int i = 0; i < n; i++) {
+                double acc = 0.0;
+                for (int m = 0; m < n; m++) acc += B.a[i][m] * term[m];
+                next[i] = acc / (double)(j + k);
+            }
+            for (int i = 0; i < n; i++) {
+                term[i] = next[i];
+                sum[i] += term[i];
+                if (fabs(term[i]) > tmax) tmax = fabs(term[i]);
+                if (fabs(sum[i]) > smax) smax = fabs(sum[i]);
+            }
+            if (j > norm && tmax <= 0x1p-54 * smax) {
+                for (int i = 0; i < n; i++) out[i] = d[i] * sum[i];
+                return 0;
+            }
+        }
+    }
+    /* A larger norm (or a series that did not settle): the augmented matrix's exponential
+     * (Al-Mohy and Higham 2011, Theorem 2.1), in the balanced basis. */
+    {
+        la_mat M, E;
+        la_zero(&M);
+        for (int i = 0; i < n; i++) {
+            for (int j = 0; j < n; j++) M.a[i][j] = B.a[i][j];
+            M.a[i][n] = v[i] / d[i];
+        }
+        for (int i = 0; i < k - 1; i++) M.a[n + i][n + i + 1] = 1.0;
+        if (la_expm_block(n + k, n, &M, &E)) return 1;
+        for (int i = 0; i < n; i++) out[i] = d[i] * E.a[i][n + k - 1];
+    }
+    return 0;
+}
+
 /* ---- balancing --------------------------------------------------------------------- */
 
 LA_API void la_balance(int n, const la_mat *A0, double *scale)

@@ -48,6 +48,16 @@ LA_API int la_expm(int n, const la_mat *A, la_mat *E);
  * e.g. the augmented matrices of the phi functions: the same bits, the zero block's
  * products left out (about half the work for nb = 6 of 9). Any other A: la_expm. */
 LA_API int la_expm_block(int n, int nb, const la_mat *A, la_mat *E);
+/* out = phi_k(A) v (n x n A, k >= 1, n + k < LA_MAX), phi_k(A) = sum_j A^j / (j + k)!, the
+ * products of exponential integrators: by the Taylor series in a basis balanced by
+ * powers of two when its 1-norm is at most LA_PHI_TAYLOR_NORM (a few matrix-vector
+ * products instead of a matrix exponential), else from la_expm_block of the augmented
+ * matrix [[A, v, 0], [0, 0, I], [0, 0, 0]] in that basis. Agrees with the augmented
+ * matrix's exponential (scipy.linalg.expm) to round-off. Returns 0, or 1 if A or v is
+ * not finite or the exponential failed. */
+#define LA_PHI_TAYLOR_NORM 8.0
+#define LA_PHI_TAYLOR_TERMS 80
+LA_API int la_phi_times(int n, const la_mat *A, const double *v, int k, double *out);
 /* expm(M) = D expm(D^-1 M D) D^-1 with D = diag(la_balance(M)): powers of two, so
  * the change of basis is exact, and the balanced exponential is accurate entry by
  * entry although M's entries span many orders of magnitude. Returns as la_expm. */

@@ -45,6 +45,10 @@ int main(int argc, char **argv) {
         print("llround", (double)llround(c));
         print("fmin", fmin(a, c));
         print("fmax", fmax(a, c));
+        print("expm1", expm1(c));
+        print("log1p", log1p(b));
+        print("lround", (double)lround(c));
+        print("ldexp", ldexp(c, (int)(uniform(&s) * 200.0) - 100));
     }
     return 0;
 }
