@@ -1,10 +1,12 @@
 """Small drivers used by several test modules."""
 
+import os
 import subprocess
 import sys
 import textwrap
 import zipfile
 from pathlib import Path
+from xml.etree.ElementTree import fromstring
 
 import numpy as np
 
@@ -93,13 +95,14 @@ def by_build(models=None, builds=("python", "native")):
     return cases
 
 
-def compile_c_host(exe, platform="linux64"):
+def compile_c_host(exe, platform="linux64", extra_flags=()):
     """Compile :data:`C_HOST` into ``exe`` for ``"linux64"`` (cc) or ``"win64"`` (mingw-w64).
 
-    The same source and warnings as the FMUs' binaries; raises CalledProcessError if the
-    compiler fails.
+    The same source and warnings as the FMUs' binaries, then ``extra_flags`` (e.g.
+    sanitizers); raises CalledProcessError if the compiler fails.
     """
-    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(NATIVE_INCLUDE)]
+    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", *extra_flags,
+             "-I", str(NATIVE_INCLUDE)]
     if platform == "linux64":
         cmd = ["cc", *flags, "-D_POSIX_C_SOURCE=200809L", "-o", str(exe), str(C_HOST),
                "-ldl", "-lm"]
@@ -114,6 +117,30 @@ def compile_c_host(exe, platform="linux64"):
         raise ValueError(platform)
     subprocess.run(cmd, check=True)
     return exe
+
+
+def rebuild_with_fmpy(fmu, folder, cmake_options=None):
+    """Unzip ``fmu`` into ``folder`` and rebuild its linux64 binary from its own sources/
+    with fmpy's ``build_platform_binary`` (CMake, the venv's ``cmake`` on PATH).
+
+    Returns the rebuilt binary's path (the shipped one is deleted first, so it is fmpy's).
+    """
+    from fmpy.build import build_platform_binary
+    folder = Path(folder)
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(folder)
+        model = fromstring(z.read("modelDescription.xml")).find("CoSimulation").get(
+            "modelIdentifier")
+    binary = folder / "binaries" / "linux64" / f"{model}.so"
+    binary.unlink()
+    path = os.environ["PATH"]
+    os.environ["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{path}"   # cmake
+    try:
+        build_platform_binary(str(folder.resolve()), cmake_options=cmake_options)
+    finally:
+        os.environ["PATH"] = path
+    assert binary.is_file()
+    return binary
 
 
 def unzip_fmus(fmus, folder):

@@ -2,7 +2,6 @@
 rebuild the binary, the parameter checks of both builds, build options."""
 
 import math
-import os
 import subprocess
 import sys
 import zipfile
@@ -15,7 +14,7 @@ from test_native_fmi import Native
 
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import build_native_fmu
-from helpers import NONLINEAR, PLANT, RATE
+from helpers import NONLINEAR, PLANT, RATE, rebuild_with_fmpy
 
 REPO = Path(__file__).resolve().parents[1]
 NATIVE = [PLANT, NONLINEAR, RATE]
@@ -116,20 +115,9 @@ def _run(path, tmp, name):
 
 
 def test_fmpy_rebuilds_the_binary_from_the_fmus_own_sources(native_fmus, tmp_path):
-    from fmpy.build import build_platform_binary
     path = native_fmus[PLANT]
     unzipped = tmp_path / "rebuilt"
-    with zipfile.ZipFile(path) as z:
-        z.extractall(unzipped)
-    binary = unzipped / "binaries" / "linux64" / "PneumaticIsolationTable.so"
-    binary.unlink()
-    env_path = os.environ["PATH"]
-    os.environ["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env_path  # cmake
-    try:
-        build_platform_binary(str(unzipped.resolve()))
-    finally:
-        os.environ["PATH"] = env_path
-    assert binary.is_file()
+    rebuild_with_fmpy(path, unzipped)
     rebuilt = tmp_path / "PneumaticIsolationTable.fmu"
     with zipfile.ZipFile(rebuilt, "w") as z:
         for f in unzipped.rglob("*"):

@@ -28,7 +28,7 @@ from cosim.host.fmus import run_cosim
 from cosim.host.schedule import Schedule
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import CATALOGUE
-from helpers import CLOSED_LOOP, CONTROLLER, PLANT
+from helpers import CLOSED_LOOP, CONTROLLER, PLANT, rebuild_with_fmpy
 from test_native_fmi import DISCARD, ERROR, OK, Native, c_host, messages  # noqa: F401
 
 REPO = Path(__file__).resolve().parents[1]
@@ -400,24 +400,13 @@ def test_the_closed_loop_under_valgrind_no_invalid_access_no_leak(c_host, mode):
 def test_its_sources_rebuild_the_binary_with_one_include_dir(loop_fmu, tmp_path):
     # <SourceFiles>: the layer's three units, model.c and one unit per part, compiled
     # from sources/ as it is (fmpy's CMake build), give the same run.
-    from fmpy.build import build_platform_binary
     with zipfile.ZipFile(loop_fmu) as z:
         cs = fromstring(z.read("modelDescription.xml")).find("CoSimulation")
     assert [f.get("name") for f in cs.find("SourceFiles")] == [
         "fmi2Functions.c", "cosimulation.c", "fmu_util.c", "model.c", "plant_part.c",
         "controller_part.c"]
     unzipped = tmp_path / "rebuilt"
-    with zipfile.ZipFile(loop_fmu) as z:
-        z.extractall(unzipped)
-    binary = unzipped / "binaries" / "linux64" / f"{CLOSED_LOOP}.so"
-    binary.unlink()
-    env_path = os.environ["PATH"]
-    os.environ["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env_path  # cmake
-    try:
-        build_platform_binary(str(unzipped.resolve()))
-    finally:
-        os.environ["PATH"] = env_path
-    assert binary.is_file()
+    rebuild_with_fmpy(loop_fmu, unzipped)
     start = {"sensor_noise": True, "seed": 2}
     a = fmpy.simulate_fmu(str(loop_fmu), stop_time=1.5, output_interval=0.005,
                           start_values=start)

@@ -3,11 +3,8 @@ trajectories and decisions, a C host with no Python in its process runs the clos
 like our fmpy master, and the CLI, the provenance and the OSP export know both builds."""
 
 import dataclasses
-import os
 import subprocess
-import sys
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,8 +15,8 @@ from cosim.host.schedule import Schedule
 from cosim.paper.runner import run_scenario
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import build_of_description as fmu_build
-from helpers import (C_HOST, CONTROLLER, PLANT, compile_c_host, relative_differences,
-                     unzip_fmus)
+from helpers import (C_HOST, CONTROLLER, PLANT, compile_c_host, rebuild_with_fmpy,
+                     relative_differences, unzip_fmus)
 
 #: The largest relative difference per channel allowed between the two builds.
 TOLERANCE = 1e-9
@@ -155,7 +152,6 @@ def test_a_host_without_libm_loads_the_shipped_binaries_and_cmake_ones_only_with
         native_fmus, tmp_path):
     # docs/importing.md: fmpy's build_platform_binary (CMake) does not link libm; a host
     # program without libm then cannot load the binary, unless libm is added to the build.
-    from fmpy.build import build_platform_binary
     exe = tmp_path / "load"
     subprocess.run(["cc", "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-o", str(exe),
                     str(C_HOST.with_name("load.c")), "-ldl"], check=True)
@@ -165,18 +161,12 @@ def test_a_host_without_libm_loads_the_shipped_binaries_and_cmake_ones_only_with
     for variant, options in (("shipped", None), ("cmake", {}),
                              ("cmake_lm", {"CMAKE_C_STANDARD_LIBRARIES": "-lm"})):
         folder = tmp_path / variant
-        with zipfile.ZipFile(native_fmus[CONTROLLER]) as z:
-            z.extractall(folder)
-        binaries[variant] = folder / "binaries" / "linux64" / f"{CONTROLLER}.so"
-        if options is not None:
-            binaries[variant].unlink()
-            path = os.environ["PATH"]
-            os.environ["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{path}"  # cmake
-            try:
-                build_platform_binary(str(folder.resolve()), cmake_options=options)
-            finally:
-                os.environ["PATH"] = path
-            assert binaries[variant].is_file()
+        if options is None:
+            with zipfile.ZipFile(native_fmus[CONTROLLER]) as z:
+                z.extractall(folder)
+            binaries[variant] = folder / "binaries" / "linux64" / f"{CONTROLLER}.so"
+        else:
+            binaries[variant] = rebuild_with_fmpy(native_fmus[CONTROLLER], folder, options)
     run = {v: subprocess.run(["env", "-i", str(exe), str(b)], capture_output=True, text=True,
                              timeout=60) for v, b in binaries.items()}
     assert run["shipped"].returncode == 0 and run["cmake_lm"].returncode == 0

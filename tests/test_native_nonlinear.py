@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import NATIVE_INCLUDE
 from test_native_fmi import DISCARD, ERROR, Native
 
 from cosim.host.fmi import ExtractedFmu
@@ -35,29 +34,13 @@ from cosim.host.inprocess import run_inprocess
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import build_native_fmu, compile_binary
-from helpers import CONTROLLER, NONLINEAR
+from helpers import CONTROLLER, NONLINEAR, compile_c_host, relative_differences, unzip_fmus
 from plant_fmu.parameters import build_nonlinear_plant, plant_defaults
 
-HOST = Path(__file__).with_name("c_host") / "host.c"
 #: Largest relative difference per channel between the native plant and the Python core:
 #: 20 times the integrator's default relative tolerance (1e-6).
 TOLERANCE = 20 * plant_defaults("nonlinear")["tolerance"]
 OUT = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")
-
-
-def relative_differences(a, b):
-    """``{channel: max |a - b| / max |b|}`` (absolute where ``b`` is 0 throughout)."""
-    out = {}
-    for name in b:
-        x, y = np.asarray(a[name], float), np.asarray(b[name], float)
-        assert x.shape == y.shape, name
-        assert np.array_equal(np.isnan(x), np.isnan(y)), name
-        keep = ~np.isnan(y)
-        x, y = x[keep], y[keep]
-        scale = np.abs(y).max() if y.size else 0.0
-        diff = np.abs(x - y).max() if y.size else 0.0
-        out[name] = diff / scale if scale > 0 else diff
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +65,7 @@ def test_every_scenario_equals_the_python_core(extracted, scenario, key):
                        plant, case.controller, open_loop_u=case.open_loop)
     core = run_inprocess(case.schedule, plant, case.controller, open_loop_u=case.open_loop,
                          plant_model="nonlinear")
-    diffs = relative_differences(native, core)
+    diffs = relative_differences({name: native[name] for name in core}, core)
     worst = max(diffs, key=diffs.get)
     assert diffs[worst] <= TOLERANCE, (worst, diffs[worst])
     assert np.abs(core["z"]).max() > 1e-6                   # the table did move
@@ -365,16 +348,8 @@ def test_saved_states_outside_the_domain_are_refused_by_name(native_fmus, tmp_pa
 @pytest.fixture(scope="module")
 def c_host(tmp_path_factory, native_fmus):
     folder = tmp_path_factory.mktemp("c_host_nonlinear")
-    exe = folder / "host"
-    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
-                    "-D_POSIX_C_SOURCE=200809L", "-I", str(NATIVE_INCLUDE), "-o", str(exe),
-                    str(HOST), "-ldl", "-lm"], check=True)
-    dirs = {}
-    for name in (NONLINEAR, CONTROLLER):
-        dirs[name] = folder / name
-        with zipfile.ZipFile(native_fmus[name]) as z:
-            z.extractall(dirs[name])
-    return exe, dirs
+    exe = compile_c_host(folder / "host")
+    return exe, unzip_fmus({name: native_fmus[name] for name in (NONLINEAR, CONTROLLER)}, folder)
 
 
 def test_c_host_runs_the_closed_loop_without_python_like_the_python_core(c_host):
@@ -417,9 +392,7 @@ def test_a_sanitizer_build_runs_the_closed_loop_and_the_abuse_clean(native_fmus,
     compile_binary(folder / "sources", folder / "binaries" / "linux64" / f"{NONLINEAR}.so", flags)
     with zipfile.ZipFile(native_fmus[CONTROLLER]) as z:
         z.extractall(tmp_path / "controller")
-    exe = tmp_path / "host"
-    subprocess.run(["cc", "-std=c99", "-O1", *flags, "-D_POSIX_C_SOURCE=200809L", "-I",
-                    str(NATIVE_INCLUDE), "-o", str(exe), str(HOST), "-ldl", "-lm"], check=True)
+    exe = compile_c_host(tmp_path / "host", extra_flags=("-O1", *flags))
     env = {"PATH": os.environ.get("PATH", ""), "ASAN_OPTIONS": "detect_leaks=1",
            "UBSAN_OPTIONS": "print_stacktrace=1"}
     for args in (["abuse", str(folder)], ["run", str(folder), str(tmp_path / "controller")]):

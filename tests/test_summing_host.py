@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
-from cosim.host.fmus import run_cosim
+from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.interface import MEASUREMENTS, PLANT_OUTPUTS
 from cosim.host.schedule import Schedule
 from helpers import CONTROLLER, PLANT, RATE
@@ -76,8 +76,8 @@ def test_a_host_summing_its_steps_runs_through_5_s_and_gives_the_masters_loop(bu
     # The host's remainders are those a summing host really makes (none is zero).
     assert 0 < remainders[PLANT] < 1e-12 and 0 < remainders[CONTROLLER] < 1e-12
     assert remainders[RATE] == remainders[PLANT]
-    master = run_cosim(Schedule(stop_time=STOP), ExtractedFmu(paths[PLANT]),
-                       ExtractedFmu(paths[CONTROLLER]))
+    with FmuPair(paths[PLANT], paths[CONTROLLER]) as pair:
+        master = run_cosim(Schedule(stop_time=STOP), pair.plant, pair.controller)
     expected = np.column_stack([master[name] for name in PLANT_OUTPUTS])
     assert rows.shape == expected.shape
     scale = np.max(np.abs(expected), axis=0)
