@@ -215,35 +215,41 @@ static const char *check_problem(const FmuVariable *var, double x) {
 
 /* Check one value for variable vr as fmi2Set* would (not the state or causality):
  * Variable.coerce of fmu_support/variables.py, the same order and the same words.
- * Returns 0, or 1 with c->why = "NAME = VALUE ... problem". */
+ * Returns 0, or 1 with c->why = "NAME = VALUE ... problem". The value is written out
+ * only for a refusal: its shortest round-trip form takes up to 17 printf/strtod pairs,
+ * which on every fmi2SetReal of a master's loop cost more than the step itself. */
 static int check_value(FmuInstance *c, unsigned int vr, double x) {
     const FmuVariable *var = &VARIABLES[vr];
     char unit[40], repr[40];
-    const char *u = unit_suffix(var, unit, sizeof unit);
-    const char *problem;
+    const char *problem = NULL;
+    enum { PASSES, NOT_FINITE, BEYOND_BOUND, CHECK } why = PASSES;
     if (var->type == FMU_REAL) {
         int lenient = var->allow_nonfinite && var->causality == FMU_INPUT;
+        if (!lenient && !isfinite(x)) why = NOT_FINITE;
+        else if (!lenient && var->bound > 0 && fabs(x) > var->bound) why = BEYOND_BOUND;
+    }
+    if (why == PASSES) {
+        problem = check_problem(var, x);
+        if (!problem) return 0;
+        why = CHECK;
+    }
+    if (var->type == FMU_REAL)
         fmu_repr(x, repr, sizeof repr);
-        if (!lenient && !isfinite(x)) {
+    else if (var->type == FMU_INTEGER)
+        snprintf(repr, sizeof repr, "%.0f", x);
+    else
+        snprintf(repr, sizeof repr, "%s", x != 0 ? "True" : "False");
+    {
+        const char *u = unit_suffix(var, unit, sizeof unit);
+        if (why == NOT_FINITE)
             snprintf(c->why, WHY_SIZE, "%s = %s is not finite", var->name, repr);
-            return 1;
-        }
-        if (!lenient && var->bound > 0 && fabs(x) > var->bound) {
+        else if (why == BEYOND_BOUND)
             snprintf(c->why, WHY_SIZE, "%s = %s%s is beyond its physical bound |%s| <= %g%s",
                      var->name, repr, u, var->name, var->bound, u);
-            return 1;
-        }
-    } else if (var->type == FMU_INTEGER) {
-        snprintf(repr, sizeof repr, "%.0f", x);
-    } else {
-        snprintf(repr, sizeof repr, "%s", x != 0 ? "True" : "False");
+        else
+            snprintf(c->why, WHY_SIZE, "%s = %s%s %s", var->name, repr, u, problem);
     }
-    problem = check_problem(var, x);
-    if (problem) {
-        snprintf(c->why, WHY_SIZE, "%s = %s%s %s", var->name, repr, u, problem);
-        return 1;
-    }
-    return 0;
+    return 1;
 }
 
 /* ---- The instance -------------------------------------------------------------------- */
