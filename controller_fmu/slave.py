@@ -22,7 +22,7 @@ from table_model.timegrid import whole_multiple
 from .controller import MultirateController, on_output_grid
 from .laws import Decision
 from .parameters import settings_from_parameters
-from .variables import (DEFAULT_PARAMETERS, MEAS_BOUND, MEASURED, METHODS, N_BUILT,
+from .variables import (DEFAULT_PARAMETERS, FLOW_BOUND, MEAS_BOUND, MEASURED, METHODS, N_BUILT,
                         NATIVE_CONSTANTS, VARIABLES)
 
 __all__ = ["MultirateMPCController", "N_BUILT"]
@@ -141,13 +141,18 @@ class MultirateMPCController(GuardedSlave):
         check_state_value(state["estimate"], "finites", "core.estimate", len(c.estimate))
         # Commands the valves can give, states the measurements can show: anything beyond
         # would make the next decision's cost overflow (J = -inf) instead of being refused.
-        u_max = max(c.settings.G_plus, -c.settings.G_minus)
-        for key in ("commands",):
-            for u in state[key]:
-                if abs(u) > u_max:
-                    raise FmuUsageError(f"fmi2SetFMUstate: core.{key}: {u!r} kg/s is beyond "
-                                        f"the valve flows G_minus ... G_plus "
-                                        f"({c.settings.G_minus:g} ... {c.settings.G_plus:g})")
+        # A continuous actuator commands the unquantized optimum, any flow within the
+        # physical bound (its saved states hold commands beyond G_minus ... G_plus).
+        if c.settings.continuous_actuator:
+            u_max, flows = FLOW_BOUND, f"the flow bound |u| <= {FLOW_BOUND:g} kg/s"
+        else:
+            u_max = max(c.settings.G_plus, -c.settings.G_minus)
+            flows = (f"the valve flows G_minus ... G_plus ({c.settings.G_minus:g} ... "
+                     f"{c.settings.G_plus:g})")
+        for u in state["commands"]:
+            if abs(u) > u_max:
+                raise FmuUsageError(f"fmi2SetFMUstate: core.commands: {u!r} kg/s is beyond "
+                                    f"{flows}")
         for key in ("estimate",):
             for value, limit, (name, unit, _) in zip(state[key], _MEAS_LIMITS, MEASURED):
                 if abs(value) > limit:
@@ -173,7 +178,7 @@ class MultirateMPCController(GuardedSlave):
             check_state_value(d[key], "finites", f"core.decision.{key}", c.n)
             if any(abs(u) > u_max for u in d[key]):
                 raise FmuUsageError(f"fmi2SetFMUstate: core.decision.{key} holds a command "
-                                    f"beyond the valve flows G_minus ... G_plus")
+                                    f"beyond {flows}")
         for key in ("J", "V", "dV"):
             check_state_value(d[key], "finite", f"core.decision.{key}")
         check_state_value(d["branch"], "bool", "core.decision.branch")
@@ -182,8 +187,7 @@ class MultirateMPCController(GuardedSlave):
         check_state_value(state["substep"], "int", "core.substep")
         check_state_value(state["output"], "finites", "core.output", c.slots)
         if any(abs(u) > u_max for u in state["output"]):
-            raise FmuUsageError("fmi2SetFMUstate: core.output holds a command beyond the valve "
-                                "flows G_minus ... G_plus")
+            raise FmuUsageError(f"fmi2SetFMUstate: core.output holds a command beyond {flows}")
         check_state_value(state["rest"], "finite", "core.rest")
         check_state_value(state["feedforward"], "finites", "core.feedforward", len(c.feedforward))
         if c.settler is None and any(state["feedforward"]):

@@ -25,7 +25,7 @@ from .settling import Z_CONFIDENCE
 
 __all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "CONVENTIONAL",
            "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES", "MEASURED", "MEAS_BOUND",
-           "NATIVE_CONSTANTS", "check_parameters"]
+           "FLOW_BOUND",            "NATIVE_CONSTANTS", "check_parameters"]
 
 CONVENTIONAL, GRADIENT, EXACT = 1, 2, 3
 METHODS = {CONVENTIONAL: "conventional switching law (Eq. 19-20)",
@@ -51,6 +51,9 @@ MEASURED = (("z", "m", "table displacement"), ("dz", "m/s", "table velocity"),
 #: Physical bound of each measurement [m, m/s, Pa, Pa]: a measurement beyond it is
 #: treated like a non-finite one (valves closed for that period, a warning).
 MEAS_BOUND = {"z": 1.0, "dz": 100.0, "p_a": 1e7, "p_b": 1e7}
+#: Physical bound of a valve flow [kg/s]: of G_plus and G_minus, and of the commands of
+#: a continuous actuator (which are not limited to the valve levels).
+FLOW_BOUND = 1.0
 
 _Q_DEFAULT = paper_weights(21, N_Q - 4)
 
@@ -102,9 +105,9 @@ VARIABLES = (
     real_parameter("R", 1.0, "1", "Input weight of the LQ design", check=check_positive,
                    bound=1e15),
     real_parameter("G_plus", VALVE_FLOW_PLUS, "kg/s", "Valve flow when opened to supply (G1+)",
-                   check=check_positive, bound=1.0),
+                   check=check_positive, bound=FLOW_BOUND),
     real_parameter("G_minus", VALVE_FLOW_MINUS, "kg/s", "Valve flow when opened to exhaust "
-                   "(G1-, negative)", check=check_negative, bound=1.0),
+                   "(G1-, negative)", check=check_negative, bound=FLOW_BOUND),
     real_parameter("dV_threshold", 0.0, "1", "Branch threshold: act only if Delta V is below it "
                    "(0 in Eq. 15, -1.5e5 in the experiments of Sec. 6.3); tunable: takes effect "
                    "at the next measurement", check=check_finite, variability="tunable"),

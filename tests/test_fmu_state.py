@@ -8,6 +8,7 @@ import pytest
 from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
 from cosim.host.interface import MEASUREMENTS, PLANT_OUTPUTS
 from helpers import CONTROLLER, PLANT, run_python
+from table_model.model import VALVE_FLOW_PLUS
 
 CONTROLLER_OUTPUTS = ("U[1]", "U[2]", "U[3]", "U[4]", "u", "J", "V", "dV", "z_hat", "dz_hat",
                       "p_a_hat", "p_b_hat", "branch", "iterations", "measurement_ok")
@@ -166,3 +167,44 @@ def test_tunable_parameters_change_mid_run(fmus):
             lp.controller.set({"method": 3})
     finally:
         lp.close()
+
+
+CONTINUOUS = [{"continuous_actuator": True, "method": 2},
+              {"continuous_actuator": True, "method": 1, "T_y": 0.02, "T_u": 0.02}]
+
+
+@pytest.mark.parametrize("build", ["python", pytest.param("native", marks=pytest.mark.native)])
+@pytest.mark.parametrize("params", CONTINUOUS, ids=["mpc", "conventional"])
+def test_a_continuous_actuator_restores_its_own_states(request, build, params):
+    # Its commands are the unquantized optimum, beyond G_minus ... G_plus; its states
+    # were refused as beyond the valve flows.
+    fmus = request.getfixturevalue("fmus" if build == "python" else "native_fmus")
+    plant_params = {"impulse_time": 0.5}
+    plain = Loop(fmus, plant_params, params)
+    try:
+        ref = plain.run(400)
+    finally:
+        plain.close()
+    lp = Loop(fmus, plant_params, params)
+    rows = []
+    try:
+        for _ in range(100):            # save, serialize and restore at every controller step
+            rows.append(lp.run(4))
+            c = lp.controller
+            state = c.get_state()
+            restored = c.deserialize_state(c.serialize_state(state))
+            c.set_state(restored)
+            c.free_state(state)
+            c.free_state(restored)
+        if build == "python":           # and a flow beyond the physical bound is still refused
+            state = json.loads(c.serialize_state(c.get_state()))
+            state["core"]["commands"][-1] = 2.0
+            with pytest.raises(FmuCallError) as err:
+                c.set_state(c.deserialize_state(json.dumps(state).encode()))
+            assert "core.commands: 2.0 kg/s is beyond the flow bound |u| <= 1 kg/s" \
+                in err.value.log[-1]
+    finally:
+        lp.close()
+    U = ref[:, len(PLANT_OUTPUTS):len(PLANT_OUTPUTS) + 4]
+    assert np.abs(U).max() > 2 * VALVE_FLOW_PLUS         # commands beyond the valve levels
+    np.testing.assert_array_equal(np.vstack(rows), ref)

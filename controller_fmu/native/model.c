@@ -484,7 +484,10 @@ int model_check_data(ModelData *m, const double *v, int core_ready, char *why, s
         return check_fail(why, why_size, "measurement_ok");
     if (m->substep < 0 || m->phase < 0 || m->phase >= fresh.steps_per_period)
         return check_fail(why, why_size, "step counter");
-    double u_max = fresh.G_plus > -fresh.G_minus ? fresh.G_plus : -fresh.G_minus;
+    /* a valve level, or for a continuous actuator (the unquantized optimum) any flow
+     * within the valve flows' physical bound */
+    double u_max = fresh.continuous ? fmu_variable(VR_G_plus)->bound
+                   : fresh.G_plus > -fresh.G_minus ? fresh.G_plus : -fresh.G_minus;
     for (int j = 0; j < N_BUILT; j++)
         if (!isfinite(m->output[j]) || fabs(m->output[j]) > u_max)
             return check_fail(why, why_size, "outputs U");
