@@ -25,7 +25,7 @@ from .settling import Z_CONFIDENCE
 
 __all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "CONVENTIONAL",
            "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES", "MEASURED", "MEAS_BOUND",
-           "FLOW_BOUND",            "NATIVE_CONSTANTS", "check_parameters"]
+           "FLOW_BOUND", "NATIVE_CONSTANTS", "check_parameters"]
 
 CONVENTIONAL, GRADIENT, EXACT = 1, 2, 3
 METHODS = {CONVENTIONAL: "conventional switching law (Eq. 19-20)",

@@ -197,7 +197,9 @@ def test_a_continuous_actuator_restores_its_own_states(request, build, params):
             c.free_state(state)
             c.free_state(restored)
         if build == "python":           # and a flow beyond the physical bound is still refused
-            state = json.loads(c.serialize_state(c.get_state()))
+            good = c.get_state()
+            state = json.loads(c.serialize_state(good))
+            c.free_state(good)
             state["core"]["commands"][-1] = 2.0
             with pytest.raises(FmuCallError) as err:
                 c.set_state(c.deserialize_state(json.dumps(state).encode()))
