@@ -48,10 +48,10 @@ import subprocess
 import sys
 import tempfile
 import uuid
-import zipfile
 from pathlib import Path
 from xml.etree.ElementTree import SubElement, fromstring, tostring
 
+from .archive import write_archive
 from .catalogue import CATALOGUE, REPO, build_folder, native_models
 from .staging import GUID_FILE, read_options, stage_packages, write_documentation
 
@@ -441,18 +441,9 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
         xml = '<?xml version="1.0" encoding="UTF-8"?>\n' + data["xml"]
         fromstring(data["xml"])                     # well-formed, or fail here
         (tmp / "fmu" / "modelDescription.xml").write_text(xml, encoding="utf-8")
-        partial = fmu.with_suffix(".fmu.part")
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
-            for path in sorted((tmp / "fmu").rglob("*")):
-                if path.is_file():
-                    # A fixed date and mode: the same sources give the same bytes (and the
-                    # same SHA-256, which the sweep's store keys its runs on).
-                    info = zipfile.ZipInfo(path.relative_to(tmp / "fmu").as_posix(),
-                                           date_time=(1980, 1, 1, 0, 0, 0))
-                    info.compress_type = zipfile.ZIP_DEFLATED
-                    info.external_attr = (0o755 if path.suffix in (".so", ".dll") else 0o644) << 16
-                    archive.writestr(info, path.read_bytes())
-        os.replace(partial, fmu)
+        root = tmp / "fmu"
+        write_archive(fmu, {path.relative_to(root).as_posix(): path.read_bytes()
+                            for path in root.rglob("*") if path.is_file()})
     if validate:
         from fmpy.validation import validate_fmu
         problems = validate_fmu(str(fmu))

@@ -24,6 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from .archive import read_archive, write_archive
 from .catalogue import CATALOGUE, DEFAULT_OUTPUT, python_models
 from .staging import GUID_FILE, stage_packages, write_documentation
 
@@ -144,15 +145,20 @@ if locals() is not globals():
 '''
 
 
-def _record_guid(fmu):
-    # pythonfmu passes fmi2Instantiate's fmuGUID to nobody; the slave compares this
-    # copy with the modelDescription.xml next to its resources instead
-    # (fmu_support/pythonfmu_070.py, guid_problem).
-    import zipfile
+def _repack(fmu):
+    """Add the GUID file and rewrite the archive byte-reproducibly.
+
+    pythonfmu passes fmi2Instantiate's fmuGUID to nobody; the slave compares this
+    copy with the modelDescription.xml next to its resources instead
+    (fmu_support/pythonfmu_070.py, guid_problem). pythonfmu's zip dates each entry by
+    its file's modification time (the checkout's, the build's): the contents are the
+    same from build to build, the bytes were not.
+    """
     from xml.etree.ElementTree import fromstring
-    with zipfile.ZipFile(fmu, "a") as archive:
-        guid = fromstring(archive.read("modelDescription.xml")).get("guid")
-        archive.writestr(f"resources/{GUID_FILE}", guid)
+    entries = read_archive(fmu)
+    guid = fromstring(entries["modelDescription.xml"]).get("guid")
+    entries[f"resources/{GUID_FILE}"] = guid.encode("utf-8")
+    write_archive(fmu, entries)
 
 
 def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True, options=None):
@@ -196,7 +202,7 @@ def build_fmu(spec, dest=DEFAULT_OUTPUT, validate=True, options=None):
         sys.modules.pop(spec.model, None)
         while str(stage) in sys.path:
             sys.path.remove(str(stage))
-    _record_guid(Path(fmu))
+    _repack(Path(fmu))
     if validate:
         from fmpy.validation import validate_fmu
         problems = validate_fmu(str(fmu))

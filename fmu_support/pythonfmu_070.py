@@ -53,7 +53,7 @@ Build-time workarounds for the same version live with the build, not here:
 the generated entry script (``fmu_build/python_build.py``'s
 ``ENTRY_TEMPLATE``: ``findClass``'s dropped reference to the module globals,
 the ``sys.path`` entry added per instantiation, the use-after-free at process
-exit) and the recording of ``model_guid.txt`` (``_record_guid``).
+exit) and the recording of ``model_guid.txt`` (``_repack``).
 
 When pythonfmu is upgraded: check each of the problems above against the new
 version (``tests/test_fmi_conformance.py`` and ``tests/test_robustness.py``

@@ -28,13 +28,13 @@ import math
 import os
 import shutil
 import tempfile
-import zipfile
 from pathlib import Path
 from xml.dom import minidom
 from xml.etree.ElementTree import Element, SubElement, tostring
 
 from cosim.host.interface import MEASUREMENTS
 from cosim.paper.scenarios import SCENARIOS
+from fmu_build.archive import write_archive
 from fmu_build.catalogue import controller_fmu, plant_fmu, rate_transition_fmu
 from fmu_support.model_description import format_real
 
@@ -409,18 +409,15 @@ def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
     if not defaults:
         raise ValueError(f"default {default!r} is not a closed-loop (scenario, case); choose one "
                          f"of {sorted({s[0] for s in sets})}")
-    part = path.with_name(path.name + ".part")
-    with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", _ssd(_SSD_NAME, *defaults[0], plant_fmu,
-                                               controller_fmu, variables))
-        z.write(plant_fmu, f"resources/{Path(plant_fmu).name}")
-        z.write(controller_fmu, f"resources/{Path(controller_fmu).name}")
-        for name, plant, controller, step, _ in sets:
-            z.writestr(f"{name}.ssd", _ssd(f"{_SSD_NAME}_{name}", name, step, plant_fmu,
-                                           controller_fmu, variables))
-            for entry, data in _parameter_sets(name, plant, controller, variables).items():
-                z.writestr(entry, data)
-    os.replace(part, path)
+    entries = {"SystemStructure.ssd": _ssd(_SSD_NAME, *defaults[0], plant_fmu, controller_fmu,
+                                           variables),
+               f"resources/{Path(plant_fmu).name}": Path(plant_fmu).read_bytes(),
+               f"resources/{Path(controller_fmu).name}": Path(controller_fmu).read_bytes()}
+    for name, plant, controller, step, _ in sets:
+        entries[f"{name}.ssd"] = _ssd(f"{_SSD_NAME}_{name}", name, step, plant_fmu,
+                                      controller_fmu, variables)
+        entries.update(_parameter_sets(name, plant, controller, variables))
+    write_archive(path, entries)
     return [f"resources/{s[0]}.ssv" for s in sets]
 
 
