@@ -1,7 +1,6 @@
 """The native build: the same interface as the pythonfmu build, validation, sources that
 rebuild the binary, the parameter checks of both builds, build options."""
 
-import math
 import subprocess
 import sys
 import zipfile
@@ -77,23 +76,9 @@ def test_every_parameter_check_of_the_python_table_exists_in_c(native_fmus, tmp_
     inst = Native(native_fmus[model], tmp_path)
     try:
         inst.fmu.setupExperiment(startTime=0.0)
-        checked = 0
-        for var in getattr(module, model).VARIABLES:
-            if not var.settable:
-                continue
-            bound = var.bound or 1e300
-            probes = ([var.start, 0.0, -1.0, 1e-4, 5e-4, 2e-3, -1e-4, bound, -bound, 1.01 * bound,
-                       math.nan, math.inf] if var.type == "Real"
-                      else [0, 1, -1, -5, 7, 2 ** 31 - 1] if var.type == "Integer" else [0, 1])
-            for x in probes:
-                try:
-                    var.coerce(x)
-                    python_ok = True
-                except ValueError:
-                    python_ok = False
-                status = inst.set_status(var.name, x)
-                assert (status == 0) == python_ok, (var.name, x, inst.log[-1:])
-                checked += 1
+        checked = inst.sets_like_the_table(
+            getattr(module, model).VARIABLES,
+            [0.0, -1.0, 1e-4, 5e-4, 2e-3, -1e-4], [0, 1, -1, -5, 7, 2 ** 31 - 1])
         assert checked > 20
     finally:
         inst.free()

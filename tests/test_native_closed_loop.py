@@ -23,8 +23,7 @@ import pytest
 from xml.etree.ElementTree import fromstring
 
 from closed_loop_fmu.variables import VARIABLES, name_in_loop
-from cosim.host.fmi import ExtractedFmu
-from cosim.host.fmus import run_cosim
+from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.schedule import Schedule
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import CATALOGUE
@@ -42,10 +41,8 @@ def loop_fmu(native_fmus):
 
 @pytest.fixture(scope="module")
 def parts(native_fmus):
-    plant, controller = ExtractedFmu(native_fmus[PLANT]), ExtractedFmu(native_fmus[CONTROLLER])
-    yield plant, controller
-    plant.cleanup()
-    controller.cleanup()
+    with FmuPair(native_fmus[PLANT], native_fmus[CONTROLLER]) as pair:
+        yield pair.plant, pair.controller
 
 
 def loop_names(plant_params, controller_params):
@@ -269,22 +266,8 @@ def test_every_check_of_the_closed_loop_table_is_applied(loop_fmu, tmp_path):
     inst = Native(loop_fmu, tmp_path, name="checks")
     try:
         inst.fmu.setupExperiment(startTime=0.0)
-        checked = 0
-        for var in VARIABLES:
-            if not var.settable:
-                continue
-            bound = var.bound or 1e300
-            probes = ([var.start, 0.0, -1.0, 1e-4, 2e-3, bound, -bound, 1.01 * bound, math.nan,
-                       math.inf] if var.type == "Real" else [0, 1, -1, 4, 65, 2 ** 31 - 1]
-                      if var.type == "Integer" else [0, 1])
-            for x in probes:
-                try:
-                    var.coerce(x)
-                    python_ok = True
-                except ValueError:
-                    python_ok = False
-                assert (inst.set_status(var.name, x) == 0) == python_ok, (var.name, x)
-                checked += 1
+        checked = inst.sets_like_the_table(
+            VARIABLES, [0.0, -1.0, 1e-4, 2e-3], [0, 1, -1, 4, 65, 2 ** 31 - 1])
         assert checked > 500
     finally:
         inst.free()

@@ -73,6 +73,33 @@ class Native:
         buf = (ctypes.c_double * 1)(value) if type_name == "Real" else (ctypes.c_int * 1)(int(value))
         return self.status(f"fmi2Set{type_name}", vr, 1, buf)
 
+    def sets_like_the_table(self, variables, real_values, integer_values):
+        """Set probes of every settable variable of ``variables``; each is refused (status
+        not OK) exactly when Variable.coerce, the pythonfmu build's check, refuses it.
+
+        A Real's probes: its start, ``real_values``, its bound, minus its bound, 1.01 times
+        it, NaN and inf; an Integer's ``integer_values``; a Boolean's 0 and 1. Returns the
+        number of sets made.
+        """
+        checked = 0
+        for var in variables:
+            if not var.settable:
+                continue
+            bound = var.bound or 1e300
+            probes = ([var.start, *real_values, bound, -bound, 1.01 * bound, math.nan, math.inf]
+                      if var.type == "Real" else integer_values if var.type == "Integer"
+                      else [0, 1])
+            for x in probes:
+                try:
+                    var.coerce(x)
+                    python_ok = True
+                except ValueError:
+                    python_ok = False
+                status = self.set_status(var.name, x)
+                assert (status == 0) == python_ok, (var.name, x, self.log[-1:])
+                checked += 1
+        return checked
+
     def get(self, *names):
         return self.fmu.getReal([self.vr[n] for n in names])
 

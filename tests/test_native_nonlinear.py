@@ -28,8 +28,7 @@ import numpy as np
 import pytest
 from test_native_fmi import DISCARD, ERROR, Native
 
-from cosim.host.fmi import ExtractedFmu
-from cosim.host.fmus import run_cosim
+from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.inprocess import run_inprocess
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import CATALOGUE
@@ -45,10 +44,8 @@ OUT = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_
 
 @pytest.fixture(scope="module")
 def extracted(native_fmus):
-    plant, controller = ExtractedFmu(native_fmus[NONLINEAR]), ExtractedFmu(native_fmus[CONTROLLER])
-    yield plant, controller
-    plant.cleanup()
-    controller.cleanup()
+    with FmuPair(native_fmus[NONLINEAR], native_fmus[CONTROLLER]) as pair:
+        yield pair.plant, pair.controller
 
 
 # One case of every scenario: open loop, the single-rate law, the proposed method, the Kalman
