@@ -281,11 +281,17 @@ examples:
   cosim sweep studies/robustness_reduced.toml --fmus native
   cosim sweep --scenario experiment --methods proposed,conventional \\
       --param controller.dV_threshold=-1e6,-1.5e5,0 --seeds 100 --name threshold
-  cosim sweep studies/robustness.toml --scheduler tcp://10.0.0.5:8786
+  cosim sweep studies/robustness.toml --scheduler tls://10.0.0.5:8786 \\
+      --tls-ca-file ca.pem --tls-cert client.pem --tls-key client.key
   cosim sweep studies/nonlinear.toml              # linear and nonlinear plant cells
 
 Without --scheduler the command starts a local Dask cluster, one worker process
-per core. Results go to {DEFAULT_STUDIES}/NAME/results.sqlite (one row per run)
+per core, listening on 127.0.0.1 only. A Dask scheduler runs whatever code a
+client sends: a tls:// scheduler takes only clients with a certificate of its
+CA (--tls-ca-file, --tls-cert, --tls-key, required); a tcp:// one runs code as
+its workers' user for anyone who can reach its port (a trusted private network
+or an SSH tunnel only). Certificates and the cluster's commands: docs/studies.md,
+"The cluster". Results go to {DEFAULT_STUDIES}/NAME/results.sqlite (one row per run)
 with a summary; running the same study again computes only the runs the store
 lacks (after Ctrl-C, a lost worker, a grown grid or more seeds).
 The plant model is the study's plant key or a grid axis (plant = ["linear",
@@ -335,8 +341,17 @@ def _sweep_parser(sub):
                             "a disturbance axis in the grid)")
     sweep.add_argument("--controller-fmu", default=None, help="controller FMU to use")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                       help="use this running Dask scheduler (e.g. tcp://host:8786) instead "
-                            "of a local cluster")
+                       help="use this running Dask scheduler instead of a local cluster: "
+                            "tls://host:8786 with the three --tls-* files, or tcp://host:8786 "
+                            "on a trusted network only (whoever reaches it runs code on its "
+                            "workers)")
+    tls = sweep.add_argument_group("TLS (for --scheduler tls://...: all three, PEM files)")
+    tls.add_argument("--tls-ca-file", default=None, metavar="CA.pem",
+                     help="the CA that signed the scheduler's and the workers' certificates")
+    tls.add_argument("--tls-cert", default=None, metavar="CERT.pem",
+                     help="this client's certificate, signed by the CA the scheduler trusts")
+    tls.add_argument("--tls-key", default=None, metavar="KEY.pem",
+                     help="the private key of --tls-cert (unencrypted)")
     sweep.add_argument("--workers", type=int, default=None,
                        help="worker processes of the local cluster (default: one per core)")
     sweep.add_argument("--chunk", type=int, default=None, help="runs per Dask task "
@@ -620,12 +635,44 @@ def _sweep_plant(study, args):
     return study if args.plant is None else study.with_plant(args.plant)
 
 
+TLS_FLAGS = ("--tls-ca-file", "--tls-cert", "--tls-key")
+
+
+def _sweep_security(args):
+    """The client's TLS settings of a sweep (None without ``tls://``), or UsageError.
+
+    A ``tls://`` scheduler needs all three files; they are for one only.
+    """
+    from cosim.studies.sweep import tls_security
+    values = dict(zip(TLS_FLAGS, (args.tls_ca_file, args.tls_cert, args.tls_key)))
+    given = [flag for flag, value in values.items() if value]
+    address = args.scheduler
+    if address is None:
+        if given:
+            raise UsageError(f"{given[0]} is for a tls:// scheduler (--scheduler "
+                             f"tls://HOST:PORT); the local cluster listens on 127.0.0.1 only "
+                             f"and takes none")
+        return None
+    if not address.lower().startswith("tls://"):
+        if given:
+            raise UsageError(f"{given[0]} is for a tls:// scheduler, not --scheduler "
+                             f"{address}: write tls://{address.split('://')[-1]}")
+        return None
+    missing = [flag for flag, value in values.items() if not value]
+    if missing:
+        raise UsageError(f"--scheduler {address}: a tls:// scheduler needs "
+                         f"{', '.join(TLS_FLAGS[:-1])} and {TLS_FLAGS[-1]} (missing: "
+                         f"{', '.join(missing)})")
+    return tls_security(*values.values())
+
+
 def _sweep(args, argv):
     import importlib.util
 
     from cosim.provenance import git_state, package_versions
     from cosim.studies.sweep import fmu_blobs, run_study
     study = _sweep_study(args)
+    security = _sweep_security(args)
     blobs = None
     if study.engine == "fmu":
         blobs = fmu_blobs(*_sweep_fmus(study, args))
@@ -646,7 +693,7 @@ def _sweep(args, argv):
           f"{_count(study.methods, 'method')} x {_count(study.seeds, 'seed')}), engine "
           f"{study.engine}{_fmus_text(study, blobs)}; {_plants_text(study)}", flush=True)
     result = run_study(study, store, blobs, scheduler=args.scheduler, workers=args.workers,
-                       chunk=args.chunk, provenance=provenance)
+                       chunk=args.chunk, provenance=provenance, security=security)
     rate = (f", {60 * result.computed / result.seconds:.0f} runs/min on {result.workers} "
             f"workers" if result.seconds > 0 and result.computed else "")
     print(f"sweep {study.name}: {result.computed} runs computed in {result.seconds:.1f} s"

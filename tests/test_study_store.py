@@ -98,7 +98,7 @@ def fake_dask(monkeypatch):
     """``connect`` gives a recording client (each call counted); the engine counts runs."""
     clients = []
 
-    def connect(scheduler=None, workers=None, timeout=None):
+    def connect(scheduler=None, workers=None, timeout=None, security=None):
         clients.append(RecordingClient())
         return clients[-1], None
 

@@ -1,8 +1,13 @@
 """Run a study on dask.distributed: chunks of runs on worker processes, rows into the store.
 
 - The cluster: by default a LocalCluster that the command starts itself, one
-  worker process per core with one thread each; or an existing scheduler
-  (``--scheduler ADDRESS``), reached within a short connect timeout.
+  worker process per core with one thread each, its scheduler, nannies and
+  workers listening on 127.0.0.1 only; or an existing scheduler
+  (``--scheduler ADDRESS``), reached within a short connect timeout. A
+  ``tls://`` scheduler is reached with mutual TLS (:func:`tls_security`: the
+  client's certificate, and the CA that signed the cluster's): a Dask
+  scheduler runs whatever code a client sends, so only the holders of a
+  certificate of its CA may be its clients.
 - The FMUs go to the workers as bytes (scattered once to every worker, with
   their GUID and SHA-256); a worker extracts them into its own temp folder
   once per process and keeps them, so workers never read the client's files
@@ -38,7 +43,6 @@ import sys
 import tempfile
 import threading
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,8 +55,8 @@ from fmu_build.catalogue import build_of_description, plant_model_of
 from .store import ResultsStore
 
 __all__ = ["RunSpec", "FmuBlob", "SweepError", "SweepResult", "plan_runs", "run_chunk",
-           "run_metrics", "run_study", "connect", "fmu_blobs", "CONNECT_TIMEOUT",
-           "MAX_CHUNK", "RETRIES"]
+           "run_metrics", "run_study", "connect", "tls_security", "fmu_blobs",
+           "CONNECT_TIMEOUT", "MAX_CHUNK", "RETRIES", "LOOPBACK"]
 
 #: Seconds to wait for an existing scheduler before giving up.
 CONNECT_TIMEOUT = 3.0
@@ -64,6 +68,9 @@ MAX_CHUNK = 25
 RETRIES = 2
 #: Seconds to wait for an existing cluster to have at least one worker.
 WORKER_WAIT = 30.0
+#: The only address the local cluster listens on (scheduler, nannies, workers, their
+#: HTTP servers): whoever reaches a Dask scheduler or worker runs code as its user.
+LOOPBACK = "127.0.0.1"
 
 
 class SweepError(RuntimeError):
@@ -406,27 +413,134 @@ def _quiet_dask():
     # user's business: the sweep reports what matters in one line.
     dask.config.set({"distributed.logging.distributed": "error",
                      "distributed.admin.tick.limit": "1h"})
-    # The scheduler's HTTP server moves to a free port when 8787 is taken (another
-    # cluster's): nothing the user has to act on, and no dashboard is asked for.
-    warnings.filterwarnings("ignore", message=r"Port \d+ is already in use",
-                            category=UserWarning)
     for name in ("distributed", "distributed.nanny", "distributed.scheduler",
                  "distributed.worker", "distributed.core", "distributed.comm"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
-def connect(scheduler=None, workers=None, timeout=CONNECT_TIMEOUT):
+class _Encrypted(Exception):
+    """A key file that asks for a passphrase (raised by its password callback)."""
+
+
+def _no_passphrase():
+    # Without a callback, OpenSSL would prompt on the terminal (and a batch job would hang).
+    raise _Encrypted
+
+
+def tls_security(ca_file, cert, key):
+    """The client's side of mutual TLS with a ``tls://`` scheduler, its files checked.
+
+    Parameters
+    ----------
+    ca_file : path-like
+        PEM file of the CA that signed the scheduler's and the workers'
+        certificates: the client trusts no other.
+    cert : path-like
+        PEM file of the client's certificate, signed by the CA the scheduler
+        trusts (its ``--tls-ca-file``).
+    key : path-like
+        PEM file of the private key of ``cert``, unencrypted (Dask cannot ask
+        for a passphrase).
+
+    Returns
+    -------
+    distributed.security.Security
+        ``tls_ca_file``, ``tls_client_cert``, ``tls_client_key`` and
+        ``require_encryption=True``: the client connects by TLS only.
+
+    Raises
+    ------
+    SweepError
+        A file missing or unreadable, not PEM, an encrypted key or one that is
+        not the certificate's; one line naming the file.
+    """
+    import ssl
+
+    from distributed.security import Security
+    files = {"CA file": ca_file, "certificate": cert, "key": key}
+    texts = {}
+    for what, path in files.items():
+        try:
+            texts[what] = Path(path).read_bytes()
+        except OSError as exc:
+            raise SweepError(f"cannot read the TLS {what} {path}: "
+                             f"{exc.strerror or type(exc).__name__}") from None
+    # ssl's own messages ("PEM lib") do not say which file is wrong: these checks do.
+    for what, marker in (("CA file", b"-----BEGIN CERTIFICATE-----"),
+                         ("certificate", b"-----BEGIN CERTIFICATE-----"),
+                         ("key", b"PRIVATE KEY-----")):
+        if marker not in texts[what]:
+            raise SweepError(f"the TLS {what} {files[what]} is not a PEM "
+                             f"{'private key' if what == 'key' else 'certificate'} "
+                             f"(no {marker.decode().strip('-')} line)")
+    context = ssl.create_default_context(ssl.Purpose.SERVER_AUTH)
+    try:
+        context.load_verify_locations(cafile=str(ca_file))
+    except ssl.SSLError as exc:
+        raise SweepError(f"the TLS CA file {ca_file} does not load: {exc.reason or exc}") \
+            from None
+    try:
+        context.load_cert_chain(str(cert), str(key), password=_no_passphrase)
+    except _Encrypted:
+        raise SweepError(f"the TLS key {key} is encrypted (a passphrase): Dask cannot ask "
+                         f"for one; give the key unencrypted, readable by you only") from None
+    except ssl.SSLError as exc:
+        why = ("it is not the key of the certificate" if exc.reason == "KEY_VALUES_MISMATCH"
+               else exc.reason or str(exc))
+        raise SweepError(f"the TLS key {key} and certificate {cert} do not load: {why}") \
+            from None
+    return Security(tls_ca_file=str(ca_file), tls_client_cert=str(cert),
+                    tls_client_key=str(key), require_encryption=True)
+
+
+def _is_tls(address):
+    return address.lower().startswith("tls://")
+
+
+def _refused(exc, scheduler, security, timeout):
+    """The one line of a failed connection to ``scheduler``, naming a TLS refusal."""
+    import ssl
+
+    from distributed.comm.core import CommClosedError
+    text = " ".join(str(exc).split())
+    cause = exc                 # Dask raises its own error from ssl's: look down the chain
+    for _ in range(10):
+        if cause is None or isinstance(cause, ssl.SSLCertVerificationError):
+            break
+        cause = cause.__cause__ or cause.__context__
+    if isinstance(cause, ssl.SSLCertVerificationError):
+        return (f"the Dask scheduler at {scheduler} presents a certificate not signed by the "
+                f"CA in {security.tls_ca_file}: refused ({cause.verify_message or cause.reason})")
+    if isinstance(exc, CommClosedError):
+        if _is_tls(scheduler):
+            # TLS 1.3: the server checks the client's certificate after the handshake
+            # and closes the connection; the client sees an EOF, not a reason.
+            return (f"the Dask scheduler at {scheduler} closed the TLS connection: it "
+                    f"refuses the certificate {security.tls_client_cert} (not signed by "
+                    f"the CA it trusts) ({text})")
+        return (f"the Dask scheduler at {scheduler} closed the connection ({text}); a "
+                f"tls:// scheduler closes every tcp:// one: if it is one, give its tls:// "
+                f"address and a client certificate")
+    return f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s ({text})"
+
+
+def connect(scheduler=None, workers=None, timeout=CONNECT_TIMEOUT, security=None):
     """A Dask client: of an existing scheduler, or of a LocalCluster started here.
 
     Parameters
     ----------
     scheduler : str, optional
-        Address of a running scheduler (``tcp://host:8786``); None starts a
-        LocalCluster of ``workers`` processes with one thread each.
+        Address of a running scheduler (``tls://host:8786``, or
+        ``tcp://host:8786`` on a trusted network); None starts a LocalCluster
+        of ``workers`` processes with one thread each, listening on
+        :data:`LOOPBACK` only (its HTTP servers too; no dashboard).
     workers : int, optional
         Worker processes of the local cluster (default: one per core).
     timeout : float
         Seconds to reach an existing scheduler [s].
+    security : distributed.security.Security, optional
+        The client's TLS settings (:func:`tls_security`); needed for a
+        ``tls://`` scheduler, and only for one.
 
     Returns
     -------
@@ -438,27 +552,37 @@ def connect(scheduler=None, workers=None, timeout=CONNECT_TIMEOUT):
     Raises
     ------
     SweepError
-        The scheduler cannot be reached in ``timeout`` s, or has no worker.
+        A ``tls://`` scheduler without ``security`` (or ``security`` for
+        another one); the scheduler cannot be reached in ``timeout`` s, refuses
+        the client's certificate or presents one the client's CA did not sign;
+        or it has no worker.
     """
     from distributed import Client, LocalCluster
     _quiet_dask()
     if scheduler is not None:
         import dask
+        if _is_tls(scheduler) != (security is not None):
+            raise SweepError(f"the Dask scheduler at {scheduler} needs a client certificate "
+                             f"(a CA file, a certificate and its key)" if security is None
+                             else f"TLS settings are for a tls:// scheduler, not {scheduler}")
         with dask.config.set({"distributed.comm.timeouts.connect": f"{timeout}s"}):
             try:
-                client = Client(scheduler, timeout=timeout)
+                client = Client(scheduler, timeout=timeout, security=security)
             except (OSError, TimeoutError, ValueError) as exc:
-                text = " ".join(str(exc).split())
-                raise SweepError(f"cannot reach the Dask scheduler at {scheduler} within "
-                                 f"{timeout:g} s ({text})") from None
+                raise SweepError(_refused(exc, scheduler, security, timeout)) from None
         try:
             client.wait_for_workers(1, timeout=WORKER_WAIT)
         except (TimeoutError, OSError):
             client.close()
+            tls = (" --tls-ca-file CA.pem --tls-cert CERT.pem --tls-key KEY.pem"
+                   if security is not None else "")
             raise SweepError(f"the Dask scheduler at {scheduler} has no worker after "
                              f"{WORKER_WAIT:g} s; start one with: dask worker "
-                             f"{scheduler}") from None
+                             f"{scheduler}{tls}") from None
         return client, None
+    if security is not None:
+        raise SweepError("TLS settings are for an existing tls:// scheduler; the local "
+                         "cluster listens on 127.0.0.1 only")
     n = workers or os.cpu_count() or 1
     # A Ctrl-C on the terminal reaches the whole process group: the client stops the
     # sweep; the workers must not die with a traceback each. A process started with
@@ -467,9 +591,17 @@ def connect(scheduler=None, workers=None, timeout=CONNECT_TIMEOUT):
     ignore = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignore else None
     try:
+        # Loopback only: a Dask scheduler runs whatever code a client sends, and a worker
+        # whatever its scheduler or a peer sends, for anyone who reaches their ports.
+        # host binds the scheduler, the nannies and the workers, and the HTTP servers
+        # that follow their hosts (the workers'; the scheduler's, on a free port, not
+        # 8787: it serves health and metrics pages even without a dashboard).
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.CRITICAL,
-                               preload=[__name__])
+                               host=LOOPBACK, dashboard_address=None,
+                               scheduler_kwargs={"dashboard": False,
+                                                 "dashboard_address": f"{LOOPBACK}:0"},
+                               worker_dashboard_address=None,
+                               silence_logs=logging.CRITICAL, preload=[__name__])
     finally:
         if ignore:
             signal.signal(signal.SIGINT, previous)
@@ -490,7 +622,7 @@ def _one_line(exc):
 
 
 def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk=None,
-              progress=None, provenance=None):
+              progress=None, provenance=None, security=None):
     """Run every run of ``study`` that the store lacks, and return all of its rows.
 
     Parameters
@@ -512,6 +644,8 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
         Show a tqdm bar (runs, runs/s, ETA); default: when stderr is a terminal.
     provenance : dict, optional
         Recorded with the study in the store (the command line, FMUs, versions).
+    security : distributed.security.Security, optional
+        The client's TLS settings for a ``tls://`` scheduler (:func:`tls_security`).
 
     Returns
     -------
@@ -520,8 +654,9 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
     Raises
     ------
     SweepError
-        No scheduler, or tasks that failed after their retries (their runs
-        are missing; a rerun tries them again). The stored rows are kept.
+        No scheduler (or one that refuses the client: :func:`connect`), or tasks
+        that failed after their retries (their runs are missing; a rerun tries
+        them again). The stored rows are kept.
     KeyboardInterrupt
         Ctrl-C: the chunks finished so far are stored; the rest is cancelled.
     """
@@ -538,7 +673,7 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
     client = cluster = None
     # The cluster first: an unreachable scheduler leaves no store behind.
     if todo:
-        client, cluster = connect(scheduler, workers)
+        client, cluster = connect(scheduler, workers, security=security)
     store = None
     try:
         store = ResultsStore(store_path)
