@@ -249,8 +249,11 @@ def cluster(tmp_path_factory):
     (home / "tmp").mkdir()
     env = {**os.environ, "TMPDIR": str(home / "tmp")}
     address = f"tcp://127.0.0.1:{_free_port()}"
+    # Loopback only, the HTTP pages too: `dask` serves them on every interface by default,
+    # with --no-dashboard as well; a worker without --host listens on every interface.
     procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1",
-                               "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
+                               "--port", address.rsplit(":", 1)[1], "--no-dashboard",
+                               "--dashboard-address", "127.0.0.1:0"],
                               cwd=home, env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)]
     try:
@@ -258,7 +261,8 @@ def cluster(tmp_path_factory):
         client = Client(address, timeout=60)
         for _ in range(2):
             procs.append(subprocess.Popen(
-                [str(BIN / "dask"), "worker", address, "--nthreads", "1", "--no-dashboard"],
+                [str(BIN / "dask"), "worker", address, "--nthreads", "1", "--no-dashboard",
+                 "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"],
                 cwd=home, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         client.wait_for_workers(2, timeout=120)
         client.close()
