@@ -3,6 +3,7 @@
 import importlib.util
 import math
 import posixpath
+import re
 import shutil
 import zipfile
 from xml.dom import minidom
@@ -15,8 +16,8 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv, validate_tree
 
-from cosim.export.systems import (closed_loop_cases, export_systems, jacobi_delay,
-                                  single_rate_step, system_parameters, write_ssp)
+from cosim.export.systems import (case_names, closed_loop_cases, export_name, export_systems,
+                                  jacobi_delay, single_rate_step, system_parameters, write_ssp)
 from cosim.host.fmi import ExtractedFmu
 from cosim.host.fmus import run_cosim
 from cosim.host.schedule import Schedule
@@ -29,6 +30,12 @@ OSP_NS = {"o": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
 SSP_NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
           "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
 COMPONENT_FMUS = {"plant": PLANT, "controller": CONTROLLER}
+
+
+def set_name(scenario, case, run):
+    """A case's name in the files, written out here: the scenario's name with ``_`` for ``-``."""
+    suffix = f"_run{run:02d}" if scenario.runs > 1 else ""
+    return f"{scenario.name}_{case.key}{suffix}".replace("-", "_")
 
 
 # An independent minimal SSP importer, like the hosts that read only what is bound to each
@@ -170,8 +177,7 @@ def test_ssp_is_valid_and_has_a_parameter_set_per_case(systems):
     cases = closed_loop_cases()
     assert len(cases) == 4 + 3 + 1 + 20
     for scenario, case, run, _ in cases:
-        suffix = f"_run{run:02d}" if scenario.runs > 1 else ""
-        entry = f"resources/{scenario.name}_{case.key}{suffix}.ssv"
+        entry = f"resources/{set_name(scenario, case, run)}.ssv"
         assert entry in names
         params = {p.name: p.value for p in read_ssv(str(ssp), entry, validate=True).parameters}
         T_u = case.controller["T_u"]
@@ -215,27 +221,26 @@ def test_every_case_has_a_variant_that_binds_it_on_the_components(systems):
     names = set()
     with zipfile.ZipFile(ssp) as z:
         for scenario, case, run, seed in closed_loop_cases():
-            suffix = f"_run{run:02d}" if scenario.runs > 1 else ""
-            set_name = f"{scenario.name}_{case.key}{suffix}"
-            root = ElementTree.fromstring(z.read(f"{set_name}.ssd"))
-            validate_tree(_lxml(z.read(f"{set_name}.ssd")), "SystemStructureDescription.xsd")
+            name = set_name(scenario, case, run)
+            root = ElementTree.fromstring(z.read(f"{name}.ssd"))
+            validate_tree(_lxml(z.read(f"{name}.ssd")), "SystemStructureDescription.xsd")
             names.add(root.get("name"))
-            values, _, _ = component_level_read(ssp, f"{set_name}.ssd")
+            values, _, _ = component_level_read(ssp, f"{name}.ssd")
             plant, controller = system_parameters(case, seed, "single-rate")
-            assert plant.items() <= values["plant"].items(), set_name
-            assert controller.items() <= values["controller"].items(), set_name
+            assert plant.items() <= values["plant"].items(), name
+            assert controller.items() <= values["controller"].items(), name
             # The system-level set of the same variant says the same, with hierarchical names.
-            system_set = {p.name: p.value for p in read_ssv(str(ssp), f"resources/{set_name}.ssv")
+            system_set = {p.name: p.value for p in read_ssv(str(ssp), f"resources/{name}.ssv")
                           .parameters}
             # (fmpy's runner reads every Boolean as true: the false ones are left to the default.)
             expected = {f"{c}.{n}": v for c, vals in values.items() for n, v in vals.items()
                         if v is not False}
-            assert set(system_set) == set(expected), set_name
-            for name, value in expected.items():
+            assert set(system_set) == set(expected), name
+            for parameter, value in expected.items():
                 if value is True:
-                    assert system_set[name] == "true", (set_name, name)
+                    assert system_set[parameter] == "true", (name, parameter)
                 else:
-                    assert float(system_set[name]) == value, (set_name, name)
+                    assert float(system_set[parameter]) == value, (name, parameter)
         default = ElementTree.fromstring(z.read("SystemStructure.ssd"))
     assert len(names) == len(closed_loop_cases()) and default.get("name") not in names
     assert component_level_read(ssp) == component_level_read(ssp, "impulse_proposed.ssd")
@@ -248,93 +253,327 @@ def test_an_unknown_default_case_is_named(fmus, tmp_path):
     assert not (tmp_path / "x.ssp").exists()
 
 
-# -- OMSimulator's annotation of the master ---------------------------------------------------
-# OMSimulator (github.com/OpenModelica/OMSimulator) imports an SSD's system only with its own
-# annotation of the master: Model::getSystemType (src/OMSimulatorLib/Model.cpp) reads the kind
-# of system from nothing else, and without it System::NewSystem logs "internal error" and the
-# command line aborts. Its importer is pugixml, which matches prefixed names literally
-# ("oms:FixedStepMaster"), not namespaces, so the prefixes count as much as the names. The
-# structure below is the one of OMSimulator's own files at commit
-# 2940ef11c2316c167bc78618d89de085b7cac52f, read from (not copied: none of them is vendored)
-#   testsuite/tests/resources/toplevelparameter1/SystemStructure.ssd (in the form OMSimulator's
-#     exporter writes, SystemWC::exportToSSD_SimulationInformation: description, stepSize,
-#     relativeTolerance),
-#   testsuite/tests/resources/ParkerSimPack/SystemStructure.ssd and .../LOC/SystemStructure.ssd
-#     (the same element with absoluteTolerance too),
-# and what its importer reads of it: SystemWC::importFromSSD_SimulationInformation
-# (src/OMSimulatorLib/SystemWC.cpp) takes description (a fixed-step master is "oms-ma"),
-# stepSize and relativeTolerance; absoluteTolerance is never read.
+# -- What OMSimulator's importer reads of an SSD ----------------------------------------------
+# OMSimulator (github.com/OpenModelica/OMSimulator), read at commit
+# 6c2bc6556abb88585452475f40fea429c13dbf2e (master of 2026-03-17: version 3.0 with its Python
+# SSP class; the importer's C++ is the v3.0.0 release's but for SSP 2.0 and one error text). Its
+# importer is pugixml, which matches prefixed names literally ("oms:FixedStepMaster"), not
+# namespaces, so the prefixes count as much as the names. `oms_import` follows it, step by step
+# (files under src/OMSimulatorLib/):
+#   Scope.cpp:209-214, Scope::importModel: the model is named after the SSD's name attribute and
+#     made by Model::NewModel, which refuses a name that is not an ident (Model.cpp:88; the
+#     command line then passes a NULL model name on and aborts, exit 134); oms_activateVariant
+#     renames the model to the variant's SSD name, refused likewise (Model.cpp:122);
+#     "Unknown SSD version" unless the version is Draft20180219, 1.0 or 2.0.
+#   ComRef.cpp:40: an ident matches ^[a-zA-Z][a-zA-Z0-9_]*$ (from commit f10e98b2, 2026-03-23,
+#     '-' too: 3.0 refuses it, as measured).
+#   Model.cpp:871-958, Model::importFromSnapshot: a Draft20180219 SSD warns "Wrong/deprecated
+#     content detected" (881); each ssd:System is made by System::NewSystem (an ident,
+#     System.cpp:95) of the kind Model::getSystemType (961-1000) reads from its ssd:Annotations;
+#     ssd:Units and ssd:Enumerations pass; ssd:DefaultExperiment gives startTime, stopTime and,
+#     from ssd:Annotations/ssc:Annotation[@type="org.openmodelica"]/oms:Annotations/
+#     oms:SimulationInformation (SSP 1.0 or 2.0), resultFile, loggingInterval, bufferSize and
+#     signalFilter (941-950; a signalFilter names a file in the archive, else "Failed to find
+#     node", Snapshot.cpp); any other element is "wrong xml schema detected".
+#   Each ssd:Annotations read (the DefaultExperiment's, Model.cpp:918-937; the system's twice,
+#     in getSystemType, 977-995, and in System::importFromSnapshot, System.cpp:951-971) warns
+#     "Wrong/deprecated content detected" if it has no ssc:Annotation child (no ssd:Annotations
+#     at all counts: a null node has no children), and again if an org.openmodelica annotation
+#     has no oms:Annotations child.
+#   System.cpp:820-, System::importFromSnapshot: the components of ssd:Elements, made by
+#     ComponentFMUCS::NewComponent, which refuses a name that is not an ident
+#     (ComponentFMUCS.cpp:65); nested ssd:Systems likewise.
+#   SystemWC.cpp:127-, SystemWC::importFromSSD_SimulationInformation: from oms:FixedStepMaster,
+#     description (a fixed-step master is "oms-ma"), stepSize and relativeTolerance.
+# The element forms are those of OMSimulator's own files, e.g. its test suite's
+# testsuite/resources/toplevelparameter1/SystemStructure.ssd (the form its exporter writes,
+# Model::exportToSSD and SystemWC::exportToSSD_SimulationInformation).
 
-OMS_FILES = ("testsuite/tests/resources/toplevelparameter1/SystemStructure.ssd",
-             "testsuite/tests/resources/ParkerSimPack/SystemStructure.ssd",
-             "testsuite/tests/resources/LOC/SystemStructure.ssd")
 OMS_NAMESPACES = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
                   "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
                   "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
                   "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/"
                          "schema/oms.xsd"}
-OMS_MASTER_PATH = ("ssd:SystemStructureDescription", "ssd:System", "ssd:Annotations",
-                   ("ssc:Annotation", {"type": "org.openmodelica"}), "oms:Annotations",
-                   "oms:SimulationInformation", "oms:FixedStepMaster")
+OMS_IDENT = re.compile(r"^[a-zA-Z][a-zA-Z0-9_]*$")             # ComRef.cpp:40
+OMS_DEPRECATED = "Wrong/deprecated content detected"
 OMS_MASTER_READ = {"description", "stepSize", "relativeTolerance"}
-OMS_MASTER_SEEN = OMS_MASTER_READ | {"absoluteTolerance"}
+OMS_INFORMATION_READ = {"resultFile", "loggingInterval", "bufferSize", "signalFilter"}
+XS_DECIMAL = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)")           # schema/oms.xsd types them so
 
 
-def _children(node, tag):
-    return [c for c in node.childNodes if c.nodeType == c.ELEMENT_NODE and c.tagName == tag]
+def _children(node, tag=None):
+    return [c for c in getattr(node, "childNodes", ()) if c.nodeType == c.ELEMENT_NODE
+            and (tag is None or c.tagName == tag)]
 
 
-def oms_fixed_step_master(ssd_bytes):
-    """The ``oms:FixedStepMaster`` element as OMSimulator's importer finds it, or fail.
+def _child(node, tag):
+    """pugixml's ``node.child(tag)``: the first child element of that name, or None."""
+    found = _children(node, tag)
+    return found[0] if found else None
 
-    Follows :data:`OMS_MASTER_PATH` by prefixed names (as pugixml does), checking each
-    element's namespace too.
+
+def _oms_annotations(annotations, log):
+    """The ``oms:Annotations`` OMSimulator reads from an ``ssd:Annotations`` (or None).
+
+    Appends to ``log`` the warnings it logs on the way (Model.cpp:918-937).
     """
-    node = minidom.parseString(ssd_bytes)
-    for step in OMS_MASTER_PATH:
-        tag, attrs = step if isinstance(step, tuple) else (step, {})
-        found = [c for c in _children(node, tag)
-                 if all(c.getAttribute(k) == v for k, v in attrs.items())]
-        assert len(found) == 1, (f"{tag} {attrs or ''} under {getattr(node, 'tagName', '/')}, "
-                                 f"as in OMSimulator's {', '.join(OMS_FILES)}")
-        node = found[0]
-        prefix = tag.split(":")[0]
-        assert node.namespaceURI == OMS_NAMESPACES[prefix], (tag, node.namespaceURI)
-    return node
+    annotation = _child(annotations, "ssc:Annotation")
+    if annotation is None:
+        annotation = _child(annotations, "ssd:Annotation")
+        log.append(OMS_DEPRECATED)
+    if annotation is None or annotation.getAttribute("type") != "org.openmodelica":
+        return None
+    oms = _child(annotation, "oms:Annotations")
+    if oms is None:
+        log.append(OMS_DEPRECATED)
+        return annotation
+    return oms
 
 
-def test_every_ssd_carries_omsimulators_master_annotation_with_the_cases_step(systems):
-    ssp, _ = systems
-    cases = {f"{scenario.name}_{case.key}" + (f"_run{run:02d}" if scenario.runs > 1 else ""): case
-             for scenario, case, run, _ in closed_loop_cases()}
+def oms_import(ssd_bytes):
+    """What OMSimulator 3.0 logs and reads when it imports this SSD (see above).
+
+    Returns ``{"errors": [...], "warnings": [...], "masters": {system: FixedStepMaster
+    element or None}, "information": {attribute: value} of the DefaultExperiment's
+    oms:SimulationInformation, "names": number of names it checked}``.
+    """
+    errors, warnings, masters, information = [], [], {}, {}
+    checked = [0]
+
+    def ident(name, where):
+        checked[0] += 1
+        if not OMS_IDENT.match(name):
+            errors.append(f'"{name}" is not a valid ident ({where})')
+
+    def system(node, where):
+        ident(node.getAttribute("name"), where)
+        master, kinds = None, []
+        for annotations in _children(node, "ssd:Annotations"):     # Model::getSystemType
+            oms = _oms_annotations(annotations, warnings)
+            for info in _children(oms, "oms:SimulationInformation"):
+                kinds.append(info)
+                master = _child(info, "oms:FixedStepMaster")
+        masters[node.getAttribute("name")] = master
+        if not kinds:
+            # Model::getSystemType found no oms:SimulationInformation: no kind of system.
+            errors.append(f"[NewSystem] internal error ({node.getAttribute('name')})")
+        for child in _children(node):                              # System::importFromSnapshot
+            if child.tagName == "ssd:Annotations":
+                _oms_annotations(child, warnings)
+            elif child.tagName == "ssd:Elements":
+                for element in _children(child):
+                    if element.tagName == "ssd:System":
+                        system(element, "System::NewSystem")
+                    elif element.tagName == "ssd:Component":
+                        ident(element.getAttribute("name"), "ComponentFMUCS::NewComponent")
+
+    root = minidom.parseString(ssd_bytes).documentElement
+    assert root.tagName == "ssd:SystemStructureDescription"
+    ident(root.getAttribute("name"), "Model::NewModel, Model::rename")
+    version = root.getAttribute("version")
+    if version not in ("Draft20180219", "1.0", "2.0"):
+        warnings.append(f"Unknown SSD version: {version}")
+    if version == "Draft20180219":
+        warnings.append(OMS_DEPRECATED)
+    for child in _children(root):
+        if child.tagName == "ssd:System":
+            system(child, "System::NewSystem")
+        elif child.tagName == "ssd:DefaultExperiment":
+            oms = _oms_annotations(_child(child, "ssd:Annotations"), warnings)
+            for info in _children(oms, "oms:SimulationInformation"):
+                if version in ("1.0", "2.0"):
+                    information = {k: v for k, v in info.attributes.items()}
+        elif child.tagName not in ("ssd:Units", "ssd:Enumerations"):
+            errors.append(f"wrong xml schema detected: {child.tagName}")
+    return {"errors": errors, "warnings": warnings, "masters": masters,
+            "information": information, "names": checked[0]}
+
+
+def _prefixes_are_omsimulators(ssd_bytes):
+    root = minidom.parseString(ssd_bytes).documentElement
+    return {p: root.getAttribute(f"xmlns:{p}") for p in OMS_NAMESPACES} == OMS_NAMESPACES
+
+
+def _namespaces(node):
+    """``{prefix: namespace}`` of every element under ``node``, as the XML parser resolves them."""
+    out = {}
+    for c in _children(node):
+        out.setdefault(c.prefix, set()).add(c.namespaceURI)
+        for k, v in _namespaces(c).items():
+            out.setdefault(k, set()).update(v)
+    return out
+
+
+@pytest.fixture(scope="module", params=["python", "native", "nonlinear"])
+def any_systems(request):
+    """The three system folders the main job writes: default, --fmus native, --plant nonlinear."""
+    return request.getfixturevalue({"python": "systems", "native": "native_systems",
+                                    "nonlinear": "nonlinear_systems"}[request.param])
+
+
+def test_omsimulators_importer_accepts_every_ssd_with_no_warning(any_systems):
+    ssp, _ = any_systems
+    cases = {set_name(scenario, case, run): case for scenario, case, run, _ in closed_loop_cases()}
     with zipfile.ZipFile(ssp) as z:
         ssds = sorted(n for n in z.namelist() if n.endswith(".ssd"))
         assert len(ssds) == 1 + len(closed_loop_cases())
         for name in ssds:
             data = z.read(name)
-            root = minidom.parseString(data).documentElement
-            for prefix, uri in OMS_NAMESPACES.items():         # the prefixes OMSimulator uses
-                assert root.getAttribute(f"xmlns:{prefix}") == uri, (name, prefix)
-            master = oms_fixed_step_master(data)
-            attrs = set(master.attributes.keys())
-            assert OMS_MASTER_READ <= attrs <= OMS_MASTER_SEEN, (name, attrs)
+            got = oms_import(data)
+            # The model, its system and both components; no name refused, no warning.
+            assert got["names"] == 4 and got["errors"] == [] and got["warnings"] == [], (name, got)
+            assert _prefixes_are_omsimulators(data), name
+            ns = _namespaces(minidom.parseString(data))
+            assert all(ns[p] == {uri} for p, uri in OMS_NAMESPACES.items() if p in ns), ns
+            # The master: a fixed step of the case's T_u, what the controller is bound to take.
+            (master,) = got["masters"].values()
+            assert master is not None, name
+            assert set(master.attributes.keys()) == OMS_MASTER_READ, name
             assert master.getAttribute("description") == "oms-ma"
             step = float(master.getAttribute("stepSize"))
+            assert XS_DECIMAL.fullmatch(master.getAttribute("stepSize")), name
             assert 0 < float(master.getAttribute("relativeTolerance")) < 1
-            # The step is the one the controller is bound to take (its component-level
-            # T_step, read from the file like an importer) ...
             values, _, _ = component_level_read(ssp, name)
             assert step == values["controller"]["T_step"] == values["controller"]["T_u"], name
-            # ... and its case's valve period: 5 ms, or 20 ms for the conventional law at 20 ms.
             case = cases.get(name.removesuffix(".ssd"), IMPULSE["proposed"])
             assert step == case.controller["T_u"], name
+            # The DefaultExperiment's annotation: what OMSimulator would do without it (its own
+            # defaults: the result file <model>_res.mat, Model.cpp:49; loggingInterval 0 and
+            # bufferSize 10, Model.h:168-169) and no signal filter file to look up.
+            info = got["information"]
+            model = minidom.parseString(data).documentElement.getAttribute("name")
+            assert info == {"resultFile": f"{model}_res.mat", "loggingInterval": "0.0",
+                            "bufferSize": "10"}, (name, info)
+            assert set(info) <= OMS_INFORMATION_READ and "signalFilter" not in info
+            assert XS_DECIMAL.fullmatch(info["loggingInterval"]) and int(info["bufferSize"]) > 0
             validate_tree(_lxml(data), "SystemStructureDescription.xsd")
-    by_variant = {}
-    with zipfile.ZipFile(ssp) as z:
-        for name in ("impulse_proposed.ssd", "impulse_conventional.ssd", "SystemStructure.ssd"):
-            by_variant[name] = float(oms_fixed_step_master(z.read(name)).getAttribute("stepSize"))
+        by_variant = {n: float(next(iter(oms_import(z.read(n))["masters"].values()))
+                               .getAttribute("stepSize"))
+                      for n in ("impulse_proposed.ssd", "impulse_conventional.ssd",
+                                "SystemStructure.ssd")}
     assert by_variant == {"impulse_proposed.ssd": 0.005, "impulse_conventional.ssd": 0.02,
                           "SystemStructure.ssd": 0.005}
+
+
+def test_the_import_check_finds_what_omsimulator_reported_on_the_older_files(systems):
+    # The files as they were before: no DefaultExperiment annotation, the scenario's own name
+    # with its hyphen. OMSimulator 3.0 printed one warning for each such SSD, and refused the
+    # single-rate variants' names; the check must say the same, or it checks nothing.
+    ssp, _ = systems
+    with zipfile.ZipFile(ssp) as z:
+        data = z.read("single_rate_conventional_5ms_discrete.ssd")
+    doc = minidom.parseString(data)
+    experiment = _child(doc.documentElement, "ssd:DefaultExperiment")
+    experiment.removeChild(_child(experiment, "ssd:Annotations"))
+    assert oms_import(doc.toxml().encode())["warnings"] == [OMS_DEPRECATED]
+    doc.documentElement.setAttribute(
+        "name", "PneumaticIsolationTableMPC_single-rate_conventional_5ms_discrete")
+    got = oms_import(doc.toxml().encode())
+    assert len(got["errors"]) == 1 and "single-rate" in got["errors"][0] \
+        and "is not a valid ident" in got["errors"][0]
+    # The system's annotation in its older form (no oms:Annotations) is read twice, and warns
+    # twice; without it the import fails, as OMSimulator's did before the files had it.
+    system = _child(doc.documentElement, "ssd:System")
+    annotation = _child(_child(system, "ssd:Annotations"), "ssc:Annotation")
+    oms = _child(annotation, "oms:Annotations")
+    annotation.appendChild(_child(oms, "oms:SimulationInformation"))
+    annotation.removeChild(oms)
+    got = oms_import(doc.toxml().encode())
+    assert got["warnings"] == [OMS_DEPRECATED] * 3
+    assert got["masters"]["closed_loop"].getAttribute("stepSize") == "0.005"
+    system.removeChild(_child(system, "ssd:Annotations"))
+    got = oms_import(doc.toxml().encode())
+    assert got["masters"] == {"closed_loop": None}
+    assert got["errors"][-1] == "[NewSystem] internal error (closed_loop)"
+
+
+# -- Names every importer accepts -------------------------------------------------------------
+# A name in the files (system, component, variant, ParameterSet, file and folder names) is a C
+# identifier that starts with a letter (OMS_IDENT: OMSimulator's rule, the strictest one met).
+# FMU variable names (connectors, parameters: "U[1]", "q[20]") are the FMUs' own and not checked.
+
+SSD_TAG = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
+SSV_TAG = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
+OSP_TAG = "{http://opensimulationplatform.com/MSMI/OSPSystemStructure}"
+
+
+def _stem(path):
+    return posixpath.splitext(posixpath.basename(path))[0]
+
+
+def written_names(ssp, osp):
+    """``[(what, name)]`` of every name the written files give, read from the files themselves."""
+    names = [("SSP file", _stem(str(ssp)))]
+    with zipfile.ZipFile(ssp) as z:
+        for entry in z.namelist():
+            names.append((f"archive entry {entry}", _stem(entry)))
+            names += [(f"folder of {entry}", part) for part in entry.split("/")[:-1]]
+            if entry.endswith(".ssd"):
+                root = ElementTree.fromstring(z.read(entry))
+                names.append((f"{entry}: SSD name", root.get("name")))
+                for system in root.iter(f"{SSD_TAG}System"):
+                    names.append((f"{entry}: system", system.get("name")))
+                for comp in root.iter(f"{SSD_TAG}Component"):
+                    names += [(f"{entry}: component", comp.get("name")),
+                              (f"{entry}: component source", _stem(comp.get("source")))]
+                for c in root.iter(f"{SSD_TAG}Connection"):
+                    names += [(f"{entry}: connection end", c.get(k))
+                              for k in ("startElement", "endElement") if c.get(k)]
+                for b in root.iter(f"{SSD_TAG}ParameterBinding"):
+                    names.append((f"{entry}: binding source", _stem(b.get("source"))))
+            elif entry.endswith(".ssv"):
+                root = ElementTree.fromstring(z.read(entry))
+                assert root.tag == f"{SSV_TAG}ParameterSet", entry
+                names.append((f"{entry}: ParameterSet name", root.get("name")))
+    for path in sorted(osp.rglob("*")):
+        rel = path.relative_to(osp)
+        names += [(f"osp/{rel}", part) for part in rel.parent.parts]
+        names.append((f"osp/{rel}", _stem(path.name)))
+        if path.name == "OspSystemStructure.xml":
+            root = ElementTree.parse(path).getroot()
+            for sim in root.iter(f"{OSP_TAG}Simulator"):
+                names += [(f"osp/{rel}: simulator", sim.get("name")),
+                          (f"osp/{rel}: simulator source", _stem(sim.get("source")))]
+                assert (path.parent / sim.get("source")).is_file(), (rel, sim.get("source"))
+            names += [(f"osp/{rel}: connection end", v.get("simulator"))
+                      for v in root.iter(f"{OSP_TAG}Variable")]
+    return names
+
+
+def test_every_name_in_the_written_files_is_an_identifier(any_systems):
+    ssp, osp = any_systems
+    names = written_names(ssp, osp)
+    bad = [(what, name) for what, name in names if not OMS_IDENT.match(name or "")]
+    assert bad == [], bad[:10]
+    # Everything was read: 29 SSDs of 4 names plus their sources, 84 sets, 29 OSP files.
+    assert len(names) > 1000
+    assert ("single_rate_conventional_5ms_discrete.ssd: SSD name",
+            "PneumaticIsolationTableMPC_single_rate_conventional_5ms_discrete") in names
+    assert any(what.startswith("osp/single_rate/conventional_20ms_continuous/")
+               for what, _ in names)
+    # ecos applies a case's sets by their one name: each case's three sets share it.
+    set_names = {}
+    for what, name in names:
+        if what.endswith(": ParameterSet name"):
+            set_names.setdefault(name, []).append(what)
+    assert len(set_names) == len(closed_loop_cases())
+    assert all(len(entries) == 3 for entries in set_names.values()), set_names
+
+
+def test_the_cases_names_in_the_files_keep_the_scenarios_and_map_only_what_importers_refuse():
+    names = case_names()
+    assert len(names) == len(closed_loop_cases()) == len(set(names.values()))
+    for (scenario, key, run), name in names.items():
+        assert name == set_name(SCENARIOS[scenario], next(c for c in SCENARIOS[scenario].cases
+                                                           if c.key == key), run)
+    assert names[("single-rate", "conventional_5ms_discrete", 1)] == \
+        "single_rate_conventional_5ms_discrete"
+    assert "single-rate" in SCENARIOS                      # the scenario keeps its own name
+    assert export_name("a-b.c d") == "a_b_c_d"
+    for bad in ("5ms", "_x", "-"):
+        with pytest.raises(ValueError, match=f"scenario {re.escape(repr(bad))}.*start with a "
+                                             f"letter"):
+            export_name(bad, "scenario")
 
 
 def test_the_single_rate_step_is_refused_unless_the_controller_and_the_plant_can_take_it():
@@ -361,14 +600,13 @@ def test_a_cases_parameter_sets_share_its_name_and_lie_flat_in_resources(systems
         entries = [n for n in z.namelist() if n.endswith(".ssv")]
         assert all(posixpath.dirname(n) == "resources" for n in entries), entries
         for scenario, case, run, _ in closed_loop_cases():
-            set_name = f"{scenario.name}_{case.key}" + (f"_run{run:02d}" if scenario.runs > 1
-                                                          else "")
-            root = ElementTree.fromstring(z.read(f"{set_name}.ssd"))
+            name = set_name(scenario, case, run)
+            root = ElementTree.fromstring(z.read(f"{name}.ssd"))
             sources = [b.get("source") for b in root.iter(f"{{{SSP_NS['ssd']}}}ParameterBinding")]
-            assert len(sources) == 3, set_name                  # system, plant, controller
+            assert len(sources) == 3, name                      # system, plant, controller
             for source in sources:
                 pset = ElementTree.fromstring(z.read(source))
-                assert pset.get("name") == set_name, (source, pset.get("name"))
+                assert pset.get("name") == name, (source, pset.get("name"))
 
 
 @pytest.mark.slow

@@ -12,10 +12,18 @@
   Simulink): every FMU is stepped every ``T_u`` (the controller with
   ``T_step = T_u``) and the controller hands the plant its scalar ``u``. Each
   SSD carries that step in OMSimulator's own annotation of its master
-  (``oms:FixedStepMaster``), without which OMSimulator cannot import it.
+  (``oms:FixedStepMaster``), without which OMSimulator cannot import it, and
+  its ``ssd:DefaultExperiment`` carries OMSimulator's annotation of the result
+  file, without which OMSimulator warns on every import.
 - Open Simulation Platform ``OspSystemStructure.xml`` files for libcosim:
   plant at 5 ms, rate transition at the controller's ``T_u``, controller at
   its own ``T_y``.
+
+Every name the files give (system, component, variant, ParameterSet, file and
+folder names) is an identifier: a letter, then letters, digits and underscores
+(:data:`IDENTIFIER`). A scenario's or case's own name, which the command line
+knows (``single-rate``), appears there as :func:`export_name` makes it
+(``single_rate``): OMSimulator refuses a name with a hyphen.
 
 Standard masters exchange values only after every FMU has stepped (Jacobi),
 which delays the controller's commands; each file sets the controller's
@@ -26,9 +34,11 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
+from decimal import Decimal
 from xml.dom import minidom
 from xml.etree.ElementTree import Element, SubElement, tostring
 
@@ -40,7 +50,8 @@ from fmu_support.model_description import format_real
 
 __all__ = ["closed_loop_cases", "jacobi_delay", "system_parameters", "single_rate_step",
            "bound_parameters", "write_ssp", "write_osp", "export_systems", "SSP_NAME",
-           "OSP_DEFAULT_CASE"]
+           "OSP_DEFAULT_CASE", "IDENTIFIER", "export_name", "case_names",
+           "oms_result_file"]
 
 SSP_NAME = "PneumaticIsolationTableMPC.ssp"
 _SSD_NAME = "PneumaticIsolationTableMPC"
@@ -61,6 +72,16 @@ OMS_FIXED_STEP_MASTER = "oms-ma"
 #: The relative tolerance the annotation states (OMSimulator's default, ``--tolerance``): it
 #: only reaches the FMUs' fmi2SetupExperiment, and both integrate exactly whatever it is.
 OMS_RELATIVE_TOLERANCE = 1e-4
+#: What the DefaultExperiment's annotation states besides the result file: OMSimulator's own
+#: defaults (src/OMSimulatorLib/Model.h: loggingInterval = 0.0, bufferSize = 10), so that the
+#: annotation changes nothing but the warning its absence causes.
+OMS_LOGGING_INTERVAL = 0.0
+OMS_BUFFER_SIZE = 10
+
+#: A name every importer accepts: OMSimulator 3.0 takes a model, system, component or variant
+#: name only if it matches ``^[a-zA-Z][a-zA-Z0-9_]*$`` (ComRef::isValidIdent, re_ident in
+#: src/OMSimulatorLib/ComRef.cpp), a C identifier that starts with a letter.
+IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 
 PLANT_RECORDED = ("z", "dz", "p_a", "p_b", "u_act")
 CONTROLLER_RECORDED = ("U[1]", "U[2]", "U[3]", "U[4]", "J", "V", "dV", "z_hat", "dz_hat",
@@ -150,8 +171,82 @@ def single_rate_step(case, controller):
     return step
 
 
-def _set_name(scenario, case, run):
-    return f"{scenario.name}_{case.key}" + (f"_run{run:02d}" if scenario.runs > 1 else "")
+def export_name(name, what="name"):
+    """``name`` as the system files write it: an identifier (:data:`IDENTIFIER`).
+
+    Every character other than a letter, a digit or ``_`` becomes ``_``
+    (``single-rate`` -> ``single_rate``); the scenarios and their cases keep their
+    own names everywhere else (the command line, the results' folders).
+
+    Raises
+    ------
+    ValueError
+        If even so the name does not start with a letter (``what`` says whose it is).
+    """
+    mapped = re.sub(r"[^A-Za-z0-9_]", "_", str(name))
+    if not IDENTIFIER.match(mapped):
+        raise ValueError(f"{what} {name!r} gives no name the system files can carry: "
+                         f"{mapped!r} does not start with a letter")
+    return mapped
+
+
+def _run_suffix(scenario, run):
+    return f"_run{run:02d}" if scenario.runs > 1 else ""
+
+
+def case_names():
+    """``{(scenario name, case key, run): name}``: each closed-loop case's name in the files.
+
+    ``<scenario>_<case>[_runNN]`` with both parts as :func:`export_name` makes
+    them (``single_rate_conventional_5ms_discrete``, ``experiment_proposed_run03``):
+    the case's ParameterSet name in all its ``.ssv`` files, its variant's file
+    name, and (``<scenario>/<case>[_runNN]``) its OSP folder.
+
+    Raises
+    ------
+    ValueError
+        If a name is not an identifier, or two cases would get the same name.
+    """
+    names, seen = {}, {}
+    for scenario, case, run, _ in closed_loop_cases():
+        key = (scenario.name, case.key, run)
+        name = (export_name(scenario.name, "scenario") + "_"
+                + export_name(case.key, f"case of scenario {scenario.name!r}")
+                + _run_suffix(scenario, run))
+        if name in seen:
+            raise ValueError(f"cases {'/'.join(map(str, seen[name]))} and "
+                             f"{'/'.join(map(str, key))} would both be named {name!r} in the "
+                             f"system files: rename one")
+        names[key], seen[name] = name, key
+    return names
+
+
+def _identifier(name, what):
+    """``name``, after checking that it is an identifier (:data:`IDENTIFIER`)."""
+    if not IDENTIFIER.match(name):
+        raise ValueError(f"{what} {name!r} is not an identifier (a letter, then letters, "
+                         f"digits and underscores): importers such as OMSimulator refuse it")
+    return name
+
+
+def _decimal(value):
+    """``value`` as an xs:decimal (no exponent) that reads back as the same double.
+
+    The digits are ``repr``'s, so any strtod gives the float back; OMSimulator's
+    schema (schema/oms.xsd) types its step sizes, tolerances and intervals xs:decimal.
+    """
+    if not math.isfinite(value):
+        raise ValueError(f"{value!r} is not a finite number")
+    return format(Decimal(repr(float(value))), "f")
+
+
+def oms_result_file(ssd_name):
+    """The result file OMSimulator writes for an SSD named ``ssd_name`` by default.
+
+    ``<model>_res.mat``, the model being named after the SSD (Model::Model,
+    src/OMSimulatorLib/Model.cpp); the DefaultExperiment's annotation states it.
+    """
+    return f"{ssd_name}_res.mat"
 
 
 def bound_parameters(master="single-rate"):
@@ -209,7 +304,8 @@ def _typed_value(parent, value, prefix="", kind=None):
 def _ssv(name, values, kinds):
     """A parameter-set file; ``values`` and ``kinds`` by parameter name."""
     root = Element("ssv:ParameterSet", {"xmlns:ssv": _NS["ssv"], "xmlns:ssc": _NS["ssc"],
-                                        "version": "1.0", "name": name})
+                                        "version": "1.0",
+                                        "name": _identifier(name, "ParameterSet name")})
     params = SubElement(root, "ssv:Parameters")
     for full_name, value in values.items():
         _typed_value(SubElement(params, "ssv:Parameter", {"name": full_name}), value, "ssv:",
@@ -307,8 +403,30 @@ def _oms_annotation(system, step):
                             {"type": OMS_ANNOTATION_TYPE})
     info = SubElement(SubElement(annotation, "oms:Annotations"), "oms:SimulationInformation")
     SubElement(info, "oms:FixedStepMaster", {
-        "description": OMS_FIXED_STEP_MASTER, "stepSize": format_real(step),
-        "relativeTolerance": format_real(OMS_RELATIVE_TOLERANCE)})
+        "description": OMS_FIXED_STEP_MASTER, "stepSize": _decimal(step),
+        "relativeTolerance": _decimal(OMS_RELATIVE_TOLERANCE)})
+
+
+def _oms_default_experiment(root, ssd_name, start, stop):
+    """``ssd:DefaultExperiment`` with OMSimulator's annotation of its result file.
+
+    OMSimulator's importer (Model::importFromSnapshot, src/OMSimulatorLib/Model.cpp)
+    logs "Wrong/deprecated content detected" unless the DefaultExperiment holds
+    ``ssd:Annotations/ssc:Annotation`` (and again unless that, if of type
+    ``org.openmodelica``, holds ``oms:Annotations``); from the
+    ``oms:SimulationInformation`` in it, it takes ``resultFile``,
+    ``loggingInterval``, ``bufferSize`` and ``signalFilter``. The values stated are
+    OMSimulator's own defaults; ``signalFilter`` is left out, because a named filter
+    file it cannot find is an error, and without one it records every signal.
+    """
+    experiment = SubElement(root, "ssd:DefaultExperiment", {"startTime": format_real(start),
+                                                             "stopTime": format_real(stop)})
+    annotation = SubElement(SubElement(experiment, "ssd:Annotations"), "ssc:Annotation",
+                            {"type": OMS_ANNOTATION_TYPE})
+    SubElement(SubElement(annotation, "oms:Annotations"), "oms:SimulationInformation", {
+        "resultFile": oms_result_file(ssd_name),
+        "loggingInterval": _decimal(OMS_LOGGING_INTERVAL),
+        "bufferSize": str(OMS_BUFFER_SIZE)})
 
 
 def _ssd(ssd_name, set_name, step, plant_fmu, controller_fmu, variables):
@@ -319,7 +437,7 @@ def _ssd(ssd_name, set_name, step, plant_fmu, controller_fmu, variables):
     # The prefixes are OMSimulator's (it matches prefixed names, not namespaces).
     root = Element("ssd:SystemStructureDescription", {
         "xmlns:ssd": _NS["ssd"], "xmlns:ssc": _NS["ssc"], "xmlns:ssv": _NS["ssv"],
-        "xmlns:oms": OMS_NS, "version": "1.0", "name": ssd_name})
+        "xmlns:oms": OMS_NS, "version": "1.0", "name": _identifier(ssd_name, "SSD name")})
     system = SubElement(root, "ssd:System", {
         "name": "closed_loop",
         "description": f"Pneumatic isolation table and multirate MPC controller, parameter set "
@@ -361,14 +479,15 @@ def _ssd(ssd_name, set_name, step, plant_fmu, controller_fmu, variables):
                        ("1", {})):
         u = SubElement(units, "ssc:Unit", {"name": unit})
         SubElement(u, "ssc:BaseUnit", exps)
-    SubElement(root, "ssd:DefaultExperiment", {"startTime": "0.0", "stopTime": "5.0"})
+    _oms_default_experiment(root, ssd_name, 0.0, 5.0)
     return _pretty(root)
 
 
 def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
     """Write the SSP file with a parameter set and a variant per closed-loop case.
 
-    The archive holds, for every case ``<set>`` (``impulse_proposed``,
+    The archive holds, for every case ``<set>`` (its name from :func:`case_names`:
+    ``impulse_proposed``, ``single_rate_conventional_5ms_discrete``,
     ``experiment_conventional_run03``, ...):
 
     - ``<set>.ssd``: a variant of the system (SSP 1.0 allows several SSDs at
@@ -379,7 +498,8 @@ def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
       component-level sets (bare variable names);
     - ``resources/<set>.ssv``: the system-level set (``plant.seed``, ...).
 
-    All three sets are named ``<set>``. ``SystemStructure.ssd``, the default
+    All three sets are named ``<set>``; each SSD's DefaultExperiment carries
+    OMSimulator's annotation of its result file. ``SystemStructure.ssd``, the default
     variant (the only SSD that OMSimulator's command line, ecos and fmpy's
     runner read), binds the ``default`` case.
 
@@ -399,10 +519,10 @@ def write_ssp(path, plant_fmu, controller_fmu, default=("impulse", "proposed")):
     """
     path = Path(path)
     variables = {"plant": _FmuVariables(plant_fmu), "controller": _FmuVariables(controller_fmu)}
-    sets = []
+    sets, names = [], case_names()
     for scenario, case, run, seed in closed_loop_cases():
         plant, controller = system_parameters(case, seed, "single-rate")
-        sets.append((_set_name(scenario, case, run), plant, controller,
+        sets.append((names[(scenario.name, case.key, run)], plant, controller,
                      single_rate_step(case, controller),
                      (scenario.name, case.key) == tuple(default) and run == 1))
     defaults = [(name, step) for name, _, _, step, is_default in sets if is_default]
@@ -460,7 +580,8 @@ def write_osp(folder, plant_fmu, controller_fmu, rate_transition_fmu):
     """Write the FMUs and one OspSystemStructure.xml per closed-loop case into ``folder``.
 
     ``folder/OspSystemStructure.xml`` runs :data:`OSP_DEFAULT_CASE`; every case
-    has its own in ``folder/<scenario>/<case>[_runNN]/``.
+    has its own in ``folder/<scenario>/<case>[_runNN]/``, both names as
+    :func:`export_name` writes them (``single_rate/conventional_5ms_discrete/``).
 
     Returns
     -------
@@ -476,8 +597,10 @@ def write_osp(folder, plant_fmu, controller_fmu, rate_transition_fmu):
     with ExtractedFmu(controller_fmu) as c:
         n_outputs = controller_outputs(c)
     written = {}
+    case_names()                                    # every case has a name of its own
     for scenario, case, run, seed in closed_loop_cases():
-        sub = folder / scenario.name / (case.key + (f"_run{run:02d}" if scenario.runs > 1 else ""))
+        sub = (folder / export_name(scenario.name, "scenario")
+               / (export_name(case.key, "case") + _run_suffix(scenario, run)))
         sub.mkdir(parents=True, exist_ok=True)
         refs = {k: os.path.relpath(folder / Path(f).name, sub) for k, f in
                 (("plant", plant_fmu), ("controller", controller_fmu),
