@@ -743,6 +743,54 @@ def test_native_ssp_under_fmpys_runner_equals_our_master_with_one_step_of_delay(
     assert np.abs(z - right["z"][1:1001]).max() <= 1e-9 * scale
 
 
+# Every case of the SSP file under fmpy's SSP runner, once with each build's FMUs packed: both
+# run the whole 5 s, the loop closed, and agree to the builds' tolerance (the linear plant's
+# limit of scripts/compare_builds.py: 1e-9 of each channel's scale).
+BUILD_TOLERANCE = 1e-9
+CASE_IDS = [set_name(s, c, r) for s, c, r, _ in closed_loop_cases()]
+
+
+def _fmpy_ssp_run(ssp, name, step):
+    return simulate_ssp(str(ssp), stop_time=5.0, step_size=step,
+                        parameter_set=read_ssv(str(ssp), f"resources/{name}.ssv"))
+
+
+def _refusal(pair, case, seed):
+    """Our master's report of why the same FMUs refuse the case (fmpy's runner logs nothing)."""
+    from cosim.host.fmi import FmuCallError
+    _, controller = system_parameters(case, seed, "single-rate")
+    try:
+        emulated(pair, case, controller["extra_delay"], controller)
+    except FmuCallError as exc:
+        return str(exc)
+    return "our master runs it"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index", range(len(CASE_IDS)), ids=CASE_IDS)
+def test_every_ssp_case_runs_under_fmpys_runner_with_either_build_and_both_agree(
+        systems, native_systems, pair, index):
+    scenario, case, run, seed = closed_loop_cases()[index]
+    name = set_name(scenario, case, run)
+    _, controller = system_parameters(case, seed, "single-rate")
+    step = controller["T_step"]
+    native = _fmpy_ssp_run(native_systems[0], name, step)
+    try:
+        python = _fmpy_ssp_run(systems[0], name, step)
+    except Exception as exc:
+        pytest.fail(f"{name}: the pythonfmu FMUs under fmpy's SSP runner: {exc}; "
+                    f"{_refusal(pair, case, seed)}")
+    n = round(5.0 / step)
+    assert len(python["time"]) >= n and np.all(np.diff(python["time"][:n]) > 0)
+    assert np.abs(python["controller.u"][:n]).max() > 0, name         # the loop is closed
+    worst = {}
+    for channel in python.dtype.names:
+        a, b = python[channel][:n], native[channel][:n]
+        scale = max(np.abs(b).max(), 1e-300)
+        worst[channel] = np.abs(a - b).max() / scale
+    assert max(worst.values()) <= BUILD_TOLERANCE, (name, max(worst.items(), key=lambda kv: kv[1]))
+
+
 @pytest.fixture(scope="module")
 def native_libcosim_runs(native_systems, tmp_path_factory):
     # libcosim with the native FMUs: no FMU runs Python code (libcosimpy is only the driver).
