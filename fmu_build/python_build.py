@@ -12,7 +12,8 @@ private module names unique to the FMU's location, so that
 
 The same script checks the importing host's Python and packages first and
 fails instantiation with a message naming what is missing (pythonfmu FMUs run
-on the host's Python interpreter), and takes back the ``sys.path`` entry
+on the host's Python interpreter; in a C/C++ host, which may not survive
+pythonfmu's report of it, the message goes to stderr too), and takes back the ``sys.path`` entry
 pythonfmu's C layer adds on every instantiation (``PySlaveInstance``'s
 constructor inserts the resources folder at ``sys.path[0]`` and never removes
 it: 600 instances made ``sys.path`` 600 entries longer).
@@ -53,12 +54,28 @@ if locals() is not globals():
     ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
 
 
+def _refuse_host(text):
+    # pythonfmu 0.7.0 logs this refusal with a NULL category, which a C/C++ host's logger may
+    # not survive (OMSimulator's builds a std::string of it and aborts): when a C/C++ program
+    # started this interpreter (sys.orig_argv is empty in an embedded interpreter), say it on
+    # the process's stderr first. A Python host gets it in the log only.
+    if not getattr(sys, "orig_argv", None):
+        try:
+            os.write(2, (text + "\\n").encode("utf-8", "replace"))
+        except OSError:
+            pass
+    raise ImportError(text)
+
+
 def _check_host(model, min_python, requires):
-    # str.format keeps this readable by old interpreters, to report them.
+    # str.format keeps this readable by old interpreters, to report them. An embedded
+    # interpreter's sys.executable is whichever python is on PATH: sys.prefix says which
+    # installation (the one of the libpython the host loaded) the packages must be in.
+    where = "{{}} (sys.prefix {{}}, sys.executable {{}})".format(
+        sys.version.split()[0], sys.prefix, sys.executable)
     if sys.version_info[:2] < min_python:
-        raise ImportError("{{}}.fmu needs Python >= {{}}.{{}} on the importing host; this host "
-                          "runs Python {{}} ({{}})".format(model, min_python[0], min_python[1],
-                                                       sys.version.split()[0], sys.executable))
+        _refuse_host("{{}}.fmu needs Python >= {{}}.{{}} on the importing host; this host runs "
+                     "Python {{}}".format(model, min_python[0], min_python[1], where))
     missing = []
     for name, version in requires:
         try:
@@ -66,10 +83,10 @@ def _check_host(model, min_python, requires):
         except Exception as exc:
             missing.append("{{}}>={{}} ({{}}: {{}})".format(name, version, type(exc).__name__, exc))
     if missing:
-        raise ImportError("{{}}.fmu runs on the importing host's Python {{}} ({{}}), which lacks: "
-                          "{{}}. Install them there, e.g. python -m pip install {{}}".format(
-                              model, sys.version.split()[0], sys.executable, "; ".join(missing),
-                              " ".join("'{{}}>={{}}'".format(n, v) for n, v in requires)))
+        _refuse_host("{{}}.fmu runs on the importing host's Python {{}}, which lacks: {{}}. "
+                     "Install them into that Python, e.g. python -m pip install {{}}".format(
+                         model, where, "; ".join(missing),
+                         " ".join("'{{}}>={{}}'".format(n, v) for n, v in requires)))
 
 
 def _resources(model, this_file):

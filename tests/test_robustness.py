@@ -92,7 +92,10 @@ def test_soak_script_refuses_a_length_off_the_controller_grid_in_one_line(fmus):
 
 
 def instantiate_in_child(path, sabotage):
-    """Instantiate an FMU in a fresh interpreter after ``sabotage`` (Python code) ran."""
+    """Instantiate an FMU in a fresh interpreter after ``sabotage`` (Python code) ran.
+
+    Returns the child's ``(stdout, stderr)``.
+    """
     proc = run_python(f"""
         import sys
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
@@ -105,7 +108,7 @@ def instantiate_in_child(path, sabotage):
             print("REFUSED", " ".join(e.log))
     """)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    return proc.stdout
+    return proc.stdout, proc.stderr
 
 
 @pytest.mark.parametrize("model, blocked, words", [
@@ -115,14 +118,69 @@ def instantiate_in_child(path, sabotage):
 ])
 def test_missing_package_is_named_at_instantiation(fmus, model, blocked, words):
     # sys.modules[name] = None makes "import name" fail, as if it were not installed.
-    out = instantiate_in_child(fmus[model], f"sys.modules[{blocked!r}] = None")
+    out, err = instantiate_in_child(fmus[model], f"sys.modules[{blocked!r}] = None")
     assert "REFUSED" in out and words in out and "pip install" in out
+    assert f"sys.prefix {sys.prefix}" in out                    # which installation lacks it
+    assert "lacks" not in err                                   # a Python host: the log only
 
 
 def test_wrong_python_is_named_at_instantiation(fmus):
-    out = instantiate_in_child(fmus[RATE],
-                               'sys.version_info = (3, 8, 10, "final", 0)')  # an old host
+    out, _ = instantiate_in_child(fmus[RATE],
+                                  'sys.version_info = (3, 8, 10, "final", 0)')  # an old host
     assert "REFUSED" in out and "needs Python >= 3.10" in out
+
+
+def _libpython():
+    """This interpreter's shared library (what a C/C++ host loads with LD_PRELOAD)."""
+    import sysconfig
+    lib = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY")
+                                                            or "")
+    if not (lib.suffix == ".so" or ".so." in lib.name) or not lib.is_file():
+        pytest.fail(f"this Python ({sys.executable}) has no shared libpython ({lib}): the test "
+                    f"needs one built with --enable-shared, as a C/C++ host does")
+    return lib
+
+
+def test_a_c_host_that_a_null_category_kills_still_shows_the_missing_package(fmus, tmp_path):
+    # As in OMSimulator with LD_PRELOAD of a libpython whose packages lack python-control:
+    # pythonfmu reports the refused instantiation with a NULL category, the host's logger
+    # aborts on it (this host on purpose, OMSimulator in std::string), and the message is lost
+    # with it -- unless the FMU wrote it to stderr first, which it does in a C/C++ host.
+    import signal
+    import site
+    import subprocess
+    import zipfile
+    from xml.etree import ElementTree
+    from helpers import C_HOST, NATIVE_INCLUDE
+    exe = tmp_path / "null_category"
+    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I",
+                    str(NATIVE_INCLUDE), "-D_POSIX_C_SOURCE=200809L", "-o", str(exe),
+                    str(C_HOST.with_name("null_category.c")), "-ldl"], check=True)
+    folder = tmp_path / "controller"
+    with zipfile.ZipFile(fmus[CONTROLLER]) as z:
+        z.extractall(folder)
+    root = ElementTree.parse(folder / "modelDescription.xml").getroot()
+    identifier = root.find("CoSimulation").get("modelIdentifier")
+    # The embedded interpreter: PYTHONHOME its libpython's installation (else it takes the
+    # prefix of whichever python3 is on PATH, here Debian's, and fails on the standard
+    # library), this interpreter's packages through PYTHONPATH, and a "control" ahead of them
+    # that cannot be imported (the installation lacks it).
+    shadow = tmp_path / "shadow" / "control"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text('raise ImportError("no python-control here")\n')
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "LD_PRELOAD": str(_libpython()),
+           "PYTHONHOME": sys.base_prefix,
+           "PYTHONPATH": ":".join([str(shadow.parent), *site.getsitepackages()])}
+    proc = subprocess.run([str(exe), str(folder / "binaries" / "linux64" / f"{identifier}.so"),
+                           root.get("guid"), (folder / "resources").as_uri()],
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == -signal.SIGABRT, (proc.returncode, proc.stderr[-2000:])
+    err = proc.stderr
+    assert "NULL category; aborting" in err                     # the host did die of it ...
+    said = err.find("MultirateMPCController.fmu runs on the importing host's Python")
+    assert 0 <= said < err.find("NULL category"), err[-2000:]    # ... after the FMU said why
+    assert "lacks: control>=0.10.1 (ImportError: no python-control here)" in err
+    assert "python -m pip install" in err and "'control>=0.10.1'" in err
 
 
 @pytest.mark.slow
