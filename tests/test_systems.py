@@ -267,16 +267,16 @@ def test_an_unknown_default_case_is_named(fmus, tmp_path):
 #     "Unknown SSD version" unless the version is Draft20180219, 1.0 or 2.0.
 #   ComRef.cpp:40: an ident matches ^[a-zA-Z][a-zA-Z0-9_]*$ (from commit f10e98b2, 2026-03-23,
 #     '-' too: 3.0 refuses it, as measured).
-#   Model.cpp:871-958, Model::importFromSnapshot: a Draft20180219 SSD warns "Wrong/deprecated
+#   Model.cpp:871-957, Model::importFromSnapshot: a Draft20180219 SSD warns "Wrong/deprecated
 #     content detected" (881); each ssd:System is made by System::NewSystem (an ident,
 #     System.cpp:95) of the kind Model::getSystemType (961-1000) reads from its ssd:Annotations;
 #     ssd:Units and ssd:Enumerations pass; ssd:DefaultExperiment gives startTime, stopTime and,
 #     from ssd:Annotations/ssc:Annotation[@type="org.openmodelica"]/oms:Annotations/
 #     oms:SimulationInformation (SSP 1.0 or 2.0), resultFile, loggingInterval, bufferSize and
-#     signalFilter (941-950; a signalFilter names a file in the archive, else "Failed to find
+#     signalFilter (942-950; a signalFilter names a file in the archive, else "Failed to find
 #     node", Snapshot.cpp); any other element is "wrong xml schema detected".
 #   Each ssd:Annotations read (the DefaultExperiment's, Model.cpp:918-937; the system's twice,
-#     in getSystemType, 977-995, and in System::importFromSnapshot, System.cpp:951-971) warns
+#     in getSystemType, 974-995, and in System::importFromSnapshot, System.cpp:951-971) warns
 #     "Wrong/deprecated content detected" if it has no ssc:Annotation child (no ssd:Annotations
 #     at all counts: a null node has no children), and again if an org.openmodelica annotation
 #     has no oms:Annotations child.
