@@ -9,8 +9,10 @@ class attributes that fmu_support/slave.py turns into modelDescription.xml):
   :class:`~fmu_support.variables.Check`: kind, bounds, open flags, allowed
   values and its text, which the layer applies to every set), the build
   options as ``FMU_OPTION_<NAME>`` macros, and the constants the C code shares
-  with the Python build: ``FMU_CONST_TIME_RTOL`` (:data:`table_model.timegrid.
-  TIME_RTOL`, for every model) and the slave class's ``NATIVE_CONSTANTS``
+  with the Python build: the layer's, for every model
+  (:data:`fmu_support.fmi_states.LAYER_CONSTANTS`: ``FMU_CONST_TIME_RTOL``, the
+  time tolerance of :data:`table_model.timegrid.TIME_RTOL`, and
+  ``FMU_CONST_EMPTY_STEP_NOTE``) and the slave class's ``NATIVE_CONSTANTS``
   (numbers as ``#define FMU_CONST_<NAME>``, lists of texts as constant string
   tables ``FMU_CONST_<NAME>[]`` with ``FMU_CONST_<NAME>_LENGTH``);
 - ``modelDescription.xml``: written by :mod:`fmu_support.model_description`
@@ -133,12 +135,17 @@ def _check_of(var):
 
 
 def _constants(cls):
-    """The constants generated into config.h: TIME_RTOL and the class's NATIVE_CONSTANTS."""
-    from table_model.timegrid import TIME_RTOL
+    """The constants generated into config.h: the layer's and the class's NATIVE_CONSTANTS.
+
+    The layer's: :data:`fmu_support.fmi_states.LAYER_CONSTANTS` (the time tolerance,
+    the empty step's note), the same for every model.
+    """
+    from fmu_support.fmi_states import LAYER_CONSTANTS
     own = dict(getattr(cls, "NATIVE_CONSTANTS", {}))
-    if "TIME_RTOL" in own:
-        raise ValueError(f"{cls.__name__}.NATIVE_CONSTANTS: TIME_RTOL is the layer's own")
-    return {"TIME_RTOL": TIME_RTOL, **own}
+    for name in LAYER_CONSTANTS:
+        if name in own:
+            raise ValueError(f"{cls.__name__}.NATIVE_CONSTANTS: {name} is the layer's own")
+    return {**LAYER_CONSTANTS, **own}
 
 
 def describe_here(module, model, units=()):
@@ -286,7 +293,7 @@ def config_header(spec, data):
     for name, value in sorted(data["options"].items()):
         lines.append(f"#define FMU_OPTION_{name} {value}")
     lines += ["", "/* Constants shared with the Python build (NATIVE_CONSTANTS of the slave "
-              "class; TIME_RTOL: table_model.timegrid). */",
+              "class; the layer's: fmu_support.fmi_states.LAYER_CONSTANTS). */",
               "#if defined(__GNUC__)", "#define FMU_CONST_UNUSED __attribute__((unused))",
               "#else", "#define FMU_CONST_UNUSED", "#endif"]
     for name, value in data["constants"].items():

@@ -16,6 +16,10 @@ implement them):
   InitialUnknowns declare), the same values ``fmi2ExitInitializationMode``
   then publishes;
 - ``fmi2Terminate`` is allowed only in step mode and after a failed step;
+- a step that ends within the time tolerance of the instance's time (the
+  rounding remainder of a host that sums its step sizes) is empty
+  (:func:`~fmu_support.fmi_states.empty_step`): OK and a ``logEvents`` note,
+  the model is not called and nothing changes, for every FMU alike;
 - a step whose result is not finite (from finite inputs) puts the instance in
   the "step failed" state: doStep returns fmi2Discard with a message naming the
   output, and only getters, terminate, reset and the saved-state calls are
@@ -46,7 +50,8 @@ from table_model.timegrid import TIME_RTOL
 
 from . import pythonfmu_070
 from .fmi_states import (GET_STATES, INITIALIZATION, INSTANTIATED, STEP, STEP_FAILED, TERMINATED,
-                         FmuUsageError, ResultNotFinite, StepRefused)
+                         FmuUsageError, ResultNotFinite, StepRefused, empty_step,
+                         empty_step_note)
 from .model_description import model_description_element
 from .saved_state import SavedStateMixin
 from .threads import limit_blas_threads
@@ -320,14 +325,10 @@ class GuardedSlave(SavedStateMixin, Fmi2Slave):
         stop = self.stop_time
         if stop is not None and end > stop + TIME_RTOL * max(1.0, abs(stop)):
             raise StepRefused(f"step to {end!r} s goes past stopTime = {stop!r} s")
-        if not self.VARIABLE_STEP_SIZE and step_size <= TIME_RTOL * max(1.0, abs(end)):
-            # A host that sums its step sizes (t += h) reaches its stop time short by a
-            # rounding remainder and steps it (OMSimulator: 8.4e-14 s at 5 s). A step
-            # shorter than the time tolerance ends at the communication point it starts
-            # from: nothing to compute, the model's step grid stays where it is.
-            self.log(f"doStep: a step of {step_size!r} s from t = {current_time!r} s is shorter "
-                     f"than the time tolerance: nothing changes")
-            self.time = end
+        if empty_step(now, end):
+            # The rounding remainder of a host that sums its step sizes: the same rule
+            # for every FMU and both builds (fmi_states.empty_step), before any model.
+            self.log(empty_step_note(step_size, current_time, now))
             return True
         self.step(current_time, step_size)
         self.time = end

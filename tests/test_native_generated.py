@@ -22,6 +22,7 @@ import pytest
 
 from fmu_build.catalogue import CATALOGUE, REPO
 from fmu_build.native_build import LAYER_SOURCES, NATIVE_DIR, SOURCE_FILES
+from fmu_support.fmi_states import EMPTY_STEP_NOTE, LAYER_CONSTANTS, empty_step, time_tolerance
 from table_model.timegrid import TIME_RTOL, whole_multiple
 from test_native_fmi import Native
 from helpers import CONTROLLER, PLANT, RATE
@@ -38,8 +39,8 @@ def slave_class(model):
 
 
 def constants_of(model):
-    """What config.h must define: TIME_RTOL for every model, then NATIVE_CONSTANTS."""
-    return {"TIME_RTOL": TIME_RTOL, **getattr(slave_class(model), "NATIVE_CONSTANTS", {})}
+    """What config.h must define: the layer's constants for every model, then NATIVE_CONSTANTS."""
+    return {**LAYER_CONSTANTS, **getattr(slave_class(model), "NATIVE_CONSTANTS", {})}
 
 
 @pytest.fixture(scope="module")
@@ -157,13 +158,15 @@ def test_each_model_generates_the_constants_its_c_code_shares():
     from controller_fmu.settling import Z_CONFIDENCE
     from controller_fmu.variables import METHODS, N_Q
     from plant_fmu.simulator import MAX_PIECE, MAX_STEP, TIME_TOLERANCE
+    layer = {"TIME_RTOL": TIME_RTOL, "EMPTY_STEP_NOTE": [EMPTY_STEP_NOTE]}
+    assert LAYER_CONSTANTS == layer
     assert constants_of(CONTROLLER) == {
-        "TIME_RTOL": TIME_RTOL, "N_Q": N_Q, "RESIDUAL_TOLERANCE": RESIDUAL_TOLERANCE,
+        **layer, "N_Q": N_Q, "RESIDUAL_TOLERANCE": RESIDUAL_TOLERANCE,
         "METHOD_TEXT": ["", *METHODS.values()], "SETTLE_Z": Z_CONFIDENCE}
     assert constants_of(PLANT) == {
-        "TIME_RTOL": TIME_RTOL, "TIME_TOLERANCE": TIME_TOLERANCE, "MAX_PIECE": MAX_PIECE,
+        **layer, "TIME_TOLERANCE": TIME_TOLERANCE, "MAX_PIECE": MAX_PIECE,
         "MAX_STEP": MAX_STEP}
-    assert constants_of(RATE) == {"TIME_RTOL": TIME_RTOL}
+    assert constants_of(RATE) == layer
 
 
 # -- every refusal in the Python build's words ------------------------------------------
@@ -335,6 +338,45 @@ def test_fmu_whole_multiple_beyond_a_long_long(sources):
     assert whole_multiple(1e20, 1.0) == 10 ** 20
     with pytest.raises(OverflowError):
         whole_multiple(1e300, 1e-300)
+
+
+# -- the empty step: one rule, one text --------------------------------------------------
+
+EMPTY_STEP = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "fmu_model.h"
+
+int main(void) {
+    char a[64], b[64];
+    while (scanf("%63s %63s", a, b) == 2)
+        printf("%d\n", fmu_empty_step(strtod(a, NULL), strtod(b, NULL)));
+    return 0;
+}
+"""
+
+
+def test_fmu_empty_step_is_the_python_empty_step(sources):
+    # The layer's rule for a step too short to be one, on both sides of its border.
+    cases = []
+    for now in (0.0, 0.3, 1.0, 4.999999999999916, 5.0, -2.0, 1e6):
+        tol = time_tolerance(now)
+        for f in (0.0, 1e-6, 0.5, 0.999999, 1.0, 1.000001, 2.0, 1e3):
+            for sign in (1, -1):
+                cases.append((now, now + sign * f * tol))
+        cases += [(now, math.nextafter(now + tol, math.inf)), (now, now + tol)]
+    cases += [(4.999999999999981, 5.0), (4.999999999999916, 5.0), (4.995, 5.0)]
+    lines = compile_and_run(sources[RATE], "empty_step", EMPTY_STEP, extra_units=("fmu_util.c",),
+                            stdin="".join(f"{a!r} {b!r}\n" for a, b in cases)).splitlines()
+    assert [bool(int(x)) for x in lines] == [empty_step(a, b) for a, b in cases]
+    assert {empty_step(a, b) for a, b in cases} == {True, False}
+    assert empty_step(4.999999999999981, 5.0) and not empty_step(4.995, 5.0)
+
+
+def test_the_empty_steps_note_is_a_format_both_builds_fill_alike():
+    # cosimulation.c passes the generated text to snprintf with four strings: it must
+    # have four %s and no other conversion (Python's % operator reads it the same).
+    assert re.findall(r"%.", EMPTY_STEP_NOTE) == ["%s"] * 4
 
 
 # -- nothing of the Python tables is copied into C by hand ---------------------------------

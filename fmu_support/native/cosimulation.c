@@ -11,7 +11,8 @@
  *   - the one check of a value set to a variable (fmi2Set*, and every value of a
  *     saved state in fmi2SetFMUstate): finite, the physical bound, and the
  *     variable's generated check, refused in the Python build's words;
- *   - values, the lazy setup of the model in Initialization Mode, the step;
+ *   - values, the lazy setup of the model in Initialization Mode, the step (an empty
+ *     one, shorter than the time tolerance, for every model alike);
  *   - saved states: a byte copy of the plain part of the instance and of the
  *     model data; serialization with a checked header.
  * No global or static mutable data; every allocation through the host's callbacks.
@@ -25,6 +26,10 @@
 #include <string.h>
 
 #include "cosimulation.h"
+
+#ifndef FMU_CONST_EMPTY_STEP_NOTE_LENGTH
+#error "config.h must define FMU_CONST_EMPTY_STEP_NOTE (fmu_support.fmi_states.LAYER_CONSTANTS)"
+#endif
 
 #define INSTANCE_MAGIC 0x464d5531u      /* "FMU1" */
 #define STATE_MAGIC 0x53544154u         /* "STAT" */
@@ -497,21 +502,20 @@ fmi2Status cs_do_step(FmuInstance *c, double t, double h) {
     int bad;
     c->why[0] = '\0';
     c->warned = 0;
-#if !FMU_VARIABLE_STEP_SIZE
-    /* A host that sums its step sizes (t += h) reaches its stop time short by a rounding
-     * remainder and steps it (OMSimulator: 8.4e-14 s at 5 s). A step shorter than the time
-     * tolerance ends at the communication point it starts from: nothing to compute, the
-     * model's step grid stays where it is (fmu_support/slave.py does the same). */
-    if (h <= fmu_time_tolerance(end)) {
-        char hs[32], ts[32];
+    /* The rounding remainder of a host that sums its step sizes (t += h: 250 steps of
+     * 20 ms end 1.9e-14 s short of 5 s): the one rule of both builds for every FMU
+     * (fmu_support/fmi_states.py empty_step), before any model. */
+    if (fmu_empty_step(c->p.time, end)) {
+        char hs[32], ts[32], tol[32], now[32], note[MESSAGE_SIZE];
         fmu_repr(h, hs, sizeof hs);
         fmu_repr(t, ts, sizeof ts);
-        fmu_log(c, FMU_LOG_EVENTS, "doStep: a step of %s s from t = %s s is shorter than the "
-                "time tolerance: nothing changes", hs, ts);
-        c->p.time = end;
+        snprintf(tol, sizeof tol, "%.3g", fmu_time_tolerance(c->p.time));
+        fmu_repr(c->p.time, now, sizeof now);
+        /* the generated text has four %s and no other conversion (tests check it) */
+        snprintf(note, sizeof note, FMU_CONST_EMPTY_STEP_NOTE[0], hs, ts, tol, now);
+        fmu_log(c, FMU_LOG_EVENTS, "%s", note);
         return fmi2OK;
     }
-#endif
     if (model_do_step(c, c->m, c->p.v, t, h, c->why, WHY_SIZE) != FMU_STEP_OK) {
         fmu_log(c, FMU_LOG_DISCARD, "doStep refused: %s", c->why[0] ? c->why : "(no reason)");
         return fmi2Discard;

@@ -17,8 +17,10 @@
  *                    any communication step size is accepted),
  *                    FMU_CAN_GET_AND_SET_STATE, the build options
  *                    FMU_OPTION_<NAME>, and the constants shared with the Python
- *                    build: FMU_CONST_TIME_RTOL (table_model.timegrid.TIME_RTOL)
- *                    and the slave class's NATIVE_CONSTANTS (a number as
+ *                    build: the layer's (fmu_support.fmi_states.LAYER_CONSTANTS:
+ *                    FMU_CONST_TIME_RTOL, table_model.timegrid.TIME_RTOL, and
+ *                    FMU_CONST_EMPTY_STEP_NOTE) and the slave class's
+ *                    NATIVE_CONSTANTS (a number as
  *                    FMU_CONST_<NAME>; a list of texts as the constant table
  *                    FMU_CONST_<NAME>[FMU_CONST_<NAME>_LENGTH]).
  *   fmu_model.h      this file.
@@ -29,7 +31,7 @@
  *   cosimulation.c   the instance: creation and resources, logging, the
  *   cosimulation.h   variable checks, values, initialization, the step, saved
  *                    states (cosimulation.h: the layer's internal interface).
- *   fmu_util.c       fmu_whole_multiple, fmu_time_tolerance and fmu_repr
+ *   fmu_util.c       fmu_whole_multiple, fmu_time_tolerance, fmu_empty_step, fmu_repr
  *                    (below): pure functions that the layer and the models
  *                    share.
  *   model.c          the model: provides the functions declared under
@@ -206,6 +208,12 @@ int fmu_whole_multiple(double a, double b, long long *k);
 /* Tolerance [s] for comparing two times near t [s]: communication points, step
  * sizes (fmu_support/slave.py time_tolerance: 1e-9 * max(1, |t|)). */
 double fmu_time_tolerance(double t);
+
+/* Whether a step from the FMU's time now to end [s] is empty: |end - now| <=
+ * fmu_time_tolerance(now) (fmu_support/fmi_states.py empty_step). The layer returns
+ * fmi2OK for it without calling model_do_step (nothing changes, the FMU stays at now):
+ * a model never sees a step shorter than the time tolerance. */
+int fmu_empty_step(double now, double end);
 
 /* Python's repr() of a float (shortest round-trip digits: "0.1", "1e-05", "nan"),
  * for messages that must read as the Python build's. */

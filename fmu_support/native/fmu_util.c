@@ -1,9 +1,9 @@
 /*
  * fmu_util.c: the pure functions of the native FMI layer that the models use
  * too (declared in fmu_model.h): the integer-multiple rule of
- * table_model/timegrid.py, the time tolerance of fmu_support/slave.py and
- * Python's repr() of a float for messages. No instance, no state; the one C
- * implementation of each.
+ * table_model/timegrid.py, the time tolerance and the empty step of
+ * fmu_support/fmi_states.py, and Python's repr() of a float for messages. No
+ * instance, no state; the one C implementation of each.
  */
 #include <limits.h>
 #include <math.h>
@@ -30,6 +30,10 @@ int fmu_whole_multiple(double a, double b, long long *k) {
 
 double fmu_time_tolerance(double t) {
     return FMU_CONST_TIME_RTOL * fmax(1.0, fabs(t));   /* fmu_support/fmi_states.py */
+}
+
+int fmu_empty_step(double now, double end) {
+    return fabs(end - now) <= fmu_time_tolerance(now);   /* fmi_states.empty_step */
 }
 
 void fmu_repr(double x, char *buf, size_t size) {
