@@ -392,11 +392,14 @@ def test_a_sanitizer_build_runs_the_closed_loop_and_the_abuse_clean(native_fmus,
     exe = compile_c_host(tmp_path / "host", extra_flags=("-O1", *flags))
     env = {"PATH": os.environ.get("PATH", ""), "ASAN_OPTIONS": "detect_leaks=1",
            "UBSAN_OPTIONS": "print_stacktrace=1"}
-    for args in (["abuse", str(folder)], ["run", str(folder), str(tmp_path / "controller")]):
+    # "step": a summing host's last step of 250 x 20 ms, empty (the layer's note)
+    for args in (["abuse", str(folder)], ["run", str(folder), str(tmp_path / "controller")],
+                 ["step", str(folder), "1.865174681370263e-14"]):
         proc = subprocess.run([str(exe), *args], capture_output=True, text=True, env=env,
                               timeout=300)
         assert proc.returncode == 0, (args[0], proc.stderr[-3000:])
         assert "AddressSanitizer" not in proc.stderr and "runtime error" not in proc.stderr
+    assert "shorter than the time tolerance (1e-09 s): nothing changes" in proc.stdout
 
 
 # -- the build --------------------------------------------------------------------------------

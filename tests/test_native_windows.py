@@ -22,6 +22,7 @@ from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import WIN64_COMPILER, build_native_fmu, win64_compiler
+from fmu_support.fmi_states import empty_step_note
 from helpers import (C_HOST, CLOSED_LOOP, CONTROLLER, NATIVE_INCLUDE, NONLINEAR, PLANT, RATE,
                      compile_c_host, relative_differences, unzip_fmus)
 
@@ -315,6 +316,9 @@ def test_the_linux_host_refuses_a_windows_binary_readably(hosts, tmp_path):
     (CONTROLLER, 0.005, "fmi2Discard", "communicationStepSize = 0.005 s must equal T_y = 0.02 s"),
     (PLANT, 20.0, "fmi2Error", "goes past stopTime = 5 s"),
     (CONTROLLER, 0.02, "fmi2OK", None),
+    # a summing host's last step (250 x 20 ms): empty, for the nonlinear plant too
+    (NONLINEAR, 1.865174681370263e-14, "fmi2OK",
+     empty_step_note(1.865174681370263e-14, 0.0, 0.0)),
 ])
 def test_a_wrong_step_under_wine_is_refused_with_the_fmus_message(wine, hosts, model, step,
                                                                   status, words):
