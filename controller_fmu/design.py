@@ -2,7 +2,8 @@
 
 Each function is usable alone (like python-control's ``dare`` -> ``dlqr``):
 
-- :func:`lq_gain` - F by ``control.dlqr`` (``u = -F x~``), in a balanced basis;
+- :func:`lq_gain` - F by ``control.dlqr`` (``u = -F x~``), in a balanced basis,
+  refined by Newton steps;
 - :func:`lyapunov_matrix` - P of Eq. 10 for a Schur-stable closed loop;
 - :func:`lift` - ``A_m = A~^n`` and ``B_m`` of Eq. 8;
 - :func:`mpc_weights` - X and Y of Eq. 12, and W for Delta V;
@@ -10,8 +11,8 @@ Each function is usable alone (like python-control's ``dare`` -> ``dlqr``):
 
 The states mix metres and pascals (and kg/s in the delay states), so every
 solve is done in a basis balanced by ``scipy.linalg.matrix_balance`` (powers
-of two, hence exact), and each result is checked by its residual, scaled by
-the diagonal of the solution so that small and large entries count alike.
+of two, hence exact). Every solution is refined by Newton steps and judged by its relative
+residual (:mod:`controller_fmu.accuracy`).
 """
 
 from __future__ import annotations
@@ -25,11 +26,13 @@ from scipy.linalg import matrix_balance, solve_discrete_lyapunov
 from table_model.discretization import augment_delay, c2d_zoh, delay_steps
 from table_model.model import DEFAULT_COEFFICIENTS, continuous_matrices
 
-__all__ = ["Design", "lq_gain", "lyapunov_matrix", "lift", "mpc_weights", "design",
-           "scaled_residual", "PAPER_WEIGHTS", "paper_weights", "RESIDUAL_TOLERANCE"]
+from .accuracy import (PBH_RTOL, UNIT_CIRCLE_TOL, check_accuracy, doubling_dare, lyapunov_residual, mode_text,
+                       newton_refine, refined_solution, relative_residual, residual_bound,
+                       riccati_residual, schur_stable, sym, unit_circle_modes_unseen,
+                       unseen_mode_text)
 
-#: Largest acceptable scaled residual of a Riccati or Lyapunov solution.
-RESIDUAL_TOLERANCE = 1e-8
+__all__ = ["Design", "lq_gain", "lyapunov_matrix", "lift", "mpc_weights", "design",
+           "PAPER_WEIGHTS", "paper_weights"]
 
 #: Diagonals of Q from the paper: physical states, then the weight of every delay state.
 PAPER_WEIGHTS = {
@@ -60,13 +63,6 @@ def paper_weights(equation, n_delay_states):
     return tuple(physical) + (delay,) * int(n_delay_states)
 
 
-def scaled_residual(residual, solution):
-    """``max |R_ij| / sqrt(|S_ii S_jj|)``: a residual that does not care about units."""
-    d = np.sqrt(np.abs(np.diag(solution)))
-    d[d == 0] = 1.0
-    return float(np.max(np.abs(residual / np.outer(d, d))))
-
-
 def _balance(A):
     """Diagonal scaling s (powers of two) such that ``A / s[:, None] * s`` is balanced."""
     _, (scale, _) = matrix_balance(A, permute=False, separate=True)
@@ -74,14 +70,19 @@ def _balance(A):
 
 
 def lq_gain(At, Bt, Q, R):
-    """Discrete LQ gain, ``u = -F x~`` (``control.dlqr`` in a balanced basis).
+    """Discrete LQ gain, ``u = -F x~`` (``control.dlqr`` in a balanced basis, refined).
+
+    The solution of ``control.dlqr`` is refined by Newton steps
+    (:func:`newton_refine`) in the balanced basis, and if that does not give
+    an acceptable solution, the one of :func:`doubling_dare`; see the
+    module's docstring for the rule the residual is judged by.
 
     Parameters
     ----------
     At : array_like, shape (n, n)
     Bt : array_like, shape (n, 1)
     Q : array_like, shape (n, n)
-        State weight, symmetric positive semidefinite.
+        State weight, diagonal, positive semidefinite.
     R : float
         Input weight, > 0.
 
@@ -91,12 +92,19 @@ def lq_gain(At, Bt, Q, R):
     S : ndarray, shape (n, n)
         Solution of the Riccati equation.
     residual : float
-        Scaled residual of the Riccati equation.
+        Relative residual of the Riccati equation (:func:`relative_residual`).
 
     Raises
     ------
     ValueError
-        If the pair is not stabilizable or the closed loop is not Schur stable.
+        If the pair is not stabilizable; if Q does not weight a mode on the
+        unit circle at all (no stabilizing solution; the message names the q
+        that would weight it); if the solve fails (an exception, a residual
+        above :func:`residual_bound` or an unstable closed loop) and Q weights
+        such a mode too little for an accurate solution (the message names
+        them and the residual); or if the closed loop is not Schur stable. A
+        residual above the bound alone is left to the caller
+        (:func:`check_accuracy`).
     """
     At = np.asarray(At, dtype=float)
     Bt = np.asarray(Bt, dtype=float).reshape(At.shape[0], -1)
@@ -109,28 +117,74 @@ def lq_gain(At, Bt, Q, R):
     # PBH test: every eigenvalue on or outside the unit circle must be controllable.
     scale = np.linalg.norm(np.hstack([Ah, Bh]), 2)
     for lam in np.linalg.eigvals(Ah):
-        if abs(lam) >= 1 - 1e-9:
+        if abs(lam) >= 1 - UNIT_CIRCLE_TOL:
             sv = np.linalg.svd(np.hstack([Ah - lam * np.eye(len(Ah)), Bh]), compute_uv=False)
-            if sv[-1] < 1e-10 * scale:
+            if sv[-1] < PBH_RTOL * scale:
                 raise ValueError(f"the design model is not stabilizable: the mode at "
-                                 f"{complex(lam):.6g} (|z| = {abs(lam):.6g}) cannot be reached "
-                                 f"by the input (check b_u)")
-    try:
-        Kh, Sh, _ = control.dlqr(Ah, Bh, Qh, Rm)
-    except Exception as exc:  # slycot or scipy: several exception types
-        raise ValueError(f"the design model is not stabilizable with this Q and R ({exc})") from exc
-    F = np.asarray(Kh) / s
-    S = np.asarray(Sh) / np.outer(s, s)
+                                 f"{mode_text(lam)} cannot be reached by the input (check b_u)")
+    r = float(R)
+    n = len(Ah)
+    w = np.sqrt(np.abs(np.diag(Qh)))
+
+    def unseen(rtol, head, mid, tail):
+        for lam, fixes in unit_circle_modes_unseen(Ah, w, rtol):
+            return ValueError(unseen_mode_text(head, lam, mid, "q", fixes, "(the states it moves)",
+                                               tail, "q must weight a state it moves"))
+        return None
+
+    # Q must see every mode on the unit circle. With a zero weight on every state such a
+    # mode moves there is no stabilizing solution, although the numerics may find one:
+    # the air's integrator, which rounding puts just inside the circle, gives S = 0.
+    problem = unseen(residual_bound(n), "the LQ design has no stabilizing solution: Q does not "
+                     "weight", "", "must be > 0")
+    if problem:
+        raise problem
+    # A weight too small for an accurate solution is named when the solve fails.
+    too_little = ("the LQ design has no accurate stabilizing solution: Q weights", "must be larger")
+
+    def step(S):
+        res, M, F = riccati_residual(Ah, Bh, S, Qh, r)
+        Acl = Ah - Bh @ F
+        E = solve_discrete_lyapunov(Acl.T, sym(res)) if schur_stable(Acl) else None
+        return relative_residual(res, M), E
+
+    def good(S, rho):
+        return rho <= residual_bound(n) and schur_stable(Ah - Bh @ riccati_residual(
+            Ah, Bh, S, Qh, r)[2])
+
+    # control.dlqr; if Newton's method cannot make its solution a good one, the doubling
+    # algorithm of the native build (which finds the stabilizing solution of some
+    # nearly undetectable problems where dlqr fails).
+    found, exc = refined_solution(
+        (lambda: control.dlqr(Ah, Bh, Qh, Rm)[1], lambda: doubling_dare(Ah, Bh @ Bh.T / r, Qh)),
+        step, good)
+    if found is None:
+        raise (unseen(PBH_RTOL, too_little[0], " too little", too_little[1])
+               or ValueError(f"the design model is not stabilizable with this Q and R "
+                             f"({exc})")) from exc
+    Sh, rho = found
+    _, _, Fh = riccati_residual(Ah, Bh, Sh, Qh, r)
+    F = Fh / s
+    S = Sh / np.outer(s, s)
     eig = np.abs(np.linalg.eigvals(At - Bt @ F)).max()
+    if not (eig < 1 and rho <= residual_bound(n)):
+        problem = unseen(PBH_RTOL, too_little[0],
+                         f" too little (relative residual {rho:.3g} after Newton refinement, "
+                         f"closed-loop spectral radius {eig:.6g})", too_little[1])
+        if problem:
+            raise problem
     if not eig < 1:
         raise ValueError(f"the LQ closed loop is not Schur stable (spectral radius {eig:.6g})")
-    G = Bt.T @ S @ At
-    res = At.T @ S @ At - S - G.T @ np.linalg.solve(Rm + Bt.T @ S @ Bt, G) + Q
-    return F, S, scaled_residual(res, S)
+    return F, S, rho
 
 
 def lyapunov_matrix(Acl, Q_L=None):
     """P of Eq. 10: ``Acl' P Acl - P = -Q_L`` for a Schur-stable ``Acl``.
+
+    Solved in the balanced basis by ``scipy.linalg.solve_discrete_lyapunov``,
+    then refined while the residual decreases (at most :data:`NEWTON_STEPS`
+    steps, each the same equation for the correction with the residual as the
+    right-hand side).
 
     Parameters
     ----------
@@ -144,21 +198,25 @@ def lyapunov_matrix(Acl, Q_L=None):
     P : ndarray, shape (n, n)
         Symmetric positive definite.
     residual : float
-        Scaled residual of the Lyapunov equation.
+        Relative residual of the Lyapunov equation (:func:`relative_residual`).
     """
     Acl = np.asarray(Acl, dtype=float)
     n = Acl.shape[0]
     Q_L = np.eye(n) if Q_L is None else np.asarray(Q_L, dtype=float)
     s = _balance(Acl)
     Ah = Acl / s[:, None] * s
-    Ph = solve_discrete_lyapunov(Ah.T, Q_L * np.outer(s, s))
-    P = Ph / np.outer(s, s)
-    P = 0.5 * (P + P.T)
-    res = Acl.T @ P @ Acl - P + Q_L
+    Qh = Q_L * np.outer(s, s)
+
+    def step(P):
+        res, M = lyapunov_residual(Ah, P, Qh)
+        return relative_residual(res, M), solve_discrete_lyapunov(Ah.T, sym(res))
+
+    Ph, rho, _ = newton_refine(sym(solve_discrete_lyapunov(Ah.T, Qh)), step)
+    P = sym(Ph / np.outer(s, s))
     d = 1.0 / np.sqrt(np.abs(np.diag(P)))
     if np.linalg.eigvalsh(P * np.outer(d, d)).min() <= 0:
         raise ValueError("the Lyapunov matrix P is not positive definite")
-    return P, scaled_residual(res, P)
+    return P, rho
 
 
 def lift(At, Bt, n):
@@ -215,6 +273,8 @@ class Design:
         Delay-augmented model (Eq. 3-4).
     F : ndarray, shape (1, 4 + d)
         LQ gain, ``u = -F x~``.
+    S : ndarray, shape (4 + d, 4 + d)
+        Solution of the LQ design's Riccati equation (F is its gain).
     P : ndarray
         Lyapunov matrix of Eq. 10.
     Am, Bm : ndarray
@@ -222,7 +282,8 @@ class Design:
     X, Y, W : ndarray
         Cost weights (:func:`mpc_weights`).
     riccati_residual, lyapunov_residual : float
-        Scaled residuals of the two solves.
+        Relative residuals of the two solves (:func:`relative_residual`), each
+        at most :func:`residual_bound` of ``4 + d``.
     """
 
     T_u: float
@@ -233,6 +294,7 @@ class Design:
     At: np.ndarray
     Bt: np.ndarray
     F: np.ndarray
+    S: np.ndarray
     P: np.ndarray
     Am: np.ndarray
     Bm: np.ndarray
@@ -297,12 +359,14 @@ def design(coeffs=DEFAULT_COEFFICIENTS, T_u=0.005, n=4, L=0.02, extra_delay=0.0,
     A_c, B_c, _ = continuous_matrices(coeffs)
     A, B = c2d_zoh(A_c, B_c, T_u)
     At, Bt = augment_delay(A, B, d)
-    F, _, ric = lq_gain(At, Bt, np.diag(q), R)
+    F, S, ric = lq_gain(At, Bt, np.diag(q), R)
     P, lyap = lyapunov_matrix(At - Bt @ F, Q_L)
     Am, Bm = lift(At, Bt, n)
     X, Y, W = mpc_weights(Am, Bm, P)
-    for name, res in (("Riccati", ric), ("Lyapunov", lyap)):
-        if not res < RESIDUAL_TOLERANCE:
-            raise ValueError(f"the {name} solution is inaccurate (scaled residual {res:.3g})")
-    return Design(T_u=float(T_u), n=n, d=d, A=A, B=B, At=At, Bt=Bt, F=F, P=P, Am=Am, Bm=Bm,
-                  X=X, Y=Y, W=W, riccati_residual=ric, lyapunov_residual=lyap)
+    N = 4 + d
+    data = (f"q[1..{N}], R and the design model (k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u) at "
+            f"T_u = {T_u!r} s with {d} delay states")
+    check_accuracy(f"the Riccati solution of the LQ design (F) for {data}", ric, N)
+    check_accuracy(f"the Lyapunov matrix P (Eq. 10) for {data}", lyap, N)
+    return Design(T_u=float(T_u), n=n, d=d, A=A, B=B, At=At, Bt=Bt, F=F, S=S, P=P, Am=Am,
+                  Bm=Bm, X=X, Y=Y, W=W, riccati_residual=ric, lyapunov_residual=lyap)

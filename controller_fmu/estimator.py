@@ -12,6 +12,13 @@ the ``n`` steps, ``Q_n = sum_j A^j R_v A^j'``. For ``n = 1`` this is Eq. 24
 itself. ``K = P C' (C P C' + R_e)^-1`` (Eq. 23) with ``C = I`` and P the
 prior (predicted) covariance, so that Eq. 22 gives the filtered estimate.
 
+The solution of ``scipy.linalg.solve_discrete_are`` (or, if Newton's method
+cannot make it acceptable, of the doubling algorithm) is refined by Newton
+steps and judged by its relative residual, as the controller's design is
+(:mod:`controller_fmu.accuracy`); the Newton correction of the filter equation
+solves ``A_f E A_f' - E + Res = 0`` with the filter's closed loop
+``A_f = A_n (I - K)``.
+
 Two readings of the paper are selectable (see ``docs/interpretations.md``):
 the gain of Eq. 24 taken literally, with ``A = A_2`` and ``R_v`` once,
 although the correction happens only every ``n`` steps, is ``kalman_gain(A,
@@ -23,9 +30,11 @@ estimate instead of predicting from the equilibrium.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
+from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
-from .design import RESIDUAL_TOLERANCE, scaled_residual
+from .accuracy import (PBH_RTOL, check_accuracy, doubling_dare, refined_solution,
+                       relative_residual, residual_bound, unit_circle_modes_unseen,
+                       unseen_mode_text)
 
 __all__ = ["kalman_gain", "KalmanFilter", "R_V_PAPER"]
 
@@ -54,7 +63,17 @@ def kalman_gain(A, R_v, R_e, n=1):
     P : ndarray, shape (4, 4)
         Steady-state prior covariance.
     residual : float
-        Scaled residual of the Riccati equation.
+        Relative residual of the Riccati equation
+        (:func:`controller_fmu.accuracy.relative_residual`), at most
+        :func:`controller_fmu.accuracy.residual_bound` of 4.
+
+    Raises
+    ------
+    ValueError
+        If R_e is not positive definite, or the refined solution is
+        inaccurate; when the process noise does not excite a mode on the unit
+        circle (then there is no stabilizing gain), the message says so and
+        names the R_v that would excite it.
     """
     A = np.asarray(A, dtype=float)
     R_v = np.asarray(R_v, dtype=float)
@@ -71,14 +90,67 @@ def kalman_gain(A, R_v, R_e, n=1):
     As = An / s[:, None] * s
     Qs = Qn / np.outer(s, s)
     Rs = R_e / np.outer(s, s)
-    Ps = solve_discrete_are(As.T, np.eye(len(s)), Qs, Rs)    # dual (filter) Riccati equation
+    I = np.eye(len(s))
+
+    def terms(P):
+        # the prior covariance P, its gain and the residual A_n post A_n' + Q_n - P
+        K = np.linalg.solve(P + Rs, P).T          # P (P + R)^-1, both symmetric
+        post = P - K @ P
+        res = As @ post @ As.T + Qs - P
+        aA, aP = np.abs(As), np.abs(P)
+        M = aA @ (aP + np.abs(K) @ aP) @ aA.T + np.abs(Qs) + aP
+        return res, M, K
+
+    def step(P):
+        res, M, K = terms(P)
+        Af = As @ (I - K)
+        stable = np.abs(np.linalg.eigvals(Af)).max() < 1
+        return relative_residual(res, M), (solve_discrete_lyapunov(Af, 0.5 * (res + res.T))
+                                           if stable else None)
+
+    Av = A / s[:, None] * s
+    wv = np.sqrt(np.abs(np.diag(R_v))) / s
+
+    def unexcited(rtol, head, mid, tail):
+        # The dual PBH test on A and R_v: a mode of A_n = A^n on the circle is one of A,
+        # and Q_n sees it iff R_v does.
+        for lam, fixes in unit_circle_modes_unseen(Av.T, wv, rtol):
+            return ValueError(unseen_mode_text(head, lam, mid, "R_v", fixes,
+                                               "(the states whose noise reaches it)", tail,
+                                               "R_v must excite a state it moves"))
+        return None
+
+    # The noise must excite every mode on the unit circle (else no stabilizing gain).
+    problem = unexcited(residual_bound(len(s)), "the Kalman filter has no stabilizing gain: the "
+                        "process noise R_v does not excite", "", "must be > 0")
+    if problem:
+        raise problem
+    too_little = ("the Kalman filter has no accurate stabilizing gain: the process noise R_v "
+                  "excites", "must be larger")
+    def good(P, rho):
+        return rho <= residual_bound(len(s)) and bool(
+            np.abs(np.linalg.eigvals(As @ (I - terms(P)[2]))).max() < 1)
+
+    # scipy's solver for the dual (filter) equation; the doubling algorithm if Newton's
+    # method cannot make its solution a good one.
+    found, exc = refined_solution(
+        (lambda: solve_discrete_are(As.T, I, Qs, Rs),
+         lambda: doubling_dare(As.T, np.linalg.inv(Rs), Qs)), step, good)
+    if found is None:
+        raise (unexcited(PBH_RTOL, too_little[0], " too little", too_little[1])
+               or ValueError(f"the Kalman filter's Riccati equation has no solution for R_v "
+                             f"and R_e ({exc})")) from exc
+    Ps, residual = found
+    if not residual <= residual_bound(len(s)):
+        problem = unexcited(PBH_RTOL, too_little[0], f" too little (relative residual "
+                            f"{residual:.3g} after Newton refinement)", too_little[1])
+        if problem:
+            raise problem
     P = Ps * np.outer(s, s)
     P = 0.5 * (P + P.T)
     K = P @ np.linalg.inv(P + R_e)
-    post = P - K @ P
-    residual = scaled_residual(An @ post @ An.T + Qn - P, P)
-    if not residual < RESIDUAL_TOLERANCE:
-        raise ValueError(f"the Kalman Riccati solution is inaccurate (scaled residual {residual:.3g})")
+    check_accuracy("the Kalman filter's Riccati solution for R_v, R_e and the design model "
+                   "(k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u)", residual, len(s))
     return K, P, residual
 
 

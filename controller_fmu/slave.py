@@ -67,7 +67,7 @@ class MultirateMPCController(GuardedSlave):
         radius = float(np.abs(np.linalg.eigvals(D.At - D.Bt @ D.F)).max())
         self.log(f"design: {METHODS[settings.method]}; n = {self.controller.n}, d = {D.d}; "
                  f"F = {np.array2string(D.F[0], precision=3, max_line_width=10**4)}; "
-                 f"closed-loop spectral radius {radius:.6f}; scaled residuals: "
+                 f"closed-loop spectral radius {radius:.6f}; relative residuals: "
                  f"Riccati {D.riccati_residual:.1e}, Lyapunov {D.lyapunov_residual:.1e}",
                  Fmi2Status.ok)
         self._publish()

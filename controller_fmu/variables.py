@@ -18,7 +18,8 @@ from table_model.model import (DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, TRAN
                                VALVE_FLOW_MINUS, VALVE_FLOW_PLUS)
 
 from .build_options import N_BUILT
-from .design import RESIDUAL_TOLERANCE, paper_weights
+from .accuracy import NEWTON_STEPS, PBH_RTOL, RESIDUAL_ULPS, UNIT_CIRCLE_TOL
+from .design import paper_weights
 from .estimator import R_V_PAPER
 from .interpretations import INTERPRETATIONS
 from .settling import Z_CONFIDENCE
@@ -170,7 +171,8 @@ DEFAULT_PARAMETERS = {name: v.start for name, v in PARAMETERS.items()}
 
 #: Facts of the core that the native build needs, generated into its config.h
 #: (``FMU_CONST_<NAME>``): constants, and texts indexed by a parameter's value.
-NATIVE_CONSTANTS = {"N_Q": N_Q, "RESIDUAL_TOLERANCE": RESIDUAL_TOLERANCE,
+NATIVE_CONSTANTS = {"N_Q": N_Q, "RESIDUAL_ULPS": RESIDUAL_ULPS, "NEWTON_STEPS": NEWTON_STEPS,
+                    "PBH_RTOL": PBH_RTOL, "UNIT_CIRCLE_TOL": UNIT_CIRCLE_TOL,
                     "SETTLE_Z": Z_CONFIDENCE,
                     "METHOD_TEXT": ["", *METHODS.values()]}
 

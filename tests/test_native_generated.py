@@ -153,12 +153,13 @@ def test_config_h_carries_every_check_and_constant_of_the_python_table(sources, 
 def test_each_model_generates_the_constants_its_c_code_shares():
     # The facts each model's C code takes from the Python build (the test above then
     # checks that config.h has each with its value).
-    from controller_fmu.design import RESIDUAL_TOLERANCE
+    from controller_fmu.accuracy import NEWTON_STEPS, PBH_RTOL, RESIDUAL_ULPS, UNIT_CIRCLE_TOL
     from controller_fmu.settling import Z_CONFIDENCE
     from controller_fmu.variables import METHODS, N_Q
     from plant_fmu.simulator import MAX_PIECE, MAX_STEP, TIME_TOLERANCE
     assert constants_of(CONTROLLER) == {
-        "TIME_RTOL": TIME_RTOL, "N_Q": N_Q, "RESIDUAL_TOLERANCE": RESIDUAL_TOLERANCE,
+        "TIME_RTOL": TIME_RTOL, "N_Q": N_Q, "RESIDUAL_ULPS": RESIDUAL_ULPS,
+        "NEWTON_STEPS": NEWTON_STEPS, "PBH_RTOL": PBH_RTOL, "UNIT_CIRCLE_TOL": UNIT_CIRCLE_TOL,
         "METHOD_TEXT": ["", *METHODS.values()], "SETTLE_Z": Z_CONFIDENCE}
     assert constants_of(PLANT) == {
         "TIME_RTOL": TIME_RTOL, "TIME_TOLERANCE": TIME_TOLERANCE, "MAX_PIECE": MAX_PIECE,
@@ -393,7 +394,7 @@ def test_the_copy_detector_finds_the_copies_of_old(tmp_path):
     # The detector itself: the hand copies the native build had before the checks and
     # constants were generated are found (sample lines of the old model files).
     old = tmp_path / "model.c"
-    old.write_text('#define N_Q 20\n#define CTL_RESIDUAL_TOLERANCE 1e-8\n'
+    old.write_text('#define N_Q 20\n#define CTL_RESIDUAL_ULPS 64\n'
                    'static const char *const METHOD_TEXT[4] = {\n    "", '
                    '"conventional switching law (Eq. 19-20)",\n};\n'
                    'static const char *const MEAS_UNIT[4] = {"m", "m/s", "Pa", "Pa"};\n'
@@ -401,7 +402,7 @@ def test_the_copy_detector_finds_the_copies_of_old(tmp_path):
                    'g("R_e[%d] = %s must be finite and "\n  "> 0");\n', encoding="utf-8")
     kinds = sorted({(kind, what) for _, kind, what in _copies(CONTROLLER, [old])})
     assert kinds == [("check text", "must be < 0"), ("check text", "must be finite and > 0"),
-                     ("constant", "#define CTL_RESIDUAL_TOLERANCE 1e-8"),
+                     ("constant", "#define CTL_RESIDUAL_ULPS 64"),
                      ("constant", "#define N_Q 20"),
                      ("constant text", "conventional switching law (Eq. 19-20)"),
                      ("unit", "Pa"), ("unit", "m"), ("unit", "m/s")]

@@ -2,6 +2,7 @@
  * design.c: the controller's design (see design.h), step by step as
  * controller_fmu/design.py and controller_fmu/estimator.py compute it.
  */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -9,19 +10,75 @@
 
 #include "design.h"
 
-/* max |R_ij| / sqrt(|S_ii S_jj|): a residual that does not care about units. */
-static double scaled_residual(int n, const la_mat *R, const la_mat *S)
+/* max |R_ij| / M_ij, M the magnitude of the terms R is computed from (relative_residual
+ * in design.py): 0 where R_ij = 0, NaN counts as infinite. */
+static double relative_residual(int n, const la_mat *R, const la_mat *M)
 {
     double worst = 0.0;
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) {
-            double di = sqrt(fabs(S->a[i][i])), dj = sqrt(fabs(S->a[j][j]));
-            if (di == 0.0) di = 1.0;
-            if (dj == 0.0) dj = 1.0;
-            double e = fabs(R->a[i][j] / (di * dj));
-            if (!(e <= worst)) worst = e;      /* NaN counts as the worst */
+            double r = fabs(R->a[i][j]);
+            if (r == 0.0) continue;
+            double e = r / M->a[i][j];
+            if (isnan(e)) e = INFINITY;
+            if (e > worst) worst = e;
         }
     return worst;
+}
+
+/* Largest acceptable relative residual of an n-state solution (residual_bound). */
+static double residual_bound(int n) { return CTL_RESIDUAL_ULPS * n * DBL_EPSILON; }
+
+/* Refuse a solution whose refined relative residual is above residual_bound
+ * (check_accuracy in design.py, the same text). Returns 1 (why written) or 0. */
+static int inaccurate(const char *what, double residual, int n, char *why, size_t why_size)
+{
+    double bound = residual_bound(n);
+    if (residual <= bound) return 0;
+    snprintf(why, why_size, "%s is inaccurate: relative residual %.3g after Newton refinement, "
+             "above %.3g (%d x %d states x eps); the problem is too ill-conditioned for double "
+             "precision, or has no stabilizing solution", what, residual, bound,
+             CTL_RESIDUAL_ULPS, n);
+    return 1;
+}
+
+/* One Newton step of an equation: the relative residual of X and, if it can be
+ * computed, the correction E (*has_E = 1). */
+typedef double (*newton_step)(const void *ctx, const la_mat *X, la_mat *E, int *has_E);
+
+/* Newton (Kleinman-Hewer) corrections while the relative residual decreases, at most
+ * CTL_NEWTON_STEPS (newton_refine in design.py). X: the solver's solution in, the best
+ * iterate out. Returns its relative residual. */
+static double newton_refine(int n, const void *ctx, newton_step step, la_mat *X)
+{
+    la_mat E = {{{0}}}, En = {{{0}}}, Xn = {{{0}}};
+    int has = 0, has_n = 0;
+    double rho = step(ctx, X, &E, &has);
+    for (int k = 0; k < CTL_NEWTON_STEPS && has && rho > 0.0; k++) {
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                Xn.a[i][j] = 0.5 * ((X->a[i][j] + E.a[i][j]) + (X->a[j][i] + E.a[j][i]));
+        double rho_n = step(ctx, &Xn, &En, &has_n);
+        if (!(rho_n < rho)) break;
+        *X = Xn;
+        E = En;
+        rho = rho_n;
+        has = has_n;
+    }
+    return rho;
+}
+
+static void symmetrize(int n, la_mat *X)
+{
+    for (int i = 0; i < n; i++)
+        for (int j = i; j < n; j++) X->a[i][j] = X->a[j][i] = 0.5 * (X->a[i][j] + X->a[j][i]);
+}
+
+/* |X| entry by entry */
+static void abs_of(int n, const la_mat *X, la_mat *Y)
+{
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) Y->a[i][j] = fabs(X->a[i][j]);
 }
 
 static double spectral_radius(int n, const la_mat *A)
@@ -81,6 +138,118 @@ static void augment(CtlDesign *D)
     D->Bt[N - 1] = 1.0;
 }
 
+/* The control Riccati equation in the balanced basis, Q diagonal. */
+typedef struct {
+    int n;
+    const la_mat *A;
+    const double *b;
+    const double *q;
+    double R;
+} RiccatiCtx;
+
+/* Res = A' S A - S - G' G / (R + B' S B) + Q with G = B' S A, and the gain K = G / (R +
+ * B' S B); M (if not NULL) the magnitude |A|' |S| |A| + |S| + |G|' |G| / (R + B' S B) + |Q|,
+ * |G| = |B|' |S| |A| (riccati_residual in design.py). */
+static void riccati_terms(const RiccatiCtx *c, const la_mat *S, la_mat *Res, la_mat *M,
+                          double *K)
+{
+    int n = c->n;
+    la_mat SA = {{{0}}}, ASA = {{{0}}};
+    double Sb[LA_MAX], den = 0.0;
+    la_mul(n, n, n, S, c->A, &SA);
+    la_mul_tn(n, n, n, c->A, &SA, &ASA);
+    for (int i = 0; i < n; i++) {
+        Sb[i] = 0.0;
+        for (int k = 0; k < n; k++) Sb[i] += S->a[i][k] * c->b[k];
+    }
+    for (int k = 0; k < n; k++) den += c->b[k] * Sb[k];
+    den += c->R;
+    double G[LA_MAX];
+    for (int j = 0; j < n; j++) {
+        G[j] = 0.0;
+        for (int k = 0; k < n; k++) G[j] += c->b[k] * SA.a[k][j];
+        K[j] = G[j] / den;
+    }
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++)
+            Res->a[i][j] = ASA.a[i][j] - S->a[i][j] - G[i] * K[j] + (i == j ? c->q[i] : 0.0);
+    if (!M) return;
+    la_mat aA = {{{0}}}, aS = {{{0}}}, T = {{{0}}};
+    double aG[LA_MAX];
+    abs_of(n, c->A, &aA);
+    abs_of(n, S, &aS);
+    la_mul(n, n, n, &aS, &aA, &T);
+    la_mul_tn(n, n, n, &aA, &T, M);
+    for (int j = 0; j < n; j++) {
+        aG[j] = 0.0;
+        for (int k = 0; k < n; k++) aG[j] += fabs(c->b[k]) * T.a[k][j];
+    }
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++)
+            M->a[i][j] += aS.a[i][j] + aG[i] * aG[j] / fabs(den) + (i == j ? fabs(c->q[i]) : 0.0);
+}
+
+/* newton_step of the control Riccati equation: E solves Acl' E Acl - E + Res = 0 with
+ * Acl = A - B K, if Acl is Schur stable. */
+static double riccati_step(const void *ctx, const la_mat *S, la_mat *E, int *has_E)
+{
+    const RiccatiCtx *c = ctx;
+    int n = c->n;
+    la_mat Res = {{{0}}}, M = {{{0}}}, Acl = {{{0}}};
+    double K[LA_MAX];
+    riccati_terms(c, S, &Res, &M, K);
+    double rho = relative_residual(n, &Res, &M);
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) Acl.a[i][j] = c->A->a[i][j] - c->b[i] * K[j];
+    symmetrize(n, &Res);
+    *has_E = spectral_radius(n, &Acl) < 1.0 && la_stein(n, &Acl, &Res, E) == 0;
+    return rho;
+}
+
+/* The words of a message about a mode no weight sees (unseen_mode_text in design.py). */
+typedef struct {
+    const char *head, *name, *states, *tail, *otherwise;
+} UnseenText;
+
+/* The dual PBH test (unit_circle_modes_unseen in design.py): a mode of A on the unit
+ * circle that the weight diag(w)^2 does not see, [A - lambda I; diag(w)] singular to
+ * rtol. If there is one, writes "<head> the mode at <lambda><mid>; one of <name>[j], ...
+ * <states> <tail>" (the weights that would see it) or "...; <otherwise>" into why and
+ * returns 1; else 0. */
+static int unseen_mode(int n, const la_mat *A, const double *w, double rtol,
+                       const UnseenText *t, const char *mid, char *why, size_t why_size)
+{
+    double wr[LA_MAX], wi[LA_MAX], lo, scale;
+    la_pbh_weight_sigma(n, A, w, 0.0, 0.0, &lo, &scale);
+    if (la_eigenvalues(n, A, wr, wi)) {
+        snprintf(why, why_size, "the eigenvalues of the design model did not converge");
+        return 1;
+    }
+    for (int k = 0; k < n; k++) {
+        double r = hypot(wr[k], wi[k]), hi;
+        if (!(fabs(r - 1.0) <= CTL_UNIT_CIRCLE_TOL)) continue;
+        la_pbh_weight_sigma(n, A, w, wr[k], wi[k], &lo, &hi);
+        if (!(lo < rtol * scale)) continue;
+        size_t used = (size_t)snprintf(why, why_size, "%s the mode at %.6g%+.6gj (|z| = %.6g)%s; ",
+                                       t->head, wr[k], wi[k], r, mid);
+        int fixes = 0;
+        for (int j = 0; j < n && used < why_size; j++) {
+            double w2[LA_MAX] = {0};
+            for (int i = 0; i < n; i++) w2[i] = i == j ? scale : w[i];
+            la_pbh_weight_sigma(n, A, w2, wr[k], wi[k], &lo, &hi);
+            if (lo >= rtol * scale)
+                used += (size_t)snprintf(why + used, why_size - used, "%s%s[%d]",
+                                         fixes++ ? ", " : "one of ", t->name, j + 1);
+        }
+        if (used < why_size) {
+            if (fixes) snprintf(why + used, why_size - used, " %s %s", t->states, t->tail);
+            else snprintf(why + used, why_size - used, "%s", t->otherwise);
+        }
+        return 1;
+    }
+    return 0;
+}
+
 static int lq_gain(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_size)
 {
     int N = D->N;
@@ -102,10 +271,10 @@ static int lq_gain(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why
     }
     for (int k = 0; k < N; k++) {
         double r = hypot(wr[k], wi[k]);
-        if (r >= 1.0 - 1e-9) {
+        if (r >= 1.0 - CTL_UNIT_CIRCLE_TOL) {
             double lo, hi;
             la_pbh_sigma(N, &Ah, Bh, wr[k], wi[k], &lo, &hi);
-            if (lo < 1e-10 * scale) {
+            if (lo < CTL_PBH_RTOL * scale) {
                 snprintf(why, why_size, "the design model is not stabilizable: the mode at "
                          "(%.6g%+.6gj) (|z| = %.6g) cannot be reached by the input (check b_u)",
                          wr[k], wi[k], r);
@@ -113,74 +282,87 @@ static int lq_gain(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why
             }
         }
     }
+    /* Q must see every mode on the unit circle. With a zero weight on every state such a
+     * mode moves there is no stabilizing solution, although the numerics may find one:
+     * the air's integrator, which rounding puts just inside the circle, gives S = 0. */
+    double w[LA_MAX] = {0};
+    for (int i = 0; i < N; i++) w[i] = sqrt(fabs(Qh.a[i][i]));
+    const UnseenText zero = {"the LQ design has no stabilizing solution: Q does not weight", "q",
+                             "(the states it moves)", "must be > 0",
+                             "q must weight a state it moves"};
+    const UnseenText little = {"the LQ design has no accurate stabilizing solution: Q weights",
+                               "q", "(the states it moves)", "must be larger",
+                               "q must weight a state it moves"};
+    if (unseen_mode(N, &Ah, w, residual_bound(N), &zero, "", why, why_size)) return 1;
     for (int i = 0; i < N; i++)
         for (int j = 0; j < N; j++) G.a[i][j] = Bh[i] * Bh[j] / in->R;
     if (la_dare_sda(N, &Ah, &G, &Qh, &Sh)) {
+        /* A weight too small for an accurate solution is named when the solve fails. */
+        if (unseen_mode(N, &Ah, w, CTL_PBH_RTOL, &little, " too little", why, why_size)) return 1;
         snprintf(why, why_size, "the design model is not stabilizable with this Q and R "
                  "(the Riccati iteration did not converge)");
         return 1;
     }
-    /* Kh = (B' S B + R)^-1 B' S A (control.dlqr), then Newton (Hewer) steps from it:
-     * S of the closed loop by a Stein equation, the gain again. The doubling alone
-     * leaves ~1e-9 relative error in F for weights like Eq. 27's at 20 ms; two steps
-     * bring it to the accuracy of the problem. */
+    /* Newton (Kleinman-Hewer) corrections of the doubling's S, as design.py refines
+     * control.dlqr's: the doubling alone leaves relative residuals up to ~1e-8 for
+     * weights like Eq. 28's with long delay lines. */
+    double qh[LA_MAX];
+    for (int i = 0; i < N; i++) qh[i] = Qh.a[i][i];
+    RiccatiCtx ctx = {N, &Ah, Bh, qh, in->R};
+    symmetrize(N, &Sh);
+    double ric = newton_refine(N, &ctx, riccati_step, &Sh);
+    D->riccati_residual = ric;
     double Kh[LA_MAX];
-    for (int step = 0; step < 3; step++) {
-        double SB[LA_MAX], BSB = 0.0;
-        for (int i = 0; i < N; i++) {
-            SB[i] = 0.0;
-            for (int k = 0; k < N; k++) SB[i] += Sh.a[i][k] * Bh[k];
-        }
-        for (int k = 0; k < N; k++) BSB += Bh[k] * SB[k];
-        for (int j = 0; j < N; j++) {
-            double g = 0.0;
-            for (int k = 0; k < N; k++) g += SB[k] * Ah.a[k][j];
-            Kh[j] = g / (BSB + in->R);
-        }
-        if (step == 2) break;
-        la_mat Ac = {{{0}}}, Qk = {{{0}}}, Sn = {{{0}}};
-        for (int i = 0; i < N; i++)
-            for (int j = 0; j < N; j++) {
-                Ac.a[i][j] = Ah.a[i][j] - Bh[i] * Kh[j];
-                Qk.a[i][j] = Qh.a[i][j] + in->R * Kh[i] * Kh[j];
-            }
-        if (la_stein(N, &Ac, &Qk, &Sn)) break;       /* not stable: keep the doubling's S */
-        Sh = Sn;
-    }
+    la_mat Res = {{{0}}};
+    riccati_terms(&ctx, &Sh, &Res, NULL, Kh);
     for (int j = 0; j < N; j++) D->F[j] = Kh[j] / s[j];
-    la_mat S = {{{0}}}, Acl = {{{0}}};
+    la_mat Acl = {{{0}}};
     for (int i = 0; i < N; i++)
-        for (int j = 0; j < N; j++) {
-            S.a[i][j] = Sh.a[i][j] / (s[i] * s[j]);
-            Acl.a[i][j] = D->At.a[i][j] - D->Bt[i] * D->F[j];
-        }
+        for (int j = 0; j < N; j++) Acl.a[i][j] = D->At.a[i][j] - D->Bt[i] * D->F[j];
     double rho = spectral_radius(N, &Acl);
     D->radius = rho;
+    if (!(rho < 1.0 && ric <= residual_bound(N))) {
+        char mid[160];
+        snprintf(mid, sizeof mid, " too little (relative residual %.3g after Newton refinement, "
+                 "closed-loop spectral radius %.6g)", ric, rho);
+        if (unseen_mode(N, &Ah, w, CTL_PBH_RTOL, &little, mid, why, why_size)) return 1;
+    }
     if (!(rho < 1.0)) {
         snprintf(why, why_size, "the LQ closed loop is not Schur stable (spectral radius %.6g)",
                  rho);
         return 1;
     }
-    /* residual A' S A - S - G' (R + B' S B)^-1 G + Q, G = B' S A */
-    la_mat T = {{{0}}}, ASA = {{{0}}}, Res = {{{0}}};
-    double g[LA_MAX], sb[LA_MAX], bsb = 0.0;
-    la_mul(N, N, N, &S, &D->At, &T);
-    la_mul_tn(N, N, N, &D->At, &T, &ASA);
-    for (int i = 0; i < N; i++) {
-        sb[i] = 0.0;
-        for (int k = 0; k < N; k++) sb[i] += S.a[i][k] * D->Bt[k];
-    }
-    for (int k = 0; k < N; k++) bsb += D->Bt[k] * sb[k];
-    for (int j = 0; j < N; j++) {
-        g[j] = 0.0;
-        for (int k = 0; k < N; k++) g[j] += sb[k] * D->At.a[k][j];
-    }
-    for (int i = 0; i < N; i++)
-        for (int j = 0; j < N; j++)
-            Res.a[i][j] = ASA.a[i][j] - S.a[i][j] - g[i] * g[j] / (in->R + bsb)
-                          + (i == j ? in->q[i] : 0.0);
-    D->riccati_residual = scaled_residual(N, &Res, &S);
     return 0;
+}
+
+/* The Lyapunov equation A' P A - P + Q = 0 (Eq. 10) in the balanced basis. */
+typedef struct {
+    int n;
+    const la_mat *A, *Q;
+} LyapunovCtx;
+
+/* newton_step of the Lyapunov equation: the residual, its magnitude |A|' |P| |A| + |P| +
+ * |Q| (lyapunov_residual in design.py), and E of the same equation with the residual. */
+static double lyapunov_step(const void *ctx, const la_mat *P, la_mat *E, int *has_E)
+{
+    const LyapunovCtx *c = ctx;
+    int n = c->n;
+    la_mat T = {{{0}}}, Res = {{{0}}}, M = {{{0}}}, aA = {{{0}}}, aP = {{{0}}};
+    la_mul(n, n, n, P, c->A, &T);
+    la_mul_tn(n, n, n, c->A, &T, &Res);
+    abs_of(n, c->A, &aA);
+    abs_of(n, P, &aP);
+    la_mul(n, n, n, &aP, &aA, &T);
+    la_mul_tn(n, n, n, &aA, &T, &M);
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            Res.a[i][j] += c->Q->a[i][j] - P->a[i][j];
+            M.a[i][j] += aP.a[i][j] + fabs(c->Q->a[i][j]);
+        }
+    double rho = relative_residual(n, &Res, &M);
+    symmetrize(n, &Res);
+    *has_E = la_stein(n, c->A, &Res, E) == 0;
+    return rho;
 }
 
 static int lyapunov_matrix(CtlDesign *D, char *why, size_t why_size)
@@ -199,21 +381,14 @@ static int lyapunov_matrix(CtlDesign *D, char *why, size_t why_size)
         snprintf(why, why_size, "the Lyapunov equation of the closed loop did not converge");
         return 1;
     }
-    la_mat P = {{{0}}};
+    symmetrize(N, &Ph);
+    LyapunovCtx ctx = {N, &Ah, &Qh};
+    D->lyapunov_residual = newton_refine(N, &ctx, lyapunov_step, &Ph);
+    la_mat P = {{{0}}}, Pn = {{{0}}};
     for (int i = 0; i < N; i++)
         for (int j = 0; j < N; j++) P.a[i][j] = Ph.a[i][j] / (s[i] * s[j]);
-    for (int i = 0; i < N; i++)
-        for (int j = i; j < N; j++) {
-            double m = 0.5 * (P.a[i][j] + P.a[j][i]);
-            P.a[i][j] = P.a[j][i] = m;
-        }
+    symmetrize(N, &P);
     D->P = P;
-    la_mat T = {{{0}}}, Res = {{{0}}}, Pn = {{{0}}};
-    la_mul(N, N, N, &P, &Acl, &T);
-    la_mul_tn(N, N, N, &Acl, &T, &Res);
-    for (int i = 0; i < N; i++)
-        for (int j = 0; j < N; j++) Res.a[i][j] += (i == j ? 1.0 : 0.0) - P.a[i][j];
-    D->lyapunov_residual = scaled_residual(N, &Res, &P);
     for (int i = 0; i < N; i++)
         for (int j = 0; j < N; j++)
             Pn.a[i][j] = P.a[i][j] / sqrt(fabs(P.a[i][i])) / sqrt(fabs(P.a[j][j]));
@@ -273,6 +448,52 @@ static void lift_and_weights(CtlDesign *D)
         for (int j = 0; j < n; j++) D->X[i][j] = 0.5 * (X.a[i][j] + X.a[j][i]);
 }
 
+/* The filter's Riccati equation in noise units (R = I): P prior, A = A_n, Q = Q_n. */
+typedef struct {
+    const la_mat *A, *Q;
+} FilterCtx;
+
+/* newton_step of the filter equation (kalman_gain in estimator.py): K = P (P + I)^-1,
+ * Res = A (P - K P) A' + Q - P, M = |A| (|P| + |K| |P|) |A|' + |Q| + |P|, and E of
+ * Af E Af' - E + Res = 0 with Af = A (I - K), if Af is Schur stable. */
+static double filter_step(const void *ctx, const la_mat *P, la_mat *E, int *has_E)
+{
+    const FilterCtx *c = ctx;
+    la_mat PI = *P, T = *P, K = {{{0}}}, post = {{{0}}}, Res = {{{0}}}, M = {{{0}}};
+    la_mat aA = {{{0}}}, aP = {{{0}}}, aK = {{{0}}}, U = {{{0}}}, Af = {{{0}}}, Aft = {{{0}}};
+    int piv[LA_MAX];
+    for (int i = 0; i < 4; i++) PI.a[i][i] += 1.0;
+    if (la_lu(4, &PI, piv)) { *has_E = 0; return INFINITY; }
+    la_lu_solve(4, &PI, piv, 4, &T);              /* (P + I)^-1 P */
+    la_transpose(4, 4, &T, &K);
+    la_mul(4, 4, 4, &K, P, &T);
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) post.a[i][j] = P->a[i][j] - T.a[i][j];
+    la_mul(4, 4, 4, c->A, &post, &T);
+    la_mul_nt(4, 4, 4, &T, c->A, &Res);
+    abs_of(4, c->A, &aA);
+    abs_of(4, P, &aP);
+    abs_of(4, &K, &aK);
+    la_mul(4, 4, 4, &aK, &aP, &U);
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) U.a[i][j] += aP.a[i][j];
+    la_mul(4, 4, 4, &aA, &U, &T);
+    la_mul_nt(4, 4, 4, &T, &aA, &M);
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) {
+            Res.a[i][j] += c->Q->a[i][j] - P->a[i][j];
+            M.a[i][j] += fabs(c->Q->a[i][j]) + aP.a[i][j];
+        }
+    double rho = relative_residual(4, &Res, &M);
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) U.a[i][j] = (i == j ? 1.0 : 0.0) - K.a[i][j];
+    la_mul(4, 4, 4, c->A, &U, &Af);
+    la_transpose(4, 4, &Af, &Aft);
+    symmetrize(4, &Res);
+    *has_E = spectral_radius(4, &Af) < 1.0 && la_stein(4, &Aft, &Res, E) == 0;
+    return rho;
+}
+
 static int kalman(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_size)
 {
     la_mat A = {{{0}}}, An = {{{0}}}, Qn = {{{0}}}, T = {{{0}}}, T2 = {{{0}}}, Rv = {{{0}}};
@@ -299,6 +520,22 @@ static int kalman(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_
             return 1;
         }
     }
+    /* The noise must excite every mode on the unit circle (else no stabilizing gain): the
+     * dual PBH test on A and R_v (a mode of A_n = A^n on the circle is one of A, and Q_n
+     * sees it iff R_v does). */
+    la_mat Avt = {{{0}}};
+    double w[LA_MAX] = {0};
+    for (int i = 0; i < 4; i++) {
+        for (int j = 0; j < 4; j++) Avt.a[j][i] = A.a[i][j] / s[i] * s[j];
+        w[i] = sqrt(fabs(in->R_v[i])) / s[i];
+    }
+    const UnseenText zero = {"the Kalman filter has no stabilizing gain: the process noise R_v "
+                             "does not excite", "R_v", "(the states whose noise reaches it)",
+                             "must be > 0", "R_v must excite a state it moves"};
+    const UnseenText little = {"the Kalman filter has no accurate stabilizing gain: the process "
+                               "noise R_v excites", "R_v", "(the states whose noise reaches it)",
+                               "must be larger", "R_v must excite a state it moves"};
+    if (unseen_mode(4, &Avt, w, residual_bound(4), &zero, "", why, why_size)) return 1;
     for (int i = 0; i < 4; i++)
         for (int j = 0; j < 4; j++) {
             As.a[i][j] = An.a[i][j] / s[i] * s[j];
@@ -307,14 +544,23 @@ static int kalman(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_
     la_transpose(4, 4, &As, &Ast);
     la_eye(4, &I);                 /* B = I and R = R_e / (s s') = I in noise units */
     if (la_dare_sda(4, &Ast, &I, &Qs, &Ps)) {
+        if (unseen_mode(4, &Avt, w, CTL_PBH_RTOL, &little, " too little", why, why_size)) return 1;
         snprintf(why, why_size, "the Kalman Riccati iteration did not converge");
         return 1;
     }
-    la_mat P = {{{0}}}, PR = {{{0}}}, K = {{{0}}}, post = {{{0}}}, Res = {{{0}}};
+    symmetrize(4, &Ps);
+    FilterCtx ctx = {&As, &Qs};
+    D->kalman_residual = newton_refine(4, &ctx, filter_step, &Ps);
+    if (!(D->kalman_residual <= residual_bound(4))) {
+        char mid[100];
+        snprintf(mid, sizeof mid, " too little (relative residual %.3g after Newton refinement)",
+                 D->kalman_residual);
+        if (unseen_mode(4, &Avt, w, CTL_PBH_RTOL, &little, mid, why, why_size)) return 1;
+    }
+    la_mat P = {{{0}}}, PR = {{{0}}}, K = {{{0}}};
     for (int i = 0; i < 4; i++)
         for (int j = 0; j < 4; j++) P.a[i][j] = Ps.a[i][j] * (s[i] * s[j]);
-    for (int i = 0; i < 4; i++)
-        for (int j = i; j < 4; j++) P.a[i][j] = P.a[j][i] = 0.5 * (P.a[i][j] + P.a[j][i]);
+    symmetrize(4, &P);
     /* K = P (P + R_e)^-1 = ((P + R_e)^-1 P)' with both symmetric */
     int piv[LA_MAX];
     for (int i = 0; i < 4; i++)
@@ -323,19 +569,10 @@ static int kalman(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_
     la_lu(4, &PR, piv);
     la_lu_solve(4, &PR, piv, 4, &T);
     la_transpose(4, 4, &T, &K);
-    la_mul(4, 4, 4, &K, &P, &T);
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) post.a[i][j] = P.a[i][j] - T.a[i][j];
-    la_mul(4, 4, 4, &An, &post, &T);
-    la_mul_nt(4, 4, 4, &T, &An, &Res);
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) Res.a[i][j] += Qn.a[i][j] - P.a[i][j];
-    D->kalman_residual = scaled_residual(4, &Res, &P);
-    if (!(D->kalman_residual < CTL_RESIDUAL_TOLERANCE)) {
-        snprintf(why, why_size, "the Kalman Riccati solution is inaccurate (scaled residual "
-                 "%.3g)", D->kalman_residual);
+    if (inaccurate("the Kalman filter's Riccati solution for R_v, R_e and the design model "
+                   "(k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u)", D->kalman_residual, 4, why,
+                   why_size))
         return 1;
-    }
     for (int i = 0; i < 4; i++)
         for (int j = 0; j < 4; j++) { D->K[i][j] = K.a[i][j]; D->kalman_P[i][j] = P.a[i][j]; }
     D->has_kalman = 1;
@@ -386,16 +623,16 @@ CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t
     if (lq_gain(in, D, why, why_size)) return 1;
     if (lyapunov_matrix(D, why, why_size)) return 1;
     lift_and_weights(D);
-    if (!(D->riccati_residual < CTL_RESIDUAL_TOLERANCE)) {
-        snprintf(why, why_size, "the Riccati solution is inaccurate (scaled residual %.3g)",
-                 D->riccati_residual);
-        return 1;
-    }
-    if (!(D->lyapunov_residual < CTL_RESIDUAL_TOLERANCE)) {
-        snprintf(why, why_size, "the Lyapunov solution is inaccurate (scaled residual %.3g)",
-                 D->lyapunov_residual);
-        return 1;
-    }
+    char what[200], Tu[32];
+    fmu_repr(in->T_u, Tu, sizeof Tu);
+    snprintf(what, sizeof what, "the Riccati solution of the LQ design (F) for q[1..%d], R and "
+             "the design model (k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u) at T_u = %s s with %d "
+             "delay states", D->N, Tu, D->d);
+    if (inaccurate(what, D->riccati_residual, D->N, why, why_size)) return 1;
+    snprintf(what, sizeof what, "the Lyapunov matrix P (Eq. 10) for q[1..%d], R and the design "
+             "model (k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u) at T_u = %s s with %d delay states",
+             D->N, Tu, D->d);
+    if (inaccurate(what, D->lyapunov_residual, D->N, why, why_size)) return 1;
     if (in->kalman && kalman(in, D, why, why_size)) return 1;
     return 0;
 }

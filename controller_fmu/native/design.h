@@ -4,8 +4,10 @@
  *
  * Every solve is done in a basis balanced by the diagonal scaling of LAPACK
  * dgebal (powers of two, hence exact, the same scaling scipy.linalg.matrix_balance
- * gives), and each result is checked by its residual scaled by the diagonal of
- * the solution, as the Python design does.
+ * gives); each solver's solution is refined by Newton steps while its residual
+ * decreases and refused if its relative residual (the residual over the magnitude of
+ * the terms it is computed from) stays above CTL_RESIDUAL_ULPS * N * eps, as the
+ * Python design does.
  */
 #ifndef CTL_DESIGN_H
 #define CTL_DESIGN_H
@@ -55,16 +57,24 @@ typedef struct {
     double X[CTL_NMAX][CTL_NMAX];       /* Bm' P Bm */
     double Y[LA_MAX][CTL_NMAX];         /* Am' P Bm */
     la_mat W;                           /* Am' P Am - P */
-    double riccati_residual, lyapunov_residual, radius;
+    double riccati_residual, lyapunov_residual, radius;   /* relative residuals */
     int has_kalman;
     double K[4][4];                     /* Kalman gain, x+ = x- + K (y - x-) */
     double kalman_P[4][4];              /* steady-state prior covariance */
     double kalman_residual;
 } CtlDesign;
 
-/* Largest acceptable scaled residual of a Riccati or Lyapunov solution
- * (controller_fmu.design.RESIDUAL_TOLERANCE, generated into config.h). */
-#define CTL_RESIDUAL_TOLERANCE FMU_CONST_RESIDUAL_TOLERANCE
+/* A refined solution is refused if its relative residual is above
+ * CTL_RESIDUAL_ULPS * N * DBL_EPSILON for N states; at most CTL_NEWTON_STEPS Newton steps
+ * refine a solver's solution (controller_fmu.accuracy.RESIDUAL_ULPS and NEWTON_STEPS,
+ * generated into config.h). */
+#define CTL_RESIDUAL_ULPS FMU_CONST_RESIDUAL_ULPS
+#define CTL_NEWTON_STEPS FMU_CONST_NEWTON_STEPS
+/* Singular value, relative to the largest, below which a PBH matrix counts as singular,
+ * and the distance of |lambda| from 1 within which a mode counts as on the unit circle
+ * (controller_fmu.accuracy.PBH_RTOL, UNIT_CIRCLE_TOL). */
+#define CTL_PBH_RTOL FMU_CONST_PBH_RTOL
+#define CTL_UNIT_CIRCLE_TOL FMU_CONST_UNIT_CIRCLE_TOL
 
 /* Compute the design. Returns 0, or nonzero with `why` saying what is wrong. */
 CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_size);

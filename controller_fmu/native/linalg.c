@@ -63,7 +63,7 @@ CTL_API int la_cholesky_ok(int n, const la_mat *A)
 
 static double rel_change(int n, const la_mat *X, const la_mat *Y)
 {
-    /* max |X - Y|_ij / sqrt(|Y_ii Y_jj|): unit-free, like the design's scaled residual */
+    /* max |X - Y|_ij / sqrt(|Y_ii Y_jj|): a change that does not care about units */
     double worst = 0.0;
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) {
@@ -296,6 +296,49 @@ CTL_API int la_eigenvalues(int n, const la_mat *A0, double *wr, double *wi)
 
 /* ---- PBH test ---------------------------------------------------------------------- */
 
+/* One-sided Jacobi on the `cols` columns (length `rows`) of g, column p at g + p * stride:
+ * orthogonalizes them; the column norms are then the singular values. Returns the
+ * smallest and the largest. */
+static void jacobi_sigma(double *g, int stride, int rows, int cols, double *sigma_min,
+                         double *sigma_max)
+{
+    for (int sweep = 0; sweep < 60; sweep++) {
+        double off = 0.0;
+        for (int p = 0; p < cols - 1; p++)
+            for (int q = p + 1; q < cols; q++) {
+                double *gp = g + p * stride, *gq = g + q * stride;
+                double alpha = 0.0, beta = 0.0, gamma = 0.0;
+                for (int i = 0; i < rows; i++) {
+                    alpha += gp[i] * gp[i];
+                    beta += gq[i] * gq[i];
+                    gamma += gp[i] * gq[i];
+                }
+                if (gamma == 0.0 || fabs(gamma) <= 1e-300) continue;
+                double c = fabs(gamma) / sqrt(alpha * beta);
+                if (c > off) off = c;
+                if (c < 1e-15) continue;
+                double zeta = (beta - alpha) / (2.0 * gamma);
+                double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                double cs = 1.0 / sqrt(1.0 + t * t), sn = cs * t;
+                for (int i = 0; i < rows; i++) {
+                    double x = gp[i], y = gq[i];
+                    gp[i] = cs * x - sn * y;
+                    gq[i] = sn * x + cs * y;
+                }
+            }
+        if (off < 1e-15) break;
+    }
+    double lo = INFINITY, hi = 0.0;
+    for (int p = 0; p < cols; p++) {
+        double s = 0.0;
+        for (int i = 0; i < rows; i++) s = hypot(s, g[p * stride + i]);
+        if (s < lo) lo = s;
+        if (s > hi) hi = s;
+    }
+    *sigma_min = lo;
+    *sigma_max = hi;
+}
+
 CTL_API void la_pbh_sigma(int n, const la_mat *A, const double *b, double lre, double lim,
                           double *sigma_min, double *sigma_max)
 {
@@ -305,7 +348,7 @@ CTL_API void la_pbh_sigma(int n, const la_mat *A, const double *b, double lre, d
      * column norms are then the singular values. */
     enum { ROWS = 2 * LA_MAX + 2, COLS = 2 * LA_MAX };
     double g[COLS][ROWS];                   /* g[col][row] */
-    int m = n + 1, rows = 2 * m, cols = 2 * n;
+    int m = n + 1;
     memset(g, 0, sizeof g);
     /* M^H (m x n): (M^H)_kj = conj(M_jk). Embedding of C = Cr + i Ci:
      * [[Cr, -Ci], [Ci, Cr]]; here Cr_kj = Re M_jk, Ci_kj = -Im M_jk. */
@@ -317,38 +360,26 @@ CTL_API void la_pbh_sigma(int n, const la_mat *A, const double *b, double lre, d
             g[j][k] = cr;          g[n + j][k] = -ci;
             g[j][m + k] = ci;      g[n + j][m + k] = cr;
         }
-    for (int sweep = 0; sweep < 60; sweep++) {
-        double off = 0.0;
-        for (int p = 0; p < cols - 1; p++)
-            for (int q = p + 1; q < cols; q++) {
-                double alpha = 0.0, beta = 0.0, gamma = 0.0;
-                for (int i = 0; i < rows; i++) {
-                    alpha += g[p][i] * g[p][i];
-                    beta += g[q][i] * g[q][i];
-                    gamma += g[p][i] * g[q][i];
-                }
-                if (gamma == 0.0 || fabs(gamma) <= 1e-300) continue;
-                double c = fabs(gamma) / sqrt(alpha * beta);
-                if (c > off) off = c;
-                if (c < 1e-15) continue;
-                double zeta = (beta - alpha) / (2.0 * gamma);
-                double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
-                double cs = 1.0 / sqrt(1.0 + t * t), sn = cs * t;
-                for (int i = 0; i < rows; i++) {
-                    double x = g[p][i], y = g[q][i];
-                    g[p][i] = cs * x - sn * y;
-                    g[q][i] = sn * x + cs * y;
-                }
-            }
-        if (off < 1e-15) break;
+    jacobi_sigma(&g[0][0], ROWS, 2 * m, 2 * n, sigma_min, sigma_max);
+}
+
+CTL_API void la_pbh_weight_sigma(int n, const la_mat *A, const double *w, double lre,
+                                 double lim, double *sigma_min, double *sigma_max)
+{
+    /* M = [A - lambda I; diag(w)] (2n x n, complex), embedded as [[Mr, -Mi], [Mi, Mr]]
+     * (4n x 2n, each singular value of M twice); one-sided Jacobi on its 2n columns. */
+    enum { ROWS = 4 * LA_MAX, COLS = 2 * LA_MAX };
+    double g[COLS][ROWS];                   /* g[col][row] */
+    int rows = 2 * n;                       /* rows of M */
+    memset(g, 0, sizeof g);
+    for (int j = 0; j < n; j++) {           /* column j of M: Mr in g[j], Mi in g[n + j] */
+        for (int i = 0; i < n; i++) {
+            double re = A->a[i][j] - (i == j ? lre : 0.0), im = i == j ? -lim : 0.0;
+            g[j][i] = re;          g[j][rows + i] = im;          /* [Mr; Mi] */
+            g[n + j][i] = -im;     g[n + j][rows + i] = re;      /* [-Mi; Mr] */
+        }
+        g[j][n + j] = w[j];
+        g[n + j][rows + n + j] = w[j];
     }
-    double lo = INFINITY, hi = 0.0;
-    for (int p = 0; p < cols; p++) {
-        double s = 0.0;
-        for (int i = 0; i < rows; i++) s = hypot(s, g[p][i]);
-        if (s < lo) lo = s;
-        if (s > hi) hi = s;
-    }
-    *sigma_min = lo;
-    *sigma_max = hi;
+    jacobi_sigma(&g[0][0], ROWS, 2 * rows, 2 * n, sigma_min, sigma_max);
 }

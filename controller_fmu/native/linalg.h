@@ -40,5 +40,10 @@ CTL_API int la_eigenvalues(int n, const la_mat *A, double *wr, double *wi);
  * the small singular values come out accurate to eps times the largest). */
 CTL_API void la_pbh_sigma(int n, const la_mat *A, const double *b, double lre, double lim,
                           double *sigma_min, double *sigma_max);
+/* Smallest and largest singular value of the complex 2n x n matrix [A - lambda I; diag(w)]
+ * (the same one-sided Jacobi): near 0 when an eigenvector of lambda has no entry where
+ * w is nonzero, i.e. the weight diag(w)^2 does not see that mode (the dual PBH test). */
+CTL_API void la_pbh_weight_sigma(int n, const la_mat *A, const double *w, double lre,
+                                 double lim, double *sigma_min, double *sigma_max);
 
 #endif /* CTL_LINALG_H */

@@ -240,7 +240,7 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
             k += (size_t)snprintf(F + k, sizeof F - k, "%s%.3e", j ? " " : "", m->D.F[j]);
         snprintf(F + k, sizeof F - k, "]");
         fmu_log(fmu, FMU_LOG_EVENTS, "design: %s; n = %d, d = %d; F = %s; closed-loop spectral "
-                "radius %.6f; scaled residuals: Riccati %.1e, Lyapunov %.1e", method_text(method),
+                "radius %.6f; relative residuals: Riccati %.1e, Lyapunov %.1e", method_text(method),
                 m->n, m->d, F, m->D.radius, m->D.riccati_residual, m->D.lyapunov_residual);
     }
     return 0;
