@@ -41,7 +41,7 @@ __all__ = ["RESIDUAL_ULPS", "NEWTON_STEPS", "PBH_RTOL", "UNIT_CIRCLE_TOL", "rela
 RESIDUAL_ULPS = 64
 
 #: Most Newton correction steps after the solver's solution (each one Lyapunov solve).
-NEWTON_STEPS = 4
+NEWTON_STEPS = 8
 
 #: Singular value, relative to the largest, below which a PBH matrix counts as singular
 #: (a mode the input cannot reach, or a weight too small for an accurate solution).
