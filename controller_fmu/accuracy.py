@@ -29,11 +29,12 @@ generated from this module into its config.h.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import LinAlgWarning, solve_discrete_lyapunov
 
 __all__ = ["RESIDUAL_ULPS", "NEWTON_STEPS", "PBH_RTOL", "UNIT_CIRCLE_TOL", "relative_residual", "residual_bound",
            "check_accuracy", "riccati_residual", "lyapunov_residual", "newton_refine",
            "refined_solution", "doubling_dare", "unit_circle_modes_unseen", "unseen_mode_text",
-           "mode_text", "sym", "schur_stable"]
+           "mode_text", "sym", "schur_stable", "lyapunov_correction"]
 
 #: Units of round-off per state that a refined relative residual may reach
 #: (:func:`residual_bound`). Measured: the refined residuals of every design of
@@ -215,6 +216,22 @@ def mode_text(lam):
     return f"{complex(lam):.6g} (|z| = {abs(lam):.6g})"
 
 
+def lyapunov_correction(A, Res):
+    """E of ``A E A' - E + Res = 0`` (``scipy.linalg.solve_discrete_lyapunov``), or None.
+
+    None when A is not Schur stable (no Newton correction exists) or the solve
+    fails; an ill-conditioned solve's ``LinAlgWarning``, raised as an error
+    under a strict warnings filter, counts as a failure too: the refinement
+    ends and the residual decides.
+    """
+    if not schur_stable(A):
+        return None
+    try:
+        return solve_discrete_lyapunov(A, sym(Res))
+    except (np.linalg.LinAlgError, LinAlgWarning, ValueError):
+        return None
+
+
 def newton_refine(S, step, max_steps=NEWTON_STEPS):
     """Newton (Kleinman-Hewer) correction steps while the relative residual decreases.
 
@@ -311,9 +328,6 @@ def refined_solution(solvers, step, good):
     for solve in solvers:
         try:
             S0 = np.asarray(solve(), dtype=float)
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            error = exc
-            continue
         except Exception as exc:  # noqa: BLE001 - slycot or scipy: several exception types
             error = exc
             continue

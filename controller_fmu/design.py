@@ -26,10 +26,10 @@ from scipy.linalg import matrix_balance, solve_discrete_lyapunov
 from table_model.discretization import augment_delay, c2d_zoh, delay_steps
 from table_model.model import DEFAULT_COEFFICIENTS, continuous_matrices
 
-from .accuracy import (PBH_RTOL, UNIT_CIRCLE_TOL, check_accuracy, doubling_dare, lyapunov_residual, mode_text,
-                       newton_refine, refined_solution, relative_residual, residual_bound,
-                       riccati_residual, schur_stable, sym, unit_circle_modes_unseen,
-                       unseen_mode_text)
+from .accuracy import (PBH_RTOL, UNIT_CIRCLE_TOL, check_accuracy, doubling_dare,
+                       lyapunov_correction, lyapunov_residual, mode_text, newton_refine,
+                       refined_solution, relative_residual, residual_bound, riccati_residual,
+                       schur_stable, sym, unit_circle_modes_unseen, unseen_mode_text)
 
 __all__ = ["Design", "lq_gain", "lyapunov_matrix", "lift", "mpc_weights", "design",
            "PAPER_WEIGHTS", "paper_weights"]
@@ -144,9 +144,7 @@ def lq_gain(At, Bt, Q, R):
 
     def step(S):
         res, M, F = riccati_residual(Ah, Bh, S, Qh, r)
-        Acl = Ah - Bh @ F
-        E = solve_discrete_lyapunov(Acl.T, sym(res)) if schur_stable(Acl) else None
-        return relative_residual(res, M), E
+        return relative_residual(res, M), lyapunov_correction((Ah - Bh @ F).T, res)
 
     def good(S, rho):
         return rho <= residual_bound(n) and schur_stable(Ah - Bh @ riccati_residual(
@@ -209,7 +207,7 @@ def lyapunov_matrix(Acl, Q_L=None):
 
     def step(P):
         res, M = lyapunov_residual(Ah, P, Qh)
-        return relative_residual(res, M), solve_discrete_lyapunov(Ah.T, sym(res))
+        return relative_residual(res, M), lyapunov_correction(Ah.T, res)
 
     Ph, rho, _ = newton_refine(sym(solve_discrete_lyapunov(Ah.T, Qh)), step)
     P = sym(Ph / np.outer(s, s))

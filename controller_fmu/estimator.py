@@ -30,11 +30,11 @@ estimate instead of predicting from the equilibrium.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
+from scipy.linalg import solve_discrete_are
 
-from .accuracy import (PBH_RTOL, check_accuracy, doubling_dare, refined_solution,
-                       relative_residual, residual_bound, unit_circle_modes_unseen,
-                       unseen_mode_text)
+from .accuracy import (PBH_RTOL, check_accuracy, doubling_dare, lyapunov_correction,
+                       refined_solution, relative_residual, residual_bound,
+                       unit_circle_modes_unseen, unseen_mode_text)
 
 __all__ = ["kalman_gain", "KalmanFilter", "R_V_PAPER"]
 
@@ -103,10 +103,7 @@ def kalman_gain(A, R_v, R_e, n=1):
 
     def step(P):
         res, M, K = terms(P)
-        Af = As @ (I - K)
-        stable = np.abs(np.linalg.eigvals(Af)).max() < 1
-        return relative_residual(res, M), (solve_discrete_lyapunov(Af, 0.5 * (res + res.T))
-                                           if stable else None)
+        return relative_residual(res, M), lyapunov_correction(As @ (I - K), res)
 
     Av = A / s[:, None] * s
     wv = np.sqrt(np.abs(np.diag(R_v))) / s

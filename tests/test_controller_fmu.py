@@ -147,7 +147,12 @@ BAD_PARAMETERS = [({"T_y": 0.0225}, "T_y = 0.0225 s must be a positive integer m
                   ({"L": 0.0213}, "L"), ({"q[2]": -1.0}, "q[2] = -1.0"), ({"R": 0.0}, "R = 0.0"),
                   ({"G_minus": 0.0}, "G_minus = 0.0"), ({"G_plus": -1e-4}, "G_plus = -0.0001"),
                   ({"b_u": 0.0}, "not stabilizable"), ({"method": 1}, "T_u"),
-                  ({"method": 7}, "method = 7"), ({"extra_delay": 0.003}, "extra_delay")]
+                  ({"method": 7}, "method = 7"), ({"extra_delay": 0.003}, "extra_delay"),
+                  # designs that cannot be solved (tests/test_design_accuracy.py: the words)
+                  ({f"q[{j}]": 0.0 for j in range(1, 21)},
+                   "Q does not weight the mode at 1+0j (|z| = 1); one of q[1], q[3], q[4]"),
+                  ({"kalman": True, **{f"R_v[{j}]": 0.0 for j in range(1, 5)}},
+                   "R_v does not excite the mode at 1+0j (|z| = 1); one of R_v[1], R_v[3]")]
 
 
 @pytest.mark.slow
