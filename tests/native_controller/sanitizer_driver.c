@@ -131,6 +131,24 @@ int main(int argc, char **argv)
     expect("enter init", fmi2EnterInitializationMode(c), fmi2OK);
     expect("exit init, not stabilizable", fmi2ExitInitializationMode(c), fmi2Error);
     expect("reset", fmi2Reset(c), fmi2OK);
+    {
+        /* No weight on the states the integrator moves, then no process noise reaching it:
+         * no stabilizing solution (the dual PBH tests, naming q and R_v). */
+        fmi2ValueReference q[FMU_CONST_N_Q], rv[4];
+        double zeros[FMU_CONST_N_Q] = {0};
+        for (int j = 0; j < FMU_CONST_N_Q; j++) q[j] = VR_q_1_ + (fmi2ValueReference)j;
+        for (int j = 0; j < 4; j++) rv[j] = VR_R_v_1_ + (fmi2ValueReference)j;
+        expect("q = 0", fmi2SetReal(c, q, FMU_CONST_N_Q, zeros), fmi2OK);
+        expect("enter init", fmi2EnterInitializationMode(c), fmi2OK);
+        expect("exit init, Q weights nothing", fmi2ExitInitializationMode(c), fmi2Error);
+        expect("reset", fmi2Reset(c), fmi2OK);
+        vr = VR_kalman; i = fmi2True;
+        expect("kalman", fmi2SetBoolean(c, &vr, 1, &i), fmi2OK);
+        expect("R_v = 0", fmi2SetReal(c, rv, 4, zeros), fmi2OK);
+        expect("enter init", fmi2EnterInitializationMode(c), fmi2OK);
+        expect("exit init, no process noise", fmi2ExitInitializationMode(c), fmi2Error);
+        expect("reset", fmi2Reset(c), fmi2OK);
+    }
     vr = VR_method; i = 3;
     expect("method 3", fmi2SetInteger(c, &vr, 1, &i), fmi2OK);
     expect("enter init", fmi2EnterInitializationMode(c), fmi2OK);
