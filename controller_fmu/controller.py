@@ -22,7 +22,7 @@ from .design import design
 from .estimator import KalmanFilter, kalman_gain
 from .interpretations import GAIN_EQ24, INIT_MEASUREMENT, INTERPRETATIONS
 from .laws import Decision, MpcProblem, conventional_decision, mpc_decision
-from .settling import Settler, settling_design
+from .settling import Settler, Shield, settling_design
 from .variables import (COEFFICIENT_NAMES, CONVENTIONAL, DEFAULT_PARAMETERS, EXACT, GRADIENT,
                         METHODS, N_Q, check_parameters)
 
@@ -268,12 +268,16 @@ class MultirateController:
         self.slots = s.pulse_slots() if s.settle else (s.n_max or self.n)
         self.settling_design = settling_design(
             s.coeffs, s.T_u, s.T_y, D.d, D.Am, s.R_e, s.G_plus, s.G_minus, s.settle_wait,
-            s.settle_price, s.settle_pulses, self.slots)
+            s.settle_price, s.settle_pulses, self.slots, self.kalman_gain)
         self.settler = Settler(self.settling_design) if s.settle else None
+        self.shield = Shield(self.settling_design) if s.settle else None
         self.rest = 0.0
         self.output = [0.0] * self.slots
         # The model's response of x~ to the settling mode's pulses (zero without the mode).
         self.feedforward = np.zeros(4 + D.d)
+        # The rest shift of the mode's plans that are out [m]: the law regulates the rest
+        # they reached (zero without the mode).
+        self.banked = 0.0
         # Commands on the T_u grid, newest last: the d delay states plus the n
         # inputs that acted in the last period (for the filter's prediction).
         self.commands = deque([0.0] * (D.d + self.n), maxlen=D.d + self.n)
@@ -314,14 +318,24 @@ class MultirateController:
             self.estimate = y.copy()
         x_tilde = self.augmented_state(self.estimate)
         # The law regulates what the settling mode's pulses did not cause: by linearity,
-        # the state minus the model's response to them (zero without the mode). The
-        # pulses are the mode's plan, not a disturbance to answer (docs/settling.md).
+        # the state minus the model's response to them (zero without the mode), plus the
+        # rest shift of the plans that are out: their transient is the mode's, the rest
+        # they reached is the table's (docs/settling.md).
+        if self.shield is not None:
+            self.shield.measure(self.measurement_ok, self.feedforward)
         x_law = x_tilde - self.feedforward
+        if self.banked:
+            x_law = x_law + self.banked * self.settling_design.equilibrium
         if not self.measurement_ok:
             decision = Decision(U=np.zeros(self.n), U_opt=np.zeros(self.n), J=0.0,
                                 V=float(x_law @ self.design.P @ x_law), dV=0.0, branch=False)
         else:
             decision = self._law(x_law)
+            # A decision that a valve gain error within the tolerance explains answers the
+            # mode's pulses, not a disturbance: it is held (settling.Shield).
+            if (decision.U.any() and self.shield is not None
+                    and self.shield.explains(lambda x: not self._law(x).U.any(), x_law)):
+                decision = decision._replace(U=np.zeros(self.n))
         # Without the mode, z_rest is the rest predicted from this measurement (else the
         # estimate); the mode estimates it over the window since the last command.
         g = self.settling_design.gain
@@ -338,11 +352,17 @@ class MultirateController:
                 decision = decision._replace(U=np.array(
                     [sum(pulses[k * r:(k + 1) * r]) / r for k in range(self.n)]))
                 self.feedforward = self.design.Am @ self.feedforward + self.design.Bm @ decision.U
+                self.shield.advance(pulses)
+                if not self.settler.pending:       # the plan is out: its rest is the law's
+                    self.banked = float(g @ self.feedforward)
             elif decision.U.any():
                 # The law acting (a disturbance): from now on it regulates the whole state.
                 self.feedforward = np.zeros_like(self.feedforward)
+                self.banked = 0.0
+                self.shield.reset()
             elif self.feedforward.any():
                 self.feedforward = self.design.Am @ self.feedforward
+                self.shield.advance(None)
             rest = self.settler.rest
         if math.isnan(rest):
             rest = (float(g @ self.augmented_state(y)) if self.measurement_ok

@@ -39,11 +39,32 @@ MPC, with or without the Kalman filter), active only while the law is quiet:
    priority: a nonzero decision of the law cancels the plan. The law itself
    regulates the deviation from the model's response to the mode's pulses (the
    controller's ``feedforward``), so that it does not answer them as if they
-   were a disturbance. Each command starts a new window.
+   were a disturbance; once a plan is out, the rest it moved the table to is
+   the law's again (the controller's ``banked`` shift). Each command starts a
+   new window.
+4. The valve's gain may be off the design's by up to :data:`GAIN_TOLERANCE`
+   (a pulse then moves the table by ``(1 + e)`` times the model's step,
+   ``|e| <= GAIN_TOLERANCE``). The feedforward then cancels only part of the
+   pulses' response, and the law would answer the rest as a disturbance (with
+   the conventional law and the Kalman filter a 30 % stronger valve makes the
+   law's own loop unstable, and its first answer runs away). So a decision of
+   the law is *held* (the valves stay as the mode has them) when a gain error
+   within the tolerance explains it: the law is quiet on its state minus the
+   response to the mode's pulses that the design model misses at ``e = -tol,
+   0, +tol`` (:class:`Shield`: the design plant at pulse resolution, through
+   the controller's own filter). A decision no such error explains is a
+   disturbance: the law acts.
+5. Each plan's outcome is checked: when the next window finds the rest further
+   from where the plan should have put it than the noise and the gain tolerance
+   allow (:func:`outcome_surprises`), the model is wrong beyond what the mode
+   was built for and it stands down until the law next acts.
 
 Each action lowers ``r^2`` by more than the price, so with an exact estimate
-the mode acts finitely often and the valves then stay closed: no limit cycle.
-The derivation and the measured alternatives are in ``docs/settling.md``.
+the mode acts finitely often and the valves then stay closed; with a gain error
+within the tolerance the law never answers the mode's pulses, and beyond it the
+mode stops: no limit cycle of the mode and the law. The derivation, the
+mechanism measured without these rules and the alternatives are in
+``docs/settling.md``.
 """
 
 from __future__ import annotations
@@ -54,13 +75,20 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dposv
-from table_model.model import conserved_air_weights, steady_state_per_air_mass
+from table_model.discretization import c2d_zoh
+from table_model.model import (conserved_air_weights, continuous_matrices,
+                               steady_state_per_air_mass)
 
-__all__ = ["Z_CONFIDENCE", "SettlingDesign", "Settler", "RestEstimator", "rest_gain",
-           "settling_design", "plan_pulses", "pulse_sequence", "plan_cost"]
+__all__ = ["Z_CONFIDENCE", "GAIN_TOLERANCE", "SettlingDesign", "Settler", "RestEstimator",
+           "Shield", "rest_gain", "settling_design", "plan_pulses", "pulse_sequence",
+           "plan_cost", "outcome_surprises"]
 
 #: Standard errors by which the plan must pay for itself (two-sided ~95 %).
 Z_CONFIDENCE = 2.0
+#: Relative error of the valve's gain the mode is built for (the robustness study's
+#: range of ``b_u``, 0.7 ... 1.3 of the design's): within it the law's decisions that
+#: the error explains are held, beyond it (an outcome further off) the mode stands down.
+GAIN_TOLERANCE = 0.3
 
 
 def rest_gain(coeffs, T_u, d):
@@ -90,6 +118,37 @@ def rest_gain(coeffs, T_u, d):
 def plan_cost(r, sigma, s, pulses, price, z=Z_CONFIDENCE):
     """Cost ``c(s)`` of moving the rest by ``s`` [m] with ``pulses`` pulses (module docstring)."""
     return (r + s) ** 2 + 2.0 * z * sigma * abs(s) + price * pulses
+
+
+def outcome_surprises(before, sigma_before, shift, after, sigma_after, z=Z_CONFIDENCE,
+                      tolerance=GAIN_TOLERANCE):
+    """Whether a plan's outcome says the valve's gain is off by more than the tolerance.
+
+    The plan moved the rest, estimated at ``before``, by ``shift`` on the design
+    model; the next window estimates it at ``after``. With the gain off by
+    ``e``, ``after - before = (1 + e) shift`` plus the two estimates' errors.
+
+    Parameters
+    ----------
+    before, after : float
+        The rest estimates before and after the plan [m].
+    sigma_before, sigma_after : float
+        Their standard errors [m] (finite).
+    shift : float
+        The plan's rest shift on the design model [m].
+    z : float
+        Standard errors of the difference the noise may explain.
+    tolerance : float
+        Relative gain error the mode accepts.
+
+    Returns
+    -------
+    bool
+        ``|after - before - shift| > z hypot(sigma_before, sigma_after) +
+        tolerance |shift|``.
+    """
+    miss = abs(after - before - shift)
+    return miss > z * math.hypot(sigma_before, sigma_after) + tolerance * abs(shift)
 
 
 def plan_pulses(r, sigma, shift_plus, shift_minus, price, max_pulses, z=Z_CONFIDENCE,
@@ -202,6 +261,16 @@ class SettlingDesign:
         Pulse slots per period: a pulse lasts ``T_y / slots``, the finest the
         controller's outputs can say (the FMU's ``U[1..N]``), so also 5 ms for
         the single-rate conventional law at 20 ms.
+    equilibrium : ndarray, shape (4 + d,)
+        The design model at rest with its rest position at 1 m, the delay line
+        empty (``gain @ equilibrium = 1``): the state a rest shift adds.
+    pulse_A, pulse_B : ndarray, shape (4, 4), (4,)
+        The design plant over one pulse slot (ZOH, per kg/s).
+    pulse_delay : int
+        The delay line of the design model in slots, ``d slots / n``.
+    filter_gain : ndarray, shape (4, 4)
+        The controller's Kalman gain, or the identity without the filter (the
+        estimate is then the measurement).
     """
 
     gain: np.ndarray
@@ -213,10 +282,15 @@ class SettlingDesign:
     max_pulses: int
     wait: int
     slots: int
+    equilibrium: np.ndarray
+    pulse_A: np.ndarray
+    pulse_B: np.ndarray
+    pulse_delay: int
+    filter_gain: np.ndarray
 
 
 def settling_design(coeffs, T_u, T_y, d, period, R_e, G_plus, G_minus, wait, price, max_pulses,
-                    slots):
+                    slots, kalman_gain=None):
     """The :class:`SettlingDesign` of a controller.
 
     Parameters
@@ -242,6 +316,8 @@ def settling_design(coeffs, T_u, T_y, d, period, R_e, G_plus, G_minus, wait, pri
         ``settle_pulses``.
     slots : int
         Pulse slots per period, a multiple of ``T_y / T_u``.
+    kalman_gain : array_like, shape (4, 4), optional
+        The controller's Kalman gain (None: no filter).
     """
     g = rest_gain(coeffs, T_u, d)
     per_kg = float(steady_state_per_air_mass(coeffs)[0])          # [m/kg]
@@ -250,10 +326,18 @@ def settling_design(coeffs, T_u, T_y, d, period, R_e, G_plus, G_minus, wait, pri
     # Two samples at least: the standard error needs a residual.
     steps = max(2, int(np.ceil(wait / T_y - 1e-9)))
     noise = np.sqrt(np.asarray(R_e, dtype=float))
+    equilibrium = np.zeros(4 + int(d))
+    equilibrium[:4] = steady_state_per_air_mass(coeffs) / per_kg
+    A_c, B_c, _ = continuous_matrices(coeffs)
+    A_p, B_p = c2d_zoh(A_c, B_c, pulse)
+    n = int(round(T_y / T_u))
+    K = np.eye(4) if kalman_gain is None else np.array(kalman_gain, dtype=float)
     return SettlingDesign(gain=g, period=np.array(period, dtype=float), noise=noise,
                           shift_plus=plus, shift_minus=minus,
                           price=price * min(plus, -minus) ** 2, max_pulses=int(max_pulses),
-                          wait=steps, slots=int(slots))
+                          wait=steps, slots=int(slots), equilibrium=equilibrium,
+                          pulse_A=A_p, pulse_B=B_p[:, 0], pulse_delay=int(d) * (int(slots) // n),
+                          filter_gain=K)
 
 
 class RestEstimator:
@@ -369,6 +453,142 @@ class RestEstimator:
         return rest, float(np.sqrt(scale * float(h @ w)))
 
 
+class Shield:
+    """What the law sees of the mode's pulses when the valve's gain is off the model's.
+
+    The law regulates ``x~ - feedforward``: the feedforward is the design
+    model's response to the mode's pulses at the law's period. The law's
+    estimate, though, follows the real plant: with the valve's gain ``(1 + e)``
+    times the design's, and with pulses shorter than the law's input period
+    (the conventional law's 20 ms model sees a 5 ms pulse as its mean flow),
+    the estimate minus the feedforward keeps a part of the pulses' response,
+    ``offset + e per_gain``, which the law would answer as a disturbance. By
+    linearity that part is the controller's filter driven by the difference
+    between the plant's response to the pulses and the feedforward:
+
+    - ``truth``: the design plant at pulse resolution (:attr:`SettlingDesign.
+      pulse_A`, ``pulse_B``, the delay line ``line`` of ``pulse_delay`` slots)
+      driven by the mode's pulses since the law last acted, the state at this
+      measurement;
+    - at each measurement, as the filter corrects its estimate (``K`` its gain;
+      the identity without the filter, whose estimate is the measurement)::
+
+          offset   <- (I - K) A^n offset   + K (truth - feedforward[:4])
+          per_gain <- (I - K) A^n per_gain + K truth
+
+      and without a usable measurement only the prediction ``A^n``.
+
+    Its scope is the feedforward's: from the mode's first pulse after the law
+    acted until the law acts again.
+
+    Attributes
+    ----------
+    active : bool
+        The mode has fired since the law last acted.
+    truth : ndarray, shape (4,)
+    line : ndarray, shape (pulse_delay,)
+        Pulse flows still in the delay line [kg/s], oldest first.
+    offset, per_gain : ndarray, shape (4,)
+    """
+
+    def __init__(self, design):
+        self.design = design
+        self.reset()
+
+    def reset(self):
+        """The law acted: the pulses before are part of the state it regulates."""
+        self.active = False
+        self.truth = np.zeros(4)
+        self.line = np.zeros(self.design.pulse_delay)
+        self.offset = np.zeros(4)
+        self.per_gain = np.zeros(4)
+
+    def measure(self, ok, feedforward):
+        """Follow the controller's estimate at a measurement (before the law decides).
+
+        Parameters
+        ----------
+        ok : bool
+            The measurement was usable (the filter corrects).
+        feedforward : ndarray, shape (4 + d,)
+            The controller's feedforward now.
+        """
+        if not self.active:
+            return
+        D = self.design
+        A = D.period[:4, :4]                   # A^n: the filter's prediction over T_y
+        self.offset = A @ self.offset
+        self.per_gain = A @ self.per_gain
+        if ok:
+            K = D.filter_gain
+            self.offset = self.offset + K @ (self.truth - feedforward[:4] - self.offset)
+            self.per_gain = self.per_gain + K @ (self.truth - self.per_gain)
+
+    def advance(self, pulses):
+        """The design plant over the period that starts, with the mode's pulses.
+
+        Parameters
+        ----------
+        pulses : sequence of float or None
+            The ``slots`` pulse flows [kg/s]; None for none (the valves closed).
+        """
+        D = self.design
+        if pulses is not None:
+            self.active = True
+        if not self.active:
+            return
+        for k in range(D.slots):
+            u = 0.0 if pulses is None else float(pulses[k])
+            if D.pulse_delay:
+                acting = self.line[0]
+                self.line[:-1] = self.line[1:]
+                self.line[-1] = u
+            else:
+                acting = u
+            self.truth = D.pulse_A @ self.truth + D.pulse_B * acting
+
+    def deviation(self, error):
+        """The pulses' response in the law's estimate at a relative gain error ``error``."""
+        return self.offset + error * self.per_gain
+
+    def explains(self, quiet, x_law, tolerance=GAIN_TOLERANCE):
+        """Whether a gain error within the tolerance explains the law's decision.
+
+        Parameters
+        ----------
+        quiet : callable
+            ``quiet(x)``: whether the law commands nothing at the state ``x``.
+        x_law : ndarray, shape (4 + d,)
+            The state the law decided on.
+        tolerance : float
+            The gain errors tried are ``-tolerance, 0, +tolerance``.
+
+        Returns
+        -------
+        bool
+            The law is quiet on ``x_law`` minus the deviation at one of them.
+        """
+        if not self.active:
+            return False
+        for error in (-tolerance, 0.0, tolerance):
+            x = np.array(x_law, dtype=float)
+            x[:4] -= self.deviation(error)
+            if quiet(x):
+                return True
+        return False
+
+    def state(self):
+        """The shield's state as plain lists (for a saved FMU state)."""
+        return {"active": self.active, "truth": self.truth.tolist(), "line": self.line.tolist(),
+                "offset": self.offset.tolist(), "per_gain": self.per_gain.tolist()}
+
+    def load_state(self, state):
+        """Take a :meth:`state` back (checked by the caller)."""
+        self.active = bool(state["active"])
+        for key in ("truth", "line", "offset", "per_gain"):
+            setattr(self, key, np.array(state[key], dtype=float))
+
+
 class Settler:
     """The settling mode's state between decisions.
 
@@ -382,12 +602,20 @@ class Settler:
         Pulses of the plan still to go out, in pulse units (+1 G+, -1 G-).
     acting : bool
         Whether the last decision's commands were the mode's.
+    check : tuple of float or None
+        ``(rest, sigma, shift)`` of the last plan until its outcome is checked:
+        the rest estimate it was made from, its standard error, its rest shift
+        on the design model [m].
+    down : bool
+        The mode has stood down (an outcome beyond the gain tolerance): no plan
+        until the law next acts.
     """
 
     def __init__(self, design):
         self.design = design
         self.window = RestEstimator(design)
         self.acting = False
+        self.check, self.down = None, False
         self._restart()
 
     @property
@@ -420,17 +648,25 @@ class Settler:
         self.acting = False
         if any(u != 0.0 for u in U_law):       # the law has priority
             self._restart()
+            self.check, self.down = None, False    # a new disturbance
             return None
         self.quiet += 1
         self.window.add(y, delay)
         if y is None:
             return None
         self._estimate = self.window.estimate()
-        if not self.pending and self.quiet >= D.wait:
+        if not self.pending and self.quiet >= D.wait and not self.down:
             rest, sigma = self._estimate
-            i, j = plan_pulses(rest, sigma, D.shift_plus, D.shift_minus, D.price, D.max_pulses,
-                               max_net=D.slots)
-            self.pending = pulse_sequence(i, j)
+            if self.check is not None and math.isfinite(sigma):
+                before, sigma_before, shift = self.check
+                self.check = None
+                self.down = outcome_surprises(before, sigma_before, shift, rest, sigma)
+            if not self.down:
+                i, j = plan_pulses(rest, sigma, D.shift_plus, D.shift_minus, D.price,
+                                   D.max_pulses, max_net=D.slots)
+                self.pending = pulse_sequence(i, j)
+                if self.pending:
+                    self.check = (rest, sigma, i * D.shift_plus + j * D.shift_minus)
         if not self.pending:
             return None
         out, pending = self.pending[:n], self.pending[n:]
@@ -444,6 +680,7 @@ class Settler:
         """The mode's state as plain lists and numbers (for a saved FMU state)."""
         w = self.window
         return {"quiet": self.quiet, "pending": list(self.pending), "acting": self.acting,
+                "check": None if self.check is None else list(self.check), "down": self.down,
                 "window": {"count": w.count, "rest_delay": w.rest_delay, "squares": w.squares,
                            "vector": w.vector.tolist(), "info": w.info.ravel().tolist(),
                            "response": None if w.response is None
@@ -454,6 +691,8 @@ class Settler:
         w, t = self.window, state["window"]
         self.quiet, self.acting = int(state["quiet"]), bool(state["acting"])
         self.pending = [int(p) for p in state["pending"]]
+        self.check = None if state["check"] is None else tuple(float(v) for v in state["check"])
+        self.down = bool(state["down"])
         w.count, w.rest_delay = int(t["count"]), float(t["rest_delay"])
         w.normal = np.zeros((5, 5))
         w.normal[:4, :4] = np.reshape(np.array(t["info"], dtype=float), (4, 4))

@@ -128,13 +128,14 @@ class MultirateMPCController(GuardedSlave):
                              "dV": d.dV, "branch": d.branch, "iterations": d.iterations},
                 "measurement_ok": c.measurement_ok, "substep": self.substep,
                 "output": list(c.output), "rest": c.rest,
-                "feedforward": c.feedforward.tolist(),
+                "feedforward": c.feedforward.tolist(), "banked": c.banked,
+                "shield": None if c.shield is None else c.shield.state(),
                 "settler": None if c.settler is None else c.settler.state()}
 
     def check_core_state(self, state):
         c = self.controller
         for key in ("commands", "estimate", "filter", "decision", "measurement_ok", "substep",
-                    "output", "rest", "feedforward", "settler"):
+                    "output", "rest", "feedforward", "banked", "shield", "settler"):
             if key not in state:
                 raise FmuUsageError(f"fmi2SetFMUstate: the controller state lacks {key}")
         check_state_value(state["commands"], "finites", "core.commands", len(c.commands))
@@ -192,7 +193,31 @@ class MultirateMPCController(GuardedSlave):
         check_state_value(state["feedforward"], "finites", "core.feedforward", len(c.feedforward))
         if c.settler is None and any(state["feedforward"]):
             raise FmuUsageError("fmi2SetFMUstate: core.feedforward must be zero (settle is off)")
+        check_state_value(state["banked"], "finite", "core.banked")
+        if c.settler is None and state["banked"] != 0.0:
+            raise FmuUsageError("fmi2SetFMUstate: core.banked must be zero (settle is off)")
+        self._check_shield(state["shield"], u_max, flows)
         self._check_settler(state["settler"])
+
+    def _check_shield(self, shield, u_max, flows):
+        c = self.controller
+        if c.shield is None:
+            if shield is not None:
+                raise FmuUsageError("fmi2SetFMUstate: core.shield must be None (settle is off)")
+            return
+        if not isinstance(shield, dict):
+            raise FmuUsageError(f"fmi2SetFMUstate: core.shield = {shield!r} is not a dict")
+        for key, kind, length in (("active", "bool", None), ("truth", "finites", 4),
+                                  ("line", "finites", c.settling_design.pulse_delay),
+                                  ("offset", "finites", 4), ("per_gain", "finites", 4)):
+            if key not in shield:
+                raise FmuUsageError(f"fmi2SetFMUstate: core.shield lacks {key}")
+            check_state_value(shield[key], kind, f"core.shield.{key}", length)
+        if any(abs(u) > u_max for u in shield["line"]):
+            raise FmuUsageError(f"fmi2SetFMUstate: core.shield.line holds a flow beyond {flows}")
+        if not shield["active"] and any(any(shield[k]) for k in
+                                        ("truth", "line", "offset", "per_gain")):
+            raise FmuUsageError("fmi2SetFMUstate: core.shield is inactive but not zero")
 
     def _check_settler(self, settler):
         c = self.controller
@@ -208,6 +233,7 @@ class MultirateMPCController(GuardedSlave):
         rows = 4 + c.design.d
         for key, kind, length, where in (
                 ("quiet", "int", None, settler), ("acting", "bool", None, settler),
+                ("down", "bool", None, settler),
                 ("count", "int", None, w), ("rest_delay", "finite", None, w),
                 ("squares", "finite", None, w), ("vector", "finites", 4, w),
                 ("info", "finites", 16, w), ("response", "finites", rows * 5, w)):
@@ -226,6 +252,17 @@ class MultirateMPCController(GuardedSlave):
             except np.linalg.LinAlgError:
                 raise FmuUsageError("fmi2SetFMUstate: core.settler.info is not positive "
                                     "definite") from None
+        if "check" not in settler:
+            raise FmuUsageError("fmi2SetFMUstate: core.settler lacks check")
+        check = settler["check"]
+        if check is not None:
+            if not isinstance(check, list):
+                raise FmuUsageError(f"fmi2SetFMUstate: core.settler.check = {check!r} is not "
+                                    f"None or a list")
+            check_state_value(check, "finites", "core.settler.check", 3)
+            if check[1] < 0:
+                raise FmuUsageError("fmi2SetFMUstate: core.settler.check has a negative "
+                                    "standard error")
         pending = settler.get("pending")
         if (not isinstance(pending, list) or len(pending) > c.settings.settle_pulses
                 or any(p not in (1, -1) or isinstance(p, bool) for p in pending)):
@@ -247,6 +284,9 @@ class MultirateMPCController(GuardedSlave):
         c.output = [float(u) for u in state["output"]]
         c.rest = float(state["rest"])
         c.feedforward = np.array(state["feedforward"], dtype=float)
+        c.banked = float(state["banked"])
+        if c.shield is not None:
+            c.shield.load_state(state["shield"])
         if c.settler is not None:
             c.settler.load_state(state["settler"])
 

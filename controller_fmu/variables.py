@@ -21,7 +21,7 @@ from .build_options import N_BUILT
 from .design import RESIDUAL_TOLERANCE, paper_weights
 from .estimator import R_V_PAPER
 from .interpretations import INTERPRETATIONS
-from .settling import Z_CONFIDENCE
+from .settling import GAIN_TOLERANCE, Z_CONFIDENCE
 
 __all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "CONVENTIONAL",
            "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES", "MEASURED", "MEAS_BOUND",
@@ -172,6 +172,7 @@ DEFAULT_PARAMETERS = {name: v.start for name, v in PARAMETERS.items()}
 #: (``FMU_CONST_<NAME>``): constants, and texts indexed by a parameter's value.
 NATIVE_CONSTANTS = {"N_Q": N_Q, "RESIDUAL_TOLERANCE": RESIDUAL_TOLERANCE,
                     "SETTLE_Z": Z_CONFIDENCE,
+                    "SETTLE_GAIN_TOLERANCE": GAIN_TOLERANCE,
                     "METHOD_TEXT": ["", *METHODS.values()]}
 
 

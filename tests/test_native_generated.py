@@ -154,12 +154,13 @@ def test_each_model_generates_the_constants_its_c_code_shares():
     # The facts each model's C code takes from the Python build (the test above then
     # checks that config.h has each with its value).
     from controller_fmu.design import RESIDUAL_TOLERANCE
-    from controller_fmu.settling import Z_CONFIDENCE
+    from controller_fmu.settling import GAIN_TOLERANCE, Z_CONFIDENCE
     from controller_fmu.variables import METHODS, N_Q
     from plant_fmu.simulator import MAX_PIECE, MAX_STEP, TIME_TOLERANCE
     assert constants_of(CONTROLLER) == {
         "TIME_RTOL": TIME_RTOL, "N_Q": N_Q, "RESIDUAL_TOLERANCE": RESIDUAL_TOLERANCE,
-        "METHOD_TEXT": ["", *METHODS.values()], "SETTLE_Z": Z_CONFIDENCE}
+        "METHOD_TEXT": ["", *METHODS.values()], "SETTLE_Z": Z_CONFIDENCE,
+        "SETTLE_GAIN_TOLERANCE": GAIN_TOLERANCE}
     assert constants_of(PLANT) == {
         "TIME_RTOL": TIME_RTOL, "TIME_TOLERANCE": TIME_TOLERANCE, "MAX_PIECE": MAX_PIECE,
         "MAX_STEP": MAX_STEP}

@@ -77,6 +77,8 @@ struct ModelData {
     double output[N_BUILT];         /* U[1..N_BUILT]: the decision, or the mode's pulses */
     double rest;                    /* z_rest [m] */
     double feedforward[LA_MAX];     /* the model's response of x~ to the mode's pulses */
+    double banked;                  /* rest shift of the mode's plans that are out [m] */
+    CtlShield shield;               /* the mode's pulses in the law's estimate */
     CtlSettler settler;
     int measurement_ok;
     int phase;                      /* substep % steps_per_period of the last step */
@@ -226,9 +228,12 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
     m->step_size = h;
     m->steps_per_period = (int)per_period;
     m->settle = v[VR_settle] != 0.0;
-    ctl_settle_design(&in.coeffs, T_u, T_y, in.d, &m->D.Am, in.R_e, m->G_plus, m->G_minus,
-                      v[VR_settle_wait], v[VR_settle_price], (int)v[VR_settle_pulses], slots,
-                      &m->S);
+    if (ctl_settle_design(&in.coeffs, T_u, T_y, in.d, &m->D.Am, in.R_e, m->G_plus, m->G_minus,
+                          v[VR_settle_wait], v[VR_settle_price], (int)v[VR_settle_pulses],
+                          slots, m->kalman ? (const double (*)[4])m->D.K : NULL, &m->S)) {
+        snprintf(why, size, "the settling mode's model over one pulse slot is not finite");
+        return 1;
+    }
     for (int i = 0; i < 4; i++)
         m->filter_x[i] = (m->kalman && m->kalman_init == 2) ? NAN : 0.0;
     m->ready = 1;
@@ -297,6 +302,44 @@ void model_calculate_outputs(FmuInstance *fmu, ModelData *m, double *v)
     v[VR_z_rest] = m->rest;
 }
 
+/* MultirateController._law */
+static void run_law(const ModelData *m, const double *xl, double dV_threshold, CtlDecision *dec)
+{
+    if (m->method == CONVENTIONAL) {
+        ctl_conventional_decision(&m->D, xl, m->G_plus, m->G_minus, dV_threshold, m->continuous,
+                                  dec);
+    } else {
+        int search = m->continuous ? CTL_SEARCH_CONTINUOUS
+                     : (m->method == EXACT ? CTL_SEARCH_EXACT : CTL_SEARCH_GRADIENT);
+        ctl_mpc_decision(&m->D, xl, search, m->G_plus, m->G_minus, dV_threshold, m->step4_range,
+                         dec);
+    }
+}
+
+static int commands_any(const CtlDecision *dec, int n)
+{
+    for (int k = 0; k < n; k++)
+        if (dec->U[k] != 0.0) return 1;
+    return 0;
+}
+
+/* settling.Shield.explains: a gain error of -tol, 0 or +tol under which the law is quiet */
+static int shield_explains(const ModelData *m, const double *xl, double dV_threshold)
+{
+    if (!m->shield.active) return 0;
+    const double errors[3] = {-CTL_GAIN_TOLERANCE, 0.0, CTL_GAIN_TOLERANCE};
+    for (int e = 0; e < 3; e++) {
+        double x[LA_MAX], dev[4];
+        CtlDecision dec;
+        memcpy(x, xl, sizeof x);
+        ctl_shield_deviation(&m->shield, errors[e], dev);
+        for (int i = 0; i < 4; i++) x[i] -= dev[i];
+        run_law(m, x, dV_threshold, &dec);
+        if (!commands_any(&dec, m->n)) return 1;
+    }
+    return 0;
+}
+
 /* MultirateController.decide */
 static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
 {
@@ -312,20 +355,21 @@ static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
     double x[LA_MAX];
     memcpy(x, m->estimate, 4 * sizeof *x);
     for (int i = 0; i < d; i++) x[4 + i] = m->commands[hist - d + i];
-    /* the law regulates the state minus the model's response to the mode's pulses */
-    double xl[LA_MAX];
+    /* the law regulates the state minus the model's response to the mode's pulses,
+     * plus the rest shift of the plans that are out */
+    if (m->settle) ctl_shield_measure(&m->S, &m->shield, ok, m->feedforward);
+    double xl[LA_MAX] = {0};
     for (int i = 0; i < m->D.N; i++) xl[i] = x[i] - m->feedforward[i];
+    if (m->banked != 0.0)
+        for (int i = 0; i < m->D.N; i++) xl[i] = xl[i] + m->banked * m->S.equilibrium[i];
     if (!ok) {
         memset(&dec, 0, sizeof dec);
         dec.V = ctl_quadratic(m->D.N, &m->D.P, xl);
-    } else if (m->method == CONVENTIONAL) {
-        ctl_conventional_decision(&m->D, xl, m->G_plus, m->G_minus, dV_threshold, m->continuous,
-                                  &dec);
     } else {
-        int search = m->continuous ? CTL_SEARCH_CONTINUOUS
-                     : (m->method == EXACT ? CTL_SEARCH_EXACT : CTL_SEARCH_GRADIENT);
-        ctl_mpc_decision(&m->D, xl, search, m->G_plus, m->G_minus, dV_threshold, m->step4_range,
-                         &dec);
+        run_law(m, xl, dV_threshold, &dec);
+        /* a decision a gain error within the tolerance explains is held */
+        if (m->settle && commands_any(&dec, n) && shield_explains(m, xl, dV_threshold))
+            memset(dec.U, 0, sizeof dec.U);
     }
     /* z_rest: the rest predicted from this measurement (else the estimate), or the
      * settling mode's estimate over its window */
@@ -352,7 +396,11 @@ static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
     }
     if (m->settle) {
         /* the law acting (a disturbance): from now on it regulates the whole state */
-        if (law_acts) memset(m->feedforward, 0, sizeof m->feedforward);
+        if (law_acts) {
+            memset(m->feedforward, 0, sizeof m->feedforward);
+            m->banked = 0.0;
+            ctl_shield_reset(&m->shield);
+        }
         double next[LA_MAX];
         for (int i = 0; i < m->D.N; i++) {
             double sum = 0.0;
@@ -362,6 +410,16 @@ static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
             next[i] = sum;
         }
         memcpy(m->feedforward, next, (size_t)m->D.N * sizeof *next);
+        if (mode) {
+            ctl_shield_advance(&m->S, &m->shield, pulses);
+            if (m->settler.n_pending == 0) {   /* the plan is out: its rest is the law's */
+                double b = 0.0;
+                for (int i = 0; i < m->D.N; i++) b += m->S.gain[i] * m->feedforward[i];
+                m->banked = b;
+            }
+        } else if (!law_acts) {
+            ctl_shield_advance(&m->S, &m->shield, NULL);
+        }
     }
     double window_rest, window_sigma;
     if (m->settle && ctl_rest_estimate(&m->S, &m->settler.window, &window_rest,
@@ -496,13 +554,33 @@ int model_check_data(ModelData *m, const double *v, int core_ready, char *why, s
         if (!isfinite(m->feedforward[i]) || (i >= fresh.D.N && m->feedforward[i] != 0.0)
             || (!fresh.settle && m->feedforward[i] != 0.0))
             return check_fail(why, why_size, "settling mode's feedforward");
+    if (!isfinite(m->banked) || (!fresh.settle && m->banked != 0.0))
+        return check_fail(why, why_size, "settling mode's banked shift");
+    const CtlShield *sh = &m->shield;
+    if (sh->active != 0 && sh->active != 1)
+        return check_fail(why, why_size, "settling mode's shield");
+    for (int i = 0; i < 4; i++)
+        if (!isfinite(sh->truth[i]) || !isfinite(sh->offset[i]) || !isfinite(sh->per_gain[i])
+            || (!sh->active && (sh->truth[i] != 0.0 || sh->offset[i] != 0.0
+                                || sh->per_gain[i] != 0.0)))
+            return check_fail(why, why_size, "settling mode's shield");
+    for (int i = 0; i < CTL_SHIELD_MAX_LINE; i++)
+        if (!isfinite(sh->line[i]) || fabs(sh->line[i]) > u_max
+            || ((i >= fresh.S.pulse_delay || !sh->active) && sh->line[i] != 0.0))
+            return check_fail(why, why_size, "settling mode's shield");
+    if (!fresh.settle && sh->active) return check_fail(why, why_size, "settling mode's shield");
     const CtlSettler *t = &m->settler;
     const CtlRestWindow *w = &t->window;
     if (t->quiet < 0 || w->count < 0 || w->count > t->quiet || (t->acting != 0 && t->acting != 1)
         || (w->started != 0 && w->started != 1) || (w->count > 0 && !w->started)
         || t->n_pending < 0 || t->n_pending > fresh.S.max_pulses
-        || !isfinite(w->rest_delay) || !isfinite(w->squares) || w->squares < 0.0)
+        || !isfinite(w->rest_delay) || !isfinite(w->squares) || w->squares < 0.0
+        || (t->has_check != 0 && t->has_check != 1) || (t->down != 0 && t->down != 1))
         return check_fail(why, why_size, "settling mode");
+    for (int i = 0; i < 3; i++)
+        if (!isfinite(t->check[i]) || (!t->has_check && t->check[i] != 0.0)
+            || (i == 1 && t->check[i] < 0.0))
+            return check_fail(why, why_size, "settling mode");
     for (int i = 0; i < LA_MAX; i++)
         for (int c = 0; c < 5; c++)
             if (!isfinite(w->response[i][c]))
@@ -532,6 +610,8 @@ int model_check_data(ModelData *m, const double *v, int core_ready, char *why, s
     memcpy(fresh.output, m->output, sizeof fresh.output);
     fresh.rest = m->rest;
     memcpy(fresh.feedforward, m->feedforward, sizeof fresh.feedforward);
+    fresh.banked = m->banked;
+    fresh.shield = m->shield;
     fresh.settler = m->settler;
     fresh.measurement_ok = m->measurement_ok;
     fresh.phase = m->phase;

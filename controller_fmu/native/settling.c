@@ -7,10 +7,10 @@
 
 #include "settling.h"
 
-CTL_API void ctl_settle_design(const CtlCoefficients *c, double T_u, double T_y, int d,
-                               const la_mat *period, const double *R_e, double G_plus,
-                               double G_minus, double wait, double price, int max_pulses,
-                               int slots, CtlSettleDesign *S)
+CTL_API int ctl_settle_design(const CtlCoefficients *c, double T_u, double T_y, int d,
+                              const la_mat *period, const double *R_e, double G_plus,
+                              double G_minus, double wait, double price, int max_pulses,
+                              int slots, const double (*K)[4], CtlSettleDesign *S)
 {
     /* table_model.model.steady_state_per_air_mass and conserved_air_weights */
     double p = c->b_u / (c->k_pz * c->Ae_m / c->k_m + 1.0 + c->g_a / c->g_b);
@@ -32,6 +32,98 @@ CTL_API void ctl_settle_design(const CtlCoefficients *c, double T_u, double T_y,
     int steps = (int)ceil(wait / T_y - 1e-9);
     S->wait = steps > 2 ? steps : 2;
     S->slots = slots;
+    /* steady_state_per_air_mass / per_kg: the rest at 1 m */
+    S->equilibrium[0] = per_kg / per_kg;
+    S->equilibrium[2] = S->equilibrium[3] = p / per_kg;
+    /* the design plant over one pulse slot (table_model.model.continuous_matrices, the
+     * exact ZOH model as design.c's c2d) */
+    la_mat Ac = {{{0}}}, Bc = {{{0}}}, Ad = {{{0}}}, Bd = {{{0}}};
+    const double rows[4][4] = {{0.0, 1.0, 0.0, 0.0},
+                               {-c->k_m, -c->c_m, c->Ae_m, 0.0},
+                               {0.0, -c->k_pz, -c->g_a, c->g_a},
+                               {0.0, 0.0, c->g_b, -c->g_b}};
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) Ac.a[i][j] = rows[i][j];
+    Bc.a[2][0] = c->b_u;
+    if (la_zoh(4, 1, &Ac, &Bc, pulse, &Ad, &Bd)) return 1;
+    for (int i = 0; i < 4; i++) {
+        for (int j = 0; j < 4; j++) {
+            S->pulse_A[i][j] = Ad.a[i][j];
+            S->filter_gain[i][j] = K ? K[i][j] : (i == j ? 1.0 : 0.0);
+        }
+        S->pulse_B[i] = Bd.a[i][0];
+    }
+    int n = (int)nearbyint(T_y / T_u);
+    S->pulse_delay = d * (slots / n);
+    return 0;
+}
+
+CTL_API int ctl_outcome_surprises(double before, double sigma_before, double shift,
+                                  double after, double sigma_after)
+{
+    double miss = fabs(after - before - shift);
+    return miss > FMU_CONST_SETTLE_Z * hypot(sigma_before, sigma_after)
+                  + CTL_GAIN_TOLERANCE * fabs(shift);
+}
+
+CTL_API void ctl_shield_reset(CtlShield *h)
+{
+    memset(h, 0, sizeof *h);
+}
+
+/* y = M x, 4 x 4 */
+static void mul4(const double M[4][4], const double *x, double *y)
+{
+    for (int i = 0; i < 4; i++) {
+        double s = 0.0;
+        for (int k = 0; k < 4; k++) s += M[i][k] * x[k];
+        y[i] = s;
+    }
+}
+
+CTL_API void ctl_shield_measure(const CtlSettleDesign *S, CtlShield *h, int ok,
+                                const double *ff)
+{
+    if (!h->active) return;
+    double A[4][4], o[4], g[4];
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) A[i][j] = S->period.a[i][j];   /* A^n */
+    mul4(A, h->offset, o);
+    mul4(A, h->per_gain, g);
+    if (ok) {
+        double e[4], f[4], de[4], df[4];
+        for (int i = 0; i < 4; i++) {
+            e[i] = h->truth[i] - ff[i] - o[i];
+            f[i] = h->truth[i] - g[i];
+        }
+        mul4(S->filter_gain, e, de);
+        mul4(S->filter_gain, f, df);
+        for (int i = 0; i < 4; i++) { o[i] = o[i] + de[i]; g[i] = g[i] + df[i]; }
+    }
+    memcpy(h->offset, o, sizeof o);
+    memcpy(h->per_gain, g, sizeof g);
+}
+
+CTL_API void ctl_shield_advance(const CtlSettleDesign *S, CtlShield *h, const double *pulses)
+{
+    if (pulses) h->active = 1;
+    if (!h->active) return;
+    int L = S->pulse_delay;
+    for (int k = 0; k < S->slots; k++) {
+        double u = pulses ? pulses[k] : 0.0, acting = u, next[4];
+        if (L > 0) {
+            acting = h->line[0];
+            memmove(h->line, h->line + 1, (size_t)(L - 1) * sizeof *h->line);
+            h->line[L - 1] = u;
+        }
+        mul4(S->pulse_A, h->truth, next);
+        for (int i = 0; i < 4; i++) h->truth[i] = next[i] + S->pulse_B[i] * acting;
+    }
+}
+
+CTL_API void ctl_shield_deviation(const CtlShield *h, double error, double *out)
+{
+    for (int i = 0; i < 4; i++) out[i] = h->offset[i] + error * h->per_gain[i];
 }
 
 static double plan_cost(double r, double sigma, double s, int pulses, double price)
@@ -181,17 +273,33 @@ CTL_API int ctl_settle_decide(const CtlSettleDesign *S, CtlSettler *t, const dou
     for (int k = 0; k < n; k++)
         if (U_law[k] != 0.0) {                 /* the law has priority */
             settle_restart(t);
+            t->has_check = 0;                  /* a new disturbance */
+            memset(t->check, 0, sizeof t->check);
+            t->down = 0;
             return 0;
         }
     t->quiet++;
     window_add(S, &t->window, y, delay);
     if (!y) return 0;
-    if (t->n_pending == 0 && t->quiet >= S->wait) {
+    if (t->n_pending == 0 && t->quiet >= S->wait && !t->down) {
         double rest, sigma;
         int np = 0, nm = 0, k = 0;
-        if (ctl_rest_estimate(S, &t->window, &rest, &sigma) == 0)
+        int estimated = ctl_rest_estimate(S, &t->window, &rest, &sigma) == 0;
+        if (estimated && t->has_check && isfinite(sigma)) {
+            /* the last plan's outcome against the gain tolerance */
+            t->down = ctl_outcome_surprises(t->check[0], t->check[1], t->check[2], rest, sigma);
+            t->has_check = 0;
+            memset(t->check, 0, sizeof t->check);
+        }
+        if (estimated && !t->down)
             ctl_plan_pulses(rest, sigma, S->shift_plus, S->shift_minus, S->price,
                             S->max_pulses, S->slots, &np, &nm);
+        if (np + nm > 0) {
+            t->has_check = 1;
+            t->check[0] = rest;
+            t->check[1] = sigma;
+            t->check[2] = np * S->shift_plus + nm * S->shift_minus;
+        }
         /* settling.pulse_sequence: the unpaired pulses, then the pairs +- -+ +- ... */
         int pairs = np < nm ? np : nm, sign = np > nm ? 1 : -1;
         for (int s = 0; s < np + nm - 2 * pairs; s++) t->pending[k++] = sign;
