@@ -11,6 +11,7 @@ compared one by one with controller_fmu.design and controller_fmu.estimator.
 import ctypes
 import math
 import os
+import re
 import shutil
 import subprocess
 import zipfile
@@ -181,6 +182,26 @@ def test_the_c_planner_chooses_what_every_combination_says(harness):
         plan(r, sigma, plus, minus, price, M, net, ctypes.byref(i), ctypes.byref(j))
         want = (0, 0) if sigma == math.inf else every_pair(r, sigma, plus, minus, price, M, net)
         assert (i.value, j.value) == want, trial
+
+def test_the_c_outcome_check_is_the_python_one(harness):
+    # settling.c's stand-down test against settling.outcome_surprises (z = Z_CONFIDENCE and
+    # GAIN_TOLERANCE from config.h), around its edge and far from it.
+    from controller_fmu.settling import outcome_surprises
+    check = harness.ctl_outcome_surprises
+    check.restype = ctypes.c_int
+    check.argtypes = [ctypes.c_double] * 5
+    rng = np.random.default_rng(22)
+    seen = set()
+    for trial in range(2000):
+        before = float(rng.uniform(-500e-6, 500e-6))
+        shift = float(rng.choice([-1, 1]) * rng.uniform(0, 130e-6))
+        sb, sa = (float(rng.uniform(0, 10e-6)) for _ in range(2))
+        after = before + float(rng.uniform(0.4, 1.6)) * shift + float(rng.normal(0, 5e-6))
+        want = outcome_surprises(before, sb, shift, after, sa)
+        assert bool(check(before, sb, shift, after, sa)) is want, trial
+        seen.add(want)
+    assert seen == {True, False}
+
 
 # -- the FMU against the pythonfmu build --------------------------------------------------
 
@@ -477,3 +498,5 @@ def test_sanitizer_build_survives_legal_and_illegal_calls(native_controller, tmp
     assert "AddressSanitizer" not in proc.stderr and "runtime error" not in proc.stderr
     assert "driver done" in proc.stdout
     assert "refused as expected" in proc.stdout
+    acted = re.search(r"settling mode acted in (\d+) steps", proc.stdout)
+    assert acted and int(acted.group(1)) > 0          # the mode's paths ran

@@ -9,8 +9,9 @@ import pytest
 from controller_fmu.controller import ControllerSettings, MultirateController
 from controller_fmu.parameters import settings_from_parameters
 from controller_fmu.design import lift
-from controller_fmu.settling import (Z_CONFIDENCE, RestEstimator, Settler, plan_cost,
-                                     plan_pulses, pulse_sequence, rest_gain, settling_design)
+from controller_fmu.settling import (GAIN_TOLERANCE, Z_CONFIDENCE, RestEstimator, Settler,
+                                     Shield, outcome_surprises, plan_cost, plan_pulses,
+                                     pulse_sequence, rest_gain, settling_design)
 from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.inprocess import run_inprocess
 from cosim.paper.metrics import rmse, switches_after
@@ -333,6 +334,191 @@ def test_switches_after_counts_the_changes_after_a_time():
     assert switches_after(t, u, 0.85) == 0
 
 
+# -- a valve whose gain is off the design's (the robustness grid's b_u x 0.7 ... 1.3) ------------
+
+B_U = DEFAULT_COEFFICIENTS.b_u
+J_BALL, T_BALL = 0.7574431282064682, 1.0      # the experiment's impulse [N s] and time [s]
+
+
+def test_an_outcome_off_by_more_than_the_gain_tolerance_stands_the_mode_down():
+    # The plan moved the rest from 100 um by -126.5 um (4 G- pulses) on the design model;
+    # both estimates have a 2 um standard error: the noise allows 2 * 2.828 = 5.66 um, the
+    # gain tolerance 0.3 * 126.5 = 37.95 um, together 43.60 um.
+    before, shift, sd = 100e-6, -126.5e-6, 2e-6
+    allowed = Z_CONFIDENCE * np.hypot(sd, sd) + GAIN_TOLERANCE * abs(shift)
+    assert allowed == pytest.approx(43.607e-6, abs=1e-9)
+    for gain, surprised in ((1.0, False), (1.3, False), (0.7, False), (1.34, False),
+                            (1.35, True), (0.65, True), (2.0, True), (-0.2, True)):
+        after = before + gain * shift              # a 30 % stronger valve: 1.3 times the step
+        assert outcome_surprises(before, sd, shift, after, sd) is surprised, gain
+    # A pair's 1.5 um step: the noise decides (0.45 um of tolerance).
+    assert not outcome_surprises(0.0, sd, 1.5e-6, 7.6e-6, sd)      # 6.1 um off: allowed 6.11
+    assert outcome_surprises(0.0, sd, 1.5e-6, 7.7e-6, sd)
+    # An estimate that was uncertain before allows more.
+    assert not outcome_surprises(before, 20e-6, shift, before + 1.6 * shift, sd)
+
+
+def test_the_shield_holds_a_decision_a_gain_error_within_the_tolerance_explains():
+    D = design_for()
+    h = Shield(D)
+    law = np.zeros(8)
+    law[0] = 1.0                                # the law acts when |x[0]| >= 1
+    quiet = lambda x: abs(law @ x) < 1.0        # noqa: E731
+    x = np.zeros(8)
+    x[0] = 1.2
+    assert not h.explains(quiet, x)             # inactive: nothing of the mode's to explain
+    h.active = True
+    h.offset = np.array([0.1, 0.0, 0.0, 0.0])
+    h.per_gain = np.array([1.0, 0.0, 0.0, 0.0])
+    assert np.allclose(h.deviation(0.3), [0.4, 0, 0, 0])
+    # 1.2 - (0.1 + 0.3 * 1.0) = 0.8 at e = +0.3: quiet, so the mode's pulses explain it.
+    assert h.explains(quiet, x)
+    x[0] = 1.5                                  # 1.1 at best: a disturbance
+    assert not h.explains(quiet, x)
+    assert h.explains(quiet, x, tolerance=0.5)  # ... unless the tolerance were 0.5 (1.5-0.6)
+    x[0] = -1.05                                # -1.05 + 0.3 - 0.1 = -0.85 at e = -0.3
+    assert h.explains(quiet, x)
+    h.reset()
+    assert not h.active and not h.offset.any() and not h.per_gain.any()
+
+
+def test_a_surprised_mode_stands_down_until_the_law_acts():
+    D = design_for(wait=0.04, pulses=8)
+    s = Settler(D)
+    quiet, G = [0.0] * 4, (2.7e-4, -2.57e-4)
+    x0 = np.zeros(8)
+    x0[0] = 200e-6 / D.gain[0]                  # the air of a rest at 200 um
+    ys = free_response(D, x0, 2)
+    s.decide(quiet, ys[0], x0[4:], *G)
+    assert s.decide(quiet, ys[1], x0[4:], *G) == [G[1]] * 4     # 4 G-: -120.4 um
+    before, _, shift = s.check
+    assert before == pytest.approx(200e-6) and shift == pytest.approx(4 * D.shift_minus)
+    # The next window finds the table where a valve 60 % stronger would have put it.
+    x1 = np.zeros(8)
+    x1[0] = (200e-6 + 1.6 * shift) / D.gain[0]
+    for y in free_response(D, x1, 2):
+        assert s.decide(quiet, y, x1[4:], *G) is None
+    assert s.down and s.check is None
+    for y in free_response(D, x1, 3):            # -- and stays down, whatever the offset
+        assert s.decide(quiet, y, x1[4:], *G) is None
+    # The law acting (a new disturbance) lifts it; the next windows plan again.
+    assert s.decide([G[0], 0, 0, 0], ys[1], x1[4:], *G) is None and not s.down
+    s.decide(quiet, ys[0], x0[4:], *G)
+    assert s.decide(quiet, ys[1], x0[4:], *G) == [G[1]] * 4
+    # Where the valve does what the model says, the check passes and the mode goes on.
+    x2 = np.zeros(8)
+    x2[0] = (200e-6 + shift) / D.gain[0]
+    y2 = free_response(D, x2, 2)
+    assert s.decide(quiet, y2[0], x2[4:], *G) is None
+    assert s.decide(quiet, y2[1], x2[4:], *G) == [G[1]] * 3 + [0.0]   # 79.6 um: 3 more
+    assert not s.down
+
+
+def scripted_run(key, gain, plan, kalman=True, periods=30, start=10):
+    """Noise-free run at rest, the mode's pulses scripted from decision ``start``, the law's
+    decisions recorded but not applied: per decision the law's state minus the rest the
+    plans reached, and the shield's deviation at -0.3, 0, +0.3."""
+    import dataclasses
+    from controller_fmu.laws import Decision
+    case = case_of("experiment", key)
+    plan, log = list(plan), []
+
+    def scripted(self, U_law, y, delay, G_plus, G_minus):
+        self.acting = len(log) >= start and bool(plan)
+        if not self.acting:
+            return None
+        out, plan[:] = plan[:self.design.slots], plan[self.design.slots:]
+        return ([G_plus if p > 0 else G_minus if p < 0 else 0.0 for p in out]
+                + [0.0] * (self.design.slots - len(out)))
+
+    law = MultirateController._law
+
+    def recording(self, x):
+        d = law(self, x)
+        log.append((x - self.banked * self.settling_design.equilibrium,
+                    [self.shield.deviation(e) for e in (-0.3, 0.0, 0.3)]))
+        return Decision(U=np.zeros(self.n), U_opt=d.U_opt, J=d.J, V=d.V, dV=d.dV, branch=False)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(Settler, "decide", scripted)
+    mp.setattr(MultirateController, "_law", recording)
+    try:
+        schedule = dataclasses.replace(case.schedule, stop_time=(start + periods) * 0.02)
+        run_inprocess(schedule, {**case.plant, "sensor_noise": False, "impulse": 0.0,
+                                 "b_u": B_U * gain},
+                      {**case.controller, "settle": True, "kalman": kalman})
+    finally:
+        mp.undo()
+    return log
+
+
+@pytest.mark.parametrize("key, kalman", [("conventional", True), ("proposed", True),
+                                         ("conventional", False)])
+def test_the_shield_is_what_the_law_sees_of_the_pulses_on_a_valve_off_the_model(key, kalman):
+    # The law's state on the plant simulator (the real plant, its 20 ms transport delay, the
+    # controller's own filter) with its valve 0.7, 1.0 and 1.3 times the design's, against
+    # the shield's linear prediction from the design model alone. The plant rests at zero
+    # and the law is not applied: what the law sees is the pulses' doing alone.
+    plan = [1, 1, 1, 1] + pulse_sequence(3, 3) + [-1, 0, 0, 1]
+    seen, predicted = {}, {}
+    for i, gain in enumerate((0.7, 1.0, 1.3)):
+        log = scripted_run(key, gain, plan, kalman)
+        assert np.abs(np.array([x[4:] for x, _ in log])).max() == 0.0   # the delay line: exact
+        seen[gain] = np.array([x[:4] for x, _ in log])
+        predicted[gain] = np.array([dev[i] for _, dev in log])
+    scale = np.abs(seen[1.3]).max(axis=0)        # [m, m/s, Pa, Pa]
+    assert scale[0] > 1e-6                        # the law does see something (z, > 1 um)
+    for gain in seen:
+        assert np.all(np.abs(seen[gain] - predicted[gain]) <= 1e-9 * scale), (key, gain)
+    # At the design's gain, a law whose model resolves the pulses (5 ms) sees nothing of
+    # them; the conventional law's 20 ms model sees a 5 ms pulse as its mean flow.
+    nominal = np.abs(seen[1.0]).max(axis=0)[0]
+    if key == "proposed":
+        assert nominal < 1e-9 * scale[0]
+    else:
+        assert nominal > 0.05 * scale[0]
+
+
+def drawn(seed):
+    """The study's impulse of a seed (J within +-20 %, its time within one period)."""
+    from cosim.paper.disturbance import UNIFORM
+    return UNIFORM.draw(seed, J_BALL, T_BALL, 0.02)
+
+
+@pytest.mark.native
+@pytest.mark.parametrize("gain", [1.3, 0.7])
+def test_a_valve_30_percent_off_is_never_worse_with_the_mode(native_fmus, gain):
+    # The robustness grid's cells 15 and 9 of the b_u axis: the experiment with the drawn
+    # impulse, each seed without and with the mode (the same noise and impulse). Seeds 2, 3,
+    # 4, 10 and 20 were 2.9 ... 4.4 mm worse with the mode at x 1.3 before the shield: the
+    # law answered the mode's pulses and its loop, unstable there, ran away.
+    pair = FmuPair(native_fmus[PLANT], native_fmus[CONTROLLER])
+    worse, gains = [], []
+    try:
+        for key in ("conventional", "proposed"):
+            case = case_of("experiment", key)
+            for seed in (1, 2, 3, 4, 10, 16, 20):
+                J, t = drawn(seed)
+                plant = {**case.plant, "seed": seed, "b_u": B_U * gain, "impulse": J,
+                         "impulse_time": t}
+                got = [run_cosim(case.schedule, pair.plant, pair.controller, plant,
+                                 {**case.controller, "settle": settle})
+                       for settle in (False, True)]
+                off, on = (rmse(r["time"], r["z"]) for r in got)
+                gains.append((key, seed, off, on))
+                if on > off + 20e-6:
+                    worse.append((key, seed, off, on))
+    finally:
+        pair.close()
+    assert not worse, worse
+    # Not a vacuous pass: the mode does its job on most of these runs.
+    assert sum(on < off - 5e-6 for *_, off, on in gains) >= 10
+    if gain == 1.3:
+        off, on = next((off, on) for key, seed, off, on in gains
+                       if (key, seed) == ("conventional", 2))
+        assert off > 0.7e-3 and on < 0.25e-3     # 0.72 mm without, 5.07 mm before the shield
+
+
 # -- the FMUs ------------------------------------------------------------------------------------
 
 @pytest.mark.native
@@ -353,6 +539,37 @@ def test_both_builds_give_the_core_s_closed_loop(fmus, native_fmus, scenario, ke
         finally:
             pair.close()
         for name in ("z", "u", "U[1]", "U[4]"):
+            scale = np.nanmax(np.abs(core[name]))
+            assert np.nanmax(np.abs(got[name] - core[name])) <= 1e-9 * scale, name
+
+
+@pytest.mark.native
+def test_both_builds_hold_the_law_as_the_core_does_on_a_stronger_valve(fmus, native_fmus,
+                                                                         monkeypatch):
+    # The conventional law on a valve 30 % stronger than its model (seed 2's drawn impulse):
+    # the shield holds the law's answers to the mode's pulses; both builds as the core.
+    held = []
+    explains = Shield.explains
+
+    def counting(self, quiet, x, tolerance=GAIN_TOLERANCE):
+        held.append(explains(self, quiet, x, tolerance))
+        return held[-1]
+
+    case = case_of("experiment", "conventional")
+    J, t = drawn(2)
+    plant = {**case.plant, "seed": 2, "b_u": B_U * 1.3, "impulse": J, "impulse_time": t}
+    ctl = {**case.controller, "settle": True}
+    monkeypatch.setattr(Shield, "explains", counting)
+    core = run_inprocess(case.schedule, plant, ctl)
+    monkeypatch.undo()
+    assert sum(held) >= 10 and not all(held)     # holds, and answers no error explains
+    for fmu_set in (fmus, native_fmus):
+        pair = FmuPair(fmu_set[PLANT], fmu_set[CONTROLLER])
+        try:
+            got = run_cosim(case.schedule, pair.plant, pair.controller, plant, ctl)
+        finally:
+            pair.close()
+        for name in ("z", "u", "U[1]", "U[4]", "z_hat"):
             scale = np.nanmax(np.abs(core[name]))
             assert np.nanmax(np.abs(got[name] - core[name])) <= 1e-9 * scale, name
 
@@ -405,5 +622,51 @@ def test_a_state_saved_mid_window_replays_the_mode_exactly(fmus, native_fmus, bu
                 loop.controller.set_state(
                     loop.controller.deserialize_state(json.dumps(state).encode()))
             assert "core.settler.info is not positive definite" in err.value.log[-1]
+    finally:
+        loop.close()
+
+
+@pytest.mark.native
+@pytest.mark.parametrize("build", ["python", "native"])
+def test_a_state_saved_while_the_shield_holds_replays_exactly(fmus, native_fmus, build):
+    # The conventional law on a valve 30 % stronger (seed 2's drawn impulse): saved at 1.56 s,
+    # inside the mode's first plan, whose outcome check is pending; the law's answers to it
+    # are held from 1.6 s on (the shield's state, the banked shift, the check: all restored).
+    from test_fmu_state import PLANT_PARAMS, Loop
+    case = case_of("experiment", "conventional")
+    J, t = drawn(2)
+    plant = {**PLANT_PARAMS, **case.plant, "seed": 2, "b_u": B_U * 1.3, "impulse": J,
+             "impulse_time": t}
+    loop = Loop(fmus if build == "python" else native_fmus, plant_params=plant,
+                controller_params={**case.controller, "settle": True})
+    try:
+        loop.run(312)
+        saved = (loop.plant.get_state(), loop.controller.get_state(), loop.k, loop.U)
+        first = loop.run(300)
+        loop.plant.set_state(saved[0])
+        loop.controller.set_state(saved[1])
+        loop.k, loop.U = saved[2], saved[3]
+        np.testing.assert_array_equal(loop.run(300), first)
+        if build == "python":
+            import json
+            from cosim.host.fmi import FmuCallError
+            state = json.loads(loop.controller.serialize_state(saved[1]))
+            core = state["core"]
+            assert core["shield"]["active"] and core["settler"]["check"] is not None
+            for path, value, words in (
+                    (("shield", "offset"), [0.0, 1.0, float("nan"), 0.0],
+                     "core.shield.offset"),
+                    (("shield", "line"), [0.0, 0.0, 0.0, 1.0], "core.shield.line holds a flow"),
+                    (("settler", "check"), [0.0, -1e-6, 0.0], "negative standard error"),
+                    (("banked",), None, "core.banked")):
+                bad = json.loads(json.dumps(state))
+                where = bad["core"]
+                for key in path[:-1]:
+                    where = where[key]
+                where[path[-1]] = value
+                with pytest.raises(FmuCallError) as err:
+                    loop.controller.set_state(
+                        loop.controller.deserialize_state(json.dumps(bad).encode()))
+                assert words in err.value.log[-1], (path, err.value.log[-1])
     finally:
         loop.close()

@@ -16,6 +16,7 @@
 static int failures = 0;
 static int warnings = 0;          /* fmi2Warning messages the logger received */
 static int warned_steps = 0;      /* doStep calls that returned fmi2Warning */
+static int settling_steps = 0;    /* doStep calls after which the settling mode acted */
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...)
@@ -58,6 +59,30 @@ static void run(fmi2Component c, double t0, int steps, double h)
         expect("doStep", status, warnings > before ? fmi2Warning : fmi2OK);
         warned_steps += status == fmi2Warning;
         expect("get outputs", fmi2GetReal(c, out, 6, o), fmi2OK);
+    }
+}
+
+/* A table at rest 300 um off zero (air content and pressures to match, a little noise):
+ * the law is quiet and the settling mode plans; the measurements do not follow its
+ * pulses, so the law then answers what the feedforward predicts (the shield's paths). */
+static void run_at_rest(fmi2Component c, double t0, int steps, double h)
+{
+    fmi2ValueReference in[4] = {VR_z_meas, VR_dz_meas, VR_p_a_meas, VR_p_b_meas};
+    fmi2ValueReference out[2] = {VR_U_1_, VR_z_rest}, flag = VR_settling;
+    double y[4], o[2];
+    fmi2Boolean acting;
+    for (int k = 0; k < steps; k++) {
+        double t = t0 + k * h, wobble = sin(37.0 * k);
+        y[0] = 3e-4 + 5e-6 * wobble; y[1] = 1e-4 * wobble;
+        y[2] = y[3] = 3e-4 * 4.0287e6 + 50.0 * wobble;
+        if (k % 31 == 9) y[1] = NAN;
+        expect("set measurements at rest", fmi2SetReal(c, in, 4, y), fmi2OK);
+        fmi2Status status = fmi2DoStep(c, t, h, fmi2True);
+        if (status != fmi2OK && status != fmi2Warning) expect("doStep at rest", status, fmi2OK);
+        warned_steps += status == fmi2Warning;
+        expect("get outputs at rest", fmi2GetReal(c, out, 2, o), fmi2OK);
+        expect("get settling", fmi2GetBoolean(c, &flag, 1, &acting), fmi2OK);
+        settling_steps += acting != fmi2False;
     }
 }
 
@@ -141,9 +166,32 @@ int main(int argc, char **argv)
     expect("enter init 2", fmi2EnterInitializationMode(c2), fmi2OK);
     expect("exit init 2", fmi2ExitInitializationMode(c2), fmi2OK);
     run(c2, 0.0, 100, 0.02);
+
+    /* the settling mode on the conventional law: plans, the shield, a saved state */
+    expect("reset 2", fmi2Reset(c2), fmi2OK);
+    expect("setupExperiment 2", fmi2SetupExperiment(c2, fmi2False, 0.0, 0.0, fmi2True, 6.0),
+           fmi2OK);
+    vr = VR_method; i = 1;
+    expect("method 1", fmi2SetInteger(c2, &vr, 1, &i), fmi2OK);
+    vr = VR_T_u; x = 0.02;
+    expect("T_u = T_y", fmi2SetReal(c2, &vr, 1, &x), fmi2OK);
+    vr = VR_kalman; i = fmi2True;
+    expect("kalman 2", fmi2SetBoolean(c2, &vr, 1, &i), fmi2OK);
+    vr = VR_settle; i = fmi2True;
+    expect("settle", fmi2SetBoolean(c2, &vr, 1, &i), fmi2OK);
+    expect("enter init 3", fmi2EnterInitializationMode(c2), fmi2OK);
+    expect("exit init 3", fmi2ExitInitializationMode(c2), fmi2OK);
+    run_at_rest(c2, 0.0, 120, 0.02);
+    fmi2FMUstate s4 = NULL;
+    expect("get state (settling)", fmi2GetFMUstate(c2, &s4), fmi2OK);
+    run_at_rest(c2, 2.4, 60, 0.02);
+    expect("set state (settling)", fmi2SetFMUstate(c2, s4), fmi2OK);
+    run_at_rest(c2, 2.4, 60, 0.02);
+    expect("free state (settling)", fmi2FreeFMUstate(c2, &s4), fmi2OK);
     fmi2FreeInstance(c);
     fmi2FreeInstance(c2);
     if (warned_steps == 0) { printf("FAIL no step returned fmi2Warning\n"); failures++; }
+    printf("settling mode acted in %d steps\n", settling_steps);
     printf("driver done, %d failures, %d steps warned\n", failures, warned_steps);
     return failures ? 1 : 0;
 }
