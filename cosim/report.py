@@ -33,10 +33,13 @@ from cosim.paper.scenarios import SCENARIOS
 from cosim.studies.stats import conclusions, survival
 from cosim.studies.summary import disturbance_text
 from cosim.report_settling import SETTLING_FOLDER, settling_section
+from cosim.report_text import CONCLUSION as _CONCLUSION
+from cosim.report_text import HOLM as _HOLM
 from cosim.report_text import VERDICT as _VERDICT
 from cosim.report_text import (cell_labels as _cell_labels, interval_text as _interval_text,
                                mean_text as _mean_text, num as _num,
-                               params_short as _params_short, share_text as _share_text)
+                               params_short as _params_short, share_text as _share_text,
+                               tab12_counts, tab12_header, tab12_row)
 from plant_fmu.parameters import PLANT_MODELS
 
 __all__ = ["claims_table", "write_report", "update_readme", "settings_of", "mixed_settings",
@@ -314,18 +317,6 @@ def _experiment_tables(m):
     return "\n".join(lines)
 
 
-_CONCLUSION = {"holds": "holds", "flips": "**flips**", "not resolved": "not resolved",
-               "no difference": "no difference",
-               "deterministic": "deterministic (every seed)",
-               "no interval": "no interval (n < 2)", "no data": "no data"}
-
-
-#: The Holm-adjusted verdict (of the proposed method's RMSE) in the Tab. 1 column's words.
-_HOLM = {verdict: _CONCLUSION[word] for verdict, word in (
-    ("better", "holds"), ("worse", "flips"), ("neither", "not resolved"),
-    ("deterministic", "deterministic"))}
-
-
 def _study_lines(folder, summary):
     """One study's part of the Robustness section, from its ``summary.json``."""
     s = summary["study"]
@@ -345,24 +336,10 @@ def _study_lines(folder, summary):
                         "conventional method.", ""]
     verdicts = [conclusions(c) for c in cells]
     label = _cell_labels(summary)
-    for key, what in (("rmse", "Tab. 1 (the proposed method has the smaller RMSE)"),
-                      ("settles", "Tab. 2 (fewer of its runs never settle)")):
-        counts = {v: sum(c[key] == v for c in verdicts) for v in _CONCLUSION}
-        flips = [c for c, v in zip(cells, verdicts) if v[key] == "flips"]
-        where = "; ".join(label(c) for c in flips)
-        lines.append(f"- {what}: holds in {counts['holds']} of {len(cells)} cells, flips in "
-                     f"{counts['flips']}" + (f" ({where})" if where else "")
-                     + f", not resolved in {counts['not resolved']}"
-                     + "".join(f", {name} in {counts[name]}" for name in
-                               ("no difference", "deterministic", "no interval", "no data")
-                               if counts[name])
-                     + ".")
-    kept = survival(cells)
-    if kept is not None:
-        lines.append(f"- Judged together (Holm over the cells' Wilcoxon signed-rank p values, "
-                     f"{kept['family']} cells tested, family-wise {1 - s['confidence']:.0%}): "
-                     f"{kept['kept']} of the {kept['judged']} Tab. 1 verdicts of the t "
-                     "intervals survive (column \"Tab. 1, Holm\").")
+    counted = tab12_counts(summary, label)
+    if survival(cells) is not None:
+        counted[-1] = counted[-1][:-1] + ' (column "Tab. 1, Holm").'
+    lines += counted
     lines += ["", f"| cell | parameters | RMSE proposed - conventional [um], {pct} | Tab. 1 | "
               f"Tab. 1, Holm | settle share proposed / conventional, {pct} | difference | "
               "Tab. 2 | failed |",
@@ -410,20 +387,9 @@ def disturbance_section(out):
             f"Means with {pct} intervals; convergence time over the runs that settle "
             f"([`studies/{DISTURBANCE_STUDY}/summary.md`](studies/{DISTURBANCE_STUDY}/"
             f"summary.md)).", "",
-            "| impulse | RMSE proposed [um] | RMSE conventional [um] | proposed - conventional "
-            "[um] (Wilcoxon p) | Tab. 1, Holm | conv. time proposed [s] | conventional [s] | "
-            "settle share proposed / conventional |", "|---|---|---|---|---|---|---|---|"]
+            *tab12_header()]
         for c in cells:
-            p, k = (c["methods"][m]["metrics"] for m in ("proposed", "conventional"))
-            d = c["difference"]["rmse"]
-            adj = c.get("adjusted") or {}
-            wil = f" (p = {d['wilcoxon_p']:.2g})" if d.get("wilcoxon_p") is not None else ""
-            row = [str(c["params"].get("disturbance", "?")), _mean_text(p["rmse"], 1e6),
-                   _mean_text(k["rmse"], 1e6), _interval_text(d, 1e6) + wil,
-                   _HOLM.get(adj.get("verdict"), "-"), _mean_text(p["convergence_time"]),
-                   _mean_text(k["convergence_time"]),
-                   f"{_share_text(p['settles'])} / {_share_text(k['settles'])}"]
-            lines.append("| " + " | ".join(x.replace("|", "\\|") for x in row) + " |")
+            lines.append(tab12_row(c, str(c["params"].get("disturbance", "?"))))
         lines += [""] + _disturbance_conclusions(cells, _lottery_at(out, "experiment"))
         return "\n".join(lines + [""])
     except (ValueError, KeyError, TypeError) as exc:

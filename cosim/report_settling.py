@@ -18,7 +18,12 @@ against the goals it was built for (:data:`GOALS`). Its inputs, each optional
   robustness grid, the same comparison per (cell, method): where the mode is
   better or worse beyond the family-adjusted interval, where undecided;
 - the noise-free impulse runs of both folders (``impulse/*.csv``): a figure of
-  z over 2-4 s, written to ``out/settling_fig13.png``.
+  z over 2-4 s, written to ``out/settling_fig13.png``;
+- the same studies' ``summary.json`` once more for Tab. 1, 2 with the mode: the
+  proposed law against the conventional one, both with the mode on, over the same
+  seeds (paired differences, Wilcoxon signed-rank, Holm across the study's cells,
+  as the report's Tab. 1, 2 over the disturbance and its Robustness section judge
+  the laws without it), beside the same verdicts without the mode.
 
 Every number is computed from those files when the report is written.
 """
@@ -32,10 +37,11 @@ import numpy as np
 
 from cosim.paper.claims import claim
 from cosim.paper.figures import save_figure, settling_window
-from cosim.report_text import VERDICT, cell_labels, interval_text, mean_text, num, share_text
+from cosim.report_text import (CONCLUSION, HOLM, VERDICT, cell_labels, interval_text, mean_text,
+                               num, share_text, tab12_counts, tab12_header, tab12_row)
 from cosim.studies.compare import CompareError, check_studies, compare_runs
 from cosim.studies.runs import RUNS_FILE, read_runs
-from cosim.studies.stats import StudyStatsError
+from cosim.studies.stats import StudyStatsError, conclusions
 
 __all__ = ["settling_section", "SETTLING_FOLDER", "FIGURE", "ROBUSTNESS_PAIR",
            "EXPERIMENT_PAIR", "GOALS", "mode_on"]
@@ -240,7 +246,99 @@ def _robustness_lines(out):
     return lines, result
 
 
-# --- (d) the figure ------------------------------------------------------------------------
+# --- (d) Tab. 1, 2 with the mode: the two laws against each other ----------------------------
+
+def _summary(out, name):
+    """A study's ``summary.json``, or None when it is absent or cannot be read."""
+    path = Path(out) / "studies" / name / "summary.json"
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _mean_um(cell, law):
+    return cell["methods"][law]["metrics"]["rmse"]["mean"] * _UM
+
+
+def _tab12_words(off, on):
+    """One item per impulse: which law has the smaller RMSE without and with the mode."""
+    before = {c["params"].get("disturbance"): c for c in off["cells"]} if off else {}
+    words = []
+    for c in on["cells"]:
+        impulse = c["params"].get("disturbance", f"cell {c['cell']}")
+        d = c["difference"]["rmse"]
+        if d.get("mean") is None:
+            continue
+        winner, loser = ("proposed", "conventional") if d["mean"] < 0 else (
+            "conventional", "proposed")
+        verdict = conclusions(c)
+        text = (f"- **{impulse} impulse**: with the mode on both, the {winner} law's mean "
+                f"RMSE is {_mean_um(c, winner):.3g} um against the {loser} law's "
+                f"{_mean_um(c, loser):.3g} um (proposed - conventional "
+                f"{interval_text(d, _UM)} um): Tab. 1 {CONCLUSION[verdict['rmse']]} (Holm: "
+                f"{HOLM.get((c.get('adjusted') or {}).get('verdict'), 'not judged')}), Tab. 2 "
+                f"{CONCLUSION[verdict['settles']]}")
+        was = before.get(c["params"].get("disturbance"))
+        if was is not None and was["difference"]["rmse"].get("mean") is not None:
+            text += (f"; without the mode the proposed law had {_mean_um(was, 'proposed'):.3g} "
+                     f"um against {_mean_um(was, 'conventional'):.3g} um (Tab. 1 "
+                     f"{CONCLUSION[conclusions(was)['rmse']]})")
+        words.append(text + ".")
+    return words
+
+
+def _tab12_lines(out):
+    lines = ["### Tab. 1, 2 with the mode: the proposed law against the conventional one", "",
+             "The paper's two conclusions (Tab. 1: the proposed law has the smaller RMSE; "
+             "Tab. 2: fewer of its runs never settle) asked again with the mode on for both "
+             "laws, over the same seeds (each seed the same noise and impulse for both): "
+             "proposed - conventional per seed, its paired t interval and Wilcoxon "
+             "signed-rank p, the verdicts adjusted by Holm across the study's cells, exactly "
+             "as the report's Tab. 1, 2 over the disturbance and its Robustness section judge "
+             "the laws without the mode (repeated here as \"off\").", ""]
+    off, on = (_summary(out, n) for n in EXPERIMENT_PAIR)
+    if on is None:
+        lines += [f"Not judged for the experiment: no study `{EXPERIMENT_PAIR[1]}` yet (`cosim "
+                  f"sweep studies/{EXPERIMENT_PAIR[1]}.toml --fmus native`).", ""]
+    else:
+        try:
+            pct = f"{on['study']['confidence']:.0%}"
+            rows = [tab12_row(c, f"{c['params'].get('disturbance', c['cell'])}, {mode}")
+                    for mode, summary in (("off", off), ("on", on)) if summary is not None
+                    for c in summary["cells"]]
+            lines += [f"The experiment (`studies/{EXPERIMENT_PAIR[0]}.toml`, "
+                      f"`studies/{EXPERIMENT_PAIR[1]}.toml`), {on['study']['seeds']['count']} "
+                      f"seeds per cell; means and differences with {pct} intervals:", "",
+                      *tab12_header("impulse, settling mode"), *rows, "",
+                      *_tab12_words(off, on), ""]
+        except (KeyError, TypeError) as exc:
+            lines += [f"`studies/{EXPERIMENT_PAIR[1]}/summary.json` cannot be read "
+                      f"({type(exc).__name__}: {exc}); run the study again.", ""]
+    grid = [(mode, name, _summary(out, name)) for mode, name in
+            (("without", ROBUSTNESS_PAIR[0]), ("with", ROBUSTNESS_PAIR[1]))]
+    if grid[1][2] is None:
+        return lines + [f"Not judged for the robustness grid: no study `{ROBUSTNESS_PAIR[1]}` "
+                        f"yet (`cosim sweep studies/{ROBUSTNESS_PAIR[1]}.toml --fmus native`).",
+                        ""]
+    try:
+        s = grid[1][2]["study"]
+        lines += [f"The robustness grid, {len(grid[1][2]['cells'])} cells x "
+                  f"{s['seeds']['count']} seeds (every cell's table: the Robustness section, "
+                  f"studies `{ROBUSTNESS_PAIR[0]}` and `{ROBUSTNESS_PAIR[1]}`):", ""]
+        for mode, name, summary in grid:
+            if summary is None:
+                lines.append(f"- {mode} the mode: no study `{name}` yet.")
+                continue
+            lines.append(f"- {mode} the mode (`{name}`):")
+            lines += ["  " + line for line in tab12_counts(summary)]
+    except (KeyError, TypeError) as exc:
+        lines.append(f"The grid's summaries cannot be read ({type(exc).__name__}: {exc}); run "
+                     f"the studies again.")
+    return lines + [""]
+
+
+# --- (e) the figure ------------------------------------------------------------------------
 
 def _signal(path):
     with open(path, encoding="utf-8") as f:
@@ -369,4 +467,6 @@ def settling_section(out, metrics, settled):
         f"Not run: `cosim run all --set settle=true --out out/{SETTLING_FOLDER}`.", ""]
     parts += _figure_lines(out)
     parts += experiment + robustness
+    if any(_summary(out, n) is not None for n in (EXPERIMENT_PAIR[1], ROBUSTNESS_PAIR[1])):
+        parts += _tab12_lines(out)
     return "\n".join(parts)

@@ -56,7 +56,9 @@ def out(tmp_path):
     off, on = [], []
     for c in range(2):
         for seed in seeds:
-            for m, before, after in (("proposed", 50e-6, 12e-6), ("conventional", 120e-6, 45e-6)):
+            # with the mode, the conventional law beats the proposed one at the drawn impulse
+            for m, before, after in (("proposed", 50e-6, 12e-6),
+                                     ("conventional", 120e-6, (45e-6, 6e-6)[c])):
                 off.append(row(c, m, seed, before + 3e-6 * rng.normal(), tail=1))
                 # one conventional run with the mode never settles
                 on.append(row(c, m, seed, after + 2e-6 * rng.normal(),
@@ -218,3 +220,81 @@ def test_the_figure_is_drawn_from_both_impulse_runs(out):
     text = section(out)
     assert f"![settling mode, Fig. 13]({FIGURE})" in text
     assert (out / FIGURE).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def scipy_tab1(rows, cell):
+    """Proposed - conventional over a cell's seeds: mean, 95 % t interval, Wilcoxon p."""
+    by = {(r["method"], r["seed"]): r["rmse"] for r in rows if r["cell"] == cell}
+    seeds = sorted({seed for _, seed in by})
+    d = np.array([by[("proposed", s)] - by[("conventional", s)] for s in seeds])
+    ci = stats.ttest_1samp(d, 0.0).confidence_interval(0.95)
+    return d.mean(), ci.low, ci.high, stats.wilcoxon(d).pvalue
+
+
+def holm_by_hand(p_values, signs, alpha=0.05):
+    """Holm's step-down: "holds" (proposed smaller), "flips", or "not resolved"."""
+    order = sorted(range(len(p_values)), key=lambda i: p_values[i])
+    rejected = set()
+    for i, k in enumerate(order):
+        if p_values[k] > alpha / (len(order) - i):
+            break
+        rejected.add(k)
+    return ["not resolved" if k not in rejected else "holds" if signs[k] < 0 else "**flips**"
+            for k in range(len(p_values))]
+
+
+def test_tab1_with_the_mode_pits_the_laws_against_each_other_as_scipy_says(out):
+    text = section(out)
+    part = text.split("### Tab. 1, 2 with the mode", 1)[1]
+    table = [line for line in part.splitlines() if line.startswith(("| fixed", "| uniform"))]
+    assert [line.split(" | ")[0][2:] for line in table] == [
+        "fixed, off", "uniform, off", "fixed, on", "uniform, on"]
+    for name, rows_of_mode in (("disturbance", table[:2]), ("disturbance_settling", table[2:])):
+        rows = json_rows(out, name)
+        got = [scipy_tab1(rows, cell) for cell in (0, 1)]
+        verdicts = holm_by_hand([g[3] for g in got], [g[0] for g in got])
+        for (mean, low, high, p), verdict, line in zip(got, verdicts, rows_of_mode):
+            cols = line.split(" | ")
+            assert cols[3] == (f"{mean * 1e6:+.3g} [{low * 1e6:.3g}, {high * 1e6:.3g}] "
+                               f"(p = {p:.2g})"), line
+            assert cols[4] == verdict, line
+            for law, col in (("proposed", 1), ("conventional", 2)):
+                m = np.mean([r["rmse"] for r in rows if r["method"] == law
+                             and r["cell"] == table.index(line) % 2])
+                assert cols[col].startswith(f"{m * 1e6:.3g} ["), (law, line)
+    # With the mode the conventional law wins at the drawn impulse, and the text says so.
+    assert table[3].split(" | ")[4] == "**flips**" and table[2].split(" | ")[4] == "holds"
+    words = next(line for line in part.splitlines() if line.startswith("- **uniform impulse**"))
+    on = json_rows(out, "disturbance_settling")
+    conv = np.mean([r["rmse"] for r in on if (r["cell"], r["method"]) == (1, "conventional")])
+    prop = np.mean([r["rmse"] for r in on if (r["cell"], r["method"]) == (1, "proposed")])
+    assert (f"the conventional law's mean RMSE is {conv * 1e6:.3g} um against the proposed "
+            f"law's {prop * 1e6:.3g} um") in words
+    assert "Tab. 1 **flips** (Holm: **flips**)" in words
+
+
+def test_tab1_with_the_mode_over_the_grid_counts_the_cells_as_scipy_says(out):
+    text = section(out)
+    part = text.split("### Tab. 1, 2 with the mode", 1)[1]
+    for mode, name in (("without", "robustness_reduced"), ("with", "settling_reduced")):
+        rows = json_rows(out, name)
+        got = [scipy_tab1(rows, cell) for cell in range(len(ROB_CELLS))]
+        holds = sum(high < 0 for _, _, high, _ in got)
+        flips = sum(low > 0 for _, low, _, _ in got)
+        block = part.split(f"- {mode} the mode (`{name}`):", 1)[1].split("\n- ", 1)[0]
+        assert (f"Tab. 1 (the proposed method has the smaller RMSE): holds in {holds} of 3 "
+                f"cells, flips in {flips}") in block, (mode, block)
+        kept = sum(v != "not resolved" for v in holm_by_hand([g[3] for g in got],
+                                                            [g[0] for g in got]))
+        assert f"{kept} of the {holds + flips} Tab. 1 verdicts of the t intervals survive" \
+            in block, (mode, block)
+
+
+def test_tab1_with_the_mode_says_which_study_is_missing(out):
+    import shutil
+    shutil.rmtree(out / "studies" / "disturbance_settling")
+    text = section(out)
+    part = text.split("### Tab. 1, 2 with the mode", 1)[1]
+    assert ("Not judged for the experiment: no study `disturbance_settling` yet (`cosim sweep "
+            "studies/disturbance_settling.toml --fmus native`).") in part
+    assert "- with the mode (`settling_reduced`):" in part      # the grid is still judged
