@@ -436,7 +436,8 @@ def settling_section(out, metrics, settled):
     -------
     str
         Markdown: the goals as verdict rows, the scenarios side by side, the
-        experiment and the robustness grid compared seed for seed, the figure;
+        experiment and the robustness grid compared seed for seed, the figure,
+        then Tab. 1, 2 with the mode (the two laws against each other);
         each missing piece replaced by a line saying how to make it. "" when
         there is neither a scenario run with the mode nor a study of it, or
         when ``out``'s own scenarios ran with the mode (the report of
