@@ -90,6 +90,12 @@ CASES = {
                               {**_case("impulse", "proposed").controller, "dV_threshold": -1e5}),
     "settling_mismatch_force": ({"sensor_noise": True, "seed": 5, "L": 0.025, "f_d": 0.3},
                                 {**_case("experiment", "proposed").controller, "settle": True}),
+    # a valve 30 % stronger than the design's: the settling mode's hold (seed 2's drawn impulse)
+    "settling_stronger_valve": ({**_case("experiment", "conventional").plant, "seed": 2,
+                                 "b_u": 2.71795e9 * 1.3, "impulse": 0.8953953462853836,
+                                 "impulse_time": 1.005677478122548},
+                                {**_case("experiment", "conventional").controller,
+                                 "settle": True}),
 }
 
 
