@@ -345,6 +345,12 @@ class MultirateController:
             delay = list(self.commands)[-self.design.d:]
             pulses = self.settler.decide(decision.U.tolist(), y if self.measurement_ok else None,
                                          delay, s.G_plus, s.G_minus)
+            if self.settler.down and self.shield.active:
+                # The mode stood down: its model of its own pulses is off beyond the
+                # tolerance, so the law regulates the whole state again, unheld.
+                self.feedforward = np.zeros_like(self.feedforward)
+                self.banked = 0.0
+                self.shield.reset()
             if pulses is not None:
                 # The history holds one command per T_u: the pulses' mean flow over it
                 # (the same air; for n = slots, the pulses themselves).

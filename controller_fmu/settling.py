@@ -57,14 +57,16 @@ MPC, with or without the Kalman filter), active only while the law is quiet:
 5. Each plan's outcome is checked: when the next window finds the rest further
    from where the plan should have put it than the noise and the gain tolerance
    allow (:func:`outcome_surprises`), the model is wrong beyond what the mode
-   was built for and it stands down until the law next acts.
+   was built for and it stands down until the law next acts; the law then
+   regulates the whole state again, unheld (the controller resets the
+   feedforward, the banked shift and the shield).
 
 Each action lowers ``r^2`` by more than the price, so with an exact estimate
 the mode acts finitely often and the valves then stay closed; with a gain error
 within the tolerance the law never answers the mode's pulses, and beyond it the
-mode stops: no limit cycle of the mode and the law. The derivation, the
-mechanism measured without these rules and the alternatives are in
-``docs/settling.md``.
+mode stops after the plan that shows it and leaves the table to the law: no
+limit cycle of the mode and the law. The derivation, the mechanism measured
+without these rules and the alternatives are in ``docs/settling.md``.
 """
 
 from __future__ import annotations

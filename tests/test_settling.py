@@ -414,6 +414,31 @@ def test_a_surprised_mode_stands_down_until_the_law_acts():
     assert not s.down
 
 
+def test_a_mode_that_stands_down_hands_the_law_the_whole_state(monkeypatch):
+    # A valve 60 % stronger than the model, beyond the mode's tolerance: the first plan's
+    # outcome stands the mode down, and from then on the law regulates the whole state,
+    # unheld (no feedforward, no banked rest, the hold's model reset), until it acts.
+    log = []
+    decide = MultirateController.decide
+
+    def recording(self, y):
+        out = decide(self, y)
+        log.append((self.settler.down, self.shield.active, self.feedforward.any(),
+                    self.banked))
+        return out
+
+    monkeypatch.setattr(MultirateController, "decide", recording)
+    case = case_of("experiment", "proposed")
+    J, t = drawn(1)
+    run_inprocess(case.schedule, {**case.plant, "seed": 1, "b_u": B_U * 1.6, "impulse": J,
+                                  "impulse_time": t}, {**case.controller, "settle": True})
+    down = [k for k, entry in enumerate(log) if entry[0]]
+    assert down, "the outcome of a plan on a valve 60 % off stands the mode down"
+    assert any(entry[1] for entry in log[:down[0]])          # the hold was on before
+    assert all(not active and not ff and banked == 0.0 for _, active, ff, banked in
+               (log[k] for k in down))
+
+
 def scripted_run(key, gain, plan, kalman=True, periods=30, start=10):
     """Noise-free run at rest, the mode's pulses scripted from decision ``start``, the law's
     decisions recorded but not applied: per decision the law's state minus the rest the

@@ -395,8 +395,10 @@ static void decide(ModelData *m, const double *y, int ok, double dV_threshold)
         for (int k = 0; k < n; k++) if (dec.U[k] != 0.0) law_acts = 1;
     }
     if (m->settle) {
-        /* the law acting (a disturbance): from now on it regulates the whole state */
-        if (law_acts) {
+        /* the law acting (a disturbance), or the mode standing down (its model of its
+         * pulses is off beyond the tolerance): from now on the law regulates the whole
+         * state, unheld */
+        if (law_acts || (m->settler.down && m->shield.active)) {
             memset(m->feedforward, 0, sizeof m->feedforward);
             m->banked = 0.0;
             ctl_shield_reset(&m->shield);
