@@ -4,8 +4,8 @@ Usage: python scripts/settling_gain.py [--out PNG]
 
 Three panels, all from the Python cores (nothing is built or read from disk):
 
-1. The conventional law's closed loop with the Kalman filter, linearized (the
-   quantizer replaced by its continuous input), against the plant's valve gain
+1. The conventional law's closed loop with the Kalman filter, linearized (``u =
+   -F x~`` every period: no quantizer, no branch test), against the plant's valve gain
    ``b_u`` relative to the design's: its spectral radius per 20 ms period. Above
    1 (from about x 1.19) the loop is unstable; the quantizer's dead band keeps a
    table at rest quiet until the law fires once.
@@ -58,7 +58,8 @@ def conventional_loop(gain, kalman=True):
 
     State ``[x_k, xh_{k-1}, u_{k-1}, u_{k-2}]``: the plant (its 20 ms delay is the
     design's one delay state), the filter's last estimate and the two commands in
-    flight; ``u_k = -F [xh_k, u_{k-1}]`` unquantized, the plant's B times ``gain``.
+    flight; ``u_k = -F [xh_k, u_{k-1}]`` unquantized and without the branch test, the
+    plant's B times ``gain``.
     Without the filter the estimate is the measurement (K = I).
     """
     c = controller.MultirateController(settings_from_parameters(

@@ -340,6 +340,36 @@ B_U = DEFAULT_COEFFICIENTS.b_u
 J_BALL, T_BALL = 0.7574431282064682, 1.0      # the experiment's impulse [N s] and time [s]
 
 
+def test_the_conventional_law_s_own_loop_is_unstable_on_a_valve_30_percent_stronger():
+    # scripts/settling_gain.py's linear loop (docs/settling.md's first panel) against the
+    # closed loop in process with the law's continuous input and its branch always taken
+    # (dV_threshold huge: u = -F x~ every period), noise-free, 20 s: z's envelope over the
+    # last 5 s against the one before decays as the dominant real eigenvalue says on the
+    # design's valve, and grows on the stronger one.
+    import dataclasses
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "settling_gain", Path(__file__).resolve().parents[1] / "scripts" / "settling_gain.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    case = case_of("experiment", "conventional")
+    schedule = dataclasses.replace(case.schedule, stop_time=20.0)
+    growth, radius = {}, {}
+    for gain in (1.0, 1.3):
+        run = run_inprocess(schedule, {**case.plant, "sensor_noise": False, "b_u": B_U * gain},
+                            {**case.controller, "continuous_actuator": True,
+                             "dV_threshold": 1e300})
+        t, z = run["time"], np.abs(run["z"])
+        growth[gain] = z[(t >= 15) & (t < 20)].max() / z[(t >= 10) & (t < 15)].max()
+        radius[gain] = max(abs(np.linalg.eigvals(script.conventional_loop(gain))))
+    assert radius[1.0] == pytest.approx(0.9838, abs=1e-4) and radius[1.3] > 1.02
+    assert growth[1.0] == pytest.approx(radius[1.0] ** 250, rel=1e-6)   # 250 periods of 20 ms
+    assert growth[1.3] > 100                                             # 1.023^250 = 314
+    # Without the filter the loop stays stable on the stronger valve.
+    assert max(abs(np.linalg.eigvals(script.conventional_loop(1.3, kalman=False)))) < 0.9
+
+
 def test_an_outcome_off_by_more_than_the_gain_tolerance_stands_the_mode_down():
     # The plan moved the rest from 100 um by -126.5 um (4 G- pulses) on the design model;
     # both estimates have a 2 um standard error: the noise allows 2 * 2.828 = 5.66 um, the
