@@ -22,7 +22,7 @@ from .accuracy import NEWTON_STEPS, PBH_RTOL, RESIDUAL_ULPS, UNIT_CIRCLE_TOL
 from .design import paper_weights
 from .estimator import R_V_PAPER
 from .interpretations import INTERPRETATIONS
-from .settling import Z_CONFIDENCE
+from .settling import GAIN_TOLERANCE, Z_CONFIDENCE
 
 __all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "CONVENTIONAL",
            "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES", "MEASURED", "MEAS_BOUND",
@@ -174,6 +174,7 @@ DEFAULT_PARAMETERS = {name: v.start for name, v in PARAMETERS.items()}
 NATIVE_CONSTANTS = {"N_Q": N_Q, "RESIDUAL_ULPS": RESIDUAL_ULPS, "NEWTON_STEPS": NEWTON_STEPS,
                     "PBH_RTOL": PBH_RTOL, "UNIT_CIRCLE_TOL": UNIT_CIRCLE_TOL,
                     "SETTLE_Z": Z_CONFIDENCE,
+                    "SETTLE_GAIN_TOLERANCE": GAIN_TOLERANCE,
                     "METHOD_TEXT": ["", *METHODS.values()]}
 
 

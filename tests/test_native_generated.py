@@ -155,7 +155,7 @@ def test_each_model_generates_the_constants_its_c_code_shares():
     # The facts each model's C code takes from the Python build (the test above then
     # checks that config.h has each with its value).
     from controller_fmu.accuracy import NEWTON_STEPS, PBH_RTOL, RESIDUAL_ULPS, UNIT_CIRCLE_TOL
-    from controller_fmu.settling import Z_CONFIDENCE
+    from controller_fmu.settling import GAIN_TOLERANCE, Z_CONFIDENCE
     from controller_fmu.variables import METHODS, N_Q
     from plant_fmu.simulator import MAX_PIECE, MAX_STEP, TIME_TOLERANCE
     layer = {"TIME_RTOL": TIME_RTOL, "EMPTY_STEP_NOTE": [EMPTY_STEP_NOTE]}
@@ -163,7 +163,8 @@ def test_each_model_generates_the_constants_its_c_code_shares():
     assert constants_of(CONTROLLER) == {
         **layer, "N_Q": N_Q, "RESIDUAL_ULPS": RESIDUAL_ULPS,
         "NEWTON_STEPS": NEWTON_STEPS, "PBH_RTOL": PBH_RTOL, "UNIT_CIRCLE_TOL": UNIT_CIRCLE_TOL,
-        "METHOD_TEXT": ["", *METHODS.values()], "SETTLE_Z": Z_CONFIDENCE}
+        "METHOD_TEXT": ["", *METHODS.values()], "SETTLE_Z": Z_CONFIDENCE,
+        "SETTLE_GAIN_TOLERANCE": GAIN_TOLERANCE}
     assert constants_of(PLANT) == {
         **layer, "TIME_TOLERANCE": TIME_TOLERANCE, "MAX_PIECE": MAX_PIECE,
         "MAX_STEP": MAX_STEP}
