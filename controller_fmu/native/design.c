@@ -104,10 +104,10 @@ static double quad(int n, const la_mat *M, const double *x)
     return s;
 }
 
-/* The exact ZOH model at T_u: the balanced exponential of [[A_c, B_c], [0, 0]] T_u
+/* The exact ZOH model over T seconds: the balanced exponential of [[A_c, B_c], [0, 0]] T
  * (la_zoh, the one the plant uses; c2d_zoh in Python). Returns 0, or 1 if it is not
  * finite. */
-static int c2d(const CtlCoefficients *c, double T_u, CtlDesign *D)
+CTL_API int ctl_c2d(const CtlCoefficients *c, double T, double A[4][4], double B[4])
 {
     la_mat Ac = {{{0}}}, Bc = {{{0}}}, Ad = {{{0}}}, Bd = {{{0}}};
     const double rows[4][4] = {{0.0, 1.0, 0.0, 0.0},
@@ -117,10 +117,10 @@ static int c2d(const CtlCoefficients *c, double T_u, CtlDesign *D)
     for (int i = 0; i < 4; i++)
         for (int j = 0; j < 4; j++) Ac.a[i][j] = rows[i][j];
     Bc.a[2][0] = c->b_u;
-    if (la_zoh(4, 1, &Ac, &Bc, T_u, &Ad, &Bd)) return 1;
+    if (la_zoh(4, 1, &Ac, &Bc, T, &Ad, &Bd)) return 1;
     for (int i = 0; i < 4; i++) {
-        for (int j = 0; j < 4; j++) D->A[i][j] = Ad.a[i][j];
-        D->B[i] = Bd.a[i][0];
+        for (int j = 0; j < 4; j++) A[i][j] = Ad.a[i][j];
+        B[i] = Bd.a[i][0];
     }
     return 0;
 }
@@ -612,7 +612,7 @@ CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t
     D->n = in->n;
     D->d = in->d;
     D->N = 4 + in->d;
-    if (c2d(&in->coeffs, in->T_u, D)) {
+    if (ctl_c2d(&in->coeffs, in->T_u, D->A, D->B)) {
         char a[32];
         fmu_repr(in->T_u, a, sizeof a);
         snprintf(why, why_size, "the ZOH model of the design coefficients over T_u = %s s is "

@@ -79,6 +79,10 @@ typedef struct {
 /* Compute the design. Returns 0, or nonzero with `why` saying what is wrong. */
 CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_size);
 
+/* The design plant's exact ZOH model over T [s] (c2d_zoh in Python): A, B. Returns 0,
+ * or 1 if it is not finite. */
+CTL_API int ctl_c2d(const CtlCoefficients *c, double T, double A[4][4], double B[4]);
+
 /* x' M x over the first n entries. */
 CTL_API double ctl_quadratic(int n, const la_mat *M, const double *x);
 

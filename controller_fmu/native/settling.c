@@ -35,24 +35,10 @@ CTL_API int ctl_settle_design(const CtlCoefficients *c, double T_u, double T_y, 
     /* steady_state_per_air_mass / per_kg: the rest at 1 m */
     S->equilibrium[0] = per_kg / per_kg;
     S->equilibrium[2] = S->equilibrium[3] = p / per_kg;
-    /* the design plant over one pulse slot (table_model.model.continuous_matrices, the
-     * exact ZOH model as design.c's c2d) */
-    la_mat Ac = {{{0}}}, Bc = {{{0}}}, Ad = {{{0}}}, Bd = {{{0}}};
-    const double rows[4][4] = {{0.0, 1.0, 0.0, 0.0},
-                               {-c->k_m, -c->c_m, c->Ae_m, 0.0},
-                               {0.0, -c->k_pz, -c->g_a, c->g_a},
-                               {0.0, 0.0, c->g_b, -c->g_b}};
+    /* the design plant over one pulse slot (the exact ZOH model, as the design's) */
+    if (ctl_c2d(c, pulse, S->pulse_A, S->pulse_B)) return 1;
     for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) Ac.a[i][j] = rows[i][j];
-    Bc.a[2][0] = c->b_u;
-    if (la_zoh(4, 1, &Ac, &Bc, pulse, &Ad, &Bd)) return 1;
-    for (int i = 0; i < 4; i++) {
-        for (int j = 0; j < 4; j++) {
-            S->pulse_A[i][j] = Ad.a[i][j];
-            S->filter_gain[i][j] = K ? K[i][j] : (i == j ? 1.0 : 0.0);
-        }
-        S->pulse_B[i] = Bd.a[i][0];
-    }
+        for (int j = 0; j < 4; j++) S->filter_gain[i][j] = K ? K[i][j] : (i == j ? 1.0 : 0.0);
     int n = (int)nearbyint(T_y / T_u);
     S->pulse_delay = d * (slots / n);
     return 0;
