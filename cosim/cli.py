@@ -17,7 +17,7 @@ import threading
 from pathlib import Path
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
-from cosim.host.engines import ENGINES, make_engine
+from cosim.host.engines import ENGINES, SCENARIO_ENGINES, make_engine
 from cosim.host.fmi import FmuCallError, FmuFileError
 from cosim.host.fmus import FmuPair
 from cosim.paper.disturbance import DISTRIBUTIONS, Disturbance
@@ -29,7 +29,8 @@ from cosim.report import ReportError, update_readme, write_report
 from cosim.studies.definition import StudyError
 from cosim.studies.sweep import SweepError
 from fmu_build.catalogue import (BUILDS, PLANT_MODELS, build_folder, controller_fmu, fmu_path,
-                                 has_native, plant_fmu, plant_model_of, rate_transition_fmu)
+                                 has_native, loop_library_path, plant_fmu, plant_model_of,
+                                 rate_transition_fmu)
 from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
 from plant_fmu.parameters import plant_defaults
 
@@ -79,6 +80,9 @@ DISTURBANCE_HELP = ("the ball's impulse: fixed (the scenario's J and time, the p
                     "controller period; docs/studies.md)")
 PLANT_HELP = ("the plant model: linear (the identified model, Eq. 1) or nonlinear (the physical "
               "table: air spring, tank, ISO 6358 valves)")
+ENGINE_HELP = ("c (default): the native FMUs, the master's loop in C (a whole run per call); "
+               "fmu: the FMUs through fmpy, the loop in Python (--fmus python or native; the "
+               "same numbers as c for native); inprocess: the Python cores")
 
 
 class UsageError(Exception):
@@ -178,7 +182,7 @@ def _parser():
                      help="base noise seed; run k uses seed + k (default: %(default)s)")
     run.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                      help="set an FMU parameter in every case (repeatable)")
-    run.add_argument("--engine", choices=ENGINES, default="fmu",
+    run.add_argument("--engine", choices=SCENARIO_ENGINES, default="fmu",
                      help="fmu: the FMUs through fmpy (default); inprocess: the Python cores")
     run.add_argument("--fmus", choices=BUILDS, default="python",
                      help="which build of the FMUs to run: python (pythonfmu, "
@@ -219,10 +223,10 @@ def _lottery_parser(sub):
                          help="the impulse grid [N s] (default: %(default)s)")
     lottery.add_argument("--delays", default="0.015,0.02,0.025,0.03", metavar="L1,L2,...",
                          help="plant delays L [s], multiples of 5 ms (default: %(default)s)")
-    lottery.add_argument("--fmus", choices=BUILDS, default="python",
-                         help="which build of the FMUs (default: %(default)s)")
-    lottery.add_argument("--engine", choices=ENGINES, default="fmu",
-                         help="fmu: the FMUs through fmpy (default); inprocess: the Python cores")
+    lottery.add_argument("--fmus", choices=BUILDS, default=None,
+                         help="which build of the FMUs (default: native for the engine c, "
+                              "python for the engine fmu)")
+    lottery.add_argument("--engine", choices=ENGINES, default="c", help=ENGINE_HELP)
     lottery.add_argument("--out", default=None, metavar="FOLDER",
                          help=f"output folder (default: {DEFAULT_OUT}/lottery/SCENARIO)")
 
@@ -251,10 +255,15 @@ def _lottery(args, argv):
     except ValueError:
         raise UsageError(f"--delays {args.delays}: expected numbers [s], e.g. 0.02,0.025") \
             from None
-    fmus = None
+    build = _engine_build(args.engine, args.fmus)
+    fmus = library = None
     try:
-        if args.engine == "fmu":
-            fmus = FmuPair(*_built(args.fmus))
+        if args.engine == "c":
+            library = _loop_library()
+            fmus = FmuPair(*_built(build))
+            engine = make_engine("c", fmus.plant, fmus.controller, library=library)
+        elif args.engine == "fmu":
+            fmus = FmuPair(*_built(build))
             engine = make_engine("fmu", fmus.plant, fmus.controller)
         else:
             engine = make_engine("inprocess")
@@ -268,6 +277,7 @@ def _lottery(args, argv):
         origin = {"command": shlex.join(["cosim", *argv]), "engine": args.engine,
                   "fmus": None if fmus is None else {r: describe(getattr(fmus, r))
                                                      for r in ("plant", "controller")},
+                  **({"loop_library": _library_text(library)} if library else {}),
                   "versions": package_versions(), "git": git_state()}
         paths = write_outputs(rows, out, provenance=origin)
     finally:
@@ -327,9 +337,10 @@ def _sweep_parser(sub):
     sweep.add_argument("--first-seed", type=int, default=None,
                        help="first seed (default 1: seeds 1..N, as cosim run's runs)")
     sweep.add_argument("--engine", choices=ENGINES, default=None,
-                       help="fmu: the FMUs through fmpy (default); inprocess: the Python cores")
+                       help=ENGINE_HELP.replace("(default)", "(default: the study's, else c)"))
     sweep.add_argument("--fmus", choices=BUILDS, default=None,
-                       help="which build of the FMUs (default: the study's, else python)")
+                       help="which build of the FMUs (default: the study's; native for the "
+                            "engine c)")
     sweep.add_argument("--plant", choices=tuple(PLANT_MODELS), default=None,
                        help=PLANT_HELP + " (default: the study's plant; not with a plant "
                             "axis in the grid)")
@@ -536,6 +547,37 @@ def _check_exclusive(names, overrides, unused):
               f"those cases run without it; their metrics.json records that", file=sys.stderr)
 
 
+def _engine_build(engine, fmus):
+    """The FMUs' build of an engine given ``--fmus`` (None if not given), or UsageError."""
+    if engine == "c":
+        if fmus == "python":
+            raise UsageError("--fmus python: the engine c steps the native FMUs; for the "
+                             "pythonfmu FMUs give --engine fmu --fmus python")
+        return "native"
+    if engine == "inprocess":
+        if fmus:
+            raise UsageError(f"--fmus {fmus} chooses FMUs, but the engine inprocess runs the "
+                             f"Python cores without any FMU: drop one or the other")
+        return None
+    return fmus or "python"
+
+
+def _loop_library():
+    """The engine c's library of the build (build/fmus/native/), loaded; or an error saying so."""
+    from cosim.host.native_loop import LoopLibrary
+    path = loop_library_path()
+    if not path.is_file():
+        raise FileNotFoundError(f"no C loop library at {path} (the engine c's); build it with "
+                                f"python scripts/build_fmus.py, or give --engine fmu")
+    return LoopLibrary(path)
+
+
+def _library_text(library):
+    """The engine c's library for a provenance: its path and SHA-256."""
+    return {"path": str(library.path),
+            "sha256": hashlib.sha256(library.path.read_bytes()).hexdigest()}
+
+
 def _built(build, plant="linear", other="--plant-fmu to give another plant FMU"):
     """The built plant (of model ``plant``) and controller FMUs of one build."""
     if build not in plant_fmu(plant).builds:
@@ -614,12 +656,15 @@ def _sweep_study(args):
     if engine == "inprocess" and chosen:
         raise UsageError(f"{chosen[0]} chooses FMUs, but the engine inprocess runs the Python "
                          f"cores without any FMU: drop one or the other")
+    if engine == "c":
+        _engine_build("c", args.fmus)
     study = _sweep_plant(study, args)
     if args.disturbance is not None and "disturbance" in study.parameters:
         raise UsageError(f"--disturbance {args.disturbance} replaces the distribution of every "
                          f"cell, but study {study.name!r} has a disturbance axis in its grid: "
                          f"drop --disturbance")
-    build = None if engine == "inprocess" else (args.fmus or study.build or "python")
+    build = (None if engine == "inprocess" else "native" if engine == "c"
+             else (args.fmus or study.build or "python"))
     return replace(study, engine=engine, build=build)
 
 
@@ -670,12 +715,16 @@ def _sweep(args, argv):
     import importlib.util
 
     from cosim.provenance import git_state, package_versions
-    from cosim.studies.sweep import fmu_blobs, run_study
+    from cosim.studies.sweep import LibraryBlob, fmu_blobs, run_study
     study = _sweep_study(args)
     security = _sweep_security(args)
-    blobs = None
-    if study.engine == "fmu":
+    blobs = library = None
+    if study.engine in ("c", "fmu"):
         blobs = fmu_blobs(*_sweep_fmus(study, args))
+        if study.engine == "c":
+            _native_only(blobs)
+            library = _loop_library()
+            blobs = (*blobs, LibraryBlob.read(library.path))
         from dataclasses import replace
 
         # The build of the FMUs the --fmus build chose: the linear plant's, else the
@@ -688,7 +737,8 @@ def _sweep(args, argv):
     store = folder / "results.sqlite"
     provenance = {"command": shlex.join(["cosim", *argv]), "versions": package_versions(),
                   "git": git_state(), "scheduler": args.scheduler or "local",
-                  "fmus": None if blobs is None else _described(study, blobs)}
+                  "fmus": None if blobs is None else _described(study, blobs),
+                  **({"loop_library": _library_text(library)} if library else {})}
     print(f"sweep {study.name}: {study.n_runs} runs ({_count(study.cells, 'cell')} x "
           f"{_count(study.methods, 'method')} x {_count(study.seeds, 'seed')}), engine "
           f"{study.engine}{_fmus_text(study, blobs)}; {_plants_text(study)}", flush=True)
@@ -722,11 +772,21 @@ def _sweep_fmus(study, args):
     return plants, Path(args.controller_fmu or fmu_path(CONTROLLER, study.build))
 
 
+def _native_only(blobs):
+    """UsageError unless every FMU of ``blobs`` (plants, controller) is a native build."""
+    plants, controller = blobs[0], blobs[1]
+    for what, blob in [*((f"{m} plant", b) for m, b in plants.items()),
+                       ("controller", controller)]:
+        if blob.build != "native":
+            raise UsageError(f"the {what} FMU {blob.name} is a {blob.build} build: the engine c "
+                             f"steps native FMUs only; give --engine fmu to run it")
+
+
 def _described(study, blobs):
     """The FMUs of a sweep for its provenance: ``plants`` by model, ``controller``, ``plant``."""
     def text(b):
         return {"name": b.name, "guid": b.guid, "sha256": b.sha256, "build": b.build}
-    plants, controller = blobs
+    plants, controller = blobs[0], blobs[1]
     out = {"plants": {m: text(b) for m, b in plants.items()}, "controller": text(controller)}
     if study.plant in plants:            # as before plant models: the study-level plant's
         out["plant"] = out["plants"][study.plant]
@@ -737,7 +797,7 @@ def _fmus_text(study, blobs):
     """``, native FMUs`` for the start line, or each FMU's build where they differ."""
     if blobs is None:
         return ""
-    plants, controller = blobs
+    plants, controller = blobs[0], blobs[1]
     if len({b.build for b in plants.values()} | {controller.build}) == 1:
         return f", {controller.build} FMUs"
     # E.g. a study with --plant-fmu of another build than the controller's.

@@ -25,7 +25,8 @@ from pathlib import Path
 __all__ = ["Fmu", "NativeSources", "CATALOGUE", "BUILDS", "ROLES", "PLANT_MODELS", "REPO",
            "DEFAULT_OUTPUT", "build_folder", "fmu_path", "plant_fmu", "controller_fmu",
            "rate_transition_fmu", "closed_loop_fmu", "plant_model_of", "python_models",
-           "native_models", "has_native", "build_of_description"]
+           "native_models", "has_native", "build_of_description", "LOOP_LIBRARY", "LOOP_SOURCE",
+           "loop_library_path"]
 
 REPO = Path(__file__).resolve().parents[1]
 #: Folder of the pythonfmu build; the native build is its ``native/`` subfolder.
@@ -34,6 +35,11 @@ BUILDS = ("python", "native")
 ROLES = ("plant", "controller", "rate_transition", "closed_loop")
 #: The plant models, in the order the CLI lists them.
 PLANT_MODELS = ("linear", "nonlinear")
+#: The C loop of the engine ``c`` (cosim/host/native_loop.py): a shared library built
+#: beside the native FMUs (not an FMU: the master's loop over two FMUs' functions).
+LOOP_LIBRARY = "cosim_loop"
+#: Its source, relative to the repository (its header beside it).
+LOOP_SOURCE = "cosim/host/native/cosim_loop.c"
 
 _NUMERICS = (("numpy", "1.26"), ("scipy", "1.11"))
 #: The shared numerics (balancing, matrix exponential, ZOH) of the native plants and
@@ -206,6 +212,16 @@ def fmu_path(model, build="python", root=None):
     if build not in fmu.builds:
         raise ValueError(f"{model} has no {build} build (it has: {', '.join(fmu.builds)})")
     return build_folder(build, root) / f"{model}.fmu"
+
+
+def loop_library_path(root=None):
+    """Where the build puts the engine ``c``'s library: ``build/fmus/native/cosim_loop.so``.
+
+    The suffix is the host platform's (``.dll`` on Windows, ``.dylib`` on macOS).
+    """
+    import sys
+    suffix = {"win32": ".dll", "darwin": ".dylib"}.get(sys.platform, ".so")
+    return build_folder("native", root) / f"{LOOP_LIBRARY}{suffix}"
 
 
 def plant_fmu(plant_model="linear"):

@@ -52,10 +52,11 @@ from pathlib import Path
 from xml.etree.ElementTree import SubElement, fromstring, tostring
 
 from .archive import write_archive
-from .catalogue import CATALOGUE, REPO, build_folder, native_models
+from .catalogue import CATALOGUE, LOOP_SOURCE, REPO, build_folder, loop_library_path, native_models
 from .staging import GUID_FILE, read_options, stage_packages, write_documentation
 
-__all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "available",
+__all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "build_loop_library",
+           "available",
            "default_platforms", "win64_compiler", "source_files", "C_FLAGS", "HEADERS",
            "LAYER_SOURCES", "SOURCE_FILES", "PLATFORMS", "WIN64_COMPILER", "WIN64_LINK_FLAGS"]
 
@@ -467,3 +468,39 @@ def build_native_all(dest=DEFAULT_NATIVE_OUTPUT, names=None, options=None, extra
     return {name: build_native_fmu(CATALOGUE[name], dest, options.get(name),
                                    extra_flags=extra_flags, platforms=platforms)
             for name in names}
+
+
+def build_loop_library(dest=DEFAULT_NATIVE_OUTPUT, extra_flags=()):
+    """Build the engine ``c``'s C loop (:data:`~fmu_build.catalogue.LOOP_SOURCE`) into ``dest``.
+
+    Not an FMU: the co-simulation master's loop over two native FMUs' FMI
+    functions (``cosim/host/native_loop.py`` loads it with ctypes), compiled
+    for this host with the FMUs' flags (:data:`C_FLAGS`), the FMI headers of
+    the native layer and libm only.
+
+    Parameters
+    ----------
+    dest : path-like
+        The native build's folder (default ``build/fmus/native``).
+    extra_flags : sequence of str
+        More compiler flags (tests: sanitizers).
+
+    Returns
+    -------
+    pathlib.Path
+        ``dest / "cosim_loop.so"`` (:func:`~fmu_build.catalogue.loop_library_path`).
+    """
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    out = dest / loop_library_path().name
+    source = REPO / LOOP_SOURCE
+    cc = os.environ.get("CC", "cc")
+    part = out.with_name(out.name + ".part")
+    cmd = [cc, *C_FLAGS, *extra_flags, "-I", str(source.parent), "-I", str(NATIVE_DIR),
+           "-o", str(part), str(source), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        part.unlink(missing_ok=True)
+        raise RuntimeError(f"compiling {out} failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
+    os.replace(part, out)        # a library a process has loaded is never rewritten in place
+    return out

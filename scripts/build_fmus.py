@@ -2,7 +2,8 @@
 
 Also builds the native (C) FMUs that have C sources into build/fmus/native/
 (or DIR/native), the closed loop PneumaticIsolationTableMPC among them (native
-only); --no-native skips them. Each native FMU carries a linux64 binary and, when
+only), and beside them cosim_loop.so, the C loop of the studies' engine c
+(cosim/host/native/; for this host only); --no-native skips them. Each native FMU carries a linux64 binary and, when
 the mingw-w64 cross compiler (x86_64-w64-mingw32-gcc) is installed, a win64 one;
 without it the build says so and the FMUs carry linux64 and their sources/
 (docs/platforms.md). --platforms linux64,win64 makes win64 required.
@@ -17,8 +18,8 @@ from pathlib import Path
 
 from fmu_build.catalogue import (CATALOGUE, DEFAULT_OUTPUT, controller_fmu, python_models,
                                  rate_transition_fmu)
-from fmu_build.native_build import (PLATFORMS, WIN64_COMPILER, available, build_native_all,
-                                    default_platforms)
+from fmu_build.native_build import (PLATFORMS, WIN64_COMPILER, available, build_loop_library,
+                                    build_native_all, default_platforms)
 from fmu_build.python_build import build_all
 
 
@@ -57,12 +58,15 @@ def main(argv=None):
             native = build_native_all(Path(args.out) / "native", names, options,
                                       platforms=platforms)
             built.update({f"{name} (native)": path for name, path in native.items()})
+            loop = build_loop_library(Path(args.out) / "native")
     except (KeyError, ValueError, RuntimeError) as exc:
         print(f"build_fmus: {exc.args[0] if exc.args else exc}", file=sys.stderr)
         return 1
     for name, path in built.items():
         binaries = f"; binaries: {', '.join(platforms)}" if name.endswith("(native)") else ""
         print(f"built {path} (passes fmpy validation{binaries})")
+    if not args.no_native:
+        print(f"built {loop} (the C loop of the engine c, for this host)")
     if not args.no_native and args.platforms is None and "win64" not in platforms:
         print(f"native FMUs without win64 binaries: no {WIN64_COMPILER} (apt-get install "
               f"gcc-mingw-w64-x86-64); they carry linux64 and sources/ (docs/platforms.md)")

@@ -1,8 +1,14 @@
-"""The two engines of a run, behind one call: the FMUs through fmpy, or the cores in process.
+"""The engines of a run, behind one call: the FMUs through fmpy, the cores in process, or C.
 
 The scenario runner and the studies choose an engine once
-(:func:`make_engine`) and then call ``engine.run(...)`` per run; both
-engines drive the same loop (:mod:`cosim.host.loop`).
+(:func:`make_engine`) and then call ``engine.run(...)`` per run:
+
+- ``fmu``: the plant and controller FMUs through fmpy, the master's loop in
+  Python (:mod:`cosim.host.loop`); any build, open loops too;
+- ``inprocess``: the plain-Python cores in the same loop, no FMI;
+- ``c``: the same loop in C over the native FMUs' own binaries, a whole
+  scenario per call (:mod:`cosim.host.native_loop`): the same calls, the same
+  numbers bit for bit, at the cost of the physics. The studies' default.
 """
 
 from __future__ import annotations
@@ -11,11 +17,18 @@ from dataclasses import dataclass
 
 from .fmus import run_cosim
 from .inprocess import run_inprocess
+from .native_loop import CEngine
 
-__all__ = ["ENGINES", "FmuEngine", "InProcessEngine", "make_engine"]
+__all__ = ["ENGINES", "FMU_ENGINES", "SCENARIO_ENGINES", "FmuEngine", "InProcessEngine", "CEngine", "make_engine"]
 
-#: The engines by name: ``fmu`` (the FMUs through fmpy) and ``inprocess`` (the cores).
-ENGINES = ("fmu", "inprocess")
+#: The engines by name: ``c`` (the loop in C over the native FMUs), ``fmu`` (the FMUs
+#: through fmpy) and ``inprocess`` (the cores).
+ENGINES = ("c", "fmu", "inprocess")
+#: The engines that run FMUs (and need them).
+FMU_ENGINES = ("c", "fmu")
+#: The engines of the scenarios (``cosim run``): they have open-loop cases, which the
+#: C loop does not run; the two-FMU route is what the scenarios exercise.
+SCENARIO_ENGINES = ("fmu", "inprocess")
 
 
 @dataclass(frozen=True)
@@ -52,17 +65,25 @@ class InProcessEngine:
                              open_loop_u=open_loop_u, plant_model=self.plant_model)
 
 
-def make_engine(name, plant=None, controller=None, plant_model="linear"):
+def make_engine(name, plant=None, controller=None, plant_model="linear", library=None):
     """The engine ``name`` (one of :data:`ENGINES`).
 
     Parameters
     ----------
-    name : {"fmu", "inprocess"}
+    name : {"c", "fmu", "inprocess"}
     plant, controller : cosim.host.fmi.ExtractedFmu, optional
-        The FMUs of the ``fmu`` engine (the controller only for closed loops).
+        The FMUs of the ``fmu`` engine (the controller only for closed loops) and
+        of the ``c`` engine (native builds, both).
     plant_model : {"linear", "nonlinear"}
         The cores of the ``inprocess`` engine.
+    library : cosim.host.native_loop.LoopLibrary, optional
+        The ``c`` engine's library.
     """
+    if name == "c":
+        if plant is None or controller is None or library is None:
+            raise ValueError("engine 'c' needs the plant and controller FMUs and the C loop "
+                             "library")
+        return CEngine(plant, controller, library)
     if name == "fmu":
         if plant is None:
             raise ValueError("engine 'fmu' needs the FMUs")

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
-from cosim.host.engines import ENGINES, make_engine
+from cosim.host.engines import SCENARIO_ENGINES, make_engine
 from cosim.host.fmi import interrupts_deferred
 from cosim.provenance import describe_fmu, git_state, package_versions
 from fmu_build.catalogue import plant_model_of
@@ -307,8 +307,9 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
     from .claims import evaluate  # claims and figures import this module
     from .figures import draw
 
-    if engine not in ENGINES:
-        raise ValueError(f"engine {engine!r} is not one of {', '.join(ENGINES)}")
+    if engine not in SCENARIO_ENGINES:
+        raise ValueError(f"engine {engine!r} is not one of {', '.join(SCENARIO_ENGINES)} (a "
+                         f"scenario's runs)")
     if engine == "fmu" and fmus is None:
         raise ValueError("engine 'fmu' needs the FMUs (an FmuPair)")
     runs_on = (make_engine("fmu", fmus.plant, fmus.controller) if engine == "fmu"

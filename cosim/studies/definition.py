@@ -150,9 +150,13 @@ class Study:
         Plant noise seeds; every method runs every seed in every cell.
     metrics : tuple of str
         A subset of :data:`METRICS`.
-    engine : {"fmu", "inprocess"}
+    engine : {"c", "fmu", "inprocess"}
+        ``c`` (the default): the master's loop in C over the native FMUs
+        (:mod:`cosim.host.native_loop`); ``fmu``: the FMUs through fmpy, the
+        loop in Python; ``inprocess``: the Python cores.
     build : {"python", "native"} or None
-        The FMUs' build (None in process), of every plant model and the controller.
+        The FMUs' build (None in process), of every plant model and the
+        controller; always ``native`` for the engine ``c``.
     plant : {"linear", "nonlinear"}
         The study-level plant model: every cell's, or the base value of a
         ``plant`` grid axis (see :meth:`plant_model`).
@@ -179,8 +183,8 @@ class Study:
     cells: tuple
     seeds: tuple
     metrics: tuple = METRICS
-    engine: str = "fmu"
-    build: str | None = "python"
+    engine: str = "c"
+    build: str | None = "native"
     plant: str = "linear"
     confidence: float = 0.95
     disturbance: Disturbance = UNIFORM
@@ -682,12 +686,15 @@ def study_from_dict(data, where="study"):
     for metric in metrics:
         if metric not in METRICS:
             raise StudyError(f"{where}: unknown metric {metric!r}; metrics: {', '.join(METRICS)}")
-    engine = data.get("engine", "fmu")
+    engine = data.get("engine", "c")
     if engine not in ENGINES:
         raise StudyError(f"{where}: engine = {engine!r}: expected one of {', '.join(ENGINES)}")
-    build = data.get("build", "python")
+    build = data.get("build") or ("native" if engine == "c" else "python")
     if build not in BUILDS:
         raise StudyError(f"{where}: build = {build!r}: expected one of {', '.join(BUILDS)}")
+    if engine == "c" and build != "native":
+        raise StudyError(f"{where}: build = {build!r}: the engine c steps the native FMUs; "
+                         f"for the {build} build give engine = \"fmu\"")
     plant = _plant_key(data.get("plant", "linear"), where)
     disturbance = _disturbance(data.get("disturbance", UNIFORM.distribution), where)
     confidence = data.get("confidence", 0.95)
@@ -828,7 +835,7 @@ def _read_toml(path, where):
 
 
 def short_form(name, scenario, methods, params, seeds=10, first_seed=1, metrics=None,
-               settings=(), engine="fmu", build="python", plant="linear",
+               settings=(), engine="c", build=None, plant="linear",
                disturbance="uniform"):
     """A study from the command line's short form (``cosim sweep --scenario ... --param ...``).
 
@@ -847,7 +854,9 @@ def short_form(name, scenario, methods, params, seeds=10, first_seed=1, metrics=
         Comma-separated metric names (default: all).
     settings : list of str
         ``["NAME=VALUE", ...]`` fixed in every cell.
-    engine, build : str
+    engine : str
+    build : str, optional
+        Default: ``native`` for the engine ``c``, else ``python``.
     plant : {"linear", "nonlinear"}
         The study-level plant model.
     disturbance : {"uniform", "fixed"}

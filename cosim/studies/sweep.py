@@ -23,6 +23,11 @@
   rerun computes only the runs the store lacks.
 - A run an FMU (or the in-process core) refuses is a row with status
   ``failed`` and the refusal's text; the sweep goes on.
+- The engine ``c`` (the default of the shipped studies) runs the same native
+  FMUs through the master's loop in C (:mod:`cosim.host.native_loop`); its
+  library goes to the workers as bytes too (:class:`LibraryBlob`), and a worker
+  keeps one engine per FMU pair. A run of it is the run of the engine ``fmu``
+  with the same FMUs, bit for bit: the same ``run_id`` (see :func:`plan_runs`).
 - The plant model: each run's is its cell's (:meth:`cosim.studies.definition.Study.plant_model`).
   The FMUs shipped are the controller and one plant FMU per plant model the
   study uses, ``blobs = ({model: FmuBlob}, controller FmuBlob)`` (a single
@@ -46,15 +51,16 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cosim.host.engines import make_engine
+from cosim.host.engines import FMU_ENGINES, make_engine
 from cosim.host.fmi import ExtractedFmu, FmuCallError, interrupts_deferred
 from cosim.host.fmus import FmuPair
+from cosim.host.native_loop import LoopLibrary
 from cosim.paper.metrics import TAIL_START, convergence_time, peak, rmse, switches, switches_after
 from fmu_build.catalogue import build_of_description, plant_model_of
 
 from .store import ResultsStore
 
-__all__ = ["RunSpec", "FmuBlob", "SweepError", "SweepResult", "plan_runs", "run_chunk",
+__all__ = ["RunSpec", "FmuBlob", "LibraryBlob", "SweepError", "SweepResult", "plan_runs", "run_chunk",
            "run_metrics", "run_study", "connect", "tls_security", "fmu_blobs",
            "CONNECT_TIMEOUT", "MAX_CHUNK", "RETRIES", "LOOPBACK"]
 
@@ -118,6 +124,23 @@ class FmuBlob:
         md = read_model_description(str(path))
         return cls(path.stem, md.guid, hashlib.sha256(data).hexdigest(),
                    build_of_description(md), data)
+
+
+@dataclass(frozen=True)
+class LibraryBlob:
+    """The engine ``c``'s C loop library: its file's bytes, name and SHA-256, for the workers."""
+
+    name: str
+    sha256: str
+    data: bytes = field(repr=False)
+
+    @classmethod
+    def read(cls, path):
+        """The blob of the library file ``path`` (loaded once here: it must load)."""
+        path = Path(path)
+        LoopLibrary(path)                  # missing, not a library, another version: say so now
+        data = path.read_bytes()
+        return cls(path.name, hashlib.sha256(data).hexdigest(), data)
 
 
 @dataclass
@@ -215,10 +238,11 @@ def plan_runs(study, blobs=None):
     Parameters
     ----------
     study : cosim.studies.definition.Study
-    blobs : (plants, FmuBlob), optional
-        The plant FMUs and the controller FMU; needed for ``study.engine ==
-        "fmu"``. ``plants`` is ``{plant model: FmuBlob}`` with every plant
-        model the study uses, or one FmuBlob for the study-level plant model.
+    blobs : (plants, FmuBlob) or (plants, FmuBlob, LibraryBlob), optional
+        The plant FMUs and the controller FMU (and, for the engine ``c``, its
+        library); needed for the engines ``fmu`` and ``c``. ``plants`` is
+        ``{plant model: FmuBlob}`` with every plant model the study uses, or
+        one FmuBlob for the study-level plant model.
 
     Returns
     -------
@@ -229,11 +253,15 @@ def plan_runs(study, blobs=None):
         one, the plant model: the same run gets the same id in every sweep
         (an edited study finds its stored runs again; a plant axis added to a
         study keeps the ids of its linear runs), and rebuilt FMUs make new
-        runs. ``build`` is the build of the run's plant FMU.
+        runs. ``build`` is the build of the run's plant FMU. The engine ``c``
+        counts as ``fmu`` here: it makes the same FMI calls on the same FMU
+        binaries, so its rows are those runs, bit for bit, and a study stored
+        by either engine is found again by the other (the library is not in
+        the id; the row's ``engine`` says which one ran it).
     """
-    fmu = study.engine == "fmu"
+    fmu = study.engine in FMU_ENGINES
     if fmu and blobs is None:
-        raise ValueError("a study with engine 'fmu' needs the FMUs (blobs)")
+        raise ValueError(f"a study with engine {study.engine!r} needs the FMUs (blobs)")
     plants, controller_blob = (_plants(study, blobs), blobs[1]) if fmu else ({}, None)
     specs = []
     for cell_index, cell in enumerate(study.cells):
@@ -245,7 +273,8 @@ def plan_runs(study, blobs=None):
             for seed in study.seeds:
                 plant, controller = study.run_parameters(cell_index, method, seed)
                 identity = {"study": study.name, "method": method, "seed": seed,
-                            "engine": study.engine, "build": build,
+                            "engine": "fmu" if study.engine == "c" else study.engine,
+                            "build": build,
                             "fmus": [(b.guid, b.sha256) for b in (plant_blob, controller_blob)
                                      if b is not None],
                             "schedule": [schedule.T_plant, schedule.T_y, schedule.stop_time,
@@ -268,6 +297,8 @@ def plan_runs(study, blobs=None):
 
 _CACHE = {}                     # (guid, sha256) -> ExtractedFmu, per worker process
 _CACHE_LOCK = threading.Lock()
+_LIBRARIES = {}                 # sha256 -> LoopLibrary, per worker process
+_ENGINES = {}                   # (plant, controller, library) keys -> CEngine, per process
 
 
 def _extracted(blob):
@@ -289,6 +320,25 @@ def _extracted(blob):
             finally:
                 shutil.rmtree(folder, ignore_errors=True)
         return fmu
+
+
+def _library(blob):
+    """The worker's loaded C loop library of ``blob``: loaded at the first task, then reused."""
+    with _CACHE_LOCK:
+        lib = _LIBRARIES.get(blob.sha256)
+        if lib is None:
+            lib = _LIBRARIES[blob.sha256] = LoopLibrary.from_bytes(blob.data, blob.name)
+        return lib
+
+
+def _c_engine(plant, controller, library):
+    """The worker's engine ``c`` of an FMU pair (its FMUs' functions looked up once)."""
+    key = (id(plant), id(controller), id(library))
+    with _CACHE_LOCK:
+        engine = _ENGINES.get(key)
+        if engine is None:
+            engine = _ENGINES[key] = make_engine("c", plant, controller, library=library)
+        return engine
 
 
 def _worker_name():
@@ -332,15 +382,19 @@ def _failed_metrics():
             "tail_switches": None, "peak": None}
 
 
-def _run_one(spec, plant_fmu, controller_fmu, worker):
+def _run_one(spec, plant_fmu, controller_fmu, worker, library=None):
     start = time.perf_counter()
     try:
-        engine = make_engine(spec.engine, plant_fmu, controller_fmu, spec.plant_model)
+        if spec.engine == "c":
+            engine = _c_engine(plant_fmu, controller_fmu, library)
+        else:
+            engine = make_engine(spec.engine, plant_fmu, controller_fmu, spec.plant_model)
         data = engine.run(spec.schedule, spec.plant, spec.controller)
         metrics, status, message = run_metrics(data, spec.impulse_time), "ok", ""
     except FmuCallError as exc:         # the FMU refused: its own message
         metrics, status, message = _failed_metrics(), "failed", str(exc)
-    except ValueError as exc:           # the in-process core refused (same checks)
+    except ValueError as exc:           # the in-process core refused (same checks), or the
+        # C loop could not take the run (cosim.host.native_loop.LoopInputError)
         metrics, status, message = _failed_metrics(), "failed", " ".join(str(exc).split())
     return {"run_id": spec.run_id, "study": spec.study, "cell": spec.cell,
             "params": spec.params, "method": spec.method, "seed": spec.seed,
@@ -349,7 +403,7 @@ def _run_one(spec, plant_fmu, controller_fmu, worker):
             **metrics, "wall_s": time.perf_counter() - start, "worker": worker}
 
 
-def run_chunk(specs, plant_blob=None, controller_blob=None):
+def run_chunk(specs, plant_blob=None, controller_blob=None, library_blob=None):
     """Run a chunk of runs and return their rows (the task of a sweep).
 
     A pure function of its arguments: the metrics of the rows depend on the
@@ -363,7 +417,9 @@ def run_chunk(specs, plant_blob=None, controller_blob=None):
         The plant FMU of every run, or ``{plant model: FmuBlob}`` (each run
         takes its ``plant_model``'s), for runs with engine ``"fmu"``.
     controller_blob : FmuBlob, optional
-        The controller FMU, for runs with engine ``"fmu"``.
+        The controller FMU, for runs with engine ``"fmu"`` or ``"c"``.
+    library_blob : LibraryBlob, optional
+        The C loop library, for runs with engine ``"c"``.
 
     Returns
     -------
@@ -376,13 +432,18 @@ def run_chunk(specs, plant_blob=None, controller_blob=None):
         A run whose plant model has no FMU here, or whose plant GUID is not
         that FMU's (the specs were planned with other FMUs).
     """
-    needs_fmus = any(s.engine == "fmu" for s in specs)
+    needs_fmus = any(s.engine in FMU_ENGINES for s in specs)
     controller = _extracted(controller_blob) if needs_fmus else None
+    library = None
+    if any(s.engine == "c" for s in specs):
+        if library_blob is None:
+            raise ValueError("runs of the engine c need its C loop library; none was shipped")
+        library = _library(library_blob)
     worker = _worker_name()
     rows = []
     for spec in specs:
-        plant = _plant_fmu(spec, plant_blob) if spec.engine == "fmu" else None
-        rows.append(_run_one(spec, plant, controller, worker))
+        plant = _plant_fmu(spec, plant_blob) if spec.engine in FMU_ENGINES else None
+        rows.append(_run_one(spec, plant, controller, worker, library))
     return rows
 
 
@@ -630,9 +691,10 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
     study : cosim.studies.definition.Study
     store_path : path-like
         The SQLite file (created if missing).
-    blobs : (plants, FmuBlob), optional
-        The plant FMUs and the controller FMU (engine ``"fmu"``), from
-        :func:`fmu_blobs`; ``plants`` as in :func:`plan_runs`.
+    blobs : (plants, FmuBlob) or (plants, FmuBlob, LibraryBlob), optional
+        The plant FMUs and the controller FMU (engines ``"fmu"`` and ``"c"``),
+        from :func:`fmu_blobs`, and for the engine ``"c"`` its library
+        (:class:`LibraryBlob`); ``plants`` as in :func:`plan_runs`.
     scheduler : str, optional
         An existing scheduler's address; None starts a LocalCluster.
     workers : int, optional
@@ -685,7 +747,12 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
         if todo:
             n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
             size = chunk or max(1, min(MAX_CHUNK, math.ceil(len(todo) / (4 * n_workers))))
-            shipped = (_plants(study, blobs), blobs[1]) if study.engine == "fmu" else None
+            shipped = None
+            if study.engine in FMU_ENGINES:
+                shipped = (_plants(study, blobs), *blobs[1:])
+                if study.engine == "c" and len(shipped) < 3:
+                    raise ValueError("a study with engine 'c' needs the C loop library "
+                                     "(blobs[2], a LibraryBlob)")
             computed, seconds = _execute(client, todo, size, shipped, store, tqdm, progress,
                                          study.name)
         rows = store.rows(study.name, wanted)
@@ -705,12 +772,12 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
 def _execute(client, todo, size, blobs, store, tqdm, progress, name):
     from distributed import as_completed
     shipped = (None, None)
-    if todo[0].engine == "fmu":
+    if todo[0].engine in FMU_ENGINES:
         # Only the plant FMUs of the runs to do; Dask resolves the futures inside the dict.
         models = {s.plant_model for s in todo}
         shipped = ({m: client.scatter(b, broadcast=True, hash=True)
                     for m, b in blobs[0].items() if m in models},
-                   client.scatter(blobs[1], broadcast=True, hash=True))
+                   *(client.scatter(b, broadcast=True, hash=True) for b in blobs[1:]))
     futures = []
     for part in _chunks(todo, size):
         key = "cosim-runs-" + hashlib.sha256("".join(s.run_id for s in part).encode()
