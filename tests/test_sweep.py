@@ -408,8 +408,10 @@ def fake_blob(name, build):
 def old_run_id(study, spec, blobs):
     """A run's id by the formula of the sweeps before plant models (no plant model in it)."""
     s = spec.schedule
+    # (the engine c's runs are the engine fmu's: robustness.toml had engine = "fmu" then)
     identity = {"study": study.name, "method": spec.method, "seed": spec.seed,
-                "engine": study.engine, "build": blobs[0].build if blobs else None,
+                "engine": "fmu" if study.engine == "c" else study.engine,
+                "build": blobs[0].build if blobs else None,
                 "fmus": [(b.guid, b.sha256) for b in blobs],
                 "schedule": [s.T_plant, s.T_y, s.stop_time, s.start_time, s.master_delay],
                 "plant": spec.plant, "controller": spec.controller}
@@ -474,7 +476,7 @@ def test_a_rerun_after_adding_a_plant_axis_computes_only_the_nonlinear_runs(tmp_
 @pytest.mark.dask
 def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(fmus, tmp_path):
     from cosim.studies.sweep import fmu_blobs, run_chunk, run_metrics, run_study
-    study = study_from_dict({"name": "physics", "scenario": "impulse",
+    study = study_from_dict({"name": "physics", "scenario": "impulse", "engine": "fmu",
                              "methods": ["proposed", "conventional"], "seeds": 2,
                              "grid": [{"plant": ["linear", "nonlinear"],
                                        "plant.sensor_noise": [False, True]}]})

@@ -39,7 +39,7 @@ static const char *status_label(int status, char *buf, size_t size) {
 static void cl_logger(fmi2ComponentEnvironment env, fmi2String instance_name, fmi2Status status,
                       fmi2String category, fmi2String message, ...) {
     ClLog *log = (ClLog *)env;
-    char text[CL_LINE_SIZE - 16], label_buf[16], *line;
+    char text[CL_LINE_SIZE - 32], label_buf[16], *line;    /* "[label] " fits the rest */
     const char *label;
     va_list args;
     (void)instance_name;
