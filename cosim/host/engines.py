@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .fmus import run_cosim
-from .inprocess import run_inprocess
 from .native_loop import CEngine
 
 __all__ = ["ENGINES", "FMU_ENGINES", "SCENARIO_ENGINES", "FmuEngine", "InProcessEngine", "CEngine", "make_engine"]
@@ -61,6 +60,9 @@ class InProcessEngine:
 
     def run(self, schedule, plant_params, controller_params=None, open_loop_u=None):
         """As :meth:`FmuEngine.run`."""
+        # Imported here: the cores bring python-control and scipy.signal (1 s to import),
+        # which a sweep's worker running FMUs never needs.
+        from .inprocess import run_inprocess
         return run_inprocess(schedule, plant_params, controller_params,
                              open_loop_u=open_loop_u, plant_model=self.plant_model)
 
