@@ -288,9 +288,10 @@ def _lottery(args, argv):
 
 SWEEP_EPILOG = f"""\
 examples:
-  cosim sweep studies/robustness_reduced.toml --fmus native
+  cosim sweep studies/robustness_reduced.toml
   cosim sweep --scenario experiment --methods proposed,conventional \\
       --param controller.dV_threshold=-1e6,-1.5e5,0 --seeds 100 --name threshold
+  cosim sweep studies/disturbance.toml --engine fmu --fmus python   # through fmpy
   cosim sweep studies/robustness.toml --scheduler tls://10.0.0.5:8786 \\
       --tls-ca-file ca.pem --tls-cert client.pem --tls-key client.key
   cosim sweep studies/nonlinear.toml              # linear and nonlinear plant cells
@@ -306,7 +307,11 @@ with a summary; running the same study again computes only the runs the store
 lacks (after Ctrl-C, a lost worker, a grown grid or more seeds).
 The plant model is the study's plant key or a grid axis (plant = ["linear",
 "nonlinear"]); --plant replaces the study's. Every plant model's FMU is the
---fmus build's.
+--fmus build's. The engine c (the default) runs the native FMUs with the
+master's loop in C, a whole run per call (build/fmus/native/cosim_loop.so);
+--engine fmu runs the same FMUs (or, with --fmus python, the pythonfmu ones)
+through fmpy with the loop in Python: the same numbers for the native FMUs,
+and the same run ids (a study stored by one engine is found by the other).
 The study file format: docs/studies.md.
 """
 
