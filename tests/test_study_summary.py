@@ -557,3 +557,20 @@ def test_a_runs_csv_of_other_columns_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match="columns run_id, cell, method, seed, status, rmse; "
                                          "expected .*tail_switches"):
         read_runs(tmp_path)
+
+
+@pytest.mark.slow
+def test_figures_drawn_in_forked_processes_are_the_files_drawn_here(tmp_path, monkeypatch):
+    # From summary.PARALLEL_FIGURES figures on (robustness.toml has 12), write_summary draws
+    # them in processes forked from this one: the same bytes as drawn one after the other.
+    from cosim.studies import summary
+    study = make_study()
+    rows = make_rows(study)
+    files = {}
+    for label, threshold in (("forked", 2), ("here", 10 ** 9)):
+        monkeypatch.setattr(summary, "PARALLEL_FIGURES", threshold)
+        folder = tmp_path / label
+        write_summary(study, rows, folder)
+        files[label] = {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+    assert files["forked"] == files["here"]
+    assert len([n for n in files["here"] if n.endswith(".png")]) == 2

@@ -524,10 +524,37 @@ def _slug(text):
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text)
 
 
+#: From this many figures on, a summary draws them in forked processes, one per core
+#: (robustness.toml's 12 take 6-7 s one after the other on this project's 2-core machine).
+PARALLEL_FIGURES = 4
+
+
+def _draw(job):
+    """Draw and save one figure: ``(kind, args, kwargs, folder, name)``; its file's name."""
+    kind, args, kwargs, folder, name = job
+    fig = getattr(study_figures, kind)(*args, **kwargs)
+    study_figures.save(fig, folder, name)
+    return name
+
+
+def _draw_all(jobs):
+    """Every job's figure, in processes forked from this one where that pays (Linux)."""
+    import multiprocessing
+    workers = min(len(jobs), os.cpu_count() or 1)
+    if len(jobs) < PARALLEL_FIGURES or workers < 2 \
+            or "fork" not in multiprocessing.get_all_start_methods():
+        return [_draw(job) for job in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+    # fork: the children have matplotlib and the data already; a figure is a pure
+    # function of its arguments, so its file is the one this process would write.
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+        return list(pool.map(_draw, jobs))
+
+
 def _figures(data, folder):
     by_cell = {c["cell"]: c for c in data["cells"]}
     s = data["study"]
-    names = []
+    names, jobs = [], []
     for k, sub in enumerate(data["subgrids"], start=1):
         cells = [by_cell[i] for i in sub["cells"]]
         # An axis with one value (plant = ["nonlinear"]) is drawn as fixed, not as an axis.
@@ -536,20 +563,21 @@ def _figures(data, folder):
         fixed = {**sub["fixed"], **{p: cells[0]["params"].get(p) for p in sub["parameters"]
                                     if p not in varying}}
         if len(varying) == 1 and len(cells) > 1:
-            fig = study_figures.line_figure(
-                cells, varying[0], s["methods"], s["metrics"], s["confidence"],
-                title=f"study {s['name']}: metrics against {varying[0]}", fixed=fixed)
+            job = ("line_figure", (cells, varying[0], s["methods"], s["metrics"],
+                                   s["confidence"]),
+                   {"title": f"study {s['name']}: metrics against {varying[0]}",
+                    "fixed": fixed})
         elif (len(varying) == 2 and len(varying) == len(sub["parameters"]) and sub["product"]
               and cells[0]["difference"]):
-            fig = study_figures.verdict_map(
-                cells, varying, s["confidence"],
-                title=f"study {s['name']}: proposed vs conventional", fixed=fixed)
+            job = ("verdict_map", (cells, varying, s["confidence"]),
+                   {"title": f"study {s['name']}: proposed vs conventional", "fixed": fixed})
         else:
             continue
         name = f"subgrid{k:02d}_{_slug('_'.join(sub['parameters']))}.png"
-        study_figures.save(fig, folder, name)
+        jobs.append((*job, folder, name))
         sub["figure"] = name
         names.append(name)
+    _draw_all(jobs)
     data["figures"] = names
 
 
