@@ -153,6 +153,13 @@ def test_a_controller_built_for_T_u_20_ms_and_a_plant_at_other_settings(fmus):
         assert_same_bits(a, b)
 
 
+def test_the_lottery_is_the_same_through_both_engines(fmus):
+    from cosim.studies.lottery import run_lottery
+    rows = [run_lottery(fmus[e]["linear"], "experiment", impulses=(0.5, 0.757),
+                        delays=(0.015, 0.025)) for e in ("fmu", "c")]
+    assert len(rows[0]) == 8 and rows[0] == rows[1]
+
+
 def test_the_engine_c_takes_closed_loops_only(fmus):
     case = SCENARIOS["pulse"].cases[0]
     with pytest.raises(ValueError, match="closed loops"):
