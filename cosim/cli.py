@@ -371,7 +371,7 @@ def _sweep_parser(sub):
     sweep.add_argument("--workers", type=int, default=None,
                        help="worker processes of the local cluster (default: one per core)")
     sweep.add_argument("--chunk", type=int, default=None, help="runs per Dask task "
-                       "(default: up to 25)")
+                       "(default: up to 100 for the engine c, 25 for the others)")
     sweep.add_argument("--out", default=None, metavar="FOLDER",
                        help=f"the study's folder (default: {DEFAULT_STUDIES}/NAME)")
 

@@ -62,7 +62,7 @@ from .store import ResultsStore
 
 __all__ = ["RunSpec", "FmuBlob", "LibraryBlob", "SweepError", "SweepResult", "plan_runs", "run_chunk",
            "run_metrics", "run_study", "connect", "tls_security", "fmu_blobs",
-           "CONNECT_TIMEOUT", "MAX_CHUNK", "RETRIES", "LOOPBACK"]
+           "CONNECT_TIMEOUT", "MAX_CHUNK", "MAX_CHUNK_C", "RETRIES", "LOOPBACK"]
 
 #: Seconds to wait for an existing scheduler before giving up.
 CONNECT_TIMEOUT = 3.0
@@ -70,6 +70,8 @@ CONNECT_TIMEOUT = 3.0
 #: loses little, large enough that the scheduler's cost per task (about a
 #: millisecond) is noise next to the runs' (7 ms native, 60 ms pythonfmu each).
 MAX_CHUNK = 25
+#: The same for the engine c, whose runs cost about 1 ms (linear plant) to 4 ms.
+MAX_CHUNK_C = 100
 #: Times Dask retries a task that raised (a lost worker is rescheduled anyway).
 RETRIES = 2
 #: Seconds to wait for an existing cluster to have at least one worker.
@@ -700,8 +702,8 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
     workers : int, optional
         Worker processes of the LocalCluster (default one per core).
     chunk : int, optional
-        Runs per task (default: up to :data:`MAX_CHUNK`, at least four tasks
-        per worker).
+        Runs per task (default: up to :data:`MAX_CHUNK`, :data:`MAX_CHUNK_C`
+        for the engine c, at least four tasks per worker).
     progress : bool, optional
         Show a tqdm bar (runs, runs/s, ETA); default: when stderr is a terminal.
     provenance : dict, optional
@@ -746,7 +748,8 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
         computed, seconds, n_workers = 0, 0.0, 0
         if todo:
             n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
-            size = chunk or max(1, min(MAX_CHUNK, math.ceil(len(todo) / (4 * n_workers))))
+            cap = MAX_CHUNK_C if study.engine == "c" else MAX_CHUNK
+            size = chunk or max(1, min(cap, math.ceil(len(todo) / (4 * n_workers))))
             shipped = None
             if study.engine in FMU_ENGINES:
                 shipped = (_plants(study, blobs), *blobs[1:])
