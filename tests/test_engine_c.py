@@ -160,6 +160,16 @@ def test_the_lottery_is_the_same_through_both_engines(fmus):
     assert len(rows[0]) == 8 and rows[0] == rows[1]
 
 
+def test_an_engine_of_cleaned_up_fmus_refuses_to_run(native_fmus, loop_library):
+    plant, controller = ExtractedFmu(native_fmus[PLANT]), ExtractedFmu(native_fmus[CONTROLLER])
+    engine = CEngine(plant, controller, LoopLibrary(loop_library))
+    engine.run(Schedule(stop_time=0.1), {}, {})
+    controller.cleanup()
+    with pytest.raises(ValueError, match="MultirateMPCController.fmu was cleaned up"):
+        engine.run(Schedule(stop_time=0.1), {}, {})
+    plant.cleanup()
+
+
 def test_the_engine_c_takes_closed_loops_only(fmus):
     case = SCENARIOS["pulse"].cases[0]
     with pytest.raises(ValueError, match="closed loops"):

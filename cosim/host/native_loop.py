@@ -174,6 +174,12 @@ class _Side:
         self.resources = Path(fmu.unzipdir, "resources").as_uri().encode()
         self._vars = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
 
+    def check_loaded(self):
+        """ValueError if the FMU was cleaned up: its functions are gone with its library."""
+        if not any(slave is self._slave for slave in self.fmu._loaded):
+            raise ValueError(f"{self.fmu.path.name} was cleaned up (ExtractedFmu.cleanup): "
+                             f"the engine c cannot call its unloaded library")
+
     def lookup(self, name):
         try:
             return self._vars[name]
@@ -300,6 +306,8 @@ class CEngine:
         if open_loop_u is not None:
             raise ValueError("the engine c runs closed loops (a controller); an open-loop run "
                              "needs the engine fmu")
+        self._plant.check_loaded()
+        self._controller.check_loaded()
         n_ticks = schedule.n_ticks
         run = _Run()
         keep = [self._plant.fill(run.plant, plant_params),
