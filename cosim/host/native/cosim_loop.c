@@ -63,14 +63,15 @@ static void cl_logger(fmi2ComponentEnvironment env, fmi2String instance_name, fm
 
 /* The lines the host's error is made of, oldest first, one per line. */
 static void log_text(const ClLog *log, char *out, size_t size) {
-    const char(*lines)[CL_LINE_SIZE] = log->n_problems ? log->problems : log->lines;
-    long long n = log->n_problems ? log->n_problems : log->n_lines;
+    int problems = log->n_problems > 0;
+    long long n = problems ? log->n_problems : log->n_lines;
     long long first = n > CL_LOG_LINES ? n - CL_LOG_LINES : 0;
     size_t used = 0;
     out[0] = '\0';
     for (long long i = first; i < n; i++) {
-        int w = snprintf(out + used, size - used, "%s%s", used ? "\n" : "",
-                         lines[i % CL_LOG_LINES]);
+        const char *line = problems ? log->problems[i % CL_LOG_LINES]
+                                    : log->lines[i % CL_LOG_LINES];
+        int w = snprintf(out + used, size - used, "%s%s", used ? "\n" : "", line);
         if (w < 0 || (size_t)w >= size - used) return;
         used += (size_t)w;
     }
