@@ -7,5 +7,8 @@
 - :mod:`.loop`: the closed loop, once, over a small set/get/step protocol;
 - :mod:`.fmus` and :mod:`.inprocess`: the loop's adapters of FMU instances
   (through fmpy) and of the plain-Python cores;
-- :mod:`.engines`: the two engines behind one ``run`` call.
+- :mod:`.native_loop`: the same loop in C (``native/cosim_loop.c``) over the
+  native FMUs' own FMI functions, a whole run per call;
+- :mod:`.engines`: the three engines (``c``, ``fmu``, ``inprocess``) behind one
+  ``run`` call.
 """
