@@ -173,6 +173,7 @@ class _Side:
         self.guid = md.guid.encode()
         self.resources = Path(fmu.unzipdir, "resources").as_uri().encode()
         self._vars = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
+        self._layouts = {}          # parameter names -> the set calls' fixed arrays
 
     def check_loaded(self):
         """ValueError if the FMU was cleaned up: its functions are gone with its library."""
@@ -197,37 +198,52 @@ class _Side:
         kinds = _array(ctypes.c_int, [_TYPES[r[1]] for r in refs])
         return _List(len(refs), vr, kinds), (vr, kinds)
 
-    def fill(self, target, parameters):
-        """Fill the _Fmu ``target`` with this FMU and ``parameters``; the arrays to keep.
+    def _layout(self, names):
+        """The set calls of parameters ``names`` (in order): the arrays that depend on names only.
 
-        The parameters are set as :meth:`cosim.host.fmi.FmuInstance.set` sets them:
-        one call per type, the types in the order of their first parameter.
+        As :meth:`cosim.host.fmi.FmuInstance.set` sets them: one call per type, the
+        types in the order of their first parameter. Returns ``(types, counts, vrs,
+        order, kinds)``: ``order`` the parameters' positions in call order, ``kinds``
+        their types in that order.
         """
+        layout = self._layouts.get(names)
+        if layout is not None:
+            return layout
         groups = {}
-        for name, value in (parameters or {}).items():
+        for pos, name in enumerate(names):
             vr, kind = self.lookup(name)
             if kind not in _TYPES:
                 raise ValueError(f"{self.role}: {name} is a {kind} parameter; the loop sets "
                                  f"numbers only")
-            groups.setdefault(kind, ([], []))
-            groups[kind][0].append(vr)
-            groups[kind][1].append(value)
-        vrs, reals, ints, types, counts = [], [], [], [], []
-        for kind, (refs, values) in groups.items():
-            types.append(_TYPES[kind])
-            counts.append(len(refs))
-            vrs += refs
+            groups.setdefault(kind, []).append((pos, vr))
+        order = [pos for members in groups.values() for pos, _ in members]
+        kinds = [kind for kind, members in groups.items() for _ in members]
+        layout = (_array(ctypes.c_int, [_TYPES[k] for k in groups]),
+                  _array(ctypes.c_int, [len(m) for m in groups.values()]),
+                  _array(ctypes.c_uint, [vr for m in groups.values() for _, vr in m]),
+                  order, kinds)
+        if len(self._layouts) < 256:            # a study has a few sets of names
+            self._layouts[names] = layout
+        return layout
+
+    def fill(self, target, parameters):
+        """Fill the _Fmu ``target`` with this FMU and ``parameters``; the arrays to keep."""
+        parameters = parameters or {}
+        names = tuple(parameters)
+        types, counts, vrs, order, kinds = self._layout(names)
+        values = list(parameters.values())
+        reals, ints = [], []
+        for pos, kind in zip(order, kinds):
+            value = values[pos]
             if kind == "Real":
-                reals += values
+                reals.append(value)
             else:
-                ints += [int(v) if kind == "Integer" else bool(v) for v in values]
-        keep = (_array(ctypes.c_int, types), _array(ctypes.c_int, counts),
-                _array(ctypes.c_uint, vrs), _array(ctypes.c_double, reals),
-                _array(ctypes.c_int, ints))
+                ints.append(int(value) if kind == "Integer" else bool(value))
+        keep = (types, counts, vrs, _array(ctypes.c_double, reals), _array(ctypes.c_int, ints))
         target.fmi = self.functions
         target.instance_name, target.guid = self.name, self.guid
         target.resource_location = self.resources
-        target.n_sets = len(types)
+        target.n_sets = len(counts) if names else 0
         target.set_type, target.set_count, target.param_vr, target.param_real, \
             target.param_int = keep
         return keep
