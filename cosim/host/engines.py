@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from .fmus import run_cosim
 from .native_loop import CEngine
 
-__all__ = ["ENGINES", "FMU_ENGINES", "SCENARIO_ENGINES", "FmuEngine", "InProcessEngine", "CEngine", "make_engine"]
+__all__ = ["ENGINES", "FMU_ENGINES", "SCENARIO_ENGINES", "FmuEngine", "InProcessEngine",
+           "CEngine", "make_engine"]
 
 #: The engines by name: ``c`` (the loop in C over the native FMUs), ``fmu`` (the FMUs
 #: through fmpy) and ``inprocess`` (the cores).

@@ -34,16 +34,16 @@ from .fmi import FmuCallError
 from .interface import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, check_roles, \
     controller_outputs
 
-__all__ = ["LoopLibrary", "CEngine", "LoopInputError", "FUNCTIONS"]
+__all__ = ["LoopLibrary", "CEngine", "LoopInputError", "FUNCTIONS", "CODES"]
 
 #: The FMI functions the loop calls, in the order of the C struct ClFunctions.
 FUNCTIONS = ("fmi2Instantiate", "fmi2FreeInstance", "fmi2SetupExperiment",
              "fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
              "fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean", "fmi2GetReal",
              "fmi2GetInteger", "fmi2GetBoolean", "fmi2DoStep")
-_TYPES = {"Real": 0, "Integer": 1, "Boolean": 2}          # CL_REAL, CL_INTEGER, CL_BOOLEAN
-_OK, _REFUSED, _BAD_INPUT = 0, 1, 2
-_ROLES = ("plant", "controller")                          # CL_PLANT, CL_CONTROLLER
+#: The C enumerators the host uses (their values come from the library, cl_code).
+CODES = ("CL_OK", "CL_REFUSED", "CL_BAD_INPUT", "CL_PLANT", "CL_CONTROLLER", "CL_REAL",
+         "CL_INTEGER", "CL_BOOLEAN")
 
 
 class LoopInputError(ValueError):
@@ -132,6 +132,18 @@ class LoopLibrary:
                               ctypes.POINTER(Result)]
         #: The longest run the loop takes, in plant steps.
         self.max_ticks = int(self._dll.cl_max_ticks())
+        self._dll.cl_code.restype = ctypes.c_int
+        self._dll.cl_code.argtypes = [ctypes.c_char_p]
+        #: The C enumerators by name (:data:`CODES`).
+        self.codes = {name: int(self._dll.cl_code(name.encode())) for name in CODES}
+        if min(self.codes.values()) < 0:
+            raise OSError(f"{self.path} lacks {[n for n, c in self.codes.items() if c < 0]}: "
+                          f"another version of cosim_loop.c (rebuild with python "
+                          f"scripts/build_fmus.py)")
+        #: The FMI types by fmpy's name, as the loop's codes.
+        self.types = {"Real": self.codes["CL_REAL"], "Integer": self.codes["CL_INTEGER"],
+                      "Boolean": self.codes["CL_BOOLEAN"]}
+        self.roles = {self.codes["CL_PLANT"]: "plant", self.codes["CL_CONTROLLER"]: "controller"}
 
     def run(self, run, out, capacity):
         """``cl_run``: run ``run`` (a ``_Run``) into ``out`` (capacity doubles); the Result."""
@@ -141,7 +153,7 @@ class LoopLibrary:
 
     @classmethod
     def from_bytes(cls, data, name):
-        """The library from its file's bytes, as file ``name`` of a temp folder (removed at exit)."""
+        """The library from its file's bytes: file ``name`` of a temp folder, removed at exit."""
         folder = tempfile.mkdtemp(prefix="cosim-loop-")
         path = Path(folder) / name
         path.write_bytes(data)
@@ -157,8 +169,9 @@ def _array(c_type, values):
 class _Side:
     """One FMU of the loop: its functions from the library fmpy loaded, its variables."""
 
-    def __init__(self, fmu, role):
+    def __init__(self, fmu, role, types):
         md = fmu.model_description
+        self._types = types
         if md.coSimulation is not None and md.coSimulation.needsExecutionTool:
             raise ValueError(f"{fmu.path.name} is a pythonfmu build (it needs the host's "
                              f"Python): the engine c steps native FMUs only; run it with the "
@@ -192,10 +205,10 @@ class _Side:
         """A _List of the named variables and the arrays it points to."""
         refs = [self.lookup(n) for n in names]
         for name, (_, kind) in zip(names, refs):
-            if kind not in _TYPES:
+            if kind not in self._types:
                 raise ValueError(f"{self.role}: {name} is a {kind}; the loop reads numbers only")
         vr = _array(ctypes.c_uint, [r[0] for r in refs])
-        kinds = _array(ctypes.c_int, [_TYPES[r[1]] for r in refs])
+        kinds = _array(ctypes.c_int, [self._types[r[1]] for r in refs])
         return _List(len(refs), vr, kinds), (vr, kinds)
 
     def _layout(self, names):
@@ -212,13 +225,13 @@ class _Side:
         groups = {}
         for pos, name in enumerate(names):
             vr, kind = self.lookup(name)
-            if kind not in _TYPES:
+            if kind not in self._types:
                 raise ValueError(f"{self.role}: {name} is a {kind} parameter; the loop sets "
                                  f"numbers only")
             groups.setdefault(kind, []).append((pos, vr))
         order = [pos for members in groups.values() for pos, _ in members]
         kinds = [kind for kind, members in groups.items() for _ in members]
-        layout = (_array(ctypes.c_int, [_TYPES[k] for k in groups]),
+        layout = (_array(ctypes.c_int, [self._types[k] for k in groups]),
                   _array(ctypes.c_int, [len(m) for m in groups.values()]),
                   _array(ctypes.c_uint, [vr for m in groups.values() for _, vr in m]),
                   order, kinds)
@@ -270,8 +283,8 @@ class CEngine:
     def __init__(self, plant, controller, library):
         check_roles(plant, controller)
         self.library = library
-        self._plant = _Side(plant, "plant")
-        self._controller = _Side(controller, "controller")
+        self._plant = _Side(plant, "plant", library.types)
+        self._controller = _Side(controller, "controller", library.types)
         self.n_outputs = controller_outputs(controller)
         commands = [f"U[{j}]" for j in range(1, self.n_outputs + 1)]
         self._names = (("time", "u") + PLANT_OUTPUTS + tuple(commands)
@@ -346,11 +359,12 @@ class CEngine:
             raise LoopInputError("the output buffer must be a C-contiguous float64 array")
         result = self.library.run(run, out.ctypes.data_as(_double_p), out.size)
         del keep
-        if result.status == _REFUSED:
+        codes = self.library.codes
+        if result.status == codes["CL_REFUSED"]:
             lines = result.message.decode("utf-8", "replace").split("\n")
-            raise FmuCallError(_ROLES[result.instance], result.call.decode(), result.time,
-                               result.fmi_status, [line for line in lines if line])
-        if result.status != _OK:
+            raise FmuCallError(self.library.roles[result.instance], result.call.decode(),
+                               result.time, result.fmi_status, [line for line in lines if line])
+        if result.status != codes["CL_OK"]:
             raise LoopInputError(f"engine c: {result.message.decode('utf-8', 'replace')}")
         data = out.reshape(-1)[:(n_ticks + 1) * len(self._names)].reshape(n_ticks + 1, -1)
         return {name: data[:, i] for i, name in enumerate(self._names)}

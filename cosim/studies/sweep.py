@@ -60,8 +60,8 @@ from fmu_build.catalogue import build_of_description, plant_model_of
 
 from .store import ResultsStore
 
-__all__ = ["RunSpec", "FmuBlob", "LibraryBlob", "SweepError", "SweepResult", "plan_runs", "run_chunk",
-           "run_metrics", "run_study", "connect", "tls_security", "fmu_blobs",
+__all__ = ["RunSpec", "FmuBlob", "LibraryBlob", "SweepError", "SweepResult", "plan_runs",
+           "run_chunk", "run_metrics", "run_study", "connect", "tls_security", "fmu_blobs",
            "CONNECT_TIMEOUT", "MAX_CHUNK", "MAX_CHUNK_C", "RETRIES", "LOOPBACK"]
 
 #: Seconds to wait for an existing scheduler before giving up.

@@ -117,7 +117,8 @@ static void open_fmu(Fmu *f, const char *dir) {
     }
     snprintf(f->uri, sizeof f->uri, "file://%s/resources", dir);
     /* dlsym returns void *; a function pointer is copied out of it (C99 has no cast) */
-#define LOAD(field, name) do { void *s_ = symbol(f, name); memcpy(&f->fmi.field, &s_, sizeof s_); } while (0)
+#define LOAD(field, name) \
+    do { void *s_ = symbol(f, name); memcpy(&f->fmi.field, &s_, sizeof s_); } while (0)
     LOAD(instantiate, "fmi2Instantiate");
     LOAD(free_instance, "fmi2FreeInstance");
     LOAD(setup_experiment, "fmi2SetupExperiment");

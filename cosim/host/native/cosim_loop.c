@@ -221,7 +221,8 @@ static int bad_fmu(const ClFmu *f, const char *role, ClResult *result) {
                  "instantiation arguments are incomplete (a NULL pointer)", role);
         return 1;
     }
-    if (f->n_sets < 0 || f->n_sets > CL_MAX_VALUES || (f->n_sets && (!f->set_type || !f->set_count))) {
+    if (f->n_sets < 0 || f->n_sets > CL_MAX_VALUES
+        || (f->n_sets && (!f->set_type || !f->set_count))) {
         result->status = CL_BAD_INPUT;
         snprintf(result->message, sizeof result->message, "the %s has %d parameter set calls: "
                  "expected 0 to %d, with their types and counts", role, f->n_sets, CL_MAX_VALUES);
@@ -273,6 +274,16 @@ int cl_columns(const ClRun *run) {
 long long cl_max_ticks(void) { return CL_MAX_TICKS; }
 
 size_t cl_message_size(void) { return CL_MESSAGE_SIZE; }
+
+int cl_code(const char *name) {
+    static const struct { const char *name; int code; } codes[] = {
+        {"CL_OK", CL_OK}, {"CL_REFUSED", CL_REFUSED}, {"CL_BAD_INPUT", CL_BAD_INPUT},
+        {"CL_PLANT", CL_PLANT}, {"CL_CONTROLLER", CL_CONTROLLER}, {"CL_REAL", CL_REAL},
+        {"CL_INTEGER", CL_INTEGER}, {"CL_BOOLEAN", CL_BOOLEAN}};
+    for (size_t i = 0; name && i < sizeof codes / sizeof codes[0]; i++)
+        if (strcmp(codes[i].name, name) == 0) return codes[i].code;
+    return -1;
+}
 
 size_t cl_run_size(void) { return sizeof(ClRun); }
 

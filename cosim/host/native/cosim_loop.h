@@ -139,6 +139,9 @@ int cl_run(const ClRun *run, double *out, size_t capacity, ClResult *result);
 /* CL_MAX_TICKS, CL_MESSAGE_SIZE and the structs' sizes, for the host (which checks
  * that its copies of the structs have the C layout). */
 long long cl_max_ticks(void);
+/* The value of one of the enumerators above by its name ("CL_REAL", ...), -1 if none:
+ * the host takes the codes from here, never copies them. */
+int cl_code(const char *name);
 size_t cl_message_size(void);
 size_t cl_run_size(void);
 size_t cl_result_size(void);
