@@ -95,6 +95,18 @@ def by_build(models=None, builds=("python", "native")):
     return cases
 
 
+def stop_processes(procs, timeout=30):
+    """Terminate ``procs`` (the last started first), wait for each, kill what outlives ``timeout`` s."""
+    for proc in reversed(procs):
+        proc.terminate()
+    for proc in procs:
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=timeout)
+
+
 def compile_c_host(exe, platform="linux64", extra_flags=()):
     """Compile :data:`C_HOST` into ``exe`` for ``"linux64"`` (cc) or ``"win64"`` (mingw-w64).
 

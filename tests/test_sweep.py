@@ -33,7 +33,7 @@ from cosim.studies.definition import StudyError, load_study, study_from_dict
 from cosim.studies.store import ResultsStore
 from cosim.studies.sweep import FmuBlob, plan_runs
 from fmu_build.catalogue import build_folder, plant_fmu
-from helpers import CONTROLLER, PLANT
+from helpers import CONTROLLER, PLANT, stop_processes
 
 BIN = Path(sys.executable).parent
 NONLINEAR = plant_fmu("nonlinear").model
@@ -268,13 +268,7 @@ def cluster(tmp_path_factory):
         client.close()
         yield {"address": address, "home": home, "workers": procs[1:]}
     finally:
-        for proc in reversed(procs):
-            proc.terminate()
-        for proc in procs:
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        stop_processes(procs)
 
 
 @pytest.mark.dask

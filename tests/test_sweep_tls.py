@@ -17,7 +17,7 @@ import pytest
 
 from cosim.cli import main
 from cosim.studies.sweep import LOOPBACK, SweepError, connect, tls_security
-from helpers import CONTROLLER, PLANT, REPO
+from helpers import CONTROLLER, PLANT, REPO, stop_processes
 from test_sweep import BIN, _free_port, assert_one_line_error, cosim, env, stored, study_file  # noqa: F401,E501
 
 DOCS = REPO / "docs" / "studies.md"
@@ -134,14 +134,7 @@ def tls_cluster(pki, tmp_path_factory):
     finally:
         if admin is not None:
             admin.close()
-        for proc in reversed(procs):
-            proc.terminate()
-        for proc in procs:
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=30)
+        stop_processes(procs)
 
 
 def tls_args(files, cert="client"):
