@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 from scipy.linalg import matrix_balance, solve_discrete_lyapunov
 
@@ -149,6 +148,10 @@ def lq_gain(At, Bt, Q, R):
     def good(S, rho):
         return rho <= residual_bound(n) and schur_stable(Ah - Bh @ riccati_residual(
             Ah, Bh, S, Qh, r)[2])
+
+    # python-control is imported here, not at the top: it takes about 2 s to import, which
+    # every start of the command line (and every study worker) paid for no design at all.
+    import control
 
     # control.dlqr; if Newton's method cannot make its solution a good one, the doubling
     # algorithm of the native build (which finds the stabilizing solution of some
