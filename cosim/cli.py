@@ -20,6 +20,7 @@ from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.host.engines import ENGINES, SCENARIO_ENGINES, make_engine
 from cosim.host.fmi import FmuCallError, FmuFileError
 from cosim.host.fmus import FmuPair
+from cosim.interrupt import raise_interrupt
 from cosim.paper.disturbance import DISTRIBUTIONS, Disturbance
 from cosim.paper.runner import (EXCLUSIVE, check_output_folder, check_run, not_applicable,
                                  not_applicable_cases, run_scenario, text_progress)
@@ -851,12 +852,6 @@ def _export(args):
     print(f"wrote {ssp} and {osp}/ (OspSystemStructure.xml per case)")
 
 
-def _interrupt(signum, frame):
-    # One Ctrl-C is enough: a second one must not cut the clean-up short.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    raise KeyboardInterrupt
-
-
 def main(argv=None):
     """Entry point; returns the exit status.
 
@@ -868,7 +863,7 @@ def main(argv=None):
     parser = _parser()
     args = parser.parse_args(argv)
     own_handler = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, _interrupt) if own_handler else None
+    previous = signal.signal(signal.SIGINT, raise_interrupt) if own_handler else None
     try:
         if args.command == "list":
             _list()

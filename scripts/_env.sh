@@ -1,5 +1,5 @@
 # Sourced by main.sh and test.sh: make .venv with the project and its test tools installed.
-# Re-installs only when pyproject.toml changed since the last install.
+# Re-installs only when pyproject.toml or this file changed since the last install.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PYTHON="${PYTHON:-python3}"
@@ -7,10 +7,15 @@ VENV="$ROOT/.venv"
 if [ ! -x "$VENV/bin/python" ]; then
     "$PYTHON" -m venv "$VENV"
 fi
-stamp="$VENV/.installed-$(sha1sum "$ROOT/pyproject.toml" | cut -c1-12)"
+stamp="$VENV/.installed-$(cat "$ROOT/pyproject.toml" "${BASH_SOURCE[0]}" | sha1sum | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
     "$VENV/bin/python" -m pip install --quiet --upgrade pip
-    "$VENV/bin/python" -m pip install --quiet -e "$ROOT[test]"
+    # compat: the checkout on sys.path through a plain .pth line. The default
+    # editable finder is imported by site at every interpreter start (20 ms, pathlib
+    # and re: Dask workers, the CLI, the fresh-interpreter tests) before any of our
+    # code can take Ctrl-C (cosim/__main__.py).
+    "$VENV/bin/python" -m pip install --quiet -e "$ROOT[test]" \
+        --config-settings editable_mode=compat
     rm -f "$VENV"/.installed-*
     touch "$stamp"
 fi
