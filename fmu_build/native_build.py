@@ -50,6 +50,7 @@ import subprocess
 import sys
 import tempfile
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.etree.ElementTree import SubElement, fromstring, tostring
 
@@ -472,9 +473,14 @@ def build_native_all(dest=DEFAULT_NATIVE_OUTPUT, names=None, options=None, extra
     if unknown:
         raise KeyError(f"unknown native FMU {unknown[0]!r}; known: {', '.join(native_models())}")
     options = options or {}
-    return {name: build_native_fmu(CATALOGUE[name], dest, options.get(name),
-                                   extra_flags=extra_flags, platforms=platforms)
-            for name in names}
+    # The FMUs are independent (each in its own temporary folder; the work is the
+    # compilers' and the describing interpreters', in other processes): one thread per
+    # core halves the build on two. The first failure in ``names`` order is raised.
+    with ThreadPoolExecutor(max_workers=max(1, min(len(names), os.cpu_count() or 1))) as pool:
+        futures = {name: pool.submit(build_native_fmu, CATALOGUE[name], dest, options.get(name),
+                                     extra_flags=extra_flags, platforms=platforms)
+                   for name in names}
+        return {name: future.result() for name, future in futures.items()}
 
 
 def build_loop_library(dest=DEFAULT_NATIVE_OUTPUT, extra_flags=()):

@@ -1,11 +1,21 @@
-"""Shared fixtures: the real FMUs, built once per test session into a temporary folder.
+"""Shared fixtures: the real FMUs, built once per test run into a temporary folder.
 
 The tiers (markers declared in pyproject.toml): ``native`` is added here to every
 test that uses the native FMUs (the ``native_fmus`` fixture, directly or through
 another fixture) and to every test of a ``test_native_*.py`` file (they compile C
 code of their own); the other marks are written at the tests. ``./scripts/test.sh``
 runs every test, ``./scripts/test.sh --fast`` deselects the marked ones.
+
+Under pytest-xdist (``-n 2``) the builds are made once per run, not once per
+worker: the first worker that needs a build makes it in the run's shared
+temporary folder, under a file lock, and the others take the finished files
+(:func:`built_once`).
 """
+
+import fcntl
+import json
+import os
+from pathlib import Path
 
 import pytest
 
@@ -13,17 +23,43 @@ from fmu_build.python_build import build_all
 from helpers import CONTROLLER, PLANT
 
 
+def shared_folder(tmp_path_factory):
+    """The temporary folder every xdist worker of this run sees (the base one without xdist)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def built_once(tmp_path_factory, name, build):
+    """``build(folder)`` -> ``{key: path}``, made once per test run and shared by its workers.
+
+    The result is kept as ``NAME/built.json`` in :func:`shared_folder`; a build
+    that raised leaves no ``built.json``, so the next worker tries again (and fails
+    with its own error).
+    """
+    root = shared_folder(tmp_path_factory)
+    folder = root / name
+    index = folder / "built.json"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if index.is_file():
+            return {key: Path(path) for key, path in json.loads(index.read_text()).items()}
+        folder.mkdir(exist_ok=True)
+        result = build(folder)
+        index.write_text(json.dumps({key: str(path) for key, path in result.items()}))
+        return result
+
+
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory):
     """``{model name: path}`` of freshly built FMUs (not the ones in build/)."""
-    return build_all(tmp_path_factory.mktemp("fmus"))
+    return built_once(tmp_path_factory, "fmus", build_all)
 
 
 @pytest.fixture(scope="session")
 def native_fmus(tmp_path_factory):
     """``{model name: path}`` of freshly built native (C) FMUs, those with C sources."""
     from fmu_build.native_build import build_native_all
-    return build_native_all(tmp_path_factory.mktemp("native_fmus"))
+    return built_once(tmp_path_factory, "native_fmus", build_native_all)
 
 
 @pytest.fixture(scope="session")

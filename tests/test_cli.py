@@ -152,19 +152,45 @@ def test_console_scripts_run_without_activating_the_virtualenv(fmus, env, tmp_pa
 # -- Ctrl-C -------------------------------------------------------------------------------------
 
 def _interrupt_when(args, env, cwd, ready, timeout=120):
-    """Start ``cosim ARGS``, send SIGINT once ``ready()`` is true; return (proc, stderr)."""
+    """Start ``cosim ARGS``, send SIGINT once ``ready(pid)`` is true.
+
+    Returns (proc, stderr, caught): ``caught`` says whether the process had a
+    SIGINT handler (Python's or cosim's) when the signal was sent.
+    """
     proc = subprocess.Popen([str(BIN / "cosim"), *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
     t0 = time.monotonic()
-    while not ready() and proc.poll() is None and time.monotonic() - t0 < timeout:
+    while not ready(proc.pid) and proc.poll() is None and time.monotonic() - t0 < timeout:
         time.sleep(0.002)
+    caught = _catches_sigint(proc.pid)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=timeout)
-    return proc, err
+    return proc, err, caught
+
+
+def _catches_sigint(pid):
+    """Whether process ``pid`` has a handler of SIGINT installed (its SigCgt mask)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    mask = int(re.search(r"^SigCgt:\s*([0-9a-f]+)", status, re.M).group(1), 16)
+    return bool(mask & (1 << (signal.SIGINT - 1)))
+
+
+def _maps(pid, name):
+    """Whether a shared object whose path contains ``name`` is mapped into process ``pid``."""
+    try:
+        return name in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
 
 
 @pytest.mark.slow
 def test_ctrl_c_at_any_moment_is_interrupted_130_and_keeps_the_old_results(fmus, env, tmp_path):
+    # From cosim's first line on (cosim/__main__.py), a Ctrl-C is "cosim: interrupted" with
+    # status 130 and the old results kept. Earlier, while the interpreter starts, it is
+    # Python's: below.
     out = tmp_path / "out"
     args = ["run", "experiment", "--out", str(out), "--no-figures", *fmu_args(fmus)]
     first = cosim(args, env, tmp_path)
@@ -173,22 +199,41 @@ def test_ctrl_c_at_any_moment_is_interrupted_130_and_keeps_the_old_results(fmus,
     assert "experiment/metrics.json" in before and "report.md" in before
     tmp = Path(env["TMPDIR"])
     partial = out / ".experiment.partial"
-    start = time.monotonic()
     moments = {
-        "while Python and the packages load": lambda: time.monotonic() - start > 0.15,
-        "while the FMUs are extracted": lambda: any(tmp.iterdir()),
-        "when the runs start": partial.is_dir,
-        "in the middle of the runs": lambda: len(list(partial.glob("*.csv"))) >= 5,
-        "in the last runs": lambda: len(list(partial.glob("*.csv"))) >= 18,
+        # numpy's C extension mapped: cosim.cli's imports are under way (a Ctrl-C there is
+        # held until they are done: inside numpy's import it would become an ImportError)
+        "while the packages load": lambda pid: _maps(pid, "_multiarray_umath"),
+        "while the FMUs are extracted": lambda pid: any(tmp.iterdir()),
+        "when the runs start": lambda pid: partial.is_dir(),
+        "in the middle of the runs": lambda pid: len(list(partial.glob("*.csv"))) >= 5,
+        "in the last runs": lambda pid: len(list(partial.glob("*.csv"))) >= 18,
     }
     for moment, ready in moments.items():
-        start = time.monotonic()
-        proc, err = _interrupt_when(args, env, tmp_path, ready)
+        proc, err, caught = _interrupt_when(args, env, tmp_path, ready)
+        assert caught, moment
         assert proc.returncode == 130, (moment, proc.returncode, err)
         assert err == "cosim: interrupted\n", (moment, err)
         assert snapshot(out) == before, moment
         assert leftovers(tmp_path) == [], moment
         assert list(tmp.iterdir()) == [], (moment, list(tmp.iterdir()))
+
+
+@pytest.mark.slow
+def test_ctrl_c_before_python_has_a_handler_ends_the_process_by_sigint(fmus, env, tmp_path):
+    # The first milliseconds of the process, before the interpreter installs any handler:
+    # SIGINT's default action ends it (a shell reports 128 + 2 = 130, as for the exit
+    # status above), silently, with nothing written. Sent as soon as the process exists;
+    # tried again if the interpreter was already faster than that.
+    out = tmp_path / "out"
+    args = ["run", "experiment", "--out", str(out), "--no-figures", *fmu_args(fmus)]
+    for _ in range(5):
+        proc, err, caught = _interrupt_when(args, env, tmp_path, lambda pid: True)
+        if caught is False:
+            break
+    assert caught is False
+    assert proc.returncode == -signal.SIGINT and err == "", (proc.returncode, err)
+    assert not out.exists() and leftovers(tmp_path) == []
+    assert list(Path(env["TMPDIR"]).iterdir()) == []
 
 
 # -- one-line errors ----------------------------------------------------------------------------

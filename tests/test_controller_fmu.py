@@ -18,7 +18,8 @@ from cosim.host.inprocess import run_inprocess
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.python_build import build_fmu
-from helpers import CONTROLLER, PLANT, run_python
+from helpers import CONTROLLER, PLANT
+from warm_python import run_warm
 
 CONTRACT = {
     "input": {"z_meas", "dz_meas", "p_a_meas", "p_b_meas"},
@@ -125,7 +126,7 @@ def test_outputs_are_always_valve_levels(controller_fmu_path):
 
 @pytest.mark.slow
 def test_wrong_step_size_is_refused(controller_fmu_path):
-    proc = run_python(f"""
+    proc = run_warm(f"""
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         inst = FmuInstance(ExtractedFmu({str(controller_fmu_path)!r}), "c")
         inst.instantiate()
@@ -157,7 +158,7 @@ BAD_PARAMETERS = [({"T_y": 0.0225}, "T_y = 0.0225 s must be a positive integer m
 
 @pytest.mark.slow
 def test_invalid_parameters_are_refused_by_name(controller_fmu_path):
-    proc = run_python(f"""
+    proc = run_warm(f"""
         import json
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         fmu = ExtractedFmu({str(controller_fmu_path)!r})

@@ -1,8 +1,9 @@
 """FMI 2.0 conformance of the FMUs, through the real binaries loaded by fmpy.
 
-Each test runs its FMU in a fresh interpreter (tests/helpers.run_python) and
-asserts on its exit code first: a call that crashed the host shows up as a
-failed test, not as a dead test run. The expectations come from the FMI 2.0
+Each test runs its FMU in a process of its own, forked from a warm interpreter
+(tests/warm_python.py: a fresh interpreter without its start-up), and asserts on its
+exit code first: a call that crashed the host shows up as a failed test, not as a
+dead test run. The expectations come from the FMI 2.0
 standard (allowed-state masks as the Reference-FMUs implement them, flags,
 InitialUnknowns), from the values the test itself sets, and from the
 modelDescription.xml, not from the FMUs' code.
@@ -22,7 +23,8 @@ from xml.etree.ElementTree import fromstring
 import pytest
 from fmpy import read_model_description
 
-from helpers import CLOSED_LOOP, CONTROLLER, NONLINEAR, PLANT, RATE, by_build, run_python
+from helpers import CLOSED_LOOP, CONTROLLER, NONLINEAR, PLANT, RATE, by_build
+from warm_python import run_warm
 
 MODELS = [PLANT, NONLINEAR, CONTROLLER, RATE]
 #: The status of a refused call other than fmi2DoStep, by build: the native FMUs return
@@ -142,8 +144,8 @@ def report(**values):
 
 
 def drive(code, timeout=300):
-    """Run ``code`` after the driver in a fresh interpreter; return its RESULT dict."""
-    proc = run_python(DRIVER + textwrap.dedent(code), timeout=timeout)
+    """Run ``code`` after the driver in a process of its own; return its RESULT dict."""
+    proc = run_warm(DRIVER + textwrap.dedent(code), timeout=timeout)
     assert proc.returncode == 0, proc.stderr[-3000:]           # no crash
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     assert lines, proc.stdout[-2000:] + proc.stderr[-2000:]

@@ -7,7 +7,8 @@ import pytest
 
 from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
 from cosim.host.interface import MEASUREMENTS, PLANT_OUTPUTS
-from helpers import CONTROLLER, PLANT, run_python
+from helpers import CONTROLLER, PLANT
+from warm_python import run_warm
 from table_model.model import VALVE_FLOW_PLUS
 
 CONTROLLER_OUTPUTS = ("U[1]", "U[2]", "U[3]", "U[4]", "u", "J", "V", "dV", "z_hat", "dz_hat",
@@ -106,7 +107,7 @@ def test_reset_repeats_the_run_bit_identically(loop):
 
 @pytest.mark.slow
 def test_bad_states_are_refused_and_the_instance_goes_on(fmus):
-    proc = run_python(f"""
+    proc = run_warm(f"""
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         p = FmuInstance(ExtractedFmu({str(fmus[PLANT])!r}), "p")
         c = FmuInstance(ExtractedFmu({str(fmus[CONTROLLER])!r}), "c")

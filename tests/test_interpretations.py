@@ -22,7 +22,7 @@ from controller_fmu.parameters import DEFAULT_PARAMETERS, settings_from_paramete
 from cosim.host.fmi import ExtractedFmu, FmuInstance
 from cosim.host.inprocess import run_inprocess
 from cosim.host.schedule import Schedule
-from helpers import run_python
+from warm_python import run_warm
 from table_model.model import continuous_matrices
 
 G_PLUS, G_MINUS = 2.70e-4, -2.57e-4
@@ -363,7 +363,7 @@ def test_fmu_declares_them_as_fixed_integer_parameters(controller_fmu_path):
 
 @pytest.mark.slow
 def test_fmu_refuses_a_bad_value_by_name(controller_fmu_path):
-    proc = run_python(f"""
+    proc = run_warm(f"""
         import json
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         fmu = ExtractedFmu({str(controller_fmu_path)!r})

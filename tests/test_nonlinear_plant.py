@@ -276,7 +276,8 @@ from fmpy.validation import validate_fmu  # noqa: E402
 from cosim.host.fmi import ExtractedFmu, FmuInstance  # noqa: E402
 from fmu_build.catalogue import CATALOGUE  # noqa: E402
 from fmu_build.python_build import build_fmu  # noqa: E402
-from helpers import NONLINEAR, run_fmu, run_python  # noqa: E402
+from helpers import NONLINEAR, run_fmu  # noqa: E402
+from warm_python import run_warm  # noqa: E402
 from plant_fmu import NoisySensors  # noqa: E402
 from plant_fmu.noise import NoiseGenerator  # noqa: E402
 
@@ -352,7 +353,7 @@ def test_fmu_saved_state_and_reset_repeat_the_run(nonlinear_fmu):
 
 
 def test_fmu_refuses_bad_parameters_and_domain_exits(nonlinear_fmu):
-    proc = run_python(f"""
+    proc = run_warm(f"""
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         fmu = ExtractedFmu({str(nonlinear_fmu)!r})
         for name, value in (("V_b", 0.0), ("P_s", 1.2e5), ("n_poly", 2.0), ("tau_v", 0.025)):

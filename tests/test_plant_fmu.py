@@ -8,7 +8,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from helpers import STATE, run_fmu, run_python
+from helpers import STATE, run_fmu
+from warm_python import run_warm
 from plant_fmu import NoisySensors, PlantSimulator
 from plant_fmu.noise import NoiseGenerator
 from table_model.model import BALL_DROP_IMPULSE, VALVE_FLOW_PLUS
@@ -133,7 +134,7 @@ print(json.dumps(results))
 
 
 def test_bad_input_is_refused_by_name_and_the_host_survives(plant_fmu_path):
-    proc = run_python(ABUSE.replace("sys.argv[1]", repr(str(plant_fmu_path))))
+    proc = run_warm(ABUSE.replace("sys.argv[1]", repr(str(plant_fmu_path))))
     assert proc.returncode == 0, proc.stderr[-2000:]
     r = json.loads(proc.stdout.strip().splitlines()[-1])
     for key, word in [("L negative", "L = -0.01"), ("m zero", "m = 0.0"), ("u nan", "u = nan"),
@@ -153,7 +154,7 @@ def test_bad_input_is_refused_by_name_and_the_host_survives(plant_fmu_path):
 
 def test_fmu_runs_its_own_code_not_the_hosts(plant_fmu_path):
     # The host has a broken package of the same name imported: the FMU must not use it.
-    proc = run_python(f"""
+    proc = run_warm(f"""
         import sys, types
         poison = types.ModuleType("plant_fmu"); poison.__path__ = []
         sys.modules["plant_fmu"] = poison
@@ -168,7 +169,7 @@ def test_fmu_runs_its_own_code_not_the_hosts(plant_fmu_path):
 
 def test_fmpy_simulate_cli_runs_the_default_experiment(plant_fmu_path, tmp_path):
     out = tmp_path / "out.csv"
-    proc = run_python(f"""
+    proc = run_warm(f"""
         import sys
         from fmpy.cli import main
         sys.argv = ["fmpy", "simulate", {str(plant_fmu_path)!r}, "--output-file", {str(out)!r}]
@@ -184,7 +185,7 @@ def test_fmpy_simulate_cli_runs_the_default_experiment(plant_fmu_path, tmp_path)
 def test_many_instances_and_two_copies_in_one_process(plant_fmu_path):
     # pythonfmu re-runs the entry script per instantiation; 40 instances must all work, and
     # a modified copy of the FMU (impulse doubled in its own resources) must run its own code.
-    proc = run_python(f"""
+    proc = run_warm(f"""
         from pathlib import Path
         from cosim.host.fmi import ExtractedFmu, FmuInstance
         a = ExtractedFmu({str(plant_fmu_path)!r})

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from helpers import CLOSED_LOOP, CONTROLLER, NONLINEAR, PLANT, RATE, run_python
+from helpers import CLOSED_LOOP, CONTROLLER, NONLINEAR, PLANT, RATE
+from warm_python import run_warm
 
 FUZZ = Path(__file__).with_name("fuzz_fmi.py")
 MODELS = [PLANT, NONLINEAR, CONTROLLER,
@@ -92,11 +93,11 @@ def test_soak_script_refuses_a_length_off_the_controller_grid_in_one_line(fmus):
 
 
 def instantiate_in_child(path, sabotage):
-    """Instantiate an FMU in a fresh interpreter after ``sabotage`` (Python code) ran.
+    """Instantiate an FMU in a process of its own (tests/warm_python.py) after ``sabotage`` ran.
 
     Returns the child's ``(stdout, stderr)``.
     """
-    proc = run_python(f"""
+    proc = run_warm(f"""
         import sys
         from cosim.host.fmi import ExtractedFmu, FmuInstance, FmuCallError
         inst = FmuInstance(ExtractedFmu({str(path)!r}), "x")
@@ -190,7 +191,7 @@ def test_a_c_host_that_a_null_category_kills_still_shows_the_missing_package(fmu
 def test_fmpy_cli_info_and_simulate_each_fmu_alone(fmus, tmp_path, model, stop):
     import numpy as np
     out = tmp_path / f"{model}.csv"
-    proc = run_python(f"""
+    proc = run_warm(f"""
         import sys
         from fmpy.cli import main
         sys.argv = ["fmpy", "info", {str(fmus[model])!r}]

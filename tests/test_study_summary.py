@@ -86,29 +86,47 @@ def expected_verdict(rows, cell):
     return "better" if high < 0 else "worse" if low > 0 else "neither"
 
 
+class Capture:
+    """The figures write_summary saves, by file name (kept open until :meth:`close`)."""
+
+    def __init__(self, monkeypatch):
+        self.figs = {}
+        real_save = study_figures.save
+
+        def save(fig, folder, name):
+            self.figs[name] = fig
+            return real_save(fig, folder, name)
+        monkeypatch.setattr(study_figures, "save", save)
+
+    def close(self):
+        for fig in self.figs.values():
+            plt.close(fig)
+
+
 @pytest.fixture
 def captured(monkeypatch):
     """The figures write_summary saves, by file name (kept open until the test ends)."""
-    figs = {}
-    real_save = study_figures.save
-
-    def save(fig, folder, name):
-        figs[name] = fig
-        path = real_save(fig, folder, name)
-        return path
-    monkeypatch.setattr(study_figures, "save", save)
-    yield figs
-    for fig in figs.values():
-        plt.close(fig)
+    capture = Capture(monkeypatch)
+    yield capture.figs
+    capture.close()
 
 
-@pytest.fixture
-def written(tmp_path, captured):
+def write_once(folder, study, rows):
+    """write_summary of ``study`` once for a module's tests (they only read what it wrote)."""
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        capture = Capture(monkeypatch)
+        path = write_summary(study, rows, folder)
+    return capture, folder, path
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
     study = make_study()
     rows = make_rows(study)
-    folder = tmp_path / "studies" / study.name
-    path = write_summary(study, rows, folder)
-    return study, rows, folder, path, captured
+    folder = tmp_path_factory.mktemp("out") / "studies" / study.name
+    capture, folder, path = write_once(folder, study, rows)
+    yield study, rows, folder, path, capture.figs
+    capture.close()
 
 
 def test_summary_md_says_how_many_verdicts_survive_holm(written):
@@ -417,13 +435,14 @@ def plant_rows(study):
     return rows
 
 
-@pytest.fixture
-def plants_written(tmp_path, captured):
+@pytest.fixture(scope="module")
+def plants_written(tmp_path_factory):
     study = plant_study()
     assert study.cells[0]["plant.b_u"] == pytest.approx(0.8 * B_U)   # the base b_u is B_U
     rows = plant_rows(study)
-    path = write_summary(study, rows, tmp_path)
-    return study, rows, tmp_path, path, captured
+    capture, folder, path = write_once(tmp_path_factory.mktemp("plants"), study, rows)
+    yield study, rows, folder, path, capture.figs
+    capture.close()
 
 
 @pytest.mark.slow

@@ -23,7 +23,8 @@ from cosim.host.fmus import run_cosim
 from cosim.host.schedule import Schedule
 from cosim.paper.metrics import convergence_time, rmse
 from cosim.paper.scenarios import SCENARIOS
-from helpers import CONTROLLER, NONLINEAR, PLANT, RATE, run_python
+from helpers import CONTROLLER, NONLINEAR, PLANT, RATE
+from warm_python import run_warm
 
 IMPULSE = {c.key: c for c in SCENARIOS["impulse"].cases}
 OSP_NS = {"o": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
@@ -666,7 +667,7 @@ def libcosim_runs(systems, tmp_path_factory):
     # in a child process: a failure there fails these tests, not the whole session.
     _, osp = systems
     out = tmp_path_factory.mktemp("libcosim")
-    proc = run_python(f"""
+    proc = run_warm(f"""
         import numpy as np
         from cosim.export.libcosim import run_libcosim
         for key in ("proposed", "conventional"):
@@ -796,7 +797,7 @@ def native_libcosim_runs(native_systems, tmp_path_factory):
     # libcosim with the native FMUs: no FMU runs Python code (libcosimpy is only the driver).
     _, osp = native_systems
     out = tmp_path_factory.mktemp("native_libcosim")
-    proc = run_python(f"""
+    proc = run_warm(f"""
         import numpy as np
         from cosim.export.libcosim import run_libcosim
         for key in ("proposed", "conventional"):
@@ -865,7 +866,7 @@ def ecos_runs(native_systems, tmp_path_factory):
             paths[key] = folder
     runs = {}
     for key, (pset, _, step) in ECOS_RUNS.items():
-        proc = run_python(f"""
+        proc = run_warm(f"""
             import numpy as np
             from ecospy import EcosLib, EcosSimulation
             EcosLib.set_log_level("debug")
@@ -988,7 +989,7 @@ def test_nonlinear_osp_files_name_the_nonlinear_plant(nonlinear_systems, fmus):
 def test_nonlinear_osp_under_libcosim_equals_our_master_with_the_same_total_delay(
         nonlinear_systems, nonlinear_pair, tmp_path):
     _, osp = nonlinear_systems
-    proc = run_python(f"""
+    proc = run_warm(f"""
         import numpy as np
         from cosim.export.libcosim import run_libcosim
         r = run_libcosim({str(osp / "impulse" / "proposed")!r}, 5.0)
