@@ -1,7 +1,8 @@
 """The FMI host side: the fmpy wrapper, the schedule, the one closed loop and its engines.
 
 - :mod:`.fmi`: a thin, name-based wrapper of fmpy's FMI 2.0 calls (with the
-  loop's raw ctypes fast path) and the Ctrl-C guard;
+  loop's raw ctypes fast path);
+- :mod:`.errors`: its exceptions and the Ctrl-C guard, importable without fmpy;
 - :mod:`.schedule`: the multirate schedule, time as integer ticks;
 - :mod:`.interface`: the variables the loop connects, and the role checks;
 - :mod:`.loop`: the closed loop, once, over a small set/get/step protocol;

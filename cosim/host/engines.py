@@ -15,9 +15,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .fmus import run_cosim
-from .native_loop import CEngine
-
 __all__ = ["ENGINES", "FMU_ENGINES", "SCENARIO_ENGINES", "FmuEngine", "InProcessEngine",
            "CEngine", "make_engine"]
 
@@ -29,6 +26,15 @@ FMU_ENGINES = ("c", "fmu")
 #: The engines of the scenarios (``cosim run``): they have open-loop cases, which the
 #: C loop does not run; the two-FMU route is what the scenarios exercise.
 SCENARIO_ENGINES = ("fmu", "inprocess")
+
+
+def __getattr__(name):
+    # CEngine is re-exported from cosim.host.native_loop on first use: the engines'
+    # names above are read by every command line, which must not load fmpy and numpy.
+    if name == "CEngine":
+        from .native_loop import CEngine
+        return CEngine
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,7 @@ class FmuEngine:
         dict of ndarray
             As :func:`cosim.host.loop.run_loop`.
         """
+        from .fmus import run_cosim
         controller = self.controller if open_loop_u is None else None
         return run_cosim(schedule, self.plant, controller, plant_params, controller_params,
                          open_loop_u=open_loop_u)
@@ -86,6 +93,7 @@ def make_engine(name, plant=None, controller=None, plant_model="linear", library
         if plant is None or controller is None or library is None:
             raise ValueError("engine 'c' needs the plant and controller FMUs and the C loop "
                              "library")
+        from .native_loop import CEngine
         return CEngine(plant, controller, library)
     if name == "fmu":
         if plant is None:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fmi import FmuCallError
+from .errors import FmuCallError
 from .interface import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, check_roles, \
     controller_outputs
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.host.engines import SCENARIO_ENGINES, make_engine
-from cosim.host.fmi import interrupts_deferred
+from cosim.host.errors import interrupts_deferred
 from cosim.provenance import describe_fmu, git_state, package_versions
 from fmu_build.catalogue import plant_model_of
 from cosim.paper.disturbance import FIXED
