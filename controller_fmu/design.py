@@ -29,37 +29,12 @@ from .accuracy import (PBH_RTOL, UNIT_CIRCLE_TOL, check_accuracy, doubling_dare,
                        lyapunov_correction, lyapunov_residual, mode_text, newton_refine,
                        refined_solution, relative_residual, residual_bound, riccati_residual,
                        schur_stable, sym, unit_circle_modes_unseen, unseen_mode_text)
+# The paper's weights live apart (no numpy, no scipy), for callers that only declare
+# runs with them (cosim.paper.scenarios); re-exported here.
+from .weights import PAPER_WEIGHTS, paper_weights
 
 __all__ = ["Design", "lq_gain", "lyapunov_matrix", "lift", "mpc_weights", "design",
            "PAPER_WEIGHTS", "paper_weights"]
-
-#: Diagonals of Q from the paper: physical states, then the weight of every delay state.
-PAPER_WEIGHTS = {
-    17: ((1e3, 4e5, 9.5e-6, 9.5e-6), 1e7),     # conventional, simulation (Sec. 5.1.1)
-    21: ((1e9, 1e7, 5e-5, 5e-5), 1e7),         # proposed, simulation (Sec. 5.1.2)
-    27: ((4e7, 5e6, 1e-6, 1e-6), 10.0),        # conventional, experiment (Sec. 6.3)
-    28: ((4e4, 2.6e6, 1e-5, 1e-5), 10.0),      # proposed, experiment (Sec. 6.3)
-}
-
-
-def paper_weights(equation, n_delay_states):
-    """Diagonal of Q from the paper's equation 17, 21, 27 or 28.
-
-    Parameters
-    ----------
-    equation : {17, 21, 27, 28}
-    n_delay_states : int
-        Number of delay states d of the augmented model; each gets the
-        paper's delay weight (all of them are equal in the paper).
-
-    Returns
-    -------
-    tuple of float, length ``4 + n_delay_states``
-    """
-    if equation not in PAPER_WEIGHTS:
-        raise ValueError(f"the paper gives Q in Eq. {sorted(PAPER_WEIGHTS)}, not Eq. {equation}")
-    physical, delay = PAPER_WEIGHTS[equation]
-    return tuple(physical) + (delay,) * int(n_delay_states)
 
 
 def _balance(A):

@@ -6,15 +6,33 @@ linear model (:mod:`.simulator`, on the model and discretization of
 nonlinear model (:mod:`.nonlinear`, integrated by :mod:`.exponential`) and
 the sensors (:mod:`.sensors`); only :mod:`.slave` and :mod:`.nonlinear_slave`
 touch pythonfmu.
+
+The names below are loaded on first use: importing one light module of the
+package (:mod:`.noise`, the noise generator the scenarios' impulses are drawn
+with) must not load the simulators' scipy.
 """
 
-from .nonlinear import (DEFAULT_NONLINEAR_PARAMETERS, DomainError, NonlinearParameters,
-                        NonlinearPlantSimulator, derive_parameters)
-from .sensors import NoisySensors
-from .simulator import DelayLine, PlantSimulator
+import importlib
 
-__all__ = [
-    "DEFAULT_NONLINEAR_PARAMETERS", "DomainError", "NonlinearParameters",
-    "NonlinearPlantSimulator", "derive_parameters",
-    "NoisySensors", "DelayLine", "PlantSimulator",
-]
+#: The package's names and the module that defines each.
+_SOURCES = {
+    "DEFAULT_NONLINEAR_PARAMETERS": "nonlinear", "DomainError": "nonlinear",
+    "NonlinearParameters": "nonlinear", "NonlinearPlantSimulator": "nonlinear",
+    "derive_parameters": "nonlinear",
+    "NoisySensors": "sensors",
+    "DelayLine": "simulator", "PlantSimulator": "simulator",
+}
+
+__all__ = list(_SOURCES)
+
+
+def __getattr__(name):
+    if name not in _SOURCES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_SOURCES[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_SOURCES))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from controller_fmu.design import paper_weights
+from controller_fmu.weights import paper_weights
 from cosim.host.schedule import Schedule
 from cosim.paper.disturbance import FIXED, Disturbance
 from table_model.model import VALVE_FLOW_PLUS
