@@ -71,6 +71,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
+from cosim.errors import StudyError
 from cosim.host.engines import ENGINES
 from cosim.paper.disturbance import DISTRIBUTIONS, UNIFORM, Disturbance, DisturbanceError
 from cosim.paper.runner import check_run
@@ -107,10 +108,6 @@ _KEYS = ("name", "description", "scenario", "methods", "seeds", "first_seed", "m
          "engine", "build", "plant", "disturbance", "confidence", "set", "grid", "extends")
 _DISTURBANCE_KEYS = ("distribution", "impulse_spread", "impulse_window")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-
-
-class StudyError(ValueError):
-    """A mistake in a study definition; its text is one line naming what is wrong."""
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cosim.errors import SweepError
 from cosim.host.engines import FMU_ENGINES, make_engine
 from cosim.host.fmi import ExtractedFmu, FmuCallError, interrupts_deferred
 from cosim.host.fmus import FmuPair
@@ -79,10 +80,6 @@ WORKER_WAIT = 30.0
 #: The only address the local cluster listens on (scheduler, nannies, workers, their
 #: HTTP servers): whoever reaches a Dask scheduler or worker runs code as its user.
 LOOPBACK = "127.0.0.1"
-
-
-class SweepError(RuntimeError):
-    """A sweep that cannot start or finish (no scheduler, failed tasks); one line."""
 
 
 @dataclass(frozen=True)
