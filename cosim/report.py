@@ -31,8 +31,6 @@ from pathlib import Path
 from cosim.errors import ReportError
 from cosim.paper.claims import PAPER, claim
 from cosim.paper.scenarios import SCENARIOS
-from cosim.studies.stats import conclusions, survival
-from cosim.studies.summary import disturbance_text
 from cosim.report_settling import SETTLING_FOLDER, settling_section
 from cosim.report_text import CONCLUSION as _CONCLUSION
 from cosim.report_text import HOLM as _HOLM
@@ -42,6 +40,9 @@ from cosim.report_text import (cell_labels as _cell_labels, interval_text as _in
                                params_short as _params_short, share_text as _share_text,
                                tab12_counts, tab12_header, tab12_row)
 from plant_fmu.parameters import PLANT_MODELS
+
+# The studies' statistics (scipy.stats) and summary (matplotlib) are imported by the
+# sections that render a study: a report of scenarios alone (cosim run) needs neither.
 
 __all__ = ["claims_table", "write_report", "update_readme", "settings_of", "mixed_settings",
            "describe_settings", "interpretations_table", "robustness_section",
@@ -317,6 +318,8 @@ def _experiment_tables(m):
 
 def _study_lines(folder, summary):
     """One study's part of the Robustness section, from its ``summary.json``."""
+    from cosim.studies.stats import conclusions, survival
+    from cosim.studies.summary import disturbance_text
     s = summary["study"]
     cells = summary["cells"]
     pct = f"{s['confidence']:.0%}"
@@ -777,6 +780,7 @@ def _study_sentences(summary, name=NONLINEAR_STUDY):
     noise and the same settings of the parameters both plants have; linear
     cells without a nonlinear counterpart (another sub-grid's) are left out.
     """
+    from cosim.studies.stats import conclusions
     pct = f"{summary['study']['confidence']:.0%}"
     scenario = summary["study"].get("scenario")
     where = f"`{name}`" + (f" ({scenario})" if scenario else "")

@@ -36,12 +36,12 @@ from pathlib import Path
 import numpy as np
 
 from cosim.paper.claims import claim
-from cosim.paper.figures import save_figure, settling_window
 from cosim.report_text import (CONCLUSION, HOLM, VERDICT, cell_labels, interval_text, mean_text,
                                num, share_text, tab12_counts, tab12_header, tab12_row)
-from cosim.studies.compare import CompareError, check_studies, compare_runs
 from cosim.studies.runs import RUNS_FILE, read_runs
-from cosim.studies.stats import StudyStatsError, conclusions
+
+# The figure (matplotlib) and the comparison (scipy.stats) are imported where they are
+# made: the report of scenarios without the mode's results (cosim run) needs neither.
 
 __all__ = ["settling_section", "SETTLING_FOLDER", "FIGURE", "ROBUSTNESS_PAIR",
            "EXPERIMENT_PAIR", "GOALS", "mode_on"]
@@ -151,6 +151,8 @@ def _study(out, name):
 
 def _compared(out, pair):
     """``(summary without, summary with, comparison)``, or a line saying why there is none."""
+    from cosim.studies.compare import CompareError, check_studies, compare_runs
+    from cosim.studies.stats import StudyStatsError
     paths = [Path(out) / "studies" / n for n in pair]
     absent = [n for n, p in zip(pair, paths) if not (p / "summary.json").is_file()]
     if absent:
@@ -263,6 +265,7 @@ def _mean_um(cell, law):
 
 def _tab12_words(off, on):
     """One item per impulse: which law has the smaller RMSE without and with the mode."""
+    from cosim.studies.stats import conclusions
     before = {c["params"].get("disturbance"): c for c in off["cells"]} if off else {}
     words = []
     for c in on["cells"]:
@@ -348,6 +351,7 @@ def _signal(path):
 
 
 def _figure_lines(out):
+    from cosim.paper.figures import save_figure, settling_window
     out = Path(out)
     folders = (out / "impulse", out / SETTLING_FOLDER / "impulse")
     runs = [{law: _signal(f / f"{law}.csv") for law in FIG13_LAWS if (f / f"{law}.csv").is_file()}

@@ -85,7 +85,6 @@ from pathlib import Path
 
 from plant_fmu.parameters import PLANT_MODELS
 
-from . import figures as study_figures
 from .runs import write_runs
 from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize, survival
 
@@ -531,6 +530,7 @@ PARALLEL_FIGURES = 4
 
 def _draw(job):
     """Draw and save one figure: ``(kind, args, kwargs, folder, name)``; its file's name."""
+    from . import figures as study_figures
     kind, args, kwargs, folder, name = job
     fig = getattr(study_figures, kind)(*args, **kwargs)
     study_figures.save(fig, folder, name)
@@ -539,7 +539,14 @@ def _draw(job):
 
 def _draw_all(jobs):
     """Every job's figure, in processes forked from this one where that pays (Linux)."""
+    if not jobs:
+        return []
     import multiprocessing
+
+    # matplotlib (0.5 s) is loaded here, when there is a figure to draw, not with the
+    # module: the sweep's client and the report import this module for its tables.
+    # Loaded before the fork, so that every child has it already.
+    from . import figures  # noqa: F401
     workers = min(len(jobs), os.cpu_count() or 1)
     if len(jobs) < PARALLEL_FIGURES or workers < 2 \
             or "fork" not in multiprocessing.get_all_start_methods():
