@@ -16,24 +16,19 @@ import sys
 import threading
 from pathlib import Path
 
-from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
-from cosim.host.engines import ENGINES, SCENARIO_ENGINES, make_engine
-from cosim.host.fmi import FmuCallError, FmuFileError
-from cosim.host.fmus import FmuPair
+# Only what the parser, `cosim list` and main()'s error handling need is imported
+# here: names and exception classes from light modules. Each command imports its
+# own machinery (fmpy, scipy, the report, Dask, matplotlib) where it runs, so that
+# `cosim list`, `--help` and a command-line mistake start in a fraction of a second.
+from cosim.errors import ReportError, StudyError, SweepError
+from cosim.host.engines import ENGINES, SCENARIO_ENGINES
+from cosim.host.errors import FmuCallError, FmuFileError
 from cosim.interrupt import raise_interrupt
 from cosim.paper.disturbance import DISTRIBUTIONS, Disturbance
-from cosim.paper.runner import (EXCLUSIVE, check_output_folder, check_run, not_applicable,
-                                 not_applicable_cases, run_scenario, text_progress)
 from cosim.paper.scenarios import SCENARIOS
-from cosim.provenance import describe_fmu
-from cosim.report import ReportError, update_readme, write_report
-from cosim.studies.definition import StudyError
-from cosim.studies.sweep import SweepError
 from fmu_build.catalogue import (BUILDS, PLANT_MODELS, build_folder, controller_fmu, fmu_path,
                                  has_native, loop_library_path, plant_fmu, plant_model_of,
                                  rate_transition_fmu)
-from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
-from plant_fmu.parameters import plant_defaults
 
 __all__ = ["main", "parse_settings", "variant_folder", "UsageError", "DEFAULT_OUT"]
 
@@ -105,16 +100,21 @@ def _parse_value(text, default, name):
         raise UsageError(f"--set {name}={text}: expected {kind}") from None
 
 
-def parse_settings(items, plant_names=PLANT_DEFAULTS, controller_names=CONTROLLER_DEFAULTS):
+def parse_settings(items, plant_names=None, controller_names=None):
     """``["plant.L=0.03", "kalman=true", ...]`` -> ``{"plant": {...}, "controller": {...}}``.
 
     Parameters
     ----------
     items : list of str
-    plant_names, controller_names : dict
+    plant_names, controller_names : dict, optional
         Known parameters of each FMU with a default value (its type decides
-        how the text is parsed).
+        how the text is parsed); by default the linear plant's and the
+        controller's parameters.
     """
+    if plant_names is None:
+        from plant_fmu.parameters import DEFAULT_PARAMETERS as plant_names
+    if controller_names is None:
+        from controller_fmu.parameters import DEFAULT_PARAMETERS as controller_names
     known = {"plant": plant_names, "controller": controller_names}
     out = {"plant": {}, "controller": {}}
     for item in items:
@@ -248,6 +248,9 @@ def _grid(text, flag):
 
 
 def _lottery(args, argv):
+    from cosim.host.engines import make_engine
+    from cosim.host.fmus import FmuPair
+    from cosim.paper.runner import text_progress
     from cosim.provenance import describe_fmu as describe, git_state, package_versions
     from cosim.studies.lottery import LotteryError, run_lottery, write_outputs
     impulses = _grid(args.impulses, "--impulses")
@@ -442,6 +445,10 @@ def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
 
 
 def _run(args, argv):
+    from cosim.paper.runner import check_output_folder, run_scenario, text_progress
+    from cosim.provenance import describe_fmu
+    from cosim.report import update_readme, write_report
+    from plant_fmu.parameters import plant_defaults
     if args.scenario != "all" and args.scenario not in SCENARIOS:
         raise UsageError(f"unknown scenario {args.scenario!r}; scenarios: "
                          f"{', '.join(SCENARIOS)}, or all")
@@ -462,6 +469,7 @@ def _run(args, argv):
     fmus = None
     try:
         if args.engine == "fmu":
+            from cosim.host.fmus import FmuPair
             plant, controller = _fmu_paths(args)
             fmus = FmuPair(plant, controller)
             overrides = parse_settings(args.set, fmus.parameters("plant"),
@@ -507,6 +515,7 @@ def _run(args, argv):
 
 def _check_runs(names, overrides, disturbance, defaults, model):
     """One line before any run: an impulse time outside a run, a valve lag longer than L."""
+    from cosim.paper.runner import check_run
     for name in names:
         for case in SCENARIOS[name].cases:
             plant = {**defaults, **case.plant, **overrides.get("plant", {})}
@@ -518,6 +527,7 @@ def _check_runs(names, overrides, disturbance, defaults, model):
 
 
 def _check_applicable(names, overrides):
+    from cosim.paper.runner import not_applicable
     unused = {name: not_applicable(SCENARIOS[name], overrides) for name in names}
     for item in sorted({i for items in unused.values() for i in items}):
         without = [n for n in names if item in unused[n]]
@@ -533,6 +543,7 @@ def _check_applicable(names, overrides):
 
 def _check_exclusive(names, overrides, unused):
     """A note per case that skips an override its own settings exclude; an error if all do."""
+    from cosim.paper.runner import EXCLUSIVE, not_applicable_cases
     skipped = {name: not_applicable_cases(SCENARIOS[name], overrides) for name in names}
     items = sorted({i for cases in skipped.values() for items in cases.values() for i in items})
     for item in items:
@@ -602,6 +613,7 @@ def _fmu_paths(args):
 
 def _variant(args, fmus):
     """The settings' folder name, or None for the default settings (see variant_folder)."""
+    from cosim.provenance import describe_fmu
     given = None
     if fmus is not None:
         chosen = _fmu_paths(args)

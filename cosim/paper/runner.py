@@ -305,7 +305,6 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
         the previous results there are kept.
     """
     from .claims import evaluate  # claims and figures import this module
-    from .figures import draw
 
     if engine not in SCENARIO_ENGINES:
         raise ValueError(f"engine {engine!r} is not one of {', '.join(SCENARIO_ENGINES)} (a "
@@ -355,6 +354,7 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
         (partial / "metrics.json").write_text(json.dumps(_jsonable(result.metrics), indent=2),
                                               encoding="utf-8")
         if figures:
+            from .figures import draw       # matplotlib (0.6 s): not for --no-figures
             result.figures = [final / p.name for p in draw(result, partial)]
         with interrupts_deferred():        # a Ctrl-C here would leave half a swap
             _replace_folder(partial, final)
