@@ -445,10 +445,6 @@ def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
 
 
 def _run(args, argv):
-    from cosim.paper.runner import check_output_folder, run_scenario, text_progress
-    from cosim.provenance import describe_fmu
-    from cosim.report import update_readme, write_report
-    from plant_fmu.parameters import plant_defaults
     if args.scenario != "all" and args.scenario not in SCENARIOS:
         raise UsageError(f"unknown scenario {args.scenario!r}; scenarios: "
                          f"{', '.join(SCENARIOS)}, or all")
@@ -466,6 +462,11 @@ def _run(args, argv):
     if args.readme and args.scenario != "all":
         raise UsageError(f"--readme refreshes the README's table from every scenario: use it "
                          f"with 'run all', not with a single scenario ({args.scenario})")
+    # Imported once the command line is known to be right: a mistake is told at once.
+    from cosim.paper.runner import check_output_folder, run_scenario, text_progress
+    from cosim.provenance import describe_fmu
+    from cosim.report import update_readme, write_report
+    from plant_fmu.parameters import plant_defaults
     fmus = None
     try:
         if args.engine == "fmu":
@@ -732,10 +733,11 @@ def _sweep_security(args):
 def _sweep(args, argv):
     import importlib.util
 
-    from cosim.provenance import git_state, package_versions
-    from cosim.studies.sweep import LibraryBlob, fmu_blobs, run_study
     study = _sweep_study(args)
     security = _sweep_security(args)
+    # Dask's client side and fmpy, once the command line is known to be right.
+    from cosim.provenance import git_state, package_versions
+    from cosim.studies.sweep import LibraryBlob, fmu_blobs, run_study
     blobs = library = None
     if study.engine in ("c", "fmu"):
         blobs = fmu_blobs(*_sweep_fmus(study, args))

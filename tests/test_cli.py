@@ -287,6 +287,98 @@ def test_a_successful_run_leaves_no_extraction_folder(fmus, env, tmp_path):
     assert leftovers(tmp_path) == []
 
 
+# -- what a command loads ---------------------------------------------------------------------
+
+#: The packages a command loads only where it needs them: the statistics, the figures,
+#: the cluster, the FMI library, the solvers (imported at module level, they made every
+#: `cosim` start, Dask task and fresh-interpreter test pay seconds).
+HEAVY = ("scipy", "matplotlib", "dask", "distributed", "fmpy")
+
+
+def loaded(args, env=None, cwd=None):
+    """The modules a fresh ``python -X importtime ARGS`` imported, and the process.
+
+    Read from the interpreter's own record of every import (stderr), so a
+    module imported and dropped again, or by a child process, counts as well.
+    """
+    proc = subprocess.run([sys.executable, "-X", "importtime", *args], capture_output=True,
+                          text=True, env=env, cwd=cwd, timeout=300)
+    names = {line.rsplit("|", 1)[1].strip() for line in proc.stderr.splitlines()
+             if line.startswith("import time:") and line.count("|") == 2}
+    return names, proc
+
+
+def of(names, packages):
+    return sorted(n for n in names if n.split(".")[0] in packages or n in packages)
+
+
+def test_importing_the_command_line_loads_no_heavy_package():
+    code = ("import sys, cosim.cli; "
+            "print(' '.join(sorted(m for m in sys.modules)))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    modules = set(proc.stdout.split())
+    assert "cosim.cli" in modules and "cosim.paper.scenarios" in modules
+    assert of(modules, HEAVY + ("scipy.stats", "cosim.report")) == []
+    # The exception classes main() catches are the ones their modules raise.
+    code = ("import cosim.cli as c, cosim.report, cosim.studies.definition as d, "
+            "cosim.studies.sweep as s, cosim.host.fmi as f; "
+            "assert c.ReportError is cosim.report.ReportError; "
+            "assert c.StudyError is d.StudyError and c.SweepError is s.SweepError; "
+            "assert (c.FmuCallError, c.FmuFileError) == (f.FmuCallError, f.FmuFileError)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_the_check_sees_a_heavy_import():
+    # The record read by `loaded` does list what a module pulls in, deep down.
+    names, proc = loaded(["-c", "import cosim.studies.figures"])
+    assert proc.returncode == 0, proc.stderr
+    assert "matplotlib.pyplot" in names and "cosim.paper.figures" in names
+
+
+@pytest.mark.parametrize("args, status", [(["list"], 0), (["--help"], 0),
+                                          (["run", "--bogus"], 2), (["run", "nope"], 2),
+                                          ([], 2)])
+def test_list_help_and_mistakes_load_no_heavy_package(env, tmp_path, args, status):
+    names, proc = loaded(["-m", "cosim", *args], env=env, cwd=tmp_path)
+    assert proc.returncode == status, proc.stderr
+    assert "cosim.cli" in names
+    assert of(names, HEAVY) == [], args
+    if args == ["list"]:
+        assert [line.split()[0] for line in proc.stdout.splitlines()] == list(SCENARIOS)
+    if status == 2 and args:
+        errors = [line for line in proc.stderr.splitlines() if not line.startswith("import time:")]
+        assert errors[-1].startswith("cosim") and TRACEBACK not in proc.stderr
+
+
+def test_a_sweeps_task_modules_load_neither_the_figures_nor_the_statistics():
+    # What a Dask worker imports to unpickle and run a chunk of runs.
+    names, proc = loaded(["-c", "import cosim.studies.sweep; cosim.studies.sweep.run_chunk"])
+    assert proc.returncode == 0, proc.stderr
+    assert of(names, ("matplotlib", "scipy.stats", "cosim.report", "cosim.studies.summary",
+                      "cosim.studies.stats", "dask", "distributed")) == []
+    # The report and the summary load the figures only when they draw one.
+    names, proc = loaded(["-c", "import cosim.report, cosim.studies.summary"])
+    assert proc.returncode == 0, proc.stderr
+    assert of(names, ("matplotlib",)) == [] and "cosim.studies.stats" in names
+
+
+@pytest.mark.slow
+def test_a_run_without_figures_loads_no_figure_code_and_no_fmi(env, tmp_path):
+    names, proc = loaded(["-m", "cosim", "run", "pulse", "--engine", "inprocess",
+                          "--no-figures", "--out", str(tmp_path / "o")], env=env, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "o" / "pulse" / "metrics.json").is_file()
+    assert (tmp_path / "o" / "report.md").is_file()
+    assert not list((tmp_path / "o" / "pulse").glob("*.png"))
+    assert of(names, ("matplotlib", "scipy.stats", "fmpy", "dask", "distributed",
+                      "cosim.paper.figures", "cosim.studies.summary")) == []
+    assert "cosim.host.inprocess" in names          # it did run the cores
+
+
 # -- where non-default runs go ------------------------------------------------------------------
 
 def test_variant_folder_names():
