@@ -13,7 +13,7 @@ What a Ctrl-C gives depends only on whether cosim's own code runs yet:
 
 import signal
 
-from .interrupt import HeldInterrupt, raise_interrupt, redeliver_lost
+from .interrupt import HeldInterrupt, redeliver_lost
 
 # Installed at import, before anything else loads: the window left to Python's
 # own handler is the import of this module only.

@@ -13,9 +13,11 @@ if [ ! -f "$stamp" ]; then
     # compat: the checkout on sys.path through a plain .pth line. The default
     # editable finder is imported by site at every interpreter start (20 ms, pathlib
     # and re: Dask workers, the CLI, the fresh-interpreter tests) before any of our
-    # code can take Ctrl-C (cosim/__main__.py).
+    # code can take Ctrl-C (cosim/__main__.py). setuptools calls the mode
+    # transitional: where it is gone, the default mode.
     "$VENV/bin/python" -m pip install --quiet -e "$ROOT[test]" \
-        --config-settings editable_mode=compat
+            --config-settings editable_mode=compat 2>/dev/null \
+        || "$VENV/bin/python" -m pip install --quiet -e "$ROOT[test]"
     rm -f "$VENV"/.installed-*
     touch "$stamp"
 fi

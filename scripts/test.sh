@@ -5,12 +5,16 @@
 #   scripts/test.sh --fast [PYTEST ARGS]   the fast tier: deselects (never skips) the tests
 #                                          marked slow, native, valgrind or dask (pyproject.toml),
 #                                          which are the ones that need those packages
+# Both on two pytest-xdist workers (one per core of the machines it is measured on; a
+# study's own Dask workers are processes of their own); -n 0 after them runs serially.
+# loadgroup: tests marked xdist_group(NAME) share a worker (and its module fixtures).
 source "$(dirname "$0")/_env.sh"
+XDIST=(-n 2 --dist loadgroup)
 if [ "${1:-}" = "--fast" ]; then
     shift
-    python -m pytest -m "not slow and not native and not valgrind and not dask" "$@"
+    python -m pytest "${XDIST[@]}" -m "not slow and not native and not valgrind and not dask" "$@"
 else
     source scripts/system_packages.sh
     require_system_packages
-    python -m pytest "$@"
+    python -m pytest "${XDIST[@]}" "$@"
 fi

@@ -10,17 +10,25 @@ Under pytest-xdist (``-n 2``) the builds are made once per run, not once per
 worker: the first worker that needs a build makes it in the run's shared
 temporary folder, under a file lock, and the others take the finished files
 (:func:`built_once`).
+
+One Dask cluster serves the studies that do not test the command's own
+LocalCluster (``dask_cluster``: a ``dask scheduler`` and 2 ``dask worker``
+processes in a folder of their own); its tests are marked
+``xdist_group("dask_cluster")`` so that they share one worker and so the one
+cluster. The TLS tests start a cluster of their own (tests/test_sweep_tls.py).
 """
 
 import fcntl
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from fmu_build.python_build import build_all
-from helpers import CONTROLLER, PLANT
+from helpers import CONTROLLER, PLANT, free_port, stop_processes
 
 
 def shared_folder(tmp_path_factory):
@@ -60,6 +68,40 @@ def native_fmus(tmp_path_factory):
     """``{model name: path}`` of freshly built native (C) FMUs, those with C sources."""
     from fmu_build.native_build import build_native_all
     return built_once(tmp_path_factory, "native_fmus", build_native_all)
+
+
+@pytest.fixture(scope="session")
+def dask_cluster(tmp_path_factory):
+    """``dask scheduler`` and 2 ``dask worker`` processes (the nanny's restart a killed one),
+    started in their own folder with their own TMPDIR: ``{"address", "home", "workers"}``.
+
+    Mark a test that uses it ``xdist_group("dask_cluster")``.
+    """
+    bin_dir = Path(sys.executable).parent
+    home = tmp_path_factory.mktemp("cluster_home")
+    (home / "tmp").mkdir()
+    env = {**os.environ, "TMPDIR": str(home / "tmp")}
+    address = f"tcp://127.0.0.1:{free_port()}"
+    # Loopback only, the HTTP pages too: `dask` serves them on every interface by default,
+    # with --no-dashboard as well; a worker without --host listens on every interface.
+    procs = [subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1",
+                               "--port", address.rsplit(":", 1)[1], "--no-dashboard",
+                               "--dashboard-address", "127.0.0.1:0"],
+                              cwd=home, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)]
+    try:
+        from distributed import Client
+        client = Client(address, timeout=60)
+        for _ in range(2):
+            procs.append(subprocess.Popen(
+                [str(bin_dir / "dask"), "worker", address, "--nthreads", "1", "--no-dashboard",
+                 "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"],
+                cwd=home, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        client.wait_for_workers(2, timeout=120)
+        client.close()
+        yield {"address": address, "home": home, "workers": procs[1:]}
+    finally:
+        stop_processes(procs)
 
 
 @pytest.fixture(scope="session")

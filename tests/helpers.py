@@ -95,6 +95,14 @@ def by_build(models=None, builds=("python", "native")):
     return cases
 
 
+def free_port():
+    """A TCP port free on 127.0.0.1 now (for a server a test starts)."""
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def stop_processes(procs, timeout=30):
     """Terminate ``procs`` (the last started first), wait for each, kill what outlives ``timeout`` s."""
     for proc in reversed(procs):

@@ -51,6 +51,7 @@ def test_a_failed_write_leaves_the_archive_as_it_was(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["a.zip"]
 
 
+@pytest.mark.slow
 def test_a_pythonfmu_rebuild_gives_the_same_bytes(fmus, tmp_path):
     _at_least_two_seconds_after(fmus[PLANT])
     again = build_fmu(CATALOGUE[PLANT], tmp_path, validate=False)
@@ -64,6 +65,7 @@ def test_a_pythonfmu_rebuild_gives_the_same_bytes(fmus, tmp_path):
     assert f"binaries/linux64/{PLANT}.so" in entries
 
 
+@pytest.mark.slow
 def test_the_ssp_file_is_the_same_bytes_when_written_again(fmus, tmp_path):
     first = tmp_path / "a.ssp"
     write_ssp(first, fmus[PLANT], fmus[CONTROLLER])

@@ -276,6 +276,7 @@ def test_swapped_fmus_are_named_in_one_line(fmus, env, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 @pytest.mark.parametrize("args, words", [
     (["run", "pulse", "--engine", "inprocess", "--set", "controller.kalman=true"],
      ["controller.kalman", "'pulse' is open loop", "ignored"]),
@@ -357,6 +358,7 @@ def of(names, packages):
     return sorted(n for n in names if n.split(".")[0] in packages or n in packages)
 
 
+@pytest.mark.slow
 def test_importing_the_command_line_loads_no_heavy_package():
     code = ("import sys, cosim.cli; "
             "print(' '.join(sorted(m for m in sys.modules)))")
@@ -377,6 +379,7 @@ def test_importing_the_command_line_loads_no_heavy_package():
     assert proc.returncode == 0, proc.stderr
 
 
+@pytest.mark.slow
 def test_the_check_sees_a_heavy_import():
     # The record read by `loaded` does list what a module pulls in, deep down.
     names, proc = loaded(["-c", "import cosim.studies.figures"])
@@ -384,6 +387,7 @@ def test_the_check_sees_a_heavy_import():
     assert "matplotlib.pyplot" in names and "cosim.paper.figures" in names
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, status", [(["list"], 0), (["--help"], 0),
                                           (["run", "--bogus"], 2), (["run", "nope"], 2),
                                           ([], 2)])
@@ -399,6 +403,7 @@ def test_list_help_and_mistakes_load_no_heavy_package(env, tmp_path, args, statu
         assert errors[-1].startswith("cosim") and TRACEBACK not in proc.stderr
 
 
+@pytest.mark.slow
 def test_a_sweeps_task_modules_load_neither_the_figures_nor_the_statistics():
     # What a Dask worker imports to unpickle and run a chunk of runs.
     names, proc = loaded(["-c", "import cosim.studies.sweep; cosim.studies.sweep.run_chunk"])
@@ -566,6 +571,7 @@ def test_plant_nonlinear_runs_the_nonlinear_fmu_into_its_own_folder(built, env, 
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 @pytest.mark.parametrize("args, words", [
     (["run", "impulse", "--plant", "nonlinear", "--plant-fmu", "x.fmu"],
      ["--plant nonlinear", "--plant-fmu", "drop one or the other"]),
@@ -604,6 +610,7 @@ def test_export_plant_nonlinear_writes_its_own_folder(built, env, tmp_path):
     assert f"{NONLINEAR}.fmu" in (folder / "osp" / "OspSystemStructure.xml").read_text()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("settings, words", [
     (["controller.settle_wait=-1"], ["settle_wait = -1.0 s must be in (0, 10]"]),
     (["controller.settle=true", "controller.continuous_actuator=true"],
@@ -619,6 +626,7 @@ def test_a_bad_settling_setting_is_one_line_before_any_run(env, tmp_path, settin
     assert not (tmp_path / "o" / "impulse").exists()
 
 
+@pytest.mark.slow
 def test_the_settling_mode_skips_the_continuous_actuator_cases_of_run_all(env, tmp_path):
     """--set settle=true on single-rate: its continuous-actuator cases run without the mode."""
     from cosim.paper.runner import run_scenario

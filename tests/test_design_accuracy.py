@@ -203,8 +203,10 @@ def test_the_exact_residual_agrees_with_the_reported_one_and_sees_a_perturbation
 
 # -- the grid, Python build ---------------------------------------------------------------
 
-@pytest.mark.parametrize("method, equation", [(m, e) for m in METHODS for e in EQUATIONS[m]],
-                         ids=[f"{METHODS[m]}-Eq{e}" for m in METHODS for e in EQUATIONS[m]])
+# The exact MPC's cases (the proposed law's design with another search) in the full tier.
+@pytest.mark.parametrize("method, equation", [
+    pytest.param(m, e, id=f"{METHODS[m]}-Eq{e}", marks=[pytest.mark.slow] if m == 3 else [])
+    for m in METHODS for e in EQUATIONS[m]])
 def test_every_design_of_the_grid_is_accepted_to_the_accuracy_of_the_arithmetic(
         method, equation, record_property):
     rows, worst = [], {}

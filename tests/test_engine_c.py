@@ -32,7 +32,7 @@ from cosim.host.native_loop import CEngine, LoopInputError, LoopLibrary
 from cosim.host.schedule import Schedule
 from cosim.paper.scenarios import SCENARIOS
 from cosim.studies.definition import load_study, study_from_dict
-from cosim.studies.sweep import (FmuBlob, LibraryBlob, connect, plan_runs, run_chunk,
+from cosim.studies.sweep import (FmuBlob, LibraryBlob, plan_runs, run_chunk,
                                  run_study)
 from cosim.studies.summary import write_summary
 from fmu_build.native_build import NATIVE_DIR, build_loop_library
@@ -190,54 +190,50 @@ def test_a_study_for_the_engine_c_has_the_run_ids_of_the_engine_fmu(native_fmus,
 
 
 @pytest.mark.dask
+@pytest.mark.xdist_group("dask_cluster")
 def test_the_summary_and_the_store_are_the_same_through_both_engines(native_fmus, loop_library,
-                                                                     tmp_path):
+                                                                     dask_cluster, tmp_path):
     blobs = blobs_of(native_fmus, loop_library)
     study = study_from_dict({"name": "both", "scenario": "experiment",
                              "methods": ["proposed", "conventional"], "seeds": 3,
                              "grid": [{"plant": ["linear", "nonlinear"]},
                                       {"plant.L": [-0.01]}]})
-    client, cluster = connect(workers=1)
-    try:
-        address = cluster.scheduler_address
-        by = {}
-        for engine in ("fmu", "c"):
-            s = replace(study, engine=engine)
-            result = run_study(s, tmp_path / engine / "results.sqlite",
-                               blobs if engine == "c" else blobs[:2], scheduler=address,
-                               progress=False)
-            # 3 cells x 2 methods x 3 seeds; the cell plant.L = -0.01: every run refused,
-            # the others finished
-            assert (result.total, result.computed, result.failed) == (18, 18, 6)
-            write_summary(s, result.rows, tmp_path / engine)
-            by[engine] = result
-        # the same rows (but the engine, the worker and the time)
-        rows = {e: {r["run_id"]: r for r in by[e].rows} for e in by}
-        assert set(rows["c"]) == set(rows["fmu"])
-        for run_id, row in rows["c"].items():
-            other = rows["fmu"][run_id]
-            assert row["engine"] == "c" and other["engine"] == "fmu"
-            same = {k: v for k, v in row.items() if k not in ("engine", "wall_s", "worker")}
-            assert same == {k: other[k] for k in same}
-            if row["status"] == "failed":
-                assert "fmi2SetReal" in row["message"] and "L = -0.01 s" in row["message"]
-        # the same summary.json, but the study's engine
-        texts = {}
-        for engine in by:
-            data = json.loads((tmp_path / engine / "summary.json").read_text())
-            assert data["study"]["engine"] == engine
-            data["study"].pop("engine")
-            texts[engine] = json.dumps(data, sort_keys=True)
-        assert texts["c"] == texts["fmu"]
-        assert ((tmp_path / "c" / "runs.csv").read_text()
-                == (tmp_path / "fmu" / "runs.csv").read_text())
-        # a study stored by the engine fmu is found again by the engine c: nothing to compute
-        again = run_study(replace(study, engine="c"), tmp_path / "fmu" / "results.sqlite",
-                          blobs, scheduler=address, progress=False)
-        assert (again.stored_before, again.computed) == (18, 0)
-    finally:
-        client.close()
-        cluster.close()
+    address = dask_cluster["address"]
+    by = {}
+    for engine in ("fmu", "c"):
+        s = replace(study, engine=engine)
+        result = run_study(s, tmp_path / engine / "results.sqlite",
+                           blobs if engine == "c" else blobs[:2], scheduler=address,
+                           progress=False)
+        # 3 cells x 2 methods x 3 seeds; the cell plant.L = -0.01: every run refused,
+        # the others finished
+        assert (result.total, result.computed, result.failed) == (18, 18, 6)
+        write_summary(s, result.rows, tmp_path / engine)
+        by[engine] = result
+    # the same rows (but the engine, the worker and the time)
+    rows = {e: {r["run_id"]: r for r in by[e].rows} for e in by}
+    assert set(rows["c"]) == set(rows["fmu"])
+    for run_id, row in rows["c"].items():
+        other = rows["fmu"][run_id]
+        assert row["engine"] == "c" and other["engine"] == "fmu"
+        same = {k: v for k, v in row.items() if k not in ("engine", "wall_s", "worker")}
+        assert same == {k: other[k] for k in same}
+        if row["status"] == "failed":
+            assert "fmi2SetReal" in row["message"] and "L = -0.01 s" in row["message"]
+    # the same summary.json, but the study's engine
+    texts = {}
+    for engine in by:
+        data = json.loads((tmp_path / engine / "summary.json").read_text())
+        assert data["study"]["engine"] == engine
+        data["study"].pop("engine")
+        texts[engine] = json.dumps(data, sort_keys=True)
+    assert texts["c"] == texts["fmu"]
+    assert ((tmp_path / "c" / "runs.csv").read_text()
+            == (tmp_path / "fmu" / "runs.csv").read_text())
+    # a study stored by the engine fmu is found again by the engine c: nothing to compute
+    again = run_study(replace(study, engine="c"), tmp_path / "fmu" / "results.sqlite",
+                      blobs, scheduler=address, progress=False)
+    assert (again.stored_before, again.computed) == (18, 0)
 
 
 # -- bad input -------------------------------------------------------------------------

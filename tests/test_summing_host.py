@@ -77,8 +77,16 @@ def _summing_run(paths, plant=PLANT):
             fmu.cleanup()
 
 
-@pytest.mark.parametrize("plant", [PLANT, NONLINEAR])
-@pytest.mark.parametrize("build", BUILDS)
+def _slow_python_nonlinear(cases):
+    """``cases`` (``pytest.param(build, model)``) with the pythonfmu nonlinear plant's marked
+    slow: its plain-Python integrator takes seconds a run (the full tier runs them)."""
+    return [pytest.param(*c.values, id=c.id, marks=[*c.marks, pytest.mark.slow]
+                         if c.values == ("python", NONLINEAR) else c.marks) for c in cases]
+
+
+@pytest.mark.parametrize("build, plant", _slow_python_nonlinear(
+    [pytest.param(b.values[0], plant, id=f"{b.id}-{plant}", marks=b.marks)
+     for plant in (PLANT, NONLINEAR) for b in BUILDS]))
 def test_a_host_summing_its_steps_runs_through_5_s_and_gives_the_masters_loop(build, plant,
                                                                               build_fmus):
     paths = {name: build_fmus(build)[name] for name in (plant, CONTROLLER, RATE)}
@@ -171,7 +179,7 @@ def _host_run(path, role, h, stop, host):
 
 
 @pytest.mark.parametrize("h, stop", GRIDS)
-@pytest.mark.parametrize("build, model", by_build())
+@pytest.mark.parametrize("build, model", _slow_python_nonlinear(by_build()))
 def test_every_fmu_takes_a_summing_hosts_steps_to_the_stop_time(build, model, h, stop,
                                                                 build_fmus):
     """Summed time, a rounding-sized last step, steps a few ulps off: the tick host's run.

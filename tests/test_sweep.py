@@ -2,9 +2,9 @@
 shipped to workers in another directory, resume, a killed worker, Ctrl-C, bad input.
 
 Every sweep runs the real command in a subprocess (``.venv/bin/cosim``), on the FMUs
-built for the test session; the cluster is the command's own LocalCluster of 2
-workers, or a ``dask scheduler`` with 2 ``dask worker`` processes started here in
-another directory.
+built for the test run; the cluster is the command's own LocalCluster of 2 workers
+where that is what a test is about, else the test run's one ``dask scheduler`` with 2
+``dask worker`` processes in another directory (conftest's ``dask_cluster``).
 """
 
 import hashlib
@@ -12,7 +12,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -33,7 +32,7 @@ from cosim.studies.definition import StudyError, load_study, study_from_dict
 from cosim.studies.store import ResultsStore
 from cosim.studies.sweep import FmuBlob, plan_runs
 from fmu_build.catalogue import build_folder, plant_fmu
-from helpers import CONTROLLER, PLANT, stop_processes
+from helpers import CONTROLLER, PLANT, free_port
 
 BIN = Path(sys.executable).parent
 NONLINEAR = plant_fmu("nonlinear").model
@@ -164,11 +163,12 @@ def test_local_cluster_gives_the_runs_made_one_by_one(fmus, tmp_path, env):
 
 
 @pytest.mark.dask
-def test_resume_computes_only_the_missing_runs(tmp_path, env):
+@pytest.mark.xdist_group("dask_cluster")
+def test_resume_computes_only_the_missing_runs(dask_cluster, tmp_path, env):
     path = study_file(tmp_path, "resume", {"plant.z0": [0.0, 1e-4]}, seeds=4,
                       engine="inprocess")
     out = tmp_path / "out"
-    args = ["sweep", path, "--workers", "2", "--out", out]
+    args = ["sweep", path, "--scheduler", dask_cluster["address"], "--out", out]
     first = cosim(args, env, tmp_path)
     assert first.returncode == 0, first.stderr
     assert "16 runs computed" in first.stdout
@@ -192,7 +192,7 @@ def test_resume_computes_only_the_missing_runs(tmp_path, env):
     after = stamps()
     assert set(after) == set(before)
     assert {r for r in after if after[r] != before[r]} == set(removed)
-    assert_same_metrics(stored(db, "resume"), one_by_one(load_study(path)))
+    # (their metrics: checked with every row's below, the fourth run touching none of them)
     # Rows stored before a metric existed (NULL there) are computed again, and only those.
     stale = sorted(after)[:3]
     with sqlite3.connect(db) as c:
@@ -236,49 +236,15 @@ def test_ctrl_c_keeps_every_finished_run_and_a_rerun_completes(tmp_path, env):
 
 # -- a cluster started by hand, in another directory -------------------------------------------
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
-    """``dask scheduler`` and 2 ``dask worker`` processes, started in their own folder."""
-    home = tmp_path_factory.mktemp("cluster_home")
-    (home / "tmp").mkdir()
-    env = {**os.environ, "TMPDIR": str(home / "tmp")}
-    address = f"tcp://127.0.0.1:{_free_port()}"
-    # Loopback only, the HTTP pages too: `dask` serves them on every interface by default,
-    # with --no-dashboard as well; a worker without --host listens on every interface.
-    procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1",
-                               "--port", address.rsplit(":", 1)[1], "--no-dashboard",
-                               "--dashboard-address", "127.0.0.1:0"],
-                              cwd=home, env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)]
-    try:
-        from distributed import Client
-        client = Client(address, timeout=60)
-        for _ in range(2):
-            procs.append(subprocess.Popen(
-                [str(BIN / "dask"), "worker", address, "--nthreads", "1", "--no-dashboard",
-                 "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"],
-                cwd=home, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        client.wait_for_workers(2, timeout=120)
-        client.close()
-        yield {"address": address, "home": home, "workers": procs[1:]}
-    finally:
-        stop_processes(procs)
-
-
 @pytest.mark.dask
-def test_workers_in_another_directory_get_the_fmus_shipped(cluster, fmus, tmp_path, env):
+@pytest.mark.xdist_group("dask_cluster")
+def test_workers_in_another_directory_get_the_fmus_shipped(dask_cluster, fmus, tmp_path, env):
     client_home = tmp_path / "client"
     client_home.mkdir()
     for name in (PLANT, CONTROLLER):        # relative paths: they mean nothing to the workers
         shutil.copy(fmus[name], client_home / f"{name}.fmu")
     path = study_file(client_home, "remote", {"plant.b_u": [2.2e9, 3.2e9]}, seeds=2)
-    proc = cosim(["sweep", path.name, "--scheduler", cluster["address"], "--plant-fmu",
+    proc = cosim(["sweep", path.name, "--scheduler", dask_cluster["address"], "--plant-fmu",
                   f"{PLANT}.fmu", "--controller-fmu", f"{CONTROLLER}.fmu", "--out", "res"],
                  env, client_home)
     assert proc.returncode == 0, proc.stderr
@@ -288,17 +254,18 @@ def test_workers_in_another_directory_get_the_fmus_shipped(cluster, fmus, tmp_pa
     assert workers and all(w.startswith("tcp://127.0.0.1:") for w in workers)
     # each worker extracted the FMUs into its own temp folder, not the client's
     for name in (PLANT, CONTROLLER):
-        assert list((cluster["home"] / "tmp").glob(f"{name}_*/modelDescription.xml"))
+        assert list((dask_cluster["home"] / "tmp").glob(f"{name}_*/modelDescription.xml"))
         assert not list(Path(env["TMPDIR"]).glob(f"{name}_*"))
 
 
 @pytest.mark.dask
-def test_a_run_the_fmu_refuses_is_recorded_as_failed_and_the_sweep_goes_on(cluster, fmus,
+@pytest.mark.xdist_group("dask_cluster")
+def test_a_run_the_fmu_refuses_is_recorded_as_failed_and_the_sweep_goes_on(dask_cluster, fmus,
                                                                             tmp_path, env):
     path = study_file(tmp_path, "refused", {"controller.step4_range": [1, 3]}, seeds=2,
                       methods=["proposed"])
     out = tmp_path / "out"
-    proc = cosim(["sweep", path, "--scheduler", cluster["address"], "--plant-fmu",
+    proc = cosim(["sweep", path, "--scheduler", dask_cluster["address"], "--plant-fmu",
                   fmus[PLANT], "--controller-fmu", fmus[CONTROLLER], "--out", out],
                  env, tmp_path)
     assert proc.returncode == 0, proc.stderr
@@ -316,20 +283,21 @@ def test_a_run_the_fmu_refuses_is_recorded_as_failed_and_the_sweep_goes_on(clust
 
 
 @pytest.mark.dask
-def test_a_killed_worker_is_retried_and_every_run_is_stored_once(cluster, tmp_path, env):
+@pytest.mark.xdist_group("dask_cluster")
+def test_a_killed_worker_is_retried_and_every_run_is_stored_once(dask_cluster, tmp_path, env):
     path = study_file(tmp_path, "killed", {"plant.z0": [0.0, 1e-4, 2e-4, -1e-4]},
                       seeds=20, engine="inprocess")
     out = tmp_path / "out"
     db = out / "results.sqlite"
     proc = subprocess.Popen([str(BIN / "cosim"), "sweep", str(path), "--scheduler",
-                             cluster["address"], "--chunk", "5", "--out", str(out)],
+                             dask_cluster["address"], "--chunk", "5", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env, cwd=tmp_path)
     deadline = time.monotonic() + 120
     while count(db) < 10 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     # the worker process itself (the child of the `dask worker` nanny), mid-chunk
-    victim = psutil.Process(cluster["workers"][0].pid).children(recursive=True)[0]
+    victim = psutil.Process(dask_cluster["workers"][0].pid).children(recursive=True)[0]
     at_kill = count(db)
     victim.send_signal(signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=300)
@@ -376,7 +344,7 @@ def test_a_bad_study_file_is_one_line_naming_the_file(tmp_path, env):
 
 @pytest.mark.slow
 def test_an_unreachable_scheduler_fails_in_one_line_within_seconds(tmp_path, env):
-    address = f"tcp://127.0.0.1:{_free_port()}"
+    address = f"tcp://127.0.0.1:{free_port()}"
     start = time.monotonic()
     proc = cosim(["sweep", "--scenario", "experiment", "--param", "plant.L=0.02",
                   "--engine", "inprocess", "--scheduler", address, "--out", tmp_path / "out"],
@@ -444,13 +412,15 @@ def test_adding_a_plant_axis_keeps_the_ids_of_the_linear_runs():
 
 
 @pytest.mark.dask
-def test_a_rerun_after_adding_a_plant_axis_computes_only_the_nonlinear_runs(tmp_path, env):
+@pytest.mark.xdist_group("dask_cluster")
+def test_a_rerun_after_adding_a_plant_axis_computes_only_the_nonlinear_runs(dask_cluster, tmp_path,
+                                                                           env):
     head = ['name = "grow"', 'scenario = "impulse"', 'methods = ["proposed"]', "seeds = 2",
             'engine = "inprocess"', "[[grid]]", '"plant.z0" = [0.0, 1e-4]']
     path = tmp_path / "grow.toml"
     path.write_text("\n".join(head) + "\n", encoding="utf-8")
     out = tmp_path / "out"
-    args = ["sweep", path, "--workers", "1", "--out", out]
+    args = ["sweep", path, "--scheduler", dask_cluster["address"], "--out", out]
     first = cosim(args, env, tmp_path)
     assert first.returncode == 0, first.stderr
     assert "4 runs computed" in first.stdout
@@ -468,7 +438,8 @@ def test_a_rerun_after_adding_a_plant_axis_computes_only_the_nonlinear_runs(tmp_
 
 
 @pytest.mark.dask
-def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(fmus, tmp_path):
+@pytest.mark.xdist_group("dask_cluster")
+def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(dask_cluster, fmus, tmp_path):
     from cosim.studies.sweep import fmu_blobs, run_chunk, run_metrics, run_study
     study = study_from_dict({"name": "physics", "scenario": "impulse", "engine": "fmu",
                              "methods": ["proposed", "conventional"], "seeds": 2,
@@ -476,7 +447,8 @@ def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(fmus, tmp_path):
                                        "plant.sensor_noise": [False, True]}]})
     blobs = fmu_blobs({"linear": fmus[PLANT], "nonlinear": fmus[NONLINEAR]}, fmus[CONTROLLER])
     # through Dask: both plant FMUs shipped to 2 workers
-    result = run_study(study, tmp_path / "r.sqlite", blobs, workers=2, progress=False)
+    result = run_study(study, tmp_path / "r.sqlite", blobs, scheduler=dask_cluster["address"],
+                       progress=False)
     assert (result.total, result.computed, result.failed) == (16, 16, 0)
     rows = {(r["cell"], r["method"], r["seed"]): r for r in result.rows}
     assert_same_metrics(rows, one_by_one(study, fmus))
@@ -512,11 +484,13 @@ def test_nonlinear_rows_are_runs_of_the_nonlinear_plant_fmu(fmus, tmp_path):
 
 
 @pytest.mark.dask
-def test_cli_plant_replaces_the_study_plant(fmus, tmp_path, env):
+@pytest.mark.xdist_group("dask_cluster")
+def test_cli_plant_replaces_the_study_plant(dask_cluster, fmus, tmp_path, env):
     path = study_file(tmp_path, "onnl", {"plant.L": [0.02]}, seeds=2, methods=["proposed"],
                       scenario="impulse")
     out = tmp_path / "out"
-    proc = cosim(["sweep", path, "--plant", "nonlinear", "--workers", "1", "--plant-fmu",
+    proc = cosim(["sweep", path, "--plant", "nonlinear", "--scheduler", dask_cluster["address"],
+                  "--plant-fmu",
                   fmus[NONLINEAR], "--controller-fmu", fmus[CONTROLLER], "--out", out],
                  env, tmp_path)
     assert proc.returncode == 0, proc.stderr

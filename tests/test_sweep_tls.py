@@ -17,8 +17,8 @@ import pytest
 
 from cosim.cli import main
 from cosim.studies.sweep import LOOPBACK, SweepError, connect, tls_security
-from helpers import CONTROLLER, PLANT, REPO, stop_processes
-from test_sweep import BIN, _free_port, assert_one_line_error, cosim, env, stored, study_file  # noqa: F401,E501
+from helpers import CONTROLLER, PLANT, REPO, free_port, stop_processes
+from test_sweep import BIN, assert_one_line_error, cosim, env, stored, study_file  # noqa: F401,E501
 
 DOCS = REPO / "docs" / "studies.md"
 SECTION = "### A cluster across machines, over TLS"
@@ -112,7 +112,7 @@ def tls_cluster(pki, tmp_path_factory):
     env = {**os.environ, "TMPDIR": str(home)}
     tls = ["--tls-ca-file", ours["ca.pem"], "--tls-cert", ours["node.pem"],
            "--tls-key", ours["node.key"]]
-    port = _free_port()
+    port = free_port()
     address = f"tls://{LOOPBACK}:{port}"
     # As docs/studies.md starts them; the worker also with --host: here, loopback only.
     commands = [["scheduler", "--host", f"tls://{LOOPBACK}", "--port", str(port), *tls,

@@ -405,7 +405,8 @@ def _namespaces(node):
     return out
 
 
-@pytest.fixture(scope="module", params=["python", "native", "nonlinear"])
+@pytest.fixture(scope="module", params=["python", pytest.param("native", marks=pytest.mark.native),
+                                        "nonlinear"])
 def any_systems(request):
     """The three system folders the main job writes: default, --fmus native, --plant nonlinear."""
     return request.getfixturevalue({"python": "systems", "native": "native_systems",
