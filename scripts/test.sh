@@ -8,13 +8,15 @@
 # Both on two pytest-xdist workers (one per core of the machines it is measured on; a
 # study's own Dask workers are processes of their own); -n 0 after them runs serially.
 # loadgroup: tests marked xdist_group(NAME) share a worker (and its module fixtures).
-source "$(dirname "$0")/_env.sh"
+set -euo pipefail
 XDIST=(-n 2 --dist loadgroup)
 if [ "${1:-}" = "--fast" ]; then
     shift
+    source "$(dirname "$0")/_env.sh"
     python -m pytest "${XDIST[@]}" -m "not slow and not native and not valgrind and not dask" "$@"
 else
-    source scripts/system_packages.sh
-    require_system_packages
+    source "$(dirname "$0")/system_packages.sh"
+    require_system_packages         # before the virtualenv: a missing package stops at once
+    source "$(dirname "$0")/_env.sh"
     python -m pytest "${XDIST[@]}" "$@"
 fi

@@ -19,6 +19,7 @@ cluster. The TLS tests start a cluster of their own (tests/test_sweep_tls.py).
 """
 
 import fcntl
+import hashlib
 import json
 import os
 import subprocess
@@ -28,7 +29,7 @@ from pathlib import Path
 import pytest
 
 from fmu_build.python_build import build_all
-from helpers import CONTROLLER, PLANT, free_port, stop_processes
+from helpers import CONTROLLER, PLANT, compile_c_host, free_port, stop_processes
 
 
 def shared_folder(tmp_path_factory):
@@ -68,6 +69,19 @@ def native_fmus(tmp_path_factory):
     """``{model name: path}`` of freshly built native (C) FMUs, those with C sources."""
     from fmu_build.native_build import build_native_all
     return built_once(tmp_path_factory, "native_fmus", build_native_all)
+
+
+@pytest.fixture(scope="session")
+def c_hosts(tmp_path_factory):
+    """``c_hosts(platform="linux64", extra_flags=())``: the path of the C host
+    (tests/c_host/host.c, :func:`helpers.compile_c_host`) compiled once per test run for
+    that platform and those flags."""
+    def get(platform="linux64", extra_flags=()):
+        key = hashlib.sha256(repr((platform, tuple(extra_flags))).encode()).hexdigest()[:12]
+        exe = "host.exe" if platform == "win64" else "host"
+        return built_once(tmp_path_factory, f"c_host_{platform}_{key}", lambda folder: {
+            "exe": compile_c_host(folder / exe, platform, extra_flags)})["exe"]
+    return get
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ from cosim.host.schedule import Schedule
 from cosim.paper.runner import run_scenario
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import build_of_description as fmu_build
-from helpers import (C_HOST, CONTROLLER, PLANT, compile_c_host, rebuild_with_fmpy,
+from helpers import (C_HOST, CONTROLLER, PLANT, rebuild_with_fmpy,
                      relative_differences, unzip_fmus)
 
 #: The largest relative difference per channel allowed between the two builds.
@@ -85,9 +85,9 @@ def test_provenance_names_the_build_from_the_fmus_own_description(native_fmus, f
 # -- a C host with no Python in its process ----------------------------------------------------
 
 @pytest.fixture(scope="module")
-def c_host(tmp_path_factory, native_fmus):
+def c_host(tmp_path_factory, native_fmus, c_hosts):
     folder = tmp_path_factory.mktemp("c_host_closed_loop")
-    exe = compile_c_host(folder / "host")
+    exe = c_hosts()
     return exe, unzip_fmus({name: native_fmus[name] for name in (PLANT, CONTROLLER)}, folder)
 
 

@@ -19,7 +19,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackAllocateMem
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE, fmi2FMUstate,
                        fmi2ModelExchange, fmi2CoSimulation)
 from fmpy import calloc, free
-from helpers import NONLINEAR, PLANT, RATE, compile_c_host, unzip_fmus
+from helpers import NONLINEAR, PLANT, RATE, unzip_fmus
 
 OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
 
@@ -283,9 +283,9 @@ def test_many_instances_in_one_process_are_independent(native_fmus, tmp_path):
 # -- the C host: no Python in the process ---------------------------------------------------
 
 @pytest.fixture(scope="module")
-def c_host(tmp_path_factory, native_fmus):
+def c_host(tmp_path_factory, native_fmus, c_hosts):
     folder = tmp_path_factory.mktemp("c_host")
-    return compile_c_host(folder / "host"), unzip_fmus(native_fmus, folder)
+    return c_hosts(), unzip_fmus(native_fmus, folder)
 
 
 def _fmpy_open_loop(path, tmp):

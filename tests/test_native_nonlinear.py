@@ -343,9 +343,9 @@ def test_saved_states_outside_the_domain_are_refused_by_name(native_fmus, tmp_pa
 # -- the C host, valgrind, sanitizers ---------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def c_host(tmp_path_factory, native_fmus):
+def c_host(tmp_path_factory, native_fmus, c_hosts):
     folder = tmp_path_factory.mktemp("c_host_nonlinear")
-    exe = compile_c_host(folder / "host")
+    exe = c_hosts()
     return exe, unzip_fmus({name: native_fmus[name] for name in (NONLINEAR, CONTROLLER)}, folder)
 
 

@@ -24,7 +24,7 @@ from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import WIN64_COMPILER, build_native_fmu, win64_compiler
 from fmu_support.fmi_states import empty_step_note
 from helpers import (C_HOST, CLOSED_LOOP, CONTROLLER, NATIVE_INCLUDE, NONLINEAR, PLANT, RATE,
-                     compile_c_host, relative_differences, unzip_fmus)
+                     relative_differences, unzip_fmus)
 
 #: Where Debian's wine64 package puts wine (not on PATH); else wine64 or wine on PATH.
 WINE_CANDIDATES = ("/usr/lib/wine/wine64", "wine64", "wine")
@@ -87,11 +87,10 @@ def windows_path(path):
 
 
 @pytest.fixture(scope="module")
-def hosts(tmp_path_factory, native_fmus, mingw):
+def hosts(tmp_path_factory, native_fmus, mingw, c_hosts):
     """The C host for linux64 and for win64 (one source), and the unzipped native FMUs."""
     folder = tmp_path_factory.mktemp("c_hosts")
-    return {"linux64": compile_c_host(folder / "host"),
-            "win64": compile_c_host(folder / "host.exe", "win64"),
+    return {"linux64": c_hosts(), "win64": c_hosts("win64"),
             "dirs": unzip_fmus(native_fmus, folder)}
 
 

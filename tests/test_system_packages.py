@@ -1,0 +1,53 @@
+"""scripts/system_packages.sh: the full tier's Debian packages, named in one line when missing.
+
+Run as a user who cannot install them (uid 65534 when the tests run as root), with
+some of the tools hidden from ``command -v``: the check must stop, before anything
+else runs, with one line naming exactly the missing packages and the command that
+installs them.
+"""
+
+import os
+import shutil
+import subprocess
+
+import pytest
+
+from helpers import REPO
+
+SCRIPT = REPO / "scripts" / "system_packages.sh"
+
+
+def check(hidden):
+    """Source the script with the tools ``hidden`` missing; run require_system_packages."""
+    hide = " || ".join(f'[ "$2" = {tool} ]' for tool in hidden) or "false"
+    code = (f"source {SCRIPT}\n"
+            f'command() {{ if [ "$1" = -v ] && {{ {hide}; }}; then return 1; fi; '
+            f'builtin command "$@"; }}\n'
+            "require_system_packages\necho REACHED\n")
+    prefix = []
+    if os.geteuid() == 0:
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.fail("setpriv (util-linux) is needed to run the check as another user")
+        prefix = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups"]
+    return subprocess.run([*prefix, "bash", "-c", code], capture_output=True, text=True,
+                          timeout=60, cwd="/")
+
+
+def test_missing_packages_are_named_in_one_line_and_nothing_else_runs():
+    proc = check(["valgrind", "x86_64-w64-mingw32-gcc", "openssl"])
+    assert proc.returncode == 1 and "REACHED" not in proc.stdout
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    named = lines[0].split("Debian packages ", 1)[1].split(":", 1)[0].split()
+    # the three hidden ones; wine64 and libtbb12 only if this machine lacks them too
+    assert {"valgrind", "gcc-mingw-w64-x86-64", "openssl"} <= set(named)
+    assert set(named) <= {"valgrind", "gcc-mingw-w64-x86-64", "openssl", "wine64", "libtbb12"}
+    assert f"apt-get install {' '.join(named)}" in lines[0]
+
+
+def test_nothing_missing_goes_on():
+    # This machine has them (scripts/test.sh installed them, as root, before this run).
+    proc = check([])
+    assert proc.returncode == 0 and proc.stdout == "REACHED\n", proc.stderr
+    assert proc.stderr == ""
