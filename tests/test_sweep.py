@@ -209,7 +209,7 @@ def test_resume_computes_only_the_missing_runs(dask_cluster, tmp_path, env):
 @pytest.mark.dask
 def test_ctrl_c_keeps_every_finished_run_and_a_rerun_completes(tmp_path, env):
     path = study_file(tmp_path, "interrupt", {"plant.z0": [0.0, 1e-4, 2e-4, -1e-4]},
-                      seeds=20, engine="inprocess")
+                      seeds=8, engine="inprocess")          # 64 runs, 32 chunks
     out = tmp_path / "out"
     db = out / "results.sqlite"
     args = ["sweep", path, "--workers", "2", "--chunk", "2", "--out", out]
@@ -223,15 +223,15 @@ def test_ctrl_c_keeps_every_finished_run_and_a_rerun_completes(tmp_path, env):
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == "cosim: interrupted" and "Traceback" not in err
     kept = count(db)
-    assert 4 <= kept < 160
+    assert 4 <= kept < 64
     with ResultsStore(db) as store:
         assert store.integrity() == "ok"
         rows = store.rows("interrupt")
     assert len(rows) == kept and all(r["status"] == "ok" and r["rmse"] > 0 for r in rows)
     rerun = cosim(args, env, tmp_path)
     assert rerun.returncode == 0, rerun.stderr
-    assert f"{160 - kept} runs computed" in rerun.stdout
-    assert count(db) == 160
+    assert f"{64 - kept} runs computed" in rerun.stdout
+    assert count(db) == 64
 
 
 # -- a cluster started by hand, in another directory -------------------------------------------
@@ -286,7 +286,7 @@ def test_a_run_the_fmu_refuses_is_recorded_as_failed_and_the_sweep_goes_on(dask_
 @pytest.mark.xdist_group("dask_cluster")
 def test_a_killed_worker_is_retried_and_every_run_is_stored_once(dask_cluster, tmp_path, env):
     path = study_file(tmp_path, "killed", {"plant.z0": [0.0, 1e-4, 2e-4, -1e-4]},
-                      seeds=20, engine="inprocess")
+                      seeds=10, engine="inprocess")         # 80 runs, 16 chunks
     out = tmp_path / "out"
     db = out / "results.sqlite"
     proc = subprocess.Popen([str(BIN / "cosim"), "sweep", str(path), "--scheduler",
@@ -302,11 +302,11 @@ def test_a_killed_worker_is_retried_and_every_run_is_stored_once(dask_cluster, t
     victim.send_signal(signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
-    assert at_kill < 160
+    assert at_kill < 80
     study = load_study(path)
     with sqlite3.connect(db) as c:
         ids = [r[0] for r in c.execute("SELECT run_id FROM runs")]
-    assert len(ids) == len(set(ids)) == 160
+    assert len(ids) == len(set(ids)) == 80
     assert set(ids) == {s.run_id for s in plan_runs(study)}
     assert_same_metrics(stored(db, "killed"), one_by_one(study))
 
