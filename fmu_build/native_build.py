@@ -27,7 +27,8 @@ class attributes that fmu_support/slave.py turns into modelDescription.xml):
   without it the FMU carries the linux64 binary and ``sources/`` only;
 - ``sources/``: the C files (declared in ``<SourceFiles>``) and headers, so
   that a host on another platform compiles the binary itself;
-- ``documentation/``: the model's README.
+- ``documentation/``: the model's README and its reference results
+  (:func:`fmu_build.staging.write_documentation`).
 
 A model may compile other FMUs of the catalogue in as parts
 (:attr:`~fmu_build.catalogue.NativeSources.parts`: the closed loop holds the

@@ -2,7 +2,8 @@
 
 The pythonfmu build bundles the staged packages; the native build reads the
 variable table from them (build options change the table). Both write the
-same ``documentation/`` folder and the same GUID file into ``resources/``.
+same ``documentation/`` folder (the readme and the reference results) and the
+same GUID file into ``resources/``.
 """
 
 from __future__ import annotations
@@ -69,10 +70,24 @@ def write_options(spec, stage, options):
 
 
 def write_documentation(spec, folder):
-    """Write the FMU's ``documentation/``: its readme, as Markdown and as ``index.html``."""
+    """Write the FMU's ``documentation/``: its readme, as Markdown and as ``index.html``,
+    and its reference results with their input files (:mod:`fmu_build.references`),
+    copied byte for byte from beside the readme.
+
+    Raises
+    ------
+    FileNotFoundError
+        A reference file is missing (``python scripts/reference_results.py`` writes them).
+    """
+    from .references import reference_files
     readme = (REPO / spec.readme).read_text(encoding="utf-8")
     folder = Path(folder)
     folder.mkdir()
+    for source, name in reference_files(spec.model):
+        if not source.is_file():
+            raise FileNotFoundError(f"{spec.model}: no reference file {source} (python "
+                                    f"scripts/reference_results.py writes it)")
+        shutil.copyfile(source, folder / name)
     (folder / "README.md").write_text(readme, encoding="utf-8")
     escaped = readme.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
     (folder / "index.html").write_text(
