@@ -29,8 +29,9 @@ __all__ = ["Reference", "REFERENCES", "BAND", "references_of", "reference_files"
 #: Half-width of the band around a reference signal, as a fraction of the signal's range
 #: (fmpy's ``validate_signal`` rule with ``dy = 1e-6`` instead of 0.1, and no widening in
 #: time: both runs have the same communication points). The builds differ from the cores
-#: by round-off only (their largest deviations, in the readmes, are below 1e-9 of the
-#: range); a change of a model coefficient by 0.1 % moves the outputs by far more.
+#: by round-off only (the largest deviation, in the readmes: 6.8e-14 of the range); a model
+#: coefficient 0.1 % off moves the outputs by 2e-4 to 1e-3 of their range (b_u, the
+#: plant's test), which fmpy's default band of 10 % of the range does not see.
 BAND = 1e-6
 
 
