@@ -109,7 +109,8 @@ def _controller_replay(case, loop, schedule, decisions):
         controller.decide(np.array([loop[f"{n}_meas"][k] for n in ("z", "dz", "p_a", "p_b")]))
         rows.append(_published(controller))
         for j in range(1, N_BUILT + 1):
-            _same(rows[-1][f"U[{j}]"], loop[f"U[{j}]"][k], f"controller U[{j}] at t = {loop['time'][k]}")
+            _same(rows[-1][f"U[{j}]"], loop[f"U[{j}]"][k],
+                  f"controller U[{j}] at t = {loop['time'][k]}")
     return rows
 
 
@@ -142,7 +143,8 @@ def _plant(reference, case):
     def u_of_t(t):
         return u[round((t - s.start_time) / s.T_plant)]
 
-    alone = run_inprocess(s, case.plant, open_loop_u=u_of_t, plant_model=_plant_model(reference.model))
+    alone = run_inprocess(s, case.plant, open_loop_u=u_of_t,
+                          plant_model=_plant_model(reference.model))
     _same(alone["u"][:n], u, "plant input")
     if loop is not None:
         for name in PLANT_OUTPUTS:

@@ -17,6 +17,7 @@ even when the values are equal, one point in a thousand at most here; it does no
 the 0.1 % change, which is why the band here is 1e-6.
 """
 
+import json
 import os
 import re
 import shutil
@@ -26,7 +27,6 @@ import zipfile
 from pathlib import Path
 
 import fmpy
-import numpy as np
 import pytest
 from fmpy.util import read_csv, validate_result
 
@@ -128,7 +128,8 @@ def test_the_readmes_fmpy_command_reproduces_the_reference(native_fmus, model, t
     # fmpy writes a Boolean as True/False
     text = (tmp_path / f"{reference.stem}_out.csv").read_text()
     (tmp_path / "out.csv").write_text(text.replace("True", "1").replace("False", "0"))
-    worst = deviations(read_csv(tmp_path / "out.csv"), read_csv(tmp_path / f"{reference.stem}_ref.csv"))
+    worst = deviations(read_csv(tmp_path / "out.csv"),
+                       read_csv(tmp_path / f"{reference.stem}_ref.csv"))
     assert max(worst.values()) <= 1.0
 
 
@@ -139,6 +140,7 @@ CHANGED, FACTOR = "b_u", 1.001
 
 _BUILD_BOTH = """
 import json, sys
+import fmu_build
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import build_native_fmu
 from fmu_build.python_build import build_fmu
@@ -146,7 +148,6 @@ spec = CATALOGUE[sys.argv[1]]
 out = {"python": str(build_fmu(spec, sys.argv[2], validate=False)),
        "native": str(build_native_fmu(spec, sys.argv[2] + "/native", platforms=("linux64",),
                                       validate=False))}
-import fmu_build
 print(json.dumps({"builds": out, "fmu_build": fmu_build.__file__}))
 """
 
@@ -169,7 +170,6 @@ def _copy_with_changed_coefficient(dest):
 @pytest.mark.slow
 @pytest.mark.native
 def test_a_coefficient_changed_in_both_builds_fails_the_reference(tmp_path):
-    import json
     from table_model.model import DEFAULT_COEFFICIENTS
     repo = tmp_path / "repo"
     repo.mkdir()
