@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from fmu_support.rules import check_rules
 from table_model.discretization import delay_steps
 from table_model.model import DEFAULT_COEFFICIENTS, PlantCoefficients
 
@@ -24,7 +25,7 @@ from .interpretations import GAIN_EQ24, INIT_MEASUREMENT, INTERPRETATIONS
 from .laws import Decision, MpcProblem, conventional_decision, mpc_decision
 from .settling import Settler, Shield, settling_design
 from .variables import (COEFFICIENT_NAMES, CONVENTIONAL, DEFAULT_PARAMETERS, EXACT, GRADIENT,
-                        METHODS, N_Q, check_parameters)
+                        METHODS, N_Q, check_parameters, settings_rules)
 
 #: The settling mode's parameters (beyond the paper).
 SETTLE_NAMES = ("settle", "settle_wait", "settle_price", "settle_pulses", "settle_pulse")
@@ -175,20 +176,16 @@ class ControllerSettings:
         ValueError
             Naming ``settle_pulse`` when it does not cut the period into a
             multiple of ``T_y / T_u`` slots (a whole number per input period),
-            or into more slots than the outputs ``U[1..n_max]`` can say.
+            or into more slots than the outputs ``U[1..n_max]`` can say (the
+            rules of ``settle_pulse`` in
+            :func:`~controller_fmu.variables.settings_rules`).
         """
-        n = round(self.T_y / self.T_u)
-        k = round(self.T_y / self.settle_pulse)
-        ok = k >= 1 and abs(k * self.settle_pulse - self.T_y) <= 1e-9 * self.T_y and k % n == 0
-        if ok and self.n_max is not None:
-            ok = self.n_max % k == 0
-        if not ok:
-            outputs = "" if self.n_max is None else (
-                f" that divides N = {self.n_max} (the outputs U[1..{self.n_max}])")
-            raise ValueError(f"settle_pulse = {self.settle_pulse!r} s must cut T_y = "
-                             f"{self.T_y!r} s into a whole multiple of T_y / T_u = {n} pulse "
-                             f"slots{outputs}")
-        return k
+        check_rules([rule for rule in settings_rules(self.n_max) if "settle_pulse" in rule.names()],
+                    {**self.parameters(), "settle": True})
+        return self._slots()
+
+    def _slots(self):
+        return round(self.T_y / self.settle_pulse)
 
     def validate(self):
         """Raise ValueError naming the first parameter that is wrong.
@@ -196,39 +193,14 @@ class ControllerSettings:
         Each value is judged by its FMU parameter's entry in
         :data:`controller_fmu.variables.VARIABLES` (the checks the FMUs apply when
         it is set, with the same words); then the settings that depend on each
-        other.
+        other, by the joint rules of
+        :func:`controller_fmu.variables.settings_rules` (the FMUs' rules, the
+        same texts).
         """
         if len(self.R_e) != 4 or len(self.R_v) != 4:
             raise ValueError(f"R_e and R_v need 4 entries, got {len(self.R_e)} and {len(self.R_v)}")
-        check_parameters(self.parameters())
-        try:
-            n = delay_steps(self.T_y, self.T_u)
-        except ValueError:
-            raise ValueError(f"T_y = {self.T_y!r} s must be a positive integer multiple of "
-                             f"T_u = {self.T_u!r} s") from None
-        if n < 1:
-            raise ValueError(f"T_y = {self.T_y!r} s must be >= T_u = {self.T_u!r} s")
-        if self.n_max is not None and n > self.n_max:
-            raise ValueError(f"T_y / T_u = {n} exceeds the n = {self.n_max} this FMU was built "
-                             f"for (it has outputs U[1]..U[{self.n_max}])")
-        if self.n_max is not None and self.n_max % n:
-            raise ValueError(f"T_y / T_u = {n} must divide the built n = {self.n_max}")
-        if self.method == CONVENTIONAL and n != 1:
-            raise ValueError(f"the conventional law (method 1) is single rate: T_u = {self.T_u!r} s "
-                             f"must equal T_y = {self.T_y!r} s")
-        try:
-            delay_steps(self.L, self.T_u)
-        except ValueError as exc:
-            raise ValueError(f"L: {exc} (T_u)") from None
-        if self.settle and self.continuous_actuator:
-            raise ValueError("settle = true has no meaning with continuous_actuator = true: the "
-                             "settling mode fires pulses of the three-valued valve")
-        if self.settle:
-            self.pulse_slots()
-        d_total = round((self.L + self.extra_delay) / self.T_u)
-        if 4 + d_total > N_Q:
-            raise ValueError(f"(L + extra_delay) / T_u = {d_total} delay states, but q has "
-                             f"entries for at most {N_Q - 4}")
+        values = check_parameters(self.parameters())
+        check_rules(settings_rules(self.n_max), {**DEFAULT_PARAMETERS, **values})
 
 
 class MultirateController:
@@ -237,8 +209,12 @@ class MultirateController:
     Parameters
     ----------
     settings : ControllerSettings
-        Checked, then the design (gains, P, lifted model, Kalman gain) is
-        computed here, once.
+        Checked (:meth:`ControllerSettings.validate`), then the design (gains,
+        P, lifted model, Kalman gain) is computed here, once.
+    validated : bool
+        The settings were judged already, each value and the joint rules (the
+        FMU, which judges each value when it is set and its rules at setup):
+        they are not judged again.
 
     Raises
     ------
@@ -246,12 +222,13 @@ class MultirateController:
         Naming the parameter, if the settings or the design are invalid.
     """
 
-    def __init__(self, settings=ControllerSettings()):
-        settings.validate()
+    def __init__(self, settings=ControllerSettings(), validated=False):
+        if not validated:
+            settings.validate()
         self.settings = s = settings
         self.n = s.n
         self.design = design(s.coeffs, T_u=s.T_u, n=self.n, L=s.L, extra_delay=s.extra_delay,
-                             q=s.q, R=s.R)
+                             q=s.q, R=s.R, check=False)
         D = self.design
         self.problem = MpcProblem(D.X, D.Y, D.W, s.G_plus, s.G_minus)
         if s.method == EXACT:
@@ -265,7 +242,7 @@ class MultirateController:
             self.filter = KalmanFilter(D.A, D.B, self.kalman_gain,
                                        None if s.kalman_init == INIT_MEASUREMENT else np.zeros(4))
         # Pulse slots of the outputs: the settling mode's pulse is T_y / slots.
-        self.slots = s.pulse_slots() if s.settle else (s.n_max or self.n)
+        self.slots = s._slots() if s.settle else (s.n_max or self.n)
         self.settling_design = settling_design(
             s.coeffs, s.T_u, s.T_y, D.d, D.Am, s.R_e, s.G_plus, s.G_minus, s.settle_wait,
             s.settle_price, s.settle_pulses, self.slots, self.kalman_gain)

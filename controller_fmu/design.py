@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import matrix_balance, solve_discrete_lyapunov
 
+from fmu_support.rules import AtLeast, WholeMultiple, check_rules, round_, var
 from table_model.discretization import augment_delay, c2d_zoh, delay_steps
 from table_model.model import DEFAULT_COEFFICIENTS, continuous_matrices
 
@@ -34,7 +35,20 @@ from .accuracy import (PBH_RTOL, UNIT_CIRCLE_TOL, check_accuracy, doubling_dare,
 from .weights import PAPER_WEIGHTS, paper_weights
 
 __all__ = ["Design", "lq_gain", "lyapunov_matrix", "lift", "mpc_weights", "design",
-           "PAPER_WEIGHTS", "paper_weights"]
+           "DELAY_RULES", "PAPER_WEIGHTS", "paper_weights"]
+
+_L, _EXTRA, _T_U = var("L"), var("extra_delay"), var("T_u")
+#: The joint rules of the delays (:mod:`fmu_support.rules`): :func:`design` applies them to
+#: its arguments, and they are rules of the controller's parameters too
+#: (:func:`controller_fmu.variables.settings_rules`, the FMUs' tables).
+DELAY_RULES = (
+    WholeMultiple("extra_delay_multiple_of_T_u", _EXTRA, _T_U,
+                  "extra_delay: delay L = %r s is not an integer multiple of the period %r s "
+                  "(L / period = %g)", (_EXTRA, _T_U, _EXTRA / _T_U)),
+    AtLeast("some_delay", round_(_L / _T_U) + round_(_EXTRA / _T_U), 1,
+            "the augmented model needs a delay of at least one input period "
+            "(L + extra_delay = %r s, T_u = %r s)", (_L + _EXTRA, _T_U)),
+)
 
 
 def _balance(A):
@@ -282,7 +296,7 @@ class Design:
 
 
 def design(coeffs=DEFAULT_COEFFICIENTS, T_u=0.005, n=4, L=0.02, extra_delay=0.0, q=None, R=1.0,
-           Q_L=None):
+           Q_L=None, check=True):
     """Design the controller of Sec. 4-5 from the design model.
 
     Parameters
@@ -306,20 +320,19 @@ def design(coeffs=DEFAULT_COEFFICIENTS, T_u=0.005, n=4, L=0.02, extra_delay=0.0,
         Input weight, > 0.
     Q_L : array_like, optional
         Right-hand side of Eq. 10; default the identity.
+    check : bool
+        Judge the delays (:data:`DELAY_RULES`), ``q`` and ``R``; False when they
+        were judged already (:class:`~controller_fmu.controller.MultirateController`
+        after :meth:`~controller_fmu.controller.ControllerSettings.validate`).
 
     Returns
     -------
     Design
     """
     d_plant = delay_steps(L, T_u)
-    try:
-        d_extra = delay_steps(extra_delay, T_u)
-    except ValueError as exc:
-        raise ValueError(f"extra_delay: {exc}") from None
-    d = d_plant + d_extra
-    if d < 1:
-        raise ValueError("the augmented model needs a delay of at least one input period "
-                         f"(L + extra_delay = {L + extra_delay!r} s, T_u = {T_u!r} s)")
+    if check:
+        check_rules(DELAY_RULES, {"L": L, "extra_delay": extra_delay, "T_u": T_u})
+    d = d_plant + delay_steps(extra_delay, T_u)
     if int(n) != n or n < 1:
         raise ValueError(f"n = T_y / T_u must be a positive integer, got {n!r}")
     n = int(n)
@@ -327,10 +340,10 @@ def design(coeffs=DEFAULT_COEFFICIENTS, T_u=0.005, n=4, L=0.02, extra_delay=0.0,
     if len(q) < 4 + d:
         raise ValueError(f"q needs {4 + d} entries (4 states + {d} delay states), got {len(q)}")
     q = q[:4 + d]
-    for j, v in enumerate(q):
+    for j, v in enumerate(q if check else ()):
         if not (np.isfinite(v) and v >= 0):
             raise ValueError(f"q[{j + 1}] = {v!r} must be finite and >= 0 (Q positive semidefinite)")
-    if not (np.isfinite(R) and R > 0):
+    if check and not (np.isfinite(R) and R > 0):
         raise ValueError(f"R = {R!r} must be > 0")
     A_c, B_c, _ = continuous_matrices(coeffs)
     A, B = c2d_zoh(A_c, B_c, T_u)

@@ -2,8 +2,8 @@
 
 The FMU and the in-process co-simulation both go through
 :func:`settings_from_parameters`, so a parameter dict means the same to both;
-the values are judged by the FMU's variable table (:mod:`controller_fmu.variables`)
-when the settings are validated.
+the values are judged by the FMU's variable table and joint rules
+(:mod:`controller_fmu.variables`) once, when the settings are validated.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from table_model.model import DEFAULT_COEFFICIENTS, PlantCoefficients
 
 from .controller import ControllerSettings
 from .interpretations import INTERPRETATIONS
-from .variables import COEFFICIENT_NAMES, DEFAULT_PARAMETERS, N_Q, check_parameters
+from .variables import COEFFICIENT_NAMES, DEFAULT_PARAMETERS, N_Q
 
 __all__ = ["DEFAULT_PARAMETERS", "N_Q", "COEFFICIENT_NAMES", "settings_from_parameters"]
 
@@ -22,6 +22,14 @@ def _integer(value):
     """An integral value as int; anything else (2.5, True, "x") is left for validation to name."""
     try:
         return int(value) if float(value).is_integer() and not isinstance(value, bool) else value
+    except (TypeError, ValueError, OverflowError):
+        return value
+
+
+def _real(value):
+    """A number as float; anything else ("x", None) is left for validation to name."""
+    try:
+        return float(value)
     except (TypeError, ValueError, OverflowError):
         return value
 
@@ -39,32 +47,30 @@ def settings_from_parameters(params=None, n_max=None):
     Returns
     -------
     ControllerSettings
-        Not yet validated (``MultirateController`` validates).
+        Not yet validated: :class:`~controller_fmu.controller.MultirateController`
+        validates (:meth:`~controller_fmu.controller.ControllerSettings.validate`:
+        each value by its check, then the joint rules), once.
 
     Raises
     ------
     KeyError
         A name that is not a parameter of the controller.
-    ValueError
-        A value the FMU would refuse, in its words.
     """
     params = dict(params or {})
     check_names(params, DEFAULT_PARAMETERS, "the controller")
-    # Judged as the FMU judges a set, before the core's own types see them.
-    check_parameters(params)
     v = {**DEFAULT_PARAMETERS, **params}
-    coeffs = PlantCoefficients(**{name: float(v[name]) for name in COEFFICIENT_NAMES},
+    coeffs = PlantCoefficients(**{name: _real(v[name]) for name in COEFFICIENT_NAMES},
                                m=DEFAULT_COEFFICIENTS.m)
     return ControllerSettings(
-        method=_integer(v["method"]), T_y=float(v["T_y"]), T_u=float(v["T_u"]),
-        L=float(v["L"]), extra_delay=float(v["extra_delay"]),
-        q=tuple(float(v[f"q[{j}]"]) for j in range(1, N_Q + 1)), R=float(v["R"]),
-        G_plus=float(v["G_plus"]), G_minus=float(v["G_minus"]),
-        dV_threshold=float(v["dV_threshold"]), kalman=bool(v["kalman"]),
+        method=_integer(v["method"]), T_y=_real(v["T_y"]), T_u=_real(v["T_u"]),
+        L=_real(v["L"]), extra_delay=_real(v["extra_delay"]),
+        q=tuple(_real(v[f"q[{j}]"]) for j in range(1, N_Q + 1)), R=_real(v["R"]),
+        G_plus=_real(v["G_plus"]), G_minus=_real(v["G_minus"]),
+        dV_threshold=_real(v["dV_threshold"]), kalman=bool(v["kalman"]),
         continuous_actuator=bool(v["continuous_actuator"]), coeffs=coeffs,
-        R_e=tuple(float(v[f"R_e[{j}]"]) for j in range(1, 5)),
-        R_v=tuple(float(v[f"R_v[{j}]"]) for j in range(1, 5)), n_max=n_max,
-        settle=bool(v["settle"]), settle_wait=float(v["settle_wait"]),
-        settle_price=float(v["settle_price"]), settle_pulses=_integer(v["settle_pulses"]),
-        settle_pulse=float(v["settle_pulse"]),
+        R_e=tuple(_real(v[f"R_e[{j}]"]) for j in range(1, 5)),
+        R_v=tuple(_real(v[f"R_v[{j}]"]) for j in range(1, 5)), n_max=n_max,
+        settle=bool(v["settle"]), settle_wait=_real(v["settle_wait"]),
+        settle_price=_real(v["settle_price"]), settle_pulses=_integer(v["settle_pulses"]),
+        settle_pulse=_real(v["settle_pulse"]),
         **{name: _integer(v[name]) for name in INTERPRETATIONS})

@@ -15,6 +15,7 @@ import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from fmu_support.fmi_states import FmuUsageError, ResultNotFinite, StepRefused, time_tolerance
+from fmu_support.rules import check_rules
 from fmu_support.saved_state import check_state_value
 from fmu_support.slave import GuardedSlave
 from table_model.timegrid import whole_multiple
@@ -23,7 +24,7 @@ from .controller import MultirateController, on_output_grid
 from .laws import Decision
 from .parameters import settings_from_parameters
 from .variables import (DEFAULT_PARAMETERS, FLOW_BOUND, MEAS_BOUND, MEASURED, METHODS, N_BUILT,
-                        NATIVE_CONSTANTS, VARIABLES)
+                        NATIVE_CONSTANTS, RULES, VARIABLES)
 
 __all__ = ["MultirateMPCController", "N_BUILT"]
 
@@ -33,6 +34,8 @@ class MultirateMPCController(GuardedSlave):
     VARIABLES = VARIABLES
     #: Facts of the core the native build's C code needs (generated into its config.h).
     NATIVE_CONSTANTS = NATIVE_CONSTANTS
+    #: The joint rules of the parameters (generated into the native build's config.h too).
+    RULES = RULES
     MODEL_DESCRIPTION = (
         "Multirate discrete-valued model predictive controller: measures every T_y, commands "
         f"the valve flow in {{G1-, 0, G1+}} for each T_u (outputs U[1]..U[{N_BUILT}]), by the "
@@ -51,17 +54,15 @@ class MultirateMPCController(GuardedSlave):
 
     def setup(self):
         params = self.parameters()
+        # Each value was judged when it was set; the joint rules once here, all of them
+        # (T_step's too: how the master steps this FMU, no setting of the core), in the
+        # order of the native build.
+        check_rules(RULES, params)
         settings = settings_from_parameters(
             {name: params[name] for name in DEFAULT_PARAMETERS if name != "T_step"}, N_BUILT)
-        controller = MultirateController(settings)
-        # T_step is the FMU's own: how the master steps it, no setting of the core.
+        self.controller = MultirateController(settings, validated=True)
         T_step = params["T_step"] or settings.T_y
-        per_period = whole_multiple(settings.T_y, T_step)
-        if not per_period or (params["T_step"] and whole_multiple(settings.T_u, T_step) is None):
-            raise ValueError(f"T_step = {params['T_step']!r} s must divide T_u = {settings.T_u!r} s "
-                             f"(and so T_y), or be 0 to step every T_y")
-        self.controller = controller
-        self.step_size, self.steps_per_period = T_step, per_period
+        self.step_size, self.steps_per_period = T_step, whole_multiple(settings.T_y, T_step)
         self.substep = 0
         D = self.controller.design
         radius = float(np.abs(np.linalg.eigvals(D.At - D.Bt @ D.F)).max())

@@ -11,6 +11,8 @@ words. Plain data: nothing here imports pythonfmu.
 
 from __future__ import annotations
 
+from fmu_support.rules import (AtLeast, AtMost, Divides, Equal, When, WholeMultiple, check_rules,
+                               round_, var)
 from fmu_support.variables import (Variable, check_finite, check_negative, check_nonnegative,
                                    check_positive, check_values, in_range, one_of, real_input,
                                    real_output, real_parameter)
@@ -19,14 +21,15 @@ from table_model.model import (DEFAULT_COEFFICIENTS, SENSOR_NOISE_VARIANCE, TRAN
 
 from .build_options import N_BUILT
 from .accuracy import NEWTON_STEPS, PBH_RTOL, RESIDUAL_ULPS, UNIT_CIRCLE_TOL
-from .design import paper_weights
+from .design import DELAY_RULES, paper_weights
 from .estimator import R_V_PAPER
 from .interpretations import INTERPRETATIONS
 from .settling import GAIN_TOLERANCE, Z_CONFIDENCE
 
 __all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "CONVENTIONAL",
            "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES", "MEASURED", "MEAS_BOUND",
-           "FLOW_BOUND", "NATIVE_CONSTANTS", "check_parameters"]
+           "FLOW_BOUND", "NATIVE_CONSTANTS", "RULES", "T_STEP_RULES", "settings_rules",
+           "check_parameters"]
 
 CONVENTIONAL, GRADIENT, EXACT = 1, 2, 3
 METHODS = {CONVENTIONAL: "conventional switching law (Eq. 19-20)",
@@ -194,3 +197,92 @@ def check_parameters(values):
         A refused value, ``"NAME = VALUE UNIT must be ..."``.
     """
     return check_values(PARAMETERS.values(), values)
+
+
+# -- the joint rules (fmu_support.rules): what depends on several parameters ---------------
+
+_T_Y, _T_U, _L, _EXTRA = var("T_y"), var("T_u"), var("L"), var("extra_delay")
+_PULSE, _T_STEP = var("settle_pulse"), var("T_step")
+#: T_y / T_u, the input periods per measurement period (once T_y is a whole multiple).
+_N = round_(_T_Y / _T_U)
+#: T_y / settle_pulse, the settling mode's pulse slots per period.
+_SLOTS = round_(_T_Y / _PULSE)
+
+
+def settings_rules(n_max=None):
+    """The joint rules of the controller's settings, in the order both builds apply them.
+
+    Parameters
+    ----------
+    n_max : int, optional
+        The built n (the outputs ``U[1..n_max]``); None: no outputs to fit (the
+        rules that need it are left out, and the texts do not mention it).
+
+    Returns
+    -------
+    tuple of fmu_support.rules.Rule
+        Judged after each value's own check (:func:`check_parameters`), by
+        :meth:`~controller_fmu.controller.ControllerSettings.validate` and, with
+        :data:`T_STEP_RULES`, by both FMUs (:data:`RULES`).
+    """
+    settle = When("settle")
+    outputs = "" if n_max is None else f" that divides N = {n_max} (the outputs U[1..{n_max}])"
+    pulse = (f"settle_pulse = %r s must cut T_y = %r s into a whole multiple of T_y / T_u = %d "
+             f"pulse slots{outputs}")
+    pulse_args = (_PULSE, _T_Y, _N)
+    built = () if n_max is None else (
+        AtMost("n_fits_the_outputs", _N, n_max,
+               f"T_y / T_u = %d exceeds the n = {n_max} this FMU was built for (it has outputs "
+               f"U[1]..U[{n_max}])", (_N,)),
+        Divides("n_divides_the_outputs", _N, n_max,
+                f"T_y / T_u = %d must divide the built n = {n_max}", (_N,)))
+    slots_fit = () if n_max is None else (
+        Divides("pulse_slots_divide_the_outputs", _SLOTS, n_max, pulse, pulse_args, settle),)
+    return (
+        WholeMultiple("T_y_multiple_of_T_u", _T_Y, _T_U,
+                      "T_y = %r s must be a positive integer multiple of T_u = %r s", (_T_Y, _T_U)),
+        AtLeast("T_y_at_least_T_u", _N, 1, "T_y = %r s must be >= T_u = %r s", (_T_Y, _T_U)),
+        *built,
+        Equal("conventional_single_rate", _N, 1, "the conventional law (method 1) is single "
+              "rate: T_u = %r s must equal T_y = %r s", (_T_U, _T_Y), When("method", CONVENTIONAL)),
+        WholeMultiple("L_multiple_of_T_u", _L, _T_U, "L: delay L = %r s is not an integer "
+                      "multiple of the period %r s (L / period = %g) (T_u)", (_L, _T_U, _L / _T_U)),
+        Equal("settle_not_continuous", var("continuous_actuator"), 0, "settle = true has no "
+              "meaning with continuous_actuator = true: the settling mode fires pulses of the "
+              "three-valued valve", when=settle),
+        WholeMultiple("pulse_cuts_T_y", _T_Y, _PULSE, pulse, pulse_args, settle),
+        AtLeast("pulse_slots_at_least_one", _SLOTS, 1, pulse, pulse_args, settle),
+        WholeMultiple("pulse_slots_multiple_of_n", _SLOTS, _N, pulse, pulse_args, settle),
+        *slots_fit,
+        AtMost("delay_states_fit_q", round_((_L + _EXTRA) / _T_U), N_Q - 4,
+               f"(L + extra_delay) / T_u = %d delay states, but q has entries for at most "
+               f"{N_Q - 4}", (round_((_L + _EXTRA) / _T_U),)),
+        *DELAY_RULES,
+    )
+
+
+_STEP_TEXT = "T_step = %r s must divide T_u = %r s (and so T_y), or be 0 to step every T_y"
+_STEPPING = When("T_step", 0.0, equal=False)
+#: The FMUs' own rules of T_step (how the master steps them; no setting of the core).
+T_STEP_RULES = (
+    WholeMultiple("T_y_multiple_of_T_step", _T_Y, _T_STEP, _STEP_TEXT, (_T_STEP, _T_U), _STEPPING),
+    AtLeast("T_step_at_most_T_y", round_(_T_Y / _T_STEP), 1, _STEP_TEXT, (_T_STEP, _T_U),
+            _STEPPING),
+    WholeMultiple("T_u_multiple_of_T_step", _T_U, _T_STEP, _STEP_TEXT, (_T_STEP, _T_U), _STEPPING),
+)
+
+#: Every joint rule of the FMUs (built n = N_BUILT), in the order both builds apply them:
+#: the pythonfmu slave by :func:`~fmu_support.rules.check_rules`, the native build from its
+#: generated config.h (``FMU_RULE_TABLE``).
+RULES = settings_rules(N_BUILT) + T_STEP_RULES
+
+
+def _check_rule_names(rules):
+    for rule in rules:
+        unknown = [name for name in rule.names() if name not in PARAMETERS]
+        if unknown:
+            raise ValueError(f"rule {rule.name}: {unknown[0]} is not a parameter of the "
+                             f"controller")
+
+
+_check_rule_names(RULES)
