@@ -261,6 +261,8 @@ def settings_rules(n_max=None):
     )
 
 
+#: Most communication steps in one period T_y (the native build counts them in an int).
+STEPS_MAX = 1000000
 _STEP_TEXT = "T_step = %r s must divide T_u = %r s (and so T_y), or be 0 to step every T_y"
 _STEPPING = When("T_step", 0.0, equal=False)
 #: The FMUs' own rules of T_step (how the master steps them; no setting of the core).
@@ -269,6 +271,10 @@ T_STEP_RULES = (
     AtLeast("T_step_at_most_T_y", round_(_T_Y / _T_STEP), 1, _STEP_TEXT, (_T_STEP, _T_U),
             _STEPPING),
     WholeMultiple("T_u_multiple_of_T_step", _T_U, _T_STEP, _STEP_TEXT, (_T_STEP, _T_U), _STEPPING),
+    AtMost("T_step_steps_fit", round_(_T_Y / _T_STEP), STEPS_MAX, "T_step = %r s cuts T_y = %r s "
+           f"into %d steps, more than the {STEPS_MAX} a period may have", (_T_STEP, _T_Y,
+                                                                           round_(_T_Y / _T_STEP)),
+           _STEPPING),
 )
 
 #: Every joint rule of the FMUs (built n = N_BUILT), in the order both builds apply them:

@@ -136,6 +136,23 @@ def _check_of(var):
             "values": [float(x) for x in check.values], "text": check.text}
 
 
+def _rules_of(cls):
+    """The slave class's joint rules (:mod:`fmu_support.rules`, ``RULES``) as data."""
+    from fmu_support.rules import ARGS_MAX, EXPR_MAX
+    rules = []
+    for rule in getattr(cls, "RULES", ()):
+        exprs = (rule.a, rule.b, *rule.args)
+        if len(rule.args) > ARGS_MAX or any(len(e.terms) > EXPR_MAX for e in exprs):
+            raise ValueError(f"rule {rule.name}: beyond the C table's sizes")
+        when = rule.when
+        rules.append({"name": rule.name, "kind": rule.kind, "text": rule.text,
+                      "when": None if when is None else [when.name, float(when.value),
+                                                         bool(when.equal)],
+                      "a": [list(t) for t in rule.a.terms], "b": [list(t) for t in rule.b.terms],
+                      "args": [[list(t) for t in e.terms] for e in rule.args]})
+    return rules
+
+
 def _constants(cls):
     """The constants generated into config.h: the layer's and the class's NATIVE_CONSTANTS.
 
@@ -186,7 +203,8 @@ def describe_here(module, model, units=()):
     return {"xml": tostring(root, encoding="unicode"), "table": table,
             "categories": list(cls.log_categories), "guid": root.get("guid"),
             "variable_step": bool(cls.VARIABLE_STEP_SIZE),
-            "state": bool(cls.CAN_GET_AND_SET_STATE), "constants": _constants(cls)}
+            "state": bool(cls.CAN_GET_AND_SET_STATE), "constants": _constants(cls),
+            "rules": _rules_of(cls)}
 
 
 def _describe(spec, options, stage):
@@ -280,6 +298,45 @@ def _c_constant(model, name, value):
                      f"str can be generated")
 
 
+_C_RULE_KIND = {"whole_multiple": "FMU_RULE_WHOLE_MULTIPLE", "at_most": "FMU_RULE_AT_MOST",
+                "less_than": "FMU_RULE_LESS_THAN", "equal": "FMU_RULE_EQUAL"}
+_C_OP = {"var": "FMU_OP_VAR", "const": "FMU_OP_CONST", "add": "FMU_OP_ADD", "sub": "FMU_OP_SUB",
+         "mul": "FMU_OP_MUL", "div": "FMU_OP_DIV", "round": "FMU_OP_ROUND"}
+
+
+def _c_expr(terms, parameters):
+    """The initializer of an FmuExpr (fmu_model.h): its postfix terms."""
+    out = []
+    for term in terms:
+        op = term[0]
+        if op == "var":
+            if term[1] not in parameters:
+                raise ValueError(f"a rule reads {term[1]!r}, which is not a parameter")
+            out.append(f"{{ FMU_OP_VAR, {c_identifier(term[1])}, 0.0 }}")
+        elif op == "const":
+            out.append(f"{{ FMU_OP_CONST, 0, {_c_double(term[1])} }}")
+        else:
+            out.append(f"{{ {_C_OP[op]}, 0, 0.0 }}")
+    return "{ { " + ", ".join(out) + " } }"
+
+
+def _c_rule(rule, parameters):
+    """The initializer of an FmuRule (fmu_model.h)."""
+    when = rule["when"]
+    if when is None:
+        switch = "-1, 0.0, 1"
+    elif when[0] not in parameters:
+        raise ValueError(f"rule {rule['name']}: its switch {when[0]!r} is not a parameter")
+    else:
+        switch = f"{c_identifier(when[0])}, {_c_double(when[1])}, {int(when[2])}"
+    args = ", ".join(_c_expr(e, parameters) for e in rule["args"]) or "{ { { FMU_OP_END, 0, 0.0 } } }"
+    return (f"    {{ {_C_RULE_KIND[rule['kind']]}, {switch}, \\\n"
+            f"      {_c_expr(rule['a'], parameters)}, \\\n"
+            f"      {_c_expr(rule['b'], parameters)}, \\\n"
+            f"      {len(rule['args'])}, {{ {args} }}, \\\n"
+            f"      {_c_string(rule['text'])}, {_c_string(rule['name'])} }}")
+
+
 def config_header(spec, data):
     """Text of the generated ``config.h``."""
     table = data["table"]
@@ -327,6 +384,14 @@ def config_header(spec, data):
                     f"{_c_double(var['start'])}, {_c_double(var['bound'])}, "
                     f"{int(var['allow_nonfinite'])}, {_c_check(var['check'], max_values)} }}")
     lines.append(", \\\n".join(rows))
+    rules = data.get("rules", [])
+    parameters = {v["name"] for v in table if v["causality"] == "parameter"}
+    lines += ["", "/* The joint rules (the slave class's RULES, fmu_support/rules.py), applied in "
+              "order by fmu_check_rules: kind, switch { vr, value, equal }, a, b, n_args, args, "
+              "text, name. */", f"#define FMU_N_RULES {len(rules)}"]
+    if rules:
+        lines += ["#define FMU_RULE_TABLE \\",
+                  ", \\\n".join(_c_rule(rule, parameters) for rule in rules)]
     lines += ["", "#endif /* FMU_CONFIG_H */", ""]
     return "\n".join(lines)
 

@@ -583,14 +583,10 @@ CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t
 {
     char a[40];
     memset(D, 0, sizeof *D);
-    if (in->d < 1) {
-        snprintf(why, why_size, "the augmented model needs a delay of at least one input "
-                 "period (L + extra_delay = 0 s)");
-        return 1;
-    }
-    if (in->d > CTL_DMAX) {
-        snprintf(why, why_size, "(L + extra_delay) / T_u = %d delay states, but q has entries "
-                 "for at most %d", in->d, CTL_DMAX);
+    /* The capacity of the tables (the FMU's joint rules, controller_fmu/variables.py RULES,
+     * refuse such parameters first, in the user's words). */
+    if (in->d < 1 || in->d > CTL_DMAX) {
+        snprintf(why, why_size, "d = %d delay states must be in 1 .. %d", in->d, CTL_DMAX);
         return 1;
     }
     if (in->n < 1 || in->n > CTL_NMAX) {

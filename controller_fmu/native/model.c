@@ -102,106 +102,28 @@ static long delay_steps(double L, double dt)
     return (long)d;
 }
 
-static void delay_text(char *why, size_t size, const char *prefix, double L, double dt)
-{
-    char a[40], b[40];
-    fmu_repr(L, a, sizeof a);
-    fmu_repr(dt, b, sizeof b);
-    snprintf(why, size, "%sdelay L = %s s is not an integer multiple of the period %s s "
-             "(L / period = %.6g)", prefix, a, b, L / dt);
-}
+#if FMU_N_RULES < 1
+#error "config.h must carry the controller's joint rules (controller_fmu/variables.py RULES)"
+#endif
+/* The joint rules of the parameters (controller_fmu/variables.py RULES: the settings',
+ * the delays' of design() and T_step's), generated with their texts. */
+static const FmuRule RULES[FMU_N_RULES] = { FMU_RULE_TABLE };
 
-/* The joint checks of the Python build (slave.setup, ControllerSettings.validate,
- * design; each value alone has passed its generated check in the layer) and the
- * design itself. fmu may be NULL (no log). */
+/* The joint rules of the Python build (each value alone has passed its generated check
+ * in the layer), then the design itself. fmu may be NULL (no log). */
 static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, size_t size)
 {
-    char a[40], b[40];
     const double T_y = v[VR_T_y], T_u = v[VR_T_u], L = v[VR_L], extra = v[VR_extra_delay];
     const double T_step = v[VR_T_step];
     const int method = (int)v[VR_method];
     model_set_start_values(m);
-    long d_total = T_u > 0.0 ? (long)nearbyint((L + extra) / T_u) : 0;
-    if (4 + d_total > N_Q) {
-        snprintf(why, size, "(L + extra_delay) / T_u = %ld delay states, but q has entries for "
-                 "at most %d", d_total, N_Q - 4);
-        return 1;
-    }
+    if (fmu_check_rules(RULES, FMU_N_RULES, v, why, size)) return 1;
+    /* The counts the rules have bounded: n <= N_BUILT, d <= N_Q - 4, the pulse slots
+     * dividing N_BUILT, at most 1e6 steps per period. */
     double h = T_step != 0.0 ? T_step : T_y;
-    long per_period = delay_steps(T_y, h);
-    if (per_period < 0 || (T_step != 0.0 && delay_steps(T_u, T_step) < 0)) {
-        fmu_repr(T_step, a, sizeof a);
-        fmu_repr(T_u, b, sizeof b);
-        snprintf(why, size, "T_step = %s s must divide T_u = %s s (and so T_y), or be 0 to "
-                 "step every T_y", a, b);
-        return 1;
-    }
-    /* ControllerSettings.validate: what depends on several parameters */
-    long n = delay_steps(T_y, T_u);
-    fmu_repr(T_y, a, sizeof a);
-    fmu_repr(T_u, b, sizeof b);
-    if (n < 0) {
-        snprintf(why, size, "T_y = %s s must be a positive integer multiple of T_u = %s s", a, b);
-        return 1;
-    }
-    if (n < 1) {
-        snprintf(why, size, "T_y = %s s must be >= T_u = %s s", a, b);
-        return 1;
-    }
-    if (n > N_BUILT) {
-        snprintf(why, size, "T_y / T_u = %ld exceeds the n = %d this FMU was built for (it has "
-                 "outputs U[1]..U[%d])", n, N_BUILT, N_BUILT);
-        return 1;
-    }
-    if (N_BUILT % n) {
-        snprintf(why, size, "T_y / T_u = %ld must divide the built n = %d", n, N_BUILT);
-        return 1;
-    }
-    if (v[VR_settle] != 0.0 && v[VR_continuous_actuator] != 0.0) {
-        snprintf(why, size, "settle = true has no meaning with continuous_actuator = true: the "
-                 "settling mode fires pulses of the three-valued valve");
-        return 1;
-    }
-    int slots = N_BUILT;
-    if (v[VR_settle] != 0.0) {
-        /* ControllerSettings.pulse_slots */
-        double pulse = v[VR_settle_pulse];
-        long k = (long)nearbyint(T_y / pulse);
-        if (!(k >= 1 && fabs(k * pulse - T_y) <= 1e-9 * T_y && k % n == 0 && N_BUILT % k == 0)) {
-            char c[40];
-            fmu_repr(pulse, a, sizeof a);
-            fmu_repr(T_y, c, sizeof c);
-            snprintf(why, size, "settle_pulse = %s s must cut T_y = %s s into a whole multiple "
-                     "of T_y / T_u = %ld pulse slots that divides N = %d (the outputs "
-                     "U[1..%d])", a, c, n, N_BUILT, N_BUILT);
-            return 1;
-        }
-        slots = (int)k;
-    }
-    if (method == CONVENTIONAL && n != 1) {
-        snprintf(why, size, "the conventional law (method 1) is single rate: T_u = %s s must "
-                 "equal T_y = %s s", b, a);
-        return 1;
-    }
-    long d_plant = delay_steps(L, T_u);
-    if (d_plant < 0) {
-        delay_text(why, size, "L: ", L, T_u);
-        size_t k = strlen(why);
-        snprintf(why + k, size - k, " (T_u)");
-        return 1;
-    }
-    /* design() */
-    long d_extra = delay_steps(extra, T_u);
-    if (d_extra < 0) {
-        delay_text(why, size, "extra_delay: ", extra, T_u);
-        return 1;
-    }
-    if (d_plant + d_extra < 1) {
-        fmu_repr(L + extra, a, sizeof a);
-        snprintf(why, size, "the augmented model needs a delay of at least one input period "
-                 "(L + extra_delay = %s s, T_u = %s s)", a, b);
-        return 1;
-    }
+    long per_period = delay_steps(T_y, h), n = delay_steps(T_y, T_u);
+    long d_plant = delay_steps(L, T_u), d_extra = delay_steps(extra, T_u);
+    int slots = v[VR_settle] != 0.0 ? (int)nearbyint(T_y / v[VR_settle_pulse]) : N_BUILT;
     CtlDesignInput in;
     memset(&in, 0, sizeof in);
     in.coeffs.k_m = v[VR_k_m]; in.coeffs.c_m = v[VR_c_m]; in.coeffs.Ae_m = v[VR_Ae_m];

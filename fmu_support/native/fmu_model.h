@@ -22,7 +22,9 @@
  *                    FMU_CONST_EMPTY_STEP_NOTE) and the slave class's
  *                    NATIVE_CONSTANTS (a number as
  *                    FMU_CONST_<NAME>; a list of texts as the constant table
- *                    FMU_CONST_<NAME>[FMU_CONST_<NAME>_LENGTH]).
+ *                    FMU_CONST_<NAME>[FMU_CONST_<NAME>_LENGTH]), and the joint
+ *                    rules of the slave class's RULES (FMU_N_RULES,
+ *                    FMU_RULE_TABLE: the FmuRule initializers below).
  *   fmu_model.h      this file.
  *   fmi2Functions.c  the FMI 2.0 entry points of all native FMUs: the allowed-
  *                    state mask and the argument checks of each call, then
@@ -31,9 +33,9 @@
  *   cosimulation.c   the instance: creation and resources, logging, the
  *   cosimulation.h   variable checks, values, initialization, the step, saved
  *                    states (cosimulation.h: the layer's internal interface).
- *   fmu_util.c       fmu_whole_multiple, fmu_time_tolerance, fmu_empty_step, fmu_repr
- *                    (below): pure functions that the layer and the models
- *                    share.
+ *   fmu_util.c       fmu_whole_multiple, fmu_time_tolerance, fmu_empty_step, fmu_repr,
+ *                    fmu_check_rules (below): pure functions that the layer and
+ *                    the models share.
  *   model.c          the model: provides the functions declared under
  *                    "What a model file provides" and nothing else visible.
  * These four are the compilation units (<SourceFiles>) of every native FMU; a model
@@ -62,7 +64,8 @@
  *     refused with the Python text: "NAME = VALUE UNIT text", VALUE as Python's
  *     repr() writes it (fmu_repr), so both builds refuse in the same words.
  * That is the one place where the native build judges a single value; models
- * check only what depends on several values (in model_setup). All values of
+ * check only what depends on several values (in model_setup), by their generated
+ * joint rules (FMU_RULE_TABLE, fmu_check_rules). All values of
  * one call are checked before any is stored: a refused call changes nothing.
  *
  * ---------------------------------------------------------------------------
@@ -166,6 +169,58 @@ typedef struct {
     int allow_nonfinite;         /* inputs that accept NaN and infinity */
     FmuCheck check;
 } FmuVariable;
+
+/* ---- Joint rules (generated into config.h from the slave class's RULES) ---- */
+
+/* A model's rules between several parameters (fmu_support/rules.py): each one relation
+ * `a KIND b` between two expressions of values, optionally under a switch, with its text.
+ * config.h defines FMU_N_RULES and, when it is > 0, FMU_RULE_TABLE, the initializer of
+ * a model's `static const FmuRule rules[FMU_N_RULES]`; fmu_check_rules applies them in
+ * order. The sizes below do not depend on the configuration: the layer's evaluator
+ * serves every model (and the parts of the closed loop). */
+#define FMU_EXPR_MAX 12              /* terms of one expression (rules.EXPR_MAX) */
+#define FMU_RULE_MAX_ARGS 4          /* values of one text (rules.ARGS_MAX) */
+
+/* The terms of an expression, postfix (rules.OPERATIONS); FMU_OP_END ends it early. */
+typedef enum {
+    FMU_OP_END = 0, FMU_OP_VAR = 1, FMU_OP_CONST = 2, FMU_OP_ADD = 3, FMU_OP_SUB = 4,
+    FMU_OP_MUL = 5, FMU_OP_DIV = 6, FMU_OP_ROUND = 7      /* round: half to even */
+} FmuOp;
+
+typedef struct {
+    FmuOp op;
+    int vr;                      /* FMU_OP_VAR: the value reference */
+    double value;                /* FMU_OP_CONST: the constant */
+} FmuTerm;
+
+typedef struct { FmuTerm terms[FMU_EXPR_MAX]; } FmuExpr;
+
+/* The relations (rules.RULE_KINDS). */
+typedef enum {
+    FMU_RULE_WHOLE_MULTIPLE = 1,  /* a = k b, k >= 0 whole (fmu_whole_multiple) */
+    FMU_RULE_AT_MOST = 2,         /* a <= b */
+    FMU_RULE_LESS_THAN = 3,       /* a < b */
+    FMU_RULE_EQUAL = 4            /* a == b */
+} FmuRuleKind;
+
+typedef struct {
+    FmuRuleKind kind;
+    int when_vr;                 /* the switch: v[when_vr] == when_value (when_equal) or !=; */
+    double when_value;           /* when_vr < 0: the rule always applies */
+    int when_equal;
+    FmuExpr a, b;
+    int n_args;
+    FmuExpr args[FMU_RULE_MAX_ARGS];
+    /* The refusal's text: %r fmu_repr, %d a whole number (%.0f), %g %.6g, %% a percent sign,
+     * filled with the args in order. */
+    const char *text;
+    const char *name;            /* the rule's name in the Python table (for a reader) */
+} FmuRule;
+
+/* Apply n rules in order to the values v: return 0 if every rule that applies holds,
+ * else nonzero with the first failing rule's text (filled in) in `why`. The one
+ * evaluator of the joint rules of every native model. */
+int fmu_check_rules(const FmuRule *rules, int n, const double *v, char *why, size_t why_size);
 
 /* ---- What the layer provides to a model ------------------------------------ */
 

@@ -2,7 +2,8 @@
  * fmu_util.c: the pure functions of the native FMI layer that the models use
  * too (declared in fmu_model.h): the integer-multiple rule of
  * table_model/timegrid.py, the time tolerance and the empty step of
- * fmu_support/fmi_states.py, and Python's repr() of a float for messages. No
+ * fmu_support/fmi_states.py, Python's repr() of a float for messages, and the
+ * evaluator of the joint rules of fmu_support/rules.py. No
  * instance, no state; the one C implementation of each.
  */
 #include <limits.h>
@@ -82,4 +83,84 @@ void fmu_repr(double x, char *buf, size_t size) {
         snprintf(out + k, sizeof out - (size_t)k, "e%c%02d", exp10 < 0 ? '-' : '+', abs(exp10));
     }
     snprintf(buf, size, "%s", out);
+}
+
+/* ---- joint rules (fmu_support/rules.py: Expr, Rule, render) ---------------------- */
+
+/* a / b as IEEE arithmetic gives it, also for b = 0 (rules._div), without dividing by 0. */
+static double rule_div(double a, double b) {
+    if (b != 0.0) return a / b;
+    if (a == 0.0 || isnan(a)) return NAN;
+    return copysign(HUGE_VAL, a) * copysign(1.0, b);
+}
+
+/* The value of a postfix expression (rules.Expr.__call__); NaN for a malformed one. */
+static double rule_value(const FmuExpr *e, const double *v) {
+    double stack[FMU_EXPR_MAX];
+    int top = 0;
+    for (int i = 0; i < FMU_EXPR_MAX && e->terms[i].op != FMU_OP_END; i++) {
+        const FmuTerm *t = &e->terms[i];
+        if (t->op == FMU_OP_VAR || t->op == FMU_OP_CONST) {
+            stack[top++] = t->op == FMU_OP_VAR ? v[t->vr] : t->value;
+        } else if (t->op == FMU_OP_ROUND) {
+            if (top < 1) return NAN;
+            stack[top - 1] = nearbyint(stack[top - 1]);   /* half to even; inf, NaN kept */
+        } else {
+            double a, b;
+            if (top < 2) return NAN;
+            b = stack[--top];
+            a = stack[top - 1];
+            stack[top - 1] = t->op == FMU_OP_ADD ? a + b : t->op == FMU_OP_SUB ? a - b
+                           : t->op == FMU_OP_MUL ? a * b : rule_div(a, b);
+        }
+    }
+    return top == 1 ? stack[0] : NAN;
+}
+
+static int rule_holds(const FmuRule *r, const double *v) {
+    double a = rule_value(&r->a, v), b = rule_value(&r->b, v);
+    switch (r->kind) {
+    case FMU_RULE_WHOLE_MULTIPLE: return fmu_whole_multiple(a, b, NULL);
+    case FMU_RULE_AT_MOST: return a <= b;
+    case FMU_RULE_LESS_THAN: return a < b;
+    case FMU_RULE_EQUAL: return a == b;
+    }
+    return 0;
+}
+
+/* The rule's text with its args filled in (rules.render): %r fmu_repr, %d %.0f, %g %.6g. */
+static void rule_text(const FmuRule *r, const double *v, char *why, size_t size) {
+    size_t k = 0;
+    int arg = 0;
+    if (size == 0) return;
+    for (const char *c = r->text; *c && k + 1 < size; c++) {
+        char piece[48];
+        if (*c != '%' || c[1] == '\0') {
+            why[k++] = *c;
+            continue;
+        }
+        c++;
+        if (*c == '%' || arg >= r->n_args) {
+            why[k++] = '%';
+            continue;
+        }
+        double x = rule_value(&r->args[arg++], v);
+        if (*c == 'r') fmu_repr(x, piece, sizeof piece);
+        else snprintf(piece, sizeof piece, *c == 'd' ? "%.0f" : "%.6g", x);
+        for (const char *p = piece; *p && k + 1 < size; p++) why[k++] = *p;
+    }
+    why[k] = '\0';
+}
+
+int fmu_check_rules(const FmuRule *rules, int n, const double *v, char *why, size_t why_size) {
+    for (int i = 0; i < n; i++) {
+        const FmuRule *r = &rules[i];
+        if (r->when_vr >= 0 && (v[r->when_vr] == r->when_value) != (r->when_equal != 0))
+            continue;
+        if (!rule_holds(r, v)) {
+            rule_text(r, v, why, why_size);
+            return 1;
+        }
+    }
+    return 0;
 }
