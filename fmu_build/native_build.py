@@ -329,7 +329,8 @@ def _c_rule(rule, parameters):
         raise ValueError(f"rule {rule['name']}: its switch {when[0]!r} is not a parameter")
     else:
         switch = f"{c_identifier(when[0])}, {_c_double(when[1])}, {int(when[2])}"
-    args = ", ".join(_c_expr(e, parameters) for e in rule["args"]) or "{ { { FMU_OP_END, 0, 0.0 } } }"
+    args = (", ".join(_c_expr(e, parameters) for e in rule["args"])
+            or "{ { { FMU_OP_END, 0, 0.0 } } }")
     return (f"    {{ {_C_RULE_KIND[rule['kind']]}, {switch}, \\\n"
             f"      {_c_expr(rule['a'], parameters)}, \\\n"
             f"      {_c_expr(rule['b'], parameters)}, \\\n"

@@ -308,7 +308,8 @@ def test_expressions_follow_ieee_arithmetic_and_round_half_to_even():
     assert math.isnan((x / y)({"x": 0.0, "y": 0.0}))
     assert [round_(x)({"x": v}) for v in (0.5, 1.5, 2.5, -0.5)] == [0.0, 2.0, 2.0, -0.0]
     assert (4 + round_((x + y) / const(0.005)))({"x": 0.02, "y": 0.005}) == 9.0
-    assert render("%r s, %d steps, %g, 100%%", [0.1, 7.0, 1 / 3]) == "0.1 s, 7 steps, 0.333333, 100%"
+    assert (render("%r s, %d steps, %g, 100%%", [0.1, 7.0, 1 / 3])
+            == "0.1 s, 7 steps, 0.333333, 100%")
 
 
 def test_a_rule_is_refused_when_it_is_malformed():

@@ -12,9 +12,11 @@
  *
  * Every single-value check (method, the interpretations, G_minus < 0, ...) is
  * generated into config.h from controller_fmu/variables.py and applied by the
- * layer whenever a value is set (and to every value of a saved state); setup()
- * checks only what depends on several parameters, in the words of
- * ControllerSettings.validate and the slave. The constants shared with the
+ * layer whenever a value is set (and to every value of a saved state); what
+ * depends on several parameters is the joint rules of the same file (RULES),
+ * generated into config.h with their texts (FMU_RULE_TABLE) and applied by setup()
+ * through the layer's fmu_check_rules, as ControllerSettings.validate and the
+ * slave apply them. The constants shared with the
  * Python core (N_Q, the method texts, the residual tolerance) are generated too
  * (FMU_CONST_*), and the measurement bounds are read from the variable table.
  */
