@@ -11,6 +11,7 @@ FMU (its rules generated into config.h, applied by the layer's
 fmu_check_rules).
 """
 
+import functools
 import itertools
 import math
 import re
@@ -137,8 +138,15 @@ def generate(rule):
     raise AssertionError(f"no case breaks rule {rule.name} first")
 
 
-CASES = {rule.name: generate(rule) for rule in RULES}
+@functools.lru_cache(maxsize=None)
+def all_cases():
+    """``{rule name: case}``, generated on first use (a few seconds: not at collection)."""
+    return {rule.name: generate(rule) for rule in RULES}
+
+
 IDS = [rule.name for rule in RULES]
+#: The cases are generated once per process: this module's tests share one xdist worker.
+pytestmark = pytest.mark.xdist_group("joint_rules")
 
 
 def changed(case):
@@ -156,7 +164,7 @@ def test_every_rule_has_an_oracle_and_a_case():
 
 @pytest.mark.parametrize("rule", RULES, ids=IDS)
 def test_each_case_breaks_its_rule_by_hand_and_no_rule_before_it(rule):
-    case = CASES[rule.name]
+    case = all_cases()[rule.name]
     check_parameters(case)                                 # every single value is legal
     assert not ORACLE[rule.name](case), changed(case)
     before = RULES[:RULES.index(rule)]
@@ -165,7 +173,7 @@ def test_each_case_breaks_its_rule_by_hand_and_no_rule_before_it(rule):
 
 @pytest.mark.parametrize("rule", RULES, ids=IDS)
 def test_the_table_agrees_with_the_oracles_on_every_case(rule):
-    for name, case in CASES.items():
+    for name, case in all_cases().items():
         applies_and_holds = not rule.applies(case) or rule.holds(case)
         assert applies_and_holds == ORACLE[rule.name](case), (rule.name, name, changed(case))
 
@@ -181,7 +189,7 @@ def test_most_cases_break_only_their_rule():
                "n_fits_the_outputs": {"n_divides_the_outputs"},
                "pulse_slots_at_least_one": {"pulse_slots_divide_the_outputs"},
                "T_y_multiple_of_T_step": {"T_u_multiple_of_T_step"}}
-    for name, case in CASES.items():
+    for name, case in all_cases().items():
         others = set(failing(case)) - {name}
         assert others <= implied.get(name, set()) | _LATER_WITH_TINY_PERIODS, (name, others)
 
@@ -225,7 +233,7 @@ def slave_text(case):
 
 @pytest.mark.parametrize("rule", RULES, ids=IDS)
 def test_the_python_builds_refuse_each_case_with_the_rule_s_text_in_full(rule):
-    case = CASES[rule.name]
+    case = all_cases()[rule.name]
     text = rule.message(case)
     assert text == expected_text(rule, case)
     assert slave_text(case) == text
@@ -244,7 +252,7 @@ def native_controller_fmu(native_fmus):
 def test_the_native_build_refuses_each_case_with_the_rule_s_text_in_full(native_controller_fmu):
     prefix = "[Error] fmi2ExitInitializationMode: "
     for rule in RULES:
-        case = CASES[rule.name]
+        case = all_cases()[rule.name]
         inst = FmuInstance(native_controller_fmu, "rules")
         try:
             with pytest.raises(FmuCallError) as info:
