@@ -9,7 +9,8 @@ this writer produces what importing tools need instead:
   directly on an input at the same communication point (no algebraic loop);
 - ``ModelStructure/InitialUnknowns`` listing every output with the parameters
   its initial value depends on;
-- ``min``/``max`` from each Real's physical bound;
+- ``min``/``max``: what a set accepts (:func:`declared_range`), from each Real's
+  physical bound and range check, and each Integer's range check;
 - ``needsExecutionTool="true"``: a pythonfmu FMU runs on the importing host's
   Python interpreter with that host's numpy and scipy (FMI 2.0 Sec. 4.3.1:
   "false" would mean the FMU is completely contained inside itself);
@@ -20,12 +21,13 @@ this writer produces what importing tools need instead:
 
 from __future__ import annotations
 
+import math
 import uuid
 from xml.etree.ElementTree import Element, SubElement, tostring
 
 from .variables import UNIT_DEFINITIONS
 
-__all__ = ["model_description_element", "format_real"]
+__all__ = ["model_description_element", "format_real", "declared_range"]
 
 _GUID_NAMESPACE = uuid.UUID("6f1c3f1e-3f5b-4d0e-9c55-2b0c6a8f4e21")
 
@@ -43,12 +45,25 @@ def _format_start(var):
     return str(int(var.start))
 
 
-def _accepts(var, value):
-    try:
-        var.coerce(value)
-        return True
-    except ValueError:
-        return False
+def declared_range(var):
+    """``(min, max)`` that modelDescription.xml declares for a variable, or None.
+
+    What a set accepts: a Real's physical bound ``|value| <= bound`` narrowed by the
+    bounds of its range check (``m > 0``: ``min = 0``, excluded by the check; an
+    Integer's range check as it is). ``tests/test_declared_ranges.py`` sets the values
+    just inside and just outside through both builds.
+    """
+    check = var.check if var.check is not None and var.check.kind == "range" else None
+    if var.type == "Real":
+        if var.bound is None or var.allow_nonfinite:
+            return None
+        lo, hi = -var.bound, var.bound
+        if check is not None:
+            lo, hi = max(lo, check.lo), min(hi, check.hi)
+        return lo, hi
+    if var.type == "Integer" and check is not None and not (check.lo_open or check.hi_open):
+        return check.lo, check.hi
+    return None
 
 
 def model_description_element(*, model_name, description, variables, version,
@@ -140,10 +155,12 @@ def model_description_element(*, model_name, description, variables, version,
         type_attrib = {}
         if var.unit is not None:
             type_attrib["unit"] = var.unit
-        if var.bound is not None and not var.allow_nonfinite:
-            # Parameters that must be >= 0 (or > 0) get min = 0.
-            type_attrib["min"] = format_real(-var.bound if _accepts(var, -var.bound) else 0.0)
-            type_attrib["max"] = format_real(var.bound)
+        limits = declared_range(var)
+        if limits is not None:
+            for key, x in zip(("min", "max"), limits):
+                if x not in (-math.inf, math.inf):
+                    type_attrib[key] = (format_real(x) if var.type == "Real"
+                                        else str(int(x)))
         if var.initial in ("exact", "approx"):
             type_attrib["start"] = _format_start(var)
         SubElement(sv, var.type, type_attrib)

@@ -14,7 +14,7 @@ from typing import Optional
 
 __all__ = ["Variable", "Check", "UNIT_DEFINITIONS", "real_parameter", "real_input", "real_output",
            "check_finite", "check_nonnegative", "check_positive", "check_negative", "in_range",
-           "one_of", "check_names", "check_values"]
+           "one_of", "check_names", "check_values", "refusal"]
 
 #: SI base-unit exponents of every unit a slave may use (FMI 2.0 Sec. 2.2.2).
 UNIT_DEFINITIONS = {
@@ -273,12 +273,10 @@ class Variable:
         if self.type == "Real":
             value = float(value)
             if not self.allow_nonfinite or self.causality != "input":
-                if not math.isfinite(value):
-                    raise ValueError(f"{self.name} = {value!r} is not finite")
-                if self.bound is not None and abs(value) > self.bound:
-                    unit = f" {self.unit}" if self.unit != "1" else ""
-                    raise ValueError(f"{self.name} = {value!r}{unit} is beyond its physical bound "
-                                     f"|{self.name}| <= {self.bound:g}{unit}")
+                problem = refusal(self.name, value, self.unit, self.check, self.bound)
+                if problem:
+                    raise ValueError(problem)
+                return value
         elif self.type == "Integer":
             if isinstance(value, bool) or not float(value).is_integer():
                 # A setting from Python (the in-process engine) can be 2.5 or True; FMI
@@ -294,6 +292,37 @@ class Variable:
                 unit = f" {self.unit}" if self.unit and self.unit != "1" else ""
                 raise ValueError(f"{self.name} = {value!r}{unit} {problem}")
         return value
+
+
+def refusal(name, value, unit, check=None, bound=None):
+    """Why a finite Real ``value`` of the variable ``name`` is refused, or None.
+
+    The words of every refused set of a Real (:meth:`Variable.coerce`):
+    ``"NAME = VALUE is not finite"``, ``"NAME = VALUE UNIT is beyond its physical
+    bound |NAME| <= BOUND UNIT"`` or ``"NAME = VALUE UNIT <check text>"``.
+
+    Parameters
+    ----------
+    name : str
+        The variable's name.
+    value : float
+        The value.
+    unit : str
+        Its unit (``"1"``: dimensionless, not written).
+    check : Check, optional
+        The variable's check.
+    bound : float, optional
+        The physical bound ``|value| <= bound`` [unit].
+    """
+    value = float(value)
+    unit = f" {unit}" if unit and unit != "1" else ""
+    if not math.isfinite(value):
+        return f"{name} = {value!r} is not finite"
+    if bound is not None and abs(value) > bound:
+        return (f"{name} = {value!r}{unit} is beyond its physical bound "
+                f"|{name}| <= {bound:g}{unit}")
+    problem = check(value) if check is not None else None
+    return f"{name} = {value!r}{unit} {problem}" if problem else None
 
 
 def real_parameter(name, start, unit, description, check=check_finite, variability="fixed",

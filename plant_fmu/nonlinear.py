@@ -31,6 +31,7 @@ from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPOR
                                VALVE_FLOW_MINUS, VALVE_FLOW_PLUS)
 
 from .exponential import OutsideDomain, StepSizeTooSmall, integrate
+from .physical import check_physical
 from .simulator import MAX_STEP, TIME_TOLERANCE, DelayLine, step_events
 
 __all__ = [
@@ -128,35 +129,20 @@ class NonlinearParameters:
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"nonlinear plant parameter {f.name} must be a finite number, "
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise ValueError(f"nonlinear plant parameter {f.name} must be a number, "
                                  f"got {value!r}")
-        positive = {"m": "kg", "A_e": "m^2", "V_a0": "m^3", "V_b": "m^3", "T": "K",
-                    "R": "J/(kg K)", "P_atm": "Pa", "P_s": "Pa", "C_sup": "m^3/(s Pa)",
-                    "C_exh": "m^3/(s Pa)", "C_ab": "m^3/(s Pa)", "G_plus": "kg/s"}
-        for name, unit in positive.items():
-            if getattr(self, name) <= 0:
-                raise ValueError(f"nonlinear plant parameter {name} must be > 0 {unit}, "
-                                 f"got {getattr(self, name)!r}")
-        for name, unit in (("k", "N/m"), ("c", "N s/m"), ("g", "m/s^2"), ("tau_v", "s")):
-            if getattr(self, name) < 0:
-                raise ValueError(f"nonlinear plant parameter {name} must be >= 0 {unit}, "
-                                 f"got {getattr(self, name)!r}")
-        if self.G_minus >= 0:
-            raise ValueError(f"nonlinear plant parameter G_minus must be < 0 kg/s, "
-                             f"got {self.G_minus!r}")
-        if not 1.0 <= self.n_poly <= 1.67:
-            raise ValueError(f"nonlinear plant parameter n_poly must be in [1, 1.67], "
-                             f"got {self.n_poly!r}")
-        if not 0.0 < self.b < 1.0:
-            raise ValueError(f"nonlinear plant parameter b must be in (0, 1), got {self.b!r}")
-        if not self.b < self.r_lam < 1.0:
+        # Each value alone: the ranges of the FMU's table (plant_fmu/physical.py), which
+        # both builds apply when a value is set.
+        check_physical(self.as_dict())
+        # What relates several values; the FMUs judge it when initialization mode is left.
+        if not self.b < self.r_lam:
             raise ValueError(f"nonlinear plant parameter r_lam must be in (b = {self.b!r}, 1), "
                              f"got {self.r_lam!r}")
         if self.P_s <= self.P0:
             raise ValueError(f"nonlinear plant parameter P_s = {self.P_s!r} Pa must exceed the "
-                             f"equilibrium pressure P0 = {self.P0!r} Pa, or the supply valve "
-                             f"cannot fill the spring")
+                             f"equilibrium pressure P0 = P_atm + m g / A_e = {self.P0!r} Pa, "
+                             f"or the supply valve cannot fill the spring")
 
     @property
     def P0(self):
@@ -502,9 +488,8 @@ def derive_parameters(coeffs=DEFAULT_COEFFICIENTS, n_poly=1.4, P_s=6.0e5, b=0.5,
     if c.k_pz <= 0 or c.b_u <= 0 or c.g_a <= 0 or c.g_b <= 0 or c.Ae_m <= 0:
         raise ValueError(f"the coefficients k_pz, b_u, g_a, g_b, Ae_m must be > 0 for a physical "
                          f"reading, got {c.k_pz!r}, {c.b_u!r}, {c.g_a!r}, {c.g_b!r}, {c.Ae_m!r}")
-    if not 1.0 <= n_poly <= 1.67:
-        raise ValueError(f"nonlinear plant parameter n_poly must be in [1, 1.67], got {n_poly!r}")
-    if not (0.0 < b < 1.0 and b < r_lam < 1.0):
+    check_physical({"n_poly": n_poly, "b": b, "r_lam": r_lam})
+    if not b < r_lam:
         raise ValueError(f"need 0 < b < r_lam < 1, got b = {b!r}, r_lam = {r_lam!r}")
     m = c.m
     A_e = c.Ae_m * m

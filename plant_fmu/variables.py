@@ -20,6 +20,7 @@ from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, SENSOR_N
                                TRANSPORT_DELAY)
 
 from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS
+from .physical import PHYSICAL, PHYSICAL_NAMES
 
 __all__ = ["LINEAR_VARIABLES", "NONLINEAR_VARIABLES", "STATE", "STATE_BOUND", "OUTPUT_NAMES",
            "IMPULSE_DEPS", "plant_variables", "parameters_of", "check_parameters"]
@@ -140,47 +141,19 @@ _NONLINEAR_STATE = (
     ("p_a", "Pa", "air-spring pressure deviation from the equilibrium pressure P0"),
     ("p_b", "Pa", "buffer-tank pressure deviation from the equilibrium pressure P0"))
 
-#: The physical parameters: (name, unit, description, bound). The bounds are far beyond
-#: any table on air springs, so that an absurd value is refused by name when it is set;
-#: the physical ranges (> 0, n_poly in [1, 1.67], P_s above P0, ...) are checked when
-#: initialization mode is left, where the parameters are known together
-#: (NonlinearParameters).
-PHYSICAL = (
-    ("m", "kg", "Table mass", 1e6),
-    ("k", "N/m", "Mechanical stiffness", 1e12),
-    ("c", "N.s/m", "Mechanical damping", 1e12),
-    ("A_e", "m2", "Effective area of the air spring", 1e3),
-    ("V_a0", "m3", "Air-spring volume at the equilibrium (z = 0)", 1e3),
-    ("V_b", "m3", "Buffer-tank volume", 1e3),
-    ("n_poly", "1", "Polytropic exponent of the air, in [1, 1.67]", 10.0),
-    ("T", "K", "Air temperature", 1e4),
-    ("R", "J/(kg.K)", "Specific gas constant of air", 1e5),
-    ("P_atm", "Pa", "Atmospheric pressure", 1e8),
-    ("g", "m/s2", "Gravitational acceleration", 1e3),
-    ("P_s", "Pa", "Supply pressure, absolute; above the equilibrium pressure", 1e9),
-    ("C_sup", "m3/(s.Pa)", "ISO 6358 sonic conductance of the supply valve", 1.0),
-    ("C_exh", "m3/(s.Pa)", "ISO 6358 sonic conductance of the exhaust valve", 1.0),
-    ("C_ab", "m3/(s.Pa)", "ISO 6358 sonic conductance of the spring-tank orifice", 1.0),
-    ("b", "1", "Critical pressure ratio of the orifices, in (0, 1)", 1.0),
-    ("r_lam", "1", "Pressure ratio above which an orifice is laminar, in (b, 1)", 1.0),
-    ("G_plus", "kg/s", "Command that opens the supply valve fully (its flow at P0)", 1.0),
-    ("G_minus", "kg/s", "Command that opens the exhaust valve fully (its flow at P0), < 0", 1.0),
-    ("tau_v", "s", "Valve opening/closing time constant (0: instantaneous)", 10.0),
-)
-_PHYSICAL_NAMES = tuple(name for name, _, _, _ in PHYSICAL)
-
 
 def _nonlinear_deps(name):
     # p_a is published from the spring's air mass, which z0 sets with p_a0 (the volume):
     # z0 changes the initial p_a by round-off, so it is a dependency.
-    return (f"{name}0", "L", "tolerance", "tau_v_in_L") + _PHYSICAL_NAMES + (
+    return (f"{name}0", "L", "tolerance", "tau_v_in_L") + PHYSICAL_NAMES + (
         IMPULSE_DEPS if name == "dz" else ("z0",) if name == "p_a" else ())
 
 
 NONLINEAR_VARIABLES = plant_variables(
     (*(real_parameter(name, getattr(DEFAULT_NONLINEAR_PARAMETERS, name), unit,
-                      f"{text} (default derived from the identified linear model)", bound=bound)
-       for name, unit, text, bound in PHYSICAL),
+                      f"{text} (default derived from the identified linear model)", check=check,
+                      bound=bound)
+       for name, unit, text, check, bound in PHYSICAL),
      real_parameter("tolerance", 1e-6, "1", "Relative tolerance of the adaptive integrator "
                     "(exponential Rosenbrock exprb32)",
                     check=in_range(0.0, 1e-2, lo_open=True), bound=1e-2)),

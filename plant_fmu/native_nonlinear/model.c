@@ -367,49 +367,13 @@ static void set_physics(ModelData *m, const double *v) {
     }
 }
 
-/* The physical ranges, in NonlinearParameters' order and words; 1 with why if refused. */
+/* What relates several physical values, in NonlinearParameters' order and words; 1 with why
+ * if refused. Each value alone was judged when it was set, by the checks that config.h
+ * carries from the variable table (plant_fmu/physical.py). */
 static int check_physics(const double *v, char *why, size_t why_size) {
-    static const struct { int vr; const char *name, *unit; } positive[] = {
-        {VR_m, "m", "kg"}, {VR_A_e, "A_e", "m^2"}, {VR_V_a0, "V_a0", "m^3"},
-        {VR_V_b, "V_b", "m^3"}, {VR_T, "T", "K"}, {VR_R, "R", "J/(kg K)"},
-        {VR_P_atm, "P_atm", "Pa"}, {VR_P_s, "P_s", "Pa"}, {VR_C_sup, "C_sup", "m^3/(s Pa)"},
-        {VR_C_exh, "C_exh", "m^3/(s Pa)"}, {VR_C_ab, "C_ab", "m^3/(s Pa)"},
-        {VR_G_plus, "G_plus", "kg/s"}};
-    static const struct { int vr; const char *name, *unit; } nonnegative[] = {
-        {VR_k, "k", "N/m"}, {VR_c, "c", "N s/m"}, {VR_g, "g", "m/s^2"}, {VR_tau_v, "tau_v", "s"}};
     char a[32], b[32];
     double P0;
-    for (size_t i = 0; i < sizeof positive / sizeof positive[0]; i++)
-        if (!(v[positive[i].vr] > 0)) {
-            fmu_repr(v[positive[i].vr], a, sizeof a);
-            snprintf(why, why_size, "nonlinear plant parameter %s must be > 0 %s, got %s",
-                     positive[i].name, positive[i].unit, a);
-            return 1;
-        }
-    for (size_t i = 0; i < sizeof nonnegative / sizeof nonnegative[0]; i++)
-        if (v[nonnegative[i].vr] < 0) {
-            fmu_repr(v[nonnegative[i].vr], a, sizeof a);
-            snprintf(why, why_size, "nonlinear plant parameter %s must be >= 0 %s, got %s",
-                     nonnegative[i].name, nonnegative[i].unit, a);
-            return 1;
-        }
-    if (v[VR_G_minus] >= 0) {
-        fmu_repr(v[VR_G_minus], a, sizeof a);
-        snprintf(why, why_size, "nonlinear plant parameter G_minus must be < 0 kg/s, got %s", a);
-        return 1;
-    }
-    if (!(1.0 <= v[VR_n_poly] && v[VR_n_poly] <= 1.67)) {
-        fmu_repr(v[VR_n_poly], a, sizeof a);
-        snprintf(why, why_size, "nonlinear plant parameter n_poly must be in [1, 1.67], got %s",
-                 a);
-        return 1;
-    }
-    if (!(0.0 < v[VR_b] && v[VR_b] < 1.0)) {
-        fmu_repr(v[VR_b], a, sizeof a);
-        snprintf(why, why_size, "nonlinear plant parameter b must be in (0, 1), got %s", a);
-        return 1;
-    }
-    if (!(v[VR_b] < v[VR_r_lam] && v[VR_r_lam] < 1.0)) {
+    if (!(v[VR_b] < v[VR_r_lam])) {
         fmu_repr(v[VR_b], a, sizeof a);
         fmu_repr(v[VR_r_lam], b, sizeof b);
         snprintf(why, why_size, "nonlinear plant parameter r_lam must be in (b = %s, 1), got %s",
@@ -421,7 +385,8 @@ static int check_physics(const double *v, char *why, size_t why_size) {
         fmu_repr(v[VR_P_s], a, sizeof a);
         fmu_repr(P0, b, sizeof b);
         snprintf(why, why_size, "nonlinear plant parameter P_s = %s Pa must exceed the "
-                 "equilibrium pressure P0 = %s Pa, or the supply valve cannot fill the spring",
+                 "equilibrium pressure P0 = P_atm + m g / A_e = %s Pa, or the supply valve "
+                 "cannot fill the spring",
                  a, b);
         return 1;
     }
