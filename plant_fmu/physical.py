@@ -34,8 +34,11 @@ PHYSICAL = (
     ("V_b", "m3", "Buffer-tank volume", check_positive, 1e3),
     ("n_poly", "1", "Polytropic exponent of the air, in [1, 1.67]",
      in_range(1.0, 1.67, text="must be in [1, 1.67]"), 10.0),
-    ("T", "K", "Air temperature", check_positive, 1e4),
-    ("R", "J/(kg.K)", "Specific gas constant of air", check_positive, 1e5),
+    # At least 1 (not only > 0): the equilibrium density P0 / (R T) of the smallest
+    # positive R T overflows to infinity, and no table runs below 1 K or on such a gas.
+    ("T", "K", "Air temperature", in_range(1.0, text="must be finite and >= 1"), 1e4),
+    ("R", "J/(kg.K)", "Specific gas constant of air", in_range(1.0, text="must be finite and >= 1"),
+     1e5),
     ("P_atm", "Pa", "Atmospheric pressure", check_positive, 1e8),
     ("g", "m/s2", "Gravitational acceleration", check_nonnegative, 1e3),
     ("P_s", "Pa", "Supply pressure, absolute; above the equilibrium pressure", check_positive,
