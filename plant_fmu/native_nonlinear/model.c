@@ -410,19 +410,21 @@ static int initial_state(ModelData *m, const double *v, char *why, size_t why_si
     double value[3] = {p->P0 + x0[2], p->P0 + x0[3], V_a};
     static const char *const names[3] = {"spring pressure P0 + p_a", "tank pressure P0 + p_b",
                                          "spring volume V_a = V_a0 + A_e z"};
-    static const char *const units[3] = {"Pa", "Pa", "m^3"};
     static const char *const given[3] = {"p_a", "p_b", "z"};
-    static const char *const given_unit[3] = {"Pa", "Pa", "m"};
     static const int given_index[3] = {2, 3, 0};
+    /* the units of the initial state's variables, from the table (the volume's: m^3) */
+    static const unsigned int given_vr[3] = {VR_p_a0, VR_p_b0, VR_z0};
     for (int i = 0; i < 3; i++)
         if (!(value[i] > 0)) {
             char a[32], g[32], list[160];
+            const char *given_unit = fmu_variable(given_vr[i])->unit;
+            const char *unit = i < 2 ? given_unit : "m^3";
             fmu_repr(value[i], a, sizeof a);
             fmu_repr(x0[given_index[i]], g, sizeof g);
             repr_list(x0, 4, list, sizeof list);
             snprintf(why, why_size, "%s must be > 0, got %s %s from %s = %s %s (initial state "
-                     "z0, dz0, p_a0, p_b0 = %s)", names[i], a, units[i], given[i], g,
-                     given_unit[i], list);
+                     "z0, dz0, p_a0, p_b0 = %s)", names[i], a, unit, given[i], g,
+                     given_unit, list);
             return 1;
         }
     m->y[0] = x0[0];                /* the equilibrium is at z = 0, dz = 0 */
