@@ -775,11 +775,37 @@ def _equilibrium(path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("name, value, text", [
+    ("V_a0", 0.0, "V_a0 = 0.0 m3 must be finite and > 0"),
+    ("V_b", -1e-3, "V_b = -0.001 m3 must be finite and > 0"),
+    ("A_e", 0.0, "A_e = 0.0 m2 must be finite and > 0"),
+    ("P_atm", 0.0, "P_atm = 0.0 Pa must be finite and > 0"),
+    ("T", 0.0, "T = 0.0 K must be finite and >= 1"),
+    ("C_exh", -1e-9, "C_exh = -1e-09 m3/(s.Pa) must be finite and > 0"),
+    ("n_poly", 0.99, "n_poly = 0.99 must be in [1, 1.67]"),
+    ("n_poly", 1.7, "n_poly = 1.7 must be in [1, 1.67]"),
+    ("b", 1.0, "b = 1.0 must be in (0, 1)"), ("G_minus", 1e-4, "G_minus = 0.0001 kg/s must be < 0")])
+def test_nonlinear_plant_refuses_a_non_physical_value_when_it_is_set(fmus, name, value, text):
+    # Each value alone is judged by the variable table's check, in its words and unit.
+    r = drive(f"""
+        d = Dut({str(fmus[NONLINEAR])!r})
+        d.setup(); d.call("fmi2EnterInitializationMode")
+        k = len(LOG)
+        set_status = d.set({name!r}, {value!r})
+        refusal = [m[2] for m in since(k)]
+        exit_status = d.call("fmi2ExitInitializationMode")      # nothing was taken
+        d.free()
+        report(set_status=set_status, refusal=refusal, exit_status=exit_status)
+    """)
+    assert r["set_status"] == REFUSED["python"]
+    assert any(text in m for m in r["refusal"]), r["refusal"]
+    assert r["exit_status"] == 0
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name, value, bound", [
-    ("V_a0", 0.0, "> 0"), ("V_b", -1e-3, "> 0"), ("A_e", 0.0, "> 0"), ("P_atm", 0.0, "> 0"),
-    ("T", 0.0, "> 0"), ("C_sup", 0.0, "> 0"), ("C_exh", -1e-9, "> 0"), ("C_ab", 0.0, "> 0"),
-    ("P_s", "just below P0", "equilibrium pressure P0"),
-    ("n_poly", 0.99, "[1, 1.67]"), ("n_poly", 1.7, "[1, 1.67]")])
+    ("P_s", "just below P0", "equilibrium pressure P0 = P_atm + m g / A_e"),
+    ("r_lam", 0.4, "(b = 0.5, 1)")])
 def test_nonlinear_plant_refuses_non_physical_parameters_when_initialization_ends(
         fmus, name, value, bound):
     P0, _, _, start = _equilibrium(fmus[NONLINEAR])
@@ -990,8 +1016,10 @@ def test_nonlinear_saved_states_outside_the_domain_are_refused_by_name(fmus):
 
 @pytest.mark.slow
 def test_absurd_values_on_the_nonlinear_plant_are_refused_at_the_set_by_their_bound(fmus):
-    md = read_model_description(str(fmus[NONLINEAR]))
-    bound = {v.name: float(v.max) for v in md.modelVariables if v.max is not None}
+    # The physical bound |value| <= bound of the table (the declared max is narrower where
+    # a range check is: n_poly <= 1.67).
+    from plant_fmu.variables import NONLINEAR_VARIABLES
+    bound = {v.name: v.bound for v in NONLINEAR_VARIABLES if v.bound is not None}
     r = drive(f"""
         d = Dut({str(fmus[NONLINEAR])!r})
         d.setup(); d.call("fmi2EnterInitializationMode")

@@ -171,7 +171,9 @@ def _native_refusal(path, tmp, params):
         inst.fmu.setupExperiment(startTime=0.0)
         inst.fmu.enterInitializationMode()
         for name, value in params.items():
-            assert inst.set_status(name, value) == 0          # each value alone is accepted
+            status = inst.set_status(name, value)
+            if status != 0:              # a value refused alone: at the set, as in Python
+                return status, " ".join(m for _, _, m in inst.log)
         status = inst.status("fmi2ExitInitializationMode")
         return status, " ".join(m for _, _, m in inst.log)
     finally:
