@@ -14,7 +14,12 @@
  *   - values, the lazy setup of the model in Initialization Mode, the step (an empty
  *     one, shorter than the time tolerance, for every model alike);
  *   - saved states: a byte copy of the plain part of the instance and of the
- *     model data; serialization with a checked header.
+ *     model data; serialization with a checked header. Each instance keeps the
+ *     list of the states it handed out and has not freed, and takes a pointer
+ *     from the host only if it is on that list (compared by address, never read
+ *     otherwise): a state freed before, one of another instance or FMU, or any
+ *     other pointer is refused (fmi2Error) instead of being read or freed again;
+ *     fmi2FreeInstance frees the states still on it.
  * No global or static mutable data; every allocation through the host's callbacks.
  */
 #include <float.h>
@@ -32,7 +37,6 @@
 #endif
 
 #define INSTANCE_MAGIC 0x464d5531u      /* "FMU1" */
-#define STATE_MAGIC 0x53544154u         /* "STAT" */
 #define SERIAL_MAGIC "NFMUSTAT"
 #define SERIAL_VERSION 1u
 
@@ -46,9 +50,9 @@ static const fmi2Status CATEGORY_STATUS[] = {fmi2OK, fmi2Warning, fmi2Discard, f
 
 static const FmuVariable VARIABLES[N_VARIABLES] = { FMU_VARIABLE_TABLE };
 
+/* Known by its address alone (FmuInstance.states): nothing in it is read to tell
+ * whether it is a state of the instance. */
 struct SavedState {
-    unsigned int magic;
-    uint64_t tag;               /* of the GUID: a state of another model is refused */
     Plain p;
     unsigned char data[];       /* model_data_size() bytes */
 };
@@ -175,10 +179,6 @@ static uint64_t fnv1a(const unsigned char *data, size_t n, uint64_t h) {
         h *= 1099511628211ull;
     }
     return h;
-}
-
-static uint64_t guid_tag(void) {
-    return fnv1a((const unsigned char *)MODEL_GUID, sizeof MODEL_GUID - 1, 14695981039346656037ull);
 }
 
 /* ---- The check of a value ------------------------------------------------------------ */
@@ -374,6 +374,10 @@ FmuInstance *cs_create_instance(fmi2String instanceName, fmi2String fmuResourceL
 void cs_free_instance(FmuInstance *c) {
     fmi2CallbackFreeMemory release = c->cb.freeMemory;
     c->magic = 0;                       /* a second free is refused, not repeated */
+    /* FMI 2.0 (2.1.5): fmi2FreeInstance frees all memory the FMU's functions allocated,
+     * so the saved states the host did not free (it need not) go with the instance. */
+    for (size_t i = 0; i < c->n_states; i++) release(c->states[i]);
+    release(c->states);
     release(c->name);
     release(c->m);
     release(c->scratch);
@@ -541,32 +545,75 @@ static size_t state_size(void) {
     return sizeof(SavedState) + model_data_size();
 }
 
+/* The index of s among the instance's live states, or -1. Addresses are compared as
+ * numbers: s may be freed or foreign memory, which must not be read. */
+static long live_index(const FmuInstance *c, fmi2FMUstate s) {
+    uintptr_t a = (uintptr_t)s;
+    for (size_t i = 0; i < c->n_states; i++)
+        if ((uintptr_t)c->states[i] == a) return (long)i;
+    return -1;
+}
+
+static int was_freed(const FmuInstance *c, fmi2FMUstate s) {
+    uintptr_t a = (uintptr_t)s;
+    size_t n = c->n_freed < N_FREED ? c->n_freed : N_FREED;
+    for (size_t i = 0; i < n; i++)
+        if (c->freed[i] == a) return 1;
+    return 0;
+}
+
 SavedState *cs_state_of(FmuInstance *c, const char *call, fmi2FMUstate s) {
-    SavedState *st = (SavedState *)s;
-    if (!st) {
+    long i;
+    if (!s) {
         fmu_log(c, FMU_LOG_ERROR, "%s: the FMU state must not be NULL", call);
         return NULL;
     }
-    if (st->magic != STATE_MAGIC || st->tag != guid_tag()) {
-        fmu_log(c, FMU_LOG_ERROR, "%s: the FMU state is not a state of this FMU (" MODEL_IDENTIFIER
-                " " MODEL_GUID ")", call);
-        return NULL;
-    }
-    return st;
+    i = live_index(c, s);
+    if (i >= 0) return c->states[i];
+    if (was_freed(c, s))
+        fmu_log(c, FMU_LOG_ERROR, "%s: the FMU state %p was already freed (fmi2FreeFMUstate): "
+                "it is no longer a state of this instance", call, s);
+    else
+        fmu_log(c, FMU_LOG_ERROR, "%s: the FMU state %p is not a state of this instance ('%s' "
+                "of " MODEL_IDENTIFIER "): only the states its fmi2GetFMUstate or "
+                "fmi2DeSerializeFMUstate returned and fmi2FreeFMUstate did not free are",
+                call, s, c->name);
+    return NULL;
 }
 
-/* *FMUstate if it is a state of this model (reused), else a new one; NULL (logged). */
-static SavedState *state_for(FmuInstance *c, const char *call, fmi2FMUstate *FMUstate) {
+/* A new state on the instance's list (the list grown first: a failure changes nothing);
+ * NULL (logged) if the host's allocateMemory fails. */
+static SavedState *new_state(FmuInstance *c, const char *call) {
     SavedState *st;
-    if (*FMUstate) return cs_state_of(c, call, *FMUstate);
+    if (c->n_states == c->cap_states) {
+        size_t cap = c->cap_states ? 2 * c->cap_states : 4;
+        SavedState **grown = (SavedState **)c->cb.allocateMemory(cap, sizeof *grown);
+        if (!grown) {
+            fmu_log(c, FMU_LOG_ERROR, "%s: out of memory (allocateMemory returned NULL)", call);
+            return NULL;
+        }
+        if (c->n_states) memcpy(grown, c->states, c->n_states * sizeof *grown);
+        c->cb.freeMemory(c->states);
+        c->states = grown;
+        c->cap_states = cap;
+    }
     st = (SavedState *)allocate(c, state_size());
     if (!st) {
         fmu_log(c, FMU_LOG_ERROR, "%s: out of memory (allocateMemory returned NULL)", call);
         return NULL;
     }
-    st->magic = STATE_MAGIC;
-    st->tag = guid_tag();
+    /* The allocator may hand out a freed address again: it is live now, not freed. */
+    for (size_t i = 0; i < N_FREED; i++)
+        if (c->freed[i] == (uintptr_t)st) c->freed[i] = 0;
+    c->states[c->n_states++] = st;
     return st;
+}
+
+/* *FMUstate if it is a live state of the instance (reused), a new one if it is NULL;
+ * NULL (logged) for any other pointer. */
+static SavedState *state_for(FmuInstance *c, const char *call, fmi2FMUstate *FMUstate) {
+    if (*FMUstate) return cs_state_of(c, call, *FMUstate);
+    return new_state(c, call);
 }
 
 fmi2Status cs_get_state(FmuInstance *c, const char *call, fmi2FMUstate *FMUstate) {
@@ -645,7 +692,10 @@ fmi2Status cs_set_state(FmuInstance *c, const char *call, fmi2FMUstate FMUstate)
 }
 
 void cs_free_state(FmuInstance *c, SavedState *st) {
-    st->magic = 0;
+    long i = live_index(c, st);
+    if (i < 0) return;                  /* cs_state_of found it: cannot happen */
+    c->states[i] = c->states[--c->n_states];
+    c->freed[c->n_freed++ % N_FREED] = (uintptr_t)st;
     c->cb.freeMemory(st);
 }
 
@@ -689,6 +739,7 @@ fmi2Status cs_deserialize(FmuInstance *c, const char *call, const fmi2Byte bytes
     SavedState *st;
     const unsigned char *payload;
     uint64_t sum;
+    if (*FMUstate && !cs_state_of(c, call, *FMUstate)) return fmi2Error;   /* before any work */
     memcpy(&h, bytes, sizeof h);
     if (memcmp(h.magic, SERIAL_MAGIC, 8) != 0 || h.version != SERIAL_VERSION) {
         fmu_log(c, FMU_LOG_ERROR, "%s: the bytes are not a serialized state of a native FMU of "

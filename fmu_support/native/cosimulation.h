@@ -44,6 +44,11 @@ typedef struct {
     double v[N_VARIABLES];      /* every variable by value reference */
 } Plain;
 
+/* How many freed state addresses an instance remembers, to say "already freed". */
+#define N_FREED 16
+
+typedef struct SavedState SavedState;
+
 struct FmuInstance {
     unsigned int magic;
     fmi2CallbackFunctions cb;   /* a copy: the host's struct may go away */
@@ -55,6 +60,12 @@ struct FmuInstance {
     ModelData *scratch;         /* checks a saved state before it is taken */
     char why[WHY_SIZE];         /* scratch for refusal texts (no state) */
     int warned;                 /* a warning was logged during the current call */
+    /* The saved states this instance handed out and has not freed: a pointer the host
+     * passes is compared with these addresses, never read, unless it is one of them. */
+    SavedState **states;        /* n_states used of cap_states, through the host's callbacks */
+    size_t n_states, cap_states;
+    uintptr_t freed[N_FREED];   /* the last addresses fmi2FreeFMUstate freed (a ring) */
+    size_t n_freed;             /* how many were freed in all (next slot: n_freed % N_FREED) */
 };
 
 /* ---- What cosimulation.c provides to fmi2Functions.c ------------------------ */
@@ -101,16 +112,20 @@ int cs_prepare_get(FmuInstance *c, const char *call, const fmi2ValueReference vr
 fmi2Status cs_set_values(FmuInstance *c, const char *call, const fmi2ValueReference vr[],
                          size_t nvr, const double *x, FmuType type);
 
-/* Saved states. cs_state_of checks that s is a state of this model (logged if not). */
-typedef struct SavedState SavedState;
+/* Saved states. cs_state_of returns s if it is one of the instance's live states (handed
+ * out by its fmi2GetFMUstate or fmi2DeSerializeFMUstate and not freed since), else NULL,
+ * logged with the call's name and why (NULL, already freed, not a state of this
+ * instance); s is compared with the live states' addresses, never dereferenced. */
 SavedState *cs_state_of(FmuInstance *c, const char *call, fmi2FMUstate s);
+/* *FMUstate: NULL (a new live state) or a live state (reused). */
 fmi2Status cs_get_state(FmuInstance *c, const char *call, fmi2FMUstate *FMUstate);
 fmi2Status cs_set_state(FmuInstance *c, const char *call, fmi2FMUstate FMUstate);
+/* Free a live state (from cs_state_of) and forget it. */
 void cs_free_state(FmuInstance *c, SavedState *st);
 size_t cs_serialized_size(void);
 void cs_serialize(const SavedState *st, fmi2Byte out[]);
 /* Check serialized bytes (size already checked) and copy them into *FMUstate
- * (a state of this model, or NULL: allocated). */
+ * (NULL: a new live state; a live state: reused). */
 fmi2Status cs_deserialize(FmuInstance *c, const char *call, const fmi2Byte bytes[],
                           fmi2FMUstate *FMUstate);
 
