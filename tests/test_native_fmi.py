@@ -5,6 +5,7 @@ What both builds share (state masks, refused types, flags, log categories,
 Initialization Mode, reset) is tested once for both in tests/test_fmi_conformance.py."""
 
 import ctypes
+import json
 import math
 import os
 import shutil
@@ -19,7 +20,8 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackAllocateMem
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackLoggerTYPE, fmi2FMUstate,
                        fmi2ModelExchange, fmi2CoSimulation)
 from fmpy import calloc, free
-from helpers import NONLINEAR, PLANT, RATE, compile_c_host, unzip_fmus
+from helpers import NATIVE_MODELS, NONLINEAR, PLANT, RATE, compile_c_host, unzip_fmus
+from warm_python import run_warm
 
 OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
 
@@ -343,3 +345,208 @@ def test_legal_and_illegal_calls_under_valgrind_no_invalid_access_no_leak(c_host
     # allocation count did not return to zero after every instance was freed.
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "OK" in proc.stderr
+
+
+# -- saved states the instance did not hand out, or freed -----------------------------------
+
+#: The child's FMU driver: instances with their own counting allocation callbacks, raw
+#: fmpy calls, and every call that takes a saved state tried with a pointer that is not a
+#: live state of the instance. Each refusal is followed by one step of the instance and of
+#: a reference instance that never saw a bad call.
+STATE_MISUSE = r'''
+import ctypes, json, math, sys, zipfile
+from pathlib import Path
+from fmpy import read_model_description, calloc, free
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2FMUstate, fmi2True, fmi2False)
+
+#: Input amplitudes by name (before any "["): the loop moves, the values stay legal.
+AMPLITUDE = {"u": 2.7e-4, "U": 2.7e-4, "f_d": 5.0, "z_meas": 1e-4, "dz_meas": 1e-3,
+             "p_a_meas": 200.0, "p_b_meas": 150.0}
+
+
+def unzipped(path, folder):
+    out = Path(folder) / Path(path).stem
+    if not out.exists():
+        with zipfile.ZipFile(path) as z:
+            z.extractall(out)
+    return str(out), read_model_description(path)
+
+
+class Inst:
+    """One instance with its log and the allocations it holds through its callbacks."""
+
+    def __init__(self, where, name):
+        folder, self.md = where
+        self.log, self.live, self.unknown_frees = [], {}, 0
+
+        def logger(env, instance, status, category, message):
+            self.log.append((status, category.decode(), message.decode()))
+
+        def allocate(n, size):
+            p = calloc(n, size)
+            if p:
+                self.live[p] = n * size
+            return p
+
+        def release(p):
+            if p is not None and self.live.pop(p, None) is None:
+                self.unknown_frees += 1
+            free(ctypes.c_void_p(p))
+
+        self.cb = fmi2CallbackFunctions()
+        self.cb.logger = fmi2CallbackLoggerTYPE(logger)
+        self.cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(allocate)
+        self.cb.freeMemory = fmi2CallbackFreeMemoryTYPE(release)
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=folder, instanceName=name,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier)
+        self.slave.instantiate(loggingOn=True, callbacks=self.cb)
+        self.f, self.c = self.slave._functions, self.slave.component
+        real = [v for v in self.md.modelVariables if v.type == "Real"]
+        self.inputs = [v for v in real if v.causality == "input"]
+        self.outputs = [v for v in real if v.causality == "output"]
+        self.h, self.k = float(self.md.defaultExperiment.stepSize), 0
+        assert self.call("fmi2SetupExperiment", fmi2False, 0.0, 0.0, fmi2False, 0.0) == 0
+        assert self.call("fmi2EnterInitializationMode") == 0
+        assert self.call("fmi2ExitInitializationMode") == 0, self.log[-3:]
+
+    def call(self, name, *args):
+        return self.f[name](self.c, *args)
+
+    def step(self):
+        """Inputs of step k, one step; the Real outputs after it."""
+        n, k = len(self.inputs), self.k
+        vr = (ctypes.c_uint * n)(*[v.valueReference for v in self.inputs])
+        x = (ctypes.c_double * n)(*[AMPLITUDE[v.name.split("[")[0]] * math.sin(0.9 * k + i)
+                                    for i, v in enumerate(self.inputs)])
+        assert self.call("fmi2SetReal", vr, n, x) == 0, self.log[-3:]
+        assert self.call("fmi2DoStep", k * self.h, self.h, fmi2True) == 0, self.log[-3:]
+        self.k += 1
+        m = len(self.outputs)
+        out = (ctypes.c_double * m)()
+        vr = (ctypes.c_uint * m)(*[v.valueReference for v in self.outputs])
+        assert self.call("fmi2GetReal", vr, m, out) == 0
+        return list(out)
+
+    def new_state(self):
+        s = fmi2FMUstate()
+        assert self.call("fmi2GetFMUstate", ctypes.byref(s)) == 0, self.log[-3:]
+        return s
+
+    def serialized(self, s):
+        size = ctypes.c_size_t()
+        assert self.call("fmi2SerializedFMUstateSize", s, ctypes.byref(size)) == 0
+        buf = ctypes.create_string_buffer(size.value)
+        assert self.call("fmi2SerializeFMUstate", s, buf, size.value) == 0
+        return buf.raw
+
+    def free(self):
+        self.slave.freeInstance()
+
+
+def misuse(a, ref, p, good_bytes):
+    """Every call that takes a saved state, on ``a`` with the address ``p``; after each, a
+    step of ``a`` and of ``ref``. Returns one record per call."""
+    records = []
+    for name in ("fmi2SetFMUstate", "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate",
+                 "fmi2GetFMUstate", "fmi2DeSerializeFMUstate", "fmi2FreeFMUstate"):
+        before, given = len(a.log), fmi2FMUstate(p)
+        if name == "fmi2SetFMUstate":
+            status, kept = a.call(name, given), True
+        elif name == "fmi2SerializedFMUstateSize":
+            size = ctypes.c_size_t(12345)
+            status = a.call(name, given, ctypes.byref(size))
+            kept = size.value == 12345
+        elif name == "fmi2SerializeFMUstate":
+            buf = ctypes.create_string_buffer(b"\x5a" * len(good_bytes), len(good_bytes))
+            status = a.call(name, given, buf, len(good_bytes))
+            kept = buf.raw == b"\x5a" * len(good_bytes)
+        elif name == "fmi2DeSerializeFMUstate":
+            buf = ctypes.create_string_buffer(good_bytes, len(good_bytes))
+            status = a.call(name, buf, len(good_bytes), ctypes.byref(given))
+            kept = given.value == p
+        else:                                  # the host's pointer is left as it was
+            status = a.call(name, ctypes.byref(given))
+            kept = given.value == p
+        records.append({"call": name, "status": status, "kept": kept,
+                        "log": [m for _, _, m in a.log[before:]],
+                        "same_step": a.step() == ref.step()})
+    return records
+
+
+def main(path, other_path, folder):
+    where, elsewhere = unzipped(path, folder), unzipped(other_path, folder)
+    a, b, ref = Inst(where, "a"), Inst(where, "b"), Inst(where, "ref")
+    other = Inst(elsewhere, "other")
+    for _ in range(3):
+        assert a.step() == ref.step()
+        b.step()
+        other.step()
+    kept_a = a.new_state()                      # live through all of it
+    good = a.serialized(kept_a)
+    of_b, of_other = b.new_state(), other.new_state()
+    dead = a.new_state()                        # last: no later state takes its address
+    freed_at = dead.value
+    assert a.call("fmi2FreeFMUstate", ctypes.byref(dead)) == 0 and not dead
+    not_a_state = ctypes.create_string_buffer(b"\xff" * 4096)
+    cases = {"freed before": misuse(a, ref, freed_at, good),
+             "of another instance": misuse(a, ref, of_b.value, good),
+             "of another FMU": misuse(a, ref, of_other.value, good),
+             "never a state": misuse(a, ref, ctypes.addressof(not_a_state), good)}
+    # The owners still have their states; a still has its own.
+    owners_ok = [b.call("fmi2SetFMUstate", of_b), other.call("fmi2SetFMUstate", of_other),
+                 a.call("fmi2SetFMUstate", kept_a)]
+    assert b.call("fmi2FreeFMUstate", ctypes.byref(of_b)) == 0
+    # States left live when the instances are freed (other's too): the instance frees them.
+    extra = [a.new_state(), a.new_state()]
+    restored = fmi2FMUstate()
+    buf = ctypes.create_string_buffer(good, len(good))
+    assert a.call("fmi2DeSerializeFMUstate", buf, len(good), ctypes.byref(restored)) == 0
+    held = {name: len(i.live) for name, i in (("a", a), ("b", b), ("ref", ref),
+                                             ("other", other))}
+    for inst in (a, b, ref, other):
+        inst.free()
+    print("RESULT " + json.dumps({
+        "cases": cases, "owners_ok": owners_ok, "held": held,
+        "left": {name: len(i.live) for name, i in (("a", a), ("b", b), ("ref", ref),
+                                                  ("other", other))},
+        "unknown_frees": a.unknown_frees + b.unknown_frees + ref.unknown_frees
+                         + other.unknown_frees}))
+'''
+
+
+@pytest.mark.parametrize("model", NATIVE_MODELS)
+def test_a_state_freed_before_or_of_another_instance_or_fmu_is_refused_never_read(
+        native_fmus, tmp_path, model):
+    # Before, a native FMU knew a state by what was inside it: the closed loop's (317 KB)
+    # freed twice read unmapped memory and killed the host, a state of another instance
+    # of the same FMU was taken. The child runs in a process of its own: a crash fails
+    # this test only.
+    other = RATE if model != RATE else PLANT
+    proc = run_warm(STATE_MISUSE + f"\nmain({str(native_fmus[model])!r}, "
+                    f"{str(native_fmus[other])!r}, {str(tmp_path)!r})\n", timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]             # no crash
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert line, proc.stdout[-2000:] + proc.stderr[-2000:]
+    r = json.loads(line[-1][len("RESULT "):])
+    never = "only the states its fmi2GetFMUstate or fmi2DeSerializeFMUstate returned"
+    why = {"freed before": "it was already freed (fmi2FreeFMUstate)",
+           "of another instance": never, "of another FMU": never, "never a state": never}
+    for case, records in r["cases"].items():
+        assert [x["call"] for x in records] == [
+            "fmi2SetFMUstate", "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate",
+            "fmi2GetFMUstate", "fmi2DeSerializeFMUstate", "fmi2FreeFMUstate"]
+        for x in records:
+            assert x["status"] == ERROR, (case, x)
+            assert len(x["log"]) == 1, (case, x)           # one message: the call and why
+            assert x["log"][0].startswith(x["call"] + ": the FMU state 0x"), (case, x)
+            assert f"is not a state of this instance ('a' of {model})" in x["log"][0]
+            assert why[case] in x["log"][0], (case, x)
+            assert x["kept"], (case, x)                     # nothing written for the host
+            assert x["same_step"], (case, x)                # the instance went on unchanged
+    assert r["owners_ok"] == [OK, OK, OK]
+    # Three states of a, one of other were live at fmi2FreeInstance; nothing is left.
+    assert r["held"]["a"] >= r["held"]["ref"] + 3 and r["held"]["other"] >= 1
+    assert r["left"] == {"a": 0, "b": 0, "ref": 0, "other": 0}
+    assert r["unknown_frees"] == 0

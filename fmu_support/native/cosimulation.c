@@ -570,14 +570,13 @@ SavedState *cs_state_of(FmuInstance *c, const char *call, fmi2FMUstate s) {
     }
     i = live_index(c, s);
     if (i >= 0) return c->states[i];
-    if (was_freed(c, s))
-        fmu_log(c, FMU_LOG_ERROR, "%s: the FMU state %p was already freed (fmi2FreeFMUstate): "
-                "it is no longer a state of this instance", call, s);
-    else
-        fmu_log(c, FMU_LOG_ERROR, "%s: the FMU state %p is not a state of this instance ('%s' "
-                "of " MODEL_IDENTIFIER "): only the states its fmi2GetFMUstate or "
-                "fmi2DeSerializeFMUstate returned and fmi2FreeFMUstate did not free are",
-                call, s, c->name);
+    /* The same words first for every such pointer; then why, as far as the instance knows
+     * without reading it (a freed address may hold another instance's state by now). */
+    fmu_log(c, FMU_LOG_ERROR, "%s: the FMU state %p is not a state of this instance ('%s' of "
+            MODEL_IDENTIFIER "): %s", call, s, c->name, was_freed(c, s)
+            ? "it was already freed (fmi2FreeFMUstate)"
+            : "only the states its fmi2GetFMUstate or fmi2DeSerializeFMUstate returned and "
+              "fmi2FreeFMUstate did not free are");
     return NULL;
 }
 
