@@ -550,3 +550,23 @@ def test_a_state_freed_before_or_of_another_instance_or_fmu_is_refused_never_rea
     assert r["held"]["a"] >= r["held"]["ref"] + 3 and r["held"]["other"] >= 1
     assert r["left"] == {"a": 0, "b": 0, "ref": 0, "other": 0}
     assert r["unknown_frees"] == 0
+
+
+@pytest.mark.valgrind
+@pytest.mark.parametrize("model", NATIVE_MODELS)
+def test_states_not_of_the_instance_under_valgrind_are_never_read_and_none_leaks(c_host, model):
+    # tests/c_host/host.c "states": the calls of the test above from C (a double free
+    # among them), then states left live at fmi2FreeInstance. A state read after its free
+    # is an invalid read for valgrind; one the instance did not free, a definite leak.
+    exe, dirs = c_host
+    if shutil.which("valgrind") is None:
+        pytest.fail("valgrind is needed (apt-get install -y valgrind)")
+    other = RATE if model != RATE else PLANT
+    proc = subprocess.run(["valgrind", "-q", "--error-exitcode=9", "--leak-check=full",
+                           "--errors-for-leak-kinds=definite,indirect", str(exe), "states",
+                           str(dirs[model]), str(dirs[other])], capture_output=True, text=True,
+                          timeout=600, env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")})
+    # 9: valgrind found an invalid access or a leak; 2: a wrong status, message or step;
+    # 4: the host's allocation count did not return to zero.
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "OK, " in proc.stderr and "==" not in proc.stderr     # no valgrind report at all

@@ -16,6 +16,13 @@
  *   host abuse FMU_DIR
  *       A fixed sequence of legal and illegal calls on several instances;
  *       checks every status and that every allocation is freed.
+ *   host states FMU_DIR OTHER_FMU_DIR
+ *       Saved states that are not the instance's: every call that takes one (set, size,
+ *       serialize, get, deserialize, free) with a state the instance freed, one of
+ *       another instance of the FMU, one of another FMU (OTHER_FMU_DIR) and a pointer
+ *       to no state must return fmi2Error and change nothing (a step after each gives
+ *       the outputs of an instance that never saw it); then states left live at
+ *       fmi2FreeInstance, which frees them.
  *   host step FMU_DIR H
  *       One fmi2DoStep of H seconds from 0 after the default initialization (stop
  *       time 5 s); prints its status and the FMU's last log message.
@@ -469,6 +476,200 @@ static int abuse(Fmu *f) {
     return 0;
 }
 
+/* The default experiment's step size, from modelDescription.xml. */
+static double step_size_of(const Fmu *f) {
+    const char *p = strstr(f->xml, "stepSize=\"");
+    if (!p) { fprintf(stderr, "no stepSize in %s\n", f->dir); exit(1); }
+    return strtod(p + 10, NULL);
+}
+
+/* The value references of the Real variables of a causality, from modelDescription.xml. */
+static size_t reals_of(const Fmu *f, const char *causality, fmi2ValueReference *vr, size_t max) {
+    char key[64];
+    size_t n = 0;
+    const char *p = f->xml, *end;
+    snprintf(key, sizeof key, "causality=\"%s\"", causality);
+    while (n < max && (p = strstr(p, "<ScalarVariable")) != NULL) {
+        const char *ref, *cause, *real;
+        end = strstr(p, "</ScalarVariable>");
+        if (!end) break;
+        ref = strstr(p, "valueReference=\"");
+        cause = strstr(p, key);
+        real = strstr(p, "<Real");
+        if (ref && ref < end && cause && cause < end && real && real < end)
+            vr[n++] = (fmi2ValueReference)strtoul(ref + 16, NULL, 10);
+        p = end;
+    }
+    return n;
+}
+
+/* An input's amplitude by its name: the loop moves, the values stay legal. */
+static double amplitude_of(const Fmu *f, fmi2ValueReference vr) {
+    static const struct { const char *name; double amplitude; } TABLE[] = {
+        {"u", 2.7e-4}, {"U[1]", 2.7e-4}, {"U[2]", 2.7e-4}, {"U[3]", 2.7e-4}, {"U[4]", 2.7e-4},
+        {"f_d", 5.0}, {"z_meas", 1e-4}, {"dz_meas", 1e-3}, {"p_a_meas", 200.0},
+        {"p_b_meas", 150.0}};
+    for (size_t i = 0; i < sizeof TABLE / sizeof TABLE[0]; i++) {
+        char key[64];
+        const char *p;
+        snprintf(key, sizeof key, "name=\"%s\"", TABLE[i].name);
+        p = strstr(f->xml, key);
+        if (p && (fmi2ValueReference)strtoul(strstr(p, "valueReference=\"") + 16, NULL, 10) == vr)
+            return TABLE[i].amplitude;
+    }
+    fprintf(stderr, "no amplitude for input valueReference %u\n", vr);
+    exit(1);
+}
+
+#define MAX_REALS 64
+
+typedef struct {
+    Fmu *f;
+    fmi2Component c;
+    long k;
+    double h;
+    size_t n_in, n_out;
+    fmi2ValueReference in[MAX_REALS], out[MAX_REALS];
+    double amplitude[MAX_REALS];
+    double y[MAX_REALS];
+} Stepper;
+
+static int stepper_start(Stepper *s, Fmu *f, const char *name) {
+    memset(s, 0, sizeof *s);
+    s->f = f;
+    s->h = step_size_of(f);
+    s->n_in = reals_of(f, "input", s->in, MAX_REALS);
+    s->n_out = reals_of(f, "output", s->out, MAX_REALS);
+    for (size_t i = 0; i < s->n_in; i++) s->amplitude[i] = amplitude_of(f, s->in[i]);
+    s->c = f->instantiate(name, fmi2CoSimulation, f->guid, f->resources, &CALLBACKS, fmi2False,
+                          fmi2True);
+    if (!s->c || s->n_out == 0) return 2;
+    EXPECT(f->setup(s->c, fmi2False, 0.0, 0.0, fmi2False, 0.0), fmi2OK);
+    EXPECT(f->enter(s->c), fmi2OK);
+    EXPECT(f->exit_init(s->c), fmi2OK);
+    return 0;
+}
+
+/* The inputs of step k, one step, the outputs into s->y. */
+static int stepper_step(Stepper *s) {
+    double u[MAX_REALS];
+    for (size_t i = 0; i < s->n_in; i++) u[i] = s->amplitude[i] * sin(0.9 * (double)s->k + (double)i);
+    if (s->n_in) EXPECT(s->f->set_real(s->c, s->in, s->n_in, u), fmi2OK);
+    EXPECT(s->f->do_step(s->c, (double)s->k * s->h, s->h, fmi2True), fmi2OK);
+    EXPECT(s->f->get_real(s->c, s->out, s->n_out, s->y), fmi2OK);
+    s->k++;
+    return 0;
+}
+
+/* One step of a and of ref; 0 if their outputs are bit-identical. */
+static int same_step(Stepper *a, Stepper *ref, const char *after) {
+    if (stepper_step(a) || stepper_step(ref)) return 2;
+    if (memcmp(a->y, ref->y, a->n_out * sizeof a->y[0]) != 0) {
+        fprintf(stderr, "after %s the instance steps otherwise than the reference\n", after);
+        return 2;
+    }
+    return 0;
+}
+
+/* Every call that takes a saved state, on a with the pointer p: fmi2Error, one message
+ * naming the call, nothing written for the host; then a step as the reference's. */
+static int misuse(Stepper *a, Stepper *ref, fmi2FMUstate p, const fmi2Byte *good, size_t n,
+                  const char *what) {
+    Fmu *f = a->f;
+    fmi2FMUstate given;
+    size_t size = 12345;
+    fmi2Byte *buf = (fmi2Byte *)malloc(n);
+    long before;
+    char label[128];
+    static const char *const CALLS[] = {"fmi2SetFMUstate", "fmi2SerializedFMUstateSize",
+                                        "fmi2SerializeFMUstate", "fmi2GetFMUstate",
+                                        "fmi2DeSerializeFMUstate", "fmi2FreeFMUstate"};
+    if (!buf) return 1;
+    for (int call = 0; call < 6; call++) {
+        int kept = 1;
+        before = messages;
+        given = p;
+        switch (call) {
+        case 0: EXPECT(f->set_state(a->c, p), fmi2Error); break;
+        case 1: EXPECT(f->serialized_size(a->c, p, &size), fmi2Error); kept = size == 12345; break;
+        case 2:
+            memset(buf, 0x5a, n);
+            EXPECT(f->serialize(a->c, p, buf, n), fmi2Error);
+            for (size_t i = 0; i < n; i++) kept &= buf[i] == 0x5a;
+            break;
+        case 3: EXPECT(f->get_state(a->c, &given), fmi2Error); kept = given == p; break;
+        case 4: EXPECT(f->deserialize(a->c, good, n, &given), fmi2Error); kept = given == p; break;
+        default: EXPECT(f->free_state(a->c, &given), fmi2Error); kept = given == p; break;
+        }
+        if (messages != before + 1 || strncmp(last_message, CALLS[call], strlen(CALLS[call])) != 0
+            || !strstr(last_message, "is not a state of this instance") || !kept) {
+            fprintf(stderr, "%s with a state %s: %ld messages, the last '%s', %s\n", CALLS[call],
+                    what, messages - before, last_message, kept ? "nothing written" : "WRITTEN");
+            free(buf);
+            return 2;
+        }
+        snprintf(label, sizeof label, "%s with a state %s", CALLS[call], what);
+        if (same_step(a, ref, label)) { free(buf); return 2; }
+    }
+    free(buf);
+    return 0;
+}
+
+static int states(Fmu *f, Fmu *other_fmu) {
+    Stepper a, b, ref, other;
+    fmi2FMUstate kept = NULL, dead = NULL, of_b = NULL, of_other = NULL, extra[3] = {NULL};
+    double not_a_state[64];
+    size_t n = 0;
+    fmi2Byte *good;
+    int rc;
+    if (stepper_start(&a, f, "a") || stepper_start(&b, f, "b") || stepper_start(&ref, f, "ref")
+        || stepper_start(&other, other_fmu, "other"))
+        return 2;
+    for (int k = 0; k < 3; k++)
+        if (same_step(&a, &ref, "the start") || stepper_step(&b) || stepper_step(&other))
+            return 2;
+    EXPECT(f->get_state(a.c, &kept), fmi2OK);
+    EXPECT(f->serialized_size(a.c, kept, &n), fmi2OK);
+    good = (fmi2Byte *)malloc(n);
+    if (!good) return 1;
+    EXPECT(f->serialize(a.c, kept, good, n), fmi2OK);
+    EXPECT(f->get_state(b.c, &of_b), fmi2OK);
+    EXPECT(other_fmu->get_state(other.c, &of_other), fmi2OK);
+    EXPECT(f->get_state(a.c, &dead), fmi2OK);           /* last: no later state takes its place */
+    {
+        fmi2FMUstate freed = dead;
+        EXPECT(f->free_state(a.c, &dead), fmi2OK);
+        if (dead != NULL) return 2;
+        EXPECT(f->free_state(a.c, &freed), fmi2Error);     /* the double free */
+        if (!strstr(last_message, "already freed")) {
+            fprintf(stderr, "a double free was refused without 'already freed': %s\n",
+                    last_message);
+            return 2;
+        }
+        if ((rc = misuse(&a, &ref, freed, good, n, "freed before"))) return rc;
+    }
+    memset(not_a_state, 0xff, sizeof not_a_state);
+    if ((rc = misuse(&a, &ref, of_b, good, n, "of another instance"))
+        || (rc = misuse(&a, &ref, of_other, good, n, "of another FMU"))
+        || (rc = misuse(&a, &ref, (fmi2FMUstate)not_a_state, good, n, "that is none")))
+        return rc;
+    /* The owners keep their states; a keeps its own. */
+    EXPECT(f->set_state(b.c, of_b), fmi2OK);
+    EXPECT(other_fmu->set_state(other.c, of_other), fmi2OK);
+    EXPECT(f->set_state(a.c, kept), fmi2OK);
+    EXPECT(f->free_state(b.c, &of_b), fmi2OK);
+    /* Left live at fmi2FreeInstance (other's too): freed with the instance. */
+    EXPECT(f->get_state(a.c, &extra[0]), fmi2OK);
+    EXPECT(f->get_state(a.c, &extra[1]), fmi2OK);
+    EXPECT(f->deserialize(a.c, good, n, &extra[2]), fmi2OK);
+    free(good);
+    f->free_instance(a.c);
+    f->free_instance(b.c);
+    f->free_instance(ref.c);
+    other_fmu->free_instance(other.c);
+    return 0;
+}
+
 /* One step of h seconds from 0 after the default initialization; its status printed with
  * the FMU's last message. 0 if the FMU returned fmi2OK, 2 if not. */
 static int one_step(Fmu *f, double h) {
@@ -491,10 +692,12 @@ static int one_step(Fmu *f, double h) {
 
 int main(int argc, char **argv) {
     static Fmu plant, ctrl;
-    int rc, closed_loop = argc > 3 && strcmp(argv[1], "run") == 0;
-    if (argc < 3 || (strcmp(argv[1], "step") == 0 && argc != 4)) {
+    int rc, closed_loop = argc > 3 && (strcmp(argv[1], "run") == 0
+                                       || strcmp(argv[1], "states") == 0);
+    if (argc < 3 || ((strcmp(argv[1], "step") == 0 || strcmp(argv[1], "states") == 0)
+                     && argc != 4)) {
         fprintf(stderr, "usage: host run PLANT_DIR [CONTROLLER_DIR] | host mpc CLOSED_LOOP_DIR | "
-                "host abuse FMU_DIR | host step FMU_DIR H\n");
+                "host abuse FMU_DIR | host states FMU_DIR OTHER_FMU_DIR | host step FMU_DIR H\n");
         return 1;
     }
     if (load(&plant, argv[2])) return 1;
@@ -506,6 +709,7 @@ int main(int argc, char **argv) {
     if (strcmp(argv[1], "run") == 0) rc = run(&plant, closed_loop ? &ctrl : NULL);
     else if (strcmp(argv[1], "mpc") == 0) rc = mpc(&plant);
     else if (strcmp(argv[1], "abuse") == 0) rc = abuse(&plant);
+    else if (strcmp(argv[1], "states") == 0) rc = states(&plant, &ctrl);
     else if (strcmp(argv[1], "step") == 0) rc = one_step(&plant, strtod(argv[3], NULL));
     else return 1;
     if (rc) return rc;
