@@ -498,5 +498,10 @@ def test_sanitizer_build_survives_legal_and_illegal_calls(native_controller, tmp
     assert "AddressSanitizer" not in proc.stderr and "runtime error" not in proc.stderr
     assert "driver done" in proc.stdout
     assert "refused as expected" in proc.stdout
+    # a state freed before, another instance's, none: refused (a read of the freed one
+    # would be AddressSanitizer's heap-use-after-free), and no FAIL among them
+    for what in ("free state twice", "set a freed state", "serialize a freed state",
+                 "set c2's state in c", "free c2's state in c", "set no state"):
+        assert f"{what}: refused as expected (3)" in proc.stdout, what
     acted = re.search(r"settling mode acted in (\d+) steps", proc.stdout)
     assert acted and int(acted.group(1)) > 0          # the mode's paths ran

@@ -147,8 +147,41 @@ int main(int argc, char **argv)
     expect("deserialize garbage", fmi2DeSerializeFMUstate(c, buf, size, &s3), fmi2Error);
     expect("deserialize short", fmi2DeSerializeFMUstate(c, buf, 7, &s3), fmi2Error);
     run(c, 1.0, 20, 0.005);
-    expect("free state", fmi2FreeFMUstate(c, &s), fmi2OK);
+    {
+        /* States that are not c's: freed before (AddressSanitizer reports any read of
+         * them), c2's, and no state at all: refused, never read, c unchanged. */
+        fmi2FMUstate freed = s, of_c2 = NULL, given, nothing;
+        double none[32];
+        size_t n = 7;
+        expect("free state", fmi2FreeFMUstate(c, &s), fmi2OK);
+        expect("state set to NULL", s == NULL ? fmi2OK : fmi2Error, fmi2OK);
+        expect("free state twice", fmi2FreeFMUstate(c, &freed), fmi2Error);
+        expect("set a freed state", fmi2SetFMUstate(c, freed), fmi2Error);
+        expect("size of a freed state", fmi2SerializedFMUstateSize(c, freed, &n), fmi2Error);
+        expect("serialize a freed state", fmi2SerializeFMUstate(c, freed, buf, size), fmi2Error);
+        given = freed;
+        expect("get into a freed state", fmi2GetFMUstate(c, &given), fmi2Error);
+        expect("deserialize into a freed state", fmi2DeSerializeFMUstate(c, buf, size, &given),
+               fmi2Error);
+        expect("pointer left as given", given == freed && n == 7 ? fmi2OK : fmi2Error, fmi2OK);
+        expect("get state c2", fmi2GetFMUstate(c2, &of_c2), fmi2OK);
+        expect("set c2's state in c", fmi2SetFMUstate(c, of_c2), fmi2Error);
+        expect("free c2's state in c", fmi2FreeFMUstate(c, &of_c2), fmi2Error);
+        expect("serialize c2's state in c", fmi2SerializeFMUstate(c, of_c2, buf, size), fmi2Error);
+        memset(none, 0xff, sizeof none);
+        expect("set no state", fmi2SetFMUstate(c, (fmi2FMUstate)none), fmi2Error);
+        nothing = none;
+        expect("free no state", fmi2FreeFMUstate(c, &nothing), fmi2Error);
+        expect("c2's state in c2", fmi2SetFMUstate(c2, of_c2), fmi2OK);
+        expect("free c2's state", fmi2FreeFMUstate(c2, &of_c2), fmi2OK);
+        run(c, 1.1, 10, 0.005);                     /* c steps on */
+    }
     expect("free state 2", fmi2FreeFMUstate(c, &s2), fmi2OK);
+    {
+        /* Left live: fmi2FreeInstance frees it (LeakSanitizer reports it if not). */
+        fmi2FMUstate left = NULL;
+        expect("a state left live", fmi2GetFMUstate(c, &left), fmi2OK);
+    }
     free(buf);
     expect("reset", fmi2Reset(c), fmi2OK);
     vr = VR_b_u; x = 0.0;
