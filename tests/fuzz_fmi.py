@@ -12,6 +12,14 @@ and feeds fmi2SetFMUstate corrupted serialized states: random bytes,
 truncated serializations, valid JSON whose fields have the wrong type, and
 states with one number of a state vector replaced (non-finite, huge, negative:
 e.g. the nonlinear plant's air mass, valve opening or integrator step).
+
+On a native FMU (one with the C layer's sources) it also frees saved states and
+then uses them again: freed a second time, set, sized, serialized, reused by
+fmi2GetFMUstate and fmi2DeSerializeFMUstate; and it passes a live state of a
+second instance of the FMU, and a pointer to no state, to the same calls. Each
+of those is illegal (the instance did not hand out that state, or freed it) and
+must be refused, with a message. (pythonfmu 0.7.0's C layer would crash on
+them: a documented limit of that build, docs/importing.md.)
 """
 
 import copy
@@ -20,6 +28,7 @@ import json
 import math
 import random
 import sys
+import zipfile
 
 from fmpy import read_model_description
 from fmpy.fmi2 import fmi2FMUstate, fmi2True
@@ -49,6 +58,25 @@ def main(path, seed, calls):
     inst = FmuInstance(fmu, "fuzz")
     inst.instantiate(logging_on=True)          # then drive it by the raw C functions
     raw, comp = inst._slave._functions, inst._slave.component
+    with zipfile.ZipFile(path) as z:
+        native = "sources/cosimulation.c" in z.namelist()
+    # Native only: a second instance whose live state the first must refuse, a pointer to
+    # no state, and the addresses of the first's states it freed (until a new state of
+    # its own takes one again: the allocator may hand an address out twice).
+    other = foreign = None
+    freed = set()
+    not_a_state = ctypes.create_string_buffer(b"\xff" * 1024)
+    if native:
+        other = FmuInstance(fmu, "fuzz-other")
+        other.instantiate(logging_on=True)
+        foreign = fmi2FMUstate()
+        if other._slave._functions["fmi2GetFMUstate"](other._slave.component,
+                                                      ctypes.byref(foreign)) != OK:
+            raise RuntimeError("the second instance gave no state")
+        n_serial = ctypes.c_size_t()
+        other._slave._functions["fmi2SerializedFMUstateSize"](other._slave.component, foreign,
+                                                              ctypes.byref(n_serial))
+        n_serial = n_serial.value             # the calls below get buffers of the right size
     state = STEP
     time = 0.0
     saved = []
@@ -58,7 +86,12 @@ def main(path, seed, calls):
     doubt = [False]
     seen = {"calls": 0, "illegal": 0, "refused": 0, "silent_refusals": 0,
             "illegal_accepted": [], "legal_refused": [], "corrupt_refused": 0,
-            "corrupt_accepted": 0, "fatal": 0, "statuses": {}, "steps_ok": 0, "in_doubt": 0}
+            "corrupt_accepted": 0, "fatal": 0, "statuses": {}, "steps_ok": 0, "in_doubt": 0,
+            "states_freed": 0, "state_misuse": {}}
+
+    def took(s):
+        # A state pointer the instance returned is live, whatever address it has.
+        freed.discard(s.value)
 
     def call(name, legal, fn):
         if doubt[0]:
@@ -146,7 +179,8 @@ def main(path, seed, calls):
 
     for _ in range(calls):
         op = rng.choice(["set", "set", "set", "get", "get", "step", "step", "step", "state",
-                         "serialize", "corrupt", "string", "lifecycle"])
+                         "serialize", "corrupt", "string", "lifecycle"]
+                        + (["free", "misuse"] if native else []))
         if op == "set":
             var = rng.choice(variables)
             value = rng.choice(FLOATS) if var.type == "Real" else rng.choice([0, 1, -5, 7, 2**30])
@@ -205,6 +239,7 @@ def main(path, seed, calls):
             else:
                 s = fmi2FMUstate()
                 if call("getFMUstate", True, lambda: raw["fmi2GetFMUstate"](comp, ctypes.byref(s))) == OK:
+                    took(s)
                     saved.append((s, time, state, doubt[0]))
         elif op == "serialize":
             data = ctypes.create_string_buffer(rng.choice([b"garbage", b"{}", b"[1, 2]", b""]) or b"x")
@@ -212,13 +247,17 @@ def main(path, seed, calls):
             call("deserialize", None, lambda: raw["fmi2DeSerializeFMUstate"](
                 comp, data, len(data), ctypes.byref(s)))
             if s:
+                took(s)
                 call("set deserialized garbage", False, lambda: raw["fmi2SetFMUstate"](comp, s))
         elif op == "corrupt":
             good = fmi2FMUstate()
             if raw["fmi2GetFMUstate"](comp, ctypes.byref(good)) != OK:
                 continue
+            took(good)
             data = serialized(good)
-            raw["fmi2FreeFMUstate"](comp, ctypes.byref(good))
+            address = good.value
+            if raw["fmi2FreeFMUstate"](comp, ctypes.byref(good)) == OK and native:
+                freed.add(address)
             if data is None:
                 continue
             kind, bad = corrupted(data)
@@ -228,6 +267,7 @@ def main(path, seed, calls):
                     comp, buf, len(bad), ctypes.byref(s))) != OK:
                 seen["corrupt_refused"] += 1      # refused already (native: size, checksum)
             if s:
+                took(s)
                 # A wrong value of a variable is always illegal; some replaced fields
                 # can still be valid (stop_time None, core None before initialization).
                 legal = None if kind.startswith(("field", "core", "element")) else False
@@ -237,6 +277,41 @@ def main(path, seed, calls):
                     doubt[0] = True
                 else:
                     seen["corrupt_refused"] += 1
+        elif op == "free":
+            # A state of the instance freed (legal); its address is then a freed one.
+            if saved:
+                entry = saved.pop(rng.randrange(len(saved)))
+                address = entry[0].value
+                if call("freeFMUstate", True,
+                        lambda: raw["fmi2FreeFMUstate"](comp, ctypes.byref(entry[0]))) == OK:
+                    seen["states_freed"] += 1
+                    freed.add(address)
+        elif op == "misuse":
+            # A state the instance did not hand out or freed: every call refuses it.
+            kind = rng.choice(["freed", "freed", "of another instance", "no state"])
+            if kind == "freed" and not freed:
+                continue
+            address = (rng.choice(sorted(freed)) if kind == "freed" else foreign.value
+                       if kind == "of another instance" else ctypes.addressof(not_a_state))
+            what = rng.choice(["free", "set", "size", "serialize", "get", "deserialize"])
+            given, size = fmi2FMUstate(address), ctypes.c_size_t()
+            buf = ctypes.create_string_buffer(n_serial)
+            fn = {"free": lambda: raw["fmi2FreeFMUstate"](comp, ctypes.byref(given)),
+                  "set": lambda: raw["fmi2SetFMUstate"](comp, given),
+                  "size": lambda: raw["fmi2SerializedFMUstateSize"](comp, given,
+                                                                      ctypes.byref(size)),
+                  "serialize": lambda: raw["fmi2SerializeFMUstate"](comp, given, buf, n_serial),
+                  "get": lambda: raw["fmi2GetFMUstate"](comp, ctypes.byref(given)),
+                  "deserialize": lambda: raw["fmi2DeSerializeFMUstate"](
+                      comp, buf, n_serial, ctypes.byref(given))}[what]
+            key = f"{what} a state {kind}"
+            seen["state_misuse"][key] = seen["state_misuse"].get(key, 0) + 1
+            # Legal or not does not depend on the instance's state or doubt: always illegal.
+            was, doubt[0] = doubt[0], False
+            call(f"{key} in {state}", False, fn)
+            doubt[0] = was
+            if given.value != address:
+                seen["illegal_accepted"].append(f"{key}: the host's pointer was changed")
         elif op == "string":
             n = rng.choice([0, 1, 2])
             vr = (ctypes.c_uint * 2)(*[rng.choice([0, 1, 10**6]) for _ in range(2)])
@@ -292,6 +367,8 @@ def main(path, seed, calls):
                 raw["fmi2EnterInitializationMode"](comp),
                 raw["fmi2ExitInitializationMode"](comp),
                 get_vr("Real", next(v.valueReference for v in variables if v.type == "Real")))
+    if other is not None:
+        other.free()
     inst.free()
     fmu.cleanup()
     seen["final_get_status"] = final

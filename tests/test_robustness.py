@@ -1,5 +1,6 @@
-"""Random legal and illegal FMI calls (string calls and corrupted states included), a long
-run, and the host checks at instantiation."""
+"""Random legal and illegal FMI calls (string calls and corrupted states included; on the
+native FMUs also saved states freed twice, used after their free, of another instance), a
+long run, and the host checks at instantiation."""
 
 import json
 import sys
@@ -57,6 +58,15 @@ def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fm
     assert seen["statuses"].get("2", 0) > 10                  # ... and refused steps: fmi2Discard
     assert seen["steps_ok"] > 0                               # and it did step
     assert seen["corrupt_refused"] > 100                      # corrupted serialized states
+    # Saved states freed, then freed again, set, sized, serialized, reused; a second
+    # instance's live state and a pointer to no state: every one refused (illegal_accepted
+    # above is empty), fmi2Error (no status but 0-3), with a message (no silent refusal).
+    misuse = seen["state_misuse"]
+    assert seen["states_freed"] > 20
+    assert misuse.get("free a state freed", 0) > 3                     # double frees
+    for what in ("free", "set", "size", "serialize", "get", "deserialize"):
+        for kind in ("freed", "of another instance", "no state"):
+            assert f"{what} a state {kind}" in misuse, (what, kind, misuse)
     assert seen["final_get_status"] == 0
 
 
