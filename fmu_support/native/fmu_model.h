@@ -78,7 +78,10 @@
  * checksum) and the payload; deserialization checks each of them and the
  * buffer size it is given, and fmi2SetFMUstate checks the layer's part (every
  * settable value as if it were set) and calls model_check_data before
- * anything is taken.
+ * anything is taken. The layer knows a state by its address alone: each
+ * instance keeps the list of the states it handed out and has not freed, and
+ * refuses any other pointer (freed, another instance's or FMU's) unread;
+ * fmi2FreeInstance frees the states still on the list.
  *
  * No global or static mutable state anywhere: any number of instances may
  * live in one process. Constant tables are fine.
