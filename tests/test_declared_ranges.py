@@ -94,8 +94,9 @@ KNOWN = {
 
 RUN = """
 results = []
+unzipped = extract(PATH)                 # once: each probe is a new instance of the same files
 for name, type_name, side, value, inside in PROBES:
-    d = Dut(PATH)
+    d = Dut(PATH, unzipdir=unzipped)
     assert d.setup() == 0 and d.call("fmi2EnterInitializationMode") == 0, LOG[-3:]
     k = len(LOG)
     set_status = d.set(name, value)

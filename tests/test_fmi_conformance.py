@@ -58,9 +58,9 @@ _CB = fmi2CallbackLoggerTYPE(_logger)
 class Dut:
     """One FMU instance driven by raw FMI calls; every call returns its status."""
 
-    def __init__(self, path, name="dut", guid=None):
+    def __init__(self, path, name="dut", guid=None, unzipdir=None):
         self.md = read_model_description(path)
-        self.dir = extract(path)
+        self.dir = unzipdir or extract(path)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.slave = FMU2Slave(guid=guid or self.md.guid, unzipDirectory=self.dir,
                                modelIdentifier=self.md.coSimulation.modelIdentifier,
