@@ -65,8 +65,15 @@ def fmus(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def native_fmus(tmp_path_factory):
+def native_fmus(tmp_path_factory, request):
     """``{model name: path}`` of freshly built native (C) FMUs, those with C sources."""
+    # Built for the first test that asks for them; one that asks by name
+    # (request.getfixturevalue, build_fmus("native")) is not marked by
+    # pytest_collection_modifyitems below, and the fast tier would build them: refused.
+    item = getattr(request, "_pyfuncitem", None)
+    if item is not None and item.get_closest_marker("native") is None:
+        pytest.fail(f"{item.nodeid} uses the native FMUs but is not marked native "
+                    f"(pytest.mark.native, or helpers.by_build for parametrized builds)")
     from fmu_build.native_build import build_native_all
     return built_once(tmp_path_factory, "native_fmus", build_native_all)
 
@@ -153,3 +160,4 @@ def pytest_collection_modifyitems(config, items):
         if ("native_fmus" in getattr(item, "fixturenames", ())
                 or item.path.name.startswith("test_native_")):
             item.add_marker(pytest.mark.native)
+

@@ -27,7 +27,10 @@ from fmpy import read_model_description
 from fmu_build.catalogue import CATALOGUE
 from test_fmi_conformance import drive
 
-CASES = [(build, model) for model, spec in CATALOGUE.items() for build in spec.builds]
+#: (build, model) of every FMU; the native ones marked (the fixture is asked for by name).
+CASES = [pytest.param(build, model, id=f"{build}-{model}",
+                      marks=[pytest.mark.native] if build == "native" else [])
+         for model, spec in CATALOGUE.items() for build in spec.builds]
 INT_MAX, INT_MIN = 2 ** 31 - 1, -2 ** 31
 
 
@@ -127,7 +130,7 @@ def _names(message, name):
                for n in {name, short})
 
 
-@pytest.mark.parametrize("build, model", CASES, ids=[f"{b}-{m}" for b, m in CASES])
+@pytest.mark.parametrize("build, model", CASES)
 def test_declared_ranges_are_what_the_fmu_accepts(build_fmus, build, model):
     path = build_fmus(build)[model]
     cases = probes(path, model)
