@@ -64,13 +64,23 @@ def fmus(tmp_path_factory):
     return built_once(tmp_path_factory, "fmus", build_all)
 
 
+#: The test being set up or run (pytest_runtest_setup): a session fixture's own request
+#: names the first test that used it, not the one asking now (build_fmus's getter).
+_RUNNING = {}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    _RUNNING["item"] = item
+
+
 @pytest.fixture(scope="session")
-def native_fmus(tmp_path_factory, request):
+def native_fmus(tmp_path_factory):
     """``{model name: path}`` of freshly built native (C) FMUs, those with C sources."""
     # Built for the first test that asks for them; one that asks by name
     # (request.getfixturevalue, build_fmus("native")) is not marked by
     # pytest_collection_modifyitems below, and the fast tier would build them: refused.
-    item = getattr(request, "_pyfuncitem", None)
+    item = _RUNNING.get("item")
     if item is not None and item.get_closest_marker("native") is None:
         pytest.fail(f"{item.nodeid} uses the native FMUs but is not marked native "
                     f"(pytest.mark.native, or helpers.by_build for parametrized builds)")
