@@ -27,11 +27,12 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from fmu_support.rules import check_rules
 from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY,
                                VALVE_FLOW_MINUS, VALVE_FLOW_PLUS)
 
 from .exponential import OutsideDomain, StepSizeTooSmall, integrate
-from .physical import check_physical
+from .physical import PHYSICAL_RULES, check_physical
 from .simulator import MAX_STEP, TIME_TOLERANCE, DelayLine, step_events
 
 __all__ = [
@@ -135,14 +136,9 @@ class NonlinearParameters:
         # Each value alone: the ranges of the FMU's table (plant_fmu/physical.py), which
         # both builds apply when a value is set.
         check_physical(self.as_dict())
-        # What relates several values; the FMUs judge it when initialization mode is left.
-        if not self.b < self.r_lam:
-            raise ValueError(f"nonlinear plant parameter r_lam must be in (b = {self.b!r}, 1), "
-                             f"got {self.r_lam!r}")
-        if self.P_s <= self.P0:
-            raise ValueError(f"nonlinear plant parameter P_s = {self.P_s!r} Pa must exceed the "
-                             f"equilibrium pressure P0 = P_atm + m g / A_e = {self.P0!r} Pa, "
-                             f"or the supply valve cannot fill the spring")
+        # What relates several values: the joint rules of the same table, which the FMUs
+        # judge when initialization mode is left.
+        check_rules(PHYSICAL_RULES, self.as_dict())
 
     @property
     def P0(self):

@@ -9,14 +9,17 @@ interface: ``"linear"`` (the identified model, Eq. 1) and ``"nonlinear"``
 
 from __future__ import annotations
 
+from fmu_support.rules import check_rules
 from fmu_support.variables import check_names
 from table_model.model import PlantCoefficients
 
 from .noise import NoiseGenerator
 from .nonlinear import NonlinearParameters, NonlinearPlantSimulator
+from .physical import VALVE_LAG_RULES
 from .sensors import NoisySensors
 from .simulator import PlantSimulator
-from .variables import LINEAR_VARIABLES, NONLINEAR_VARIABLES, check_parameters, parameters_of
+from .variables import (LINEAR_VARIABLES, NONLINEAR_RULES, NONLINEAR_VARIABLES, check_parameters,
+                        parameters_of)
 
 __all__ = ["DEFAULT_PARAMETERS", "NONLINEAR_DEFAULT_PARAMETERS", "PLANT_MODELS", "build_plant",
            "build_nonlinear_plant", "physical_parameters", "plant_defaults", "check_valve_lag",
@@ -66,17 +69,14 @@ def check_valve_lag(values, model="nonlinear"):
     Raises
     ------
     ValueError
-        ``tau_v > L`` with ``tau_v_in_L``, in one line naming both.
+        ``tau_v > L`` with ``tau_v_in_L``, in one line naming both (the rule of
+        :data:`plant_fmu.physical.VALVE_LAG_RULES`, one of the FMU's joint rules).
     """
-    # An FMU built before tau_v_in_L has the lag on top of L: nothing to check.
-    if model != "nonlinear" or not values.get("tau_v_in_L", False):
+    if model != "nonlinear":
         return
-    L, tau_v = float(values["L"]), float(values["tau_v"])
-    if tau_v > L:
-        raise ValueError(f"the valve lag tau_v = {tau_v:g} s is longer than the transport delay "
-                         f"L = {L:g} s that includes it (tau_v_in_L = true): the command's own "
-                         f"delay L - tau_v would be negative; make tau_v <= L, or set "
-                         f"tau_v_in_L = false to add the lag on top of L")
+    # The parameters of an FMU built before tau_v_in_L have no such entry and the lag on
+    # top of L: the rule's switch is off.
+    check_rules(VALVE_LAG_RULES, {"tau_v_in_L": False, **values})
 
 
 def command_delay(values):
@@ -180,8 +180,9 @@ def build_nonlinear_plant(params=None, t0=0.0):
     Raises
     ------
     ValueError
-        A non-physical parameter (named, with its bound), or a valve lag
-        longer than the delay that includes it (:func:`check_valve_lag`).
+        A non-physical parameter (named, with its bound), or a broken joint
+        rule (:data:`plant_fmu.variables.NONLINEAR_RULES`: ``r_lam`` above ``b``,
+        ``P_s`` above ``P0``, a valve lag within the delay that includes it).
 
     Notes
     -----
@@ -189,8 +190,9 @@ def build_nonlinear_plant(params=None, t0=0.0):
     (:func:`command_delay`): the FMU's ``L`` minus ``tau_v`` by default.
     """
     v = _values(params, NONLINEAR_VARIABLES, NONLINEAR_DEFAULT_PARAMETERS, "the nonlinear plant")
+    # Each value was judged alone; now the joint rules, in the FMUs' order and words.
+    check_rules(NONLINEAR_RULES, v)
     physical = physical_parameters(v)
-    check_valve_lag(v)
     simulator = NonlinearPlantSimulator(
         physical, L=command_delay(v), impulse_time=v["impulse_time"], impulse=v["impulse"],
         x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]], t0=t0, tolerance=v["tolerance"])

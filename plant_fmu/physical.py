@@ -6,19 +6,28 @@ The one definition of the single-value ranges of the physical parameters
 (``Variable.coerce``) and the native build (the generated ``config.h``) refuse a
 value when it is set, in the same words and the table's units, and declare the
 same ``min``/``max``; :class:`plant_fmu.nonlinear.NonlinearParameters` judges a
-direct construction by the same checks. What relates several values (the supply
-pressure above the equilibrium pressure, ``r_lam`` above ``b``, the valve lag
-within the delay) is judged where the values are known together, when
-initialization mode is left. Plain data: imports nothing but
-:mod:`fmu_support.variables`.
+direct construction by the same checks.
+
+What relates several values (``r_lam`` above ``b``, the supply pressure above
+the equilibrium pressure, the valve lag within the delay) is the joint rules
+here (:mod:`fmu_support.rules`): :data:`PHYSICAL_RULES` and
+:data:`VALVE_LAG_RULES`, together the FMU's ``RULES``
+(:data:`plant_fmu.variables.NONLINEAR_RULES`). Both builds judge them, in this
+order and with these texts, when initialization mode is left: the Python build
+by :func:`~fmu_support.rules.check_rules`, the native build from its generated
+``config.h`` (``FMU_RULE_TABLE``) by the layer's ``fmu_check_rules``. Plain
+data: imports nothing but :mod:`fmu_support.variables` and
+:mod:`fmu_support.rules`.
 """
 
 from __future__ import annotations
 
+from fmu_support.rules import AtMost, GreaterThan, LessThan, When, var
 from fmu_support.variables import (check_negative, check_nonnegative, check_positive, in_range,
                                    refusal)
 
-__all__ = ["PHYSICAL", "PHYSICAL_NAMES", "check_physical"]
+__all__ = ["PHYSICAL", "PHYSICAL_NAMES", "check_physical", "EQUILIBRIUM_PRESSURE",
+           "PHYSICAL_RULES", "VALVE_LAG_RULES"]
 
 _PRESSURE_RATIO = in_range(0.0, 1.0, lo_open=True, hi_open=True)
 
@@ -73,3 +82,33 @@ def check_physical(values):
             problem = refusal(name, values[name], unit, check, bound)
             if problem:
                 raise ValueError(problem)
+
+
+# -- the joint rules ----------------------------------------------------------------------------
+
+#: The equilibrium absolute pressure ``P0 = P_atm + m g / A_e`` [Pa], as
+#: :attr:`plant_fmu.nonlinear.NonlinearParameters.P0` computes it (same operations, same order).
+EQUILIBRIUM_PRESSURE = var("P_atm") + var("m") * var("g") / var("A_e")
+
+#: The joint rules of the physical parameters alone, judged after each value's own check
+#: (:class:`plant_fmu.nonlinear.NonlinearParameters` applies them to a direct construction).
+PHYSICAL_RULES = (
+    LessThan("r_lam_above_b", var("b"), var("r_lam"),
+             "nonlinear plant parameter r_lam must be in (b = %r, 1), got %r",
+             (var("b"), var("r_lam"))),
+    GreaterThan("supply_above_equilibrium", var("P_s"), EQUILIBRIUM_PRESSURE,
+                "nonlinear plant parameter P_s = %r Pa must exceed the equilibrium pressure "
+                "P0 = P_atm + m g / A_e = %r Pa, or the supply valve cannot fill the spring",
+                (var("P_s"), EQUILIBRIUM_PRESSURE)),
+)
+
+#: The valve lag within the transport delay that includes it (``tau_v_in_L``, a switch that
+#: is on for any non-zero value, as the FMUs' Booleans): the command's own delay
+#: ``L - tau_v`` must not be negative (:func:`plant_fmu.parameters.check_valve_lag`).
+VALVE_LAG_RULES = (
+    AtMost("valve_lag_within_L", var("tau_v"), var("L"),
+           "the valve lag tau_v = %g s is longer than the transport delay L = %g s that "
+           "includes it (tau_v_in_L = true): the command's own delay L - tau_v would be "
+           "negative; make tau_v <= L, or set tau_v_in_L = false to add the lag on top of L",
+           (var("tau_v"), var("L")), When("tau_v_in_L", 0.0, equal=False)),
+)

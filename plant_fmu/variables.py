@@ -20,10 +20,10 @@ from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, SENSOR_N
                                TRANSPORT_DELAY)
 
 from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS
-from .physical import PHYSICAL, PHYSICAL_NAMES
+from .physical import PHYSICAL, PHYSICAL_NAMES, PHYSICAL_RULES, VALVE_LAG_RULES
 
-__all__ = ["LINEAR_VARIABLES", "NONLINEAR_VARIABLES", "STATE", "STATE_BOUND", "OUTPUT_NAMES",
-           "IMPULSE_DEPS", "plant_variables", "parameters_of", "check_parameters"]
+__all__ = ["LINEAR_VARIABLES", "NONLINEAR_VARIABLES", "NONLINEAR_RULES", "STATE", "STATE_BOUND",
+           "OUTPUT_NAMES", "IMPULSE_DEPS", "plant_variables", "parameters_of", "check_parameters"]
 
 #: The state variables: (name, unit, text) of the linear plant.
 STATE = (("z", "m", "table displacement, positive up"),
@@ -175,6 +175,25 @@ NONLINEAR_VARIABLES = plant_variables(
              "must be >= 0. false: delayed by L, then lagged (about L + tau_v in all)",
              start=True),
 )
+
+#: Every joint rule of the nonlinear plant's parameters (plant_fmu/physical.py), in the order
+#: both builds apply them when initialization mode is left: the pythonfmu slave (through
+#: :func:`plant_fmu.parameters.build_nonlinear_plant`) by
+#: :func:`~fmu_support.rules.check_rules`, the native build from its generated config.h
+#: (``FMU_RULE_TABLE``). The linear plant has none.
+NONLINEAR_RULES = PHYSICAL_RULES + VALVE_LAG_RULES
+
+
+def _check_rule_names(rules, variables):
+    parameters = {v.name for v in variables if v.causality == "parameter"}
+    for rule in rules:
+        unknown = [name for name in rule.names() if name not in parameters]
+        if unknown:
+            raise ValueError(f"rule {rule.name}: {unknown[0]} is not a parameter of the "
+                             f"nonlinear plant")
+
+
+_check_rule_names(NONLINEAR_RULES, NONLINEAR_VARIABLES)
 
 
 def parameters_of(variables):

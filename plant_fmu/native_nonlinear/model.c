@@ -8,7 +8,8 @@
  * differ by round-off only (the matrix exponential is dense.c's twin of
  * scipy.linalg.expm; tests/test_native_nonlinear.py states the tolerance). The FMI side
  * is the layer in fmu_support/native/; every single-value check is generated into
- * config.h from plant_fmu/variables.py and applied there, and so are the constants
+ * config.h from plant_fmu/variables.py and applied there, and so are the joint rules
+ * (FMU_RULE_TABLE, applied by model_setup through fmu_check_rules) and the constants
  * shared with the Python core (NATIVE_CONSTANTS of plant_fmu/nonlinear_slave.py).
  *
  * The state integrated is the deviation y = X - X_eq of X = [z, dz, M_a, M_b, v_sup,
@@ -367,39 +368,15 @@ static void set_physics(ModelData *m, const double *v) {
     }
 }
 
-/* What relates several physical values, in NonlinearParameters' order and words; 1 with why
- * if refused. Each value alone was judged when it was set, by the checks that config.h
- * carries from the variable table (plant_fmu/physical.py). */
-static int check_physics(const double *v, char *why, size_t why_size) {
-    char a[32], b[32];
-    double P0;
-    if (!(v[VR_b] < v[VR_r_lam])) {
-        fmu_repr(v[VR_b], a, sizeof a);
-        fmu_repr(v[VR_r_lam], b, sizeof b);
-        snprintf(why, why_size, "nonlinear plant parameter r_lam must be in (b = %s, 1), got %s",
-                 a, b);
-        return 1;
-    }
-    P0 = v[VR_P_atm] + v[VR_m] * v[VR_g] / v[VR_A_e];
-    if (v[VR_P_s] <= P0) {
-        fmu_repr(v[VR_P_s], a, sizeof a);
-        fmu_repr(P0, b, sizeof b);
-        snprintf(why, why_size, "nonlinear plant parameter P_s = %s Pa must exceed the "
-                 "equilibrium pressure P0 = P_atm + m g / A_e = %s Pa, or the supply valve "
-                 "cannot fill the spring",
-                 a, b);
-        return 1;
-    }
-    /* plant_fmu/parameters.py check_valve_lag */
-    if (v[VR_tau_v_in_L] != 0.0 && v[VR_tau_v] > v[VR_L]) {
-        snprintf(why, why_size, "the valve lag tau_v = %g s is longer than the transport delay "
-                 "L = %g s that includes it (tau_v_in_L = true): the command's own delay "
-                 "L - tau_v would be negative; make tau_v <= L, or set tau_v_in_L = false to "
-                 "add the lag on top of L", v[VR_tau_v], v[VR_L]);
-        return 1;
-    }
-    return 0;
-}
+#if FMU_N_RULES < 1
+#error "config.h must carry the joint rules (plant_fmu/variables.py NONLINEAR_RULES)"
+#endif
+/* What relates several parameter values (plant_fmu/physical.py PHYSICAL_RULES and
+ * VALVE_LAG_RULES: r_lam above b, P_s above P0, the valve lag within L), generated with
+ * their texts and applied by model_setup through the layer's fmu_check_rules, in the order
+ * and words of the Python build. Each value alone was judged when it was set, by the checks
+ * that config.h carries from the variable table. */
+static const FmuRule RULES[FMU_N_RULES] = { FMU_RULE_TABLE };
 
 /* The deviation state of the initial [z, dz, p_a, p_b], valves closed (nonlinear.py
  * state_from_deviations); 1 with why if a pressure or the spring volume is <= 0. */
@@ -438,7 +415,7 @@ static int initial_state(ModelData *m, const double *v, char *why, size_t why_si
 int model_setup(FmuInstance *fmu, ModelData *m, const double *v, double start_time,
                 char *why, size_t why_size) {
     (void)fmu;
-    if (check_physics(v, why, why_size)) return 1;
+    if (fmu_check_rules(RULES, FMU_N_RULES, v, why, why_size)) return 1;
     memset(m, 0, sizeof *m);
     model_set_start_values(m);
     set_physics(m, v);
