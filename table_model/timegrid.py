@@ -49,6 +49,8 @@ def whole_multiple(a, b, rtol=TIME_RTOL):
     if not (math.isfinite(a) and math.isfinite(b) and b > 0 and a >= 0):
         return None
     ratio = a / b
+    if not math.isfinite(ratio):          # b so small that a / b overflows (T_u = 5e-324)
+        return None
     k = round(ratio)
     if abs(ratio - k) > rtol * max(1.0, ratio):
         return None
