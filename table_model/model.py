@@ -209,8 +209,11 @@ def steady_state_per_air_mass(coeffs=DEFAULT_COEFFICIENTS):
         ``[z, dz, p_a, p_b]`` per kilogram [m/kg, m/s/kg, Pa/kg, Pa/kg].
     """
     c = coeffs
-    p = c.b_u / (c.k_pz * c.Ae_m / c.k_m + 1.0 + c.g_a / c.g_b)
-    return np.array([c.Ae_m * p / c.k_m, 0.0, p, p])
+    # Written without dividing by k_m: with no mechanical stiffness (k_m = 0) the air
+    # spring alone holds the table (p = 0, z = b_u / k_pz per kg).
+    den = c.k_pz * c.Ae_m + c.k_m * (1.0 + c.g_a / c.g_b)
+    p = c.k_m * c.b_u / den
+    return np.array([c.Ae_m * c.b_u / den, 0.0, p, p])
 
 
 def rest_position(x, air=0.0, coeffs=DEFAULT_COEFFICIENTS):

@@ -13,8 +13,10 @@ CTL_API int ctl_settle_design(const CtlCoefficients *c, double T_u, double T_y, 
                               int slots, const double (*K)[4], CtlSettleDesign *S)
 {
     /* table_model.model.steady_state_per_air_mass and conserved_air_weights */
-    double p = c->b_u / (c->k_pz * c->Ae_m / c->k_m + 1.0 + c->g_a / c->g_b);
-    double per_kg = c->Ae_m * p / c->k_m;          /* [m/kg] */
+    /* written without dividing by k_m: k_m = 0 (the air spring alone) is a model too */
+    double den = c->k_pz * c->Ae_m + c->k_m * (1.0 + c->g_a / c->g_b);
+    double p = c->k_m * c->b_u / den;
+    double per_kg = c->Ae_m * c->b_u / den;        /* [m/kg] */
     double w[4] = {c->k_pz, 0.0, 1.0, c->g_a / c->g_b};
     double scale = per_kg / c->b_u;
     memset(S, 0, sizeof *S);
