@@ -1,6 +1,7 @@
 """The continuous model: structure, eigenvalues, conserved air, inferred mass."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -32,13 +33,18 @@ def test_conserved_air_is_the_left_null_space():
     assert w @ E[:, 0] == 0                         # a force moves no air
 
 
-def test_steady_state_per_air_mass_is_an_equilibrium():
-    A, B, _ = continuous_matrices()
-    x = steady_state_per_air_mass()
+@pytest.mark.parametrize("k_m", [DEFAULT_COEFFICIENTS.k_m, 0.0])
+def test_steady_state_per_air_mass_is_an_equilibrium(k_m):
+    # k_m = 0 (the declared min): no mechanical spring, the air spring alone holds the table.
+    c = replace(DEFAULT_COEFFICIENTS, k_m=k_m)
+    A, B, _ = continuous_matrices(c)
+    x = steady_state_per_air_mass(c)
     # At rest, and carrying exactly b_u per kg in the conserved quantity.
     assert np.allclose(A @ x, 0, atol=1e-9 * abs(A).max() * abs(x).max())
     w = null_space(A.T)[:, 0]
     assert (w @ x) / (w @ B[:, 0]) == pytest.approx(1.0, rel=1e-12)
+    if k_m == 0:                                    # no pressure left at rest: z = b_u / k_pz
+        assert x[2] == 0 and x[0] == pytest.approx(c.b_u / c.k_pz, rel=1e-15)
 
 
 def test_mass_follows_from_the_coefficients():
