@@ -351,16 +351,15 @@ def test_fmu_whole_multiple_is_the_python_whole_multiple(sources):
 
 
 def test_fmu_whole_multiple_beyond_a_long_long(sources):
-    # Python answers with a big integer (or raises: an infinite ratio); C saturates k
-    # (every caller bounds it) or refuses.
+    # Python answers with a big integer, C saturates k (every caller bounds it); an
+    # infinite ratio is no whole multiple in both.
     cases = [(1e20, 1.0), (10.0, 1e-300), (1e300, 1e-300)]
     lines = compile_and_run(sources[RATE], "whole_multiple_big", WHOLE_MULTIPLE,
                             extra_units=("fmu_util.c",),
                             stdin="".join(f"{a!r} {b!r}\n" for a, b in cases)).splitlines()
     assert lines == [f"1 {2 ** 63 - 1}", f"1 {2 ** 63 - 1}", "0 -1"]
     assert whole_multiple(1e20, 1.0) == 10 ** 20
-    with pytest.raises(OverflowError):
-        whole_multiple(1e300, 1e-300)
+    assert whole_multiple(1e300, 1e-300) is None
 
 
 # -- the empty step: one rule, one text --------------------------------------------------
@@ -458,9 +457,9 @@ def _copies(model, files):
     return found
 
 
-#: Copies found and left for their owners: the controller's design re-checks the weights q
-#: in its own words (design.py too), a single-value check of the table.
-KNOWN_COPIES = {("design.c", "check text", "must be finite and >= 0")}
+#: Copies found and left for their owners (none: the design's own re-check of q, a
+#: single-value check of the table, was removed).
+KNOWN_COPIES = set()
 
 
 @pytest.mark.parametrize("model", MODELS)

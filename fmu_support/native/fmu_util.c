@@ -22,7 +22,7 @@ int fmu_whole_multiple(double a, double b, long long *k) {
     double ratio, r;
     if (!(isfinite(a) && isfinite(b) && b > 0.0 && a >= 0.0)) return 0;
     ratio = a / b;
-    if (!isfinite(ratio)) return 0;              /* Python's round() raises here */
+    if (!isfinite(ratio)) return 0;              /* as whole_multiple: no whole multiple */
     r = nearbyint(ratio);                        /* round half to even, as Python's round */
     if (fabs(ratio - r) > FMU_CONST_TIME_RTOL * fmax(1.0, ratio)) return 0;
     if (k) *k = r < 9.2e18 ? (long long)r : LLONG_MAX;
