@@ -23,6 +23,7 @@ import numpy as np
 from scipy.linalg import matrix_balance, solve_discrete_lyapunov
 
 from fmu_support.rules import AtLeast, WholeMultiple, check_rules, round_, var
+from fmu_support.variables import refusal
 from table_model.discretization import augment_delay, c2d_zoh, delay_steps
 from table_model.model import DEFAULT_COEFFICIENTS, continuous_matrices
 
@@ -109,7 +110,8 @@ def lq_gain(At, Bt, Q, R):
             sv = np.linalg.svd(np.hstack([Ah - lam * np.eye(len(Ah)), Bh]), compute_uv=False)
             if sv[-1] < PBH_RTOL * scale:
                 raise ValueError(f"the design model is not stabilizable: the mode at "
-                                 f"{mode_text(lam)} cannot be reached by the input (check b_u)")
+                                 f"{mode_text(lam)} cannot be reached by the input (check b_u, and "
+                                 f"k_m, c_m, Ae_m, k_pz, g_a, g_b, which carry it)")
     r = float(R)
     n = len(Ah)
     w = np.sqrt(np.abs(np.diag(Qh)))
@@ -340,9 +342,16 @@ def design(coeffs=DEFAULT_COEFFICIENTS, T_u=0.005, n=4, L=0.02, extra_delay=0.0,
     if len(q) < 4 + d:
         raise ValueError(f"q needs {4 + d} entries (4 states + {d} delay states), got {len(q)}")
     q = q[:4 + d]
-    for j, v in enumerate(q if check else ()):
-        if not (np.isfinite(v) and v >= 0):
-            raise ValueError(f"q[{j + 1}] = {v!r} must be finite and >= 0 (Q positive semidefinite)")
+    if check:
+        # Each q[j] by its check of the controller's variable table, the FMUs' words
+        # (imported here: the table imports this module); beyond the table's N_Q entries,
+        # by its last entry's.
+        from .variables import N_Q, PARAMETERS
+        for j, v in enumerate(q, start=1):
+            entry = PARAMETERS[f"q[{min(j, N_Q)}]"]
+            problem = refusal(f"q[{j}]", v, entry.unit, entry.check, entry.bound)
+            if problem:
+                raise ValueError(problem)
     if check and not (np.isfinite(R) and R > 0):
         raise ValueError(f"R = {R!r} must be > 0")
     A_c, B_c, _ = continuous_matrices(coeffs)

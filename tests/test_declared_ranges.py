@@ -77,23 +77,10 @@ def probes(path, model):
     return out
 
 
-#: Bounds the controller's design refuses at fmi2ExitInitializationMode without naming the
-#: variable, left to its rules relating several values (the joint-rules work on the
-#: controller): ``(build, model, variable, side): why``. Every other declared bound must
-#: pass; these are tolerated, not required to fail.
-_STABILIZABLE = "the design's 'not stabilizable ... (check b_u)' names b_u only"
-KNOWN = {
-    **{(b, "MultirateMPCController", name, side): _STABILIZABLE
-       for b in ("python", "native") for name, side in (("c_m", "max"), ("g_b", "min"))},
-    **{("native", "PneumaticIsolationTableMPC", name, side): _STABILIZABLE
-       for name, side in (("controller.c_m", "max"), ("controller.g_b", "min"))},
-    ("python", "MultirateMPCController", "T_u", "min"):
-        "T_y / T_u overflows (OverflowError) instead of a refusal naming T_u",
-    ("python", "MultirateMPCController", "k_m", "min"):
-        "k_m = 0: ZeroDivisionError in the Python design (the native controller takes it)",
-    ("native", "PneumaticIsolationTableMPC", "controller.k_m", "min"):
-        "k_m = 0: the settling mode's rest z_rest is NaN (the controller FMU alone takes it)",
-}
+#: Bounds refused at fmi2ExitInitializationMode without naming the variable, tolerated
+#: (not required to fail): ``(build, model, variable, side): why``. None now: every other
+#: declared bound must pass.
+KNOWN = {}
 
 RUN = """
 results = []

@@ -276,7 +276,8 @@ static int lq_gain(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why
             la_pbh_sigma(N, &Ah, Bh, wr[k], wi[k], &lo, &hi);
             if (lo < CTL_PBH_RTOL * scale) {
                 snprintf(why, why_size, "the design model is not stabilizable: the mode at "
-                         "(%.6g%+.6gj) (|z| = %.6g) cannot be reached by the input (check b_u)",
+                         "(%.6g%+.6gj) (|z| = %.6g) cannot be reached by the input (check b_u, and "
+                         "k_m, c_m, Ae_m, k_pz, g_a, g_b, which carry it)",
                          wr[k], wi[k], r);
                 return 1;
             }
@@ -593,13 +594,7 @@ CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t
         snprintf(why, why_size, "n = T_y / T_u = %d must be in 1 .. %d", in->n, CTL_NMAX);
         return 1;
     }
-    for (int j = 0; j < 4 + in->d; j++)
-        if (!(isfinite(in->q[j]) && in->q[j] >= 0.0)) {
-            fmu_repr(in->q[j], a, sizeof a);
-            snprintf(why, why_size, "q[%d] = %s must be finite and >= 0 (Q positive "
-                     "semidefinite)", j + 1, a);
-            return 1;
-        }
+    /* q[j] was judged when it was set, by its check of the variable table (config.h). */
     if (!(isfinite(in->R) && in->R > 0.0)) {
         fmu_repr(in->R, a, sizeof a);
         snprintf(why, why_size, "R = %s must be > 0", a);
