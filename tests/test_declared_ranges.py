@@ -27,6 +27,8 @@ from fmpy import read_model_description
 from fmu_build.catalogue import CATALOGUE
 from test_fmi_conformance import drive
 
+#: An FMU driven in a process of its own per build: the full tier (the marker's rule).
+pytestmark = pytest.mark.slow
 #: (build, model) of every FMU; the native ones marked (the fixture is asked for by name).
 CASES = [pytest.param(build, model, id=f"{build}-{model}",
                       marks=[pytest.mark.native] if build == "native" else [])
