@@ -158,9 +158,8 @@ def build_fmus(request):
     """``build_fmus(build)``: ``{model name: path}`` of the ``"python"`` or ``"native"`` build.
 
     The native FMUs are built only when a test asks for them (mark such a test's
-    native case ``native``: see :func:`helpers.by_build`). Per test, not per session: the
-    native build's guard judges the test that asks (a session fixture's request is the
-    first test's); the builds themselves are session fixtures, made once.
+    native case ``native``: see :func:`helpers.by_build`; ``native_fmus`` fails a test
+    that is not). The builds themselves are session fixtures, made once.
     """
     def get(build):
         return request.getfixturevalue({"python": "fmus", "native": "native_fmus"}[build])

@@ -10,7 +10,7 @@ from xml.etree.ElementTree import fromstring
 
 import numpy as np
 
-from cosim.host.fmi import ExtractedFmu, FmuInstance
+from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
 from fmu_build.catalogue import (closed_loop_fmu, controller_fmu, native_models, plant_fmu,
                                  rate_transition_fmu)
 from plant_fmu import PlantSimulator
@@ -63,6 +63,21 @@ def run_fmu(path, steps, inputs, parameters=None, outputs=STATE, start_time=0.0)
     finally:
         inst.free()
         fmu.cleanup()
+
+
+def refusal_at_instantiation(fmu, parameters, name="refused"):
+    """The FmuCallError of instantiating ``fmu`` (an ExtractedFmu) with ``parameters``.
+
+    Fails the test if the FMU takes them; the instance is freed either way.
+    """
+    import pytest
+    inst = FmuInstance(fmu, name)
+    try:
+        with pytest.raises(FmuCallError) as info:
+            inst.instantiate(parameters=parameters)
+        return info.value
+    finally:
+        inst.free()
 
 
 def run_python(code, timeout=120):

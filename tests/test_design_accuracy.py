@@ -26,8 +26,8 @@ from controller_fmu.accuracy import NEWTON_STEPS, RESIDUAL_ULPS, residual_bound
 from controller_fmu.controller import ControllerSettings, MultirateController
 from controller_fmu.design import design, paper_weights
 from controller_fmu.estimator import kalman_gain
-from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
-from helpers import CONTROLLER, PLANT
+from cosim.host.fmi import ExtractedFmu, FmuInstance
+from helpers import CONTROLLER, PLANT, refusal_at_instantiation
 from table_model.model import DEFAULT_COEFFICIENTS
 from test_native_controller import c_design, closed_loop, entrywise, harness  # noqa: F401
 
@@ -404,12 +404,9 @@ def test_the_native_fmu_refuses_an_unsolvable_design_with_fmi2Error_and_stays_us
         native_fmus, changes, words):
     fmu = ExtractedFmu(native_fmus[CONTROLLER])
     try:
-        inst = FmuInstance(fmu, "bad")
-        with pytest.raises(FmuCallError) as info:
-            inst.instantiate(parameters=changes)
-        assert info.value.status == 3                            # fmi2Error, never fatal
-        assert words in " ".join(info.value.log), info.value.log
-        inst.free()
+        error = refusal_at_instantiation(fmu, changes, "bad")
+        assert error.status == 3                                 # fmi2Error, never fatal
+        assert words in " ".join(error.log), error.log
         good = FmuInstance(fmu, "good")                          # other parameters: it works
         good.instantiate(parameters=fmu_parameters(SUBSET[0][0], SUBSET[0][1]))
         good.do_step(0.0, 0.02)

@@ -24,11 +24,11 @@ from controller_fmu.parameters import settings_from_parameters
 from controller_fmu.slave import MultirateMPCController
 from controller_fmu.variables import (DEFAULT_PARAMETERS, N_BUILT, N_Q, PARAMETERS, RULES,
                                       STEPS_MAX, T_STEP_RULES, check_parameters, settings_rules)
-from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
+from cosim.host.fmi import ExtractedFmu
 from fmu_support.fmi_states import FmuUsageError
 from fmu_support.rules import (AtLeast, Divides, Equal, GreaterThan, LessThan, When, WholeMultiple,
                                check_rules, const, first_failing, render, round_, var)
-from helpers import CONTROLLER
+from helpers import CONTROLLER, refusal_at_instantiation
 
 # -- an oracle per rule, by hand ------------------------------------------------------------
 
@@ -253,14 +253,9 @@ def test_the_native_build_refuses_each_case_with_the_rule_s_text_in_full(native_
     prefix = "[Error] fmi2ExitInitializationMode: "
     for rule in RULES:
         case = all_cases()[rule.name]
-        inst = FmuInstance(native_controller_fmu, "rules")
-        try:
-            with pytest.raises(FmuCallError) as info:
-                inst.instantiate(parameters=changed(case))
-            assert info.value.status == 3                 # fmi2Error
-            assert info.value.log == [prefix + rule.message(case)], (rule.name, changed(case))
-        finally:
-            inst.free()
+        error = refusal_at_instantiation(native_controller_fmu, changed(case), "rules")
+        assert error.status == 3                          # fmi2Error
+        assert error.log == [prefix + rule.message(case)], (rule.name, changed(case))
 
 
 @pytest.mark.native

@@ -17,9 +17,9 @@ import zipfile
 
 import pytest
 
-from cosim.host.fmi import ExtractedFmu, FmuCallError, FmuInstance
+from cosim.host.fmi import ExtractedFmu, FmuInstance
 from fmu_support.fmi_states import FmuUsageError
-from helpers import NONLINEAR, PLANT
+from helpers import NONLINEAR, PLANT, refusal_at_instantiation
 from plant_fmu.nonlinear import DEFAULT_NONLINEAR_PARAMETERS, NonlinearParameters
 from plant_fmu.nonlinear_slave import PneumaticIsolationTableNonlinear
 from plant_fmu.parameters import (NONLINEAR_DEFAULT_PARAMETERS, build_nonlinear_plant,
@@ -200,14 +200,9 @@ def native_nonlinear_fmu(native_fmus):
 def test_the_native_build_refuses_each_case_with_the_rule_s_text_in_full(native_nonlinear_fmu):
     prefix = "[Error] fmi2ExitInitializationMode: "
     for name, case_id, changes in BROKEN:
-        inst = FmuInstance(native_nonlinear_fmu, "rules")
-        try:
-            with pytest.raises(FmuCallError) as info:
-                inst.instantiate(parameters=changes)
-            assert info.value.status == 3                 # fmi2Error
-            assert info.value.log == [prefix + WORDS[name](case_of(changes))], case_id
-        finally:
-            inst.free()
+        error = refusal_at_instantiation(native_nonlinear_fmu, changes, "rules")
+        assert error.status == 3                          # fmi2Error
+        assert error.log == [prefix + WORDS[name](case_of(changes))], case_id
 
 
 @pytest.mark.native
