@@ -2,7 +2,7 @@
 
 - No import cycle between the top-level packages, nor between cosim's parts
   (its subpackages and top-level modules).
-- The floors (README, Layout): table_model at the bottom, importing no other
+- The floors (docs/layout.md): table_model at the bottom, importing no other
   project package; fmu_support on it; the FMU packages on both and on nothing
   else of the project (no FMU package imports another, nor fmu_build; in
   particular the controller never imports the plant; the closed loop's table,
