@@ -73,15 +73,16 @@ def assert_one_line_error(proc, *words):
 
 # -- the installed commands --------------------------------------------------------------------
 
-def _using_it_commands():
-    text = (REPO / "README.md").read_text(encoding="utf-8")
-    section = text.split("## Using it", 1)[1].split("\n## ", 1)[0]
+def _usage_commands():
+    """The commands of docs/usage.md's "The commands" (its indented code lines)."""
+    text = (REPO / "docs" / "usage.md").read_text(encoding="utf-8")
+    section = text.split("\n## The commands\n", 1)[1].split("\n## ", 1)[0]
     return [line.strip().split("  #")[0].strip() for line in section.splitlines()
             if line.startswith("    ") and line.strip()]
 
 
-def test_readme_says_how_to_reach_the_commands():
-    commands = _using_it_commands()
+def test_usage_says_how_to_reach_the_commands():
+    commands = _usage_commands()
     assert "source .venv/bin/activate" in commands
     programs = {shlex.split(c)[0] for c in commands if c != "source .venv/bin/activate"}
     assert programs == {"cosim", "fmpy"}
@@ -90,8 +91,8 @@ def test_readme_says_how_to_reach_the_commands():
 
 
 @pytest.mark.slow
-def test_every_command_of_using_it_works_as_written(fmus, native_fmus, env, tmp_path):
-    # The README's commands, run in a fresh folder with the virtualenv's bin first on PATH
+def test_every_command_of_usage_works_as_written(fmus, native_fmus, env, tmp_path):
+    # docs/usage.md's commands, run in a fresh folder with the virtualenv's bin first on PATH
     # (what `source .venv/bin/activate` does); build/fmus/ is this session's build.
     work = tmp_path / "clone"
     (work / "build").mkdir(parents=True)
@@ -105,7 +106,7 @@ def test_every_command_of_using_it_works_as_written(fmus, native_fmus, env, tmp_
     built = ["--plant-fmu", "build/fmus/PneumaticIsolationTable.fmu",
              "--controller-fmu", "build/fmus/MultirateMPCController.fmu"]
     ran = 0
-    for command in _using_it_commands():
+    for command in _usage_commands():
         if command.startswith("source "):
             continue
         args = shlex.split(command)
