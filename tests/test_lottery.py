@@ -5,7 +5,7 @@ import json
 import pytest
 
 from cosim.cli import main
-from cosim.report import lottery_section
+from cosim.report.lottery import section as lottery_section
 from cosim.studies.lottery import (FIELDS, bands, pulse_offsets, rest_offset, run_lottery,
                                    summarise, write_outputs)
 from plant_fmu.simulator import PlantSimulator

@@ -17,8 +17,9 @@ from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.host.fmus import FmuPair
 from cosim.paper.runner import provenance, run_scenario
 from cosim.paper.scenarios import SCENARIOS
-from cosim.report import (README_END, README_START, ReportError, claims_table,
-                          interpretations_table, update_readme, write_report)
+from cosim.report import (README_END, README_START, ReportError, claims_table, update_readme,
+                          write_report)
+from cosim.report.interpretations import interpretations_table
 from helpers import CONTROLLER, PLANT
 
 README = f"# Title\n\nbefore\n\n{README_START}\n| old table |\n{README_END}\n\nafter\n"
@@ -176,7 +177,7 @@ def test_interpretations_section_names_the_values_the_runs_used(tmp_path):
 
 
 def test_robustness_cells_are_named_by_what_they_vary_from_the_base():
-    from cosim.report import _cell_labels
+    from cosim.report.text import cell_labels as _cell_labels
     summary = {"subgrids": [
         {"parameters": ["controller.dV_threshold"], "cells": [0, 1],
          "fixed": {"plant.L": 0.02, "controller.kalman": True}},
@@ -372,7 +373,7 @@ def test_nonlinear_section_renders_large_signals_and_the_plant_study(tmp_path):
 
 def test_plant_study_sentences_name_only_the_parameters_a_plant_has():
     # A tau_v axis: every cell carries plant.tau_v, which the linear plant does not have.
-    from cosim.report import _study_sentences
+    from cosim.report.nonlinear import _study_sentences
     cells = [_study_cell(0, "linear", True, (-20e-6, -25e-6, -15e-6)),
              _study_cell(1, "nonlinear", True, (-9e-6, -13e-6, -5e-6)),
              _study_cell(2, "nonlinear", True, (9e-6, 5e-6, 13e-6))]
@@ -391,7 +392,7 @@ def test_plant_study_sentences_name_only_the_parameters_a_plant_has():
 def test_a_robustness_study_shows_its_nonlinear_cells_and_their_linear_counterparts():
     # Cells carry every varied parameter; only departures from the base are named, and a
     # linear cell of another sub-grid (b_u mismatch) is no counterpart of a nonlinear cell.
-    from cosim.report import _study_sentences
+    from cosim.report.nonlinear import _study_sentences
     cells = [_study_cell(0, "linear", True, (-80e-6, -100e-6, -60e-6)),
              _study_cell(1, "linear", True, (9e-6, 5e-6, 13e-6)),
              _study_cell(2, "nonlinear", True, (10e-6, 8e-6, 12e-6)),

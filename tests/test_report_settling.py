@@ -8,7 +8,9 @@ import pytest
 from scipy import stats
 
 from cosim.paper.runner import write_csv
-from cosim.report_settling import FIGURE, GOALS, SETTLING_FOLDER, settling_section
+from cosim.layout import SETTLING, SETTLING_FIGURE
+from cosim.report.settling import GOALS
+from cosim.report.settling import section as settling_section
 from cosim.studies.runs import RUNS_FILE, write_runs
 from cosim.studies.summary import summary_data
 
@@ -107,9 +109,9 @@ def goal_lines(text):
 
 
 def test_without_inputs_there_is_no_section_nor_in_the_report_of_the_mode_itself(tmp_path, out):
-    assert settling_section(tmp_path / "empty", {}, {}) == ""
+    assert settling_section(tmp_path / "empty", {}, {}) is None
     on = scenario_metrics(True, {"proposed": 1e-6})
-    assert settling_section(out, on, {}) == ""           # out/settling's own report
+    assert settling_section(out, on, {}) is None           # out/settling's own report
 
 
 def test_the_goals_are_judged_from_the_runs(out):
@@ -213,13 +215,13 @@ def test_the_scenarios_side_by_side_name_the_cases_the_mode_skips(out):
 def test_the_figure_is_drawn_from_both_impulse_runs(out):
     assert "No figure" in section(out)
     t = np.arange(0.0, 5.0001, 0.005)
-    for folder, level in ((out / "impulse", 40e-6), (out / SETTLING_FOLDER / "impulse", 4e-6)):
+    for folder, level in ((out / "impulse", 40e-6), (out / SETTLING / "impulse", 4e-6)):
         folder.mkdir(parents=True)
         for law in ("proposed", "conventional", "exact"):
             write_csv(folder / f"{law}.csv", {"time": t, "u": 0 * t, "z": level + 0 * t})
     text = section(out)
-    assert f"![settling mode, Fig. 13]({FIGURE})" in text
-    assert (out / FIGURE).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"![settling mode, Fig. 13]({SETTLING_FIGURE})" in text
+    assert (out / SETTLING_FIGURE).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def scipy_tab1(rows, cell):

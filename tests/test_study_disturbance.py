@@ -10,7 +10,7 @@ from cosim.host.engines import make_engine
 from cosim.paper.disturbance import draw_uniform
 from cosim.paper.metrics import rmse
 from cosim.paper.scenarios import SCENARIOS
-from cosim.report import disturbance_section
+from cosim.report.disturbance import section as disturbance_section
 from cosim.studies.definition import study_from_dict
 from cosim.studies.summary import summary_data, write_summary
 from cosim.studies.sweep import plan_runs, run_chunk

@@ -14,7 +14,8 @@ import pytest
 from matplotlib.collections import PolyCollection
 from scipy import stats
 
-from cosim.report import robustness_section, write_report
+from cosim.report import write_report
+from cosim.report.robustness import section as robustness_section
 from cosim.studies import figures as study_figures
 from cosim.studies.definition import study_from_dict
 from cosim.studies.stats import summarize
@@ -393,7 +394,7 @@ def test_report_robustness_section_says_where_the_conclusions_hold_and_flip(writ
     bad.mkdir()
     (bad / "summary.json").write_text("{not json")
     assert "`studies/broken/summary.json` cannot be read" in robustness_section(out)
-    assert robustness_section(tmp_path / "empty") == ""
+    assert robustness_section(tmp_path / "empty") is None
 
 
 # -- a categorical axis: the plant model ---------------------------------------------------------

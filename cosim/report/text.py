@@ -1,11 +1,11 @@
-"""The report's texts of numbers, intervals and study cells, shared by its sections."""
+"""The report's texts of numbers, intervals, table rows and study cells, shared by its sections."""
 
 from __future__ import annotations
 
 import math
 
-__all__ = ["VERDICT", "CONCLUSION", "HOLM", "num", "interval_text", "share_text", "mean_text",
-           "cell_labels", "params_short", "tab12_header", "tab12_row", "tab12_counts"]
+__all__ = ["VERDICT", "CONCLUSION", "HOLM", "row", "num", "interval_text", "share_text",
+           "mean_text", "cell_labels", "params_short", "tab12_header", "tab12_row", "tab12_counts"]
 
 #: A claim's verdict (its ``holds``) in the claims table's words.
 VERDICT = {True: "holds", False: "does not hold", None: "(reported)"}
@@ -18,6 +18,11 @@ CONCLUSION = {"holds": "holds", "flips": "**flips**", "not resolved": "not resol
 HOLM = {verdict: CONCLUSION[word] for verdict, word in (
     ("better", "holds"), ("worse", "flips"), ("neither", "not resolved"),
     ("deterministic", "deterministic"))}
+
+
+def row(cells):
+    """A Markdown table row of ``cells`` (each as ``str``), their ``|`` escaped."""
+    return "| " + " | ".join(str(x).replace("|", "\\|") for x in cells) + " |"
 
 
 def num(x, digits=3):
@@ -105,11 +110,11 @@ def tab12_row(cell, first):
     d = cell["difference"]["rmse"]
     adj = cell.get("adjusted") or {}
     wil = f" (p = {d['wilcoxon_p']:.2g})" if d.get("wilcoxon_p") is not None else ""
-    row = [first, mean_text(p["rmse"], 1e6), mean_text(k["rmse"], 1e6),
-           interval_text(d, 1e6) + wil, HOLM.get(adj.get("verdict"), "-"),
-           mean_text(p["convergence_time"]), mean_text(k["convergence_time"]),
-           f"{share_text(p['settles'])} / {share_text(k['settles'])}"]
-    return "| " + " | ".join(x.replace("|", "\\|") for x in row) + " |"
+    cells = [first, mean_text(p["rmse"], 1e6), mean_text(k["rmse"], 1e6),
+             interval_text(d, 1e6) + wil, HOLM.get(adj.get("verdict"), "-"),
+             mean_text(p["convergence_time"]), mean_text(k["convergence_time"]),
+             f"{share_text(p['settles'])} / {share_text(k['settles'])}"]
+    return row(cells)
 
 
 def tab12_counts(summary, label=None):

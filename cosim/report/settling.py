@@ -18,7 +18,8 @@ against the goals it was built for (:data:`GOALS`). Its inputs, each optional
   robustness grid, the same comparison per (cell, method): where the mode is
   better or worse beyond the family-adjusted interval, where undecided;
 - the noise-free impulse runs of both folders (``impulse/*.csv``): a figure of
-  z over 2-4 s, written to ``out/settling_fig13.png``;
+  z over 2-4 s, written to ``out/settling_fig13.png``
+  (:data:`cosim.layout.SETTLING_FIGURE`);
 - the same studies' ``summary.json`` once more for Tab. 1, 2 with the mode: the
   proposed law against the conventional one, both with the mode on, over the same
   seeds (paired differences, Wilcoxon signed-rank, Holm across the study's cells,
@@ -35,21 +36,20 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.layout import DEFAULT_OUT, REPORT, RUNS, SETTLING, SETTLING_FIGURE, SUMMARY, STUDIES
 from cosim.paper.claims import claim
-from cosim.report_text import (CONCLUSION, HOLM, VERDICT, cell_labels, interval_text, mean_text,
-                               num, share_text, tab12_counts, tab12_header, tab12_row)
-from cosim.studies.runs import RUNS_FILE, read_runs
+from cosim.studies.runs import read_runs
+
+from .results import load
+from .text import (CONCLUSION, HOLM, VERDICT, cell_labels, interval_text, mean_text, num, row,
+                   share_text, tab12_counts, tab12_header, tab12_row)
 
 # The figure (matplotlib) and the comparison (scipy.stats) are imported where they are
 # made: the report of scenarios without the mode's results (cosim run) needs neither.
 
-__all__ = ["settling_section", "SETTLING_FOLDER", "FIGURE", "ROBUSTNESS_PAIR",
+__all__ = ["section", "ROBUSTNESS_PAIR",
            "EXPERIMENT_PAIR", "GOALS", "mode_on"]
 
-#: Sub-folder of the report's folder with the scenarios run with the mode on.
-SETTLING_FOLDER = "settling"
-#: The figure of Fig. 13's window without and with the mode, in the report's folder.
-FIGURE = "settling_fig13.png"
 #: The studies compared (without the mode, with it), in ``out/studies/``.
 ROBUSTNESS_PAIR = ("robustness_reduced", "settling_reduced")
 EXPERIMENT_PAIR = ("disturbance", "disturbance_settling")
@@ -73,10 +73,6 @@ def mode_on(m):
     """Whether a scenario's ``metrics.json`` was run with ``--set settle=true``."""
     overrides = (m.get("provenance") or {}).get("overrides") or {}
     return bool((overrides.get("controller") or {}).get("settle"))
-
-
-def _row(cells):
-    return "| " + " | ".join(str(x).replace("|", "\\|") for x in cells) + " |"
 
 
 # --- (a) the scenarios ---------------------------------------------------------------------
@@ -104,8 +100,8 @@ def _case_values(m, name):
 def _scenario_lines(metrics, settled):
     lines = ["### The closed-loop scenarios without and with the mode", "",
              f"Every closed-loop scenario of `cosim run all`, the same settings and seeds, "
-             f"with `--set settle=true` ([`{SETTLING_FOLDER}/report.md`]"
-             f"({SETTLING_FOLDER}/report.md)). Convergence: from the impulse until |z| < "
+             f"with `--set settle=true` ([`{SETTLING}/{REPORT}`]"
+             f"({SETTLING}/{REPORT})). Convergence: from the impulse until |z| < "
              f"1e-4 m for good; switches after 3 s: valve switchings once the table should "
              f"be at rest (0: the valve is quiet). The experiment's values are over its 10 "
              f"runs per law.", "",
@@ -124,7 +120,7 @@ def _scenario_lines(metrics, settled):
             if (cases.get(key) or {}).get("not_applicable"):
                 note = "continuous actuator: runs without the mode"
                 skipped_any.append(f"{name}/{key}")
-            lines.append(_row([name, key, f"{num(None if rmse_off is None else rmse_off * _UM)}"
+            lines.append(row([name, key, f"{num(None if rmse_off is None else rmse_off * _UM)}"
                                f" / {rmse_on * _UM:.3g}", f"{conv_off} / {conv_on}",
                                f"{tail_off} / {tail_on}", note]))
     lines.append("")
@@ -136,7 +132,7 @@ def _scenario_lines(metrics, settled):
     missing = [n for n in CLOSED_LOOP if n not in settled]
     if missing:
         lines += [f"Not run with the mode: {', '.join(missing)} (`cosim run all --set "
-                  f"settle=true --out out/{SETTLING_FOLDER}`).", ""]
+                  f"settle=true --out {DEFAULT_OUT}/{SETTLING}`).", ""]
     return lines
 
 
@@ -144,8 +140,8 @@ def _scenario_lines(metrics, settled):
 
 def _study(out, name):
     """``(summary.json, runs.csv rows)`` of a study in ``out/studies/NAME``."""
-    folder = Path(out) / "studies" / name
-    return (json.loads((folder / "summary.json").read_text(encoding="utf-8")),
+    folder = Path(out) / STUDIES / name
+    return (json.loads((folder / SUMMARY).read_text(encoding="utf-8")),
             read_runs(folder))
 
 
@@ -153,8 +149,8 @@ def _compared(out, pair):
     """``(summary without, summary with, comparison)``, or a line saying why there is none."""
     from cosim.studies.compare import CompareError, check_studies, compare_runs
     from cosim.studies.stats import StudyStatsError
-    paths = [Path(out) / "studies" / n for n in pair]
-    absent = [n for n, p in zip(pair, paths) if not (p / "summary.json").is_file()]
+    paths = [Path(out) / STUDIES / n for n in pair]
+    absent = [n for n, p in zip(pair, paths) if not (p / SUMMARY).is_file()]
     if absent:
         return None, (f"Not compared: no study `{'`, `'.join(absent)}` yet (`cosim sweep "
                       + " and ".join(f"studies/{n}.toml" for n in absent) + " --fmus native`).")
@@ -165,7 +161,7 @@ def _compared(out, pair):
                               params={c["cell"]: c["params"] for c in off["cells"]},
                               names=pair, methods=off["study"]["methods"])
     except FileNotFoundError as exc:
-        return None, (f"Not compared: `{Path(exc.filename).parent.name}/{RUNS_FILE}` is "
+        return None, (f"Not compared: `{Path(exc.filename).parent.name}/{RUNS}` is "
                       f"missing (a summary from before it was written): run the study again.")
     except (CompareError, StudyStatsError) as exc:
         return None, f"Not compared: `{pair[0]}` and `{pair[1]}` are not twins: {exc}."
@@ -199,7 +195,7 @@ def _experiment_lines(out):
               "mode | settle share without / with | switches after 3 s without / with |",
               "|---|---|---|---|---|---|---|---|"]
     for p in result["pairs"]:
-        lines.append(_row([p["params"].get("disturbance", p["cell"]), p["method"],
+        lines.append(row([p["params"].get("disturbance", p["cell"]), p["method"],
                            mean_text(p["without"], _UM), mean_text(p["with"], _UM),
                            interval_text(p["adjusted"], _UM), p["outcome"],
                            f"{share_text(p['settles']['without'])} / "
@@ -252,7 +248,7 @@ def _robustness_lines(out):
 
 def _summary(out, name):
     """A study's ``summary.json``, or None when it is absent or cannot be read."""
-    path = Path(out) / "studies" / name / "summary.json"
+    path = Path(out) / STUDIES / name / SUMMARY
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -316,7 +312,7 @@ def _tab12_lines(out):
                       *tab12_header("impulse, settling mode"), *rows, "",
                       *_tab12_words(off, on), ""]
         except (KeyError, TypeError) as exc:
-            lines += [f"`studies/{EXPERIMENT_PAIR[1]}/summary.json` cannot be read "
+            lines += [f"`{STUDIES}/{EXPERIMENT_PAIR[1]}/{SUMMARY}` cannot be read "
                       f"({type(exc).__name__}: {exc}); run the study again.", ""]
     grid = [(mode, name, _summary(out, name)) for mode, name in
             (("without", ROBUSTNESS_PAIR[0]), ("with", ROBUSTNESS_PAIR[1]))]
@@ -353,15 +349,15 @@ def _signal(path):
 def _figure_lines(out):
     from cosim.paper.figures import save_figure, settling_window
     out = Path(out)
-    folders = (out / "impulse", out / SETTLING_FOLDER / "impulse")
+    folders = (out / "impulse", out / SETTLING / "impulse")
     runs = [{law: _signal(f / f"{law}.csv") for law in FIG13_LAWS if (f / f"{law}.csv").is_file()}
             for f in folders]
     if not runs[0] or not runs[1]:
         return ["No figure: it needs the impulse scenario's runs without and with the mode "
-                f"(`impulse/*.csv`, `{SETTLING_FOLDER}/impulse/*.csv`).", ""]
-    save_figure(settling_window(*runs), out, FIGURE)
+                f"(`impulse/*.csv`, `{SETTLING}/impulse/*.csv`).", ""]
+    save_figure(settling_window(*runs), out, SETTLING_FIGURE)
     return ["Fig. 13's window (noise-free impulse), the three laws without and with the mode:",
-            "", f"![settling mode, Fig. 13]({FIGURE})", ""]
+            "", f"![settling mode, Fig. 13]({SETTLING_FIGURE})", ""]
 
 
 # --- the goals -----------------------------------------------------------------------------
@@ -419,41 +415,43 @@ def _robustness_goals(result):
 
 def _goal_table(rows):
     lines = ["| | goal | target | measured (simulation) | verdict |", "|---|---|---|---|---|"]
-    lines += [_row([r["ref"], r["claim"], r["paper"], r["measured"], VERDICT[r["holds"]]])
+    lines += [row([r["ref"], r["claim"], r["paper"], r["measured"], VERDICT[r["holds"]]])
               for r in rows]
     return lines + [""]
 
 
-def settling_section(out, metrics, settled):
-    """The report's "Beyond the paper: the settling mode" section, or "" without its inputs.
+def section(out, metrics=None, settled=None):
+    """The report's "Beyond the paper: the settling mode" section, or None without its inputs.
 
     Parameters
     ----------
     out : path-like
         The report's folder (the studies are read from ``out/studies/``; the
         figure is written there).
-    metrics, settled : dict
+    metrics, settled : dict, optional
         ``{scenario: metrics.json}`` of ``out`` (the laws without the mode) and
-        of ``out/settling`` (with it).
+        of ``out/settling`` (with it); each read from its folder if omitted.
 
     Returns
     -------
-    str
+    str or None
         Markdown: the goals as verdict rows, the scenarios side by side, the
         experiment and the robustness grid compared seed for seed, the figure,
         then Tab. 1, 2 with the mode (the two laws against each other);
-        each missing piece replaced by a line saying how to make it. "" when
+        each missing piece replaced by a line saying how to make it. None when
         there is neither a scenario run with the mode nor a study of it, or
         when ``out``'s own scenarios ran with the mode (the report of
         ``out/settling`` itself).
     """
     out = Path(out)
+    metrics = load(out) if metrics is None else metrics
+    settled = load(out / SETTLING) if settled is None else settled
     if any(mode_on(m) for m in metrics.values()):
-        return ""
-    studies = [out / "studies" / n / "summary.json" for n in
+        return None
+    studies = [out / STUDIES / n / SUMMARY for n in
                (EXPERIMENT_PAIR[1], ROBUSTNESS_PAIR[1])]
     if not settled and not any(p.is_file() for p in studies):
-        return ""
+        return None
     experiment, on = _experiment_lines(out)
     robustness, result = _robustness_lines(out)
     goals = (_experiment_goals(on) if on is not None else []) + _impulse_goals(settled) \
@@ -469,7 +467,7 @@ def settling_section(out, metrics, settled):
                                                "below are missing).", ""]
     parts += _scenario_lines(metrics, settled) if settled else [
         "### The closed-loop scenarios without and with the mode", "",
-        f"Not run: `cosim run all --set settle=true --out out/{SETTLING_FOLDER}`.", ""]
+        f"Not run: `cosim run all --set settle=true --out {DEFAULT_OUT}/{SETTLING}`.", ""]
     parts += _figure_lines(out)
     parts += experiment + robustness
     if any(_summary(out, n) is not None for n in (EXPERIMENT_PAIR[1], ROBUSTNESS_PAIR[1])):
