@@ -428,3 +428,79 @@ def test_nonlinear_section_survives_unreadable_pieces(tmp_path):
     assert "`nonlinear/large_signals/departure.json` cannot be read (JSONDecodeError" in section
     assert "`studies/nonlinear/summary.json` cannot be read (KeyError" in section
     assert "**does not survive**" in section                # the claims are still compared
+
+
+# -- the README's figure --------------------------------------------------------------------
+
+def png_chunks(path):
+    """The chunk types of a PNG file, in order."""
+    data, i, kinds = Path(path).read_bytes(), 8, []
+    while i < len(data):
+        n = int.from_bytes(data[i:i + 4], "big")
+        kinds.append(data[i + 4:i + 8].decode("ascii"))
+        i += 12 + n
+    return kinds
+
+
+def pixels_differing(a, b, level=0.1):
+    """The share of pixels of two PNGs of one size whose channels differ by more than ``level``."""
+    import matplotlib.image as mpimg
+    x, y = mpimg.imread(a), mpimg.imread(b)
+    assert x.shape == y.shape, (x.shape, y.shape)
+    return float((np.abs(x - y).max(axis=2) > level).mean())
+
+
+#: At most this share of the README figure's pixels may differ from a fresh redraw (a few
+#: anti-aliased pixels of another matplotlib); moving one law's z by 0.1 um moves 0.1 %.
+FIGURE_TOLERANCE = 1e-4
+
+
+@pytest.fixture(scope="module")
+def impulse_out(tmp_path_factory):
+    """A fresh impulse scenario with its figures, default settings, on the in-process cores."""
+    out = tmp_path_factory.mktemp("impulse")
+    run_scenario(SCENARIOS["impulse"], out, "inprocess")
+    return out
+
+
+def test_the_readme_figure_is_the_scenarios_fig13_drawn_from_its_csv(impulse_out, tmp_path):
+    from cosim.paper.figures import impulse_response, save_figure
+    from cosim.report.readme import README_LAWS, figure_runs, update_figure
+    # Every law, read back from the CSVs: the scenario's own Fig. 13, to the byte.
+    runs = figure_runs(impulse_out, [c.key for c in SCENARIOS["impulse"].cases])
+    drawn = save_figure(impulse_response(runs), tmp_path, "all.png")
+    assert drawn.read_bytes() == (impulse_out / "impulse" / "fig13_impulse.png").read_bytes()
+    # The README's: the proposed and the conventional law, beside the README, the same bytes
+    # on every drawing, no metadata (time, software) in the file.
+    assert README_LAWS == ("proposed", "conventional")
+    first = update_figure(tmp_path / "README.md", impulse_out)
+    assert first == tmp_path / "docs" / "figures" / "fig13_impulse.png"
+    again = update_figure(tmp_path / "README.md", impulse_out).read_bytes()
+    assert again == first.read_bytes() != drawn.read_bytes()
+    assert set(png_chunks(first)) <= {"IHDR", "pHYs", "IDAT", "IEND"}, png_chunks(first)
+    # Without the scenario's CSVs: refused, with the missing file named.
+    shutil.copytree(impulse_out, tmp_path / "partial")
+    (tmp_path / "partial" / "impulse" / "conventional.csv").unlink()
+    with pytest.raises(ReportError, match="conventional.csv"):
+        update_figure(tmp_path / "README.md", tmp_path / "partial")
+
+
+def test_the_tracked_readme_figure_is_current(impulse_out, tmp_path):
+    """docs/figures/fig13_impulse.png against a redraw from a fresh impulse run.
+
+    Compared as pixels, not bytes: the same image can be encoded differently by
+    another matplotlib or zlib. Refresh it with ``cosim run all --readme README.md``.
+    """
+    from cosim.layout import README_FIGURE
+    from cosim.paper.runner import read_csv, write_csv
+    from cosim.report.readme import update_figure
+    tracked = Path(__file__).resolve().parents[1] / README_FIGURE
+    fresh = update_figure(tmp_path / "fresh" / "README.md", impulse_out)
+    assert pixels_differing(tracked, fresh) <= FIGURE_TOLERANCE
+    # The comparison sees a small change: the proposed law's z 0.1 um higher.
+    moved = tmp_path / "moved"
+    shutil.copytree(impulse_out, moved)
+    data = read_csv(moved / "impulse" / "proposed.csv")
+    write_csv(moved / "impulse" / "proposed.csv", {**data, "z": data["z"] + 1e-7})
+    changed = update_figure(tmp_path / "changed" / "README.md", moved)
+    assert pixels_differing(tracked, changed) > 5 * FIGURE_TOLERANCE

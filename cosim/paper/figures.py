@@ -25,7 +25,7 @@ from table_model.model import VALVE_FLOW_MINUS, VALVE_FLOW_PLUS  # noqa: E402
 from .metrics import (CONVERGENCE_BAND, RMSE_WINDOW, convergence_time, last_switch,  # noqa: E402
                       rmse)
 
-__all__ = ["draw", "build", "save_figure", "settling_window", "VALVE_LEVELS", "LANE_HEIGHT"]
+__all__ = ["draw", "build", "save_figure", "settling_window", "impulse_response", "VALVE_LEVELS", "LANE_HEIGHT"]
 
 _MM = 1e3          # m -> mm
 _UM = 1e6          # m -> um
@@ -322,7 +322,23 @@ def _single_rate(result):
 # --- Fig. 13 -----------------------------------------------------------------------------
 
 def _impulse(result):
-    runs = result.runs
+    return [("fig13_impulse.png", impulse_response(result.runs))]
+
+
+def impulse_response(runs):
+    """Fig. 13: z after the impulse, its 2-4 s zoom and each run's valve command.
+
+    Parameters
+    ----------
+    runs : list of RunRecord
+        One run per law of the impulse scenario (its CSV columns ``time``,
+        ``z``, ``u`` in ``data``), in the order drawn.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Not yet saved (:func:`save_figure`).
+    """
     fig = plt.figure(figsize=(13, 8))
     spec = fig.add_gridspec(1, 2, width_ratios=[1.25, 1], wspace=0.2, top=0.88, bottom=0.07)
     left = spec[0].subgridspec(2, 1, hspace=0.3)
@@ -333,7 +349,7 @@ def _impulse(result):
                  [_COLORS.get(r.case.key, "black") for r in runs], [r.case.key for r in runs])
     fig.suptitle(f"Fig. 13: impulse disturbance at {_impulse_time(runs[0]):g} s; shaded: "
                  "the 2-4 s zoom")
-    return [("fig13_impulse.png", fig)]
+    return fig
 
 
 # --- Fig. 16 -----------------------------------------------------------------------------

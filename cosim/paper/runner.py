@@ -23,14 +23,15 @@ import numpy as np
 from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.host.engines import SCENARIO_ENGINES, make_engine
 from cosim.host.errors import interrupts_deferred
+from cosim.layout import METRICS
 from cosim.provenance import describe_fmu, git_state, package_versions
 from fmu_build.catalogue import plant_model_of
 from cosim.paper.disturbance import FIXED
 from fmu_support.threads import limit_blas_threads
 from plant_fmu.parameters import check_valve_lag, plant_defaults
 
-__all__ = ["RunRecord", "ScenarioResult", "run_scenario", "write_csv", "provenance",
-           "not_applicable", "not_applicable_cases", "case_controller", "EXCLUSIVE",
+__all__ = ["RunRecord", "ScenarioResult", "run_scenario", "write_csv", "read_csv",
+           "provenance", "not_applicable", "not_applicable_cases", "case_controller", "EXCLUSIVE",
            "check_output_folder", "check_run", "text_progress"]
 
 
@@ -212,6 +213,14 @@ def write_csv(path, data):
     os.replace(part, path)
 
 
+def read_csv(path):
+    """``{name: samples}`` of a CSV written by :func:`write_csv` (the same values, to the bit)."""
+    with open(path, encoding="utf-8") as f:
+        names = f.readline().strip().split(",")
+    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {name: table[:, k] for k, name in enumerate(names)}
+
+
 def _merge(base, extra):
     return {**(base or {}), **(extra or {})}
 
@@ -351,7 +360,7 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
         result.metrics["engine"] = engine
         result.metrics["seed"] = seed
         result.metrics["provenance"] = origin
-        (partial / "metrics.json").write_text(json.dumps(_jsonable(result.metrics), indent=2),
+        (partial / METRICS).write_text(json.dumps(_jsonable(result.metrics), indent=2),
                                               encoding="utf-8")
         if figures:
             from .figures import draw       # matplotlib (0.6 s): not for --no-figures

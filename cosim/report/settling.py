@@ -340,10 +340,9 @@ def _tab12_lines(out):
 # --- (e) the figure ------------------------------------------------------------------------
 
 def _signal(path):
-    with open(path, encoding="utf-8") as f:
-        header = f.readline().strip().split(",")
-    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return table[:, header.index("time")], table[:, header.index("z")]
+    from cosim.paper.runner import read_csv
+    data = read_csv(path)
+    return data["time"], data["z"]
 
 
 def _figure_lines(out):
