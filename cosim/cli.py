@@ -24,23 +24,27 @@ from cosim.errors import ReportError, StudyError, SweepError
 from cosim.host.engines import ENGINES, SCENARIO_ENGINES
 from cosim.host.errors import FmuCallError, FmuFileError
 from cosim.interrupt import raise_interrupt
+from cosim.layout import (DEFAULT_OUT, README_FIGURE, REPORT, SETTLING, STORE, lottery_folder,
+                          studies_folder)
 from cosim.paper.disturbance import DISTRIBUTIONS, Disturbance
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import (BUILDS, PLANT_MODELS, build_folder, controller_fmu, fmu_path,
                                  has_native, loop_library_path, plant_fmu, plant_model_of,
                                  rate_transition_fmu)
 
-__all__ = ["main", "parse_settings", "variant_folder", "UsageError", "DEFAULT_OUT"]
+__all__ = ["main", "parse_settings", "variant_folder", "UsageError", "DEFAULT_OUT",
+           "SETTLING_ONLY"]
 
-#: Output folder of runs with the default settings (the main job's).
-DEFAULT_OUT = "out"
 #: Folder of the studies' results: ``out/studies/NAME/``.
-DEFAULT_STUDIES = "out/studies"
+DEFAULT_STUDIES = str(studies_folder())
+#: The overrides of the settling mode alone (``--set settle=true``): with otherwise default
+#: settings, ``cosim run`` writes them into ``out/settling/``, where the report reads them.
+SETTLING_ONLY = {"plant": {}, "controller": {"settle": True}}
 #: Output folder of ``cosim export`` with the pythonfmu FMUs.
 DEFAULT_SYSTEM = "build/system"
 PLANT, CONTROLLER = plant_fmu("linear").model, controller_fmu().model
 
-EPILOG = """\
+EPILOG = f"""\
 examples:
   cosim list
   cosim run all                                 # every scenario, report in out/report.md
@@ -50,6 +54,7 @@ examples:
   cosim run impulse --engine inprocess          # the plain-Python cores, no FMI
   cosim run impulse --fmus native               # the native C FMUs, into out/native/
   cosim run all --plant nonlinear               # the physical plant, into out/nonlinear/
+  cosim run all --set settle=true               # the settling mode, into out/{SETTLING}/
   cosim run experiment --disturbance uniform    # the impulse drawn per seed, out/uniform/
 
 --set NAME=VALUE sets an FMU parameter in every case of the scenario, after the
@@ -66,8 +71,16 @@ Without --out, runs with the default settings go to out/; runs with another
 --seed, any --set, other FMUs, --plant nonlinear, --disturbance uniform or
 --engine inprocess go to a
 folder of their own under out/ named after those settings (e.g. out/seed100/,
-out/native/ for --fmus native), so they never change the default report. Every metrics.json and report.md records the
-settings, the FMUs (path and GUID) and the package versions that produced it.
+out/native/ for --fmus native), so they never change the default report; the
+settling mode alone (--set settle=true, nothing else changed) goes to
+out/{SETTLING}/, which the default report's settling-mode section reads. Every
+metrics.json and {REPORT} records the settings, the FMUs (path and GUID) and
+the package versions that produced it.
+
+--readme PATH (with run all, default settings) copies the report's claims table
+into PATH between its markers and draws Fig. 13's impulse response (proposed and
+conventional law, from out/impulse/*.csv) into {README_FIGURE}
+beside PATH; the same results give the same bytes.
 """
 
 
@@ -202,7 +215,8 @@ def _parser():
                           f"build)")
     run.add_argument("--readme", default=None, metavar="PATH",
                      help="with 'run all': also copy the claims table into this README "
-                          "(between its markers)")
+                          f"(between its markers) and draw Fig. 13 into {README_FIGURE} beside "
+                          "it")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     _sweep_parser(sub)
     _lottery_parser(sub)
@@ -271,7 +285,7 @@ def _lottery(args, argv):
             engine = make_engine("fmu", fmus.plant, fmus.controller)
         else:
             engine = make_engine("inprocess")
-        out = Path(args.out) if args.out else Path(DEFAULT_OUT) / "lottery" / args.scenario
+        out = Path(args.out) if args.out else lottery_folder(args.scenario)
         total = len(impulses) * len(delays) * 2
         progress = text_progress() if sys.stderr.isatty() else None
         try:
@@ -466,6 +480,7 @@ def _run(args, argv):
     from cosim.paper.runner import check_output_folder, run_scenario, text_progress
     from cosim.provenance import describe_fmu
     from cosim.report import update_readme, write_report
+    from cosim.report.readme import update_figure
     from plant_fmu.parameters import plant_defaults
     fmus = None
     try:
@@ -483,7 +498,7 @@ def _run(args, argv):
                     fmus.parameters("plant") if fmus else plant_defaults(args.plant),
                     args.plant if fmus is None else plant_model_of(
                         describe_fmu(fmus.plant)["model_name"]))
-        variant = _variant(args, fmus)
+        variant = _variant(args, fmus, overrides)
         if args.readme and variant is not None:
             raise UsageError(f"--readme copies the main job's table, made with the default "
                              f"settings; this run is {variant!r}: drop --readme (its report "
@@ -512,6 +527,8 @@ def _run(args, argv):
     if args.readme:
         update_readme(args.readme, out)
         print(f"updated the report table in {args.readme}")
+        figure = update_figure(args.readme, out)
+        print(f"drew Fig. 13 into {figure}")
 
 
 def _check_runs(names, overrides, disturbance, defaults, model):
@@ -612,8 +629,12 @@ def _fmu_paths(args):
     return plant, Path(args.controller_fmu or controller)
 
 
-def _variant(args, fmus):
-    """The settings' folder name, or None for the default settings (see variant_folder)."""
+def _variant(args, fmus, overrides):
+    """The settings' folder name, or None for the default settings (see variant_folder).
+
+    The settling mode alone (``overrides`` :data:`SETTLING_ONLY`, every other setting the
+    default) is :data:`cosim.layout.SETTLING`.
+    """
     from cosim.provenance import describe_fmu
     given = None
     if fmus is not None:
@@ -623,9 +644,11 @@ def _variant(args, fmus):
         if not built:
             given = tuple(f"{d['guid']}:{d['sha256']}" for d in
                           (describe_fmu(fmus.plant), describe_fmu(fmus.controller)))
-    return variant_folder(args.seed, args.set, args.engine, given,
-                          args.fmus if args.engine == "fmu" else "python", args.plant,
-                          args.disturbance)
+    rest = (args.seed, args.engine, given, args.fmus if args.engine == "fmu" else "python",
+            args.plant, args.disturbance)
+    if overrides == SETTLING_ONLY and variant_folder(rest[0], (), *rest[1:]) is None:
+        return SETTLING
+    return variant_folder(rest[0], args.set, *rest[1:])
 
 
 def _sweep_study(args):
@@ -754,7 +777,7 @@ def _sweep(args, argv):
     folder = Path(args.out) if args.out is not None else Path(DEFAULT_STUDIES) / study.name
     if folder.exists() and not folder.is_dir():
         raise NotADirectoryError(f"cannot write the study to {folder}: it is a file")
-    store = folder / "results.sqlite"
+    store = folder / STORE
     provenance = {"command": shlex.join(["cosim", *argv]), "versions": package_versions(),
                   "git": git_state(), "scheduler": args.scheduler or "local",
                   "fmus": None if blobs is None else _described(study, blobs),

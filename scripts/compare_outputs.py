@@ -28,6 +28,8 @@ import re
 import sys
 from pathlib import Path
 
+from cosim.layout import DEPARTURE, METRICS, REPORT, SUMMARY, SUMMARY_MD
+
 #: Keys of the JSON files whose values say who produced a result, not what it is.
 PROVENANCE_KEYS = ("sha256", "guid", "plant_guid", "controller_guid", "git", "commit")
 #: The same in text: a commit hash, a GUID, a (shortened) SHA-256.
@@ -36,8 +38,8 @@ _MASKS = (
     (re.compile(r"\{[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}\}"), "<guid>"),
     (re.compile(r"(SHA-256 `)[0-9a-f]{8,64}(\.\.\.)?(`)"), r"\1<sha256>\3"),
 )
-_TEXT = ("report.md", "summary.md")
-_JSON = ("metrics.json", "departure.json", "summary.json")
+_TEXT = (REPORT, SUMMARY_MD)
+_JSON = (METRICS, DEPARTURE, SUMMARY)
 
 
 def masked_json(value):
@@ -102,7 +104,7 @@ def main(argv=None):
     parser.add_argument("after", help="another out/ folder of the main job")
     args = parser.parse_args(argv)
     for folder in (args.before, args.after):
-        if not Path(folder, "report.md").is_file():
+        if not Path(folder, REPORT).is_file():
             print(f"compare_outputs: {folder} has no report.md: not an output folder of the "
                   f"main job", file=sys.stderr)
             return 2

@@ -18,10 +18,11 @@ from pathlib import Path
 
 from cosim.paper.plant_comparison import (LINEAR_MODEL, NONLINEAR_MODEL, PlantComparisonError,
                                           compare_plants, summary_lines, write_outputs)
+from cosim.layout import large_signals_folder
 from fmu_build.catalogue import build_folder
 from fmu_build.catalogue import REPO
 
-DEFAULT_OUT = REPO / "out" / "nonlinear" / "large_signals"
+DEFAULT_OUT = REPO / large_signals_folder()
 
 
 def _fmu_paths(folder):

@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
 # The main job: set up .venv, build the FMUs (pythonfmu into build/fmus/, native C into
 # build/fmus/native/), check that both builds give the same results in every scenario, run
-# every scenario of the paper through them into out/ (CSV, figures, out/report.md), and
-# refresh the README's copy of the report table; run the reduced robustness study into
-# out/studies/robustness_reduced/, Tab. 1, 2 over the disturbance into out/studies/disturbance/
-# and the lottery into out/lottery/; the same scenarios on the nonlinear (physical) plant into
-# out/nonlinear/, its large-signal departure from the linear plant and the nonlinear study
-# into out/studies/nonlinear/; the settling mode (beyond the paper) against each law without
-# it: its studies into out/studies/settling_reduced/ and out/studies/disturbance_settling/,
-# the scenarios with it into out/settling/; also write the closed loop as SSP and OSP system
-# files (build/system/, build/system/native/ with the native FMUs, build/system/nonlinear/
-# with the nonlinear plant).
+# every scenario of the paper through them (CSV, figures, the report), and refresh the
+# README's copy of the report table and its Fig. 13 (docs/figures/fig13_impulse.png); run
+# the reduced robustness study, Tab. 1, 2 over the disturbance and the lottery; the same
+# scenarios on the nonlinear (physical) plant, its large-signal departure from the linear
+# plant and the nonlinear study; the settling mode (beyond the paper) against each law
+# without it: its studies and the scenarios with it; also write the closed loop as SSP and
+# OSP system files (build/system/, build/system/native/ with the native FMUs,
+# build/system/nonlinear/ with the nonlinear plant).
+# Every result goes where the commands put it by default: the output folder out/, whose
+# folders and files cosim/layout.py names (the studies, the lottery, the nonlinear plant,
+# the settling mode, the report); this script names none of them.
 # Each step's wall time is printed as it ends and once more, all together, at the end
 # (main: where the time went); the set-up's line is the virtualenv's (pip on a fresh clone).
 now() { echo "${EPOCHREALTIME/./}"; }     # microseconds (bash >= 5)
@@ -53,11 +54,13 @@ step python -m cosim sweep studies/nonlinear.toml
 # a continuous actuator, where it has no meaning, run without it).
 step python -m cosim sweep studies/settling_reduced.toml --fmus native
 step python -m cosim sweep studies/disturbance_settling.toml --fmus native
-step python -m cosim run all --set settle=true --out out/settling
-# Last: the report gets its Robustness section from out/studies/*/summary.json, its
-# Nonlinear plant section from out/nonlinear/ and its settling-mode section from
-# out/settling/ and the studies' runs.csv.
-step python -m cosim run all --out out --readme README.md
+# (The settling mode alone: its own folder, the one the report's settling section reads.)
+step python -m cosim run all --set settle=true
+# Last: the report gets its Robustness section from the studies' summaries, its Nonlinear
+# plant section from the nonlinear plant's folder and its settling-mode section from the
+# settling mode's folder and the studies' runs; --readme copies its claims table into the
+# README and draws Fig. 13 into docs/figures/.
+step python -m cosim run all --readme README.md
 echo "main: where the time went"
 cat "$times"
 printf '%8s s  %s\n' "$(seconds $(( $(now) - start )))" "in all"

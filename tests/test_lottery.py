@@ -5,6 +5,7 @@ import json
 import pytest
 
 from cosim.cli import main
+from cosim.layout import LOTTERY_CSV, LOTTERY_FIGURE, LOTTERY_JSON, lottery_folder
 from cosim.report.lottery import section as lottery_section
 from cosim.studies.lottery import (FIELDS, bands, pulse_offsets, rest_offset, run_lottery,
                                    summarise, write_outputs)
@@ -96,7 +97,9 @@ def test_summary_by_hand():
 
 
 def test_outputs_and_the_report_section(ten_runs, tmp_path):
-    paths = write_outputs(ten_runs, tmp_path / "lottery" / "impulse")
+    paths = write_outputs(ten_runs, lottery_folder("impulse", tmp_path))
+    assert [paths[k].name for k in ("json", "csv", "figure")] == [LOTTERY_JSON, LOTTERY_CSV,
+                                                                  LOTTERY_FIGURE]
     data = json.loads(paths["json"].read_text())
     assert data["rows"] == json.loads(json.dumps(ten_runs))
     assert paths["figure"].stat().st_size > 10_000

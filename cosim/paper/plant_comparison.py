@@ -44,6 +44,7 @@ from cosim.host.fmi import ExtractedFmu
 from cosim.host.fmus import run_cosim
 from cosim.host.interface import parameter_starts
 from cosim.host.schedule import Schedule
+from cosim.layout import DEPARTURE, LARGE_SIGNALS_FIGURE
 from fmu_build.catalogue import plant_fmu
 from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
 from plant_fmu.parameters import command_delay, physical_parameters, plant_coefficients
@@ -58,8 +59,8 @@ __all__ = ["ComparisonCase", "CASES", "LINEAR_MODEL", "NONLINEAR_MODEL", "compar
 
 LINEAR_MODEL = plant_fmu("linear").model
 NONLINEAR_MODEL = plant_fmu("nonlinear").model
-#: File names written by :func:`write_outputs`.
-FIGURE, NUMBERS = "large_signals.png", "departure.json"
+#: File names written by :func:`write_outputs` (the report reads them).
+FIGURE, NUMBERS = LARGE_SIGNALS_FIGURE, DEPARTURE
 _STATE = ("z", "dz", "p_a", "p_b")
 
 
