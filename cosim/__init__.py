@@ -13,8 +13,10 @@ The parts, each a package with one job:
 - :mod:`cosim.export`: the closed loop as system files for other masters
   (SSP, OSP) and a runner of them in libcosim;
 - :mod:`cosim.provenance`: what produced a result (versions, commit, FMUs);
-- :mod:`cosim.report`: ``report.md``, the paper's claims with the studies'
-  verdicts, and the README's copy of its table;
+- :mod:`cosim.report`: ``report.md``, one module per section (the paper's
+  claims, the studies' verdicts, the nonlinear plant, the settling mode, each
+  scenario), and the README's copies of its table and of Fig. 13;
+- :mod:`cosim.layout`: the names of every folder and file of ``out/``;
 - :mod:`cosim.cli`: the command line (``cosim``, ``python -m cosim``).
 
 Which FMUs there are and where they are built is :mod:`fmu_build.catalogue`.

@@ -504,3 +504,25 @@ def test_the_tracked_readme_figure_is_current(impulse_out, tmp_path):
     write_csv(moved / "impulse" / "proposed.csv", {**data, "z": data["z"] + 1e-7})
     changed = update_figure(tmp_path / "changed" / "README.md", moved)
     assert pixels_differing(tracked, changed) > 5 * FIGURE_TOLERANCE
+
+
+def test_the_report_is_its_sections_in_the_order_given(complete):
+    from cosim.report import claims, scenarios, title
+    from cosim.report.document import SECTIONS, render
+    # Each section present once, in SECTIONS' order, one empty line apart; the absent ones
+    # (no study, lottery, nonlinear or settling results here) leave nothing.
+    texts = [s(complete, None) for s in SECTIONS]
+    assert [t is None for t in texts] == [False, False, False, True, True, True, True, True,
+                                          False]
+    report = render(complete)
+    assert report == "\n".join(f"{t}\n" for t in texts if t is not None)
+    assert write_report(complete).read_text() == report
+    assert [line for line in report.splitlines() if line.startswith("## ")][:2] == [
+        "## Claims", "## Interpretations the paper leaves open"]
+    # Another order is another report: the order is the list's.
+    turned = render(complete, (scenarios.section, claims.section, title.section))
+    headings = [line for line in turned.splitlines() if line.startswith(("# ", "## "))]
+    assert headings[-2:] == ["## Claims", "# Reproduction report"]
+    first = next(iter(SCENARIOS.values()))
+    assert headings[0] == f"## {first.paper}: `{first.name}`"
+    assert len(headings) == len(SCENARIOS) + 2

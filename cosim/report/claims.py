@@ -73,12 +73,7 @@ def claims_table(out, metrics=None):
 def section(out, metrics=None):
     """The report's "Claims" section: :func:`claims_table` under its heading; always there.
 
-    Parameters
-    ----------
-    out : path-like
-        The report's folder.
-    metrics : dict, optional
-        ``{scenario: metrics.json}`` of ``out``; read from ``out`` if omitted.
+    ``out`` and ``metrics`` as every section's (:mod:`cosim.report.document`).
     """
     return "\n".join(["## Claims", "", claims_table(out, metrics)])
 

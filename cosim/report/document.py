@@ -1,9 +1,10 @@
 """The report as a whole: its sections in order, written to ``out/report.md``.
 
-The order is :data:`SECTIONS`; each is a function ``section(out, metrics) ->
-str or None`` of the report's folder and its scenarios' ``metrics.json``
-(None: the section's inputs are absent and it is left out). Sections are
-separated by one empty line.
+The order is :data:`SECTIONS`; each is a function ``section(out, metrics=None)
+-> str or None``: ``out`` the report's folder (path-like), ``metrics``
+``{scenario: metrics.json}`` of ``out`` (read from ``out`` if omitted; the
+sections of studies do not read it), None when the section's inputs are absent
+and it is left out. Sections are separated by one empty line.
 """
 
 from __future__ import annotations

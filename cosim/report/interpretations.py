@@ -74,12 +74,7 @@ def interpretations_table(metrics):
 def section(out, metrics=None):
     """The section: :func:`interpretations_table` with what it means; None without such parameters.
 
-    Parameters
-    ----------
-    out : path-like
-        The report's folder.
-    metrics : dict, optional
-        ``{scenario: metrics.json}`` of ``out``; read from ``out`` if omitted.
+    ``out`` and ``metrics`` as every section's (:mod:`cosim.report.document`).
     """
     table = interpretations_table(load(out) if metrics is None else metrics)
     if not table:

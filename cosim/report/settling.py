@@ -5,8 +5,8 @@ the paper's; it is judged against the same law without it, run for run, and
 against the goals it was built for (:data:`GOALS`). Its inputs, each optional
 (a missing one is a line saying how to make it):
 
-- ``out/settling/NAME/metrics.json`` (``cosim run all --set settle=true --out
-  out/settling``) beside ``out/NAME/metrics.json``: every closed-loop case
+- ``out/settling/NAME/metrics.json`` (``cosim run all --set settle=true``: the
+  mode alone goes there) beside ``out/NAME/metrics.json``: every closed-loop case
   without and with the mode (RMSE 2-4 s, convergence time, valve switchings
   after 3 s); cases whose own settings exclude the mode (a continuous
   actuator) ran without it and say so;

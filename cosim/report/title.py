@@ -10,12 +10,7 @@ __all__ = ["section"]
 def section(out, metrics=None):
     """The title and the report's reading key; always there.
 
-    Parameters
-    ----------
-    out : path-like
-        The report's folder.
-    metrics : dict, optional
-        ``{scenario: metrics.json}`` of ``out``; read from ``out`` if omitted.
+    ``out`` and ``metrics`` as every section's (:mod:`cosim.report.document`).
 
     Returns
     -------
