@@ -17,8 +17,9 @@ from controller_fmu.parameters import DEFAULT_PARAMETERS as CONTROLLER_DEFAULTS
 from cosim.host.fmus import FmuPair
 from cosim.paper.runner import provenance, run_scenario
 from cosim.paper.scenarios import SCENARIOS
-from cosim.report import (README_END, README_START, ReportError, claims_table,
-                          interpretations_table, update_readme, write_report)
+from cosim.report import (README_END, README_START, ReportError, claims_table, update_readme,
+                          write_report)
+from cosim.report.interpretations import interpretations_table
 from helpers import CONTROLLER, PLANT
 
 README = f"# Title\n\nbefore\n\n{README_START}\n| old table |\n{README_END}\n\nafter\n"
@@ -176,7 +177,7 @@ def test_interpretations_section_names_the_values_the_runs_used(tmp_path):
 
 
 def test_robustness_cells_are_named_by_what_they_vary_from_the_base():
-    from cosim.report import _cell_labels
+    from cosim.report.text import cell_labels as _cell_labels
     summary = {"subgrids": [
         {"parameters": ["controller.dV_threshold"], "cells": [0, 1],
          "fixed": {"plant.L": 0.02, "controller.kalman": True}},
@@ -372,7 +373,7 @@ def test_nonlinear_section_renders_large_signals_and_the_plant_study(tmp_path):
 
 def test_plant_study_sentences_name_only_the_parameters_a_plant_has():
     # A tau_v axis: every cell carries plant.tau_v, which the linear plant does not have.
-    from cosim.report import _study_sentences
+    from cosim.report.nonlinear import _study_sentences
     cells = [_study_cell(0, "linear", True, (-20e-6, -25e-6, -15e-6)),
              _study_cell(1, "nonlinear", True, (-9e-6, -13e-6, -5e-6)),
              _study_cell(2, "nonlinear", True, (9e-6, 5e-6, 13e-6))]
@@ -391,7 +392,7 @@ def test_plant_study_sentences_name_only_the_parameters_a_plant_has():
 def test_a_robustness_study_shows_its_nonlinear_cells_and_their_linear_counterparts():
     # Cells carry every varied parameter; only departures from the base are named, and a
     # linear cell of another sub-grid (b_u mismatch) is no counterpart of a nonlinear cell.
-    from cosim.report import _study_sentences
+    from cosim.report.nonlinear import _study_sentences
     cells = [_study_cell(0, "linear", True, (-80e-6, -100e-6, -60e-6)),
              _study_cell(1, "linear", True, (9e-6, 5e-6, 13e-6)),
              _study_cell(2, "nonlinear", True, (10e-6, 8e-6, 12e-6)),
@@ -427,3 +428,101 @@ def test_nonlinear_section_survives_unreadable_pieces(tmp_path):
     assert "`nonlinear/large_signals/departure.json` cannot be read (JSONDecodeError" in section
     assert "`studies/nonlinear/summary.json` cannot be read (KeyError" in section
     assert "**does not survive**" in section                # the claims are still compared
+
+
+# -- the README's figure --------------------------------------------------------------------
+
+def png_chunks(path):
+    """The chunk types of a PNG file, in order."""
+    data, i, kinds = Path(path).read_bytes(), 8, []
+    while i < len(data):
+        n = int.from_bytes(data[i:i + 4], "big")
+        kinds.append(data[i + 4:i + 8].decode("ascii"))
+        i += 12 + n
+    return kinds
+
+
+def pixels_differing(a, b, level=0.1):
+    """The share of pixels of two PNGs of one size whose channels differ by more than ``level``."""
+    import matplotlib.image as mpimg
+    x, y = mpimg.imread(a), mpimg.imread(b)
+    assert x.shape == y.shape, (x.shape, y.shape)
+    return float((np.abs(x - y).max(axis=2) > level).mean())
+
+
+#: At most this share of the README figure's pixels may differ from a fresh redraw (a few
+#: anti-aliased pixels of another matplotlib); moving one law's z by 0.1 um moves 0.1 %.
+FIGURE_TOLERANCE = 1e-4
+
+
+@pytest.fixture(scope="module")
+def impulse_out(tmp_path_factory):
+    """A fresh impulse scenario with its figures, default settings, on the in-process cores."""
+    out = tmp_path_factory.mktemp("impulse")
+    run_scenario(SCENARIOS["impulse"], out, "inprocess")
+    return out
+
+
+def test_the_readme_figure_is_the_scenarios_fig13_drawn_from_its_csv(impulse_out, tmp_path):
+    from cosim.paper.figures import impulse_response, save_figure
+    from cosim.report.readme import README_LAWS, figure_runs, update_figure
+    # Every law, read back from the CSVs: the scenario's own Fig. 13, to the byte.
+    runs = figure_runs(impulse_out, [c.key for c in SCENARIOS["impulse"].cases])
+    drawn = save_figure(impulse_response(runs), tmp_path, "all.png")
+    assert drawn.read_bytes() == (impulse_out / "impulse" / "fig13_impulse.png").read_bytes()
+    # The README's: the proposed and the conventional law, beside the README, the same bytes
+    # on every drawing, no metadata (time, software) in the file.
+    assert README_LAWS == ("proposed", "conventional")
+    first = update_figure(tmp_path / "README.md", impulse_out)
+    assert first == tmp_path / "docs" / "figures" / "fig13_impulse.png"
+    again = update_figure(tmp_path / "README.md", impulse_out).read_bytes()
+    assert again == first.read_bytes() != drawn.read_bytes()
+    assert set(png_chunks(first)) <= {"IHDR", "pHYs", "IDAT", "IEND"}, png_chunks(first)
+    # Without the scenario's CSVs: refused, with the missing file named.
+    shutil.copytree(impulse_out, tmp_path / "partial")
+    (tmp_path / "partial" / "impulse" / "conventional.csv").unlink()
+    with pytest.raises(ReportError, match="conventional.csv"):
+        update_figure(tmp_path / "README.md", tmp_path / "partial")
+
+
+def test_the_tracked_readme_figure_is_current(impulse_out, tmp_path):
+    """docs/figures/fig13_impulse.png against a redraw from a fresh impulse run.
+
+    Compared as pixels, not bytes: the same image can be encoded differently by
+    another matplotlib or zlib. Refresh it with ``cosim run all --readme README.md``.
+    """
+    from cosim.layout import README_FIGURE
+    from cosim.paper.runner import read_csv, write_csv
+    from cosim.report.readme import update_figure
+    tracked = Path(__file__).resolve().parents[1] / README_FIGURE
+    fresh = update_figure(tmp_path / "fresh" / "README.md", impulse_out)
+    assert pixels_differing(tracked, fresh) <= FIGURE_TOLERANCE
+    # The comparison sees a small change: the proposed law's z 0.1 um higher.
+    moved = tmp_path / "moved"
+    shutil.copytree(impulse_out, moved)
+    data = read_csv(moved / "impulse" / "proposed.csv")
+    write_csv(moved / "impulse" / "proposed.csv", {**data, "z": data["z"] + 1e-7})
+    changed = update_figure(tmp_path / "changed" / "README.md", moved)
+    assert pixels_differing(tracked, changed) > 5 * FIGURE_TOLERANCE
+
+
+def test_the_report_is_its_sections_in_the_order_given(complete):
+    from cosim.report import claims, scenarios, title
+    from cosim.report.document import SECTIONS, render
+    # Each section present once, in SECTIONS' order, one empty line apart; the absent ones
+    # (no study, lottery, nonlinear or settling results here) leave nothing.
+    texts = [s(complete, None) for s in SECTIONS]
+    assert [t is None for t in texts] == [False, False, False, True, True, True, True, True,
+                                          False]
+    report = render(complete)
+    assert report == "\n".join(f"{t}\n" for t in texts if t is not None)
+    assert write_report(complete).read_text() == report
+    assert [line for line in report.splitlines() if line.startswith("## ")][:2] == [
+        "## Claims", "## Interpretations the paper leaves open"]
+    # Another order is another report: the order is the list's.
+    turned = render(complete, (scenarios.section, claims.section, title.section))
+    headings = [line for line in turned.splitlines() if line.startswith(("# ", "## "))]
+    assert headings[-2:] == ["## Claims", "# Reproduction report"]
+    first = next(iter(SCENARIOS.values()))
+    assert headings[0] == f"## {first.paper}: `{first.name}`"
+    assert len(headings) == len(SCENARIOS) + 2
