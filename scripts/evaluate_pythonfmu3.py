@@ -13,7 +13,7 @@ Installs nothing: pythonfmu3 must be installed already (pip install
 pythonfmu3==0.3.4), and the FMI 2.0 FMUs built (python scripts/build_fmus.py
 --no-native PneumaticIsolationTable MultirateMPCController).
 
-Usage: python scripts/evaluate_pythonfmu3.py [--out DIR] [--fmi2 DIR] [--only NAME ...]
+Usage: python scripts/evaluate_pythonfmu3.py [--out DIR] [--fmi2 DIR] [--keep-alive]
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import textwrap
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+EXIT_RUNS = 40         # processes of the exit check
 MODELS = {"PneumaticIsolationTable": ("plant_fmu.slave", "plant"),
           "MultirateMPCController": ("controller_fmu.slave", "controller")}
 TIMEOUT = 120.0        # [s] per check; a check that takes longer hung
@@ -40,11 +41,16 @@ from {module} import {model} as _Fmi2{model}
 
 class {model}(Fmi3Adapter, Fmi3Slave):
     FMI2 = _Fmi2{model}
+    KEEP_ALIVE = {keep_alive!r}
 '''
 
 
-def build(out):
-    """Build both FMI 3.0 FMUs into ``out``; return ``{model: path}``."""
+def build(out, keep_alive=False):
+    """Build both FMI 3.0 FMUs into ``out``; return ``{model: path}``.
+
+    ``keep_alive``: with the adapter's keep-alive of a refused call
+    (:attr:`pythonfmu3_slave.Fmi3Adapter.KEEP_ALIVE`).
+    """
     from pythonfmu3 import FmuBuilder
 
     from fmu_build.catalogue import CATALOGUE
@@ -61,7 +67,8 @@ def build(out):
             shutil.copy(REPO / "scripts" / "pythonfmu3_slave.py", stage)
             script = stage / f"{model}.py"
             script.write_text("from pythonfmu3 import Fmi3Slave\n"
-                              + ENTRY.format(model=model, module=module), encoding="utf-8")
+                              + ENTRY.format(model=model, module=module, keep_alive=keep_alive),
+                              encoding="utf-8")
             docs = Path(tmp) / "documentation"
             write_documentation(spec, docs)
             sys.path.insert(0, str(stage))
@@ -79,12 +86,139 @@ def build(out):
     return paths
 
 
+_SIGNALS = {6: "SIGABRT", 11: "SIGSEGV", 7: "SIGBUS", 4: "SIGILL", 8: "SIGFPE"}
+
+
+def run_code(code, *argv, timeout=TIMEOUT):
+    """Run ``code`` in a fresh interpreter; return ``(outcome, last RESULT dict, stderr tail)``.
+
+    ``outcome`` is ``"ran"`` (exit code 0), ``"crash (SIGSEGV)"`` and the like,
+    ``"hang (> N s)"`` or ``"exit code N"``.
+    """
+    with tempfile.TemporaryDirectory(prefix="pythonfmu3_eval_") as cwd:
+        try:
+            proc = subprocess.run([sys.executable, "-c", code, *map(str, argv)], cwd=cwd,
+                                  capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired as exc:
+            out = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+            return f"hang (> {timeout:g} s)", _last_result(out), ""
+    if proc.returncode == 0:
+        outcome = "ran"
+    elif proc.returncode < 0:
+        outcome = f"crash ({_SIGNALS.get(-proc.returncode, f'signal {-proc.returncode}')})"
+    else:
+        outcome = f"exit code {proc.returncode}"
+    return outcome, _last_result(proc.stdout), proc.stderr.strip().splitlines()[-1:] or [""]
+
+
+def _last_result(stdout):
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("RESULT ")]
+    return json.loads(lines[-1][len("RESULT "):]) if lines else None
+
+
+def conformance(fmu):
+    """Run every check of :mod:`pythonfmu3_checks` on ``fmu``; return a list of rows."""
+    from pythonfmu3_checks import CHECKS, DRIVER
+    rows = []
+    for name, counterpart, code, judge in CHECKS:
+        program = DRIVER + textwrap.dedent(code)
+        if name.startswith("process exit"):
+            outcomes = [run_code(program, fmu)[0] for _ in range(EXIT_RUNS)]
+            bad = [o for o in outcomes if o != "ran"]
+            passed = not bad
+            detail = (f"{EXIT_RUNS - len(bad)} of {EXIT_RUNS} exited 0"
+                      + (f"; others: {', '.join(sorted(set(bad)))}" if bad else ""))
+            outcome = "ran" if passed else bad[0]
+        else:
+            outcome, result, err = run_code(program, fmu)
+            passed, detail = False, "no result"
+            if result is not None:
+                try:
+                    passed, detail = judge(result)
+                except (KeyError, TypeError, IndexError):
+                    passed, detail = False, f"partial result {json.dumps(result)[:200]}"
+            if outcome != "ran":
+                passed = False
+                detail = f"{outcome}; last result before it: {detail}" + (
+                    f" ({err[0][:160]})" if err and err[0] and not outcome.startswith("crash")
+                    else "")
+        rows.append({"check": name, "fmi2_counterpart": counterpart, "outcome": outcome,
+                     "passed": bool(passed), "detail": detail})
+    return rows
+
+
+def simulate(fmu):
+    """``fmpy.simulate_fmu`` of ``fmu`` in a process of its own: one row."""
+    code = ("import sys, fmpy\n"
+            "r = fmpy.simulate_fmu(sys.argv[1])\n"
+            "print('RESULT {\"rows\": %d, \"stop\": %r}' % (len(r), float(r['time'][-1])))\n")
+    outcome, result, err = run_code(code, fmu)
+    passed = outcome == "ran" and result is not None
+    detail = (f"{result['rows']} rows to t = {result['stop']:g} s" if passed
+              else f"{outcome} {err[0][:160] if err else ''}")
+    return {"check": "fmpy.simulate_fmu", "fmi2_counterpart":
+            "test_robustness::test_fmpy_cli_info_and_simulate_each_fmu_alone",
+            "outcome": outcome, "passed": passed, "detail": detail}
+
+
+def validate(fmu):
+    """fmpy's validation of ``fmu``: one row."""
+    from fmpy.validation import validate_fmu
+    problems = validate_fmu(str(fmu))
+    return {"check": "fmpy validate", "fmi2_counterpart": "fmu_build.python_build (validate)",
+            "outcome": "ran", "passed": not problems,
+            "detail": "no problems" if not problems else "; ".join(problems)[:300]}
+
+
+def scenarios(fmus, fmi2):
+    """The impulse scenario through FMI 3.0 and FMI 2.0, bit for bit: rows."""
+    import numpy as np
+
+    from pythonfmu3_checks import SCENARIO
+    rows = []
+    pairs = {"fmi3": (fmus["PneumaticIsolationTable"], fmus["MultirateMPCController"]),
+             "fmi2": (fmi2 / "PneumaticIsolationTable.fmu",
+                      fmi2 / "MultirateMPCController.fmu")}
+    for label, params in (("impulse at 1 s, no noise", {}),
+                          ("impulse at 1 s, sensor noise", {"sensor_noise": True})):
+        runs, detail = {}, ""
+        with tempfile.TemporaryDirectory(prefix="pythonfmu3_runs_") as tmp:
+            for build, (plant, controller) in pairs.items():
+                npz = Path(tmp) / f"{build}.npz"
+                outcome, r, err = run_code(SCENARIO, build, plant, controller,
+                                           json.dumps(params), npz, timeout=600.0)
+                if outcome != "ran" or r is None:
+                    detail += f"{build}: {outcome} {err[0][:200] if err else ''} "
+                    continue
+                with np.load(npz) as data:
+                    runs[build] = {k: data[k] for k in data.files}
+        passed = len(runs) == 2
+        if passed:
+            a, b = runs["fmi3"], runs["fmi2"]
+            differing = [k for k in b if k not in a
+                         or not np.array_equal(a[k], b[k], equal_nan=True)]
+            worst = max((float(np.nanmax(np.abs(a[k] - b[k]))) for k in differing if k in a),
+                        default=0.0)
+            passed = not differing
+            detail = (f"{len(a['time'])} rows x {len(b)} columns, "
+                      + ("all bit-identical" if not differing else
+                         f"{len(differing)} differ ({', '.join(differing[:5])}), max |diff| "
+                         f"{worst:.3g}") + f"; max |z| {float(np.max(np.abs(a['z']))):.4g} m")
+        outcome = "ran" if len(runs) == 2 else "failed"
+        rows.append({"check": f"plant + controller vs FMI 2.0 pythonfmu: {label}",
+                     "fmi2_counterpart": "cosim.host.fmus.run_cosim (the FMI 2.0 run)",
+                     "outcome": outcome, "passed": passed, "detail": detail})
+    return rows
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(REPO / "build" / "fmus" / "fmi3_python"))
     parser.add_argument("--fmi2", default=str(REPO / "build" / "fmus"),
                         help="folder of the FMI 2.0 pythonfmu FMUs (default: %(default)s)")
-    parser.add_argument("--only", nargs="*", default=None, metavar="CHECK")
+    parser.add_argument("--keep-alive", action="store_true",
+                        help="build the slaves with pythonfmu 0.7.0's keep-alive of a refused "
+                             "call (into OUT/keep_alive) and run the checks on those")
     args = parser.parse_args(argv)
     try:
         import pythonfmu3
@@ -92,10 +226,36 @@ def main(argv=None):
         print("evaluate_pythonfmu3: pythonfmu3 is not installed (pip install pythonfmu3==0.3.4 "
               "into this environment first); nothing evaluated", file=sys.stderr)
         return 2
-    out = Path(args.out)
-    fmus = build(out)
+    out, fmi2 = Path(args.out), Path(args.fmi2)
+    if args.keep_alive:
+        out = out / "keep_alive"
+    missing = [m for m in MODELS if not (fmi2 / f"{m}.fmu").is_file()]
+    if missing:
+        print(f"evaluate_pythonfmu3: no FMI 2.0 FMU {missing[0]}.fmu in {fmi2} (python "
+              f"scripts/build_fmus.py --no-native {' '.join(MODELS)})", file=sys.stderr)
+        return 2
+    sys.path.insert(0, str(Path(__file__).parent))
+    fmus = build(out, args.keep_alive)
     print(f"built with pythonfmu3 {pythonfmu3.__version__}: "
-          + ", ".join(str(p) for p in fmus.values()))
+          + ", ".join(str(p) for p in fmus.values()), flush=True)
+    results = {"pythonfmu3": pythonfmu3.__version__, "keep_alive": args.keep_alive,
+               "models": {}}
+    for model, fmu in fmus.items():
+        rows = [validate(fmu), simulate(fmu)] + conformance(fmu)
+        results["models"][model] = rows
+        for row in rows:
+            print(f"{model:24s} {'PASS' if row['passed'] else 'FAIL'}  {row['check']}: "
+                  f"{row['detail']}", flush=True)
+    rows = scenarios(fmus, fmi2)
+    results["scenarios"] = rows
+    for row in rows:
+        print(f"{'both':24s} {'PASS' if row['passed'] else 'FAIL'}  {row['check']}: "
+              f"{row['detail']}", flush=True)
+    (out / "evaluation.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
+    every = [r for rs in results["models"].values() for r in rs] + rows
+    failed = sum(not r["passed"] for r in every)
+    print(f"{len(every) - failed} of {len(every)} checks passed; adopt pythonfmu3: "
+          f"{'yes' if not failed else 'no'} (details in {out / 'evaluation.json'})")
     return 0
 
 

@@ -22,6 +22,7 @@ script; the project does not import it.
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import uuid
 from xml.etree.ElementTree import Element, SubElement, tostring
@@ -110,6 +111,13 @@ def _forwarded(method):
     def wrapper(self, *args):
         try:
             return method(self, *args)
+        except Exception:
+            if self.KEEP_ALIVE and self.hosted:
+                # pythonfmu3's handle_py_exception drops one reference to each of these
+                # (cleanPyObject) and goes on using them, as pythonfmu 0.7.0's does.
+                for obj in (type(self), self, self.log_queue):
+                    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+            raise
         finally:
             queue = self.inner.log_queue
             self.log_queue.extend(LogMsg(m.status, m.category, m.msg.replace("%%", "%"), False)
@@ -129,9 +137,14 @@ class Fmi3Adapter(Fmi3Slave):
     """
 
     FMI2 = None
+    #: Whether a refused call gives the C layer the references it is about to drop
+    #: (pythonfmu 0.7.0's workaround 1, fmu_support/pythonfmu_070.py); off in the plain
+    #: build, on in ``evaluate_pythonfmu3.py --keep-alive``.
+    KEEP_ALIVE = False
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.hosted = "logger" in kwargs       # created by pythonfmu3's C layer
         # Without a "logger" argument the FMI 2.0 slave takes its plain path: a refused
         # call is logged and raised (fmu_support.slave.fmi_call), no pythonfmu 0.7.0 C layer.
         self.inner = self.FMI2(instance_name=kwargs["instance_name"],
