@@ -65,6 +65,8 @@ GUID pythonfmu passes, ``log`` sends the category it chose,
 passes), and ``_fmu_state_to_bytes``/``_fmu_state_from_bytes`` become
 ``serialize_state``/``deserialize_state``. Then drop the build-time
 workarounds and ``model_guid.txt`` from ``fmu_build/python_build.py``.
+pythonfmu3 0.3.4 (FMI 3.0) has problems 1 to 5 too, and more (measured in
+docs/pythonfmu3.md): it is no way out.
 
 The C logger's layout read by :class:`HostLogger` is the one of pythonfmu
 0.7.0's ``Fmi2Logger`` built with GCC's libstdc++ on 64-bit Linux (vtable

@@ -681,8 +681,8 @@ def _():
                                fmi3ClockUpdateCallback, fmi3LockPreemptionCallback,
                                fmi3UnlockPreemptionCallback)
         cb = fmi3LogMessageCallback(_log)
-        inst = f(b"se", md.guid.encode(), (str(d.dir) + "/resources/").encode(), fmi3False, fmi3True,
-                 fmi3InstanceEnvironment(), cb, fmi3ClockUpdateCallback(),
+        inst = f(b"se", md.guid.encode(), (str(d.dir) + "/resources/").encode(), fmi3False,
+                 fmi3True, fmi3InstanceEnvironment(), cb, fmi3ClockUpdateCallback(),
                  fmi3LockPreemptionCallback(), fmi3UnlockPreemptionCallback())
         report(null=not inst)
         d.free()
