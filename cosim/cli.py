@@ -169,7 +169,7 @@ def _parser():
                              "importing tool) (default: %(default)s)")
     export.add_argument("--fmu-dir", default=None, metavar="DIR",
                         help="pack the three FMUs of this folder instead of a built set")
-    export.add_argument("--plant", choices=tuple(PLANT_MODELS), default="linear",
+    export.add_argument("--plant", choices=PLANT_MODELS, default="linear",
                         help=PLANT_HELP + " (default: %(default)s; the files go to "
                              f"{DEFAULT_SYSTEM}/nonlinear/)")
     run = sub.add_parser("run", help="run a scenario, or all of them",
@@ -190,7 +190,7 @@ def _parser():
                           f"{_shown(build_folder('python'))}/) or native (C, "
                           f"{_shown(build_folder('native'))}/); same results (default: "
                           "%(default)s)")
-    run.add_argument("--plant", choices=tuple(PLANT_MODELS), default="linear",
+    run.add_argument("--plant", choices=PLANT_MODELS, default="linear",
                      help=PLANT_HELP + " (default: %(default)s)")
     run.add_argument("--disturbance", choices=DISTRIBUTIONS, default="fixed",
                      help=DISTURBANCE_HELP + " (default: %(default)s, the paper's)")
@@ -350,7 +350,7 @@ def _sweep_parser(sub):
     sweep.add_argument("--fmus", choices=BUILDS, default=None,
                        help="which build of the FMUs (default: the study's; native for the "
                             "engine c)")
-    sweep.add_argument("--plant", choices=tuple(PLANT_MODELS), default=None,
+    sweep.add_argument("--plant", choices=PLANT_MODELS, default=None,
                        help=PLANT_HELP + " (default: the study's plant; not with a plant "
                             "axis in the grid)")
     sweep.add_argument("--plant-fmu", default=None,

@@ -39,7 +39,7 @@ from cosim.report_text import (cell_labels as _cell_labels, interval_text as _in
                                mean_text as _mean_text, num as _num,
                                params_short as _params_short, share_text as _share_text,
                                tab12_counts, tab12_header, tab12_row)
-from plant_fmu.parameters import PLANT_MODELS
+from plant_fmu.parameters import PLANT_DEFAULTS as PLANT_MODELS
 
 # The studies' statistics (scipy.stats) and summary (matplotlib) are imported by the
 # sections that render a study: a report of scenarios alone (cosim run) needs neither.

@@ -33,8 +33,6 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = REPO / "build" / "fmus"
 BUILDS = ("python", "native")
 ROLES = ("plant", "controller", "rate_transition", "closed_loop")
-#: The plant models, in the order the CLI lists them.
-PLANT_MODELS = ("linear", "nonlinear")
 #: The C loop of the engine ``c`` (cosim/host/native_loop.py): a shared library built
 #: beside the native FMUs (not an FMU: the master's loop over two FMUs' functions).
 LOOP_LIBRARY = "cosim_loop"
@@ -168,6 +166,10 @@ CATALOGUE = {fmu.model: fmu for fmu in (
             parts=(("PneumaticIsolationTable", "plant_config.h"),
                    ("MultirateMPCController", "controller_config.h")))),
 )}
+
+#: The plant models (``"linear"``, ``"nonlinear"``), read from the plant FMUs above, in the
+#: order the CLI lists them.
+PLANT_MODELS = tuple(f.plant_model for f in CATALOGUE.values() if f.role == "plant")
 
 
 def _entry(model):

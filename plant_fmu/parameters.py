@@ -21,7 +21,8 @@ from .simulator import PlantSimulator
 from .variables import (LINEAR_VARIABLES, NONLINEAR_RULES, NONLINEAR_VARIABLES, check_parameters,
                         parameters_of)
 
-__all__ = ["DEFAULT_PARAMETERS", "NONLINEAR_DEFAULT_PARAMETERS", "PLANT_MODELS", "build_plant",
+__all__ = ["DEFAULT_PARAMETERS", "NONLINEAR_DEFAULT_PARAMETERS", "PLANT_DEFAULTS",
+           "PLANT_BUILDERS", "build_plant",
            "build_nonlinear_plant", "physical_parameters", "plant_defaults", "check_valve_lag",
            "command_delay", "plant_coefficients"]
 
@@ -32,15 +33,13 @@ DEFAULT_PARAMETERS = parameters_of(LINEAR_VARIABLES)
 #: from the identified model, the integrator's tolerance, and the linear plant's interface.
 NONLINEAR_DEFAULT_PARAMETERS = parameters_of(NONLINEAR_VARIABLES)
 
-#: The plant models by name: their parameters' defaults.
-PLANT_MODELS = {"linear": DEFAULT_PARAMETERS, "nonlinear": NONLINEAR_DEFAULT_PARAMETERS}
 
 
 def plant_defaults(model="linear"):
     """``{name: default}`` of the parameters of a plant model (``"linear"``/``"nonlinear"``)."""
-    if model not in PLANT_MODELS:
-        raise ValueError(f"plant model {model!r} is not one of {', '.join(PLANT_MODELS)}")
-    return dict(PLANT_MODELS[model])
+    if model not in PLANT_DEFAULTS:
+        raise ValueError(f"plant model {model!r} is not one of {', '.join(PLANT_DEFAULTS)}")
+    return dict(PLANT_DEFAULTS[model])
 
 
 def _values(params, variables, defaults, what):
@@ -197,3 +196,14 @@ def build_nonlinear_plant(params=None, t0=0.0):
         physical, L=command_delay(v), impulse_time=v["impulse_time"], impulse=v["impulse"],
         x0=[v["z0"], v["dz0"], v["p_a0"], v["p_b0"]], t0=t0, tolerance=v["tolerance"])
     return simulator, _sensors(v)
+
+
+# The plant models, once: name, the defaults of its parameters, the function that builds its
+# core from FMU-style parameters. The catalogue's plant FMUs name the same models, in this
+# order (fmu_build.catalogue.PLANT_MODELS; tests/test_plant_fmu.py keeps the two equal).
+_MODELS = (("linear", DEFAULT_PARAMETERS, build_plant),
+           ("nonlinear", NONLINEAR_DEFAULT_PARAMETERS, build_nonlinear_plant))
+#: ``{plant model: {parameter: default}}``.
+PLANT_DEFAULTS = {model: defaults for model, defaults, _ in _MODELS}
+#: ``{plant model: builder}``: ``builder(params, t0) -> (simulator, sensors)``.
+PLANT_BUILDERS = {model: build for model, _, build in _MODELS}

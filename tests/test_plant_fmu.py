@@ -212,3 +212,17 @@ def test_many_instances_and_two_copies_in_one_process(plant_fmu_path):
     assert float(a) == pytest.approx(-BALL_DROP_IMPULSE / 7.07, rel=1e-12)
     assert float(b) == pytest.approx(2 * float(a), rel=1e-12)
     assert (distinct_a, distinct_b) == ("1", "1")
+
+
+def test_the_plant_models_are_listed_once_and_agree():
+    # The catalogue reads the plant models from its plant FMUs; plant_fmu.parameters gives
+    # each its defaults and builder: the same models, in the same order, each building
+    # from its own defaults.
+    from fmu_build.catalogue import PLANT_MODELS, plant_fmu
+    from plant_fmu.parameters import PLANT_BUILDERS, PLANT_DEFAULTS
+    assert PLANT_MODELS == tuple(PLANT_DEFAULTS) == tuple(PLANT_BUILDERS) == ("linear",
+                                                                              "nonlinear")
+    for model in PLANT_MODELS:
+        assert plant_fmu(model).plant_model == model
+        simulator, sensors = PLANT_BUILDERS[model](PLANT_DEFAULTS[model])
+        assert simulator.L <= PLANT_DEFAULTS[model]["L"] and sensors.enabled is False

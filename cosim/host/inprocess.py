@@ -14,14 +14,11 @@ from __future__ import annotations
 
 from controller_fmu.controller import MultirateController, on_output_grid
 from controller_fmu.parameters import settings_from_parameters
-from plant_fmu.parameters import build_nonlinear_plant, build_plant
+from plant_fmu.parameters import PLANT_BUILDERS
 
 from .loop import run_loop
 
-__all__ = ["run_inprocess", "CorePlant", "CoreController", "PLANT_BUILDERS"]
-
-#: The plant models and the functions that build their cores from FMU-style parameters.
-PLANT_BUILDERS = {"linear": build_plant, "nonlinear": build_nonlinear_plant}
+__all__ = ["run_inprocess", "CorePlant", "CoreController"]
 
 
 class CorePlant:

@@ -76,8 +76,8 @@ from cosim.host.engines import ENGINES
 from cosim.paper.disturbance import DISTRIBUTIONS, UNIFORM, Disturbance, DisturbanceError
 from cosim.paper.runner import check_run
 from cosim.paper.scenarios import SCENARIOS
-from fmu_build.catalogue import BUILDS
-from plant_fmu.parameters import PLANT_MODELS
+from fmu_build.catalogue import BUILDS, PLANT_MODELS
+from plant_fmu.parameters import PLANT_DEFAULTS
 
 __all__ = ["Study", "SubGrid", "StudyError", "METRICS", "DERIVED", "ENGINES", "BUILDS",
            "PLANT_AXIS", "DISTURBANCE_AXIS", "load_study", "study_from_dict", "short_form",
@@ -89,16 +89,16 @@ METRICS = ("rmse", "convergence_time", "settles", "switches", "tail_switches", "
 DERIVED = {"plant.noise_scale": 1.0}
 #: The plant's sensor noise standard deviations, which ``plant.noise_scale`` multiplies.
 SIGMAS = ("sigma_z", "sigma_dz", "sigma_p_a", "sigma_p_b")
-#: The grid axis (and study key) that chooses the plant model, a key of PLANT_MODELS.
+#: The grid axis (and study key) that chooses the plant model, one of PLANT_MODELS.
 PLANT_AXIS = "plant"
 #: The grid axis (and study key) that chooses the disturbance, one of DISTRIBUTIONS.
 DISTURBANCE_AXIS = "disturbance"
 #: The axes whose values are names, with the names they take.
-_NAMED_AXES = {PLANT_AXIS: tuple(PLANT_MODELS), DISTURBANCE_AXIS: DISTRIBUTIONS}
+_NAMED_AXES = {PLANT_AXIS: PLANT_MODELS, DISTURBANCE_AXIS: DISTRIBUTIONS}
 # Every plant parameter of either model, with its default (the linear plant's where both
 # have a name: those shared names have the same default); it types the values.
 _PLANT_NAMES = {name: value for model in reversed(PLANT_MODELS)
-                for name, value in PLANT_MODELS[model].items()}
+                for name, value in PLANT_DEFAULTS[model].items()}
 _DEFAULTS = {"plant": _PLANT_NAMES, "controller": CONTROLLER_DEFAULTS}
 # Chosen by the study itself, not by a grid: the seeds axis, the methods, the schedule.
 _OWNED = {"plant.seed": "the noise seed is the study's seeds axis (key seeds)",
@@ -210,7 +210,7 @@ class Study:
         Returns
         -------
         str
-            A key of :data:`plant_fmu.parameters.PLANT_MODELS`.
+            One of :data:`fmu_build.catalogue.PLANT_MODELS`.
         """
         return self.cells[cell].get(PLANT_AXIS) or self.plant
 
@@ -270,7 +270,7 @@ class Study:
         Parameters
         ----------
         model : str
-            A key of :data:`plant_fmu.parameters.PLANT_MODELS`.
+            One of :data:`fmu_build.catalogue.PLANT_MODELS`.
         where : str, optional
             What to name in an error (default ``"--plant MODEL"``).
 
@@ -333,7 +333,7 @@ class Study:
         _apply(params, self.cells[cell], model)
         # The other model's parameters, at their base values (load time checked that):
         # this plant has no such parameter, so they mean nothing to it.
-        known = PLANT_MODELS[model]
+        known = PLANT_DEFAULTS[model]
         plant = {name: value for name, value in params["plant"].items() if name in known}
         plant["seed"] = int(seed)
         return plant, params["controller"]
@@ -363,7 +363,7 @@ def _apply(params, values, model="linear"):
     if scale is not None:
         plant = params["plant"]
         for sigma in SIGMAS:
-            plant[sigma] = plant.get(sigma, PLANT_MODELS[model][sigma]) * scale
+            plant[sigma] = plant.get(sigma, PLANT_DEFAULTS[model][sigma]) * scale
 
 
 def _cases(scenario):
@@ -372,7 +372,7 @@ def _cases(scenario):
 
 def _impulse_of(plant, model):
     """A run's fixed impulse [N s] and time [s]: its parameters', else the model's defaults."""
-    defaults = PLANT_MODELS[model]
+    defaults = PLANT_DEFAULTS[model]
     return (float(plant.get("impulse", defaults["impulse"])),
             float(plant.get("impulse_time", defaults["impulse_time"])))
 
@@ -412,7 +412,7 @@ def _check_runs(study, where):
         for method in study.methods:
             plant, _ = study._fixed_parameters(index, method, seed)
             try:
-                check_run({**PLANT_MODELS[model], **plant}, study.case(method).schedule,
+                check_run({**PLANT_DEFAULTS[model], **plant}, study.case(method).schedule,
                           disturbance, model)
             except ValueError as exc:
                 raise StudyError(f"{at} ({method}): {exc}") from None
@@ -431,9 +431,9 @@ def _plant_key(model, where):
 def _lacks(name, model):
     """Why ``name`` cannot be set on the ``model`` plant, or "" when it can."""
     role, _, bare = name.partition(".")
-    if role != "plant" or not bare or name in DERIVED or bare in PLANT_MODELS[model]:
+    if role != "plant" or not bare or name in DERIVED or bare in PLANT_DEFAULTS[model]:
         return ""
-    owners = [m for m in PLANT_MODELS if bare in PLANT_MODELS[m]]
+    owners = [m for m in PLANT_MODELS if bare in PLANT_DEFAULTS[m]]
     return (f"is a parameter of the {' and '.join(owners)} plant only; the {model} plant has "
             f"no {bare}")
 
@@ -609,7 +609,7 @@ def _base_values(scenario, methods, settings, name, plant="linear", distribution
             values.add(settings.get(name, DERIVED[name]))
             continue
         role, bare = name.split(".", 1)
-        default = (PLANT_MODELS[plant].get(bare, _PLANT_NAMES[bare]) if role == "plant"
+        default = (PLANT_DEFAULTS[plant].get(bare, _PLANT_NAMES[bare]) if role == "plant"
                    else _DEFAULTS[role][bare])
         values.add(settings.get(name, params[role].get(bare, default)))
     return values.pop() if len(values) == 1 else None

@@ -83,7 +83,7 @@ import re
 from collections import Counter
 from pathlib import Path
 
-from plant_fmu.parameters import PLANT_MODELS
+from plant_fmu.parameters import PLANT_DEFAULTS
 
 from .runs import write_runs
 from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize, survival
@@ -307,8 +307,8 @@ def _value_text(v):
 def _owners(name):
     """The plant models that have the parameter ``name`` (all of them for other names)."""
     role, _, bare = name.partition(".")
-    owners = [m for m, names in PLANT_MODELS.items() if bare in names]
-    return owners if role == "plant" and owners else list(PLANT_MODELS)
+    owners = [m for m, names in PLANT_DEFAULTS.items() if bare in names]
+    return owners if role == "plant" and owners else list(PLANT_DEFAULTS)
 
 
 def _fixed_text(data, sub):
