@@ -15,7 +15,7 @@ from controller_fmu.settling import (GAIN_TOLERANCE, Z_CONFIDENCE, RestEstimator
 from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.inprocess import run_inprocess
 from cosim.paper.metrics import rmse, switches_after
-from cosim.paper.scenarios import CONVENTIONAL_5, SCENARIOS
+from cosim.paper.scenarios import CONVENTIONAL_5_SETTINGS, SCENARIOS
 from table_model.model import DEFAULT_COEFFICIENTS, continuous_matrices
 from table_model.discretization import augment_delay, c2d_zoh
 from helpers import CONTROLLER, PLANT
@@ -304,7 +304,7 @@ def test_the_conventional_law_with_the_mode_settles_in_every_noisy_run():
                                                     "continuous_actuator = true"),
     ({"settle_pulse": 0.0}, "settle_pulse = 0.0 s must be in (0, 1]"),
     # A pulse longer than the period, and one that is not a whole part of an input period.
-    ({"settle_pulse": 0.01, **CONVENTIONAL_5},
+    ({"settle_pulse": 0.01, **CONVENTIONAL_5_SETTINGS},
      "settle_pulse = 0.01 s must cut T_y = 0.005 s into a whole multiple of T_y / T_u = 1 "
      "pulse slots that divides N = 4 (the outputs U[1..4])"),
     ({"settle_pulse": 0.0075}, "settle_pulse = 0.0075 s must cut T_y = 0.02 s into a whole"),

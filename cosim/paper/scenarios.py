@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from controller_fmu.variables import CONVENTIONAL, EXACT, GRADIENT
 from controller_fmu.weights import paper_weights
 from cosim.host.schedule import Schedule
 from cosim.paper.disturbance import FIXED, Disturbance
@@ -104,13 +105,14 @@ _IMPULSE = Schedule(T_plant=0.005, T_y=0.020, stop_time=5.0)
 _FAST = Schedule(T_plant=0.005, T_y=0.005, stop_time=5.0)
 _NO_BALL = {"impulse": 0.0}
 
-PROPOSED = {"method": 2, "T_y": 0.020, "T_u": 0.005, **weights(21)}
-EXACT = {**PROPOSED, "method": 3}
-CONVENTIONAL_20 = {"method": 1, "T_y": 0.020, "T_u": 0.020, **weights(17)}
-CONVENTIONAL_5 = {"method": 1, "T_y": 0.005, "T_u": 0.005, **weights(21)}
+# The controller parameters of each law (its method code, rates and weights).
+PROPOSED_SETTINGS = {"method": GRADIENT, "T_y": 0.020, "T_u": 0.005, **weights(21)}
+EXACT_SETTINGS = {**PROPOSED_SETTINGS, "method": EXACT}
+CONVENTIONAL_20_SETTINGS = {"method": CONVENTIONAL, "T_y": 0.020, "T_u": 0.020, **weights(17)}
+CONVENTIONAL_5_SETTINGS = {"method": CONVENTIONAL, "T_y": 0.005, "T_u": 0.005, **weights(21)}
 _EXPERIMENT = {"kalman": True, "dV_threshold": EXPERIMENT_THRESHOLD}
-PROPOSED_EXPERIMENT = {**PROPOSED, **weights(28), **_EXPERIMENT}
-CONVENTIONAL_EXPERIMENT = {**CONVENTIONAL_20, **weights(27), **_EXPERIMENT}
+PROPOSED_EXPERIMENT_SETTINGS = {**PROPOSED_SETTINGS, **weights(28), **_EXPERIMENT}
+CONVENTIONAL_EXPERIMENT_SETTINGS = {**CONVENTIONAL_20_SETTINGS, **weights(27), **_EXPERIMENT}
 _NOISY = {"sensor_noise": True}
 
 SCENARIOS = {s.name: s for s in (
@@ -126,32 +128,34 @@ SCENARIOS = {s.name: s for s in (
         "conventional law at T_s = 5 ms (Eq. 21, d = 4) and 20 ms (Eq. 17, d = 1), "
         "discrete and continuous actuator, impulse at 1 s",
         (Case("conventional_5ms_discrete", "discrete actuator, 5 ms", _FAST,
-              controller=CONVENTIONAL_5),
+              controller=CONVENTIONAL_5_SETTINGS),
          Case("conventional_5ms_continuous", "continuous actuator, 5 ms", _FAST,
-              controller={**CONVENTIONAL_5, "continuous_actuator": True}),
+              controller={**CONVENTIONAL_5_SETTINGS, "continuous_actuator": True}),
          Case("conventional_20ms_discrete", "discrete actuator, 20 ms", _IMPULSE,
-              controller=CONVENTIONAL_20),
+              controller=CONVENTIONAL_20_SETTINGS),
          Case("conventional_20ms_continuous", "continuous actuator, 20 ms", _IMPULSE,
-              controller={**CONVENTIONAL_20, "continuous_actuator": True}))),
+              controller={**CONVENTIONAL_20_SETTINGS, "continuous_actuator": True}))),
     Scenario(
         "impulse", "Fig. 13",
         "impulse at 1 s: proposed multirate MPC (T_y 20 ms, T_u 5 ms, Eq. 21) vs the "
         "conventional law (20 ms, Eq. 17), plus the exact MPC; no noise",
         (Case("proposed", "proposed (gradient MPC, T_y 20 ms, T_u 5 ms)", _IMPULSE,
-              controller=PROPOSED),
-         Case("conventional", "conventional (T_s 20 ms)", _IMPULSE, controller=CONVENTIONAL_20),
-         Case("exact", "exact MPC (T_y 20 ms, T_u 5 ms)", _IMPULSE, controller=EXACT))),
+              controller=PROPOSED_SETTINGS),
+         Case("conventional", "conventional (T_s 20 ms)", _IMPULSE,
+              controller=CONVENTIONAL_20_SETTINGS),
+         Case("exact", "exact MPC (T_y 20 ms, T_u 5 ms)", _IMPULSE, controller=EXACT_SETTINGS))),
     Scenario(
         "kalman", "Fig. 16",
         "sensor noise on, Kalman filter on (proposed method, experiment settings Eq. 28): "
         "measured, estimated and true states",
         (Case("proposed_kalman", "proposed with Kalman filter", _IMPULSE, _NOISY,
-              controller=PROPOSED_EXPERIMENT),)),
+              controller=PROPOSED_EXPERIMENT_SETTINGS),)),
     Scenario(
         "experiment", "Tab. 1, 2, Fig. 17-19",
         "10 runs with different noise seeds, Kalman on, Eq. 27 and 28, threshold -1.5e5",
-        (Case("proposed", "proposed (Eq. 28)", _IMPULSE, _NOISY, controller=PROPOSED_EXPERIMENT),
+        (Case("proposed", "proposed (Eq. 28)", _IMPULSE, _NOISY,
+              controller=PROPOSED_EXPERIMENT_SETTINGS),
          Case("conventional", "conventional (Eq. 27)", _IMPULSE, _NOISY,
-              controller=CONVENTIONAL_EXPERIMENT)),
+              controller=CONVENTIONAL_EXPERIMENT_SETTINGS)),
         runs=10),
 )}

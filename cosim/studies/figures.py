@@ -39,7 +39,7 @@ from controller_fmu.variables import VARIABLES as CONTROLLER_VARIABLES  # noqa: 
 from cosim.paper.figures import _COLORS, _STYLES, save_figure  # noqa: E402
 from plant_fmu.variables import LINEAR_VARIABLES, NONLINEAR_VARIABLES  # noqa: E402
 
-from .stats import CONVENTIONAL, PROPOSED  # noqa: E402
+from .stats import CONVENTIONAL_CASE, PROPOSED_CASE  # noqa: E402
 
 __all__ = ["line_figure", "verdict_map", "save", "parameter_label", "METRIC_AXES",
            "VERDICT_CODES", "VERDICT_COLORS"]
@@ -173,7 +173,7 @@ def line_figure(cells, parameter, methods, metrics, confidence=0.95, title=None,
     values = [c["params"][parameter] for c in cells]
     x, ticks = _positions(values)
     draw = _band if ticks is None else _points
-    with_diff = PROPOSED in methods and CONVENTIONAL in methods
+    with_diff = PROPOSED_CASE in methods and CONVENTIONAL_CASE in methods
     panels = list(metrics) + (["difference rmse"] if with_diff else [])
     ncols = 2 if len(panels) > 1 else 1
     nrows = math.ceil(len(panels) / ncols)

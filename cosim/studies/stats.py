@@ -61,7 +61,8 @@ from collections import Counter
 import numpy as np
 from scipy import stats
 
-__all__ = ["METRICS", "METRIC_UNITS", "OPTIONAL_METRICS", "PROPOSED", "CONVENTIONAL", "VERDICTS",
+__all__ = ["METRICS", "METRIC_UNITS", "OPTIONAL_METRICS", "PROPOSED_CASE", "CONVENTIONAL_CASE",
+           "VERDICTS",
            "ADJUSTMENT", "mean_interval", "wilson_interval", "share_interval",
            "paired_share_interval", "paired_difference", "sign_test", "wilcoxon_test",
            "holm", "holm_verdicts", "simultaneous_level", "verdict", "adjust", "survival",
@@ -76,8 +77,9 @@ METRIC_UNITS = {"rmse": "m", "convergence_time": "s", "settles": "1", "switches"
 #: Metrics a row of an older store may lack (None although the run did not fail): the
 #: statistics take them over the rows that have them (``n`` says how many).
 OPTIONAL_METRICS = ("tail_switches",)
-#: The methods the paired difference compares (proposed - conventional).
-PROPOSED, CONVENTIONAL = "proposed", "conventional"
+#: The methods (case keys of the base scenario) the paired difference compares
+#: (proposed - conventional).
+PROPOSED_CASE, CONVENTIONAL_CASE = "proposed", "conventional"
 VERDICTS = ("better", "worse", "neither", "deterministic")
 #: How :func:`adjust` judges the cells of a study together, in words.
 ADJUSTMENT = {"test": "wilcoxon signed-rank", "method": "holm",
@@ -692,17 +694,17 @@ def summarize_cell(rows, methods, metrics=METRICS, confidence=0.95, params=None,
     out = {"cell": cell, "params": dict(params or {}),
            "methods": {m: _method_stats(rs, metrics, confidence) for m, rs in by_method.items()},
            "failed": sum(r["status"] == "failed" for r in rows)}
-    if PROPOSED in by_method and CONVENTIONAL in by_method:
+    if PROPOSED_CASE in by_method and CONVENTIONAL_CASE in by_method:
         out["difference"] = {
-            metric: paired_difference(_by_seed(by_method[PROPOSED], metric),
-                                      _by_seed(by_method[CONVENTIONAL], metric), confidence,
+            metric: paired_difference(_by_seed(by_method[PROPOSED_CASE], metric),
+                                      _by_seed(by_method[CONVENTIONAL_CASE], metric), confidence,
                                       binary=metric == "settles")
             for metric in metrics}
         out["verdict"], out["verdict_note"] = verdict(out["difference"]["rmse"])
     else:
         out["difference"] = None
         out["verdict"], out["verdict_note"] = None, (
-            f"no verdict: the study lacks the {PROPOSED!r} or {CONVENTIONAL!r} method")
+            f"no verdict: the study lacks the {PROPOSED_CASE!r} or {CONVENTIONAL_CASE!r} method")
     return out
 
 

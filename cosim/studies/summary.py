@@ -86,7 +86,7 @@ from pathlib import Path
 from plant_fmu.parameters import PLANT_DEFAULTS
 
 from .runs import write_runs
-from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize, survival
+from .stats import CONVENTIONAL_CASE, METRICS, PROPOSED_CASE, conclusions, summarize, survival
 
 __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "disturbance_text", "INTERVALS"]
 
@@ -404,7 +404,8 @@ def _survival_text(cells, confidence):
 def _in_words(data):
     cells = data["cells"]
     if not cells or cells[0]["difference"] is None:
-        return [f"No comparison: the study lacks the {PROPOSED!r} or {CONVENTIONAL!r} method."]
+        return [f"No comparison: the study lacks the {PROPOSED_CASE!r} or "
+                f"{CONVENTIONAL_CASE!r} method."]
     pct = f"{data['study']['confidence']:.0%}"
     count = Counter(c["conclusions"]["rmse"] for c in cells)
     settle = Counter(c["conclusions"]["settles"] for c in cells)
