@@ -79,12 +79,12 @@ from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import BUILDS, PLANT_MODELS
 from plant_fmu.parameters import PLANT_DEFAULTS
 
-__all__ = ["Study", "SubGrid", "StudyError", "METRICS", "DERIVED", "ENGINES", "BUILDS",
+from .metrics import METRICS
+
+__all__ = ["Study", "SubGrid", "StudyError", "DERIVED", "ENGINES", "BUILDS",
            "PLANT_AXIS", "DISTURBANCE_AXIS", "load_study", "study_from_dict", "short_form",
            "parse_value", "SIGMAS"]
 
-#: The metrics a study can report (those of the report), in this order.
-METRICS = ("rmse", "convergence_time", "settles", "switches", "tail_switches", "peak")
 #: Parameters that are not an FMU's own but set several of them.
 DERIVED = {"plant.noise_scale": 1.0}
 #: The plant's sensor noise standard deviations, which ``plant.noise_scale`` multiplies.
@@ -146,7 +146,7 @@ class Study:
     seeds : tuple of int
         Plant noise seeds; every method runs every seed in every cell.
     metrics : tuple of str
-        A subset of :data:`METRICS`.
+        A subset of :data:`cosim.studies.metrics.METRICS`.
     engine : {"c", "fmu", "inprocess"}
         ``c`` (the default): the master's loop in C over the native FMUs
         (:mod:`cosim.host.native_loop`); ``fmu``: the FMUs through fmpy, the

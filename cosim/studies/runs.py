@@ -22,16 +22,16 @@ import csv
 import os
 from pathlib import Path
 
-from .store import METRIC_COLUMNS
+from .metrics import METRIC_TYPES, METRICS
 
 __all__ = ["COLUMNS", "RUNS_FILE", "write_runs", "read_runs"]
 
 #: The file's name in a study's folder.
 RUNS_FILE = "runs.csv"
 #: Its columns, in order.
-COLUMNS = ("run_id", "cell", "method", "seed", "status", *METRIC_COLUMNS)
-_INTEGERS = ("cell", "seed", "switches", "tail_switches")
-_FLOATS = ("rmse", "convergence_time", "peak")
+COLUMNS = ("run_id", "cell", "method", "seed", "status", *METRICS)
+_INTEGERS = ("cell", "seed", *(m for m, t in METRIC_TYPES.items() if t is int))
+_FLOATS = tuple(m for m, t in METRIC_TYPES.items() if t is float)
 
 
 def _text(name, value):

@@ -61,22 +61,15 @@ from collections import Counter
 import numpy as np
 from scipy import stats
 
-__all__ = ["METRICS", "METRIC_UNITS", "OPTIONAL_METRICS", "PROPOSED_CASE", "CONVENTIONAL_CASE",
-           "VERDICTS",
+from .metrics import METRICS, OPTIONAL_METRICS
+
+__all__ = ["PROPOSED_CASE", "CONVENTIONAL_CASE", "VERDICTS",
            "ADJUSTMENT", "mean_interval", "wilson_interval", "share_interval",
            "paired_share_interval", "paired_difference", "sign_test", "wilcoxon_test",
            "holm", "holm_verdicts", "simultaneous_level", "verdict", "adjust", "survival",
            "summarize_cell", "summarize", "conclusions",
            "check_rows", "StudyStatsError"]
 
-#: Metrics a study row carries, in report order.
-METRICS = ("rmse", "convergence_time", "settles", "switches", "tail_switches", "peak")
-#: Unit of each metric ("1": a share or a count).
-METRIC_UNITS = {"rmse": "m", "convergence_time": "s", "settles": "1", "switches": "1",
-                "tail_switches": "1", "peak": "m"}
-#: Metrics a row of an older store may lack (None although the run did not fail): the
-#: statistics take them over the rows that have them (``n`` says how many).
-OPTIONAL_METRICS = ("tail_switches",)
 #: The methods (case keys of the base scenario) the paired difference compares
 #: (proposed - conventional).
 PROPOSED_CASE, CONVENTIONAL_CASE = "proposed", "conventional"

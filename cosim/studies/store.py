@@ -31,14 +31,13 @@ import sqlite3
 import time
 from pathlib import Path
 
-__all__ = ["ResultsStore", "COLUMNS", "METRIC_COLUMNS"]
+from .metrics import METRIC_TYPES, METRICS
+
+__all__ = ["ResultsStore", "COLUMNS"]
 
 #: The columns of a run's row, in order.
 COLUMNS = ("run_id", "study", "cell", "params", "method", "seed", "engine", "build",
-           "plant_guid", "controller_guid", "status", "message", "rmse", "convergence_time",
-           "settles", "switches", "tail_switches", "peak", "wall_s", "worker")
-#: The metric columns (None for failed runs).
-METRIC_COLUMNS = ("rmse", "convergence_time", "settles", "switches", "tail_switches", "peak")
+           "plant_guid", "controller_guid", "status", "message", *METRICS, "wall_s", "worker")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -97,7 +96,7 @@ class ResultsStore:
     def _add_missing_columns(self):
         """Give a file of an older schema the metric columns added since (NULL in its rows)."""
         have = {r[1] for r in self._db.execute("PRAGMA table_info(runs)")}
-        for column in (c for c in METRIC_COLUMNS if c not in have):
+        for column in (c for c in METRICS if c not in have):
             self._db.execute(f"ALTER TABLE runs ADD COLUMN {column} {_TYPES[column]}")
 
     def close(self):
@@ -145,7 +144,7 @@ class ResultsStore:
         Rows stored before a metric existed have None there; a sweep computes
         those runs again (:func:`cosim.studies.sweep.run_study`).
         """
-        missing = " OR ".join(f"{c} IS NULL" for c in METRIC_COLUMNS
+        missing = " OR ".join(f"{c} IS NULL" for c in METRICS
                               if c != "convergence_time")     # None: never settles
         return {r[0] for r in self._db.execute(
             f"SELECT run_id FROM runs WHERE study = ? AND status = 'ok' AND ({missing})",
@@ -222,8 +221,7 @@ class ResultsStore:
 
 
 #: SQLite types of the metric columns (for :meth:`ResultsStore._add_missing_columns`).
-_TYPES = {"rmse": "REAL", "convergence_time": "REAL", "settles": "INTEGER",
-          "switches": "INTEGER", "tail_switches": "INTEGER", "peak": "REAL"}
+_TYPES = {m: "REAL" if t is float else "INTEGER" for m, t in METRIC_TYPES.items()}
 
 
 class _transaction:

@@ -86,7 +86,8 @@ from pathlib import Path
 from plant_fmu.parameters import PLANT_DEFAULTS
 
 from .runs import write_runs
-from .stats import CONVENTIONAL_CASE, METRICS, PROPOSED_CASE, conclusions, summarize, survival
+from .metrics import METRICS
+from .stats import CONVENTIONAL_CASE, PROPOSED_CASE, conclusions, summarize, survival
 
 __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "disturbance_text", "INTERVALS"]
 

@@ -59,6 +59,7 @@ from cosim.host.native_loop import LoopLibrary
 from cosim.paper.metrics import TAIL_START, convergence_time, peak, rmse, switches, switches_after
 from fmu_build.catalogue import build_of_description, plant_model_of
 
+from .metrics import METRICS
 from .store import ResultsStore
 
 __all__ = ["RunSpec", "FmuBlob", "LibraryBlob", "SweepError", "SweepResult", "plan_runs",
@@ -377,8 +378,7 @@ def run_metrics(data, impulse_time):
 
 
 def _failed_metrics():
-    return {"rmse": None, "convergence_time": None, "settles": None, "switches": None,
-            "tail_switches": None, "peak": None}
+    return dict.fromkeys(METRICS)
 
 
 def _run_one(spec, plant_fmu, controller_fmu, worker, library=None):
