@@ -318,7 +318,7 @@ def _experiment_tables(m):
 
 def _study_lines(folder, summary):
     """One study's part of the Robustness section, from its ``summary.json``."""
-    from cosim.studies.stats import conclusions, survival
+    from cosim.studies.cell_stats import conclusions, survival
     from cosim.studies.summary import disturbance_text
     s = summary["study"]
     cells = summary["cells"]
@@ -780,7 +780,7 @@ def _study_sentences(summary, name=NONLINEAR_STUDY):
     noise and the same settings of the parameters both plants have; linear
     cells without a nonlinear counterpart (another sub-grid's) are left out.
     """
-    from cosim.studies.stats import conclusions
+    from cosim.studies.cell_stats import conclusions
     pct = f"{summary['study']['confidence']:.0%}"
     scenario = summary["study"].get("scenario")
     where = f"`{name}`" + (f" ({scenario})" if scenario else "")

@@ -265,7 +265,7 @@ def _mean_um(cell, law):
 
 def _tab12_words(off, on):
     """One item per impulse: which law has the smaller RMSE without and with the mode."""
-    from cosim.studies.stats import conclusions
+    from cosim.studies.cell_stats import conclusions
     before = {c["params"].get("disturbance"): c for c in off["cells"]} if off else {}
     words = []
     for c in on["cells"]:

@@ -119,7 +119,7 @@ def tab12_counts(summary, label=None):
     not resolved on the paired t interval; then how many Tab. 1 verdicts survive Holm's
     adjustment over the cells' Wilcoxon signed-rank p values.
     """
-    from cosim.studies.stats import conclusions, survival
+    from cosim.studies.cell_stats import conclusions, survival
     cells = summary["cells"]
     label = label or cell_labels(summary)
     verdicts = [conclusions(c) for c in cells]

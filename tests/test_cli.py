@@ -409,11 +409,12 @@ def test_a_sweeps_task_modules_load_neither_the_figures_nor_the_statistics():
     names, proc = loaded(["-c", "import cosim.studies.sweep; cosim.studies.sweep.run_chunk"])
     assert proc.returncode == 0, proc.stderr
     assert of(names, ("matplotlib", "scipy.stats", "cosim.report", "cosim.studies.summary",
-                      "cosim.studies.stats", "dask", "distributed")) == []
+                      "cosim.studies.stats", "cosim.studies.cell_stats", "dask",
+                      "distributed")) == []
     # The report and the summary load the figures only when they draw one.
     names, proc = loaded(["-c", "import cosim.report, cosim.studies.summary"])
     assert proc.returncode == 0, proc.stderr
-    assert of(names, ("matplotlib",)) == [] and "cosim.studies.stats" in names
+    assert of(names, ("matplotlib",)) == [] and "cosim.studies.cell_stats" in names
 
 
 @pytest.mark.slow

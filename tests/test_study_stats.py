@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from cosim.studies.stats import (StudyStatsError, adjust, conclusions, holm, mean_interval,
-                                 paired_difference, paired_share_interval, share_interval,
-                                 sign_test, summarize, summarize_cell, verdict, wilcoxon_test,
-                                 wilson_interval)
+from cosim.studies.cell_stats import adjust, conclusions, summarize, summarize_cell
+from cosim.studies.stats import (StudyStatsError, holm, mean_interval, paired_difference,
+                                 paired_share_interval, share_interval, sign_test, verdict,
+                                 wilcoxon_test, wilson_interval)
 
 
 def row(cell, method, seed, rmse=1e-5, convergence_time=0.5, switches=10, peak=1e-3,

@@ -17,7 +17,7 @@ from scipy import stats
 from cosim.report import robustness_section, write_report
 from cosim.studies import figures as study_figures
 from cosim.studies.definition import study_from_dict
-from cosim.studies.stats import summarize
+from cosim.studies.cell_stats import summarize
 from cosim.studies.summary import subgrids, write_summary
 
 METHODS = ("proposed", "conventional")

@@ -34,8 +34,9 @@ from __future__ import annotations
 
 import json
 
-from .stats import (StudyStatsError, check_rows, holm_verdicts, mean_interval,
-                    paired_difference, share_interval, simultaneous_level, verdict)
+from .cell_stats import check_rows
+from .stats import (StudyStatsError, holm_verdicts, mean_interval, paired_difference,
+                    share_interval, simultaneous_level, verdict)
 
 __all__ = ["CompareError", "OUTCOMES", "check_pairing", "check_studies", "compare_runs"]
 
@@ -81,7 +82,7 @@ def check_pairing(without, with_, names=("without", "with")):
     Returns
     -------
     (list of dict, list of dict)
-        Both sets of rows, checked (:func:`cosim.studies.stats.check_rows`).
+        Both sets of rows, checked (:func:`cosim.studies.cell_stats.check_rows`).
 
     Raises
     ------

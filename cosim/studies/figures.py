@@ -1,7 +1,7 @@
 """Figures of a study: metrics against a parameter with interval bands, and a verdict map.
 
-Drawn from the per-cell statistics of :mod:`cosim.studies.stats` (one
-:func:`~cosim.studies.stats.summarize_cell` dict per grid cell), in the style of
+Drawn from the per-cell statistics of :mod:`cosim.studies.cell_stats` (one
+:func:`~cosim.studies.cell_stats.summarize_cell` dict per grid cell), in the style of
 :mod:`cosim.paper.figures`: the same colours and line styles per method, units on
 every axis, and a ``label`` on each axes (the metric's name, ``"difference
 rmse"``, ``"verdict map"``) that the tests use to find them.
@@ -39,7 +39,7 @@ from controller_fmu.variables import VARIABLES as CONTROLLER_VARIABLES  # noqa: 
 from cosim.paper.figures import _COLORS, _STYLES, save_figure  # noqa: E402
 from plant_fmu.variables import LINEAR_VARIABLES, NONLINEAR_VARIABLES  # noqa: E402
 
-from .stats import CONVENTIONAL_CASE, PROPOSED_CASE  # noqa: E402
+from .cell_stats import CONVENTIONAL_CASE, PROPOSED_CASE  # noqa: E402
 
 __all__ = ["line_figure", "verdict_map", "save", "parameter_label", "METRIC_AXES",
            "VERDICT_CODES", "VERDICT_COLORS"]
@@ -149,7 +149,7 @@ def line_figure(cells, parameter, methods, metrics, confidence=0.95, title=None,
     Parameters
     ----------
     cells : sequence of dict
-        :func:`cosim.studies.stats.summarize_cell` results of a one-parameter
+        :func:`cosim.studies.cell_stats.summarize_cell` results of a one-parameter
         sub-grid, in the order to draw (by the parameter's value).
     parameter : str
         The varied parameter (a key of each cell's ``params``).
@@ -227,7 +227,7 @@ def verdict_map(cells, parameters, confidence=0.95, title=None, fixed=None):
     Parameters
     ----------
     cells : sequence of dict
-        :func:`cosim.studies.stats.summarize_cell` results of a two-parameter grid.
+        :func:`cosim.studies.cell_stats.summarize_cell` results of a two-parameter grid.
     parameters : (str, str)
         The parameters on the x and y axes.
     confidence : float

@@ -4,7 +4,7 @@ A run's row (:mod:`cosim.studies.sweep` computes it from the trajectory),
 the results store's columns (:mod:`cosim.studies.store`), ``runs.csv``
 (:mod:`cosim.studies.runs`), the study definition's ``metrics`` key
 (:mod:`cosim.studies.definition`) and the statistics
-(:mod:`cosim.studies.stats`) read them here.
+(:mod:`cosim.studies.cell_stats`) read them here.
 """
 
 from __future__ import annotations

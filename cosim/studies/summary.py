@@ -64,8 +64,8 @@ belongs to every line).
     C      = "holds" | "flips" | "not resolved" | "no difference" | "deterministic"
              | "no interval" | "no data"
 
-The statistics are those of :mod:`cosim.studies.stats` (see there for the
-methods); ``conclusions`` is :func:`cosim.studies.stats.conclusions`.
+The statistics are those of :mod:`cosim.studies.cell_stats` (see there for the
+methods); ``conclusions`` is :func:`cosim.studies.cell_stats.conclusions`.
 
 A categorical parameter, such as the plant model axis ``plant`` (``"linear"``,
 ``"nonlinear"``) or a Boolean, is a column of the tables like any other; its
@@ -87,7 +87,7 @@ from plant_fmu.parameters import PLANT_DEFAULTS
 
 from .runs import write_runs
 from .metrics import METRICS
-from .stats import CONVENTIONAL_CASE, PROPOSED_CASE, conclusions, summarize, survival
+from .cell_stats import CONVENTIONAL_CASE, PROPOSED_CASE, conclusions, summarize, survival
 
 __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "disturbance_text", "INTERVALS"]
 
