@@ -369,7 +369,7 @@ def test_importing_the_command_line_loads_no_heavy_package():
     assert "cosim.cli" in modules and "cosim.paper.scenarios" in modules
     assert of(modules, HEAVY + ("scipy.stats", "cosim.report")) == []
     # The exception classes main() catches are the ones their modules raise.
-    code = ("import cosim.cli as c, cosim.report, cosim.studies.definition as d, "
+    code = ("import cosim.cli as c, cosim.report, cosim.studies.study_file as d, "
             "cosim.studies.sweep as s, cosim.host.fmi as f; "
             "assert c.ReportError is cosim.report.ReportError; "
             "assert c.StudyError is d.StudyError and c.SweepError is s.SweepError; "
@@ -652,3 +652,15 @@ def test_the_settling_mode_skips_the_continuous_actuator_cases_of_run_all(env, t
         same = ((out / "single-rate" / f"{key}.csv").read_bytes()
                 == (plain / "single-rate" / f"{key}.csv").read_bytes())
         assert same is key.endswith("_continuous"), key
+
+
+def test_the_scenarios_method_codes_are_the_controllers():
+    # cosim.paper.scenarios writes the codes as numbers (the controller's table brings scipy).
+    from controller_fmu.variables import CONVENTIONAL, EXACT, GRADIENT
+    from cosim.paper import scenarios
+    assert scenarios.PROPOSED_SETTINGS["method"] == GRADIENT
+    assert scenarios.EXACT_SETTINGS["method"] == EXACT
+    assert scenarios.CONVENTIONAL_20_SETTINGS["method"] == CONVENTIONAL
+    assert scenarios.CONVENTIONAL_5_SETTINGS["method"] == CONVENTIONAL
+    assert {c.key: c.controller["method"] for c in SCENARIOS["impulse"].cases} == {
+        "proposed": GRADIENT, "conventional": CONVENTIONAL, "exact": EXACT}

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from controller_fmu.variables import CONVENTIONAL, EXACT, GRADIENT
 from controller_fmu.weights import paper_weights
 from cosim.host.schedule import Schedule
 from cosim.paper.disturbance import FIXED, Disturbance
@@ -105,11 +104,13 @@ _IMPULSE = Schedule(T_plant=0.005, T_y=0.020, stop_time=5.0)
 _FAST = Schedule(T_plant=0.005, T_y=0.005, stop_time=5.0)
 _NO_BALL = {"impulse": 0.0}
 
-# The controller parameters of each law (its method code, rates and weights).
-PROPOSED_SETTINGS = {"method": GRADIENT, "T_y": 0.020, "T_u": 0.005, **weights(21)}
-EXACT_SETTINGS = {**PROPOSED_SETTINGS, "method": EXACT}
-CONVENTIONAL_20_SETTINGS = {"method": CONVENTIONAL, "T_y": 0.020, "T_u": 0.020, **weights(17)}
-CONVENTIONAL_5_SETTINGS = {"method": CONVENTIONAL, "T_y": 0.005, "T_u": 0.005, **weights(21)}
+# The controller parameters of each law: its method code (controller_fmu.variables: 1
+# CONVENTIONAL, 2 GRADIENT, 3 EXACT, written as numbers because that module brings scipy,
+# which the command line does not load to list the scenarios), rates and weights.
+PROPOSED_SETTINGS = {"method": 2, "T_y": 0.020, "T_u": 0.005, **weights(21)}
+EXACT_SETTINGS = {**PROPOSED_SETTINGS, "method": 3}
+CONVENTIONAL_20_SETTINGS = {"method": 1, "T_y": 0.020, "T_u": 0.020, **weights(17)}
+CONVENTIONAL_5_SETTINGS = {"method": 1, "T_y": 0.005, "T_u": 0.005, **weights(21)}
 _EXPERIMENT = {"kalman": True, "dV_threshold": EXPERIMENT_THRESHOLD}
 PROPOSED_EXPERIMENT_SETTINGS = {**PROPOSED_SETTINGS, **weights(28), **_EXPERIMENT}
 CONVENTIONAL_EXPERIMENT_SETTINGS = {**CONVENTIONAL_20_SETTINGS, **weights(27), **_EXPERIMENT}
