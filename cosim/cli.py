@@ -632,7 +632,7 @@ def _sweep_study(args):
     """The study of a ``cosim sweep`` command line: the file's, or the short form's."""
     from dataclasses import replace
 
-    from cosim.studies.definition import load_study, short_form
+    from cosim.studies.study_file import load_study, short_form
     given = [flag for flag, value in (("--scenario", args.scenario), ("--param", args.param),
                                       ("--methods", args.methods), ("--set", args.set),
                                       ("--metrics", args.metrics)) if value]
@@ -689,7 +689,7 @@ def _sweep_study(args):
 
 def _sweep_plant(study, args):
     """The study with ``--plant``'s plant model; UsageError where a plant axis decides."""
-    from cosim.studies.definition import PLANT_AXIS
+    from cosim.studies.study import PLANT_AXIS
     axis = PLANT_AXIS in study.parameters
     for flag, value in (("--plant", args.plant), ("--plant-fmu", args.plant_fmu)):
         if value is not None and axis:
@@ -828,7 +828,7 @@ def _fmus_text(study, blobs):
 
 def _plants_text(study):
     """``plant linear`` or ``plant models linear, nonlinear (grid axis)`` for the start line."""
-    from cosim.studies.definition import PLANT_AXIS
+    from cosim.studies.study import PLANT_AXIS
     models = study.plant_models
     if PLANT_AXIS in study.parameters:
         return f"plant model{'s' if len(models) > 1 else ''} {', '.join(models)} (grid axis)"

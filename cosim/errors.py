@@ -3,7 +3,7 @@
 The command line catches them around every command (one line on stderr and
 a status); here they cost nothing to import, where their own modules bring
 numpy, scipy, matplotlib or fmpy. Each is re-exported from its own module
-(:mod:`cosim.report`, :mod:`cosim.studies.definition`,
+(:mod:`cosim.report`, :mod:`cosim.studies.study_file`,
 :mod:`cosim.studies.sweep`), the place to import it from. The FMU's errors
 are :mod:`cosim.host.errors`'s.
 """

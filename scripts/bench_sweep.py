@@ -45,7 +45,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from cosim.studies.definition import study_from_dict  # noqa: E402
+from cosim.studies.study_file import study_from_dict  # noqa: E402
 from cosim.studies.sweep import LibraryBlob, connect, fmu_blobs, run_study  # noqa: E402
 from fmu_build.catalogue import (closed_loop_fmu, controller_fmu, fmu_path,  # noqa: E402
                                  loop_library_path, plant_fmu)

@@ -31,7 +31,7 @@ from cosim.host.fmi import ExtractedFmu, FmuCallError
 from cosim.host.native_loop import CEngine, LoopInputError, LoopLibrary
 from cosim.host.schedule import Schedule
 from cosim.paper.scenarios import SCENARIOS
-from cosim.studies.definition import load_study, study_from_dict
+from cosim.studies.study_file import load_study, study_from_dict
 from cosim.studies.sweep import (FmuBlob, LibraryBlob, plan_runs, run_chunk,
                                  run_study)
 from cosim.studies.summary import write_summary

@@ -13,8 +13,9 @@ from cosim.paper.disturbance import STREAM, Disturbance, DisturbanceError, draw_
 from cosim.paper.scenarios import SCENARIOS
 from plant_fmu.noise import NoiseGenerator
 from table_model.model import BALL_DROP_IMPULSE
-from cosim.studies.definition import SIGMAS, StudyError, load_study, short_form, study_from_dict
-from plant_fmu.parameters import DEFAULT_PARAMETERS as PLANT_DEFAULTS
+from cosim.studies.study import SIGMAS
+from cosim.studies.study_file import StudyError, load_study, short_form, study_from_dict
+from plant_fmu.parameters import DEFAULT_PARAMETERS as LINEAR_DEFAULTS
 from plant_fmu.parameters import NONLINEAR_DEFAULT_PARAMETERS as NONLINEAR_DEFAULTS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -63,7 +64,7 @@ def test_shipped_robustness_study_spans_the_union_of_its_sub_grids():
         if name == "plant.noise_scale":
             return 1.0
         # A nonlinear-only parameter's base is the nonlinear plant's default.
-        values = {({**NONLINEAR_DEFAULTS, **PLANT_DEFAULTS, **experiment[m].plant}
+        values = {({**NONLINEAR_DEFAULTS, **LINEAR_DEFAULTS, **experiment[m].plant}
                    if role == "plant" else
                    {**CONTROLLER_DEFAULTS, **experiment[m].controller})[bare]
                   for m in ("proposed", "conventional")}
@@ -119,8 +120,8 @@ def test_base_value_is_none_where_the_methods_differ():
 
 def test_scale_form_multiplies_the_base_value():
     study = study_from_dict(base(grid=[{"plant.b_u": {"scale": [0.8, 1.25]}}]))
-    assert [c["plant.b_u"] for c in study.cells] == [PLANT_DEFAULTS["b_u"] * 0.8,
-                                                     PLANT_DEFAULTS["b_u"] * 1.25]
+    assert [c["plant.b_u"] for c in study.cells] == [LINEAR_DEFAULTS["b_u"] * 0.8,
+                                                     LINEAR_DEFAULTS["b_u"] * 1.25]
 
 
 # -- the runs' parameters ----------------------------------------------------------------------
@@ -141,7 +142,7 @@ def test_noise_scale_multiplies_every_sigma():
     assert all(zero[s] == 0.0 for s in SIGMAS)
     assert scaled["sigma_z"] == 2.5e-5
     for s in SIGMAS[1:]:
-        assert scaled[s] == 2.5 * PLANT_DEFAULTS[s]
+        assert scaled[s] == 2.5 * LINEAR_DEFAULTS[s]
     assert scaled["sensor_noise"] is True          # the experiment's own setting stays
 
 
@@ -240,8 +241,8 @@ def test_short_form_refuses_bad_values_in_one_line():
 
 # -- the plant model: study key and grid axis --------------------------------------------------
 
-NONLINEAR_ONLY = sorted(set(NONLINEAR_DEFAULTS) - set(PLANT_DEFAULTS))
-LINEAR_ONLY = sorted(set(PLANT_DEFAULTS) - set(NONLINEAR_DEFAULTS))
+NONLINEAR_ONLY = sorted(set(NONLINEAR_DEFAULTS) - set(LINEAR_DEFAULTS))
+LINEAR_ONLY = sorted(set(LINEAR_DEFAULTS) - set(NONLINEAR_DEFAULTS))
 
 
 def test_the_study_plant_is_every_cells_and_is_recorded():
@@ -275,12 +276,12 @@ def test_run_parameters_are_those_of_the_cells_plant_model():
                                        {"plant": ["linear", "nonlinear"],
                                         "plant.noise_scale": [0.0, 2.0]}]))
     cell = {tuple(c.values()): i for i, c in enumerate(study.cells)}
-    b_u = PLANT_DEFAULTS["b_u"]
+    b_u = LINEAR_DEFAULTS["b_u"]
     lin, _ = study.run_parameters(cell[(b_u, "linear", 2.0)], "proposed", 5)
     nl, controller = study.run_parameters(cell[(b_u, "nonlinear", 2.0)], "proposed", 5)
     # the linear plant keeps b_u at its base value; the nonlinear one has no b_u to get
     assert without_draw(lin) == {"sensor_noise": True, "b_u": b_u, "seed": 5,
-                                 **{s: 2.0 * PLANT_DEFAULTS[s] for s in SIGMAS}}
+                                 **{s: 2.0 * LINEAR_DEFAULTS[s] for s in SIGMAS}}
     assert without_draw(nl) == {"sensor_noise": True, "seed": 5,
                                 **{s: 2.0 * NONLINEAR_DEFAULTS[s] for s in SIGMAS}}
     assert set(nl) <= set(NONLINEAR_DEFAULTS)
@@ -352,7 +353,7 @@ def test_the_shipped_nonlinear_study():
 @pytest.mark.parametrize("change, words", [
     # a linear coefficient off its base value in a nonlinear cell
     ({"grid": [{"plant.L": [0.015]}, {"plant": ["linear", "nonlinear"],
-                                      "plant.b_u": [1.2e9, PLANT_DEFAULTS["b_u"]]}]},
+                                      "plant.b_u": [1.2e9, LINEAR_DEFAULTS["b_u"]]}]},
      ["s.toml: grid[1]: plant.b_u = 1200000000.0", "linear plant only",
       "the nonlinear plant has no b_u"]),
     ({"plant": "nonlinear", "grid": [{"plant.c_m": {"scale": [0.5, 1.0]}}]},
@@ -517,5 +518,5 @@ def test_the_shipped_studies_draw_the_impulse():
         for method in ("proposed", "conventional"):
             ours, theirs = (s.run_parameters(cell, method, seed)
                             for s, cell in ((robust, base), (study, 1)))
-            assert {**PLANT_DEFAULTS, **ours[0]} == {**PLANT_DEFAULTS, **theirs[0]}
+            assert {**LINEAR_DEFAULTS, **ours[0]} == {**LINEAR_DEFAULTS, **theirs[0]}
             assert {**CONTROLLER_DEFAULTS, **ours[1]} == {**CONTROLLER_DEFAULTS, **theirs[1]}

@@ -11,7 +11,7 @@ from cosim.paper.disturbance import draw_uniform
 from cosim.paper.metrics import rmse
 from cosim.paper.scenarios import SCENARIOS
 from cosim.report import disturbance_section
-from cosim.studies.definition import study_from_dict
+from cosim.studies.study_file import study_from_dict
 from cosim.studies.summary import summary_data, write_summary
 from cosim.studies.sweep import plan_runs, run_chunk
 from table_model.model import BALL_DROP_IMPULSE
@@ -117,7 +117,7 @@ def test_cosim_run_draws_the_impulse_per_run_seed(tmp_path):
 
 def test_sweep_disturbance_option_replaces_the_studys_and_is_checked():
     from cosim.cli import _parser, _sweep_study
-    from cosim.studies.definition import StudyError
+    from cosim.studies.study_file import StudyError
     argv = ["sweep", "--scenario", "experiment", "--param", "plant.L=0.02", "--seeds", "2"]
     drawn = _sweep_study(_parser().parse_args(argv))
     fixed = _sweep_study(_parser().parse_args(argv + ["--disturbance", "fixed"]))

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.studies.definition import load_study
+from cosim.studies.study_file import load_study
 
 STUDIES = Path(__file__).resolve().parents[1] / "studies"
 #: (the study with the settling mode, its twin without it, seeds)

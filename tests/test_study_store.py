@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cosim.studies import sweep
-from cosim.studies.definition import study_from_dict
+from cosim.studies.study_file import study_from_dict
 from cosim.studies.store import COLUMNS, ResultsStore
 
 

@@ -1,6 +1,6 @@
 """summary.md, summary.json, the study figures and the report's Robustness section.
 
-Checked on constructed result rows of a real :class:`cosim.studies.definition.Study` (and a
+Checked on constructed result rows of a real :class:`cosim.studies.study.Study` (and a
 small study-like dataclass for grids without declared sub-grids); every
 expected interval and verdict is computed here with scipy.stats from the rows.
 """
@@ -16,7 +16,7 @@ from scipy import stats
 
 from cosim.report import robustness_section, write_report
 from cosim.studies import figures as study_figures
-from cosim.studies.definition import study_from_dict
+from cosim.studies.study_file import study_from_dict
 from cosim.studies.cell_stats import summarize
 from cosim.studies.summary import subgrids, write_summary
 

@@ -28,7 +28,7 @@ from cosim.host.fmi import ExtractedFmu
 from cosim.host.fmus import run_cosim
 from cosim.host.inprocess import run_inprocess
 from cosim.paper.metrics import convergence_time
-from cosim.studies.definition import StudyError, load_study, study_from_dict
+from cosim.studies.study_file import StudyError, load_study, study_from_dict
 from cosim.studies.store import ResultsStore
 from cosim.studies.sweep import FmuBlob, plan_runs
 from fmu_build.catalogue import build_folder, plant_fmu

@@ -3,7 +3,7 @@
 A run's row (:mod:`cosim.studies.sweep` computes it from the trajectory),
 the results store's columns (:mod:`cosim.studies.store`), ``runs.csv``
 (:mod:`cosim.studies.runs`), the study definition's ``metrics`` key
-(:mod:`cosim.studies.definition`) and the statistics
+(:mod:`cosim.studies.study_file`) and the statistics
 (:mod:`cosim.studies.cell_stats`) read them here.
 """
 

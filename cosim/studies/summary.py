@@ -225,7 +225,7 @@ def summary_data(study, rows):
 
     Parameters
     ----------
-    study : cosim.studies.definition.Study or alike
+    study : cosim.studies.study.Study or alike
         Read: ``name``, ``scenario``, ``methods``, ``parameters``, ``cells``,
         ``seeds``, ``metrics``, ``engine``, ``build``, ``confidence`` (missing
         ones fall back to what the rows show, or 0.95).
@@ -316,7 +316,7 @@ def _fixed_text(data, sub):
     """A sub-grid's fixed values; one a plant model of its cells lacks says whose it is.
 
     Such a value is the cell's base value, which the runs of that plant model
-    do not get (:meth:`cosim.studies.definition.Study.run_parameters` drops it).
+    do not get (:meth:`cosim.studies.study.Study.run_parameters` drops it).
     """
     by_cell = {c["cell"]: c for c in data["cells"]}
     plant = data["study"].get("plant")
@@ -608,7 +608,7 @@ def write_summary(study, rows, folder):
 
     Parameters
     ----------
-    study : cosim.studies.definition.Study or alike
+    study : cosim.studies.study.Study or alike
         The study definition (see :func:`summary_data`).
     rows : iterable of dict
         Its result rows, one per run (as the results store gives them).

@@ -28,7 +28,7 @@
   library goes to the workers as bytes too (:class:`LibraryBlob`), and a worker
   keeps one engine per FMU pair. A run of it is the run of the engine ``fmu``
   with the same FMUs, bit for bit: the same ``run_id`` (see :func:`plan_runs`).
-- The plant model: each run's is its cell's (:meth:`cosim.studies.definition.Study.plant_model`).
+- The plant model: each run's is its cell's (:meth:`cosim.studies.study.Study.plant_model`).
   The FMUs shipped are the controller and one plant FMU per plant model the
   study uses, ``blobs = ({model: FmuBlob}, controller FmuBlob)`` (a single
   plant FmuBlob stands for the study-level plant model); a run uses the FMU
@@ -237,7 +237,7 @@ def plan_runs(study, blobs=None):
 
     Parameters
     ----------
-    study : cosim.studies.definition.Study
+    study : cosim.studies.study.Study
     blobs : (plants, FmuBlob) or (plants, FmuBlob, LibraryBlob), optional
         The plant FMUs and the controller FMU (and, for the engine ``c``, its
         library); needed for the engines ``fmu`` and ``c``. ``plants`` is
@@ -687,7 +687,7 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
 
     Parameters
     ----------
-    study : cosim.studies.definition.Study
+    study : cosim.studies.study.Study
     store_path : path-like
         The SQLite file (created if missing).
     blobs : (plants, FmuBlob) or (plants, FmuBlob, LibraryBlob), optional
