@@ -3,9 +3,9 @@
 The numerical cores are plain Python: the exact simulator of the identified
 linear model (:mod:`.simulator`, on the model and discretization of
 :mod:`table_model`, which the controller shares), the physical
-nonlinear model (:mod:`.nonlinear`, integrated by :mod:`.exponential`) and
-the sensors (:mod:`.sensors`); only :mod:`.slave` and :mod:`.nonlinear_slave`
-touch pythonfmu.
+nonlinear model (:mod:`.nonlinear`: :mod:`.nonlinear.plant`, integrated by
+:mod:`.nonlinear.exponential`) and the sensors (:mod:`.sensors`); only
+:mod:`.slave` and :mod:`.nonlinear.slave` touch pythonfmu.
 
 The names below are loaded on first use: importing one light module of the
 package (:mod:`.noise`, the noise generator the scenarios' impulses are drawn
@@ -16,9 +16,9 @@ import importlib
 
 #: The package's names and the module that defines each.
 _SOURCES = {
-    "DEFAULT_NONLINEAR_PARAMETERS": "nonlinear", "DomainError": "nonlinear",
-    "NonlinearParameters": "nonlinear", "NonlinearPlantSimulator": "nonlinear",
-    "derive_parameters": "nonlinear",
+    "DEFAULT_NONLINEAR_PARAMETERS": "nonlinear.plant", "DomainError": "nonlinear.plant",
+    "NonlinearParameters": "nonlinear.plant", "NonlinearPlantSimulator": "nonlinear.plant",
+    "derive_parameters": "nonlinear.plant",
     "NoisySensors": "sensors",
     "DelayLine": "simulator", "PlantSimulator": "simulator",
 }

@@ -14,8 +14,8 @@ from fmu_support.variables import check_names
 from table_model.model import PlantCoefficients
 
 from .noise import NoiseGenerator
-from .nonlinear import NonlinearParameters, NonlinearPlantSimulator
-from .physical import VALVE_LAG_RULES
+from .nonlinear.physical import VALVE_LAG_RULES
+from .nonlinear.plant import NonlinearParameters, NonlinearPlantSimulator
 from .sensors import NoisySensors
 from .simulator import PlantSimulator
 from .variables import (LINEAR_VARIABLES, NONLINEAR_RULES, NONLINEAR_VARIABLES, check_parameters,
@@ -69,7 +69,7 @@ def check_valve_lag(values, model="nonlinear"):
     ------
     ValueError
         ``tau_v > L`` with ``tau_v_in_L``, in one line naming both (the rule of
-        :data:`plant_fmu.physical.VALVE_LAG_RULES`, one of the FMU's joint rules).
+        :data:`plant_fmu.nonlinear.physical.VALVE_LAG_RULES`, one of the FMU's joint rules).
     """
     if model != "nonlinear":
         return

@@ -19,8 +19,8 @@ from fmu_support.variables import (Variable, check_nonnegative, check_values, in
 from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, SENSOR_NOISE_STD,
                                TRANSPORT_DELAY)
 
-from .nonlinear import DEFAULT_NONLINEAR_PARAMETERS
-from .physical import PHYSICAL, PHYSICAL_NAMES, PHYSICAL_RULES, VALVE_LAG_RULES
+from .nonlinear.physical import PHYSICAL, PHYSICAL_NAMES, PHYSICAL_RULES, VALVE_LAG_RULES
+from .nonlinear.plant import DEFAULT_NONLINEAR_PARAMETERS
 
 __all__ = ["LINEAR_VARIABLES", "NONLINEAR_VARIABLES", "NONLINEAR_RULES", "STATE", "STATE_BOUND",
            "OUTPUT_NAMES", "IMPULSE_DEPS", "plant_variables", "parameters_of", "check_parameters"]
@@ -176,8 +176,8 @@ NONLINEAR_VARIABLES = plant_variables(
              start=True),
 )
 
-#: Every joint rule of the nonlinear plant's parameters (plant_fmu/physical.py), in the order
-#: both builds apply them when initialization mode is left: the pythonfmu slave (through
+#: Every joint rule of the nonlinear plant's parameters (plant_fmu/nonlinear/physical.py), in
+#: the order both builds apply them when initialization mode is left: the pythonfmu slave (through
 #: :func:`plant_fmu.parameters.build_nonlinear_plant`) by
 #: :func:`~fmu_support.rules.check_rules`, the native build from its generated config.h
 #: (``FMU_RULE_TABLE``). The linear plant has none.

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from plant_fmu.exponential import (OutsideDomain, StepSizeTooSmall, exprb32_step, integrate,
-                                   phi_times)
+from plant_fmu.nonlinear.exponential import (OutsideDomain, StepSizeTooSmall, exprb32_step,
+                                             integrate, phi_times)
 
 
 def phi_series(A, v, k, terms=60):

@@ -172,9 +172,9 @@ def test_each_model_generates_the_constants_its_c_code_shares():
     assert constants_of(RATE) == layer
     # The nonlinear plant's integrator and orifices: the values its C code would otherwise
     # hard-code (the test above reads each back from the compiled config.h).
-    from plant_fmu.exponential import STEP_CONTROL
-    from plant_fmu.nonlinear import ATOL_SCALE, MAX_TRIES, RHO_ANR, T_ANR
-    from plant_fmu.nonlinear_slave import _OPENING_SLACK
+    from plant_fmu.nonlinear.exponential import STEP_CONTROL
+    from plant_fmu.nonlinear.plant import ATOL_SCALE, MAX_TRIES, RHO_ANR, T_ANR
+    from plant_fmu.nonlinear.slave import _OPENING_SLACK
     assert constants_of(NONLINEAR) == {
         **layer, "TIME_TOLERANCE": TIME_TOLERANCE, "MAX_STEP": MAX_STEP, "MAX_TRIES": MAX_TRIES,
         "RHO_ANR": RHO_ANR, "T_ANR": T_ANR,

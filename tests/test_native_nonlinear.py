@@ -1,6 +1,6 @@
-"""The native nonlinear plant (plant_fmu/native_nonlinear/model.c) against its Python core.
+"""The native nonlinear plant (plant_fmu/nonlinear/native/model.c) against its Python core.
 
-The reference is the Python core (plant_fmu/nonlinear.py, exponential.py) run in process
+The reference is the Python core (plant_fmu/nonlinear/plant.py, exponential.py) run in process
 with the Python controller core: every scenario of cosim/paper (one case each here; every
 case and run, pythonfmu against native, in scripts/compare_builds.py). Both builds do the
 same arithmetic in the same order, the matrix exponential being dense.c's twin of
@@ -88,8 +88,8 @@ def test_the_block_exponential_is_the_full_ones_bits_and_scipys_to_round_off(den
 
     from scipy.linalg import expm
 
-    from plant_fmu.exponential import phi_times
-    from plant_fmu.nonlinear import DEFAULT_NONLINEAR_PARAMETERS, _Physics
+    from plant_fmu.nonlinear.exponential import phi_times
+    from plant_fmu.nonlinear.plant import DEFAULT_NONLINEAR_PARAMETERS, _Physics
     physics, rng = _Physics(DEFAULT_NONLINEAR_PARAMETERS), np.random.default_rng(3)
     mats = []
     for y in ([1e-5, 1e-4, 1e-7, 0.0, 0.3, 0.0], [-2e-4, 3e-3, -5e-7, 2e-7, 0.0, 0.9]):
@@ -124,8 +124,8 @@ def test_la_phi_times_is_the_augmented_exponentials_column_to_round_off(dense):
     # norms beyond LA_PHI_TAYLOR_NORM after balancing (the exponential's path).
     import ctypes
 
-    from plant_fmu.exponential import phi_times
-    from plant_fmu.nonlinear import DEFAULT_NONLINEAR_PARAMETERS, _Physics
+    from plant_fmu.nonlinear.exponential import phi_times
+    from plant_fmu.nonlinear.plant import DEFAULT_NONLINEAR_PARAMETERS, _Physics
     physics, rng = _Physics(DEFAULT_NONLINEAR_PARAMETERS), np.random.default_rng(5)
     cases = []
     for y in ([1e-5, 1e-4, 1e-7, 0.0, 0.3, 0.0], [-2e-4, 3e-3, -5e-7, 2e-7, 0.0, 0.9],

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from plant_fmu import PlantSimulator
-from plant_fmu.nonlinear import (DEFAULT_NONLINEAR_PARAMETERS, DomainError, NonlinearParameters,
-                                 NonlinearPlantSimulator, derive_parameters, jacobian, orifice_flow,
-                                 rhs, valve_command)
+from plant_fmu.nonlinear.plant import (DEFAULT_NONLINEAR_PARAMETERS, DomainError,
+                                       NonlinearParameters, NonlinearPlantSimulator,
+                                       derive_parameters, jacobian, orifice_flow, rhs,
+                                       valve_command)
 from table_model.model import (DEFAULT_COEFFICIENTS, VALVE_FLOW_MINUS, VALVE_FLOW_PLUS,
                                continuous_matrices)
 

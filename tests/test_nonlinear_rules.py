@@ -20,11 +20,11 @@ import pytest
 from cosim.host.fmi import ExtractedFmu, FmuInstance
 from fmu_support.fmi_states import FmuUsageError
 from helpers import NONLINEAR, PLANT, refusal_at_instantiation
-from plant_fmu.nonlinear import DEFAULT_NONLINEAR_PARAMETERS, NonlinearParameters
-from plant_fmu.nonlinear_slave import PneumaticIsolationTableNonlinear
+from plant_fmu.nonlinear.plant import DEFAULT_NONLINEAR_PARAMETERS, NonlinearParameters
+from plant_fmu.nonlinear.slave import PneumaticIsolationTableNonlinear
 from plant_fmu.parameters import (NONLINEAR_DEFAULT_PARAMETERS, build_nonlinear_plant,
                                   check_valve_lag, physical_parameters)
-from plant_fmu.physical import PHYSICAL_NAMES, PHYSICAL_RULES, VALVE_LAG_RULES
+from plant_fmu.nonlinear.physical import PHYSICAL_NAMES, PHYSICAL_RULES, VALVE_LAG_RULES
 from plant_fmu.variables import NONLINEAR_RULES, NONLINEAR_VARIABLES, check_parameters
 
 DEFAULTS = NONLINEAR_DEFAULT_PARAMETERS

@@ -10,8 +10,8 @@ from cosim.paper.plant_comparison import (CASES, FIGURE, LINEAR_MODEL, NONLINEAR
                                           PlantComparisonError, compare_plants, departure, figure,
                                           write_outputs)
 from fmu_build.python_build import build_all
-from plant_fmu.nonlinear import (DEFAULT_NONLINEAR_PARAMETERS, NonlinearPlantSimulator,
-                                 derive_parameters)
+from plant_fmu.nonlinear.plant import (DEFAULT_NONLINEAR_PARAMETERS, NonlinearPlantSimulator,
+                                       derive_parameters)
 from plant_fmu.parameters import NONLINEAR_DEFAULT_PARAMETERS
 from plant_fmu.simulator import PlantSimulator
 from table_model.model import (DEFAULT_COEFFICIENTS, TRANSPORT_DELAY, VALVE_FLOW_MINUS,

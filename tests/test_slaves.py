@@ -21,7 +21,7 @@ import pytest
 from controller_fmu.controller import MultirateController, on_output_grid
 from controller_fmu.parameters import settings_from_parameters
 from controller_fmu.slave import N_BUILT, MultirateMPCController
-from plant_fmu.nonlinear_slave import PneumaticIsolationTableNonlinear
+from plant_fmu.nonlinear.slave import PneumaticIsolationTableNonlinear
 from plant_fmu.parameters import build_nonlinear_plant, build_plant
 from plant_fmu.slave import PneumaticIsolationTable
 from plant_fmu.variables import OUTPUT_NAMES

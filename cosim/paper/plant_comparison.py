@@ -45,7 +45,7 @@ from cosim.host.fmus import run_cosim
 from cosim.host.interface import parameter_starts
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import plant_fmu
-from plant_fmu.nonlinear import NonlinearParameters, state_from_deviations
+from plant_fmu.nonlinear.plant import NonlinearParameters, state_from_deviations
 from plant_fmu.parameters import command_delay, physical_parameters, plant_coefficients
 from table_model.model import VALVE_FLOW_MINUS, PlantCoefficients, conserved_air_weights
 
@@ -144,7 +144,7 @@ def air_added_nonlinear(x, x0, params):
     """Air added to spring plus tank of the nonlinear plant between ``x0`` and ``x`` [kg].
 
     From the reported ``[z, dz, p_a, p_b]`` by the polytrope
-    (:func:`plant_fmu.nonlinear.state_from_deviations`).
+    (:func:`plant_fmu.nonlinear.plant.state_from_deviations`).
     """
     def mass(state):
         X = state_from_deviations(state, params)

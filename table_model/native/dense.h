@@ -3,7 +3,7 @@
  * of fixed maximum size, products, LU, the diagonal scaling of LAPACK dgebal, the
  * matrix exponential and the exact zero-order-hold discretization computed with
  * them. The plant (plant_fmu/native/model.c), the nonlinear plant's integrator
- * (plant_fmu/native_nonlinear/model.c) and the controller's design
+ * (plant_fmu/nonlinear/native/model.c) and the controller's design
  * (controller_fmu/native/design.c) use this one implementation, the twin of
  * table_model/discretization.py and scipy.linalg.expm. C99, libm only, no
  * allocation, no global state.

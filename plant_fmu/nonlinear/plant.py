@@ -31,9 +31,9 @@ from fmu_support.rules import check_rules
 from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, TRANSPORT_DELAY,
                                VALVE_FLOW_MINUS, VALVE_FLOW_PLUS)
 
+from ..simulator import MAX_STEP, TIME_TOLERANCE, DelayLine, step_events
 from .exponential import OutsideDomain, StepSizeTooSmall, integrate
 from .physical import PHYSICAL_RULES, check_physical
-from .simulator import MAX_STEP, TIME_TOLERANCE, DelayLine, step_events
 
 __all__ = [
     "NonlinearParameters", "derive_parameters", "DEFAULT_NONLINEAR_PARAMETERS",
@@ -133,7 +133,7 @@ class NonlinearParameters:
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise ValueError(f"nonlinear plant parameter {f.name} must be a number, "
                                  f"got {value!r}")
-        # Each value alone: the ranges of the FMU's table (plant_fmu/physical.py), which
+        # Each value alone: the ranges of the FMU's table (plant_fmu/nonlinear/physical.py), which
         # both builds apply when a value is set.
         check_physical(self.as_dict())
         # What relates several values: the joint rules of the same table, which the FMUs
@@ -531,7 +531,7 @@ class NonlinearPlantSimulator:
         Relative tolerance of the integrator; the absolute tolerances are
         ``tolerance`` times 1e-4 m, 1e-2 m/s, 1e-6 kg, 1e-6 kg, 1, 1.
     method : str
-        ``"exprb32"`` (default: :mod:`plant_fmu.exponential`, exact on the
+        ``"exprb32"`` (default: :mod:`plant_fmu.nonlinear.exponential`, exact on the
         linear part, so small signals cost one step per piece), or
         ``"Radau"``/``"LSODA"`` of :func:`scipy.integrate.solve_ivp` with the
         same analytic Jacobian (a second, independent integrator).

@@ -5,7 +5,7 @@ The one definition of the single-value ranges of the physical parameters
 ``Check`` and ``bound`` of the FMU's variables, so the pythonfmu build
 (``Variable.coerce``) and the native build (the generated ``config.h``) refuse a
 value when it is set, in the same words and the table's units, and declare the
-same ``min``/``max``; :class:`plant_fmu.nonlinear.NonlinearParameters` judges a
+same ``min``/``max``; :class:`plant_fmu.nonlinear.plant.NonlinearParameters` judges a
 direct construction by the same checks.
 
 What relates several values (``r_lam`` above ``b``, the supply pressure above
@@ -87,11 +87,12 @@ def check_physical(values):
 # -- the joint rules ----------------------------------------------------------------------------
 
 #: The equilibrium absolute pressure ``P0 = P_atm + m g / A_e`` [Pa], as
-#: :attr:`plant_fmu.nonlinear.NonlinearParameters.P0` computes it (same operations, same order).
+#: :attr:`plant_fmu.nonlinear.plant.NonlinearParameters.P0` computes it (same operations,
+#: same order).
 EQUILIBRIUM_PRESSURE = var("P_atm") + var("m") * var("g") / var("A_e")
 
 #: The joint rules of the physical parameters alone, judged after each value's own check
-#: (:class:`plant_fmu.nonlinear.NonlinearParameters` applies them to a direct construction).
+#: (:class:`plant_fmu.nonlinear.plant.NonlinearParameters` applies them to a direct construction).
 PHYSICAL_RULES = (
     LessThan("r_lam_above_b", var("b"), var("r_lam"),
              "nonlinear plant parameter r_lam must be in (b = %r, 1), got %r",

@@ -2,15 +2,15 @@
  * model.c of the native PneumaticIsolationTableNonlinear FMU: the physical table of
  * docs/nonlinear_model.md (air spring, buffer tank, ISO 6358 valves with a time
  * constant, command delay), integrated by the adaptive exponential Rosenbrock method
- * exprb32. The C twin of plant_fmu/nonlinear.py (_Orifice, _Physics, the simulator's
- * advance), plant_fmu/exponential.py (integrate, exprb32_step, phi_times) and
+ * exprb32. The C twin of plant_fmu/nonlinear/plant.py (_Orifice, _Physics, the simulator's
+ * advance), plant_fmu/nonlinear/exponential.py (integrate, exprb32_step, phi_times) and
  * plant_fmu/sensors.py, operation for operation in the same order, so that both builds
  * differ by round-off only (the matrix exponential is dense.c's twin of
  * scipy.linalg.expm; tests/test_native_nonlinear.py states the tolerance). The FMI side
  * is the layer in fmu_support/native/; every single-value check is generated into
  * config.h from plant_fmu/variables.py and applied there, and so are the joint rules
  * (FMU_RULE_TABLE, applied by model_setup through fmu_check_rules) and the constants
- * shared with the Python core (NATIVE_CONSTANTS of plant_fmu/nonlinear_slave.py).
+ * shared with the Python core (NATIVE_CONSTANTS of plant_fmu/nonlinear/slave.py).
  *
  * The state integrated is the deviation y = X - X_eq of X = [z, dz, M_a, M_b, v_sup,
  * v_exh] from the equilibrium (the tolerances then act on the small changes, and the
@@ -48,14 +48,14 @@
 
 #include "delay_line.c"     /* the input's delay L (plant_fmu/simulator.py) */
 
-/* One ISO 6358 orifice (plant_fmu/nonlinear.py _Orifice). */
+/* One ISO 6358 orifice (plant_fmu/nonlinear/plant.py _Orifice). */
 typedef struct {
     double k;                       /* kg/(s Pa): choked flow per upstream Pa */
     double K;                       /* kg/(s Pa): laminar conductance */
     double b, r_lam;                /* critical and laminar pressure ratios */
 } Orifice;
 
-/* The physical parameters and what follows from them (nonlinear.py _Physics). */
+/* The physical parameters and what follows from them (plant.py _Physics). */
 typedef struct {
     double m, k, c, A_e, V_a0, V_b, n_poly, P_atm, P_s, G_plus, G_minus, tau_v;
     double P0, M_a0, M_b0;          /* Pa, kg, kg: the equilibrium */
@@ -97,7 +97,7 @@ static void repr_list(const double *x, int n, char *buf, size_t size) {
     if (used + 1 < size) snprintf(buf + used, size - used, "]");
 }
 
-/* ---- Physics (plant_fmu/nonlinear.py) --------------------------------------------- */
+/* ---- Physics (plant_fmu/nonlinear/plant.py) ------------------------------------- */
 
 /* ISO 6358 flow function of the pressure ratio (1 when choked). */
 static double phi_iso(double r, double b) {
@@ -208,9 +208,9 @@ static int evaluate(const Physics *p, const double *y, const double *v_cmd, doub
     return 0;
 }
 
-/* ---- exprb32 (plant_fmu/exponential.py) ------------------------------------------ */
+/* ---- exprb32 (plant_fmu/nonlinear/exponential.py) ------------------------------ */
 
-/* out = phi_k(A) v by dense.c's la_phi_times (plant_fmu/exponential.py phi_times takes
+/* out = phi_k(A) v by dense.c's la_phi_times (plant_fmu/nonlinear/exponential.py phi_times takes
  * it from the augmented matrix's exponential; both agree to round-off, the Taylor series
  * in a balanced basis costing a tenth); NaN where it cannot be computed (a non-finite
  * matrix), as scipy.linalg.expm returns it: the step control then rejects the trial. */
@@ -371,14 +371,14 @@ static void set_physics(ModelData *m, const double *v) {
 #if FMU_N_RULES < 1
 #error "config.h must carry the joint rules (plant_fmu/variables.py NONLINEAR_RULES)"
 #endif
-/* What relates several parameter values (plant_fmu/physical.py PHYSICAL_RULES and
+/* What relates several parameter values (plant_fmu/nonlinear/physical.py PHYSICAL_RULES and
  * VALVE_LAG_RULES: r_lam above b, P_s above P0, the valve lag within L), generated with
  * their texts and applied by model_setup through the layer's fmu_check_rules, in the order
  * and words of the Python build. Each value alone was judged when it was set, by the checks
  * that config.h carries from the variable table. */
 static const FmuRule RULES[FMU_N_RULES] = { FMU_RULE_TABLE };
 
-/* The deviation state of the initial [z, dz, p_a, p_b], valves closed (nonlinear.py
+/* The deviation state of the initial [z, dz, p_a, p_b], valves closed (plant.py
  * state_from_deviations); 1 with why if a pressure or the spring volume is <= 0. */
 static int initial_state(ModelData *m, const double *v, char *why, size_t why_size) {
     const Physics *p = &m->ph;
@@ -456,7 +456,7 @@ static int near_domain_edge(const Physics *p, const double *y) {
                 1.0 + y[3] / p->M_b0) < 1e-3;
 }
 
-/* One piece [t_a, t_b] under the delayed command u (nonlinear.py _integrate); 1 with why
+/* One piece [t_a, t_b] under the delayed command u (plant.py _integrate); 1 with why
  * (the Python build's words) if refused. */
 static int integrate_piece(ModelData *m, double *y, double *h, double t_a, double t_b,
                            double u, double f_d, char *why, size_t why_size) {

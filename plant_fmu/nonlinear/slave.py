@@ -16,12 +16,12 @@ import numpy as np
 
 from fmu_support.fmi_states import FmuUsageError
 
+from ..parameters import NONLINEAR_DEFAULT_PARAMETERS, build_nonlinear_plant
+from ..simulator import MAX_STEP, TIME_TOLERANCE
+from ..slave import PlantSlave
+from ..variables import NONLINEAR_RULES, NONLINEAR_VARIABLES
 from .exponential import STEP_CONTROL, OutsideDomain
-from .nonlinear import ATOL_SCALE, MAX_TRIES, RHO_ANR, T_ANR
-from .parameters import NONLINEAR_DEFAULT_PARAMETERS, build_nonlinear_plant
-from .simulator import MAX_STEP, TIME_TOLERANCE
-from .slave import PlantSlave
-from .variables import NONLINEAR_RULES, NONLINEAR_VARIABLES
+from .plant import ATOL_SCALE, MAX_TRIES, RHO_ANR, T_ANR
 
 __all__ = ["PneumaticIsolationTableNonlinear"]
 
@@ -32,8 +32,8 @@ class PneumaticIsolationTableNonlinear(PlantSlave):
     """The table's physics: air spring, tank, ISO 6358 valves (``docs/nonlinear_model.md``)."""
 
     VARIABLES = NONLINEAR_VARIABLES
-    #: The joint rules of the parameters (plant_fmu/physical.py), applied by setup() through
-    #: build_nonlinear_plant and generated into the native build's config.h.
+    #: The joint rules of the parameters (plant_fmu/nonlinear/physical.py), applied by setup()
+    #: through build_nonlinear_plant and generated into the native build's config.h.
     RULES = NONLINEAR_RULES
     #: The core's constants the native build's C code shares (generated into config.h):
     #: the simulator's, the orifices' reference state, the integrator's tolerances and
