@@ -182,7 +182,7 @@ def _parser():
                              "importing tool) (default: %(default)s)")
     export.add_argument("--fmu-dir", default=None, metavar="DIR",
                         help="pack the three FMUs of this folder instead of a built set")
-    export.add_argument("--plant", choices=tuple(PLANT_MODELS), default="linear",
+    export.add_argument("--plant", choices=PLANT_MODELS, default="linear",
                         help=PLANT_HELP + " (default: %(default)s; the files go to "
                              f"{DEFAULT_SYSTEM}/nonlinear/)")
     run = sub.add_parser("run", help="run a scenario, or all of them",
@@ -203,7 +203,7 @@ def _parser():
                           f"{_shown(build_folder('python'))}/) or native (C, "
                           f"{_shown(build_folder('native'))}/); same results (default: "
                           "%(default)s)")
-    run.add_argument("--plant", choices=tuple(PLANT_MODELS), default="linear",
+    run.add_argument("--plant", choices=PLANT_MODELS, default="linear",
                      help=PLANT_HELP + " (default: %(default)s)")
     run.add_argument("--disturbance", choices=DISTRIBUTIONS, default="fixed",
                      help=DISTURBANCE_HELP + " (default: %(default)s, the paper's)")
@@ -364,7 +364,7 @@ def _sweep_parser(sub):
     sweep.add_argument("--fmus", choices=BUILDS, default=None,
                        help="which build of the FMUs (default: the study's; native for the "
                             "engine c)")
-    sweep.add_argument("--plant", choices=tuple(PLANT_MODELS), default=None,
+    sweep.add_argument("--plant", choices=PLANT_MODELS, default=None,
                        help=PLANT_HELP + " (default: the study's plant; not with a plant "
                             "axis in the grid)")
     sweep.add_argument("--plant-fmu", default=None,
@@ -655,7 +655,7 @@ def _sweep_study(args):
     """The study of a ``cosim sweep`` command line: the file's, or the short form's."""
     from dataclasses import replace
 
-    from cosim.studies.definition import load_study, short_form
+    from cosim.studies.study_file import load_study, short_form
     given = [flag for flag, value in (("--scenario", args.scenario), ("--param", args.param),
                                       ("--methods", args.methods), ("--set", args.set),
                                       ("--metrics", args.metrics)) if value]
@@ -712,7 +712,7 @@ def _sweep_study(args):
 
 def _sweep_plant(study, args):
     """The study with ``--plant``'s plant model; UsageError where a plant axis decides."""
-    from cosim.studies.definition import PLANT_AXIS
+    from cosim.studies.study import PLANT_AXIS
     axis = PLANT_AXIS in study.parameters
     for flag, value in (("--plant", args.plant), ("--plant-fmu", args.plant_fmu)):
         if value is not None and axis:
@@ -851,7 +851,7 @@ def _fmus_text(study, blobs):
 
 def _plants_text(study):
     """``plant linear`` or ``plant models linear, nonlinear (grid axis)`` for the start line."""
-    from cosim.studies.definition import PLANT_AXIS
+    from cosim.studies.study import PLANT_AXIS
     models = study.plant_models
     if PLANT_AXIS in study.parameters:
         return f"plant model{'s' if len(models) > 1 else ''} {', '.join(models)} (grid axis)"

@@ -33,8 +33,6 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = REPO / "build" / "fmus"
 BUILDS = ("python", "native")
 ROLES = ("plant", "controller", "rate_transition", "closed_loop")
-#: The plant models, in the order the CLI lists them.
-PLANT_MODELS = ("linear", "nonlinear")
 #: The C loop of the engine ``c`` (cosim/host/native_loop.py): a shared library built
 #: beside the native FMUs (not an FMU: the master's loop over two FMUs' functions).
 LOOP_LIBRARY = "cosim_loop"
@@ -136,10 +134,10 @@ CATALOGUE = {fmu.model: fmu for fmu in (
         ("fmu_support", "table_model", "plant_fmu"), "plant_fmu/README.md",
         plant_model="linear",
         native=NativeSources("plant_fmu/native", shared_sources=_DENSE + _PLANT_SHARED)),
-    Fmu("PneumaticIsolationTableNonlinear", "plant", "plant_fmu.nonlinear_slave",
-        ("fmu_support", "table_model", "plant_fmu"), "plant_fmu/README_nonlinear.md",
+    Fmu("PneumaticIsolationTableNonlinear", "plant", "plant_fmu.nonlinear.slave",
+        ("fmu_support", "table_model", "plant_fmu"), "plant_fmu/nonlinear/README.md",
         plant_model="nonlinear",
-        native=NativeSources("plant_fmu/native_nonlinear",
+        native=NativeSources("plant_fmu/nonlinear/native",
                              shared_sources=_DENSE + _PLANT_SHARED)),
     Fmu("MultirateMPCController", "controller", "controller_fmu.slave",
         ("fmu_support", "table_model", "controller_fmu"), "controller_fmu/README.md",
@@ -168,6 +166,10 @@ CATALOGUE = {fmu.model: fmu for fmu in (
             parts=(("PneumaticIsolationTable", "plant_config.h"),
                    ("MultirateMPCController", "controller_config.h")))),
 )}
+
+#: The plant models (``"linear"``, ``"nonlinear"``), read from the plant FMUs above, in the
+#: order the CLI lists them.
+PLANT_MODELS = tuple(f.plant_model for f in CATALOGUE.values() if f.role == "plant")
 
 
 def _entry(model):

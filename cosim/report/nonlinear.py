@@ -17,7 +17,7 @@ from pathlib import Path
 from cosim.layout import (DEPARTURE, LARGE_SIGNALS, LARGE_SIGNALS_FIGURE, NONLINEAR, REPORT,
                           STUDIES, SUMMARY)
 from cosim.paper.scenarios import SCENARIOS
-from plant_fmu.parameters import PLANT_MODELS
+from plant_fmu.parameters import PLANT_DEFAULTS
 
 from .claims import rows
 from .results import describe_settings, load, plant_model, settings_of
@@ -201,7 +201,7 @@ def _plant_study_cells(summary):
         noise = _noise_of(params)
         for name in ("plant.sensor_noise", "sensor_noise", "plant.noise_scale"):
             params.pop(name, None)
-        own = PLANT_MODELS.get(plant, {})
+        own = PLANT_DEFAULTS.get(plant, {})
         params = {k: v for k, v in params.items()
                   if (not k.startswith("plant.") or k.split(".", 1)[1] in own)
                   and (k not in base or base[k] != v)}
@@ -213,7 +213,7 @@ def _plant_study_cells(summary):
 def _shared(params):
     """The parameters both plant models have (what a linear and a nonlinear cell can share)."""
     return {k: v for k, v in params.items() if not k.startswith("plant.")
-            or all(k.split(".", 1)[1] in d for d in PLANT_MODELS.values())}
+            or all(k.split(".", 1)[1] in d for d in PLANT_DEFAULTS.values())}
 
 
 _NOISE_TEXT = {True: "sensor noise on", False: "sensor noise off",
@@ -227,7 +227,7 @@ def _study_sentences(summary, name=NONLINEAR_STUDY):
     noise and the same settings of the parameters both plants have; linear
     cells without a nonlinear counterpart (another sub-grid's) are left out.
     """
-    from cosim.studies.stats import conclusions
+    from cosim.studies.cell_stats import conclusions
     pct = f"{summary['study']['confidence']:.0%}"
     scenario = summary["study"].get("scenario")
     where = f"`{name}`" + (f" ({scenario})" if scenario else "")

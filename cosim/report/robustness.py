@@ -21,7 +21,7 @@ __all__ = ["section"]
 
 def _study_lines(folder, summary):
     """One study's part of the Robustness section, from its ``summary.json``."""
-    from cosim.studies.stats import conclusions, survival
+    from cosim.studies.cell_stats import conclusions, survival
     from cosim.studies.summary import disturbance_text
     s = summary["study"]
     cells = summary["cells"]

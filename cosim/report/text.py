@@ -9,7 +9,7 @@ __all__ = ["VERDICT", "CONCLUSION", "HOLM", "row", "num", "interval_text", "shar
 
 #: A claim's verdict (its ``holds``) in the claims table's words.
 VERDICT = {True: "holds", False: "does not hold", None: "(reported)"}
-#: A study cell's conclusion (cosim.studies.stats.conclusions) in the tables' words.
+#: A study cell's conclusion (cosim.studies.cell_stats.conclusions) in the tables' words.
 CONCLUSION = {"holds": "holds", "flips": "**flips**", "not resolved": "not resolved",
               "no difference": "no difference",
               "deterministic": "deterministic (every seed)",
@@ -124,7 +124,7 @@ def tab12_counts(summary, label=None):
     not resolved on the paired t interval; then how many Tab. 1 verdicts survive Holm's
     adjustment over the cells' Wilcoxon signed-rank p values.
     """
-    from cosim.studies.stats import conclusions, survival
+    from cosim.studies.cell_stats import conclusions, survival
     cells = summary["cells"]
     label = label or cell_labels(summary)
     verdicts = [conclusions(c) for c in cells]

@@ -64,8 +64,8 @@ belongs to every line).
     C      = "holds" | "flips" | "not resolved" | "no difference" | "deterministic"
              | "no interval" | "no data"
 
-The statistics are those of :mod:`cosim.studies.stats` (see there for the
-methods); ``conclusions`` is :func:`cosim.studies.stats.conclusions`.
+The statistics are those of :mod:`cosim.studies.cell_stats` (see there for the
+methods); ``conclusions`` is :func:`cosim.studies.cell_stats.conclusions`.
 
 A categorical parameter, such as the plant model axis ``plant`` (``"linear"``,
 ``"nonlinear"``) or a Boolean, is a column of the tables like any other; its
@@ -83,10 +83,11 @@ import re
 from collections import Counter
 from pathlib import Path
 
-from plant_fmu.parameters import PLANT_MODELS
+from plant_fmu.parameters import PLANT_DEFAULTS
 
 from .runs import write_runs
-from .stats import CONVENTIONAL, METRICS, PROPOSED, conclusions, summarize, survival
+from .metrics import METRICS
+from .cell_stats import CONVENTIONAL_CASE, PROPOSED_CASE, conclusions, summarize, survival
 
 __all__ = ["write_summary", "summary_data", "subgrids", "markdown", "disturbance_text", "INTERVALS"]
 
@@ -224,7 +225,7 @@ def summary_data(study, rows):
 
     Parameters
     ----------
-    study : cosim.studies.definition.Study or alike
+    study : cosim.studies.study.Study or alike
         Read: ``name``, ``scenario``, ``methods``, ``parameters``, ``cells``,
         ``seeds``, ``metrics``, ``engine``, ``build``, ``confidence`` (missing
         ones fall back to what the rows show, or 0.95).
@@ -307,15 +308,15 @@ def _value_text(v):
 def _owners(name):
     """The plant models that have the parameter ``name`` (all of them for other names)."""
     role, _, bare = name.partition(".")
-    owners = [m for m, names in PLANT_MODELS.items() if bare in names]
-    return owners if role == "plant" and owners else list(PLANT_MODELS)
+    owners = [m for m, names in PLANT_DEFAULTS.items() if bare in names]
+    return owners if role == "plant" and owners else list(PLANT_DEFAULTS)
 
 
 def _fixed_text(data, sub):
     """A sub-grid's fixed values; one a plant model of its cells lacks says whose it is.
 
     Such a value is the cell's base value, which the runs of that plant model
-    do not get (:meth:`cosim.studies.definition.Study.run_parameters` drops it).
+    do not get (:meth:`cosim.studies.study.Study.run_parameters` drops it).
     """
     by_cell = {c["cell"]: c for c in data["cells"]}
     plant = data["study"].get("plant")
@@ -404,7 +405,8 @@ def _survival_text(cells, confidence):
 def _in_words(data):
     cells = data["cells"]
     if not cells or cells[0]["difference"] is None:
-        return [f"No comparison: the study lacks the {PROPOSED!r} or {CONVENTIONAL!r} method."]
+        return [f"No comparison: the study lacks the {PROPOSED_CASE!r} or "
+                f"{CONVENTIONAL_CASE!r} method."]
     pct = f"{data['study']['confidence']:.0%}"
     count = Counter(c["conclusions"]["rmse"] for c in cells)
     settle = Counter(c["conclusions"]["settles"] for c in cells)
@@ -606,7 +608,7 @@ def write_summary(study, rows, folder):
 
     Parameters
     ----------
-    study : cosim.studies.definition.Study or alike
+    study : cosim.studies.study.Study or alike
         The study definition (see :func:`summary_data`).
     rows : iterable of dict
         Its result rows, one per run (as the results store gives them).

@@ -28,7 +28,7 @@
   library goes to the workers as bytes too (:class:`LibraryBlob`), and a worker
   keeps one engine per FMU pair. A run of it is the run of the engine ``fmu``
   with the same FMUs, bit for bit: the same ``run_id`` (see :func:`plan_runs`).
-- The plant model: each run's is its cell's (:meth:`cosim.studies.definition.Study.plant_model`).
+- The plant model: each run's is its cell's (:meth:`cosim.studies.study.Study.plant_model`).
   The FMUs shipped are the controller and one plant FMU per plant model the
   study uses, ``blobs = ({model: FmuBlob}, controller FmuBlob)`` (a single
   plant FmuBlob stands for the study-level plant model); a run uses the FMU
@@ -59,6 +59,7 @@ from cosim.host.native_loop import LoopLibrary
 from cosim.paper.metrics import TAIL_START, convergence_time, peak, rmse, switches, switches_after
 from fmu_build.catalogue import build_of_description, plant_model_of
 
+from .metrics import METRICS
 from .store import ResultsStore
 
 __all__ = ["RunSpec", "FmuBlob", "LibraryBlob", "SweepError", "SweepResult", "plan_runs",
@@ -236,7 +237,7 @@ def plan_runs(study, blobs=None):
 
     Parameters
     ----------
-    study : cosim.studies.definition.Study
+    study : cosim.studies.study.Study
     blobs : (plants, FmuBlob) or (plants, FmuBlob, LibraryBlob), optional
         The plant FMUs and the controller FMU (and, for the engine ``c``, its
         library); needed for the engines ``fmu`` and ``c``. ``plants`` is
@@ -377,8 +378,7 @@ def run_metrics(data, impulse_time):
 
 
 def _failed_metrics():
-    return {"rmse": None, "convergence_time": None, "settles": None, "switches": None,
-            "tail_switches": None, "peak": None}
+    return dict.fromkeys(METRICS)
 
 
 def _run_one(spec, plant_fmu, controller_fmu, worker, library=None):
@@ -687,7 +687,7 @@ def run_study(study, store_path, blobs=None, scheduler=None, workers=None, chunk
 
     Parameters
     ----------
-    study : cosim.studies.definition.Study
+    study : cosim.studies.study.Study
     store_path : path-like
         The SQLite file (created if missing).
     blobs : (plants, FmuBlob) or (plants, FmuBlob, LibraryBlob), optional
