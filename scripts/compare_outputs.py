@@ -12,7 +12,9 @@ one folder only is a difference):
   digests (a pythonfmu FMU's zip differs from build to build, and a native
   FMU's GUID covers its source file list) and absolute paths of FMUs (where
   the checkout was), which no result depends on;
-- every CSV of a run: byte-identical.
+- every CSV of a run: byte-identical; a study's ``runs.csv`` but for its
+  ``run_id`` column (a run's id hashes the digests of the FMUs that made it,
+  so any rebuilt FMU gives every run a new id: provenance too).
 
 Figures (PNG) are not compared: they are drawn from the CSVs compared above.
 Prints one line per difference, the first differing lines of each, and the
@@ -29,6 +31,7 @@ import sys
 from pathlib import Path
 
 from cosim.layout import DEPARTURE, METRICS, REPORT, SUMMARY, SUMMARY_MD
+from cosim.studies.runs import RUNS_FILE
 
 #: Keys of the JSON files whose values say who produced a result, not what it is.
 PROVENANCE_KEYS = ("sha256", "guid", "plant_guid", "controller_guid", "git", "commit")
@@ -71,9 +74,17 @@ def comparable(path):
     if path.name in _JSON:
         data = masked_json(json.loads(path.read_text(encoding="utf-8")))
         return json.dumps(data, indent=1, sort_keys=True).splitlines()
+    if path.name == RUNS_FILE:
+        return [masked_run_id(line) for line in path.read_text(encoding="utf-8").splitlines()]
     if path.suffix == ".csv":
         return path.read_text(encoding="utf-8").splitlines()
     return None
+
+
+def masked_run_id(line):
+    """A line of a study's ``runs.csv`` with its first column, the run's id, masked."""
+    first, comma, rest = line.partition(",")
+    return f"{'run_id' if first == 'run_id' else '<run_id>'}{comma}{rest}"
 
 
 def differences(before, after):

@@ -61,3 +61,24 @@ def test_a_missing_file_is_a_difference(tmp_path):
     (b / "impulse" / "proposed.csv").unlink()
     proc = _compare(a, b)
     assert proc.returncode == 1 and "only in" in proc.stdout
+
+
+def test_a_study_s_run_ids_are_provenance_its_metrics_are_not(tmp_path):
+    # The ids of the real per-run table's writer, from two "builds" of the FMUs.
+    from cosim.studies.runs import COLUMNS, write_runs
+    a, b = _write(tmp_path / "a"), _write(tmp_path / "b")
+
+    def runs(folder, run_id, rmse):
+        row = {c: None for c in COLUMNS}
+        row.update(run_id=run_id, cell=0, method="proposed", seed=1, status="ok", rmse=rmse)
+        (folder / "studies" / "s").mkdir(parents=True)
+        write_runs(folder / "studies" / "s", [row])
+
+    runs(a, "3f2a", 5e-5)
+    runs(b, "9c1e", 5e-5)
+    proc = _compare(a, b)
+    assert proc.returncode == 0 and "4 files compared" in proc.stdout, proc.stdout
+    c = _write(tmp_path / "c")
+    runs(c, "3f2a", 6e-5)
+    proc = _compare(a, c)
+    assert proc.returncode == 1 and "differs: studies/s/runs.csv" in proc.stdout, proc.stdout
