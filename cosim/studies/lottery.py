@@ -42,6 +42,8 @@ from plant_fmu.parameters import plant_coefficients
 from table_model.model import (BALL_DROP_IMPULSE, DEFAULT_COEFFICIENTS, rest_position,
                                steady_state_per_air_mass)
 
+from .cell_stats import CONVENTIONAL_CASE, PROPOSED_CASE
+
 __all__ = ["IMPULSES", "DELAYS", "METHODS", "rest_offset", "pulse_offsets", "lottery_row",
            "run_lottery", "bands", "QUIET", "summarise", "figure", "write_outputs", "FIELDS",
            "LotteryError"]
@@ -51,7 +53,7 @@ IMPULSES = tuple(round(0.20 + 0.01 * k, 2) for k in range(131))
 #: The plant delays [s]; the controllers keep their design L = 20 ms.
 DELAYS = (0.015, 0.020, 0.025, 0.030)
 #: The laws compared (case keys of the scenario).
-METHODS = ("proposed", "conventional")
+METHODS = (PROPOSED_CASE, CONVENTIONAL_CASE)
 #: The columns of lottery.csv, in order.
 FIELDS = ("scenario", "L", "impulse", "method", "rmse", "settles", "convergence_time",
           "n_plus", "n_minus", "net_air", "rest_predicted", "rest_measured", "last_switch",

@@ -39,6 +39,10 @@ __all__ = ["ResultsStore", "COLUMNS"]
 COLUMNS = ("run_id", "study", "cell", "params", "method", "seed", "engine", "build",
            "plant_guid", "controller_guid", "status", "message", *METRICS, "wall_s", "worker")
 
+#: SQLite's type of each metric's column (a bool is stored as 0 or 1).
+_SQL_TYPES = {float: "REAL", int: "INTEGER", bool: "INTEGER"}
+_METRIC_COLUMNS = "".join(f"    {m} {_SQL_TYPES[METRIC_TYPES[m]]},\n" for m in METRICS)
+
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
     run_id TEXT PRIMARY KEY,
@@ -53,13 +57,7 @@ CREATE TABLE IF NOT EXISTS runs (
     controller_guid TEXT,
     status TEXT NOT NULL CHECK (status IN ('ok', 'failed')),
     message TEXT NOT NULL,
-    rmse REAL,
-    convergence_time REAL,
-    settles INTEGER,
-    switches INTEGER,
-    tail_switches INTEGER,
-    peak REAL,
-    wall_s REAL,
+{metric_columns}    wall_s REAL,
     worker TEXT,
     stored_at REAL NOT NULL
 );
@@ -70,7 +68,7 @@ CREATE TABLE IF NOT EXISTS studies (
     provenance TEXT NOT NULL,
     updated_at REAL NOT NULL
 );
-"""
+""".format(metric_columns=_METRIC_COLUMNS)
 
 
 class ResultsStore:
