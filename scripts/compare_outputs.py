@@ -8,7 +8,7 @@ one folder only is a difference):
 
 - ``report.md``, every ``metrics.json``, ``departure.json``, the studies'
   ``summary.md`` and ``summary.json``: byte-identical once the identity of
-  what produced them is masked: the git commit, FMU GUIDs and SHA-256
+  what produced them is masked: the command line, the git commit, FMU GUIDs and SHA-256
   digests (a pythonfmu FMU's zip differs from build to build, and a native
   FMU's GUID covers its source file list) and absolute paths of FMUs (where
   the checkout was), which no result depends on;
@@ -34,9 +34,11 @@ from cosim.layout import DEPARTURE, METRICS, REPORT, SUMMARY, SUMMARY_MD
 from cosim.studies.runs import RUNS_FILE
 
 #: Keys of the JSON files whose values say who produced a result, not what it is.
-PROVENANCE_KEYS = ("sha256", "guid", "plant_guid", "controller_guid", "git", "commit")
-#: The same in text: a commit hash, a GUID, a (shortened) SHA-256.
+PROVENANCE_KEYS = ("sha256", "guid", "plant_guid", "controller_guid", "git", "commit",
+                   "command")
+#: The same in text: a commit hash, a GUID, a (shortened) SHA-256, the command line.
 _MASKS = (
+    (re.compile(r"^(- command: `)[^`]*(`)$", re.MULTILINE), r"\1<command>\2"),
     (re.compile(r"(git commit: `)[0-9a-f]{7,40}(`)"), r"\1<commit>\2"),
     (re.compile(r"\{[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}\}"), "<guid>"),
     (re.compile(r"(SHA-256 `)[0-9a-f]{8,64}(\.\.\.)?(`)"), r"\1<sha256>\3"),

@@ -82,3 +82,18 @@ def test_a_study_s_run_ids_are_provenance_its_metrics_are_not(tmp_path):
     runs(c, "3f2a", 6e-5)
     proc = _compare(a, c)
     assert proc.returncode == 1 and "differs: studies/s/runs.csv" in proc.stdout, proc.stdout
+
+
+def test_the_command_line_is_provenance(tmp_path):
+    # main.sh's commands may change (e.g. an --out the CLI now infers) with the same results.
+    a = _write(tmp_path / "a")
+    b = _write(tmp_path / "b")
+    for folder, command in ((a, "cosim run all --out out --readme README.md"),
+                            (b, "cosim run all --readme README.md")):
+        report = folder / "report.md"
+        report.write_text(report.read_text() + f"- command: `{command}`\n")
+        metrics = json.loads((folder / "impulse" / "metrics.json").read_text())
+        metrics["provenance"]["command"] = command
+        (folder / "impulse" / "metrics.json").write_text(json.dumps(metrics))
+    proc = _compare(a, b)
+    assert proc.returncode == 0 and "0 differ" in proc.stdout, proc.stdout
