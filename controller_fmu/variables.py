@@ -26,15 +26,17 @@ from .estimator import R_V_PAPER
 from .interpretations import INTERPRETATIONS
 from .settling import GAIN_TOLERANCE, Z_CONFIDENCE
 
-__all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "CONVENTIONAL",
-           "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES", "MEASURED", "MEAS_BOUND",
-           "FLOW_BOUND", "NATIVE_CONSTANTS", "RULES", "T_STEP_RULES", "settings_rules",
-           "check_parameters"]
+__all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "METHOD_NAMES",
+           "CONVENTIONAL", "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES",
+           "MEASURED", "MEAS_BOUND", "FLOW_BOUND", "NATIVE_CONSTANTS", "RULES",
+           "T_STEP_RULES", "settings_rules", "check_parameters"]
 
 CONVENTIONAL, GRADIENT, EXACT = 1, 2, 3
 METHODS = {CONVENTIONAL: "conventional switching law (Eq. 19-20)",
            GRADIENT: "multirate MPC, the paper's gradient search (Steps 1-5)",
            EXACT: "multirate MPC, exact search over all 3^n sequences"}
+#: Short names of the methods: the item names of the FMI 3.0 Enumeration of ``method``.
+METHOD_NAMES = {CONVENTIONAL: "conventional", GRADIENT: "gradient", EXACT: "exact"}
 
 #: Entries of q: 4 physical states and up to 16 delay states.
 N_Q = 20
@@ -90,7 +92,7 @@ VARIABLES = (
     Variable("method", "Integer", "parameter", "fixed",
              "1 conventional switching law (Eq. 19-20), 2 multirate MPC with the paper's gradient "
              "search (Steps 1-5), 3 multirate MPC with exact search", start=GRADIENT,
-             check=one_of(METHODS)),
+             check=one_of(METHODS, METHOD_NAMES)),
     real_parameter("T_y", 0.020, "s", "Measurement period = communication step size of "
                    "this FMU", check=check_positive, bound=10.0),
     real_parameter("T_u", 0.005, "s", "Input (valve switching) period; T_y must be a "

@@ -208,14 +208,16 @@ def describe_here(module, model, units=()):
             "rules": _rules_of(cls)}
 
 
-def _describe(spec, options, stage):
+def _describe(spec, options, stage, describer=("fmu_build.native_build", "describe_here")):
+    """Run ``describer`` (module, function: :func:`describe_here` or another with its
+    signature, e.g. the FMI 3.0 build's) in a child interpreter; its data."""
     root = REPO
     if options:
         root = stage / "packages"
         root.mkdir()
         stage_packages(spec, root, options)
-    code = ("import json, sys; from fmu_build.native_build import describe_here; "
-            f"print(json.dumps(describe_here({spec.module!r}, {spec.model!r}, "
+    code = (f"import json, sys; from {describer[0]} import {describer[1]} as describe; "
+            f"print(json.dumps(describe({spec.module!r}, {spec.model!r}, "
             f"{tuple(spec.native.units)!r})))")
     # The staged packages (with the options written in) first; this package from the
     # repository.

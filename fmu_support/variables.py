@@ -72,6 +72,10 @@ class Check:
         The allowed values of ``one_of``.
     text : str
         The error text, completing ``"NAME = VALUE UNIT ..."``.
+    names : tuple of str
+        ``one_of`` only, optional: a short name of each of ``values``, in their order
+        (the item names of the FMI 3.0 Enumeration the value is declared as; without
+        names it stays an Integer).
     """
 
     kind: str
@@ -81,6 +85,7 @@ class Check:
     lo_open: bool = False
     hi_open: bool = False
     values: tuple = ()
+    names: tuple = ()
 
     def __call__(self, value):
         if self.kind == "one_of":
@@ -111,14 +116,19 @@ def in_range(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False, text=None)
     return Check("range", text, float(lo), float(hi), bool(lo_open), bool(hi_open))
 
 
-def one_of(readings):
+def one_of(readings, names=None):
     """A :class:`Check` that the value is a key of ``readings`` ``{value: meaning}``.
 
     Its text names every allowed value with its meaning:
-    ``"must be 1 (...) or 2 (...)"``.
+    ``"must be 1 (...) or 2 (...)"``. ``names``: ``{value: short name}`` for the same
+    keys, the item names of an FMI 3.0 Enumeration (:attr:`Check.names`).
     """
     text = "must be " + " or ".join(f"{k} ({v})" for k, v in readings.items())
-    return Check("one_of", text, values=tuple(int(k) for k in readings))
+    if names is not None and list(names) != list(readings):
+        raise ValueError(f"one_of: the names are of {list(names)}, the readings of "
+                         f"{list(readings)}")
+    return Check("one_of", text, values=tuple(int(k) for k in readings),
+                 names=tuple(names.values()) if names is not None else ())
 
 
 #: ``check(value)`` texts: the standard checks of a Real parameter.

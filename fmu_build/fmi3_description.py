@@ -1,0 +1,265 @@
+"""modelDescription.xml and buildDescription.xml of FMI 3.0 co-simulation, from a variable table.
+
+The FMI 3.0 twin of :mod:`fmu_support.model_description`, from the same
+:class:`~fmu_support.variables.Variable` tables, with the same names, value
+references, units, start values, ``min``/``max`` (:func:`declared_range`),
+log categories, default experiment and initial dependencies; what FMI 3.0
+writes otherwise:
+
+- the types: ``Float64`` (a Real), ``Int32`` (an Integer), ``Boolean``, and an
+  ``Enumeration`` for an Integer whose ``one_of`` check names its values
+  (:attr:`~fmu_support.variables.Check.names`), with its ``EnumerationType``
+  in ``TypeDefinitions`` (item names and the meanings as descriptions); FMI 3
+  reads and writes an Enumeration as Int64;
+- the independent variable ``time`` (FMI 3.0 requires one), at the value
+  reference after the table's (:func:`time_value_reference`): the FMU's
+  current communication point, read-only;
+- every variable a scalar: the arrays of the FMI 2 description (``U[1]``,
+  ``q[1]``, ...) keep their FMI 2 names (``variableNamingConvention="structured"``)
+  and are not yet FMI 3 arrays with dimensions;
+- ``ModelStructure`` by value reference: each output an ``Output`` with
+  ``dependencies=""`` (no direct feedthrough) and an ``InitialUnknown`` with
+  the value references of the parameters its initial value depends on;
+- the ``CoSimulation`` capabilities the native FMI 3 layer
+  (``fmu_support/native/fmi3Functions.c``) has: no Event Mode, no early return, no
+  intermediate update, no derivatives, saved states as the slave declares;
+  ``canHandleVariableCommunicationStepSize`` as in FMI 2;
+- the ``instantiationToken`` derived from the rest of the description (as the
+  FMI 2 GUID is), so an unchanged model keeps it and any change gives a new one;
+- the compilation units in ``sources/buildDescription.xml`` (FMI 3.0 has no
+  ``SourceFiles`` element).
+"""
+
+from __future__ import annotations
+
+import math
+import uuid
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+from fmu_support.model_description import (_GUID_NAMESPACE, _format_start, declared_range,
+                                           format_real)
+from fmu_support.variables import UNIT_DEFINITIONS
+
+__all__ = ["FMI3_TYPES", "fmi3_type", "time_value_reference", "enumeration_type_name", "model_description3_element",
+           "build_description_element"]
+
+#: The FMI 3.0 element of each type of the variable tables (an Integer with named values:
+#: ``Enumeration``, see :func:`fmi3_type`).
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+_NULL_TOKEN = "{00000000-0000-0000-0000-000000000000}"
+
+
+def time_value_reference(variables):
+    """The value reference of the independent variable ``time``: the one after the table's."""
+    return len(variables)
+
+
+def _is_enumeration(var):
+    check = var.check
+    return (var.type == "Integer" and check is not None and check.kind == "one_of"
+            and bool(getattr(check, "names", ())))
+
+
+def fmi3_type(var):
+    """The FMI 3.0 type element of a variable: ``Float64``, ``Int32``, ``Boolean`` or ``Enumeration``."""
+    return "Enumeration" if _is_enumeration(var) else FMI3_TYPES[var.type]
+
+
+def enumeration_type_name(var):
+    """The name of the ``EnumerationType`` of an Enumeration variable (``method`` -> ``MethodType``)."""
+    return "".join(part[:1].upper() + part[1:] for part in var.name.split("_")) + "Type"
+
+
+def _meanings(check):
+    """The meaning of each value of a one_of check, read back from its text.
+
+    The text is ``"must be 1 (meaning) or 2 (meaning)"``
+    (:func:`fmu_support.variables.one_of`); a text of another form gives no meanings.
+    """
+    text = check.text
+    if not text.startswith("must be "):
+        return {}
+    rest, out = text[len("must be "):], {}
+    for i, value in enumerate(check.values):
+        head = f"{value} ("
+        following = (f") or {check.values[i + 1]} (" if i + 1 < len(check.values) else None)
+        if not rest.startswith(head):
+            return {}
+        rest = rest[len(head):]
+        if following is None:
+            if not rest.endswith(")"):
+                return {}
+            out[value], rest = rest[:-1], ""
+        else:
+            at = rest.find(following)
+            if at < 0:
+                return {}
+            out[value], rest = rest[:at], rest[at + len(") or "):]
+    return out
+
+
+def model_description3_element(*, model_name, description, variables, version,
+                               generation_tool, default_experiment, log_categories,
+                               can_get_and_set_state=False, author=None,
+                               variable_step_size=True):
+    """Build the ``fmiModelDescription`` element of an FMI 3.0 co-simulation FMU.
+
+    Parameters
+    ----------
+    model_name : str
+        Model name, also used as ``modelIdentifier``.
+    description : str
+        One-paragraph description of the model.
+    variables : sequence of fmu_support.variables.Variable
+        All model variables in value-reference order (vr = index).
+    version : str
+        Model version.
+    generation_tool : str
+        Name and version of the tool chain.
+    default_experiment : dict
+        ``startTime``, ``stopTime``, ``stepSize`` [s].
+    log_categories : dict
+        ``{category: description}``.
+    can_get_and_set_state : bool
+        Whether the FMU supports fmi3Get/SetFMUState and serialization.
+    author : str, optional
+    variable_step_size : bool
+        ``canHandleVariableCommunicationStepSize``.
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        With ``instantiationToken`` set.
+    """
+    attrib = {"fmiVersion": "3.0", "modelName": model_name, "instantiationToken": _NULL_TOKEN,
+              "description": description, "version": version,
+              "generationTool": generation_tool, "variableNamingConvention": "structured"}
+    if author:
+        attrib["author"] = author
+    root = Element("fmiModelDescription", attrib)
+
+    state = "true" if can_get_and_set_state else "false"
+    SubElement(root, "CoSimulation", {
+        "modelIdentifier": model_name,
+        "needsExecutionTool": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUState": state,
+        "canSerializeFMUState": state,
+        "providesDirectionalDerivatives": "false",
+        "providesAdjointDerivatives": "false",
+        "providesPerElementDependencies": "false",
+        "canHandleVariableCommunicationStepSize": "true" if variable_step_size else "false",
+        "maxOutputDerivativeOrder": "0",
+        "providesIntermediateUpdate": "false",
+        "mightReturnEarlyFromDoStep": "false",
+        "canReturnEarlyAfterIntermediateUpdate": "false",
+        "hasEventMode": "false",
+        "providesEvaluateDiscreteStates": "false",
+    })
+
+    used_units = sorted({v.unit for v in variables if v.unit is not None})
+    if used_units:
+        units = SubElement(root, "UnitDefinitions")
+        for name in used_units:
+            unit = SubElement(units, "Unit", {"name": name})
+            SubElement(unit, "BaseUnit",
+                       {k: str(e) for k, e in sorted(UNIT_DEFINITIONS[name].items())})
+
+    enumerations = [v for v in variables if _is_enumeration(v)]
+    if enumerations:
+        types = SubElement(root, "TypeDefinitions")
+        for var in enumerations:
+            check = var.check
+            if len(check.names) != len(check.values):
+                raise ValueError(f"variable {var.name}: {len(check.names)} item names for "
+                                 f"{len(check.values)} values")
+            meanings = _meanings(check)
+            etype = SubElement(types, "EnumerationType", {"name": enumeration_type_name(var)})
+            for value, name in zip(check.values, check.names):
+                item = {"name": name, "value": str(int(value))}
+                if value in meanings:
+                    item["description"] = meanings[value]
+                SubElement(etype, "Item", item)
+
+    categories = SubElement(root, "LogCategories")
+    for name, text in log_categories.items():
+        SubElement(categories, "Category", {"name": name, "description": text})
+
+    SubElement(root, "DefaultExperiment",
+               {k: format_real(v) for k, v in default_experiment.items()})
+
+    vr_of = {v.name: vr for vr, v in enumerate(variables)}
+    model_variables = SubElement(root, "ModelVariables")
+    # FMI 3.0 requires the independent variable; the layer reads it as the instance's time.
+    SubElement(model_variables, "Float64", {
+        "name": "time", "valueReference": str(time_value_reference(variables)),
+        "description": "Simulation time (the current communication point)",
+        "causality": "independent", "variability": "continuous", "unit": "s"})
+    for vr, var in enumerate(variables):
+        kind = fmi3_type(var)
+        attrib = {"name": var.name, "valueReference": str(vr), "description": var.description,
+                  "causality": var.causality, "variability": var.variability}
+        if kind == "Enumeration":
+            attrib["declaredType"] = enumeration_type_name(var)
+        if var.causality != "input":
+            attrib["initial"] = var.initial
+        if var.unit is not None:
+            attrib["unit"] = var.unit
+        limits = declared_range(var) if kind != "Enumeration" else None
+        if limits is not None:
+            for key, x in zip(("min", "max"), limits):
+                if x not in (-math.inf, math.inf):
+                    attrib[key] = format_real(x) if var.type == "Real" else str(int(x))
+        if var.initial in ("exact", "approx") or var.causality == "input":
+            attrib["start"] = _format_start(var)
+        SubElement(model_variables, kind, attrib)
+
+    structure = SubElement(root, "ModelStructure")
+    outputs = [v for v in variables if v.causality == "output"]
+    for var in outputs:
+        SubElement(structure, "Output", {"valueReference": str(vr_of[var.name]),
+                                         "dependencies": ""})
+    for var in outputs:
+        deps = []
+        for name in var.initial_dependencies:
+            if name not in vr_of:
+                raise ValueError(f"output {var.name}: initial dependency {name!r} is not a "
+                                 f"variable")
+            deps.append(vr_of[name])
+        SubElement(structure, "InitialUnknown",
+                   {"valueReference": str(vr_of[var.name]),
+                    "dependencies": " ".join(str(i) for i in sorted(deps))})
+
+    # The token must change whenever the description does and only then.
+    digest = tostring(root, encoding="unicode")
+    root.set("instantiationToken", "{" + str(uuid.uuid5(_GUID_NAMESPACE, digest)) + "}")
+    return root
+
+
+def build_description_element(model_name, source_files, libraries=("m",)):
+    """The ``fmiBuildDescription`` of ``sources/buildDescription.xml`` (FMI 3.0, Sec. 2.5.1).
+
+    Parameters
+    ----------
+    model_name : str
+        The ``modelIdentifier``.
+    source_files : sequence of str
+        The compilation units, in ``sources/`` (their headers and included C files beside
+        them: the include directory is ``sources/`` itself).
+    libraries : sequence of str
+        The libraries to link (``m``: libm, the only one).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+    """
+    root = Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    config = SubElement(root, "BuildConfiguration", {"modelIdentifier": model_name})
+    files = SubElement(config, "SourceFileSet", {"language": "C99"})
+    for name in source_files:
+        SubElement(files, "SourceFile", {"name": name})
+    for name in libraries:
+        SubElement(config, "Library", {"name": name, "external": "true",
+                                       "description": "the C math library"})
+    return root

@@ -1,0 +1,938 @@
+/*
+ * fmi3Functions.c: the FMI 3.0 co-simulation entry points of the project's native FMUs.
+ *
+ * The FMI 3.0 twin of fmi2Functions.c, over the same instance (cosimulation.c, unchanged)
+ * and the same models (fmu_model.h, each model.c unchanged): the split of the Modelica
+ * Association's Reference-FMUs, whose src/cosimulation.c serves src/fmi2Functions.c and
+ * src/fmi3Functions.c alike, written anew. Each function checks, in this order, that its
+ * instance is an FMI 3 instance of this FMU, that the call is allowed in the instance's
+ * state (the masks below) and its arguments (NULL pointers, nValues, the value references
+ * and their FMI 3 types, the step); then cosimulation.c does the work.
+ *
+ * What FMI 3.0 changes for this layer, and how it is bridged:
+ *   - no memory callbacks: the instance is allocated with calloc and released with free
+ *     (handed to cosimulation.c as its allocateMemory/freeMemory), everything freed in
+ *     fmi3FreeInstance, as the Reference-FMUs do;
+ *   - the logger takes a finished message (no printf format) and no instance name:
+ *     cosimulation.c's messages reach `host_logger` below, which formats them, names the
+ *     FMI 3 functions where the shared texts name the FMI 2 ones (NAMES) and calls the
+ *     host's logMessage (which may be NULL: then nothing is logged);
+ *   - the resource location is a native path (resourcePath, with a trailing separator),
+ *     passed to the shared resource check as the file: URI it expects;
+ *   - startTime and stopTime come with fmi3EnterInitializationMode (FMI 2:
+ *     fmi2SetupExperiment);
+ *   - types: Float64 (FMU_REAL), Int32 (FMU_INTEGER), Boolean, and Enumerations (an
+ *     FMU_INTEGER with FMU3_ENUMERATION set in fmi3_config.h), which FMI 3 reads and
+ *     writes as Int64; every getter and setter takes nValues, which must equal the number
+ *     of value references (every variable is a scalar);
+ *   - fmi3DoStep refuses a step it cannot take at all (step <= 0, not the expected
+ *     communication point, past the stop time, off the model's grid) with fmi3Error (FMI
+ *     3.0, fmi3DoStep: "the communication step could not be carried out at all"), the
+ *     instance left in Step Mode and unchanged: the host may take another step (FMI 2:
+ *     fmi2Discard, the same texts); it never returns early and never asks for event
+ *     handling or termination.
+ * Not supported (hasEventMode, clocks, Model Exchange, Scheduled Execution, Configuration
+ * Mode, derivatives, intermediate update): the functions exist and return fmi3Error with a
+ * message naming the call. fmi3Fatal is never returned.
+ *
+ * No global or static mutable data: any number of instances per process.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cosimulation.h"
+#include "fmi3Functions.h"
+#include "fmi3_config.h"
+
+/* The shared layer takes value references as fmi2ValueReference arrays. */
+typedef char fmu3_vr_sizes_agree[sizeof(fmi3ValueReference) == sizeof(fmi2ValueReference)
+                                 ? 1 : -1];
+
+#define FMI3_MAGIC 0x464d5533u          /* "FMU3" */
+
+/* ---- The FMI 3 instance: the shared instance and what FMI 3 adds ---------------------- */
+
+typedef struct {
+    unsigned int magic;
+    FmuInstance *c;                     /* the shared instance (cosimulation.c) */
+    fmi3InstanceEnvironment environment;
+    fmi3LogMessageCallback log_message; /* may be NULL: nothing is logged */
+    int in_step;                        /* fmi3DoStep runs (its refusal is logged as an error) */
+} Fmi3Instance;
+
+/* The texts of cosimulation.c that name FMI 2.0 functions or arguments, and their FMI 3.0
+ * names: every message passes through this table on its way to the host. */
+static const char *const NAMES[][2] = {
+    {"fmi2Instantiate", "fmi3InstantiateCoSimulation"},
+    {"fmi2ExitInitializationMode", "fmi3ExitInitializationMode"},
+    {"fmi2Terminate", "fmi3Terminate"},
+    {"fmi2Reset", "fmi3Reset"},
+    {"fmi2GetFMUstate", "fmi3GetFMUState"},
+    {"fmi2SetFMUstate", "fmi3SetFMUState"},
+    {"fmi2FreeFMUstate", "fmi3FreeFMUState"},
+    {"fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"},
+    {"fmi2FreeInstance", "fmi3FreeInstance"},
+    {"fmi2SetupExperiment", "fmi3EnterInitializationMode"},
+    {"fmuResourceLocation", "resourcePath"},
+    {"of GUID", "of the instantiation token"},
+};
+#define N_NAMES (sizeof NAMES / sizeof NAMES[0])
+
+/* Write text into out with the FMI 2 names of NAMES replaced by their FMI 3 names. */
+static void translate(const char *text, char *out, size_t size) {
+    size_t j = 0;
+    while (*text && j + 1 < size) {
+        size_t k;
+        for (k = 0; k < N_NAMES; k++) {
+            size_t n = strlen(NAMES[k][0]);
+            if (strncmp(text, NAMES[k][0], n) == 0) {
+                const char *r = NAMES[k][1];
+                while (*r && j + 1 < size) out[j++] = *r++;
+                text += n;
+                break;
+            }
+        }
+        if (k == N_NAMES) out[j++] = *text++;
+    }
+    out[j] = '\0';
+}
+
+/* The logger cosimulation.c calls (an fmi2CallbackLogger: a printf format whose '%' the
+ * layer doubled, no arguments): formatted, translated, sent to the FMI 3 host. */
+static void host_logger(fmi2ComponentEnvironment environment, fmi2String instanceName,
+                        fmi2Status status, fmi2String category, fmi2String message, ...) {
+    Fmi3Instance *w = (Fmi3Instance *)environment;
+    char text[2 * MESSAGE_SIZE], out[2 * MESSAGE_SIZE + 256];
+    va_list args;
+    (void)instanceName;                 /* FMI 3 messages carry no instance name */
+    if (!w || !w->log_message || !message) return;
+    /* fmi3DoStep logs its refusal itself, as the error FMI 3 makes of it. */
+    if (w->in_step && status == fmi2Discard) return;
+    va_start(args, message);
+    vsnprintf(text, sizeof text, message, args);
+    va_end(args);
+    translate(text, out, sizeof out);
+    w->log_message(w->environment, (fmi3Status)status, category ? category : "", out);
+}
+
+/* Log through the shared instance (categories, selection, escaping as for FMI 2). */
+#define LOG_ERROR(...) fmu_log(w->c, FMU_LOG_ERROR, __VA_ARGS__)
+
+static Fmi3Instance *instance_of(fmi3Instance instance) {
+    Fmi3Instance *w = (Fmi3Instance *)instance;
+    return (w && w->magic == FMI3_MAGIC && w->c) ? w : NULL;
+}
+
+/* ---- The allowed-state masks (the FMI 3.0 co-simulation state machine without Event
+ * Mode; ST_STEP_FAILED: a step left a non-finite output) ---------------------------- */
+
+#define MASK_SetDebugLogging ST_ANY
+#define MASK_EnterInitializationMode ST_INSTANTIATED
+#define MASK_ExitInitializationMode ST_INITIALIZATION
+#define MASK_Terminate (ST_STEP | ST_STEP_FAILED)
+#define MASK_Reset ST_ANY
+#define MASK_Get (ST_INITIALIZATION | ST_STEP | ST_STEP_FAILED | ST_TERMINATED)
+#define MASK_Set (ST_INSTANTIATED | ST_INITIALIZATION | ST_STEP)
+#define MASK_FMUState ST_ANY
+#define MASK_DoStep ST_STEP
+
+#define BEGIN(call_name, mask) \
+    static const char *const call = call_name; \
+    Fmi3Instance *w = instance_of(instance); \
+    FmuInstance *c; \
+    if (!w) return fmi3Error; \
+    c = w->c; \
+    if (!cs_allowed(c, (mask), call)) return fmi3Error
+
+#define REQUIRE(ptr) \
+    do { \
+        if (!(ptr)) { \
+            LOG_ERROR("%s: the argument %s must not be NULL", call, #ptr); \
+            return fmi3Error; \
+        } \
+    } while (0)
+
+/* ---- Types: the FMI 3 type of each variable ----------------------------------------- */
+
+typedef enum { T_FLOAT64, T_INT32, T_INT64, T_BOOLEAN } Fmi3Kind;
+
+static const unsigned char IS_ENUMERATION[N_VARIABLES] = { FMU3_ENUMERATION };
+
+/* The independent variable (FMI 3.0 requires one): the instance's time, read-only, at
+ * the value reference after the table's. */
+#define VR_TIME ((unsigned int)N_VARIABLES)
+#if FMU3_VR_TIME != N_VARIABLES
+#error "fmi3_config.h: FMU3_VR_TIME must be N_VARIABLES (the value reference after the table)"
+#endif
+
+static int known_vr(unsigned int vr) { return vr <= VR_TIME; }
+
+static const char *variable_name(unsigned int vr) {
+    return vr == VR_TIME ? "time" : fmu_variable(vr)->name;
+}
+
+static Fmi3Kind kind_of(unsigned int vr) {
+    const FmuVariable *var;
+    if (vr == VR_TIME) return T_FLOAT64;
+    var = fmu_variable(vr);
+    if (var->type == FMU_REAL) return T_FLOAT64;
+    if (var->type == FMU_BOOLEAN) return T_BOOLEAN;
+    return IS_ENUMERATION[vr] ? T_INT64 : T_INT32;
+}
+
+/* The FMI 3 type name of a kind, and of each variable ("Enumeration" is read as Int64). */
+static const char *kind_name(Fmi3Kind k) {
+    static const char *const names[] = {"Float64", "Int32", "Int64", "Boolean"};
+    return names[k];
+}
+
+static const char *variable_type_name(unsigned int vr) {
+    Fmi3Kind k = kind_of(vr);
+    return k == T_INT64 ? "Enumeration (read and written as Int64)" : kind_name(k);
+}
+
+/* The arguments of a getter or setter: the pointers, nValues (every variable is a scalar:
+ * nValues == nValueReferences), each value reference known and of the function's type
+ * (`want`: a name for the types no variable has). Returns 1 if the call may go on. */
+static int check_arguments(Fmi3Instance *w, const char *call, const fmi3ValueReference vr[],
+                           size_t nvr, const void *values, size_t nValues, int kind,
+                           const char *want) {
+    if (nValues != nvr) {
+        LOG_ERROR("%s: nValues = %lu, but the %lu value references are of scalars: nValues "
+                  "must be %lu", call, (unsigned long)nValues, (unsigned long)nvr,
+                  (unsigned long)nvr);
+        return 0;
+    }
+    if (nvr == 0) return 1;
+    if (!vr || !values) {
+        LOG_ERROR("%s: the argument %s must not be NULL", call, vr ? "values" : "valueReferences");
+        return 0;
+    }
+    for (size_t i = 0; i < nvr; i++) {
+        if (!known_vr(vr[i])) {
+            LOG_ERROR("%s: no variable with valueReference %u", call, (unsigned)vr[i]);
+            return 0;
+        }
+        if (kind < 0 || (int)kind_of(vr[i]) != kind) {
+            LOG_ERROR("%s: valueReference %u is %s, of type %s, not %s", call, (unsigned)vr[i],
+                      variable_name(vr[i]), variable_type_name(vr[i]), want);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* ---- Inquire, logging, instantiation ------------------------------------------------ */
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    BEGIN("fmi3SetDebugLogging", MASK_SetDebugLogging);
+    if (nCategories > 0) REQUIRE(categories);
+    return (fmi3Status)cs_set_debug_logging(c, call, loggingOn, nCategories, categories);
+}
+
+/* Before there is an instance: the host's logger, if it gave one. */
+static void refuse(fmi3InstanceEnvironment environment, fmi3LogMessageCallback log_message,
+                   const char *text) {
+    if (log_message) log_message(environment, fmi3Error, "logStatusError", text);
+}
+
+/* The file: URI of a native path (what the shared resource check reads): '\' as '/', a
+ * drive letter after "file:///", '%' and non-ASCII bytes percent-encoded. 0 if it does
+ * not fit. */
+static int path_uri(const char *path, char *uri, size_t size) {
+    size_t j;
+    int n = snprintf(uri, size, "file://%s", path[0] == '/' ? "" : "/");
+    if (n < 0 || (size_t)n >= size) return 0;
+    j = (size_t)n;
+    for (const unsigned char *s = (const unsigned char *)path; *s; s++) {
+        if (j + 4 >= size) return 0;
+        if (*s == '\\') {
+            uri[j++] = '/';
+        } else if (*s == '%' || *s < 32 || *s >= 127) {
+            snprintf(uri + j, 4, "%%%02X", (unsigned)*s);
+            j += 3;
+        } else {
+            uri[j++] = (char)*s;
+        }
+    }
+    uri[j] = '\0';
+    return 1;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
+    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
+    char text[MESSAGE_SIZE], uri[4200];
+    fmi2CallbackFunctions functions;
+    Fmi3Instance *w;
+    (void)visible;
+    (void)earlyReturnAllowed;           /* allowed or not, a step never returns early */
+    (void)requiredIntermediateVariables;
+    (void)intermediateUpdate;           /* never called: providesIntermediateUpdate="false" */
+    if (!instanceName) {
+        refuse(instanceEnvironment, logMessage,
+               "fmi3InstantiateCoSimulation: instanceName must not be NULL");
+        return NULL;
+    }
+    if (!instantiationToken || strcmp(instantiationToken, MODEL_GUID) != 0) {
+        snprintf(text, sizeof text, "fmi3InstantiateCoSimulation: instantiationToken mismatch: "
+                 "the host passed %.100s, this binary of " MODEL_IDENTIFIER " has " MODEL_GUID
+                 " (modelDescription.xml and binary are from different builds)",
+                 instantiationToken ? instantiationToken : "(NULL)");
+        refuse(instanceEnvironment, logMessage, text);
+        return NULL;
+    }
+    if (eventModeUsed) {
+        refuse(instanceEnvironment, logMessage, "fmi3InstantiateCoSimulation: eventModeUsed = "
+               "true, but " MODEL_IDENTIFIER " has no Event Mode (hasEventMode=\"false\")");
+        return NULL;
+    }
+    if (nRequiredIntermediateVariables > 0) {
+        snprintf(text, sizeof text, "fmi3InstantiateCoSimulation: nRequiredIntermediateVariables "
+                 "= %lu, but " MODEL_IDENTIFIER " has no intermediate update "
+                 "(providesIntermediateUpdate=\"false\")",
+                 (unsigned long)nRequiredIntermediateVariables);
+        refuse(instanceEnvironment, logMessage, text);
+        return NULL;
+    }
+    if (!resourcePath || !resourcePath[0]) {
+        snprintf(text, sizeof text, "fmi3InstantiateCoSimulation: resourcePath is %s: pass the "
+                 "path of this FMU's resources folder", resourcePath ? "empty" : "NULL");
+        refuse(instanceEnvironment, logMessage, text);
+        return NULL;
+    }
+    if (!path_uri(resourcePath, uri, sizeof uri)) {
+        refuse(instanceEnvironment, logMessage,
+               "fmi3InstantiateCoSimulation: resourcePath is too long");
+        return NULL;
+    }
+    w = (Fmi3Instance *)calloc(1, sizeof *w);
+    if (!w) {
+        refuse(instanceEnvironment, logMessage, "fmi3InstantiateCoSimulation: out of memory");
+        return NULL;
+    }
+    w->environment = instanceEnvironment;
+    w->log_message = logMessage;
+    memset(&functions, 0, sizeof functions);
+    functions.logger = host_logger;
+    functions.allocateMemory = calloc;  /* FMI 3 has no memory callbacks */
+    functions.freeMemory = free;
+    functions.componentEnvironment = w;
+    w->c = cs_create_instance(instanceName, uri, &functions, loggingOn);
+    if (!w->c) {                        /* logged by cosimulation.c */
+        free(w);
+        return NULL;
+    }
+    w->magic = FMI3_MAGIC;
+    return w;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName,
+                                          fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
+    (void)loggingOn;
+    refuse(instanceEnvironment, logMessage, "fmi3InstantiateModelExchange: " MODEL_IDENTIFIER
+           " is a co-simulation FMU only (no ModelExchange element)");
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
+    fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
+    (void)loggingOn; (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
+    refuse(instanceEnvironment, logMessage, "fmi3InstantiateScheduledExecution: "
+           MODEL_IDENTIFIER " is a co-simulation FMU only (no ScheduledExecution element)");
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance) {
+    Fmi3Instance *w = instance_of(instance);
+    if (!w) return;
+    w->magic = 0;                       /* a second free is refused, not repeated */
+    cs_free_instance(w->c);
+    w->c = NULL;
+    free(w);
+}
+
+/* ---- Initialization, termination, reset --------------------------------------------- */
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
+                                       fmi3Float64 tolerance, fmi3Float64 startTime,
+                                       fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    BEGIN("fmi3EnterInitializationMode", MASK_EnterInitializationMode);
+    (void)toleranceDefined;
+    (void)tolerance;                    /* exact integration: no tolerance to use */
+    if (!isfinite(startTime)) {
+        LOG_ERROR("%s: startTime = %g s is not finite", call, startTime);
+        return fmi3Error;
+    }
+    if (stopTimeDefined && !(stopTime >= startTime && isfinite(stopTime))) {
+        LOG_ERROR("%s: stopTime = %.17g s is before startTime = %.17g s (or not finite)", call,
+                  stopTime, startTime);
+        return fmi3Error;
+    }
+    c->p.start_time = startTime;
+    c->p.stop_defined = stopTimeDefined != fmi3False;
+    c->p.stop_time = c->p.stop_defined ? stopTime : 0.0;
+    c->p.time = startTime;
+    c->p.dirty = 1;
+    c->p.state = ST_INITIALIZATION;
+    return fmi3OK;
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    BEGIN("fmi3ExitInitializationMode", MASK_ExitInitializationMode);
+    c->p.time = c->p.start_time;
+    if ((c->p.dirty || !c->p.core_ready) && !cs_build_core(c, call)) return fmi3Error;
+    c->p.state = ST_STEP;               /* eventModeUsed = false: straight into Step Mode */
+    return fmi3OK;
+}
+
+fmi3Status fmi3Terminate(fmi3Instance instance) {
+    BEGIN("fmi3Terminate", MASK_Terminate);
+    c->p.state = ST_TERMINATED;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance) {
+    BEGIN("fmi3Reset", MASK_Reset);
+    cs_set_start_values(c);
+    return fmi3OK;
+}
+
+/* ---- Getters and setters ------------------------------------------------------------ */
+
+#define VRS ((const fmi2ValueReference *)valueReferences)
+
+/* The checks of a getter of kind k; then the values may be read from c->p.v. */
+#define GET_ARGUMENTS(k) \
+    do { \
+        if (!check_arguments(w, call, valueReferences, nValueReferences, values, nValues, \
+                             (k), kind_name(k))) \
+            return fmi3Error; \
+        if (nValueReferences > 0 \
+            && !cs_prepare_get(c, call, VRS, nValueReferences, fmu_variable(VRS[0])->type)) \
+            return fmi3Error; \
+    } while (0)
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
+    BEGIN("fmi3GetFloat64", MASK_Get);
+    if (!check_arguments(w, call, valueReferences, nValueReferences, values, nValues, T_FLOAT64,
+                         "Float64"))
+        return fmi3Error;
+    for (size_t i = 0; i < nValueReferences; i++)      /* the time is no variable of the table */
+        if (valueReferences[i] != VR_TIME && !cs_prepare_get(c, call, VRS + i, 1, FMU_REAL))
+            return fmi3Error;
+    for (size_t i = 0; i < nValueReferences; i++)
+        values[i] = valueReferences[i] == VR_TIME ? c->p.time : c->p.v[valueReferences[i]];
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Int32 values[], size_t nValues) {
+    BEGIN("fmi3GetInt32", MASK_Get);
+    GET_ARGUMENTS(T_INT32);
+    for (size_t i = 0; i < nValueReferences; i++)
+        values[i] = (fmi3Int32)c->p.v[valueReferences[i]];
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Int64 values[], size_t nValues) {
+    BEGIN("fmi3GetInt64", MASK_Get);
+    GET_ARGUMENTS(T_INT64);
+    for (size_t i = 0; i < nValueReferences; i++)
+        values[i] = (fmi3Int64)c->p.v[valueReferences[i]];
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Boolean values[], size_t nValues) {
+    BEGIN("fmi3GetBoolean", MASK_Get);
+    GET_ARGUMENTS(T_BOOLEAN);
+    for (size_t i = 0; i < nValueReferences; i++)
+        values[i] = c->p.v[valueReferences[i]] != 0.0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
+    BEGIN("fmi3SetFloat64", MASK_Set);
+    if (!check_arguments(w, call, valueReferences, nValueReferences, values, nValues, T_FLOAT64,
+                         "Float64"))
+        return fmi3Error;
+    if (nValueReferences == 0) return fmi3OK;
+    for (size_t i = 0; i < nValueReferences; i++)
+        if (valueReferences[i] == VR_TIME) {
+            LOG_ERROR("%s: time (valueReference %u) is the independent variable and cannot be "
+                      "set", call, VR_TIME);
+            return fmi3Error;
+        }
+    return (fmi3Status)cs_set_values(c, call, VRS, nValueReferences, values, FMU_REAL);
+}
+
+#define SET_CHUNK 64
+
+/* Int32, Int64 and Boolean values, converted to doubles (no allocation: at most SET_CHUNK
+ * per call) and all checked before any is stored. A whole number beyond the Int32 range
+ * is refused here: no variable takes one, and a double could not name it exactly. */
+static fmi3Status set_whole(Fmi3Instance *w, const char *call,
+                            const fmi3ValueReference valueReferences[], size_t nvr,
+                            const fmi3Int64 *x64, const fmi3Int32 *x32, const fmi3Boolean *xb) {
+    double x[SET_CHUNK];
+    if (nvr > SET_CHUNK) {
+        LOG_ERROR("%s: at most %d values per call (got %lu)", call, SET_CHUNK,
+                  (unsigned long)nvr);
+        return fmi3Error;
+    }
+    for (size_t i = 0; i < nvr; i++) {
+        if (x64 && (x64[i] > 2147483647LL || x64[i] < -2147483647LL - 1)) {
+            LOG_ERROR("%s: %s = %lld is beyond the range of its values", call,
+                      fmu_variable(valueReferences[i])->name, (long long)x64[i]);
+            return fmi3Error;
+        }
+        x[i] = x64 ? (double)x64[i] : x32 ? (double)x32[i] : (xb[i] ? 1.0 : 0.0);
+    }
+    return (fmi3Status)cs_set_values(w->c, call, VRS, nvr, x,
+                                     xb ? FMU_BOOLEAN : FMU_INTEGER);
+}
+
+fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Int32 values[], size_t nValues) {
+    BEGIN("fmi3SetInt32", MASK_Set);
+    if (!check_arguments(w, call, valueReferences, nValueReferences, values, nValues, T_INT32,
+                         "Int32"))
+        return fmi3Error;
+    if (nValueReferences == 0) return fmi3OK;
+    return set_whole(w, call, valueReferences, nValueReferences, NULL, values, NULL);
+}
+
+fmi3Status fmi3SetInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Int64 values[], size_t nValues) {
+    BEGIN("fmi3SetInt64", MASK_Set);
+    if (!check_arguments(w, call, valueReferences, nValueReferences, values, nValues, T_INT64,
+                         "Int64"))
+        return fmi3Error;
+    if (nValueReferences == 0) return fmi3OK;
+    return set_whole(w, call, valueReferences, nValueReferences, values, NULL, NULL);
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Boolean values[], size_t nValues) {
+    BEGIN("fmi3SetBoolean", MASK_Set);
+    if (!check_arguments(w, call, valueReferences, nValueReferences, values, nValues, T_BOOLEAN,
+                         "Boolean"))
+        return fmi3Error;
+    if (nValueReferences == 0) return fmi3OK;
+    return set_whole(w, call, valueReferences, nValueReferences, NULL, NULL, values);
+}
+
+/* The types no variable of these FMUs has: any value reference is refused by name. */
+#define NO_SUCH_TYPE(call_name, mask, type_name) \
+    BEGIN(call_name, mask); \
+    (void)c; \
+    if (!check_arguments(w, call, valueReferences, nValueReferences, values, nValues, -1, \
+                         type_name)) \
+        return fmi3Error; \
+    return fmi3OK
+
+#define GETTER(name, type, type_name) \
+    fmi3Status fmi3Get##name(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
+                             size_t nValueReferences, type values[], size_t nValues) { \
+        NO_SUCH_TYPE("fmi3Get" #name, MASK_Get, type_name); \
+    }
+#define SETTER(name, type, type_name) \
+    fmi3Status fmi3Set##name(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
+                             size_t nValueReferences, const type values[], size_t nValues) { \
+        NO_SUCH_TYPE("fmi3Set" #name, MASK_Set, type_name); \
+    }
+
+GETTER(Float32, fmi3Float32, "Float32")
+GETTER(Int8, fmi3Int8, "Int8")
+GETTER(UInt8, fmi3UInt8, "UInt8")
+GETTER(Int16, fmi3Int16, "Int16")
+GETTER(UInt16, fmi3UInt16, "UInt16")
+GETTER(UInt32, fmi3UInt32, "UInt32")
+GETTER(UInt64, fmi3UInt64, "UInt64")
+GETTER(String, fmi3String, "String")
+SETTER(Float32, fmi3Float32, "Float32")
+SETTER(Int8, fmi3Int8, "Int8")
+SETTER(UInt8, fmi3UInt8, "UInt8")
+SETTER(Int16, fmi3Int16, "Int16")
+SETTER(UInt16, fmi3UInt16, "UInt16")
+SETTER(UInt32, fmi3UInt32, "UInt32")
+SETTER(UInt64, fmi3UInt64, "UInt64")
+SETTER(String, fmi3String, "String")
+
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, size_t valueSizes[], fmi3Binary values[],
+                         size_t nValues) {
+    (void)valueSizes;
+    NO_SUCH_TYPE("fmi3GetBinary", MASK_Get, "Binary");
+}
+
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, const size_t valueSizes[],
+                         const fmi3Binary values[], size_t nValues) {
+    (void)valueSizes;
+    NO_SUCH_TYPE("fmi3SetBinary", MASK_Set, "Binary");
+}
+
+/* Clocks take no nValues (a clock is never an array). */
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Clock values[]) {
+    size_t nValues = nValueReferences;
+    NO_SUCH_TYPE("fmi3GetClock", ST_ANY, "Clock");
+}
+
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Clock values[]) {
+    size_t nValues = nValueReferences;
+    NO_SUCH_TYPE("fmi3SetClock", ST_ANY, "Clock");
+}
+
+/* ---- Saved states (cosimulation.c: a byte copy; each instance's list of live states) ---- */
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    BEGIN("fmi3GetFMUState", MASK_FMUState);
+    REQUIRE(FMUState);
+    return (fmi3Status)cs_get_state(c, call, FMUState);
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
+    BEGIN("fmi3SetFMUState", MASK_FMUState);
+    return (fmi3Status)cs_set_state(c, call, FMUState);
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    SavedState *st;
+    BEGIN("fmi3FreeFMUState", MASK_FMUState);
+    REQUIRE(FMUState);
+    if (!*FMUState) return fmi3OK;      /* nothing to free */
+    st = cs_state_of(c, call, *FMUState);
+    if (!st) return fmi3Error;
+    cs_free_state(c, st);
+    *FMUState = NULL;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState,
+                                      size_t *size) {
+    BEGIN("fmi3SerializedFMUStateSize", MASK_FMUState);
+    REQUIRE(size);
+    if (!cs_state_of(c, call, FMUState)) return fmi3Error;
+    *size = cs_serialized_size();
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
+                                 fmi3Byte serializedState[], size_t size) {
+    SavedState *st;
+    size_t need = cs_serialized_size();
+    BEGIN("fmi3SerializeFMUState", MASK_FMUState);
+    REQUIRE(serializedState);
+    st = cs_state_of(c, call, FMUState);
+    if (!st) return fmi3Error;
+    if (size < need) {
+        LOG_ERROR("%s: size = %lu bytes is too small for the state (%lu bytes: ask "
+                  "fmi3SerializedFMUStateSize)", call, (unsigned long)size, (unsigned long)need);
+        return fmi3Error;
+    }
+    cs_serialize(st, (fmi2Byte *)serializedState);
+    return fmi3OK;
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
+                                   size_t size, fmi3FMUState *FMUState) {
+    size_t need = cs_serialized_size();
+    BEGIN("fmi3DeserializeFMUState", MASK_FMUState);
+    REQUIRE(serializedState);
+    REQUIRE(FMUState);
+    if (size != need) {
+        LOG_ERROR("%s: size = %lu bytes, but a serialized state of this FMU has %lu bytes",
+                  call, (unsigned long)size, (unsigned long)need);
+        return fmi3Error;
+    }
+    return (fmi3Status)cs_deserialize(c, call, (const fmi2Byte *)serializedState, FMUState);
+}
+
+/* ---- Stepping --------------------------------------------------------------------------- */
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize,
+                      fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    double t = currentCommunicationPoint, h = communicationStepSize, end, now;
+    fmi2Status status;
+    BEGIN("fmi3DoStep", MASK_DoStep);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    REQUIRE(eventHandlingNeeded);
+    REQUIRE(terminateSimulation);
+    REQUIRE(earlyReturn);
+    REQUIRE(lastSuccessfulTime);
+    *eventHandlingNeeded = fmi3False;
+    *terminateSimulation = fmi3False;
+    *earlyReturn = fmi3False;
+    now = c->p.time;
+    *lastSuccessfulTime = now;
+    if (!(h > 0 && isfinite(h))) {
+        LOG_ERROR("%s: communicationStepSize = %.17g s must be > 0", call, h);
+        return fmi3Error;
+    }
+    if (!(fabs(t - now) <= fmu_time_tolerance(now))) {
+        LOG_ERROR("%s: currentCommunicationPoint = %.17g s, expected %.17g s (the end of the "
+                  "last step)", call, t, now);
+        return fmi3Error;
+    }
+    end = t + h;
+    if (c->p.stop_defined && end > c->p.stop_time + fmu_time_tolerance(c->p.stop_time)) {
+        LOG_ERROR("%s: the step to %.17g s goes past stopTime = %.17g s", call, end,
+                  c->p.stop_time);
+        return fmi3Error;
+    }
+    w->in_step = 1;
+    status = cs_do_step(c, t, h);
+    w->in_step = 0;
+    *lastSuccessfulTime = c->p.time;
+    if (status == fmi2Discard) {        /* the model refused the step: nothing changed */
+        LOG_ERROR("%s: the step from %.17g s by %.17g s is refused: %s", call, t, h,
+                  c->why[0] ? c->why : "(no reason)");
+        return fmi3Error;
+    }
+    return (fmi3Status)status;
+}
+
+/* ---- What these FMUs do not support: fmi3Error with the reason ----------------------- */
+
+#define UNSUPPORTED(call_name, why) \
+    do { \
+        Fmi3Instance *w = instance_of(instance); \
+        if (w) LOG_ERROR("%s: not supported: %s", call_name, why); \
+        return fmi3Error; \
+    } while (0)
+
+#define NO_EVENT_MODE "the FMU has no Event Mode (hasEventMode=\"false\")"
+#define NO_CLOCKS "the FMU has no clocks"
+#define CS_ONLY "the FMU is a co-simulation FMU only (no ModelExchange element)"
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    UNSUPPORTED("fmi3EnterEventMode", NO_EVENT_MODE);
+}
+
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    UNSUPPORTED("fmi3EnterStepMode", NO_EVENT_MODE " (Step Mode follows "
+                "fmi3ExitInitializationMode)");
+}
+
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
+    UNSUPPORTED("fmi3EvaluateDiscreteStates", NO_EVENT_MODE);
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime) {
+    (void)discreteStatesNeedUpdate; (void)terminateSimulation;
+    (void)nominalsOfContinuousStatesChanged; (void)valuesOfContinuousStatesChanged;
+    (void)nextEventTimeDefined; (void)nextEventTime;
+    UNSUPPORTED("fmi3UpdateDiscreteStates", NO_EVENT_MODE);
+}
+
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance,
+                                               fmi3ValueReference valueReference,
+                                               size_t *nDependencies) {
+    (void)valueReference; (void)nDependencies;
+    UNSUPPORTED("fmi3GetNumberOfVariableDependencies", "the dependencies are those of "
+                "ModelStructure in modelDescription.xml");
+}
+
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[],
+                                       fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[],
+                                       fmi3DependencyKind dependencyKinds[],
+                                       size_t nDependencies) {
+    (void)dependent; (void)elementIndicesOfDependent; (void)independents;
+    (void)elementIndicesOfIndependents; (void)dependencyKinds; (void)nDependencies;
+    UNSUPPORTED("fmi3GetVariableDependencies", "the dependencies are those of ModelStructure "
+                "in modelDescription.xml");
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance,
+                                        const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                        const fmi3ValueReference knowns[], size_t nKnowns,
+                                        const fmi3Float64 seed[], size_t nSeed,
+                                        fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
+    UNSUPPORTED("fmi3GetDirectionalDerivative", "providesDirectionalDerivatives=\"false\"");
+}
+
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                    size_t nUnknowns, const fmi3ValueReference knowns[],
+                                    size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                    fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
+    UNSUPPORTED("fmi3GetAdjointDerivative", "providesAdjointDerivatives=\"false\"");
+}
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
+    UNSUPPORTED("fmi3EnterConfigurationMode", "the FMU has no structural parameters");
+}
+
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
+    UNSUPPORTED("fmi3ExitConfigurationMode", "the FMU has no structural parameters");
+}
+
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance,
+                                  const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, fmi3Float64 intervals[],
+                                  fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers;
+    UNSUPPORTED("fmi3GetIntervalDecimal", NO_CLOCKS);
+}
+
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance,
+                                   const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, fmi3UInt64 counters[],
+                                   fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    (void)qualifiers;
+    UNSUPPORTED("fmi3GetIntervalFraction", NO_CLOCKS);
+}
+
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, fmi3Float64 shifts[]) {
+    (void)valueReferences; (void)nValueReferences; (void)shifts;
+    UNSUPPORTED("fmi3GetShiftDecimal", NO_CLOCKS);
+}
+
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, fmi3UInt64 counters[],
+                                fmi3UInt64 resolutions[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    UNSUPPORTED("fmi3GetShiftFraction", NO_CLOCKS);
+}
+
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance,
+                                  const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, const fmi3Float64 intervals[]) {
+    (void)valueReferences; (void)nValueReferences; (void)intervals;
+    UNSUPPORTED("fmi3SetIntervalDecimal", NO_CLOCKS);
+}
+
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance,
+                                   const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, const fmi3UInt64 counters[],
+                                   const fmi3UInt64 resolutions[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    UNSUPPORTED("fmi3SetIntervalFraction", NO_CLOCKS);
+}
+
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, const fmi3Float64 shifts[]) {
+    (void)valueReferences; (void)nValueReferences; (void)shifts;
+    UNSUPPORTED("fmi3SetShiftDecimal", NO_CLOCKS);
+}
+
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, const fmi3UInt64 counters[],
+                                const fmi3UInt64 resolutions[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    UNSUPPORTED("fmi3SetShiftFraction", NO_CLOCKS);
+}
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime) {
+    (void)clockReference; (void)activationTime;
+    UNSUPPORTED("fmi3ActivateModelPartition", "the FMU has no ScheduledExecution interface");
+}
+
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance,
+                                    const fmi3ValueReference valueReferences[],
+                                    size_t nValueReferences, const fmi3Int32 orders[],
+                                    fmi3Float64 values[], size_t nValues) {
+    (void)valueReferences; (void)nValueReferences; (void)orders; (void)values; (void)nValues;
+    UNSUPPORTED("fmi3GetOutputDerivatives", "maxOutputDerivativeOrder=\"0\"");
+}
+
+/* ---- Model Exchange (exported so that every host finds the symbols) ------------------ */
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    UNSUPPORTED("fmi3EnterContinuousTimeMode", CS_ONLY);
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
+                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode,
+                                       fmi3Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
+    UNSUPPORTED("fmi3CompletedIntegratorStep", CS_ONLY);
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    (void)time;
+    UNSUPPORTED("fmi3SetTime", CS_ONLY);
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    (void)continuousStates; (void)nContinuousStates;
+    UNSUPPORTED("fmi3SetContinuousStates", CS_ONLY);
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates) {
+    (void)derivatives; (void)nContinuousStates;
+    UNSUPPORTED("fmi3GetContinuousStateDerivatives", CS_ONLY);
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
+                                  size_t nEventIndicators) {
+    (void)eventIndicators; (void)nEventIndicators;
+    UNSUPPORTED("fmi3GetEventIndicators", CS_ONLY);
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    (void)continuousStates; (void)nContinuousStates;
+    UNSUPPORTED("fmi3GetContinuousStates", CS_ONLY);
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
+                                             size_t nContinuousStates) {
+    (void)nominals; (void)nContinuousStates;
+    UNSUPPORTED("fmi3GetNominalsOfContinuousStates", CS_ONLY);
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
+    (void)nEventIndicators;
+    UNSUPPORTED("fmi3GetNumberOfEventIndicators", CS_ONLY);
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
+    (void)nContinuousStates;
+    UNSUPPORTED("fmi3GetNumberOfContinuousStates", CS_ONLY);
+}
