@@ -7,9 +7,12 @@ only), and beside them cosim_loop.so, the C loop of the studies' engine c
 the mingw-w64 cross compiler (x86_64-w64-mingw32-gcc) is installed, a win64 one;
 without it the build says so and the FMUs carry linux64 and their sources/
 (docs/platforms.md). --platforms linux64,win64 makes win64 required.
+The native models are also built as FMI 3.0 co-simulation FMUs into
+build/fmus/fmi3/ (or DIR/fmi3; fmu_build/fmi3_build.py), from the same C
+sources; --fmi 2 builds only the FMI 2.0 FMUs, --fmi 3 only the FMI 3.0 ones.
 
 Usage: python scripts/build_fmus.py [--out DIR] [--controller-n N] [--no-native]
-       [--platforms LIST] [NAME ...]
+       [--platforms LIST] [--fmi VERSIONS] [NAME ...]
 """
 
 import argparse
@@ -18,6 +21,7 @@ from pathlib import Path
 
 from fmu_build.catalogue import (CATALOGUE, DEFAULT_OUTPUT, controller_fmu, python_models,
                                  rate_transition_fmu)
+from fmu_build.fmi3_build import build_fmi3_all
 from fmu_build.native_build import (PLATFORMS, WIN64_COMPILER, available, build_loop_library,
                                     build_native_all, default_platforms)
 from fmu_build.python_build import build_all
@@ -37,7 +41,14 @@ def main(argv=None):
                         help=f"binaries of the native FMUs, comma-separated, of "
                              f"{', '.join(PLATFORMS)} (default: linux64, and win64 when "
                              f"{WIN64_COMPILER} is installed)")
+    parser.add_argument("--fmi", default="2,3", metavar="VERSIONS",
+                        help="FMI versions to build, comma-separated, of 2 (pythonfmu and "
+                             "native FMUs) and 3 (the native models as FMI 3.0 FMUs in OUT/fmi3) "
+                             "(default: %(default)s)")
     args = parser.parse_args(argv)
+    versions = {v.strip() for v in args.fmi.split(",") if v.strip()}
+    if not versions or versions - {"2", "3"}:
+        parser.error(f"--fmi {args.fmi}: give 2, 3 or 2,3")
     platforms = (default_platforms() if args.platforms is None
                  else tuple(p.strip() for p in args.platforms.split(",") if p.strip()))
     options = {}
@@ -51,21 +62,27 @@ def main(argv=None):
         if unknown:
             raise KeyError(f"unknown FMU {unknown[0]!r}; known: {', '.join(CATALOGUE)}")
         # The closed loop (PneumaticIsolationTableMPC) has only the native build.
-        built = build_all(args.out, [n for n in args.names if n in python_models()]
-                          if args.names else None, options)
-        if not args.no_native:
+        built = {}
+        if "2" in versions:
+            built = build_all(args.out, [n for n in args.names if n in python_models()]
+                              if args.names else None, options)
+        if not args.no_native and "2" in versions:
             names = [n for n in (args.names or CATALOGUE) if n in available()]
             native = build_native_all(Path(args.out) / "native", names, options,
                                       platforms=platforms)
             built.update({f"{name} (native)": path for name, path in native.items()})
             loop = build_loop_library(Path(args.out) / "native")
+        if not args.no_native and "3" in versions:
+            names = [n for n in (args.names or CATALOGUE) if n in available()]
+            fmi3 = build_fmi3_all(Path(args.out) / "fmi3", names, options, platforms=platforms)
+            built.update({f"{name} (native, FMI 3.0)": path for name, path in fmi3.items()})
     except (KeyError, ValueError, RuntimeError) as exc:
         print(f"build_fmus: {exc.args[0] if exc.args else exc}", file=sys.stderr)
         return 1
     for name, path in built.items():
-        binaries = f"; binaries: {', '.join(platforms)}" if name.endswith("(native)") else ""
+        binaries = f"; binaries: {', '.join(platforms)}" if "(native" in name else ""
         print(f"built {path} (passes fmpy validation{binaries})")
-    if not args.no_native:
+    if not args.no_native and "2" in versions:
         print(f"built {loop} (the C loop of the engine c, for this host)")
     if not args.no_native and args.platforms is None and "win64" not in platforms:
         print(f"native FMUs without win64 binaries: no {WIN64_COMPILER} (apt-get install "

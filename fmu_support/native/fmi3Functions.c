@@ -714,7 +714,10 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     w->in_step = 0;
     *lastSuccessfulTime = c->p.time;
     if (status == fmi2Discard) {        /* the model refused the step: nothing changed */
-        LOG_ERROR("%s: the step from %.17g s by %.17g s is refused: %s", call, t, h,
+        char ts[32], hs[32];
+        fmu_repr(t, ts, sizeof ts);
+        fmu_repr(h, hs, sizeof hs);
+        LOG_ERROR("%s: the step from %s s by %s s is refused: %s", call, ts, hs,
                   c->why[0] ? c->why : "(no reason)");
         return fmi3Error;
     }
