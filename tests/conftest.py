@@ -1,9 +1,9 @@
 """Shared fixtures: the real FMUs, built once per test run into a temporary folder.
 
 The tiers (markers declared in pyproject.toml): ``native`` is added here to every
-test that uses the native FMUs (the ``native_fmus`` fixture, directly or through
-another fixture) and to every test of a ``test_native_*.py`` file (they compile C
-code of their own); the other marks are written at the tests. ``./scripts/test.sh``
+test that uses the native FMUs (the ``native_fmus`` or ``fmi3_fmus`` fixture, directly
+or through another fixture) and to every test of a ``test_native_*.py`` or
+``test_fmi3*.py`` file (they compile C code of their own); the other marks are written at the tests. ``./scripts/test.sh``
 runs every test, ``./scripts/test.sh --fast`` deselects the marked ones.
 
 Under pytest-xdist (``-n 2``) the builds are made once per run, not once per
@@ -89,6 +89,17 @@ def native_fmus(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def fmi3_fmus(tmp_path_factory):
+    """``{model name: path}`` of freshly built FMI 3.0 FMUs of the native models
+    (fmu_build/fmi3_build.py; win64 binaries too when mingw-w64 is installed)."""
+    item = _RUNNING.get("item")
+    if item is not None and item.get_closest_marker("native") is None:
+        pytest.fail(f"{item.nodeid} uses the FMI 3.0 FMUs but is not marked native")
+    from fmu_build.fmi3_build import build_fmi3_all
+    return built_once(tmp_path_factory, "fmi3_fmus", build_fmi3_all)
+
+
+@pytest.fixture(scope="session")
 def c_hosts(tmp_path_factory):
     """``c_hosts(platform="linux64", extra_flags=())``: the path of the C host
     (tests/c_host/host.c, :func:`helpers.compile_c_host`) compiled once per test run for
@@ -169,6 +180,7 @@ def build_fmus(request):
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if ("native_fmus" in getattr(item, "fixturenames", ())
-                or item.path.name.startswith("test_native_")):
+                or "fmi3_fmus" in getattr(item, "fixturenames", ())
+                or item.path.name.startswith(("test_native_", "test_fmi3"))):
             item.add_marker(pytest.mark.native)
 
