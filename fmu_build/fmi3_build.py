@@ -30,9 +30,8 @@ from xml.etree.ElementTree import fromstring, tostring
 
 from .archive import write_archive
 from .catalogue import CATALOGUE, build_folder, native_models
-from .native_build import (GENERATION_TOOL, HEADERS, NATIVE_DIR, PLATFORMS, _describe,
-                           _missing_sources, available, compile_binary, config_header,
-                           default_platforms, describe_here, stage_sources)
+from .native_build import (GENERATION_TOOL, NATIVE_DIR, PLATFORMS, _describe, available,
+                           buildable_platforms, compile_binary, describe_here, stage_sources)
 from .staging import GUID_FILE, write_documentation
 
 __all__ = ["DEFAULT_FMI3_OUTPUT", "FMI3_HEADERS", "FMI3_LAYER_SOURCES", "FMI3_PLATFORMS",
@@ -152,16 +151,7 @@ def build_fmi3_fmu(spec, dest=DEFAULT_FMI3_OUTPUT, options=None, validate=True,
     """
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    if spec.native is None:
-        raise ValueError(f"{spec.model} has no native build (no C sources)")
-    missing = _missing_sources(spec)
-    if missing:
-        raise ValueError(f"{spec.model} has no native sources yet ({missing[0]})")
-    chosen = default_platforms() if platforms is None else tuple(platforms)
-    unknown = [p for p in chosen if p not in PLATFORMS]
-    if unknown or "linux64" not in chosen:
-        raise ValueError(f"platforms {', '.join(chosen) or '(none)'}: give linux64 and, "
-                         f"optionally, the others of {', '.join(PLATFORMS)}")
+    chosen = buildable_platforms(spec, platforms)
     fmu = dest / f"{spec.model}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"fmi3_{spec.model}_") as tmp:
         tmp = Path(tmp)

@@ -60,7 +60,7 @@ from .catalogue import CATALOGUE, LOOP_SOURCE, REPO, build_folder, loop_library_
 from .staging import GUID_FILE, read_options, stage_packages, write_documentation
 
 __all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "build_loop_library",
-           "available",
+           "available", "buildable_platforms",
            "default_platforms", "win64_compiler", "source_files", "C_FLAGS", "HEADERS",
            "LAYER_SOURCES", "SOURCE_FILES", "PLATFORMS", "WIN64_COMPILER", "WIN64_LINK_FLAGS"]
 
@@ -460,6 +460,26 @@ def stage_sources(spec, data, folder, parts=None):
     (folder / "config.h").write_text(config_header(spec, data), encoding="utf-8")
 
 
+def buildable_platforms(spec, platforms=None):
+    """The platforms to compile ``spec`` for, after checking that it can be built.
+
+    ``platforms``: of :data:`PLATFORMS`, ``linux64`` among them; default
+    :func:`default_platforms`. Raises ValueError for an FMU without (all of its) C
+    sources or for other platforms.
+    """
+    if spec.native is None:
+        raise ValueError(f"{spec.model} has no native build (no C sources)")
+    missing = _missing_sources(spec)
+    if missing:
+        raise ValueError(f"{spec.model} has no native sources yet ({missing[0]})")
+    chosen = default_platforms() if platforms is None else tuple(platforms)
+    unknown = [p for p in chosen if p not in PLATFORMS]
+    if unknown or "linux64" not in chosen:
+        raise ValueError(f"platforms {', '.join(chosen) or '(none)'}: give linux64 and, "
+                         f"optionally, the others of {', '.join(PLATFORMS)}")
+    return chosen
+
+
 def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=True,
                      extra_flags=(), platforms=None):
     """Build one native FMU into ``dest`` and return its path.
@@ -488,16 +508,7 @@ def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=Tr
     """
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    if spec.native is None:
-        raise ValueError(f"{spec.model} has no native build (no C sources)")
-    missing = _missing_sources(spec)
-    if missing:
-        raise ValueError(f"{spec.model} has no native sources yet ({missing[0]})")
-    chosen = default_platforms() if platforms is None else tuple(platforms)
-    unknown = [p for p in chosen if p not in PLATFORMS]
-    if unknown or "linux64" not in chosen:
-        raise ValueError(f"platforms {', '.join(chosen) or '(none)'}: give linux64 and, "
-                         f"optionally, the others of {', '.join(PLATFORMS)}")
+    chosen = buildable_platforms(spec, platforms)
     fmu = dest / f"{spec.model}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"native_{spec.model}_") as tmp:
         tmp = Path(tmp)

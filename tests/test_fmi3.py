@@ -513,3 +513,21 @@ def test_many_instances_of_every_model_in_one_process_are_independent(fmi3_fmus,
     finally:
         for inst in insts:
             inst.free()
+
+
+def test_the_build_script_builds_only_fmi3_when_asked_and_refuses_another_version(tmp_path):
+    import subprocess
+    import sys
+    from helpers import REPO
+    script = str(REPO / "scripts" / "build_fmus.py")
+    proc = subprocess.run([sys.executable, script, "--out", str(tmp_path), "--fmi", "3", RATE],
+                          capture_output=True, text=True, cwd=str(REPO), timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "fmi3" / f"{RATE}.fmu").is_file()
+    assert not (tmp_path / f"{RATE}.fmu").exists() and not (tmp_path / "native").exists()
+    assert "RateTransition (native, FMI 3.0)" not in proc.stdout      # paths, not labels
+    assert f"fmi3/{RATE}.fmu (passes fmpy validation" in proc.stdout
+    bad = subprocess.run([sys.executable, script, "--out", str(tmp_path), "--fmi", "4", RATE],
+                         capture_output=True, text=True, cwd=str(REPO), timeout=120)
+    assert bad.returncode == 2 and "--fmi 4: give 2, 3 or 2,3" in bad.stderr
+    assert "Traceback" not in bad.stderr
