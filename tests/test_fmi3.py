@@ -243,6 +243,31 @@ def test_every_paper_scenario_through_fmi3_equals_the_fmi2_native_run_bit_for_bi
         assert decisions > 0                    # the controller acted: a loop, not silence
 
 
+def test_the_impulse_scenario_with_the_nonlinear_plant_through_fmi3_equals_fmi2(fmi3_fmus,
+                                                                                native_fmus):
+    pair = FmuPair(native_fmus[NONLINEAR], native_fmus[CONTROLLER])
+    try:
+        for case in SCENARIOS["impulse"].cases:
+            plant = {**case.plant, "seed": 2}
+            ref = run_cosim(case.schedule, pair.plant, pair.controller, plant, case.controller)
+            got = run_cosim3(case.schedule, fmi3_fmus[NONLINEAR], fmi3_fmus[CONTROLLER], plant,
+                             case.controller)
+            for channel in ref:
+                assert np.array_equal(got[channel], ref[channel], equal_nan=True), channel
+            assert np.abs(ref["U[1]"]).max() > 0
+    finally:
+        pair.close()
+
+
+def test_enumeration_names_must_name_the_checked_values():
+    from fmu_support.variables import one_of
+    check = one_of({1: "first", 2: "second"}, {1: "a", 2: "b"})
+    assert check.names == ("a", "b") and check.values == (1, 2)
+    assert one_of({1: "first"}).names == ()
+    with pytest.raises(ValueError, match="the names are of \\[1, 3\\], the readings of \\[1, 2\\]"):
+        one_of({1: "first", 2: "second"}, {1: "a", 3: "c"})
+
+
 # -- bad input: fmi3Error with a message naming the call and the value --------------------------
 
 def test_calls_in_a_wrong_state_are_errors_naming_the_call_and_the_state(plant3):
