@@ -556,3 +556,34 @@ def test_the_build_script_builds_only_fmi3_when_asked_and_refuses_another_versio
                          capture_output=True, text=True, cwd=str(REPO), timeout=120)
     assert bad.returncode == 2 and "--fmi 4: give 2, 3 or 2,3" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_a_step_with_a_bad_measurement_is_a_warning_and_outputs_are_valid_in_initialization(
+        fmi3_fmus, native_fmus, tmp_path):
+    from test_native_fmi import Native
+    inst = Fmi3(fmi3_fmus[CONTROLLER], tmp_path)
+    ref = Native(native_fmus[CONTROLLER], tmp_path, name="fmi2")
+    try:
+        # Initialization Mode: the outputs (InitialUnknowns) from the values set so far.
+        assert inst.call("fmi3EnterInitializationMode", False, 0.0, 0.0, True, 1.0) == OK
+        ref.fmu.setupExperiment(startTime=0.0, stopTime=1.0)
+        ref.fmu.enterInitializationMode()
+        for x in (inst, ref):
+            x.set("z_meas", 1e-4)
+        assert inst.get("V", "z_rest") == ref.get("V", "z_rest")
+        inst.set("R", 2.0)
+        ref.set("R", 2.0)
+        assert inst.get("V", "z_rest") == ref.get("V", "z_rest")
+        assert inst.call("fmi3ExitInitializationMode") == OK
+        ref.fmu.exitInitializationMode()
+        inst.set("z_meas", math.nan)
+        status, flags, last = inst.step(0.0, 0.02)
+        assert (status, flags, last) == (WARNING, [False, False, False], 0.02)
+        assert inst.log[-1][:2] == (WARNING, "logStatusWarning")
+        ref.set("z_meas", math.nan)
+        assert ref.status("fmi2DoStep", 0.0, 0.02, 1) == WARNING
+        assert inst.log[-1][2] == ref.log[-1][2]            # the same words
+        assert inst.get("U[1]", "V") == ref.get("U[1]", "V")
+    finally:
+        inst.free()
+        ref.free()
