@@ -60,7 +60,7 @@ from .catalogue import CATALOGUE, LOOP_SOURCE, REPO, build_folder, loop_library_
 from .staging import GUID_FILE, read_options, stage_packages, write_documentation
 
 __all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "build_loop_library",
-           "available",
+           "available", "stage_model_sources",
            "default_platforms", "win64_compiler", "source_files", "C_FLAGS", "HEADERS",
            "LAYER_SOURCES", "SOURCE_FILES", "PLATFORMS", "WIN64_COMPILER", "WIN64_LINK_FLAGS"]
 
@@ -456,6 +456,39 @@ def stage_sources(spec, data, folder, parts=None):
     for header, (part, part_data) in (parts or {}).items():
         (folder / header).write_text(config_header(part, part_data), encoding="utf-8")
     (folder / "config.h").write_text(config_header(spec, data), encoding="utf-8")
+
+
+def stage_model_sources(spec, folder, options=None):
+    """Write the sources/ of ``spec``'s native FMU into ``folder``, without compiling.
+
+    For programs that compile a model without its FMI layer (scripts/build_target.py:
+    the controller library and the closed loop on a microcontroller,
+    fmu_support/native/fmu_embedded.c): the same generated config.h files and C files
+    as the FMU's ``sources/``.
+
+    Parameters
+    ----------
+    spec : fmu_build.catalogue.Fmu
+        An FMU with native sources.
+    folder : path-like
+        Created if missing.
+    options : dict, optional
+        Build options, as for :func:`build_native_fmu`.
+
+    Returns
+    -------
+    list of str
+        The FMU's compilation units (:func:`source_files`), by file name in ``folder``.
+    """
+    if spec.native is None or _missing_sources(spec):
+        raise ValueError(f"{spec.model} has no native sources")
+    with tempfile.TemporaryDirectory(prefix=f"stage_{spec.model}_") as tmp:
+        tmp = Path(tmp)
+        data = _describe(spec, options, tmp)
+        parts = {header: (CATALOGUE[name], _describe(CATALOGUE[name], None, tmp))
+                 for name, header in spec.native.parts}
+        stage_sources(spec, data, folder, parts)
+    return list(source_files(spec))
 
 
 def build_native_fmu(spec, dest=DEFAULT_NATIVE_OUTPUT, options=None, validate=True,

@@ -183,78 +183,11 @@ static uint64_t fnv1a(const unsigned char *data, size_t n, uint64_t h) {
 
 /* ---- The check of a value ------------------------------------------------------------ */
 
-/* " unit" for messages, empty for dimensionless (and for Integers and Booleans). */
-static const char *unit_suffix(const FmuVariable *var, char *buf, size_t size) {
-    if (!var->unit || strcmp(var->unit, "1") == 0) return "";
-    snprintf(buf, size, " %s", var->unit);
-    return buf;
-}
-
-/* The variable's generated check (fmu_support.variables.Check.__call__): NULL if x
- * passes it, else its text. */
-static const char *check_problem(const FmuVariable *var, double x) {
-    const FmuCheck *k = &var->check;
-    int ok = 1;
-    switch (k->kind) {
-    case FMU_CHECK_NONE:
-        return NULL;
-    case FMU_CHECK_FINITE:
-        ok = isfinite(x);
-        break;
-    case FMU_CHECK_RANGE:
-        ok = isfinite(x) && (k->lo_open ? x > k->lo : x >= k->lo)
-             && (k->hi_open ? x < k->hi : x <= k->hi);
-        break;
-    case FMU_CHECK_ONE_OF:
-        ok = 0;
-        if (var->type != FMU_BOOLEAN)           /* Python: a bool is never one of them */
-            for (int i = 0; i < k->n_values && i < FMU_CHECK_MAX_VALUES; i++)
-                if (x == k->values[i]) ok = 1;
-        break;
-    default:
-        ok = 0;
-        break;
-    }
-    return ok ? NULL : (k->text ? k->text : "is refused");
-}
-
 /* Check one value for variable vr as fmi2Set* would (not the state or causality):
- * Variable.coerce of fmu_support/variables.py, the same order and the same words.
- * Returns 0, or 1 with c->why = "NAME = VALUE ... problem". The value is written out
- * only for a refusal: its shortest round-trip form takes up to 17 printf/strtod pairs,
- * which on every fmi2SetReal of a master's loop cost more than the step itself. */
+ * fmu_check_value (fmu_util.c, shared with the FMI-free embedded layer). Returns 0, or
+ * 1 with c->why = "NAME = VALUE ... problem". */
 static int check_value(FmuInstance *c, unsigned int vr, double x) {
-    const FmuVariable *var = &VARIABLES[vr];
-    char unit[40], repr[40];
-    const char *problem = NULL;
-    enum { PASSES, NOT_FINITE, BEYOND_BOUND, CHECK } why = PASSES;
-    if (var->type == FMU_REAL) {
-        int lenient = var->allow_nonfinite && var->causality == FMU_INPUT;
-        if (!lenient && !isfinite(x)) why = NOT_FINITE;
-        else if (!lenient && var->bound > 0 && fabs(x) > var->bound) why = BEYOND_BOUND;
-    }
-    if (why == PASSES) {
-        problem = check_problem(var, x);
-        if (!problem) return 0;
-        why = CHECK;
-    }
-    if (var->type == FMU_REAL)
-        fmu_repr(x, repr, sizeof repr);
-    else if (var->type == FMU_INTEGER)
-        snprintf(repr, sizeof repr, "%.0f", x);
-    else
-        snprintf(repr, sizeof repr, "%s", x != 0 ? "True" : "False");
-    {
-        const char *u = unit_suffix(var, unit, sizeof unit);
-        if (why == NOT_FINITE)
-            snprintf(c->why, WHY_SIZE, "%s = %s is not finite", var->name, repr);
-        else if (why == BEYOND_BOUND)
-            snprintf(c->why, WHY_SIZE, "%s = %s%s is beyond its physical bound |%s| <= %g%s",
-                     var->name, repr, u, var->name, var->bound, u);
-        else
-            snprintf(c->why, WHY_SIZE, "%s = %s%s %s", var->name, repr, u, problem);
-    }
-    return 1;
+    return fmu_check_value(&VARIABLES[vr], x, c->why, WHY_SIZE);
 }
 
 /* ---- The instance -------------------------------------------------------------------- */

@@ -273,6 +273,13 @@ double fmu_time_tolerance(double t);
  * a model never sees a step shorter than the time tolerance. */
 int fmu_empty_step(double now, double end);
 
+/* The one check of a value x set to the variable var (fmi2Set*, a saved state's values,
+ * and the FMI-free embedded layer fmu_embedded.c): finite unless allow_nonfinite (inputs
+ * only), |x| <= bound, and the variable's generated check (Variable.coerce of
+ * fmu_support/variables.py, the same order and words). Returns 0, or 1 with
+ * "NAME = VALUE UNIT problem" in why. */
+int fmu_check_value(const FmuVariable *var, double x, char *why, size_t why_size);
+
 /* Python's repr() of a float (shortest round-trip digits: "0.1", "1e-05", "nan"),
  * for messages that must read as the Python build's. */
 void fmu_repr(double x, char *buf, size_t size);

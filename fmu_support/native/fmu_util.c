@@ -2,8 +2,8 @@
  * fmu_util.c: the pure functions of the native FMI layer that the models use
  * too (declared in fmu_model.h): the integer-multiple rule of
  * table_model/timegrid.py, the time tolerance and the empty step of
- * fmu_support/fmi_states.py, Python's repr() of a float for messages, and the
- * evaluator of the joint rules of fmu_support/rules.py. No
+ * fmu_support/fmi_states.py, Python's repr() of a float for messages, the check of one
+ * value set to a variable (fmu_check_value), and the evaluator of the joint rules of fmu_support/rules.py. No
  * instance, no state; the one C implementation of each.
  */
 #include <limits.h>
@@ -83,6 +83,81 @@ void fmu_repr(double x, char *buf, size_t size) {
         snprintf(out + k, sizeof out - (size_t)k, "e%c%02d", exp10 < 0 ? '-' : '+', abs(exp10));
     }
     snprintf(buf, size, "%s", out);
+}
+
+/* ---- the check of one value (fmu_support/variables.py Variable.coerce) ------------ */
+
+/* " unit" for messages, empty for dimensionless (and for Integers and Booleans). */
+static const char *unit_suffix(const FmuVariable *var, char *buf, size_t size) {
+    if (!var->unit || strcmp(var->unit, "1") == 0) return "";
+    snprintf(buf, size, " %s", var->unit);
+    return buf;
+}
+
+/* The variable's generated check (fmu_support.variables.Check.__call__): NULL if x
+ * passes it, else its text. */
+static const char *check_problem(const FmuVariable *var, double x) {
+    const FmuCheck *k = &var->check;
+    int ok = 1;
+    switch (k->kind) {
+    case FMU_CHECK_NONE:
+        return NULL;
+    case FMU_CHECK_FINITE:
+        ok = isfinite(x);
+        break;
+    case FMU_CHECK_RANGE:
+        ok = isfinite(x) && (k->lo_open ? x > k->lo : x >= k->lo)
+             && (k->hi_open ? x < k->hi : x <= k->hi);
+        break;
+    case FMU_CHECK_ONE_OF:
+        ok = 0;
+        if (var->type != FMU_BOOLEAN)           /* Python: a bool is never one of them */
+            for (int i = 0; i < k->n_values && i < FMU_CHECK_MAX_VALUES; i++)
+                if (x == k->values[i]) ok = 1;
+        break;
+    default:
+        ok = 0;
+        break;
+    }
+    return ok ? NULL : (k->text ? k->text : "is refused");
+}
+
+/* Check one value x for the variable var as fmi2Set* would (not the state or
+ * causality): Variable.coerce of fmu_support/variables.py, the same order and the same words.
+ * Returns 0, or 1 with why = "NAME = VALUE ... problem". The value is written out
+ * only for a refusal: its shortest round-trip form takes up to 17 printf/strtod pairs,
+ * which on every fmi2SetReal of a master's loop cost more than the step itself. */
+int fmu_check_value(const FmuVariable *var, double x, char *why, size_t why_size) {
+    char unit[40], repr[40];
+    const char *problem = NULL;
+    enum { PASSES, NOT_FINITE, BEYOND_BOUND, CHECK } kind = PASSES;
+    if (var->type == FMU_REAL) {
+        int lenient = var->allow_nonfinite && var->causality == FMU_INPUT;
+        if (!lenient && !isfinite(x)) kind = NOT_FINITE;
+        else if (!lenient && var->bound > 0 && fabs(x) > var->bound) kind = BEYOND_BOUND;
+    }
+    if (kind == PASSES) {
+        problem = check_problem(var, x);
+        if (!problem) return 0;
+        kind = CHECK;
+    }
+    if (var->type == FMU_REAL)
+        fmu_repr(x, repr, sizeof repr);
+    else if (var->type == FMU_INTEGER)
+        snprintf(repr, sizeof repr, "%.0f", x);
+    else
+        snprintf(repr, sizeof repr, "%s", x != 0 ? "True" : "False");
+    {
+        const char *u = unit_suffix(var, unit, sizeof unit);
+        if (kind == NOT_FINITE)
+            snprintf(why, why_size, "%s = %s is not finite", var->name, repr);
+        else if (kind == BEYOND_BOUND)
+            snprintf(why, why_size, "%s = %s%s is beyond its physical bound |%s| <= %g%s",
+                     var->name, repr, u, var->name, var->bound, u);
+        else
+            snprintf(why, why_size, "%s = %s%s %s", var->name, repr, u, problem);
+    }
+    return 1;
 }
 
 /* ---- joint rules (fmu_support/rules.py: Expr, Rule, render) ---------------------- */
