@@ -6,6 +6,9 @@
 #   wine64                 which run them (Debian puts wine in /usr/lib/wine/, off PATH)
 #   openssl                the TLS cluster's CA and certificates (tests/test_sweep_tls.py)
 #   libtbb12               Intel TBB's runtime, which ecos's library links (tests/test_systems.py)
+#   gcc-arm-none-eabi      the Cortex-M cross compiler of the processor-in-the-loop ELF files,
+#   libnewlib-arm-none-eabi  their C library (libc, libm) (tests/test_target.py),
+#   qemu-system-arm        which emulates the boards they run on (mps2-an500: Cortex-M7)
 missing_packages() {
     command -v valgrind >/dev/null 2>&1 || echo valgrind
     command -v x86_64-w64-mingw32-gcc >/dev/null 2>&1 || echo gcc-mingw-w64-x86-64
@@ -15,6 +18,9 @@ missing_packages() {
     fi
     command -v openssl >/dev/null 2>&1 || echo openssl
     /sbin/ldconfig -p 2>/dev/null | grep -q 'libtbb\.so\.12' || echo libtbb12
+    command -v arm-none-eabi-gcc >/dev/null 2>&1 || echo gcc-arm-none-eabi
+    [ -f /usr/lib/arm-none-eabi/lib/libc.a ] || echo libnewlib-arm-none-eabi
+    command -v qemu-system-arm >/dev/null 2>&1 || echo qemu-system-arm
 }
 require_system_packages() {
     local packages

@@ -34,16 +34,31 @@ def check(hidden):
                           timeout=60, cwd="/")
 
 
+#: Every package the check may name (the hidden tools' and those this machine may lack).
+KNOWN = {"valgrind", "gcc-mingw-w64-x86-64", "openssl", "wine64", "libtbb12",
+         "gcc-arm-none-eabi", "libnewlib-arm-none-eabi", "qemu-system-arm"}
+
+
 def test_missing_packages_are_named_in_one_line_and_nothing_else_runs():
     proc = check(["valgrind", "x86_64-w64-mingw32-gcc", "openssl"])
     assert proc.returncode == 1 and "REACHED" not in proc.stdout
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
     named = lines[0].split("Debian packages ", 1)[1].split(":", 1)[0].split()
-    # the three hidden ones; wine64 and libtbb12 only if this machine lacks them too
+    # the three hidden ones; the others only if this machine lacks them too
     assert {"valgrind", "gcc-mingw-w64-x86-64", "openssl"} <= set(named)
-    assert set(named) <= {"valgrind", "gcc-mingw-w64-x86-64", "openssl", "wine64", "libtbb12"}
+    assert set(named) <= KNOWN
     assert f"apt-get install {' '.join(named)}" in lines[0]
+
+
+def test_the_target_toolchain_is_named_when_missing():
+    # the processor-in-the-loop tests' cross compiler and emulator (tests/test_target.py)
+    proc = check(["arm-none-eabi-gcc", "qemu-system-arm"])
+    assert proc.returncode == 1 and "REACHED" not in proc.stdout
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    named = lines[0].split("Debian packages ", 1)[1].split(":", 1)[0].split()
+    assert {"gcc-arm-none-eabi", "qemu-system-arm"} <= set(named) <= KNOWN
 
 
 def test_nothing_missing_goes_on():

@@ -81,7 +81,18 @@ static void decode(int n, int code, int *idx)
     for (int j = n - 1; j >= 0; j--) { idx[j] = code % 3 - 1; code /= 3; }
 }
 
-#define CTL_POW3_NMAX 6561        /* 3^CTL_NMAX */
+/* 3^n for the largest n of the build: the search visits at most 3^n sequences. A build
+ * of model.c knows its largest n (N_BUILT: the joint rules keep n <= N_BUILT), so the
+ * path on the stack is 82 entries for N_BUILT = 4 instead of 6562 (13 KiB, more than a
+ * microcontroller's decision may take: docs/embedded.md); elsewhere CTL_NMAX. */
+#if defined(FMU_OPTION_N_BUILT) && FMU_OPTION_N_BUILT >= 1 && FMU_OPTION_N_BUILT < CTL_NMAX
+#define CTL_SEARCH_NMAX FMU_OPTION_N_BUILT
+#else
+#define CTL_SEARCH_NMAX CTL_NMAX
+#endif
+#define CTL_POW3(k) ((k) <= 1 ? 3 : (k) == 2 ? 9 : (k) == 3 ? 27 : (k) == 4 ? 81 : (k) == 5 ? 243 \
+                     : (k) == 6 ? 729 : (k) == 7 ? 2187 : 6561)
+#define CTL_POW3_NMAX CTL_POW3(CTL_SEARCH_NMAX)
 
 static int gradient_search(const CtlDesign *D, const double *lin, double G_plus,
                            double G_minus, int step4_range, double *U)
