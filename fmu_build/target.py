@@ -38,7 +38,7 @@ from .catalogue import CATALOGUE, REPO, build_folder
 __all__ = ["CPUS", "Cpu", "CONTROLLER_CASES", "LOOP_CASES", "TARGET_FLAGS", "HOST_FLAGS",
            "DEFAULT_OUTPUT", "LIBM_FUNCTIONS", "controller_case_data", "loop_case_data",
            "c_data", "stage", "compile_target", "compile_host", "run_qemu", "toolchain",
-           "LOOP_STEP", "STOP_TIME", "SWEEP_DECISIONS", "build", "write_data", "libm_data"]
+           "LOOP_STEP", "STOP_TIME", "SWEEP_DECISIONS", "build", "write_data", "libm_data", "host_fmus"]
 
 DEFAULT_OUTPUT = build_folder("python").parent / "target"
 HARNESS = REPO / "target" / "harness"
@@ -141,6 +141,17 @@ CONTROLLER_CASES = _controller_cases()
 
 
 # -- the host's runs --------------------------------------------------------------------------
+
+def host_fmus(folder):
+    """``{name: path}`` of the two native FMUs the host's runs need (built if missing)."""
+    names = (CONTROLLER, CLOSED_LOOP)
+    paths = {name: Path(folder) / f"{name}.fmu" for name in names}
+    missing = [name for name, path in paths.items() if not path.is_file()]
+    if missing:
+        from fmu_build.native_build import build_native_all
+        build_native_all(folder, names=missing, platforms=("linux64",))
+    return paths
+
 
 def _instance(path, name):
     from cosim.host.fmi import ExtractedFmu, FmuInstance
@@ -457,12 +468,13 @@ def write_data(data, fmus, controller_cases, loop_cases, log=print):
 
 
 def build(out, fmus, cpus=("m7",), controller_cases=None, loop_cases=None, host=True,
-          host_flags=(), data=None, log=print):
+          host_flags=(), data=None, target_flags=(), log=print):
     """Build everything into ``out``; return ``{(cpu or "host", program name): path}``.
 
     ``host``: also the host's programs (without fault_check), compiled with
     ``host_flags`` more (sanitizers, ``-DPLAT_COUNT_ALLOCATIONS``). ``data``: a folder
     :func:`write_data` has filled for these cases (default: written into ``out``/data).
+    ``target_flags``: more flags of the target's compilations (``-ffp-contract=fast``).
     """
     out = Path(out)
     controller_cases = list(CONTROLLER_CASES if controller_cases is None
@@ -482,6 +494,7 @@ def build(out, fmus, cpus=("m7",), controller_cases=None, loop_cases=None, host=
     programs["bad_input"] = ("controller", [HARNESS / "bad_input.c"])
     programs["libm_check"] = ("controller", [HARNESS / "libm_check.c", data / "libm_data.c"])
     programs["fault_check"] = ("controller", [HARNESS / "fault_check.c"])
+    programs["footprint"] = ("controller", [HARNESS / "footprint.c"])
     built = {}
     for cpu in cpus:
         folder = out / cpu
@@ -492,7 +505,8 @@ def build(out, fmus, cpus=("m7",), controller_cases=None, loop_cases=None, host=
         for program, (model, files) in programs.items():
             sources, units = staged[model]
             built[(cpu, program)] = compile_target(
-                cpu, sources, units, files, folder / f"{program}.elf", folder / "obj" / model)
+                cpu, sources, units, files, folder / f"{program}.elf", folder / "obj" / model,
+                target_flags)
         log(f"{cpu}: {len(programs)} ELF files in {time.perf_counter() - t0:.1f} s ({folder})")
     if host:
         folder = out / "host"
@@ -500,7 +514,7 @@ def build(out, fmus, cpus=("m7",), controller_cases=None, loop_cases=None, host=
             shutil.rmtree(folder)
         folder.mkdir(parents=True)
         for program, (model, files) in programs.items():
-            if program == "fault_check":
+            if program in ("fault_check", "footprint"):
                 continue
             sources, units = staged[model]
             built[("host", program)] = compile_host(

@@ -30,17 +30,6 @@ from fmu_build import target
 from fmu_build.catalogue import build_folder
 
 
-def native_fmus(folder):
-    """``{name: path}`` of the two native FMUs the host's runs need (built if missing)."""
-    names = (target.CONTROLLER, target.CLOSED_LOOP)
-    paths = {name: Path(folder) / f"{name}.fmu" for name in names}
-    missing = [name for name, path in paths.items() if not path.is_file()]
-    if missing:
-        from fmu_build.native_build import build_native_all
-        build_native_all(folder, names=missing, platforms=("linux64",))
-    return paths
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=str(target.DEFAULT_OUTPUT),
@@ -61,7 +50,7 @@ def main(argv=None):
         print("error: needs arm-none-eabi-gcc and qemu-system-arm (apt-get install "
               "gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)", file=sys.stderr)
         return 1
-    built = target.build(args.out, native_fmus(args.fmus), cpus)
+    built = target.build(args.out, target.host_fmus(args.fmus), cpus)
     failed = 0
     if args.run:
         for (cpu, program), elf in built.items():

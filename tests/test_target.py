@@ -192,7 +192,11 @@ def test_on_the_cortex_m7_bad_input_is_refused_as_on_the_host(m7, host_programs)
     on_target = target.run_qemu(m7[("m7", "bad_input")])
     on_host = run(host_programs["sanitized"]["bad_input"])
     assert on_target.returncode == 0, on_target.stdout
-    assert on_target.stdout.splitlines() == on_host.stdout.splitlines()
+
+    def lines(stdout):      # the allocation count is the target's (the host does not count)
+        return [x for x in stdout.splitlines() if not x.startswith("allocations in")]
+    assert lines(on_target.stdout) == lines(on_host.stdout)
+    assert len(lines(on_host.stdout)) >= 20
 
 
 @needs_target

@@ -60,6 +60,7 @@ int main(void) {
     snapshot();
     expect(c, "method = 3 after initialize", mpc_set(c, "method", 3.0), MPC_REFUSED);
     y[0] = NAN;
+    long before_warnings = plat_allocations();
     expect(c, "decide z_meas = nan", mpc_decide(c, y, U), MPC_WARNING);
     for (int j = 0; j < mpc_commands(); j++)
         if (U[j] != 0.0) { plat_printf("FAIL: valves not closed\n"); failures++; }
@@ -70,6 +71,9 @@ int main(void) {
     y[1] = -1e6;
     expect(c, "decide dz_meas = -1e6", mpc_decide(c, y, U), MPC_WARNING);
     y[1] = 0.0;
+    /* the warnings' texts are printf'd (fmu_repr): what that allocates, if anything */
+    plat_printf("allocations in the three warned decisions: %ld\n",
+                before_warnings < 0 ? -1L : plat_allocations() - before_warnings);
     expect(c, "decide again", mpc_decide(c, y, U), MPC_OK);
     snapshot();
     expect(c, "dV_threshold = nan", mpc_set(c, "dV_threshold", NAN), MPC_REFUSED);

@@ -44,6 +44,9 @@ long plat_allocations(void);
 size_t plat_stack_used(void);
 size_t plat_stack_repaint(void);
 
+/* The bytes the heap has grown to (sbrk's high-water mark), 0 where not measured. */
+size_t plat_heap_used(void);
+
 /* "cortex-m7", "cortex-m4", "host". */
 const char *plat_name(void);
 

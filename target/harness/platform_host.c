@@ -21,6 +21,7 @@ unsigned plat_ticks(void) { return 0; }
 double plat_instructions_per_tick(void) { return 0.0; }
 size_t plat_stack_used(void) { return 0; }
 size_t plat_stack_repaint(void) { return 0; }
+size_t plat_heap_used(void) { return 0; }
 const char *plat_name(void) { return "host"; }
 
 #ifdef PLAT_COUNT_ALLOCATIONS

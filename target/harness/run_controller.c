@@ -38,13 +38,24 @@ static int by_value(const void *a, const void *b) {
     return x < y ? -1 : x > y;
 }
 
-static unsigned ticks[MAX_DECISIONS];     /* the program's scratch, not the library's */
+/* the program's scratch, not the library's: per segment, and over all of them */
+static unsigned ticks[MAX_DECISIONS], all_ticks[MAX_DECISIONS];
+
+/* SysTick against a loop of a known instruction count (two per iteration): the ticks
+ * of 200000 instructions (5000 under qemu -icount shift=0). */
+static unsigned calibration(void) {
+    unsigned t0 = plat_ticks();
+#if defined(__arm__)
+    unsigned n = 100000u;
+    __asm__ volatile("1: subs %0, %0, #1\n bne 1b" : "+r"(n));
+#endif
+    return (plat_ticks() - t0) & PLAT_TICK_MASK;
+}
 
 int main(void) {
     Counter counter = {0, 0};
     const MpcAllocator allocator = {count_allocate, count_release, &counter};
     int failures = 0, n = mpc_commands();
-    unsigned worst_all = 0;
     size_t init_stack = 0, decide_stack = 0;    /* [bytes] below main's frame */
     if (n != CASE_N_COMMANDS || n > MAX_COMMANDS || CASE_N_DECISIONS > MAX_DECISIONS) {
         plat_printf("FAIL: the build has %d commands, the data %d\n", n, CASE_N_COMMANDS);
@@ -52,9 +63,11 @@ int main(void) {
     }
     plat_printf("case %s on %s: %d decisions, controller %u bytes\n", CASE_NAME, plat_name(),
                 CASE_N_DECISIONS, (unsigned)mpc_size());
+    plat_printf("calibration ticks %u instructions 200000\n", calibration());
     for (int s = 0; s < CASE_N_SEGMENTS; s++) {
         const CaseSegment *seg = &CASE_SEGMENTS[s];
         int mismatches = 0;
+        uint64_t worst_ulps = 0;
         long in_decisions = 0;
         unsigned t0, init_ticks;
         size_t base;
@@ -81,7 +94,7 @@ int main(void) {
             MpcStatus status = mpc_decide(c, &CASE_Y[4 * d], U);
             unsigned end = plat_ticks();
             in_decisions += plat_allocations() - a0;
-            ticks[k] = (end - start) & PLAT_TICK_MASK;
+            ticks[k] = all_ticks[d] = (end - start) & PLAT_TICK_MASK;
             if (status == MPC_REFUSED) {
                 plat_printf("FAIL: decision %d refused: %s\n", k, mpc_message(c));
                 return 1;
@@ -89,6 +102,7 @@ int main(void) {
             for (int j = 0; j < n; j++) {
                 double want = CASE_U[n * d + j];
                 if (bits_of(U[j]) != bits_of(want)) {
+                    if (ulps(U[j], want) > worst_ulps) worst_ulps = ulps(U[j], want);
                     char a[17], b[17];
                     hex_bits(U[j], a);
                     hex_bits(want, b);
@@ -102,13 +116,15 @@ int main(void) {
         if (plat_stack_used() - base > decide_stack) decide_stack = plat_stack_used() - base;
         mpc_destroy(c, &allocator);
         qsort(ticks, (size_t)seg->count, sizeof ticks[0], by_value);
-        if (ticks[seg->count - 1] > worst_all) worst_all = ticks[seg->count - 1];
         plat_printf("segment %s decisions %d ticks_median %u ticks_worst %u ticks_initialize %u "
-                    "mismatches %d allocations_in_decisions %ld\n", seg->name, seg->count,
-                    ticks[seg->count / 2], ticks[seg->count - 1], init_ticks, mismatches,
-                    in_decisions);
+                    "mismatches %d max_ulps %lu allocations_in_decisions %ld\n", seg->name,
+                    seg->count, ticks[seg->count / 2], ticks[seg->count - 1], init_ticks,
+                    mismatches, (unsigned long)worst_ulps, in_decisions);
         if (mismatches || (plat_allocations() >= 0 && in_decisions != 0)) failures++;
     }
+    qsort(all_ticks, (size_t)CASE_N_DECISIONS, sizeof all_ticks[0], by_value);
+    plat_printf("all decisions %d ticks_median %u ticks_worst %u\n", CASE_N_DECISIONS,
+                all_ticks[CASE_N_DECISIONS / 2], all_ticks[CASE_N_DECISIONS - 1]);
     if (counter.allocations != CASE_N_SEGMENTS || counter.releases != CASE_N_SEGMENTS) {
         plat_printf("FAIL: %ld allocator calls, %ld releases for %d controllers\n",
                     counter.allocations, counter.releases, CASE_N_SEGMENTS);

@@ -4,6 +4,7 @@
  * (fmu_embedded.h), every output at every 5 ms sample compared bit for bit with the
  * closed-loop FMU's on the host (case_data.h). Exit status 0 only if all are equal.
  */
+#include <math.h>
 #include <stdio.h>
 
 #include "case_data.h"
@@ -16,11 +17,18 @@
 
 static double block[BLOCK_BYTES / sizeof(double)];   /* the instance (the board's RAM) */
 
+static double worst_relative = 0.0;      /* the largest |got - want| / max(1, |want|) */
+static int command_mismatches = 0;       /* of them, in the commands u and U[1..N] */
+
 static int compare(int sample, const FmuEmbedded *e, const int *vr, int *mismatches) {
     for (int i = 0; i < CASE_N_OUTPUTS; i++) {
         double got = fmu_embedded_get(e, vr[i]), want = CASE_SAMPLES[sample * CASE_N_OUTPUTS + i];
         if (bits_of(got) != bits_of(want)) {
             char a[17], b[17];
+            double scale = fabs(want) > 1.0 ? fabs(want) : 1.0;
+            if (!(fabs(got - want) / scale <= worst_relative)) worst_relative = fabs(got - want) / scale;
+            if (CASE_OUTPUTS[i][0] == 'U' || (CASE_OUTPUTS[i][0] == 'u' && !CASE_OUTPUTS[i][1]))
+                command_mismatches++;
             hex_bits(got, a);
             hex_bits(want, b);
             if (*mismatches < 5)
@@ -69,6 +77,8 @@ int main(void) {
                 "ticks_worst_step %u, stack_used %u\n", CASE_NAME, plat_name(), CASE_N_SAMPLES,
                 CASE_N_OUTPUTS, mismatches, (unsigned)fmu_embedded_size(), worst,
                 (unsigned)plat_stack_used());
+    plat_printf("largest relative difference %.3g, in the commands %d\n", worst_relative,
+                command_mismatches);
     plat_printf("RESULT %s\n", mismatches ? "FAIL" : "PASS");
     return mismatches ? 1 : 0;
 }
