@@ -193,6 +193,8 @@ void *_sbrk(ptrdiff_t increment) {
     return old;
 }
 
+size_t plat_heap_used(void) { return (size_t)(heap_top - (char *)__heap_start); }
+
 void *__real_malloc(size_t n);
 void *__real_calloc(size_t n, size_t size);
 void *__real_realloc(void *p, size_t n);
