@@ -4,7 +4,7 @@ For each method (conventional, gradient MPC, exact MPC over 3^4 sequences; with 
 without the Kalman filter; gradient MPC with the filter and the settling mode) the
 controller library runs under ``qemu-system-arm -icount shift=0`` fed the host's
 measurements of the impulse and the experiment scenarios and a random sweep
-(fmu_build/target.py), and this script prints:
+(cosim/export/target.py), and this script prints:
 
 - instructions per decision, median and worst: QEMU's -icount counts one nanosecond of
   virtual time per instruction executed, the board's SysTick runs at 25 MHz of that
@@ -33,7 +33,7 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-from fmu_build import target
+from cosim.export import target
 from fmu_build.catalogue import build_folder
 
 PAPER = "gradient_kalman"          # the paper's method: gradient MPC, Kalman filter, N = 4

@@ -1,7 +1,7 @@
 """Build the processor-in-the-loop ELF files (Cortex-M7 under QEMU) into build/target/.
 
 From the host's native FMUs (build/fmus/native/, built first if missing) it writes the
-host's runs as C data (fmu_build/target.py), stages the C sources, and compiles, for
+host's runs as C data (cosim/export/target.py), stages the C sources, and compiles, for
 each CPU asked for (default: m7, the Cortex-M7 of mps2-an500):
 
     CPU/controller_METHOD.elf   the controller library fed the host's measurements
@@ -26,7 +26,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from fmu_build import target
+from cosim.export import target
 from fmu_build.catalogue import build_folder
 
 

@@ -2,7 +2,7 @@
 
 The library (controller_fmu/native/mpc_embedded.h over the controller FMU's model.c
 and the FMI-free layer fmu_support/native/fmu_embedded.c) and the harness programs
-of target/harness/ are built by :mod:`fmu_build.target` from the host's native FMUs'
+of target/harness/ are built by :mod:`cosim.export.target` from the host's native FMUs'
 runs (the paper's scenarios, a random sweep of measurements):
 
 - on the host (``native``: a C compiler): under AddressSanitizer and UBSan, every
@@ -24,7 +24,7 @@ import subprocess
 import pytest
 
 from cosim.host.fmi import ExtractedFmu, FmuInstance
-from fmu_build import target
+from cosim.export import target
 from helpers import CONTROLLER, refusal_at_instantiation
 
 pytestmark = pytest.mark.native
@@ -54,7 +54,7 @@ def fields(stdout, prefix):
 
 @pytest.fixture(scope="module")
 def data(native_fmus, tmp_path_factory):
-    """The host FMUs' runs of every case as C data (fmu_build.target.write_data)."""
+    """The host FMUs' runs of every case as C data (cosim.export.target.write_data)."""
     folder = tmp_path_factory.mktemp("data")
     target.write_data(folder, native_fmus, CONTROLLER_CASES, LOOP_CASES, log=lambda *_: None)
     return folder

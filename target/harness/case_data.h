@@ -1,5 +1,5 @@
 /*
- * case_data.h: the host's data of one case (fmu_build/target.py writes its definitions
+ * case_data.h: the host's data of one case (cosim/export/target.py writes its definitions
  * as exact hexadecimal doubles): the parameters by the FMU's names, then either the
  * controller's measurements and decisions (run_controller.c) or the closed loop's
  * samples (run_loop.c). A program links one case's data file.

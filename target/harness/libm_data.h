@@ -1,5 +1,5 @@
 /* libm_data.h: inputs and the host's (glibc's) results of the libm functions the C
- * code calls whose results IEEE 754 leaves open (fmu_build/target.py writes them). */
+ * code calls whose results IEEE 754 leaves open (cosim/export/target.py writes them). */
 #ifndef LIBM_DATA_H
 #define LIBM_DATA_H
 extern const int LIBM_COUNT;
