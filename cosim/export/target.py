@@ -441,8 +441,8 @@ def run_qemu(elf, cpu="m7", timeout=600, icount=True):
     qemu = toolchain()[1]
     if qemu is None:
         raise RuntimeError("qemu-system-arm is not installed (apt-get install qemu-system-arm)")
-    # the console on a chardev of its own: with -nographic's default, qemu 7.2 loses the
-    # last lines written before the exit call when its stdout is a pipe
+    # the semihosting console on a chardev of its own (stdout), no serial port, no
+    # monitor: without chardev=, qemu 7.2 writes the console to stderr then
     cmd = [qemu, "-M", CPUS[cpu].machine, "-display", "none", "-monitor", "none",
            "-serial", "none", "-chardev", "stdio,id=console",
            "-semihosting-config", "enable=on,target=native,chardev=console",
