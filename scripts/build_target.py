@@ -10,6 +10,8 @@ each CPU asked for (default: m7, the Cortex-M7 of mps2-an500):
     CPU/bad_input.elf           refusals with the FMU's words, the controller unchanged
     CPU/libm_check.elf          newlib's exp/log/log2/pow/hypot against glibc's results
     CPU/fault_check.elf         the fault handlers' own check (must exit 3)
+    CPU/overflow_check.elf      the stack guard's (a recursion past the stack: must exit 3)
+    CPU/footprint.elf           the least firmware of the library (scripts/bench_target.py)
     host/...                    the same programs for the host (the host's side)
 
 Each ELF runs with
@@ -57,7 +59,7 @@ def main(argv=None):
             if cpu == "host":
                 continue
             proc = target.run_qemu(elf, cpu)
-            want = 3 if program == "fault_check" else 0
+            want = 3 if program in ("fault_check", "overflow_check") else 0
             last = (proc.stdout.strip().splitlines() or ["(no output)"])[-1]
             ok = proc.returncode == want
             failed += not ok

@@ -207,6 +207,14 @@ def test_the_fault_handlers_report_and_fail(m7):
 
 
 @needs_target
+def test_a_stack_overflow_faults_in_the_guard(m7):
+    proc = target.run_qemu(m7[("m7", "overflow_check")])
+    assert proc.returncode == 3
+    assert "FAULT: MemManage" in proc.stdout and "(the stack overflowed)" in proc.stdout
+    assert "RESULT" not in proc.stdout
+
+
+@needs_target
 def test_newlib_against_glibc_is_measured(m7, host_programs):
     on_host = run(host_programs["sanitized"]["libm_check"])
     on_target = target.run_qemu(m7[("m7", "libm_check")])

@@ -492,6 +492,7 @@ def build(out, fmus, cpus=("m7",), controller_cases=None, loop_cases=None, host=
     programs["bad_input"] = ("controller", [HARNESS / "bad_input.c"])
     programs["libm_check"] = ("controller", [HARNESS / "libm_check.c", data / "libm_data.c"])
     programs["fault_check"] = ("controller", [HARNESS / "fault_check.c"])
+    programs["overflow_check"] = ("controller", [HARNESS / "overflow_check.c"])
     programs["footprint"] = ("controller", [HARNESS / "footprint.c"])
     built = {}
     for cpu in cpus:
@@ -512,7 +513,7 @@ def build(out, fmus, cpus=("m7",), controller_cases=None, loop_cases=None, host=
             shutil.rmtree(folder)
         folder.mkdir(parents=True)
         for program, (model, files) in programs.items():
-            if program in ("fault_check", "footprint"):
+            if program in ("fault_check", "overflow_check", "footprint"):
                 continue
             sources, units = staged[model]
             built[("host", program)] = compile_host(

@@ -15,8 +15,9 @@ MEMORY
     RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 4M
 }
 
-STACK_SIZE = 0x100000;    /* 1 MiB: the design at initialization takes hundreds of KiB
-                             (docs/embedded.md), a decision a few */
+STACK_SIZE = 0x100000;    /* 1 MiB, the lowest 128 KiB of it the MPU's no-access guard
+                             (startup.c): the design at initialization takes 125 KiB
+                             (docs/embedded.md), a decision 3 */
 
 SECTIONS
 {
@@ -66,7 +67,7 @@ SECTIONS
         __heap_end = .;
     } > RAM
 
-    .stack (NOLOAD) : ALIGN(32)   /* the MPU guard at its base: 32-byte aligned */
+    .stack (NOLOAD) : ALIGN(0x20000)   /* the MPU guard at its base: aligned to its size */
     {
         __stack_limit = .;
         . += STACK_SIZE;

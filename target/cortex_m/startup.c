@@ -6,8 +6,8 @@
  *     exception, each of which prints what happened (the fault status registers, the
  *     stacked PC) and exits with status 3: a program that faults can never pass;
  *   - reset: the FPU enabled (CPACR, before any floating-point instruction), the
- *     configurable faults and the division-by-zero trap enabled, a guard of 32 bytes
- *     below the stack that no access may touch (an MPU region: an overflow is a
+ *     configurable faults and the division-by-zero trap enabled, a guard of 128 KiB
+ *     at the stack's base that no access may touch (an MPU region: an overflow is a
  *     MemManage fault, not a silent write into the heap), .data copied from its load
  *     address, .bss zeroed, the unused stack painted (to measure its depth), SysTick
  *     started, then main(), whose return value is the exit status;
@@ -45,7 +45,11 @@
 #define MPU_RBAR REG(0xE000ED9Cu)
 #define MPU_RASR REG(0xE000EDA0u)
 #define PAINT 0xDEADBEEFu
-#define GUARD_BYTES 32u
+/* The guard below the stack: no access. As large as the largest frame (the design's
+ * ctl_c2d takes 74.5 KB): a frame that crosses the stack's limit then touches the
+ * guard first, wherever its accesses are. */
+#define GUARD_LOG2 17u
+#define GUARD_BYTES (1u << GUARD_LOG2)
 
 extern uint32_t __data_start[], __data_end[], __data_load[], __bss_start[], __bss_end[];
 extern uint32_t __heap_start[], __heap_end[], __stack_limit[], __stack_top[];
@@ -86,16 +90,26 @@ static void report_fault(const char *name, const uint32_t *frame) {
     plat_print(" HFSR=0x"); hex(h, SCB_HFSR); plat_print(h);
     plat_print(" MMFAR=0x"); hex(h, SCB_MMFAR); plat_print(h);
     plat_print(" BFAR=0x"); hex(h, SCB_BFAR); plat_print(h);
-    plat_print(" PC=0x"); hex(h, frame ? frame[6] : 0u); plat_print(h);
+    /* a frame in the guard (the overflow) cannot be read */
+    if (frame && frame >= __stack_limit + GUARD_BYTES / 4 && frame + 8 <= __stack_top) {
+        plat_print(" PC=0x");
+        hex(h, frame[6]);
+        plat_print(h);
+    } else {
+        plat_print(" (the stack overflowed)");
+    }
     plat_print("\n");
     plat_exit(3);
 }
 
-/* The exception frame is on the stack the fault interrupted (EXC_RETURN bit 2). */
+/* The exception frame is on the stack the fault interrupted (EXC_RETURN bit 2). The
+ * handler reports on a stack of its own (the top of the main stack: the program ends
+ * here), so that it runs even when the fault is the stack's overflow into the guard. */
 #define FAULT_HANDLER(fn, text)                                                          \
     __attribute__((naked)) void fn(void) {                                               \
         __asm__ volatile("tst lr, #4\n ite eq\n mrseq r1, msp\n mrsne r1, psp\n"          \
-                         "ldr r0, =" #fn "_name\n b fault_entry\n");                      \
+                         "ldr r0, =" #fn "_name\n ldr r2, =__stack_top\n mov sp, r2\n"     \
+                         "b fault_entry\n");                                             \
     }                                                                                    \
     const char fn##_name[] = text;
 
@@ -122,7 +136,7 @@ __attribute__((noreturn)) void reset_handler(void) {
     /* region 0: the guard, no access, never executed; the default map elsewhere */
     MPU_RNR = 0u;
     MPU_RBAR = (uint32_t)(uintptr_t)__stack_limit;
-    MPU_RASR = (1u << 28) | (0u << 24) | ((5u - 1u) << 1) | 1u;   /* XN, AP none, 2^5 B */
+    MPU_RASR = (1u << 28) | (0u << 24) | ((GUARD_LOG2 - 1u) << 1) | 1u;  /* XN, no access */
     MPU_CTRL = (1u << 2) | 1u;                                      /* PRIVDEFENA, ENABLE */
     __asm__ volatile("dsb\n isb" ::: "memory");
     plat_stack_repaint();
