@@ -30,8 +30,7 @@ import re
 import sys
 from pathlib import Path
 
-from cosim.layout import DEPARTURE, METRICS, REPORT, SUMMARY, SUMMARY_MD
-from cosim.studies.runs import RUNS_FILE
+from cosim.layout import DEPARTURE, METRICS, REPORT, RUNS, SUMMARY, SUMMARY_MD
 
 #: Keys of the JSON files whose values say who produced a result, not what it is.
 PROVENANCE_KEYS = ("sha256", "guid", "plant_guid", "controller_guid", "git", "commit",
@@ -76,7 +75,7 @@ def comparable(path):
     if path.name in _JSON:
         data = masked_json(json.loads(path.read_text(encoding="utf-8")))
         return json.dumps(data, indent=1, sort_keys=True).splitlines()
-    if path.name == RUNS_FILE:
+    if path.name == RUNS:
         return [masked_run_id(line) for line in path.read_text(encoding="utf-8").splitlines()]
     if path.suffix == ".csv":
         return path.read_text(encoding="utf-8").splitlines()

@@ -7,7 +7,7 @@ from pathlib import Path
 from cosim import layout
 from cosim.cli import DEFAULT_STUDIES, SETTLING_ONLY, _variant, parse_settings, variant_folder
 from cosim.paper.plant_comparison import FIGURE, NUMBERS
-from cosim.studies.runs import RUNS_FILE
+from cosim.studies.runs import write_runs
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -23,8 +23,8 @@ def variant(settings=(), **kwargs):
     return _variant(run_args(settings, **kwargs), None, parse_settings(settings))
 
 
-def test_the_writers_write_the_names_the_layout_gives():
-    assert RUNS_FILE == layout.RUNS
+def test_the_writers_write_the_names_the_layout_gives(tmp_path):
+    assert write_runs(tmp_path, []) == tmp_path / layout.RUNS and (tmp_path / layout.RUNS).is_file()
     assert (FIGURE, NUMBERS) == (layout.LARGE_SIGNALS_FIGURE, layout.DEPARTURE)
     assert Path(DEFAULT_STUDIES) == Path(layout.DEFAULT_OUT) / layout.STUDIES
     # The nonlinear plant's scenarios: the variant folder of that plant model.

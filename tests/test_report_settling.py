@@ -11,7 +11,8 @@ from cosim.paper.runner import write_csv
 from cosim.layout import SETTLING, SETTLING_FIGURE
 from cosim.report.settling import GOALS
 from cosim.report.settling import section as settling_section
-from cosim.studies.runs import RUNS_FILE, write_runs
+from cosim.layout import RUNS as RUNS_FILE
+from cosim.studies.runs import write_runs
 from cosim.studies.summary import summary_data
 
 METHODS = ("proposed", "conventional")

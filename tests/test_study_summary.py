@@ -557,7 +557,8 @@ def test_a_sub_grid_with_one_plant_model_is_a_line_against_its_other_axis(tmp_pa
 
 
 def test_runs_csv_holds_exactly_the_rows_of_the_summary(written):
-    from cosim.studies.runs import COLUMNS, RUNS_FILE, read_runs
+    from cosim.layout import RUNS as RUNS_FILE
+    from cosim.studies.runs import COLUMNS, read_runs
     _, rows, folder, _, _ = written
     back = read_runs(folder)
     assert len(back) == len(rows)
@@ -572,7 +573,8 @@ def test_runs_csv_holds_exactly_the_rows_of_the_summary(written):
 
 
 def test_a_runs_csv_of_other_columns_is_refused_by_name(tmp_path):
-    from cosim.studies.runs import RUNS_FILE, read_runs
+    from cosim.layout import RUNS as RUNS_FILE
+    from cosim.studies.runs import read_runs
     (tmp_path / RUNS_FILE).write_text("run_id,cell,method,seed,status,rmse\n")
     with pytest.raises(ValueError, match="columns run_id, cell, method, seed, status, rmse; "
                                          "expected .*tail_switches"):

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.host.engines import make_engine
+from cosim.layout import LOTTERY_CSV, LOTTERY_FIGURE, LOTTERY_JSON
 from cosim.paper.metrics import convergence_time, last_switch, rmse
 from cosim.paper.scenarios import SCENARIOS
 from plant_fmu.parameters import plant_coefficients
@@ -336,8 +337,8 @@ def write_outputs(rows, out, paper_impulse=BALL_DROP_IMPULSE, provenance=None):
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"csv": out / "lottery.csv", "json": out / "lottery.json",
-             "figure": out / "lottery.png"}
+    paths = {"csv": out / LOTTERY_CSV, "json": out / LOTTERY_JSON,
+             "figure": out / LOTTERY_FIGURE}
     part = paths["csv"].with_suffix(".csv.part")
     with open(part, "w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, FIELDS)

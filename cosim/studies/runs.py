@@ -22,12 +22,13 @@ import csv
 import os
 from pathlib import Path
 
+from cosim.layout import RUNS
+
 from .metrics import METRIC_TYPES, METRICS
 
-__all__ = ["COLUMNS", "RUNS_FILE", "write_runs", "read_runs"]
+__all__ = ["COLUMNS", "write_runs", "read_runs"]
 
 #: The file's name in a study's folder.
-RUNS_FILE = "runs.csv"
 #: Its columns, in order.
 COLUMNS = ("run_id", "cell", "method", "seed", "status", *METRICS)
 _INTEGERS = ("cell", "seed", *(m for m, t in METRIC_TYPES.items() if t is int))
@@ -59,7 +60,7 @@ def write_runs(folder, rows):
     -------
     pathlib.Path
     """
-    path = Path(folder) / RUNS_FILE
+    path = Path(folder) / RUNS
     part = path.with_name(path.name + ".part")
     with open(part, "w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
@@ -92,7 +93,7 @@ def read_runs(folder):
     ValueError
         Its header is not :data:`COLUMNS`.
     """
-    path = Path(folder) / RUNS_FILE
+    path = Path(folder) / RUNS
     with open(path, newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
         header = tuple(next(reader, ()))

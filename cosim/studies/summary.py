@@ -83,6 +83,7 @@ import re
 from collections import Counter
 from pathlib import Path
 
+from cosim.layout import SUMMARY, SUMMARY_MD
 from plant_fmu.parameters import PLANT_DEFAULTS
 
 from .runs import write_runs
@@ -625,9 +626,9 @@ def write_summary(study, rows, folder):
     rows = list(rows)
     data = summary_data(study, rows)
     _figures(data, folder)
-    _write(folder / "summary.json",
+    _write(folder / SUMMARY,
            json.dumps(data, indent=1, allow_nan=False, default=_plain) + "\n")
     write_runs(folder, rows)
-    path = folder / "summary.md"
+    path = folder / SUMMARY_MD
     _write(path, markdown(data))
     return path
