@@ -40,6 +40,9 @@ DEFAULT_STUDIES = str(studies_folder())
 #: The overrides of the settling mode alone (``--set settle=true``): with otherwise default
 #: settings, ``cosim run`` writes them into ``out/settling/``, where the report reads them.
 SETTLING_ONLY = {"plant": {}, "controller": {"settle": True}}
+#: The FMI versions of ``cosim run --fmi``; FMI 3.0 FMUs are native builds only
+#: (``build/fmus/fmi3/``, :func:`fmu_build.fmi3_build.fmi3_fmu_path`).
+FMI_VERSIONS = ("2", "3")
 #: Output folder of ``cosim export`` with the pythonfmu FMUs.
 DEFAULT_SYSTEM = "build/system"
 PLANT, CONTROLLER = plant_fmu("linear").model, controller_fmu().model
@@ -53,6 +56,7 @@ examples:
   cosim run impulse --set controller.dV_threshold=-1e5 --set impulse=0.5
   cosim run impulse --engine inprocess          # the plain-Python cores, no FMI
   cosim run impulse --fmus native               # the native C FMUs, into out/native/
+  cosim run impulse --fmi 3                     # the FMI 3.0 FMUs (native), into out/fmi3/
   cosim run all --plant nonlinear               # the physical plant, into out/nonlinear/
   cosim run all --set settle=true               # the settling mode, into out/{SETTLING}/
   cosim run experiment --disturbance uniform    # the impulse drawn per seed, out/uniform/
@@ -68,10 +72,11 @@ settle=true (the settling mode) runs the cases with a continuous actuator
 without it; it is an error only when no case can take it.
 
 Without --out, runs with the default settings go to out/; runs with another
---seed, any --set, other FMUs, --plant nonlinear, --disturbance uniform or
+--seed, any --set, other FMUs, --fmi 3, --plant nonlinear, --disturbance uniform or
 --engine inprocess go to a
 folder of their own under out/ named after those settings (e.g. out/seed100/,
-out/native/ for --fmus native), so they never change the default report; the
+out/native/ for --fmus native, out/fmi3/ for --fmi 3), so they never change the
+default report; the
 settling mode alone (--set settle=true, nothing else changed) goes to
 out/{SETTLING}/, which the default report's settling-mode section reads. Every
 metrics.json and {REPORT} records the settings, the FMUs (path and GUID) and
@@ -198,10 +203,15 @@ def _parser():
                      help="set an FMU parameter in every case (repeatable)")
     run.add_argument("--engine", choices=SCENARIO_ENGINES, default="fmu",
                      help="fmu: the FMUs through fmpy (default); inprocess: the Python cores")
-    run.add_argument("--fmus", choices=BUILDS, default="python",
+    run.add_argument("--fmus", choices=BUILDS, default=None,
                      help="which build of the FMUs to run: python (pythonfmu, "
                           f"{_shown(build_folder('python'))}/) or native (C, "
                           f"{_shown(build_folder('native'))}/); same results (default: "
+                          "python; native with --fmi 3)")
+    run.add_argument("--fmi", choices=FMI_VERSIONS, default="2",
+                     help="FMI version of the FMUs: 2 (FMI 2.0) or 3 (FMI 3.0 co-simulation, "
+                          "the native models' FMUs of python scripts/build_fmus.py --fmi 3; "
+                          "no pythonfmu FMI 3.0 build, docs/pythonfmu3.md) (default: "
                           "%(default)s)")
     run.add_argument("--plant", choices=PLANT_MODELS, default="linear",
                      help=PLANT_HELP + " (default: %(default)s)")
@@ -413,7 +423,7 @@ def _safe(text):
 
 
 def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
-                   plant="linear", disturbance="fixed"):
+                   plant="linear", disturbance="fixed", fmi="2"):
     """Folder name (under ``out/``) of a run with non-default settings, or None for the defaults.
 
     Parameters
@@ -432,19 +442,24 @@ def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
     disturbance : {"fixed", "uniform"}
         The impulse's distribution (``--disturbance``); the paper's fixed
         impulse is the default.
+    fmi : {"2", "3"}
+        The FMUs' FMI version (``--fmi``); FMI 3.0 FMUs are native builds only,
+        so ``"fmi3"`` stands for both (``build`` is not named beside it).
 
     Returns
     -------
     str or None
         E.g. ``"seed100"``, ``"set-impulse=0.5"``, ``"inprocess_seed3"``,
-        ``"native_seed100"``, ``"nonlinear"``, ``"uniform"``.
+        ``"native_seed100"``, ``"nonlinear"``, ``"uniform"``, ``"fmi3"``.
     """
     parts = [plant] if plant != "linear" else []
     if disturbance != "fixed":
         parts.append(disturbance)
     if engine != "fmu":
         parts.append(engine)
-    if build != "python":
+    if fmi != "2":
+        parts.append(f"fmi{fmi}")
+    elif build != "python":
         parts.append(build)
     if seed:
         parts.append(f"seed{seed}")
@@ -468,11 +483,15 @@ def _run(args, argv):
                          f"--plant-fmu names one: drop one or the other")
     chosen = [flag for flag, value in (("--plant-fmu", args.plant_fmu),
                                        ("--controller-fmu", args.controller_fmu)) if value]
-    if args.engine == "inprocess" and args.fmus != "python":
+    if args.engine == "inprocess" and args.fmi != "2":
+        chosen.insert(0, f"--fmi {args.fmi}")
+    if args.engine == "inprocess" and args.fmus is not None:
         chosen.insert(0, f"--fmus {args.fmus}")
     if args.engine == "inprocess" and chosen:
-        raise UsageError(f"{' and '.join(chosen)} choose FMUs, but --engine inprocess runs the "
+        raise UsageError(f"{' and '.join(chosen)} choose{'s' if len(chosen) == 1 else ''} FMUs, "
+                         f"but --engine inprocess runs the "
                          f"Python cores without any FMU: drop one or the other")
+    args.fmus = _run_build(args)
     if args.readme and args.scenario != "all":
         raise UsageError(f"--readme refreshes the README's table from every scenario: use it "
                          f"with 'run all', not with a single scenario ({args.scenario})")
@@ -485,7 +504,10 @@ def _run(args, argv):
     fmus = None
     try:
         if args.engine == "fmu":
-            from cosim.host.fmus import FmuPair
+            if args.fmi == "3":
+                from cosim.host.fmi3 import Fmu3Pair as FmuPair
+            else:
+                from cosim.host.fmus import FmuPair
             plant, controller = _fmu_paths(args)
             fmus = FmuPair(plant, controller)
             overrides = parse_settings(args.set, fmus.parameters("plant"),
@@ -582,6 +604,20 @@ def _check_exclusive(names, overrides, unused):
               f"those cases run without it; their metrics.json records that", file=sys.stderr)
 
 
+def _run_build(args):
+    """The FMUs' build of ``cosim run`` (``--fmus``, by default the ``--fmi`` version's), or
+    UsageError: FMI 3.0 FMUs are native builds only."""
+    if args.engine == "inprocess":
+        return "python"                 # no FMUs (any --fmus or --fmi is refused before)
+    if args.fmi == "3":
+        if args.fmus == "python":
+            raise UsageError("--fmi 3 --fmus python: there is no pythonfmu FMI 3.0 build "
+                             "(pythonfmu3 fails the conformance tests, docs/pythonfmu3.md); "
+                             "--fmi 3 runs the native FMI 3.0 FMUs: drop --fmus python")
+        return "native"
+    return args.fmus or "python"
+
+
 def _engine_build(engine, fmus):
     """The FMUs' build of an engine given ``--fmus`` (None if not given), or UsageError."""
     if engine == "c":
@@ -613,19 +649,28 @@ def _library_text(library):
             "sha256": hashlib.sha256(library.path.read_bytes()).hexdigest()}
 
 
-def _built(build, plant="linear", other="--plant-fmu to give another plant FMU"):
-    """The built plant (of model ``plant``) and controller FMUs of one build."""
+def _built(build, plant="linear", other="--plant-fmu to give another plant FMU", fmi="2"):
+    """The built plant (of model ``plant``) and controller FMUs of one build and FMI version.
+
+    The FMI 3.0 FMUs (native builds) are in ``build/fmus/fmi3/``.
+    """
     if build not in plant_fmu(plant).builds:
         raise UsageError(f"the {plant} plant has no native build (its FMU is pythonfmu only): "
                          f"use --fmus python, or {other}")
+    if fmi == "3":
+        from fmu_build.fmi3_build import fmi3_fmu_path
+        root = build_folder("python")           # build/fmus, the FMI 3.0 FMUs in fmi3/
+        return (fmi3_fmu_path(plant_fmu(plant).model, root),
+                fmi3_fmu_path(CONTROLLER, root))
     return fmu_path(plant_fmu(plant).model, build), fmu_path(CONTROLLER, build)
 
 
 def _fmu_paths(args):
     """The plant and controller FMU paths: the ``--fmus`` build's unless named."""
     if args.plant_fmu:
-        return Path(args.plant_fmu), Path(args.controller_fmu or _built(args.fmus)[1])
-    plant, controller = _built(args.fmus, args.plant)
+        return Path(args.plant_fmu), Path(args.controller_fmu or
+                                          _built(args.fmus, fmi=args.fmi)[1])
+    plant, controller = _built(args.fmus, args.plant, fmi=args.fmi)
     return plant, Path(args.controller_fmu or controller)
 
 
@@ -640,12 +685,12 @@ def _variant(args, fmus, overrides):
     if fmus is not None:
         chosen = _fmu_paths(args)
         built = all(a.resolve() == b.resolve()
-                    for a, b in zip(chosen, _built(args.fmus, args.plant)))
+                    for a, b in zip(chosen, _built(args.fmus, args.plant, fmi=args.fmi)))
         if not built:
             given = tuple(f"{d['guid']}:{d['sha256']}" for d in
                           (describe_fmu(fmus.plant), describe_fmu(fmus.controller)))
     rest = (args.seed, args.engine, given, args.fmus if args.engine == "fmu" else "python",
-            args.plant, args.disturbance)
+            args.plant, args.disturbance, args.fmi if args.engine == "fmu" else "2")
     if overrides == SETTLING_ONLY and variant_folder(rest[0], (), *rest[1:]) is None:
         return SETTLING
     return variant_folder(rest[0], args.set, *rest[1:])

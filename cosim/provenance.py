@@ -45,11 +45,11 @@ def git_state():
 
 
 def describe_fmu(fmu):
-    """Path, model name, build, GUID, SHA-256 and generation tool of one FMU.
+    """Path, model name, FMI version, build, GUID, SHA-256 and generation tool of one FMU.
 
     Parameters
     ----------
-    fmu : cosim.host.fmi.ExtractedFmu
+    fmu : cosim.host.fmi.ExtractedFmu or cosim.host.fmi3.ExtractedFmu3
 
     Returns
     -------
@@ -64,5 +64,6 @@ def describe_fmu(fmu):
         shown = str(path.relative_to(REPO))
     except ValueError:
         shown = str(path)
-    return {"path": shown, "model_name": md.modelName, "build": build_of_description(md),
+    return {"path": shown, "model_name": md.modelName, "fmi_version": md.fmiVersion,
+            "build": build_of_description(md),
             "guid": md.guid, "sha256": digest, "generation_tool": md.generationTool}

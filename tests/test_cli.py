@@ -440,6 +440,10 @@ def test_variant_folder_names():
     assert variant_folder(build="native") == "native"
     assert variant_folder(build="native", seed=100) == "native_seed100"
     assert variant_folder(build="python") is None
+    # FMI 3.0 FMUs are the native build's only: fmi3 says both.
+    assert variant_folder(build="native", fmi="3") == "fmi3"
+    assert variant_folder(build="native", fmi="3", seed=4, plant="nonlinear") == \
+        "nonlinear_fmi3_seed4"
     assert variant_folder(settings=["impulse=0.5", "controller.kalman=true"]) == \
         "set-controller.kalman=true+impulse=0.5"
     assert variant_folder(settings=["q[3]=1"]) == "set-q-3-=1"

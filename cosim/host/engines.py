@@ -48,12 +48,19 @@ class FmuEngine:
     def run(self, schedule, plant_params, controller_params=None, open_loop_u=None):
         """One run: the closed loop, or the plant alone under ``open_loop_u(t)``.
 
+        FMI 3.0 FMUs (:class:`cosim.host.fmi3.ExtractedFmu3`) run through
+        :func:`cosim.host.fmi3.run_cosim3`, FMI 2.0 ones through
+        :func:`cosim.host.fmus.run_cosim`: the same loop, the same calls.
+
         Returns
         -------
         dict of ndarray
             As :func:`cosim.host.loop.run_loop`.
         """
-        from .fmus import run_cosim
+        if self.plant.model_description.fmiVersion == "3.0":
+            from .fmi3 import run_cosim3 as run_cosim
+        else:
+            from .fmus import run_cosim
         controller = self.controller if open_loop_u is None else None
         return run_cosim(schedule, self.plant, controller, plant_params, controller_params,
                          open_loop_u=open_loop_u)
@@ -81,8 +88,9 @@ def make_engine(name, plant=None, controller=None, plant_model="linear", library
     Parameters
     ----------
     name : {"c", "fmu", "inprocess"}
-    plant, controller : cosim.host.fmi.ExtractedFmu, optional
-        The FMUs of the ``fmu`` engine (the controller only for closed loops) and
+    plant, controller : cosim.host.fmi.ExtractedFmu or cosim.host.fmi3.ExtractedFmu3, optional
+        The FMUs of the ``fmu`` engine, FMI 2.0 or 3.0 (the controller only for
+        closed loops) and
         of the ``c`` engine (native builds, both).
     plant_model : {"linear", "nonlinear"}
         The cores of the ``inprocess`` engine.

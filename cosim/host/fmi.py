@@ -75,6 +75,9 @@ class ExtractedFmu:
         if not self.path.is_file():
             raise FileNotFoundError(f"no FMU at {self.path}")
         self.model_description = _read_description(self.path)
+        if self.model_description.fmiVersion != "2.0":
+            raise FmuFileError(f"{self.path} is an FMI {self.model_description.fmiVersion} FMU, "
+                               f"not FMI 2.0 (cosim run --fmi 3 runs FMI 3.0 FMUs)")
         if self.model_description.coSimulation is None:
             raise FmuFileError(f"{self.path} is not a co-simulation FMU (it has no "
                                f"<CoSimulation> element)")

@@ -13,6 +13,11 @@ of its type (``Float64``, ``Int32``, ``Boolean``; an ``Enumeration`` as Int64).
 Any status worse than fmi3Warning raises :class:`~cosim.host.errors.FmuCallError`
 naming the instance, the call and the time, with the FMU's messages; both
 instances are terminated and freed first.
+
+For a whole set of runs (``cosim run SCENARIO --fmi 3``), :class:`Fmu3Pair`
+extracts the plant and controller FMUs once (:class:`ExtractedFmu3`) and checks
+their roles as :class:`cosim.host.fmus.FmuPair` does; each run's instances are
+made from the extracted files.
 """
 
 from __future__ import annotations
@@ -20,15 +25,118 @@ from __future__ import annotations
 import ctypes
 import shutil
 import tempfile
+import weakref
+import zipfile
 from pathlib import Path
 
-from .errors import FmuCallError
-from .interface import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS
+from fmu_support.threads import limit_blas_threads
+
+from .errors import FmuCallError, FmuFileError, interrupts_deferred
+from .interface import (CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, check_roles,
+                        parameter_starts)
 from .loop import run_loop
 
-__all__ = ["Fmu3Instance", "run_cosim3"]
+__all__ = ["ExtractedFmu3", "Fmu3Pair", "Fmu3Instance", "run_cosim3"]
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal")
+
+
+def _read_fmi3_description(path):
+    """fmpy's model description of an FMI 3.0 co-simulation FMU, or FmuFileError saying why not."""
+    from .fmi import _read_description
+    md = _read_description(path)
+    if md.fmiVersion != "3.0":
+        raise FmuFileError(f"{path} is an FMI {md.fmiVersion} FMU, not FMI 3.0 (--fmi 3 runs "
+                           f"FMI 3.0 FMUs; without it, FMI 2.0 ones)")
+    if md.coSimulation is None:
+        raise FmuFileError(f"{path} is not a co-simulation FMU (it has no <CoSimulation> "
+                           f"element)")
+    return md
+
+
+class ExtractedFmu3:
+    """An FMI 3.0 co-simulation FMU unpacked once, from which any number of instances are made.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.fmu`` file; its files are removed at :meth:`cleanup` (or when
+        the object is garbage collected).
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    cosim.host.errors.FmuFileError
+        Not a readable FMU, not FMI 3.0, or without co-simulation.
+    """
+
+    def __init__(self, path):
+        from fmpy import extract
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"no FMU at {self.path}")
+        self.model_description = _read_fmi3_description(self.path)
+        self.variables = {v.name: v for v in self.model_description.modelVariables}
+        with interrupts_deferred():
+            self._tmp = tempfile.mkdtemp(prefix=f"{self.path.stem}_fmi3_")
+            self._remove = weakref.finalize(self, shutil.rmtree, self._tmp, ignore_errors=True)
+        try:
+            self.unzipdir = extract(str(self.path), unzipdir=self._tmp)
+        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+            self._remove()
+            raise FmuFileError(f"{self.path}: cannot extract the FMU: {exc}") from None
+
+    @property
+    def model_identifier(self):
+        return self.model_description.coSimulation.modelIdentifier
+
+    def cleanup(self):
+        """Remove the extracted files; safe to call more than once."""
+        self._remove()
+
+
+class Fmu3Pair:
+    """The FMI 3.0 plant and controller FMUs, extracted once for a whole set of runs.
+
+    The FMI 3.0 twin of :class:`cosim.host.fmus.FmuPair` (the same checks, the
+    same :meth:`parameters`), for :func:`run_cosim3`.
+
+    Parameters
+    ----------
+    plant, controller : path-like
+        FMI 3.0 co-simulation FMUs with the plant's and the controller's interface.
+    """
+
+    def __init__(self, plant, controller):
+        for role, path in (("plant", plant), ("controller", controller)):
+            if not Path(path).is_file():
+                raise FileNotFoundError(f"no {role} FMU at {path}; build the FMI 3.0 FMUs "
+                                        f"with python scripts/build_fmus.py --fmi 3")
+        self.plant = self.controller = None
+        try:
+            self.plant = ExtractedFmu3(plant)
+            self.controller = ExtractedFmu3(controller)
+            check_roles(self.plant, self.controller)
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self):
+        """Remove both FMUs' extracted files; safe to call more than once."""
+        for fmu in (self.plant, self.controller):
+            if fmu is not None:
+                fmu.cleanup()
+
+    def parameters(self, role):
+        """``{name: start value}`` of the parameters of the ``"plant"`` or ``"controller"`` FMU."""
+        return parameter_starts(getattr(self, role).model_description)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 class Fmu3Instance:
@@ -36,27 +144,24 @@ class Fmu3Instance:
 
     Parameters
     ----------
-    path : path-like
-        The ``.fmu`` file; extracted into a temporary folder until :meth:`free`.
+    fmu : path-like or ExtractedFmu3
+        The ``.fmu`` file (extracted into a temporary folder until :meth:`free`),
+        or an FMU extracted already (its files are left in place).
     name : str
         Instance name, used in every error message.
     """
 
-    def __init__(self, path, name):
-        from fmpy import extract, read_model_description
+    def __init__(self, fmu, name):
         from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
 
         self.name, self.time, self.log = name, None, []
-        self.model_description = read_model_description(str(path))
-        if self.model_description.fmiVersion != "3.0":
-            raise ValueError(f"{Path(path).name} is an FMI {self.model_description.fmiVersion} "
-                             f"FMU, not FMI 3.0")
-        self.variables = {v.name: v for v in self.model_description.modelVariables}
-        self._dir = tempfile.mkdtemp(prefix=f"fmi3_{name}_")
-        extract(str(path), self._dir)
-        self._slave = FMU3Slave(guid=self.model_description.guid, unzipDirectory=self._dir,
-                                modelIdentifier=self.model_description.coSimulation
-                                .modelIdentifier, instanceName=name)
+        self._own = not isinstance(fmu, ExtractedFmu3)
+        if self._own:
+            fmu = ExtractedFmu3(fmu)
+        self._fmu = fmu
+        self.model_description, self.variables = fmu.model_description, fmu.variables
+        self._slave = FMU3Slave(guid=self.model_description.guid, unzipDirectory=fmu.unzipdir,
+                                modelIdentifier=fmu.model_identifier, instanceName=name)
         self._log_callback = fmi3LogMessageCallback(self._on_log)
         self._alive = False
 
@@ -105,7 +210,8 @@ class Fmu3Instance:
         if self._slave is not None:
             self._slave.freeLibrary()
             self._slave = None
-            shutil.rmtree(self._dir, ignore_errors=True)
+            if self._own:
+                self._fmu.cleanup()
 
     # -- values --------------------------------------------------------------------------
     _TYPES = {"Float64": ("Float64", ctypes.c_double), "Int32": ("Int32", ctypes.c_int32),
@@ -206,7 +312,7 @@ def run_cosim3(schedule, plant_fmu, controller_fmu=None, plant_params=None,
     ----------
     schedule : cosim.host.schedule.Schedule
         Rates and horizon.
-    plant_fmu, controller_fmu : path-like
+    plant_fmu, controller_fmu : path-like or ExtractedFmu3
         FMI 3.0 FMUs with the plant's and the controller's interface; omit the
         controller for an open-loop run.
     plant_params, controller_params : dict, optional
@@ -219,11 +325,27 @@ def run_cosim3(schedule, plant_fmu, controller_fmu=None, plant_params=None,
     -------
     dict of ndarray
         As :func:`cosim.host.loop.run_loop`.
+
+    Raises
+    ------
+    FmuCallError
+        As :func:`cosim.host.fmus.run_cosim`.
+    KeyboardInterrupt
+        On Ctrl-C, never inside an FMU call; the instances are freed first.
     """
     if (controller_fmu is None) == (open_loop_u is None):
         raise ValueError("give either a controller FMU or an open-loop input u(t)")
+    limit_blas_threads()
+    with interrupts_deferred() as check:
+        return _run3(schedule, plant_fmu, controller_fmu, plant_params, controller_params,
+                     open_loop_u, check)
+
+
+def _run3(schedule, plant_fmu, controller_fmu, plant_params, controller_params, open_loop_u,
+          check):
     instances = []
     try:
+        check()
         plant = Fmu3Instance(plant_fmu, "plant")
         instances.append(plant)
         plant.instantiate(schedule.start_time, schedule.stop_time, plant_params)
@@ -235,7 +357,7 @@ def run_cosim3(schedule, plant_fmu, controller_fmu=None, plant_params=None,
                                    {"T_y": schedule.T_y, **(controller_params or {})})
             loop_controller = _Controller(controller, schedule.T_y)
         return run_loop(schedule, _Plant(plant, schedule.T_plant), loop_controller,
-                        open_loop_u)
+                        open_loop_u, check)
     finally:
         for inst in reversed(instances):
             inst.free()

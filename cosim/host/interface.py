@@ -27,7 +27,7 @@ def controller_outputs(fmu):
 
     Parameters
     ----------
-    fmu : cosim.host.fmi.ExtractedFmu
+    fmu : cosim.host.fmi.ExtractedFmu or cosim.host.fmi3.ExtractedFmu3
     """
     n = 0
     while f"U[{n + 1}]" in fmu.variables:
@@ -78,9 +78,13 @@ def parameter_starts(model_description):
 
 
 def start_value(v):
-    """The start value of an fmpy ``ScalarVariable``, typed (bool, int or float)."""
+    """The start value of an fmpy ``ScalarVariable``, typed (bool, int or float).
+
+    FMI 2.0's ``Integer``, FMI 3.0's ``Int32`` and ``Enumeration`` (the FMI 2.0
+    build's Integer ``method``) are ints.
+    """
     if v.type == "Boolean":
         return str(v.start).lower() in ("true", "1")
-    if v.type == "Integer":
+    if v.type in ("Integer", "Int32", "Enumeration"):
         return int(v.start)
     return float(v.start)

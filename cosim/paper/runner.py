@@ -152,8 +152,9 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
         ``scenario``, ``engine``, ``plant_model``, ``seed``, ``run_seeds``,
         ``disturbance``, ``overrides``,
         ``not_applicable``, ``fmus`` (per role: path, model name, build, GUID,
-        SHA-256; or ``"inprocess"``), ``build`` (``"python"``, ``"native"``,
-        ``"mixed"``, or None in process), ``cases`` (every parameter each FMU
+        SHA-256, FMI version; or ``"inprocess"``), ``build`` (``"python"``, ``"native"``,
+        ``"mixed"``, or None in process), ``fmi_version`` (the FMUs' ``"2.0"`` or
+        ``"3.0"``, ``"mixed"``, or None in process), ``cases`` (every parameter each FMU
         was given, and the rates; ``not_applicable``: the overrides the case
         skipped, :func:`case_controller`; with a random disturbance, ``impulses``:
         ``[[J, time], ...]`` of the run seeds, which replace those two),
@@ -187,14 +188,16 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
             cases[case.key]["impulses"] = [
                 list(disturbance.draw(seed + k, plant["impulse"], plant["impulse_time"],
                                       case.schedule.T_y)) for k in range(1, scenario.runs + 1)]
-    build = None
+    build = fmi_version = None
     if engine == "fmu":
         builds = {d["build"] for d in described.values()}
         build = builds.pop() if len(builds) == 1 else "mixed"
+        versions = {d["fmi_version"] for d in described.values()}
+        fmi_version = versions.pop() if len(versions) == 1 else "mixed"
         # Any FMU with the plant's interface may be given: None when it is neither model.
         plant_model = plant_model_of(described["plant"]["model_name"])
     return {"scenario": scenario.name, "paper": scenario.paper, "engine": engine,
-            "plant_model": plant_model, "build": build,
+            "plant_model": plant_model, "build": build, "fmi_version": fmi_version,
             "seed": seed,
             "run_seeds": [seed + k for k in range(1, scenario.runs + 1)],
             "disturbance": disturbance.as_dict(),

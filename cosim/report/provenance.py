@@ -41,6 +41,8 @@ def provenance_lines(m):
         for role, d in p["fmus"].items():
             build = {"native": ", native C build", "python": ", pythonfmu build"}.get(
                 d.get("build"), "")
+            if d.get("fmi_version"):            # absent from results of before it was recorded
+                build = f", FMI {d['fmi_version']}{build}"
             lines.append(f"- {role} FMU: `{d['path']}`, model {d['model_name']}{build}, GUID "
                          f"`{d['guid']}`, SHA-256 `{d['sha256'][:16]}...`")
     versions = ", ".join(f"{k} {v}" for k, v in p["versions"].items() if v is not None)
