@@ -163,7 +163,7 @@ def _parser():
     parser = argparse.ArgumentParser(
         prog="cosim",
         description="Co-simulate the pneumatic isolation table and its multirate MPC controller "
-                    "(two FMI 2.0 FMUs) and reproduce the paper's scenarios: figures, metrics "
+                    "(two FMUs, FMI 2.0 or, with --fmi 3, FMI 3.0) and reproduce the paper's scenarios: figures, metrics "
                     "and a report of every claim.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
