@@ -163,8 +163,8 @@ def _parser():
     parser = argparse.ArgumentParser(
         prog="cosim",
         description="Co-simulate the pneumatic isolation table and its multirate MPC controller "
-                    "(two FMUs, FMI 2.0 or, with --fmi 3, FMI 3.0) and reproduce the paper's scenarios: figures, metrics "
-                    "and a report of every claim.",
+                    "(two FMUs, FMI 2.0 or, with --fmi 3, FMI 3.0) and reproduce the paper's "
+                    "scenarios: figures, metrics and a report of every claim.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.add_parser("list", help="list the scenarios")

@@ -1,4 +1,4 @@
-"""``cosim run SCENARIO --fmi 3``: the paper's scenarios through the FMI 3.0 FMUs, from the command line.
+"""``cosim run SCENARIO --fmi 3``: the paper's scenarios through the FMI 3.0 FMUs, by command line.
 
 The reference is the same command with ``--fmus native`` (the FMI 2.0 build of
 the same model.c): the CSVs must be the same bytes, the folder its own
@@ -53,7 +53,8 @@ def test_run_impulse_fmi3_equals_the_fmi2_native_run_byte_for_byte(built3, env, 
     assert p3["build"] == "native" and p3["engine"] == "fmu"
     for role in ("plant", "controller"):
         assert p3["fmus"][role]["fmi_version"] == "3.0"
-        assert p3["fmus"][role]["path"] == str(built3 / "fmi3" / f"{p3['fmus'][role]['model_name']}.fmu")
+        model = p3["fmus"][role]["model_name"]
+        assert p3["fmus"][role]["path"] == str(built3 / "fmi3" / f"{model}.fmu")
         assert p3["fmus"][role]["guid"] != p2["fmus"][role]["guid"]
     assert p3["cases"] == p2["cases"]               # every parameter, typed alike
     assert "FMI 3.0, native C build" in (work / "out" / "fmi3" / "report.md").read_text()

@@ -12,11 +12,11 @@ from cosim.studies.runs import RUNS_FILE
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run_args(settings=(), seed=0, engine="fmu"):
+def run_args(settings=(), seed=0, engine="fmu", fmi="2"):
     """The parsed ``cosim run`` arguments the variant depends on (no FMU given)."""
-    return argparse.Namespace(seed=seed, set=list(settings), engine=engine, fmus="python",
-                              plant="linear", disturbance="fixed", plant_fmu=None,
-                              controller_fmu=None)
+    return argparse.Namespace(seed=seed, set=list(settings), engine=engine,
+                              fmus="python" if fmi == "2" else "native", plant="linear",
+                              disturbance="fixed", plant_fmu=None, controller_fmu=None, fmi=fmi)
 
 
 def variant(settings=(), **kwargs):
@@ -42,6 +42,7 @@ def test_the_settling_mode_alone_goes_to_the_settling_folder():
     assert variant(["settle=true", "impulse=0.5"]) == "set-impulse=0.5+settle=true"
     assert variant(["settle=true"], engine="inprocess") == "inprocess_set-settle=true"
     assert variant(["settle=false"]) == "set-settle=false"
+    assert variant(["settle=true"], fmi="3") == "fmi3_set-settle=true"
     assert variant() is None
 
 
