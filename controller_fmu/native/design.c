@@ -459,76 +459,104 @@ typedef struct {
  * Af E Af' - E + Res = 0 with Af = A (I - K), if Af is Schur stable. */
 static double filter_step(const void *ctx, const la_mat *P, la_mat *E, int *has_E)
 {
+    /* The temporaries live in nested blocks, so that the compiler can give blocks that do
+     * not overlap the same stack (3.2 KB a matrix: the initialization's stack). */
     const FilterCtx *c = ctx;
-    la_mat PI = *P, T = *P, K = {{{0}}}, post = {{{0}}}, Res = {{{0}}}, M = {{{0}}};
-    la_mat aA = {{{0}}}, aP = {{{0}}}, aK = {{{0}}}, U = {{{0}}}, Af = {{{0}}}, Aft = {{{0}}};
-    int piv[LA_MAX];
-    for (int i = 0; i < 4; i++) PI.a[i][i] += 1.0;
-    if (la_lu(4, &PI, piv)) { *has_E = 0; return INFINITY; }
-    la_lu_solve(4, &PI, piv, 4, &T);              /* (P + I)^-1 P */
+    la_mat T = *P, K = {{{0}}}, Res = {{{0}}}, U = {{{0}}};
+    double rho;
+    {
+        la_mat PI = *P;
+        int piv[LA_MAX];
+        for (int i = 0; i < 4; i++) PI.a[i][i] += 1.0;
+        if (la_lu(4, &PI, piv)) { *has_E = 0; return INFINITY; }
+        la_lu_solve(4, &PI, piv, 4, &T);          /* (P + I)^-1 P */
+    }
     la_transpose(4, 4, &T, &K);
     la_mul(4, 4, 4, &K, P, &T);
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) post.a[i][j] = P->a[i][j] - T.a[i][j];
-    la_mul(4, 4, 4, c->A, &post, &T);
+    {
+        la_mat post = {{{0}}};
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) post.a[i][j] = P->a[i][j] - T.a[i][j];
+        la_mul(4, 4, 4, c->A, &post, &T);
+    }
     la_mul_nt(4, 4, 4, &T, c->A, &Res);
-    abs_of(4, c->A, &aA);
-    abs_of(4, P, &aP);
-    abs_of(4, &K, &aK);
-    la_mul(4, 4, 4, &aK, &aP, &U);
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) U.a[i][j] += aP.a[i][j];
-    la_mul(4, 4, 4, &aA, &U, &T);
-    la_mul_nt(4, 4, 4, &T, &aA, &M);
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) {
-            Res.a[i][j] += c->Q->a[i][j] - P->a[i][j];
-            M.a[i][j] += fabs(c->Q->a[i][j]) + aP.a[i][j];
+    {
+        la_mat aA = {{{0}}}, aP = {{{0}}};
+        abs_of(4, c->A, &aA);
+        abs_of(4, P, &aP);
+        {
+            la_mat aK = {{{0}}};
+            abs_of(4, &K, &aK);
+            la_mul(4, 4, 4, &aK, &aP, &U);
         }
-    double rho = relative_residual(4, &Res, &M);
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) U.a[i][j] += aP.a[i][j];
+        la_mul(4, 4, 4, &aA, &U, &T);
+        {
+            la_mat M = {{{0}}};
+            la_mul_nt(4, 4, 4, &T, &aA, &M);
+            for (int i = 0; i < 4; i++)
+                for (int j = 0; j < 4; j++) {
+                    Res.a[i][j] += c->Q->a[i][j] - P->a[i][j];
+                    M.a[i][j] += fabs(c->Q->a[i][j]) + aP.a[i][j];
+                }
+            rho = relative_residual(4, &Res, &M);
+        }
+    }
     for (int i = 0; i < 4; i++)
         for (int j = 0; j < 4; j++) U.a[i][j] = (i == j ? 1.0 : 0.0) - K.a[i][j];
-    la_mul(4, 4, 4, c->A, &U, &Af);
-    la_transpose(4, 4, &Af, &Aft);
-    symmetrize(4, &Res);
-    *has_E = spectral_radius(4, &Af) < 1.0 && la_stein(4, &Aft, &Res, E) == 0;
+    {
+        la_mat Af = {{{0}}}, Aft = {{{0}}};
+        la_mul(4, 4, 4, c->A, &U, &Af);
+        la_transpose(4, 4, &Af, &Aft);
+        symmetrize(4, &Res);
+        *has_E = spectral_radius(4, &Af) < 1.0 && la_stein(4, &Aft, &Res, E) == 0;
+    }
     return rho;
 }
 
 static int kalman(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_size)
 {
-    la_mat A = {{{0}}}, An = {{{0}}}, Qn = {{{0}}}, T = {{{0}}}, T2 = {{{0}}}, Rv = {{{0}}};
-    la_mat As = {{{0}}}, Ast = {{{0}}}, Qs = {{{0}}}, I = {{{0}}}, Ps = {{{0}}};
+    /* As in filter_step, the temporaries of each stage live in a block of their own. */
+    la_mat As = {{{0}}}, Qs = {{{0}}}, Avt = {{{0}}};
     double s[4];
-    for (int i = 0; i < 4; i++) {
-        for (int j = 0; j < 4; j++) A.a[i][j] = D->A[i][j];
-        Rv.a[i][i] = in->R_v[i];
-    }
-    la_eye(4, &An);
-    for (int k = 0; k < in->kalman_steps; k++) {
-        la_mul(4, 4, 4, &An, &Rv, &T);
-        la_mul_nt(4, 4, 4, &T, &An, &T2);
-        for (int i = 0; i < 4; i++)
-            for (int j = 0; j < 4; j++) Qn.a[i][j] += T2.a[i][j];
-        la_mul(4, 4, 4, &A, &An, &T);
-        An = T;
-    }
-    for (int i = 0; i < 4; i++) {
-        s[i] = sqrt(in->R_e[i]);
-        if (!(s[i] > 0.0)) {
-            snprintf(why, why_size, "the measurement noise covariance R_e must be positive "
-                     "definite");
-            return 1;
-        }
-    }
-    /* The noise must excite every mode on the unit circle (else no stabilizing gain): the
-     * dual PBH test on A and R_v (a mode of A_n = A^n on the circle is one of A, and Q_n
-     * sees it iff R_v does). */
-    la_mat Avt = {{{0}}};
     double w[LA_MAX] = {0};
-    for (int i = 0; i < 4; i++) {
-        for (int j = 0; j < 4; j++) Avt.a[j][i] = A.a[i][j] / s[i] * s[j];
-        w[i] = sqrt(fabs(in->R_v[i])) / s[i];
+    {
+        la_mat A = {{{0}}}, An = {{{0}}}, Qn = {{{0}}}, Rv = {{{0}}};
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) A.a[i][j] = D->A[i][j];
+            Rv.a[i][i] = in->R_v[i];
+        }
+        la_eye(4, &An);
+        for (int k = 0; k < in->kalman_steps; k++) {
+            la_mat T = {{{0}}}, T2 = {{{0}}};
+            la_mul(4, 4, 4, &An, &Rv, &T);
+            la_mul_nt(4, 4, 4, &T, &An, &T2);
+            for (int i = 0; i < 4; i++)
+                for (int j = 0; j < 4; j++) Qn.a[i][j] += T2.a[i][j];
+            la_mul(4, 4, 4, &A, &An, &T);
+            An = T;
+        }
+        for (int i = 0; i < 4; i++) {
+            s[i] = sqrt(in->R_e[i]);
+            if (!(s[i] > 0.0)) {
+                snprintf(why, why_size, "the measurement noise covariance R_e must be positive "
+                         "definite");
+                return 1;
+            }
+        }
+        /* The noise must excite every mode on the unit circle (else no stabilizing gain):
+         * the dual PBH test on A and R_v (a mode of A_n = A^n on the circle is one of A,
+         * and Q_n sees it iff R_v does), below. */
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) Avt.a[j][i] = A.a[i][j] / s[i] * s[j];
+            w[i] = sqrt(fabs(in->R_v[i])) / s[i];
+        }
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) {
+                As.a[i][j] = An.a[i][j] / s[i] * s[j];
+                Qs.a[i][j] = Qn.a[i][j] / (s[i] * s[j]);
+            }
     }
     const UnseenText zero = {"the Kalman filter has no stabilizing gain: the process noise R_v "
                              "does not excite", "R_v", "(the states whose noise reaches it)",
@@ -537,46 +565,48 @@ static int kalman(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_
                                "noise R_v excites", "R_v", "(the states whose noise reaches it)",
                                "must be larger", "R_v must excite a state it moves"};
     if (unseen_mode(4, &Avt, w, residual_bound(4), &zero, "", why, why_size)) return 1;
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) {
-            As.a[i][j] = An.a[i][j] / s[i] * s[j];
-            Qs.a[i][j] = Qn.a[i][j] / (s[i] * s[j]);
+    {
+        la_mat Ps = {{{0}}};
+        {
+            la_mat Ast = {{{0}}}, I = {{{0}}};
+            la_transpose(4, 4, &As, &Ast);
+            la_eye(4, &I);             /* B = I and R = R_e / (s s') = I in noise units */
+            if (la_dare_sda(4, &Ast, &I, &Qs, &Ps)) {
+                if (unseen_mode(4, &Avt, w, CTL_PBH_RTOL, &little, " too little", why, why_size))
+                    return 1;
+                snprintf(why, why_size, "the Kalman Riccati iteration did not converge");
+                return 1;
+            }
         }
-    la_transpose(4, 4, &As, &Ast);
-    la_eye(4, &I);                 /* B = I and R = R_e / (s s') = I in noise units */
-    if (la_dare_sda(4, &Ast, &I, &Qs, &Ps)) {
-        if (unseen_mode(4, &Avt, w, CTL_PBH_RTOL, &little, " too little", why, why_size)) return 1;
-        snprintf(why, why_size, "the Kalman Riccati iteration did not converge");
-        return 1;
+        symmetrize(4, &Ps);
+        FilterCtx ctx = {&As, &Qs};
+        D->kalman_residual = newton_refine(4, &ctx, filter_step, &Ps);
+        if (!(D->kalman_residual <= residual_bound(4))) {
+            char mid[100];
+            snprintf(mid, sizeof mid, " too little (relative residual %.3g after Newton refinement)",
+                     D->kalman_residual);
+            if (unseen_mode(4, &Avt, w, CTL_PBH_RTOL, &little, mid, why, why_size)) return 1;
+        }
+        la_mat P = {{{0}}}, PR = {{{0}}}, K = {{{0}}}, T = {{{0}}};
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) P.a[i][j] = Ps.a[i][j] * (s[i] * s[j]);
+        symmetrize(4, &P);
+        /* K = P (P + R_e)^-1 = ((P + R_e)^-1 P)' with both symmetric */
+        int piv[LA_MAX];
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) PR.a[i][j] = P.a[i][j] + (i == j ? in->R_e[i] : 0.0);
+        T = P;
+        la_lu(4, &PR, piv);
+        la_lu_solve(4, &PR, piv, 4, &T);
+        la_transpose(4, 4, &T, &K);
+        if (inaccurate("the Kalman filter's Riccati solution for R_v, R_e and the design model "
+                       "(k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u)", D->kalman_residual, 4, why,
+                       why_size))
+            return 1;
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) { D->K[i][j] = K.a[i][j]; D->kalman_P[i][j] = P.a[i][j]; }
+        D->has_kalman = 1;
     }
-    symmetrize(4, &Ps);
-    FilterCtx ctx = {&As, &Qs};
-    D->kalman_residual = newton_refine(4, &ctx, filter_step, &Ps);
-    if (!(D->kalman_residual <= residual_bound(4))) {
-        char mid[100];
-        snprintf(mid, sizeof mid, " too little (relative residual %.3g after Newton refinement)",
-                 D->kalman_residual);
-        if (unseen_mode(4, &Avt, w, CTL_PBH_RTOL, &little, mid, why, why_size)) return 1;
-    }
-    la_mat P = {{{0}}}, PR = {{{0}}}, K = {{{0}}};
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) P.a[i][j] = Ps.a[i][j] * (s[i] * s[j]);
-    symmetrize(4, &P);
-    /* K = P (P + R_e)^-1 = ((P + R_e)^-1 P)' with both symmetric */
-    int piv[LA_MAX];
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) PR.a[i][j] = P.a[i][j] + (i == j ? in->R_e[i] : 0.0);
-    T = P;
-    la_lu(4, &PR, piv);
-    la_lu_solve(4, &PR, piv, 4, &T);
-    la_transpose(4, 4, &T, &K);
-    if (inaccurate("the Kalman filter's Riccati solution for R_v, R_e and the design model "
-                   "(k_m, c_m, Ae_m, k_pz, g_a, g_b, b_u)", D->kalman_residual, 4, why,
-                   why_size))
-        return 1;
-    for (int i = 0; i < 4; i++)
-        for (int j = 0; j < 4; j++) { D->K[i][j] = K.a[i][j]; D->kalman_P[i][j] = P.a[i][j]; }
-    D->has_kalman = 1;
     return 0;
 }
 

@@ -115,7 +115,7 @@ static int stein_doubling(int n, const la_mat *A, const la_mat *Q, la_mat *X)
 {
     la_mat Ak = *A, Xk = *Q;
     for (int it = 0; it < 100; it++) {
-        la_mat T = {{{0}}}, add = {{{0}}}, A2 = {{{0}}};
+        la_mat T = {{{0}}}, add = {{{0}}};
         la_mul(n, n, n, &Xk, &Ak, &T);
         la_mul_tn(n, n, n, &Ak, &T, &add);          /* A' X A */
         double worst = 0.0;
@@ -128,8 +128,8 @@ static int stein_doubling(int n, const la_mat *A, const la_mat *Q, la_mat *X)
             }
         for (int i = 0; i < n; i++)
             for (int j = 0; j < n; j++) Xk.a[i][j] += 0.5 * (add.a[i][j] + add.a[j][i]);
-        la_mul(n, n, n, &Ak, &Ak, &A2);
-        Ak = A2;
+        la_mul(n, n, n, &Ak, &Ak, &T);             /* A^2, into T: the stack is short */
+        Ak = T;
         if (!isfinite(worst)) return 1;
         if (worst <= 1e-17) { *X = Xk; return 0; }
     }
@@ -141,16 +141,17 @@ CTL_API int la_stein(int n, const la_mat *A, const la_mat *Q, la_mat *X)
 {
     if (stein_doubling(n, A, Q, X)) return 1;
     /* One refinement: X + E with A' E A - E + Res = 0, Res the residual of X. */
-    la_mat T = {{{0}}}, R = {{{0}}}, E = {{{0}}};
+    la_mat T = {{{0}}}, R = {{{0}}};
     la_mul(n, n, n, X, A, &T);
     la_mul_tn(n, n, n, A, &T, &R);
+    la_mat *E = &T;                                 /* T is free: E in its place */
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) R.a[i][j] += Q->a[i][j] - X->a[i][j];
     for (int i = 0; i < n; i++)
         for (int j = i; j < n; j++) R.a[i][j] = R.a[j][i] = 0.5 * (R.a[i][j] + R.a[j][i]);
-    if (stein_doubling(n, A, &R, &E)) return 0;     /* the unrefined X stands */
+    if (stein_doubling(n, A, &R, E)) return 0;      /* the unrefined X stands */
     for (int i = 0; i < n; i++)
-        for (int j = 0; j < n; j++) X->a[i][j] += E.a[i][j];
+        for (int j = 0; j < n; j++) X->a[i][j] += E->a[i][j];
     return 0;
 }
 
