@@ -158,7 +158,7 @@ static void la_pade(int n, int nb, int m, const la_mat *A, const la_mat *A2, con
                                  1187353796428800.0, 129060195264000.0, 10559470521600.0,
                                  670442572800.0, 33522128640.0, 1323241920.0, 40840800.0,
                                  960960.0, 16380.0, 182.0, 1.0};
-    la_mat inner = {{{0}}}, U = {{{0}}}, V = {{{0}}}, T = {{{0}}}, M = {{{0}}};
+    la_mat inner = {{{0}}}, U = {{{0}}}, V = {{{0}}};
     la_zero(&inner);
     la_zero(&V);
     for (int i = 0; i < n; i++)
@@ -205,15 +205,16 @@ static void la_pade(int n, int nb, int m, const la_mat *A, const la_mat *A2, con
         for (int i = 0; i < n; i++) for (int j = 0; j < n; j++) inner.a[i][j] += prod.a[i][j];
     }
     la_mul_block(n, nb, A, &inner, &U);
-    /* R = I + 2 (V - U)^-1 U */
+    /* R = I + 2 (V - U)^-1 U; V - U in inner's place and the solution in U's (both free
+     * by then: fewer matrices on the stack). */
     int piv[LA_MAX];
+    la_mat *M = &inner;
     for (int i = 0; i < n; i++)
-        for (int j = 0; j < n; j++) M.a[i][j] = V.a[i][j] - U.a[i][j];
-    T = U;
-    la_lu(n, &M, piv);
-    la_lu_solve(n, &M, piv, n, &T);
+        for (int j = 0; j < n; j++) M->a[i][j] = V.a[i][j] - U.a[i][j];
+    la_lu(n, M, piv);
+    la_lu_solve(n, M, piv, n, &U);
     for (int i = 0; i < n; i++)
-        for (int j = 0; j < n; j++) R->a[i][j] = 2.0 * T.a[i][j] + (i == j ? 1.0 : 0.0);
+        for (int j = 0; j < n; j++) R->a[i][j] = 2.0 * U.a[i][j] + (i == j ? 1.0 : 0.0);
 }
 
 /* la_expm of a matrix zero below its leading nb x nb block (la_mul_block). */
@@ -237,7 +238,7 @@ static int la_expm_structured(int n, int nb, const la_mat *A, la_mat *E)
         for (int i = 0; i < n; i++) E->a[i][i] = exp(A->a[i][i]);
         return 0;
     }
-    la_mat A1 = *A, A2 = {{{0}}}, A4 = {{{0}}}, A6 = {{{0}}}, A8 = {{{0}}}, A10 = {{{0}}};
+    la_mat A1 = *A, A2 = {{{0}}}, A4 = {{{0}}}, A6 = {{{0}}}, A8 = {{{0}}};
     la_mat absA = {{{0}}};
     double w0[LA_MAX], w1[LA_MAX], ones[LA_MAX];
     int m = 0, s = 0;
@@ -273,6 +274,7 @@ static int la_expm_structured(int n, int nb, const la_mat *A, la_mat *E)
         if (eta2 < theta[3] && la_ell(la_vmax(n, w1), normA, coeff[3], 18.0) == 0) m = 9;
     }
     if (!m) {
+        la_mat A10 = {{{0}}};
         la_mul_block(n, nb, &A6, &A4, &A10);
         double d10 = pow(la_norm_inf(n, n, &A10), 0.1);
         double eta4 = fmin(eta2, fmax(d8, d10));
