@@ -27,7 +27,9 @@ from cosim.host.fmi import ExtractedFmu, FmuInstance
 from cosim.export import target
 from helpers import CONTROLLER, refusal_at_instantiation
 
-pytestmark = pytest.mark.native
+# One worker runs the module: its fixtures (the host runs as C data, the harness built twice
+# for the host and once for the target) are the module's cost, made once.
+pytestmark = [pytest.mark.native, pytest.mark.xdist_group("target")]
 
 SANITIZE = ("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all")
 COUNT = ("-DPLAT_COUNT_ALLOCATIONS",)
