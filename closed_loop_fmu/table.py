@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from fmu_support.slave import GuardedSlave
 
-from .variables import (COMMANDS, MEASUREMENTS, PLANT_INPUT, SOURCE, T_PLANT, VARIABLES)
+from .variables import (ARRAY_DESCRIPTIONS, COMMANDS, MEASUREMENTS, PLANT_INPUT, SOURCE, T_PLANT,
+                        VARIABLES)
 
 __all__ = ["PneumaticIsolationTableMPC"]
 
@@ -19,6 +20,7 @@ class PneumaticIsolationTableMPC:
     """The paper's closed loop (Fig. 13 and the experiments) as one co-simulation FMU."""
 
     VARIABLES = VARIABLES
+    ARRAY_DESCRIPTIONS = ARRAY_DESCRIPTIONS
     MODEL_DESCRIPTION = (
         "Closed loop of the pneumatic isolation table (PneumaticIsolationTable, linear, Eq. 1) "
         "and the multirate discrete-valued MPC controller (MultirateMPCController) in one FMU: "

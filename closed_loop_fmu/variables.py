@@ -27,12 +27,13 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from controller_fmu.variables import ARRAY_DESCRIPTIONS as CONTROLLER_ARRAYS
 from controller_fmu.variables import N_BUILT
 from controller_fmu.variables import VARIABLES as CONTROLLER_VARIABLES
 from fmu_support.variables import check_positive, real_output, real_parameter
 from plant_fmu.variables import LINEAR_VARIABLES as PLANT_VARIABLES
 
-__all__ = ["VARIABLES", "SOURCE", "T_PLANT", "NOT_TAKEN", "COMMANDS", "MEASUREMENTS",
+__all__ = ["VARIABLES", "ARRAY_DESCRIPTIONS", "SOURCE", "T_PLANT", "NOT_TAKEN", "COMMANDS", "MEASUREMENTS",
            "PLANT_INPUT", "name_in_loop"]
 
 _TABLES = {"plant": PLANT_VARIABLES, "controller": CONTROLLER_VARIABLES}
@@ -74,6 +75,11 @@ def _initial_deps(var, part):
     return tuple(name_in_loop(part, d) for d in var.initial_dependencies)
 
 
+def _in_loop(text):
+    """A command's description in the closed loop: its period starts at a measurement."""
+    return text.replace("starts at the last doStep", "starts at the last measurement (every T_y)")
+
+
 def _build():
     """``(variables, source)``: the table and, per variable, ``(part, name in the part)``."""
     source = []
@@ -100,8 +106,7 @@ def _build():
         add(replace(v, initial_dependencies=_initial_deps(v, "plant")), "plant", v.name)
     for v in _taken("controller", "output"):
         if v.name in COMMANDS:
-            v = replace(v, description=v.description.replace(
-                "starts at the last doStep", "starts at the last measurement (every T_y)"))
+            v = replace(v, description=_in_loop(v.description))
         add(replace(v, initial_dependencies=decision_deps), "controller", v.name)
     add(real_parameter("T_plant", T_PLANT, "s", "Step of the plant inside the closed loop "
                        "(the co-simulation master's T_plant): it must divide T_y / N, the time "
@@ -116,3 +121,5 @@ def _build():
 
 #: The closed loop's variables, in value-reference order.
 VARIABLES, SOURCE = _build()
+#: The descriptions of the FMI 3.0 arrays U and q (the controller's, U in the loop's words).
+ARRAY_DESCRIPTIONS = {"U": _in_loop(CONTROLLER_ARRAYS["U"]), "q": CONTROLLER_ARRAYS["q"]}

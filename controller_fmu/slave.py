@@ -23,7 +23,7 @@ from table_model.timegrid import whole_multiple
 from .controller import MultirateController, on_output_grid
 from .laws import Decision
 from .parameters import settings_from_parameters
-from .variables import (DEFAULT_PARAMETERS, FLOW_BOUND, MEAS_BOUND, MEASURED, METHODS, N_BUILT,
+from .variables import (ARRAY_DESCRIPTIONS, DEFAULT_PARAMETERS, FLOW_BOUND, MEAS_BOUND, MEASURED, METHODS, N_BUILT,
                         NATIVE_CONSTANTS, RULES, VARIABLES)
 
 __all__ = ["MultirateMPCController", "N_BUILT"]
@@ -32,6 +32,8 @@ class MultirateMPCController(GuardedSlave):
     """Multirate discrete-valued MPC of the pneumatic isolation table (paper Sec. 4-6)."""
 
     VARIABLES = VARIABLES
+    #: The descriptions of the FMI 3.0 arrays U and q (the FMI 3.0 build's description).
+    ARRAY_DESCRIPTIONS = ARRAY_DESCRIPTIONS
     #: Facts of the core the native build's C code needs (generated into its config.h).
     NATIVE_CONSTANTS = NATIVE_CONSTANTS
     #: The joint rules of the parameters (generated into the native build's config.h too).

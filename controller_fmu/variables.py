@@ -26,7 +26,7 @@ from .estimator import R_V_PAPER
 from .interpretations import INTERPRETATIONS
 from .settling import GAIN_TOLERANCE, Z_CONFIDENCE
 
-__all__ = ["VARIABLES", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "METHOD_NAMES",
+__all__ = ["VARIABLES", "ARRAY_DESCRIPTIONS", "PARAMETERS", "DEFAULT_PARAMETERS", "METHODS", "METHOD_NAMES",
            "CONVENTIONAL", "GRADIENT", "EXACT", "N_Q", "N_BUILT", "COEFFICIENT_NAMES",
            "MEASURED", "MEAS_BOUND", "FLOW_BOUND", "NATIVE_CONSTANTS", "RULES",
            "T_STEP_RULES", "settings_rules", "check_parameters"]
@@ -168,6 +168,15 @@ VARIABLES = (
               "the measurement and the commands in the delay line (with settle on: estimated "
               "from every measurement since the last command)"),
 )
+
+#: The descriptions of the FMI 3.0 arrays of :data:`VARIABLES` (fmu_build/fmi3_description.py:
+#: ``U`` and ``q``; ``R_e`` and ``R_v`` have a unit per element and stay scalars).
+ARRAY_DESCRIPTIONS = {
+    "U": (f"Valve flow commands: U[j] over the j-th of {N_BUILT} equal parts of the controller "
+          "period that starts at the last doStep"),
+    "q": (f"Diagonal of Q: q[1..4] the weights of the states z, dz, p_a, p_b; q[4 + i] the "
+          f"weight of delay state i, used if (L + extra_delay) / T_u >= i (i = 1..{N_Q - 4})"),
+}
 
 #: The parameters of :data:`VARIABLES`, by name.
 PARAMETERS = {v.name: v for v in VARIABLES if v.causality == "parameter"}

@@ -14,12 +14,19 @@ writes otherwise:
 - the independent variable ``time`` (FMI 3.0 requires one), at the value
   reference after the table's (:func:`time_value_reference`): the FMU's
   current communication point, read-only;
-- every variable a scalar: the arrays of the FMI 2 description (``U[1]``,
-  ``q[1]``, ...) keep their FMI 2 names (``variableNamingConvention="structured"``)
-  and are not yet FMI 3 arrays with dimensions;
+- arrays: each family ``NAME[1]`` ... ``NAME[N]`` of the table (consecutive value
+  references, one unit, bound, check, causality and variability; :func:`array_families`)
+  is one array variable ``NAME`` with ``<Dimension start="N"/>`` (N is fixed when the
+  FMU is built: no structural parameter), at the value reference of ``NAME[1]``; its
+  ``start`` the elements' starts, space-separated, its description the slave's
+  ``ARRAY_DESCRIPTIONS[NAME]``. The value references of ``NAME[2]`` ... ``NAME[N]`` are
+  no variables of the FMI 3 FMU. A family whose elements differ in unit (the
+  controller's ``R_e``, ``R_v``) stays scalars named as in FMI 2
+  (``variableNamingConvention="structured"``);
 - ``ModelStructure`` by value reference: each output an ``Output`` with
   ``dependencies=""`` (no direct feedthrough) and an ``InitialUnknown`` with
-  the value references of the parameters its initial value depends on;
+  the value references of the parameters its initial value depends on (an array
+  once, by its own value reference);
 - the ``CoSimulation`` capabilities the native FMI 3 layer
   (``fmu_support/native/fmi3Functions.c``) has: no Event Mode, no early return, no
   intermediate update, no derivatives, saved states as the slave declares;
@@ -33,14 +40,17 @@ writes otherwise:
 from __future__ import annotations
 
 import math
+import re
 import uuid
+from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmu_support.model_description import (_GUID_NAMESPACE, _format_start, declared_range,
                                            format_real)
 from fmu_support.variables import UNIT_DEFINITIONS
 
-__all__ = ["FMI3_TYPES", "fmi3_type", "time_value_reference", "enumeration_type_name", "model_description3_element",
+__all__ = ["FMI3_TYPES", "fmi3_type", "time_value_reference", "enumeration_type_name",
+           "ArrayFamily", "array_families", "dimensions", "model_description3_element",
            "build_description_element"]
 
 #: The FMI 3.0 element of each type of the variable tables (an Integer with named values:
@@ -69,6 +79,98 @@ def fmi3_type(var):
 def enumeration_type_name(var):
     """The name of the ``EnumerationType`` of an Enumeration variable (``method`` -> ``MethodType``)."""
     return "".join(part[:1].upper() + part[1:] for part in var.name.split("_")) + "Type"
+
+
+_ELEMENT = re.compile(r"(.+)\[([0-9]+)\]")
+
+
+@dataclass(frozen=True)
+class ArrayFamily:
+    """The elements ``NAME[1]`` ... ``NAME[N]`` of the table that are one FMI 3.0 array.
+
+    Attributes
+    ----------
+    name : str
+        The array's name, ``NAME``.
+    value_reference : int
+        Its value reference: that of ``NAME[1]`` in the table.
+    elements : tuple of fmu_support.variables.Variable
+        ``NAME[1]`` ... ``NAME[N]``, in value-reference order.
+    """
+
+    name: str
+    value_reference: int
+    elements: tuple
+
+    @property
+    def size(self):
+        """N, the number of elements."""
+        return len(self.elements)
+
+
+def _same_declaration(a, b):
+    """Whether two elements can share one FMI 3.0 array declaration (all but the start)."""
+    return (a.type == b.type and a.causality == b.causality and a.variability == b.variability
+            and a.unit == b.unit and a.bound == b.bound and a.check == b.check
+            and a.allow_nonfinite == b.allow_nonfinite
+            and a.initial_dependencies == b.initial_dependencies
+            and declared_range(a) == declared_range(b) and not _is_enumeration(a))
+
+
+def array_families(variables):
+    """The families of indexed names of a table that FMI 3.0 declares as arrays.
+
+    A family is every variable ``NAME[i]`` of one ``NAME``; it is an array if its
+    elements are ``NAME[1]`` ... ``NAME[N]`` at consecutive value references, declared
+    alike (type, causality, variability, unit, bound, check, initial dependencies), and
+    no other variable is called ``NAME``.
+
+    Parameters
+    ----------
+    variables : sequence of fmu_support.variables.Variable
+        The table, in value-reference order.
+
+    Returns
+    -------
+    arrays : dict
+        ``{NAME: ArrayFamily}``, in value-reference order.
+    scalars : dict
+        ``{NAME: why}``: the families that stay scalars, with the reason.
+    """
+    members = {}
+    for vr, var in enumerate(variables):
+        m = _ELEMENT.fullmatch(var.name)
+        if m:
+            members.setdefault(m.group(1), []).append((vr, int(m.group(2)), var))
+    names = {v.name for v in variables}
+    arrays, scalars = {}, {}
+    for name, elements in members.items():
+        vrs = [vr for vr, _, _ in elements]
+        if name in names:
+            scalars[name] = f"a variable is called {name}"
+        elif ([i for _, i, _ in elements] != list(range(1, len(elements) + 1))
+              or vrs != list(range(vrs[0], vrs[0] + len(vrs)))):
+            scalars[name] = "its elements are not 1..N at consecutive value references"
+        elif len({v.unit for _, _, v in elements}) > 1:
+            scalars[name] = ("its elements have different units ("
+                             + ", ".join(v.unit for _, _, v in elements)
+                             + "); an FMI 3.0 array has one")
+        elif not all(_same_declaration(elements[0][2], v) for _, _, v in elements):
+            scalars[name] = "its elements are declared differently"
+        else:
+            arrays[name] = ArrayFamily(name, vrs[0], tuple(v for _, _, v in elements))
+    return arrays, scalars
+
+
+def dimensions(variables):
+    """Per value reference of the table: 0 a scalar, N the first element of an array of N,
+    -1 another element of an array (no variable of the FMI 3.0 FMU)."""
+    out = [0] * len(variables)
+    for family in array_families(variables)[0].values():
+        out[family.value_reference] = family.size
+        for k in range(1, family.size):
+            out[family.value_reference + k] = -1
+    return out
 
 
 def _meanings(check):
@@ -102,7 +204,7 @@ def _meanings(check):
 def model_description3_element(*, model_name, description, variables, version,
                                generation_tool, default_experiment, log_categories,
                                can_get_and_set_state=False, author=None,
-                               variable_step_size=True):
+                               variable_step_size=True, array_descriptions=None):
     """Build the ``fmiModelDescription`` element of an FMI 3.0 co-simulation FMU.
 
     Parameters
@@ -126,6 +228,9 @@ def model_description3_element(*, model_name, description, variables, version,
     author : str, optional
     variable_step_size : bool
         ``canHandleVariableCommunicationStepSize``.
+    array_descriptions : dict, optional
+        ``{NAME: description}`` of every array of :func:`array_families` (a missing one
+        is a ValueError: an array's description says what its elements are).
 
     Returns
     -------
@@ -189,7 +294,15 @@ def model_description3_element(*, model_name, description, variables, version,
     SubElement(root, "DefaultExperiment",
                {k: format_real(v) for k, v in default_experiment.items()})
 
-    vr_of = {v.name: vr for vr, v in enumerate(variables)}
+    arrays = array_families(variables)[0]
+    array_descriptions = array_descriptions or {}
+    missing = [name for name in arrays if name not in array_descriptions]
+    if missing:
+        raise ValueError(f"array {missing[0]}: no description (ARRAY_DESCRIPTIONS of the slave)")
+    array_of = {v.name: family for family in arrays.values() for v in family.elements}
+    # The FMI 3 value reference of each name of the table: an element's is its array's.
+    vr_of = {v.name: (array_of[v.name].value_reference if v.name in array_of else vr)
+             for vr, v in enumerate(variables)}
     model_variables = SubElement(root, "ModelVariables")
     # FMI 3.0 requires the independent variable; the layer reads it as the instance's time.
     SubElement(model_variables, "Float64", {
@@ -197,8 +310,13 @@ def model_description3_element(*, model_name, description, variables, version,
         "description": "Simulation time (the current communication point)",
         "causality": "independent", "variability": "continuous", "unit": "s"})
     for vr, var in enumerate(variables):
+        family = array_of.get(var.name)
+        if family is not None and family.value_reference != vr:
+            continue                                    # declared with its array
         kind = fmi3_type(var)
-        attrib = {"name": var.name, "valueReference": str(vr), "description": var.description,
+        attrib = {"name": family.name if family else var.name, "valueReference": str(vr),
+                  "description": (array_descriptions[family.name] if family
+                                  else var.description),
                   "causality": var.causality, "variability": var.variability}
         if kind == "Enumeration":
             attrib["declaredType"] = enumeration_type_name(var)
@@ -212,11 +330,15 @@ def model_description3_element(*, model_name, description, variables, version,
                 if x not in (-math.inf, math.inf):
                     attrib[key] = format_real(x) if var.type == "Real" else str(int(x))
         if var.initial in ("exact", "approx") or var.causality == "input":
-            attrib["start"] = _format_start(var)
-        SubElement(model_variables, kind, attrib)
+            attrib["start"] = " ".join(_format_start(v) for v in
+                                       (family.elements if family else (var,)))
+        element = SubElement(model_variables, kind, attrib)
+        if family is not None:
+            SubElement(element, "Dimension", {"start": str(family.size)})
 
     structure = SubElement(root, "ModelStructure")
-    outputs = [v for v in variables if v.causality == "output"]
+    outputs = [v for vr, v in enumerate(variables)
+               if v.causality == "output" and vr_of[v.name] == vr]
     for var in outputs:
         SubElement(structure, "Output", {"valueReference": str(vr_of[var.name]),
                                          "dependencies": ""})
@@ -229,7 +351,7 @@ def model_description3_element(*, model_name, description, variables, version,
             deps.append(vr_of[name])
         SubElement(structure, "InitialUnknown",
                    {"valueReference": str(vr_of[var.name]),
-                    "dependencies": " ".join(str(i) for i in sorted(deps))})
+                    "dependencies": " ".join(str(i) for i in sorted(set(deps)))})
 
     # The token must change whenever the description does and only then.
     digest = tostring(root, encoding="unicode")

@@ -22,11 +22,17 @@ VARIABLES = (
                    "this FMU's own step size must divide it", check=check_positive, bound=10.0),
 )
 
+#: The description of the FMI 3.0 array U (fmu_build/fmi3_description.py).
+ARRAY_DESCRIPTIONS = {
+    "U": (f"The controller's commands: U[j] for the j-th of {N_INPUTS} equal parts of its period "
+          "(connect to the controller's U)")}
+
 
 class RateTransition(GuardedSlave):
     """Latch U[1..n] at the start of each controller period; output its elements in turn."""
 
     VARIABLES = VARIABLES
+    ARRAY_DESCRIPTIONS = ARRAY_DESCRIPTIONS
     MODEL_DESCRIPTION = (
         f"Rate transition for a multirate loop: latches U[1]..U[{N_INPUTS}] at the start of each "
         "controller period T_y and outputs, after each of its own steps, the element for that "

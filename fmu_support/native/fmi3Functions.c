@@ -23,8 +23,12 @@
  *     fmi2SetupExperiment);
  *   - types: Float64 (FMU_REAL), Int32 (FMU_INTEGER), Boolean, and Enumerations (an
  *     FMU_INTEGER with FMU3_ENUMERATION set in fmi3_config.h), which FMI 3 reads and
- *     writes as Int64; every getter and setter takes nValues, which must equal the number
- *     of value references (every variable is a scalar);
+ *     writes as Int64;
+ *   - arrays: a family U[1..N] of the table is one FMI 3 array at the value reference of
+ *     U[1] (FMU3_DIMENSION in fmi3_config.h: N there, -1 at U[2..N], which are no value
+ *     references of the FMI 3 FMU); a getter or setter reads or writes all its elements,
+ *     in order, and nValues must be the number of values of all the value references (an
+ *     array's N, a scalar's 1);
  *   - fmi3DoStep refuses a step it cannot take at all (step <= 0, not the expected
  *     communication point, past the stop time, off the model's grid) with fmi3Error (FMI
  *     3.0, fmi3DoStep: "the communication step could not be carried out at all"), the
@@ -169,10 +173,28 @@ static const unsigned char IS_ENUMERATION[N_VARIABLES] = { FMU3_ENUMERATION };
 #error "fmi3_config.h: FMU3_VR_TIME must be N_VARIABLES (the value reference after the table)"
 #endif
 
-static int known_vr(unsigned int vr) { return vr <= VR_TIME; }
+/* Per value reference of the table: 0 a scalar, N the first element of an array of N,
+ * -1 another element of an array (not a value reference of the FMI 3 FMU). */
+static const int DIMENSION[N_VARIABLES] = { FMU3_DIMENSION };
+
+static int known_vr(unsigned int vr) {
+    return vr == VR_TIME || (vr < VR_TIME && DIMENSION[vr] >= 0);
+}
+
+/* The number of values of a known value reference: an array's elements, else 1. */
+static size_t n_elements(unsigned int vr) {
+    return vr == VR_TIME || DIMENSION[vr] == 0 ? 1 : (size_t)DIMENSION[vr];
+}
 
 static const char *variable_name(unsigned int vr) {
     return vr == VR_TIME ? "time" : fmu_variable(vr)->name;
+}
+
+/* The length of a known variable's FMI 3 name: an array's is its first element's name
+ * without the index ("U" of "U[1]"). */
+static int name_length(unsigned int vr) {
+    const char *name = variable_name(vr);
+    return (int)(vr != VR_TIME && DIMENSION[vr] > 0 ? strcspn(name, "[") : strlen(name));
 }
 
 static Fmi3Kind kind_of(unsigned int vr) {
@@ -195,34 +217,84 @@ static const char *variable_type_name(unsigned int vr) {
     return k == T_INT64 ? "Enumeration (read and written as Int64)" : kind_name(k);
 }
 
-/* The arguments of a getter or setter: the pointers, nValues (every variable is a scalar:
- * nValues == nValueReferences), each value reference known and of the function's type
- * (`want`: a name for the types no variable has). Returns 1 if the call may go on. */
+/* The arguments of a getter or setter: the pointers, each value reference known and of
+ * the function's type (`want`: a name for the types no variable has), and nValues, the
+ * number of their values (an array's elements, a scalar's one). Returns 1 if the call may
+ * go on. */
 static int check_arguments(Fmi3Instance *w, const char *call, const fmi3ValueReference vr[],
                            size_t nvr, const void *values, size_t nValues, int kind,
                            const char *want) {
-    if (nValues != nvr) {
-        LOG_ERROR("%s: nValues = %lu, but the %lu value references are of scalars: nValues "
-                  "must be %lu", call, (unsigned long)nValues, (unsigned long)nvr,
-                  (unsigned long)nvr);
+    size_t need = 0;
+    if (nvr == 0) {
+        if (nValues == 0) return 1;
+        LOG_ERROR("%s: nValues = %lu, but there are no value references: nValues must be 0",
+                  call, (unsigned long)nValues);
         return 0;
     }
-    if (nvr == 0) return 1;
     if (!vr || !values) {
         LOG_ERROR("%s: the argument %s must not be NULL", call, vr ? "values" : "valueReferences");
         return 0;
     }
     for (size_t i = 0; i < nvr; i++) {
         if (!known_vr(vr[i])) {
-            LOG_ERROR("%s: no variable with valueReference %u", call, (unsigned)vr[i]);
+            if (vr[i] < VR_TIME)
+                LOG_ERROR("%s: no variable with valueReference %u (%s is an element of an "
+                          "array: address the array by its value reference)", call,
+                          (unsigned)vr[i], variable_name(vr[i]));
+            else
+                LOG_ERROR("%s: no variable with valueReference %u", call, (unsigned)vr[i]);
             return 0;
         }
         if (kind < 0 || (int)kind_of(vr[i]) != kind) {
-            LOG_ERROR("%s: valueReference %u is %s, of type %s, not %s", call, (unsigned)vr[i],
-                      variable_name(vr[i]), variable_type_name(vr[i]), want);
+            LOG_ERROR("%s: valueReference %u is %.*s, of type %s, not %s", call, (unsigned)vr[i],
+                      name_length(vr[i]), variable_name(vr[i]), variable_type_name(vr[i]), want);
             return 0;
         }
+        need += n_elements(vr[i]);
     }
+    if (nValues != need) {
+        char arrays[256] = "";
+        size_t used = 0;
+        for (size_t i = 0; i < nvr && used + 1 < sizeof arrays; i++) {
+            int n;
+            if (vr[i] == VR_TIME || DIMENSION[vr[i]] == 0) continue;     /* a scalar */
+            n = snprintf(arrays + used, sizeof arrays - used, "%s%.*s: an array of %lu",
+                         used ? ", " : "", name_length(vr[i]), variable_name(vr[i]),
+                         (unsigned long)n_elements(vr[i]));
+            if (n < 0) break;
+            used += (size_t)n;
+        }
+        if (!arrays[0])
+            LOG_ERROR("%s: nValues = %lu, but the %lu value references are of scalars: nValues "
+                      "must be %lu", call, (unsigned long)nValues, (unsigned long)nvr,
+                      (unsigned long)need);
+        else
+            LOG_ERROR("%s: nValues = %lu, but the %lu value references have %lu values (%s; "
+                      "a scalar has 1): nValues must be %lu", call, (unsigned long)nValues,
+                      (unsigned long)nvr, (unsigned long)need, arrays, (unsigned long)need);
+        return 0;
+    }
+    return 1;
+}
+
+/* Most values of one call of a setter with an array among its value references (the
+ * value reference of each value is listed on the stack; no allocation). */
+#define MAX_VALUES 1024
+
+/* The table's value reference of each of the nValues values of a call checked by
+ * check_arguments: an array's elements in turn. 0 (logged) if there are more than
+ * MAX_VALUES. */
+static int element_vrs(Fmi3Instance *w, const char *call, const fmi3ValueReference vr[],
+                       size_t nvr, size_t nValues, fmi2ValueReference out[MAX_VALUES]) {
+    size_t j = 0;
+    if (nValues > MAX_VALUES) {
+        LOG_ERROR("%s: at most %d values per call with an array (got nValues = %lu)", call,
+                  MAX_VALUES, (unsigned long)nValues);
+        return 0;
+    }
+    for (size_t i = 0; i < nvr; i++)
+        for (size_t k = 0; k < n_elements(vr[i]); k++)
+            out[j++] = (fmi2ValueReference)(vr[i] + k);
     return 1;
 }
 
@@ -434,6 +506,7 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
+    size_t j = 0;
     BEGIN("fmi3GetFloat64", MASK_Get);
     if (!check_arguments(w, call, valueReferences, nValueReferences, values, nValues, T_FLOAT64,
                          "Float64"))
@@ -441,17 +514,33 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     for (size_t i = 0; i < nValueReferences; i++)      /* the time is no variable of the table */
         if (valueReferences[i] != VR_TIME && !cs_prepare_get(c, call, VRS + i, 1, FMU_REAL))
             return fmi3Error;
-    for (size_t i = 0; i < nValueReferences; i++)
-        values[i] = valueReferences[i] == VR_TIME ? c->p.time : c->p.v[valueReferences[i]];
+    for (size_t i = 0; i < nValueReferences; i++) {
+        unsigned int vr = valueReferences[i];
+        if (vr == VR_TIME) {
+            values[j++] = c->p.time;
+            continue;
+        }
+        for (size_t k = 0; k < n_elements(vr); k++) values[j++] = c->p.v[vr + k];
+    }
     return fmi3OK;
 }
+
+/* Each value of a getter of whole numbers, an array's elements in turn, as `type`. */
+#define GET_WHOLE(type, expression) \
+    do { \
+        size_t j = 0; \
+        for (size_t i = 0; i < nValueReferences; i++) \
+            for (size_t k = 0; k < n_elements(valueReferences[i]); k++) { \
+                double x = c->p.v[valueReferences[i] + k]; \
+                values[j++] = (type)(expression); \
+            } \
+    } while (0)
 
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, fmi3Int32 values[], size_t nValues) {
     BEGIN("fmi3GetInt32", MASK_Get);
     GET_ARGUMENTS(T_INT32);
-    for (size_t i = 0; i < nValueReferences; i++)
-        values[i] = (fmi3Int32)c->p.v[valueReferences[i]];
+    GET_WHOLE(fmi3Int32, x);
     return fmi3OK;
 }
 
@@ -459,8 +548,7 @@ fmi3Status fmi3GetInt64(fmi3Instance instance, const fmi3ValueReference valueRef
                         size_t nValueReferences, fmi3Int64 values[], size_t nValues) {
     BEGIN("fmi3GetInt64", MASK_Get);
     GET_ARGUMENTS(T_INT64);
-    for (size_t i = 0; i < nValueReferences; i++)
-        values[i] = (fmi3Int64)c->p.v[valueReferences[i]];
+    GET_WHOLE(fmi3Int64, x);
     return fmi3OK;
 }
 
@@ -468,13 +556,13 @@ fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
                           size_t nValueReferences, fmi3Boolean values[], size_t nValues) {
     BEGIN("fmi3GetBoolean", MASK_Get);
     GET_ARGUMENTS(T_BOOLEAN);
-    for (size_t i = 0; i < nValueReferences; i++)
-        values[i] = c->p.v[valueReferences[i]] != 0.0;
+    GET_WHOLE(fmi3Boolean, x != 0.0);
     return fmi3OK;
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
+    fmi2ValueReference vrs[MAX_VALUES];
     BEGIN("fmi3SetFloat64", MASK_Set);
     if (!check_arguments(w, call, valueReferences, nValueReferences, values, nValues, T_FLOAT64,
                          "Float64"))
@@ -486,7 +574,11 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
                       "set", call, VR_TIME);
             return fmi3Error;
         }
-    return (fmi3Status)cs_set_values(c, call, VRS, nValueReferences, values, FMU_REAL);
+    if (nValues == nValueReferences)    /* scalars only: the value references as they are */
+        return (fmi3Status)cs_set_values(c, call, VRS, nValueReferences, values, FMU_REAL);
+    if (!element_vrs(w, call, valueReferences, nValueReferences, nValues, vrs))
+        return fmi3Error;
+    return (fmi3Status)cs_set_values(c, call, vrs, nValues, values, FMU_REAL);
 }
 
 #define SET_CHUNK 64
@@ -496,22 +588,25 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
  * is refused here: no variable takes one, and a double could not name it exactly. */
 static fmi3Status set_whole(Fmi3Instance *w, const char *call,
                             const fmi3ValueReference valueReferences[], size_t nvr,
-                            const fmi3Int64 *x64, const fmi3Int32 *x32, const fmi3Boolean *xb) {
+                            size_t nValues, const fmi3Int64 *x64, const fmi3Int32 *x32,
+                            const fmi3Boolean *xb) {
     double x[SET_CHUNK];
-    if (nvr > SET_CHUNK) {
+    fmi2ValueReference vrs[MAX_VALUES];
+    if (nValues > SET_CHUNK) {
         LOG_ERROR("%s: at most %d values per call (got %lu)", call, SET_CHUNK,
-                  (unsigned long)nvr);
+                  (unsigned long)nValues);
         return fmi3Error;
     }
-    for (size_t i = 0; i < nvr; i++) {
+    if (!element_vrs(w, call, valueReferences, nvr, nValues, vrs)) return fmi3Error;
+    for (size_t i = 0; i < nValues; i++) {
         if (x64 && (x64[i] > 2147483647LL || x64[i] < -2147483647LL - 1)) {
             LOG_ERROR("%s: %s = %lld is beyond the range of its values", call,
-                      fmu_variable(valueReferences[i])->name, (long long)x64[i]);
+                      fmu_variable(vrs[i])->name, (long long)x64[i]);
             return fmi3Error;
         }
         x[i] = x64 ? (double)x64[i] : x32 ? (double)x32[i] : (xb[i] ? 1.0 : 0.0);
     }
-    return (fmi3Status)cs_set_values(w->c, call, VRS, nvr, x,
+    return (fmi3Status)cs_set_values(w->c, call, vrs, nValues, x,
                                      xb ? FMU_BOOLEAN : FMU_INTEGER);
 }
 
@@ -522,7 +617,7 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
                          "Int32"))
         return fmi3Error;
     if (nValueReferences == 0) return fmi3OK;
-    return set_whole(w, call, valueReferences, nValueReferences, NULL, values, NULL);
+    return set_whole(w, call, valueReferences, nValueReferences, nValues, NULL, values, NULL);
 }
 
 fmi3Status fmi3SetInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
@@ -532,7 +627,7 @@ fmi3Status fmi3SetInt64(fmi3Instance instance, const fmi3ValueReference valueRef
                          "Int64"))
         return fmi3Error;
     if (nValueReferences == 0) return fmi3OK;
-    return set_whole(w, call, valueReferences, nValueReferences, values, NULL, NULL);
+    return set_whole(w, call, valueReferences, nValueReferences, nValues, values, NULL, NULL);
 }
 
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
@@ -542,7 +637,7 @@ fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueR
                          "Boolean"))
         return fmi3Error;
     if (nValueReferences == 0) return fmi3OK;
-    return set_whole(w, call, valueReferences, nValueReferences, NULL, NULL, values);
+    return set_whole(w, call, valueReferences, nValueReferences, nValues, NULL, NULL, values);
 }
 
 /* The types no variable of these FMUs has: any value reference is refused by name. */
