@@ -6,10 +6,13 @@ starts and bounds; fmpy's ``simulate_fmu`` and the paper's scenarios (the
 co-simulation master's loop, cosim.host.fmi3 against cosim.host.fmus) give the
 same numbers bit for bit. Bad input through fmpy and ctypes gets fmi3Error
 with a message naming the call and the value, and the instance is unchanged.
+The FMI 2 scalars ``U[1]`` ... ``U[N]`` (and ``q[1]`` ...) are one FMI 3 array
+``U`` (tests/test_fmi3_arrays.py): compared here element by element.
 """
 
 import ctypes
 import math
+import re
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
@@ -35,6 +38,16 @@ OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
 
+def size_of(v):
+    """The number of values of an fmpy variable: its Dimension's start, 1 for a scalar."""
+    return int(v.dimensions[0].start) if v.dimensions else 1
+
+
+def fmi2_names(v):
+    """The FMI 2 names of an FMI 3 variable's values: NAME, or NAME[1] ... NAME[N]."""
+    return [f"{v.name}[{i}]" for i in range(1, size_of(v) + 1)] if v.dimensions else [v.name]
+
+
 class Fmi3:
     """One FMI 3.0 instance through fmpy's FMU3Slave, its log captured, raw calls at hand."""
 
@@ -45,6 +58,9 @@ class Fmi3:
                 z.extractall(self.dir)
         self.md = read_model_description(str(path))
         self.vars = {v.name: v for v in self.md.modelVariables}
+        #: An FMI 2 name's variable and position: ``U[2]`` is (the array U, 1).
+        self.where = {name: (v, i if v.dimensions else None)
+                      for v in self.md.modelVariables for i, name in enumerate(fmi2_names(v))}
         self.log = []
         self.callback = fmi3LogMessageCallback(
             lambda env, status, category, message: self.log.append(
@@ -67,21 +83,27 @@ class Fmi3:
         assert self.call("fmi3ExitInitializationMode") == OK, self.log[-1:]
 
     def set_status(self, name, value, kind=None):
+        """Set one variable; an array's value is the list of its elements."""
         var = self.vars[name]
         kind = kind or {"Enumeration": "Int64"}.get(var.type, var.type)
         c_type = {"Float64": ctypes.c_double, "Int32": ctypes.c_int32, "Int64": ctypes.c_int64,
                   "Boolean": ctypes.c_bool}[kind]
         vr = (ctypes.c_uint32 * 1)(var.valueReference)
-        return self.call(f"fmi3Set{kind}", vr, 1, (c_type * 1)(value), 1)
+        values = list(value) if isinstance(value, (list, tuple)) else [value]
+        return self.call(f"fmi3Set{kind}", vr, 1, (c_type * len(values))(*values), len(values))
 
     def set(self, name, value):
         assert self.set_status(name, value) == OK, self.log[-1:]
 
     def get(self, *names):
-        vr = (ctypes.c_uint32 * len(names))(*[self.vars[n].valueReference for n in names])
-        out = (ctypes.c_double * len(names))()
-        assert self.call("fmi3GetFloat64", vr, len(names), out, len(names)) == OK, self.log[-1:]
-        return list(out)
+        """Float64 values by FMI 2 name (an array's element ``U[2]`` read with its array)."""
+        arrays = list(dict.fromkeys(self.where[n][0].name for n in names))
+        vr = (ctypes.c_uint32 * len(arrays))(*[self.vars[a].valueReference for a in arrays])
+        n_values = sum(size_of(self.vars[a]) for a in arrays)
+        out = (ctypes.c_double * n_values)()
+        assert self.call("fmi3GetFloat64", vr, len(arrays), out, n_values) == OK, self.log[-1:]
+        first = {a: sum(size_of(self.vars[b]) for b in arrays[:k]) for k, a in enumerate(arrays)}
+        return [out[first[self.where[n][0].name] + (self.where[n][1] or 0)] for n in names]
 
     def step(self, t, h):
         flags = [ctypes.c_bool(True) for _ in range(3)]
@@ -145,21 +167,29 @@ def test_the_fmi3_description_has_the_fmi2_variables_units_and_capabilities(
     time = v3.pop("time")
     assert time.causality == "independent" and time.type == "Float64" and time.unit == "s"
     assert time.valueReference == len(md2.modelVariables)     # after the table's
-    assert list(v3) == [v.name for v in md2.modelVariables]
+    # FMI 3's variables, arrays by their elements, are FMI 2's in the same order.
+    assert [n for v in v3.values() for n in fmi2_names(v)] == [v.name for v in
+                                                                md2.modelVariables]
+    v2 = {v.name: v for v in md2.modelVariables}
     enumerations = 0
-    for v2 in md2.modelVariables:
-        v = v3[v2.name]
+    for v in v3.values():
+        elements = [v2[n] for n in fmi2_names(v)]
+        first = elements[0]
         assert (v.valueReference, v.causality, v.variability, v.unit) == (
-            v2.valueReference, v2.causality, v2.variability, v2.unit), v2.name
+            first.valueReference, first.causality, first.variability, first.unit), v.name
+        assert all((e.causality, e.variability, e.unit, e.min, e.max)
+                   == (first.causality, first.variability, first.unit, first.min, first.max)
+                   for e in elements), v.name
         if v.type == "Enumeration":
             enumerations += 1
-            assert v2.type == "Integer"
+            assert first.type == "Integer"
             items = {int(item.value): item.name for item in v.declaredType.items}
-            assert int(v2.start) in items
+            assert int(first.start) in items
         else:
-            assert v.type == TYPES[v2.type], v2.name
-            assert (v.min, v.max) == (v2.min, v2.max), v2.name
-        assert v.start == v2.start, v2.name
+            assert v.type == TYPES[first.type], v.name
+            assert (v.min, v.max) == (first.min, first.max), v.name
+        starts = [e.start for e in elements]
+        assert v.start == (None if starts[0] is None else " ".join(starts)), v.name
     if model in (CONTROLLER, CLOSED_LOOP):
         method = v3.get("method") or v3.get("controller.method")
         if method is not None:
@@ -167,10 +197,13 @@ def test_the_fmi3_description_has_the_fmi2_variables_units_and_capabilities(
             assert [(i.name, i.value) for i in method.declaredType.items] == [
                 ("conventional", "1"), ("gradient", "2"), ("exact", "3")]
     assert {u.name for u in md3.unitDefinitions} == {u.name for u in md2.unitDefinitions}
-    assert {o.variable.name for o in md3.outputs} == {o.variable.name for o in md2.outputs}
+    # FMI 2's ModelStructure with each element named by its FMI 3 array
+    array = {n: v.name for v in v3.values() for n in fmi2_names(v)}
+    assert {o.variable.name for o in md3.outputs} == {array[o.variable.name] for o in md2.outputs}
     assert all(not o.dependencies for o in md3.outputs)        # no direct feedthrough
     assert ({u.variable.name: {d.name for d in u.dependencies} for u in md3.initialUnknowns}
-            == {u.variable.name: {d.name for d in u.dependencies} for u in md2.initialUnknowns})
+            == {array[u.variable.name]: {array[d.name] for d in u.dependencies}
+                for u in md2.initialUnknowns})
     cs3, cs2 = md3.coSimulation, md2.coSimulation
     assert (cs3.canHandleVariableCommunicationStepSize
             == cs2.canHandleVariableCommunicationStepSize)
@@ -205,9 +238,21 @@ def test_fmpy_simulate_runs_each_fmi3_fmu_and_gives_the_fmi2_numbers_bit_for_bit
         fmi3_fmus, native_fmus, model):
     a = fmpy.simulate_fmu(str(fmi3_fmus[model]), fmi_type="CoSimulation")
     b = fmpy.simulate_fmu(str(native_fmus[model]), fmi_type="CoSimulation")
-    assert a.dtype.names == b.dtype.names and len(a) == len(b) > 100
-    for name in a.dtype.names:
-        assert np.array_equal(a[name], b[name]), name
+    assert len(a) == len(b) > 100
+    # fmpy records an FMI 3 array as one field of shape (N,): U[:, j - 1] is FMI 2's U[j].
+    element = re.compile(r"(.+)\[([0-9]+)\]")
+    fields = []
+    for name in b.dtype.names:
+        m = element.fullmatch(name)
+        if m and m.group(1) in a.dtype.names:
+            field, got = m.group(1), a[m.group(1)][:, int(m.group(2)) - 1]
+            assert a.dtype[field].shape == (sum(1 for n in b.dtype.names
+                                                if n.startswith(field + "[")),)
+        else:
+            field, got = name, a[name]
+        fields.append(field)
+        assert np.array_equal(got, b[name]), name
+    assert list(a.dtype.names) == list(dict.fromkeys(fields))
     stop = float(read_model_description(str(native_fmus[model])).defaultExperiment.stopTime)
     assert a["time"][-1] == stop
 
@@ -363,7 +408,7 @@ def test_refused_steps_are_errors_and_leave_the_instance_unchanged(fmi3_fmus, tm
     ref = Fmi3(fmi3_fmus[RATE], tmp_path, name="ref")
     try:
         for i in (inst, ref):
-            i.start({"U[1]": 0.1, "U[2]": 0.2, "U[3]": 0.3, "U[4]": 0.4}, stop=1.0)
+            i.start({"U": [0.1, 0.2, 0.3, 0.4]}, stop=1.0)
             assert i.step(0.0, 0.005) == (OK, [False, False, False], 0.005)
         before = inst.get("u")
         status, flags, last = inst.step(0.005, 0.0031)

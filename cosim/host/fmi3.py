@@ -9,6 +9,11 @@ start and stop time: FMI 2's ``fmi2SetupExperiment``) and
 through fmpy's ctypes functions on prebuilt argument arrays, as the FMI 2
 master does. Variables are found by name, each written with the FMI 3 function
 of its type (``Float64``, ``Int32``, ``Boolean``; an ``Enumeration`` as Int64).
+The elements of an FMI 3.0 array (the controller's commands ``U``, its weights
+``q``) are named as the FMI 2.0 build's scalars, ``U[1]`` ... ``U[N]``
+(:class:`Element`): a getter reads the whole array once (nValues = N) and hands
+out the elements asked for; a set writes the whole array, the elements not given
+keeping the values set before (the start values at first).
 
 Any status worse than fmi3Warning raises :class:`~cosim.host.errors.FmuCallError`
 naming the instance, the call and the time, with the FMU's messages; both
@@ -23,6 +28,7 @@ made from the extracted files.
 from __future__ import annotations
 
 import ctypes
+import math
 import shutil
 import tempfile
 import weakref
@@ -32,11 +38,11 @@ from pathlib import Path
 from fmu_support.threads import limit_blas_threads
 
 from .errors import FmuCallError, FmuFileError, interrupts_deferred
-from .interface import (CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, check_roles,
-                        parameter_starts)
+from .interface import (CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, array_size,
+                        check_roles, element_names, parameter_starts)
 from .loop import run_loop
 
-__all__ = ["ExtractedFmu3", "Fmu3Pair", "Fmu3Instance", "run_cosim3"]
+__all__ = ["Element", "ExtractedFmu3", "Fmu3Pair", "Fmu3Instance", "run_cosim3"]
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal")
 
@@ -52,6 +58,60 @@ def _read_fmi3_description(path):
         raise FmuFileError(f"{path} is not a co-simulation FMU (it has no <CoSimulation> "
                            f"element)")
     return md
+
+
+class Element:
+    """A value the master names: a scalar variable, or one element ``NAME[i]`` of an array.
+
+    Attributes
+    ----------
+    name : str
+        ``NAME`` or ``NAME[i]``.
+    variable : fmpy.model_description.ModelVariable
+        The FMI 3.0 variable (the array, for an element).
+    index : int or None
+        0-based position in the array; None for a scalar.
+    size : int
+        The variable's number of values (1 for a scalar).
+    """
+
+    __slots__ = ("name", "variable", "index", "size")
+
+    def __init__(self, name, variable, index, size):
+        self.name, self.variable, self.index, self.size = name, variable, index, size
+
+    @property
+    def causality(self):
+        return self.variable.causality
+
+    @property
+    def type(self):
+        return self.variable.type
+
+    @property
+    def valueReference(self):
+        return self.variable.valueReference
+
+
+def _elements(model_description):
+    """``{name: Element}`` of every value of the FMU, arrays by their elements' names."""
+    out = {}
+    for v in model_description.modelVariables:
+        n = array_size(v)
+        for i, name in enumerate(element_names(v)):
+            out[name] = Element(name, v, None if n is None else i, 1 if n is None else n)
+    return out
+
+
+def _array_starts(model_description):
+    """``{array name: [start of each element]}`` of the arrays (NaN where none is declared)."""
+    out = {}
+    for v in model_description.modelVariables:
+        n = array_size(v)
+        if n is not None:
+            starts = str(v.start).split() if v.start is not None else []
+            out[v.name] = [float(x) for x in starts] if len(starts) == n else [math.nan] * n
+    return out
 
 
 class ExtractedFmu3:
@@ -77,7 +137,8 @@ class ExtractedFmu3:
         if not self.path.is_file():
             raise FileNotFoundError(f"no FMU at {self.path}")
         self.model_description = _read_fmi3_description(self.path)
-        self.variables = {v.name: v for v in self.model_description.modelVariables}
+        #: ``{name: Element}``: the scalars and every array's elements ``NAME[i]``.
+        self.variables = _elements(self.model_description)
         with interrupts_deferred():
             self._tmp = tempfile.mkdtemp(prefix=f"{self.path.stem}_fmi3_")
             self._remove = weakref.finalize(self, shutil.rmtree, self._tmp, ignore_errors=True)
@@ -164,6 +225,8 @@ class Fmu3Instance:
                                 modelIdentifier=fmu.model_identifier, instanceName=name)
         self._log_callback = fmi3LogMessageCallback(self._on_log)
         self._alive = False
+        #: The values of each array as last set (at first its start values).
+        self._arrays = _array_starts(self.model_description)
 
     def _on_log(self, environment, status, category, message):
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
@@ -218,17 +281,50 @@ class Fmu3Instance:
               "Enumeration": ("Int64", ctypes.c_int64), "Boolean": ("Boolean", ctypes.c_bool)}
 
     def set(self, values):
-        """Set variables from a ``{name: value}`` dict (each with its type's function)."""
+        """Set variables from a ``{name: value}`` dict (each with its type's function).
+
+        An array's elements ``NAME[i]`` are written with one call for the whole array:
+        the elements given, the others as last set (their start values at first).
+        """
+        arrays = {}
         for name, value in values.items():
-            var = self._lookup(name)
-            suffix, c_type = self._TYPES[var.type]
-            converted = float(value) if suffix == "Float64" else (
-                bool(value) if suffix == "Boolean" else int(value))
-            vr = (ctypes.c_uint32 * 1)(var.valueReference)
-            status = self._raw[f"fmi3Set{suffix}"](self._slave.component, vr, 1,
-                                                   (c_type * 1)(converted), 1)
-            if status > 1:
-                self._failed(f"fmi3Set{suffix}", status)
+            element = self._lookup(name)
+            if element.index is None:
+                self._set_values(element.variable, [value])
+            else:
+                pending = arrays.setdefault(element.variable.name,
+                                            (element.variable,
+                                             list(self._arrays[element.variable.name])))
+                pending[1][element.index] = value
+        for name, (variable, elements) in arrays.items():
+            self._set_values(variable, elements)
+            self._arrays[name] = elements
+
+    def _set_values(self, variable, values):
+        suffix, c_type = self._TYPES[variable.type]
+        convert = float if suffix == "Float64" else bool if suffix == "Boolean" else int
+        vr = (ctypes.c_uint32 * 1)(variable.valueReference)
+        n = len(values)
+        status = self._raw[f"fmi3Set{suffix}"](self._slave.component, vr, 1,
+                                               (c_type * n)(*[convert(x) for x in values]), n)
+        if status > 1:
+            self._failed(f"fmi3Set{suffix}", status)
+
+    def _layout(self, names, type_names):
+        """The value references of ``names`` (an array once) and each name's value position."""
+        vrs, offset, at, positions = [], 0, {}, []
+        for name in names:
+            element = self._lookup(name)
+            if element.type not in type_names:
+                raise TypeError(f"{self.name}: {name} is a {element.type}, not "
+                                f"{' or '.join(type_names)}")
+            key = element.variable.name
+            if key not in at:
+                at[key] = offset
+                vrs.append(element.valueReference)
+                offset += element.size
+            positions.append(at[key] + (element.index or 0))
+        return vrs, offset, positions
 
     def getter(self, names):
         """A function returning the current values of the named variables, as floats."""
@@ -236,32 +332,42 @@ class Fmu3Instance:
         for type_name, (suffix, c_type) in self._TYPES.items():
             pos = [i for i, n in enumerate(names) if self._lookup(n).type == type_name]
             if pos:
-                vr = (ctypes.c_uint32 * len(pos))(*[self._lookup(names[i]).valueReference
-                                                    for i in pos])
-                groups.append((self._raw[f"fmi3Get{suffix}"], f"fmi3Get{suffix}", vr, len(pos),
-                               (c_type * len(pos))(), pos))
+                vrs, n_values, at = self._layout([names[i] for i in pos], (type_name,))
+                vr = (ctypes.c_uint32 * len(vrs))(*vrs)
+                groups.append((self._raw[f"fmi3Get{suffix}"], f"fmi3Get{suffix}", vr, len(vrs),
+                               (c_type * n_values)(), n_values, list(zip(pos, at))))
         component, out = self._slave.component, [0.0] * len(names)
 
         def get():
-            for fn, call, vr, n, buf, pos in groups:
-                status = fn(component, vr, n, buf, n)
+            for fn, call, vr, nvr, buf, n_values, where in groups:
+                status = fn(component, vr, nvr, buf, n_values)
                 if status:
                     self._failed(call, status)
-                for i, v in zip(pos, buf[:]):
-                    out[i] = float(v)
+                for i, j in where:
+                    out[i] = float(buf[j])
             return list(out)
         return get
 
     def real_setter(self, names):
-        """A function setting the named Float64 variables from a sequence of values."""
-        n = len(names)
-        vr = (ctypes.c_uint32 * n)(*[self._lookup(x).valueReference for x in names])
-        buf = (ctypes.c_double * n)()
-        fn, component = self._raw["fmi3SetFloat64"], self._slave.component
+        """A function setting the named Float64 variables from a sequence of values.
+
+        Elements of an array not among ``names`` keep the values last set through this
+        instance's :meth:`set` (their start values at first).
+        """
+        vrs, n_values, at = self._layout(names, ("Float64",))
+        vr = (ctypes.c_uint32 * len(vrs))(*vrs)
+        buf = (ctypes.c_double * n_values)()
+        for name in names:
+            element = self._lookup(name)
+            if element.index is not None:
+                first = at[names.index(name)] - element.index
+                buf[first:first + element.size] = self._arrays[element.variable.name]
+        fn, component, nvr = self._raw["fmi3SetFloat64"], self._slave.component, len(vrs)
 
         def set_(values):
-            buf[:] = values
-            status = fn(component, vr, n, buf, n)
+            for j, x in zip(at, values):
+                buf[j] = x
+            status = fn(component, vr, nvr, buf, n_values)
             if status:
                 self._failed("fmi3SetFloat64", status)
         return set_

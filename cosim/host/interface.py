@@ -10,7 +10,7 @@ run, whatever its build.
 from __future__ import annotations
 
 __all__ = ["PLANT_OUTPUTS", "MEASUREMENTS", "CONTROLLER_DIAGNOSTICS", "controller_outputs",
-           "check_roles", "parameter_starts", "start_value"]
+           "check_roles", "parameter_starts", "start_value", "array_size", "element_names"]
 
 PLANT_OUTPUTS = ("z", "dz", "p_a", "p_b", "z_meas", "dz_meas", "p_a_meas", "p_b_meas", "u_act")
 MEASUREMENTS = ("z_meas", "dz_meas", "p_a_meas", "p_b_meas")
@@ -71,10 +71,48 @@ def check_roles(plant, controller):
     _check_role("controller", controller, plant)
 
 
+def array_size(v):
+    """The number of elements of an fmpy variable of FMI 3.0 if it is an array, else None.
+
+    Raises
+    ------
+    ValueError
+        An array of more than one dimension, or whose size is a structural parameter
+        (the project's FMUs have neither: their arrays' sizes are fixed when built).
+    """
+    dims = getattr(v, "dimensions", None) or []
+    if not dims:
+        return None
+    if len(dims) != 1 or dims[0].start is None:
+        raise ValueError(f"variable {v.name}: only arrays of one dimension with a fixed size "
+                         f"(<Dimension start=\"N\"/>) are supported")
+    return int(dims[0].start)
+
+
+def element_names(v):
+    """The names the master gives a variable's values: ``NAME``, or ``NAME[1]`` ... ``NAME[N]``
+    of an FMI 3.0 array (the names of the FMI 2.0 build's scalars)."""
+    n = array_size(v)
+    return [v.name] if n is None else [f"{v.name}[{i}]" for i in range(1, n + 1)]
+
+
 def parameter_starts(model_description):
-    """``{name: start value}`` of an FMU's parameters, typed (:func:`start_value`)."""
-    return {v.name: start_value(v) for v in model_description.modelVariables
-            if v.causality == "parameter"}
+    """``{name: start value}`` of an FMU's parameters, typed (:func:`start_value`).
+
+    An FMI 3.0 array's elements by their names ``NAME[i]`` (:func:`element_names`), so that
+    both FMI versions give the same keys.
+    """
+    out = {}
+    for v in model_description.modelVariables:
+        if v.causality != "parameter":
+            continue
+        names = element_names(v)
+        starts = [v.start] if array_size(v) is None else str(v.start).split()
+        if len(starts) != len(names):
+            raise ValueError(f"variable {v.name}: {len(starts)} start values for its "
+                             f"{len(names)} elements")
+        out.update((name, _typed(v.type, start)) for name, start in zip(names, starts))
+    return out
 
 
 def start_value(v):
@@ -83,8 +121,12 @@ def start_value(v):
     FMI 2.0's ``Integer``, FMI 3.0's ``Int32`` and ``Enumeration`` (the FMI 2.0
     build's Integer ``method``) are ints.
     """
-    if v.type == "Boolean":
-        return str(v.start).lower() in ("true", "1")
-    if v.type in ("Integer", "Int32", "Enumeration"):
-        return int(v.start)
-    return float(v.start)
+    return _typed(v.type, v.start)
+
+
+def _typed(type_name, start):
+    if type_name == "Boolean":
+        return str(start).lower() in ("true", "1")
+    if type_name in ("Integer", "Int32", "Enumeration"):
+        return int(start)
+    return float(start)
