@@ -26,8 +26,9 @@ N_CHECKS = 52
 N_STEPS = 200
 #: Inputs the host sets before initialization, where a model has them: a valve flow into
 #: the plants, a displacement measured by the controller, commands into the rate
-#: transition (the closed loop's default impulse moves it by itself).
-INPUTS = {"u": 2.0e-4, "z_meas": 1.0e-4, "U[1]": 1.0e-4, "U[2]": -1.0e-4}
+#: transition (the FMI 3 array U, all its elements; the closed loop's default impulse
+#: moves it by itself).
+INPUTS = {"u": [2.0e-4], "z_meas": [1.0e-4], "U": [1.0e-4, -1.0e-4, 0.0, 1.0e-4]}
 #: The largest relative difference allowed between the win64 and the linux64 run (mingw's
 #: libm rounds exp and pow differently in the last bits; the FMI 2 win64 tests allow it too).
 TOLERANCE = 1e-12
@@ -44,10 +45,15 @@ def unzipped(fmi3_fmus, tmp_path_factory):
             z.extractall(folder)
         md = read_model_description(str(fmi3_fmus[model]))
         vrs = {v.name: v.valueReference for v in md.modelVariables}
-        outputs = [str(v.valueReference) for v in md.modelVariables
+        # an array's value reference with its number of values: VR*N
+        outputs = [f"{v.valueReference}*{v.dimensions[0].start}" if v.dimensions
+                   else str(v.valueReference) for v in md.modelVariables
                    if v.causality == "output" and v.type == "Float64"]
-        inputs = {v.name for v in md.modelVariables if v.causality == "input"}
-        sets = [f"set:{vrs[name]}={value!r}" for name, value in INPUTS.items() if name in inputs]
+        inputs = {v.name: int(v.dimensions[0].start) if v.dimensions else 1
+                  for v in md.modelVariables if v.causality == "input"}
+        sets = [f"set:{vrs[name]}=" + ",".join(repr(x) for x in value)
+                for name, value in INPUTS.items() if inputs.get(name) == len(value)]
+        assert inputs.get("U", len(INPUTS["U"])) == len(INPUTS["U"]), model   # all of U set
         args = [md.guid, str(folder / "resources") + os.sep, md.defaultExperiment.stepSize,
                 str(N_STEPS), str(vrs["time"]), *sets, *outputs]
         out[model] = (folder, args)

@@ -1,13 +1,15 @@
 /*
  * A minimal FMI 3.0 co-simulation host in C, with no Python in its process.
  *
- *   fmi3_host LIBRARY TOKEN RESOURCES STEP NSTEPS TIME_VR [set:VR=VALUE...] VR...
+ *   fmi3_host LIBRARY TOKEN RESOURCES STEP NSTEPS TIME_VR [set:VR=VALUE[,VALUE...]...] VR[*N]...
  *
  * LIBRARY is the FMU's binary (binaries/x86_64-linux/<id>.so, opened with dlopen, or
  * binaries/x86_64-windows/<id>.dll with LoadLibrary: built with mingw-w64 the host runs
  * under wine), or "-" when the FMU's sources are compiled into the host (FMI3_LINKED:
  * the sanitizer build). TOKEN is its instantiationToken, RESOURCES the path of its
  * resources folder with a trailing separator, TIME_VR the value reference of `time`.
+ * An array is VR*N (its N values) among the VRs to print, and set with its N values,
+ * comma-separated.
  *
  * 1. A run: instantiate, fmi3SetFloat64 of each set:VR=VALUE, fmi3EnterInitializationMode (start 0, stop NSTEPS * STEP),
  *    fmi3ExitInitializationMode, NSTEPS steps of STEP seconds; after each, one CSV line
@@ -26,6 +28,9 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
+
+/* Most values the host reads or sets in one call. */
+#define MAX_VALUES 256
 
 /* -- the platform: the functions, linked in or loaded ------------------------------ */
 
@@ -131,16 +136,17 @@ static fmi3Status step(const Api *f, fmi3Instance c, double t, double h) {
 }
 
 static int run(const Api *f, const char *token, const char *resources, double h, int n,
-               const fmi3ValueReference *vrs, size_t nvr, const fmi3ValueReference *set_vrs,
-               const double *set_values, size_t nset) {
+               const fmi3ValueReference *vrs, size_t nvr, size_t nvalues,
+               const fmi3ValueReference *set_vrs, size_t nset, const double *set_values,
+               size_t nset_values) {
     Log log = {{0}, 0};
-    double values[64];
+    double values[MAX_VALUES];
     fmi3Instance c = instantiate(f, token, resources, &log, fmi3False);
     if (!c) {
         printf("FAIL instantiate: %s\n", log.last);
         return 2;
     }
-    if (nset && f->fmi3SetFloat64(c, set_vrs, nset, set_values, nset) != fmi3OK) {
+    if (nset && f->fmi3SetFloat64(c, set_vrs, nset, set_values, nset_values) != fmi3OK) {
         printf("FAIL set: %s\n", log.last);
         f->fmi3FreeInstance(c);
         return 2;
@@ -153,12 +159,12 @@ static int run(const Api *f, const char *token, const char *resources, double h,
     }
     for (int k = 0; k < n; k++) {
         fmi3Status s = step(f, c, k * h, h);
-        if (s > fmi3Warning || f->fmi3GetFloat64(c, vrs, nvr, values, nvr) != fmi3OK) {
+        if (s > fmi3Warning || f->fmi3GetFloat64(c, vrs, nvr, values, nvalues) != fmi3OK) {
             printf("FAIL step %d: %s\n", k, log.last);
             f->fmi3FreeInstance(c);
             return 2;
         }
-        for (size_t i = 0; i < nvr; i++) printf(i ? ",%.17g" : "%.17g", values[i]);
+        for (size_t i = 0; i < nvalues; i++) printf(i ? ",%.17g" : "%.17g", values[i]);
         printf("\n");
     }
     f->fmi3Terminate(c);
@@ -166,14 +172,15 @@ static int run(const Api *f, const char *token, const char *resources, double h,
     return 0;
 }
 
+/* out_vr: an output of out_n values (an array's N, a scalar's 1). */
 static void abuse(const Api *f, const char *token, const char *resources, double h,
-                  fmi3ValueReference time_vr, fmi3ValueReference out_vr) {
+                  fmi3ValueReference time_vr, fmi3ValueReference out_vr, size_t out_n) {
     Log log = {{0}, 0}, quiet = {{0}, 0};
     fmi3Instance c, d;
     fmi3FMUState s = NULL, t = NULL, freed;
     fmi3ValueReference vr[2] = {out_vr, time_vr}, unknown = 1000000u;
-    double x[2] = {0.0, 0.0};
-    fmi3Int32 i32[1];
+    double x[MAX_VALUES + 1] = {0.0};
+    fmi3Int32 i32[MAX_VALUES];
     fmi3Clock clock[1];
     size_t size = 0;
     unsigned char *bytes;
@@ -205,14 +212,17 @@ static void abuse(const Api *f, const char *token, const char *resources, double
            fmi3OK, &log, NULL);
     expect("NULL vrs", f->fmi3GetFloat64(c, NULL, 1, x, 1), fmi3Error, &log, "valueReferences");
     expect("NULL values", f->fmi3GetFloat64(c, vr, 1, NULL, 1), fmi3Error, &log, "values");
-    expect("nValues too large", f->fmi3GetFloat64(c, vr, 1, x, 2), fmi3Error, &log, "nValues");
-    expect("nValues too small", f->fmi3GetFloat64(c, vr, 2, x, 1), fmi3Error, &log, "nValues");
+    expect("nValues too large", f->fmi3GetFloat64(c, vr, 1, x, out_n + 1), fmi3Error, &log,
+           "nValues");
+    expect("nValues too small", f->fmi3GetFloat64(c, vr, 2, x, out_n), fmi3Error, &log,
+           "nValues");
     expect("unknown vr", f->fmi3GetFloat64(c, &unknown, 1, x, 1), fmi3Error, &log, "1000000");
-    expect("wrong type", f->fmi3GetInt32(c, vr, 1, i32, 1), fmi3Error, &log, "not Int32");
+    expect("wrong type", f->fmi3GetInt32(c, vr, 1, i32, out_n), fmi3Error, &log, "not Int32");
     expect("clock", f->fmi3GetClock(c, vr, 1, clock), fmi3Error, &log, "not Clock");
     expect("set time", f->fmi3SetFloat64(c, &time_vr, 1, x, 1), fmi3Error, &log, "time");
-    expect("get output and time", f->fmi3GetFloat64(c, vr, 2, x, 2), fmi3OK, &log, NULL);
-    expect("time is start", x[1] == 0.0, 1, NULL, NULL);
+    expect("get output and time", f->fmi3GetFloat64(c, vr, 2, x, out_n + 1), fmi3OK, &log,
+           NULL);
+    expect("time is start", x[out_n] == 0.0, 1, NULL, NULL);
     expect("exit", f->fmi3ExitInitializationMode(c), fmi3OK, &log, NULL);
     expect("wrong point", step(f, c, 1.0, h), fmi3Error, &log, "currentCommunicationPoint");
     expect("negative step", step(f, c, 0.0, -h), fmi3Error, &log, "communicationStepSize");
@@ -273,37 +283,58 @@ static void abuse(const Api *f, const char *token, const char *resources, double
 int main(int argc, char **argv) {
     Api api;
     fmi3ValueReference vrs[64], set_vrs[16];
-    double set_values[16];
-    size_t nvr = 0, nset = 0;
+    double set_values[MAX_VALUES];
+    size_t counts[64], nvr = 0, nvalues = 0, nset = 0, nset_values = 0;
     int status;
     if (argc < 8) {
-        printf("usage: fmi3_host LIBRARY TOKEN RESOURCES STEP NSTEPS TIME_VR [set:VR=VALUE...] "
-               "VR...\n");
+        printf("usage: fmi3_host LIBRARY TOKEN RESOURCES STEP NSTEPS TIME_VR "
+               "[set:VR=VALUE[,VALUE...]...] VR[*N]...\n");
         return 1;
     }
     if (load(&api, argv[1])) return 1;
     for (int i = 7; i < argc; i++) {
-        unsigned long vr;
-        double value;
+        unsigned long vr, n = 1;
+        int used = 0;
         if (strncmp(argv[i], "set:", 4) == 0) {
-            if (nset == 16 || sscanf(argv[i] + 4, "%lu=%lf", &vr, &value) != 2) {
+            const char *p;
+            if (nset == 16 || sscanf(argv[i] + 4, "%lu=%n", &vr, &used) != 1 || !used) {
                 printf("bad argument %s\n", argv[i]);
                 return 1;
             }
-            set_vrs[nset] = (fmi3ValueReference)vr;
-            set_values[nset++] = value;
+            set_vrs[nset++] = (fmi3ValueReference)vr;
+            for (p = argv[i] + 4 + used;; p++) {
+                char *end;
+                if (nset_values == MAX_VALUES) {
+                    printf("bad argument %s\n", argv[i]);
+                    return 1;
+                }
+                set_values[nset_values++] = strtod(p, &end);
+                if (end == p || (*end != ',' && *end != '\0')) {
+                    printf("bad argument %s\n", argv[i]);
+                    return 1;
+                }
+                p = end;
+                if (*p == '\0') break;
+            }
         } else if (nvr < 64) {
-            vrs[nvr++] = (fmi3ValueReference)atol(argv[i]);
+            if (sscanf(argv[i], "%lu*%lu", &vr, &n) < 1 || n == 0 || nvalues + n > MAX_VALUES) {
+                printf("bad argument %s\n", argv[i]);
+                return 1;
+            }
+            vrs[nvr] = (fmi3ValueReference)vr;
+            counts[nvr++] = n;
+            nvalues += n;
         }
     }
     if (nvr == 0) {
         printf("no VR to print\n");
         return 1;
     }
-    status = run(&api, argv[2], argv[3], atof(argv[4]), atoi(argv[5]), vrs, nvr, set_vrs,
-                 set_values, nset);
+    status = run(&api, argv[2], argv[3], atof(argv[4]), atoi(argv[5]), vrs, nvr, nvalues,
+                 set_vrs, nset, set_values, nset_values);
     if (status) return status;
-    abuse(&api, argv[2], argv[3], atof(argv[4]), (fmi3ValueReference)atol(argv[6]), vrs[0]);
+    abuse(&api, argv[2], argv[3], atof(argv[4]), (fmi3ValueReference)atol(argv[6]), vrs[0],
+          counts[0]);
     if (n_failed) {
         printf("%d of %d checks failed\n", n_failed, n_checks);
         return 2;
