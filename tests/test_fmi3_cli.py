@@ -82,3 +82,23 @@ def test_an_fmu_of_the_other_fmi_version_is_one_line(native_fmus, fmi3_fmus, env
         assert proc.returncode == 1
         assert_one_line_error(proc, str(fmus[PLANT]), *words)
     assert not (tmp_path / "out").exists()
+
+
+def test_set_of_array_elements_through_fmi3_equals_the_fmi2_run_and_acts(built3, env, tmp_path):
+    # q[1], q[2]: elements of the FMI 3 array q, scalars of FMI 2; the master writes the array
+    work = tmp_path / "work"
+    work.mkdir()
+    sets = ["--set", "q[1]=2e9", "--set", "q[2]=3e7"]
+    for args in (["--fmi", "3"], ["--fmus", "native"]):
+        proc = run(built3, ["run", "impulse", "--no-figures", *sets, *args], env, work)
+        assert proc.returncode == 0, proc.stderr
+    (fmi3,) = [p.parent for p in (work / "out").glob("fmi3*/impulse/proposed.csv")]
+    (fmi2,) = [p.parent for p in (work / "out").glob("native*/impulse/proposed.csv")]
+    for name in ("proposed.csv", "exact.csv", "conventional.csv"):
+        assert (fmi3 / name).read_bytes() == (fmi2 / name).read_bytes(), name
+    cases = json.loads((fmi3 / "metrics.json").read_text())["provenance"]["cases"]
+    assert json.dumps(cases).count('"q[1]": 2000000000.0') >= 3
+    default = run(built3, ["run", "impulse", "--no-figures", "--fmi", "3"], env, work)
+    assert default.returncode == 0, default.stderr
+    assert ((work / "out" / "fmi3" / "impulse" / "proposed.csv").read_bytes()
+            != (fmi3 / "proposed.csv").read_bytes())            # the set weights acted
