@@ -50,6 +50,85 @@ def _numbers(value):
             and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value))
 
 
+#: Wrong values for the fields of a saved state (the header's and the core's).
+WRONG = ["x", None, [], {}, True, -1, 1e308, float("nan"), [1, "a"], {"a": 1}, "0.1"]
+
+
+def new_tally():
+    """The counters a fuzzer reports (one JSON line at the end)."""
+    return {"calls": 0, "illegal": 0, "refused": 0, "silent_refusals": 0,
+            "illegal_accepted": [], "legal_refused": [], "corrupt_refused": 0,
+            "corrupt_accepted": 0, "fatal": 0, "statuses": {}, "steps_ok": 0, "in_doubt": 0,
+            "states_freed": 0, "state_misuse": {}}
+
+
+def record(seen, name, legal, status, messages, fatal):
+    """Count one call of ``name`` that returned ``status`` and logged ``messages``.
+
+    ``legal`` is what the oracle says of the call: True (must succeed), False
+    (must be refused) or None (cannot tell); ``fatal`` is the FMI version's
+    Fatal status. A refusal without a message is counted as silent.
+    """
+    seen["calls"] += 1
+    seen["fatal"] += status == fatal          # a native FMU never returns it
+    seen["statuses"][str(status)] = seen["statuses"].get(str(status), 0) + 1
+    if status != OK:
+        seen["refused"] += 1
+        if not messages:
+            seen["silent_refusals"] += 1
+    if legal is False:
+        seen["illegal"] += 1
+        if status == OK:
+            seen["illegal_accepted"].append(name)
+    elif legal is True and status != OK:
+        seen["legal_refused"].append(f"{name}: {messages[-1] if messages else ''}")
+
+
+def corrupted(rng, data):
+    """``(kind, bytes)``: a serialized state ``data`` corrupted at random by ``rng``.
+
+    A native FMU's binary state (header, checksum, payload) gets random bytes, a
+    truncation or one flipped bit; a pythonfmu JSON state also valid JSON whose
+    fields, core values or state-vector numbers have the wrong type or value.
+    """
+    if not data.startswith(b"{"):
+        # A native FMU's binary state (header, checksum, payload): corrupt its bytes.
+        kind = rng.choice(["random", "truncated", "flip"])
+        if kind == "flip":
+            flipped = bytearray(data)
+            flipped[rng.randrange(len(flipped))] ^= 1 << rng.randrange(8)
+            return kind, bytes(flipped)
+        if kind == "truncated":
+            return kind, data[:rng.randrange(1, len(data))]
+        return kind, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+    kind = rng.choice(["random", "truncated", "field", "core", "element", "value", "list"])
+    if kind == "random":
+        return kind, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+    if kind == "truncated":
+        return kind, data[:rng.randrange(1, len(data))]
+    if kind == "list":
+        return kind, b"[1, 2, 3]"
+    bad = copy.deepcopy(json.loads(data))
+    if kind == "field":
+        key = rng.choice(sorted(k for k in bad if k not in ("format", "model")))
+        bad[key] = rng.choice([w for w in WRONG if w != bad[key]])
+    elif kind == "core" and isinstance(bad.get("core"), dict) and bad["core"]:
+        key = "core." + rng.choice(sorted(bad["core"]))
+        bad["core"][key[5:]] = rng.choice([w for w in WRONG if w != bad["core"][key[5:]]])
+    elif kind == "element" and isinstance(bad.get("core"), dict) and any(
+            _numbers(v) for v in bad["core"].values()):
+        # One number of a state vector: out of its domain, non-finite, or maybe legal
+        # (the nonlinear plant's air masses, valve openings, integrator step).
+        name = rng.choice(sorted(k for k, v in bad["core"].items() if _numbers(v)))
+        i = rng.randrange(len(bad["core"][name]))
+        bad["core"][name][i] = rng.choice(ELEMENTS)
+        key = f"core.{name}[{i}]"
+    else:
+        kind, key = "value", rng.randrange(len(bad["values"]))
+        bad["values"][key] = rng.choice(["x", None, [1.0], {"v": 1}])
+    return f"{kind} {key}", json.dumps(bad, allow_nan=True).encode()
+
+
 def main(path, seed, calls):
     rng = random.Random(seed)
     md = read_model_description(path)
@@ -84,10 +163,7 @@ def main(path, seed, calls):
     # (e.g. a command far beyond the valves' flows): the oracle then cannot call any later
     # refusal wrong, until a reset or the restore of a state saved before it.
     doubt = [False]
-    seen = {"calls": 0, "illegal": 0, "refused": 0, "silent_refusals": 0,
-            "illegal_accepted": [], "legal_refused": [], "corrupt_refused": 0,
-            "corrupt_accepted": 0, "fatal": 0, "statuses": {}, "steps_ok": 0, "in_doubt": 0,
-            "states_freed": 0, "state_misuse": {}}
+    seen = new_tally()
 
     def took(s):
         # A state pointer the instance returned is live, whatever address it has.
@@ -99,19 +175,7 @@ def main(path, seed, calls):
             legal = None if legal is True else legal
         before = len(inst.log)
         status = fn()
-        seen["calls"] += 1
-        seen["fatal"] += status == 4              # fmi2Fatal: a native FMU never returns it
-        seen["statuses"][str(status)] = seen["statuses"].get(str(status), 0) + 1
-        if status != OK:
-            seen["refused"] += 1
-            if len(inst.log) == before:
-                seen["silent_refusals"] += 1
-        if legal is False:
-            seen["illegal"] += 1
-            if status == OK:
-                seen["illegal_accepted"].append(name)
-        elif legal is True and status != OK:
-            seen["legal_refused"].append(f"{name}: {inst.log[-1] if inst.log else ''}")
+        record(seen, name, legal, status, inst.log[before:], 4)
         return status
 
     def set_one(var, value):
@@ -135,47 +199,6 @@ def main(path, seed, calls):
         if raw["fmi2SerializeFMUstate"](comp, s, buf, size) != OK:
             return None
         return buf.raw
-
-    # Wrong values for the fields of a saved state (the header's and the core's).
-    WRONG = ["x", None, [], {}, True, -1, 1e308, float("nan"), [1, "a"], {"a": 1}, "0.1"]
-
-    def corrupted(data):
-        if not data.startswith(b"{"):
-            # A native FMU's binary state (header, checksum, payload): corrupt its bytes.
-            kind = rng.choice(["random", "truncated", "flip"])
-            if kind == "flip":
-                flipped = bytearray(data)
-                flipped[rng.randrange(len(flipped))] ^= 1 << rng.randrange(8)
-                return kind, bytes(flipped)
-            if kind == "truncated":
-                return kind, data[:rng.randrange(1, len(data))]
-            return kind, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
-        kind = rng.choice(["random", "truncated", "field", "core", "element", "value", "list"])
-        if kind == "random":
-            return kind, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
-        if kind == "truncated":
-            return kind, data[:rng.randrange(1, len(data))]
-        if kind == "list":
-            return kind, b"[1, 2, 3]"
-        bad = copy.deepcopy(json.loads(data))
-        if kind == "field":
-            key = rng.choice(sorted(k for k in bad if k not in ("format", "model")))
-            bad[key] = rng.choice([w for w in WRONG if w != bad[key]])
-        elif kind == "core" and isinstance(bad.get("core"), dict) and bad["core"]:
-            key = "core." + rng.choice(sorted(bad["core"]))
-            bad["core"][key[5:]] = rng.choice([w for w in WRONG if w != bad["core"][key[5:]]])
-        elif kind == "element" and isinstance(bad.get("core"), dict) and any(
-                _numbers(v) for v in bad["core"].values()):
-            # One number of a state vector: out of its domain, non-finite, or maybe legal
-            # (the nonlinear plant's air masses, valve openings, integrator step).
-            name = rng.choice(sorted(k for k, v in bad["core"].items() if _numbers(v)))
-            i = rng.randrange(len(bad["core"][name]))
-            bad["core"][name][i] = rng.choice(ELEMENTS)
-            key = f"core.{name}[{i}]"
-        else:
-            kind, key = "value", rng.randrange(len(bad["values"]))
-            bad["values"][key] = rng.choice(["x", None, [1.0], {"v": 1}])
-        return f"{kind} {key}", json.dumps(bad, allow_nan=True).encode()
 
     for _ in range(calls):
         op = rng.choice(["set", "set", "set", "get", "get", "step", "step", "step", "state",
@@ -260,7 +283,7 @@ def main(path, seed, calls):
                 freed.add(address)
             if data is None:
                 continue
-            kind, bad = corrupted(data)
+            kind, bad = corrupted(rng, data)
             buf = ctypes.create_string_buffer(bad, len(bad))
             s = fmi2FMUstate()
             if call("deserialize corrupted", None, lambda: raw["fmi2DeSerializeFMUstate"](
