@@ -1,6 +1,8 @@
 """Random legal and illegal FMI calls (string calls and corrupted states included; on the
-native FMUs also saved states freed twice, used after their free, of another instance), a
-long run, and the host checks at instantiation."""
+native FMUs also saved states freed twice, used after their free, of another instance; on
+the FMI 3.0 FMUs (tests/fuzz_fmi3.py) also wrong nValues, clock and event calls, and a twin
+instance that shows a refused call changed nothing), a long run, and the host checks at
+instantiation."""
 
 import json
 import sys
@@ -68,6 +70,110 @@ def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fm
         for kind in ("freed", "of another instance", "no state"):
             assert f"{what} a state {kind}" in misuse, (what, kind, misuse)
     assert seen["final_get_status"] == 0
+
+
+FUZZ3 = Path(__file__).with_name("fuzz_fmi3.py")
+#: The clock and event functions, which a co-simulation instance without Event Mode refuses.
+CLOCK_CALLS = ("fmi3GetClock", "fmi3SetClock", "fmi3ActivateModelPartition",
+               "fmi3UpdateDiscreteStates", "fmi3EnterEventMode", "fmi3EnterStepMode",
+               "fmi3GetIntervalDecimal")
+
+
+def fuzz3(path, seed, calls, env=None):
+    """Run tests/fuzz_fmi3.py on an FMI 3.0 FMU in a child process; its report."""
+    import subprocess
+    proc = subprocess.run([sys.executable, str(FUZZ3), str(path), str(seed), str(calls)],
+                          capture_output=True, text=True, timeout=300, env=env,
+                          cwd=Path(__file__).parent)
+    assert proc.returncode == 0, proc.stderr[-3000:]          # no crash, no hang
+    return json.loads(proc.stdout.strip().splitlines()[-1]), proc.stderr
+
+
+def check_fuzz3(seen):
+    """What every FMI 3.0 fuzz run must show (tests/fuzz_fmi3.py's report)."""
+    assert seen["calls"] > 2000 and seen["illegal"] > 1000
+    assert seen["illegal_accepted"] == []                     # every illegal call refused
+    assert seen["silent_refusals"] == 0                       # ... with a message
+    assert seen["unnamed_refusals"] == []                     # ... naming the function
+    assert seen["legal_refused"] == []                        # legal calls still work
+    assert seen["fatal"] == 0
+    assert set(seen["statuses"]) <= {"0", "1", "2", "3"}, seen["statuses"]
+    assert seen["statuses"].get("3", 0) > 1000                # refusals: fmi3Error
+    # The instance after each refusal equals a twin that never got the call: serialized
+    # state, every variable, and (now and then) one more step of both.
+    assert seen["twin_diverged"] == []
+    assert seen["twin_checks"] > 1000 and seen["twin_steps"] > 100
+    assert seen["steps_ok"] > 10
+    assert all(seen["in_state"].get(s, 0) > 50 for s in
+               ("instantiated", "init", "step", "terminated")), seen["in_state"]
+    assert seen["corrupt_refused"] > 100 and seen["corrupt_accepted"] == 0   # checksummed
+    assert seen["states_freed"] > 20 and seen["state_misuse"].get("free a state freed", 0) > 3
+    for what in ("free", "set", "size", "serialize", "get", "deserialize"):
+        for kind in ("freed", "of another instance", "no state"):
+            assert f"{what} a state {kind}" in seen["state_misuse"], (what, kind)
+    assert all(seen["clock_calls"].get(c, 0) > 5 for c in CLOCK_CALLS), seen["clock_calls"]
+    assert seen["final_get_status"] == 0                      # reset, initialize, get: all OK
+
+
+@pytest.mark.slow
+@pytest.mark.native
+@pytest.mark.parametrize("model", NATIVE_MODELS)
+@pytest.mark.parametrize("seed", [1, 2])
+def test_random_fmi3_calls_are_refused_with_a_message_naming_the_call_and_change_nothing(
+        fmi3_fmus, model, seed):
+    seen, _ = fuzz3(fmi3_fmus[model], seed, 2500)
+    check_fuzz3(seen)
+
+
+@pytest.mark.slow
+@pytest.mark.native
+def test_the_fmi3_fuzzer_is_deterministic_for_a_seed(fmi3_fmus):
+    first, _ = fuzz3(fmi3_fmus[CONTROLLER], 3, 600)
+    assert fuzz3(fmi3_fmus[CONTROLLER], 3, 600)[0] == first
+
+
+def sanitized_fmu(path, folder):
+    """A copy of an FMI 3.0 FMU whose linux64 binary is its own sources built under ASan and
+    UBSan (as tests/test_fmi3_hosts.py builds them into its C host)."""
+    import shutil
+    import subprocess
+    import zipfile
+    from xml.etree import ElementTree
+    unzipped = folder / "fmu"
+    with zipfile.ZipFile(path) as z:
+        z.extractall(unzipped)
+    sources = unzipped / "sources"
+    units = [f.get("name") for f in ElementTree.parse(sources / "buildDescription.xml")
+             .getroot().iter("SourceFile")]
+    library = next((unzipped / "binaries" / "x86_64-linux").glob("*.so"))
+    subprocess.run(["cc", "-std=c99", "-g", "-O1", "-shared", "-fPIC", "-Wall", "-Wextra",
+                    "-Werror", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+                    "-I", str(sources), "-o", str(library),
+                    *(str(sources / u) for u in units), "-lm"], check=True)
+    out = folder / Path(path).name
+    shutil.make_archive(str(out.with_suffix("")), "zip", unzipped)
+    out.with_suffix(".zip").rename(out)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.native
+@pytest.mark.parametrize("model", NATIVE_MODELS)
+def test_random_fmi3_calls_on_a_sanitizer_build_show_no_fault(fmi3_fmus, tmp_path, model):
+    # The FMU's own sources under ASan and UBSan, loaded into the fuzzing interpreter with
+    # the sanitizers' runtimes preloaded; an invalid access or undefined behaviour aborts
+    # the child (-fno-sanitize-recover). Leaks: the C hosts' valgrind and ASan runs.
+    import os
+    import subprocess
+    fmu = sanitized_fmu(fmi3_fmus[model], tmp_path)
+    runtimes = [subprocess.run(["cc", f"-print-file-name={lib}"], capture_output=True,
+                               text=True, check=True).stdout.strip()
+                for lib in ("libasan.so", "libubsan.so")]
+    env = {**os.environ, "LD_PRELOAD": ":".join(runtimes), "ASAN_OPTIONS": "detect_leaks=0",
+           "UBSAN_OPTIONS": "print_stacktrace=1"}
+    seen, stderr = fuzz3(fmu, 1, 2500, env=env)
+    assert "AddressSanitizer" not in stderr and "runtime error" not in stderr, stderr[-3000:]
+    check_fuzz3(seen)
 
 
 SOAK = Path(__file__).resolve().parents[1] / "scripts" / "soak_memory.py"
