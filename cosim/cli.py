@@ -180,11 +180,16 @@ def _parser():
     export.add_argument("--out", default=None,
                         help=f"output folder (default: {DEFAULT_SYSTEM}/, or "
                              f"{DEFAULT_SYSTEM}/native/ with --fmus native)")
-    export.add_argument("--fmus", choices=BUILDS, default="python",
+    export.add_argument("--fmus", choices=BUILDS, default=None,
                         help="which build of the three FMUs to pack: python (pythonfmu, "
                              f"{_shown(build_folder('python'))}/) or native (C, "
                              f"{_shown(build_folder('native'))}/; no Python needed by the "
-                             "importing tool) (default: %(default)s)")
+                             "importing tool) (default: python; native with --fmi 3)")
+    export.add_argument("--fmi", choices=FMI_VERSIONS, default="2",
+                        help="FMI version of the FMUs to pack: 2 or 3 (the FMI 3.0 FMUs of "
+                             "python scripts/build_fmus.py --fmi 3, into "
+                             f"{DEFAULT_SYSTEM}/fmi3/; the SSP only: libcosim loads no FMI 3.0 "
+                             "FMU, so no osp/) (default: %(default)s)")
     export.add_argument("--fmu-dir", default=None, metavar="DIR",
                         help="pack the three FMUs of this folder instead of a built set")
     export.add_argument("--plant", choices=PLANT_MODELS, default="linear",
@@ -908,30 +913,45 @@ def _count(items, word):
 
 
 def _export(args):
-    from cosim.export.systems import export_systems
+    from cosim.export.systems import OSP_FMI3_REFUSED, export_systems
     if args.fmu_dir and args.plant != "linear":
         raise UsageError(f"--fmu-dir packs the FMUs of a folder and --plant {args.plant} a "
                          f"built set: drop one or the other")
-    folder = Path(args.fmu_dir) if args.fmu_dir else build_folder(args.fmus)
+    if args.fmi == "3" and args.fmus == "python":
+        raise UsageError("--fmi 3 --fmus python: there is no pythonfmu FMI 3.0 build "
+                         "(docs/pythonfmu3.md); --fmi 3 packs the native FMI 3.0 FMUs: drop "
+                         "--fmus python")
+    args.fmus = args.fmus or ("native" if args.fmi == "3" else "python")
+    if args.fmu_dir:
+        folder = Path(args.fmu_dir)
+    elif args.fmi == "3":
+        folder = _built(args.fmus, args.plant, fmi="3")[0].parent
+    else:
+        folder = build_folder(args.fmus)
     plant = (f"{PLANT}.fmu" if args.fmu_dir else
-             _built(args.fmus, args.plant, "--fmu-dir to pack the FMUs of a folder")[0].name)
+             _built(args.fmus, args.plant, "--fmu-dir to pack the FMUs of a folder",
+                    fmi=args.fmi)[0].name)
     transition = rate_transition_fmu().model
     fmus = {PLANT: folder / plant, CONTROLLER: folder / f"{CONTROLLER}.fmu",
             transition: folder / f"{transition}.fmu"}
     for name, path in fmus.items():
         if not path.is_file():
             hint = ("" if args.fmu_dir else
-                    "; build the FMUs with python scripts/build_fmus.py")
+                    "; build the FMUs with python scripts/build_fmus.py"
+                    + (" --fmi 3" if args.fmi == "3" else ""))
             raise FileNotFoundError(f"no {name} FMU at {path}{hint}")
     if args.out is not None:
         out = Path(args.out)
     else:
-        parts = [p for p in (args.plant if args.plant != "linear" else None,
-                             args.fmus if args.fmus != "python" and not args.fmu_dir else None)
-                 if p]
+        build = (None if args.fmu_dir else f"fmi{args.fmi}" if args.fmi != "2" else
+                 args.fmus if args.fmus != "python" else None)
+        parts = [p for p in (args.plant if args.plant != "linear" else None, build) if p]
         out = Path(DEFAULT_SYSTEM).joinpath(*parts)
     ssp, osp = export_systems(out, fmus)
-    print(f"wrote {ssp} and {osp}/ (OspSystemStructure.xml per case)")
+    if osp is None:
+        print(f"wrote {ssp} (FMI 3.0 FMUs; no osp/: {OSP_FMI3_REFUSED})")
+    else:
+        print(f"wrote {ssp} and {osp}/ (OspSystemStructure.xml per case)")
 
 
 def main(argv=None):

@@ -51,7 +51,7 @@ from fmu_support.model_description import format_real
 __all__ = ["closed_loop_cases", "jacobi_delay", "system_parameters", "single_rate_step",
            "bound_parameters", "write_ssp", "write_osp", "export_systems", "SSP_NAME",
            "OSP_DEFAULT_CASE", "IDENTIFIER", "export_name", "case_names",
-           "oms_result_file"]
+           "oms_result_file", "fmi_version", "OSP_FMI3_REFUSED"]
 
 SSP_NAME = "PneumaticIsolationTableMPC.ssp"
 _SSD_NAME = "PneumaticIsolationTableMPC"
@@ -281,6 +281,10 @@ def _pretty(element):
 
 
 _XML_TYPES = {"Real", "Integer", "Boolean"}
+#: The SSP 1.0 parameter type of each FMI 3.0 variable type the FMUs have (SSP 1.0 names
+#: FMI 2.0's types; an Enumeration is bound by its number, as FMI 2.0 FMUs write it).
+_FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Enumeration": "Integer",
+               "Boolean": "Boolean"}
 
 
 def _typed_value(parent, value, prefix="", kind=None):
@@ -319,20 +323,27 @@ def _connector(parent, name, kind, unit=None):
 
 
 class _FmuVariables:
-    """Units, FMI types and start values of an FMU's variables, by name."""
+    """Units, types and start values of an FMU's variables, by name.
+
+    The types are FMI 2.0's (an FMI 3.0 FMU's mapped by :data:`_FMI3_TYPES`), as
+    SSP 1.0 parameter sets name them.
+    """
 
     def __init__(self, fmu_path):
         from fmpy import read_model_description
         md = read_model_description(str(fmu_path))
         self.path = Path(fmu_path)
+        self.fmi_version = md.fmiVersion
         self.unit = {v.name: v.unit for v in md.modelVariables}
-        self.kind = {v.name: v.type for v in md.modelVariables}
+        self.kind = {v.name: (_FMI3_TYPES.get(v.type, v.type) if md.fmiVersion == "3.0"
+                              else v.type) for v in md.modelVariables}
         self.start = {}
         for v in md.modelVariables:
             if v.causality == "parameter" and v.start is not None:
                 text = str(v.start)
-                self.start[v.name] = (text == "true" if v.type == "Boolean" else
-                                      int(text) if v.type == "Integer" else float(text))
+                kind = self.kind[v.name]
+                self.start[v.name] = (text == "true" if kind == "Boolean" else
+                                      int(text) if kind == "Integer" else float(text))
 
     def component_values(self, component, names, values):
         """``{name: value}`` for ``names``: ``values`` where given, else the FMU's start."""
@@ -576,6 +587,16 @@ def _osp_xml(case, seed, fmu_refs, n_outputs):
     return _pretty(root)
 
 
+def _extracted(path):
+    """The FMU at ``path`` extracted, by the host of its FMI version (2.0 or 3.0)."""
+    from fmpy import read_model_description
+    if read_model_description(str(path)).fmiVersion == "3.0":
+        from cosim.host.fmi3 import ExtractedFmu3
+        return ExtractedFmu3(path)
+    from cosim.host.fmi import ExtractedFmu
+    return ExtractedFmu(path)
+
+
 def write_osp(folder, plant_fmu, controller_fmu, rate_transition_fmu):
     """Write the FMUs and one OspSystemStructure.xml per closed-loop case into ``folder``.
 
@@ -588,14 +609,16 @@ def write_osp(folder, plant_fmu, controller_fmu, rate_transition_fmu):
     dict
         ``{(scenario, case key, run): path of its OspSystemStructure.xml}``.
     """
-    from cosim.host.fmi import ExtractedFmu
     from cosim.host.interface import controller_outputs
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for f in (plant_fmu, controller_fmu, rate_transition_fmu):
         shutil.copy2(f, folder / Path(f).name)
-    with ExtractedFmu(controller_fmu) as c:
+    c = _extracted(controller_fmu)
+    try:
         n_outputs = controller_outputs(c)
+    finally:
+        c.cleanup()
     written = {}
     case_names()                                    # every case has a name of its own
     for scenario, case, run, seed in closed_loop_cases():
@@ -614,6 +637,17 @@ def write_osp(folder, plant_fmu, controller_fmu, rate_transition_fmu):
     return written
 
 
+#: Why ``cosim export`` writes no OSP files of FMI 3.0 FMUs (measured with libcosimpy 0.0.6).
+OSP_FMI3_REFUSED = ("libcosim (libcosimpy 0.0.6) refuses FMI 3.0 FMUs: \"Unsupported feature: "
+                    "Unsupported FMI version for FMU\"")
+
+
+def fmi_version(path):
+    """The FMI version of the FMU at ``path`` (``"2.0"``, ``"3.0"``), from its model description."""
+    from fmpy import read_model_description
+    return read_model_description(str(path)).fmiVersion
+
+
 def export_systems(out, fmus):
     """Write ``out/PneumaticIsolationTableMPC.ssp`` and ``out/osp/``; return their paths.
 
@@ -623,13 +657,27 @@ def export_systems(out, fmus):
     fmus : dict
         ``{model name: path}`` of the plant (under the linear plant's name, whichever
         plant it is), the controller and the rate transition, of either build
-        (pythonfmu, or native C: the files are the same, they pack the FMUs given).
+        (pythonfmu, or native C: the files are the same, they pack the FMUs given),
+        FMI 2.0 or FMI 3.0 (the native build of ``scripts/build_fmus.py --fmi 3``).
+
+    Returns
+    -------
+    (Path, Path or None)
+        The SSP file and the OSP folder; no OSP folder (None) for FMI 3.0 FMUs, which
+        libcosim does not load (:data:`OSP_FMI3_REFUSED`): their SSP differs from the
+        FMI 2.0 one only in the FMUs it packs.
     """
     out = Path(out)
+    plant, controller = fmus[plant_fmu("linear").model], fmus[controller_fmu().model]
+    versions = {fmi_version(plant), fmi_version(controller)}
+    if len(versions) > 1:
+        raise ValueError(f"{Path(plant).name} and {Path(controller).name} are of different "
+                         f"FMI versions ({' and '.join(sorted(versions))}): pack FMUs of one")
     out.mkdir(parents=True, exist_ok=True)
     ssp = out / SSP_NAME
-    plant, controller = fmus[plant_fmu("linear").model], fmus[controller_fmu().model]
     write_ssp(ssp, plant, controller)
+    if versions == {"3.0"}:
+        return ssp, None
     with tempfile.TemporaryDirectory(dir=out) as tmp:
         write_osp(Path(tmp) / "osp", plant, controller, fmus[rate_transition_fmu().model])
         shutil.rmtree(out / "osp", ignore_errors=True)
