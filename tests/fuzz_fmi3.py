@@ -144,12 +144,14 @@ def main(path, seed, calls):
             out.append(side.serialized(s))
             side("fmi3FreeFMUState", ctypes.byref(s))
         for kind, c_type in KINDS.items():
-            vrs = [v.valueReference for v in variables if KIND_OF[v.type] == kind]
-            if not vrs:
+            of_kind = [v for v in variables if KIND_OF[v.type] == kind]
+            if not of_kind:
                 continue
-            buf = (c_type * len(vrs))()
+            vrs = [v.valueReference for v in of_kind]
+            n = sum(elements(v, by_vr) for v in of_kind)
+            buf = (c_type * n)()
             status = side(f"fmi3Get{kind}", (ctypes.c_uint32 * len(vrs))(*vrs), len(vrs), buf,
-                          len(vrs))
+                          n)
             out.append((kind, status, [struct.pack("d", x).hex() if kind == "Float64" else x
                                        for x in buf] if status == OK else None))
         return out
@@ -205,16 +207,19 @@ def main(path, seed, calls):
         return status
 
     def values_for(kind, var, n):
-        if var is not None and KIND_OF[var.type] != kind:
-            var = None                  # a value of the function's type for the wrong variable
+        # Near the start value of var (if of the function's type; an array's: its first
+        # value) in part, so that a model with many parameters still gets initialized.
+        start = None
+        if var is not None and KIND_OF[var.type] == kind and var.start is not None:
+            start = str(var.start).split()[0]
         if kind == "Float64":
-            if var is not None and var.start is not None and rng.random() < 0.4:
-                return [float(var.start) * rng.choice([1.0, 0.9, 1.1])] * n
+            if start is not None and rng.random() < 0.4:
+                return [float(start) * rng.choice([1.0, 0.9, 1.1])] * n
             return [rng.choice(FLOATS) for _ in range(n)]
         if kind == "Boolean":
             return [rng.random() < 0.5 for _ in range(n)]
-        if var is not None and var.start is not None and rng.random() < 0.4:
-            return [int(var.start)] * n
+        if start is not None and rng.random() < 0.4:
+            return [int(start)] * n
         return [rng.choice([0, 1, 2, 3, -5, 7, 2**30, 2**31, -2**40]) for _ in range(n)]
 
     def legal_value(kind, var, x):
