@@ -14,6 +14,7 @@ import math
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
+from fmu_support.clocks import PeriodicInputClock
 from fmu_support.fmi_states import FmuUsageError, ResultNotFinite, StepRefused, time_tolerance
 from fmu_support.rules import check_rules
 from fmu_support.saved_state import check_state_value
@@ -45,6 +46,12 @@ class MultirateMPCController(GuardedSlave):
 
     CAN_GET_AND_SET_STATE = True
     VARIABLE_STEP_SIZE = False       # only T_y (or T_step when set)
+    #: FMI 3.0 Scheduled Execution (the native FMI 3.0 build): one decision per activation
+    #: of the clock ``decide``, every T_y.
+    FMI3_CLOCKS = (PeriodicInputClock(
+        "decide", interval="T_y", must_be_zero="T_step",
+        description="Measurement instants: every T_y from startTime. Each activation reads "
+                    "the measurements and makes one decision (U[1..N] and the diagnostics)"),)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

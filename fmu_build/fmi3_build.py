@@ -79,7 +79,8 @@ def describe3_here(module, model, units=()):
     """
     import importlib
 
-    from .fmi3_description import fmi3_type, model_description3_element
+    from .fmi3_description import (add_scheduled_execution, clock_value_references, fmi3_type,
+                                   model_description3_element)
 
     data = describe_here(module, model, units)
     cls = getattr(importlib.import_module(module), model)
@@ -89,6 +90,13 @@ def describe3_here(module, model, units=()):
         default_experiment=cls.DEFAULT_EXPERIMENT, log_categories=_categories(cls.log_categories),
         can_get_and_set_state=cls.CAN_GET_AND_SET_STATE,
         variable_step_size=cls.VARIABLE_STEP_SIZE)
+    clocks = tuple(getattr(cls, "FMI3_CLOCKS", ()))
+    add_scheduled_execution(root, cls.VARIABLES, clocks)
+    vr_of = {v.name: vr for vr, v in enumerate(cls.VARIABLES)}
+    data["clocks"] = [{"name": c.name, "vr": vr, "interval_vr": vr_of[c.interval],
+                       "zero_vr": -1 if c.must_be_zero is None else vr_of[c.must_be_zero]}
+                      for c, vr in zip(clocks, clock_value_references(cls.VARIABLES,
+                                                                      clocks).values())]
     data["xml"] = tostring(root, encoding="unicode")
     data["guid"] = root.get("instantiationToken")
     data["enumeration"] = [fmi3_type(v) == "Enumeration" for v in cls.VARIABLES]
@@ -107,7 +115,25 @@ def fmi3_config_header(spec, data):
         f"#define FMU3_ENUMERATION {flags}", "",
         "/* The value reference of the independent variable time (after the table's). */",
         f"#define FMU3_VR_TIME {len(data['enumeration'])}", "",
+        *_clock_lines(data.get("clocks", ())),
         "#endif /* FMU3_CONFIG_H */", ""])
+
+
+def _clock_lines(clocks):
+    """The Scheduled Execution part of fmi3_config.h: the clock (at most one), or none."""
+    if len(clocks) > 1:
+        raise ValueError(f"the FMI 3.0 layer serves one clock, not {len(clocks)}")
+    lines = ["/* Scheduled Execution: the number of periodic input clocks (0: the FMU has no "
+             "ScheduledExecution interface); the clock's value reference and name, the value "
+             "reference of the Float64 parameter that is its interval [s], and of the one that "
+             "must be 0 in a Scheduled Execution instance (-1: none). */",
+             f"#define FMU3_N_CLOCKS {len(clocks)}"]
+    for clock in clocks:
+        lines += [f"#define FMU3_CLOCK_VR {clock['vr']}",
+                  f"#define FMU3_CLOCK_NAME \"{clock['name']}\"",
+                  f"#define FMU3_CLOCK_INTERVAL_VR {clock['interval_vr']}",
+                  f"#define FMU3_CLOCK_ZERO_VR {clock['zero_vr']}"]
+    return lines + [""]
 
 
 def _stage_fmi3_sources(spec, data, folder, parts):

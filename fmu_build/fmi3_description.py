@@ -27,7 +27,10 @@ writes otherwise:
 - the ``instantiationToken`` derived from the rest of the description (as the
   FMI 2 GUID is), so an unchanged model keeps it and any change gives a new one;
 - the compilation units in ``sources/buildDescription.xml`` (FMI 3.0 has no
-  ``SourceFiles`` element).
+  ``SourceFiles`` element);
+- for a slave class with ``FMI3_CLOCKS`` (:mod:`fmu_support.clocks`; the controller),
+  :func:`add_scheduled_execution`: a ``ScheduledExecution`` element beside
+  ``CoSimulation``, the periodic input clocks, every output clocked by them.
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ from fmu_support.model_description import (_GUID_NAMESPACE, _format_start, decla
 from fmu_support.variables import UNIT_DEFINITIONS
 
 __all__ = ["FMI3_TYPES", "fmi3_type", "time_value_reference", "enumeration_type_name", "model_description3_element",
-           "build_description_element"]
+           "build_description_element", "add_scheduled_execution", "clock_value_references"]
 
 #: The FMI 3.0 element of each type of the variable tables (an Integer with named values:
 #: ``Enumeration``, see :func:`fmi3_type`).
@@ -231,10 +234,96 @@ def model_description3_element(*, model_name, description, variables, version,
                    {"valueReference": str(vr_of[var.name]),
                     "dependencies": " ".join(str(i) for i in sorted(deps))})
 
-    # The token must change whenever the description does and only then.
+    return _seal(root)
+
+
+def _seal(root):
+    """Set the ``instantiationToken`` of a description from the rest of it; return root.
+
+    The token must change whenever the description does and only then: it is derived
+    from the description with the null token.
+    """
+    root.set("instantiationToken", _NULL_TOKEN)
     digest = tostring(root, encoding="unicode")
     root.set("instantiationToken", "{" + str(uuid.uuid5(_GUID_NAMESPACE, digest)) + "}")
     return root
+
+
+def clock_value_references(variables, clocks):
+    """``{clock name: value reference}``: the clocks' after ``time``'s, in declared order."""
+    first = time_value_reference(variables) + 1
+    return {clock.name: first + i for i, clock in enumerate(clocks)}
+
+
+def add_scheduled_execution(root, variables, clocks):
+    """Add the Scheduled Execution interface to an FMI 3.0 co-simulation description.
+
+    ``<ScheduledExecution>`` (the capabilities of ``<CoSimulation>`` that FMI 3.0 shares
+    between the interfaces), one ``<Clock>`` per clock (an input clock with
+    ``intervalVariability="fixed"``, ``intervalDecimal`` the start value of its interval
+    parameter, priority by order), every output clocked by the clocks (``clocks="..."``;
+    its ``Output`` depends on them), and no ``InitialUnknown`` for a clocked output (FMI
+    3.0: a clocked variable has no initial unknown). The token is derived anew.
+
+    Parameters
+    ----------
+    root : xml.etree.ElementTree.Element
+        From :func:`model_description3_element`.
+    variables : sequence of fmu_support.variables.Variable
+        The same table.
+    clocks : sequence of fmu_support.clocks.PeriodicInputClock
+        The slave class's ``FMI3_CLOCKS``.
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        ``root``, changed.
+    """
+    if not clocks:
+        return root
+    by_name = {v.name: v for v in variables}
+    for clock in clocks:
+        for role, name in (("interval", clock.interval), ("must_be_zero", clock.must_be_zero)):
+            if name is None:
+                continue
+            var = by_name.get(name)
+            if var is None or var.type != "Real" or var.causality != "parameter":
+                raise ValueError(f"clock {clock.name}: {role} {name!r} is not a Real parameter "
+                                 f"of the table")
+        if clock.name in by_name:
+            raise ValueError(f"clock {clock.name}: a variable of the table has that name")
+    co_simulation = root.find("CoSimulation")
+    shared = ("modelIdentifier", "needsExecutionTool", "canBeInstantiatedOnlyOncePerProcess",
+              "canGetAndSetFMUState", "canSerializeFMUState", "providesDirectionalDerivatives",
+              "providesAdjointDerivatives", "providesPerElementDependencies")
+    element = Element("ScheduledExecution", {k: co_simulation.get(k) for k in shared})
+    root.insert(list(root).index(co_simulation) + 1, element)
+
+    vrs = clock_value_references(variables, clocks)
+    model_variables = root.find("ModelVariables")
+    for priority, clock in enumerate(clocks):
+        SubElement(model_variables, "Clock", {
+            "name": clock.name, "valueReference": str(vrs[clock.name]),
+            "description": clock.description, "causality": "input", "variability": "discrete",
+            "intervalVariability": "fixed",
+            "intervalDecimal": format_real(by_name[clock.interval].start),
+            "priority": str(priority)})
+    clocked = " ".join(str(vrs[c.name]) for c in clocks)
+    outputs = set()
+    for var in model_variables:
+        if var.get("causality") == "output":
+            var.set("clocks", clocked)
+            outputs.add(var.get("valueReference"))
+    structure = root.find("ModelStructure")
+    for unknown in list(structure):
+        if unknown.get("valueReference") not in outputs:
+            continue
+        if unknown.tag == "Output":
+            deps = unknown.get("dependencies", "").split()
+            unknown.set("dependencies", " ".join(deps + clocked.split()))
+        elif unknown.tag == "InitialUnknown":
+            structure.remove(unknown)
+    return _seal(root)
 
 
 def build_description_element(model_name, source_files, libraries=("m",)):

@@ -120,7 +120,9 @@ def test_every_fmi3_fmu_passes_fmpy_validation_with_its_binaries_and_build_descr
     assert validate_fmu(str(path)) == []
     md = read_model_description(str(path), validate=True)
     assert md.fmiVersion == "3.0" and md.coSimulation is not None
-    assert md.modelExchange is None and md.scheduledExecution is None
+    assert md.modelExchange is None
+    # Scheduled Execution: the controller's (tests/test_fmi3_scheduled.py)
+    assert (md.scheduledExecution is not None) == (model == CONTROLLER)
     with zipfile.ZipFile(path) as z:
         names = set(z.namelist())
         build = ElementTree.fromstring(z.read("sources/buildDescription.xml"))
@@ -143,6 +145,8 @@ def test_the_fmi3_description_has_the_fmi2_variables_units_and_capabilities(
     md2 = read_model_description(str(native_fmus[model]))
     v3 = {v.name: v for v in md3.modelVariables}
     time = v3.pop("time")
+    clocks = {name: v3.pop(name) for name in [n for n, v in v3.items() if v.type == "Clock"]}
+    assert set(clocks) == ({"decide"} if model == CONTROLLER else set())
     assert time.causality == "independent" and time.type == "Float64" and time.unit == "s"
     assert time.valueReference == len(md2.modelVariables)     # after the table's
     assert list(v3) == [v.name for v in md2.modelVariables]
@@ -168,9 +172,12 @@ def test_the_fmi3_description_has_the_fmi2_variables_units_and_capabilities(
                 ("conventional", "1"), ("gradient", "2"), ("exact", "3")]
     assert {u.name for u in md3.unitDefinitions} == {u.name for u in md2.unitDefinitions}
     assert {o.variable.name for o in md3.outputs} == {o.variable.name for o in md2.outputs}
-    assert all(not o.dependencies for o in md3.outputs)        # no direct feedthrough
+    # no direct feedthrough (a clocked output depends on its clock alone)
+    assert all({d.name for d in o.dependencies} <= set(clocks) for o in md3.outputs)
+    clocked = {v.name for v in md3.modelVariables if v.clocks}  # FMI 3: no initial unknowns
     assert ({u.variable.name: {d.name for d in u.dependencies} for u in md3.initialUnknowns}
-            == {u.variable.name: {d.name for d in u.dependencies} for u in md2.initialUnknowns})
+            == {u.variable.name: {d.name for d in u.dependencies} for u in md2.initialUnknowns
+                if u.variable.name not in clocked})
     cs3, cs2 = md3.coSimulation, md2.coSimulation
     assert (cs3.canHandleVariableCommunicationStepSize
             == cs2.canHandleVariableCommunicationStepSize)

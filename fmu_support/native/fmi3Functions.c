@@ -31,9 +31,13 @@
  *     instance left in Step Mode and unchanged: the host may take another step (FMI 2:
  *     fmi2Discard, the same texts); it never returns early and never asks for event
  *     handling or termination.
- * Not supported (hasEventMode, clocks, Model Exchange, Scheduled Execution, Configuration
- * Mode, derivatives, intermediate update): the functions exist and return fmi3Error with a
- * message naming the call. fmi3Fatal is never returned.
+ *   - Scheduled Execution, for a model whose slave class declares a periodic input clock
+ *     (fmi3_config.h FMU3_N_CLOCKS; the controller's `decide`, every T_y): the same
+ *     instance made by fmi3InstantiateScheduledExecution, its partition one step of the
+ *     model over the clock's interval (the section "Scheduled Execution" below).
+ * Not supported (hasEventMode, Model Exchange, Configuration Mode, derivatives,
+ * intermediate update, clocks other than one periodic input clock): the functions exist
+ * and return fmi3Error with a message naming the call. fmi3Fatal is never returned.
  *
  * No global or static mutable data: any number of instances per process.
  */
@@ -62,6 +66,7 @@ typedef struct {
     fmi3InstanceEnvironment environment;
     fmi3LogMessageCallback log_message; /* may be NULL: nothing is logged */
     int in_step;                        /* fmi3DoStep runs (its refusal is logged as an error) */
+    int scheduled;                      /* made by fmi3InstantiateScheduledExecution */
 } Fmi3Instance;
 
 /* The texts of cosimulation.c that name FMI 2.0 functions or arguments, and their FMI 3.0
@@ -82,21 +87,41 @@ static const char *const NAMES[][2] = {
 };
 #define N_NAMES (sizeof NAMES / sizeof NAMES[0])
 
-/* Write text into out with the FMI 2 names of NAMES replaced by their FMI 3 names. */
-static void translate(const char *text, char *out, size_t size) {
+/* What a Scheduled Execution instance says instead (looked up before NAMES): its
+ * instantiation, its Step Mode (Clock Activation Mode) and its partition's step. */
+static const char *const SCHEDULED_NAMES[][2] = {
+    {"fmi2Instantiate", "fmi3InstantiateScheduledExecution"},
+    {"step mode", "Clock Activation Mode"},
+    {"doStep refused", "the partition is refused"},
+    {"doStep failed", "the partition failed"},
+};
+#define N_SCHEDULED_NAMES (sizeof SCHEDULED_NAMES / sizeof SCHEDULED_NAMES[0])
+
+/* The replacement of the name text starts with in table, or NULL; *n: its length. */
+static const char *replacement(const char *const table[][2], size_t rows, const char *text,
+                               size_t *n) {
+    for (size_t k = 0; k < rows; k++) {
+        *n = strlen(table[k][0]);
+        if (strncmp(text, table[k][0], *n) == 0) return table[k][1];
+    }
+    return NULL;
+}
+
+/* Write text into out with the FMI 2 names of NAMES replaced by their FMI 3 names (and
+ * those of SCHEDULED_NAMES first for a Scheduled Execution instance). */
+static void translate(const char *text, char *out, size_t size, int scheduled) {
     size_t j = 0;
     while (*text && j + 1 < size) {
-        size_t k;
-        for (k = 0; k < N_NAMES; k++) {
-            size_t n = strlen(NAMES[k][0]);
-            if (strncmp(text, NAMES[k][0], n) == 0) {
-                const char *r = NAMES[k][1];
-                while (*r && j + 1 < size) out[j++] = *r++;
-                text += n;
-                break;
-            }
+        size_t n = 0;
+        const char *r = scheduled ? replacement(SCHEDULED_NAMES, N_SCHEDULED_NAMES, text, &n)
+                                  : NULL;
+        if (!r) r = replacement(NAMES, N_NAMES, text, &n);
+        if (r) {
+            while (*r && j + 1 < size) out[j++] = *r++;
+            text += n;
+        } else {
+            out[j++] = *text++;
         }
-        if (k == N_NAMES) out[j++] = *text++;
     }
     out[j] = '\0';
 }
@@ -115,7 +140,7 @@ static void host_logger(fmi2ComponentEnvironment environment, fmi2String instanc
     va_start(args, message);
     vsnprintf(text, sizeof text, message, args);
     va_end(args);
-    translate(text, out, sizeof out);
+    translate(text, out, sizeof out, w->scheduled);
     w->log_message(w->environment, (fmi3Status)status, category ? category : "", out);
 }
 
@@ -266,63 +291,49 @@ static int path_uri(const char *path, char *uri, size_t size) {
     return 1;
 }
 
-fmi3Instance fmi3InstantiateCoSimulation(
-    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
-    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
-    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
-    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
-    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
+/* The instantiation both interfaces share: the instance name, the token and the resource
+ * path checked (refused through the host's logger, naming `call`), then the instance;
+ * NULL on failure. */
+static Fmi3Instance *create(const char *call, int scheduled, fmi3String instanceName,
+                            fmi3String instantiationToken, fmi3String resourcePath,
+                            fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                            fmi3LogMessageCallback logMessage) {
     char text[MESSAGE_SIZE], uri[4200];
     fmi2CallbackFunctions functions;
     Fmi3Instance *w;
-    (void)visible;
-    (void)earlyReturnAllowed;           /* allowed or not, a step never returns early */
-    (void)requiredIntermediateVariables;
-    (void)intermediateUpdate;           /* never called: providesIntermediateUpdate="false" */
     if (!instanceName) {
-        refuse(instanceEnvironment, logMessage,
-               "fmi3InstantiateCoSimulation: instanceName must not be NULL");
+        snprintf(text, sizeof text, "%s: instanceName must not be NULL", call);
+        refuse(instanceEnvironment, logMessage, text);
         return NULL;
     }
     if (!instantiationToken || strcmp(instantiationToken, MODEL_GUID) != 0) {
-        snprintf(text, sizeof text, "fmi3InstantiateCoSimulation: instantiationToken mismatch: "
-                 "the host passed %.100s, this binary of " MODEL_IDENTIFIER " has " MODEL_GUID
-                 " (modelDescription.xml and binary are from different builds)",
+        snprintf(text, sizeof text, "%s: instantiationToken mismatch: the host passed %.100s, "
+                 "this binary of " MODEL_IDENTIFIER " has " MODEL_GUID " (modelDescription.xml "
+                 "and binary are from different builds)", call,
                  instantiationToken ? instantiationToken : "(NULL)");
         refuse(instanceEnvironment, logMessage, text);
         return NULL;
     }
-    if (eventModeUsed) {
-        refuse(instanceEnvironment, logMessage, "fmi3InstantiateCoSimulation: eventModeUsed = "
-               "true, but " MODEL_IDENTIFIER " has no Event Mode (hasEventMode=\"false\")");
-        return NULL;
-    }
-    if (nRequiredIntermediateVariables > 0) {
-        snprintf(text, sizeof text, "fmi3InstantiateCoSimulation: nRequiredIntermediateVariables "
-                 "= %lu, but " MODEL_IDENTIFIER " has no intermediate update "
-                 "(providesIntermediateUpdate=\"false\")",
-                 (unsigned long)nRequiredIntermediateVariables);
-        refuse(instanceEnvironment, logMessage, text);
-        return NULL;
-    }
     if (!resourcePath || !resourcePath[0]) {
-        snprintf(text, sizeof text, "fmi3InstantiateCoSimulation: resourcePath is %s: pass the "
-                 "path of this FMU's resources folder", resourcePath ? "empty" : "NULL");
+        snprintf(text, sizeof text, "%s: resourcePath is %s: pass the path of this FMU's "
+                 "resources folder", call, resourcePath ? "empty" : "NULL");
         refuse(instanceEnvironment, logMessage, text);
         return NULL;
     }
     if (!path_uri(resourcePath, uri, sizeof uri)) {
-        refuse(instanceEnvironment, logMessage,
-               "fmi3InstantiateCoSimulation: resourcePath is too long");
+        snprintf(text, sizeof text, "%s: resourcePath is too long", call);
+        refuse(instanceEnvironment, logMessage, text);
         return NULL;
     }
     w = (Fmi3Instance *)calloc(1, sizeof *w);
     if (!w) {
-        refuse(instanceEnvironment, logMessage, "fmi3InstantiateCoSimulation: out of memory");
+        snprintf(text, sizeof text, "%s: out of memory", call);
+        refuse(instanceEnvironment, logMessage, text);
         return NULL;
     }
     w->environment = instanceEnvironment;
     w->log_message = logMessage;
+    w->scheduled = scheduled;           /* before any message: it names the interface */
     memset(&functions, 0, sizeof functions);
     functions.logger = host_logger;
     functions.allocateMemory = calloc;  /* FMI 3 has no memory callbacks */
@@ -335,6 +346,35 @@ fmi3Instance fmi3InstantiateCoSimulation(
     }
     w->magic = FMI3_MAGIC;
     return w;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
+    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
+    static const char *const call = "fmi3InstantiateCoSimulation";
+    char text[MESSAGE_SIZE];
+    (void)visible;
+    (void)earlyReturnAllowed;           /* allowed or not, a step never returns early */
+    (void)requiredIntermediateVariables;
+    (void)intermediateUpdate;           /* never called: providesIntermediateUpdate="false" */
+    if (instanceName && eventModeUsed) {
+        snprintf(text, sizeof text, "%s: eventModeUsed = true, but " MODEL_IDENTIFIER " has no "
+                 "Event Mode (hasEventMode=\"false\")", call);
+        refuse(instanceEnvironment, logMessage, text);
+        return NULL;
+    }
+    if (instanceName && nRequiredIntermediateVariables > 0) {
+        snprintf(text, sizeof text, "%s: nRequiredIntermediateVariables = %lu, but "
+                 MODEL_IDENTIFIER " has no intermediate update (providesIntermediateUpdate="
+                 "\"false\")", call, (unsigned long)nRequiredIntermediateVariables);
+        refuse(instanceEnvironment, logMessage, text);
+        return NULL;
+    }
+    return create(call, 0, instanceName, instantiationToken, resourcePath, loggingOn,
+                  instanceEnvironment, logMessage);
 }
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName,
@@ -355,11 +395,19 @@ fmi3Instance fmi3InstantiateScheduledExecution(
     fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
     fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
     fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption) {
-    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
-    (void)loggingOn; (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
+    (void)visible;
+    (void)clockUpdate;                  /* never called: the FMU has no output clocks */
+    (void)lockPreemption;               /* one partition: nothing it could preempt */
+    (void)unlockPreemption;
+#if FMU3_N_CLOCKS > 0
+    return create("fmi3InstantiateScheduledExecution", 1, instanceName, instantiationToken,
+                  resourcePath, loggingOn, instanceEnvironment, logMessage);
+#else
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)loggingOn;
     refuse(instanceEnvironment, logMessage, "fmi3InstantiateScheduledExecution: "
            MODEL_IDENTIFIER " is a co-simulation FMU only (no ScheduledExecution element)");
     return NULL;
+#endif
 }
 
 void fmi3FreeInstance(fmi3Instance instance) {
@@ -369,6 +417,194 @@ void fmi3FreeInstance(fmi3Instance instance) {
     cs_free_instance(w->c);
     w->c = NULL;
     free(w);
+}
+
+/* ---- Scheduled Execution: the clock and its partition --------------------------------
+ *
+ * A model whose slave class declares a periodic input clock (fmi3_config.h: FMU3_N_CLOCKS
+ * 1; the controller's `decide`, every T_y) offers Scheduled Execution beside
+ * co-simulation. Its instance is the co-simulation instance, made by
+ * fmi3InstantiateScheduledExecution; after fmi3ExitInitializationMode it is in Clock
+ * Activation Mode (the shared Step Mode), where fmi3ActivateModelPartition(clock, t) runs
+ * the partition: one step of the model over the clock's interval from t, the code
+ * fmi3DoStep runs for a step of that length (so one decision of the controller), at each
+ * tick startTime + k interval in order. The interval is the parameter FMU3_CLOCK_INTERVAL_VR
+ * (fixed after initialization: intervalVariability="fixed"). */
+
+#if FMU3_N_CLOCKS > 0
+static double clock_interval(const FmuInstance *c) { return c->p.v[FMU3_CLOCK_INTERVAL_VR]; }
+
+/* 1 if vr is the clock; else 0, logged (an unknown reference, or a variable's). */
+static int is_the_clock(Fmi3Instance *w, const char *call, fmi3ValueReference vr) {
+    if (vr == FMU3_CLOCK_VR) return 1;
+    if (known_vr(vr))
+        LOG_ERROR("%s: valueReference %u is %s, of type %s, not a Clock (the clock is "
+                  FMU3_CLOCK_NAME ", valueReference %u)", call, (unsigned)vr, variable_name(vr),
+                  variable_type_name(vr), (unsigned)FMU3_CLOCK_VR);
+    else
+        LOG_ERROR("%s: no clock with valueReference %u (the clock is " FMU3_CLOCK_NAME
+                  ", valueReference %u)", call, (unsigned)vr, (unsigned)FMU3_CLOCK_VR);
+    return 0;
+}
+#endif
+
+/* fmi3ExitInitializationMode of a Scheduled Execution instance: the parameter that must
+ * be 0 is (a partition is one step of the whole interval). */
+static int scheduled_exit_allowed(Fmi3Instance *w, const char *call) {
+#if FMU3_N_CLOCKS > 0 && FMU3_CLOCK_ZERO_VR >= 0
+    double x = w->c->p.v[FMU3_CLOCK_ZERO_VR];
+    if (x != 0.0) {
+        char xs[32];
+        fmu_repr(x, xs, sizeof xs);
+        LOG_ERROR("%s: %s = %s s, but a Scheduled Execution instance makes one step of %s per "
+                  "activation of " FMU3_CLOCK_NAME ": %s must be 0", call,
+                  fmu_variable(FMU3_CLOCK_ZERO_VR)->name, xs,
+                  fmu_variable(FMU3_CLOCK_INTERVAL_VR)->name,
+                  fmu_variable(FMU3_CLOCK_ZERO_VR)->name);
+        return 0;
+    }
+#else
+    (void)w; (void)call;
+#endif
+    return 1;
+}
+
+#if FMU3_N_CLOCKS > 0
+static const char *scheduled_state_name(int state) {
+    switch (state) {
+    case ST_INSTANTIATED: return "Instantiated";
+    case ST_INITIALIZATION: return "Initialization Mode";
+    case ST_STEP_FAILED: return "the error state of a failed partition";
+    case ST_TERMINATED: return "Terminated";
+    default: return "Clock Activation Mode";
+    }
+}
+
+/* fmi3ActivateModelPartition: every check before the partition runs, so that a refused
+ * activation changes nothing. */
+static fmi3Status activate_partition(Fmi3Instance *w, fmi3ValueReference clockReference,
+                                     double t) {
+    static const char *const call = "fmi3ActivateModelPartition";
+    FmuInstance *c = w->c;
+    double T, now, start;
+    char ts[32], Ts[32], ns[32], ss[32];
+    fmi2Status status;
+    if (!w->scheduled) {
+        LOG_ERROR("%s: this instance was made by fmi3InstantiateCoSimulation: it has no model "
+                  "partitions (step it with fmi3DoStep, or instantiate with "
+                  "fmi3InstantiateScheduledExecution)", call);
+        return fmi3Error;
+    }
+    if (c->p.state != ST_STEP) {
+        LOG_ERROR("%s: not in Clock Activation Mode: the instance is in %s (partitions are "
+                  "activated after fmi3ExitInitializationMode, until fmi3Terminate)", call,
+                  scheduled_state_name(c->p.state));
+        return fmi3Error;
+    }
+    if (!is_the_clock(w, call, clockReference)) return fmi3Error;
+    T = clock_interval(c);
+    now = c->p.time;
+    start = c->p.start_time;
+    fmu_repr(t, ts, sizeof ts);
+    fmu_repr(T, Ts, sizeof Ts);
+    fmu_repr(now, ns, sizeof ns);
+    fmu_repr(start, ss, sizeof ss);
+    if (!isfinite(t) || !fmu_whole_multiple(t - start, T, NULL)) {
+        LOG_ERROR("%s: activationTime = %s s is not a tick of " FMU3_CLOCK_NAME " (startTime "
+                  "+ k %s, k = 0, 1, 2, ...: startTime = %s s, %s = %s s)", call, ts,
+                  fmu_variable(FMU3_CLOCK_INTERVAL_VR)->name, ss,
+                  fmu_variable(FMU3_CLOCK_INTERVAL_VR)->name, Ts);
+        return fmi3Error;
+    }
+    if (!(fabs(t - now) <= fmu_time_tolerance(now))) {
+        LOG_ERROR("%s: activationTime = %s s is a tick of " FMU3_CLOCK_NAME ", but the next "
+                  "one is %s s (each tick is activated once, in order)", call, ts, ns);
+        return fmi3Error;
+    }
+    if (c->p.stop_defined && t + T > c->p.stop_time + fmu_time_tolerance(c->p.stop_time)) {
+        char stop[32];
+        fmu_repr(c->p.stop_time, stop, sizeof stop);
+        LOG_ERROR("%s: the partition from %s s over %s = %s s goes past stopTime = %s s", call,
+                  ts, fmu_variable(FMU3_CLOCK_INTERVAL_VR)->name, Ts, stop);
+        return fmi3Error;
+    }
+    w->in_step = 1;
+    status = cs_do_step(c, t, T);
+    w->in_step = 0;
+    if (status == fmi2Discard) {        /* the model refused: nothing changed */
+        LOG_ERROR("%s: the partition at %s s is refused: %s", call, ts,
+                  c->why[0] ? c->why : "(no reason)");
+        return fmi3Error;
+    }
+    return (fmi3Status)status;
+}
+
+/* The allowed states of the interval and shift getters (FMI 3.0: a fixed clock's interval
+ * is known from Initialization Mode on). */
+#define MASK_Interval (ST_INITIALIZATION | ST_STEP | ST_STEP_FAILED | ST_TERMINATED)
+
+static fmi3Status clock_intervals(Fmi3Instance *w, const char *call,
+                                  const fmi3ValueReference vr[], size_t n, fmi3Float64 values[],
+                                  fmi3IntervalQualifier qualifiers[]) {
+    FmuInstance *c = w->c;
+    if (!cs_allowed(c, MASK_Interval, call)) return fmi3Error;
+    if (n == 0) return fmi3OK;
+    if (!vr || !values || (!qualifiers && strcmp(call, "fmi3GetIntervalDecimal") == 0)) {
+        LOG_ERROR("%s: the arguments valueReferences, %s and qualifiers must not be NULL",
+                  call, strcmp(call, "fmi3GetIntervalDecimal") == 0 ? "intervals" : "shifts");
+        return fmi3Error;
+    }
+    for (size_t i = 0; i < n; i++)
+        if (!is_the_clock(w, call, vr[i])) return fmi3Error;
+    for (size_t i = 0; i < n; i++) {
+        values[i] = qualifiers ? clock_interval(c) : 0.0;      /* shiftDecimal = 0 */
+        /* set (and changeable) in Initialization Mode, unchanged after it */
+        if (qualifiers)
+            qualifiers[i] = c->p.state == ST_INITIALIZATION ? fmi3IntervalChanged
+                                                             : fmi3IntervalUnchanged;
+    }
+    return fmi3OK;
+}
+
+/* The setters of intervals and shifts, and the fractions (`fraction`): refused with the
+ * reason. */
+static fmi3Status clock_refused(Fmi3Instance *w, const char *call,
+                                const fmi3ValueReference vr[], size_t n, int fraction) {
+    const char *T = fmu_variable(FMU3_CLOCK_INTERVAL_VR)->name;
+    for (size_t i = 0; i < n && vr; i++)
+        if (!is_the_clock(w, call, vr[i])) return fmi3Error;
+    if (fraction)
+        LOG_ERROR("%s: not supported: supportsFraction=\"false\": the interval and the shift "
+                  "of " FMU3_CLOCK_NAME " are decimal (fmi3GetIntervalDecimal, "
+                  "fmi3GetShiftDecimal)", call);
+    else
+        LOG_ERROR("%s: not supported: the interval of " FMU3_CLOCK_NAME " is the parameter %s "
+                  "(intervalVariability=\"fixed\"): set %s before fmi3ExitInitializationMode; "
+                  "the shift is 0", call, T, T);
+    return fmi3Error;
+}
+#endif
+
+/* fmi3GetClock and fmi3SetClock name the clock when they are given it: Scheduled
+ * Execution activates it (FMI 3.0 uses these functions in Event Mode, which the FMU has
+ * not). 1 if the call was refused so. */
+static int clock_access_refused(fmi3Instance instance, const char *call,
+                                const fmi3ValueReference vr[], size_t n) {
+#if FMU3_N_CLOCKS > 0
+    Fmi3Instance *w = instance_of(instance);
+    if (!w || !vr) return 0;
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] == FMU3_CLOCK_VR) {
+            LOG_ERROR("%s: valueReference %u is the input clock " FMU3_CLOCK_NAME ": Scheduled "
+                      "Execution activates it with fmi3ActivateModelPartition (%s is for Event "
+                      "Mode, which the FMU has not: hasEventMode=\"false\")", call,
+                      (unsigned)vr[i], call);
+            return 1;
+        }
+#else
+    (void)instance; (void)call; (void)vr; (void)n;
+#endif
+    return 0;
 }
 
 /* ---- Initialization, termination, reset --------------------------------------------- */
@@ -399,9 +635,11 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     BEGIN("fmi3ExitInitializationMode", MASK_ExitInitializationMode);
+    if (w->scheduled && !scheduled_exit_allowed(w, call)) return fmi3Error;
     c->p.time = c->p.start_time;
     if ((c->p.dirty || !c->p.core_ready) && !cs_build_core(c, call)) return fmi3Error;
-    c->p.state = ST_STEP;               /* eventModeUsed = false: straight into Step Mode */
+    c->p.state = ST_STEP;               /* eventModeUsed = false: straight into Step Mode
+                                         * (Scheduled Execution: Clock Activation Mode) */
     return fmi3OK;
 }
 
@@ -600,12 +838,16 @@ fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueRe
 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, fmi3Clock values[]) {
     size_t nValues = nValueReferences;
+    if (clock_access_refused(instance, "fmi3GetClock", valueReferences, nValueReferences))
+        return fmi3Error;
     NO_SUCH_TYPE("fmi3GetClock", ST_ANY, "Clock");
 }
 
 fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, const fmi3Clock values[]) {
     size_t nValues = nValueReferences;
+    if (clock_access_refused(instance, "fmi3SetClock", valueReferences, nValueReferences))
+        return fmi3Error;
     NO_SUCH_TYPE("fmi3SetClock", ST_ANY, "Clock");
 }
 
@@ -684,6 +926,13 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     double t = currentCommunicationPoint, h = communicationStepSize, end, now;
     fmi2Status status;
     BEGIN("fmi3DoStep", MASK_DoStep);
+    if (w->scheduled) {
+        LOG_ERROR("%s: this instance was made by fmi3InstantiateScheduledExecution: it takes "
+                  "no communication steps (activate its partition with "
+                  "fmi3ActivateModelPartition, or instantiate with fmi3InstantiateCoSimulation)",
+                  call);
+        return fmi3Error;
+    }
     (void)noSetFMUStatePriorToCurrentPoint;
     REQUIRE(eventHandlingNeeded);
     REQUIRE(terminateSimulation);
@@ -814,6 +1063,14 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance,
                                   size_t nValueReferences, fmi3Float64 intervals[],
                                   fmi3IntervalQualifier qualifiers[]) {
     (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers;
+#if FMU3_N_CLOCKS > 0
+    {
+        Fmi3Instance *w = instance_of(instance);
+        if (w) return clock_intervals(w, "fmi3GetIntervalDecimal", valueReferences,
+                                         nValueReferences, intervals, qualifiers);
+        return fmi3Error;
+    }
+#endif
     UNSUPPORTED("fmi3GetIntervalDecimal", NO_CLOCKS);
 }
 
@@ -823,12 +1080,28 @@ fmi3Status fmi3GetIntervalFraction(fmi3Instance instance,
                                    fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
     (void)qualifiers;
+#if FMU3_N_CLOCKS > 0
+    {
+        Fmi3Instance *w = instance_of(instance);
+        if (w) return clock_refused(w, "fmi3GetIntervalFraction", valueReferences,
+                                       nValueReferences, 1);
+        return fmi3Error;
+    }
+#endif
     UNSUPPORTED("fmi3GetIntervalFraction", NO_CLOCKS);
 }
 
 fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                size_t nValueReferences, fmi3Float64 shifts[]) {
     (void)valueReferences; (void)nValueReferences; (void)shifts;
+#if FMU3_N_CLOCKS > 0
+    {
+        Fmi3Instance *w = instance_of(instance);
+        if (w) return clock_intervals(w, "fmi3GetShiftDecimal", valueReferences,
+                                         nValueReferences, shifts, NULL);
+        return fmi3Error;
+    }
+#endif
     UNSUPPORTED("fmi3GetShiftDecimal", NO_CLOCKS);
 }
 
@@ -836,6 +1109,14 @@ fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
                                 size_t nValueReferences, fmi3UInt64 counters[],
                                 fmi3UInt64 resolutions[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+#if FMU3_N_CLOCKS > 0
+    {
+        Fmi3Instance *w = instance_of(instance);
+        if (w) return clock_refused(w, "fmi3GetShiftFraction", valueReferences,
+                                       nValueReferences, 1);
+        return fmi3Error;
+    }
+#endif
     UNSUPPORTED("fmi3GetShiftFraction", NO_CLOCKS);
 }
 
@@ -843,6 +1124,14 @@ fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance,
                                   const fmi3ValueReference valueReferences[],
                                   size_t nValueReferences, const fmi3Float64 intervals[]) {
     (void)valueReferences; (void)nValueReferences; (void)intervals;
+#if FMU3_N_CLOCKS > 0
+    {
+        Fmi3Instance *w = instance_of(instance);
+        if (w) return clock_refused(w, "fmi3SetIntervalDecimal", valueReferences,
+                                       nValueReferences, 0);
+        return fmi3Error;
+    }
+#endif
     UNSUPPORTED("fmi3SetIntervalDecimal", NO_CLOCKS);
 }
 
@@ -851,12 +1140,28 @@ fmi3Status fmi3SetIntervalFraction(fmi3Instance instance,
                                    size_t nValueReferences, const fmi3UInt64 counters[],
                                    const fmi3UInt64 resolutions[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+#if FMU3_N_CLOCKS > 0
+    {
+        Fmi3Instance *w = instance_of(instance);
+        if (w) return clock_refused(w, "fmi3SetIntervalFraction", valueReferences,
+                                       nValueReferences, 1);
+        return fmi3Error;
+    }
+#endif
     UNSUPPORTED("fmi3SetIntervalFraction", NO_CLOCKS);
 }
 
 fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                size_t nValueReferences, const fmi3Float64 shifts[]) {
     (void)valueReferences; (void)nValueReferences; (void)shifts;
+#if FMU3_N_CLOCKS > 0
+    {
+        Fmi3Instance *w = instance_of(instance);
+        if (w) return clock_refused(w, "fmi3SetShiftDecimal", valueReferences,
+                                       nValueReferences, 0);
+        return fmi3Error;
+    }
+#endif
     UNSUPPORTED("fmi3SetShiftDecimal", NO_CLOCKS);
 }
 
@@ -864,13 +1169,28 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
                                 size_t nValueReferences, const fmi3UInt64 counters[],
                                 const fmi3UInt64 resolutions[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+#if FMU3_N_CLOCKS > 0
+    {
+        Fmi3Instance *w = instance_of(instance);
+        if (w) return clock_refused(w, "fmi3SetShiftFraction", valueReferences,
+                                       nValueReferences, 1);
+        return fmi3Error;
+    }
+#endif
     UNSUPPORTED("fmi3SetShiftFraction", NO_CLOCKS);
 }
 
 fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
                                       fmi3Float64 activationTime) {
+#if FMU3_N_CLOCKS > 0
+    {
+        Fmi3Instance *w = instance_of(instance);
+        return w ? activate_partition(w, clockReference, activationTime) : fmi3Error;
+    }
+#else
     (void)clockReference; (void)activationTime;
     UNSUPPORTED("fmi3ActivateModelPartition", "the FMU has no ScheduledExecution interface");
+#endif
 }
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance,
