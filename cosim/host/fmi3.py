@@ -151,8 +151,13 @@ class Fmu3Instance:
         Instance name, used in every error message.
     """
 
+    #: The fmpy class of the interface this instance is made through (a subclass may name
+    #: another: :class:`cosim.host.scheduled.ScheduledInstance`).
+    INTERFACE = "FMU3Slave"
+
     def __init__(self, fmu, name):
-        from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
+        import fmpy.fmi3
+        from fmpy.fmi3 import fmi3LogMessageCallback
 
         self.name, self.time, self.log = name, None, []
         self._own = not isinstance(fmu, ExtractedFmu3)
@@ -160,8 +165,9 @@ class Fmu3Instance:
             fmu = ExtractedFmu3(fmu)
         self._fmu = fmu
         self.model_description, self.variables = fmu.model_description, fmu.variables
-        self._slave = FMU3Slave(guid=self.model_description.guid, unzipDirectory=fmu.unzipdir,
-                                modelIdentifier=fmu.model_identifier, instanceName=name)
+        self._slave = getattr(fmpy.fmi3, self.INTERFACE)(
+            guid=self.model_description.guid, unzipDirectory=fmu.unzipdir,
+            modelIdentifier=fmu.model_identifier, instanceName=name)
         self._log_callback = fmi3LogMessageCallback(self._on_log)
         self._alive = False
 
@@ -342,7 +348,10 @@ def run_cosim3(schedule, plant_fmu, controller_fmu=None, plant_params=None,
 
 
 def _run3(schedule, plant_fmu, controller_fmu, plant_params, controller_params, open_loop_u,
-          check):
+          check, controller_interface=None):
+    # controller_interface: (instance class, adapter class) of the controller; default
+    # co-simulation (cosim.host.scheduled passes Scheduled Execution's)
+    instance_class, adapter = controller_interface or (Fmu3Instance, _Controller)
     instances = []
     try:
         check()
@@ -351,11 +360,11 @@ def _run3(schedule, plant_fmu, controller_fmu, plant_params, controller_params, 
         plant.instantiate(schedule.start_time, schedule.stop_time, plant_params)
         loop_controller = None
         if controller_fmu is not None:
-            controller = Fmu3Instance(controller_fmu, "controller")
+            controller = instance_class(controller_fmu, "controller")
             instances.append(controller)
             controller.instantiate(schedule.start_time, schedule.stop_time,
                                    {"T_y": schedule.T_y, **(controller_params or {})})
-            loop_controller = _Controller(controller, schedule.T_y)
+            loop_controller = adapter(controller, schedule.T_y)
         return run_loop(schedule, _Plant(plant, schedule.T_plant), loop_controller,
                         open_loop_u, check)
     finally:
