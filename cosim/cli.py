@@ -57,6 +57,7 @@ examples:
   cosim run impulse --engine inprocess          # the plain-Python cores, no FMI
   cosim run impulse --fmus native               # the native C FMUs, into out/native/
   cosim run impulse --fmi 3                     # the FMI 3.0 FMUs (native), into out/fmi3/
+  cosim run impulse --fmi 3 --scheduled         # the controller by Scheduled Execution
   cosim run all --plant nonlinear               # the physical plant, into out/nonlinear/
   cosim run all --set settle=true               # the settling mode, into out/{SETTLING}/
   cosim run experiment --disturbance uniform    # the impulse drawn per seed, out/uniform/
@@ -213,6 +214,10 @@ def _parser():
                           "the native models' FMUs of python scripts/build_fmus.py --fmi 3; "
                           "no pythonfmu FMI 3.0 build, docs/pythonfmu3.md) (default: "
                           "%(default)s)")
+    run.add_argument("--scheduled", action="store_true",
+                     help="with --fmi 3: run the controller FMU by FMI 3.0 Scheduled "
+                          "Execution (its clock decide activated every T_y) instead of "
+                          "stepping it; the same numbers, into out/fmi3_scheduled/")
     run.add_argument("--plant", choices=PLANT_MODELS, default="linear",
                      help=PLANT_HELP + " (default: %(default)s)")
     run.add_argument("--disturbance", choices=DISTRIBUTIONS, default="fixed",
@@ -423,7 +428,7 @@ def _safe(text):
 
 
 def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
-                   plant="linear", disturbance="fixed", fmi="2"):
+                   plant="linear", disturbance="fixed", fmi="2", scheduled=False):
     """Folder name (under ``out/``) of a run with non-default settings, or None for the defaults.
 
     Parameters
@@ -445,6 +450,9 @@ def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
     fmi : {"2", "3"}
         The FMUs' FMI version (``--fmi``); FMI 3.0 FMUs are native builds only,
         so ``"fmi3"`` stands for both (``build`` is not named beside it).
+    scheduled : bool
+        The controller by FMI 3.0 Scheduled Execution (``--scheduled``):
+        ``"fmi3_scheduled"``.
 
     Returns
     -------
@@ -459,6 +467,8 @@ def variant_folder(seed=0, settings=(), engine="fmu", fmus=None, build="python",
         parts.append(engine)
     if fmi != "2":
         parts.append(f"fmi{fmi}")
+        if scheduled:
+            parts.append("scheduled")
     elif build != "python":
         parts.append(build)
     if seed:
@@ -483,6 +493,9 @@ def _run(args, argv):
                          f"--plant-fmu names one: drop one or the other")
     chosen = [flag for flag, value in (("--plant-fmu", args.plant_fmu),
                                        ("--controller-fmu", args.controller_fmu)) if value]
+    if args.scheduled and (args.engine != "fmu" or args.fmi != "3"):
+        raise UsageError("--scheduled runs the controller by FMI 3.0 Scheduled Execution: "
+                         "give it with --fmi 3 (and the engine fmu)")
     if args.engine == "inprocess" and args.fmi != "2":
         chosen.insert(0, f"--fmi {args.fmi}")
     if args.engine == "inprocess" and args.fmus is not None:
@@ -509,7 +522,8 @@ def _run(args, argv):
             else:
                 from cosim.host.fmus import FmuPair
             plant, controller = _fmu_paths(args)
-            fmus = FmuPair(plant, controller)
+            fmus = (FmuPair(plant, controller, scheduled=True) if args.scheduled
+                    else FmuPair(plant, controller))
             overrides = parse_settings(args.set, fmus.parameters("plant"),
                                        fmus.parameters("controller"))
         else:
@@ -691,9 +705,11 @@ def _variant(args, fmus, overrides):
                           (describe_fmu(fmus.plant), describe_fmu(fmus.controller)))
     rest = (args.seed, args.engine, given, args.fmus if args.engine == "fmu" else "python",
             args.plant, args.disturbance, args.fmi if args.engine == "fmu" else "2")
-    if overrides == SETTLING_ONLY and variant_folder(rest[0], (), *rest[1:]) is None:
+    scheduled = bool(getattr(args, "scheduled", False))
+    if (overrides == SETTLING_ONLY and not scheduled
+            and variant_folder(rest[0], (), *rest[1:]) is None):
         return SETTLING
-    return variant_folder(rest[0], args.set, *rest[1:])
+    return variant_folder(rest[0], args.set, *rest[1:], scheduled=scheduled)
 
 
 def _sweep_study(args):

@@ -12,6 +12,7 @@ instance unchanged (its later decisions equal an undisturbed instance's).
 """
 
 import ctypes
+import json
 import math
 import zipfile
 from pathlib import Path
@@ -30,6 +31,8 @@ from cosim.host.scheduled import run_scheduled
 from cosim.paper.scenarios import SCENARIOS
 from controller_fmu.variables import MEASURED
 from helpers import CONTROLLER, NATIVE_MODELS, PLANT
+from test_cli import assert_one_line_error, cosim, env  # noqa: F401  (env: a fixture)
+from test_fmi3_cli import built3, run as run_cli  # noqa: F401  (built3: a fixture)
 
 pytestmark = pytest.mark.native
 
@@ -368,3 +371,38 @@ def test_instantiation_and_initialization_refusals_name_scheduled_execution(cont
     assert log == ["fmi3InstantiateScheduledExecution: PneumaticIsolationTable is a "
                    "co-simulation FMU only (no ScheduledExecution element)"]
     fmu.freeLibrary()
+
+
+# -- the command line: cosim run SCENARIO --fmi 3 --scheduled ----------------------------------
+
+def test_run_impulse_by_scheduled_execution_equals_the_co_simulation_run_byte_for_byte(
+        built3, env, tmp_path):
+    work = tmp_path / "work"
+    work.mkdir()
+    for args in (["--fmi", "3", "--scheduled"], ["--fmi", "3"]):
+        proc = run_cli(built3, ["run", "impulse", "--no-figures", *args], env, work)
+        assert proc.returncode == 0, proc.stderr
+    scheduled, stepped = work / "out" / "fmi3_scheduled" / "impulse", work / "out" / "fmi3" / \
+        "impulse"
+    csvs = sorted(p.name for p in stepped.glob("*.csv"))
+    assert csvs == sorted(p.name for p in scheduled.glob("*.csv")) and len(csvs) == 3
+    for name in csvs:
+        assert (scheduled / name).read_bytes() == (stepped / name).read_bytes(), name
+    p = json.loads((scheduled / "metrics.json").read_text())["provenance"]
+    assert p["fmus"]["controller"]["interface"] == "ScheduledExecution"
+    assert "interface" not in p["fmus"]["plant"]
+    assert "interface" not in json.loads((stepped / "metrics.json").read_text())[
+        "provenance"]["fmus"]["controller"]
+    assert "FMI 3.0, native C build, by Scheduled Execution" in (
+        work / "out" / "fmi3_scheduled" / "report.md").read_text()
+
+
+@pytest.mark.parametrize("args", [[], ["--fmus", "native"], ["--fmi", "3", "--engine",
+                                                             "inprocess"]])
+def test_scheduled_without_fmi3_fmus_is_refused_in_one_line(env, tmp_path, args):
+    proc = cosim(["run", "impulse", "--scheduled", *args], env, tmp_path)
+    assert proc.returncode == 2
+    assert_one_line_error(proc, "--scheduled runs the controller by FMI 3.0 Scheduled "
+                                "Execution: give it with --fmi 3")
+    assert not (tmp_path / "out").exists()
+

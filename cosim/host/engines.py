@@ -43,6 +43,8 @@ class FmuEngine:
 
     plant: object
     controller: object = None
+    #: The controller by FMI 3.0 Scheduled Execution (cosim.host.scheduled), not stepped.
+    scheduled: bool = False
     name = "fmu"
 
     def run(self, schedule, plant_params, controller_params=None, open_loop_u=None):
@@ -50,7 +52,9 @@ class FmuEngine:
 
         FMI 3.0 FMUs (:class:`cosim.host.fmi3.ExtractedFmu3`) run through
         :func:`cosim.host.fmi3.run_cosim3`, FMI 2.0 ones through
-        :func:`cosim.host.fmus.run_cosim`: the same loop, the same calls.
+        :func:`cosim.host.fmus.run_cosim`: the same loop, the same calls; with
+        ``scheduled``, the closed loops through :func:`cosim.host.scheduled.run_scheduled`
+        (the controller's partition activated where it was stepped).
 
         Returns
         -------
@@ -62,6 +66,10 @@ class FmuEngine:
         else:
             from .fmus import run_cosim
         controller = self.controller if open_loop_u is None else None
+        if self.scheduled and controller is not None:
+            from .scheduled import run_scheduled
+            return run_scheduled(schedule, self.plant, controller, plant_params,
+                                 controller_params)
         return run_cosim(schedule, self.plant, controller, plant_params, controller_params,
                          open_loop_u=open_loop_u)
 
@@ -82,7 +90,8 @@ class InProcessEngine:
                              open_loop_u=open_loop_u, plant_model=self.plant_model)
 
 
-def make_engine(name, plant=None, controller=None, plant_model="linear", library=None):
+def make_engine(name, plant=None, controller=None, plant_model="linear", library=None,
+                scheduled=False):
     """The engine ``name`` (one of :data:`ENGINES`).
 
     Parameters
@@ -96,6 +105,8 @@ def make_engine(name, plant=None, controller=None, plant_model="linear", library
         The cores of the ``inprocess`` engine.
     library : cosim.host.native_loop.LoopLibrary, optional
         The ``c`` engine's library.
+    scheduled : bool
+        The ``fmu`` engine's controller (FMI 3.0) by Scheduled Execution.
     """
     if name == "c":
         if plant is None or controller is None or library is None:
@@ -106,7 +117,7 @@ def make_engine(name, plant=None, controller=None, plant_model="linear", library
     if name == "fmu":
         if plant is None:
             raise ValueError("engine 'fmu' needs the FMUs")
-        return FmuEngine(plant, controller)
+        return FmuEngine(plant, controller, scheduled)
     if name == "inprocess":
         return InProcessEngine(plant_model)
     raise ValueError(f"engine {name!r} is not one of {', '.join(ENGINES)}")

@@ -106,9 +106,13 @@ class Fmu3Pair:
     ----------
     plant, controller : path-like
         FMI 3.0 co-simulation FMUs with the plant's and the controller's interface.
+    scheduled : bool
+        Run the controller by Scheduled Execution (:mod:`cosim.host.scheduled`): its FMU
+        must have a ``<ScheduledExecution>`` element.
     """
 
-    def __init__(self, plant, controller):
+    def __init__(self, plant, controller, scheduled=False):
+        self.scheduled = bool(scheduled)
         for role, path in (("plant", plant), ("controller", controller)):
             if not Path(path).is_file():
                 raise FileNotFoundError(f"no {role} FMU at {path}; build the FMI 3.0 FMUs "
@@ -118,6 +122,10 @@ class Fmu3Pair:
             self.plant = ExtractedFmu3(plant)
             self.controller = ExtractedFmu3(controller)
             check_roles(self.plant, self.controller)
+            if self.scheduled and self.controller.model_description.scheduledExecution is None:
+                raise FmuFileError(f"{self.controller.path} has no <ScheduledExecution> "
+                                   f"element: it cannot be run by Scheduled Execution (drop "
+                                   f"--scheduled to step it by co-simulation)")
         except BaseException:
             self.close()
             raise

@@ -152,7 +152,8 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
         ``scenario``, ``engine``, ``plant_model``, ``seed``, ``run_seeds``,
         ``disturbance``, ``overrides``,
         ``not_applicable``, ``fmus`` (per role: path, model name, build, GUID,
-        SHA-256, FMI version; or ``"inprocess"``), ``build`` (``"python"``, ``"native"``,
+        SHA-256, FMI version; the controller's ``interface`` ``"ScheduledExecution"``
+        when it ran so; or ``"inprocess"``), ``build`` (``"python"``, ``"native"``,
         ``"mixed"``, or None in process), ``fmi_version`` (the FMUs' ``"2.0"`` or
         ``"3.0"``, ``"mixed"``, or None in process), ``cases`` (every parameter each FMU
         was given, and the rates; ``not_applicable``: the overrides the case
@@ -166,6 +167,8 @@ def provenance(scenario, engine, fmus, seed, overrides, command=None, plant_mode
     roles = ("plant", "controller") if closed else ("plant",)
     if engine == "fmu":
         described = {role: describe_fmu(getattr(fmus, role)) for role in roles}
+        if "controller" in described and getattr(fmus, "scheduled", False):
+            described["controller"]["interface"] = "ScheduledExecution"
         defaults = {role: fmus.parameters(role) for role in roles}
     else:
         described = "inprocess"
@@ -323,7 +326,8 @@ def run_scenario(scenario, out, engine="fmu", fmus=None, seed=0, overrides=None,
                          f"scenario's runs)")
     if engine == "fmu" and fmus is None:
         raise ValueError("engine 'fmu' needs the FMUs (an FmuPair)")
-    runs_on = (make_engine("fmu", fmus.plant, fmus.controller) if engine == "fmu"
+    runs_on = (make_engine("fmu", fmus.plant, fmus.controller,
+                           scheduled=getattr(fmus, "scheduled", False)) if engine == "fmu"
                else make_engine("inprocess", plant_model=plant_model))
     overrides = overrides or {}
     out = Path(out)

@@ -43,6 +43,8 @@ def provenance_lines(m):
                 d.get("build"), "")
             if d.get("fmi_version"):            # absent from results of before it was recorded
                 build = f", FMI {d['fmi_version']}{build}"
+            if d.get("interface") == "ScheduledExecution":
+                build += ", by Scheduled Execution"
             lines.append(f"- {role} FMU: `{d['path']}`, model {d['model_name']}{build}, GUID "
                          f"`{d['guid']}`, SHA-256 `{d['sha256'][:16]}...`")
     versions = ", ".join(f"{k} {v}" for k, v in p["versions"].items() if v is not None)
