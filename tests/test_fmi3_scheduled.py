@@ -406,3 +406,17 @@ def test_scheduled_without_fmi3_fmus_is_refused_in_one_line(env, tmp_path, args)
                                 "Execution: give it with --fmi 3")
     assert not (tmp_path / "out").exists()
 
+
+
+def test_a_saved_state_of_a_scheduled_execution_instance_restores_its_next_decisions(controller):
+    se = controller(True, "se")
+    se.start(stop=1.0)
+    decisions(se, [0.0, 0.02, 0.04], se.activate)
+    state = ctypes.c_void_p()
+    assert se.call("fmi3GetFMUState", ctypes.byref(state)) == OK
+    later = [0.06, 0.08, 0.1, 0.12]
+    first = decisions(se, later, se.activate)
+    assert se.activate(0.06) == ERROR                           # 0.14 is next
+    assert se.call("fmi3SetFMUState", state) == OK
+    assert decisions(se, later, se.activate) == first           # the next tick is 0.06 again
+    assert se.call("fmi3FreeFMUState", ctypes.byref(state)) == OK
