@@ -585,6 +585,18 @@ static fmi3Status clock_refused(Fmi3Instance *w, const char *call,
 }
 #endif
 
+/* In the interval and shift functions: with a clock, the call is the clock's (expr, with
+ * the instance w); without, what follows (not supported). */
+#if FMU3_N_CLOCKS > 0
+#define CLOCK_CALL(expr) \
+    do { \
+        Fmi3Instance *w = instance_of(instance); \
+        return w ? (expr) : fmi3Error; \
+    } while (0)
+#else
+#define CLOCK_CALL(expr) ((void)0)
+#endif
+
 /* fmi3GetClock and fmi3SetClock name the clock when they are given it: Scheduled
  * Execution activates it (FMI 3.0 uses these functions in Event Mode, which the FMU has
  * not). 1 if the call was refused so. */
@@ -1063,14 +1075,8 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance,
                                   size_t nValueReferences, fmi3Float64 intervals[],
                                   fmi3IntervalQualifier qualifiers[]) {
     (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers;
-#if FMU3_N_CLOCKS > 0
-    {
-        Fmi3Instance *w = instance_of(instance);
-        if (w) return clock_intervals(w, "fmi3GetIntervalDecimal", valueReferences,
-                                         nValueReferences, intervals, qualifiers);
-        return fmi3Error;
-    }
-#endif
+    CLOCK_CALL(clock_intervals(w, "fmi3GetIntervalDecimal", valueReferences,
+                               nValueReferences, intervals, qualifiers));
     UNSUPPORTED("fmi3GetIntervalDecimal", NO_CLOCKS);
 }
 
@@ -1080,28 +1086,16 @@ fmi3Status fmi3GetIntervalFraction(fmi3Instance instance,
                                    fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
     (void)qualifiers;
-#if FMU3_N_CLOCKS > 0
-    {
-        Fmi3Instance *w = instance_of(instance);
-        if (w) return clock_refused(w, "fmi3GetIntervalFraction", valueReferences,
-                                       nValueReferences, 1);
-        return fmi3Error;
-    }
-#endif
+    CLOCK_CALL(clock_refused(w, "fmi3GetIntervalFraction", valueReferences,
+                             nValueReferences, 1));
     UNSUPPORTED("fmi3GetIntervalFraction", NO_CLOCKS);
 }
 
 fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                size_t nValueReferences, fmi3Float64 shifts[]) {
     (void)valueReferences; (void)nValueReferences; (void)shifts;
-#if FMU3_N_CLOCKS > 0
-    {
-        Fmi3Instance *w = instance_of(instance);
-        if (w) return clock_intervals(w, "fmi3GetShiftDecimal", valueReferences,
-                                         nValueReferences, shifts, NULL);
-        return fmi3Error;
-    }
-#endif
+    CLOCK_CALL(clock_intervals(w, "fmi3GetShiftDecimal", valueReferences,
+                               nValueReferences, shifts, NULL));
     UNSUPPORTED("fmi3GetShiftDecimal", NO_CLOCKS);
 }
 
@@ -1109,14 +1103,8 @@ fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
                                 size_t nValueReferences, fmi3UInt64 counters[],
                                 fmi3UInt64 resolutions[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-#if FMU3_N_CLOCKS > 0
-    {
-        Fmi3Instance *w = instance_of(instance);
-        if (w) return clock_refused(w, "fmi3GetShiftFraction", valueReferences,
-                                       nValueReferences, 1);
-        return fmi3Error;
-    }
-#endif
+    CLOCK_CALL(clock_refused(w, "fmi3GetShiftFraction", valueReferences,
+                             nValueReferences, 1));
     UNSUPPORTED("fmi3GetShiftFraction", NO_CLOCKS);
 }
 
@@ -1124,14 +1112,8 @@ fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance,
                                   const fmi3ValueReference valueReferences[],
                                   size_t nValueReferences, const fmi3Float64 intervals[]) {
     (void)valueReferences; (void)nValueReferences; (void)intervals;
-#if FMU3_N_CLOCKS > 0
-    {
-        Fmi3Instance *w = instance_of(instance);
-        if (w) return clock_refused(w, "fmi3SetIntervalDecimal", valueReferences,
-                                       nValueReferences, 0);
-        return fmi3Error;
-    }
-#endif
+    CLOCK_CALL(clock_refused(w, "fmi3SetIntervalDecimal", valueReferences,
+                             nValueReferences, 0));
     UNSUPPORTED("fmi3SetIntervalDecimal", NO_CLOCKS);
 }
 
@@ -1140,28 +1122,16 @@ fmi3Status fmi3SetIntervalFraction(fmi3Instance instance,
                                    size_t nValueReferences, const fmi3UInt64 counters[],
                                    const fmi3UInt64 resolutions[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-#if FMU3_N_CLOCKS > 0
-    {
-        Fmi3Instance *w = instance_of(instance);
-        if (w) return clock_refused(w, "fmi3SetIntervalFraction", valueReferences,
-                                       nValueReferences, 1);
-        return fmi3Error;
-    }
-#endif
+    CLOCK_CALL(clock_refused(w, "fmi3SetIntervalFraction", valueReferences,
+                             nValueReferences, 1));
     UNSUPPORTED("fmi3SetIntervalFraction", NO_CLOCKS);
 }
 
 fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                size_t nValueReferences, const fmi3Float64 shifts[]) {
     (void)valueReferences; (void)nValueReferences; (void)shifts;
-#if FMU3_N_CLOCKS > 0
-    {
-        Fmi3Instance *w = instance_of(instance);
-        if (w) return clock_refused(w, "fmi3SetShiftDecimal", valueReferences,
-                                       nValueReferences, 0);
-        return fmi3Error;
-    }
-#endif
+    CLOCK_CALL(clock_refused(w, "fmi3SetShiftDecimal", valueReferences,
+                             nValueReferences, 0));
     UNSUPPORTED("fmi3SetShiftDecimal", NO_CLOCKS);
 }
 
@@ -1169,28 +1139,16 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
                                 size_t nValueReferences, const fmi3UInt64 counters[],
                                 const fmi3UInt64 resolutions[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-#if FMU3_N_CLOCKS > 0
-    {
-        Fmi3Instance *w = instance_of(instance);
-        if (w) return clock_refused(w, "fmi3SetShiftFraction", valueReferences,
-                                       nValueReferences, 1);
-        return fmi3Error;
-    }
-#endif
+    CLOCK_CALL(clock_refused(w, "fmi3SetShiftFraction", valueReferences,
+                             nValueReferences, 1));
     UNSUPPORTED("fmi3SetShiftFraction", NO_CLOCKS);
 }
 
 fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
                                       fmi3Float64 activationTime) {
-#if FMU3_N_CLOCKS > 0
-    {
-        Fmi3Instance *w = instance_of(instance);
-        return w ? activate_partition(w, clockReference, activationTime) : fmi3Error;
-    }
-#else
+    CLOCK_CALL(activate_partition(w, clockReference, activationTime));
     (void)clockReference; (void)activationTime;
     UNSUPPORTED("fmi3ActivateModelPartition", "the FMU has no ScheduledExecution interface");
-#endif
 }
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance,
