@@ -109,8 +109,11 @@ def test_the_fmu_declares_each_array_once_with_its_dimension_starts_and_structur
         else:
             assert e.get("start") is None
         assert not any(f"{name}[{i}]" in declared for i in range(1, family.size + 1))
+    # The table's variables, an array for each family, time, and the clocks (the controller's).
     vrs = [int(e.get("valueReference")) for e in declared.values()]
-    assert len(vrs) == len(set(vrs)) == len(table) + 1 - sum(f.size - 1 for f in arrays.values())
+    clocks = sum(e.tag == "Clock" for e in declared.values())
+    assert len(vrs) == len(set(vrs)) == (len(table) + 1 + clocks
+                                         - sum(f.size - 1 for f in arrays.values()))
     structure = root.find("ModelStructure")
     outputs = [int(o.get("valueReference")) for o in structure.findall("Output")]
     assert len(outputs) == len(set(outputs))

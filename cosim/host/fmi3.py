@@ -167,9 +167,13 @@ class Fmu3Pair:
     ----------
     plant, controller : path-like
         FMI 3.0 co-simulation FMUs with the plant's and the controller's interface.
+    scheduled : bool
+        Run the controller by Scheduled Execution (:mod:`cosim.host.scheduled`): its FMU
+        must have a ``<ScheduledExecution>`` element.
     """
 
-    def __init__(self, plant, controller):
+    def __init__(self, plant, controller, scheduled=False):
+        self.scheduled = bool(scheduled)
         for role, path in (("plant", plant), ("controller", controller)):
             if not Path(path).is_file():
                 raise FileNotFoundError(f"no {role} FMU at {path}; build the FMI 3.0 FMUs "
@@ -179,6 +183,10 @@ class Fmu3Pair:
             self.plant = ExtractedFmu3(plant)
             self.controller = ExtractedFmu3(controller)
             check_roles(self.plant, self.controller)
+            if self.scheduled and self.controller.model_description.scheduledExecution is None:
+                raise FmuFileError(f"{self.controller.path} has no <ScheduledExecution> "
+                                   f"element: it cannot be run by Scheduled Execution (drop "
+                                   f"--scheduled to step it by co-simulation)")
         except BaseException:
             self.close()
             raise
@@ -212,8 +220,13 @@ class Fmu3Instance:
         Instance name, used in every error message.
     """
 
+    #: The fmpy class of the interface this instance is made through (a subclass may name
+    #: another: :class:`cosim.host.scheduled.ScheduledInstance`).
+    INTERFACE = "FMU3Slave"
+
     def __init__(self, fmu, name):
-        from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
+        import fmpy.fmi3
+        from fmpy.fmi3 import fmi3LogMessageCallback
 
         self.name, self.time, self.log = name, None, []
         self._own = not isinstance(fmu, ExtractedFmu3)
@@ -221,8 +234,9 @@ class Fmu3Instance:
             fmu = ExtractedFmu3(fmu)
         self._fmu = fmu
         self.model_description, self.variables = fmu.model_description, fmu.variables
-        self._slave = FMU3Slave(guid=self.model_description.guid, unzipDirectory=fmu.unzipdir,
-                                modelIdentifier=fmu.model_identifier, instanceName=name)
+        self._slave = getattr(fmpy.fmi3, self.INTERFACE)(
+            guid=self.model_description.guid, unzipDirectory=fmu.unzipdir,
+            modelIdentifier=fmu.model_identifier, instanceName=name)
         self._log_callback = fmi3LogMessageCallback(self._on_log)
         self._alive = False
         #: The values of each array as last set (at first its start values).
@@ -448,7 +462,10 @@ def run_cosim3(schedule, plant_fmu, controller_fmu=None, plant_params=None,
 
 
 def _run3(schedule, plant_fmu, controller_fmu, plant_params, controller_params, open_loop_u,
-          check):
+          check, controller_interface=None):
+    # controller_interface: (instance class, adapter class) of the controller; default
+    # co-simulation (cosim.host.scheduled passes Scheduled Execution's)
+    instance_class, adapter = controller_interface or (Fmu3Instance, _Controller)
     instances = []
     try:
         check()
@@ -457,11 +474,11 @@ def _run3(schedule, plant_fmu, controller_fmu, plant_params, controller_params, 
         plant.instantiate(schedule.start_time, schedule.stop_time, plant_params)
         loop_controller = None
         if controller_fmu is not None:
-            controller = Fmu3Instance(controller_fmu, "controller")
+            controller = instance_class(controller_fmu, "controller")
             instances.append(controller)
             controller.instantiate(schedule.start_time, schedule.stop_time,
                                    {"T_y": schedule.T_y, **(controller_params or {})})
-            loop_controller = _Controller(controller, schedule.T_y)
+            loop_controller = adapter(controller, schedule.T_y)
         return run_loop(schedule, _Plant(plant, schedule.T_plant), loop_controller,
                         open_loop_u, check)
     finally:
