@@ -43,55 +43,7 @@
     X(fmi3EnterEventMode) X(fmi3UpdateDiscreteStates) X(fmi3SetDebugLogging) \
     X(fmi3GetVersion)
 
-typedef struct {
-#define FIELD(name) name##TYPE *name;
-    FUNCTIONS(FIELD)
-#undef FIELD
-} Api;
-
-#if defined(FMI3_LINKED)
-static int load(Api *api, const char *path) {
-    (void)path;
-#define TAKE(name) api->name = name;
-    FUNCTIONS(TAKE)
-#undef TAKE
-    return 0;
-}
-#elif defined(_WIN32)
-#include <windows.h>
-static int load(Api *api, const char *path) {
-    HMODULE h;
-    SetErrorMode(SEM_FAILCRITICALERRORS | SEM_NOOPENFILEERRORBOX);
-    h = LoadLibraryA(path);
-    if (!h) {
-        printf("cannot load %s (error %lu)\n", path, (unsigned long)GetLastError());
-        return 1;
-    }
-#define TAKE(name) \
-    if (!(api->name = (name##TYPE *)(void (*)(void))GetProcAddress(h, #name))) { \
-        printf("%s has no %s\n", path, #name); return 1; }
-    FUNCTIONS(TAKE)
-#undef TAKE
-    return 0;
-}
-#else
-#include <dlfcn.h>
-static int load(Api *api, const char *path) {
-    void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!h) {
-        printf("cannot load %s: %s\n", path, dlerror());
-        return 1;
-    }
-    /* POSIX: a data pointer converted to a function pointer through memcpy. */
-#define TAKE(name) { \
-        void *sym = dlsym(h, #name); \
-        if (!sym) { printf("%s has no %s\n", path, #name); return 1; } \
-        memcpy(&api->name, &sym, sizeof sym); }
-    FUNCTIONS(TAKE)
-#undef TAKE
-    return 0;
-}
-#endif
+#include "fmi3_load.h"     /* Api and load(): linked in, LoadLibrary or dlopen */
 
 /* -- the logger: the last message of each instance, and a count ------------------------ */
 
