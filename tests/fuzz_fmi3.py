@@ -1,6 +1,6 @@
 """Drive one FMI 3.0 co-simulation FMU through a long random sequence of legal and illegal calls.
 
-Usage: python tests/fuzz_fmi3.py FMU SEED CALLS
+Usage: python tests/fuzz_fmi3.py FMU SEED CALLS [scheduled]
 
 The FMI 3.0 twin of fuzz_fmi.py (its tally and its corrupted states), run as a
 child process by test_robustness.py so that a crash or a hang shows up as a
@@ -23,7 +23,24 @@ non-finite values. The calls:
 - the clock and event functions (fmi3GetClock, fmi3SetClock,
   fmi3ActivateModelPartition, fmi3UpdateDiscreteStates, fmi3EnterEventMode,
   fmi3EnterStepMode, fmi3GetIntervalDecimal), which a co-simulation instance
-  without Event Mode must refuse whatever the model description declares.
+  without Event Mode must refuse whatever the model description declares;
+  fmi3GetIntervalDecimal and fmi3GetShiftDecimal of a declared clock (the
+  controller's ``decide``) are legal from Initialization Mode on (its interval
+  the value of the parameter it follows, ``INTERVAL_PARAMETER``; its shift 0),
+  fmi3SetIntervalDecimal always refused.
+
+With ``scheduled`` (an FMU with a ``<ScheduledExecution>`` element) both
+instances are made by fmi3InstantiateScheduledExecution, and the steps are
+activations: fmi3ActivateModelPartition of the clock at the next tick
+(``startTime + k T``, T the interval parameter's value; legal in Clock
+Activation Mode, the shared Step Mode, while the partition ends by stopTime),
+and illegal ones: at other ticks (past, later, before the start), off the grid,
+at NaN, +-inf and negative times, past stopTime, of an unknown reference, of a
+variable and of an array element's FMI 2 value reference, before or in
+initialization, after a failed partition and after fmi3Terminate
+(fmu_support/native/README.md, "Scheduled Execution"). fmi3DoStep is refused
+in every state; the clock and event calls, the getters and setters and the
+FMU-state calls are those of co-simulation.
 
 Every refusal must be fmi3Error or fmi3Discard (never fmi3Fatal) with a log
 message naming the refused function. A twin instance of the same FMU gets
@@ -47,6 +64,7 @@ from fmpy import read_model_description
 from fmpy.fmi3 import fmi3FMUState
 
 from cosim.host.fmi3 import ExtractedFmu3, Fmu3Instance
+from cosim.host.scheduled import ScheduledInstance
 from fuzz_fmi import FLOATS, OK, corrupted, new_tally, record
 
 FATAL = 4
@@ -56,6 +74,11 @@ INSTANTIATED, INIT, STEP, FAILED, TERMINATED = ("instantiated", "init", "step", 
 KINDS = {"Float64": ctypes.c_double, "Int32": ctypes.c_int32, "Int64": ctypes.c_int64,
          "Boolean": ctypes.c_bool}
 KIND_OF = {"Float64": "Float64", "Int32": "Int32", "Enumeration": "Int64", "Boolean": "Boolean"}
+#: The parameter each clock's fixed interval follows (fmu_support/native/README.md,
+#: "Scheduled Execution": intervalVariability="fixed", the value at initialization).
+INTERVAL_PARAMETER = {"decide": "T_y"}
+#: fmi3IntervalQualifier: fmi3IntervalUnchanged, fmi3IntervalChanged.
+UNCHANGED, CHANGED = 1, 2
 #: Room in every value buffer: an FMU that reads or writes past nValues stays in it.
 ROOM = 16
 
@@ -70,8 +93,8 @@ def byte_buffer(data):
 class Side:
     """One instance and what the fuzzer keeps of it: its raw functions, its log, its states."""
 
-    def __init__(self, fmu, name):
-        self.inst = Fmu3Instance(fmu, name)
+    def __init__(self, fmu, name, scheduled=False):
+        self.inst = (ScheduledInstance if scheduled else Fmu3Instance)(fmu, name)
         self.inst._slave.instantiate(loggingOn=True, logMessage=self.inst._log_callback)
         self.inst._alive = True
         self.raw, self.comp, self.log = self.inst._raw, self.inst._slave.component, self.inst.log
@@ -101,16 +124,24 @@ def elements(var, by_vr):
     return n
 
 
-def main(path, seed, calls):
+def main(path, seed, calls, scheduled=False):
     rng = random.Random(seed)
     md = read_model_description(path)
     variables = [v for v in md.modelVariables if v.type in KIND_OF]
     by_vr = {v.valueReference: v for v in md.modelVariables}
     unknown = [max(by_vr) + 1, max(by_vr) + 7, 10**6, 2**32 - 1]
+    # The FMI 2 value references of an array's elements after its first: no variables.
+    old_elements = [v.valueReference + k for v in variables
+                    for k in range(1, elements(v, by_vr))]
     clocks = [v for v in md.modelVariables if v.type == "Clock"]
+    if scheduled and (md.scheduledExecution is None or len(clocks) != 1):
+        raise SystemExit(f"{path}: no Scheduled Execution interface with one clock")
+    clock_vr = clocks[0].valueReference if clocks else None
+    interval_vr = (next(v.valueReference for v in variables
+                        if v.name == INTERVAL_PARAMETER[clocks[0].name]) if clocks else None)
     fmu = ExtractedFmu3(path)
-    a, b = Side(fmu, "fuzz"), Side(fmu, "fuzz-twin")
-    other = Side(fmu, "fuzz-other")
+    a, b = Side(fmu, "fuzz", scheduled), Side(fmu, "fuzz-twin", scheduled)
+    other = Side(fmu, "fuzz-other", scheduled)
     foreign = fmi3FMUState()
     if other("fmi3GetFMUState", ctypes.byref(foreign)) != OK:
         raise RuntimeError("the second instance gave no state")
@@ -118,13 +149,38 @@ def main(path, seed, calls):
     other("fmi3SerializedFMUStateSize", foreign, ctypes.byref(n_serial))
     n_serial = n_serial.value
     not_a_state = ctypes.create_string_buffer(b"\xff" * 1024)
-    state, time, stop, good_h = INSTANTIATED, 0.0, None, []
-    saved = []                  # (state of a, state of b, time, fmi state, stop, doubt)
+    state, time, stop, good_h, origin = INSTANTIATED, 0.0, None, [], 0.0
+    saved = []                  # (state of a, state of b, time, fmi state, stop, doubt, origin)
     freed = []                  # addresses a freed, in the order it freed them
     doubt = [False]
     seen = new_tally()
     seen.update({"unnamed_refusals": [], "twin_checks": 0, "twin_steps": 0, "twin_diverged": [],
-                 "clock_calls": {}, "array_calls": 0, "in_state": {}})
+                 "clock_calls": {}, "array_calls": 0, "in_state": {},
+                 "interface": "ScheduledExecution" if scheduled else "CoSimulation",
+                 "activations_ok": 0, "activations_refused_by_model": 0,
+                 "activations_failed": 0, "activations_illegal": 0, "activations_legal": 0, "clock_values_wrong": [],
+                 "interval_calls_ok": 0})
+
+    def period():
+        """The clock's interval [s]: its parameter's value, read on both instances alike
+        (Clock Activation Mode and after, where the value is fixed)."""
+        values = []
+        for side in (a, b):
+            x = (ctypes.c_double * 1)()
+            side("fmi3GetFloat64", (ctypes.c_uint32 * 1)(interval_vr), 1, x, 1)
+            values.append(x[0])
+        return values[0]
+
+    def activate_on(side, t, vr=None):
+        """fmi3ActivateModelPartition(vr or the clock, t) on side: the status and what
+        happened: "ran" (fmi3OK, or fmi3Warning: the partition ran), "refused" (by the
+        model: nothing changed), "failed" (a non-finite output: the error state), or
+        "not activated" (refused before the partition)."""
+        before = len(side.log)
+        status = side("fmi3ActivateModelPartition", clock_vr if vr is None else vr, t)
+        words = " ".join(side.log[before:])
+        return status, ("ran" if status <= 1 else "refused" if "is refused" in words
+                        else "failed" if "error state" in words else "not activated")
 
     def took(s):
         if s.value in freed:
@@ -166,7 +222,20 @@ def main(path, seed, calls):
                      enumerate(zip(sa, sb)) if x != y]
             seen["twin_diverged"].append(f"after {name}: {', '.join(parts)} differ")
             return
-        if step and state == STEP and good_h and (stop is None or time + good_h[-1] <= stop):
+        if step and scheduled and state == STEP:
+            T = period()
+            if stop is not None and time + T > stop:
+                return
+            # One more activation at the next tick: the same on both.
+            seen["twin_steps"] += 1
+            res = [activate_on(side, time) for side in (a, b)]
+            if res[0] != res[1] or snapshot(a) != snapshot(b):
+                seen["twin_diverged"].append(f"an activation after {name}: {res}")
+            if res[0][1] == "ran":
+                time += T
+            elif res[0][1] == "failed":
+                time, state = time + T, FAILED
+        elif step and state == STEP and good_h and (stop is None or time + good_h[-1] <= stop):
             # One more step of a size the instance took before: the same on both.
             seen["twin_steps"] += 1
             h = good_h[-1]
@@ -289,8 +358,10 @@ def main(path, seed, calls):
         call(name, legal, lambda s: s(f"fmi3{op.capitalize()}{kind}", arr, len(vrs), values,
                                       n_values))
 
+    # Scheduled Execution: the steps are activations (and fmi3DoStep, refused, now and then).
+    advance = ["activate", "activate", "activate", "step"] if scheduled else ["step"] * 3
     for _ in range(calls):
-        op = rng.choice(["set", "set", "set", "get", "get", "step", "step", "step", "state",
+        op = rng.choice(["set", "set", "set", "get", "get", *advance, "state",
                          "serialize", "corrupt", "free", "misuse", "clock", "lifecycle",
                          "lifecycle"])
         if op in ("set", "get"):
@@ -301,7 +372,8 @@ def main(path, seed, calls):
             t = time if rng.random() < 0.8 else rng.choice([time + 0.5, -1.0, float("nan")])
             flags = rng.random() > 0.03
             bad = (not (h > 0 and math.isfinite(h) and t == time) or state != STEP or not flags
-                   or (stop is not None and t + h > stop + 1e-9))
+                   or (stop is not None and t + h > stop + 1e-9)
+                   or scheduled)         # a Scheduled Execution instance takes no step
             result = []
             status = call(f"fmi3DoStep({t}, {h}) in {state}", False if bad else None,
                           lambda s: result.append(step_on(s, t, h, flags)) or result[-1][0],
@@ -323,14 +395,66 @@ def main(path, seed, calls):
                     seen["twin_diverged"].append(f"failed doStep({t}, {h}): {twin} on the twin")
             else:
                 twin_check(f"fmi3DoStep({t}, {h})", rng.random() < 0.25)
+        elif op == "activate":
+            T = period() if state in (STEP, FAILED, TERMINATED) else 0.02
+            r = rng.random()
+            vr = (clock_vr if r < 0.8 else
+                  rng.choice(unknown) if r < 0.87 else
+                  rng.choice(old_elements or unknown) if r < 0.93 else
+                  rng.choice(variables).valueReference)
+            t = (time if rng.random() < 0.6 else
+                 rng.choice([time + T, time + 2 * T, time - T, origin - T, time + T / 2,
+                             time + 0.013, origin + 0.5 * T, float("nan"), float("inf"),
+                             float("-inf"), -1.0, -T]))
+            next_tick = t == time
+            past_stop = stop is not None and t + T > stop + 1e-9
+            bad = state != STEP or vr != clock_vr or not next_tick or past_stop
+            # Legal: it runs (fmi3OK, or fmi3Warning: say a non-finite measurement), or the
+            # model refuses the partition of the fuzzed values, or the partition leaves a
+            # non-finite output (the error state); each counted. The oracle cannot tell a
+            # partition ending within the time tolerance after stopTime.
+            legal = False if bad else None if t + T > (math.inf if stop is None else stop) else True
+            seen["clock_calls"]["fmi3ActivateModelPartition"] = \
+                seen["clock_calls"].get("fmi3ActivateModelPartition", 0) + 1
+            seen["activations_illegal"] += bad
+            result = []
+            name = f"fmi3ActivateModelPartition({vr}, {t}) in {state}"
+            status = call(name, False if bad else None,
+                          lambda s: result.append(activate_on(s, t, vr)) or result[-1][0],
+                          replay=None)
+            if legal and not doubt[0] and result[0][1] == "not activated":
+                seen["legal_refused"].append(f"{name}: {a.log[-1] if a.log else ''}")
+            if bad and status == 1:
+                seen["illegal_accepted"].append(f"{name} (a warning)")
+            seen["activations_legal"] += legal is True
+            if status <= 1:
+                time = t + T
+                seen["activations_ok"] += 1
+                twin = activate_on(b, t, vr)
+                if twin != result[0]:
+                    seen["twin_diverged"].append(f"activation at {t}: {result[0]} on the "
+                                                 f"instance, {twin} on the twin")
+            elif not bad and result[0][1] == "failed":
+                # The partition ran and left a non-finite output: the error state, by the
+                # same activation on the twin.
+                time, state = t + T, FAILED
+                seen["activations_failed"] += 1
+                twin = activate_on(b, t, vr)
+                if twin != result[0]:
+                    seen["twin_diverged"].append(f"failed activation at {t}: {twin} on the "
+                                                 f"twin")
+            else:
+                seen["activations_refused_by_model"] += result[0][1] == "refused"
+                twin_check(f"fmi3ActivateModelPartition({vr}, {t})", rng.random() < 0.25)
         elif op == "state":
             if saved and rng.random() < 0.5:
                 entry = rng.choice(saved)
-                pa, pb, s_time, s_state, s_stop, s_doubt = entry
+                pa, pb, s_time, s_state, s_stop, s_doubt, s_origin = entry
                 status = call("fmi3SetFMUState", None if s_doubt else True,
                               lambda s: s("fmi3SetFMUState", pa if s is a else pb))
                 if status == OK:
                     time, state, stop, doubt[0] = s_time, s_state, s_stop, s_doubt
+                    origin = s_origin
             elif rng.random() < 0.1:
                 call("fmi3GetFMUState(NULL)", False, lambda s: s("fmi3GetFMUState", None))
             else:
@@ -338,7 +462,7 @@ def main(path, seed, calls):
                 if call("fmi3GetFMUState", True, lambda s: s("fmi3GetFMUState", ctypes.byref(
                         pa if s is a else pb))) == OK:
                     took(pa)
-                    saved.append((pa, pb, time, state, stop, doubt[0]))
+                    saved.append((pa, pb, time, state, stop, doubt[0], origin))
         elif op == "serialize":
             what = rng.choice(["garbage", "small buffer", "null size", "null buffer"])
             if what == "garbage":
@@ -423,20 +547,25 @@ def main(path, seed, calls):
             if given.value != address:
                 seen["illegal_accepted"].append(f"{key}: the host's pointer was changed")
         elif op == "clock":
-            # No Event Mode in this instance (eventModeUsed = false), no Scheduled Execution:
-            # every one is refused, on a clock or not, in every state.
-            vrs = [rng.choice([v.valueReference for v in variables] + unknown
-                              + [c.valueReference for c in clocks]) for _ in range(2)]
+            # No Event Mode in either interface (eventModeUsed = false, hasEventMode =
+            # false): every one is refused, on a clock or not, in every state, but the
+            # interval and shift getters of a declared clock (from Initialization Mode on).
+            vrs = [clock_vr if clocks and rng.random() < 0.5 else
+                   rng.choice([v.valueReference for v in variables] + unknown + old_elements)
+                   for _ in range(2)]
             n = rng.choice([0, 1, 2])
             arr = (ctypes.c_uint32 * 2)(*vrs)
             ticks = (ctypes.c_bool * 2)(True, True)
             flags = [ctypes.c_bool() for _ in range(5)] + [ctypes.c_double()]
-            interval = (ctypes.c_double * 2)()
+            interval = (ctypes.c_double * 2)(-7.0, -7.0)
             qualifier = (ctypes.c_int * 2)()
             at = rng.choice([time, time + 0.02, time + 0.013, -1.0, float("nan")])
-            what = rng.choice(["fmi3GetClock", "fmi3SetClock", "fmi3ActivateModelPartition",
-                               "fmi3UpdateDiscreteStates", "fmi3EnterEventMode",
-                               "fmi3EnterStepMode", "fmi3GetIntervalDecimal"])
+            # A Scheduled Execution instance's activations are the "activate" calls.
+            what = rng.choice(["fmi3GetClock", "fmi3SetClock", "fmi3UpdateDiscreteStates",
+                               "fmi3EnterEventMode", "fmi3EnterStepMode",
+                               "fmi3GetIntervalDecimal", "fmi3GetIntervalDecimal",
+                               "fmi3GetShiftDecimal", "fmi3SetIntervalDecimal"]
+                              + ([] if scheduled else ["fmi3ActivateModelPartition"]))
             fn = {"fmi3GetClock": lambda s: s(what, arr, n, ticks),
                   "fmi3SetClock": lambda s: s(what, arr, n, ticks),
                   "fmi3ActivateModelPartition": lambda s: s(what, vrs[0], at),
@@ -444,19 +573,34 @@ def main(path, seed, calls):
                                                                   for f in flags]),
                   "fmi3EnterEventMode": lambda s: s(what),
                   "fmi3EnterStepMode": lambda s: s(what),
-                  "fmi3GetIntervalDecimal": lambda s: s(what, arr, n, interval, qualifier)}[what]
+                  "fmi3GetIntervalDecimal": lambda s: s(what, arr, n, interval, qualifier),
+                  "fmi3GetShiftDecimal": lambda s: s(what, arr, n, interval),
+                  "fmi3SetIntervalDecimal": lambda s: s(what, arr, n, interval)}[what]
+            getter = what in ("fmi3GetIntervalDecimal", "fmi3GetShiftDecimal")
             # n = 0 value references is a call that does nothing: allowed or refused.
             legal = None if n == 0 and what in ("fmi3GetClock", "fmi3SetClock",
-                                                "fmi3GetIntervalDecimal") else False
+                                                "fmi3SetIntervalDecimal") else False
+            if getter and clocks and state != INSTANTIATED:
+                legal = None if n == 0 else all(vr == clock_vr for vr in vrs[:n])
             seen["clock_calls"][what] = seen["clock_calls"].get(what, 0) + 1
-            call(f"{what} {vrs[:n]} at {at} in {state}", legal, fn)
+            if call(f"{what} {vrs[:n]} at {at} in {state}", legal, fn) == OK and getter and n:
+                seen["interval_calls_ok"] += 1
+                # The interval: the parameter's value (fixed: unchanged after
+                # Initialization Mode); the shift: 0.
+                want = ((0.0, None) if what == "fmi3GetShiftDecimal" else
+                        (None, CHANGED) if state == INIT else (period(), UNCHANGED))
+                for i in range(n):
+                    got = (interval[i], qualifier[i] if want[1] is not None else None)
+                    if got != (want[0] if want[0] is not None else interval[i], want[1]):
+                        seen["clock_values_wrong"].append(f"{what} in {state}: {got}, not "
+                                                          f"{want}")
         else:
             action = rng.choice(["reset", "enter", "enter", "exit", "exit", "terminate",
                                  "restart"])
             if action in ("reset", "restart"):
                 if call("fmi3Reset", True, lambda s: s("fmi3Reset")) != OK:
                     continue
-                state, time, stop, doubt[0] = INSTANTIATED, 0.0, None, False
+                state, time, stop, doubt[0], origin = INSTANTIATED, 0.0, None, False, 0.0
                 if action == "reset":
                     continue
                 for name, fn in (("fmi3EnterInitializationMode", lambda s: s(
@@ -470,7 +614,7 @@ def main(path, seed, calls):
                 else:
                     state = STEP
             elif action == "enter":
-                start = rng.choice([0.0, 0.0, 0.0, 1.5, float("nan"), float("inf")])
+                start = rng.choice([0.0, 0.0, 0.0, 1.5, 0.013, float("nan"), float("inf")])
                 s_stop = rng.choice([None, None, start + 1.0, start - 1.0, float("nan")])
                 ok = (state == INSTANTIATED and math.isfinite(start)
                       and (s_stop is None or s_stop >= start))
@@ -478,7 +622,7 @@ def main(path, seed, calls):
                         ok, lambda s: s("fmi3EnterInitializationMode", False, 0.0, start,
                                         s_stop is not None,
                                         0.0 if s_stop is None else s_stop)) == OK:
-                    state, time, stop = INIT, start, s_stop
+                    state, time, stop, origin = INIT, start, s_stop, start
             elif action == "exit":
                 # Legal in Initialization Mode unless a random parameter made the design
                 # impossible.
@@ -510,4 +654,6 @@ if __name__ == "__main__":
         # fixed hash seed a seed gives the same run every time.
         os.execve(sys.executable, [sys.executable, *sys.argv],
                   {**os.environ, "PYTHONHASHSEED": "0"})
-    main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]))
+    if sys.argv[4:] not in ([], ["scheduled"]):
+        raise SystemExit(f"usage: {sys.argv[0]} FMU SEED CALLS [scheduled]")
+    main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), scheduled=sys.argv[4:] == ["scheduled"])
