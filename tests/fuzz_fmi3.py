@@ -158,7 +158,7 @@ def main(path, seed, calls, scheduled=False):
                  "clock_calls": {}, "array_calls": 0, "in_state": {},
                  "interface": "ScheduledExecution" if scheduled else "CoSimulation",
                  "activations_ok": 0, "activations_refused_by_model": 0,
-                 "activations_failed": 0, "activations_illegal": 0, "activations_legal": 0, "clock_values_wrong": [],
+                 "activations_failed": 0, "activations_illegal": 0, "activations_legal": 0, "activations_refused": {}, "clock_values_wrong": [],
                  "interval_calls_ok": 0})
 
     def period():
@@ -402,7 +402,7 @@ def main(path, seed, calls, scheduled=False):
                   rng.choice(unknown) if r < 0.87 else
                   rng.choice(old_elements or unknown) if r < 0.93 else
                   rng.choice(variables).valueReference)
-            t = (time if rng.random() < 0.6 else
+            t = (time if rng.random() < 0.7 else
                  rng.choice([time + T, time + 2 * T, time - T, origin - T, time + T / 2,
                              time + 0.013, origin + 0.5 * T, float("nan"), float("inf"),
                              float("-inf"), -1.0, -T]))
@@ -417,6 +417,11 @@ def main(path, seed, calls, scheduled=False):
             seen["clock_calls"]["fmi3ActivateModelPartition"] = \
                 seen["clock_calls"].get("fmi3ActivateModelPartition", 0) + 1
             seen["activations_illegal"] += bad
+            why = ("in " + state if state != STEP else "of no clock" if vr != clock_vr else
+                   "not at the next tick" if not next_tick else "past stopTime" if past_stop
+                   else None)
+            if why:
+                seen["activations_refused"][why] = seen["activations_refused"].get(why, 0) + 1
             result = []
             name = f"fmi3ActivateModelPartition({vr}, {t}) in {state}"
             status = call(name, False if bad else None,
@@ -603,19 +608,23 @@ def main(path, seed, calls, scheduled=False):
                 state, time, stop, doubt[0], origin = INSTANTIATED, 0.0, None, False, 0.0
                 if action == "reset":
                     continue
+                # Now and then with a stop time three ticks of the clock (and 12 steps of
+                # 5 ms) on: the steps and activations that would pass it.
+                r_stop = rng.choice([None, None, 0.06])
                 for name, fn in (("fmi3EnterInitializationMode", lambda s: s(
-                                      "fmi3EnterInitializationMode", False, 0.0, 0.0, False,
-                                      0.0)),
+                                      "fmi3EnterInitializationMode", False, 0.0, 0.0,
+                                      r_stop is not None, r_stop or 0.0)),
                                  ("fmi3ExitInitializationMode",
                                   lambda s: s("fmi3ExitInitializationMode"))):
                     if call(f"{name} after reset", True, fn) != OK:
                         break
-                    state = INIT
+                    state, stop = INIT, r_stop
                 else:
                     state = STEP
             elif action == "enter":
                 start = rng.choice([0.0, 0.0, 0.0, 1.5, 0.013, float("nan"), float("inf")])
-                s_stop = rng.choice([None, None, start + 1.0, start - 1.0, float("nan")])
+                s_stop = rng.choice([None, None, start + 1.0, start + 0.04, start - 1.0,
+                                     float("nan")])
                 ok = (state == INSTANTIATED and math.isfinite(start)
                       and (s_stop is None or s_stop >= start))
                 if call(f"fmi3EnterInitializationMode(start={start}, stop={s_stop}) in {state}",

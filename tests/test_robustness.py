@@ -1,7 +1,8 @@
 """Random legal and illegal FMI calls (string calls and corrupted states included; on the
 native FMUs also saved states freed twice, used after their free, of another instance; on
 the FMI 3.0 FMUs (tests/fuzz_fmi3.py) also wrong nValues, clock and event calls, and a twin
-instance that shows a refused call changed nothing), a long run, and the host checks at
+instance that shows a refused call changed nothing; the controller also by Scheduled
+Execution, its partition activated at random times), a long run, and the host checks at
 instantiation."""
 
 import json
@@ -73,23 +74,27 @@ def test_random_fmi_calls_on_native_fmus_refuse_with_error_never_fatal(native_fm
 
 
 FUZZ3 = Path(__file__).with_name("fuzz_fmi3.py")
-#: The clock and event functions, which a co-simulation instance without Event Mode refuses.
+#: The clock and event functions, which an instance without Event Mode refuses (but the
+#: interval and shift getters of a declared clock, and a Scheduled Execution instance's
+#: activations at the next tick).
 CLOCK_CALLS = ("fmi3GetClock", "fmi3SetClock", "fmi3ActivateModelPartition",
                "fmi3UpdateDiscreteStates", "fmi3EnterEventMode", "fmi3EnterStepMode",
-               "fmi3GetIntervalDecimal")
+               "fmi3GetIntervalDecimal", "fmi3GetShiftDecimal", "fmi3SetIntervalDecimal")
 
 
-def fuzz3(path, seed, calls, env=None):
-    """Run tests/fuzz_fmi3.py on an FMI 3.0 FMU in a child process; its report."""
+def fuzz3(path, seed, calls, env=None, scheduled=False):
+    """Run tests/fuzz_fmi3.py on an FMI 3.0 FMU in a child process (with ``scheduled``:
+    on Scheduled Execution instances); its report."""
     import subprocess
-    proc = subprocess.run([sys.executable, str(FUZZ3), str(path), str(seed), str(calls)],
+    proc = subprocess.run([sys.executable, str(FUZZ3), str(path), str(seed), str(calls)]
+                          + (["scheduled"] if scheduled else []),
                           capture_output=True, text=True, timeout=300, env=env,
                           cwd=Path(__file__).parent)
     assert proc.returncode == 0, proc.stderr[-3000:]          # no crash, no hang
     return json.loads(proc.stdout.strip().splitlines()[-1]), proc.stderr
 
 
-def check_fuzz3(seen):
+def check_fuzz3(seen, scheduled=False):
     """What every FMI 3.0 fuzz run must show (tests/fuzz_fmi3.py's report)."""
     assert seen["calls"] > 2000 and seen["illegal"] > 1000
     assert seen["illegal_accepted"] == []                     # every illegal call refused
@@ -103,7 +108,19 @@ def check_fuzz3(seen):
     # state, every variable, and (now and then) one more step of both.
     assert seen["twin_diverged"] == []
     assert seen["twin_checks"] > 1000 and seen["twin_steps"] > 100
-    assert seen["steps_ok"] > 10
+    if scheduled:
+        # Every fmi3DoStep refused; the partition activated at the next tick, and refused
+        # at every other time, of every other reference, outside Clock Activation Mode.
+        assert seen["interface"] == "ScheduledExecution" and seen["steps_ok"] == 0
+        assert seen["activations_legal"] > 30 and seen["activations_ok"] > 30
+        assert seen["activations_illegal"] > 200
+        for why in ("in instantiated", "in init", "in terminated", "of no clock",
+                    "not at the next tick", "past stopTime"):
+            assert seen["activations_refused"].get(why, 0) > 3, (why, seen["activations_refused"])
+        assert seen["interval_calls_ok"] > 0          # fmi3GetIntervalDecimal of decide
+    else:
+        assert seen["interface"] == "CoSimulation" and seen["steps_ok"] > 10
+    assert seen["clock_values_wrong"] == []           # the interval: T_y's value; shift 0
     assert all(seen["in_state"].get(s, 0) > 50 for s in
                ("instantiated", "init", "step", "terminated")), seen["in_state"]
     assert seen["corrupt_refused"] > 100 and seen["corrupt_accepted"] == 0   # checksummed
@@ -123,6 +140,15 @@ def test_random_fmi3_calls_are_refused_with_a_message_naming_the_call_and_change
         fmi3_fmus, model, seed):
     seen, _ = fuzz3(fmi3_fmus[model], seed, 2500)
     check_fuzz3(seen)
+
+
+@pytest.mark.slow
+@pytest.mark.native
+@pytest.mark.parametrize("seed", [1, 2])
+def test_random_fmi3_calls_on_a_scheduled_execution_instance_are_refused_and_change_nothing(
+        fmi3_fmus, seed):
+    seen, _ = fuzz3(fmi3_fmus[CONTROLLER], seed, 2500, scheduled=True)
+    check_fuzz3(seen, scheduled=True)
 
 
 @pytest.mark.slow
@@ -158,8 +184,10 @@ def sanitized_fmu(path, folder):
 
 @pytest.mark.slow
 @pytest.mark.native
-@pytest.mark.parametrize("model", NATIVE_MODELS)
-def test_random_fmi3_calls_on_a_sanitizer_build_show_no_fault(fmi3_fmus, tmp_path, model):
+@pytest.mark.parametrize("model, scheduled", [pytest.param(m, False, id=m) for m in NATIVE_MODELS]
+                         + [pytest.param(CONTROLLER, True, id=f"{CONTROLLER}-scheduled")])
+def test_random_fmi3_calls_on_a_sanitizer_build_show_no_fault(fmi3_fmus, tmp_path, model,
+                                                              scheduled):
     # The FMU's own sources under ASan and UBSan, loaded into the fuzzing interpreter with
     # the sanitizers' runtimes preloaded; an invalid access or undefined behaviour aborts
     # the child (-fno-sanitize-recover). Leaks: the C hosts' valgrind and ASan runs.
@@ -171,9 +199,9 @@ def test_random_fmi3_calls_on_a_sanitizer_build_show_no_fault(fmi3_fmus, tmp_pat
                 for lib in ("libasan.so", "libubsan.so")]
     env = {**os.environ, "LD_PRELOAD": ":".join(runtimes), "ASAN_OPTIONS": "detect_leaks=0",
            "UBSAN_OPTIONS": "print_stacktrace=1"}
-    seen, stderr = fuzz3(fmu, 1, 2500, env=env)
+    seen, stderr = fuzz3(fmu, 1, 2500, env=env, scheduled=scheduled)
     assert "AddressSanitizer" not in stderr and "runtime error" not in stderr, stderr[-3000:]
-    check_fuzz3(seen)
+    check_fuzz3(seen, scheduled)
 
 
 SOAK = Path(__file__).resolve().parents[1] / "scripts" / "soak_memory.py"
