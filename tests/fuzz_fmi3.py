@@ -222,6 +222,9 @@ def main(path, seed, calls, scheduled=False):
                      enumerate(zip(sa, sb)) if x != y]
             seen["twin_diverged"].append(f"after {name}: {', '.join(parts)} differ")
             return
+        # A Scheduled Execution instance spends fewer calls in Clock Activation Mode (a
+        # quarter of its steps are fmi3DoStep, refused): one more activation more often.
+        step = step or (scheduled and rng.random() < 0.35)
         if step and scheduled and state == STEP:
             T = period()
             if stop is not None and time + T > stop:
