@@ -158,7 +158,8 @@ def main(path, seed, calls, scheduled=False):
                  "clock_calls": {}, "array_calls": 0, "in_state": {},
                  "interface": "ScheduledExecution" if scheduled else "CoSimulation",
                  "activations_ok": 0, "activations_refused_by_model": 0,
-                 "activations_failed": 0, "activations_illegal": 0, "activations_legal": 0, "activations_refused": {}, "clock_values_wrong": [],
+                 "activations_failed": 0, "activations_illegal": 0, "activations_legal": 0,
+                 "activations_refused": {}, "clock_values_wrong": [],
                  "interval_calls_ok": 0})
 
     def period():
@@ -416,7 +417,8 @@ def main(path, seed, calls, scheduled=False):
             # model refuses the partition of the fuzzed values, or the partition leaves a
             # non-finite output (the error state); each counted. The oracle cannot tell a
             # partition ending within the time tolerance after stopTime.
-            legal = False if bad else None if t + T > (math.inf if stop is None else stop) else True
+            legal = (False if bad else
+                     None if stop is not None and t + T > stop else True)
             seen["clock_calls"]["fmi3ActivateModelPartition"] = \
                 seen["clock_calls"].get("fmi3ActivateModelPartition", 0) + 1
             seen["activations_illegal"] += bad
@@ -668,4 +670,5 @@ if __name__ == "__main__":
                   {**os.environ, "PYTHONHASHSEED": "0"})
     if sys.argv[4:] not in ([], ["scheduled"]):
         raise SystemExit(f"usage: {sys.argv[0]} FMU SEED CALLS [scheduled]")
-    main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), scheduled=sys.argv[4:] == ["scheduled"])
+    main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]),
+         scheduled=sys.argv[4:] == ["scheduled"])
