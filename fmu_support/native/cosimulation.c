@@ -623,20 +623,32 @@ fmi2Status cs_set_state(FmuInstance *c, const char *call, fmi2FMUstate FMUstate)
     return fmi2OK;
 }
 
-void cs_free_state(FmuInstance *c, SavedState *st) {
-    long i = live_index(c, st);
-    if (i < 0) return;                  /* cs_state_of found it: cannot happen */
+fmi2Status cs_free_state(FmuInstance *c, const char *call, fmi2FMUstate *FMUstate) {
+    SavedState *st;
+    long i;
+    if (!*FMUstate) return fmi2OK;      /* nothing to free */
+    st = cs_state_of(c, call, *FMUstate);
+    if (!st) return fmi2Error;
+    i = live_index(c, st);
     c->states[i] = c->states[--c->n_states];
     c->freed[c->n_freed++ % N_FREED] = (uintptr_t)st;
     c->cb.freeMemory(st);
+    *FMUstate = NULL;
+    return fmi2OK;
 }
 
 static size_t payload_size(void) {
     return sizeof(Plain) + model_data_size();
 }
 
-size_t cs_serialized_size(void) {
+static size_t serialized_size(void) {
     return sizeof(SerialHeader) + payload_size();
+}
+
+fmi2Status cs_state_size(FmuInstance *c, const char *call, fmi2FMUstate s, size_t *size) {
+    if (!cs_state_of(c, call, s)) return fmi2Error;
+    *size = serialized_size();
+    return fmi2OK;
 }
 
 /* The header of this model's serialized states, checksum 0. */
@@ -655,22 +667,37 @@ static uint64_t header_sum(const SerialHeader *h) {
                  14695981039346656037ull);
 }
 
-void cs_serialize(const SavedState *st, fmi2Byte out[]) {
+fmi2Status cs_serialize(FmuInstance *c, const char *call, fmi2FMUstate s, fmi2Byte out[],
+                        size_t size, const char *size_call) {
     SerialHeader h;
+    size_t need = serialized_size();
+    const SavedState *st = cs_state_of(c, call, s);
+    if (!st) return fmi2Error;
+    if (size < need) {
+        fmu_log(c, FMU_LOG_ERROR, "%s: size = %lu bytes is too small for the state (%lu bytes: "
+                "ask %s)", call, (unsigned long)size, (unsigned long)need, size_call);
+        return fmi2Error;
+    }
     make_header(&h);
     h.checksum = fnv1a(st->data, model_data_size(),
                        fnv1a((const unsigned char *)&st->p, sizeof(Plain), header_sum(&h)));
     memcpy(out, &h, sizeof h);
     memcpy(out + sizeof h, &st->p, sizeof(Plain));
     memcpy(out + sizeof h + sizeof(Plain), st->data, model_data_size());
+    return fmi2OK;
 }
 
 fmi2Status cs_deserialize(FmuInstance *c, const char *call, const fmi2Byte bytes[],
-                          fmi2FMUstate *FMUstate) {
+                          size_t size, fmi2FMUstate *FMUstate) {
     SerialHeader h, expected;
     SavedState *st;
     const unsigned char *payload;
     uint64_t sum;
+    if (size != serialized_size()) {
+        fmu_log(c, FMU_LOG_ERROR, "%s: size = %lu bytes, but a serialized state of this FMU has "
+                "%lu bytes", call, (unsigned long)size, (unsigned long)serialized_size());
+        return fmi2Error;
+    }
     if (*FMUstate && !cs_state_of(c, call, *FMUstate)) return fmi2Error;   /* before any work */
     memcpy(&h, bytes, sizeof h);
     if (memcmp(h.magic, SERIAL_MAGIC, 8) != 0 || h.version != SERIAL_VERSION) {

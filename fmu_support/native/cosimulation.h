@@ -120,14 +120,19 @@ SavedState *cs_state_of(FmuInstance *c, const char *call, fmi2FMUstate s);
 /* *FMUstate: NULL (a new live state) or a live state (reused). */
 fmi2Status cs_get_state(FmuInstance *c, const char *call, fmi2FMUstate *FMUstate);
 fmi2Status cs_set_state(FmuInstance *c, const char *call, fmi2FMUstate FMUstate);
-/* Free a live state (from cs_state_of) and forget it. */
-void cs_free_state(FmuInstance *c, SavedState *st);
-size_t cs_serialized_size(void);
-void cs_serialize(const SavedState *st, fmi2Byte out[]);
-/* Check serialized bytes (size already checked) and copy them into *FMUstate
- * (NULL: a new live state; a live state: reused). */
+/* The saved-state calls of both FMI versions after their NULL-argument checks, with
+ * the same rules and messages (`call`: the FMI function's name). cs_free_state frees a
+ * live state and sets *FMUstate to NULL (NULL: nothing to free); cs_state_size gives a
+ * live state's serialized size; cs_serialize writes it into out[size] (too small:
+ * refused, naming `size_call`, the function that tells the size); cs_deserialize checks
+ * size and bytes and copies them into *FMUstate (NULL: a new live state; a live state:
+ * reused). */
+fmi2Status cs_free_state(FmuInstance *c, const char *call, fmi2FMUstate *FMUstate);
+fmi2Status cs_state_size(FmuInstance *c, const char *call, fmi2FMUstate s, size_t *size);
+fmi2Status cs_serialize(FmuInstance *c, const char *call, fmi2FMUstate s, fmi2Byte out[],
+                        size_t size, const char *size_call);
 fmi2Status cs_deserialize(FmuInstance *c, const char *call, const fmi2Byte bytes[],
-                          fmi2FMUstate *FMUstate);
+                          size_t size, fmi2FMUstate *FMUstate);
 
 /* fmi2DoStep after its argument checks (step size, communication point, stop
  * time): the model's step, the outputs, the check that they are finite. */

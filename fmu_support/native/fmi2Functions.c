@@ -268,55 +268,31 @@ fmi2Status fmi2SetFMUstate(fmi2Component component, fmi2FMUstate FMUstate) {
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component component, fmi2FMUstate *FMUstate) {
-    SavedState *st;
     BEGIN("fmi2FreeFMUstate", MASK_FMUstate);
     REQUIRE(FMUstate);
-    if (!*FMUstate) return fmi2OK;      /* nothing to free */
-    st = cs_state_of(c, call, *FMUstate);
-    if (!st) return fmi2Error;
-    cs_free_state(c, st);
-    *FMUstate = NULL;
-    return fmi2OK;
+    return cs_free_state(c, call, FMUstate);
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component component, fmi2FMUstate FMUstate,
                                       size_t *size) {
     BEGIN("fmi2SerializedFMUstateSize", MASK_FMUstate);
     REQUIRE(size);
-    if (!cs_state_of(c, call, FMUstate)) return fmi2Error;
-    *size = cs_serialized_size();
-    return fmi2OK;
+    return cs_state_size(c, call, FMUstate, size);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component component, fmi2FMUstate FMUstate,
                                  fmi2Byte serializedState[], size_t size) {
-    SavedState *st;
-    size_t need = cs_serialized_size();
     BEGIN("fmi2SerializeFMUstate", MASK_FMUstate);
     REQUIRE(serializedState);
-    st = cs_state_of(c, call, FMUstate);
-    if (!st) return fmi2Error;
-    if (size < need) {
-        fmu_log(c, FMU_LOG_ERROR, "%s: size = %lu bytes is too small for the state (%lu bytes: "
-                "ask fmi2SerializedFMUstateSize)", call, (unsigned long)size, (unsigned long)need);
-        return fmi2Error;
-    }
-    cs_serialize(st, serializedState);
-    return fmi2OK;
+    return cs_serialize(c, call, FMUstate, serializedState, size, "fmi2SerializedFMUstateSize");
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component component, const fmi2Byte serializedState[],
                                    size_t size, fmi2FMUstate *FMUstate) {
-    size_t need = cs_serialized_size();
     BEGIN("fmi2DeSerializeFMUstate", MASK_FMUstate);
     REQUIRE(serializedState);
     REQUIRE(FMUstate);
-    if (size != need) {
-        fmu_log(c, FMU_LOG_ERROR, "%s: size = %lu bytes, but a serialized state of this FMU has "
-                "%lu bytes", call, (unsigned long)size, (unsigned long)need);
-        return fmi2Error;
-    }
-    return cs_deserialize(c, call, serializedState, FMUstate);
+    return cs_deserialize(c, call, serializedState, size, FMUstate);
 }
 
 /* ---- Stepping ---------------------------------------------------------------------------- */

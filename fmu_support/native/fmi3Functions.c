@@ -972,55 +972,33 @@ fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    SavedState *st;
     BEGIN("fmi3FreeFMUState", MASK_FMUState);
     REQUIRE(FMUState);
-    if (!*FMUState) return fmi3OK;      /* nothing to free */
-    st = cs_state_of(c, call, *FMUState);
-    if (!st) return fmi3Error;
-    cs_free_state(c, st);
-    *FMUState = NULL;
-    return fmi3OK;
+    return (fmi3Status)cs_free_state(c, call, FMUState);
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState,
                                       size_t *size) {
     BEGIN("fmi3SerializedFMUStateSize", MASK_FMUState);
     REQUIRE(size);
-    if (!cs_state_of(c, call, FMUState)) return fmi3Error;
-    *size = cs_serialized_size();
-    return fmi3OK;
+    return (fmi3Status)cs_state_size(c, call, FMUState, size);
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
                                  fmi3Byte serializedState[], size_t size) {
-    SavedState *st;
-    size_t need = cs_serialized_size();
     BEGIN("fmi3SerializeFMUState", MASK_FMUState);
     REQUIRE(serializedState);
-    st = cs_state_of(c, call, FMUState);
-    if (!st) return fmi3Error;
-    if (size < need) {
-        LOG_ERROR("%s: size = %lu bytes is too small for the state (%lu bytes: ask "
-                  "fmi3SerializedFMUStateSize)", call, (unsigned long)size, (unsigned long)need);
-        return fmi3Error;
-    }
-    cs_serialize(st, (fmi2Byte *)serializedState);
-    return fmi3OK;
+    return (fmi3Status)cs_serialize(c, call, FMUState, (fmi2Byte *)serializedState, size,
+                                    "fmi3SerializedFMUStateSize");
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *FMUState) {
-    size_t need = cs_serialized_size();
     BEGIN("fmi3DeserializeFMUState", MASK_FMUState);
     REQUIRE(serializedState);
     REQUIRE(FMUState);
-    if (size != need) {
-        LOG_ERROR("%s: size = %lu bytes, but a serialized state of this FMU has %lu bytes",
-                  call, (unsigned long)size, (unsigned long)need);
-        return fmi3Error;
-    }
-    return (fmi3Status)cs_deserialize(c, call, (const fmi2Byte *)serializedState, FMUState);
+    return (fmi3Status)cs_deserialize(c, call, (const fmi2Byte *)serializedState, size,
+                                      FMUState);
 }
 
 /* ---- Stepping --------------------------------------------------------------------------- */
