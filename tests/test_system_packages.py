@@ -20,7 +20,9 @@ SCRIPT = REPO / "scripts" / "system_packages.sh"
 def check(hidden):
     """Source the script with the tools ``hidden`` missing; run require_system_packages."""
     hide = " || ".join(f'[ "$2" = {tool} ]' for tool in hidden) or "false"
-    code = (f"source {SCRIPT}\n"
+    # The script's text is given to bash, not its path: the other user may not read the
+    # checkout (a clone in a private folder, e.g. of mktemp -d).
+    code = (f"{SCRIPT.read_text()}\n"
             f'command() {{ if [ "$1" = -v ] && {{ {hide}; }}; then return 1; fi; '
             f'builtin command "$@"; }}\n'
             "require_system_packages\necho REACHED\n")
