@@ -406,10 +406,13 @@ def test_its_sources_rebuild_the_binary_with_one_include_dir(loop_fmu, tmp_path)
 
 
 def test_the_build_script_builds_it_native_only(tmp_path):
+    # linux64 only: which builds are made does not depend on the platforms (the win64
+    # binaries have tests of their own, tests/test_native_windows.py).
     proc = subprocess.run([sys.executable, str(REPO / "scripts" / "build_fmus.py"), "--out",
-                           str(tmp_path), CLOSED_LOOP], capture_output=True, text=True,
-                          cwd=str(REPO), timeout=300)
+                           str(tmp_path), "--platforms", "linux64", CLOSED_LOOP],
+                          capture_output=True, text=True, cwd=str(REPO), timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "native" / f"{CLOSED_LOOP}.fmu").is_file()
+    assert (tmp_path / "fmi3" / f"{CLOSED_LOOP}.fmu").is_file()
     assert not (tmp_path / f"{CLOSED_LOOP}.fmu").exists()
     assert CATALOGUE[CLOSED_LOOP].builds == ("native",)

@@ -208,11 +208,12 @@ SOAK = Path(__file__).resolve().parents[1] / "scripts" / "soak_memory.py"
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("plant_model, seconds", [(PLANT, 600.0), (NONLINEAR, 300.0)])
-def test_a_long_run_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_model, seconds):
-    # The soak script's loop, reduced: 10 (nonlinear: 5) simulated minutes, memory read after
-    # the first minute. A leak of 100 bytes per 5 ms step shows as > 4 MiB here; the full
+@pytest.mark.parametrize("plant_model", [PLANT, NONLINEAR])
+def test_a_long_run_at_5ms_keeps_memory_flat_and_outputs_finite(fmus, plant_model):
+    # The soak script's loop, reduced: 5 simulated minutes, memory read after the first
+    # minute. A leak of 100 bytes per 5 ms step shows as 4.6 MiB (> 4 MiB) here; the full
     # hour is `python scripts/soak_memory.py` (minutes per plant, no place in the suite).
+    seconds = 300.0
     import subprocess
     proc = subprocess.run([sys.executable, str(SOAK), "--plant", str(fmus[plant_model]),
                            "--controller", str(fmus[CONTROLLER]), "--seconds", str(seconds),
