@@ -29,7 +29,8 @@ from pathlib import Path
 import pytest
 
 from fmu_build.python_build import build_all
-from helpers import CONTROLLER, PLANT, compile_c_host, free_port, stop_processes
+from helpers import (CONTROLLER, PLANT, compile_c_host, compile_sanitized_archive, free_port,
+                     stop_processes)
 
 
 def shared_folder(tmp_path_factory):
@@ -97,6 +98,17 @@ def fmi3_fmus(tmp_path_factory):
         pytest.fail(f"{item.nodeid} uses the FMI 3.0 FMUs but is not marked native")
     from fmu_build.fmi3_build import build_fmi3_all
     return built_once(tmp_path_factory, "fmi3_fmus", build_fmi3_all)
+
+
+@pytest.fixture(scope="session")
+def sanitized_fmi3(tmp_path_factory, fmi3_fmus):
+    """``sanitized_fmi3(model) -> Path``: the FMI 3.0 FMU's own sources under ASan and UBSan
+    as a static library (:func:`helpers.compile_sanitized_archive`), compiled once per test
+    run and shared by the C hosts that link it and the fuzzer's sanitized FMU."""
+    def get(model):
+        return built_once(tmp_path_factory, f"sanitized_fmi3_{model}", lambda folder: {
+            "archive": compile_sanitized_archive(fmi3_fmus[model], folder)})["archive"]
+    return get
 
 
 @pytest.fixture(scope="session")

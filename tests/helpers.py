@@ -27,6 +27,9 @@ REPO = Path(__file__).resolve().parents[1]
 #: The C host (one source for Linux and Windows) and the layer's headers it includes.
 C_HOST = REPO / "tests" / "c_host" / "host.c"
 NATIVE_INCLUDE = REPO / "fmu_support" / "native"
+#: The flags of the sanitizer builds: AddressSanitizer and UBSan, and an invalid access or
+#: undefined behaviour aborts the program (-fno-sanitize-recover).
+SANITIZE = ("-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all")
 
 
 def step_times(step_sizes, t0=0.0):
@@ -152,6 +155,41 @@ def compile_c_host(exe, platform="linux64", extra_flags=()):
         raise ValueError(platform)
     subprocess.run(cmd, check=True)
     return exe
+
+
+def fmu_source_files(sources):
+    """The C files an FMU's ``sources/buildDescription.xml`` lists, as paths in ``sources``."""
+    from xml.etree import ElementTree
+    return [Path(sources) / f.get("name") for f in
+            ElementTree.parse(Path(sources) / "buildDescription.xml").getroot().iter("SourceFile")]
+
+
+def compile_sanitized_archive(fmu, folder):
+    """Compile an FMU's own sources under :data:`SANITIZE` into a static library.
+
+    The FMU is unzipped into ``folder / "fmu"``; each C file its buildDescription.xml
+    lists is compiled (position-independent, the FMUs' warnings, its own ``sources/``
+    first on the include path) in a thread of its own, and the objects are archived into
+    ``folder / "libsanitized.a"``, which is returned. Link it into a C host, or into a
+    shared library with ``-Wl,--whole-archive`` (every fmi3 function, not only those a
+    host calls).
+    """
+    from concurrent.futures import ThreadPoolExecutor
+    unzipped = Path(folder) / "fmu"
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(unzipped)
+    units = fmu_source_files(unzipped / "sources")
+    objects = [Path(folder) / f"{unit.stem}.o" for unit in units]
+
+    def compile_unit(unit, obj):
+        subprocess.run(["cc", "-std=c99", "-fPIC", "-Wall", "-Wextra", "-Werror", *SANITIZE,
+                        "-I", str(unzipped / "sources"), "-c", "-o", str(obj), str(unit)],
+                       check=True)
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        list(pool.map(compile_unit, units, objects))
+    archive = Path(folder) / "libsanitized.a"
+    subprocess.run(["ar", "rcs", str(archive), *map(str, objects)], check=True)
+    return archive
 
 
 def rebuild_with_fmpy(fmu, folder, cmake_options=None):

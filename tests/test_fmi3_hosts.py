@@ -8,13 +8,12 @@ import os
 import shutil
 import subprocess
 import zipfile
-from xml.etree import ElementTree
 
 import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from helpers import NATIVE_INCLUDE, NATIVE_MODELS, REPO
+from helpers import NATIVE_INCLUDE, NATIVE_MODELS, REPO, SANITIZE
 from test_native_windows import mingw, wine  # noqa: F401  (fixtures: the win64 tool chain)
 
 pytestmark = pytest.mark.native
@@ -84,18 +83,13 @@ def _passed(proc):
 
 @pytest.mark.parametrize("model", NATIVE_MODELS)
 def test_the_layer_under_asan_and_ubsan_runs_and_refuses_every_bad_call(unzipped, tmp_path,
-                                                                        model):
+                                                                        sanitized_fmi3, model):
     folder, args = unzipped[model]
-    sources = folder / "sources"
-    units = [f.get("name") for f in ElementTree.parse(sources / "buildDescription.xml")
-             .getroot().iter("SourceFile")]
     exe = tmp_path / "host_asan"
     # The FMU's own config.h (sources/) before the layer's folder (the host's FMI headers).
-    subprocess.run(["cc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror",
-                    "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-                    "-DFMI3_LINKED", "-I", str(sources), "-I", str(NATIVE_INCLUDE),
-                    "-o", str(exe), str(HOST), *(str(sources / u) for u in units), "-lm"],
-                   check=True)
+    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", *SANITIZE,
+                    "-DFMI3_LINKED", "-I", str(folder / "sources"), "-I", str(NATIVE_INCLUDE),
+                    "-o", str(exe), str(HOST), str(sanitized_fmi3(model)), "-lm"], check=True)
     env = {"PATH": os.environ.get("PATH", ""), "ASAN_OPTIONS": "detect_leaks=1",
            "UBSAN_OPTIONS": "print_stacktrace=1"}
     proc = subprocess.run([str(exe), "-", *args], capture_output=True, text=True, env=env,

@@ -10,13 +10,12 @@ import os
 import shutil
 import subprocess
 import zipfile
-from xml.etree import ElementTree
 
 import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from helpers import CONTROLLER, NATIVE_INCLUDE, REPO
+from helpers import CONTROLLER, NATIVE_INCLUDE, REPO, SANITIZE
 from test_native_windows import mingw, wine  # noqa: F401  (fixtures: the win64 tool chain)
 
 pytestmark = pytest.mark.native
@@ -72,16 +71,13 @@ def _both(command, env=None):
     return se
 
 
-def test_scheduled_execution_under_asan_and_ubsan_equals_co_simulation(unzipped, tmp_path):
+def test_scheduled_execution_under_asan_and_ubsan_equals_co_simulation(unzipped, tmp_path,
+                                                                       sanitized_fmi3):
     folder, head, tail = unzipped
-    sources = folder / "sources"
-    units = [f.get("name") for f in ElementTree.parse(sources / "buildDescription.xml")
-             .getroot().iter("SourceFile")]
     exe = tmp_path / "host_asan"
-    subprocess.run(["cc", "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror",
-                    "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-                    "-DFMI3_LINKED", "-I", str(sources), "-I", str(NATIVE_INCLUDE),
-                    "-o", str(exe), str(HOST), *(str(sources / u) for u in units), "-lm"],
+    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", *SANITIZE,
+                    "-DFMI3_LINKED", "-I", str(folder / "sources"), "-I", str(NATIVE_INCLUDE),
+                    "-o", str(exe), str(HOST), str(sanitized_fmi3(CONTROLLER)), "-lm"],
                    check=True)
     env = {"PATH": os.environ.get("PATH", ""), "ASAN_OPTIONS": "detect_leaks=1",
            "UBSAN_OPTIONS": "print_stacktrace=1"}

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import CLOSED_LOOP, CONTROLLER, NONLINEAR, PLANT, RATE
+from helpers import CLOSED_LOOP, CONTROLLER, NONLINEAR, PLANT, RATE, SANITIZE
 from warm_python import run_warm
 
 FUZZ = Path(__file__).with_name("fuzz_fmi.py")
@@ -158,24 +158,18 @@ def test_the_fmi3_fuzzer_is_deterministic_for_a_seed(fmi3_fmus):
     assert fuzz3(fmi3_fmus[CONTROLLER], 3, 600)[0] == first
 
 
-def sanitized_fmu(path, folder):
-    """A copy of an FMI 3.0 FMU whose linux64 binary is its own sources built under ASan and
-    UBSan (as tests/test_fmi3_hosts.py builds them into its C host)."""
+def sanitized_fmu(path, archive, folder):
+    """A copy of an FMI 3.0 FMU whose linux64 binary is ``archive`` (its own sources under
+    ASan and UBSan: the ``sanitized_fmi3`` fixture) linked as a shared library."""
     import shutil
     import subprocess
     import zipfile
-    from xml.etree import ElementTree
     unzipped = folder / "fmu"
     with zipfile.ZipFile(path) as z:
         z.extractall(unzipped)
-    sources = unzipped / "sources"
-    units = [f.get("name") for f in ElementTree.parse(sources / "buildDescription.xml")
-             .getroot().iter("SourceFile")]
     library = next((unzipped / "binaries" / "x86_64-linux").glob("*.so"))
-    subprocess.run(["cc", "-std=c99", "-g", "-O1", "-shared", "-fPIC", "-Wall", "-Wextra",
-                    "-Werror", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-                    "-I", str(sources), "-o", str(library),
-                    *(str(sources / u) for u in units), "-lm"], check=True)
+    subprocess.run(["cc", "-shared", *SANITIZE, "-o", str(library), "-Wl,--whole-archive",
+                    str(archive), "-Wl,--no-whole-archive", "-lm"], check=True)
     out = folder / Path(path).name
     shutil.make_archive(str(out.with_suffix("")), "zip", unzipped)
     out.with_suffix(".zip").rename(out)
@@ -186,14 +180,14 @@ def sanitized_fmu(path, folder):
 @pytest.mark.native
 @pytest.mark.parametrize("model, scheduled", [pytest.param(m, False, id=m) for m in NATIVE_MODELS]
                          + [pytest.param(CONTROLLER, True, id=f"{CONTROLLER}-scheduled")])
-def test_random_fmi3_calls_on_a_sanitizer_build_show_no_fault(fmi3_fmus, tmp_path, model,
-                                                              scheduled):
+def test_random_fmi3_calls_on_a_sanitizer_build_show_no_fault(fmi3_fmus, sanitized_fmi3,
+                                                              tmp_path, model, scheduled):
     # The FMU's own sources under ASan and UBSan, loaded into the fuzzing interpreter with
     # the sanitizers' runtimes preloaded; an invalid access or undefined behaviour aborts
     # the child (-fno-sanitize-recover). Leaks: the C hosts' valgrind and ASan runs.
     import os
     import subprocess
-    fmu = sanitized_fmu(fmi3_fmus[model], tmp_path)
+    fmu = sanitized_fmu(fmi3_fmus[model], sanitized_fmi3(model), tmp_path)
     runtimes = [subprocess.run(["cc", f"-print-file-name={lib}"], capture_output=True,
                                text=True, check=True).stdout.strip()
                 for lib in ("libasan.so", "libubsan.so")]
