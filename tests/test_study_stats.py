@@ -280,15 +280,20 @@ def test_settle_difference_interval_stays_in_range_where_a_t_interval_does_not()
 def test_settle_difference_interval_covers_the_true_difference():
     # Monte Carlo: correlated pairs with P(a) = 0.8, P(b) = 0.5; 95 % intervals from 40 pairs
     # should hold the true 0.3 in about 95 % of 3000 studies (binomial sd 0.4 %).
+    # A study's interval depends only on its four counts: each distinct one computed once,
+    # counted as often as it was drawn.
+    from collections import Counter
     rng = np.random.default_rng(5)
     probs = np.array([0.45, 0.35, 0.05, 0.15])       # both, only a, only b, neither
+    studies = Counter(tuple(int(k) for k in counts)
+                      for counts in rng.multinomial(40, probs, size=3000))
     hits = 0
-    for counts in rng.multinomial(40, probs, size=3000):
-        e, f, g, h = (int(k) for k in counts)
+    for (e, f, g, h), n in studies.items():
         a = {s: float(s < e + f) for s in range(40)}
         b = {s: float(s < e or e + f <= s < e + f + g) for s in range(40)}
         d = paired_difference(a, b, binary=True)
-        hits += d["ci_low"] <= 0.3 <= d["ci_high"]
+        hits += n * (d["ci_low"] <= 0.3 <= d["ci_high"])
+    assert sum(studies.values()) == 3000
     assert 0.935 <= hits / 3000 <= 0.965
 
 
