@@ -29,7 +29,7 @@ from pathlib import Path
 import pytest
 
 from fmu_build.python_build import build_all
-from helpers import CONTROLLER, PLANT, compile_c_host, free_port, stop_processes
+from helpers import C_HOST, CONTROLLER, PLANT, compile_c_host, free_port, stop_processes
 
 
 def shared_folder(tmp_path_factory):
@@ -101,14 +101,15 @@ def fmi3_fmus(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def c_hosts(tmp_path_factory):
-    """``c_hosts(platform="linux64", extra_flags=())``: the path of the C host
-    (tests/c_host/host.c, :func:`helpers.compile_c_host`) compiled once per test run for
-    that platform and those flags."""
-    def get(platform="linux64", extra_flags=()):
-        key = hashlib.sha256(repr((platform, tuple(extra_flags))).encode()).hexdigest()[:12]
-        exe = "host.exe" if platform == "win64" else "host"
+    """``c_hosts(platform="linux64", extra_flags=(), source=helpers.C_HOST)``: the path of
+    a C host (tests/c_host/host.c or ``source``, :func:`helpers.compile_c_host`) compiled
+    once per test run for that platform and those flags."""
+    def get(platform="linux64", extra_flags=(), source=C_HOST):
+        key = hashlib.sha256(repr((platform, tuple(extra_flags), str(source))).encode()
+                             ).hexdigest()[:12]
+        exe = Path(source).stem + (".exe" if platform == "win64" else "")
         return built_once(tmp_path_factory, f"c_host_{platform}_{key}", lambda folder: {
-            "exe": compile_c_host(folder / exe, platform, extra_flags)})["exe"]
+            "exe": compile_c_host(folder / exe, platform, extra_flags, source)})["exe"]
     return get
 
 

@@ -130,16 +130,17 @@ def stop_processes(procs, timeout=30):
             proc.wait(timeout=timeout)
 
 
-def compile_c_host(exe, platform="linux64", extra_flags=()):
-    """Compile :data:`C_HOST` into ``exe`` for ``"linux64"`` (cc) or ``"win64"`` (mingw-w64).
+def compile_c_host(exe, platform="linux64", extra_flags=(), source=C_HOST):
+    """Compile a C host (:data:`C_HOST`, or ``source``) into ``exe`` for ``"linux64"`` (cc)
+    or ``"win64"`` (mingw-w64).
 
-    The same source and warnings as the FMUs' binaries, then ``extra_flags`` (e.g.
-    sanitizers); raises CalledProcessError if the compiler fails.
+    The same warnings as the FMUs' binaries, then ``extra_flags`` (e.g. sanitizers);
+    raises CalledProcessError if the compiler fails.
     """
     flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", *extra_flags,
              "-I", str(NATIVE_INCLUDE)]
     if platform == "linux64":
-        cmd = ["cc", *flags, "-D_POSIX_C_SOURCE=200809L", "-o", str(exe), str(C_HOST),
+        cmd = ["cc", *flags, "-D_POSIX_C_SOURCE=200809L", "-o", str(exe), str(source),
                "-ldl", "-lm"]
     elif platform == "win64":
         from fmu_build.native_build import WIN64_COMPILER, win64_compiler
@@ -147,7 +148,7 @@ def compile_c_host(exe, platform="linux64", extra_flags=()):
         if compiler is None:
             raise FileNotFoundError(f"{WIN64_COMPILER} is needed for the win64 host "
                                     f"(apt-get install gcc-mingw-w64-x86-64)")
-        cmd = [compiler, *flags, "-o", str(exe), str(C_HOST)]
+        cmd = [compiler, *flags, "-o", str(exe), str(source)]
     else:
         raise ValueError(platform)
     subprocess.run(cmd, check=True)

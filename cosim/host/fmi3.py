@@ -42,7 +42,8 @@ from .interface import (CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, arr
                         check_roles, element_names, parameter_starts)
 from .loop import run_loop
 
-__all__ = ["Element", "ExtractedFmu3", "Fmu3Pair", "Fmu3Instance", "run_cosim3"]
+__all__ = ["Element", "ExtractedFmu3", "Fmu3Pair", "Fmu3Instance", "run_cosim3", "FUNCTION_TYPES",
+           "converted", "set_calls", "array_starts"]
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal")
 
@@ -103,7 +104,7 @@ def _elements(model_description):
     return out
 
 
-def _array_starts(model_description):
+def array_starts(model_description):
     """``{array name: [start of each element]}`` of the arrays (NaN where none is declared)."""
     out = {}
     for v in model_description.modelVariables:
@@ -208,6 +209,57 @@ class Fmu3Pair:
         self.close()
 
 
+#: The FMI 3.0 get and set functions of each variable type (``fmi3Get<suffix>``), with the
+#: ctypes type of a value (``c_<name>``): an ``Enumeration`` is read and written as Int64.
+FUNCTION_TYPES = {"Float64": ("Float64", "double"), "Int32": ("Int32", "int32"),
+                  "Enumeration": ("Int64", "int64"), "Boolean": ("Boolean", "bool")}
+
+
+def converted(variable, values):
+    """``values`` as the Python type of the variable's FMI 3.0 set function's values."""
+    suffix = FUNCTION_TYPES[variable.type][0]
+    convert = float if suffix == "Float64" else bool if suffix == "Boolean" else int
+    return [convert(x) for x in values]
+
+
+def set_calls(variables, arrays, values, instance="the FMU"):
+    """The FMI 3.0 set calls that write ``values``: ``[(variable, [value, ...])]``.
+
+    Parameters
+    ----------
+    variables : dict
+        ``{name: Element}`` of the FMU (:attr:`ExtractedFmu3.variables`).
+    arrays : dict
+        ``{array name: [value of each element]}`` as last set (at first the start values);
+        updated with the arrays written here.
+    values : dict
+        ``{name: value}``; an array's elements by ``NAME[i]``.
+    instance : str
+        Named in the KeyError of an unknown name.
+
+    Returns
+    -------
+    list of (fmpy.model_description.ModelVariable, list)
+        A scalar with its one value, in the order given; then each array once, whole: the
+        elements given, the others as in ``arrays``.
+    """
+    calls, pending = [], {}
+    for name, value in values.items():
+        if name not in variables:
+            raise KeyError(f"{instance} has no variable {name!r}; it has: "
+                           f"{', '.join(sorted(variables))}")
+        element = variables[name]
+        if element.index is None:
+            calls.append((element.variable, [value]))
+        else:
+            key = element.variable.name
+            pending.setdefault(key, (element.variable, list(arrays[key])))[1][element.index] = value
+    for name, (variable, elements) in pending.items():
+        calls.append((variable, elements))
+        arrays[name] = elements
+    return calls
+
+
 class Fmu3Instance:
     """One instance of an FMI 3.0 co-simulation FMU, addressed by variable names.
 
@@ -240,7 +292,7 @@ class Fmu3Instance:
         self._log_callback = fmi3LogMessageCallback(self._on_log)
         self._alive = False
         #: The values of each array as last set (at first its start values).
-        self._arrays = _array_starts(self.model_description)
+        self._arrays = array_starts(self.model_description)
 
     def _on_log(self, environment, status, category, message):
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
@@ -291,8 +343,8 @@ class Fmu3Instance:
                 self._fmu.cleanup()
 
     # -- values --------------------------------------------------------------------------
-    _TYPES = {"Float64": ("Float64", ctypes.c_double), "Int32": ("Int32", ctypes.c_int32),
-              "Enumeration": ("Int64", ctypes.c_int64), "Boolean": ("Boolean", ctypes.c_bool)}
+    _TYPES = {type_name: (suffix, getattr(ctypes, f"c_{c_type}"))
+              for type_name, (suffix, c_type) in FUNCTION_TYPES.items()}
 
     def set(self, values):
         """Set variables from a ``{name: value}`` dict (each with its type's function).
@@ -300,27 +352,15 @@ class Fmu3Instance:
         An array's elements ``NAME[i]`` are written with one call for the whole array:
         the elements given, the others as last set (their start values at first).
         """
-        arrays = {}
-        for name, value in values.items():
-            element = self._lookup(name)
-            if element.index is None:
-                self._set_values(element.variable, [value])
-            else:
-                pending = arrays.setdefault(element.variable.name,
-                                            (element.variable,
-                                             list(self._arrays[element.variable.name])))
-                pending[1][element.index] = value
-        for name, (variable, elements) in arrays.items():
+        for variable, elements in set_calls(self.variables, self._arrays, values, self.name):
             self._set_values(variable, elements)
-            self._arrays[name] = elements
 
     def _set_values(self, variable, values):
         suffix, c_type = self._TYPES[variable.type]
-        convert = float if suffix == "Float64" else bool if suffix == "Boolean" else int
         vr = (ctypes.c_uint32 * 1)(variable.valueReference)
         n = len(values)
         status = self._raw[f"fmi3Set{suffix}"](self._slave.component, vr, 1,
-                                               (c_type * n)(*[convert(x) for x in values]), n)
+                                               (c_type * n)(*converted(variable, values)), n)
         if status > 1:
             self._failed(f"fmi3Set{suffix}", status)
 

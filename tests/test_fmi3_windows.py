@@ -1,0 +1,281 @@
+"""The paper's scenarios through the FMI 3.0 FMUs' win64 DLLs under wine.
+
+Every run of ``cosim run all --fmi 3`` (every case of every scenario, each of its
+noise seeds), with the linear and with the nonlinear plant, is run three times:
+by the co-simulation master (:func:`cosim.paper.runner.run_scenario` on
+:class:`cosim.host.fmi3.Fmu3Pair`, what ``cosim run --fmi 3`` does), and by the C
+host ``tests/c_host/fmi3_loop_host.c`` (the master's loop, call for call, in C)
+built for linux64 loading the FMUs' ``.so`` and built by mingw-w64 loading their
+win64 DLLs under wine. All runs are in one case file, so each host starts once.
+Every 5 ms sample of every column (time, u, the plant's outputs, U[1..N], the
+controller's diagnostics) is compared: the linux64 host with the master bit for
+bit; the win64 DLLs with linux64 bit for bit on the linear plant, and to
+:data:`TOLERANCE` on the nonlinear plant, whose integrator calls libm's
+``expm1`` and ``pow`` (mingw-w64's differ from glibc's by an ulp or two:
+tests/test_native_windows.py measures them), with the same decisions.
+"""
+
+import os
+import struct
+import subprocess
+import time
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from cosim.host.fmi3 import (FUNCTION_TYPES, Fmu3Pair, array_starts, converted, set_calls)
+from cosim.host.interface import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS
+from cosim.paper.runner import case_controller, run_scenario
+from cosim.paper.scenarios import SCENARIOS
+from fmu_build.catalogue import controller_fmu, plant_fmu
+from helpers import REPO, relative_differences
+from test_native_windows import mingw, wine, windows_path  # noqa: F401  (fixtures)
+
+pytestmark = pytest.mark.native
+
+HOST = REPO / "tests" / "c_host" / "fmi3_loop_host.c"
+PLANT_MODELS = ("linear", "nonlinear")
+#: The largest relative difference (per column, to its largest magnitude) allowed between
+#: the nonlinear plant's win64 and linux64 runs, and the linear plant's with sensor noise:
+#: the libm round-off, carried through the loop (measured: at most 1.2e-13, in J and
+#: z; the FMI 2.0 host's tests allow the same bound).
+TOLERANCE = 1e-12
+#: The controller's outputs that are decisions, not round-off: equal on both platforms.
+DECISIONS = ("branch", "iterations", "measurement_ok")
+
+
+def _hex(x):
+    """A float as the 16 hex digits of its IEEE 754 bits (the host's format)."""
+    return struct.pack(">d", float(x)).hex()
+
+
+def _columns(n_commands, closed):
+    names = ("time", "u") + PLANT_OUTPUTS
+    if closed:
+        names += tuple(f"U[{j}]" for j in range(1, n_commands + 1)) + CONTROLLER_DIAGNOSTICS
+    return names
+
+
+def _sets(fmu, values):
+    """The host's ``set`` words of ``values`` ``{name: value}``, as the master writes them."""
+    words = []
+    for variable, elements in set_calls(fmu.variables, array_starts(fmu.model_description),
+                                        values):
+        suffix = FUNCTION_TYPES[variable.type][0]
+        words += ["set", suffix, variable.valueReference, len(elements)]
+        words += [_hex(x) if suffix == "Float64" else int(x)
+                  for x in converted(variable, elements)]
+    return words
+
+
+def _outputs(fmu, names):
+    words = ["outputs", len(names)]
+    for name in names:
+        e = fmu.variables[name]
+        words += [FUNCTION_TYPES[e.type][0], e.valueReference, e.index or 0, e.size]
+    return words
+
+
+def case_words(name, run, plant_index, plant, controller_index, controller):
+    """The case file's words of one master's run (a :class:`cosim.paper.runner.RunRecord`)."""
+    schedule = run.case.schedule
+    assert schedule.master_delay_ticks == 0         # the paper's schedules: no master delay
+    words = ["case", name, *map(_hex, (schedule.start_time, schedule.stop_time,
+                                       schedule.T_plant, schedule.T_y)),
+             schedule.n_ticks, schedule.ratio, "plant", plant_index, *_sets(plant, run.plant),
+             *_outputs(plant, PLANT_OUTPUTS), "input", plant.variables["u"].valueReference]
+    if run.case.controller is None:
+        words += ["open", *(_hex(run.case.open_loop(schedule.time(k)))
+                            for k in range(schedule.n_ticks))]
+    else:
+        # what cosim.host.fmi3.run_cosim3 sets: the schedule's T_y, then the case's own
+        parameters = {"T_y": schedule.T_y, **case_controller(run.case, {})[0]}
+        commands = controller.variables["U[1]"]
+        words += ["controller", controller_index, *_sets(controller, parameters),
+                  *_outputs(controller, CONTROLLER_DIAGNOSTICS), "measure", len(MEASUREMENTS)]
+        for m in MEASUREMENTS:
+            words += [PLANT_OUTPUTS.index(m), controller.variables[m].valueReference]
+        words += ["commands", commands.valueReference, commands.size]
+    return words + ["run"]
+
+
+def parse(stdout):
+    """``{case name: uint64 array (samples x columns)}`` of the host's output."""
+    lines = stdout.splitlines()
+    assert lines and lines[-1].startswith("OK, "), stdout[-3000:]
+    out, name = {}, None
+    for line in lines[:-1]:
+        if line.startswith("case "):
+            name = line[5:]
+            out[name] = []
+        else:
+            out[name].append([int(x, 16) for x in line.split(",")])
+    assert int(lines[-1].split()[1]) == len(out)
+    return {k: np.array(v, dtype=np.uint64) for k, v in out.items()}
+
+
+@pytest.fixture(scope="module")
+def unzipped(fmi3_fmus, tmp_path_factory):
+    """``(names, host_args)``: the two plants' and the controller's model names (the host's
+    FMUs 0, 1, 2) and ``host_args(platform)``, their LIBRARY TOKEN RESOURCES words."""
+    root = tmp_path_factory.mktemp("fmi3_unzipped")
+    names = [plant_fmu(m).model for m in PLANT_MODELS] + [controller_fmu().model]
+    for name in names:
+        with zipfile.ZipFile(fmi3_fmus[name]) as z:
+            z.extractall(root / name)
+
+    def host_args(platform):
+        out = []
+        for name in names:
+            folder, token = root / name, read_model_description(str(root / name)).guid
+            if platform == "linux64":
+                out += [folder / "binaries" / "x86_64-linux" / f"{name}.so", token,
+                        f"{folder / 'resources'}{os.sep}"]
+            else:
+                out += [windows_path(folder / "binaries" / "x86_64-windows" / f"{name}.dll"),
+                        token, windows_path(folder / "resources") + "\\"]
+        return [str(x) for x in out]
+    return names, host_args
+
+
+def write_cases(path, words):
+    """The case file: the words, 12 on a line."""
+    path.write_text("\n".join(" ".join(map(str, words[i:i + 12]))
+                              for i in range(0, len(words), 12)) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def scenario_runs(fmi3_fmus, unzipped, tmp_path_factory, mingw, wine, c_hosts):
+    """Every run of ``cosim run all --fmi 3`` with both plants, by the master and the hosts.
+
+    ``{"master": {case: float array (samples x columns)}, "linux64": {case: uint64 array
+    of the same floats' bits}, "win64": {...}, "seconds": {...}, "noisy": {case, ...},
+    "continuous": {case, ...}}`` (the runs with sensor noise, with a continuous actuator).
+    """
+    root = tmp_path_factory.mktemp("fmi3_scenarios")
+    names, host_args = unzipped
+    master, words, seconds, noisy, continuous = {}, [], {}, set(), set()
+    started = time.perf_counter()
+    for index, model in enumerate(PLANT_MODELS):
+        with Fmu3Pair(fmi3_fmus[names[index]], fmi3_fmus[names[-1]]) as pair:
+            for scenario in SCENARIOS.values():
+                result = run_scenario(scenario, root / "out" / model, "fmu", pair, seed=0,
+                                      figures=False, plant_model=model)
+                for run in result.runs:
+                    case = f"{model}/{scenario.name}/{run.csv.stem}"
+                    closed = run.case.controller is not None
+                    columns = _columns(pair.controller.variables["U[1]"].size, closed)
+                    assert tuple(run.data) == columns, case
+                    master[case] = np.column_stack([run.data[c] for c in columns])
+                    if run.plant.get("sensor_noise"):
+                        noisy.add(case)
+                    if closed and run.case.controller.get("continuous_actuator"):
+                        continuous.add(case)
+                    words += case_words(case, run, index, pair.plant, len(names) - 1,
+                                        pair.controller)
+    seconds["master"] = time.perf_counter() - started
+    cases = write_cases(root / "cases.txt", words)
+
+    started = time.perf_counter()
+    linux = subprocess.run([str(c_hosts(source=HOST)), str(cases), *host_args("linux64")],
+                           capture_output=True, text=True, timeout=300)
+    seconds["linux64"] = time.perf_counter() - started
+    assert linux.returncode == 0, linux.stdout[-3000:] + linux.stderr[-3000:]
+    started = time.perf_counter()
+    win = wine([c_hosts("win64", source=HOST), windows_path(cases), *host_args("win64")])
+    seconds["win64"] = time.perf_counter() - started
+    assert win.returncode == 0, win.stdout[-3000:] + win.stderr[-3000:]
+    print(f"{len(master)} runs: master {seconds['master']:.1f} s, linux64 host "
+          f"{seconds['linux64']:.1f} s, win64 host under wine {seconds['win64']:.1f} s")
+    return {"master": master, "linux64": parse(linux.stdout), "win64": parse(win.stdout),
+            "seconds": seconds, "noisy": noisy, "continuous": continuous}
+
+
+def _floats(bits):
+    return bits.view(np.float64)
+
+
+def test_every_scenario_run_is_there_with_both_plants(scenario_runs):
+    master = scenario_runs["master"]
+    expected = {f"{m}/{s.name}/{c.key}" + ("" if s.runs == 1 else f"_run{k:02d}")
+                for m in PLANT_MODELS for s in SCENARIOS.values() for c in s.cases
+                for k in range(1, s.runs + 1)}
+    assert set(master) == expected
+    assert set(scenario_runs["linux64"]) == set(scenario_runs["win64"]) == expected
+    for case, data in master.items():             # runs that move the table
+        assert np.abs(data[:, 2]).max() > 0, case  # z
+
+
+def test_the_linux64_c_host_equals_the_cosim_fmi3_master_bit_for_bit(scenario_runs):
+    for case, data in scenario_runs["master"].items():
+        got = scenario_runs["linux64"][case]
+        assert got.shape == data.shape, case
+        assert np.array_equal(got, data.view(np.uint64)), case
+
+
+@pytest.mark.parametrize("model", PLANT_MODELS)
+def test_the_win64_dlls_under_wine_run_every_scenario_as_the_linux64_binaries(scenario_runs,
+                                                                             model):
+    worst, differ, moved = {}, {}, {}
+    for case, data in scenario_runs["master"].items():
+        if not case.startswith(f"{model}/"):
+            continue
+        win, lin = scenario_runs["win64"][case], scenario_runs["linux64"][case]
+        assert win.shape == lin.shape, case
+        closed = data.shape[1] > 2 + len(PLANT_OUTPUTS)
+        columns = _columns(data.shape[1] - 2 - len(PLANT_OUTPUTS) - len(CONTROLLER_DIAGNOSTICS),
+                           closed)
+        got = {c: _floats(win[:, i]) for i, c in enumerate(columns)}
+        ref = {c: _floats(lin[:, i]) for i, c in enumerate(columns)}
+        differ[case] = [c for i, c in enumerate(columns) if not np.array_equal(win[:, i],
+                                                                               lin[:, i])]
+        worst[case] = max(relative_differences(got, ref).values())
+        # the same decisions and valve pulses (a continuous actuator's flows: round-off)
+        same = ("time",) + DECISIONS + (() if case in scenario_runs["continuous"] else
+                                        ("u",) + tuple(c for c in columns if c[:2] == "U["))
+        moved[case] = [c for c in same if c in differ[case]]
+    equal = [c for c, d in differ.items() if not d]
+    print(f"\n{model} plant, win64 under wine vs linux64: {len(equal)} of {len(worst)} runs "
+          f"bit for bit; the others' largest relative difference (columns that differ):")
+    for case, d in worst.items():
+        if differ[case]:
+            print(f"  {case}: {d:.3g} ({', '.join(differ[case])})")
+    assert not any(moved.values()), {c: m for c, m in moved.items() if m}
+    if model == "linear":
+        # Without sensor noise every bit is the same; the noise's log (sensor_noise.c) is an
+        # ulp off on some samples, carried into the Kalman filter's estimates.
+        assert {c for c, d in differ.items() if d} <= scenario_runs["noisy"]
+    assert max(worst.values()) <= TOLERANCE, worst
+
+
+def test_the_host_refuses_a_bad_case_file_and_a_refused_parameter_readably(
+        fmi3_fmus, unzipped, c_hosts, tmp_path):
+    names, host_args = unzipped
+    exe = str(c_hosts(source=HOST))
+
+    def host(words):
+        return subprocess.run([exe, str(write_cases(tmp_path / "cases.txt", words)),
+                               *host_args("linux64")], capture_output=True, text=True,
+                              timeout=60)
+    head = ["case", "bad", *map(_hex, (0.0, 0.1, 0.005, 0.02)), 20, 4, "plant", 0]
+    proc = host(head + ["set", "Float32", 1, 1, _hex(1.0), "run"])
+    assert proc.returncode == 1
+    assert proc.stdout == "case file: a type (Float64, Int32, Int64, Boolean), got 'Float32'\n"
+    proc = host(head + ["run"])                      # neither a controller nor an input
+    assert proc.returncode == 1 and "either a controller or an open-loop input" in proc.stdout
+    # A parameter the plant refuses: its own message after the instance and the call.
+    from cosim.host.fmi3 import ExtractedFmu3
+    plant = ExtractedFmu3(fmi3_fmus[names[0]])
+    try:
+        vr = plant.variables["L"].valueReference
+    finally:
+        plant.cleanup()
+    proc = host(head + ["set", "Float64", vr, 1, _hex(-1.0), "open",
+                        *[_hex(0.0)] * 20, "run"])
+    assert proc.returncode == 2
+    assert proc.stdout.splitlines() == [
+        "case bad", "FAIL plant: fmi3SetFloat64 at t = 0 s: fmi3SetFloat64: L = -1.0 s must be "
+        "finite and >= 0"]
