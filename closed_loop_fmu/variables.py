@@ -34,7 +34,7 @@ from fmu_support.variables import check_positive, real_output, real_parameter
 from plant_fmu.variables import LINEAR_VARIABLES as PLANT_VARIABLES
 
 __all__ = ["VARIABLES", "ARRAY_DESCRIPTIONS", "SOURCE", "T_PLANT", "NOT_TAKEN", "COMMANDS", "MEASUREMENTS",
-           "PLANT_INPUT", "name_in_loop"]
+           "PLANT_INPUT", "name_in_loop", "parameters_in_loop"]
 
 _TABLES = {"plant": PLANT_VARIABLES, "controller": CONTROLLER_VARIABLES}
 #: Variables of the parts the closed loop does not publish (see the module docstring).
@@ -64,6 +64,19 @@ def name_in_loop(part, name):
         The variable's name in the part FMU.
     """
     return f"{part}.{name}" if name in _SHARED else name
+
+
+def parameters_in_loop(plant, controller):
+    """The closed loop's ``{name: value}`` of the plant's and the controller's parameters.
+
+    Parameters
+    ----------
+    plant, controller : dict
+        ``{name in the part FMU: value}`` of each part (:func:`name_in_loop` renames them).
+    """
+    out = {name_in_loop("plant", k): v for k, v in plant.items()}
+    out.update({name_in_loop("controller", k): v for k, v in controller.items()})
+    return out
 
 
 def _taken(part, causality):

@@ -6,13 +6,17 @@ by the co-simulation master (:func:`cosim.paper.runner.run_scenario` on
 :class:`cosim.host.fmi3.Fmu3Pair`, what ``cosim run --fmi 3`` does), and by the C
 host ``tests/c_host/fmi3_loop_host.c`` (the master's loop, call for call, in C)
 built for linux64 loading the FMUs' ``.so`` and built by mingw-w64 loading their
-win64 DLLs under wine. All runs are in one case file, so each host starts once.
+win64 DLLs under wine; and each linear closed-loop run again by the closed-loop
+FMU (``PneumaticIsolationTableMPC``, both parts in one FMU: linear plant only), with
+the same hosts. All runs are in one case file, so each host starts once.
 Every 5 ms sample of every column (time, u, the plant's outputs, U[1..N], the
 controller's diagnostics) is compared: the linux64 host with the master bit for
-bit; the win64 DLLs with linux64 bit for bit on the linear plant, and to
-:data:`TOLERANCE` on the nonlinear plant, whose integrator calls libm's
-``expm1`` and ``pow`` (mingw-w64's differ from glibc's by an ulp or two:
-tests/test_native_windows.py measures them), with the same decisions.
+bit; the win64 DLLs with linux64 (so with the master) bit for bit on the linear
+plant without sensor noise, and to :data:`TOLERANCE` where libm's round-off
+enters: the noise's ``log`` and the nonlinear plant's ``expm1`` and ``pow``
+(mingw-w64's differ from glibc's by an ulp or two: tests/test_native_windows.py
+measures them), always with the same decisions. The test prints the largest
+difference of every run that is not bit for bit (``-s``).
 """
 
 import os
@@ -25,11 +29,13 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.host.fmi3 import (FUNCTION_TYPES, Fmu3Pair, array_starts, converted, set_calls)
+from cosim.host.fmi3 import (FUNCTION_TYPES, ExtractedFmu3, Fmu3Pair, array_starts, converted,
+                              set_calls)
 from cosim.host.interface import CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS
 from cosim.paper.runner import case_controller, run_scenario
 from cosim.paper.scenarios import SCENARIOS
-from fmu_build.catalogue import controller_fmu, plant_fmu
+from closed_loop_fmu.variables import parameters_in_loop
+from fmu_build.catalogue import closed_loop_fmu, controller_fmu, plant_fmu
 from helpers import REPO, relative_differences
 from test_native_windows import mingw, wine, windows_path  # noqa: F401  (fixtures)
 
@@ -39,8 +45,8 @@ HOST = REPO / "tests" / "c_host" / "fmi3_loop_host.c"
 PLANT_MODELS = ("linear", "nonlinear")
 #: The largest relative difference (per column, to its largest magnitude) allowed between
 #: the nonlinear plant's win64 and linux64 runs, and the linear plant's with sensor noise:
-#: the libm round-off, carried through the loop (measured: at most 1.2e-13, in J and
-#: z; the FMI 2.0 host's tests allow the same bound).
+#: the libm round-off, carried through the loop (measured: at most 1.2e-13, in the cost J;
+#: the FMI 2.0 host's tests allow the same bound).
 TOLERANCE = 1e-12
 #: The controller's outputs that are decisions, not round-off: equal on both platforms.
 DECISIONS = ("branch", "iterations", "measurement_ok")
@@ -101,6 +107,29 @@ def case_words(name, run, plant_index, plant, controller_index, controller):
     return words + ["run"]
 
 
+def schedule_fits(schedule, n_commands=4):
+    """Whether the closed-loop FMU runs a schedule: ``T_plant`` divides ``T_y / N``."""
+    return schedule.ratio % n_commands == 0
+
+
+def loop_case_words(name, run, loop):
+    """The case file's words of a master's run by the closed-loop FMU (the host's FMU 3).
+
+    Its parameters by the loop's names; its input ``f_d`` 0 throughout (as the two-FMU
+    loop leaves the plant's); recorded: ``u`` and the master's columns after it.
+    """
+    schedule = run.case.schedule
+    parameters = parameters_in_loop(run.plant, {"T_y": schedule.T_y,
+                                                **case_controller(run.case, {})[0]})
+    n = loop.variables["U[1]"].size
+    return (["case", name, *map(_hex, (schedule.start_time, schedule.stop_time,
+                                      schedule.T_plant, schedule.T_plant)),
+             schedule.n_ticks, 1, "plant", 3, *_sets(loop, parameters),
+             *_outputs(loop, _columns(n, True)[1:]), "input",
+             loop.variables["f_d"].valueReference, "open"]
+            + [_hex(0.0)] * schedule.n_ticks + ["run"])
+
+
 def parse(stdout):
     """``{case name: uint64 array (samples x columns)}`` of the host's output."""
     lines = stdout.splitlines()
@@ -118,10 +147,12 @@ def parse(stdout):
 
 @pytest.fixture(scope="module")
 def unzipped(fmi3_fmus, tmp_path_factory):
-    """``(names, host_args)``: the two plants' and the controller's model names (the host's
-    FMUs 0, 1, 2) and ``host_args(platform)``, their LIBRARY TOKEN RESOURCES words."""
+    """``(names, host_args)``: the model names of the two plants, the controller and the
+    closed loop (the host's FMUs 0 to 3) and ``host_args(platform)``, their LIBRARY TOKEN
+    RESOURCES words."""
     root = tmp_path_factory.mktemp("fmi3_unzipped")
-    names = [plant_fmu(m).model for m in PLANT_MODELS] + [controller_fmu().model]
+    names = ([plant_fmu(m).model for m in PLANT_MODELS]
+             + [controller_fmu().model, closed_loop_fmu().model])
     for name in names:
         with zipfile.ZipFile(fmi3_fmus[name]) as z:
             z.extractall(root / name)
@@ -148,7 +179,7 @@ def write_cases(path, words):
 
 
 @pytest.fixture(scope="module")
-def scenario_runs(fmi3_fmus, unzipped, tmp_path_factory, mingw, wine, c_hosts):
+def scenario_runs(fmi3_fmus, unzipped, tmp_path_factory, mingw, wine, c_hosts, request):
     """Every run of ``cosim run all --fmi 3`` with both plants, by the master and the hosts.
 
     ``{"master": {case: float array (samples x columns)}, "linux64": {case: uint64 array
@@ -158,9 +189,11 @@ def scenario_runs(fmi3_fmus, unzipped, tmp_path_factory, mingw, wine, c_hosts):
     root = tmp_path_factory.mktemp("fmi3_scenarios")
     names, host_args = unzipped
     master, words, seconds, noisy, continuous = {}, [], {}, set(), set()
+    loop_fmu = ExtractedFmu3(fmi3_fmus[names[3]])
+    request.addfinalizer(loop_fmu.cleanup)
     started = time.perf_counter()
     for index, model in enumerate(PLANT_MODELS):
-        with Fmu3Pair(fmi3_fmus[names[index]], fmi3_fmus[names[-1]]) as pair:
+        with Fmu3Pair(fmi3_fmus[names[index]], fmi3_fmus[names[2]]) as pair:
             for scenario in SCENARIOS.values():
                 result = run_scenario(scenario, root / "out" / model, "fmu", pair, seed=0,
                                       figures=False, plant_model=model)
@@ -174,8 +207,10 @@ def scenario_runs(fmi3_fmus, unzipped, tmp_path_factory, mingw, wine, c_hosts):
                         noisy.add(case)
                     if closed and run.case.controller.get("continuous_actuator"):
                         continuous.add(case)
-                    words += case_words(case, run, index, pair.plant, len(names) - 1,
-                                        pair.controller)
+                    words += case_words(case, run, index, pair.plant, 2, pair.controller)
+                    if model == "linear" and closed and schedule_fits(run.case.schedule):
+                        words += loop_case_words(f"closed_loop/{scenario.name}/"
+                                                 f"{run.csv.stem}", run, loop_fmu)
     seconds["master"] = time.perf_counter() - started
     cases = write_cases(root / "cases.txt", words)
 
@@ -188,10 +223,12 @@ def scenario_runs(fmi3_fmus, unzipped, tmp_path_factory, mingw, wine, c_hosts):
     win = wine([c_hosts("win64", source=HOST), windows_path(cases), *host_args("win64")])
     seconds["win64"] = time.perf_counter() - started
     assert win.returncode == 0, win.stdout[-3000:] + win.stderr[-3000:]
-    print(f"{len(master)} runs: master {seconds['master']:.1f} s, linux64 host "
-          f"{seconds['linux64']:.1f} s, win64 host under wine {seconds['win64']:.1f} s")
-    return {"master": master, "linux64": parse(linux.stdout), "win64": parse(win.stdout),
-            "seconds": seconds, "noisy": noisy, "continuous": continuous}
+    out = {"master": master, "linux64": parse(linux.stdout), "win64": parse(win.stdout),
+           "seconds": seconds, "noisy": noisy, "continuous": continuous}
+    print(f"{len(master)} runs: master {seconds['master']:.1f} s; {len(out['linux64'])} "
+          f"(with the closed-loop FMU's): linux64 host {seconds['linux64']:.1f} s, win64 "
+          f"host under wine {seconds['win64']:.1f} s")
+    return out
 
 
 def _floats(bits):
@@ -204,7 +241,9 @@ def test_every_scenario_run_is_there_with_both_plants(scenario_runs):
                 for m in PLANT_MODELS for s in SCENARIOS.values() for c in s.cases
                 for k in range(1, s.runs + 1)}
     assert set(master) == expected
-    assert set(scenario_runs["linux64"]) == set(scenario_runs["win64"]) == expected
+    for platform in ("linux64", "win64"):
+        assert {c for c in scenario_runs[platform] if not c.startswith("closed_loop/")} \
+            == expected
     for case, data in master.items():             # runs that move the table
         assert np.abs(data[:, 2]).max() > 0, case  # z
 
@@ -219,7 +258,7 @@ def test_the_linux64_c_host_equals_the_cosim_fmi3_master_bit_for_bit(scenario_ru
 @pytest.mark.parametrize("model", PLANT_MODELS)
 def test_the_win64_dlls_under_wine_run_every_scenario_as_the_linux64_binaries(scenario_runs,
                                                                              model):
-    worst, differ, moved = {}, {}, {}
+    worst, largest, differ, moved = {}, {}, {}, {}
     for case, data in scenario_runs["master"].items():
         if not case.startswith(f"{model}/"):
             continue
@@ -232,7 +271,9 @@ def test_the_win64_dlls_under_wine_run_every_scenario_as_the_linux64_binaries(sc
         ref = {c: _floats(lin[:, i]) for i, c in enumerate(columns)}
         differ[case] = [c for i, c in enumerate(columns) if not np.array_equal(win[:, i],
                                                                                lin[:, i])]
-        worst[case] = max(relative_differences(got, ref).values())
+        diffs = relative_differences(got, ref)
+        worst[case] = max(diffs.values())
+        largest[case] = max(diffs, key=diffs.get)
         # the same decisions and valve pulses (a continuous actuator's flows: round-off)
         same = ("time",) + DECISIONS + (() if case in scenario_runs["continuous"] else
                                         ("u",) + tuple(c for c in columns if c[:2] == "U["))
@@ -242,7 +283,7 @@ def test_the_win64_dlls_under_wine_run_every_scenario_as_the_linux64_binaries(sc
           f"bit for bit; the others' largest relative difference (columns that differ):")
     for case, d in worst.items():
         if differ[case]:
-            print(f"  {case}: {d:.3g} ({', '.join(differ[case])})")
+            print(f"  {case}: {d:.3g} in {largest[case]} (differ: {', '.join(differ[case])})")
     assert not any(moved.values()), {c: m for c, m in moved.items() if m}
     if model == "linear":
         # Without sensor noise every bit is the same; the noise's log (sensor_noise.c) is an
@@ -279,3 +320,45 @@ def test_the_host_refuses_a_bad_case_file_and_a_refused_parameter_readably(
     assert proc.stdout.splitlines() == [
         "case bad", "FAIL plant: fmi3SetFloat64 at t = 0 s: fmi3SetFloat64: L = -1.0 s must be "
         "finite and >= 0"]
+
+
+def test_the_closed_loop_fmu_runs_the_linear_scenarios_as_the_two_fmus_on_both_platforms(
+        scenario_runs):
+    """PneumaticIsolationTableMPC (FMI 3.0), one FMU of both parts, stepped every 5 ms."""
+    master, linux, win = (scenario_runs[k] for k in ("master", "linux64", "win64"))
+    cases = sorted(c for c in linux if c.startswith("closed_loop/"))
+    # every closed-loop run of the linear plant but the two at T_y = T_plant = 5 ms (the
+    # closed loop holds each U[j] for T_y / N, a whole number of plant steps)
+    assert len(cases) == 26 and set(cases) == {c for c in win if c.startswith("closed_loop/")}
+    columns = _columns(4, True)[1:]
+    plant_columns = [columns.index(c) for c in PLANT_OUTPUTS]
+    worst = {}
+    for case in cases:
+        two = master[case.replace("closed_loop/", "linear/", 1)].view(np.uint64)
+        one = linux[case]
+        assert one.shape == (two.shape[0], two.shape[1] + 1), case
+        assert np.array_equal(one[:, 0], two[:, 0])                        # time
+        assert not _floats(one[:-1, 1]).any()                              # f_d = 0
+        one = one[:, 2:]
+        # Every sample the master records, bit for bit, but the controller's at the stop
+        # time: the closed loop decides at the end of the step that reaches a measurement
+        # instant, so its last row holds the decision at 5 s (and u, the command after it)
+        # where the master, which steps no controller at its stop time, holds the one
+        # before (closed_loop_fmu/README.md).
+        assert np.array_equal(one[:-1], two[:-1, 1:]), case
+        assert np.array_equal(one[-1, plant_columns], two[-1, 1:][plant_columns]), case
+        # The win64 DLL: the linux64 bits without sensor noise, else its log's round-off.
+        got = win[case][:, 2:]
+        if np.array_equal(got, one):
+            continue
+        assert case.replace("closed_loop/", "linear/", 1) in scenario_runs["noisy"], case
+        diffs = relative_differences({c: _floats(got[:, i]) for i, c in enumerate(columns)},
+                                     {c: _floats(one[:, i]) for i, c in enumerate(columns)})
+        worst[case] = max(diffs.values())
+        for c in ("u",) + DECISIONS + tuple(c for c in columns if c[:2] == "U["):
+            assert np.array_equal(got[:, columns.index(c)], one[:, columns.index(c)]), case
+    print(f"\nthe closed-loop FMU: {len(cases)} runs equal the two FMUs' (linux64); win64 "
+          f"under wine vs linux64: {len(cases) - len(worst)} bit for bit, the others:")
+    for case, d in worst.items():
+        print(f"  {case}: {d:.3g}")
+    assert max(worst.values(), default=0.0) <= TOLERANCE

@@ -160,10 +160,8 @@ def _instance(path, name):
 
 
 def _loop_names(plant, controller):
-    from closed_loop_fmu.variables import name_in_loop
-    out = {name_in_loop("plant", k): v for k, v in plant.items()}
-    out.update({name_in_loop("controller", k): v for k, v in controller.items()})
-    return out
+    from closed_loop_fmu.variables import parameters_in_loop
+    return parameters_in_loop(plant, controller)
 
 
 def _loop_outputs():
