@@ -20,6 +20,7 @@ difference of every run that is not bit for bit (``-s``).
 """
 
 import os
+import shutil
 import struct
 import subprocess
 import time
@@ -184,11 +185,12 @@ def scenario_runs(fmi3_fmus, unzipped, tmp_path_factory, mingw, wine, c_hosts, r
 
     ``{"master": {case: float array (samples x columns)}, "linux64": {case: uint64 array
     of the same floats' bits}, "win64": {...}, "seconds": {...}, "noisy": {case, ...},
-    "continuous": {case, ...}}`` (the runs with sensor noise, with a continuous actuator).
+    "continuous": {case, ...}, "words": {case: the case file's words}}`` (the runs with
+    sensor noise, with a continuous actuator)
     """
     root = tmp_path_factory.mktemp("fmi3_scenarios")
     names, host_args = unzipped
-    master, words, seconds, noisy, continuous = {}, [], {}, set(), set()
+    master, by_case, seconds, noisy, continuous = {}, {}, {}, set(), set()
     loop_fmu = ExtractedFmu3(fmi3_fmus[names[3]])
     request.addfinalizer(loop_fmu.cleanup)
     started = time.perf_counter()
@@ -207,12 +209,13 @@ def scenario_runs(fmi3_fmus, unzipped, tmp_path_factory, mingw, wine, c_hosts, r
                         noisy.add(case)
                     if closed and run.case.controller.get("continuous_actuator"):
                         continuous.add(case)
-                    words += case_words(case, run, index, pair.plant, 2, pair.controller)
+                    by_case[case] = case_words(case, run, index, pair.plant, 2,
+                                               pair.controller)
                     if model == "linear" and closed and schedule_fits(run.case.schedule):
-                        words += loop_case_words(f"closed_loop/{scenario.name}/"
-                                                 f"{run.csv.stem}", run, loop_fmu)
+                        loop_case = f"closed_loop/{scenario.name}/{run.csv.stem}"
+                        by_case[loop_case] = loop_case_words(loop_case, run, loop_fmu)
     seconds["master"] = time.perf_counter() - started
-    cases = write_cases(root / "cases.txt", words)
+    cases = write_cases(root / "cases.txt", [w for words in by_case.values() for w in words])
 
     started = time.perf_counter()
     linux = subprocess.run([str(c_hosts(source=HOST)), str(cases), *host_args("linux64")],
@@ -224,7 +227,7 @@ def scenario_runs(fmi3_fmus, unzipped, tmp_path_factory, mingw, wine, c_hosts, r
     seconds["win64"] = time.perf_counter() - started
     assert win.returncode == 0, win.stdout[-3000:] + win.stderr[-3000:]
     out = {"master": master, "linux64": parse(linux.stdout), "win64": parse(win.stdout),
-           "seconds": seconds, "noisy": noisy, "continuous": continuous}
+           "seconds": seconds, "noisy": noisy, "continuous": continuous, "words": by_case}
     print(f"{len(master)} runs: master {seconds['master']:.1f} s; {len(out['linux64'])} "
           f"(with the closed-loop FMU's): linux64 host {seconds['linux64']:.1f} s, win64 "
           f"host under wine {seconds['win64']:.1f} s")
@@ -362,3 +365,27 @@ def test_the_closed_loop_fmu_runs_the_linear_scenarios_as_the_two_fmus_on_both_p
     for case, d in worst.items():
         print(f"  {case}: {d:.3g}")
     assert max(worst.values(), default=0.0) <= TOLERANCE
+
+
+@pytest.mark.valgrind
+def test_the_host_and_the_fmus_under_valgrind_have_no_invalid_access_and_no_leak(
+        scenario_runs, unzipped, c_hosts, tmp_path):
+    """One run of each kind: open loop, both plants, noise and Kalman filter, the closed loop."""
+    if shutil.which("valgrind") is None:
+        pytest.fail("valgrind is needed (apt-get install -y valgrind)")
+    cases = ("nonlinear/pulse/pulse_20ms", "linear/impulse/proposed",
+             "nonlinear/experiment/conventional_run01", "closed_loop/kalman/proposed_kalman")
+    path = write_cases(tmp_path / "cases.txt",
+                       [w for case in cases for w in scenario_runs["words"][case]])
+    started = time.perf_counter()
+    proc = subprocess.run(["valgrind", "-q", "--error-exitcode=9", "--leak-check=full",
+                           "--errors-for-leak-kinds=definite,indirect",
+                           str(c_hosts(source=HOST)), str(path), *unzipped[1]("linux64")],
+                          capture_output=True, text=True, timeout=600)
+    print(f"{len(cases)} runs under valgrind: {time.perf_counter() - started:.1f} s")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    assert "==" not in proc.stderr                  # no valgrind report at all
+    got = parse(proc.stdout)
+    assert list(got) == list(cases)
+    for case in cases:
+        assert np.array_equal(got[case], scenario_runs["linux64"][case]), case
