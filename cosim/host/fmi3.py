@@ -38,8 +38,9 @@ from pathlib import Path
 from fmu_support.threads import limit_blas_threads
 
 from .errors import FmuCallError, FmuFileError, interrupts_deferred
+from .fmus import FmuPair
 from .interface import (CONTROLLER_DIAGNOSTICS, MEASUREMENTS, PLANT_OUTPUTS, array_size,
-                        check_roles, element_names, parameter_starts)
+                        element_names)
 from .loop import run_loop
 
 __all__ = ["Element", "ExtractedFmu3", "Fmu3Pair", "Fmu3Instance", "run_cosim3", "FUNCTION_TYPES",
@@ -158,11 +159,11 @@ class ExtractedFmu3:
         self._remove()
 
 
-class Fmu3Pair:
+class Fmu3Pair(FmuPair):
     """The FMI 3.0 plant and controller FMUs, extracted once for a whole set of runs.
 
-    The FMI 3.0 twin of :class:`cosim.host.fmus.FmuPair` (the same checks, the
-    same :meth:`parameters`), for :func:`run_cosim3`.
+    :class:`cosim.host.fmus.FmuPair` over FMI 3.0 FMUs (the same checks, the same
+    :meth:`parameters`), for :func:`run_cosim3`.
 
     Parameters
     ----------
@@ -173,40 +174,18 @@ class Fmu3Pair:
         must have a ``<ScheduledExecution>`` element.
     """
 
+    extracted = ExtractedFmu3
+    build_hint = "build the FMI 3.0 FMUs with python scripts/build_fmus.py --fmi 3"
+
     def __init__(self, plant, controller, scheduled=False):
         self.scheduled = bool(scheduled)
-        for role, path in (("plant", plant), ("controller", controller)):
-            if not Path(path).is_file():
-                raise FileNotFoundError(f"no {role} FMU at {path}; build the FMI 3.0 FMUs "
-                                        f"with python scripts/build_fmus.py --fmi 3")
-        self.plant = self.controller = None
-        try:
-            self.plant = ExtractedFmu3(plant)
-            self.controller = ExtractedFmu3(controller)
-            check_roles(self.plant, self.controller)
-            if self.scheduled and self.controller.model_description.scheduledExecution is None:
-                raise FmuFileError(f"{self.controller.path} has no <ScheduledExecution> "
-                                   f"element: it cannot be run by Scheduled Execution (drop "
-                                   f"--scheduled to step it by co-simulation)")
-        except BaseException:
-            self.close()
-            raise
+        super().__init__(plant, controller)
 
-    def close(self):
-        """Remove both FMUs' extracted files; safe to call more than once."""
-        for fmu in (self.plant, self.controller):
-            if fmu is not None:
-                fmu.cleanup()
-
-    def parameters(self, role):
-        """``{name: start value}`` of the parameters of the ``"plant"`` or ``"controller"`` FMU."""
-        return parameter_starts(getattr(self, role).model_description)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
+    def _check(self):
+        if self.scheduled and self.controller.model_description.scheduledExecution is None:
+            raise FmuFileError(f"{self.controller.path} has no <ScheduledExecution> "
+                               f"element: it cannot be run by Scheduled Execution (drop "
+                               f"--scheduled to step it by co-simulation)")
 
 
 #: The FMI 3.0 get and set functions of each variable type (``fmi3Get<suffix>``), with the

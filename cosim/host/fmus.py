@@ -132,19 +132,27 @@ class FmuPair:
         An FMU lacks the variables of its role (e.g. the two are swapped).
     """
 
+    #: The class that extracts one FMU, and how to build a missing one (FMI 2.0 here;
+    #: :class:`cosim.host.fmi3.Fmu3Pair` sets its own).
+    extracted = ExtractedFmu
+    build_hint = "build the FMUs with python scripts/build_fmus.py"
+
     def __init__(self, plant, controller):
         for role, path in (("plant", plant), ("controller", controller)):
             if not Path(path).is_file():
-                raise FileNotFoundError(f"no {role} FMU at {path}; build the FMUs with "
-                                        f"python scripts/build_fmus.py")
+                raise FileNotFoundError(f"no {role} FMU at {path}; {self.build_hint}")
         self.plant = self.controller = None
         try:
-            self.plant = ExtractedFmu(plant)
-            self.controller = ExtractedFmu(controller)
+            self.plant = self.extracted(plant)
+            self.controller = self.extracted(controller)
             check_roles(self.plant, self.controller)
+            self._check()
         except BaseException:
             self.close()
             raise
+
+    def _check(self):
+        """More checks of the two extracted FMUs (a subclass's); raise to refuse them."""
 
     def close(self):
         """Unload both FMUs and remove their extracted files; safe to call more than once."""
