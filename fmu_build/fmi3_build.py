@@ -23,16 +23,15 @@ module does not touch), each native model of the catalogue is built as
 
 from __future__ import annotations
 
-import os
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.etree.ElementTree import fromstring, tostring
 
 from .archive import write_archive
 from .catalogue import CATALOGUE, build_folder, native_models
-from .native_build import (GENERATION_TOOL, NATIVE_DIR, PLATFORMS, _describe, available,
-                           buildable_platforms, compile_binary, describe_here, stage_sources)
+from .native_build import (GENERATION_TOOL, NATIVE_DIR, PLATFORMS, _describe,
+                           build_each, buildable_platforms, compile_binary, describe_here,
+                           stage_sources)
 from .staging import GUID_FILE, write_documentation
 
 __all__ = ["DEFAULT_FMI3_OUTPUT", "FMI3_HEADERS", "FMI3_LAYER_SOURCES", "FMI3_PLATFORMS",
@@ -224,13 +223,4 @@ def build_fmi3_fmu(spec, dest=DEFAULT_FMI3_OUTPUT, options=None, validate=True,
 def build_fmi3_all(dest=DEFAULT_FMI3_OUTPUT, names=None, options=None, extra_flags=(),
                    platforms=None):
     """Build the FMI 3.0 FMUs of the named native models (default: all); ``{name: path}``."""
-    names = available() if names is None else list(names)
-    unknown = [n for n in names if n not in native_models()]
-    if unknown:
-        raise KeyError(f"unknown native FMU {unknown[0]!r}; known: {', '.join(native_models())}")
-    options = options or {}
-    with ThreadPoolExecutor(max_workers=max(1, min(len(names), os.cpu_count() or 1))) as pool:
-        futures = {name: pool.submit(build_fmi3_fmu, CATALOGUE[name], dest, options.get(name),
-                                     extra_flags=extra_flags, platforms=platforms)
-                   for name in names}
-        return {name: future.result() for name, future in futures.items()}
+    return build_each(build_fmi3_fmu, dest, names, options, extra_flags, platforms)

@@ -59,7 +59,8 @@ from .archive import write_archive
 from .catalogue import CATALOGUE, LOOP_SOURCE, REPO, build_folder, loop_library_path, native_models
 from .staging import GUID_FILE, read_options, stage_packages, write_documentation
 
-__all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "build_loop_library",
+__all__ = ["DEFAULT_NATIVE_OUTPUT", "build_native_fmu", "build_native_all", "build_each",
+           "build_loop_library",
            "available", "buildable_platforms", "stage_model_sources",
            "default_platforms", "win64_compiler", "source_files", "C_FLAGS", "HEADERS",
            "LAYER_SOURCES", "SOURCE_FILES", "PLATFORMS", "WIN64_COMPILER", "WIN64_LINK_FLAGS"]
@@ -581,6 +582,15 @@ def build_native_all(dest=DEFAULT_NATIVE_OUTPUT, names=None, options=None, extra
 
     ``platforms``: as for :func:`build_native_fmu` (default :func:`default_platforms`).
     """
+    return build_each(build_native_fmu, dest, names, options, extra_flags, platforms)
+
+
+def build_each(build_one, dest, names=None, options=None, extra_flags=(), platforms=None):
+    """``build_one(CATALOGUE[name], dest, options[name], extra_flags=, platforms=)`` for each
+    named native model (default: all with sources), in parallel; ``{name: path}``.
+
+    Raises KeyError for a name that is not a native model, before anything is built.
+    """
     names = available() if names is None else list(names)
     unknown = [n for n in names if n not in native_models()]
     if unknown:
@@ -590,7 +600,7 @@ def build_native_all(dest=DEFAULT_NATIVE_OUTPUT, names=None, options=None, extra
     # compilers' and the describing interpreters', in other processes): one thread per
     # core halves the build on two. The first failure in ``names`` order is raised.
     with ThreadPoolExecutor(max_workers=max(1, min(len(names), os.cpu_count() or 1))) as pool:
-        futures = {name: pool.submit(build_native_fmu, CATALOGUE[name], dest, options.get(name),
+        futures = {name: pool.submit(build_one, CATALOGUE[name], dest, options.get(name),
                                      extra_flags=extra_flags, platforms=platforms)
                    for name in names}
         return {name: future.result() for name, future in futures.items()}
