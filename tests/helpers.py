@@ -206,3 +206,43 @@ def relative_differences(a, b):
         diff = np.abs(x - y).max() if y.size else 0.0
         out[name] = diff / scale if scale > 0 else diff
     return out
+
+
+class DenseLibrary:
+    """table_model/native/dense.c through ctypes: its matrices as views (``la_view``) of
+    20 x 20 row-major arrays and each call's temporaries in a workspace (``la_work``) of
+    ``work_size`` doubles; ``peak`` is the most the last call used of it."""
+
+    def __init__(self, library, work_size=20000):
+        import ctypes
+
+        class View(ctypes.Structure):
+            _fields_ = [("p", ctypes.c_void_p), ("ld", ctypes.c_int)]
+
+        class Work(ctypes.Structure):
+            _fields_ = [("base", ctypes.c_void_p), ("size", ctypes.c_size_t),
+                        ("used", ctypes.c_size_t), ("peak", ctypes.c_size_t),
+                        ("failed", ctypes.c_int)]
+
+        self.lib, self.View, self.Work = ctypes.CDLL(str(library)), View, Work
+        self.buffer = np.zeros(work_size)
+        self.peak = 0
+
+    def view(self, a):
+        """The view of a C-contiguous 2-D float64 array (its rows' stride)."""
+        assert a.flags.c_contiguous and a.dtype == np.float64 and a.ndim == 2
+        return self.View(a.ctypes.data, a.shape[1])
+
+    def call(self, name, *args):
+        """dense.c's ``name`` with args (arrays as views or pointers by their
+        dimension, the rest as given) and a fresh workspace last; its return value."""
+        import ctypes
+        work = self.Work()
+        self.lib.la_work_init(ctypes.byref(work), self.buffer.ctypes.data_as(ctypes.c_void_p),
+                              ctypes.c_size_t(self.buffer.size))
+        converted = [self.view(a) if isinstance(a, np.ndarray) and a.ndim == 2
+                     else a.ctypes.data_as(ctypes.c_void_p) if isinstance(a, np.ndarray)
+                     else a for a in args]
+        rc = getattr(self.lib, name)(*converted, ctypes.byref(work))
+        self.peak = work.peak
+        return rc

@@ -71,8 +71,12 @@ def c_design(lib, coeffs, T_u, n, d, q, R=1.0, kalman_steps=1):
     p[21:21 + len(q)] = q
     out = np.zeros(sum(int(np.prod(s)) for _, s in LAYOUT))
     why = ctypes.create_string_buffer(512)
+    work = np.zeros(2)
     rc = lib.ctl_test_design(p.ctypes.data_as(ctypes.c_void_p),
-                             out.ctypes.data_as(ctypes.c_void_p), why, 512)
+                             out.ctypes.data_as(ctypes.c_void_p), why, 512,
+                             work.ctypes.data_as(ctypes.c_void_p))
+    # the design stays within the workspace ctl_design_work sizes for it
+    assert 0 < work[0] <= work[1] or (rc != 0 and work[0] <= work[1]), work
     result, k = {}, 0
     for name, shape in LAYOUT:
         size = int(np.prod(shape))

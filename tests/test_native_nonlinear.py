@@ -33,7 +33,8 @@ from cosim.host.inprocess import run_inprocess
 from cosim.paper.scenarios import SCENARIOS
 from fmu_build.catalogue import CATALOGUE
 from fmu_build.native_build import build_native_fmu, compile_binary
-from helpers import CONTROLLER, NONLINEAR, compile_c_host, relative_differences, unzip_fmus
+from helpers import (CONTROLLER, NONLINEAR, DenseLibrary, compile_c_host, relative_differences,
+                     unzip_fmus)
 from plant_fmu.parameters import build_nonlinear_plant, plant_defaults
 
 #: Largest relative difference per channel between the native plant and the Python core:
@@ -72,19 +73,17 @@ def test_every_scenario_equals_the_python_core(extracted, scenario, key):
 
 @pytest.fixture(scope="module")
 def dense(tmp_path_factory):
-    import ctypes
     shared = Path(__file__).resolve().parents[1] / "table_model" / "native"
     lib = tmp_path_factory.mktemp("dense_block") / "dense.so"
     subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
                     "-I", str(shared), "-o", str(lib), str(shared / "dense.c"), "-lm"],
                    check=True)
-    return ctypes.CDLL(str(lib))
+    return DenseLibrary(lib)
 
 
 def test_the_block_exponential_is_the_full_ones_bits_and_scipys_to_round_off(dense):
     # The integrator's augmented matrices [[hJ, v, 0], [0, 0, I], [0, 0, 0]] of the plant's
     # Jacobians at two states of a pulse response, and random ones (norms up to about 10).
-    import ctypes
 
     from scipy.linalg import expm
 
@@ -107,9 +106,9 @@ def test_the_block_exponential_is_the_full_ones_bits_and_scipys_to_round_off(den
         for i in range(k - 1):
             M[n + i, n + i + 1] = 1.0
         full, block = np.zeros((20, 20)), np.zeros((20, 20))
-        ptr = lambda x: x.ctypes.data_as(ctypes.c_void_p)
-        assert dense.la_expm(n + k, ptr(M), ptr(full)) == 0
-        assert dense.la_expm_block(n + k, n, ptr(M), ptr(block)) == 0
+        assert dense.call("la_expm", n + k, M, full) == 0
+        assert dense.peak <= 12 * (n + k) ** 2                  # LA_WORK_EXPM, dense.h
+        assert dense.call("la_expm_block", n + k, n, M, block) == 0
         assert np.array_equal(full, block)                      # the same bits
         ref = expm(M[:n + k, :n + k])
         scale = np.abs(ref).max()
@@ -122,7 +121,6 @@ def test_la_phi_times_is_the_augmented_exponentials_column_to_round_off(dense):
     # The plant's Jacobians over a closed-loop run (entries over 12 orders of magnitude,
     # ||hJ||_1 up to 3600: the balanced Taylor series), random badly scaled matrices, and
     # norms beyond LA_PHI_TAYLOR_NORM after balancing (the exponential's path).
-    import ctypes
 
     from plant_fmu.nonlinear.exponential import phi_times
     from plant_fmu.nonlinear.plant import DEFAULT_NONLINEAR_PARAMETERS, _Physics
@@ -139,21 +137,21 @@ def test_la_phi_times_is_the_augmented_exponentials_column_to_round_off(dense):
         scale = 10.0 ** rng.integers(-6, 7, size=n)
         A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 1.3) * scale[:, None] / scale
         cases.append((A, rng.normal(size=n) * scale, int(rng.integers(1, 4))))
-    ptr = lambda x: x.ctypes.data_as(ctypes.c_void_p)
     norms = []
     for A, v, k in cases:
         n = A.shape[0]
         M = np.zeros((20, 20))
         M[:n, :n] = A
         out = np.zeros(20)
-        assert dense.la_phi_times(n, ptr(M), ptr(np.ascontiguousarray(v)), k, ptr(out)) == 0
+        assert dense.call("la_phi_times", n, M, np.ascontiguousarray(v), k, out) == 0
+        assert dense.peak <= n * n + 14 * (n + k) ** 2          # LA_WORK_PHI, dense.h
         ref = phi_times(A, v, k)
         assert np.abs(out[:n] - ref).max() <= 1e-12 * np.abs(ref).max(), (A, v, k)
         norms.append(np.abs(A).sum(axis=0).max())
     assert max(norms) > 1e3                      # the badly scaled ones are among them
     bad = np.zeros((20, 20))
     bad[0, 0] = np.nan
-    assert dense.la_phi_times(2, ptr(bad), ptr(np.ones(20)), 1, ptr(np.zeros(20))) == 1
+    assert dense.call("la_phi_times", 2, bad, np.ones(20), 1, np.zeros(20)) == 1
 
 
 # -- refusals in the Python build's words -----------------------------------------------------

@@ -16,7 +16,7 @@ from plant_fmu.noise import MASK64, NoiseGenerator, splitmix64
 from table_model.discretization import c2d_zoh
 from table_model.model import (DEFAULT_COEFFICIENTS, conserved_air_weights, continuous_matrices,
                                steady_state_per_air_mass)
-from helpers import PLANT
+from helpers import PLANT, DenseLibrary
 
 SHARED = Path(__file__).resolve().parents[1] / "table_model" / "native"
 
@@ -92,16 +92,16 @@ def dense(tmp_path_factory):
     subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
                     "-I", str(SHARED), "-o", str(lib), str(SHARED / "dense.c"), "-lm"],
                    check=True)
-    return ctypes.CDLL(str(lib))
+    return DenseLibrary(lib)
 
 
 def c_zoh(lib, A, B, dt):
-    """la_zoh of dense.c: ``(status, Ad, Bd)``."""
+    """la_zoh of dense.c: ``(status, Ad, Bd)``; its workspace within LA_WORK_ZOH."""
     n, m = B.shape
     a, b, ad, bd = (np.zeros((20, 20)) for _ in range(4))
     a[:n, :n], b[:n, :m] = A, B
-    ptr = [x.ctypes.data_as(ctypes.c_void_p) for x in (a, b, ad, bd)]
-    rc = lib.la_zoh(n, m, ptr[0], ptr[1], ctypes.c_double(dt), ptr[2], ptr[3])
+    rc = lib.call("la_zoh", n, m, a, b, ctypes.c_double(dt), ad, bd)
+    assert lib.peak <= 16 * (n + m) ** 2                    # LA_WORK_ZOH(n, m), dense.h
     return rc, ad[:n, :n], bd[:n, :m]
 
 

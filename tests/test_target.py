@@ -93,8 +93,9 @@ def test_a_decision_allocates_nothing(host_programs, case):
     proc = run(host_programs["counting"][f"controller_{case}"])
     assert proc.returncode == 0, proc.stdout[-3000:]
     totals = fields(proc.stdout, "instructions_per_tick")
-    # the counter counts: at least the one block of each of the three controllers
-    assert totals["allocator_calls"] == 3 and totals["allocations_total"] >= 3
+    # the counter counts: the block and the design's workspace (given back at the end of
+    # mpc_initialize) of each of the three controllers
+    assert totals["allocator_calls"] == 6 and totals["allocations_total"] >= 6
     assert all(s["allocations_in_decisions"] == 0 for s in segments(proc.stdout).values())
 
 

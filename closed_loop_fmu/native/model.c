@@ -298,7 +298,8 @@ void model_parameter_changed(ModelData *m, const double *v, unsigned int vr) {
 
 /* ---- Saved states -------------------------------------------------------------------- */
 
-int model_check_data(ModelData *m, const double *v, int core_ready, char *why, size_t why_size) {
+int model_check_data(FmuInstance *fmu, ModelData *m, const double *v, int core_ready, char *why,
+                     size_t why_size) {
     Loop *L = &m->loop;
     char part[512];
     memset(copy(m), 0, parts_size());                  /* scratch between steps */
@@ -320,12 +321,12 @@ int model_check_data(ModelData *m, const double *v, int core_ready, char *why, s
     }
     /* the parameters are the values the layer has checked; the wires follow from them */
     set_part_parameters(m, v);
-    if (cl_controller_check(controller(m), core_ready, part, sizeof part)) {
+    if (cl_controller_check(fmu, controller(m), core_ready, part, sizeof part)) {
         snprintf(why, why_size, "controller: %s", part);
         return 1;
     }
     cl_plant_values(plant(m))[L->plant_u] = command(m, L->tick);
-    if (cl_plant_check(plant(m), core_ready, part, sizeof part)) {
+    if (cl_plant_check(fmu, plant(m), core_ready, part, sizeof part)) {
         snprintf(why, why_size, "plant: %s", part);
         return 1;
     }

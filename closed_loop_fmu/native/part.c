@@ -110,7 +110,8 @@ void PART(parameter_changed)(struct PART(Part) *p, int vr) {
     model_parameter_changed(&p->m, p->v, (unsigned int)vr);
 }
 
-int PART(check)(struct PART(Part) *p, int core_ready, char *why, size_t why_size) {
+int PART(check)(FmuInstance *fmu, struct PART(Part) *p, int core_ready, char *why,
+                size_t why_size) {
     /* The values as the layer would take them from a saved state: finite Reals within
      * their bounds (inputs that allow it excepted), whole Integers and Booleans; then
      * the model's own check of its data against them. */
@@ -131,5 +132,5 @@ int PART(check)(struct PART(Part) *p, int core_ready, char *why, size_t why_size
             }
         }
     }
-    return model_check_data(&p->m, p->v, core_ready, why, why_size);
+    return model_check_data(fmu, &p->m, p->v, core_ready, why, why_size);
 }

@@ -27,7 +27,7 @@
     int P##_step(FmuInstance *fmu, P##_Part *p, double t, double h, char *why,          \
                  size_t why_size);                  /* model_do_step: 0 OK, 1 refused */ \
     void P##_parameter_changed(P##_Part *p, int vr);                                     \
-    int P##_check(P##_Part *p, int core_ready, char *why, size_t why_size);
+    int P##_check(FmuInstance *fmu, P##_Part *p, int core_ready, char *why, size_t why_size);
 
 CL_PART_INTERFACE(cl_plant)
 CL_PART_INTERFACE(cl_controller)

@@ -76,14 +76,25 @@ typedef struct {
 #define CTL_PBH_RTOL FMU_CONST_PBH_RTOL
 #define CTL_UNIT_CIRCLE_TOL FMU_CONST_UNIT_CIRCLE_TOL
 
-/* Compute the design. Returns 0, or nonzero with `why` saying what is wrong. */
-CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_size);
+/* Doubles of workspace ctl_design needs for N = 4 + d states and n = T_y / T_u (also
+ * enough for ctl_c2d). */
+CTL_API size_t ctl_design_work(int N, int n);
 
-/* The design plant's exact ZOH model over T [s] (c2d_zoh in Python): A, B. Returns 0,
- * or 1 if it is not finite. */
-CTL_API int ctl_c2d(const CtlCoefficients *c, double T, double A[4][4], double B[4]);
+/* Compute the design, its temporaries in w (at least ctl_design_work(4 + in->d, in->n)
+ * doubles free, given back when it returns). Returns 0, or nonzero with `why` saying
+ * what is wrong. */
+CTL_API int ctl_design(const CtlDesignInput *in, CtlDesign *D, char *why, size_t why_size,
+                       la_work *w);
+
+/* The design plant's exact ZOH model over T [s] (c2d_zoh in Python): A, B, the
+ * temporaries in w (ctl_design_work(4, 1) doubles). Returns 0, or 1 if it is not finite. */
+CTL_API int ctl_c2d(const CtlCoefficients *c, double T, double A[4][4], double B[4], la_work *w);
 
 /* x' M x over the first n entries. */
 CTL_API double ctl_quadratic(int n, const la_mat *M, const double *x);
+
+/* Bytes of workspace the controller model's setup needs for d delay states and
+ * n = T_y / T_u (0 out of range): defined in model.c, for the embedded library. */
+size_t ctl_model_workspace(int d, int n);
 
 #endif /* CTL_DESIGN_H */

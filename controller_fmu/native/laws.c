@@ -208,14 +208,15 @@ static void exact_search(const CtlDesign *D, const double *lin, double G_plus, d
 static void continuous_search(const CtlDesign *D, const double *lin, double *U)
 {
     int n = D->n, piv[LA_MAX];
-    la_mat X = {{{0}}}, b = {{{0}}};
+    double Xs[CTL_NMAX * CTL_NMAX], bs[CTL_NMAX];
+    la_view X = {Xs, CTL_NMAX}, b = {bs, 1};
     for (int i = 0; i < n; i++) {
-        for (int j = 0; j < n; j++) X.a[i][j] = D->X[i][j];
-        b.a[i][0] = -0.5 * lin[i];
+        for (int j = 0; j < n; j++) LA_AT(X, i, j) = D->X[i][j];
+        LA_AT(b, i, 0) = -0.5 * lin[i];
     }
-    la_lu(n, &X, piv);
-    la_lu_solve(n, &X, piv, 1, &b);
-    for (int i = 0; i < n; i++) U[i] = b.a[i][0];
+    la_lu(n, X, piv);
+    la_lu_solve(n, X, piv, 1, b);
+    for (int i = 0; i < n; i++) U[i] = LA_AT(b, i, 0);
 }
 
 CTL_API void ctl_mpc_decision(const CtlDesign *D, const double *x, int search, double G_plus,

@@ -8,207 +8,236 @@
 
 #include "linalg.h"
 
-CTL_API void la_eye(int n, la_mat *A)
+CTL_API void la_eye(int n, la_view A)
 {
-    la_zero(A);
-    for (int i = 0; i < n; i++) A->a[i][i] = 1.0;
+    la_zero(n, n, A);
+    for (int i = 0; i < n; i++) LA_AT(A, i, i) = 1.0;
 }
 
-CTL_API void la_mul_tn(int r, int k, int c, const la_mat *A, const la_mat *B, la_mat *C)
+CTL_API void la_mul_tn(int r, int k, int c, la_view A, la_view B, la_view C)
 {
     for (int i = 0; i < r; i++)
         for (int j = 0; j < c; j++) {
             double s = 0.0;
-            for (int l = 0; l < k; l++) s += A->a[l][i] * B->a[l][j];
-            C->a[i][j] = s;
+            for (int l = 0; l < k; l++) s += LA_AT(A, l, i) * LA_AT(B, l, j);
+            LA_AT(C, i, j) = s;
         }
 }
 
-CTL_API void la_mul_nt(int r, int k, int c, const la_mat *A, const la_mat *B, la_mat *C)
+CTL_API void la_mul_nt(int r, int k, int c, la_view A, la_view B, la_view C)
 {
     for (int i = 0; i < r; i++)
         for (int j = 0; j < c; j++) {
             double s = 0.0;
-            for (int l = 0; l < k; l++) s += A->a[i][l] * B->a[j][l];
-            C->a[i][j] = s;
+            for (int l = 0; l < k; l++) s += LA_AT(A, i, l) * LA_AT(B, j, l);
+            LA_AT(C, i, j) = s;
         }
 }
 
-CTL_API void la_transpose(int r, int c, const la_mat *A, la_mat *T)
+CTL_API void la_transpose(int r, int c, la_view A, la_view T)
 {
     for (int i = 0; i < r; i++)
-        for (int j = 0; j < c; j++) T->a[j][i] = A->a[i][j];
+        for (int j = 0; j < c; j++) LA_AT(T, j, i) = LA_AT(A, i, j);
 }
 
-CTL_API int la_cholesky_ok(int n, const la_mat *A)
+CTL_API int la_cholesky_ok(int n, la_view A, la_work *w)
 {
-    la_mat L = {{{0}}};
-    la_zero(&L);
-    for (int j = 0; j < n; j++) {
-        double s = A->a[j][j];
-        for (int k = 0; k < j; k++) s -= L.a[j][k] * L.a[j][k];
-        if (!(s > 0.0)) return 0;
-        L.a[j][j] = sqrt(s);
+    size_t mark = w->used;
+    la_view L = la_take(w, n, n);
+    int ok = !w->failed;
+    for (int j = 0; j < n && ok; j++) {
+        double s = LA_AT(A, j, j);
+        for (int k = 0; k < j; k++) s -= LA_AT(L, j, k) * LA_AT(L, j, k);
+        if (!(s > 0.0)) { ok = 0; break; }
+        LA_AT(L, j, j) = sqrt(s);
         for (int i = j + 1; i < n; i++) {
-            double t = A->a[i][j];
-            for (int k = 0; k < j; k++) t -= L.a[i][k] * L.a[j][k];
-            L.a[i][j] = t / L.a[j][j];
+            double t = LA_AT(A, i, j);
+            for (int k = 0; k < j; k++) t -= LA_AT(L, i, k) * LA_AT(L, j, k);
+            LA_AT(L, i, j) = t / LA_AT(L, j, j);
         }
     }
-    return 1;
+    w->used = mark;
+    return ok;
 }
 
 
 /* ---- Riccati and Stein equations --------------------------------------------------- */
 
-static double rel_change(int n, const la_mat *X, const la_mat *Y)
+static double rel_change(int n, la_view X, la_view Y)
 {
     /* max |X - Y|_ij / sqrt(|Y_ii Y_jj|): a change that does not care about units */
     double worst = 0.0;
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) {
-            double d = sqrt(fabs(Y->a[i][i] * Y->a[j][j]));
+            double d = sqrt(fabs(LA_AT(Y, i, i) * LA_AT(Y, j, j)));
             if (d == 0.0) d = 1.0;
-            double e = fabs(X->a[i][j] - Y->a[i][j]) / d;
+            double e = fabs(LA_AT(X, i, j) - LA_AT(Y, i, j)) / d;
             if (!(e <= worst)) worst = e;
         }
     return worst;
 }
 
-CTL_API int la_dare_sda(int n, const la_mat *A, const la_mat *G, const la_mat *Q, la_mat *X)
+/* An n x n copy of A from w. */
+static la_view copy_of(int n, la_view A, la_work *w)
 {
-    la_mat Ak = *A, Gk = *G, Hk = *Q;
-    for (int it = 0; it < 100; it++) {
-        la_mat W = {{{0}}}, T = {{{0}}}, T2 = {{{0}}}, AW = {{{0}}}, Hn = {{{0}}};
-        int piv[LA_MAX];
-        /* W = I + G H;  W^-1 A and W^-1 G through one LU */
-        la_mul(n, n, n, &Gk, &Hk, &W);
-        for (int i = 0; i < n; i++) W.a[i][i] += 1.0;
-        if (la_lu(n, &W, piv)) return 1;
-        T = Ak;                                   /* W^-1 A */
-        la_lu_solve(n, &W, piv, n, &T);
-        T2 = Gk;                                  /* W^-1 G */
-        la_lu_solve(n, &W, piv, n, &T2);
-        /* A+ = A W^-1 A ; G+ = G + A W^-1 G A' ; H+ = H + A' H W^-1 A */
-        la_mat An = {{{0}}}, Gn = {{{0}}}, tmp = {{{0}}};
-        la_mul(n, n, n, &Ak, &T, &An);
-        la_mul(n, n, n, &Ak, &T2, &AW);
-        la_mul_nt(n, n, n, &AW, &Ak, &tmp);
-        for (int i = 0; i < n; i++)
-            for (int j = 0; j < n; j++) Gn.a[i][j] = Gk.a[i][j] + 0.5 * (tmp.a[i][j] + tmp.a[j][i]);
-        la_mul(n, n, n, &Hk, &T, &AW);           /* H W^-1 A */
-        la_mul_tn(n, n, n, &Ak, &AW, &tmp);       /* A' H W^-1 A */
-        for (int i = 0; i < n; i++)
-            for (int j = 0; j < n; j++) Hn.a[i][j] = Hk.a[i][j] + 0.5 * (tmp.a[i][j] + tmp.a[j][i]);
-        double change = rel_change(n, &Hn, &Hk);
-        Ak = An; Gk = Gn; Hk = Hn;
-        for (int i = 0; i < n; i++)
-            for (int j = 0; j < n; j++)
-                if (!isfinite(Hk.a[i][j])) return 1;
-        if (change <= 1e-15) { *X = Hk; return 0; }
-    }
-    *X = Hk;
-    return 1;
+    la_view C = la_take(w, n, n);
+    la_copy(n, n, A, C);
+    return C;
 }
 
-static int stein_doubling(int n, const la_mat *A, const la_mat *Q, la_mat *X)
+/* The iterates and temporaries are taken once; an iterate's successor takes its place by
+ * exchanging the two views (the same numbers as a copy). */
+CTL_API int la_dare_sda(int n, la_view A, la_view G, la_view Q, la_view X, la_work *w)
 {
-    la_mat Ak = *A, Xk = *Q;
-    for (int it = 0; it < 100; it++) {
-        la_mat T = {{{0}}}, add = {{{0}}};
-        la_mul(n, n, n, &Xk, &Ak, &T);
-        la_mul_tn(n, n, n, &Ak, &T, &add);          /* A' X A */
+    size_t mark = w->used;
+    la_view Ak = copy_of(n, A, w), Gk = copy_of(n, G, w), Hk = copy_of(n, Q, w);
+    la_view W = la_take(w, n, n), T = la_take(w, n, n), T2 = la_take(w, n, n);
+    la_view AW = la_take(w, n, n), Hn = la_take(w, n, n), An = la_take(w, n, n);
+    la_view Gn = la_take(w, n, n), tmp = la_take(w, n, n), swap;
+    int rc = 1;
+    for (int it = 0; it < 100 && !w->failed; it++) {
+        int piv[LA_MAX];
+        /* W = I + G H;  W^-1 A and W^-1 G through one LU */
+        la_mul(n, n, n, Gk, Hk, W);
+        for (int i = 0; i < n; i++) LA_AT(W, i, i) += 1.0;
+        if (la_lu(n, W, piv)) { w->used = mark; return 1; }
+        la_copy(n, n, Ak, T);                      /* W^-1 A */
+        la_lu_solve(n, W, piv, n, T);
+        la_copy(n, n, Gk, T2);                     /* W^-1 G */
+        la_lu_solve(n, W, piv, n, T2);
+        /* A+ = A W^-1 A ; G+ = G + A W^-1 G A' ; H+ = H + A' H W^-1 A */
+        la_mul(n, n, n, Ak, T, An);
+        la_mul(n, n, n, Ak, T2, AW);
+        la_mul_nt(n, n, n, AW, Ak, tmp);
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                LA_AT(Gn, i, j) = LA_AT(Gk, i, j) + 0.5 * (LA_AT(tmp, i, j) + LA_AT(tmp, j, i));
+        la_mul(n, n, n, Hk, T, AW);              /* H W^-1 A */
+        la_mul_tn(n, n, n, Ak, AW, tmp);          /* A' H W^-1 A */
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                LA_AT(Hn, i, j) = LA_AT(Hk, i, j) + 0.5 * (LA_AT(tmp, i, j) + LA_AT(tmp, j, i));
+        double change = rel_change(n, Hn, Hk);
+        swap = Ak; Ak = An; An = swap;
+        swap = Gk; Gk = Gn; Gn = swap;
+        swap = Hk; Hk = Hn; Hn = swap;
+        int finite = 1;
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                if (!isfinite(LA_AT(Hk, i, j))) finite = 0;
+        if (!finite) { w->used = mark; return 1; }
+        if (change <= 1e-15) { rc = 0; break; }
+    }
+    la_copy(n, n, Hk, X);
+    w->used = mark;
+    return rc || w->failed;
+}
+
+static int stein_doubling(int n, la_view A, la_view Q, la_view X, la_work *w)
+{
+    size_t mark = w->used;
+    la_view Ak = copy_of(n, A, w), Xk = copy_of(n, Q, w);
+    la_view T = la_take(w, n, n), add = la_take(w, n, n), swap;
+    int rc = 1;
+    for (int it = 0; it < 100 && !w->failed; it++) {
+        la_mul(n, n, n, Xk, Ak, T);
+        la_mul_tn(n, n, n, Ak, T, add);             /* A' X A */
         double worst = 0.0;
         for (int i = 0; i < n; i++)
             for (int j = 0; j < n; j++) {
-                double d = sqrt(fabs(Xk.a[i][i] * Xk.a[j][j]));
+                double d = sqrt(fabs(LA_AT(Xk, i, i) * LA_AT(Xk, j, j)));
                 if (d == 0.0) d = 1.0;
-                double e = fabs(add.a[i][j]) / d;
+                double e = fabs(LA_AT(add, i, j)) / d;
                 if (!(e <= worst)) worst = e;
             }
         for (int i = 0; i < n; i++)
-            for (int j = 0; j < n; j++) Xk.a[i][j] += 0.5 * (add.a[i][j] + add.a[j][i]);
-        la_mul(n, n, n, &Ak, &Ak, &T);             /* A^2, into T: the stack is short */
-        Ak = T;
-        if (!isfinite(worst)) return 1;
-        if (worst <= 1e-17) { *X = Xk; return 0; }
+            for (int j = 0; j < n; j++) LA_AT(Xk, i, j) += 0.5 * (LA_AT(add, i, j) + LA_AT(add, j, i));
+        la_mul(n, n, n, Ak, Ak, T);                 /* A^2 */
+        swap = Ak; Ak = T; T = swap;
+        if (!isfinite(worst)) { w->used = mark; return 1; }
+        if (worst <= 1e-17) { rc = 0; break; }
     }
-    *X = Xk;
-    return 1;
+    la_copy(n, n, Xk, X);
+    w->used = mark;
+    return rc || w->failed;
 }
 
-CTL_API int la_stein(int n, const la_mat *A, const la_mat *Q, la_mat *X)
+CTL_API int la_stein(int n, la_view A, la_view Q, la_view X, la_work *w)
 {
-    if (stein_doubling(n, A, Q, X)) return 1;
+    if (stein_doubling(n, A, Q, X, w)) return 1;
     /* One refinement: X + E with A' E A - E + Res = 0, Res the residual of X. */
-    la_mat T = {{{0}}}, R = {{{0}}};
-    la_mul(n, n, n, X, A, &T);
-    la_mul_tn(n, n, n, A, &T, &R);
-    la_mat *E = &T;                                 /* T is free: E in its place */
+    size_t mark = w->used;
+    la_view T = la_take(w, n, n), R = la_take(w, n, n);
+    la_mul(n, n, n, X, A, T);
+    la_mul_tn(n, n, n, A, T, R);
+    la_view E = T;                                  /* T is free: E in its place */
     for (int i = 0; i < n; i++)
-        for (int j = 0; j < n; j++) R.a[i][j] += Q->a[i][j] - X->a[i][j];
+        for (int j = 0; j < n; j++) LA_AT(R, i, j) += LA_AT(Q, i, j) - LA_AT(X, i, j);
     for (int i = 0; i < n; i++)
-        for (int j = i; j < n; j++) R.a[i][j] = R.a[j][i] = 0.5 * (R.a[i][j] + R.a[j][i]);
-    if (stein_doubling(n, A, &R, E)) return 0;      /* the unrefined X stands */
-    for (int i = 0; i < n; i++)
-        for (int j = 0; j < n; j++) X->a[i][j] += E->a[i][j];
-    return 0;
+        for (int j = i; j < n; j++) LA_AT(R, i, j) = LA_AT(R, j, i) = 0.5 * (LA_AT(R, i, j) + LA_AT(R, j, i));
+    if (stein_doubling(n, A, R, E, w) == 0)         /* else the unrefined X stands */
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++) LA_AT(X, i, j) += LA_AT(E, i, j);
+    w->used = mark;
+    return w->failed;
 }
 
 /* ---- eigenvalues ------------------------------------------------------------------- */
 
-CTL_API int la_eigenvalues(int n, const la_mat *A0, double *wr, double *wi)
+CTL_API int la_eigenvalues(int n, la_view A0, double *wr, double *wi, la_work *work)
 {
     /* 1-based copy: elimination to Hessenberg form, then the shifted QR iteration. */
     /* Balanced first (as LAPACK dgeev does): the delay chain makes the
      * unbalanced matrix's small eigenvalues very sensitive. */
-    double a[LA_MAX + 1][LA_MAX + 1], d[LA_MAX];
-    la_balance(n, A0, d);
+    double d[LA_MAX];
+    la_balance(n, A0, d, work);
+    size_t mark = work->used;
+    la_view a = la_take(work, n + 1, n + 1);
     for (int i = 1; i <= n; i++)
-        for (int j = 1; j <= n; j++) a[i][j] = A0->a[i - 1][j - 1] / d[i - 1] * d[j - 1];
+        for (int j = 1; j <= n; j++) LA_AT(a, i, j) = LA_AT(A0, i - 1, j - 1) / d[i - 1] * d[j - 1];
     for (int m = 2; m < n; m++) {
         double x = 0.0;
         int i = m;
         for (int j = m; j <= n; j++)
-            if (fabs(a[j][m - 1]) > fabs(x)) { x = a[j][m - 1]; i = j; }
+            if (fabs(LA_AT(a, j, m - 1)) > fabs(x)) { x = LA_AT(a, j, m - 1); i = j; }
         if (i != m) {
-            for (int j = m - 1; j <= n; j++) { double t = a[i][j]; a[i][j] = a[m][j]; a[m][j] = t; }
-            for (int j = 1; j <= n; j++) { double t = a[j][i]; a[j][i] = a[j][m]; a[j][m] = t; }
+            for (int j = m - 1; j <= n; j++) { double t = LA_AT(a, i, j); LA_AT(a, i, j) = LA_AT(a, m, j); LA_AT(a, m, j) = t; }
+            for (int j = 1; j <= n; j++) { double t = LA_AT(a, j, i); LA_AT(a, j, i) = LA_AT(a, j, m); LA_AT(a, j, m) = t; }
         }
         if (x != 0.0)
             for (i = m + 1; i <= n; i++) {
-                double y = a[i][m - 1];
+                double y = LA_AT(a, i, m - 1);
                 if (y != 0.0) {
                     y /= x;
-                    a[i][m - 1] = y;
-                    for (int j = m; j <= n; j++) a[i][j] -= y * a[m][j];
-                    for (int j = 1; j <= n; j++) a[j][m] += y * a[j][i];
+                    LA_AT(a, i, m - 1) = y;
+                    for (int j = m; j <= n; j++) LA_AT(a, i, j) -= y * LA_AT(a, m, j);
+                    for (int j = 1; j <= n; j++) LA_AT(a, j, m) += y * LA_AT(a, j, i);
                 }
             }
     }
     for (int i = 1; i <= n; i++)
-        for (int j = 1; j < i - 1; j++) a[i][j] = 0.0;
+        for (int j = 1; j < i - 1; j++) LA_AT(a, i, j) = 0.0;
     double anorm = 0.0;
     for (int i = 1; i <= n; i++)
-        for (int j = (i > 1 ? i - 1 : 1); j <= n; j++) anorm += fabs(a[i][j]);
+        for (int j = (i > 1 ? i - 1 : 1); j <= n; j++) anorm += fabs(LA_AT(a, i, j));
     int nn = n, l = 1;
     double t = 0.0, x, y, z, w, v, u, s, r = 0.0, q = 0.0, p = 0.0;
     while (nn >= 1) {
         int its = 0;
         do {
             for (l = nn; l >= 2; l--) {
-                s = fabs(a[l - 1][l - 1]) + fabs(a[l][l]);
+                s = fabs(LA_AT(a, l - 1, l - 1)) + fabs(LA_AT(a, l, l));
                 if (s == 0.0) s = anorm;
-                if (fabs(a[l][l - 1]) <= DBL_EPSILON * 0.5 * s) { a[l][l - 1] = 0.0; break; }
+                if (fabs(LA_AT(a, l, l - 1)) <= DBL_EPSILON * 0.5 * s) { LA_AT(a, l, l - 1) = 0.0; break; }
             }
-            x = a[nn][nn];
+            x = LA_AT(a, nn, nn);
             if (l == nn) {
                 wr[nn - 1] = x + t;
                 wi[nn - 1] = 0.0;
                 nn--;
             } else {
-                y = a[nn - 1][nn - 1];
-                w = a[nn][nn - 1] * a[nn - 1][nn];
+                y = LA_AT(a, nn - 1, nn - 1);
+                w = LA_AT(a, nn, nn - 1) * LA_AT(a, nn - 1, nn);
                 if (l == nn - 1) {
                     p = 0.5 * (y - x);
                     q = p * p + w;
@@ -227,64 +256,64 @@ CTL_API int la_eigenvalues(int n, const la_mat *A0, double *wr, double *wi)
                     nn -= 2;
                 } else {
                     int m;
-                    if (its == 60) return 1;
+                    if (its == 60) { work->used = mark; return 1; }
                     if (its == 10 || its == 20 || its == 40) {
                         t += x;
-                        for (int i = 1; i <= nn; i++) a[i][i] -= x;
-                        s = fabs(a[nn][nn - 1]) + fabs(a[nn - 1][nn - 2]);
+                        for (int i = 1; i <= nn; i++) LA_AT(a, i, i) -= x;
+                        s = fabs(LA_AT(a, nn, nn - 1)) + fabs(LA_AT(a, nn - 1, nn - 2));
                         y = x = 0.75 * s;
                         w = -0.4375 * s * s;
                     }
                     ++its;
                     for (m = nn - 2; m >= l; m--) {
-                        z = a[m][m];
+                        z = LA_AT(a, m, m);
                         r = x - z;
                         s = y - z;
-                        p = (r * s - w) / a[m + 1][m] + a[m][m + 1];
-                        q = a[m + 1][m + 1] - z - r - s;
-                        r = a[m + 2][m + 1];
+                        p = (r * s - w) / LA_AT(a, m + 1, m) + LA_AT(a, m, m + 1);
+                        q = LA_AT(a, m + 1, m + 1) - z - r - s;
+                        r = LA_AT(a, m + 2, m + 1);
                         s = fabs(p) + fabs(q) + fabs(r);
                         p /= s; q /= s; r /= s;
                         if (m == l) break;
-                        u = fabs(a[m][m - 1]) * (fabs(q) + fabs(r));
-                        v = fabs(p) * (fabs(a[m - 1][m - 1]) + fabs(z) + fabs(a[m + 1][m + 1]));
+                        u = fabs(LA_AT(a, m, m - 1)) * (fabs(q) + fabs(r));
+                        v = fabs(p) * (fabs(LA_AT(a, m - 1, m - 1)) + fabs(z) + fabs(LA_AT(a, m + 1, m + 1)));
                         if (u <= DBL_EPSILON * 0.5 * v) break;
                     }
                     for (int i = m + 2; i <= nn; i++) {
-                        a[i][i - 2] = 0.0;
-                        if (i != m + 2) a[i][i - 3] = 0.0;
+                        LA_AT(a, i, i - 2) = 0.0;
+                        if (i != m + 2) LA_AT(a, i, i - 3) = 0.0;
                     }
                     for (int k = m; k <= nn - 1; k++) {
                         if (k != m) {
-                            p = a[k][k - 1];
-                            q = a[k + 1][k - 1];
+                            p = LA_AT(a, k, k - 1);
+                            q = LA_AT(a, k + 1, k - 1);
                             r = 0.0;
-                            if (k != nn - 1) r = a[k + 2][k - 1];
+                            if (k != nn - 1) r = LA_AT(a, k + 2, k - 1);
                             if ((x = fabs(p) + fabs(q) + fabs(r)) != 0.0) { p /= x; q /= x; r /= x; }
                         }
                         double sq = sqrt(p * p + q * q + r * r);
                         s = p >= 0.0 ? sq : -sq;
                         if (s != 0.0) {
                             if (k == m) {
-                                if (l != m) a[k][k - 1] = -a[k][k - 1];
+                                if (l != m) LA_AT(a, k, k - 1) = -LA_AT(a, k, k - 1);
                             } else {
-                                a[k][k - 1] = -s * x;
+                                LA_AT(a, k, k - 1) = -s * x;
                             }
                             p += s;
                             x = p / s; y = q / s; z = r / s;
                             q /= p; r /= p;
                             for (int j = k; j <= nn; j++) {
-                                p = a[k][j] + q * a[k + 1][j];
-                                if (k != nn - 1) { p += r * a[k + 2][j]; a[k + 2][j] -= p * z; }
-                                a[k + 1][j] -= p * y;
-                                a[k][j] -= p * x;
+                                p = LA_AT(a, k, j) + q * LA_AT(a, k + 1, j);
+                                if (k != nn - 1) { p += r * LA_AT(a, k + 2, j); LA_AT(a, k + 2, j) -= p * z; }
+                                LA_AT(a, k + 1, j) -= p * y;
+                                LA_AT(a, k, j) -= p * x;
                             }
                             int mmin = nn < k + 3 ? nn : k + 3;
                             for (int i = l; i <= mmin; i++) {
-                                p = x * a[i][k] + y * a[i][k + 1];
-                                if (k != nn - 1) { p += z * a[i][k + 2]; a[i][k + 2] -= p * r; }
-                                a[i][k + 1] -= p * q;
-                                a[i][k] -= p;
+                                p = x * LA_AT(a, i, k) + y * LA_AT(a, i, k + 1);
+                                if (k != nn - 1) { p += z * LA_AT(a, i, k + 2); LA_AT(a, i, k + 2) -= p * r; }
+                                LA_AT(a, i, k + 1) -= p * q;
+                                LA_AT(a, i, k) -= p;
                             }
                         }
                     }
@@ -292,7 +321,8 @@ CTL_API int la_eigenvalues(int n, const la_mat *A0, double *wr, double *wi)
             }
         } while (nn >= 1 && l < nn - 1);
     }
-    return 0;
+    work->used = mark;
+    return work->failed;
 }
 
 /* ---- PBH test ---------------------------------------------------------------------- */
@@ -340,47 +370,48 @@ static void jacobi_sigma(double *g, int stride, int rows, int cols, double *sigm
     *sigma_max = hi;
 }
 
-CTL_API void la_pbh_sigma(int n, const la_mat *A, const double *b, double lre, double lim,
-                          double *sigma_min, double *sigma_max)
+CTL_API void la_pbh_sigma(int n, la_view A, const double *b, double lre, double lim,
+                          double *sigma_min, double *sigma_max, la_work *w)
 {
     /* M = [A - lambda I, b] (n x (n+1), complex). Its real embedding
      * [[Re, -Im], [Im, Re]] has each singular value of M twice. One-sided Jacobi
      * orthogonalizes the 2n columns of the embedding of M^H (length 2n + 2); the
      * column norms are then the singular values. */
-    enum { ROWS = 2 * LA_MAX + 2, COLS = 2 * LA_MAX };
-    double g[COLS][ROWS];                   /* g[col][row] */
     int m = n + 1;
-    memset(g, 0, sizeof g);
+    size_t mark = w->used;
+    la_view g = la_take(w, 2 * n, 2 * m);  /* g[col][row] */
     /* M^H (m x n): (M^H)_kj = conj(M_jk). Embedding of C = Cr + i Ci:
      * [[Cr, -Ci], [Ci, Cr]]; here Cr_kj = Re M_jk, Ci_kj = -Im M_jk. */
     for (int j = 0; j < n; j++)
         for (int k = 0; k < m; k++) {
-            double re = k < n ? A->a[j][k] - (j == k ? lre : 0.0) : b[j];
+            double re = k < n ? LA_AT(A, j, k) - (j == k ? lre : 0.0) : b[j];
             double im = (k < n && j == k) ? -lim : 0.0;
             double cr = re, ci = -im;
-            g[j][k] = cr;          g[n + j][k] = -ci;
-            g[j][m + k] = ci;      g[n + j][m + k] = cr;
+            LA_AT(g, j, k) = cr;          LA_AT(g, n + j, k) = -ci;
+            LA_AT(g, j, m + k) = ci;      LA_AT(g, n + j, m + k) = cr;
         }
-    jacobi_sigma(&g[0][0], ROWS, 2 * m, 2 * n, sigma_min, sigma_max);
+    jacobi_sigma(g.p, g.ld, 2 * m, 2 * n, sigma_min, sigma_max);
+    w->used = mark;
 }
 
-CTL_API void la_pbh_weight_sigma(int n, const la_mat *A, const double *w, double lre,
-                                 double lim, double *sigma_min, double *sigma_max)
+CTL_API void la_pbh_weight_sigma(int n, la_view A, const double *w, double lre,
+                                 double lim, double *sigma_min, double *sigma_max,
+                                 la_work *work)
 {
     /* M = [A - lambda I; diag(w)] (2n x n, complex), embedded as [[Mr, -Mi], [Mi, Mr]]
      * (4n x 2n, each singular value of M twice); one-sided Jacobi on its 2n columns. */
-    enum { ROWS = 4 * LA_MAX, COLS = 2 * LA_MAX };
-    double g[COLS][ROWS];                   /* g[col][row] */
     int rows = 2 * n;                       /* rows of M */
-    memset(g, 0, sizeof g);
+    size_t mark = work->used;
+    la_view g = la_take(work, 2 * n, 2 * rows);   /* g[col][row] */
     for (int j = 0; j < n; j++) {           /* column j of M: Mr in g[j], Mi in g[n + j] */
         for (int i = 0; i < n; i++) {
-            double re = A->a[i][j] - (i == j ? lre : 0.0), im = i == j ? -lim : 0.0;
-            g[j][i] = re;          g[j][rows + i] = im;          /* [Mr; Mi] */
-            g[n + j][i] = -im;     g[n + j][rows + i] = re;      /* [-Mi; Mr] */
+            double re = LA_AT(A, i, j) - (i == j ? lre : 0.0), im = i == j ? -lim : 0.0;
+            LA_AT(g, j, i) = re;          LA_AT(g, j, rows + i) = im;          /* [Mr; Mi] */
+            LA_AT(g, n + j, i) = -im;     LA_AT(g, n + j, rows + i) = re;      /* [-Mi; Mr] */
         }
-        g[j][n + j] = w[j];
-        g[n + j][rows + n + j] = w[j];
+        LA_AT(g, j, n + j) = w[j];
+        LA_AT(g, n + j, rows + n + j) = w[j];
     }
-    jacobi_sigma(&g[0][0], ROWS, 2 * rows, 2 * n, sigma_min, sigma_max);
+    jacobi_sigma(g.p, g.ld, 2 * rows, 2 * n, sigma_min, sigma_max);
+    work->used = mark;
 }

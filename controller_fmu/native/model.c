@@ -89,6 +89,12 @@ struct ModelData {
 
 size_t model_data_size(void) { return sizeof(ModelData); }
 
+size_t ctl_model_workspace(int d, int n)
+{
+    if (d < 1 || d > CTL_DMAX || n < 1 || n > CTL_NMAX) return 0;
+    return ctl_design_work(4 + d, n) * sizeof(double);
+}
+
 void model_set_start_values(ModelData *m)
 {
     memset(m, 0, sizeof *m);
@@ -112,8 +118,10 @@ static long delay_steps(double L, double dt)
 static const FmuRule RULES[FMU_N_RULES] = { FMU_RULE_TABLE };
 
 /* The joint rules of the Python build (each value alone has passed its generated check
- * in the layer), then the design itself. fmu may be NULL (no log). */
-static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, size_t size)
+ * in the layer), then the design itself, its temporaries in the layer's workspace
+ * (fmu_workspace). log: write the design to the log. */
+static int setup(FmuInstance *fmu, int log, ModelData *m, const double *v, char *why,
+                 size_t size)
 {
     const double T_y = v[VR_T_y], T_u = v[VR_T_u], L = v[VR_L], extra = v[VR_extra_delay];
     const double T_step = v[VR_T_step];
@@ -139,7 +147,19 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
     in.kalman = v[VR_kalman] != 0.0;
     in.kalman_steps = v[VR_kalman_gain] == 2.0 ? 1 : (int)n;
     for (int j = 0; j < 4; j++) { in.R_e[j] = v[VR_R_e_1_ + j]; in.R_v[j] = v[VR_R_v_1_ + j]; }
-    if (ctl_design(&in, &m->D, why, size)) return 1;
+    size_t need = (in.d >= 1 && in.d <= CTL_DMAX && in.n >= 1 && in.n <= CTL_NMAX)
+                  ? ctl_design_work(4 + in.d, in.n) : 0;
+    double *base = need ? (double *)fmu_workspace(fmu, need * sizeof(double)) : NULL;
+    la_work work;
+    la_work_init(&work, base, base ? need : 0);
+    if (need && !base) {
+        snprintf(why, size, "the design of %d states needs %lu bytes of workspace, which the "
+                 "host did not provide (allocateMemory returned NULL, or an embedded block "
+                 "smaller than mpc_size() + mpc_workspace_size())", 4 + in.d,
+                 (unsigned long)(need * sizeof(double)));
+        return 1;
+    }
+    if (ctl_design(&in, &m->D, why, size, &work)) return 1;
     m->method = method;
     m->n = (int)n;
     m->d = in.d;
@@ -154,14 +174,15 @@ static int setup(FmuInstance *fmu, ModelData *m, const double *v, char *why, siz
     m->settle = v[VR_settle] != 0.0;
     if (ctl_settle_design(&in.coeffs, T_u, T_y, in.d, &m->D.Am, in.R_e, m->G_plus, m->G_minus,
                           v[VR_settle_wait], v[VR_settle_price], (int)v[VR_settle_pulses],
-                          slots, m->kalman ? (const double (*)[4])m->D.K : NULL, &m->S)) {
+                          slots, m->kalman ? (const double (*)[4])m->D.K : NULL, &m->S,
+                          &work)) {
         snprintf(why, size, "the settling mode's model over one pulse slot is not finite");
         return 1;
     }
     for (int i = 0; i < 4; i++)
         m->filter_x[i] = (m->kalman && m->kalman_init == 2) ? NAN : 0.0;
     m->ready = 1;
-    if (fmu) {
+    if (log) {
         char F[LA_MAX * 16 + 8];
         size_t k = 0;
         F[k++] = '[';
@@ -201,7 +222,7 @@ int model_setup(FmuInstance *fmu, ModelData *m, const double *v, double start_ti
     /* The layer calls this in Initialization Mode (at its exit, or for a getter before
      * it), after fmi2SetupExperiment: the experiment's times are final. */
     (void)start_time;                   /* = fmu_start_time(fmu) */
-    if (setup(fmu, m, v, why, why_size)) return 1;
+    if (setup(fmu, 1, m, v, why, why_size)) return 1;
     check_experiment(fmu, m);
     return 0;
 }
@@ -428,7 +449,8 @@ static int check_fail(char *why, size_t size, const char *field)
     return 1;
 }
 
-int model_check_data(ModelData *m, const double *v, int core_ready, char *why, size_t why_size)
+int model_check_data(FmuInstance *fmu, ModelData *m, const double *v, int core_ready, char *why,
+                     size_t why_size)
 {
     if (!core_ready) {                    /* nothing computed yet: the start values */
         model_set_start_values(m);
@@ -437,7 +459,7 @@ int model_check_data(ModelData *m, const double *v, int core_ready, char *why, s
     /* Rebuild the design from the saved values (it is a cache of them), then check the
      * dynamic part against it. */
     ModelData fresh;
-    if (setup(NULL, &fresh, v, why, why_size)) return 1;
+    if (setup(fmu, 0, &fresh, v, why, why_size)) return 1;
     if (m->ready != 1) return check_fail(why, why_size, "ready flag");
     int n = fresh.n, hist = fresh.d + fresh.n;
     if (!all_finite(m->commands, hist)) return check_fail(why, why_size, "commands");

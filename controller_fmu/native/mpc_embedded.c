@@ -9,6 +9,7 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "design.h"
 #include "fmu_embedded.h"
 #include "fmu_model.h"
 #include "mpc_embedded.h"
@@ -38,11 +39,31 @@ MpcController *mpc_place(void *block, size_t size) {
     return (MpcController *)(void *)fmu_embedded_place(block, size);
 }
 
+size_t mpc_workspace_size(const MpcController *c) {
+    const FmuEmbedded *e = layer_c(c);
+    double T_u = fmu_embedded_get(e, VR_T_u), T_y = fmu_embedded_get(e, VR_T_y);
+    long long d_plant = 0, d_extra = 0, n = 0;
+    /* the counts of model.c's setup; the joint rules refuse other values there */
+    if (!fmu_whole_multiple(fmu_embedded_get(e, VR_L), T_u, &d_plant)
+        || !fmu_whole_multiple(fmu_embedded_get(e, VR_extra_delay), T_u, &d_extra)
+        || !fmu_whole_multiple(T_y, T_u, &n) || d_plant + d_extra > CTL_DMAX || n > CTL_NMAX)
+        return 0;
+    return ctl_model_workspace((int)(d_plant + d_extra), (int)n);
+}
+
 MpcController *mpc_create(const MpcAllocator *a) {
     void *block;
+    FmuEmbeddedAllocator layer_allocator;
+    FmuEmbedded *e;
     if (!a || !a->allocate) return NULL;
     block = a->allocate(a->context, mpc_size());
-    return block ? mpc_place(block, mpc_size()) : NULL;
+    e = block ? fmu_embedded_place(block, mpc_size()) : NULL;
+    if (!e) return NULL;
+    layer_allocator.allocate = a->allocate;
+    layer_allocator.release = a->release;
+    layer_allocator.context = a->context;
+    fmu_embedded_use_allocator(e, &layer_allocator);
+    return (MpcController *)(void *)e;
 }
 
 void mpc_destroy(MpcController *c, const MpcAllocator *a) {

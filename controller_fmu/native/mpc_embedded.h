@@ -14,11 +14,14 @@
  * stages them).
  *
  * Memory: one block of mpc_size() bytes, the caller's (mpc_place: a static buffer)
- * or from the caller's allocator (mpc_create: one allocation); nothing is allocated
- * after it, by the library or by libm/libc on its decision path. No global state.
+ * or from the caller's allocator (mpc_create: one allocation), and a workspace for the
+ * design in mpc_initialize, mpc_workspace_size() bytes: the caller's block beyond
+ * mpc_size() (mpc_place), or one allocation given back before mpc_initialize returns
+ * (mpc_create). Nothing is allocated after mpc_initialize, by the library or by
+ * libm/libc on its decision path. No global state.
  *
  * Typical use (T_y = 20 ms):
- *     static double block[...];           (at least mpc_size() bytes)
+ *     static double block[...];           (mpc_size() + mpc_workspace_size() bytes)
  *     MpcController *c = mpc_place(block, sizeof block);
  *     mpc_set(c, "method", 2); ...         (every parameter not at its start value)
  *     if (mpc_initialize(c) != MPC_OK) report(mpc_message(c));
@@ -54,11 +57,13 @@ size_t mpc_alignment(void);
 size_t mpc_state_offset(void);
 
 /* A controller with the start values of every parameter in the caller's block; NULL
- * if it is smaller than mpc_size() or not aligned to mpc_alignment(). */
+ * if it is smaller than mpc_size() or not aligned to mpc_alignment(). The bytes beyond
+ * mpc_size() are the design's workspace in mpc_initialize (free again afterwards). */
 MpcController *mpc_place(void *block, size_t size);
 
 /* The same in one block from allocate(context, mpc_size()) (NULL if that fails);
- * mpc_destroy gives it back through release(context, block). */
+ * mpc_initialize allocates the design's workspace the same way and releases it before
+ * it returns; mpc_destroy gives the block back through release(context, block). */
 typedef struct {
     void *(*allocate)(void *context, size_t size);
     void (*release)(void *context, void *block);
@@ -66,6 +71,11 @@ typedef struct {
 } MpcAllocator;
 MpcController *mpc_create(const MpcAllocator *allocator);
 void mpc_destroy(MpcController *c, const MpcAllocator *allocator);
+
+/* Bytes of workspace mpc_initialize needs for the parameters as set now (the delay
+ * states d = (L + extra_delay) / T_u and n = T_y / T_u decide it; the paper's d = 4,
+ * n = 4: docs/embedded.md); 0 for parameters mpc_initialize refuses anyway. */
+size_t mpc_workspace_size(const MpcController *c);
 
 /* The number N of commands of a decision (the build's U[1..N]). */
 int mpc_commands(void);

@@ -10,7 +10,8 @@
 CTL_API int ctl_settle_design(const CtlCoefficients *c, double T_u, double T_y, int d,
                               const la_mat *period, const double *R_e, double G_plus,
                               double G_minus, double wait, double price, int max_pulses,
-                              int slots, const double (*K)[4], CtlSettleDesign *S)
+                              int slots, const double (*K)[4], CtlSettleDesign *S,
+                              la_work *work)
 {
     /* table_model.model.steady_state_per_air_mass and conserved_air_weights */
     /* written without dividing by k_m: k_m = 0 (the air spring alone) is a model too */
@@ -38,7 +39,7 @@ CTL_API int ctl_settle_design(const CtlCoefficients *c, double T_u, double T_y, 
     S->equilibrium[0] = per_kg / per_kg;
     S->equilibrium[2] = S->equilibrium[3] = p / per_kg;
     /* the design plant over one pulse slot (the exact ZOH model, as the design's) */
-    if (ctl_c2d(c, pulse, S->pulse_A, S->pulse_B)) return 1;
+    if (ctl_c2d(c, pulse, S->pulse_A, S->pulse_B, work)) return 1;
     for (int i = 0; i < 4; i++)
         for (int j = 0; j < 4; j++) S->filter_gain[i][j] = K ? K[i][j] : (i == j ? 1.0 : 0.0);
     int n = (int)nearbyint(T_y / T_u);

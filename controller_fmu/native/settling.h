@@ -64,7 +64,8 @@ typedef struct {
 CTL_API int ctl_settle_design(const CtlCoefficients *c, double T_u, double T_y, int d,
                               const la_mat *period, const double *R_e, double G_plus,
                               double G_minus, double wait, double price, int max_pulses,
-                              int slots, const double (*K)[4], CtlSettleDesign *S);
+                              int slots, const double (*K)[4], CtlSettleDesign *S,
+                              la_work *work);
 
 /* settling.outcome_surprises at z = Z_CONFIDENCE and GAIN_TOLERANCE */
 CTL_API int ctl_outcome_surprises(double before, double sigma_before, double shift,

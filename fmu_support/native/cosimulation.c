@@ -173,6 +173,20 @@ static void *allocate(FmuInstance *c, size_t size) {
     return c->cb.allocateMemory(size, 1);
 }
 
+void *fmu_workspace(FmuInstance *c, size_t bytes) {
+    /* Kept for the next setup (a saved state's check designs anew), grown when a design
+     * needs more; calloc-like allocateMemory gives memory aligned for any type. */
+    if (!c) return NULL;
+    if (bytes > c->work_size) {
+        void *grown = c->cb.allocateMemory(bytes, 1);
+        if (!grown) return NULL;
+        if (c->work) c->cb.freeMemory(c->work);
+        c->work = grown;
+        c->work_size = bytes;
+    }
+    return c->work;
+}
+
 static uint64_t fnv1a(const unsigned char *data, size_t n, uint64_t h) {
     for (size_t i = 0; i < n; i++) {
         h ^= data[i];
@@ -314,6 +328,7 @@ void cs_free_instance(FmuInstance *c) {
     release(c->name);
     release(c->m);
     release(c->scratch);
+    if (c->work) release(c->work);
     release(c);
 }
 
@@ -614,7 +629,7 @@ fmi2Status cs_set_state(FmuInstance *c, const char *call, fmi2FMUstate FMUstate)
     c->why[0] = '\0';
     memcpy(c->scratch, st->data, model_data_size());
     if (check_plain(c, &st->p)
-        || model_check_data(c->scratch, st->p.v, st->p.core_ready, c->why, WHY_SIZE)) {
+        || model_check_data(c, c->scratch, st->p.v, st->p.core_ready, c->why, WHY_SIZE)) {
         fmu_log(c, FMU_LOG_ERROR, "%s: %s", call, c->why[0] ? c->why : "the state is invalid");
         return fmi2Error;
     }

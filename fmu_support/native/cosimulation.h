@@ -59,6 +59,8 @@ struct FmuInstance {
     ModelData *m;
     ModelData *scratch;         /* checks a saved state before it is taken */
     char why[WHY_SIZE];         /* scratch for refusal texts (no state) */
+    void *work;                 /* the model's workspace (fmu_workspace), work_size bytes */
+    size_t work_size;
     int warned;                 /* a warning was logged during the current call */
     /* The saved states this instance handed out and has not freed: a pointer the host
      * passes is compared with these addresses, never read, unless it is one of them. */

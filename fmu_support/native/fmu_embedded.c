@@ -37,6 +37,12 @@ enum { INSTANTIATED = 0, READY = 1, FAILED = 2 };
 struct FmuInstance {
     char message[MESSAGE_SIZE];
     int warned;                 /* the model logged a warning in this call */
+    /* where the model's workspace comes from (fmu_workspace): the block beyond the
+     * instance, else the caller's allocator (borrowed: what it gave in this call) */
+    size_t block_size;
+    FmuEmbeddedAllocator allocator;
+    void *borrowed;
+    size_t borrowed_size;
     int state;                  /* INSTANTIATED, READY, FAILED */
     double t0;                  /* time [s] when the step size became h */
     long long steps;            /* steps of h since then */
@@ -59,6 +65,25 @@ const FmuVariable *fmu_variable(unsigned int vr) {
 }
 
 double fmu_start_time(const FmuInstance *fmu) { (void)fmu; return 0.0; }
+
+void *fmu_workspace(FmuInstance *c, size_t bytes) {
+    size_t own = fmu_embedded_size();
+    if (!c) return NULL;
+    if (c->block_size - own >= bytes) return (unsigned char *)c + own;
+    if (!c->allocator.allocate) return NULL;
+    if (c->borrowed && c->borrowed_size >= bytes) return c->borrowed;
+    if (c->borrowed) c->allocator.release(c->allocator.context, c->borrowed);
+    c->borrowed = c->allocator.allocate(c->allocator.context, bytes);
+    c->borrowed_size = c->borrowed ? bytes : 0;
+    return c->borrowed;
+}
+
+/* Give back what the allocator gave for the workspace during a call. */
+static void give_back(FmuInstance *c) {
+    if (c->borrowed) c->allocator.release(c->allocator.context, c->borrowed);
+    c->borrowed = NULL;
+    c->borrowed_size = 0;
+}
 
 double fmu_stop_time(const FmuInstance *fmu, int *defined) {
     (void)fmu;
@@ -87,11 +112,16 @@ FmuEmbedded *fmu_embedded_place(void *block, size_t size) {
     FmuEmbedded *e = (FmuEmbedded *)block;
     if (!block || size < fmu_embedded_size() || (uintptr_t)block % ALIGNMENT != 0) return NULL;
     memset(block, 0, fmu_embedded_size());
+    e->c.block_size = size;
     for (unsigned int vr = 0; vr < N_VARIABLES; vr++)
         e->c.v[vr] = (VARIABLES[vr].causality == FMU_PARAMETER
                       || VARIABLES[vr].causality == FMU_INPUT) ? VARIABLES[vr].start : 0.0;
     model_set_start_values(model(e));
     return e;
+}
+
+void fmu_embedded_use_allocator(FmuEmbedded *e, const FmuEmbeddedAllocator *allocator) {
+    if (allocator && allocator->allocate && allocator->release) e->c.allocator = *allocator;
 }
 
 int fmu_embedded_count(void) { return N_VARIABLES; }
@@ -162,7 +192,9 @@ FmuEmbeddedStatus fmu_embedded_initialize(FmuEmbedded *e) {
     if (e->c.state != INSTANTIATED) return refuse(e, "the instance is initialized already");
     why[0] = '\0';
     /* the model's log at setup is notes only (the design); a warning would be kept */
-    if (model_setup(&e->c, model(e), e->c.v, 0.0, why, sizeof why)) {
+    int failed = model_setup(&e->c, model(e), e->c.v, 0.0, why, sizeof why);
+    give_back(&e->c);
+    if (failed) {
         model_set_start_values(model(e));
         return refuse(e, why[0] ? why : "(no reason)");
     }

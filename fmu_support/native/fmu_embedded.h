@@ -7,8 +7,10 @@
  * cosimulation.c (the units are fmu_embedded.c, fmu_util.c and the model's model.c).
  *
  * All memory is one block of fmu_embedded_size() bytes that the caller provides (a
- * static buffer, or one allocation at start-up): nothing is allocated afterwards, and
- * nothing is global. The calls mirror the FMU's: values set (each checked as fmi2Set*
+ * static buffer, or one allocation at start-up), and a workspace for the model's
+ * initialization (the block's bytes beyond those, or the caller's allocator for the
+ * duration of fmu_embedded_initialize): nothing is allocated afterwards, and nothing is
+ * global. The calls mirror the FMU's: values set (each checked as fmi2Set*
  * checks it, refused values change nothing), one initialization (model_setup), then
  * steps (model_do_step) and values read. A refused call leaves everything as it was
  * and says why in fmu_embedded_message(); a message the model logs in a step (a
@@ -45,6 +47,17 @@ size_t fmu_embedded_state_offset(void);
  * block is too small or misaligned. The block is the whole instance: there is
  * nothing to free. */
 FmuEmbedded *fmu_embedded_place(void *block, size_t size);
+
+/* Where the model's workspace at initialization (fmu_workspace in fmu_model.h: the
+ * controller's design) comes from: the bytes of the block beyond fmu_embedded_size(),
+ * if enough; else allocate(context, bytes), given back through release before
+ * fmu_embedded_initialize returns (set it with fmu_embedded_use_allocator). */
+typedef struct {
+    void *(*allocate)(void *context, size_t size);
+    void (*release)(void *context, void *block);
+    void *context;
+} FmuEmbeddedAllocator;
+void fmu_embedded_use_allocator(FmuEmbedded *e, const FmuEmbeddedAllocator *allocator);
 
 /* fmu_embedded_set by the variable's name (refused for a name the model does not have). */
 FmuEmbeddedStatus fmu_embedded_set_named(FmuEmbedded *e, const char *name, double x);

@@ -240,6 +240,14 @@ typedef enum {
     FMU_LOG_ALL = 5              /* "logAll": selection only (delivers every category) */
 } FmuLogCategory;
 
+/* Memory for a model's temporaries during model_setup or model_check_data (the
+ * controller's design): at least `bytes` bytes aligned for double, valid until that call
+ * returns; NULL if the layer cannot provide them (then the model refuses). The FMU layer
+ * takes it through the host's allocateMemory, keeps it for the next setup and frees it in
+ * fmi2FreeInstance; the embedded layer gives the caller's block beyond the instance, or
+ * memory from the caller's allocator given back when the call returns. */
+void *fmu_workspace(FmuInstance *fmu, size_t bytes);
+
 /* Send a message to the host's logger with the status of its category
  * (events: fmi2OK, warning: fmi2Warning, ...). Delivered if the host selected
  * the category (fmi2SetDebugLogging; logAll selects all, and every message is
@@ -336,7 +344,9 @@ void model_parameter_changed(ModelData *m, const double *v, unsigned int vr);
  * whether model_setup had run when it was saved. Return 0 if m is one this
  * model could have produced from v (every count within its capacity, every
  * number finite and in range), else nonzero with `why` naming the field. The
- * model may also drop caches it recomputes exactly. */
-int model_check_data(ModelData *m, const double *v, int core_ready, char *why, size_t why_size);
+ * model may also drop caches it recomputes exactly. fmu: the instance, for
+ * fmu_workspace (a model logs nothing here). */
+int model_check_data(FmuInstance *fmu, ModelData *m, const double *v, int core_ready, char *why,
+                     size_t why_size);
 
 #endif /* FMU_MODEL_H */

@@ -76,18 +76,20 @@ void model_set_start_values(ModelData *m) {
 
 /* The exact ZOH transition over tau [s], from the cache or computed (and cached). */
 static const Transition *transition(ModelData *m, double tau, int *failed) {
-    la_mat A, G, Phi, Gamma;
+    /* the temporaries of la_zoh for these dimensions only (dense.h) */
+    double work[LA_WORK_ZOH(NX, 2)], As[NX * NX], Gs[NX * 2], Phis[NX * NX], Gammas[NX * 2];
+    la_view A = {As, NX}, G = {Gs, 2}, Phi = {Phis, NX}, Gamma = {Gammas, 2};
+    la_work w;
     Transition *slot;
     for (int i = 0; i < CACHE_SIZE; i++)
         if (m->cache[i].tau == tau) return &m->cache[i];
-    la_zero(&A);
-    la_zero(&G);
+    la_work_init(&w, work, sizeof work / sizeof *work);
     for (int i = 0; i < NX; i++) {
-        for (int j = 0; j < NX; j++) A.a[i][j] = m->A[i][j];
-        G.a[i][0] = m->Bu[i];
-        G.a[i][1] = m->Ef[i];
+        for (int j = 0; j < NX; j++) LA_AT(A, i, j) = m->A[i][j];
+        LA_AT(G, i, 0) = m->Bu[i];
+        LA_AT(G, i, 1) = m->Ef[i];
     }
-    if (la_zoh(NX, 2, &A, &G, tau, &Phi, &Gamma)) {
+    if (la_zoh(NX, 2, A, G, tau, Phi, Gamma, &w)) {
         *failed = 1;
         return NULL;
     }
@@ -95,9 +97,9 @@ static const Transition *transition(ModelData *m, double tau, int *failed) {
     m->cache_next = (m->cache_next + 1) % CACHE_SIZE;
     slot->tau = tau;
     for (int i = 0; i < NX; i++) {
-        for (int j = 0; j < NX; j++) slot->Phi[i][j] = Phi.a[i][j];
-        slot->Gu[i] = Gamma.a[i][0];
-        slot->Gf[i] = Gamma.a[i][1];
+        for (int j = 0; j < NX; j++) slot->Phi[i][j] = LA_AT(Phi, i, j);
+        slot->Gu[i] = LA_AT(Gamma, i, 0);
+        slot->Gf[i] = LA_AT(Gamma, i, 1);
     }
     return slot;
 }
@@ -261,7 +263,9 @@ void model_parameter_changed(ModelData *m, const double *v, unsigned int vr) {
     (void)vr;
 }
 
-int model_check_data(ModelData *m, const double *v, int core_ready, char *why, size_t why_size) {
+int model_check_data(FmuInstance *fmu, ModelData *m, const double *v, int core_ready, char *why,
+                     size_t why_size) {
+    (void)fmu;
     if (dl_check(&m->dl, why, why_size)) return 1;
     if (!isfinite(m->t)) {
         snprintf(why, why_size, "core.t = %g s is not finite", m->t);

@@ -83,7 +83,9 @@ void model_parameter_changed(ModelData *m, const double *v, unsigned int vr) {
     (void)m; (void)v; (void)vr;     /* no tunable parameter */
 }
 
-int model_check_data(ModelData *m, const double *v, int core_ready, char *why, size_t why_size) {
+int model_check_data(FmuInstance *fmu, ModelData *m, const double *v, int core_ready, char *why,
+                     size_t why_size) {
+    (void)fmu;
     (void)core_ready;
     for (int j = 0; j < N_IN; j++)
         if (!(fabs(m->latched[j]) <= 1.0)) {

@@ -37,7 +37,9 @@ void model_parameter_changed(ModelData *m, const double *v, unsigned int vr) {
     (void)m; (void)v; (void)vr;
 }
 
-int model_check_data(ModelData *m, const double *v, int core_ready, char *why, size_t why_size) {
+int model_check_data(FmuInstance *fmu, ModelData *m, const double *v, int core_ready, char *why,
+                     size_t why_size) {
+    (void)fmu;
     (void)m; (void)v; (void)core_ready; (void)why; (void)why_size;
     return 0;
 }

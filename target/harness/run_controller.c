@@ -4,7 +4,8 @@
  * the controller FMU's on the host. Each segment (the impulse scenario, the
  * experiment, a random sweep) starts a fresh controller from a counting allocator.
  * Checked: every value equal, no allocation by anyone (plat_allocations: the
- * program's own and libc's) inside a decision, one allocator call per controller.
+ * program's own and libc's) inside a decision, two allocator calls per controller: its
+ * block, and the design's workspace, released before mpc_initialize returns.
  * Printed, per segment: the SysTick ticks of the decisions (median, worst; under
  * qemu -icount shift=0 a tick is 40 instructions), then the stack's depth.
  * Exit status 0 only if everything was equal.
@@ -84,6 +85,11 @@ int main(void) {
             return 1;
         }
         init_ticks = (plat_ticks() - t0) & PLAT_TICK_MASK;
+        if (counter.allocations - counter.releases != 1) {    /* the block alone is out */
+            plat_printf("FAIL: %ld allocations, %ld releases after mpc_initialize\n",
+                        counter.allocations, counter.releases);
+            return 1;
+        }
         if (plat_stack_used() > init_stack) init_stack = plat_stack_used();
         base = plat_stack_repaint();
         for (int k = 0; k < seg->count; k++) {
@@ -125,7 +131,7 @@ int main(void) {
     qsort(all_ticks, (size_t)CASE_N_DECISIONS, sizeof all_ticks[0], by_value);
     plat_printf("all decisions %d ticks_median %u ticks_worst %u\n", CASE_N_DECISIONS,
                 all_ticks[CASE_N_DECISIONS / 2], all_ticks[CASE_N_DECISIONS - 1]);
-    if (counter.allocations != CASE_N_SEGMENTS || counter.releases != CASE_N_SEGMENTS) {
+    if (counter.allocations != 2 * CASE_N_SEGMENTS || counter.releases != 2 * CASE_N_SEGMENTS) {
         plat_printf("FAIL: %ld allocator calls, %ld releases for %d controllers\n",
                     counter.allocations, counter.releases, CASE_N_SEGMENTS);
         failures++;

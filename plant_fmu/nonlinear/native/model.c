@@ -190,7 +190,7 @@ static int evaluate(const Physics *p, const double *y, const double *v_cmd, doub
     dPa_dM = n * P_a / (p->M_a0 + dM_a);
     dPb_dM = n * P_b / (p->M_b0 + dM_b);
     dqa_dPa = v_sup * dqs_dPa - v_exh * dqe_dPa - dql_dPa;
-    la_zero(J);
+    memset(J, 0, sizeof *J);
     J->a[0][1] = 1.0;
     J->a[1][0] = (-p->k + p->A_e * dPa_dz) / p->m;
     J->a[1][1] = -p->c / p->m;
@@ -215,7 +215,11 @@ static int evaluate(const Physics *p, const double *y, const double *v_cmd, doub
  * in a balanced basis costing a tenth); NaN where it cannot be computed (a non-finite
  * matrix), as scipy.linalg.expm returns it: the step control then rejects the trial. */
 static void phi_times(const la_mat *A, const double *v, int k, double *out) {
-    if (la_phi_times(NY, A, v, k, out))
+    /* the temporaries for these dimensions only (dense.h); k is 1 or 3 */
+    double work[LA_WORK_PHI(NY, 3)];
+    la_work w;
+    la_work_init(&w, work, sizeof work / sizeof *work);
+    if (k > 3 || la_phi_times(NY, la_view_of(A), v, k, out, &w))
         for (int i = 0; i < NY; i++) out[i] = NAN;
 }
 
@@ -229,7 +233,7 @@ static Trial exprb32_step(const Physics *p, const double *v_cmd, double f_d, con
                           double *correction) {
     la_mat hJ;
     double hF[NY], U[NY], FU[NY], D[NY], w[NY], dU[NY];
-    la_zero(&hJ);
+    memset(&hJ, 0, sizeof hJ);
     for (int i = 0; i < NY; i++) {
         for (int j = 0; j < NY; j++) hJ.a[i][j] = h * J->a[i][j];
         hF[i] = h * F[i];
@@ -578,7 +582,9 @@ void model_parameter_changed(ModelData *m, const double *v, unsigned int vr) {
     (void)vr;
 }
 
-int model_check_data(ModelData *m, const double *v, int core_ready, char *why, size_t why_size) {
+int model_check_data(FmuInstance *fmu, ModelData *m, const double *v, int core_ready, char *why,
+                     size_t why_size) {
+    (void)fmu;
     char a[32], list[WHAT_SIZE];
     double dP_a, dP_b, V_a;
     if (dl_check(&m->dl, why, why_size)) return 1;
