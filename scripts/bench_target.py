@@ -182,8 +182,8 @@ def run_cpu(cpu, built, args, failures):
 
 def print_table(cpu, rows, static, foot, args):
     mhz, ipc = args.mhz[cpu], args.ipc
-    print(f"\n### {target.CPUS[cpu].name} ({target.CPUS[cpu].machine}; time at {mhz:g} MHz, "
-          f"IPC {ipc:g} assumed)\n")
+    print(f"\n### {target.CPUS[cpu].name} ({target.CPUS[cpu].machine}"
+          f"{', -Os' if args.os else ''}; time at {mhz:g} MHz, IPC {ipc:g} assumed)\n")
     print("| method | instructions per decision: median | worst (scenarios) | worst (sweep) "
           "| time of the worst | of 20 ms | initialization | stack of a decision "
           "(measured / worst path) | equal to the host | allocations in decisions |")
@@ -292,6 +292,8 @@ def main(argv=None):
                         help="instructions per cycle assumed (default 1)")
     parser.add_argument("--no-fma", action="store_true",
                         help="skip the -ffp-contract=fast comparison")
+    parser.add_argument("--os", action="store_true",
+                        help="compile the target with -Os instead of -O2 (the host stays -O2)")
     args = parser.parse_args(argv)
     args.mhz = {"m7": args.mhz_m7, "m4": args.mhz_m4}
     cpus = [c for c in args.cpu.split(",") if c]
@@ -305,7 +307,7 @@ def main(argv=None):
     failures = []
     for cpu in cpus:
         built = target.build(out, fmus, cpus=(cpu,), host=False, data=data,
-                             log=lambda *_: None)
+                             target_flags=("-Os",) if args.os else (), log=lambda *_: None)
         rows = run_cpu(cpu, built, args, failures)
         objs = out / cpu / "obj" / "controller"
         graph = call_graph(objs)
