@@ -132,6 +132,11 @@ def test_bad_input_is_refused_in_the_fmus_words(host_programs, native_fmus):
             status, text, _ = lib[label]
             assert status == 2 and text
             assert text in refusal_at_instantiation(fmu, parameters).message, label
+        # a block one double short of mpc_size() + mpc_workspace_size(): refused, saying
+        # what the design needs (8 states, 15 x 8 x 8 doubles: ctl_design_work)
+        status, text, _ = lib["initialize in a block short of its workspace"]
+        assert status == 2 and "design of 8 states needs 7680 bytes of workspace" in text
+        assert lib["initialize in mpc_size() + mpc_workspace_size() bytes"][0] == 0
         # the measurements: the FMU's warnings at the same instants
         inst = FmuInstance(fmu, "warnings")
         try:

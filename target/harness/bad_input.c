@@ -2,7 +2,8 @@
  * bad_input.c: the controller library refusing what the FMU refuses, with the FMU's
  * words: a decision before initialization, parameters out of range, unknown or
  * fixed after initialization, parameters that break a joint rule, measurements that
- * are NaN, infinite or beyond their bound. Each call's status and message is printed
+ * are NaN, infinite or beyond their bound, a block without room for the design's
+ * workspace. Each call's status and message is printed
  * (tests/test_target.py compares them with the controller FMU's log and the
  * target's lines with the host's); a refused call must leave the controller's bytes
  * as they were. Exit status 0 if every status is the expected one and every
@@ -78,6 +79,24 @@ int main(void) {
     snapshot();
     expect(c, "dV_threshold = nan", mpc_set(c, "dV_threshold", NAN), MPC_REFUSED);
     expect(c, "dV_threshold = -1e5", mpc_set(c, "dV_threshold", -1e5), MPC_OK);
+    /* the design's workspace: the block beyond mpc_size(), refused when one double short */
+    size_t need = mpc_workspace_size(c);
+    plat_printf("workspace %u bytes\n", (unsigned)need);
+    if (need == 0 || mpc_size() + need > sizeof block) {
+        plat_printf("FAIL: workspace of %u bytes\n", (unsigned)need);
+        failures++;
+    } else {
+        c = mpc_place(block, mpc_size() + need - sizeof(double));
+        expect(c, "kalman = 1 (short block)", mpc_set(c, "kalman", 1.0), MPC_OK);
+        snapshot();
+        expect(c, "initialize in a block short of its workspace", mpc_initialize(c),
+               MPC_REFUSED);
+        c = mpc_place(block, mpc_size() + need);
+        expect(c, "kalman = 1 (whole block)", mpc_set(c, "kalman", 1.0), MPC_OK);
+        expect(c, "initialize in mpc_size() + mpc_workspace_size() bytes", mpc_initialize(c),
+               MPC_OK);
+        expect(c, "decide in it", mpc_decide(c, y, U), MPC_OK);
+    }
     plat_printf("RESULT %s\n", failures ? "FAIL" : "PASS");
     return failures ? 1 : 0;
 }
