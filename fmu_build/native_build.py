@@ -308,7 +308,8 @@ _C_OP = {"var": "FMU_OP_VAR", "const": "FMU_OP_CONST", "add": "FMU_OP_ADD", "sub
 
 
 def _c_expr(terms, parameters):
-    """The initializer of an FmuExpr (fmu_model.h): its postfix terms."""
+    """The initializer of an FmuExpr (fmu_model.h): the count of its postfix terms and
+    the terms, a compound literal (static storage: the table holds only these)."""
     out = []
     for term in terms:
         op = term[0]
@@ -320,7 +321,9 @@ def _c_expr(terms, parameters):
             out.append(f"{{ FMU_OP_CONST, 0, {_c_double(term[1])} }}")
         else:
             out.append(f"{{ {_C_OP[op]}, 0, 0.0 }}")
-    return "{ { " + ", ".join(out) + " } }"
+    if not out:
+        return "{ 0, 0 }"
+    return f"{{ {len(out)}, (const FmuTerm[]){{ " + ", ".join(out) + " } }"
 
 
 def _c_rule(rule, parameters):
@@ -332,8 +335,7 @@ def _c_rule(rule, parameters):
         raise ValueError(f"rule {rule['name']}: its switch {when[0]!r} is not a parameter")
     else:
         switch = f"{c_identifier(when[0])}, {_c_double(when[1])}, {int(when[2])}"
-    args = (", ".join(_c_expr(e, parameters) for e in rule["args"])
-            or "{ { { FMU_OP_END, 0, 0.0 } } }")
+    args = ", ".join(_c_expr(e, parameters) for e in rule["args"]) or "{ 0, 0 }"
     return (f"    {{ {_C_RULE_KIND[rule['kind']]}, {switch}, \\\n"
             f"      {_c_expr(rule['a'], parameters)}, \\\n"
             f"      {_c_expr(rule['b'], parameters)}, \\\n"

@@ -196,7 +196,12 @@ typedef struct {
     double value;                /* FMU_OP_CONST: the constant */
 } FmuTerm;
 
-typedef struct { FmuTerm terms[FMU_EXPR_MAX]; } FmuExpr;
+/* n terms (at most FMU_EXPR_MAX) at terms: config.h gives each expression an array of
+ * its own (a compound literal), so that a table of rules holds only the terms it has. */
+typedef struct {
+    int n;
+    const FmuTerm *terms;
+} FmuExpr;
 
 /* The relations (rules.RULE_KINDS). */
 typedef enum {

@@ -173,7 +173,8 @@ static double rule_div(double a, double b) {
 static double rule_value(const FmuExpr *e, const double *v) {
     double stack[FMU_EXPR_MAX];
     int top = 0;
-    for (int i = 0; i < FMU_EXPR_MAX && e->terms[i].op != FMU_OP_END; i++) {
+    if (e->n > FMU_EXPR_MAX) return NAN;
+    for (int i = 0; i < e->n && e->terms[i].op != FMU_OP_END; i++) {
         const FmuTerm *t = &e->terms[i];
         if (t->op == FMU_OP_VAR || t->op == FMU_OP_CONST) {
             stack[top++] = t->op == FMU_OP_VAR ? v[t->vr] : t->value;
