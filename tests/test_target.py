@@ -93,8 +93,9 @@ def test_a_decision_allocates_nothing(host_programs, case):
     proc = run(host_programs["counting"][f"controller_{case}"])
     assert proc.returncode == 0, proc.stdout[-3000:]
     totals = fields(proc.stdout, "instructions_per_tick")
-    # the counter counts: at least the one block of each of the three controllers
-    assert totals["allocator_calls"] == 3 and totals["allocations_total"] >= 3
+    # the counter counts: the block and the design's workspace (given back at the end of
+    # mpc_initialize) of each of the three controllers
+    assert totals["allocator_calls"] == 6 and totals["allocations_total"] >= 6
     assert all(s["allocations_in_decisions"] == 0 for s in segments(proc.stdout).values())
 
 
@@ -131,6 +132,11 @@ def test_bad_input_is_refused_in_the_fmus_words(host_programs, native_fmus):
             status, text, _ = lib[label]
             assert status == 2 and text
             assert text in refusal_at_instantiation(fmu, parameters).message, label
+        # a block one double short of mpc_size() + mpc_workspace_size(): refused, saying
+        # what the design needs (8 states, 15 x 8 x 8 doubles: ctl_design_work)
+        status, text, _ = lib["initialize in a block short of its workspace"]
+        assert status == 2 and "design of 8 states needs 7680 bytes of workspace" in text
+        assert lib["initialize in mpc_size() + mpc_workspace_size() bytes"][0] == 0
         # the measurements: the FMU's warnings at the same instants
         inst = FmuInstance(fmu, "warnings")
         try:
