@@ -25,13 +25,12 @@ import pytest
 
 from cosim.host.fmi import ExtractedFmu, FmuInstance
 from cosim.export import target
-from helpers import CONTROLLER, refusal_at_instantiation
+from helpers import CONTROLLER, SANITIZE, refusal_at_instantiation
 
 # One worker runs the module: its fixtures (the host runs as C data, the harness built twice
 # for the host and once for the target) are the module's cost, made once.
 pytestmark = [pytest.mark.native, pytest.mark.xdist_group("target")]
 
-SANITIZE = ("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all")
 COUNT = ("-DPLAT_COUNT_ALLOCATIONS",)
 #: The closed-loop cases on the target (every one: a few seconds each under QEMU).
 LOOP_CASES = sorted(target.LOOP_CASES)
