@@ -1,11 +1,12 @@
 /*
- * cosimulation.h: the internal interface of the native FMI layer, between
- * fmi2Functions.c (the FMI 2.0 entry points: the allowed-state mask and the
- * argument checks of each call) and cosimulation.c (the instance and all that
- * it does: creation, logging, the variable checks, values, initialization, the
- * step, saved states). The split follows the Modelica Association's
- * Reference-FMUs (src/fmi2Functions.c, src/cosimulation.c). Models do not
- * include this file: their interface is fmu_model.h.
+ * cosimulation.h: the internal interface of the native FMI layer, between the
+ * entry points (fmi2Functions.c for FMI 2.0, fmi3Functions.c for FMI 3.0: the
+ * allowed-state mask and the argument checks of each call) and cosimulation.c (the
+ * instance and all that it does: creation, logging, the variable checks, values,
+ * initialization, the step, saved states), which speaks FMI 2.0's types for both:
+ * fmi3Functions.c converts at its calls. The split follows the Modelica Association's
+ * Reference-FMUs (src/fmi2Functions.c, src/fmi3Functions.c, src/cosimulation.c).
+ * Models do not include this file: their interface is fmu_model.h.
  */
 #ifndef FMU_COSIMULATION_H
 #define FMU_COSIMULATION_H

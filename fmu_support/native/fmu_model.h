@@ -1,7 +1,8 @@
 /*
- * fmu_model.h: the interface between the shared FMI 2.0 co-simulation layer
- * (fmi2Functions.c, cosimulation.c, fmu_util.c) and one native model (a model.c).
- * C99, no dependency but libm.
+ * fmu_model.h: the interface between the shared co-simulation layer (the FMI 2.0
+ * entry points fmi2Functions.c or the FMI 3.0 ones fmi3Functions.c, over the same
+ * cosimulation.c and fmu_util.c; or, without FMI, fmu_embedded.c) and one native model
+ * (a model.c). C99, no dependency but libm.
  *
  * ---------------------------------------------------------------------------
  * How a native FMU is put together
