@@ -22,8 +22,10 @@ import fcntl
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -109,6 +111,58 @@ def sanitized_fmi3(tmp_path_factory, fmi3_fmus):
         return built_once(tmp_path_factory, f"sanitized_fmi3_{model}", lambda folder: {
             "archive": compile_sanitized_archive(fmi3_fmus[model], folder)})["archive"]
     return get
+
+
+#: Where Debian's wine64 package puts wine (not on PATH); else wine64 or wine on PATH.
+WINE_CANDIDATES = ("/usr/lib/wine/wine64", "wine64", "wine")
+
+
+def _win64_tool(candidates, what):
+    for name in candidates:
+        path = shutil.which(name)
+        if path:
+            return path
+    pytest.fail(f"{what} is needed for the win64 tests (Debian: apt-get install "
+                f"gcc-mingw-w64-x86-64 wine64; .ci/run installs them)")
+
+
+@pytest.fixture(scope="session")
+def mingw():
+    """``(gcc, objdump)`` of mingw-w64."""
+    from fmu_build.native_build import WIN64_COMPILER, win64_compiler
+    gcc = win64_compiler() or _win64_tool([WIN64_COMPILER], WIN64_COMPILER)
+    return gcc, _win64_tool([gcc.replace("-gcc", "-objdump")], "x86_64-w64-mingw32-objdump")
+
+
+@pytest.fixture(scope="session")
+def wine(tmp_path_factory):
+    """``wine(args, **env) -> CompletedProcess``: a Windows program run under wine.
+
+    A private WINEPREFIX per test process (each xdist worker), created once (10 to 30 s)
+    and shared by every module that runs win64 programs, WINEDEBUG=-all, and its
+    wineserver kept running until the end (``wineserver -p``; else every program would
+    wait 4 s for wine to start again), then stopped (``wineserver -k``).
+    """
+    exe = _win64_tool(WINE_CANDIDATES, "wine")
+    server = (shutil.which("wineserver", path=str(Path(exe).resolve().parent))
+              or _win64_tool(["wineserver"], "wineserver"))
+    prefix = tmp_path_factory.mktemp("wineprefix")
+    env = dict(os.environ, WINEPREFIX=str(prefix), WINEDEBUG="-all")
+    started = time.perf_counter()
+    # The server first, then the prefix's contents; no pipes: the server and the services
+    # wineboot starts stay alive (and would hold a pipe open) until the end.
+    quiet = dict(stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run([server, "-p"], env=env, timeout=60, check=True, **quiet)
+    subprocess.run([exe, "wineboot", "--init"], env=env, timeout=300, check=True, **quiet)
+    print(f"wine prefix created in {time.perf_counter() - started:.1f} s")
+
+    def run(args, **extra):
+        return subprocess.run([exe, *map(str, args)], env={**env, **extra},
+                              capture_output=True, text=True, timeout=120)
+    try:
+        yield run
+    finally:
+        subprocess.run([server, "-k"], env=env, timeout=60, **quiet)
 
 
 @pytest.fixture(scope="session")

@@ -14,7 +14,6 @@ import pytest
 from fmpy import read_model_description
 
 from helpers import NATIVE_INCLUDE, NATIVE_MODELS, REPO, SANITIZE
-from test_native_windows import mingw, wine  # noqa: F401  (fixtures: the win64 tool chain)
 
 pytestmark = pytest.mark.native
 

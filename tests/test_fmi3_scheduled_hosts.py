@@ -16,7 +16,6 @@ import pytest
 from fmpy import read_model_description
 
 from helpers import CONTROLLER, NATIVE_INCLUDE, REPO, SANITIZE
-from test_native_windows import mingw, wine  # noqa: F401  (fixtures: the win64 tool chain)
 
 pytestmark = pytest.mark.native
 

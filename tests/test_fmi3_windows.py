@@ -38,7 +38,7 @@ from cosim.paper.scenarios import SCENARIOS
 from closed_loop_fmu.variables import parameters_in_loop
 from fmu_build.catalogue import closed_loop_fmu, controller_fmu, plant_fmu
 from helpers import REPO, relative_differences
-from test_native_windows import mingw, wine, windows_path  # noqa: F401  (fixtures)
+from test_native_windows import windows_path
 
 pytestmark = pytest.mark.native
 

@@ -21,64 +21,16 @@ import pytest
 from cosim.host.fmus import FmuPair, run_cosim
 from cosim.host.schedule import Schedule
 from fmu_build.catalogue import CATALOGUE
-from fmu_build.native_build import WIN64_COMPILER, build_native_fmu, win64_compiler
+from fmu_build.native_build import build_native_fmu
 from fmu_support.fmi_states import empty_step_note
 from helpers import (C_HOST, CLOSED_LOOP, CONTROLLER, NATIVE_INCLUDE, NONLINEAR, PLANT, RATE,
                      relative_differences, unzip_fmus)
 
-#: Where Debian's wine64 package puts wine (not on PATH); else wine64 or wine on PATH.
-WINE_CANDIDATES = ("/usr/lib/wine/wine64", "wine64", "wine")
 #: The largest relative difference allowed between the win64 and the linux64 closed loop.
 TOLERANCE = 1e-12
 #: DLLs a win64 binary may import: the Windows kernel and C runtime (msvcrt or the UCRT's
 #: api sets), nothing that would have to be shipped beside it.
 SYSTEM_DLLS = re.compile(r"(kernel32|msvcrt|api-ms-win-crt-[a-z0-9-]+)\.dll", re.I)
-
-
-def _tool(candidates, what):
-    for name in candidates:
-        path = shutil.which(name)
-        if path:
-            return path
-    pytest.fail(f"{what} is needed for the win64 tests (Debian: apt-get install "
-                f"gcc-mingw-w64-x86-64 wine64; .ci/run installs them)")
-
-
-@pytest.fixture(scope="module")
-def mingw():
-    """``(gcc, objdump)`` of mingw-w64."""
-    gcc = win64_compiler() or _tool([WIN64_COMPILER], WIN64_COMPILER)
-    return gcc, _tool([gcc.replace("-gcc", "-objdump")], "x86_64-w64-mingw32-objdump")
-
-
-@pytest.fixture(scope="module")
-def wine(tmp_path_factory):
-    """``wine(args, **env) -> CompletedProcess``: a Windows program run under wine.
-
-    A private WINEPREFIX for this module, created once (10 to 30 s), WINEDEBUG=-all, and
-    its wineserver kept running until the end (``wineserver -p``; else every program
-    would wait 4 s for wine to start again), then stopped (``wineserver -k``).
-    """
-    exe = _tool(WINE_CANDIDATES, "wine")
-    server = (shutil.which("wineserver", path=str(Path(exe).resolve().parent))
-              or _tool(["wineserver"], "wineserver"))
-    prefix = tmp_path_factory.mktemp("wineprefix")
-    env = dict(os.environ, WINEPREFIX=str(prefix), WINEDEBUG="-all")
-    started = time.perf_counter()
-    # The server first, then the prefix's contents; no pipes: the server and the services
-    # wineboot starts stay alive (and would hold a pipe open) until the end.
-    quiet = dict(stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    subprocess.run([server, "-p"], env=env, timeout=60, check=True, **quiet)
-    subprocess.run([exe, "wineboot", "--init"], env=env, timeout=300, check=True, **quiet)
-    print(f"wine prefix created in {time.perf_counter() - started:.1f} s")
-
-    def run(args, **extra):
-        return subprocess.run([exe, *map(str, args)], env={**env, **extra},
-                              capture_output=True, text=True, timeout=120)
-    try:
-        yield run
-    finally:
-        subprocess.run([server, "-k"], env=env, timeout=60, **quiet)
 
 
 def windows_path(path):
