@@ -16,10 +16,13 @@ if [ ! -f "$stamp" ]; then
     # transitional: where it is gone, the default mode.
     # uv (from PyPI) resolves and installs the same pins as pip in about 6 s instead
     # of about 40 (a fresh machine's set-up, CI's and the main job's); pip where uv
-    # cannot be had or fails.
+    # cannot be had or fails. --compile-bytecode: the .pyc files pip writes by default
+    # and uv does not; without them every interpreter (each cosim command, Dask worker
+    # and fresh-interpreter test) compiles numpy, scipy, matplotlib and dask from
+    # source again where PYTHONDONTWRITEBYTECODE is set (2 s more per process).
     if "$VENV/bin/python" -m pip install --quiet uv 2>/dev/null \
             && "$VENV/bin/uv" pip install --quiet --python "$VENV/bin/python" -e "$ROOT[test]" \
-                --config-settings editable_mode=compat; then
+                --config-settings editable_mode=compat --compile-bytecode; then
         :
     else
         "$VENV/bin/python" -m pip install --quiet --upgrade pip
@@ -30,5 +33,9 @@ if [ ! -f "$stamp" ]; then
     rm -f "$VENV"/.installed-*
     touch "$stamp"
 fi
+# The project's own modules compiled too, at every set-up (a tenth of a second when they
+# are current): the checkout is on sys.path as plain sources, and where
+# PYTHONDONTWRITEBYTECODE is set no import writes their .pyc files.
+"$VENV/bin/python" -m compileall -q "$ROOT"/{table_model,plant_fmu,fmu_support,fmu_build,controller_fmu,rate_transition_fmu,closed_loop_fmu,cosim} >/dev/null
 export PATH="$VENV/bin:$PATH"
 cd "$ROOT"
