@@ -10,6 +10,11 @@
 # loadgroup: tests marked xdist_group(NAME) share a worker (and its module fixtures).
 set -euo pipefail
 XDIST=(-n 2 --dist loadgroup)
+# Bytecode caches on, whatever the shell says: pytest keeps its rewritten test modules
+# (6 s of each worker's collection) only where Python may write them, and every
+# interpreter the tests start (the CLI, Dask workers) reads the project's from there.
+# They go to __pycache__ folders, which git ignores.
+unset PYTHONDONTWRITEBYTECODE
 if [ "${1:-}" = "--fast" ]; then
     shift
     source "$(dirname "$0")/_env.sh"
