@@ -179,16 +179,10 @@ def c_hosts(tmp_path_factory):
     return get
 
 
-@pytest.fixture(scope="session")
-def dask_cluster(tmp_path_factory):
-    """``dask scheduler`` and 2 ``dask worker`` processes (the nanny's restart a killed one),
-    started in their own folder with their own TMPDIR: ``{"address", "home", "workers"}``.
-
-    Mark a test that uses it ``xdist_group("dask_cluster")``.
-    """
+def _start_dask_cluster(home):
+    """``dask scheduler`` and 2 ``dask worker`` processes in ``home``: ``(info, processes)``."""
     bin_dir = Path(sys.executable).parent
-    home = tmp_path_factory.mktemp("cluster_home")
-    (home / "tmp").mkdir()
+    (home / "tmp").mkdir(exist_ok=True)
     env = {**os.environ, "TMPDIR": str(home / "tmp")}
     address = f"tcp://127.0.0.1:{free_port()}"
     # Loopback only, the HTTP pages too: `dask` serves them on every interface by default,
@@ -208,9 +202,72 @@ def dask_cluster(tmp_path_factory):
                 cwd=home, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         client.wait_for_workers(2, timeout=120)
         client.close()
-        yield {"address": address, "home": home, "workers": procs[1:]}
-    finally:
+    except BaseException:
         stop_processes(procs)
+        raise
+    return {"address": address, "home": home, "workers": procs[1:]}, procs
+
+
+class _DaskClusters:
+    """The test run's Dask cluster, started when a test first needs it and stopped after
+    the last test that needs it in a row (:func:`pytest_runtest_teardown`): an idle
+    scheduler and two workers cost about a sixth of a core, which the rest of the
+    session's tests would pay for. A later test that needs it again starts a new one."""
+
+    def __init__(self, tmp_path_factory):
+        self._factory, self._running = tmp_path_factory, None
+
+    def get(self):
+        if self._running is None:
+            self._running = _start_dask_cluster(self._factory.mktemp("cluster_home"))
+        return self._running[0]
+
+    def stop(self):
+        if self._running is not None:
+            stop_processes(self._running[1])
+            self._running = None
+
+
+_CLUSTERS = pytest.StashKey()
+
+
+@pytest.fixture(scope="session")
+def _dask_clusters(tmp_path_factory, pytestconfig):
+    clusters = pytestconfig.stash[_CLUSTERS] = _DaskClusters(tmp_path_factory)
+    try:
+        yield clusters
+    finally:
+        clusters.stop()
+
+
+@pytest.fixture
+def dask_cluster(_dask_clusters):
+    """``dask scheduler`` and 2 ``dask worker`` processes (the nanny's restart a killed one),
+    started in their own folder with their own TMPDIR: ``{"address", "home", "workers"}``.
+
+    Mark a test that uses it ``xdist_group("dask_cluster")``: its tests then run one after
+    the other on one worker, and share one cluster (stopped after the last of them).
+    """
+    return _dask_clusters.get()
+
+
+def _needs_cluster(item):
+    return item is not None and "dask_cluster" in getattr(item, "fixturenames", ())
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item, nextitem):
+    if not _needs_cluster(item) or _CLUSTERS not in item.config.stash:
+        return
+    if hasattr(item.config, "workerinput"):
+        # an xdist worker: the group's tests come one after the other (loadgroup)
+        later = _needs_cluster(nextitem)
+    else:
+        # one process: any test still to come that needs it (the items run in this order)
+        items = item.session.items
+        later = any(_needs_cluster(i) for i in items[items.index(item) + 1:])
+    if not later:
+        item.config.stash[_CLUSTERS].stop()
 
 
 @pytest.fixture(scope="session")
