@@ -412,6 +412,8 @@ def _sweep_parser(sub):
                        "(default: up to 100 for the engine c, 25 for the others)")
     sweep.add_argument("--out", default=None, metavar="FOLDER",
                        help=f"the study's folder (default: {DEFAULT_STUDIES}/NAME)")
+    sweep.add_argument("--no-figures", action="store_true",
+                       help="skip the summary's PNG figures (its tables are the same)")
 
 
 def _list():
@@ -862,7 +864,7 @@ def _sweep(args, argv):
         print("cosim: note: no summary (cosim.studies.summary is not installed)", file=sys.stderr)
         return
     from cosim.studies.summary import write_summary
-    summary = write_summary(study, result.rows, folder)
+    summary = write_summary(study, result.rows, folder, figures=not args.no_figures)
     print(f"summary: {summary}")
 
 

@@ -596,3 +596,24 @@ def test_figures_drawn_in_forked_processes_are_the_files_drawn_here(tmp_path, mo
         files[label] = {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
     assert files["forked"] == files["here"]
     assert len([n for n in files["here"] if n.endswith(".png")]) == 2
+
+
+def test_without_figures_the_summary_has_the_same_numbers_and_no_png(written, tmp_path):
+    # `cosim sweep --no-figures`: summary.json as with figures, but for the figure names;
+    # no PNG written, and summary.md says so once instead of naming any
+    study, rows, folder, _, _ = written
+    bare = tmp_path / "bare"
+    path = write_summary(study, rows, bare, figures=False)
+    drawn = json.loads((folder / "summary.json").read_text())
+    plain = json.loads((bare / "summary.json").read_text())
+    assert drawn["figures"] and plain["figures"] == []
+    assert [s["figure"] for s in plain["subgrids"]] == [None] * len(drawn["subgrids"])
+    for data in (drawn, plain):
+        del data["figures"]
+        for sub in data["subgrids"]:
+            del sub["figure"]
+    assert plain == drawn
+    assert not list(bare.glob("*.png"))
+    text = path.read_text()
+    assert "![" not in text and text.count("cosim sweep --no-figures") == 1
+    assert (bare / "runs.csv").read_bytes() == (folder / "runs.csv").read_bytes()

@@ -149,6 +149,8 @@ def test_local_cluster_gives_the_runs_made_one_by_one(fmus, tmp_path, env):
                   "--controller-fmu", fmus[CONTROLLER], "--out", out], env, tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "12 runs computed" in proc.stdout and "0 failed" in proc.stdout
+    # the summary's figure of the one-parameter sub-grid (the other sweeps here skip it)
+    assert [p.name for p in out.glob("*.png")] == ["subgrid01_controller.dV_threshold.png"]
     rows = stored(out / "results.sqlite", "small")
     study = load_study(path)
     assert_same_metrics(rows, one_by_one(study, fmus))
@@ -168,10 +170,13 @@ def test_resume_computes_only_the_missing_runs(dask_cluster, tmp_path, env):
     path = study_file(tmp_path, "resume", {"plant.z0": [0.0, 1e-4]}, seeds=4,
                       engine="inprocess")
     out = tmp_path / "out"
-    args = ["sweep", path, "--scheduler", dask_cluster["address"], "--out", out]
+    # No figures: test_local_cluster_gives_the_runs_made_one_by_one checks the command
+    # draws them, tests/test_study_summary.py what they show.
+    args = ["sweep", path, "--scheduler", dask_cluster["address"], "--out", out, "--no-figures"]
     first = cosim(args, env, tmp_path)
     assert first.returncode == 0, first.stderr
     assert "16 runs computed" in first.stdout
+    assert (out / "summary.md").is_file() and not list(out.glob("*.png"))
     db = out / "results.sqlite"
 
     def stamps():
@@ -212,7 +217,7 @@ def test_ctrl_c_keeps_every_finished_run_and_a_rerun_completes(tmp_path, env):
                       seeds=8, engine="inprocess")          # 64 runs, 32 chunks
     out = tmp_path / "out"
     db = out / "results.sqlite"
-    args = ["sweep", path, "--workers", "2", "--chunk", "2", "--out", out]
+    args = ["sweep", path, "--workers", "2", "--chunk", "2", "--out", out, "--no-figures"]
     proc = subprocess.Popen([str(BIN / "cosim"), *map(str, args)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
     deadline = time.monotonic() + 120
@@ -245,7 +250,8 @@ def test_workers_in_another_directory_get_the_fmus_shipped(dask_cluster, fmus, t
         shutil.copy(fmus[name], client_home / f"{name}.fmu")
     path = study_file(client_home, "remote", {"plant.b_u": [2.2e9, 3.2e9]}, seeds=2)
     proc = cosim(["sweep", path.name, "--scheduler", dask_cluster["address"], "--plant-fmu",
-                  f"{PLANT}.fmu", "--controller-fmu", f"{CONTROLLER}.fmu", "--out", "res"],
+                  f"{PLANT}.fmu", "--controller-fmu", f"{CONTROLLER}.fmu", "--out", "res",
+                  "--no-figures"],
                  env, client_home)
     assert proc.returncode == 0, proc.stderr
     rows = stored(client_home / "res" / "results.sqlite", "remote")
@@ -266,8 +272,8 @@ def test_a_run_the_fmu_refuses_is_recorded_as_failed_and_the_sweep_goes_on(dask_
                       methods=["proposed"])
     out = tmp_path / "out"
     proc = cosim(["sweep", path, "--scheduler", dask_cluster["address"], "--plant-fmu",
-                  fmus[PLANT], "--controller-fmu", fmus[CONTROLLER], "--out", out],
-                 env, tmp_path)
+                  fmus[PLANT], "--controller-fmu", fmus[CONTROLLER], "--out", out,
+                  "--no-figures"], env, tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "2 failed" in proc.stdout
     rows = stored(out / "results.sqlite", "refused")
@@ -290,7 +296,8 @@ def test_a_killed_worker_is_retried_and_every_run_is_stored_once(dask_cluster, t
     out = tmp_path / "out"
     db = out / "results.sqlite"
     proc = subprocess.Popen([str(BIN / "cosim"), "sweep", str(path), "--scheduler",
-                             dask_cluster["address"], "--chunk", "5", "--out", str(out)],
+                             dask_cluster["address"], "--chunk", "5", "--out", str(out),
+                             "--no-figures"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env, cwd=tmp_path)
     deadline = time.monotonic() + 120
@@ -420,7 +427,7 @@ def test_a_rerun_after_adding_a_plant_axis_computes_only_the_nonlinear_runs(dask
     path = tmp_path / "grow.toml"
     path.write_text("\n".join(head) + "\n", encoding="utf-8")
     out = tmp_path / "out"
-    args = ["sweep", path, "--scheduler", dask_cluster["address"], "--out", out]
+    args = ["sweep", path, "--scheduler", dask_cluster["address"], "--out", out, "--no-figures"]
     first = cosim(args, env, tmp_path)
     assert first.returncode == 0, first.stderr
     assert "4 runs computed" in first.stdout
@@ -491,7 +498,8 @@ def test_cli_plant_replaces_the_study_plant(dask_cluster, fmus, tmp_path, env):
     out = tmp_path / "out"
     proc = cosim(["sweep", path, "--plant", "nonlinear", "--scheduler", dask_cluster["address"],
                   "--plant-fmu",
-                  fmus[NONLINEAR], "--controller-fmu", fmus[CONTROLLER], "--out", out],
+                  fmus[NONLINEAR], "--controller-fmu", fmus[CONTROLLER], "--out", out,
+                  "--no-figures"],
                  env, tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "python FMUs; nonlinear plant" in proc.stdout and "2 runs computed" in proc.stdout

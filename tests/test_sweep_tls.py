@@ -162,11 +162,13 @@ def test_a_study_through_the_tls_cluster_equals_the_local_clusters(tls_cluster, 
                                                                     tmp_path, env):
     path = study_file(tmp_path, "tls", {"plant.b_u": [2.2e9, 3.2e9]}, seeds=2)
     fmu_args = ["--plant-fmu", fmus[PLANT], "--controller-fmu", fmus[CONTROLLER]]
-    local = cosim(["sweep", path, "--workers", "1", *fmu_args, "--out", tmp_path / "local"],
+    local = cosim(["sweep", path, "--workers", "1", *fmu_args, "--out", tmp_path / "local",
+                   "--no-figures"],
                   env, tmp_path)
     assert local.returncode == 0, local.stderr
     remote = cosim(["sweep", path, "--scheduler", tls_cluster["address"], *fmu_args,
-                    *tls_args(pki["ours"]), "--out", tmp_path / "tls"], env, tmp_path)
+                    *tls_args(pki["ours"]), "--out", tmp_path / "tls", "--no-figures"], env,
+                   tmp_path)
     assert remote.returncode == 0, remote.stderr
     assert "8 runs computed" in remote.stdout and "0 failed" in remote.stdout
     mine = stored(tmp_path / "tls" / "results.sqlite", "tls")

@@ -486,8 +486,9 @@ def _plants_text(s):
     return f"{models[0]} plant; " if len(models) == 1 else ""
 
 
-def markdown(data):
-    """``summary.md`` from :func:`summary_data`'s result (with its figure names)."""
+def markdown(data, figures=True):
+    """``summary.md`` from :func:`summary_data`'s result (with its figure names); with
+    ``figures=False``, one line saying they were not drawn instead of each figure."""
     s = data["study"]
     seeds = s["seeds"]
     seed_text = (f"{seeds['count']} seeds ({seeds['first']} .. {seeds['last']})"
@@ -502,6 +503,8 @@ def markdown(data):
              f"every statistic, counted per cell).", "", "## Where the proposed method wins "
              "and where it loses", ""]
     lines += _in_words(data)
+    if not figures:
+        lines += ["", "(No figures: written without them, `cosim sweep --no-figures`.)"]
     lines += ["", f"## Intervals ({s['confidence']:.0%})", ""]
     lines += [f"- {name}: {text}" for name, text in data["intervals"].items()]
     lines += ["- no interval with fewer than 2 values (the table says so); n counts the "
@@ -514,7 +517,7 @@ def markdown(data):
         lines += [_table(data, sub), ""]
         if sub["figure"]:
             lines += [f"![sub-grid {k}]({sub['figure']})", ""]
-        elif len(sub["parameters"]) > 1:
+        elif figures and len(sub["parameters"]) > 1:
             lines += ["(No figure: the figures cover one-parameter sub-grids and two-parameter "
                       "full grids.)", ""]
     return "\n".join(lines)
@@ -604,7 +607,7 @@ def _write(path, text):
     os.replace(part, path)
 
 
-def write_summary(study, rows, folder):
+def write_summary(study, rows, folder, figures=True):
     """Write ``summary.md``, ``summary.json`` and the figures of a study into ``folder``.
 
     Parameters
@@ -615,6 +618,10 @@ def write_summary(study, rows, folder):
         Its result rows, one per run (as the results store gives them).
     folder : path-like
         The study's output folder (created if missing), e.g. ``out/studies/NAME``.
+    figures : bool, optional
+        Draw the figures (the default). False (``cosim sweep --no-figures``): the
+        same tables and numbers without the PNG files, which ``summary.md`` then
+        neither shows nor names, and without loading matplotlib.
 
     Returns
     -------
@@ -625,10 +632,11 @@ def write_summary(study, rows, folder):
     folder.mkdir(parents=True, exist_ok=True)
     rows = list(rows)
     data = summary_data(study, rows)
-    _figures(data, folder)
+    if figures:
+        _figures(data, folder)
     _write(folder / SUMMARY,
            json.dumps(data, indent=1, allow_nan=False, default=_plain) + "\n")
     write_runs(folder, rows)
     path = folder / SUMMARY_MD
-    _write(path, markdown(data))
+    _write(path, markdown(data, figures))
     return path
