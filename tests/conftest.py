@@ -15,7 +15,9 @@ One Dask cluster serves the studies that do not test the command's own
 LocalCluster (``dask_cluster``: a ``dask scheduler`` and 2 ``dask worker``
 processes in a folder of their own); its tests are marked
 ``xdist_group("dask_cluster")`` so that they share one worker and so the one
-cluster. The TLS tests start a cluster of their own (tests/test_sweep_tls.py).
+cluster, which is stopped after the last of them (idle, it would cost a sixth of
+a core for the rest of the run). The TLS tests start a cluster of their own
+(tests/test_sweep_tls.py).
 """
 
 import fcntl
