@@ -13,7 +13,7 @@
 # folders and files cosim/layout.py names (the studies, the lottery, the nonlinear plant,
 # the settling mode, the report); this script names none of them.
 # Each step's wall time is printed as it ends and once more, all together, at the end
-# (main: where the time went); the set-up's line is the virtualenv's (pip on a fresh clone).
+# (main: where the time went); the set-up's line is the virtualenv's (made by uv on a fresh clone).
 now() { echo "${EPOCHREALTIME/./}"; }     # microseconds (bash >= 5)
 seconds() { printf '%d.%d' $(( $1 / 1000000 )) $(( $1 % 1000000 / 100000 )); }
 start=$(now)
