@@ -35,7 +35,8 @@ if [ ! -f "$stamp" ]; then
 fi
 # The project's own modules compiled too, at every set-up (a tenth of a second when they
 # are current): the checkout is on sys.path as plain sources, and where
-# PYTHONDONTWRITEBYTECODE is set no import writes their .pyc files.
-"$VENV/bin/python" -m compileall -q "$ROOT"/{table_model,plant_fmu,fmu_support,fmu_build,controller_fmu,rate_transition_fmu,closed_loop_fmu,cosim} >/dev/null
+# PYTHONDONTWRITEBYTECODE is set no import writes their .pyc files. A module that does
+# not compile stops nothing here: its import says what is wrong.
+"$VENV/bin/python" -m compileall -q "$ROOT"/{table_model,plant_fmu,fmu_support,fmu_build,controller_fmu,rate_transition_fmu,closed_loop_fmu,cosim} >/dev/null || true
 export PATH="$VENV/bin:$PATH"
 cd "$ROOT"
