@@ -154,6 +154,51 @@ def test_la_phi_times_is_the_augmented_exponentials_column_to_round_off(dense):
     assert dense.call("la_phi_times", 2, bad, np.ones(20), 1, np.zeros(20)) == 1
 
 
+def test_one_balancing_for_several_products_gives_la_phi_times_bits(dense):
+    # The integrator balances a step's hJ once for its phi_1 and phi_3 products
+    # (la_phi_basis, la_phi_times_in): each product the bits of la_phi_times, on both of its
+    # paths (the Taylor series and, past LA_PHI_TAYLOR_NORM, the exponential).
+    import ctypes
+
+    from plant_fmu.nonlinear.plant import DEFAULT_NONLINEAR_PARAMETERS, _Physics
+    physics, rng = _Physics(DEFAULT_NONLINEAR_PARAMETERS), np.random.default_rng(8)
+    mats = []
+    for y in ([1e-5, 1e-4, 1e-7, 0.0, 0.3, 0.0], [-2e-4, 3e-3, -5e-7, 2e-7, 0.0, 0.9]):
+        F, J = physics.evaluate(np.array(y), [0.3, 0.0], 0.0, jacobian=True)
+        mats += [(h * J, h * F) for h in (0.005, 2e-4, 0.02)]
+    for _ in range(30):
+        n = int(rng.integers(1, 8))
+        scale = 10.0 ** rng.integers(-6, 7, size=n)
+        A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 1.6) * scale[:, None] / scale
+        mats.append((A, rng.normal(size=n) * scale))
+    paths = set()
+    for A, v in mats:
+        n = A.shape[0]
+        M, B, d, norm = np.zeros((20, 20)), np.zeros((20, 20)), np.zeros(20), np.zeros(1)
+        M[:n, :n] = A
+        assert dense.lib.la_phi_basis(n, dense.view(M), dense.view(B),
+                                      d.ctypes.data_as(ctypes.c_void_p),
+                                      norm.ctypes.data_as(ctypes.c_void_p)) == 0
+        assert np.all(np.log2(d[:n]) % 1 == 0)                   # powers of two
+        assert norm[0] == np.abs(B[:n, :n]).sum(axis=0).max()
+        paths.add(bool(norm[0] <= 8.0))                          # LA_PHI_TAYLOR_NORM
+        for k in (1, 2, 3):
+            whole, parts = np.zeros(20), np.zeros(20)
+            assert dense.call("la_phi_times", n, M, np.ascontiguousarray(v), k, whole) == 0
+            assert dense.call("la_phi_times_in", n, B, d, ctypes.c_double(norm[0]),
+                              np.ascontiguousarray(v), k, parts) == 0
+            assert dense.peak <= 14 * (n + k) ** 2
+            assert np.array_equal(whole, parts), (A, v, k)
+    assert paths == {True, False}
+    bad = np.zeros((20, 20))
+    bad[0, 1] = np.inf
+    assert dense.lib.la_phi_basis(2, dense.view(bad), dense.view(np.zeros((20, 20))),
+                                  np.zeros(20).ctypes.data_as(ctypes.c_void_p),
+                                  np.zeros(1).ctypes.data_as(ctypes.c_void_p)) == 1
+    assert dense.call("la_phi_times_in", 2, np.eye(20), np.ones(20), ctypes.c_double(1.0),
+                      np.array([1.0, np.nan] + [0.0] * 18), 1, np.zeros(20)) == 1
+
+
 # -- refusals in the Python build's words -----------------------------------------------------
 
 def _python_refusal(params):

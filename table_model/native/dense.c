@@ -410,28 +410,35 @@ static void la_balance_1norm(int n, la_view A, double *d)
     }
 }
 
-LA_API int la_phi_times(int n, la_view A, const double *v, int k, double *out, la_work *work)
+LA_API int la_phi_basis(int n, la_view A, la_view B, double *d, double *norm)
 {
-    double d[LA_MAX], w[LA_MAX], term[LA_MAX], next[LA_MAX], sum[LA_MAX];
-    double norm = 0.0, fact = 1.0;
-    if (n < 1 || n >= LA_MAX || k < 1 || k >= LA_MAX - n) return 1;
-    for (int i = 0; i < n; i++) {
-        if (!isfinite(v[i])) return 1;
+    if (n < 1 || n >= LA_MAX) return 1;
+    for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++)
             if (!isfinite(LA_AT(A, i, j))) return 1;
-    }
-    size_t mark = work->used;
-    la_view B = la_take(work, n, n);
-    int failed = 0;
     la_balance_1norm(n, A, d);
+    *norm = 0.0;
     for (int j = 0; j < n; j++) {
         double col = 0.0;
         for (int i = 0; i < n; i++) {
             LA_AT(B, i, j) = LA_AT(A, i, j) / d[i] * d[j];
             col += fabs(LA_AT(B, i, j));
         }
-        if (col > norm) norm = col;
+        if (col > *norm) *norm = col;
     }
+    return 0;
+}
+
+LA_API int la_phi_times_in(int n, la_view B, const double *d, double norm, const double *v,
+                           int k, double *out, la_work *work)
+{
+    double w[LA_MAX], term[LA_MAX], next[LA_MAX], sum[LA_MAX];
+    double fact = 1.0;
+    if (n < 1 || n >= LA_MAX || k < 1 || k >= LA_MAX - n) return 1;
+    for (int i = 0; i < n; i++)
+        if (!isfinite(v[i])) return 1;
+    size_t mark = work->used;
+    int failed = 0;
     if (norm <= LA_PHI_TAYLOR_NORM) {
         /* phi_k(B) w = sum_j B^j w / (j + k)!, the terms by B term / (j + k). Past the
          * hump (j > norm) the terms fall at least by norm / j each: stop when one is below
@@ -458,7 +465,6 @@ LA_API int la_phi_times(int n, la_view A, const double *v, int k, double *out, l
             }
             if (j > norm && tmax <= 0x1p-54 * smax) {
                 for (int i = 0; i < n; i++) out[i] = d[i] * sum[i];
-                work->used = mark;
                 return work->failed;
             }
         }
@@ -476,6 +482,20 @@ LA_API int la_phi_times(int n, la_view A, const double *v, int k, double *out, l
         if (!failed)
             for (int i = 0; i < n; i++) out[i] = d[i] * LA_AT(E, i, n + k - 1);
     }
+    work->used = mark;
+    return failed || work->failed;
+}
+
+LA_API int la_phi_times(int n, la_view A, const double *v, int k, double *out, la_work *work)
+{
+    double d[LA_MAX], norm;
+    if (n < 1 || n >= LA_MAX || k < 1 || k >= LA_MAX - n) return 1;
+    for (int i = 0; i < n; i++)
+        if (!isfinite(v[i])) return 1;
+    size_t mark = work->used;
+    la_view B = la_take(work, n, n);
+    int failed = la_phi_basis(n, A, B, d, &norm) ||
+                 la_phi_times_in(n, B, d, norm, v, k, out, work);
     work->used = mark;
     return failed || work->failed;
 }

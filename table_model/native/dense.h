@@ -98,6 +98,15 @@ LA_API int la_expm_block(int n, int nb, la_view A, la_view E, la_work *w);
 #define LA_PHI_TAYLOR_NORM 8.0
 #define LA_PHI_TAYLOR_TERMS 80
 LA_API int la_phi_times(int n, la_view A, const double *v, int k, double *out, la_work *w);
+/* la_phi_times in two parts, for several products with one matrix (an exponential
+ * integrator's step takes phi_1(hJ) and phi_3(hJ) of the same hJ): la_phi_basis writes
+ * B = D^-1 A D (n x n, not aliasing A), the powers of two d and B's 1-norm, or returns 1 if
+ * A is not finite; la_phi_times_in(B, d, norm) then gives la_phi_times(A)'s bits for each
+ * v and k, its workspace the exponential's (LA_WORK_PHI less n x n). The balancing is
+ * about half of a product's work. */
+LA_API int la_phi_basis(int n, la_view A, la_view B, double *d, double *norm);
+LA_API int la_phi_times_in(int n, la_view B, const double *d, double norm, const double *v,
+                           int k, double *out, la_work *w);
 /* expm(M) = D expm(D^-1 M D) D^-1 with D = diag(la_balance(M)): powers of two, so
  * the change of basis is exact, and the balanced exponential is accurate entry by
  * entry although M's entries span many orders of magnitude. Returns as la_expm. */

@@ -213,13 +213,26 @@ static int evaluate(const Physics *p, const double *y, const double *v_cmd, doub
 /* out = phi_k(A) v by dense.c's la_phi_times (plant_fmu/nonlinear/exponential.py phi_times takes
  * it from the augmented matrix's exponential; both agree to round-off, the Taylor series
  * in a balanced basis costing a tenth); NaN where it cannot be computed (a non-finite
- * matrix), as scipy.linalg.expm returns it: the step control then rejects the trial. */
-static void phi_times(const la_mat *A, const double *v, int k, double *out) {
+ * matrix), as scipy.linalg.expm returns it: the step control then rejects the trial.
+ * A step's two products share one balancing of its hJ (la_phi_basis: the same bits as two
+ * la_phi_times, half the work of each). */
+typedef struct {
+    double B[NY * NY], d[LA_MAX], norm;     /* D^-1 hJ D, the powers of two d, ||B||_1 */
+    int bad;                                /* hJ is not finite */
+} PhiBasis;
+
+static void phi_basis(double *hJ, PhiBasis *b) {
+    la_view A = {hJ, NY}, B = {b->B, NY};
+    b->bad = la_phi_basis(NY, A, B, b->d, &b->norm);
+}
+
+static void phi_times(PhiBasis *b, const double *v, int k, double *out) {
     /* the temporaries for these dimensions only (dense.h); k is 1 or 3 */
     double work[LA_WORK_PHI(NY, 3)];
     la_work w;
+    la_view B = {b->B, NY};
     la_work_init(&w, work, sizeof work / sizeof *work);
-    if (k > 3 || la_phi_times(NY, la_view_of(A), v, k, out, &w))
+    if (k > 3 || b->bad || la_phi_times_in(NY, B, b->d, b->norm, v, k, out, &w))
         for (int i = 0; i < NY; i++) out[i] = NAN;
 }
 
@@ -231,14 +244,14 @@ typedef enum { TRIAL_OK = 0, TRIAL_DOMAIN = 1, TRIAL_NONFINITE = 2 } Trial;
 static Trial exprb32_step(const Physics *p, const double *v_cmd, double f_d, const double *y,
                           const double *F, const la_mat *J, double h, double *y_new,
                           double *correction) {
-    la_mat hJ;
-    double hF[NY], U[NY], FU[NY], D[NY], w[NY], dU[NY];
-    memset(&hJ, 0, sizeof hJ);
+    double hJ[NY * NY], hF[NY], U[NY], FU[NY], D[NY], w[NY], dU[NY];
+    PhiBasis basis;
     for (int i = 0; i < NY; i++) {
-        for (int j = 0; j < NY; j++) hJ.a[i][j] = h * J->a[i][j];
+        for (int j = 0; j < NY; j++) hJ[i * NY + j] = h * J->a[i][j];
         hF[i] = h * F[i];
     }
-    phi_times(&hJ, hF, 1, U);
+    phi_basis(hJ, &basis);
+    phi_times(&basis, hF, 1, U);
     for (int i = 0; i < NY; i++) U[i] = y[i] + U[i];
     if (evaluate(p, U, v_cmd, f_d, FU, NULL)) return TRIAL_DOMAIN;
     for (int i = 0; i < NY; i++) dU[i] = U[i] - y[i];
@@ -248,7 +261,7 @@ static Trial exprb32_step(const Physics *p, const double *v_cmd, double f_d, con
         D[i] = FU[i] - F[i] - s;
         w[i] = 2.0 * h * D[i];
     }
-    phi_times(&hJ, w, 3, correction);
+    phi_times(&basis, w, 3, correction);
     for (int i = 0; i < NY; i++) y_new[i] = U[i] + correction[i];
     return TRIAL_OK;
 }
