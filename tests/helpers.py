@@ -193,6 +193,19 @@ def compile_sanitized_archive(fmu, folder):
     return archive
 
 
+def link_sanitized_fmi3_host(exe, host, sources, archive):
+    """Compile the FMI 3.0 C host ``host`` with the FMU linked in (``-DFMI3_LINKED``): the
+    archive of :func:`compile_sanitized_archive`, under :data:`SANITIZE`; ``exe``.
+
+    ``sources``: the unzipped FMU's ``sources/``, whose config.h comes before the layer's
+    folder (the host's FMI headers) on the include path.
+    """
+    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", *SANITIZE,
+                    "-DFMI3_LINKED", "-I", str(sources), "-I", str(NATIVE_INCLUDE),
+                    "-o", str(exe), str(host), str(archive), "-lm"], check=True)
+    return exe
+
+
 def rebuild_with_fmpy(fmu, folder, cmake_options=None):
     """Unzip ``fmu`` into ``folder`` and rebuild its linux64 binary from its own sources/
     with fmpy's ``build_platform_binary`` (CMake, the venv's ``cmake`` on PATH).

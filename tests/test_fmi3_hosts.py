@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from helpers import NATIVE_INCLUDE, NATIVE_MODELS, REPO, SANITIZE
+from helpers import NATIVE_INCLUDE, NATIVE_MODELS, REPO, link_sanitized_fmi3_host
 
 pytestmark = pytest.mark.native
 
@@ -84,11 +84,8 @@ def _passed(proc):
 def test_the_layer_under_asan_and_ubsan_runs_and_refuses_every_bad_call(unzipped, tmp_path,
                                                                         sanitized_fmi3, model):
     folder, args = unzipped[model]
-    exe = tmp_path / "host_asan"
-    # The FMU's own config.h (sources/) before the layer's folder (the host's FMI headers).
-    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", *SANITIZE,
-                    "-DFMI3_LINKED", "-I", str(folder / "sources"), "-I", str(NATIVE_INCLUDE),
-                    "-o", str(exe), str(HOST), str(sanitized_fmi3(model)), "-lm"], check=True)
+    exe = link_sanitized_fmi3_host(tmp_path / "host_asan", HOST, folder / "sources",
+                                   sanitized_fmi3(model))
     env = {"PATH": os.environ.get("PATH", ""), "ASAN_OPTIONS": "detect_leaks=1",
            "UBSAN_OPTIONS": "print_stacktrace=1"}
     proc = subprocess.run([str(exe), "-", *args], capture_output=True, text=True, env=env,

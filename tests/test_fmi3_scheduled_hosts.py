@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from helpers import CONTROLLER, NATIVE_INCLUDE, REPO, SANITIZE
+from helpers import CONTROLLER, NATIVE_INCLUDE, REPO, link_sanitized_fmi3_host
 
 pytestmark = pytest.mark.native
 
@@ -73,11 +73,8 @@ def _both(command, env=None):
 def test_scheduled_execution_under_asan_and_ubsan_equals_co_simulation(unzipped, tmp_path,
                                                                        sanitized_fmi3):
     folder, head, tail = unzipped
-    exe = tmp_path / "host_asan"
-    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", *SANITIZE,
-                    "-DFMI3_LINKED", "-I", str(folder / "sources"), "-I", str(NATIVE_INCLUDE),
-                    "-o", str(exe), str(HOST), str(sanitized_fmi3(CONTROLLER)), "-lm"],
-                   check=True)
+    exe = link_sanitized_fmi3_host(tmp_path / "host_asan", HOST, folder / "sources",
+                                   sanitized_fmi3(CONTROLLER))
     env = {"PATH": os.environ.get("PATH", ""), "ASAN_OPTIONS": "detect_leaks=1",
            "UBSAN_OPTIONS": "print_stacktrace=1"}
 

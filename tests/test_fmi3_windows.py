@@ -311,7 +311,6 @@ def test_the_host_refuses_a_bad_case_file_and_a_refused_parameter_readably(
     proc = host(head + ["run"])                      # neither a controller nor an input
     assert proc.returncode == 1 and "either a controller or an open-loop input" in proc.stdout
     # A parameter the plant refuses: its own message after the instance and the call.
-    from cosim.host.fmi3 import ExtractedFmu3
     plant = ExtractedFmu3(fmi3_fmus[names[0]])
     try:
         vr = plant.variables["L"].valueReference
